@@ -1,0 +1,38 @@
+# scp_ros: one joint driven by two antagonistic SCP bundles (ROS 2 params-file form).
+# `/**` is shared by every node; each node also reads its own section below.
+# Units: SI (m, N, s, rad, W, kg), temperatures in degC. Ranges: see README "Parameters".
+/**:
+  ros__parameters:
+    joint_name: scp_joint
+    sample_rate: 25.0            # Hz, the paper's DAQ rate
+
+    # Controller's nominal model: Table I with c and lambda fixed (see README "Model").
+    model:
+      R: 3.4                     # ohm
+      C_th: 7.81                 # J/degC
+      lambda: 0.651              # W/degC (fan-cooled, tau = 12 s; Table I prints 0.03)
+      b: 176.49                  # N s/m
+      k: 319.0                   # N/m
+      kappa: 3.0                 # N/(m degC), stiffness change per degC (assumed)
+      c: 0.0798                  # N/degC (implied by the paper's K = 200 degC/rad; Table I prints 0.03)
+      r: 0.025                   # m (Table I prints "0.025 mm", a unit typo)
+      J: 1.2e-4                  # kg m^2 (0.1 m arm, 5 g arm, 10 g tip weight, pulley; assumed)
+      T_amb: 25.0                # degC
+      T_max: 80.0                # degC, the paper's limit
+      V_supply: 30.0             # V
+      P_max: 75.0                # W per bundle (30 V / 5 A supply shared)
+
+    # Simulator's truth plant: what the controller does not know.
+    plant:
+      nominal: false             # true: plant == linear model, ideal sensors (tests)
+      seed: 0
+      kappa: 3.0                 # N/(m degC), true stiffening (may be negative)
+      x0: 0.010                  # m, pretension
+      theta_init: 0.0            # rad
+      scale: {R: 1.0, C_th: 1.0, lambda: 1.0, b: 1.0, k: 1.0, c: 1.0, J: 1.0}
+      mismatch: {C_th: 1.08, lambda: 0.90, R: 1.05, c: 0.93}   # bundle 2 on top of scale
+      gravity: {tip_mass: 0.010, arm_mass: 0.005, arm_length: 0.1}
+      convection_beta: 0.002     # 1/degC
+      encoder_counts_per_rev: 2048
+      ir: {lag_s: 0.10, noise_sigma_c: 0.15, resolution_c: 0.02}
+      pwm_bits: 10

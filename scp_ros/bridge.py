@@ -1,0 +1,80 @@
+"""Bridge core (no ROS): one raw device frame -> a calibrated joint sample in SI units.
+
+Used by the ``sensor_bridge`` node for every backend and by the offline runner, so both see
+exactly the same angle, velocity estimate and temperatures.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+from .estimation import VelocityEstimator
+from .params import Spec, register
+from .sensors import Calibration
+
+BRIDGE = [
+    Spec('bridge.counts_per_rev', int, 2048, 'encoder counts per joint revolution', '', 1, 2**30),
+    Spec('bridge.angle_offset', float, 0.0, 'subtracted from the scaled encoder angle', 'rad', -10.0, 10.0),
+    Spec('bridge.angle_sign', float, 1.0, '+1 or -1: encoder direction against REP-103 theta', '', -1.0, 1.0),
+    Spec('bridge.temperature_gain_1', float, 1.0, 'IR 1 reading -> degC gain', '', -100.0, 100.0),
+    Spec('bridge.temperature_gain_2', float, 1.0, 'IR 2 reading -> degC gain', '', -100.0, 100.0),
+    Spec('bridge.temperature_offset_1', float, 0.0, 'IR 1 offset added after the gain', 'degC', -500.0, 500.0),
+    Spec('bridge.temperature_offset_2', float, 0.0, 'IR 2 offset added after the gain', 'degC', -500.0, 500.0),
+    Spec('bridge.temperature_variance', float, 0.0225, 'variance reported on the temperature topics',
+         'degC^2', 0.0, 1e4),
+    Spec('bridge.velocity_accel_sigma', float, 2.0, 'process noise of the velocity Kalman filter',
+         'rad/s^2', 1e-6, 1e6),
+]
+register(BRIDGE)
+
+
+class FrameError(ValueError):
+    """A device frame that cannot be trusted (wrong size, non-finite values)."""
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """One calibrated sample: time [s], angle [rad], velocity [rad/s], temperatures [degC]."""
+
+    t: float
+    theta: float
+    thetadot: float
+    T1: float
+    T2: float
+
+
+def calibration_from_values(values: Mapping[str, Any]) -> Calibration:
+    sign = values['bridge.angle_sign']
+    if sign not in (-1.0, 1.0):
+        from .params import ParamError
+        raise ParamError(f"parameter 'bridge.angle_sign': {sign!r} is not allowed; expected -1 or 1")
+    return Calibration(
+        counts_per_rev=values['bridge.counts_per_rev'], angle_offset=values['bridge.angle_offset'],
+        angle_sign=sign,
+        temperature_gain=(values['bridge.temperature_gain_1'], values['bridge.temperature_gain_2']),
+        temperature_offset=(values['bridge.temperature_offset_1'], values['bridge.temperature_offset_2']))
+
+
+class SampleProcessor:
+    """Calibration + velocity estimate for a stream of ``[t, counts, ir1, ir2]`` frames."""
+
+    def __init__(self, calibration: Calibration, Ts: float, accel_sigma: float = 2.0):
+        self.calibration = calibration
+        self.velocity = VelocityEstimator(Ts, calibration.angle_resolution, accel_sigma)
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> 'SampleProcessor':
+        return cls(calibration_from_values(values), 1.0 / values['sample_rate'],
+                   values['bridge.velocity_accel_sigma'])
+
+    def process(self, frame: Sequence[float]) -> JointSample:
+        if len(frame) != 4:
+            raise FrameError(f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]')
+        if not all(math.isfinite(v) for v in frame):
+            raise FrameError(f'device frame has non-finite values: {list(frame)}')
+        t, counts, ir1, ir2 = (float(v) for v in frame)
+        cal = self.calibration
+        theta = cal.angle(counts)
+        return JointSample(t, theta, self.velocity.update(t, theta),
+                           cal.temperature(0, ir1), cal.temperature(1, ir2))

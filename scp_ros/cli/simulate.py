@@ -1,0 +1,107 @@
+"""``simulate``: an open-loop run of the simulated joint (truth plant + DAQ + bridge core) under
+a duty profile, with a figure and a printed summary. A quick look at the physics, no controller.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..bridge import SampleProcessor
+from ..model import angle_from_temperature_difference
+from ..params import ParamError, load_config
+from ..simulator import SimulatedRig
+
+
+def duty_profile(t: float, duty_max: float) -> tuple[float, float]:
+    """Heat bundle 2 (theta up), then bundle 1 (theta down), then co-contract, then cool."""
+    phase = int(t // 30.0)
+    table = [(0.0, 0.6), (0.6, 0.0), (0.5, 0.5), (0.0, 0.0)]
+    d1, d2 = table[min(phase, 3)]
+    return d1 * duty_max, d2 * duty_max
+
+
+def run(config_path: str | None, duration: float, out: Path) -> dict:
+    cfg = load_config(config_path)
+    m = cfg.model
+    rig = SimulatedRig(cfg)
+    proc = SampleProcessor.from_values(cfg.values)
+    duty_max = min(1.0, m.P_max * m.R / m.V_supply**2)
+    rows = []
+    for _ in range(int(round(duration / rig.Ts))):
+        s = proc.process(rig.frame())
+        truth = rig.ground_truth()
+        duty = duty_profile(s.t, duty_max)
+        rows.append([s.t, s.theta, s.thetadot, s.T1, s.T2, truth[1], truth[3], truth[4], *duty])
+        rig.apply(duty)
+    data = np.array(rows)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = out / 'simulate.png'
+    _plot(data, m.T_max, figure)
+    dT = data[:, 7] - data[:, 6]
+    summary = {
+        'duration_s': duration,
+        'max_angle_deg': float(np.degrees(data[:, 5].max())),
+        'min_angle_deg': float(np.degrees(data[:, 5].min())),
+        'max_temperature_c': float(data[:, 6:8].max()),
+        'steady_state_check_deg': {
+            'angle_at_29s': float(np.degrees(data[int(29 / rig.Ts), 5])),
+            'model_prediction_at_29s': float(np.degrees(angle_from_temperature_difference(m, dT[int(29 / rig.Ts)]))),
+        },
+        'figure': str(figure),
+    }
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _plot(data: np.ndarray, T_max: float, path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    t = data[:, 0]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    ax[0].plot(t, np.degrees(data[:, 5]), label='true angle')
+    ax[0].plot(t, np.degrees(data[:, 1]), '.', ms=2, label='encoder (bridge)')
+    ax[0].set_ylabel('angle [deg]')
+    ax[0].legend()
+    ax[1].plot(t, data[:, 6], label='T1 true')
+    ax[1].plot(t, data[:, 7], label='T2 true')
+    ax[1].plot(t, data[:, 3], ',', label='T1 IR')
+    ax[1].plot(t, data[:, 4], ',', label='T2 IR')
+    ax[1].axhline(T_max, color='r', ls='--', label='T_max')
+    ax[1].set_ylabel('temperature [degC]')
+    ax[1].legend(ncol=3, fontsize=8)
+    ax[2].plot(t, data[:, 8], label='duty 1')
+    ax[2].plot(t, data[:, 9], label='duty 2')
+    ax[2].set_ylabel('duty')
+    ax[2].set_xlabel('time [s]')
+    ax[2].legend()
+    fig.suptitle('scp_ros: open-loop run of the simulated SCP joint')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='simulate', description=__doc__)
+    ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
+    ap.add_argument('--duration', type=float, default=120.0, help='simulated seconds')
+    ap.add_argument('--out', default='results/simulate', help='output folder')
+    args = ap.parse_args(argv)
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        ap.error('--duration must be a positive number of seconds')
+    try:
+        summary = run(args.config, args.duration, Path(args.out))
+    except ParamError as exc:
+        print(f'simulate: {exc}', file=sys.stderr)
+        return 2
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

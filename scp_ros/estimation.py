@@ -1,0 +1,50 @@
+"""Joint velocity from a quantised encoder, as the bridge computes it.
+
+Raw differencing of a 2048-count encoder at 25 Hz jumps by 0.077 rad/s per count; instead a
+constant-velocity Kalman filter (position, velocity) with the encoder's quantisation noise as
+measurement noise gives a smooth, lag-limited estimate.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class VelocityEstimator:
+    """Steady-state constant-velocity Kalman filter on ``theta`` samples.
+
+    ``resolution`` is one encoder count [rad] (measurement noise ``resolution^2 / 12``);
+    ``accel_sigma`` [rad/s^2] is the white-acceleration process noise that sets bandwidth.
+    """
+
+    def __init__(self, Ts: float, resolution: float, accel_sigma: float = 2.0):
+        self.Ts = Ts
+        F = np.array([[1.0, Ts], [0.0, 1.0]])
+        G = np.array([[0.5 * Ts**2], [Ts]])
+        Q = G @ G.T * accel_sigma**2
+        Rm = max(resolution, 1e-9) ** 2 / 12.0
+        P = np.eye(2)
+        for _ in range(2000):  # iterate the Riccati recursion to its steady-state gain
+            Pp = F @ P @ F.T + Q
+            K = Pp[:, 0] / (Pp[0, 0] + Rm)
+            P = Pp - np.outer(K, Pp[0, :])
+        self.F = F
+        self.gain = K
+        self.reset()
+
+    def reset(self) -> None:
+        self.x: np.ndarray | None = None
+        self.last_t: float | None = None
+
+    def update(self, t: float, theta: float) -> float:
+        """Feed the sample at time ``t`` [s]; returns the velocity estimate [rad/s]."""
+        if self.x is None or self.last_t is None or not math.isfinite(theta):
+            self.x = np.array([theta if math.isfinite(theta) else 0.0, 0.0])
+        else:
+            steps = max(1, round((t - self.last_t) / self.Ts))
+            for _ in range(steps):
+                self.x = self.F @ self.x
+            self.x = self.x + self.gain * (theta - self.x[0])
+        self.last_t = t
+        return float(self.x[1])

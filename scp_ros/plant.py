@@ -1,0 +1,115 @@
+"""The simulator's nonlinear truth plant (design notes, "Truth plant") and its integrator.
+
+Per bundle ``i``: ``C_i dT_i' = P_i - lambda_i dT_i (1 + beta dT_i)`` and
+``F_i = b_i xdot_i + k0_i x_i + c_i dT_i + kappa dT_i (x_i - x0)`` with ``x1 = x0 + r theta``,
+``x2 = x0 - r theta``; joint ``J thetaddot = (F2 - F1) r + tau_g cos(theta)``.
+
+The mechanical part is stiff (poles near -1.8 and -1840 1/s). The integrator is an exponential
+Euler step: the linear part is propagated exactly (``e^{A h}``), the small nonlinear remainder
+(stiffening, gravity, convection) enters as a held forcing. With ``nominal`` the remainder is
+zero and the plant equals the ZOH model to rounding error.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from .params import PlantParams
+
+
+def _exp_and_integral(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``e^{A h}`` and ``int_0^h e^{A s} ds`` from one augmented exponential."""
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = A
+    M[:n, n:] = np.eye(n)
+    E = expm(M * h)
+    return E[:n, :n], E[:n, n:]
+
+
+class TruthPlant:
+    """State ``[theta, thetadot, dT1, dT2]``; input duties held over one sample of ``Ts`` s."""
+
+    def __init__(self, p: PlantParams, Ts: float, substeps: int = 8):
+        if substeps < 1:
+            raise ValueError('substeps must be at least 1')
+        self.p = p
+        self.Ts = Ts
+        self.h = Ts / substeps
+        self.substeps = substeps
+        b1, b2 = p.bundles
+        r, J = p.r, p.J
+        A = np.zeros((4, 4))
+        A[0, 1] = 1.0
+        A[1, 0] = -(b1.k0 + b2.k0) * r**2 / J
+        A[1, 1] = -(b1.b + b2.b) * r**2 / J
+        A[1, 2] = -b1.c * r / J
+        A[1, 3] = b2.c * r / J
+        A[2, 2] = -b1.lam / b1.C_th
+        A[3, 3] = -b2.lam / b2.C_th
+        self.A = A
+        self.E, self.G = _exp_and_integral(A, self.h)
+        self._inv_C = np.array([1.0 / b1.C_th, 1.0 / b2.C_th])
+        self._pretension_torque = (b2.k0 - b1.k0) * p.x0 * r
+        self._has_remainder = not p.nominal and (
+            p.kappa != 0.0 or p.gravity_torque != 0.0 or p.convection_beta != 0.0
+            or self._pretension_torque != 0.0)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.array([self.p.theta_init, 0.0, 0.0, 0.0])
+        self.k = 0  # samples taken; t = k Ts exactly, with no accumulated rounding
+
+    @property
+    def t(self) -> float:
+        return self.k * self.Ts
+
+    def powers(self, duty) -> np.ndarray:
+        """True heating powers [W] for duties in [0, 1] (true resistances)."""
+        d = np.clip(np.asarray(duty, dtype=float), 0.0, 1.0)
+        return d * self.p.V_supply**2 / np.array([b.R for b in self.p.bundles])
+
+    def _remainder(self, x: np.ndarray) -> np.ndarray:
+        """Nonlinear terms left out of ``A``: stiffening, gravity, pretension, convection."""
+        p = self.p
+        theta, _, dT1, dT2 = x
+        torque = (-p.kappa * p.r**2 * (dT1 + dT2) * theta + p.gravity_torque * math.cos(theta)
+                  + self._pretension_torque)
+        b1, b2 = p.bundles
+        beta = p.convection_beta
+        return np.array([0.0, torque / p.J,
+                         -b1.lam * beta * dT1 * dT1 / b1.C_th,
+                         -b2.lam * beta * dT2 * dT2 / b2.C_th])
+
+    def step(self, duty) -> np.ndarray:
+        """Advance one sample with ``duty`` (already PWM-quantised by the caller) held."""
+        forcing = np.zeros(4)
+        forcing[2:] = self.powers(duty) * self._inv_C
+        x = self.x
+        if self._has_remainder:
+            for _ in range(self.substeps):
+                x = self.E @ x + self.G @ (forcing + self._remainder(x))
+        else:
+            Gf = self.G @ forcing
+            for _ in range(self.substeps):
+                x = self.E @ x + Gf
+        self.x = x
+        self.k += 1
+        return x
+
+    @property
+    def temperatures(self) -> np.ndarray:
+        """Absolute bundle temperatures [degC]."""
+        return self.p.T_amb + self.x[2:]
+
+    def joint_stiffness(self) -> float:
+        """True joint stiffness of the muscles [N m/rad]: ``r^2 (k01 + k02 + kappa (dT1 + dT2))``."""
+        p = self.p
+        return p.r**2 * (p.bundles[0].k0 + p.bundles[1].k0 + p.kappa * (self.x[2] + self.x[3]))
+
+    def ground_truth(self) -> list[float]:
+        """``[t, theta, thetadot, T1, T2, joint_stiffness]`` as on ``sim/ground_truth``."""
+        T1, T2 = self.temperatures
+        return [self.t, float(self.x[0]), float(self.x[1]), float(T1), float(T2), self.joint_stiffness()]

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Runs the whole test suite in the project's pinned environment (created on first use).
+# Extra arguments go to pytest, e.g. scripts/test.sh -k plant -x
+set -euo pipefail
+. "$(dirname "$0")/env.sh"
+scp_ensure_venv
+cd "$SCP_ROS_ROOT"
+exec python -m pytest "$@"

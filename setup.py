@@ -1,0 +1,32 @@
+"""ament_python package definition: one executable per node and offline tool in lib/scp_ros."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'scp_ros'
+
+# name -> module:function; each lands in install/scp_ros/lib/scp_ros/<name> for `ros2 run`.
+EXECUTABLES = {
+    'simulate': 'scp_ros.cli.simulate:main',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='scp_ros maintainers',
+    maintainer_email='scp_ros@example.org',
+    description='MPC + TDE position-stiffness control of an antagonistic SCP-muscle joint',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
