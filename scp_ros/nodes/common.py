@@ -1,0 +1,160 @@
+"""What every scp_ros node shares: parameters declared from the one schema (with descriptions
+and ranges, typos and bad values refused at start-up with the parameter's name), QoS profiles,
+diagnostics, and the ``main`` wrapper (init, spin, clean shutdown with a safe last action).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import traceback
+from typing import Any, Callable, Iterable
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..params import ParamError, Spec, cross_check, schema, unknown_message
+
+# Sensor streams: keep-last, small depth (the controller acts on the newest sample). Reliable so
+# that lockstep runs lose nothing on loopback; still compatible with best-effort subscribers.
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Commands and setpoints: reliable, volatile: what `ros2 topic pub` offers by default.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+# Parameters rclpy itself owns; never reported as unknown.
+ROS_BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,
+                          DiagnosticStatus.STALE)
+
+
+def _descriptor(spec: Spec) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=f'{spec.description} [{spec.allowed()}]',
+                            read_only=not spec.dynamic)
+    if spec.type is float and spec.min is not None and spec.max is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max), step=0.0)]
+    elif spec.type is int and spec.min is not None and spec.max is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=0)]
+    if spec.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    return d
+
+
+class SchemaParameters:
+    """Declares a node's parameters from the schema and keeps their validated values.
+
+    Values come from the params file / command line overrides, validated by the schema (so an
+    int where a float is expected is accepted, a string is refused with the parameter's name);
+    any override that names no known parameter stops the node. Dynamic parameters can be
+    changed with ``ros2 param set``; each change is validated, then ``on_change`` is called.
+    """
+
+    def __init__(self, node: Node, sections: Iterable[str],
+                 on_change: Callable[[dict[str, Any]], None] | None = None):
+        self.node = node
+        self.on_change = on_change
+        wanted = set(sections)
+        specs = schema()
+        where = f"node '{node.get_name()}'"
+        overrides = {name: p.value for name, p in node._parameter_overrides.items()}
+        for name in overrides:
+            if name in ROS_BUILTIN_PARAMETERS or name.startswith('qos_overrides.'):
+                continue
+            if name not in specs:
+                raise ParamError(unknown_message(name, where))
+        self.specs = {n: s for n, s in specs.items() if s.section in wanted}
+        self.values: dict[str, Any] = {}
+        for name, spec in self.specs.items():
+            value = spec.check(overrides[name], where) if name in overrides else spec.default
+            self.values[name] = value
+            node.declare_parameter(name, value, _descriptor(spec), ignore_override=True)
+        cross_check(self.values, where)
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def _on_set(self, params) -> SetParametersResult:
+        changed = {}
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                if p.name in ROS_BUILTIN_PARAMETERS:
+                    continue
+                return SetParametersResult(successful=False, reason=unknown_message(p.name))
+            if not spec.dynamic:
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter '{p.name}' is structural (read-only)")
+            try:
+                changed[p.name] = spec.check(p.value)
+            except ParamError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        try:
+            cross_check({**self.values, **changed})
+        except ParamError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.values.update(changed)
+        if changed and self.on_change is not None:
+            self.on_change(changed)
+        return SetParametersResult(successful=True)
+
+
+def diagnostic_status(node: Node, level: int, message: str, values: dict[str, Any],
+                      hardware_id: str = '') -> DiagnosticStatus:
+    """One DiagnosticStatus named after the node's fully qualified name."""
+    return DiagnosticStatus(level=bytes([level]), name=node.get_fully_qualified_name(),
+                            message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+
+
+def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus]) -> None:
+    msg = DiagnosticArray()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.status = statuses
+    publisher.publish(msg)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run(node_factory: Callable[[], Node], args=None) -> int:
+    """``rclpy.init``, build the node, spin until Ctrl-C or shutdown, then the node's
+    ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
+    configuration error (message printed, no traceback), 1 for a crash, 0 otherwise."""
+    # rclpy's own handlers would shut the context down on SIGINT before the node could send its
+    # last safe command; instead SIGINT and SIGTERM raise KeyboardInterrupt inside spin().
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParamError as exc:
+        print(f'[scp_ros] configuration error: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except Exception:  # noqa: BLE001 - report, then make the output safe below
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            safe_stop = getattr(node, 'safe_stop', None)
+            if safe_stop is not None:
+                try:
+                    safe_stop()
+                except Exception:  # noqa: BLE001 - shutting down: best effort
+                    traceback.print_exc()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
