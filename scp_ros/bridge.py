@@ -23,7 +23,7 @@ BRIDGE = [
     Spec('bridge.temperature_offset_2', float, 0.0, 'IR 2 offset added after the gain', 'degC', -500.0, 500.0),
     Spec('bridge.temperature_variance', float, 0.0225, 'variance reported on the temperature topics',
          'degC^2', 0.0, 1e4),
-    Spec('bridge.velocity_accel_sigma', float, 2.0, 'process noise of the velocity Kalman filter',
+    Spec('bridge.velocity_accel_sigma', float, 0.2, 'process noise of the velocity Kalman filter',
          'rad/s^2', 1e-6, 1e6),
 ]
 register(BRIDGE)
@@ -59,7 +59,7 @@ def calibration_from_values(values: Mapping[str, Any]) -> Calibration:
 class SampleProcessor:
     """Calibration + velocity estimate for a stream of ``[t, counts, ir1, ir2]`` frames."""
 
-    def __init__(self, calibration: Calibration, Ts: float, accel_sigma: float = 2.0):
+    def __init__(self, calibration: Calibration, Ts: float, accel_sigma: float = 0.2):
         self.calibration = calibration
         self.velocity = VelocityEstimator(Ts, calibration.angle_resolution, accel_sigma)
 

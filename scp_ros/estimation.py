@@ -18,7 +18,7 @@ class VelocityEstimator:
     ``accel_sigma`` [rad/s^2] is the white-acceleration process noise that sets bandwidth.
     """
 
-    def __init__(self, Ts: float, resolution: float, accel_sigma: float = 2.0):
+    def __init__(self, Ts: float, resolution: float, accel_sigma: float = 0.2):
         self.Ts = Ts
         F = np.array([[1.0, Ts], [0.0, 1.0]])
         G = np.array([[0.5 * Ts**2], [Ts]])

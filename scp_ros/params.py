@@ -187,13 +187,7 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
-def read_params_file(path: str | Path, node_names: Iterable[str] = ()) -> dict[str, Any]:
-    """Read a ROS 2 params file: the ``/**`` section, then each named node's section on top.
-
-    Returns flat, unvalidated values. Sections of other nodes are ignored here (their keys are
-    still checked by :func:`validate_file`).
-    """
-    path = Path(path)
+def _read_document(path: Path) -> Mapping[str, Any]:
     try:
         doc = yaml.safe_load(path.read_text())
     except FileNotFoundError:
@@ -202,6 +196,17 @@ def read_params_file(path: str | Path, node_names: Iterable[str] = ()) -> dict[s
         raise ParamError(f'params file {path} is not valid YAML: {exc}') from None
     if not isinstance(doc, Mapping):
         raise ParamError(f'params file {path}: expected a mapping of node names to ros__parameters')
+    return doc
+
+
+def read_params_file(path: str | Path, node_names: Iterable[str] = ()) -> dict[str, Any]:
+    """Read a ROS 2 params file: the ``/**`` section, then each named node's section on top.
+
+    Returns flat, unvalidated values. Sections of other nodes are ignored here (their keys are
+    still checked by :func:`validate_file`).
+    """
+    path = Path(path)
+    doc = _read_document(path)
     flat: dict[str, Any] = {}
     for section in ('/**', *node_names):
         entry = doc.get(section)
@@ -391,8 +396,7 @@ def default_config_path() -> Path:
 def validate_file(path: str | Path) -> None:
     """Check every section of a params file (all nodes), so a typo anywhere is caught."""
     path = Path(path)
-    doc = yaml.safe_load(path.read_text()) or {}
-    for section, entry in doc.items():
+    for section, entry in _read_document(path).items():
         if isinstance(entry, Mapping) and 'ros__parameters' in entry:
             validate(flatten(entry['ros__parameters'] or {}), f"{path} [{section}]")
 

@@ -15,9 +15,15 @@ scp_ensure_venv() {
   local want; want="$(_scp_hash "$SCP_ROS_ROOT/requirements.txt")-$("$py" -c 'import sys; print(sys.version_info[:2])' | tr -dc 0-9)"
   if [ "$(cat "$SCP_ROS_VENV/.scp_ros_stamp" 2>/dev/null)" != "$want" ]; then
     echo "[scp_ros] setting up the virtual environment in $SCP_ROS_VENV (pinned, one-off) ..." >&2
-    "$py" -m venv "$SCP_ROS_VENV" || return 1
-    "$SCP_ROS_VENV/bin/python" -m pip install --quiet --upgrade pip >&2 || return 1
-    "$SCP_ROS_VENV/bin/python" -m pip install --quiet -r "$SCP_ROS_ROOT/requirements.txt" >&2 || return 1
+    local log="${TMPDIR:-/tmp}/scp_ros_pip.$$.log"
+    if ! { "$py" -m venv "$SCP_ROS_VENV" \
+           && "$SCP_ROS_VENV/bin/python" -m pip install --upgrade pip \
+           && "$SCP_ROS_VENV/bin/python" -m pip install -r "$SCP_ROS_ROOT/requirements.txt"; } >"$log" 2>&1; then
+      grep -v 'is ignored: it is neither' "$log" | tail -40 >&2
+      echo "[scp_ros] environment set-up failed (full log: $log)" >&2
+      return 1
+    fi
+    rm -f "$log"
     echo "$want" > "$SCP_ROS_VENV/.scp_ros_stamp"
   fi
   # shellcheck disable=SC1091

@@ -20,7 +20,7 @@ from ..simulator import SimulatedRig
 def duty_profile(t: float, duty_max: float) -> tuple[float, float]:
     """Heat bundle 2 (theta up), then bundle 1 (theta down), then co-contract, then cool."""
     phase = int(t // 30.0)
-    table = [(0.0, 0.6), (0.6, 0.0), (0.5, 0.5), (0.0, 0.0)]
+    table = [(0.0, 0.5), (0.5, 0.0), (0.4, 0.4), (0.0, 0.0)]
     d1, d2 = table[min(phase, 3)]
     return d1 * duty_max, d2 * duty_max
 
@@ -42,15 +42,17 @@ def run(config_path: str | None, duration: float, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     figure = out / 'simulate.png'
     _plot(data, m.T_max, figure)
-    dT = data[:, 7] - data[:, 6]
+    end = len(data) // 4 - 1 if len(data) >= 4 else len(data) - 1  # end of the first phase
     summary = {
         'duration_s': duration,
         'max_angle_deg': float(np.degrees(data[:, 5].max())),
         'min_angle_deg': float(np.degrees(data[:, 5].min())),
         'max_temperature_c': float(data[:, 6:8].max()),
-        'steady_state_check_deg': {
-            'angle_at_29s': float(np.degrees(data[int(29 / rig.Ts), 5])),
-            'model_prediction_at_29s': float(np.degrees(angle_from_temperature_difference(m, dT[int(29 / rig.Ts)]))),
+        'first_phase_end': {
+            't_s': float(data[end, 0]),
+            'true_angle_deg': float(np.degrees(data[end, 5])),
+            'linear_model_angle_deg': float(np.degrees(
+                angle_from_temperature_difference(m, data[end, 7] - data[end, 6]))),
         },
         'figure': str(figure),
     }

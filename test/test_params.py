@@ -1,0 +1,87 @@
+"""The params schema and loader: defaults, typed objects, and a named error for each bad case."""
+import pytest
+
+from scp_ros.params import ParamError, load_config, read_params_file, schema
+
+
+def test_shipped_config_loads_with_design_defaults(config_path):
+    cfg = load_config(config_path)
+    m = cfg.model
+    assert (m.R, m.C_th, m.lam, m.b, m.k, m.c, m.r) == (3.4, 7.81, 0.651, 176.49, 319.0, 0.0798, 0.025)
+    assert (m.J, m.T_amb, m.T_max, m.V_supply, m.P_max) == (1.2e-4, 25.0, 80.0, 30.0, 75.0)
+    assert cfg.sample_time == pytest.approx(0.04)
+    p = cfg.plant
+    assert p.bundles[1].C_th == pytest.approx(7.81 * 1.08)
+    assert p.bundles[1].lam == pytest.approx(0.651 * 0.90)
+    assert p.bundles[1].R == pytest.approx(3.4 * 1.05)
+    assert p.bundles[1].c == pytest.approx(0.0798 * 0.93)
+    assert p.gravity_torque == pytest.approx(-0.0123, abs=1e-4)
+
+
+def test_table_i_is_verbatim(config_path):
+    m = load_config(config_path.parent / 'table_i.yaml').model
+    assert (m.R, m.C_th, m.lam, m.b, m.k, m.c, m.r) == (3.4, 7.81, 0.03, 176.49, 319.0, 0.03, 0.025)
+
+
+def test_every_spec_has_description_and_default_in_range():
+    for name, spec in schema().items():
+        assert spec.description, name
+        assert spec.check(spec.default) == spec.default, name
+
+
+def test_nominal_switch_turns_every_mismatch_off(write_params):
+    p = load_config(write_params({'plant.nominal': True})).plant
+    assert p.bundles[0] == p.bundles[1]
+    assert p.kappa == p.gravity_torque == p.convection_beta == 0.0
+    assert p.ir_noise_sigma_c == p.ir_lag_s == 0.0 and p.pwm_bits == 0
+
+
+@pytest.mark.parametrize('changes, names', [
+    ({'model.C_thh': 7.0}, ["unknown parameter 'model.C_thh'", 'model.C_th']),
+    ({'model.C_th': -1.0}, ["'model.C_th'", '-1.0', 'J/degC']),
+    ({'model.C_th': 'big'}, ["'model.C_th'", "'big'"]),
+    ({'model.k': True}, ["'model.k'"]),
+    ({'plant.seed': 1.5}, ["'plant.seed'", 'integer']),
+    ({'plant.nominal': 'yes'}, ["'plant.nominal'", 'true or false']),
+    ({'sample_rate': 0.0}, ["'sample_rate'", 'Hz']),
+    ({'model.T_max': 20.0}, ["'model.T_max'", 'T_amb']),
+    ({'plant.scale.J': float('nan')}, ["'plant.scale.J'"]),
+])
+def test_bad_values_fail_naming_the_parameter(write_params, changes, names):
+    with pytest.raises(ParamError) as err:
+        load_config(write_params(changes))
+    for text in names:
+        assert text in str(err.value)
+
+
+def test_typo_in_a_node_section_is_caught(write_params):
+    path = write_params({'lockstepp': True}, section='plant_sim')
+    with pytest.raises(ParamError, match="unknown parameter 'lockstepp'"):
+        load_config(path)
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ParamError, match='does not exist'):
+        load_config(tmp_path / 'nope.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**: {ros__parameters: [1, 2\n')
+    with pytest.raises(ParamError, match='not valid YAML'):
+        load_config(bad)
+    nosec = tmp_path / 'nosec.yaml'
+    nosec.write_text('plant_sim: {foo: 1}\n')
+    with pytest.raises(ParamError, match="no 'ros__parameters'"):
+        read_params_file(nosec, ['plant_sim'])
+
+
+def test_node_section_overrides_shared_section(write_params, tmp_path):
+    path = write_params({'sample_rate': 50.0}, section='plant_sim')
+    assert read_params_file(path, ['plant_sim'])['sample_rate'] == 50.0
+    assert load_config(path).values['sample_rate'] == 25.0
+    assert load_config(path, ['plant_sim']).values['sample_rate'] == 50.0
+
+
+def test_with_values_validates(config_path):
+    cfg = load_config(config_path)
+    assert cfg.with_values(plant__seed=3).plant.seed == 3
+    with pytest.raises(ParamError, match="'plant.seed'"):
+        cfg.with_values(plant__seed=-1)
