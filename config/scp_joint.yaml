@@ -36,3 +36,15 @@
       encoder_counts_per_rev: 2048
       ir: {lag_s: 0.10, noise_sigma_c: 0.15, resolution_c: 0.02}
       pwm_bits: 10
+
+    # Simulated characterisation bench (`characterize`): protocols of the paper's section II.
+    bench:
+      rate_hz: 10.0              # Hz
+      length_m: 0.105            # m, unstretched bundle length (strain reference)
+      cubic: 13000.0             # N/m^3, k3 of F += k3 x^3 (third-order force-strain term)
+      load_kg: 1.9               # kg, dynamic test load
+      isometric_strain: 0.02     # fixed strain of the isometric test
+      temperature_variation_c: 2.0   # degC, peak variation of a held temperature
+      force_noise_n: 0.01        # N, load cell
+      displacement_noise_m: 5.0e-6   # m, displacement sensor
+      ambient_noise_c: 0.05      # degC, room thermometer
