@@ -8,6 +8,8 @@ PACKAGE = 'scp_ros'
 # name -> module:function; each lands in install/scp_ros/lib/scp_ros/<name> for `ros2 run`.
 EXECUTABLES = {
     'simulate': 'scp_ros.cli.simulate:main',
+    'identify': 'scp_ros.cli.identify:main',
+    'characterize': 'scp_ros.cli.characterize:main',
 }
 
 setup(

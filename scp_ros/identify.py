@@ -228,10 +228,19 @@ def linear_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 # --- linear simulation with piecewise-constant inputs --------------------------------------------
 
+def _mode_step(w, h):
+    """Exact ZOH step of ``z' = w z + v``: ``z+ = a z + g v`` with ``a = e^{w h}``, ``g = (a - 1) / w``."""
+    a = np.exp(w * h)
+    small = np.abs(w * h) < 1e-12
+    g = np.where(small, h, (a - 1.0) / np.where(small, 1.0, w))
+    return a, g
+
+
 def lti_response(A: np.ndarray, B: np.ndarray, t: np.ndarray, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """States at the times ``t`` of ``x' = A x + B u`` with ``u[k]`` held over ``[t_k, t_k+1)``
-    (exact zero-order hold). Modal form with one recursive filter per mode for uniform
-    sampling; a per-sample step otherwise. Returns shape ``(len(t), n)``."""
+    (exact zero-order hold). Modal form: one recursive filter per mode for uniform sampling, a
+    per-sample modal step otherwise; matrix exponentials only for a defective ``A``.
+    Returns shape ``(len(t), n)``."""
     A = np.atleast_2d(np.asarray(A, dtype=float))
     n = A.shape[0]
     u = np.asarray(u, dtype=float).reshape(len(t), -1)
@@ -241,19 +250,24 @@ def lti_response(A: np.ndarray, B: np.ndarray, t: np.ndarray, u: np.ndarray, x0:
     if len(t) == 1:
         return X
     w, V = np.linalg.eig(A)
-    uniform = np.allclose(dt, dt[0], rtol=1e-6, atol=0.0)
-    if uniform and np.linalg.cond(V) < 1e8:
+    if np.linalg.cond(V) < 1e8:
         Vinv = np.linalg.inv(V)
         z0 = Vinv @ x0
         W = u[:-1] @ (Vinv @ B).T
-        h = dt[0]
-        a = np.exp(w * h)
-        g = np.where(np.abs(w) * h > 1e-12, (a - 1.0) / np.where(w == 0, 1.0, w), h)
-        k = np.arange(1, len(t))[:, None]
         Z = np.empty((len(t) - 1, n), dtype=complex)
-        for i in range(n):
-            Z[:, i] = lfilter([g[i]], [1.0, -a[i]], W[:, i])
-        Z += a[None, :] ** k * z0[None, :]
+        if np.allclose(dt, dt[0], rtol=1e-6, atol=0.0):
+            a, g = _mode_step(w, dt[0])
+            k = np.arange(1, len(t))[:, None]
+            for i in range(n):
+                Z[:, i] = lfilter([g[i]], [1.0, -a[i]], W[:, i])
+            Z += a[None, :] ** k * z0[None, :]
+        else:
+            a, g = _mode_step(w[None, :], dt[:, None])
+            gW = g * W
+            z = z0.astype(complex)
+            for i in range(len(dt)):
+                z = a[i] * z + gW[i]
+                Z[i] = z
         X[1:] = np.real(Z @ V.T)
         return X
     m = B.shape[1]
@@ -341,6 +355,9 @@ def fit_thermal_series(series: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
 
 
 def _sensor_lag(known: Mapping[str, Any]) -> float:
+    """The IR sensor's first-order lag [s]: ``plant.ir.lag_s`` (none on a ``plant.nominal`` rig)."""
+    if known.get('plant.nominal', False):
+        return 0.0
     return float(known.get('plant.ir.lag_s', 0.0))
 
 
@@ -731,15 +748,20 @@ def plot(result: FitResult, path: str | Path) -> Path:
     fig, axes = plt.subplots(n, 2, figsize=(10, 2.4 * n + 0.6), squeeze=False,
                              gridspec_kw={'width_ratios': [3, 1.2]})
     for (ax, axr), tr in zip(axes, result.traces):
-        order = np.argsort(tr.t, kind='stable') if tr.x_label != 'time [s]' else slice(None)
-        ax.plot(tr.t, tr.data, '.', ms=1.5, color='0.55', label='data')
-        ax.plot(tr.t[order], tr.fit[order], '-', lw=1.0, color='C3', label='fit')
+        every = max(1, tr.t.size // 2500)  # keep the figure small: at most ~2500 points a panel
+        t, data, fit = tr.t[::every], tr.data[::every], tr.fit[::every]
+        ax.plot(t, data, '.', ms=1.5, color='0.55', label='data')
+        if tr.x_label == 'time [s]':
+            ax.plot(t, fit, '-', lw=1.0, color='C3', label='fit')
+        else:  # not a function of the x axis (rate, temperature): fitted points
+            ax.plot(t, fit, '.', ms=0.8, color='C3', label='fit')
         ax.set_ylabel(f'{tr.label}\n[{tr.unit}]', fontsize=8)
         ax.set_xlabel(tr.x_label, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.legend(fontsize=7, loc='best')
-        axr.plot(tr.t, tr.data - tr.fit, '.', ms=1.0, color='C0')
-        axr.set_title('residual', fontsize=8)
+        axr.plot(t, data - fit, '.', ms=1.0, color='C0')
+        axr.set_title('residual (data - fit)', fontsize=8)
+        axr.set_xlabel(tr.x_label, fontsize=8)
         axr.tick_params(labelsize=7)
     head = '; '.join(f'{e.name} = {e.value:.4g} +- {e.ci95:.2g} {e.unit}' for e in result.estimates[:3])
     fig.suptitle(f'identify {result.test}: {head}', fontsize=9)
