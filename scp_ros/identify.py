@@ -163,9 +163,11 @@ class Quality:
     rms: float
     unit: str
     n: int
+    r1: float  # lag-1 autocorrelation of the residual: near 0 when the model explains the data
 
     def line(self) -> str:
-        return f'{self.signal:<16} R^2 = {self.r2:.5f}  residual RMS = {self.rms:.4g} {self.unit}  (n = {self.n})'
+        return (f'{self.signal:<16} R^2 = {self.r2:.5f}  residual RMS = {self.rms:.4g} {self.unit}  '
+                f'residual lag-1 autocorrelation = {self.r1:.2f}  (n = {self.n})')
 
 
 @dataclass(frozen=True)
@@ -202,6 +204,9 @@ class FitResult:
         lines.append('fit quality:')
         lines += ['  ' + q.line() for q in self.quality]
         lines += [f'note: {n}' for n in self.notes]
+        lines += [f'note: the {q.signal} residual is correlated (lag-1 {q.r1:.2f}): part of it is model error, '
+                  f'and the intervals, which assume white residuals, understate the uncertainty'
+                  for q in self.quality if q.r1 > 0.5]
         return '\n'.join(lines)
 
 
@@ -209,7 +214,10 @@ def quality(signal: str, data: np.ndarray, fit: np.ndarray, unit: str) -> Qualit
     res = data - fit
     ss_tot = float(np.sum((data - data.mean()) ** 2))
     r2 = 1.0 - float(np.sum(res**2)) / ss_tot if ss_tot > 0 else float('nan')
-    return Quality(signal, r2, float(np.sqrt(np.mean(res**2))), unit, int(data.size))
+    centred = res - res.mean()
+    denom = float(centred @ centred)
+    r1 = float(centred[1:] @ centred[:-1]) / denom if denom > 0 else 0.0
+    return Quality(signal, r2, float(np.sqrt(np.mean(res**2))), unit, int(data.size), r1)
 
 
 def covariance_from_jacobian(jac: np.ndarray, residuals: np.ndarray) -> np.ndarray:

@@ -19,31 +19,48 @@ from scp_ros.params import default_config_path, load_config
 BENCH_TESTS = ['thermal', 'isometric', 'isothermal', 'dynamic']
 
 
-def identify_chain(tmp: Path, seed: int, capsys) -> dict[str, float]:
+def identify_chain(tmp: Path, seed: int) -> dict[str, float]:
     """The lab's order: characterise, then thermal -> isothermal -> isometric -> dynamic, each
     step taking the keys identified before it as known values (merged --config files)."""
-    assert characterize_cli.main(['all', '--out', str(tmp), '--seed', str(seed)]) == 0
+    characterize(load_config(), BENCH_TESTS, tmp, seed)
     configs = ['--config', str(default_config_path())]
     found: dict[str, float] = {}
     for test in ('thermal', 'isothermal', 'isometric', 'dynamic'):
         out = tmp / f'{test}.yaml'
-        rc = identify_cli.main([test, str(tmp / f'{test}.csv'), '--out', str(out), *configs])
-        assert rc == 0, capsys.readouterr().err
+        assert identify_cli.main([test, str(tmp / f'{test}.csv'), '--out', str(out), *configs]) == 0
         configs += ['--config', str(out)]
         found.update(yaml.safe_load(out.read_text())['/**']['ros__parameters']['model'])
     return found
 
 
+@pytest.fixture(scope='module')
+def chains(tmp_path_factory):
+    """Identified keys per seed (computed once, shared by the tests that read them)."""
+    cache: dict[int, tuple[Path, dict[str, float]]] = {}
+
+    def get(seed: int):
+        if seed not in cache:
+            d = tmp_path_factory.mktemp(f'chain{seed}')
+            cache[seed] = (d, identify_chain(d, seed))
+        return cache[seed]
+    return get
+
+
 @pytest.mark.parametrize('seed', [0, 1, 2])
-def test_round_trip_recovers_the_bench_truth(tmp_path, seed, capsys):
-    found = identify_chain(tmp_path, seed, capsys)
+def test_round_trip_recovers_the_bench_truth(chains, seed):
+    _, found = chains(seed)
     truth = load_config().values
     for key, tol in (('C_th', 0.02), ('lambda', 0.02), ('c', 0.05), ('k', 0.05), ('b', 0.05)):
         want = truth[f'model.{key}']
         assert found[key] == pytest.approx(want, rel=tol), key
     assert found['kappa'] == pytest.approx(truth['plant.kappa'], rel=0.05)
+
+
+def test_report_prints_intervals_and_quality(chains, capsys):
+    d, _ = chains(0)
+    assert identify_cli.main(['isothermal', str(d / 'isothermal.csv')]) == 0
     printed = capsys.readouterr().out
-    assert 'R^2' in printed and 'residual RMS' in printed and '+-' in printed
+    assert 'kappa' in printed and '+-' in printed and 'R^2' in printed and 'residual RMS' in printed
 
 
 def test_estimates_carry_finite_intervals_and_quality(tmp_path):
@@ -71,10 +88,10 @@ def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
     assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
 
 
-def test_identified_yaml_drops_into_the_config_and_runs_the_model(tmp_path, capsys):
-    found = identify_chain(tmp_path, 7, capsys)
+def test_identified_yaml_drops_into_the_config_and_runs_the_model(chains, tmp_path):
+    d, found = chains(0)
     # alone: a params file with only the identified model keys
-    alone = load_config(tmp_path / 'dynamic.yaml')
+    alone = load_config(d / 'dynamic.yaml')
     assert alone.model.b == pytest.approx(found['b'])
     # dropped into the shipped config: its model section updated with every identified key
     doc = yaml.safe_load(default_config_path().read_text())
