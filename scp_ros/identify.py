@@ -320,46 +320,56 @@ class ThermalFit:
     true_temperature: list[np.ndarray]
     measured_fit: list[np.ndarray]
     ambient: list[np.ndarray]
+    p: np.ndarray  # solution in the parameterisation of ThermalSeries
 
 
-def fit_thermal_series(series: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]],
-                       sensor_lag: float, guess: tuple[float, float] = (8.0, 0.5)) -> ThermalFit:
-    """Fit ``C_th``, ``lambda`` (and a constant ``T_amb`` where a series has no ambient reading)
-    to ``(label, t, power, temperature, ambient_or_None)`` series, with one initial temperature
-    per series."""
-    fit_amb = any(s[4] is None for s in series)
-    T_first = [float(np.median(s[3][:5])) for s in series]
-    amb_guess = min(T_first) if fit_amb else 0.0
-    p0 = [math.log(guess[0]), math.log(guess[1])] + ([amb_guess] if fit_amb else []) + T_first
-    n_shared = 3 if fit_amb else 2
+class ThermalSeries:
+    """The thermal model of one or more ``(label, t, power, temperature, ambient_or_None)``
+    series: parameters ``[log C_th, log lambda, (T_amb), T0 per series]``; ``T_amb`` is fitted
+    when a series has no ambient reading."""
 
-    def unpack(p):
-        C, lam = math.exp(p[0]), math.exp(p[1])
-        Ta = p[2] if fit_amb else None
-        return C, lam, Ta, p[n_shared:]
+    def __init__(self, series, sensor_lag: float, guess: tuple[float, float] = (8.0, 0.5)):
+        self.series = list(series)
+        self.sensor_lag = sensor_lag
+        self.fit_amb = any(s[4] is None for s in self.series)
+        T_first = [float(np.median(s[3][:5])) for s in self.series]
+        amb = [min(T_first)] if self.fit_amb else []
+        self.p0 = np.array([math.log(guess[0]), math.log(guess[1]), *amb, *T_first])
+        self.n_shared = 3 if self.fit_amb else 2
 
-    def simulate(p):
-        C, lam, Ta, T0s = unpack(p)
-        out = []
-        for (label, t, P, T, amb), T0 in zip(series, T0s):
-            a = amb if amb is not None else np.full_like(t, Ta)
-            out.append(thermal_response(t, P, a, C, lam, T0, sensor_lag))
-        return out
+    def unpack(self, p):
+        return math.exp(p[0]), math.exp(p[1]), (p[2] if self.fit_amb else None), p[self.n_shared:]
 
-    def residuals(p):
-        return np.concatenate([m - s[3] for (_, m), s in zip(simulate(p), series)])
+    def ambient(self, p) -> list[np.ndarray]:
+        Ta = self.unpack(p)[2]
+        return [s[4] if s[4] is not None else np.full_like(s[1], Ta) for s in self.series]
 
-    sol = least_squares(residuals, p0, method='lm', x_scale='jac')
-    cov_log = covariance_from_jacobian(sol.jac, sol.fun)
-    C, lam, Ta, _ = unpack(sol.x)
-    # back from log parameters: d(exp p) = exp p dp
-    scale = np.ones(len(sol.x))
-    scale[0], scale[1] = C, lam
-    cov = cov_log * np.outer(scale, scale)
-    sims = simulate(sol.x)
-    names = ['C_th', 'lambda'] + (['T_amb'] if fit_amb else []) + [f'T0[{s[0]}]' for s in series]
-    ambient = [s[4] if s[4] is not None else np.full_like(s[1], Ta) for s in series]
-    return ThermalFit(C, lam, Ta, cov, names, [s[0] for s in sims], [s[1] for s in sims], ambient)
+    def simulate(self, p) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(true, measured)`` temperature of each series [degC]."""
+        C, lam, _, T0s = self.unpack(p)
+        return [thermal_response(s[1], s[2], a, C, lam, T0, self.sensor_lag)
+                for s, a, T0 in zip(self.series, self.ambient(p), T0s)]
+
+    def residuals(self, p) -> np.ndarray:
+        return np.concatenate([m - s[3] for (_, m), s in zip(self.simulate(p), self.series)])
+
+    def result(self, p, cov_p) -> ThermalFit:
+        """The fit at ``p`` with covariance ``cov_p`` of these parameters."""
+        C, lam, Ta, _ = self.unpack(p)
+        scale = np.ones(len(p))  # back from log parameters: d(exp q) = exp q dq
+        scale[0], scale[1] = C, lam
+        sims = self.simulate(p)
+        names = ['C_th', 'lambda'] + (['T_amb'] if self.fit_amb else []) + [f'T0[{s[0]}]' for s in self.series]
+        return ThermalFit(C, lam, Ta, cov_p * np.outer(scale, scale), names, [x[0] for x in sims],
+                          [x[1] for x in sims], self.ambient(p), np.asarray(p))
+
+
+def fit_thermal_series(series, sensor_lag: float, guess: tuple[float, float] = (8.0, 0.5)) -> ThermalFit:
+    """Fit ``C_th``, ``lambda`` (and ``T_amb``, one initial temperature per series) to
+    ``(label, t, power, temperature, ambient_or_None)`` series by least squares."""
+    model = ThermalSeries(series, sensor_lag, guess)
+    sol = least_squares(model.residuals, model.p0, method='lm', x_scale='jac')
+    return model.result(sol.x, covariance_from_jacobian(sol.jac, sol.fun))
 
 
 def _sensor_lag(known: Mapping[str, Any]) -> float:
@@ -572,11 +582,17 @@ def _quasi_static(t, dT, m, x0, b, k, k3, c, kappa):
 def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:
     """``b`` from a load lifted under power steps, given ``k``, ``c`` and ``kappa``.
 
-    The bundle's true temperature comes from a thermal fit of this file (through the IR lag),
-    then ``b x' = m g - (k x + k3 x^3 + c dT + kappa dT x)`` is fitted for ``b``, the
+    Model: the thermal model of :func:`fit_thermal_series` for the true temperature, and
+    ``b x' = m g - (k x + k3 x^3 + c dT + kappa dT x)`` for the displacement, with a nuisance
     cubic ``k3`` and the initial ``x``. The temperature input is slow next to both poles of
     ``m s^2 + b s + k_loc``, so the load follows it with the sum of their time constants,
-    ``b / k_loc``: the inertia-free fit's damping is ``b`` itself (to first order in ``s``)."""
+    ``b / k_loc``: the inertia-free fit's damping is ``b`` itself (to first order in ``s``).
+
+    ``b`` lives in a lag of about 0.4 s behind a 12 s thermal response, so an error of the
+    thermal time constant passes into ``b`` almost second for second. The thermal and mechanical
+    parameters are therefore fitted together at the end, each signal weighted by its residual
+    RMS from the separate fits: the precise displacement then also informs the thermal time
+    constant."""
     k = _need(known, 'model.k', 'dynamic')
     c = _need(known, 'model.c', 'dynamic')
     kappa = float(known.get('model.kappa', 0.0))
@@ -589,32 +605,47 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
             raise d.error('load_kg', 'must be positive (the mass the bundle lifts)')
         series.append((Path(d.path).name, d['time_s'], d['power_w'], d['temperature_c'],
                        d['ambient_c'] if d.has('ambient_c') else None))
+    thermal = ThermalSeries(series, lag)
     th = fit_thermal_series(series, lag)
-    dTs = [Tt - a for Tt, a in zip(th.true_temperature, th.ambient)]
-    n_files = len(datasets)
-    p0 = [math.log(150.0), 0.0] + [float(np.median(d['displacement_m'][:5])) for d in datasets]
+    n_th = th.p.size
 
-    def simulate(p):
-        b, k3 = math.exp(p[0]), p[1] * 1e4
-        return [_quasi_static(d['time_s'], dT, d['load_kg'], x0, b, k, k3, c, kappa)
-                for d, dT, x0 in zip(datasets, dTs, p[2:])]
+    def displacement(p_th, p_mech):
+        b, k3 = math.exp(p_mech[0]), p_mech[1] * 1e4
+        true_T = [x[0] for x in thermal.simulate(p_th)]
+        # force depends on T - T_amb with T_amb a constant reference: the file's mean ambient
+        # (the ambient reading's own noise would otherwise enter the force)
+        return [_quasi_static(d['time_s'], Tt - float(np.mean(a)), d['load_kg'], x0, b, k, k3, c, kappa)
+                for d, Tt, a, x0 in zip(datasets, true_T, thermal.ambient(p_th), p_mech[2:])]
 
-    def residuals(p):
-        return np.concatenate([xs - d['displacement_m'] for xs, d in zip(simulate(p), datasets)])
+    def x_residuals(p_th, p_mech):
+        return np.concatenate([xs - d['displacement_m'] for xs, d in zip(displacement(p_th, p_mech), datasets)])
 
-    sol = least_squares(residuals, p0, method='lm', x_scale='jac')
+    # 1) mechanics on the separately fitted thermal model
+    p_mech0 = [math.log(150.0), 0.0] + [float(np.median(d['displacement_m'][:5])) for d in datasets]
+    mech = least_squares(lambda q: x_residuals(th.p, q), p_mech0, method='lm', x_scale='jac')
+    sigma_T = max(float(np.sqrt(np.mean(thermal.residuals(th.p) ** 2))), 1e-9)
+    sigma_x = max(float(np.sqrt(np.mean(mech.fun ** 2))), 1e-12)
+
+    # 2) everything together, each signal in units of its own residual RMS
+    def joint(q):
+        return np.concatenate([thermal.residuals(q[:n_th]) / sigma_T, x_residuals(q[:n_th], q[n_th:]) / sigma_x])
+
+    sol = least_squares(joint, np.concatenate([th.p, mech.x]), method='lm', x_scale='jac')
     cov = covariance_from_jacobian(sol.jac, sol.fun)
-    b = math.exp(sol.x[0])
-    k3 = sol.x[1] * 1e4
-    sims = simulate(sol.x)
+    th = thermal.result(sol.x[:n_th], cov[:n_th, :n_th])
+    p_mech = sol.x[n_th:]
+    cov_m = cov[n_th:, n_th:]
+    b, k3 = math.exp(p_mech[0]), p_mech[1] * 1e4
+    sims = displacement(th.p, p_mech)
+    dT_all = np.concatenate([Tt - float(np.mean(a)) for Tt, a in zip(th.true_temperature, th.ambient)])
     x_all = np.concatenate([d['displacement_m'] for d in datasets])
-    dT_all = np.concatenate(dTs)
     m_mean = float(np.mean(np.concatenate([d['load_kg'] for d in datasets])))
     k_loc = float(np.mean(k + 3 * k3 * x_all**2 + kappa * dT_all))
-    est = [Estimate('b', b, Z95 * b * math.sqrt(cov[0, 0]), 'N s/m'),
-           Estimate('tau_mech', b / k_loc, Z95 * b / k_loc * math.sqrt(cov[0, 0]), 's',
+    b_rel = math.sqrt(cov_m[0, 0])
+    est = [Estimate('b', b, Z95 * b * b_rel, 'N s/m'),
+           Estimate('tau_mech', b / k_loc, Z95 * b / k_loc * b_rel, 's',
                     'b / k_loc: lag of the load behind the temperature'),
-           Estimate('k3 (cubic)', k3, Z95 * 1e4 * math.sqrt(cov[1, 1]), 'N/m^3', 'nuisance: static nonlinearity'),
+           Estimate('k3 (cubic)', k3, Z95 * 1e4 * math.sqrt(cov_m[1, 1]), 'N/m^3', 'nuisance: static nonlinearity'),
            Estimate('C_th (aux)', th.C_th, Z95 * math.sqrt(th.cov[0, 0]), 'J/degC', 'thermal part, not written'),
            Estimate('lambda (aux)', th.lam, Z95 * math.sqrt(th.cov[1, 1]), 'W/degC', 'thermal part, not written')]
     traces = []
@@ -626,7 +657,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     qs = [quality('displacement_m', x_all, np.concatenate(sims), 'm'),
           quality('temperature_c', T_all, np.concatenate(th.measured_fit), 'degC')]
     notes = [f'known: k = {k:g} N/m, c = {c:g} N/degC, kappa = {kappa:g} N/(m degC), IR lag {lag:g} s; '
-             f'mean load {m_mean:g} kg, mean local stiffness {k_loc:.4g} N/m']
+             f'mean load {m_mean:g} kg, mean local stiffness {k_loc:.4g} N/m',
+             'thermal and mechanical parts fitted together (the displacement also times the thermal response)']
     return FitResult('dynamic', [d.path for d in datasets], est, {'b': float(b)}, qs, traces, notes)
 
 
