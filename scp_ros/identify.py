@@ -556,27 +556,31 @@ def identify_isothermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -
 # --- dynamic ------------------------------------------------------------------------------------
 
 def _quasi_static(t, dT, m, x0, b, k, k3, c, kappa):
-    """Displacement of a hanging load with inertia neglected: ``b x' = m g - F_static``
-    (classic RK4 per sample, ``dT`` and ``m`` linear between samples)."""
-    x = np.empty_like(t)
-    x[0] = x0
-    xi = x0
-
-    def f(xv, dTv, mv):
-        return (mv * GRAVITY - k * xv - k3 * xv**3 - c * dTv - kappa * dTv * xv) / b
-
-    for i in range(t.size - 1):
-        h = t[i + 1] - t[i]
-        dTa, dTb = dT[i], dT[i + 1]
-        ma, mb = m[i], m[i + 1]
-        dTm, mm = 0.5 * (dTa + dTb), 0.5 * (ma + mb)
-        k1 = f(xi, dTa, ma)
-        k2 = f(xi + 0.5 * h * k1, dTm, mm)
-        k3_ = f(xi + 0.5 * h * k2, dTm, mm)
-        k4 = f(xi + h * k3_, dTb, mb)
-        xi = xi + h * (k1 + 2 * k2 + 2 * k3_ + k4) / 6.0
-        x[i + 1] = xi
-    return x
+    """Displacement of a hanging load with inertia neglected: ``b x' = m g - F_static`` with
+    ``F_static = (k + kappa dT) x + k3 x^3 + c dT`` (classic RK4 per sample, ``dT`` and ``m``
+    linear between samples)."""
+    drive = (m * GRAVITY - c * dT) / b              # (m g - c dT) / b at the samples
+    stiff = (k + kappa * dT) / b                    # (k + kappa dT) / b at the samples
+    g0, s0 = drive[:-1].tolist(), stiff[:-1].tolist()
+    g1, s1 = drive[1:].tolist(), stiff[1:].tolist()
+    h = np.diff(t).tolist()
+    cub = k3 / b
+    out = [float(x0)]
+    x = float(x0)
+    for i in range(len(h)):
+        hi = h[i]
+        ga, sa, gb, sb = g0[i], s0[i], g1[i], s1[i]
+        gm, sm = 0.5 * (ga + gb), 0.5 * (sa + sb)
+        r1 = ga - sa * x - cub * x * x * x
+        xa = x + 0.5 * hi * r1
+        r2 = gm - sm * xa - cub * xa * xa * xa
+        xb = x + 0.5 * hi * r2
+        r3 = gm - sm * xb - cub * xb * xb * xb
+        xc = x + hi * r3
+        r4 = gb - sb * xc - cub * xc * xc * xc
+        x += hi * (r1 + 2.0 * r2 + 2.0 * r3 + r4) / 6.0
+        out.append(x)
+    return np.array(out)
 
 
 def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:

@@ -75,6 +75,15 @@ def test_estimates_carry_finite_intervals_and_quality(tmp_path):
     assert q.rms == pytest.approx(cfg.values['plant.ir.noise_sigma_c'], rel=0.1)
 
 
+def test_several_files_share_the_parameters(tmp_path):
+    cfg = load_config()
+    files = [characterize(cfg, ['thermal'], tmp_path / str(seed), seed)['files']['thermal'] for seed in (8, 9)]
+    res = identify('thermal', files, cfg.values)
+    assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
+    assert res.model_keys['lambda'] == pytest.approx(cfg.values['model.lambda'], rel=0.02)
+    assert len([t for t in res.traces if t.label.startswith('temperature')]) == 2
+
+
 def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
     cfg = load_config(overrides={'model.T_amb': 21.5})
     path = Path(characterize(cfg, ['thermal'], tmp_path, seed=4)['files']['thermal'])
