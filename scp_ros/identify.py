@@ -478,12 +478,17 @@ def temperature_levels(T: np.ndarray, bin_c: float = 1.0, min_share: float = 0.0
 
 
 def _velocity(t: np.ndarray, x: np.ndarray, window_s: float = 1.0) -> np.ndarray:
-    """Smoothed derivative (Savitzky-Golay, cubic, about ``window_s`` wide) [unit/s]."""
+    """Smoothed derivative (Savitzky-Golay, cubic, about ``window_s`` wide) [unit/s]; jittered
+    samples go through a uniform grid and back."""
     h = float(np.median(np.diff(t)))
     win = max(5, int(round(window_s / h)) | 1)
     if win >= x.size:
         return np.gradient(x, t)
-    return savgol_filter(x, win, 3, deriv=1, delta=h)
+    if np.allclose(np.diff(t), h, rtol=1e-3, atol=0.0):
+        return savgol_filter(x, win, 3, deriv=1, delta=h)
+    grid = np.arange(t[0], t[-1] + 0.5 * h, h)
+    v = savgol_filter(np.interp(grid, t, x), win, 3, deriv=1, delta=h)
+    return np.interp(t, grid, v)
 
 
 def identify_isothermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:

@@ -84,6 +84,22 @@ def test_several_files_share_the_parameters(tmp_path):
     assert len([t for t in res.traces if t.label.startswith('temperature')]) == 2
 
 
+def test_jittered_sample_times_are_fitted_as_they_are(tmp_path):
+    """DAQ time stamps jitter; each interval is integrated with its own length."""
+    cfg = load_config()
+    path = Path(characterize(cfg, ['thermal'], tmp_path, seed=6)['files']['thermal'])
+    rows = list(csv.reader(path.open()))
+    rng = np.random.default_rng(6)
+    for r in rows[2:]:
+        r[0] = f'{float(r[0]) + rng.uniform(-0.005, 0.005):.6f}'
+    jittered = tmp_path / 'jittered.csv'
+    with jittered.open('w', newline='') as fh:
+        csv.writer(fh).writerows(rows)
+    res = identify('thermal', [jittered], cfg.values)
+    assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
+    assert res.model_keys['lambda'] == pytest.approx(cfg.values['model.lambda'], rel=0.02)
+
+
 def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
     cfg = load_config(overrides={'model.T_amb': 21.5})
     path = Path(characterize(cfg, ['thermal'], tmp_path, seed=4)['files']['thermal'])
