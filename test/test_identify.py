@@ -149,6 +149,17 @@ def test_joint_gain_matches_the_model_on_a_nominal_rig(tmp_path):
     assert any(n.startswith('check angle_gain') for n in res.notes)
 
 
+def test_joint_check_on_the_truth_plant_shows_the_stiffening(tmp_path):
+    """With stiffening, gravity and bundle mismatch the loaded joint moves less per degC than the
+    linear model says (about -24 % on the default plant, mostly kappa): the check reports it."""
+    cfg = load_config()
+    path = characterize(cfg, ['joint'], tmp_path, seed=0)['files']['joint']
+    res = identify('joint', [path], cfg.values)
+    ratio = res.estimate('angle_gain').value / angle_gain(cfg.model)
+    assert 0.6 < ratio < 0.9
+    assert res.quality[0].r2 > 0.99
+
+
 def test_non_uniform_sampling_gives_the_same_response():
     A = np.array([[-0.05, 0.0], [10.0, -10.0]])
     B = np.array([[0.1, 0.05], [0.0, 0.0]])
@@ -280,6 +291,14 @@ def test_characterize_refuses_a_bad_config(tmp_path, capsys):
     bad.write_text('/**:\n  ros__parameters:\n    bench:\n      load_kg: -1.0\n')
     assert characterize_cli.main(['dynamic', '--config', str(bad), '--out', str(tmp_path)]) == 2
     assert 'bench.load_kg' in capsys.readouterr().err
+
+
+def test_unwritable_output_exits_2(tmp_path, capsys):
+    assert characterize_cli.main(['thermal', '--out', str(tmp_path), '--seed', '1']) == 0
+    blocker = tmp_path / 'file'
+    blocker.write_text('')
+    rc = identify_cli.main(['thermal', str(tmp_path / 'thermal.csv'), '--out', str(blocker / 'm.yaml')])
+    assert rc == 2 and 'cannot write' in capsys.readouterr().err
 
 
 def test_plot_is_written(tmp_path, capsys):

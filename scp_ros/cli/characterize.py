@@ -28,10 +28,13 @@ def main(argv=None) -> int:
         tests = list(TESTS) if args.test == 'all' else [args.test]
         out = Path(args.out)
         result = characterize(cfg, tests, out, seed)
+        (out / 'truth.json').write_text(json.dumps(result, indent=2))
     except ParamError as exc:
         print(f'characterize: {exc}', file=sys.stderr)
         return 2
-    (out / 'truth.json').write_text(json.dumps(result, indent=2))
+    except OSError as exc:
+        print(f'characterize: cannot write {exc.filename}: {exc.strerror}', file=sys.stderr)
+        return 2
     for test, path in result['files'].items():
         print(f'{test:<11} {path}')
     print(f'truth      {out / "truth.json"}')

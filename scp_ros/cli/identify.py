@@ -42,17 +42,21 @@ def main(argv=None) -> int:
         print(f'identify: {exc}', file=sys.stderr)
         return 2
     print(result.report())
-    if args.out:
-        if result.model_keys:
-            out = Path(args.out)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(params_yaml(result))
-            print(f'model keys {", ".join(result.model_keys)} written to {out}')
-        else:
-            print(f'identify: a {args.test} test identifies no model keys (it checks the model); '
-                  f'{args.out} not written', file=sys.stderr)
-    if args.plot:
-        print(f'figure: {plot(result, Path(args.plot) / f"identify_{args.test}.png")}')
+    try:
+        if args.out:
+            if result.model_keys:
+                out = Path(args.out)
+                out.parent.mkdir(parents=True, exist_ok=True)
+                out.write_text(params_yaml(result))
+                print(f'model keys {", ".join(result.model_keys)} written to {out}')
+            else:
+                print(f'identify: a {args.test} test identifies no model keys (it checks the model); '
+                      f'{args.out} not written', file=sys.stderr)
+        if args.plot:
+            print(f'figure: {plot(result, Path(args.plot) / f"identify_{args.test}.png")}')
+    except OSError as exc:
+        print(f'identify: cannot write {exc.filename}: {exc.strerror}', file=sys.stderr)
+        return 2
     return 0
 
 
