@@ -132,6 +132,13 @@ def power_profile(steps: Sequence[tuple[float, float]], t: np.ndarray) -> np.nda
     return np.array([p for _, p in steps])[idx]
 
 
+def held_power(steps: Sequence[tuple[float, float]], t: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray]:
+    """Power as the bench applies it: set at each sample time (as a DAQ does) and held to the
+    next; returned at the samples ``t`` and on the ``fine``-times finer grid."""
+    P = power_profile(steps, t)
+    return P, np.append(np.repeat(P[:-1], fine), P[-1])
+
+
 def thermal_truth(t: np.ndarray, power: np.ndarray, bench: BenchBundle) -> np.ndarray:
     """Exact ``dT`` [degC above ambient] for power held between the samples of ``t``."""
     dT = np.zeros_like(t)
@@ -155,9 +162,9 @@ def run_thermal(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.nd
     """Power steps with fans: heating to about 49 degC above ambient and cooling in between."""
     fine = 5
     t, tf = _grids(sum(d for d, _ in THERMAL_STEPS), bench, fine)
-    Pf = power_profile(THERMAL_STEPS, tf)
+    P, Pf = held_power(THERMAL_STEPS, t, fine)
     Tf = bench.T_amb + thermal_truth(tf, Pf, bench)
-    return {'time_s': t, 'power_w': Pf[::fine], 'temperature_c': ir_reading(tf, Tf, fine, bench, rng),
+    return {'time_s': t, 'power_w': P, 'temperature_c': ir_reading(tf, Tf, fine, bench, rng),
             'ambient_c': bench.T_amb + bench.ambient_sigma * rng.standard_normal(t.size)}
 
 
@@ -165,11 +172,11 @@ def run_isometric(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.
     """Fixed length (``bench.isometric_strain``), power staircase up and down; force and temperature."""
     fine = 5
     t, tf = _grids(sum(d for d, _ in ISOMETRIC_STEPS), bench, fine)
-    Pf = power_profile(ISOMETRIC_STEPS, tf)
+    P, Pf = held_power(ISOMETRIC_STEPS, t, fine)
     dTf = thermal_truth(tf, Pf, bench)
     x = bench.isometric_strain * bench.length
     F = bench.force(x, 0.0, dTf[::fine]) + bench.force_sigma * rng.standard_normal(t.size)
-    return {'time_s': t, 'power_w': Pf[::fine], 'temperature_c': ir_reading(tf, bench.T_amb + dTf, fine, bench, rng),
+    return {'time_s': t, 'power_w': P, 'temperature_c': ir_reading(tf, bench.T_amb + dTf, fine, bench, rng),
             'force_n': F, 'displacement_m': np.full(t.size, x)}
 
 
@@ -214,37 +221,35 @@ def run_isothermal(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np
 
 
 def run_dynamic(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """The bundle lifts ``bench.load_kg`` under power steps: ``m xddot = m g - F(x, xdot, dT)``,
-    integrated with an implicit solver (the mechanical pole near -b/m is fast)."""
+    """The bundle lifts ``bench.load_kg`` under power steps: ``m xddot = m g - F(x, xdot, dT)``
+    from rest at the unheated equilibrium, one ODE solve per stretch of constant power (LSODA,
+    which switches to a stiff method for the fast pole near -b/m), ``dT`` exact within each."""
     fine = 5
     t, tf = _grids(sum(d for d, _ in DYNAMIC_STEPS), bench, fine)
-    Pf = power_profile(DYNAMIC_STEPS, tf)
-    dT = thermal_truth(t, power_profile(DYNAMIC_STEPS, t), bench)
+    P, Pf = held_power(DYNAMIC_STEPS, t, fine)
     m = bench.load_kg
     x_eq = brentq(lambda x: bench.force(x, 0.0, 0.0) - m * GRAVITY, 0.0, 10.0)
     tau = bench.C_th / bench.lam
-    edges = np.cumsum([0.0] + [d for d, _ in DYNAMIC_STEPS])
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(P)) + 1])
+    stops = np.append(starts[1:], t.size - 1)
     state = np.array([x_eq, 0.0])
+    dT0 = 0.0
     x = np.empty(t.size)
-    for j, (_, P) in enumerate(DYNAMIC_STEPS):
-        sel = (t >= edges[j]) & (t < edges[j + 1])
-        if not sel.any():
-            continue
-        ts = t[sel]
-        t_start = edges[j]
-        dT0 = float(dT[np.flatnonzero(sel)[0]])  # segments start on a sample
+    x[0] = x_eq
+    for i0, i1 in zip(starts, stops):
+        t_start, dT_inf = t[i0], P[i0] / bench.lam
 
-        def rhs(tt, s, P=P, dT0=dT0, t_start=t_start):
-            dTt = P / bench.lam + (dT0 - P / bench.lam) * math.exp(-(tt - t_start) / tau)
+        def rhs(tt, s, dT0=dT0, t_start=t_start, dT_inf=dT_inf):
+            dTt = dT_inf + (dT0 - dT_inf) * math.exp(-(tt - t_start) / tau)
             return [s[1], GRAVITY - bench.force(s[0], s[1], dTt) / m]
 
-        t_end = min(edges[j + 1], t[-1])
-        sol = solve_ivp(rhs, (t_start, max(t_end, ts[-1])), state, method='LSODA', t_eval=ts,
-                        rtol=1e-8, atol=[1e-11, 1e-9], dense_output=True)
-        x[sel] = sol.y[0]
-        state = sol.sol(edges[j + 1]) if edges[j + 1] <= t[-1] else sol.y[:, -1]
+        sol = solve_ivp(rhs, (t_start, t[i1]), state, method='LSODA', t_eval=t[i0:i1 + 1],
+                        rtol=1e-8, atol=[1e-11, 1e-9])
+        x[i0:i1 + 1] = sol.y[0]
+        state = sol.y[:, -1]
+        dT0 = dT_inf + (dT0 - dT_inf) * math.exp(-(t[i1] - t_start) / tau)
     Tf = bench.T_amb + thermal_truth(tf, Pf, bench)
-    return {'time_s': t, 'power_w': Pf[::fine], 'temperature_c': ir_reading(tf, Tf, fine, bench, rng),
+    return {'time_s': t, 'power_w': P, 'temperature_c': ir_reading(tf, Tf, fine, bench, rng),
             'displacement_m': x + bench.displacement_sigma * rng.standard_normal(t.size),
             'load_kg': np.full(t.size, m),
             'ambient_c': bench.T_amb + bench.ambient_sigma * rng.standard_normal(t.size)}
