@@ -615,7 +615,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
         series.append((Path(d.path).name, d['time_s'], d['power_w'], d['temperature_c'],
                        d['ambient_c'] if d.has('ambient_c') else None))
     thermal = ThermalSeries(series, lag)
-    th = fit_thermal_series(series, lag)
+    first = least_squares(thermal.residuals, thermal.p0, method='lm', x_scale='jac')
+    th = thermal.result(first.x, covariance_from_jacobian(first.jac, first.fun))
     n_th = th.p.size
 
     def displacement(p_th, p_mech):
