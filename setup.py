@@ -8,6 +8,7 @@ PACKAGE = 'scp_ros'
 # name -> module:function; each lands in install/scp_ros/lib/scp_ros/<name> for `ros2 run`.
 EXECUTABLES = {
     'simulate': 'scp_ros.cli.simulate:main',
+    'experiment': 'scp_ros.cli.experiment:main',
 }
 
 setup(

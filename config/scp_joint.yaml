@@ -36,3 +36,17 @@
       encoder_counts_per_rev: 2048
       ir: {lag_s: 0.10, noise_sigma_c: 0.15, resolution_c: 0.02}
       pwm_bits: 10
+
+    # MPC + TDE (eq. 7-11) in SI units; weights re-derived (the paper's printed ones do not work in SI).
+    mpc:
+      N_p: 20                    # samples (paper: 20)
+      solver: daqp               # daqp | osqp_direct | qpsolvers_daqp | qpsolvers_osqp | quadprog | proxqp
+      weight_theta: 2.0e+5       # 1/rad^2, angle error
+      weight_sum: 1.0            # 1/degC^2, temperature-sum error
+      weight_u: 1.0e-4           # 1/W^2, heating power
+      weight_du: 0.05            # 1/W^2, power change between samples
+      temperature_margin: 1.0    # degC below T_max for eq. 10 and the horizon rows
+      horizon_temperature_limit: true
+      tde: true
+      tde_filter_alpha: 0.15     # low-pass gain on the TDE estimate (1 = raw, as in the paper)
+      solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution

@@ -1,0 +1,94 @@
+"""``experiment NAME``: the paper's experiments offline on the simulated rig (truth plant, DAQ,
+bridge core, controller), with metrics.json, a paper-style figure and a printed table.
+
+    experiment all --out results            # the four experiments, default config, seed 0
+    experiment composite_sine --seed 3 --solver osqp_direct
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..experiments import EXPERIMENTS, run_experiment
+from ..params import ParamError, load_config
+from ..plotting import plot_run
+
+PAPER_MAX_ERROR_DEG = {'stiffness_hold': 0.3, 'angle_steps': 0.5, 'composite_sine': 0.6}
+
+
+def _row(name: str, m: dict) -> str:
+    st = m['solve_time_ms']
+    stiff = m['stiffness_error_pct']
+    stiff_s = f'{stiff:6.2f}' if stiff is not None else '   n/a'
+    paper = PAPER_MAX_ERROR_DEG.get(name)
+    paper_s = f'{paper:5.2f}' if paper is not None else '    -'
+    return (f'{name:26s} {m["max_abs_error_deg"]:8.3f} {paper_s} {m["rms_error_deg"]:8.3f} '
+            f'{m["max_temperature_c"]:7.2f} {m["temperature_limit_violations"]:5d} {stiff_s} '
+            f'{st["median"]:7.3f} {st["p99"]:7.3f} {st["max"]:7.3f} {m.get("fallback_count", 0):4d}')
+
+
+HEADER = (f'{"run":26s} {"max[deg]":>8s} {"paper":>5s} {"rms[deg]":>8s} {"Tmax[C]":>7s} {"viol":>5s} '
+          f'{"K_err%":>6s} {"med[ms]":>7s} {"p99[ms]":>7s} {"max[ms]":>7s} {"fb":>4s}')
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='experiment', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('name', choices=[*EXPERIMENTS, 'all'])
+    ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
+    ap.add_argument('--no-tde', action='store_true', help='turn time delay estimation off')
+    ap.add_argument('--seed', type=int, help='plant.seed (sensor noise)')
+    ap.add_argument('--solver', help='mpc.solver (daqp, osqp_direct, qpsolvers_osqp, quadprog, proxqp, ...)')
+    ap.add_argument('--out', default='results', help='output directory (DIR/NAME/...)')
+    ap.add_argument('--duration', type=float, help='cut each run to this many seconds (quick checks)')
+    ap.add_argument('--safety', action='store_true', help='put the bridge safety layer (scp_ros.safety) '
+                    'between controller and rig')
+    args = ap.parse_args(argv)
+    try:
+        overrides = {}
+        if args.no_tde:
+            overrides['mpc.tde'] = False
+        if args.seed is not None:
+            overrides['plant.seed'] = args.seed
+        if args.solver is not None:
+            overrides['mpc.solver'] = args.solver
+        cfg = load_config(args.config, overrides=overrides)
+    except ParamError as exc:
+        print(f'experiment: {exc}', file=sys.stderr)
+        return 2
+    if args.safety:
+        try:
+            import scp_ros.safety  # noqa: F401
+        except ImportError:
+            print('experiment: --safety needs scp_ros.safety, which this tree does not have', file=sys.stderr)
+            return 2
+    names = EXPERIMENTS if args.name == 'all' else (args.name,)
+    if args.no_tde and 'tde_ablation' in names:
+        print('experiment: note: tde_ablation runs with and without TDE regardless of --no-tde',
+              file=sys.stderr)
+    out = Path(args.out)
+    print(HEADER)
+    for name in names:
+        print(f'running {name} ...', file=sys.stderr, flush=True)
+        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration, progress=True)
+        folder = out / name
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / 'metrics.json').write_text(json.dumps(result['metrics'], indent=2))
+        for label, run in result['runs'].items():
+            stem = name if label in (name, 'with_tde') else f'{name}_{label}'
+            plot_run(run.log, folder / f'{stem}.png')
+            run.log.save_npz(folder / f'{stem}.npz')
+            if run.warnings:
+                (folder / f'{stem}_warnings.txt').write_text('\n'.join(run.warnings) + '\n')
+            print(_row(run.log.name, run.metrics))
+        if name == 'tde_ablation':
+            print(f'{"":26s} improvement ratio (max error without / with TDE): '
+                  f'{result["metrics"]["improvement_ratio"]:.1f}')
+    print(f'results in {out}/', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,273 @@
+"""One control step of the joint: sample + setpoints -> duties (MPC + TDE + thermal limits +
+fallback). Plain Python; the ``mpc_controller`` node and the offline runner both call it.
+
+Per sample: the measured state ``[theta, thetadot, T1 - T_amb, T2 - T_amb]`` updates the TDE
+(eq. 11), the references are previewed over the horizon, the first move is bounded by eq. 10
+and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc` is solved, and the first
+power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
+by one sample and clipped to the current bounds (zero heating if there is none); bad numbers in
+the sample give zero heating. Nothing here raises during :meth:`JointController.step`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import model as mdl
+from .bridge import JointSample
+from .mpc import CondensedMPC, Weights
+from .params import ModelParams, defaults
+from .tde import TimeDelayEstimator
+from .thermal_limits import power_bounds
+
+STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
+
+
+@dataclass
+class StepResult:
+    duty: np.ndarray
+    power: np.ndarray
+    status: str
+    solve_time_s: float
+    temperature_sum_target: float
+    stiffness_command: float
+    theta_reference: float
+    warnings: list[str] = field(default_factory=list)
+
+
+class _Reference:
+    """Angle reference: a constant or a trajectory (linear interpolation, held at the ends)."""
+
+    def __init__(self):
+        self.times = np.array([0.0])
+        self.values = np.array([0.0])
+
+    def set_constant(self, theta: float) -> None:
+        self.times = np.array([0.0])
+        self.values = np.array([float(theta)])
+
+    def set_trajectory(self, times: np.ndarray, values: np.ndarray) -> None:
+        self.times = times
+        self.values = values
+
+    def __call__(self, t) -> np.ndarray:
+        return np.interp(t, self.times, self.values)
+
+
+def _finite(x: float, what: str) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f'{what}: {x!r} is not a number') from None
+    if not math.isfinite(v):
+        raise ValueError(f'{what}: {x!r} is not finite')
+    return v
+
+
+class JointController:
+    """MPC + TDE position-stiffness controller (see the module docstring)."""
+
+    def __init__(self, values: Mapping[str, Any]):
+        v = {**defaults(['', 'model', 'mpc']), **dict(values)}
+        self.values = v
+        self.model = ModelParams.from_values(v)
+        self.Ts = 1.0 / float(v['sample_rate'])
+        self.dm = mdl.DiscreteModel.from_params(self.model, self.Ts)
+        self.N = int(v['mpc.N_p'])
+        self.p_max = mdl.max_power(self.model)
+        self.K = mdl.paper_K(self.model)
+        self.mpc = CondensedMPC(self.dm, self.N, self._weights(v), v['mpc.solver'],
+                                v['mpc.horizon_temperature_limit'], v['mpc.solver_tolerance'])
+        self.solver = self.mpc.backend.name
+        self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, v['mpc.tde_filter_alpha'])
+        self.reference = _Reference()
+        self._stiffness: float | None = None
+        self._T_s: float = 0.0
+        self.fallback_count = 0
+        self.step_count = 0
+        self.invalid_count = 0
+        self.reset()
+
+    # --- parameters ---------------------------------------------------------------------------
+    @staticmethod
+    def _weights(v: Mapping[str, Any]) -> Weights:
+        return Weights(v['mpc.weight_theta'], v['mpc.weight_sum'], v['mpc.weight_u'], v['mpc.weight_du'])
+
+    def update(self, changed: Mapping[str, Any]) -> None:
+        """Apply changed dynamic ``mpc.*`` values from the next step on."""
+        structural = {'mpc.N_p', 'mpc.solver'} & set(changed)
+        if structural:
+            raise ValueError(f"parameter {sorted(structural)[0]} is read-only at run time")
+        self.values.update(changed)
+        v = self.values
+        self.mpc.set_weights(self._weights(v))
+        self.mpc.set_horizon_temperature_limit(v['mpc.horizon_temperature_limit'])
+        self.mpc.tolerance = v['mpc.solver_tolerance']
+        self.tde.set_alpha(v['mpc.tde_filter_alpha'])
+
+    @property
+    def margin(self) -> float:
+        return float(self.values['mpc.temperature_margin'])
+
+    @property
+    def _limited_model(self) -> ModelParams:
+        return self.model.replace(T_max=max(self.model.T_max - self.margin, self.model.T_amb + 1e-6))
+
+    # --- setpoints ----------------------------------------------------------------------------
+    def set_angle(self, theta: float) -> None:
+        self.reference.set_constant(_finite(theta, 'angle setpoint [rad]'))
+
+    def set_trajectory(self, times: Sequence[float], positions: Sequence[float]) -> None:
+        t = np.asarray(times, dtype=float)
+        p = np.asarray(positions, dtype=float)
+        if t.ndim != 1 or p.shape != t.shape or t.size == 0:
+            raise ValueError(f'trajectory: times ({t.shape}) and positions ({p.shape}) must be '
+                             'non-empty 1-D sequences of equal length')
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
+            raise ValueError('trajectory: times and positions must be finite')
+        if np.any(np.diff(t) <= 0.0):
+            raise ValueError('trajectory: times must be strictly increasing')
+        self.reference.set_trajectory(t, p)
+
+    def _theta_for_range(self) -> float:
+        return float(np.max(np.abs(self.reference.values)))
+
+    def set_stiffness(self, stiffness: float) -> str | None:
+        """Joint stiffness setpoint [N m/rad] -> temperature-sum target via the model."""
+        k = _finite(stiffness, 'stiffness setpoint [N m/rad]')
+        if k <= 0.0:
+            raise ValueError(f'stiffness setpoint [N m/rad]: {k!r} must be positive')
+        if self.model.kappa == 0.0:
+            raise ValueError('stiffness setpoint: model.kappa is 0, so the temperature sum does not '
+                             'set the joint stiffness; use a temperature offset (T_s) instead')
+        fr = mdl.feasible_range(self._limited_model, self._theta_for_range())
+        warning = None
+        if math.isfinite(fr.stiffness_min) and not (fr.stiffness_min <= k <= fr.stiffness_max):
+            k_c = min(max(k, fr.stiffness_min), fr.stiffness_max)
+            warning = (f'stiffness setpoint {k:.4g} N m/rad is outside the reachable range '
+                       f'[{fr.stiffness_min:.4g}, {fr.stiffness_max:.4g}] N m/rad at '
+                       f'{math.degrees(self._theta_for_range()):.2f} deg within T_max - margin = '
+                       f'{self._limited_model.T_max:.1f} degC; clamped to {k_c:.4g} N m/rad')
+            k = k_c
+        self._stiffness = k
+        return warning
+
+    def set_temperature_offset(self, T_s: float) -> str | None:
+        """The paper's ``T_s`` [degC]: sum target ``K |theta_d| + T_s``."""
+        T_s = _finite(T_s, 'temperature offset T_s [degC]')
+        fr = mdl.feasible_range(self._limited_model, self._theta_for_range())
+        warning = None
+        hi = fr.sum_max - fr.sum_min if math.isfinite(fr.sum_max) else 0.0
+        if not (0.0 <= T_s <= hi):
+            T_c = min(max(T_s, 0.0), max(hi, 0.0))
+            warning = (f'temperature offset T_s = {T_s:.3g} degC is outside the reachable range '
+                       f'[0, {hi:.3g}] degC at {math.degrees(self._theta_for_range()):.2f} deg within '
+                       f'T_max - margin = {self._limited_model.T_max:.1f} degC; clamped to {T_c:.3g} degC')
+            T_s = T_c
+        self._T_s = T_s
+        self._stiffness = None
+        return warning
+
+    def sum_target(self, theta_ref: np.ndarray) -> np.ndarray:
+        """Temperature-sum target [degC above ambient] at each preview angle."""
+        if self._stiffness is not None:
+            s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(self.model, self._stiffness))
+        else:
+            s = self.K * np.abs(theta_ref) + self._T_s
+        return s
+
+    def stiffness_command(self, theta_ref: float) -> float:
+        if self._stiffness is not None:
+            return self._stiffness
+        return mdl.joint_stiffness(self.model, self.K * abs(theta_ref) + self._T_s)
+
+    # --- running ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.tde.reset()
+        self.u_prev = np.zeros(2)
+        self.plan: np.ndarray | None = None
+        self._sum_clamped = False
+
+    def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
+        theta_ref = float(self.reference(t)) if math.isfinite(t) else float('nan')
+        self.u_prev = np.zeros(2)
+        self.plan = None
+        self.tde.invalidate()
+        return StepResult(np.zeros(2), np.zeros(2), status, 0.0, float('nan'), float('nan'),
+                          theta_ref, warnings)
+
+    def step(self, sample: JointSample) -> StepResult:
+        """One control step for ``sample``; never raises for bad numbers."""
+        self.step_count += 1
+        try:
+            vals = [float(sample.t), float(sample.theta), float(sample.thetadot),
+                    float(sample.T1), float(sample.T2)]
+        except (TypeError, ValueError, AttributeError) as exc:
+            self.invalid_count += 1
+            return self._zero('invalid_input', float('nan'), [f'sample is not usable: {exc}'])
+        if not all(math.isfinite(x) for x in vals):
+            self.invalid_count += 1
+            return self._zero('invalid_input', vals[0] if math.isfinite(vals[0]) else float('nan'),
+                              [f'sample has non-finite values {vals}: zero heating'])
+        t, theta, thetadot, T1, T2 = vals
+        m = self.model
+        warnings: list[str] = []
+        x = np.array([theta, thetadot, T1 - m.T_amb, T2 - m.T_amb])
+
+        estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
+        d = estimate if self.values['mpc.tde'] else np.zeros(4)
+
+        t_prev = t + self.Ts * np.arange(1, self.N + 1)
+        theta_ref = self.reference(t_prev)
+        sum_ref = self._clamped_sum(theta_ref, warnings)
+
+        bounds = power_bounds(m, self.Ts, (T1, T2), self.margin)
+        if np.any(bounds.over_limit):
+            hot = [i + 1 for i in range(2) if bounds.over_limit[i]]
+            warnings.append(f'bundle {hot} reading at or above T_max - margin '
+                            f'({m.T_max - self.margin:.1f} degC): its heating is limited to hold')
+        lb = np.zeros(2 * self.N)
+        ub = np.full(2 * self.N, self.p_max)
+        lb[:2], ub[:2] = bounds.lower, bounds.upper
+        dT_ceiling = m.T_max - self.margin - m.T_amb
+
+        sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
+        if sol.ok:
+            plan = np.clip(sol.u, lb, ub)
+            status = 'ok'
+        else:
+            self.fallback_count += 1
+            warnings.append(f'QP failed ({sol.message}); safe fallback input')
+            if self.plan is not None:
+                plan = np.concatenate([self.plan[2:], self.plan[-2:]])
+            else:
+                plan = np.zeros(2 * self.N)
+            plan = np.clip(plan, lb, ub)
+            status = 'fallback'
+        power = plan[:2].copy()
+        duty = np.clip(mdl.duty_from_power(m, power), 0.0, 1.0)
+        power = mdl.power_from_duty(m, duty)
+        self.plan = plan
+        self.u_prev = power
+        self.tde.applied(power)
+        theta_now = float(self.reference(t))
+        return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
+                          float(self.stiffness_command(theta_now)), theta_now, warnings)
+
+    def _clamped_sum(self, theta_ref: np.ndarray, warnings: list[str]) -> np.ndarray:
+        """Sum target clipped to what the bundles can hold at each preview angle (warns once
+        each time clamping starts)."""
+        s = self.sum_target(theta_ref)
+        dT_max = mdl.max_temperature_rise(self._limited_model)
+        D = np.abs(theta_ref) * self.K
+        lo, hi = D, np.maximum(2.0 * dT_max - D, D)
+        clipped = np.clip(s, lo, hi)
+        is_clamped = bool(np.any(np.abs(clipped - s) > 1e-9))
+        if is_clamped and not self._sum_clamped:
+            warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles can '
+                            f'hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC); clamped')
+        self._sum_clamped = is_clamped
+        return clipped

@@ -1,0 +1,59 @@
+"""Time delay estimation (paper eq. 11) with an optional first-order low-pass filter.
+
+The one-step estimate ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` lumps every model error and
+external disturbance of the last sample into a state-sized vector, which the MPC then holds over
+its horizon (``d_hat_{k+i-1} = d_{k-1}``). On measured states the raw estimate carries the
+encoder and IR noise, so it is smoothed by ``d_f <- d_f + alpha (d - d_f)`` (alpha = 1: raw).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class TimeDelayEstimator:
+    """Eq. 11 on a stream of (measured state, applied input) pairs, in the model's units."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, alpha: float = 1.0):
+        self.A = np.asarray(A, dtype=float)
+        self.B = np.asarray(B, dtype=float)
+        self.set_alpha(alpha)
+        self.reset()
+
+    def set_alpha(self, alpha: float) -> None:
+        """Filter gain in (0, 1] per sample: 1 is the paper's raw estimate."""
+        if not (0.0 < alpha <= 1.0):
+            raise ValueError(f'TDE filter alpha must be in (0, 1], got {alpha!r}')
+        self.alpha = float(alpha)
+
+    def reset(self) -> None:
+        self.x_prev: np.ndarray | None = None
+        self.u_prev: np.ndarray | None = None
+        self.raw = np.zeros(self.A.shape[0])
+        self.estimate = np.zeros(self.A.shape[0])
+
+    def raw_estimate(self, x: np.ndarray, x_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11)."""
+        return x - self.A @ x_prev - self.B @ u_prev
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        """Feed the measured state ``x_k``; returns the filtered estimate held over the horizon.
+
+        The input of the previous sample must have been given with :meth:`applied`; without a
+        previous (state, input) pair the estimate is kept as it is.
+        """
+        x = np.asarray(x, dtype=float)
+        if self.x_prev is not None and self.u_prev is not None:
+            self.raw = self.raw_estimate(x, self.x_prev, self.u_prev)
+            self.estimate = self.estimate + self.alpha * (self.raw - self.estimate)
+        self.x_prev = x.copy()
+        self.u_prev = None
+        return self.estimate
+
+    def applied(self, u: np.ndarray) -> None:
+        """The input ``u_k`` that is held until the next sample."""
+        self.u_prev = np.asarray(u, dtype=float).copy()
+
+    def invalidate(self) -> None:
+        """Forget the last (state, input) pair (a sample could not be used); keep the estimate."""
+        self.x_prev = None
+        self.u_prev = None

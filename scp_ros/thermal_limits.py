@@ -1,0 +1,46 @@
+"""Per-sample power limits from the heat model (paper eq. 9-10).
+
+From ``C_th (T_{k+1} - T_k) / T = P_k - lambda (T_k - T_amb)`` the power that brings a bundle
+exactly to a temperature bound within one sample is
+``P = C_th (T_bound - T_k) / T + lambda (T_k - T_amb)``. The upper bound uses
+``T_max - margin`` (the margin absorbs the IR sensor's lag and noise); the lower bound uses
+``T_min`` (ambient unless given). Both are then clipped to the hardware range ``[0, P_max]``,
+so a reading above ``T_max`` gives a zero upper bound (no heating) instead of an infeasible,
+negative one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import max_power
+from .params import ModelParams
+
+
+def eq10_limits(C_th: float, lam: float, Ts: float, T_amb: float, T_min: float, T_max: float,
+                T_k) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 10 as printed: ``(P_min, P_max)`` [W] for bundle temperature(s) ``T_k`` [degC]."""
+    T_k = np.asarray(T_k, dtype=float)
+    p_min = C_th * (T_min - T_k) / Ts + lam * (T_k - T_amb)
+    p_max = C_th * (T_max - T_k) / Ts + lam * (T_k - T_amb)
+    return p_min, p_max
+
+
+@dataclass(frozen=True)
+class PowerBounds:
+    lower: np.ndarray       # W, per bundle
+    upper: np.ndarray       # W, per bundle
+    over_limit: np.ndarray  # bool per bundle: the reading is at or above T_max - margin
+
+
+def power_bounds(m: ModelParams, Ts: float, temperatures, margin: float) -> PowerBounds:
+    """Bounds for the next input given absolute temperatures [degC]: eq. 10 with
+    ``T_max - margin`` and ``T_min = T_amb``, intersected with ``[0, max_power]``."""
+    T = np.asarray(temperatures, dtype=float)
+    p_hw = max_power(m)
+    T_ceiling = m.T_max - margin
+    p_min, p_max = eq10_limits(m.C_th, m.lam, Ts, m.T_amb, m.T_amb, T_ceiling, T)
+    upper = np.clip(p_max, 0.0, p_hw)
+    lower = np.clip(p_min, 0.0, upper)
+    return PowerBounds(lower, upper, T >= T_ceiling)
