@@ -41,12 +41,14 @@
     mpc:
       N_p: 20                    # samples (paper: 20)
       solver: daqp               # daqp | osqp_direct | qpsolvers_daqp | qpsolvers_osqp | quadprog | proxqp
-      weight_theta: 2.0e+5       # 1/rad^2, angle error
-      weight_sum: 1.0            # 1/degC^2, temperature-sum error
+      weight_theta: 1.0e+7       # 1/rad^2, angle error (0.1 deg costs as much as 1.7 degC of sum error)
+      weight_sum: 3.0            # 1/degC^2, temperature-sum error
       weight_u: 1.0e-4           # 1/W^2, heating power
-      weight_du: 0.05            # 1/W^2, power change between samples
+      weight_du: 1.0             # 1/W^2, power change between samples (damps noise-driven chatter)
       temperature_margin: 1.0    # degC below T_max for eq. 10 and the horizon rows
       horizon_temperature_limit: true
       tde: true
-      tde_filter_alpha: 0.15     # low-pass gain on the TDE estimate (1 = raw, as in the paper)
+      tde_filter_alpha: 0.1      # low-pass gain on the angle/velocity TDE estimate (1 = raw, as in the paper)
+      tde_filter_alpha_thermal: 0.01   # low-pass gain on the temperature TDE estimate (IR noise)
+      load_aware_sum: true       # sum target at least what the angle needs against the estimated load
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution

@@ -82,7 +82,10 @@ class JointController:
         self.mpc = CondensedMPC(self.dm, self.N, self._weights(v), v['mpc.solver'],
                                 v['mpc.horizon_temperature_limit'], v['mpc.solver_tolerance'])
         self.solver = self.mpc.backend.name
-        self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, v['mpc.tde_filter_alpha'])
+        M = np.linalg.inv(np.eye(4) - self.dm.A)
+        self._m_mech = M[0, :2].copy()
+        self._g_ss = float(M[0, 3] / M[3, 3])
+        self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
         self.reference = _Reference()
         self._stiffness: float | None = None
         self._T_s: float = 0.0
@@ -96,6 +99,11 @@ class JointController:
     def _weights(v: Mapping[str, Any]) -> Weights:
         return Weights(v['mpc.weight_theta'], v['mpc.weight_sum'], v['mpc.weight_u'], v['mpc.weight_du'])
 
+    @staticmethod
+    def _alphas(v: Mapping[str, Any]) -> np.ndarray:
+        a, a_T = v['mpc.tde_filter_alpha'], v['mpc.tde_filter_alpha_thermal']
+        return np.array([a, a, a_T, a_T])
+
     def update(self, changed: Mapping[str, Any]) -> None:
         """Apply changed dynamic ``mpc.*`` values from the next step on."""
         structural = {'mpc.N_p', 'mpc.solver'} & set(changed)
@@ -106,7 +114,7 @@ class JointController:
         self.mpc.set_weights(self._weights(v))
         self.mpc.set_horizon_temperature_limit(v['mpc.horizon_temperature_limit'])
         self.mpc.tolerance = v['mpc.solver_tolerance']
-        self.tde.set_alpha(v['mpc.tde_filter_alpha'])
+        self.tde.set_alpha(self._alphas(v))
 
     @property
     def margin(self) -> float:
@@ -190,6 +198,7 @@ class JointController:
         self.u_prev = np.zeros(2)
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
+        self._sum_warned_at = -math.inf
 
     def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
         theta_ref = float(self.reference(t)) if math.isfinite(t) else float('nan')
@@ -222,7 +231,7 @@ class JointController:
 
         t_prev = t + self.Ts * np.arange(1, self.N + 1)
         theta_ref = self.reference(t_prev)
-        sum_ref = self._clamped_sum(theta_ref, warnings)
+        sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
         bounds = power_bounds(m, self.Ts, (T1, T2), self.margin)
         if np.any(bounds.over_limit):
@@ -257,17 +266,30 @@ class JointController:
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.stiffness_command(theta_now)), theta_now, warnings)
 
-    def _clamped_sum(self, theta_ref: np.ndarray, warnings: list[str]) -> np.ndarray:
-        """Sum target clipped to what the bundles can hold at each preview angle (warns once
-        each time clamping starts)."""
+    def temperature_difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state with
+        the disturbance ``d`` held: ``theta = M[0,:2] d[:2] + g (dT2 - dT1)``, ``M = (I - A_d)^-1``."""
+        return (theta_ref - self._m_mech @ d[:2]) / self._g_ss
+
+    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
+                     warnings: list[str]) -> np.ndarray:
+        """Sum target clipped to what the bundles can hold at each preview angle: at least the
+        temperature difference the angle needs (with the estimated load when
+        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when clamping starts
+        (at most every 10 s)."""
         s = self.sum_target(theta_ref)
         dT_max = mdl.max_temperature_rise(self._limited_model)
-        D = np.abs(theta_ref) * self.K
+        if self.values['mpc.load_aware_sum'] and self.values['mpc.tde']:
+            D = np.abs(self.temperature_difference_needed(theta_ref, d))
+        else:
+            D = np.abs(theta_ref) * self.K
         lo, hi = D, np.maximum(2.0 * dT_max - D, D)
         clipped = np.clip(s, lo, hi)
         is_clamped = bool(np.any(np.abs(clipped - s) > 1e-9))
-        if is_clamped and not self._sum_clamped:
+        if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:
             warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles can '
-                            f'hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC); clamped')
+                            f'hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, with the '
+                            f'estimated load); clamped to {clipped[0]:.2f} degC')
+            self._sum_warned_at = t
         self._sum_clamped = is_clamped
         return clipped

@@ -30,21 +30,26 @@ MPC = [
     Spec('mpc.N_p', int, 20, 'prediction horizon in samples (paper: 20)', '', 1, 500),
     Spec('mpc.solver', str, 'daqp', 'QP solver: daqp (direct API), osqp_direct (persistent '
          'osqp.OSQP, warm-started) or a qpsolvers backend', choices=SOLVERS),
-    Spec('mpc.weight_theta', float, 2.0e5, 'weight on angle error over the horizon', '1/rad^2',
+    Spec('mpc.weight_theta', float, 1.0e7, 'weight on angle error over the horizon', '1/rad^2',
          0.0, 1e12, dynamic=True),
-    Spec('mpc.weight_sum', float, 1.0, 'weight on temperature-sum error over the horizon',
+    Spec('mpc.weight_sum', float, 3.0, 'weight on temperature-sum error over the horizon',
          '1/degC^2', 0.0, 1e12, dynamic=True),
     Spec('mpc.weight_u', float, 1.0e-4, 'weight on heating power (the paper\'s mu)', '1/W^2',
          0.0, 1e12, dynamic=True),
-    Spec('mpc.weight_du', float, 0.05, 'weight on power changes between samples', '1/W^2',
+    Spec('mpc.weight_du', float, 1.0, 'weight on power changes between samples', '1/W^2',
          0.0, 1e12, dynamic=True),
     Spec('mpc.temperature_margin', float, 1.0, 'eq. 10 and the horizon rows use T_max minus this',
          'degC', 0.0, 100.0, dynamic=True),
     Spec('mpc.horizon_temperature_limit', bool, True, 'add predicted-temperature ceiling rows over '
          'the whole horizon (besides eq. 10 on the first move)', dynamic=True),
     Spec('mpc.tde', bool, True, 'time delay estimation (eq. 11) on or off', dynamic=True),
-    Spec('mpc.tde_filter_alpha', float, 0.15, 'low-pass gain on the TDE estimate per sample '
-         '(1 = the paper\'s raw estimate)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.tde_filter_alpha', float, 0.1, 'low-pass gain per sample on the mechanical TDE '
+         'estimate (angle, velocity; 1 = the paper\'s raw estimate)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.tde_filter_alpha_thermal', float, 0.01, 'low-pass gain per sample on the thermal TDE '
+         'estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum that '
+         'holds the previewed angle against the load the TDE estimates (else only the unloaded '
+         'K|theta_d|)', dynamic=True),
     Spec('mpc.solver_tolerance', float, 1e-6, 'accepted constraint violation of a solution before '
          'it counts as inaccurate (in W)', 'W', 1e-12, 10.0, dynamic=True),
 ]
@@ -142,7 +147,7 @@ class OsqpBackend(Backend):
                               eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
         else:
             self.solver.update(q=f, l=l, u=u)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             return None, f'osqp status {res.info.status}'
         return np.asarray(res.x, dtype=float), 'ok'

@@ -13,17 +13,19 @@ import numpy as np
 class TimeDelayEstimator:
     """Eq. 11 on a stream of (measured state, applied input) pairs, in the model's units."""
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, alpha: float = 1.0):
+    def __init__(self, A: np.ndarray, B: np.ndarray, alpha=1.0):
         self.A = np.asarray(A, dtype=float)
         self.B = np.asarray(B, dtype=float)
         self.set_alpha(alpha)
         self.reset()
 
-    def set_alpha(self, alpha: float) -> None:
-        """Filter gain in (0, 1] per sample: 1 is the paper's raw estimate."""
-        if not (0.0 < alpha <= 1.0):
+    def set_alpha(self, alpha) -> None:
+        """Filter gain in (0, 1] per sample, one for all states or one per state: 1 is the
+        paper's raw estimate."""
+        a = np.broadcast_to(np.asarray(alpha, dtype=float), (self.A.shape[0],)).copy()
+        if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError(f'TDE filter alpha must be in (0, 1], got {alpha!r}')
-        self.alpha = float(alpha)
+        self.alpha = a
 
     def reset(self) -> None:
         self.x_prev: np.ndarray | None = None

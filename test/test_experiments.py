@@ -1,0 +1,78 @@
+"""Offline experiments: shortened runs through the same data path as the graph, and the CLI."""
+import json
+
+import numpy as np
+import pytest
+
+from scp_ros.cli.experiment import main
+from scp_ros.experiments import run_experiment, run_profile
+from scp_ros.params import load_config
+from scp_ros.references import named_profile
+
+
+def test_short_stiffness_hold_tracks_and_stays_below_T_max():
+    r = run_experiment('stiffness_hold', load_config(), duration=30.0)
+    m = r['metrics']
+    assert m['max_abs_error_deg'] < 0.3            # window 20..29.2 s
+    assert m['temperature_limit_violations'] == 0
+    assert m['stiffness_error_pct'] is not None
+    assert m['fallback_count'] == 0
+
+
+def test_run_is_repeatable_for_a_seed_and_differs_across_seeds():
+    p = named_profile('composite_sine')
+    a = run_profile(load_config(overrides={'plant.seed': 1}), p, duration=6.0).log
+    b = run_profile(load_config(overrides={'plant.seed': 1}), p, duration=6.0).log
+    c = run_profile(load_config(overrides={'plant.seed': 2}), p, duration=6.0).log
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert not np.array_equal(a.T1, c.T1)
+
+
+class RecordingSafety:
+    """Stands in for scp_ros.safety.SafetyLayer: halves every duty; records the calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def observe(self, T1, T2, now):
+        self.calls.append(('observe', now))
+
+    def command(self, data, now):
+        self.calls.append(('command', now))
+        self.last = np.asarray(data)
+        return None
+
+    def output(self, now):
+        self.calls.append(('output', now))
+        return 0.5 * self.last
+
+    def pop_warnings(self):
+        return []
+
+
+def test_safety_layer_sits_between_controller_and_rig():
+    s = RecordingSafety()
+    r = run_profile(load_config(), named_profile('stiffness_hold'), safety=s, duration=2.0)
+    assert [c[0] for c in s.calls[:3]] == ['observe', 'command', 'output']
+    assert len(s.calls) == 3 * 50
+    assert np.max(r.log.duty) <= 0.5 * 75.0 * 3.4 / 900.0 + 1e-9
+
+
+def test_cli_tde_ablation_writes_metrics_and_figures(tmp_path, capsys):
+    assert main(['tde_ablation', '--out', str(tmp_path), '--duration', '24', '--seed', '1']) == 0
+    m = json.loads((tmp_path / 'tde_ablation' / 'metrics.json').read_text())
+    assert set(m) >= {'with_tde', 'without_tde', 'improvement_ratio'}
+    assert m['with_tde']['tde'] is True and m['without_tde']['tde'] is False
+    assert m['with_tde']['seed'] == 1
+    assert m['improvement_ratio'] > 1.0
+    for key in ('max_abs_error_deg', 'rms_error_deg', 'max_temperature_c', 'temperature_limit_violations',
+                'stiffness_error_pct', 'solve_time_ms', 'solver', 'tde', 'seed', 'duration_s'):
+        assert key in m['with_tde']
+    assert (tmp_path / 'tde_ablation' / 'tde_ablation.png').exists()
+    assert (tmp_path / 'tde_ablation' / 'tde_ablation_without_tde.png').exists()
+    assert 'improvement ratio' in capsys.readouterr().out
+
+
+def test_cli_refuses_bad_solver(capsys):
+    assert main(['angle_steps', '--solver', 'nope']) == 2
+    assert 'mpc.solver' in capsys.readouterr().err

@@ -1,0 +1,207 @@
+"""Controller core: QP constraints, solver agreement, eq. 10, fallbacks, setpoint handling."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from scp_ros import model as mdl
+from scp_ros.bridge import JointSample
+from scp_ros.controller import JointController
+from scp_ros.params import defaults, load_config
+from scp_ros.thermal_limits import eq10_limits, power_bounds
+
+DEG = math.pi / 180.0
+
+
+def values(**changes):
+    v = load_config().values
+    v.update({k.replace('__', '.'): x for k, x in changes.items()})
+    return v
+
+
+@pytest.fixture(scope='module')
+def controller():
+    return JointController(values())
+
+
+@settings(max_examples=60, deadline=None)
+@given(theta=st.floats(-0.4, 0.4), thetadot=st.floats(-2.0, 2.0), T1=st.floats(15.0, 110.0),
+       T2=st.floats(15.0, 110.0), ref=st.floats(-0.3, 0.3), T_s=st.floats(-5.0, 60.0),
+       horizon_rows=st.booleans())
+def test_first_move_respects_every_bound(controller, theta, thetadot, T1, T2, ref, T_s, horizon_rows):
+    c = controller
+    c.reset()
+    c.update({'mpc.horizon_temperature_limit': horizon_rows})
+    c.set_angle(ref)
+    c.set_temperature_offset(T_s)
+    res = c.step(JointSample(0.0, theta, thetadot, T1, T2))
+    m = c.model
+    assert res.status in ('ok', 'fallback')
+    assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0.0) & (res.duty <= 1.0))
+    bounds = power_bounds(m, c.Ts, (T1, T2), c.margin)
+    assert np.all(res.power >= -1e-9)
+    assert np.all(res.power <= bounds.upper + 1e-6)
+    assert np.all(res.power <= mdl.max_power(m) + 1e-9)
+    # the model's next temperatures stay at or below T_max - margin unless already above it
+    dT_next = c.dm.A[2:, 2:] @ (np.array([T1, T2]) - m.T_amb) + c.dm.B[2:] @ res.power
+    ceiling = m.T_max - c.margin - m.T_amb
+    hot = np.array([T1, T2]) - m.T_amb >= ceiling
+    assert np.all(hot | (dT_next <= ceiling + 1e-3))
+    assert math.isfinite(res.temperature_sum_target)
+
+
+SOLVERS = ['daqp', 'osqp_direct', 'qpsolvers_daqp', 'qpsolvers_osqp', 'quadprog', 'proxqp']
+
+
+@pytest.mark.parametrize('T', [(40.0, 60.0), (30.0, 78.5)])
+def test_first_move_matches_across_solvers(T):
+    moves = {}
+    for solver in SOLVERS:
+        c = JointController(values(mpc__solver=solver))
+        c.set_angle(8 * DEG)
+        c.set_temperature_offset(10.0)
+        c.step(JointSample(0.0, 5 * DEG, 0.0, *T))
+        res = c.step(JointSample(0.04, 5.05 * DEG, 0.01, T[0] + 0.01, T[1] + 0.05))
+        assert res.status == 'ok', (solver, res.warnings)
+        moves[solver] = res.power
+    ref = moves['daqp']
+    for solver, p in moves.items():
+        np.testing.assert_allclose(p, ref, atol=1e-2, err_msg=solver)
+
+
+def test_eq10_matches_hand_computation():
+    # C_th (T_bound - T_k)/T + lambda (T_k - T_amb), Table I C_th, fan-cooled lambda, 25 Hz
+    p_min, p_max = eq10_limits(7.81, 0.651, 0.04, 25.0, 25.0, 79.0, 60.0)
+    assert p_max == pytest.approx(7.81 * 19.0 / 0.04 + 0.651 * 35.0)   # 3732.535 W
+    assert p_min == pytest.approx(7.81 * -35.0 / 0.04 + 0.651 * 35.0)
+    m = load_config().model
+    b = power_bounds(m, 0.04, (60.0, 78.95), margin=1.0)
+    assert b.upper[0] == pytest.approx(mdl.max_power(m))               # hardware limit wins
+    assert b.upper[1] == pytest.approx(7.81 * 0.05 / 0.04 + 0.651 * 53.95)  # 44.88 W
+    assert np.all(b.lower == 0.0)
+    hot = power_bounds(m, 0.04, (85.0, 79.5), margin=1.0)
+    assert np.all(hot.upper == 0.0) and np.all(hot.over_limit)
+
+
+def test_reading_above_T_max_gives_finite_bounded_output():
+    c = JointController(values())
+    c.set_angle(10 * DEG)
+    c.set_temperature_offset(10.0)
+    for k in range(5):
+        res = c.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 95.0 + k))
+        assert res.status in ('ok', 'fallback')
+        assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0) & (res.duty <= 1))
+        assert res.power[1] == 0.0
+        assert any('T_max' in w for w in res.warnings)
+
+
+class FailingBackend:
+    name = 'failing'
+
+    def set_hessian(self, H):
+        pass
+
+    def solve(self, f, lb, ub, h):
+        raise RuntimeError('injected failure')
+
+
+class WrongBackend(FailingBackend):
+    def solve(self, f, lb, ub, h):
+        return np.full(lb.shape, 1e6), 'ok'   # violates the bounds: inaccurate
+
+
+@pytest.mark.parametrize('backend', [FailingBackend, WrongBackend])
+def test_failed_solve_falls_back_and_is_counted(backend):
+    c = JointController(values())
+    c.set_angle(5 * DEG)
+    c.set_temperature_offset(10.0)
+    good = c.step(JointSample(0.0, 0.0, 0.0, 30.0, 40.0))
+    assert good.status == 'ok'
+    plan = c.plan.copy()
+    c.mpc.backend = backend()
+    res = c.step(JointSample(0.04, 0.0, 0.0, 30.0, 40.0))
+    assert res.status == 'fallback' and c.fallback_count == 1
+    np.testing.assert_allclose(res.power, mdl.power_from_duty(c.model, mdl.duty_from_power(c.model, plan[2:4])))
+    for k in range(2, 30):   # keeps running on fallbacks, always bounded
+        res = c.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 79.5))
+        assert res.status == 'fallback' and np.all(np.isfinite(res.duty))
+        assert np.all(res.power <= power_bounds(c.model, c.Ts, (30.0, 79.5), c.margin).upper + 1e-9)
+    assert c.fallback_count == 29
+
+
+def test_fallback_without_plan_is_zero():
+    c = JointController(values())
+    c.mpc.backend = FailingBackend()
+    res = c.step(JointSample(0.0, 0.0, 0.0, 30.0, 40.0))
+    assert res.status == 'fallback' and np.all(res.duty == 0.0)
+
+
+@pytest.mark.parametrize('bad', [dict(theta=float('nan')), dict(T1=float('inf')), dict(t=float('nan'))])
+def test_untrusted_sample_gives_zero_heating(bad):
+    c = JointController(values())
+    s = dict(t=0.0, theta=0.0, thetadot=0.0, T1=30.0, T2=30.0)
+    s.update(bad)
+    res = c.step(JointSample(**s))
+    assert res.status == 'invalid_input' and np.all(res.duty == 0.0)
+
+
+def test_stiffness_setpoint_maps_through_the_model_and_clamps_with_warning():
+    c = JointController(values())
+    m = c.model
+    c.set_angle(5 * DEG)
+    assert c.set_stiffness(0.45) is None
+    res = c.step(JointSample(0.0, 5 * DEG, 0.0, 40.0, 60.0))
+    assert res.stiffness_command == 0.45
+    assert res.temperature_sum_target == pytest.approx(mdl.temperature_sum_for_stiffness(m, 0.45), abs=1e-9) \
+        or res.temperature_sum_target > mdl.temperature_sum_for_stiffness(m, 0.45)  # raised by the load
+    fr = mdl.feasible_range(m.replace(T_max=m.T_max - c.margin), 5 * DEG)
+    w = c.set_stiffness(10.0)
+    assert w is not None and 'clamped' in w and c._stiffness == pytest.approx(fr.stiffness_max)
+    w = c.set_temperature_offset(-3.0)
+    assert w is not None and 'clamped' in w and c._T_s == 0.0
+    for bad in (0.0, -1.0, float('nan')):
+        with pytest.raises(ValueError):
+            c.set_stiffness(bad)
+
+
+def test_paper_T_s_form_sum_target():
+    c = JointController(values(mpc__load_aware_sum=False))
+    c.set_angle(5 * DEG)
+    c.set_temperature_offset(10.0)
+    res = c.step(JointSample(0.0, 5 * DEG, 0.0, 40.0, 60.0))
+    assert res.temperature_sum_target == pytest.approx(mdl.paper_K(c.model) * 5 * DEG + 10.0, rel=1e-6)
+    assert res.stiffness_command == pytest.approx(mdl.joint_stiffness(c.model, res.temperature_sum_target))
+
+
+def test_trajectory_is_interpolated_and_validated():
+    c = JointController(values())
+    c.set_trajectory([0.0, 1.0], [0.0, 0.1])
+    np.testing.assert_allclose(c.reference(np.array([0.5, 2.0])), [0.05, 0.1])
+    for times, pos in (([0.0, 0.0], [1, 2]), ([0.0], [1.0, 2.0]), ([], []), ([0.0, 1.0], [0.0, float('nan')])):
+        with pytest.raises(ValueError):
+            c.set_trajectory(times, pos)
+    with pytest.raises(ValueError):
+        c.set_angle(float('inf'))
+
+
+def test_update_changes_weights_and_refuses_structural():
+    c = JointController(values())
+    H0 = c.mpc.H.copy()
+    c.update({'mpc.weight_theta': 2 * c.values['mpc.weight_theta']})
+    assert not np.allclose(H0, c.mpc.H)
+    with pytest.raises(ValueError, match='N_p'):
+        c.update({'mpc.N_p': 10})
+
+
+def test_angle_converges_without_offset_on_the_nominal_plant():
+    from scp_ros.experiments import run_profile
+    from scp_ros.references import constant
+    cfg = load_config(overrides={'plant.nominal': True})
+    r = run_profile(cfg, constant(6 * DEG, temperature_offset=10.0, duration=30.0))
+    err = np.degrees(r.log.theta - r.log.theta_ref)
+    assert abs(err[-1]) < 1e-3
+    assert np.max(np.abs(err[-100:])) < 1e-3
+    S = r.log.T1 + r.log.T2 - 2 * r.log.T_amb
+    assert S[-1] == pytest.approx(r.log.T_sum_target[-1], abs=0.5)
+    assert r.log.fallback_count == 0
