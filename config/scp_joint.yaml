@@ -41,7 +41,7 @@
     mpc:
       N_p: 20                    # samples (paper: 20)
       solver: daqp               # daqp | osqp_direct | qpsolvers_daqp | qpsolvers_osqp | quadprog | proxqp
-      weight_theta: 1.0e+7       # 1/rad^2, angle error (0.1 deg costs as much as 1.7 degC of sum error)
+      weight_theta: 1.0e+7       # 1/rad^2, angle error (0.1 deg costs as much as 3.2 degC of sum error)
       weight_sum: 3.0            # 1/degC^2, temperature-sum error
       weight_u: 1.0e-4           # 1/W^2, heating power
       weight_du: 1.0             # 1/W^2, power change between samples (damps noise-driven chatter)

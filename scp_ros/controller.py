@@ -199,6 +199,7 @@ class JointController:
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
         self._sum_warned_at = -math.inf
+        self._hot_warned_at = -math.inf
 
     def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
         theta_ref = float(self.reference(t)) if math.isfinite(t) else float('nan')
@@ -234,10 +235,12 @@ class JointController:
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
         bounds = power_bounds(m, self.Ts, (T1, T2), self.margin)
-        if np.any(bounds.over_limit):
+        if np.any(bounds.over_limit) and t - self._hot_warned_at >= 5.0:
             hot = [i + 1 for i in range(2) if bounds.over_limit[i]]
-            warnings.append(f'bundle {hot} reading at or above T_max - margin '
-                            f'({m.T_max - self.margin:.1f} degC): its heating is limited to hold')
+            warnings.append(f'bundle {hot} reading {max(T1, T2):.2f} degC is at or above T_max - margin '
+                            f'({m.T_max - self.margin:.1f} degC): its heating is cut back to hold '
+                            '(repeats at most every 5 s)')
+            self._hot_warned_at = t
         lb = np.zeros(2 * self.N)
         ub = np.full(2 * self.N, self.p_max)
         lb[:2], ub[:2] = bounds.lower, bounds.upper

@@ -143,7 +143,7 @@ class OsqpBackend(Backend):
             A = sp.vstack([sp.identity(n, format='csc'), sp.csc_matrix(self.G)], format='csc')
             self.solver = osqp.OSQP()
             self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=l, u=u,
-                              verbose=False, warm_starting=True, polishing=True,
+                              verbose=False, warm_starting=True, polishing=False,
                               eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
         else:
             self.solver.update(q=f, l=l, u=u)
@@ -178,7 +178,7 @@ class QpsolversBackend(Backend):
         kw = {}
         if self.solver == 'osqp':
             G = sp.csc_matrix(G) if G is not None else None
-            kw = dict(eps_abs=1e-7, eps_rel=1e-7, polishing=True, max_iter=20000)
+            kw = dict(eps_abs=1e-7, eps_rel=1e-7, polishing=False, max_iter=20000)
         x = self._qpsolvers.solve_qp(self._Hs, f, G, hh, lb=lb, ub=ub, solver=self.solver,
                                      initvals=self._prev, **kw)
         if x is None:
