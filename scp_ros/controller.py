@@ -200,6 +200,7 @@ class JointController:
         self._sum_clamped = False
         self._sum_warned_at = -math.inf
         self._hot_warned_at = -math.inf
+        self._angle_warned_at = -math.inf
 
     def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
         theta_ref = float(self.reference(t)) if math.isfinite(t) else float('nan')
@@ -286,6 +287,12 @@ class JointController:
             D = np.abs(self.temperature_difference_needed(theta_ref, d))
         else:
             D = np.abs(theta_ref) * self.K
+        if D[0] > dT_max and t - self._angle_warned_at >= 10.0:
+            warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a temperature '
+                            f'difference of {D[0]:.1f} degC (with the estimated load), more than the '
+                            f'{dT_max:.1f} degC a bundle may rise below T_max - margin: not reachable, '
+                            'the joint is held as close as the limits allow')
+            self._angle_warned_at = t
         lo, hi = D, np.maximum(2.0 * dT_max - D, D)
         clipped = np.clip(s, lo, hi)
         is_clamped = bool(np.any(np.abs(clipped - s) > 1e-9))

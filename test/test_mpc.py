@@ -205,3 +205,12 @@ def test_angle_converges_without_offset_on_the_nominal_plant():
     S = r.log.T1 + r.log.T2 - 2 * r.log.T_amb
     assert S[-1] == pytest.approx(r.log.T_sum_target[-1], abs=0.5)
     assert r.log.fallback_count == 0
+
+
+def test_unreachable_angle_is_reported():
+    c = JointController(values())
+    c.set_angle(25 * DEG)    # needs about 87 degC of difference; a bundle may rise 54 degC
+    c.set_temperature_offset(5.0)
+    res = c.step(JointSample(0.0, 0.0, 0.0, 25.0, 25.0))
+    assert res.status == 'ok'
+    assert any('not reachable' in w for w in res.warnings)
