@@ -93,7 +93,7 @@ def test_reading_above_T_max_gives_finite_bounded_output():
         assert res.status in ('ok', 'fallback')
         assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0) & (res.duty <= 1))
         assert res.power[1] == 0.0
-        assert any('T_max' in w for w in res.warnings) == (k == 0)   # warned once, then throttled
+        assert any('bundle [2] reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
 
 
 class FailingBackend:
