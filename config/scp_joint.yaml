@@ -49,6 +49,8 @@
       horizon_temperature_limit: true
       tde: true
       tde_filter_alpha: 0.1      # low-pass gain on the angle/velocity TDE estimate (1 = raw, as in the paper)
-      tde_filter_alpha_thermal: 0.01   # low-pass gain on the temperature TDE estimate (IR noise)
+      tde_filter_alpha_thermal: 0.05   # low-pass gain on the temperature TDE estimate (IR noise)
+      temperature_observer_gain: 0.1   # model-based observer on the IR readings (1 = readings as they are)
+      observer_reading_tolerance: 0.5  # degC: eq. 10 never uses less than the reading minus this
       load_aware_sum: true       # sum target at least what the angle needs against the estimated load
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution

@@ -1,9 +1,11 @@
 """One control step of the joint: sample + setpoints -> duties (MPC + TDE + thermal limits +
 fallback). Plain Python; the ``mpc_controller`` node and the offline runner both call it.
 
-Per sample: the measured state ``[theta, thetadot, T1 - T_amb, T2 - T_amb]`` updates the TDE
-(eq. 11), the references are previewed over the horizon, the first move is bounded by eq. 10
-and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc` is solved, and the first
+Per sample: the measured temperatures pass a model-based observer (gain 1: unchanged), the
+state ``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the references are previewed
+over the horizon, the first move is bounded by eq. 10 on the observed temperatures (never below
+the reading minus ``mpc.observer_reading_tolerance``; a raw reading above T_max cuts that
+bundle's heating at once) and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc` is solved, and the first
 power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
 by one sample and clipped to the current bounds (zero heating if there is none); bad numbers in
 the sample give zero heating. Nothing here raises during :meth:`JointController.step`.
@@ -21,6 +23,7 @@ from .bridge import JointSample
 from .mpc import CondensedMPC, Weights
 from .params import ModelParams, defaults
 from .tde import TimeDelayEstimator
+from .temperature_observer import TemperatureObserver
 from .thermal_limits import power_bounds
 
 STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
@@ -86,6 +89,8 @@ class JointController:
         self._m_mech = M[0, :2].copy()
         self._g_ss = float(M[0, 3] / M[3, 3])
         self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
+        self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
+                                            v['mpc.temperature_observer_gain'])
         self.reference = _Reference()
         self._stiffness: float | None = None
         self._T_s: float = 0.0
@@ -115,6 +120,7 @@ class JointController:
         self.mpc.set_horizon_temperature_limit(v['mpc.horizon_temperature_limit'])
         self.mpc.tolerance = v['mpc.solver_tolerance']
         self.tde.set_alpha(self._alphas(v))
+        self.observer.set_gain(v['mpc.temperature_observer_gain'])
 
     @property
     def margin(self) -> float:
@@ -195,6 +201,8 @@ class JointController:
     # --- running ------------------------------------------------------------------------------
     def reset(self) -> None:
         self.tde.reset()
+        self.observer.reset()
+        self._observer_input = None
         self.u_prev = np.zeros(2)
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
@@ -207,6 +215,7 @@ class JointController:
         self.u_prev = np.zeros(2)
         self.plan = None
         self.tde.invalidate()
+        self._observer_input = None
         return StepResult(np.zeros(2), np.zeros(2), status, 0.0, float('nan'), float('nan'),
                           theta_ref, warnings)
 
@@ -226,7 +235,9 @@ class JointController:
         t, theta, thetadot, T1, T2 = vals
         m = self.model
         warnings: list[str] = []
-        x = np.array([theta, thetadot, T1 - m.T_amb, T2 - m.T_amb])
+        d_T = self.tde.estimate[2:] if self.values['mpc.tde'] else None
+        dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
+        x = np.array([theta, thetadot, dT[0], dT[1]])
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
         d = estimate if self.values['mpc.tde'] else np.zeros(4)
@@ -235,10 +246,19 @@ class JointController:
         theta_ref = self.reference(t_prev)
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
-        bounds = power_bounds(m, self.Ts, (T1, T2), self.margin)
-        if np.any(bounds.over_limit) and t - self._hot_warned_at >= 5.0:
-            hot = [i + 1 for i in range(2) if bounds.over_limit[i]]
-            warnings.append(f'bundle {hot} reading {max(T1, T2):.2f} degC is at or above T_max - margin '
+        # eq. 10 on the observed temperatures, never below the reading minus a noise tolerance;
+        # a raw reading above T_max itself cuts that bundle's heating at once
+        readings = np.array([T1, T2])
+        T_eq10 = np.maximum(m.T_amb + dT, readings - self.values['mpc.observer_reading_tolerance'])
+        bounds = power_bounds(m, self.Ts, T_eq10, self.margin)
+        raw_hot = readings > m.T_max
+        bounds.upper[raw_hot] = 0.0
+        bounds.lower[raw_hot] = 0.0
+        over = bounds.over_limit | raw_hot
+        if np.any(over) and t - self._hot_warned_at >= 5.0:
+            hot = [i + 1 for i in range(2) if over[i]]
+            warnings.append(f'bundle {hot} reading {max(T1, T2):.2f} degC (observed '
+                            f'{m.T_amb + max(dT):.2f} degC) is at or above T_max - margin '
                             f'({m.T_max - self.margin:.1f} degC): its heating is cut back to hold '
                             '(repeats at most every 5 s)')
             self._hot_warned_at = t
@@ -266,6 +286,7 @@ class JointController:
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)
+        self._observer_input = power
         theta_now = float(self.reference(t))
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.stiffness_command(theta_now)), theta_now, warnings)

@@ -45,8 +45,13 @@ MPC = [
     Spec('mpc.tde', bool, True, 'time delay estimation (eq. 11) on or off', dynamic=True),
     Spec('mpc.tde_filter_alpha', float, 0.1, 'low-pass gain per sample on the mechanical TDE '
          'estimate (angle, velocity; 1 = the paper\'s raw estimate)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.tde_filter_alpha_thermal', float, 0.01, 'low-pass gain per sample on the thermal TDE '
+    Spec('mpc.tde_filter_alpha_thermal', float, 0.05, 'low-pass gain per sample on the thermal TDE '
          'estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.temperature_observer_gain', float, 0.1, 'gain of the model-based temperature observer '
+         'on the IR readings (1 = use the readings as they are)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.observer_reading_tolerance', float, 0.5, 'eq. 10 uses the observed temperature but '
+         'never less than the reading minus this (about 3 sigma of the IR noise)', 'degC', 0.0, 100.0,
+         dynamic=True),
     Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum that '
          'holds the previewed angle against the load the TDE estimates (else only the unloaded '
          'K|theta_d|)', dynamic=True),

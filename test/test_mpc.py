@@ -126,7 +126,8 @@ def test_failed_solve_falls_back_and_is_counted(backend):
     for k in range(2, 30):   # keeps running on fallbacks, always bounded
         res = c.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 79.5))
         assert res.status == 'fallback' and np.all(np.isfinite(res.duty))
-        assert np.all(res.power <= power_bounds(c.model, c.Ts, (30.0, 79.5), c.margin).upper + 1e-9)
+        seen = np.array([30.0, 79.5]) - c.values['mpc.observer_reading_tolerance']
+        assert np.all(res.power <= power_bounds(c.model, c.Ts, seen, c.margin).upper + 1e-9)
     assert c.fallback_count == 29
 
 
@@ -214,3 +215,13 @@ def test_unreachable_angle_is_reported():
     res = c.step(JointSample(0.0, 0.0, 0.0, 25.0, 25.0))
     assert res.status == 'ok'
     assert any('not reachable' in w for w in res.warnings)
+
+
+def test_reading_jump_above_T_max_cuts_heating_at_once_despite_the_observer():
+    c = JointController(values())
+    c.set_angle(10 * DEG)
+    c.set_temperature_offset(10.0)
+    for k in range(20):
+        c.step(JointSample(0.04 * k, 0.1, 0.0, 26.0, 70.0))
+    res = c.step(JointSample(0.8, 0.1, 0.0, 26.0, 80.5))   # observer alone would still say about 71
+    assert res.power[1] == 0.0

@@ -1,0 +1,40 @@
+"""Model-based smoothing of the measured bundle temperatures before they enter the MPC.
+
+Per bundle, with the ZOH heat model and the TDE's thermal disturbance estimate:
+``predicted = a dT_hat + b P_prev + d_T``, then ``dT_hat = predicted + L (measured - predicted)``.
+``L = 1`` passes the reading through unchanged (no observer). A gain below 1 averages the IR
+noise without the lag of a plain low-pass filter, because the prediction carries the known
+heating; with the TDE term the estimate has no steady-state bias.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class TemperatureObserver:
+    def __init__(self, a, b, gain: float = 1.0):
+        self.a = np.asarray(a, dtype=float)
+        self.b = np.asarray(b, dtype=float)
+        self.set_gain(gain)
+        self.reset()
+
+    def set_gain(self, gain: float) -> None:
+        if not (0.0 < gain <= 1.0):
+            raise ValueError(f'temperature observer gain must be in (0, 1], got {gain!r}')
+        self.gain = float(gain)
+
+    def reset(self) -> None:
+        self.estimate: np.ndarray | None = None
+
+    def update(self, measured, power_prev, d_T=None) -> np.ndarray:
+        """Temperatures above ambient [degC] for this sample; ``power_prev`` [W] is the input held
+        since the last sample (None: restart from the reading)."""
+        y = np.asarray(measured, dtype=float)
+        if self.estimate is None or power_prev is None:
+            self.estimate = y.copy()
+            return self.estimate.copy()
+        pred = self.a * self.estimate + self.b * np.asarray(power_prev, dtype=float)
+        if d_T is not None:
+            pred = pred + np.asarray(d_T, dtype=float)
+        self.estimate = pred + self.gain * (y - pred)
+        return self.estimate.copy()
