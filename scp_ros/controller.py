@@ -5,8 +5,8 @@ Per sample: the measured temperatures pass a model-based observer (gain 1: uncha
 state ``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the references are previewed
 over the horizon, the first move is bounded by eq. 10 on the observed temperatures (never below
 the reading minus ``mpc.observer_reading_tolerance``; a raw reading above T_max cuts that
-bundle's heating at once) and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc` is solved, and the first
-power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
+bundle's heating at once) and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc`
+is solved, and the first power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
 by one sample and clipped to the current bounds (zero heating if there is none); bad numbers in
 the sample give zero heating. Nothing here raises during :meth:`JointController.step`.
 """
@@ -21,7 +21,7 @@ import numpy as np
 from . import model as mdl
 from .bridge import JointSample
 from .mpc import CondensedMPC, Weights
-from .params import ModelParams, defaults
+from .params import ModelParams, defaults, schema, validate
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
 from .thermal_limits import power_bounds
@@ -31,6 +31,10 @@ STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
 
 @dataclass
 class StepResult:
+    """What one step decided (see CONTRACTS.md): duty in [0, 1], power [W], status 'ok' /
+    'fallback' / 'invalid_input', solve time [s], sum target [degC above ambient], stiffness
+    command [N m/rad], angle setpoint [rad], warnings to log."""
+
     duty: np.ndarray
     power: np.ndarray
     status: str
@@ -110,11 +114,14 @@ class JointController:
         return np.array([a, a, a_T, a_T])
 
     def update(self, changed: Mapping[str, Any]) -> None:
-        """Apply changed dynamic ``mpc.*`` values from the next step on."""
-        structural = {'mpc.N_p', 'mpc.solver'} & set(changed)
-        if structural:
-            raise ValueError(f"parameter {sorted(structural)[0]} is read-only at run time")
-        self.values.update(changed)
+        """Apply changed dynamic ``mpc.*`` values from the next step on. Unknown, out-of-range or
+        structural (read-only) names raise ParamError/ValueError before anything changes."""
+        checked = validate(changed, 'JointController.update')
+        specs = schema()
+        fixed = sorted(n for n in checked if not specs[n].dynamic)
+        if fixed:
+            raise ValueError(f"parameter '{fixed[0]}' is read-only at run time")
+        self.values.update(checked)
         v = self.values
         self.mpc.set_weights(self._weights(v))
         self.mpc.set_horizon_temperature_limit(v['mpc.horizon_temperature_limit'])
@@ -232,7 +239,14 @@ class JointController:
             self.invalid_count += 1
             return self._zero('invalid_input', vals[0] if math.isfinite(vals[0]) else float('nan'),
                               [f'sample has non-finite values {vals}: zero heating'])
-        t, theta, thetadot, T1, T2 = vals
+        try:
+            return self._step(*vals)
+        except Exception as exc:  # noqa: BLE001 - a control loop must get an answer every sample
+            self.fallback_count += 1
+            return self._zero('fallback', vals[0], [f'control step failed ({type(exc).__name__}: '
+                                                    f'{exc}); zero heating'])
+
+    def _step(self, t: float, theta: float, thetadot: float, T1: float, T2: float) -> StepResult:
         m = self.model
         warnings: list[str] = []
         d_T = self.tde.estimate[2:] if self.values['mpc.tde'] else None
@@ -256,11 +270,10 @@ class JointController:
         bounds.lower[raw_hot] = 0.0
         over = bounds.over_limit | raw_hot
         if np.any(over) and t - self._hot_warned_at >= 5.0:
-            hot = [i + 1 for i in range(2) if over[i]]
-            warnings.append(f'bundle {hot} reading {max(T1, T2):.2f} degC (observed '
-                            f'{m.T_amb + max(dT):.2f} degC) is at or above T_max - margin '
-                            f'({m.T_max - self.margin:.1f} degC): its heating is cut back to hold '
-                            '(repeats at most every 5 s)')
+            hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
+                            f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
+            warnings.append(f'{hot} at or above T_max - margin ({m.T_max - self.margin:.1f} degC): '
+                            'heating cut back to hold (repeats at most every 5 s)')
             self._hot_warned_at = t
         lb = np.zeros(2 * self.N)
         ub = np.full(2 * self.N, self.p_max)

@@ -93,7 +93,7 @@ def test_reading_above_T_max_gives_finite_bounded_output():
         assert res.status in ('ok', 'fallback')
         assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0) & (res.duty <= 1))
         assert res.power[1] == 0.0
-        assert any('bundle [2] reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
+        assert any('bundle 2 reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
 
 
 class FailingBackend:
@@ -193,6 +193,11 @@ def test_update_changes_weights_and_refuses_structural():
     assert not np.allclose(H0, c.mpc.H)
     with pytest.raises(ValueError, match='N_p'):
         c.update({'mpc.N_p': 10})
+    with pytest.raises(ValueError, match='model.c'):
+        c.update({'model.c': 0.05})
+    with pytest.raises(ValueError, match='tde_filter_alpha'):
+        c.update({'mpc.tde_filter_alpha': 0.0})
+    assert c.values['mpc.tde_filter_alpha'] == load_config().values['mpc.tde_filter_alpha']
 
 
 def test_angle_converges_without_offset_on_the_nominal_plant():
@@ -225,3 +230,10 @@ def test_reading_jump_above_T_max_cuts_heating_at_once_despite_the_observer():
         c.step(JointSample(0.04 * k, 0.1, 0.0, 26.0, 70.0))
     res = c.step(JointSample(0.8, 0.1, 0.0, 26.0, 80.5))   # observer alone would still say about 71
     assert res.power[1] == 0.0
+
+
+def test_unexpected_error_inside_a_step_gives_zero_heating():
+    c = JointController(values())
+    c.observer = None   # anything that breaks inside the step
+    res = c.step(JointSample(0.0, 0.0, 0.0, 30.0, 30.0))
+    assert res.status == 'fallback' and np.all(res.duty == 0.0) and c.fallback_count == 1
