@@ -109,8 +109,7 @@ class DaqpBackend(Backend):
         self.model = None
 
     def solve(self, f, lb, ub, h):
-        n = self.H.shape[0]
-        A = np.vstack([np.zeros((0, n)), self.G]) if self.G.shape[0] else np.zeros((0, n))
+        A = self.G  # general rows after the simple bounds (DAQP's convention)
         bu = np.concatenate([ub, h])
         bl = np.concatenate([lb, np.full(h.shape, -1e30)])
         if self.model is None:
@@ -220,28 +219,24 @@ class CondensedMPC:
         Phi = np.zeros((N * nx, nx))
         Gam = np.zeros((N * nx, N * nu))
         Psi = np.zeros((N * nx, nx))
-        Ak = np.eye(nx)
         powers = [np.eye(nx)]
         for j in range(N):
             powers.append(powers[-1] @ A)
         S = np.zeros((nx, nx))
-        for j in range(N):  # row block j is x_{j+1}
-            Ak = powers[j + 1]
-            Phi[j * nx:(j + 1) * nx] = Ak
+        for j in range(N):  # row block j is x_{j+1} = A^{j+1} x_0 + sum_i A^{j-i} B u_i + sum A^i d
+            Phi[j * nx:(j + 1) * nx] = powers[j + 1]
             S = S + powers[j]
             Psi[j * nx:(j + 1) * nx] = S
             for i in range(j + 1):
                 Gam[j * nx:(j + 1) * nx, i * nu:(i + 1) * nu] = powers[j - i] @ B
         self.Phi, self.Gam, self.Psi = Phi, Gam, Psi
         self.i_theta = np.arange(N) * nx
-        self.i_T = np.concatenate([np.arange(N) * nx + 2, np.arange(N) * nx + 3])
-        self.Gt = Gam[self.i_theta]
-        self.Gs = Gam[np.arange(N) * nx + 2] + Gam[np.arange(N) * nx + 3]
-        # difference operator: (D U)_j = u_j - u_{j-1}, with u_{-1} supplied as E u_prev
-        D = np.eye(N * nu) - np.eye(N * nu, k=-nu)
-        self.D = D
-        self.GT = Gam[np.sort(self.i_T)]
-        self._T_rows = np.sort(self.i_T)
+        self._T_rows = np.sort(np.concatenate([np.arange(N) * nx + 2, np.arange(N) * nx + 3]))
+        self.Gt = Gam[self.i_theta]                                          # angles
+        self.Gs = Gam[np.arange(N) * nx + 2] + Gam[np.arange(N) * nx + 3]     # temperature sums
+        self.GT = Gam[self._T_rows]                                          # both temperatures
+        # difference operator (D U)_j = u_j - u_{j-1}; u_{-1} (the previous input) enters f
+        self.D = np.eye(N * nu) - np.eye(N * nu, k=-nu)
         self.horizon_temperature_limit = horizon_temperature_limit
         self.solver_name = solver
         self.weights = weights
