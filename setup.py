@@ -10,6 +10,7 @@ EXECUTABLES = {
     'simulate': 'scp_ros.cli.simulate:main',
     'identify': 'scp_ros.cli.identify:main',
     'characterize': 'scp_ros.cli.characterize:main',
+    'experiment': 'scp_ros.cli.experiment:main',
 }
 
 setup(
