@@ -10,6 +10,7 @@ import traceback
 from typing import Any, Callable, Iterable
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -19,6 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..params import ParamError, Spec, cross_check, schema, unknown_message
+from . import parameters as _node_parameters  # noqa: F401  (registers the nodes' sections)
 
 # Sensor streams: keep-last, small depth (the controller acts on the newest sample). Reliable so
 # that lockstep runs lose nothing on loopback; still compatible with best-effort subscribers.
@@ -31,8 +33,9 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 # Parameters rclpy itself owns; never reported as unknown.
 ROS_BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
-OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,
-                          DiagnosticStatus.STALE)
+# Diagnostic levels as ints (the message constants are bytes); diagnostic_status converts.
+OK, WARN, ERROR, STALE = (int.from_bytes(level, 'little') for level in (
+    DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
 
 
 def _descriptor(spec: Spec) -> ParameterDescriptor:
@@ -121,6 +124,22 @@ def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus])
     publisher.publish(msg)
 
 
+class Finished(Exception):
+    """Raised from a callback when a node has done its job (e.g. the simulation reached its
+    duration): ``run`` then stops it cleanly with exit code 0."""
+
+
+def to_seconds(stamp) -> float:
+    """builtin_interfaces/Time or Duration -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def to_stamp(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time (rounded to the nanosecond)."""
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -139,7 +158,7 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
     try:
         node = node_factory()
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, Finished):
         pass
     except ParamError as exc:
         print(f'[scp_ros] configuration error: {exc}', file=sys.stderr, flush=True)

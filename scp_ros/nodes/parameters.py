@@ -1,0 +1,55 @@
+"""Schema of the nodes' own parameters (one section per node; no ROS imports, so offline tools
+can validate a whole params file). Defaults are also in config/scp_joint.yaml under
+``/**/<node_name>``.
+"""
+from __future__ import annotations
+
+from ..params import Spec, register
+
+
+def _f(name, default, unit, lo, hi, description, dynamic=False):
+    return Spec(name, float, default, description, unit, lo, hi, dynamic=dynamic)
+
+
+SIM = [
+    Spec('sim.lockstep', bool, False, 'advance one sample only after the command answering the '
+         'previous one arrived; publish /clock (the other nodes then use use_sim_time)'),
+    _f('sim.lockstep_timeout', 2.0, 's', 0.001, 3600.0, 'lockstep: wall time to wait for the '
+       'command answering a sample; then the sample is held with zero heating and counted'),
+    _f('sim.duration', 0.0, 's', 0.0, 1e7, 'stop after this much sim time (0: run forever)'),
+    Spec('sim.device', str, 'topic', 'how the simulated DAQ is offered: device/* topics, or a '
+         'virtual serial port (serial_pty)', choices=('topic', 'serial_pty')),
+    Spec('sim.wait_for_nodes', str, '', 'lockstep: comma-separated node names (in this namespace) '
+         'that must be up before the first sample, e.g. sensor_bridge,mpc_controller'),
+    _f('sim.start_delay', 1.0, 's', 0.0, 600.0, 'lockstep: extra wall time after those nodes '
+       'appeared, so their subscriptions are matched before the first sample'),
+]
+
+SENSOR_BRIDGE = [
+    Spec('sensor_bridge.backend', str, 'topic', "device backend: 'topic' (device/* topics, e.g. "
+         "plant_sim) or 'serial' (a microcontroller on a serial port)", choices=('topic', 'serial')),
+    _f('sensor_bridge.command_timeout', 0.5, 's', 0.001, 60.0, 'no pwm_cmd for this long (wall '
+       'clock): the watchdog sends zero heating'),
+    _f('sensor_bridge.watchdog_rate', 10.0, 'Hz', 0.1, 1000.0, 'rate of the command watchdog'),
+]
+
+MPC_CONTROLLER = [
+    _f('mpc_controller.pairing_wait', 0.02, 's', 0.0, 10.0, 'wall time to wait for the '
+       'temperatures carrying the stamp of a joint_states sample before using the newest ones'),
+    _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'joint_states or temperatures '
+       'older than this (node clock): zero heating and ERROR until fresh data returns'),
+    _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose computation takes '
+       'longer than this fraction of the sample period counts as a deadline miss', dynamic=True),
+]
+
+SETPOINT = [
+    _f('setpoint.preview_s', 10.0, 's', 0.1, 3600.0, 'length of each published setpoint/trajectory '
+       '(must exceed the MPC horizon plus setpoint.period_s)'),
+    _f('setpoint.period_s', 1.0, 's', 0.01, 3600.0, 'sim/ROS time between trajectory updates'),
+]
+
+RECORDER = [
+    Spec('recorder.path', str, 'run.mcap', 'output bag directory (rosbag2, MCAP storage); must not exist'),
+]
+
+register(SIM + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)

@@ -1,0 +1,158 @@
+"""``plant_sim``: the simulated rig (truth plant + emulated DAQ) as a device on ``device/*``.
+
+Publishes one ``device/sample`` frame ``[t_s, counts, ir_1, ir_2]`` and ``sim/ground_truth`` per
+sample and holds the duties last received on ``device/pwm`` for one sample.
+
+- Wall clock (default): a timer at the sample rate.
+- Lockstep (``sim.lockstep: true``): publishes ``/clock`` = the sample time, then the frame, and
+  advances only once the command answering that frame has arrived (or after
+  ``sim.lockstep_timeout`` wall seconds, with zero heating, counted). A run is then repeatable and
+  runs as fast as the graph allows. Before the first sample it waits for the nodes named in
+  ``sim.wait_for_nodes`` plus ``sim.start_delay``.
+
+Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+
+from ..params import JointConfig, ParamError
+from ..simulator import SimulatedRig
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, Finished, SchemaParameters,
+                     diagnostic_status, publish_diagnostics, to_stamp)
+from diagnostic_msgs.msg import DiagnosticArray
+
+
+class PlantSim(Node):
+    def __init__(self):
+        super().__init__('plant_sim')
+        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim'])
+        v = self.params.values
+        if v['sim.device'] != 'topic':
+            raise ParamError(f"parameter 'sim.device': '{v['sim.device']}' is not available in this "
+                             "build (only 'topic')")
+        self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
+        self.Ts = self.rig.Ts
+        self.lockstep = v['sim.lockstep']
+        self.n_samples = int(round(v['sim.duration'] / self.Ts)) if v['sim.duration'] > 0 else None
+        self.duty = np.zeros(2)
+        self.bad_commands = 0
+        self.lockstep_timeouts = 0
+        self.samples = 0
+        self.last_error = ''
+        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', SENSOR_QOS)
+        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.lockstep:
+            self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
+            self.waiting = False
+            self.deadline = 0.0
+            self.started = False
+            self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
+            self.ready_since = None
+            self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
+        else:
+            self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
+            self.first = True
+        self.create_timer(1.0, self._diagnostics, clock=self.wall)
+
+    # -- commands ---------------------------------------------------------------------------
+    def _on_pwm(self, msg: Float64MultiArray) -> None:
+        data = list(msg.data)
+        if len(data) != 2 or not all(np.isfinite(data)):
+            # The bridge's safety layer should never send this; hold zero heating and say so.
+            self.bad_commands += 1
+            self.last_error = f'device/pwm must be 2 finite duties, got {data}'
+            self.get_logger().error(self.last_error + '; applying zero heating',
+                                    throttle_duration_sec=1.0)
+            data = [0.0, 0.0]
+        self.duty = np.asarray(data, dtype=float)
+        if self.lockstep and self.waiting:
+            self.waiting = False
+            self._advance()
+
+    # -- wall clock ---------------------------------------------------------------------------
+    def _tick_wall(self) -> None:
+        if not self.first:
+            self.rig.apply(self.duty)
+        self.first = False
+        self._publish_sample()
+
+    # -- lockstep -----------------------------------------------------------------------------
+    def _lockstep_watch(self) -> None:
+        now = time.monotonic()
+        if not self.started:
+            if not self._graph_ready():
+                self.ready_since = None
+                return
+            if self.ready_since is None:
+                self.ready_since = now
+                self.get_logger().info('lockstep: graph ready, starting after '
+                                       f"{self.params['sim.start_delay']} s")
+            if now - self.ready_since < self.params['sim.start_delay']:
+                return
+            self.started = True
+            self._publish_sample()
+            return
+        if self.waiting and now > self.deadline:
+            self.lockstep_timeouts += 1
+            self.last_error = (f'lockstep: no device/pwm within {self.params["sim.lockstep_timeout"]} s '
+                               f'of the sample at t = {self.rig.t:.3f} s')
+            self.get_logger().warn(self.last_error + '; advancing with zero heating')
+            self.duty = np.zeros(2)
+            self.waiting = False
+            self._advance()
+
+    def _graph_ready(self) -> bool:
+        ns = self.get_namespace()
+        present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
+        return all(n in present for n in self.wait_for)
+
+    def _advance(self) -> None:
+        self.rig.apply(self.duty)
+        self._publish_sample()
+
+    # -- output -------------------------------------------------------------------------------
+    def _publish_sample(self) -> None:
+        if self.n_samples is not None and self.samples >= self.n_samples:
+            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s, '
+                                   f'{self.lockstep_timeouts} lockstep timeouts')
+            self._diagnostics()
+            raise Finished
+        if self.lockstep:
+            self.pub_clock.publish(ClockMsg(clock=to_stamp(self.rig.t)))
+        frame = self.rig.frame()
+        self.pub_sample.publish(Float64MultiArray(data=[float(x) for x in frame]))
+        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in self.rig.ground_truth()]))
+        self.samples += 1
+        if self.lockstep:
+            self.waiting = True
+            self.deadline = time.monotonic() + self.params['sim.lockstep_timeout']
+
+    def _diagnostics(self) -> None:
+        level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK
+        message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, {
+            't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
+            'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
+            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}, 'simulated rig')])
+
+    def safe_stop(self) -> None:
+        self.duty = np.zeros(2)
+
+
+def main(args=None) -> int:
+    from .common import run
+    return run(PlantSim, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
