@@ -9,6 +9,12 @@ PACKAGE = 'scp_ros'
 EXECUTABLES = {
     'simulate': 'scp_ros.cli.simulate:main',
     'experiment': 'scp_ros.cli.experiment:main',
+    'plant_sim': 'scp_ros.nodes.plant_sim:main',
+    'sensor_bridge': 'scp_ros.nodes.sensor_bridge:main',
+    'mpc_controller': 'scp_ros.nodes.mpc_controller:main',
+    'setpoint': 'scp_ros.nodes.setpoint:main',
+    'recorder': 'scp_ros.nodes.recorder:main',
+    'plot': 'scp_ros.cli.plot:main',
 }
 
 setup(

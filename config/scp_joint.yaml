@@ -50,3 +50,28 @@
       tde: true
       tde_filter_alpha: 0.15     # low-pass gain on the TDE estimate (1 = raw, as in the paper)
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution
+
+    # ROS 2 nodes (issue 4): each node reads its own section (plant_sim: sim.*), so a command-line
+    # `-p sim.duration:=20` overrides these (a `/**/<node>` section would win over -p).
+    sim:
+      lockstep: false            # true: /clock + wait for each sample's command (repeatable runs)
+      lockstep_timeout: 2.0      # s wall; then the sample is held with zero heating (counted)
+      duration: 0.0              # s sim time; 0 = run forever
+      device: topic              # topic | serial_pty
+      wait_for_nodes: ''         # lockstep: e.g. sensor_bridge,mpc_controller,setpoint,recorder
+      start_delay: 1.0           # s wall after those nodes appeared
+      disturbance: none          # none | paper (the TDE experiment's d_k)
+    sensor_bridge:
+      backend: topic             # topic | serial
+      command_timeout: 0.5       # s wall without pwm_cmd -> zero heating
+      watchdog_rate: 10.0        # Hz
+    mpc_controller:
+      pairing_wait: 0.02         # s wall to wait for the temperatures of a joint_states stamp
+      sensor_timeout: 0.5        # s: older sensor data -> zero heating, ERROR
+      deadline_fraction: 1.0     # step longer than this x sample period = deadline miss
+    setpoint:
+      preview_s: 10.0            # s of trajectory per message (> MPC horizon + period_s)
+      period_s: 1.0              # s between trajectory messages
+    recorder:
+      path: run                  # output bag directory (must not exist): run/run.mcap + metadata.yaml
+      profile: ''                # the run's profile name (for `plot BAG`'s steady-state windows)

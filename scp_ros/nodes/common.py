@@ -26,6 +26,10 @@ from . import parameters as _node_parameters  # noqa: F401  (registers the nodes
 # that lockstep runs lose nothing on loopback; still compatible with best-effort subscribers.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Publishers of streams keep more history, so a lagging recorder still gets every sample of a
+# lockstep run; subscribers of control loops keep SENSOR_QOS's small depth.
+STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Commands and setpoints: reliable, volatile: what `ros2 topic pub` offers by default.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

@@ -23,6 +23,8 @@ SIM = [
          'that must be up before the first sample, e.g. sensor_bridge,mpc_controller'),
     _f('sim.start_delay', 1.0, 's', 0.0, 600.0, 'lockstep: extra wall time after those nodes '
        'appeared, so their subscriptions are matched before the first sample'),
+    Spec('sim.disturbance', str, 'none', "additive disturbance on the plant state after each sample: "
+         "'paper' is the d_k of the paper's TDE experiment", choices=('none', 'paper')),
 ]
 
 SENSOR_BRIDGE = [
@@ -49,7 +51,10 @@ SETPOINT = [
 ]
 
 RECORDER = [
-    Spec('recorder.path', str, 'run.mcap', 'output bag directory (rosbag2, MCAP storage); must not exist'),
+    Spec('recorder.path', str, 'run', 'output bag directory (rosbag2, MCAP storage: PATH/PATH.mcap '
+         '+ metadata.yaml); must not exist'),
+    Spec('recorder.profile', str, '', "the run's profile (a paper experiment name), kept in the bag "
+         'so `plot BAG` finds its steady-state windows'),
 ]
 
 register(SIM + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)

@@ -23,8 +23,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
 from ..params import JointConfig, ParamError
+from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, Finished, SchemaParameters,
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, Finished, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -39,6 +40,7 @@ class PlantSim(Node):
                              "build (only 'topic')")
         self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
         self.Ts = self.rig.Ts
+        self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
         self.lockstep = v['sim.lockstep']
         self.n_samples = int(round(v['sim.duration'] / self.Ts)) if v['sim.duration'] > 0 else None
         self.duty = np.zeros(2)
@@ -46,8 +48,8 @@ class PlantSim(Node):
         self.lockstep_timeouts = 0
         self.samples = 0
         self.last_error = ''
-        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', SENSOR_QOS)
-        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', SENSOR_QOS)
+        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
+        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -82,7 +84,7 @@ class PlantSim(Node):
     # -- wall clock ---------------------------------------------------------------------------
     def _tick_wall(self) -> None:
         if not self.first:
-            self.rig.apply(self.duty)
+            self._apply()
         self.first = False
         self._publish_sample()
 
@@ -112,13 +114,25 @@ class PlantSim(Node):
             self._advance()
 
     def _graph_ready(self) -> bool:
+        """The awaited nodes are up and every subscription the graph knows of for this node's
+        streams is matched (discovery alone would let the first samples get lost)."""
         ns = self.get_namespace()
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        return all(n in present for n in self.wait_for)
+        if not all(n in present for n in self.wait_for):
+            return False
+        return all(pub.get_subscription_count() >= max(1, self.count_subscribers(pub.topic_name))
+                   for pub in (self.pub_sample, self.pub_truth))
 
     def _advance(self) -> None:
-        self.rig.apply(self.duty)
+        self._apply()
         self._publish_sample()
+
+    def _apply(self) -> None:
+        """Hold the duties for one sample, then add the disturbance (as the offline runner)."""
+        t = self.rig.t
+        self.rig.apply(self.duty)
+        if self.disturbance is not None:
+            self.rig.plant.x = self.rig.plant.x + self.disturbance(t)
 
     # -- output -------------------------------------------------------------------------------
     def _publish_sample(self) -> None:

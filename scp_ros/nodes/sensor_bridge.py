@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..params import ParamError, schema
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, SchemaParameters,
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_stamp)
 
 
@@ -100,10 +100,10 @@ class SensorBridge(Node):
         self.last_command = None      # monotonic s of the newest pwm_cmd
         self.last_sent = None
         self.timed_out = False
-        self.pub_joint = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', SENSOR_QOS)
+        self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
+        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
                          for i in (1, 2)]
-        self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', SENSOR_QOS)
+        self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
         self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)

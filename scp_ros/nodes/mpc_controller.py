@@ -1,0 +1,321 @@
+"""``mpc_controller``: one :meth:`scp_ros.controller.JointController.step` per sample.
+
+A sample is a ``joint_states`` message plus both temperatures with the same header stamp (any
+arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest ones are
+used. Each step publishes exactly one ``pwm_cmd`` and one ``controller/state``. Setpoints:
+``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64)
+and ``setpoint/trajectory`` (preview; an extra column ``<joint>/temperature_offset`` or
+``<joint>/stiffness`` carries a time-tagged schedule so lockstep runs repeat). Stale sensor data
+gives zero heating and ERROR diagnostics until fresh data returns. Dynamic ``mpc.*`` parameters
+can be changed with ``ros2 param set``.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import Float64, Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from ..bridge import JointSample
+from ..controller import STATUS_CODES, JointController
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters,
+                     diagnostic_status, publish_diagnostics, to_seconds)
+
+MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
+SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class MpcController(Node):
+    def __init__(self):
+        super().__init__('mpc_controller')
+        self.params = SchemaParameters(self, ['', 'model', 'mpc', 'mpc_controller'],
+                                       on_change=self._on_params)
+        v = self.params.values
+        self.controller = JointController(v)
+        self._warm_up(v)
+        self.Ts = 1.0 / v['sample_rate']
+        self.joint_name = v['joint_name']
+        self.temps: list[dict[int, float]] = [{}, {}]   # stamp ns -> degC, newest few
+        self.newest_temp: list[tuple[int, float] | None] = [None, None]
+        self.pending: tuple[int, float, float, float] | None = None   # stamp ns, theta, thetadot, rx
+        self.last_joint_rx = None
+        self.last_step_end = None
+        # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
+        # its horizon window of it, exactly as the offline runner does.
+        self.trajectory: tuple[np.ndarray, np.ndarray] | None = None
+        self.preview_steps = (1.0 / v['sample_rate']) * np.arange(self.controller.N + 1)
+        self.schedule: tuple[str, np.ndarray, np.ndarray] | None = None
+        self.schedule_value = None
+        self.have_setpoint = False
+        self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
+                         'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
+                         'fallbacks': 0}
+        self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
+                     'step_time_s': 0.0, 'max_step_time_s': 0.0}
+        self.error = ''
+        self.stale = False
+        self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
+        self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state', STREAM_PUB_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
+        for i in (0, 1):
+            self.create_subscription(Temperature, f'bundle_{i + 1}/temperature',
+                                     lambda m, i=i: self._on_temperature(i, m), SENSOR_QOS)
+        self.create_subscription(Float64, 'setpoint/angle', self._on_angle, COMMAND_QOS)
+        self.create_subscription(Float64, 'setpoint/stiffness',
+                                 lambda m: self._on_scalar('stiffness', m.data), COMMAND_QOS)
+        self.create_subscription(Float64, 'setpoint/temperature_offset',
+                                 lambda m: self._on_scalar('temperature_offset', m.data), COMMAND_QOS)
+        self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory, COMMAND_QOS)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.002, self._check_pending, clock=wall)
+        self.create_timer(0.05, self._check_stale, clock=wall)
+        self.create_timer(1.0, self._diagnostics, clock=wall)
+
+    @staticmethod
+    def _warm_up(values) -> None:
+        """One step on a throw-away controller, so the first real step meets its deadline."""
+        scratch = JointController(values)
+        T = values['model.T_amb']
+        scratch.set_temperature_offset(10.0)
+        scratch.step(JointSample(0.0, 0.0, 0.0, T, T))
+
+    def _on_params(self, changed) -> None:
+        mpc = {k: v for k, v in changed.items() if k.startswith('mpc.')}
+        if mpc:
+            self.controller.update(mpc)
+            self.get_logger().info(f'parameters changed: {mpc}')
+
+    # -- setpoints -----------------------------------------------------------------------------
+    def _reject(self, text: str) -> None:
+        self.counters['rejected_setpoints'] += 1
+        self.error = text
+        self.get_logger().error(text)
+
+    def _on_angle(self, msg: Float64) -> None:
+        theta = msg.data
+        if not math.isfinite(theta) or abs(theta) > MAX_ANGLE:
+            self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
+                         'previous setpoint kept')
+            return
+        self.controller.set_angle(theta)
+        self.trajectory = None
+        self.have_setpoint = True
+        self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
+
+    def _on_scalar(self, kind: str, value: float) -> None:
+        try:
+            warning = self._apply_schedule_value(kind, value)
+        except ValueError as exc:
+            self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
+            return
+        self.schedule = None   # a scalar replaces the trajectory's schedule
+        self.get_logger().info(f'{kind} setpoint {value:g}' + (f' ({warning})' if warning else ''))
+
+    def _apply_schedule_value(self, kind: str, value: float) -> str | None:
+        if kind == 'stiffness':
+            warning = self.controller.set_stiffness(value)
+        else:
+            if not math.isfinite(value):
+                raise ValueError('not a finite number')
+            warning = self.controller.set_temperature_offset(value)
+        self.schedule_value = (kind, value)
+        if warning:
+            self.get_logger().warn(warning, throttle_duration_sec=5.0)
+        return warning
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            names = list(msg.joint_names)
+            if self.joint_name not in names:
+                raise ValueError(f"joint_names {names} do not contain '{self.joint_name}'")
+            if not msg.points:
+                raise ValueError('no points')
+            t0 = to_seconds(msg.header.stamp)
+            if t0 == 0.0 and _ns(msg.header.stamp) == 0:
+                t0 = self.get_clock().now().nanoseconds * 1e-9
+            times = np.array([t0 + to_seconds(p.time_from_start) for p in msg.points])
+            cols = np.array([list(p.positions) for p in msg.points], dtype=float)
+            if cols.shape != (len(msg.points), len(names)):
+                raise ValueError(f'every point needs {len(names)} positions')
+            schedule = None
+            for kind in SCHEDULE_KINDS:
+                name = f'{self.joint_name}/{kind}'
+                if name in names:
+                    values = cols[:, names.index(name)]
+                    if not np.all(np.isfinite(values)):
+                        raise ValueError(f'non-finite {kind} values')
+                    schedule = (kind, times, values)
+            angles = cols[:, names.index(self.joint_name)]
+            if np.any(np.abs(angles) > MAX_ANGLE):
+                raise ValueError('positions beyond +-pi rad')
+            if np.any(np.diff(times) <= 0.0):
+                raise ValueError('time_from_start must be strictly increasing')
+        except ValueError as exc:
+            self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
+            return
+        self.trajectory = (times, angles)
+        if schedule is not None:
+            self.schedule = schedule
+        self.have_setpoint = True
+
+    # -- samples -------------------------------------------------------------------------------
+    def _on_temperature(self, i: int, msg: Temperature) -> None:
+        ns = _ns(msg.header.stamp)
+        buf = self.temps[i]
+        buf[ns] = msg.temperature
+        if len(buf) > 20:
+            del buf[min(buf)]
+        if self.newest_temp[i] is None or ns >= self.newest_temp[i][0]:
+            self.newest_temp[i] = (ns, msg.temperature)
+        if self.pending is not None and all(self.pending[0] in b for b in self.temps):
+            self._step_pending()
+
+    def _on_joint(self, msg: JointState) -> None:
+        rx = time.monotonic()
+        self.last_joint_rx = rx
+        if self.pending is not None:          # the previous sample never got its temperatures
+            self._step_pending(paired=False)
+        try:
+            idx = list(msg.name).index(self.joint_name)
+            theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
+        except (ValueError, IndexError):
+            self.counters['invalid_samples'] += 1
+            self.error = f"joint_states without position/velocity of '{self.joint_name}': {msg.name}"
+            self.get_logger().error(self.error, throttle_duration_sec=1.0)
+            return
+        self.pending = (_ns(msg.header.stamp), theta, thetadot, rx)
+        if all(self.pending[0] in b for b in self.temps):
+            self._step_pending()
+
+    def _check_pending(self) -> None:
+        if self.pending is not None and time.monotonic() - self.pending[3] > self.params['mpc_controller.pairing_wait']:
+            self._step_pending(paired=False)
+
+    def _step_pending(self, paired: bool = True) -> None:
+        ns, theta, thetadot, rx = self.pending
+        self.pending = None
+        t = ns * 1e-9
+        if paired:
+            T1, T2 = self.temps[0][ns], self.temps[1][ns]
+            stale_temps = False
+        else:
+            self.counters['unpaired_samples'] += 1
+            newest = self.newest_temp
+            if newest[0] is None or newest[1] is None:
+                T1 = T2 = float('nan')
+                stale_temps = True
+            else:
+                T1, T2 = newest[0][1], newest[1][1]
+                age = t - min(newest[0][0], newest[1][0]) * 1e-9
+                stale_temps = age > self.params['mpc_controller.sensor_timeout']
+        if self.trajectory is not None:
+            times = t + self.preview_steps
+            self.controller.set_trajectory(times, np.interp(times, *self.trajectory))
+        if self.schedule is not None:
+            kind, times, values = self.schedule
+            value = float(np.interp(t, times, values))
+            if self.schedule_value != (kind, value):
+                self._apply_schedule_value(kind, value)
+        if stale_temps:
+            self.stale = True
+            self.error = ('temperatures missing or older than '
+                          f"{self.params['mpc_controller.sensor_timeout']} s: zero heating")
+            self.get_logger().error(self.error, throttle_duration_sec=1.0)
+            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
+                          0.0, 'invalid_input')
+            self.counters['stale_zero_commands'] += 1
+        else:
+            if self.stale:
+                self.get_logger().info('fresh sensor data again: control resumed')
+            self.stale = False
+            res = self.controller.step(JointSample(t, theta, thetadot, T1, T2))
+            for w in res.warnings:
+                self.get_logger().warn(w, throttle_duration_sec=5.0)
+            self._publish(t, res.duty, res.power, res.theta_reference, res.temperature_sum_target,
+                          res.stiffness_command, res.solve_time_s, res.status)
+            self.last['solve_time_s'] = res.solve_time_s
+            self.last['max_solve_time_s'] = max(self.last['max_solve_time_s'], res.solve_time_s)
+            if res.status == 'fallback':
+                self.counters['fallbacks'] += 1
+            if res.status == 'invalid_input':
+                self.counters['invalid_samples'] += 1
+        self.counters['steps'] += 1
+        end = time.monotonic()
+        self.last_step_end = end
+        step_time = end - rx
+        self.last['step_time_s'] = step_time
+        self.last['max_step_time_s'] = max(self.last['max_step_time_s'], step_time)
+        if step_time > self.params['mpc_controller.deadline_fraction'] * self.Ts:
+            self.counters['deadline_misses'] += 1
+
+    def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time, status) -> None:
+        self.last['status'] = status
+        self.pub_state.publish(Float64MultiArray(data=[
+            float(t), float(theta_ref), float(sum_target), float(stiffness_cmd), float(power[0]),
+            float(power[1]), float(solve_time), float(STATUS_CODES[status])]))
+        self.pub_cmd.publish(Float64MultiArray(data=[float(duty[0]), float(duty[1])]))
+
+    def _check_stale(self) -> None:
+        """No joint_states for sensor_timeout after the last command: zero heating."""
+        if self.last_joint_rx is None or self.pending is not None:
+            return
+        since = max(self.last_joint_rx, self.last_step_end or 0.0)
+        if time.monotonic() - since > self.params['mpc_controller.sensor_timeout']:
+            if not self.stale:
+                self.error = (f"no joint_states for {self.params['mpc_controller.sensor_timeout']} s: "
+                              'zero heating')
+                self.get_logger().error(self.error)
+            self.stale = True
+            self.counters['stale_zero_commands'] += 1
+            t = self.get_clock().now().nanoseconds * 1e-9
+            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
+                          0.0, 'invalid_input')
+            self.last_step_end = time.monotonic()
+
+    def _diagnostics(self) -> None:
+        c = self.counters
+        if self.stale:
+            level, message = ERROR, self.error
+        elif self.last_joint_rx is None:
+            level, message = WARN, 'waiting for joint_states'
+        elif c['deadline_misses'] or c['fallbacks'] or c['rejected_setpoints']:
+            level, message = WARN, self.error or f"last step: {self.last['status']}"
+        else:
+            level, message = OK, f"last step: {self.last['status']}"
+        values = {'solver': self.controller.solver, 'solver_status': self.last['status'],
+                  'solve_time_s': f"{self.last['solve_time_s']:.6f}",
+                  'max_solve_time_s': f"{self.last['max_solve_time_s']:.6f}",
+                  'step_time_s': f"{self.last['step_time_s']:.6f}",
+                  'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
+                  'sensor_watchdog': 'tripped' if self.stale else 'ok',
+                  'fallback_count': self.controller.fallback_count, **c}
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
+
+    def safe_stop(self) -> None:
+        """Zero heating as the last command."""
+        try:
+            t = self.get_clock().now().nanoseconds * 1e-9
+            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
+                          0.0, 'invalid_input')
+        except Exception:  # noqa: BLE001 - context may already be gone
+            pass
+
+
+def main(args=None) -> int:
+    from .common import run
+    return run(MpcController, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,167 @@
+"""``setpoint``: publishes the joint's setpoints, a constant or a profile of
+:mod:`scp_ros.references`, on the node's clock (sim time with ``use_sim_time``).
+
+- Constant (``--angle-deg 5 --stiffness 0.45`` or ``--temperature-offset 10``): the scalar
+  topics ``setpoint/angle`` and ``setpoint/stiffness`` / ``setpoint/temperature_offset``,
+  repeated every second for late joiners.
+- Profile (``--profile NAME`` with its flags, or ``--profile-file X.yaml``): ``setpoint/trajectory``
+  every ``setpoint.period_s`` covering ``setpoint.preview_s`` ahead, one point per sample: column
+  ``<joint>`` is the angle [rad], column ``<joint>/temperature_offset`` [degC] or
+  ``<joint>/stiffness`` [N m/rad] the time-tagged schedule (scalar messages would reach the
+  controller at a racy step). No scalar angle is published then: it would replace the preview.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .. import references as ref
+from ..params import ParamError
+from .common import COMMAND_QOS, SchemaParameters, to_stamp
+
+DEG = math.pi / 180.0
+PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(',') if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a comma-separated list of numbers') from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='setpoint', description=__doc__.split('\n\n')[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument('--angle-deg', type=float, help='constant angle [deg]')
+    g.add_argument('--profile', choices=PROFILES, help='a named profile (the paper experiments, '
+                   'or step / multi_step / sine with the flags below)')
+    g.add_argument('--profile-file', help='a profile YAML (see scp_ros.references.profile_from_mapping)')
+    s = p.add_mutually_exclusive_group()
+    s.add_argument('--stiffness', type=float, help='joint stiffness [N m/rad]')
+    s.add_argument('--temperature-offset', type=float, help="the paper's T_s [degC] (default 10)")
+    p.add_argument('--start-deg', type=float, default=5.0, help='step: angle before the step [deg]')
+    p.add_argument('--end-deg', type=float, default=10.0, help='step: angle after the step [deg]')
+    p.add_argument('--at', type=float, default=10.0, help='step: time of the step [s]')
+    p.add_argument('--values-deg', type=_floats, default=[5.0, 10.0, 5.0],
+                   help='multi_step: angles [deg], comma-separated')
+    p.add_argument('--period', type=float, default=60.0, help='multi_step: time per angle [s]')
+    p.add_argument('--offset-deg', type=float, default=7.5, help='sine: offset [deg]')
+    p.add_argument('--amplitude-deg', type=float, default=2.0, help='sine: amplitude [deg]')
+    p.add_argument('--frequency', type=float, default=0.02, help='sine: frequency [Hz]')
+    p.add_argument('--duration', type=float, default=None, help='profile duration [s]')
+    return p
+
+
+def profile_from_args(a: argparse.Namespace) -> ref.Profile | None:
+    """The profile the flags describe, or None for a constant setpoint."""
+    tail = {'stiffness': a.stiffness, 'temperature_offset': a.temperature_offset}
+    if a.profile_file:
+        return ref.profile_from_yaml(a.profile_file)
+    if a.profile in ref.PAPER_EXPERIMENTS:
+        return ref.named_profile(a.profile)
+    dur = {} if a.duration is None else {'duration': a.duration}
+    if a.profile == 'step':
+        return ref.step(a.start_deg * DEG, a.end_deg * DEG, at=a.at, **dur, **tail)
+    if a.profile == 'multi_step':
+        return ref.multi_step([v * DEG for v in a.values_deg], period=a.period, **tail)
+    if a.profile == 'sine':
+        return ref.sine(a.offset_deg * DEG, a.amplitude_deg * DEG, a.frequency, **dur, **tail)
+    return None
+
+
+class SetpointNode(Node):
+    def __init__(self, options: argparse.Namespace):
+        super().__init__('setpoint')
+        self.params = SchemaParameters(self, ['', 'setpoint'])
+        v = self.params.values
+        self.Ts = 1.0 / v['sample_rate']
+        self.joint_name = v['joint_name']
+        try:
+            self.profile = profile_from_args(options)
+        except ref.ProfileError as exc:
+            raise ParamError(str(exc)) from None
+        self.options = options
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.profile is None:
+            for name, value in (('angle', options.angle_deg), ('stiffness', options.stiffness),
+                                ('temperature_offset', options.temperature_offset)):
+                if value is not None and not math.isfinite(value):
+                    raise ParamError(f'--{name.replace("_", "-")}: {value!r} is not a finite number')
+            self.pub = {k: self.create_publisher(Float64, f'setpoint/{k}', COMMAND_QOS)
+                        for k in ('angle', 'stiffness', 'temperature_offset')}
+            self.create_timer(1.0, self._publish_constant, clock=wall)
+            self._publish_constant()
+        else:
+            if self.params['setpoint.preview_s'] <= self.params['setpoint.period_s']:
+                raise ParamError("parameter 'setpoint.preview_s' must exceed setpoint.period_s")
+            self.kind = ('stiffness' if self.profile.stiffness is not None else
+                         'temperature_offset' if self.profile.temperature_offset is not None else None)
+            self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory', COMMAND_QOS)
+            self.last_start = None
+            self.last_wall = 0.0
+            self.create_timer(self.params['setpoint.period_s'], self._maybe_publish)  # node clock
+            self.create_timer(0.05, self._maybe_publish, clock=wall)
+            self._maybe_publish()
+            self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
+
+    def _publish_constant(self) -> None:
+        o = self.options
+        self.pub['angle'].publish(Float64(data=o.angle_deg * DEG))
+        if o.stiffness is not None:
+            self.pub['stiffness'].publish(Float64(data=o.stiffness))
+        else:
+            self.pub['temperature_offset'].publish(
+                Float64(data=10.0 if o.temperature_offset is None else o.temperature_offset))
+
+    def _maybe_publish(self) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        start = math.floor(now / self.Ts + 1e-9) * self.Ts
+        due = self.last_start is None or start - self.last_start >= self.params['setpoint.period_s'] - 1e-9
+        if not due and time.monotonic() - self.last_wall < 0.2:
+            return
+        self.last_start = start
+        self.last_wall = time.monotonic()
+        self.pub_traj.publish(self.trajectory(start))
+
+    def trajectory(self, start: float) -> JointTrajectory:
+        """Points on the sample grid from ``start`` over ``setpoint.preview_s``."""
+        k0 = int(round(start / self.Ts))
+        n = int(math.ceil(self.params['setpoint.preview_s'] / self.Ts)) + 1
+        times = self.Ts * np.arange(k0, k0 + n)
+        columns = [np.asarray(self.profile.angle(times), dtype=float)]
+        names = [self.joint_name]
+        if self.kind is not None:
+            columns.append(np.asarray(getattr(self.profile, self.kind)(times), dtype=float))
+            names.append(f'{self.joint_name}/{self.kind}')
+        msg = JointTrajectory(joint_names=names)
+        t0_ns = int(round(times[0] * 1e9))
+        msg.header.stamp = to_stamp(times[0])
+        for i, tt in enumerate(times):
+            dt = int(round(tt * 1e9)) - t0_ns
+            msg.points.append(JointTrajectoryPoint(
+                positions=[float(c[i]) for c in columns],
+                time_from_start=Duration(sec=dt // 1_000_000_000, nanosec=dt % 1_000_000_000)))
+        return msg
+
+
+def main(args=None) -> int:
+    from .common import run
+    argv = sys.argv if args is None else args
+    options = build_parser().parse_args(remove_ros_args(argv)[1:])
+    return run(lambda: SetpointNode(options), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
