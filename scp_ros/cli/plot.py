@@ -1,7 +1,7 @@
 """``plot BAG [--out DIR]``: a bag of the ROS graph (``recorder``) -> the offline runner's
 :class:`scp_ros.metrics.RunLog`, metrics.json and paper-style figure.
 
-Rows are the samples of ``sim/ground_truth`` (true angle, temperatures, stiffness) joined on the
+Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle, temperatures, stiffness) joined on the
 sample time with ``controller/state`` (setpoint, sum target, stiffness command, powers, solve
 time); duties are the ``pwm_cmd`` that answered each step.
 """
@@ -54,6 +54,9 @@ def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> 
     if len(cmds) != len(state):
         raise BagError(f'{path}: {len(cmds)} pwm_cmd but {len(state)} controller/state messages')
     Ts = 1.0 / v['sample_rate']
+    t0 = truth[0, 0]            # 0 in lockstep; the start's ROS time in wall-clock runs
+    truth[:, 0] -= t0
+    state[:, 0] -= t0
     by_sample: dict[int, int] = {}
     for i, row in enumerate(state):
         by_sample.setdefault(int(round(row[0] / Ts)), i)     # the step, not a later zero command

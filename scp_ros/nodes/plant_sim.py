@@ -3,12 +3,15 @@
 Publishes one ``device/sample`` frame ``[t_s, counts, ir_1, ir_2]`` and ``sim/ground_truth`` per
 sample and holds the duties last received on ``device/pwm`` for one sample.
 
-- Wall clock (default): a timer at the sample rate.
+- Wall clock (default): a timer at the sample rate; sample times are ROS time (the start's
+  ROS time plus the sim time), as a device with a synchronised clock would stamp them.
 - Lockstep (``sim.lockstep: true``): publishes ``/clock`` = the sample time, then the frame, and
   advances only once the command answering that frame has arrived (or after
   ``sim.lockstep_timeout`` wall seconds, with zero heating, counted). A run is then repeatable and
-  runs as fast as the graph allows. Before the first sample it waits for the nodes named in
-  ``sim.wait_for_nodes`` plus ``sim.start_delay``.
+  runs as fast as the graph allows.
+
+Before the first sample it waits for the nodes named in ``sim.wait_for_nodes``, for every
+subscription of its streams to be matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 """
@@ -55,15 +58,12 @@ class PlantSim(Node):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
-            self.waiting = False
-            self.deadline = 0.0
-            self.started = False
-            self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
-            self.ready_since = None
-            self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
-        else:
-            self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
-            self.first = True
+        self.waiting = False
+        self.deadline = 0.0
+        self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
+        self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
+        self.ready_since = None
+        self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
         self.create_timer(1.0, self._diagnostics, clock=self.wall)
 
     # -- commands ---------------------------------------------------------------------------
@@ -81,30 +81,35 @@ class PlantSim(Node):
             self.waiting = False
             self._advance()
 
+    # -- start --------------------------------------------------------------------------------
+    def _startup(self) -> None:
+        """Start once the graph is ready (+ sim.start_delay), so no sample goes unheard."""
+        now = time.monotonic()
+        if not self._graph_ready():
+            self.ready_since = None
+            return
+        if self.ready_since is None:
+            self.ready_since = now
+            self.get_logger().info(f"graph ready, starting after {self.params['sim.start_delay']} s "
+                                   f"({'lockstep' if self.lockstep else 'wall clock'})")
+        if now - self.ready_since < self.params['sim.start_delay']:
+            return
+        self.destroy_timer(self.startup)
+        if self.lockstep:
+            self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
+        else:
+            self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
+            self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
+        self._publish_sample()
+
     # -- wall clock ---------------------------------------------------------------------------
     def _tick_wall(self) -> None:
-        if not self.first:
-            self._apply()
-        self.first = False
+        self._apply()
         self._publish_sample()
 
     # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watch(self) -> None:
-        now = time.monotonic()
-        if not self.started:
-            if not self._graph_ready():
-                self.ready_since = None
-                return
-            if self.ready_since is None:
-                self.ready_since = now
-                self.get_logger().info('lockstep: graph ready, starting after '
-                                       f"{self.params['sim.start_delay']} s")
-            if now - self.ready_since < self.params['sim.start_delay']:
-                return
-            self.started = True
-            self._publish_sample()
-            return
-        if self.waiting and now > self.deadline:
+        if self.waiting and time.monotonic() > self.deadline:
             self.lockstep_timeouts += 1
             self.last_error = (f'lockstep: no device/pwm within {self.params["sim.lockstep_timeout"]} s '
                                f'of the sample at t = {self.rig.t:.3f} s')
@@ -120,8 +125,8 @@ class PlantSim(Node):
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
         if not all(n in present for n in self.wait_for):
             return False
-        return all(pub.get_subscription_count() >= max(1, self.count_subscribers(pub.topic_name))
-                   for pub in (self.pub_sample, self.pub_truth))
+        return (self.pub_sample.get_subscription_count() >= max(1, self.count_subscribers('device/sample'))
+                and self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth'))
 
     def _advance(self) -> None:
         self._apply()
@@ -144,8 +149,11 @@ class PlantSim(Node):
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(self.rig.t)))
         frame = self.rig.frame()
+        truth = self.rig.ground_truth()
+        frame[0] += self.origin
+        truth[0] += self.origin
         self.pub_sample.publish(Float64MultiArray(data=[float(x) for x in frame]))
-        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in self.rig.ground_truth()]))
+        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
         self.samples += 1
         if self.lockstep:
             self.waiting = True

@@ -22,12 +22,13 @@ from builtin_interfaces.msg import Duration
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .. import references as ref
 from ..params import ParamError
-from .common import COMMAND_QOS, SchemaParameters, to_stamp
+from .common import COMMAND_QOS, SENSOR_QOS, SchemaParameters, to_seconds, to_stamp
 
 DEG = math.pi / 180.0
 PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
@@ -109,10 +110,14 @@ class SetpointNode(Node):
             self.kind = ('stiffness' if self.profile.stiffness is not None else
                          'temperature_offset' if self.profile.temperature_offset is not None else None)
             self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory', COMMAND_QOS)
+            # Profile time 0 is sim time 0 (lockstep: the offline runner's clock), else the stamp
+            # of the first joint_states sample.
+            self.origin = 0.0 if self.get_parameter('use_sim_time').value else None
+            if self.origin is None:
+                self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
             self.last_start = None
             self.last_wall = 0.0
-            self.create_timer(self.params['setpoint.period_s'], self._maybe_publish)  # node clock
-            self.create_timer(0.05, self._maybe_publish, clock=wall)
+            self.create_timer(0.02, self._maybe_publish, clock=wall)
             self._maybe_publish()
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
 
@@ -125,9 +130,18 @@ class SetpointNode(Node):
             self.pub['temperature_offset'].publish(
                 Float64(data=10.0 if o.temperature_offset is None else o.temperature_offset))
 
+    def _on_joint(self, msg: JointState) -> None:
+        if self.origin is None:
+            self.origin = to_seconds(msg.header.stamp)
+            self.get_logger().info(f'profile starts at the first sample, t = {self.origin:.3f} s')
+            self._maybe_publish()
+
     def _maybe_publish(self) -> None:
-        now = self.get_clock().now().nanoseconds * 1e-9
-        start = math.floor(now / self.Ts + 1e-9) * self.Ts
+        if self.origin is None:
+            return
+        now = self.get_clock().now().nanoseconds * 1e-9 - self.origin
+        # One sample back: a sample stamped just before now may still be on its way.
+        start = max(0.0, (math.floor(now / self.Ts + 1e-9) - 1) * self.Ts)
         due = self.last_start is None or start - self.last_start >= self.params['setpoint.period_s'] - 1e-9
         if not due and time.monotonic() - self.last_wall < 0.2:
             return
@@ -146,10 +160,10 @@ class SetpointNode(Node):
             columns.append(np.asarray(getattr(self.profile, self.kind)(times), dtype=float))
             names.append(f'{self.joint_name}/{self.kind}')
         msg = JointTrajectory(joint_names=names)
-        t0_ns = int(round(times[0] * 1e9))
-        msg.header.stamp = to_stamp(times[0])
+        t0_ns = int(round((self.origin + times[0]) * 1e9))
+        msg.header.stamp = to_stamp(self.origin + times[0])
         for i, tt in enumerate(times):
-            dt = int(round(tt * 1e9)) - t0_ns
+            dt = int(round((self.origin + tt) * 1e9)) - t0_ns
             msg.points.append(JointTrajectoryPoint(
                 positions=[float(c[i]) for c in columns],
                 time_from_start=Duration(sec=dt // 1_000_000_000, nanosec=dt % 1_000_000_000)))
