@@ -1,0 +1,115 @@
+#!/usr/bin/env bash
+# Runs one of the paper's experiments through the real ROS graph (separate node processes,
+# lockstep by default) and writes results/NAME/{run/ (bag: run.mcap + metadata.yaml),
+# metrics.json, NAME.png, NAME.npz}: the same metrics and figure as the offline `experiment`.
+#
+#   scripts/run_experiment.sh NAME [--realtime] [--seed N] [--config F] [--out results]
+#                                  [--duration S] [--ns /scp] [-p NAME:=VALUE ...]
+#
+#   NAME         stiffness_hold | angle_steps | composite_sine | tde_ablation
+#                (tde_ablation runs twice, with and without TDE, under the paper's disturbance:
+#                 results/tde_ablation/{run, run_without_tde, metrics.json with both})
+#   --realtime   wall clock instead of lockstep (takes the experiment's real duration)
+#   --duration S cut the run to S s (quick checks)
+set -euo pipefail
+. "$(dirname "$0")/graph_lib.sh"
+
+usage() { sed -n '2,13p' "$0"; }
+[ $# -ge 1 ] || { usage >&2; exit 2; }
+name="$1"; shift
+case "$name" in
+  stiffness_hold|angle_steps|composite_sine|tde_ablation) ;;
+  -h|--help) usage; exit 0 ;;
+  *) echo "run_experiment.sh: unknown experiment '$name' (stiffness_hold, angle_steps, composite_sine, tde_ablation)" >&2; exit 2 ;;
+esac
+realtime=false
+seed=''
+config="$SCP_ROS_ROOT/config/scp_joint.yaml"
+out=results
+duration=''
+ns=/scp
+params=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --realtime) realtime=true; shift ;;
+    --seed) seed="$2"; shift 2 ;;
+    --config) config="$2"; shift 2 ;;
+    --out) out="$2"; shift 2 ;;
+    --duration) duration="$2"; shift 2 ;;
+    --ns) ns="$2"; shift 2 ;;
+    -p) params+=(-p "$2"); shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    *) echo "run_experiment.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
+  esac
+done
+[ -f "$config" ] || { echo "run_experiment.sh: config file $config does not exist" >&2; exit 2; }
+[ -z "$seed" ] || params+=(-p "plant.seed:=$seed")
+
+scp_ensure_build
+folder="$out/$name"
+mkdir -p "$folder"
+folder="$(realpath "$folder")"
+trap 'scp_stop_all' EXIT
+trap 'exit 130' INT TERM
+
+profile_duration="$(python -c "from scp_ros.references import named_profile; print(named_profile('$name').duration)")"
+duration="${duration:-$profile_duration}"
+sim_time=$([ "$realtime" = true ] && echo false || echo true)
+
+# run_graph LABEL TDE DISTURBANCE: one run into $folder/LABEL (bag), logs in $folder/logs_LABEL.
+run_graph() {
+  local label="$1" tde="$2" disturbance="$3"
+  local bag="$folder/$label" logs="$folder/logs_$label"
+  rm -rf "$bag" "$logs"
+  mkdir -p "$logs"
+  local common=(--ros-args --params-file "$config" -r "__ns:=$ns" -p "use_sim_time:=$sim_time"
+                "${params[@]}" -p "mpc.tde:=$tde")
+  echo "[scp_ros] $name ($label): ${duration} s, $([ "$realtime" = true ] && echo 'wall clock' || echo lockstep); logs in $logs" >&2
+  scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$bag" -p "recorder.profile:=$name"
+  scp_start "$logs" setpoint setpoint --profile "$name" "${common[@]}"
+  # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load.
+  scp_start "$logs" mpc_controller mpc_controller "${common[@]}" -p mpc_controller.pairing_wait:=1.0
+  scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}"
+  scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" \
+    -p "sim.lockstep:=$([ "$realtime" = true ] && echo false || echo true)" -p "sim.duration:=$duration" \
+    -p "sim.disturbance:=$disturbance" -p sim.wait_for_nodes:=sensor_bridge,mpc_controller,setpoint,recorder
+  local plant_pid rc=0
+  plant_pid="$(scp_pid plant_sim)"
+  wait "$plant_pid" || rc=$?
+  sleep 1   # the last samples reach the recorder
+  scp_stop_all
+  if [ "$rc" -ne 0 ]; then
+    echo "run_experiment.sh: plant_sim exited with code $rc; see $logs/plant_sim.log" >&2
+    exit "$rc"
+  fi
+  tail -n 1 "$logs/plant_sim.log" >&2
+}
+
+if [ "$name" != tde_ablation ]; then
+  run_graph run true none
+  scp_exe plot "$folder/run" --out "$folder" --name "$name" >/dev/null
+else
+  run_graph run true paper
+  run_graph run_without_tde false paper
+  scp_exe plot "$folder/run" --out "$folder/with_tde" --name tde_ablation >/dev/null
+  scp_exe plot "$folder/run_without_tde" --out "$folder/without_tde" --name tde_ablation_without_tde >/dev/null
+  python - "$folder" <<'EOF'
+import json, math, pathlib, shutil, sys
+folder = pathlib.Path(sys.argv[1])
+a = json.loads((folder / 'with_tde' / 'metrics.json').read_text())
+b = json.loads((folder / 'without_tde' / 'metrics.json').read_text())
+ratio = lambda k: b[k] / a[k] if a[k] > 0 else math.inf
+metrics = {'with_tde': a, 'without_tde': b, 'improvement_ratio': ratio('max_abs_error_deg'),
+           'improvement_ratio_kind': 'max_abs_error_deg without TDE / with TDE',
+           'rms_improvement_ratio': ratio('rms_error_deg'),
+           'disturbance': 'paper: d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1 1 1 1] added to the '
+                          'plant state [rad, rad/s, degC, degC] after every sample',
+           **{k: a[k] for k in ('seed', 'solver', 'duration_s')}}
+(folder / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+for sub, stem in (('with_tde', 'tde_ablation'), ('without_tde', 'tde_ablation_without_tde')):
+    for ext in ('png', 'npz'):
+        shutil.move(str(folder / sub / f'{stem}.{ext}'), str(folder / f'{stem}.{ext}'))
+EOF
+fi
+echo "[scp_ros] results in $folder: $(cd "$folder" && ls | tr '\n' ' ')" >&2
+python -c "import json,sys; m=json.load(open(sys.argv[1])); print(json.dumps({k: v for k, v in m.items() if not isinstance(v, dict)}, indent=1))" "$folder/metrics.json"

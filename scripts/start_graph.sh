@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# Starts the whole simulated joint graph (plant_sim, sensor_bridge, mpc_controller, optionally
+# setpoint and recorder) in the background in one namespace, prints how to send setpoints, and
+# stops every process it started on exit (Ctrl-C; each node commands zero heating first).
+#
+#   scripts/start_graph.sh [--ns /scp] [--lockstep] [--config F] [--duration S] [--record DIR]
+#                          [-p NAME:=VALUE ...] [-- SETPOINT ARGS]
+#
+#   --lockstep      plant_sim publishes /clock and waits for each command; nodes use sim time
+#   --duration S    plant_sim stops after S s of sim time (then the script ends); default: forever
+#   --record DIR    also run the recorder into the bag directory DIR (must not exist)
+#   -p NAME:=VALUE  a parameter for every node (e.g. -p plant.seed:=3 -p mpc.weight_du:=0.1)
+#   -- ARGS         start the setpoint node with ARGS (e.g. -- --profile composite_sine)
+# Logs: $SCP_ROS_LOGS (default: a new directory under /tmp).
+set -euo pipefail
+. "$(dirname "$0")/graph_lib.sh"
+
+ns=/scp
+lockstep=false
+config="$SCP_ROS_ROOT/config/scp_joint.yaml"
+duration=0
+record=''
+params=()
+setpoint_args=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --ns) ns="$2"; shift 2 ;;
+    --lockstep) lockstep=true; shift ;;
+    --config) config="$2"; shift 2 ;;
+    --duration) duration="$2"; shift 2 ;;
+    --record) record="$2"; shift 2 ;;
+    -p) params+=(-p "$2"); shift 2 ;;
+    --) shift; setpoint_args=("$@"); break ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    *) echo "start_graph.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
+  esac
+done
+[ -f "$config" ] || { echo "start_graph.sh: config file $config does not exist" >&2; exit 2; }
+[ -z "$record" ] || [ ! -e "$record" ] || { echo "start_graph.sh: $record exists already" >&2; exit 2; }
+
+scp_ensure_build
+logs="${SCP_ROS_LOGS:-$(mktemp -d /tmp/scp_graph.XXXXXX)}"
+mkdir -p "$logs"
+trap 'echo "[scp_ros] stopping the graph ..." >&2; scp_stop_all' EXIT
+trap 'exit 130' INT TERM
+
+common=(--ros-args --params-file "$config" -r "__ns:=$ns" -p "use_sim_time:=$lockstep" "${params[@]}")
+wait_for=sensor_bridge,mpc_controller
+[ ${#setpoint_args[@]} -eq 0 ] || wait_for="$wait_for,setpoint"
+[ -z "$record" ] || wait_for="$wait_for,recorder"
+[ -z "$record" ] || scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$(realpath -m "$record")"
+[ ${#setpoint_args[@]} -eq 0 ] || scp_start "$logs" setpoint setpoint "${setpoint_args[@]}" "${common[@]}"
+scp_start "$logs" mpc_controller mpc_controller "${common[@]}"
+scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}"
+# plant_sim publishes /clock itself, so it never runs on sim time.
+scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" \
+  -p "sim.lockstep:=$lockstep" -p "sim.duration:=$duration" -p "sim.wait_for_nodes:=$wait_for"
+
+cat <<EOF
+[scp_ros] graph running in namespace $ns ($([ "$lockstep" = true ] && echo lockstep || echo wall clock)); logs in $logs
+Send setpoints (angle in rad, stiffness in N m/rad, T_s in degC):
+  ros2 topic pub --once $ns/setpoint/angle std_msgs/msg/Float64 "{data: 0.0873}"
+  ros2 topic pub --once $ns/setpoint/stiffness std_msgs/msg/Float64 "{data: 0.45}"
+  ros2 topic pub --once $ns/setpoint/temperature_offset std_msgs/msg/Float64 "{data: 10.0}"
+Watch and tune:
+  ros2 topic echo $ns/joint_states
+  ros2 topic echo /diagnostics
+  ros2 param set $ns/mpc_controller mpc.weight_du 0.1
+Ctrl-C stops every node of this graph (zero heating first).
+EOF
+
+# Until Ctrl-C, or until plant_sim ends (its --duration).
+plant_pid="$(scp_pid plant_sim)"
+while kill -0 "$plant_pid" 2>/dev/null; do sleep 0.5; done
+wait "$plant_pid" || { rc=$?; echo "[scp_ros] plant_sim exited with code $rc; see $logs/plant_sim.log" >&2; exit "$rc"; }
+sleep 1   # let the last samples reach the recorder
