@@ -58,8 +58,8 @@
       lockstep_timeout: 2.0      # s wall; then the sample is held with zero heating (counted)
       duration: 0.0              # s sim time; 0 = run forever
       device: topic              # topic | serial_pty
-      wait_for_nodes: ''         # lockstep: e.g. sensor_bridge,mpc_controller,setpoint,recorder
-      start_delay: 1.0           # s wall after those nodes appeared
+      wait_for_nodes: ''         # nodes that must report ready first, e.g. sensor_bridge,mpc_controller
+      start_delay: 0.5           # s wall after the graph is ready
       disturbance: none          # none | paper (the TDE experiment's d_k)
     sensor_bridge:
       backend: topic             # topic | serial
@@ -68,6 +68,7 @@
     mpc_controller:
       pairing_wait: 0.02         # s wall to wait for the temperatures of a joint_states stamp
       sensor_timeout: 0.5        # s: older sensor data -> zero heating, ERROR
+      wait_for_setpoint: false   # report ready only with a setpoint (scripts: true with a setpoint node)
       deadline_fraction: 1.0     # step longer than this x sample period = deadline miss
     setpoint:
       preview_s: 10.0            # s of trajectory per message (> MPC horizon + period_s)

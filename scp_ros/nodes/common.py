@@ -15,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,10 +27,12 @@ from . import parameters as _node_parameters  # noqa: F401  (registers the nodes
 # that lockstep runs lose nothing on loopback; still compatible with best-effort subscribers.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-# Publishers of streams keep more history, so a lagging recorder still gets every sample of a
-# lockstep run; subscribers of control loops keep SENSOR_QOS's small depth.
+# Publishers of streams keep a history of 200 messages, transient-local: a recorder that lags,
+# or whose subscriptions are matched a little late (discovery under load), still gets every
+# sample. Volatile subscribers (the control loop, SENSOR_QOS) get no replay.
 STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
-                            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Commands and setpoints: reliable, volatile: what `ros2 topic pub` offers by default.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -139,9 +142,26 @@ def to_seconds(stamp) -> float:
 
 
 def to_stamp(t: float) -> Time:
-    """Seconds -> builtin_interfaces/Time (rounded to the nanosecond)."""
+    """Seconds -> builtin_interfaces/Time (rounded to the nanosecond; before 0: negative sec)."""
     ns = int(round(t * 1e9))
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class ReadyReporter:
+    """Reports a node's readiness on /diagnostics (value ``ready``), at once when it turns true:
+    ``plant_sim`` starts only when every node it waits for said so. ``ready()`` checks the
+    node's own endpoints are matched (discovery under load can take seconds)."""
+
+    def __init__(self, node: Node, ready: Callable[[], bool], publish: Callable[[], None]):
+        self.ready = ready
+        self.publish = publish
+        self.reported = False
+        node.create_timer(0.1, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        if not self.reported and self.ready():
+            self.reported = True
+            self.publish()
 
 
 def _interrupt(signum, frame):

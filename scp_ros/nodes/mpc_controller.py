@@ -24,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..bridge import JointSample
 from ..controller import STATUS_CODES, JointController
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters,
-                     diagnostic_status, publish_diagnostics, to_seconds)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
+                     SchemaParameters, diagnostic_status, publish_diagnostics)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
@@ -67,16 +67,18 @@ class MpcController(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
-        for i in (0, 1):
-            self.create_subscription(Temperature, f'bundle_{i + 1}/temperature',
-                                     lambda m, i=i: self._on_temperature(i, m), SENSOR_QOS)
+        self.joint_sub = self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
+        self.temp_subs = [self.create_subscription(Temperature, f'bundle_{i + 1}/temperature',
+                                                   lambda m, i=i: self._on_temperature(i, m), SENSOR_QOS)
+                          for i in (0, 1)]
         self.create_subscription(Float64, 'setpoint/angle', self._on_angle, COMMAND_QOS)
         self.create_subscription(Float64, 'setpoint/stiffness',
                                  lambda m: self._on_scalar('stiffness', m.data), COMMAND_QOS)
         self.create_subscription(Float64, 'setpoint/temperature_offset',
                                  lambda m: self._on_scalar('temperature_offset', m.data), COMMAND_QOS)
         self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory, COMMAND_QOS)
+        self.subs_in = [self.joint_sub, *self.temp_subs]
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.002, self._check_pending, clock=wall)
         self.create_timer(0.05, self._check_stale, clock=wall)
@@ -141,10 +143,11 @@ class MpcController(Node):
                 raise ValueError(f"joint_names {names} do not contain '{self.joint_name}'")
             if not msg.points:
                 raise ValueError('no points')
-            t0 = to_seconds(msg.header.stamp)
-            if t0 == 0.0 and _ns(msg.header.stamp) == 0:
-                t0 = self.get_clock().now().nanoseconds * 1e-9
-            times = np.array([t0 + to_seconds(p.time_from_start) for p in msg.points])
+            t0 = _ns(msg.header.stamp)
+            if t0 == 0:
+                t0 = self.get_clock().now().nanoseconds
+            # Integer nanoseconds first: every message gives the same float for the same instant.
+            times = np.array([(t0 + _ns(p.time_from_start)) * 1e-9 for p in msg.points])
             cols = np.array([list(p.positions) for p in msg.points], dtype=float)
             if cols.shape != (len(msg.points), len(names)):
                 raise ValueError(f'every point needs {len(names)} positions')
@@ -283,6 +286,12 @@ class MpcController(Node):
                           0.0, 'invalid_input')
             self.last_step_end = time.monotonic()
 
+    def ready(self) -> bool:
+        """Sensor inputs and the command output matched, and a setpoint (when waited for)."""
+        return (all(sub.get_publisher_count() > 0 for sub in self.subs_in)
+                and self.pub_cmd.get_subscription_count() > 0
+                and (self.have_setpoint or not self.params['mpc_controller.wait_for_setpoint']))
+
     def _diagnostics(self) -> None:
         c = self.counters
         if self.stale:
@@ -299,7 +308,8 @@ class MpcController(Node):
                   'step_time_s': f"{self.last['step_time_s']:.6f}",
                   'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
                   'sensor_watchdog': 'tripped' if self.stale else 'ok',
-                  'fallback_count': self.controller.fallback_count, **c}
+                  'fallback_count': self.controller.fallback_count,
+                  'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def safe_stop(self) -> None:

@@ -19,10 +19,10 @@ SIM = [
     _f('sim.duration', 0.0, 's', 0.0, 1e7, 'stop after this much sim time (0: run forever)'),
     Spec('sim.device', str, 'topic', 'how the simulated DAQ is offered: device/* topics, or a '
          'virtual serial port (serial_pty)', choices=('topic', 'serial_pty')),
-    Spec('sim.wait_for_nodes', str, '', 'lockstep: comma-separated node names (in this namespace) '
-         'that must be up before the first sample, e.g. sensor_bridge,mpc_controller'),
-    _f('sim.start_delay', 1.0, 's', 0.0, 600.0, 'lockstep: extra wall time after those nodes '
-       'appeared, so their subscriptions are matched before the first sample'),
+    Spec('sim.wait_for_nodes', str, '', 'comma-separated node names (in this namespace) that must '
+         'report ready on /diagnostics before the first sample, e.g. sensor_bridge,mpc_controller'),
+    _f('sim.start_delay', 0.5, 's', 0.0, 600.0, 'extra wall time after the graph is ready, before '
+       'the first sample'),
     Spec('sim.disturbance', str, 'none', "additive disturbance on the plant state after each sample: "
          "'paper' is the d_k of the paper's TDE experiment", choices=('none', 'paper')),
 ]
@@ -40,6 +40,8 @@ MPC_CONTROLLER = [
        'temperatures carrying the stamp of a joint_states sample before using the newest ones'),
     _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'joint_states or temperatures '
        'older than this (node clock): zero heating and ERROR until fresh data returns'),
+    Spec('mpc_controller.wait_for_setpoint', bool, False, 'report ready (which plant_sim waits for) '
+         'only once a setpoint has arrived; set when a setpoint node is part of the run'),
     _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose computation takes '
        'longer than this fraction of the sample period counts as a deadline miss', dynamic=True),
 ]

@@ -10,8 +10,9 @@ sample and holds the duties last received on ``device/pwm`` for one sample.
   ``sim.lockstep_timeout`` wall seconds, with zero heating, counted). A run is then repeatable and
   runs as fast as the graph allows.
 
-Before the first sample it waits for the nodes named in ``sim.wait_for_nodes``, for every
-subscription of its streams to be matched, then ``sim.start_delay``.
+Before the first sample it waits until the nodes named in ``sim.wait_for_nodes`` have reported
+``ready`` on /diagnostics (their endpoints matched, the controller holding a setpoint), every
+subscription of its own streams is matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 """
@@ -57,12 +58,16 @@ class PlantSim(Node):
         self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
-            self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
+            self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
         self.waiting = False
         self.deadline = 0.0
         self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
         self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
         self.ready_since = None
+        self.ready_nodes: set[str] = set()
+        prefix = self.get_namespace().rstrip('/')
+        self.awaited = {f'{prefix}/{n}' for n in self.wait_for}
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, COMMAND_QOS)
         self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
         self.create_timer(1.0, self._diagnostics, clock=self.wall)
 
@@ -118,12 +123,18 @@ class PlantSim(Node):
             self.waiting = False
             self._advance()
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name in self.awaited and any(kv.key == 'ready' and kv.value == 'True'
+                                                   for kv in status.values):
+                self.ready_nodes.add(status.name)
+
     def _graph_ready(self) -> bool:
         """The awaited nodes are up and every subscription the graph knows of for this node's
         streams is matched (discovery alone would let the first samples get lost)."""
         ns = self.get_namespace()
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        if not all(n in present for n in self.wait_for):
+        if not all(n in present for n in self.wait_for) or self.ready_nodes != self.awaited:
             return False
         return (self.pub_sample.get_subscription_count() >= max(1, self.count_subscribers('device/sample'))
                 and self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth'))

@@ -10,17 +10,19 @@ import json
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
-from rosgraph_msgs.msg import Clock
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from ..params import ParamError
-from .common import SchemaParameters
+from .common import (COMMAND_QOS, OK, ReadyReporter, SchemaParameters, diagnostic_status,
+                     publish_diagnostics)
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -36,12 +38,19 @@ TOPICS = {
     'device/sample': Float64MultiArray,
     'sim/ground_truth': Float64MultiArray,
     'controller/state': Float64MultiArray,
-    '/clock': Clock,
+    '/clock': ClockMsg,
     '/diagnostics': DiagnosticArray,
 }
-# Deep reliable queues: a recorder that lags behind a fast lockstep run still gets everything.
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Streams the graph publishes with STREAM_PUB_QOS (transient local): a late match replays their
+# history, so a run is recorded from its first sample. The others (setpoints, which `ros2 topic
+# pub` offers volatile, and /diagnostics) are recorded volatile.
+STREAMS = ('joint_states', 'bundle_1/temperature', 'bundle_2/temperature', 'pwm_cmd', 'device/pwm',
+           'device/sample', 'sim/ground_truth', 'controller/state', '/clock')
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 def ros_type_name(cls) -> str:
@@ -62,15 +71,30 @@ class Recorder(Node):
         self.writer.set_custom_data('scp_ros.values', json.dumps(self.params.values, sort_keys=True))
         self.writer.set_custom_data('scp_ros.namespace', self.get_namespace())
         self.counts: dict[str, int] = {}
+        self.subs = {}
         for topic, cls in TOPICS.items():
             sub = self.create_subscription(cls, topic, lambda data, t=topic: self._on(t, data),
-                                           RECORD_QOS, raw=True)
+                                           STREAM_QOS if topic in STREAMS else OTHER_QOS, raw=True)
+            self.subs[topic] = sub
             name = sub.topic_name
             conn = self.writer.add_connection(name, ros_type_name(cls), typestore=typestore)
             self._conns = getattr(self, '_conns', {})
             self._conns[topic] = conn
             self.counts[topic] = 0
         self.get_logger().info(f'recording {len(TOPICS)} topics into {path}')
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        self.create_timer(1.0, self._diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
+
+    def ready(self) -> bool:
+        """The run's main streams are matched (the rest replay their history when matched)."""
+        return all(self.subs[t].get_publisher_count() > 0
+                   for t in ('sim/ground_truth', 'joint_states', 'controller/state'))
+
+    def _diagnostics(self) -> None:
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(
+            self, OK, 'recording', {'messages': sum(self.counts.values()), 'ready': self.ready(),
+                                    **{f'count.{t}': c for t, c in self.counts.items()}})])
 
     def _on(self, topic: str, data: bytes) -> None:
         self.writer.write(self._conns[topic], self.get_clock().now().nanoseconds, data)

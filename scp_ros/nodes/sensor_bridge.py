@@ -19,8 +19,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..params import ParamError, schema
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters,
-                     diagnostic_status, publish_diagnostics, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
+                     SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
 
 
 class CommandCheck:
@@ -105,8 +105,9 @@ class SensorBridge(Node):
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
+        self.sub_frame = self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
         self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.create_timer(1.0, self._diagnostics, clock=wall)
@@ -182,6 +183,10 @@ class SensorBridge(Node):
                 self._send(out)
         self._log_warnings()
 
+    def ready(self) -> bool:
+        """The device's frames and its command input are matched."""
+        return self.sub_frame.get_publisher_count() > 0 and self.pub_pwm.get_subscription_count() > 0
+
     def _diagnostics(self) -> None:
         s_level, s_message, counters = self.safety.status()
         level = max(int(s_level), ERROR if self.timed_out else OK,
@@ -189,7 +194,8 @@ class SensorBridge(Node):
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out, 'safety': s_message,
-                  'duty_sent': self.last_sent, **{f'safety.{k}': c for k, c in counters.items()}}
+                  'duty_sent': self.last_sent, 'ready': self.ready(),
+                  **{f'safety.{k}': c for k, c in counters.items()}}
         message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
         publish_diagnostics(self, self.pub_diag,
                             [diagnostic_status(self, level, message, values, 'backend topic')])

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
@@ -28,7 +29,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .. import references as ref
 from ..params import ParamError
-from .common import COMMAND_QOS, SENSOR_QOS, SchemaParameters, to_seconds, to_stamp
+from .common import (COMMAND_QOS, OK, SENSOR_QOS, ReadyReporter, SchemaParameters,
+                     diagnostic_status, publish_diagnostics, to_seconds, to_stamp)
 
 DEG = math.pi / 180.0
 PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
@@ -94,7 +96,10 @@ class SetpointNode(Node):
         except ref.ProfileError as exc:
             raise ParamError(str(exc)) from None
         self.options = options
+        self.published = 0
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self._diagnostics, clock=wall)
         if self.profile is None:
             for name, value in (('angle', options.angle_deg), ('stiffness', options.stiffness),
                                 ('temperature_offset', options.temperature_offset)):
@@ -120,8 +125,21 @@ class SetpointNode(Node):
             self.create_timer(0.02, self._maybe_publish, clock=wall)
             self._maybe_publish()
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
+
+    def ready(self) -> bool:
+        """The setpoint publisher is matched (the controller will hear it)."""
+        pub = self.pub['angle'] if self.profile is None else self.pub_traj
+        return pub.get_subscription_count() > 0
+
+    def _diagnostics(self) -> None:
+        mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(
+            self, OK, mode, {'messages': self.published, 'ready': self.ready(),
+                             'origin_s': getattr(self, 'origin', 0.0)})])
 
     def _publish_constant(self) -> None:
+        self.published += 1
         o = self.options
         self.pub['angle'].publish(Float64(data=o.angle_deg * DEG))
         if o.stiffness is not None:
@@ -140,14 +158,16 @@ class SetpointNode(Node):
         if self.origin is None:
             return
         now = self.get_clock().now().nanoseconds * 1e-9 - self.origin
-        # One sample back: a sample stamped just before now may still be on its way.
-        start = max(0.0, (math.floor(now / self.Ts + 1e-9) - 1) * self.Ts)
+        # One sample back: a sample stamped just before now may still be on its way. (This also
+        # keeps the stamp off 0, which for a JointTrajectory means "start now".)
+        start = (math.floor(now / self.Ts + 1e-9) - 1) * self.Ts
         due = self.last_start is None or start - self.last_start >= self.params['setpoint.period_s'] - 1e-9
         if not due and time.monotonic() - self.last_wall < 0.2:
             return
         self.last_start = start
         self.last_wall = time.monotonic()
         self.pub_traj.publish(self.trajectory(start))
+        self.published += 1
 
     def trajectory(self, start: float) -> JointTrajectory:
         """Points on the sample grid from ``start`` over ``setpoint.preview_s``."""
