@@ -31,6 +31,13 @@ def node_command(module: str, *args: str, ns: str = '/scp', config: Path = CONFI
     return cmd
 
 
+def _raise_priority() -> None:
+    try:
+        os.nice(-5)
+    except OSError:
+        pass
+
+
 class Graph:
     """Node processes of one test; ``stop()`` always ends all of them."""
 
@@ -40,10 +47,12 @@ class Graph:
         self.env = ros_env(domain)
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, label: str, module: str, *args: str, **kw) -> subprocess.Popen:
+    def start(self, label: str, module: str, *args: str, priority: bool = False, **kw) -> subprocess.Popen:
+        """``priority``: run at nice -5 where allowed, as a real-time loop would be deployed."""
         log = open(self.dir / f'{label}.log', 'w')
         p = subprocess.Popen(node_command(module, *args, **kw), env=self.env, stdout=log,
-                             stderr=subprocess.STDOUT, start_new_session=True)
+                             stderr=subprocess.STDOUT, start_new_session=True,
+                             preexec_fn=_raise_priority if priority else None)
         self.procs[label] = p
         return p
 

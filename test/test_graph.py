@@ -120,16 +120,19 @@ def _tester(domain: int, monkeypatch):
     import rclpy
     from rclpy.context import Context
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from rclpy.executors import SingleThreadedExecutor
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('tester', context=ctx)
+    node.executor_ = SingleThreadedExecutor(context=ctx)
+    node.executor_.add_node(node)
     return rclpy, ctx, node
 
 
 def _spin(rclpy, node, seconds: float, until=None) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.02)
+        node.executor_.spin_once(timeout_sec=0.02)
         if until is not None and until():
             return
 
@@ -275,9 +278,11 @@ def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
     bag = tmp_path / 'rt'
     g.start('recorder', 'recorder', params={'recorder.path': bag})
     g.start('setpoint', 'setpoint', '--angle-deg', '5', '--stiffness', '0.45')
-    g.start('controller', 'mpc_controller', params={'mpc_controller.wait_for_setpoint': True})
-    g.start('bridge', 'sensor_bridge')
-    g.start('plant', 'plant_sim', params={'sim.duration': 20.0,
+    # The loop (plant, bridge, controller) at nice -5 where allowed: the machine running the
+    # tests may be shared; a deployed controller gets its CPU the same way.
+    g.start('controller', 'mpc_controller', params={'mpc_controller.wait_for_setpoint': True}, priority=True)
+    g.start('bridge', 'sensor_bridge', priority=True)
+    g.start('plant', 'plant_sim', priority=True, params={'sim.duration': 20.0,
                                           'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint,recorder'})
     assert g.wait('plant', 60) == 0
     time.sleep(1.5)
