@@ -36,3 +36,14 @@
       encoder_counts_per_rev: 2048
       ir: {lag_s: 0.10, noise_sigma_c: 0.15, resolution_c: 0.02}
       pwm_bits: 10
+
+    # Safety layer in sensor_bridge (scp_ros/safety.py): between pwm_cmd and the device.
+    safety:
+      duty_max: 1.0              # effective bound: min(this, model.P_max R / V_supply^2) = 0.283
+      T_cutoff: 85.0             # degC measured: that bundle off ...
+      T_reset: 70.0              # degC ... until back below this
+      command_timeout: 0.25      # s without pwm_cmd -> zero heating
+      sensor_timeout: 0.25       # s without temperatures -> zero heating
+      thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
+      sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
+      warning_period: 2.0        # s, throttle of repeated warnings

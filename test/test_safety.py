@@ -1,0 +1,219 @@
+"""Safety layer: rogue commands on the simulated rig, timeouts, cut-off hysteresis, bad input."""
+import math
+
+import numpy as np
+import pytest
+
+from scp_ros.params import ParamError, defaults, load_config
+from scp_ros.safety import ERROR, OK, WARN, SafetyLayer
+from scp_ros.simulator import SimulatedRig
+
+
+def values(**changes):
+    v = defaults()
+    v.update({k.replace('__', '.'): x for k, x in changes.items()})
+    return v
+
+
+def rogue_run(config, seconds=120.0, duty=(1.0, 1.0)):
+    """Rogue command at every sample through the truth plant + IR lag/noise; true max degC."""
+    rig = SimulatedRig(config)
+    layer = SafetyLayer(config.values)
+    true_max = -math.inf
+    n = int(round(seconds * config.values['sample_rate']))
+    for _ in range(n):
+        t, _, ir1, ir2 = rig.frame()
+        layer.observe(ir1, ir2, t)
+        layer.command(list(duty), t)
+        rig.apply(layer.output(t))
+        _, _, _, T1, T2, _ = rig.ground_truth()
+        true_max = max(true_max, T1, T2)
+    return true_max, layer
+
+
+@pytest.mark.parametrize('overrides', [
+    {'plant.seed': 0},
+    {'plant.seed': 1},
+    # a supply strong enough that duty 1 is allowed: 265 W, 34 degC/s, IR lag worth 3 degC
+    {'plant.seed': 3, 'model.P_max': 265.0},
+])
+def test_rogue_full_duty_never_overheats_true_bundle(overrides):
+    config = load_config(overrides=overrides)
+    T_max = config.values['model.T_max']
+    true_max, layer = rogue_run(config)
+    assert true_max <= T_max + 0.5
+    assert true_max > T_max - 3.0  # the layer let the bundles work, not merely switched off
+    level, _, counters = layer.status()
+    assert level == OK
+    assert counters['thermal_cap_1'] > 0 and counters['thermal_cap_2'] > 0
+
+
+def test_zero_heating_before_first_command_and_first_temperatures():
+    layer = SafetyLayer(values())
+    assert np.all(layer.output(0.0) == 0.0)
+    layer.command([0.1, 0.1], 0.0)
+    assert np.all(layer.output(0.0) == 0.0)
+    assert layer.status()[0] == WARN and 'waiting' in layer.status()[1]
+    layer.observe(30.0, 30.0, 0.0)
+    assert np.allclose(layer.output(0.0), [0.1, 0.1])
+    assert layer.status()[:2] == (OK, 'ok')
+
+
+def test_temperatures_without_command_give_zero():
+    layer = SafetyLayer(values())
+    layer.observe(30.0, 30.0, 0.0)
+    assert np.all(layer.output(0.0) == 0.0)
+
+
+def test_command_timeout_zero_within_timeout_plus_one_sample():
+    v = values()
+    layer = SafetyLayer(v)
+    Ts = 1.0 / v['sample_rate']
+    timeout = v['safety.command_timeout']
+    t_last_command = 2.0
+    first_zero = None
+    for k in range(200):
+        t = k * Ts
+        layer.observe(40.0, 40.0, t)
+        if t <= t_last_command + 1e-9:
+            layer.command([0.2, 0.1], t)
+        d = layer.output(t)
+        if t < t_last_command:
+            assert np.allclose(d, [0.2, 0.1])
+        if first_zero is None and t > t_last_command and np.all(d == 0.0):
+            first_zero = t
+        if first_zero is not None:
+            assert np.all(d == 0.0)
+    assert first_zero is not None and first_zero <= t_last_command + timeout + Ts
+    level, message, counters = layer.status()
+    assert level == WARN and 'command timeout' in message
+    assert counters['trip_command_timeout'] == 1
+    # a fresh command heats again
+    layer.command([0.05, 0.05], 200 * Ts)
+    assert np.allclose(layer.output(200 * Ts), [0.05, 0.05])
+
+
+def test_sensor_timeout_zero_and_counted():
+    v = values()
+    layer = SafetyLayer(v)
+    layer.observe(40.0, 40.0, 0.0)
+    for k in range(50):
+        t = 0.04 * k
+        layer.command([0.2, 0.2], t)
+        d = layer.output(t)
+        if t > v['safety.sensor_timeout'] + 1e-9:
+            assert np.all(d == 0.0)
+    level, message, counters = layer.status()
+    assert level == ERROR and 'sensor timeout' in message
+    assert counters['trip_sensor_timeout'] == 1
+
+
+def test_cutoff_hysteresis_per_bundle():
+    layer = SafetyLayer(values())
+    t = 0.0
+
+    def step(T1, T2):
+        nonlocal t
+        t += 0.04
+        layer.observe(T1, T2, t)
+        layer.command([0.01, 0.01], t)
+        return layer.output(t)
+
+    assert np.allclose(step(60.0, 60.0), [0.01, 0.01])
+    d = step(85.5, 60.0)
+    assert d[0] == 0.0 and d[1] == pytest.approx(0.01)
+    assert layer.status()[0] == ERROR and 'bundle 1 cut off' in layer.status()[1]
+    for T in (84.0, 75.0, 70.5):  # between T_reset and T_cutoff: still off
+        assert step(T, 60.0)[0] == 0.0
+    assert step(69.9, 60.0)[0] == pytest.approx(0.01)
+    assert step(75.0, 60.0)[0] == pytest.approx(0.01)  # released: below the cut-off heats again
+    assert layer.status()[2]['trip_cutoff_1'] == 1
+    assert layer.status()[2]['trip_cutoff_2'] == 0
+    assert any('cut-off' in w for w in layer.pop_warnings())
+
+
+@pytest.mark.parametrize('bad, counter', [
+    ([math.nan, 0.1], 'dropped_nonfinite'),
+    ([0.1, math.inf], 'dropped_nonfinite'),
+    ([0.1], 'dropped_wrong_size'),
+    ([], 'dropped_wrong_size'),
+    ([0.1, 0.1, 0.1], 'dropped_wrong_size'),
+    ('ab', 'dropped_wrong_size'),
+    (None, 'dropped_wrong_size'),
+])
+def test_malformed_commands_dropped_and_counted(bad, counter):
+    layer = SafetyLayer(values())
+    layer.observe(30.0, 30.0, 0.0)
+    layer.command([0.1, 0.2], 0.0)
+    error = layer.command(bad, 0.1)
+    assert isinstance(error, str) and 'dropped' in error
+    assert layer.status()[2][counter] == 1
+    assert np.allclose(layer.output(0.1), [0.1, 0.2])  # the last valid command stands
+    # a dropped command does not keep the command watchdog alive
+    for k in range(20):
+        layer.command(bad, 0.1 + 0.04 * k)
+        layer.observe(30.0, 30.0, 0.1 + 0.04 * k)
+    assert np.all(layer.output(0.1 + 0.04 * 19) == 0.0)
+    assert layer.status()[2][counter] == 21
+
+
+def test_clamp_warns_throttled():
+    v = values()
+    layer = SafetyLayer(v)
+    duty_max = v['model.P_max'] * v['model.R'] / v['model.V_supply'] ** 2
+    assert layer.duty_max == pytest.approx(duty_max)
+    for k in range(25):
+        layer.observe(30.0, 30.0, 0.04 * k)
+        assert layer.command([-0.5, 2.0], 0.04 * k) is None
+    assert np.allclose(layer.output(0.96), [0.0, duty_max])
+    warnings = layer.pop_warnings()
+    assert len(warnings) == 1 and 'clamped' in warnings[0]
+    assert layer.status()[2]['clamped'] == 25
+    layer.command([-0.5, 2.0], 2.5)
+    assert 'suppressed' in layer.pop_warnings()[0]
+    assert layer.pop_warnings() == []
+
+
+def test_duty_max_parameter_tightens_the_model_bound():
+    layer = SafetyLayer(values(safety__duty_max=0.1))
+    assert layer.duty_max == 0.1
+
+
+def test_thermal_cap_is_exact_for_the_model_and_eq10_is_more_conservative():
+    v = values(safety__sensor_lag=0.0)
+    layer = SafetyLayer(v)
+    Ts = 1.0 / v['sample_rate']
+    C, lam, T_amb = v['model.C_th'], v['model.lambda'], v['model.T_amb']
+    T_lim = v['model.T_max'] - v['safety.thermal_margin']
+    a = math.exp(-lam * Ts / C)
+    for T in (T_lim - 0.1, T_lim - 0.02):
+        d = layer.thermal_cap(T)
+        assert 0.0 < d < layer.duty_max
+        P = d * layer.power_per_duty
+        dT_next = a * (T - T_amb) + (1.0 - a) * P / lam
+        assert dT_next + T_amb == pytest.approx(T_lim, abs=1e-9)
+        P_eq10 = C * (T_lim - T) / Ts + lam * (T - T_amb)
+        assert P_eq10 <= P
+    assert layer.thermal_cap(T_lim + 0.5) == 0.0  # above the limit: no heating, never negative
+
+
+def test_nonfinite_temperature_gives_zero_heating():
+    layer = SafetyLayer(values())
+    layer.command([0.1, 0.1], 0.0)
+    layer.observe(math.nan, 30.0, 0.0)
+    assert np.all(layer.output(0.0) == 0.0)
+    level, message, counters = layer.status()
+    assert level == ERROR and 'not finite' in message and counters['bad_temperature'] == 1
+    layer.observe(30.0, 30.0, 0.04)
+    assert np.allclose(layer.output(0.04), [0.1, 0.1])
+
+
+def test_bad_threshold_relation_names_the_parameter():
+    with pytest.raises(ParamError, match='safety.T_reset'):
+        SafetyLayer(values(safety__T_reset=90.0))
+
+
+def test_params_file_carries_the_safety_section():
+    config = load_config()
+    assert config.values['safety.T_cutoff'] > config.values['model.T_max']
+    assert set(k for k in defaults() if k.startswith('safety.')) <= set(config.values)
