@@ -47,3 +47,18 @@
       thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
       sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
       warning_period: 2.0        # s, throttle of repeated warnings
+
+    # Host side of the serial link (scp_ros/serial_link.py, sensor_bridge backend: serial).
+    serial:
+      port: /dev/ttyACM0         # or the virtual device's symlink, e.g. /tmp/scp_ros_pty
+      baud: 115200
+      reconnect_period: 1.0      # s between attempts to reopen a vanished port
+      hello_timeout: 3.0         # s to wait for the version answer (Arduino boots ~2 s on open)
+      hello_period: 0.5          # s, hello repeated until answered
+      stale_timeout: 1.0         # s without a valid frame -> treated as unplugged
+
+    # The simulator as a serial device on a pty (scp_ros/virtual_device.py, plant_sim device: serial_pty).
+    virtual_device:
+      link: ''                   # symlink to create for the pty slave ('' = none)
+      timeout: 0.25              # s, device watchdog: no duty frame -> outputs off
+      lockstep: false            # one sample frame per answered duty frame

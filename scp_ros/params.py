@@ -164,7 +164,7 @@ def register(specs: Iterable[Spec]) -> None:
 register(COMMON + MODEL + PLANT)
 
 # Modules that own a section of the schema and register it on import.
-SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.safety')
+SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.safety', 'scp_ros.serial_link', 'scp_ros.virtual_device')
 
 
 def schema() -> dict[str, Spec]:

@@ -1,0 +1,225 @@
+"""Host side of the serial link (pyserial): connect with a hello/version check, read sample
+frames, write duty frames, survive unplug/replug.
+
+The link is polled, never blocks longer than asked, and never raises for I/O trouble: a port
+that fails closes, the state becomes ``'disconnected'``, an event says why, and it is reopened
+every ``serial.reconnect_period`` s. While not ``'connected'`` :meth:`write_duty` sends
+nothing and returns False; the caller treats that as zero heating (the device's own watchdog
+turns the outputs off) and reports the state.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Mapping
+
+import serial
+
+from . import protocol
+from .params import Spec, defaults, register
+
+SERIAL = [
+    Spec('serial.port', str, '/dev/ttyACM0', 'serial port of the device (a path, or a pyserial URL)'),
+    Spec('serial.baud', int, 115200, 'baud rate (ignored by USB CDC and ptys)', 'Bd', 300, 4_000_000),
+    Spec('serial.reconnect_period', float, 1.0, 'time between attempts to (re)open the port', 's', 0.01, 600.0),
+    Spec('serial.hello_timeout', float, 3.0, 'wait this long for the version answer after opening '
+         '(Arduino boards reset on open and boot for about 2 s)', 's', 0.01, 60.0),
+    Spec('serial.hello_period', float, 0.5, 'repeat the hello this often until answered', 's', 0.01, 60.0),
+    Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> treated '
+         'as unplugged: close and reconnect', 's', 0.01, 600.0),
+]
+register(SERIAL)
+
+DISCONNECTED, HANDSHAKE, CONNECTED = 'disconnected', 'handshake', 'connected'
+
+
+class SerialLink:
+    """One device on one serial port; call :meth:`read_frames` at least once per sample."""
+
+    def __init__(self, values: Mapping[str, Any], clock: Callable[[], float] = time.monotonic,
+                 open_port: Callable[..., serial.SerialBase] = serial.serial_for_url):
+        v = {**defaults(['serial']), **values}
+        self.port_name: str = v['serial.port']
+        self.baud: int = v['serial.baud']
+        self.reconnect_period: float = v['serial.reconnect_period']
+        self.hello_timeout: float = v['serial.hello_timeout']
+        self.hello_period: float = v['serial.hello_period']
+        self.stale_timeout: float = v['serial.stale_timeout']
+        self.clock = clock
+        self.open_port = open_port
+        self.parser = protocol.FrameParser()
+        self.state = DISCONNECTED
+        self.device: protocol.VersionFrame | None = None
+        self.counters = {'connects': 0, 'disconnects': 0, 'open_failures': 0, 'handshake_failures': 0,
+                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0}
+        self._port: serial.SerialBase | None = None
+        self._events: list[str] = []
+        self._next_attempt = -float('inf')
+        self._t_open = 0.0
+        self._t_hello = 0.0
+        self._t_frame = 0.0
+        self._seq = 0
+        self._last_error = ''
+
+    # -- public ---------------------------------------------------------------------------
+    @property
+    def dropped_frames(self) -> int:
+        """Frames lost or refused: bad frames of every kind plus sequence gaps."""
+        return self.parser.bad_frames + self.parser.counters['lost']
+
+    def all_counters(self) -> dict[str, int]:
+        """Link and parser counters in one dict (for diagnostics)."""
+        return {**self.counters, **{f'frames_{k}': n for k, n in self.parser.counters.items()},
+                'dropped_frames': self.dropped_frames}
+
+    def pop_events(self) -> list[str]:
+        """State changes and errors since the last call (connected, disconnected: why, ...)."""
+        out, self._events = self._events, []
+        return out
+
+    def read_frames(self, timeout: float = 0.0) -> list[protocol.SampleFrame]:
+        """Sample frames received since the last call (waits up to ``timeout`` s for the first
+        one when connected). Also drives connecting, the handshake and stale detection."""
+        now = self.clock()
+        if self.state == DISCONNECTED:
+            if now < self._next_attempt:
+                return []
+            self._open(now)
+            if self.state == DISCONNECTED:
+                return []
+        out: list[protocol.SampleFrame] = []
+        deadline = now + max(timeout, 0.0)
+        while True:
+            data = self._read(deadline - self.clock() if timeout > 0.0 and not out else 0.0)
+            if data is None:
+                return out
+            now = self.clock()
+            for frame in self.parser.feed(data):
+                self._t_frame = now
+                if isinstance(frame, protocol.VersionFrame):
+                    self._on_version(frame, now)
+                    if self.state == DISCONNECTED:
+                        return out
+                elif isinstance(frame, protocol.SampleFrame):
+                    if self.state == CONNECTED:
+                        self.counters['samples_received'] += 1
+                        out.append(frame)
+                    else:
+                        self.counters['samples_before_hello'] += 1
+            if out or timeout <= 0.0 or self.clock() >= deadline:
+                break
+        self._check_timeouts(self.clock())
+        return out
+
+    def write_duty(self, d1: float, d2: float) -> bool:
+        """Send one duty frame; False (nothing sent) unless connected. ValueError for duties
+        outside [0, 1] or non-finite (the caller's safety layer must never produce those)."""
+        frame = protocol.encode_duty(self._seq, d1, d2)
+        if self.state != CONNECTED:
+            return False
+        if not self._write(frame):
+            return False
+        self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
+        self.counters['duty_frames_sent'] += 1
+        return True
+
+    def close(self) -> None:
+        """Close the port for good (the caller is shutting down; send zero duty first)."""
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (serial.SerialException, OSError):
+                pass
+        self._port = None
+        self.state = DISCONNECTED
+
+    # -- internals ------------------------------------------------------------------------
+    def _open(self, now: float) -> None:
+        try:
+            port = self.open_port(self.port_name, baudrate=self.baud, timeout=0, write_timeout=0.1)
+            port.reset_input_buffer()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            self.counters['open_failures'] += 1
+            text = f'cannot open {self.port_name}: {exc}'
+            if text != self._last_error:  # one event per kind of failure, not one per attempt
+                self._events.append(text)
+                self._last_error = text
+            self._next_attempt = now + self.reconnect_period
+            return
+        self._port = port
+        self.parser.reset()
+        self.state = HANDSHAKE
+        self._t_open = now
+        self._send_hello(now)
+
+    def _send_hello(self, now: float) -> None:
+        self._t_hello = now
+        self._write(protocol.encode_hello())
+
+    def _on_version(self, frame: protocol.VersionFrame, now: float) -> None:
+        if frame.version != protocol.PROTOCOL_VERSION:
+            self.counters['handshake_failures'] += 1
+            self._drop(now, f'{self.port_name}: device {frame.name!r} speaks protocol version '
+                            f'{frame.version}, this host speaks {protocol.PROTOCOL_VERSION}')
+            return
+        self.device = frame
+        if self.state != CONNECTED:
+            self.state = CONNECTED
+            self.counters['connects'] += 1
+            self._last_error = ''
+            self._events.append(
+                f'connected to {self.port_name}: device {frame.name!r}, protocol v{frame.version}, '
+                f'sample period {frame.period_us} us, device watchdog {frame.timeout_ms} ms, '
+                f'{frame.pwm_bits}-bit PWM')
+
+    def _check_timeouts(self, now: float) -> None:
+        if self.state == HANDSHAKE:
+            if now - self._t_open > self.hello_timeout:
+                self.counters['handshake_failures'] += 1
+                self._drop(now, f'{self.port_name}: no version answer to hello within '
+                                f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)')
+            elif now - self._t_hello > self.hello_period:
+                self._send_hello(now)
+        elif self.state == CONNECTED and now - self._t_frame > self.stale_timeout:
+            self._drop(now, f'{self.port_name}: no valid frame for {self.stale_timeout:g} s')
+
+    def _read(self, wait: float) -> bytes | None:
+        """Available bytes (waiting up to ``wait`` s for the first), b'' if none, None if the
+        port failed (then already dropped)."""
+        port = self._port
+        if port is None:
+            return None
+        try:
+            if wait > 0.0:
+                port.timeout = wait
+                data = port.read(1)
+                port.timeout = 0
+                if data:
+                    data += port.read(port.in_waiting or 0)
+            else:
+                # timeout 0: returns at once; raises if the port hung up (readable, no data)
+                data = port.read(port.in_waiting or 1)
+            return data
+        except (serial.SerialException, OSError, TypeError) as exc:
+            self._drop(self.clock(), f'{self.port_name}: read failed ({exc})')
+            return None
+
+    def _write(self, data: bytes) -> bool:
+        port = self._port
+        if port is None:
+            return False
+        try:
+            port.write(data)
+            return True
+        except (serial.SerialException, OSError, TypeError) as exc:
+            self._drop(self.clock(), f'{self.port_name}: write failed ({exc})')
+            return False
+
+    def _drop(self, now: float, reason: str) -> None:
+        was_connected = self.state == CONNECTED
+        self.close()
+        self.device = None
+        if was_connected:
+            self.counters['disconnects'] += 1
+        self._events.append(f'disconnected: {reason}; retrying every {self.reconnect_period:g} s')
+        self._last_error = ''
+        self._next_attempt = now + self.reconnect_period

@@ -1,0 +1,258 @@
+"""A simulated rig offering itself as a serial device on a pseudo-terminal.
+
+:class:`VirtualDevice` wraps a :class:`~scp_ros.simulator.SimulatedRig` and speaks protocol v1
+(:mod:`scp_ros.protocol`) on the master side of a pty; the host opens the slave path (or a
+stable symlink to it) with pyserial exactly as it would open a microcontroller's USB port.
+
+- Real time (default): one sample frame every ``1/sample_rate`` s of wall clock; the duty
+  applied over a sample is the newest valid duty frame received before the sample ends.
+- Lockstep: the first sample frame follows the host's hello; each valid duty frame is applied
+  for one sample and answered by the next sample frame, so a run is repeatable.
+- Device watchdog, as the firmware's: no valid duty frame for ``virtual_device.timeout`` s of
+  wall clock -> both outputs off and ``FLAG_WATCHDOG`` set in the sample frames (in lockstep
+  the device then advances one sample with outputs off per timeout).
+- :meth:`disappear` / :meth:`reappear` close the pty (the host sees the port vanish, like an
+  unplugged USB cable) and offer a new one at the same symlink.
+
+Run it by hand: ``python -m scp_ros.virtual_device --link /tmp/scp0`` prints the path.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import threading
+import time
+import tty
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from . import protocol
+from .params import JointConfig, Spec, load_config, register
+from .simulator import SimulatedRig
+
+VIRTUAL_DEVICE = [
+    Spec('virtual_device.link', str, '', 'symlink to the pty slave the virtual device creates '
+         '(stable path across disappear/reappear); empty: none, use the printed /dev/pts path'),
+    Spec('virtual_device.timeout', float, 0.25, 'device watchdog: no valid duty frame for this '
+         'long (wall clock) -> outputs off', 's', 1e-3, 60.0),
+    Spec('virtual_device.lockstep', bool, False, 'one sample frame per answered duty frame '
+         '(repeatable runs) instead of frames at the sample rate on the wall clock'),
+]
+register(VIRTUAL_DEVICE)
+
+DEVICE_NAME = 'scp-virtual-1'
+
+
+class VirtualDevice:
+    """Simulated rig behind a pty. ``on_sample(frame, ground_truth, duty)`` is called (from the
+    device thread) after each sample frame is emitted, e.g. to publish ``sim/ground_truth``."""
+
+    def __init__(self, config: JointConfig, link: str | None = None, lockstep: bool | None = None,
+                 timeout: float | None = None,
+                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None):
+        v: Mapping[str, Any] = config.values
+        self.rig = SimulatedRig(config)
+        self.Ts = config.sample_time
+        self.link = (link if link is not None else v.get('virtual_device.link', '')) or None
+        self.lockstep = v.get('virtual_device.lockstep', False) if lockstep is None else lockstep
+        self.timeout = v.get('virtual_device.timeout', 0.25) if timeout is None else timeout
+        self.pwm_bits = config.plant.pwm_bits
+        self.on_sample = on_sample
+        self.parser = protocol.FrameParser()
+        self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
+                         'disappearances': 0}
+        self._lock = threading.RLock()
+        self._master: int | None = None
+        self._slave: int | None = None
+        self.slave_name: str | None = None
+        self._duty = np.zeros(2)
+        self._t_duty: float | None = None  # wall clock of the newest valid duty frame
+        self._watchdog = False
+        self._seq = 0
+        self._host_ready = False  # lockstep: a hello arrived since the pty (re)appeared
+        self._await_duty_since: float | None = None
+        self._got_duty = False
+        self._running = False
+        self._thread: threading.Thread | None = None
+
+    # -- the pty --------------------------------------------------------------------------
+    @property
+    def path(self) -> str:
+        """Where the host opens the device: the symlink if any, else the pty slave."""
+        return self.link or self.slave_name or ''
+
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)  # no echo, no newline translation: a plain byte pipe like USB CDC
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self.slave_name = os.ttyname(slave)
+        if self.link:
+            tmp = f'{self.link}.tmp{os.getpid()}'
+            Path(tmp).unlink(missing_ok=True)
+            os.symlink(self.slave_name, tmp)
+            os.replace(tmp, self.link)
+        self.parser.reset()
+        self._host_ready = False
+
+    def _close_pty(self) -> None:
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                os.close(fd)
+        self._master = self._slave = None
+        if self.link:
+            Path(self.link).unlink(missing_ok=True)
+
+    def disappear(self) -> None:
+        """Unplug: close the pty and remove the symlink; the simulation keeps running."""
+        with self._lock:
+            self._close_pty()
+            self.counters['disappearances'] += 1
+
+    def reappear(self) -> str:
+        """Plug back in: a new pty at the same symlink; returns the path."""
+        with self._lock:
+            if self._master is None:
+                self._open_pty()
+            return self.path
+
+    # -- running --------------------------------------------------------------------------
+    def start(self) -> str:
+        """Open the pty, start the device thread; returns the path for the host."""
+        with self._lock:
+            self._open_pty()
+        self._running = True
+        self._thread = threading.Thread(target=self._run, name='virtual-device', daemon=True)
+        self._thread.start()
+        return self.path
+
+    def stop(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            self._close_pty()
+
+    def __enter__(self) -> 'VirtualDevice':
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        next_tick = time.monotonic()
+        first = True
+        while self._running:
+            now = time.monotonic()
+            wait = 0.01 if self.lockstep else min(max(next_tick - now, 0.0), 0.01)
+            self._receive(wait)
+            now = time.monotonic()
+            with self._lock:
+                if self.lockstep:
+                    self._lockstep_tick(now)
+                elif now >= next_tick:
+                    if not first:
+                        self.rig.apply(self._effective_duty(now))
+                    first = False
+                    self._emit(now)
+                    next_tick += self.Ts
+                    if now - next_tick > 5 * self.Ts:  # fell far behind (machine busy): no burst
+                        next_tick = now + self.Ts
+
+    def _lockstep_tick(self, now: float) -> None:
+        if self._await_duty_since is None:
+            if self._host_ready:
+                self._emit(now)
+                self._await_duty_since = now
+            return
+        if self._got_duty or now - self._await_duty_since > self.timeout:
+            self.rig.apply(self._effective_duty(now))
+            self._got_duty = False
+            self._emit(now)
+            self._await_duty_since = now
+
+    def _effective_duty(self, now: float) -> np.ndarray:
+        """The duty the power stage holds now: zero when the device watchdog has expired."""
+        expired = self._t_duty is None or now - self._t_duty > self.timeout
+        if expired and not self._watchdog and self._t_duty is not None:
+            self.counters['watchdog_trips'] += 1
+        self._watchdog = expired
+        return np.zeros(2) if expired else self._duty.copy()
+
+    def _emit(self, now: float) -> None:
+        t, counts, ir1, ir2 = self.rig.frame()
+        if self._t_duty is None or now - self._t_duty > self.timeout:
+            self._watchdog = True
+        flags = protocol.FLAG_WATCHDOG if self._watchdog else 0
+        frame = protocol.SampleFrame(self._seq, int(round(t * 1000.0)) % 2**32, int(round(counts)),
+                                     ir1, ir2, flags)
+        self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
+        self._write(protocol.encode(frame))
+        self.counters['samples_sent'] += 1
+        if self.on_sample is not None:
+            self.on_sample(frame, self.rig.ground_truth(), self.rig.applied_duty.copy())
+
+    def _write(self, data: bytes) -> None:
+        if self._master is None:
+            return
+        try:
+            os.write(self._master, data)
+        except (BlockingIOError, OSError):
+            pass  # nobody reading and the pty buffer full, or the pty just closed: the bytes are lost
+
+    def _receive(self, wait: float) -> None:
+        with self._lock:
+            fd = self._master
+        if fd is None:
+            time.sleep(wait)
+            return
+        try:
+            ready, _, _ = select.select([fd], [], [], wait)
+            data = os.read(fd, 4096) if ready else b''
+        except (OSError, ValueError):
+            data = b''  # the host closed the port (EIO until it reopens) or the pty was closed
+            time.sleep(wait)
+        if not data:
+            return
+        now = time.monotonic()
+        with self._lock:
+            for frame in self.parser.feed(data):
+                if isinstance(frame, protocol.DutyFrame):
+                    self._duty = np.array([frame.d1, frame.d2])
+                    self._t_duty = now
+                    self._watchdog = False
+                    self._got_duty = True
+                    self.counters['duty_frames'] += 1
+                elif isinstance(frame, protocol.HelloFrame):
+                    self.counters['hellos'] += 1
+                    period_us = max(1, int(round(self.Ts * 1e6)))
+                    timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
+                    self._write(protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits))
+                    if self.lockstep and self._host_ready and self._await_duty_since is not None:
+                        self._got_duty = True  # a reconnected host: answer it with a fresh sample
+                    self._host_ready = True
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description='Simulated SCP rig on a pseudo-terminal (protocol v1).')
+    ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
+    ap.add_argument('--link', default=None, help='symlink path to create for the pty slave')
+    ap.add_argument('--lockstep', action='store_true', help='one sample per answered duty frame')
+    args = ap.parse_args(argv)
+    device = VirtualDevice(load_config(args.config), link=args.link, lockstep=args.lockstep or None)
+    print(device.start(), flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        device.stop()
+
+
+if __name__ == '__main__':
+    main()
