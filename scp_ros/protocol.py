@@ -206,7 +206,8 @@ class FrameParser:
     Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number
     is a duplicate, a number behind it (modulo 2^16, within half the range) is out of order;
     both are dropped. A jump ahead is accepted and the skipped numbers are counted as ``lost``.
-    A ``V`` frame (device (re)started) and :meth:`reset_sequence` restart the check, and so do
+    A ``V`` frame (the device (re)started), an ``H`` frame (the host (re)connected) and
+    :meth:`reset_sequence` restart the check, and so do
     ``RESYNC_AFTER`` out-of-order frames in a row (a device that restarted silently; counted
     as ``resyncs``).
     """
@@ -274,7 +275,7 @@ class FrameParser:
         if frame is None:
             self.counters['malformed'] += 1
             return None
-        if isinstance(frame, VersionFrame):
+        if isinstance(frame, (VersionFrame, HelloFrame)):
             self.reset_sequence()
         elif isinstance(frame, (SampleFrame, DutyFrame)):
             kind = 'S' if isinstance(frame, SampleFrame) else 'D'

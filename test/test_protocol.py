@@ -143,6 +143,10 @@ def test_silent_device_restart_resyncs_and_version_frame_resets():
     assert parser.counters['out_of_order'] == 2 and parser.counters['resyncs'] == 1
     out = parser.feed(p.encode_version('dev', 40000, 250, 10) + p.encode_sample(0, 0, 0, 1.0, 1.0))
     assert len(out) == 2 and parser.counters['out_of_order'] == 2
+    # device side: a new host process starts its duty sequence at 0 after its hello
+    parser.feed(b''.join(p.encode_duty(s, 0.0, 0.0) for s in range(100, 103)))
+    out = parser.feed(p.encode_hello() + p.encode_duty(0, 0.1, 0.1))
+    assert out == [p.HelloFrame(1), p.DutyFrame(0, 0.1, 0.1)] and parser.counters['out_of_order'] == 2
 
 
 def test_sensor_fault_is_nan_on_the_host():
