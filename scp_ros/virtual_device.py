@@ -48,11 +48,14 @@ DEVICE_NAME = 'scp-virtual-1'
 
 class VirtualDevice:
     """Simulated rig behind a pty. ``on_sample(frame, ground_truth, duty)`` is called (from the
-    device thread) after each sample frame is emitted, e.g. to publish ``sim/ground_truth``."""
+    device thread) for each sample just before its frame is sent, e.g. to publish ``/clock`` and
+    ``sim/ground_truth``. After ``max_samples`` samples (if given) the device stops sampling
+    and holds its outputs off (:attr:`finished`)."""
 
     def __init__(self, config: JointConfig, link: str | None = None, lockstep: bool | None = None,
                  timeout: float | None = None,
-                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None):
+                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
+                 max_samples: int | None = None):
         v: Mapping[str, Any] = config.values
         self.rig = SimulatedRig(config)
         self.Ts = config.sample_time
@@ -61,6 +64,7 @@ class VirtualDevice:
         self.timeout = v.get('virtual_device.timeout', 0.25) if timeout is None else timeout
         self.pwm_bits = config.plant.pwm_bits
         self.on_sample = on_sample
+        self.max_samples = max_samples
         self.parser = protocol.FrameParser()
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
                          'disappearances': 0}
@@ -152,6 +156,8 @@ class VirtualDevice:
             self._receive(wait)
             now = time.monotonic()
             with self._lock:
+                if self.finished:
+                    continue
                 if self.lockstep:
                     self._lockstep_tick(now)
                 elif now >= next_tick:
@@ -183,7 +189,13 @@ class VirtualDevice:
         self._watchdog = expired
         return np.zeros(2) if expired else self._duty.copy()
 
+    @property
+    def finished(self) -> bool:
+        return self.max_samples is not None and self.counters['samples_sent'] >= self.max_samples
+
     def _emit(self, now: float) -> None:
+        if self.finished:
+            return
         t, counts, ir1, ir2 = self.rig.frame()
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
@@ -191,10 +203,10 @@ class VirtualDevice:
         frame = protocol.SampleFrame(self._seq, int(round(t * 1000.0)) % 2**32, int(round(counts)),
                                      ir1, ir2, flags)
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
+        if self.on_sample is not None:  # before the host can see the frame (e.g. /clock first)
+            self.on_sample(frame, self.rig.ground_truth(), self.rig.applied_duty.copy())
         self._write(protocol.encode(frame))
         self.counters['samples_sent'] += 1
-        if self.on_sample is not None:
-            self.on_sample(frame, self.rig.ground_truth(), self.rig.applied_duty.copy())
 
     def _write(self, data: bytes) -> None:
         if self._master is None:

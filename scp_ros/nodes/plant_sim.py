@@ -11,6 +11,12 @@ sample and holds the duties last received on ``device/pwm`` for one sample.
   ``sim.wait_for_nodes`` plus ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
+
+With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
+(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
+``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
+and ``sim/ground_truth`` are still published here, and in lockstep the device waits
+``sim.lockstep_timeout`` for each duty frame.
 """
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
-from ..params import JointConfig, ParamError
+from ..params import JointConfig
 from ..simulator import SimulatedRig
 from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, Finished, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_stamp)
@@ -32,15 +38,22 @@ from diagnostic_msgs.msg import DiagnosticArray
 class PlantSim(Node):
     def __init__(self):
         super().__init__('plant_sim')
-        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim'])
+        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device'])
         v = self.params.values
-        if v['sim.device'] != 'topic':
-            raise ParamError(f"parameter 'sim.device': '{v['sim.device']}' is not available in this "
-                             "build (only 'topic')")
-        self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
-        self.Ts = self.rig.Ts
         self.lockstep = v['sim.lockstep']
-        self.n_samples = int(round(v['sim.duration'] / self.Ts)) if v['sim.duration'] > 0 else None
+        Ts = 1.0 / v['sample_rate']
+        self.n_samples = int(round(v['sim.duration'] / Ts)) if v['sim.duration'] > 0 else None
+        self.device = None
+        if v['sim.device'] == 'serial_pty':
+            from ..virtual_device import VirtualDevice
+            self.device = VirtualDevice(
+                JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
+                timeout=v['sim.lockstep_timeout'] if self.lockstep else v['virtual_device.timeout'],
+                on_sample=self._on_device_sample, max_samples=self.n_samples)
+            self.rig = self.device.rig
+        else:
+            self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
+        self.Ts = self.rig.Ts
         self.duty = np.zeros(2)
         self.bad_commands = 0
         self.lockstep_timeouts = 0
@@ -51,7 +64,13 @@ class PlantSim(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.lockstep:
+        if self.device is not None:
+            self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
+            self.started = False
+            self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
+            self.ready_since = None
+            self.create_timer(0.05, self._device_watch, clock=self.wall)
+        elif self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
             self.waiting = False
             self.deadline = 0.0
@@ -86,18 +105,47 @@ class PlantSim(Node):
         self.first = False
         self._publish_sample()
 
+    # -- virtual serial device ----------------------------------------------------------------
+    def _device_watch(self) -> None:
+        """Start the device once the graph is ready (lockstep) or at once; stop at the duration."""
+        if not self.started:
+            if self.lockstep and not self._start_due():
+                return
+            self.started = True
+            path = self.device.start()
+            self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+                                   + (f' -> {self.device.slave_name}' if self.device.link else ''))
+            return
+        if self.device.finished:
+            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
+            self._diagnostics()
+            raise Finished
+
+    def _on_device_sample(self, frame, truth, duty) -> None:
+        """From the device thread, just before the frame goes out on the pty."""
+        if self.lockstep:
+            self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
+        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
+        self.samples += 1
+        self.duty = duty
+
     # -- lockstep -----------------------------------------------------------------------------
+    def _start_due(self) -> bool:
+        """Lockstep: the nodes in sim.wait_for_nodes are up and sim.start_delay has passed."""
+        now = time.monotonic()
+        if not self._graph_ready():
+            self.ready_since = None
+            return False
+        if self.ready_since is None:
+            self.ready_since = now
+            self.get_logger().info('lockstep: graph ready, starting after '
+                                   f"{self.params['sim.start_delay']} s")
+        return now - self.ready_since >= self.params['sim.start_delay']
+
     def _lockstep_watch(self) -> None:
         now = time.monotonic()
         if not self.started:
-            if not self._graph_ready():
-                self.ready_since = None
-                return
-            if self.ready_since is None:
-                self.ready_since = now
-                self.get_logger().info('lockstep: graph ready, starting after '
-                                       f"{self.params['sim.start_delay']} s")
-            if now - self.ready_since < self.params['sim.start_delay']:
+            if not self._start_due():
                 return
             self.started = True
             self._publish_sample()
@@ -140,13 +188,21 @@ class PlantSim(Node):
     def _diagnostics(self) -> None:
         level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK
         message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, {
+        values = {
             't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
             'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
-            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}, 'simulated rig')])
+            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}
+        hardware = 'simulated rig'
+        if self.device is not None:
+            hardware = f'simulated rig on virtual serial device {self.device.path}'
+            values.update({f'device.{k}': n for k, n in self.device.counters.items()})
+            values.update({f'device.frames_{k}': n for k, n in self.device.parser.counters.items()})
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values, hardware)])
 
     def safe_stop(self) -> None:
         self.duty = np.zeros(2)
+        if self.device is not None:
+            self.device.stop()
 
 
 def main(args=None) -> int:

@@ -4,7 +4,12 @@ Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
 ``bundle_{1,2}/temperature`` stamped with the frame's sample time (calibration and the Kalman
 velocity estimate of :class:`scp_ros.bridge.SampleProcessor`). Each ``pwm_cmd`` goes through the
 safety layer and then to the device (``device/pwm``); a watchdog sends zero heating when commands
-stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``.
+stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial`` talks protocol
+v1 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
+:class:`scp_ros.serial_link.SerialLink`: while the port is gone it is reopened every
+``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
+diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
+with the safety layer's output (so a trip reaches the device within one sample).
 """
 from __future__ import annotations
 
@@ -18,7 +23,7 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
-from ..params import ParamError, schema
+from ..params import schema
 from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_stamp)
 
@@ -78,14 +83,12 @@ def make_safety(values):
 class SensorBridge(Node):
     def __init__(self):
         super().__init__('sensor_bridge')
-        sections = ['', 'model', 'bridge', 'sensor_bridge']
+        sections = ['', 'model', 'bridge', 'sensor_bridge', 'serial']
         if any(s.section == 'safety' for s in schema().values()):
             sections.append('safety')
         self.params = SchemaParameters(self, sections)
         v = self.params.values
-        if v['sensor_bridge.backend'] != 'topic':
-            raise ParamError(f"parameter 'sensor_bridge.backend': '{v['sensor_bridge.backend']}' is "
-                             "not available in this build (only 'topic')")
+        self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
         self.processor = SampleProcessor.from_values(v)
         self.safety = make_safety(v)
@@ -105,9 +108,15 @@ class SensorBridge(Node):
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
         self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.serial:
+            from ..serial_link import SerialLink
+            self.link = SerialLink(v)
+            self.device_watchdog_samples = 0
+            self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
+        else:
+            self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.create_timer(1.0, self._diagnostics, clock=wall)
 
@@ -118,9 +127,38 @@ class SensorBridge(Node):
             return self.t_sample if self.t_sample is not None else 0.0
         return time.monotonic()
 
+    def _poll_serial(self) -> None:
+        """Frames from the serial device; connection changes logged; zero first after a connect."""
+        from ..protocol import FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_WATCHDOG
+        was_connected = self.link.state == 'connected'
+        frames = self.link.read_frames()
+        for text in self.link.pop_events():
+            if text.startswith('connected'):
+                self.get_logger().info(text)
+                self.last_error = ''
+            else:
+                self.get_logger().error(text)
+                self.last_error = text
+        if self.link.state == 'connected' and not was_connected:
+            self._send([0.0, 0.0])
+        for frame in frames:
+            if frame.flags & FLAG_WATCHDOG:
+                self.device_watchdog_samples += 1
+            if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
+                self.safety.observe(frame.ir1, frame.ir2, frame.t)  # nan: zero heating at once
+            self._process_frame(frame.as_list())
+        if frames and not self.sim_time:
+            # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
+            # device within one sample and the device watchdog only fires if this node dies.
+            self._send(self.safety.output(self._now()))
+            self._log_warnings()
+
     def _on_frame(self, msg: Float64MultiArray) -> None:
+        self._process_frame(msg.data)
+
+    def _process_frame(self, data) -> None:
         try:
-            s = self.processor.process(msg.data)
+            s = self.processor.process(data)
         except FrameError as exc:
             self.dropped_frames += 1
             self.last_error = f'dropped device frame: {exc}'
@@ -156,7 +194,10 @@ class SensorBridge(Node):
     def _send(self, duty) -> None:
         duty = [float(d) for d in duty]
         self.last_sent = duty
-        self.pub_pwm.publish(Float64MultiArray(data=duty))
+        if self.serial:
+            self.link.write_duty(*duty)  # False while disconnected: the device holds its outputs off
+        else:
+            self.pub_pwm.publish(Float64MultiArray(data=duty))
 
     def _log_warnings(self) -> None:
         for text in self.safety.pop_warnings():
@@ -191,8 +232,17 @@ class SensorBridge(Node):
                   'command_timed_out': self.timed_out, 'safety': s_message,
                   'duty_sent': self.last_sent, **{f'safety.{k}': c for k, c in counters.items()}}
         message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
+        hardware = 'backend topic'
+        if self.serial:
+            hardware = f'backend serial {self.link.port_name}'
+            values.update({'link_state': self.link.state, 'device_watchdog_samples': self.device_watchdog_samples,
+                           'device': self.link.device.name if self.link.device else '',
+                           **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
+            if self.link.state != 'connected':
+                level = ERROR
+                message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
         publish_diagnostics(self, self.pub_diag,
-                            [diagnostic_status(self, level, message, values, 'backend topic')])
+                            [diagnostic_status(self, level, message, values, hardware)])
 
     def safe_stop(self) -> None:
         """Zero heating on the device before the node goes away."""
@@ -200,6 +250,8 @@ class SensorBridge(Node):
             self._send([0.0, 0.0])
         except Exception:  # noqa: BLE001 - context may already be gone
             pass
+        if self.serial:
+            self.link.close()
 
 
 def main(args=None) -> int:

@@ -1,0 +1,214 @@
+"""End to end over the serial path: sensor_bridge (backend serial) <-> the virtual device on a pty,
+with a rogue 'controller' in the test: unplug/replug survived with zero heating meanwhile, the
+controller going silent stops heating within command_timeout + one sample, and the true bundle
+temperature never passes T_max + 0.5 degC."""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS  # noqa: E402
+from scp_ros.params import load_config  # noqa: E402
+from scp_ros.virtual_device import VirtualDevice  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.timeout(120)
+DELIVERY = 0.05  # s, pwm_cmd from this process to the bridge process, and their scheduling
+
+
+def ros_env(domain_id: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONPATH'] = os.pathsep.join([str(ROOT), env.get('PYTHONPATH', '')])
+    return env
+
+
+class NodeProcess:
+    """A scp_ros node in its own process; always stopped (SIGINT, then kill) on exit."""
+
+    def __init__(self, name: str, params: dict, env: dict, log: Path):
+        args = [f'{k}:={v}' for k, v in params.items()]
+        cmd = [sys.executable, '-m', f'scp_ros.nodes.{name}', '--ros-args',
+               *[a for kv in args for a in ('-p', kv)]]
+        self.log = log
+        self._out = open(log, 'w')
+        self.proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=self._out, stderr=subprocess.STDOUT)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self._out.close()
+        return self.proc.returncode
+
+
+class Probe:
+    """The test's own ROS node: a rogue controller on pwm_cmd and listeners."""
+
+    def __init__(self, domain_id: int):
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('probe', namespace='/', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.joint_states = 0
+        self.truth = 0
+        self.diagnostics: list = []  # (monotonic, DiagnosticStatus)
+        self.pub = self.node.create_publisher(Float64MultiArray, 'pwm_cmd', SENSOR_QOS)
+        self.node.create_subscription(JointState, 'joint_states', self._on_js, SENSOR_QOS)
+        self.node.create_subscription(Float64MultiArray, 'sim/ground_truth', self._on_truth, SENSOR_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, COMMAND_QOS)
+        self.last_publish = None
+
+    def _on_js(self, msg):
+        self.joint_states += 1
+
+    def _on_truth(self, msg):
+        self.truth += 1
+
+    def _on_diag(self, msg):
+        now = time.monotonic()
+        self.diagnostics += [(now, s) for s in msg.status]
+
+    def spin(self, seconds: float, duty=None, until=None, period: float = 0.04) -> bool:
+        """Spin up to ``seconds``, publishing ``duty`` every ``period`` s; True if ``until()`` held."""
+        end = time.monotonic() + seconds
+        next_pub = time.monotonic()
+        while time.monotonic() < end:
+            if duty is not None and time.monotonic() >= next_pub:
+                self.pub.publish(Float64MultiArray(data=list(duty)))
+                self.last_publish = time.monotonic()
+                next_pub += period
+            self.executor.spin_once(timeout_sec=0.005)
+            if until is not None and until():
+                return True
+        return until is None
+
+    def statuses(self, name: str, since: float = 0.0):
+        return [s for t, s in self.diagnostics if t >= since and s.name.endswith(name)]
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def probe_factory():
+    made = []
+
+    def make(domain_id):
+        made.append(Probe(domain_id))
+        return made[-1]
+    yield make
+    for p in made:
+        p.close()
+
+
+def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_dies(tmp_path, probe_factory):
+    config = load_config()
+    v = config.values
+    Ts = config.sample_time
+    timeout = v['safety.command_timeout']
+    link = str(tmp_path / 'scp_pty')
+    ticks = []  # (monotonic at the sample, duty applied over the sample just ended, T1, T2 true)
+    lock = threading.Lock()
+
+    def record(frame, truth, duty):
+        with lock:
+            ticks.append((time.monotonic(), duty.copy(), truth[3], truth[4]))
+
+    device = VirtualDevice(config, link=link, on_sample=record)
+    device.start()
+    bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
+                                           'serial.reconnect_period': 0.1}, ros_env(52), tmp_path / 'bridge.log')
+    try:
+        probe = probe_factory(52)
+        rogue = (1.0, 1.0)
+        assert probe.spin(60.0, rogue, until=lambda: probe.joint_states >= 10), bridge.log.read_text()
+        probe.spin(3.0, rogue)
+        with lock:
+            duties = np.array([d for _, d, _, _ in ticks[-25:]])
+        duty_max = v['model.P_max'] * v['model.R'] / v['model.V_supply'] ** 2
+        pwm_lsb = 1.0 / (2 ** v['plant.pwm_bits'] - 1)
+        # the rogue command clamped to P_max R / V^2 (then rounded to the nearest PWM level)
+        assert np.all(duties > 0.0) and np.all(duties <= duty_max + 0.5 * pwm_lsb)
+
+        # unplug: the run goes on, nothing heats, the bridge says so
+        t_gone = time.monotonic()
+        device.disappear()
+        assert probe.spin(6.0, rogue, until=lambda: any(
+            s.level == b'\x02' and 'disconnected' in s.message
+            for s in probe.statuses('sensor_bridge', since=t_gone))), bridge.log.read_text()
+        probe.spin(max(0.0, t_gone + 1.0 - time.monotonic()), rogue)
+        with lock:
+            gap = [(t, d) for t, d, _, _ in ticks if t > t_gone + device.timeout + Ts]
+        assert len(gap) >= 10 and all(np.all(d == 0.0) for _, d in gap)
+
+        # replug: reconnected, samples and heating resume
+        device.reappear()
+        n = probe.joint_states
+        assert probe.spin(30.0, rogue, until=lambda: probe.joint_states >= n + 25), bridge.log.read_text()
+        with lock:
+            assert np.all(ticks[-1][1] > 0.0)
+        assert 'connected to' in bridge.log.read_text()
+
+        # the controller dies: heating stops within command_timeout + one sample (of the last
+        # command's arrival at the bridge; DELIVERY allows for its transport and scheduling)
+        probe.spin(0.5, rogue)
+        t_last = probe.last_publish
+        probe.spin(1.5)
+        with lock:  # pairs (start of a sample interval, duty applied over it)
+            after = [(t0, d) for (t0, _, _, _), (_, d, _, _) in zip(ticks, ticks[1:])
+                     if t0 >= t_last + timeout + Ts + DELIVERY]
+        assert len(after) >= 20 and all(np.all(d == 0.0) for _, d in after)
+        last = probe.statuses('sensor_bridge')[-1]
+        values = {kv.key: kv.value for kv in last.values}
+        assert int(values['safety.trip_command_timeout']) >= 1
+        assert int(values['link.disconnects']) == 1 and int(values['link.connects']) == 2
+
+        with lock:
+            true_max = max(max(T1, T2) for _, _, T1, T2 in ticks)
+        assert true_max <= v['model.T_max'] + 0.5
+        assert bridge.proc.poll() is None, 'the bridge must survive all of this'
+    finally:
+        code = bridge.stop()
+        device.stop()
+    assert code == 0, bridge.log.read_text()
+
+
+def test_plant_sim_serial_pty_with_bridge_serial(tmp_path, probe_factory):
+    link = str(tmp_path / 'scp_pty')
+    env = ros_env(53)
+    sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link},
+                      env, tmp_path / 'plant_sim.log')
+    bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
+                                           'serial.reconnect_period': 0.1}, env, tmp_path / 'bridge.log')
+    try:
+        probe = probe_factory(53)
+        ok = probe.spin(60.0, (0.05, 0.05), until=lambda: probe.joint_states >= 25 and probe.truth >= 25
+                        and probe.statuses('plant_sim'))
+        assert ok, sim.log.read_text() + bridge.log.read_text()
+        assert 'virtual serial device' in probe.statuses('plant_sim')[-1].hardware_id
+        assert 'virtual serial device (protocol v1) at' in sim.log.read_text()
+    finally:
+        codes = bridge.stop(), sim.stop()
+    assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
+    assert not os.path.exists(link)  # the device closed its pty on shutdown
