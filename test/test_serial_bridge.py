@@ -212,3 +212,38 @@ def test_plant_sim_serial_pty_with_bridge_serial(tmp_path, probe_factory):
         codes = bridge.stop(), sim.stop()
     assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
     assert not os.path.exists(link)  # the device closed its pty on shutdown
+
+
+def lockstep_run(tmp_path, domain_id, probe_factory, tag):
+    """plant_sim (serial_pty, lockstep) + sensor_bridge (serial, sim time) + a rogue controller
+    that answers every joint_states with [1, 1]; the sim/ground_truth it produced."""
+    link = str(tmp_path / f'scp_pty_{tag}')
+    env = ros_env(domain_id)
+    sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link,
+                                    'sim.lockstep': True, 'sim.duration': 4.0,
+                                    'sim.wait_for_nodes': 'sensor_bridge,probe', 'sim.start_delay': 0.5},
+                      env, tmp_path / f'plant_sim_{tag}.log')
+    bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
+                                           'serial.reconnect_period': 0.1, 'use_sim_time': True},
+                         env, tmp_path / f'bridge_{tag}.log')
+    truth = []
+    try:
+        probe = probe_factory(domain_id)
+        probe.node.create_subscription(
+            JointState, 'joint_states',
+            lambda msg: probe.pub.publish(Float64MultiArray(data=[1.0, 1.0])), SENSOR_QOS)
+        probe.node.create_subscription(
+            Float64MultiArray, 'sim/ground_truth', lambda msg: truth.append(list(msg.data)), SENSOR_QOS)
+        probe.spin(90.0, until=lambda: sim.proc.poll() is not None)
+    finally:
+        codes = sim.stop(), bridge.stop()
+    assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
+    return truth, sim.log.read_text()
+
+
+def test_lockstep_over_the_serial_path_repeats_exactly(tmp_path, probe_factory):
+    first, log = lockstep_run(tmp_path, 54, probe_factory, 'a')
+    second, _ = lockstep_run(tmp_path, 55, probe_factory, 'b')
+    assert len(first) == 100, log
+    assert first == second
+    assert max(max(row[3], row[4]) for row in first) > 40.0  # it heated: the rogue got through capped
