@@ -9,6 +9,7 @@ PACKAGE = 'scp_ros'
 EXECUTABLES = {
     'simulate': 'scp_ros.cli.simulate:main',
     'experiment': 'scp_ros.cli.experiment:main',
+    'virtual_device': 'scp_ros.virtual_device:main',
 }
 
 setup(

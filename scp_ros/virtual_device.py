@@ -14,7 +14,8 @@ stable symlink to it) with pyserial exactly as it would open a microcontroller's
 - :meth:`disappear` / :meth:`reappear` close the pty (the host sees the port vanish, like an
   unplugged USB cable) and offer a new one at the same symlink.
 
-Run it by hand: ``python -m scp_ros.virtual_device --link /tmp/scp0`` prints the path.
+Run it by hand: ``python -m scp_ros.virtual_device --link /tmp/scp0`` (or ``ros2 run scp_ros
+virtual_device``) prints the path.
 """
 from __future__ import annotations
 
