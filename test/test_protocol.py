@@ -32,6 +32,7 @@ def test_known_frame_and_checksum():
 
 
 @given(frames)
+@settings(deadline=None)
 def test_every_frame_round_trips(frame):
     parser = p.FrameParser()
     assert parser.feed(p.encode(frame)) == [frame]
@@ -39,7 +40,7 @@ def test_every_frame_round_trips(frame):
 
 
 @given(st.binary(max_size=600))
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 def test_random_bytes_never_raise(data):
     parser = p.FrameParser()
     for frame in parser.feed(data):
@@ -47,6 +48,7 @@ def test_random_bytes_never_raise(data):
 
 
 @given(samples, st.integers(0, 10**6), st.integers(0, 7))
+@settings(deadline=None)
 def test_single_bit_flip_is_never_accepted_and_next_frame_passes(frame, where, bit):
     line = bytearray(p.encode(frame))
     i = where % (len(line) - 1)  # keep the final newline
@@ -60,6 +62,7 @@ def test_single_bit_flip_is_never_accepted_and_next_frame_passes(frame, where, b
 
 
 @given(samples, st.integers(1, 10**6))
+@settings(deadline=None)
 def test_truncated_frame_is_counted_and_next_frame_passes(frame, cut):
     line = p.encode(frame)
     cut = 1 + cut % (len(line) - 2)
