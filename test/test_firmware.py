@@ -124,3 +124,20 @@ def test_c_watchdog_turns_outputs_off_after_timeout_and_survives_clock_wrap(harn
     ]) + '\n'
     out = run(harness, 'watchdog', '250', data=script.encode()).decode().split('\n')
     assert out[:6] == ['0 0 1', '5000 2500 0', '5000 2500 0', '0 0 1', '100 200 0', '0 0 1']
+
+
+AVR_CORE = Path('/usr/share/arduino/hardware/arduino/avr')  # Debian's arduino-core-avr
+
+
+@pytest.mark.skipif(shutil.which('avr-g++') is None or not (AVR_CORE / 'cores/arduino/Arduino.h').exists(),
+                    reason='no AVR toolchain (Debian: gcc-avr avr-libc arduino-core-avr)')
+def test_sketch_compiles_for_arduino_uno(tmp_path):
+    flags = ['-mmcu=atmega328p', '-DF_CPU=16000000L', '-DARDUINO=10819', '-DARDUINO_AVR_UNO',
+             '-DARDUINO_ARCH_AVR', '-Os', '-Wall', '-Wextra', '-Werror',
+             f'-I{AVR_CORE / "cores/arduino"}', f'-I{AVR_CORE / "variants/standard"}',
+             f'-I{AVR_CORE / "libraries/Wire/src"}', f'-I{FIRMWARE / "scp_device"}']
+    subprocess.run(['avr-gcc', *flags, '-std=gnu11', '-c', str(FIRMWARE / 'scp_device' / 'scp_protocol.c'),
+                    '-o', str(tmp_path / 'scp_protocol.o')], check=True, capture_output=True, timeout=120)
+    subprocess.run(['avr-g++', *flags, '-std=gnu++11', '-fno-exceptions', '-x', 'c++', '-include', 'Arduino.h',
+                    '-c', str(FIRMWARE / 'scp_device' / 'scp_device.ino'), '-o', str(tmp_path / 'sketch.o')],
+                   check=True, capture_output=True, timeout=120)
