@@ -56,6 +56,7 @@
       duty_max: 1.0              # effective bound: min(this, model.P_max R / V_supply^2) = 0.283
       T_cutoff: 85.0             # degC measured: that bundle off ...
       T_reset: 70.0              # degC ... until back below this
+      T_min_plausible: 5.0       # degC, a reading below is a sensor fault: zero heating
       command_timeout: 0.25      # s without pwm_cmd -> zero heating
       sensor_timeout: 0.25       # s without temperatures -> zero heating
       thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap

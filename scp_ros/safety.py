@@ -4,7 +4,8 @@ the muscles safe whatever is commanded.
 Per output, in this order, each bundle's duty is
 
 1. zero before the first valid command and the first valid temperatures, on command timeout,
-   on sensor timeout and while a measured temperature is not finite;
+   on sensor timeout and while a measured temperature is not trusted (not finite, or below
+   ``safety.T_min_plausible``: a failed sensor must not read as a cold bundle);
 2. the commanded duty clamped to ``[0, duty_max]`` (with a throttled warning), where
    ``duty_max = min(safety.duty_max, model.P_max model.R / model.V_supply^2)``;
 3. zero while that bundle's hard cut-off is tripped (measured above ``safety.T_cutoff``, held
@@ -42,6 +43,8 @@ SAFETY = [
          'hard cut-off: a measured bundle temperature above this turns that bundle off', 'degC', -50.0, 400.0),
     Spec('safety.T_reset', float, 70.0,
          'a cut-off bundle may heat again once its measured temperature is below this', 'degC', -50.0, 400.0),
+    Spec('safety.T_min_plausible', float, 5.0,
+         'a reading below this is a sensor fault (zero heating), not a cold bundle', 'degC', -50.0, 100.0),
     Spec('safety.command_timeout', float, 0.25,
          'no valid pwm_cmd for this long -> zero heating', 's', 1e-3, 60.0),
     Spec('safety.sensor_timeout', float, 0.25,
@@ -91,6 +94,7 @@ class SafetyLayer:
         self.T_limit = v['model.T_max'] - v['safety.thermal_margin']
         self.T_cutoff = v['safety.T_cutoff']
         self.T_reset = v['safety.T_reset']
+        self.T_min_plausible = v['safety.T_min_plausible']
         self.command_timeout = v['safety.command_timeout']
         self.sensor_timeout = v['safety.sensor_timeout']
         self.warning_period = v['safety.warning_period']
@@ -144,9 +148,12 @@ class SafetyLayer:
     def observe(self, T1: float, T2: float, now: float) -> None:
         """Newest measured bundle temperatures [degC absolute] at ``now`` [s]."""
         T = np.array([T1, T2], dtype=float)
-        if not np.all(np.isfinite(T)):
+        trusted = np.isfinite(T) & (T >= self.T_min_plausible)
+        if not np.all(trusted):
             self.counters['bad_temperature'] += 1
-            self._warn('bad_temperature', f'non-finite temperature reading {T.tolist()}: zero heating', now)
+            self._warn('bad_temperature', f'temperature reading {T.tolist()} not finite or below '
+                                          f'{self.T_min_plausible:g} degC (sensor fault?): zero heating', now)
+            T[~trusted] = math.nan
         self._temperatures = T
         self._t_temperatures = now
         for i in range(2):
@@ -193,7 +200,7 @@ class SafetyLayer:
             level = ERROR
         T = self._temperatures
         if not np.all(np.isfinite(T)) and self._t_temperatures is not None:
-            active.append('temperature not finite')
+            active.append('temperature reading not trusted')
             level = ERROR
         if not active:
             for i in range(2):

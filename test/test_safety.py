@@ -197,13 +197,15 @@ def test_thermal_cap_is_exact_for_the_model_and_eq10_is_more_conservative():
     assert layer.thermal_cap(T_lim + 0.5) == 0.0  # above the limit: no heating, never negative
 
 
-def test_nonfinite_temperature_gives_zero_heating():
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -273.15, 4.9])
+def test_untrusted_temperature_gives_zero_heating(bad):
     layer = SafetyLayer(values())
     layer.command([0.1, 0.1], 0.0)
-    layer.observe(math.nan, 30.0, 0.0)
+    layer.observe(30.0, bad, 0.0)  # a dead sensor must not look like a cold bundle
     assert np.all(layer.output(0.0) == 0.0)
     level, message, counters = layer.status()
-    assert level == ERROR and 'not finite' in message and counters['bad_temperature'] == 1
+    assert level == ERROR and 'not trusted' in message and counters['bad_temperature'] == 1
+    assert any('sensor fault' in w for w in layer.pop_warnings())
     layer.observe(30.0, 30.0, 0.04)
     assert np.allclose(layer.output(0.04), [0.1, 0.1])
 
