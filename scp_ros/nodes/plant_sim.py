@@ -3,12 +3,15 @@
 Publishes one ``device/sample`` frame ``[t_s, counts, ir_1, ir_2]`` and ``sim/ground_truth`` per
 sample and holds the duties last received on ``device/pwm`` for one sample.
 
-- Wall clock (default): a timer at the sample rate.
+- Wall clock (default): a timer at the sample rate; sample times are ROS time (the start's
+  ROS time plus the sim time), as a device with a synchronised clock would stamp them.
 - Lockstep (``sim.lockstep: true``): publishes ``/clock`` = the sample time, then the frame, and
   advances only once the command answering that frame has arrived (or after
   ``sim.lockstep_timeout`` wall seconds, with zero heating, counted). A run is then repeatable and
-  runs as fast as the graph allows. Before the first sample it waits for the nodes named in
-  ``sim.wait_for_nodes`` plus ``sim.start_delay``.
+  runs as fast as the graph allows.
+
+Before the first sample it waits for the nodes named in ``sim.wait_for_nodes``, for every
+subscription of its streams to be matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 
@@ -16,7 +19,9 @@ With ``sim.device: serial_pty`` the rig is offered as a serial device instead of
 (:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
 ``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
 and ``sim/ground_truth`` are still published here, and in lockstep the device waits
-``sim.lockstep_timeout`` for each duty frame.
+``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
+on the wall clock ``sim/ground_truth`` is in ROS time from the start, as the bridge stamps the
+samples (the two agree to the serial latency, not exactly).
 """
 from __future__ import annotations
 
@@ -28,9 +33,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
-from ..params import JointConfig
+from ..params import JointConfig, ParamError
+from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, Finished, SchemaParameters,
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, Finished, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -41,10 +47,14 @@ class PlantSim(Node):
         self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device'])
         v = self.params.values
         self.lockstep = v['sim.lockstep']
+        self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
         Ts = 1.0 / v['sample_rate']
         self.n_samples = int(round(v['sim.duration'] / Ts)) if v['sim.duration'] > 0 else None
         self.device = None
         if v['sim.device'] == 'serial_pty':
+            if self.disturbance is not None:
+                raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
+                                 "sim.device 'serial_pty'")
             from ..virtual_device import VirtualDevice
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
@@ -59,28 +69,19 @@ class PlantSim(Node):
         self.lockstep_timeouts = 0
         self.samples = 0
         self.last_error = ''
-        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', SENSOR_QOS)
-        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', SENSOR_QOS)
+        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
+        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.device is not None:
+        if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
-            self.started = False
-            self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
-            self.ready_since = None
-            self.create_timer(0.05, self._device_watch, clock=self.wall)
-        elif self.lockstep:
-            self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
-            self.waiting = False
-            self.deadline = 0.0
-            self.started = False
-            self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
-            self.ready_since = None
-            self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
-        else:
-            self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
-            self.first = True
+        self.waiting = False
+        self.deadline = 0.0
+        self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
+        self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
+        self.ready_since = None
+        self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
         self.create_timer(1.0, self._diagnostics, clock=self.wall)
 
     # -- commands ---------------------------------------------------------------------------
@@ -98,24 +99,41 @@ class PlantSim(Node):
             self.waiting = False
             self._advance()
 
-    # -- wall clock ---------------------------------------------------------------------------
-    def _tick_wall(self) -> None:
-        if not self.first:
-            self.rig.apply(self.duty)
-        self.first = False
+    # -- start --------------------------------------------------------------------------------
+    def _startup(self) -> None:
+        """Start once the graph is ready (+ sim.start_delay), so no sample goes unheard."""
+        now = time.monotonic()
+        if not self._graph_ready():
+            self.ready_since = None
+            return
+        if self.ready_since is None:
+            self.ready_since = now
+            self.get_logger().info(f"graph ready, starting after {self.params['sim.start_delay']} s "
+                                   f"({'lockstep' if self.lockstep else 'wall clock'})")
+        if now - self.ready_since < self.params['sim.start_delay']:
+            return
+        self.destroy_timer(self.startup)
+        if self.device is not None:
+            self._start_device()
+            return
+        if self.lockstep:
+            self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
+        else:
+            self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
+            self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
         self._publish_sample()
 
     # -- virtual serial device ----------------------------------------------------------------
+    def _start_device(self) -> None:
+        if not self.lockstep:
+            self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
+        path = self.device.start()
+        self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+                               + (f' -> {self.device.slave_name}' if self.device.link else ''))
+        self.create_timer(0.05, self._device_watch, clock=self.wall)
+
     def _device_watch(self) -> None:
-        """Start the device once the graph is ready (lockstep) or at once; stop at the duration."""
-        if not self.started:
-            if self.lockstep and not self._start_due():
-                return
-            self.started = True
-            path = self.device.start()
-            self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
-                                   + (f' -> {self.device.slave_name}' if self.device.link else ''))
-            return
+        """Stop once the device has sent sim.duration worth of samples."""
         if self.device.finished:
             self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
             self._diagnostics()
@@ -125,32 +143,19 @@ class PlantSim(Node):
         """From the device thread, just before the frame goes out on the pty."""
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
+        truth[0] += self.origin
         self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
         self.samples += 1
         self.duty = duty
 
-    # -- lockstep -----------------------------------------------------------------------------
-    def _start_due(self) -> bool:
-        """Lockstep: the nodes in sim.wait_for_nodes are up and sim.start_delay has passed."""
-        now = time.monotonic()
-        if not self._graph_ready():
-            self.ready_since = None
-            return False
-        if self.ready_since is None:
-            self.ready_since = now
-            self.get_logger().info('lockstep: graph ready, starting after '
-                                   f"{self.params['sim.start_delay']} s")
-        return now - self.ready_since >= self.params['sim.start_delay']
+    # -- wall clock ---------------------------------------------------------------------------
+    def _tick_wall(self) -> None:
+        self._apply()
+        self._publish_sample()
 
+    # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watch(self) -> None:
-        now = time.monotonic()
-        if not self.started:
-            if not self._start_due():
-                return
-            self.started = True
-            self._publish_sample()
-            return
-        if self.waiting and now > self.deadline:
+        if self.waiting and time.monotonic() > self.deadline:
             self.lockstep_timeouts += 1
             self.last_error = (f'lockstep: no device/pwm within {self.params["sim.lockstep_timeout"]} s '
                                f'of the sample at t = {self.rig.t:.3f} s')
@@ -160,13 +165,27 @@ class PlantSim(Node):
             self._advance()
 
     def _graph_ready(self) -> bool:
+        """The awaited nodes are up and every subscription the graph knows of for this node's
+        streams is matched (discovery alone would let the first samples get lost)."""
         ns = self.get_namespace()
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        return all(n in present for n in self.wait_for)
+        if not all(n in present for n in self.wait_for):
+            return False
+        if self.device is not None:  # samples go out on the pty: only the truth stream here
+            return self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth')
+        return (self.pub_sample.get_subscription_count() >= max(1, self.count_subscribers('device/sample'))
+                and self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth'))
 
     def _advance(self) -> None:
-        self.rig.apply(self.duty)
+        self._apply()
         self._publish_sample()
+
+    def _apply(self) -> None:
+        """Hold the duties for one sample, then add the disturbance (as the offline runner)."""
+        t = self.rig.t
+        self.rig.apply(self.duty)
+        if self.disturbance is not None:
+            self.rig.plant.x = self.rig.plant.x + self.disturbance(t)
 
     # -- output -------------------------------------------------------------------------------
     def _publish_sample(self) -> None:
@@ -178,8 +197,11 @@ class PlantSim(Node):
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(self.rig.t)))
         frame = self.rig.frame()
+        truth = self.rig.ground_truth()
+        frame[0] += self.origin
+        truth[0] += self.origin
         self.pub_sample.publish(Float64MultiArray(data=[float(x) for x in frame]))
-        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in self.rig.ground_truth()]))
+        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
         self.samples += 1
         if self.lockstep:
             self.waiting = True

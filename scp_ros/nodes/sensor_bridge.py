@@ -24,7 +24,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..params import schema
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, WARN, SchemaParameters,
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_stamp)
 
 
@@ -103,10 +103,10 @@ class SensorBridge(Node):
         self.last_command = None      # monotonic s of the newest pwm_cmd
         self.last_sent = None
         self.timed_out = False
-        self.pub_joint = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', SENSOR_QOS)
+        self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
+        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
                          for i in (1, 2)]
-        self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', SENSOR_QOS)
+        self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -114,6 +114,7 @@ class SensorBridge(Node):
             from ..serial_link import SerialLink
             self.link = SerialLink(v)
             self.device_watchdog_samples = 0
+            self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
             self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
@@ -141,17 +142,30 @@ class SensorBridge(Node):
                 self.last_error = text
         if self.link.state == 'connected' and not was_connected:
             self._send([0.0, 0.0])
+            self.device_clock_offset = None
         for frame in frames:
             if frame.flags & FLAG_WATCHDOG:
                 self.device_watchdog_samples += 1
             if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
-                self.safety.observe(frame.ir1, frame.ir2, frame.t)  # nan: zero heating at once
-            self._process_frame(frame.as_list())
+                self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
+            data = frame.as_list()
+            data[0] += self._device_clock_offset(frame.t)
+            self._process_frame(data)
         if frames and not self.sim_time:
             # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
             # device within one sample and the device watchdog only fires if this node dies.
             self._send(self.safety.output(self._now()))
             self._log_warnings()
+
+    def _device_clock_offset(self, t_device: float) -> float:
+        """Device clock -> ROS time, fixed at the first frame after each connect: samples keep
+        the device's spacing and are stamped in ROS time like plant_sim's (0 in sim time, where
+        the device clock is the sim clock)."""
+        if self.sim_time:
+            return 0.0
+        if self.device_clock_offset is None:
+            self.device_clock_offset = self.get_clock().now().nanoseconds * 1e-9 - t_device
+        return self.device_clock_offset
 
     def _on_frame(self, msg: Float64MultiArray) -> None:
         self._process_frame(msg.data)
