@@ -80,6 +80,8 @@ class Probe:
 
     def _on_js(self, msg):
         self.joint_states += 1
+        self.js_stamp_lag = self.node.get_clock().now().nanoseconds * 1e-9 - (
+            msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
     def _on_truth(self, msg):
         self.truth += 1
@@ -208,6 +210,7 @@ def test_plant_sim_serial_pty_with_bridge_serial(tmp_path, probe_factory):
         assert ok, sim.log.read_text() + bridge.log.read_text()
         assert 'virtual serial device' in probe.statuses('plant_sim')[-1].hardware_id
         assert 'virtual serial device (protocol v1) at' in sim.log.read_text()
+        assert abs(probe.js_stamp_lag) < 1.0  # serial samples are stamped in ROS time
     finally:
         codes = bridge.stop(), sim.stop()
     assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
