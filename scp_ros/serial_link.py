@@ -89,7 +89,7 @@ class SerialLink:
         out: list[protocol.SampleFrame] = []
         deadline = now + max(timeout, 0.0)
         while True:
-            data = self._read(deadline - self.clock() if timeout > 0.0 and not out else 0.0)
+            data = self._read(max(deadline - self.clock(), 0.0) if timeout > 0.0 else 0.0)
             if data is None:
                 return out
             now = self.clock()
