@@ -12,7 +12,8 @@ stable symlink to it) with pyserial exactly as it would open a microcontroller's
   wall clock -> both outputs off and ``FLAG_WATCHDOG`` set in the sample frames (in lockstep
   the device then advances one sample with outputs off per timeout).
 - :meth:`disappear` / :meth:`reappear` close the pty (the host sees the port vanish, like an
-  unplugged USB cable) and offer a new one at the same symlink.
+  unplugged USB cable) and offer a new one at the same symlink; :attr:`sensor_faults` makes a
+  temperature sensor report a fault (flag set, as the firmware does for a dead sensor).
 
 Run it by hand: ``python -m scp_ros.virtual_device --link /tmp/scp0`` (or ``ros2 run scp_ros
 virtual_device``) prints the path.
@@ -20,6 +21,7 @@ virtual_device``) prints the path.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import threading
@@ -66,6 +68,7 @@ class VirtualDevice:
         self.pwm_bits = config.plant.pwm_bits
         self.on_sample = on_sample
         self.max_samples = max_samples
+        self.sensor_faults = [False, False]  # set True to report that sensor as faulty (rehearsals, tests)
         self.parser = protocol.FrameParser()
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
                          'disappearances': 0}
@@ -198,6 +201,7 @@ class VirtualDevice:
         if self.finished:
             return
         t, counts, ir1, ir2 = self.rig.frame()
+        ir1, ir2 = (math.nan if fault else ir for ir, fault in zip((ir1, ir2), self.sensor_faults))
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
         flags = protocol.FLAG_WATCHDOG if self._watchdog else 0

@@ -172,6 +172,19 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
             assert np.all(ticks[-1][1] > 0.0)
         assert 'connected to' in bridge.log.read_text()
 
+        # a temperature sensor fails: zero heating from the first flagged sample, back after it
+        t_fault = time.monotonic()
+        device.sensor_faults[1] = True
+        probe.spin(0.6, rogue)
+        device.sensor_faults[1] = False
+        t_fixed = time.monotonic()
+        probe.spin(0.6, rogue)
+        with lock:
+            faulty = [d for (t0, _, _, _), (t1, d, _, _) in zip(ticks, ticks[1:])
+                      if t0 >= t_fault + Ts + DELIVERY and t1 <= t_fixed]
+            assert len(faulty) >= 8 and all(np.all(d == 0.0) for d in faulty)
+            assert np.all(ticks[-1][1] > 0.0)
+
         # the controller dies: heating stops within command_timeout + one sample (of the last
         # command's arrival at the bridge; DELIVERY allows for its transport and scheduling)
         probe.spin(0.5, rogue)
