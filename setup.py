@@ -15,6 +15,7 @@ EXECUTABLES = {
     'setpoint': 'scp_ros.nodes.setpoint:main',
     'recorder': 'scp_ros.nodes.recorder:main',
     'plot': 'scp_ros.cli.plot:main',
+    'virtual_device': 'scp_ros.virtual_device:main',
 }
 
 setup(

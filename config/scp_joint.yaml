@@ -53,6 +53,33 @@
       load_aware_sum: true       # sum target at least what the angle needs against the estimated load
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution
 
+    # Safety layer in sensor_bridge (scp_ros/safety.py): between pwm_cmd and the device.
+    safety:
+      duty_max: 1.0              # effective bound: min(this, model.P_max R / V_supply^2) = 0.283
+      T_cutoff: 85.0             # degC measured: that bundle off ...
+      T_reset: 70.0              # degC ... until back below this
+      T_min_plausible: 5.0       # degC, a reading below is a sensor fault: zero heating
+      command_timeout: 0.25      # s without pwm_cmd -> zero heating
+      sensor_timeout: 0.25       # s without temperatures -> zero heating
+      thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
+      sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
+      warning_period: 2.0        # s, throttle of repeated warnings
+
+    # Host side of the serial link (scp_ros/serial_link.py, sensor_bridge backend: serial).
+    serial:
+      port: /dev/ttyACM0         # or the virtual device's symlink, e.g. /tmp/scp_ros_pty
+      baud: 115200
+      reconnect_period: 1.0      # s between attempts to reopen a vanished port
+      hello_timeout: 3.0         # s to wait for the version answer (Arduino boots ~2 s on open)
+      hello_period: 0.5          # s, hello repeated until answered
+      stale_timeout: 1.0         # s without a valid frame -> treated as unplugged
+
+    # The simulator as a serial device on a pty (scp_ros/virtual_device.py, plant_sim device: serial_pty).
+    virtual_device:
+      link: ''                   # symlink to create for the pty slave ('' = none)
+      timeout: 0.25              # s, device watchdog: no duty frame -> outputs off
+      lockstep: false            # one sample frame per answered duty frame
+
     # ROS 2 nodes (issue 4): each node reads its own section (plant_sim: sim.*), so a command-line
     # `-p sim.duration:=20` overrides these (a `/**/<node>` section would win over -p).
     sim:

@@ -15,6 +15,14 @@ Before the first sample it waits until the nodes named in ``sim.wait_for_nodes``
 subscription of its own streams is matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
+
+With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
+(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
+``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
+and ``sim/ground_truth`` are still published here, and in lockstep the device waits
+``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
+on the wall clock ``sim/ground_truth`` is in ROS time from the start, as the bridge stamps the
+samples (the two agree to the serial latency, not exactly).
 """
 from __future__ import annotations
 
@@ -37,16 +45,26 @@ from diagnostic_msgs.msg import DiagnosticArray
 class PlantSim(Node):
     def __init__(self):
         super().__init__('plant_sim')
-        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim'])
+        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device'])
         v = self.params.values
-        if v['sim.device'] != 'topic':
-            raise ParamError(f"parameter 'sim.device': '{v['sim.device']}' is not available in this "
-                             "build (only 'topic')")
-        self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
-        self.Ts = self.rig.Ts
-        self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
         self.lockstep = v['sim.lockstep']
-        self.n_samples = int(round(v['sim.duration'] / self.Ts)) if v['sim.duration'] > 0 else None
+        self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
+        Ts = 1.0 / v['sample_rate']
+        self.n_samples = int(round(v['sim.duration'] / Ts)) if v['sim.duration'] > 0 else None
+        self.device = None
+        if v['sim.device'] == 'serial_pty':
+            if self.disturbance is not None:
+                raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
+                                 "sim.device 'serial_pty'")
+            from ..virtual_device import VirtualDevice
+            self.device = VirtualDevice(
+                JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
+                timeout=v['sim.lockstep_timeout'] if self.lockstep else v['virtual_device.timeout'],
+                on_sample=self._on_device_sample, max_samples=self.n_samples)
+            self.rig = self.device.rig
+        else:
+            self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
+        self.Ts = self.rig.Ts
         self.duty = np.zeros(2)
         self.bad_commands = 0
         self.lockstep_timeouts = 0
@@ -100,12 +118,40 @@ class PlantSim(Node):
         if now - self.ready_since < self.params['sim.start_delay']:
             return
         self.destroy_timer(self.startup)
+        if self.device is not None:
+            self._start_device()
+            return
         if self.lockstep:
             self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
         else:
             self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
             self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
         self._publish_sample()
+
+    # -- virtual serial device ----------------------------------------------------------------
+    def _start_device(self) -> None:
+        if not self.lockstep:
+            self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
+        path = self.device.start()
+        self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+                               + (f' -> {self.device.slave_name}' if self.device.link else ''))
+        self.create_timer(0.05, self._device_watch, clock=self.wall)
+
+    def _device_watch(self) -> None:
+        """Stop once the device has sent sim.duration worth of samples."""
+        if self.device.finished:
+            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
+            self._diagnostics()
+            raise Finished
+
+    def _on_device_sample(self, frame, truth, duty) -> None:
+        """From the device thread, just before the frame goes out on the pty."""
+        if self.lockstep:
+            self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
+        truth[0] += self.origin
+        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
+        self.samples += 1
+        self.duty = duty
 
     # -- wall clock ---------------------------------------------------------------------------
     def _tick_wall(self) -> None:
@@ -136,6 +182,8 @@ class PlantSim(Node):
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
         if not all(n in present for n in self.wait_for) or self.ready_nodes != self.awaited:
             return False
+        if self.device is not None:  # samples go out on the pty: only the truth stream here
+            return self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth')
         return (self.pub_sample.get_subscription_count() >= max(1, self.count_subscribers('device/sample'))
                 and self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth'))
 
@@ -173,13 +221,21 @@ class PlantSim(Node):
     def _diagnostics(self) -> None:
         level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK
         message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, {
+        values = {
             't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
             'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
-            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}, 'simulated rig')])
+            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}
+        hardware = 'simulated rig'
+        if self.device is not None:
+            hardware = f'simulated rig on virtual serial device {self.device.path}'
+            values.update({f'device.{k}': n for k, n in self.device.counters.items()})
+            values.update({f'device.frames_{k}': n for k, n in self.device.parser.counters.items()})
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values, hardware)])
 
     def safe_stop(self) -> None:
         self.duty = np.zeros(2)
+        if self.device is not None:
+            self.device.stop()
 
 
 def main(args=None) -> int:
