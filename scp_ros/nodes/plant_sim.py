@@ -42,6 +42,10 @@ from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, F
 from diagnostic_msgs.msg import DiagnosticArray
 
 
+# This package's nodes report readiness on /diagnostics; any other awaited node counts once present.
+REPORTS_READY = ('sensor_bridge', 'mpc_controller', 'setpoint', 'recorder')
+
+
 class PlantSim(Node):
     def __init__(self):
         super().__init__('plant_sim')
@@ -84,7 +88,7 @@ class PlantSim(Node):
         self.ready_since = None
         self.ready_nodes: set[str] = set()
         prefix = self.get_namespace().rstrip('/')
-        self.awaited = {f'{prefix}/{n}' for n in self.wait_for}
+        self.awaited = {f'{prefix}/{n}' for n in self.wait_for if n in REPORTS_READY}
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, COMMAND_QOS)
         self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
         self.create_timer(1.0, self._diagnostics, clock=self.wall)
