@@ -171,6 +171,7 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
         with lock:
             assert np.all(ticks[-1][1] > 0.0)
         assert 'connected to' in bridge.log.read_text()
+        assert abs(probe.js_stamp_lag) < 1.0  # serial samples are stamped in ROS time
 
         # a temperature sensor fails: zero heating from the first flagged sample, back after it
         t_fault = time.monotonic()
@@ -209,57 +210,72 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
     assert code == 0, bridge.log.read_text()
 
 
-def test_plant_sim_serial_pty_with_bridge_serial(tmp_path, probe_factory):
+def answer_each_sample(probe, duty_for_stamp):
+    """The probe as a controller: one pwm_cmd per joint_states, computed from its stamp [s]."""
+    probe.node.create_subscription(
+        JointState, 'joint_states',
+        lambda msg: probe.pub.publish(Float64MultiArray(
+            data=duty_for_stamp(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))), SENSOR_QOS)
+
+
+def test_lockstep_applies_each_answer_over_the_sample_it_answers(tmp_path, probe_factory):
+    """Over the serial path in lockstep the command computed from sample k is the duty held from
+    sample k to k+1, for every sample: no extra delay, nothing lost, repeatable."""
+    config = load_config()
+    Ts = config.sample_time
+    pwm_levels = 2 ** config.values['plant.pwm_bits'] - 1
     link = str(tmp_path / 'scp_pty')
-    env = ros_env(53)
-    sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link},
-                      env, tmp_path / 'plant_sim.log')
-    bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
-                                           'serial.reconnect_period': 0.1}, env, tmp_path / 'bridge.log')
-    try:
-        probe = probe_factory(53)
-        ok = probe.spin(60.0, (0.05, 0.05), until=lambda: probe.joint_states >= 25 and probe.truth >= 25
-                        and probe.statuses('plant_sim'))
-        assert ok, sim.log.read_text() + bridge.log.read_text()
-        assert 'virtual serial device' in probe.statuses('plant_sim')[-1].hardware_id
-        assert 'virtual serial device (protocol v1) at' in sim.log.read_text()
-        assert abs(probe.js_stamp_lag) < 1.0  # serial samples are stamped in ROS time
-    finally:
-        codes = bridge.stop(), sim.stop()
-    assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
-    assert not os.path.exists(link)  # the device closed its pty on shutdown
+    applied = {}  # sample index k -> duty held over [t_k, t_k+1), in PWM levels
 
+    def record(frame, truth, duty):
+        k = int(round(frame.t / Ts))
+        if k > 0:
+            applied[k - 1] = tuple(int(round(d * pwm_levels)) for d in duty)
 
-def lockstep_run(tmp_path, domain_id, probe_factory, tag):
-    """plant_sim (serial_pty, lockstep) + sensor_bridge (serial, sim time) + a rogue controller
-    that answers every joint_states with [1, 1]; the sim/ground_truth it produced."""
-    link = str(tmp_path / f'scp_pty_{tag}')
-    env = ros_env(domain_id)
-    sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link,
-                                    'sim.lockstep': True, 'sim.duration': 4.0,
-                                    'sim.wait_for_nodes': 'sensor_bridge,probe', 'sim.start_delay': 0.5},
-                      env, tmp_path / f'plant_sim_{tag}.log')
+    def level(k):  # the duty the probe sends for sample k, in PWM levels
+        return k % 50 + 1
+
+    device = VirtualDevice(config, link=link, lockstep=True, timeout=5.0, on_sample=record, max_samples=100)
     bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
                                            'serial.reconnect_period': 0.1, 'use_sim_time': True},
-                         env, tmp_path / f'bridge_{tag}.log')
+                         ros_env(54), tmp_path / 'bridge.log')
+    try:
+        probe = probe_factory(54)
+        answer_each_sample(probe, lambda t: [level(int(round(t / Ts))) / pwm_levels, 0.0])
+        # the bridge's joint_states discovered before the first sample: none may go unheard
+        assert probe.spin(60.0, until=lambda: probe.node.count_publishers('joint_states') > 0)
+        device.start()
+        assert probe.spin(60.0, until=lambda: device.finished), bridge.log.read_text()
+    finally:
+        code = bridge.stop()
+        device.stop()
+    assert code == 0, bridge.log.read_text()
+    assert sorted(applied) == list(range(99))
+    assert all(applied[k] == (level(k), 0) for k in range(99)), applied
+    assert device.counters['watchdog_trips'] == 0
+
+
+def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factory):
+    link = str(tmp_path / 'scp_pty')
+    env = ros_env(55)
+    sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link,
+                                    'sim.lockstep': True, 'sim.duration': 2.0,
+                                    'sim.wait_for_nodes': 'sensor_bridge,probe', 'sim.start_delay': 0.2},
+                      env, tmp_path / 'plant_sim.log')
+    bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
+                                           'serial.reconnect_period': 0.1, 'use_sim_time': True},
+                         env, tmp_path / 'bridge.log')
     truth = []
     try:
-        probe = probe_factory(domain_id)
-        probe.node.create_subscription(
-            JointState, 'joint_states',
-            lambda msg: probe.pub.publish(Float64MultiArray(data=[1.0, 1.0])), SENSOR_QOS)
+        probe = probe_factory(55)
+        answer_each_sample(probe, lambda t: [1.0, 1.0])
         probe.node.create_subscription(
             Float64MultiArray, 'sim/ground_truth', lambda msg: truth.append(list(msg.data)), SENSOR_QOS)
-        probe.spin(90.0, until=lambda: sim.proc.poll() is not None)
+        probe.spin(60.0, until=lambda: sim.proc.poll() is not None)
     finally:
         codes = sim.stop(), bridge.stop()
     assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
-    return truth, sim.log.read_text()
-
-
-def test_lockstep_over_the_serial_path_repeats_exactly(tmp_path, probe_factory):
-    first, log = lockstep_run(tmp_path, 54, probe_factory, 'a')
-    second, _ = lockstep_run(tmp_path, 55, probe_factory, 'b')
-    assert len(first) == 100, log
-    assert first == second
-    assert max(max(row[3], row[4]) for row in first) > 40.0  # it heated: the rogue got through capped
+    assert 'virtual serial device (protocol v1) at' in sim.log.read_text()
+    assert [row[0] for row in truth] == pytest.approx([0.04 * k for k in range(50)])
+    assert truth[-1][3] > 30.0  # the rogue command heated, capped by the bridge's safety layer
+    assert not os.path.exists(link)  # the device closed its pty on shutdown

@@ -141,8 +141,9 @@ class SensorBridge(Node):
                 self.get_logger().error(text)
                 self.last_error = text
         if self.link.state == 'connected' and not was_connected:
-            self._send([0.0, 0.0])
             self.device_clock_offset = None
+            if not self.sim_time:  # in lockstep every duty frame answers a sample: send none unasked
+                self._send([0.0, 0.0])
         for frame in frames:
             if frame.flags & FLAG_WATCHDOG:
                 self.device_watchdog_samples += 1
