@@ -176,6 +176,7 @@ class VirtualDevice:
     def _lockstep_tick(self, now: float) -> None:
         if self._await_duty_since is None:
             if self._host_ready:
+                self._got_duty = False  # only a duty frame after a sample answers it
                 self._emit(now)
                 self._await_duty_since = now
             return
