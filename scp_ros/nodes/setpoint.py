@@ -158,8 +158,7 @@ class SetpointNode(Node):
         if self.origin is None:
             return
         now = self.get_clock().now().nanoseconds * 1e-9 - self.origin
-        # One sample back: a sample stamped just before now may still be on its way. (This also
-        # keeps the stamp off 0, which for a JointTrajectory means "start now".)
+        # One sample back: a sample stamped just before now may still be on its way.
         start = (math.floor(now / self.Ts + 1e-9) - 1) * self.Ts
         due = self.last_start is None or start - self.last_start >= self.params['setpoint.period_s'] - 1e-9
         if not due and time.monotonic() - self.last_wall < 0.2:
@@ -172,6 +171,8 @@ class SetpointNode(Node):
     def trajectory(self, start: float) -> JointTrajectory:
         """Points on the sample grid from ``start`` over ``setpoint.preview_s``."""
         k0 = int(round(start / self.Ts))
+        if k0 == 0 and self.origin == 0.0:
+            k0 = -1     # a stamp of exactly 0 would mean "start now" to the controller
         n = int(math.ceil(self.params['setpoint.preview_s'] / self.Ts)) + 1
         times = self.Ts * np.arange(k0, k0 + n)
         columns = [np.asarray(self.profile.angle(times), dtype=float)]
