@@ -38,12 +38,14 @@ SENSOR_BRIDGE = [
 MPC_CONTROLLER = [
     _f('mpc_controller.pairing_wait', 0.02, 's', 0.0, 10.0, 'wall time to wait for the '
        'temperatures carrying the stamp of a joint_states sample before using the newest ones'),
-    _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'joint_states or temperatures '
-       'older than this (node clock): zero heating and ERROR until fresh data returns'),
+    _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'temperatures older than this (by '
+       'stamp) than the joint_states sample, or no joint_states for this long (wall clock): zero '
+       'heating and ERROR until fresh data returns'),
     Spec('mpc_controller.wait_for_setpoint', bool, False, 'report ready (which plant_sim waits for) '
          'only once a setpoint has arrived; set when a setpoint node is part of the run'),
-    _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose computation takes '
-       'longer than this fraction of the sample period counts as a deadline miss', dynamic=True),
+    _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose latency (joint_states '
+       'received -> pwm_cmd sent, wall clock) exceeds this fraction of the sample period counts as a '
+       'deadline miss', dynamic=True),
 ]
 
 SETPOINT = [
