@@ -32,8 +32,10 @@ def node_command(module: str, *args: str, ns: str = '/scp', config: Path = CONFI
 
 
 def _raise_priority() -> None:
+    """nice -10 where allowed (never a real-time class: the middleware's threads could then
+    starve the machine)."""
     try:
-        os.nice(-5)
+        os.nice(-10)
     except OSError:
         pass
 
@@ -48,7 +50,7 @@ class Graph:
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, label: str, module: str, *args: str, priority: bool = False, **kw) -> subprocess.Popen:
-        """``priority``: run at nice -5 where allowed, as a real-time loop would be deployed."""
+        """``priority``: a higher scheduling priority where allowed, as a control loop is deployed."""
         log = open(self.dir / f'{label}.log', 'w')
         p = subprocess.Popen(node_command(module, *args, **kw), env=self.env, stdout=log,
                              stderr=subprocess.STDOUT, start_new_session=True,

@@ -4,6 +4,7 @@ wall-clock run keeps its deadline. Each test has its own ROS domain (10-49), loc
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import time
 
@@ -14,6 +15,9 @@ import yaml
 from graph_util import CONFIG, Graph, lockstep_run, node_command, ros_env
 
 pytestmark = pytest.mark.timeout(150)
+# Five ROS domains per session, a block of 10-49 chosen by the process id, so two sessions of
+# this suite (e.g. two worktrees) rarely share one.
+DOMAIN = 10 + 5 * (os.getpid() % 8)
 
 DEG = math.pi / 180.0
 # Topics whose content is a pure function of the run (wall-clock quantities excluded).
@@ -56,7 +60,7 @@ def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
 
     seed, duration, name = 3, 8.0, 'composite_sine'
     bags = [tmp_path / 'run_a', tmp_path / 'run_b']
-    for domain, bag in zip((21, 22), bags):
+    for domain, bag in zip((DOMAIN, DOMAIN + 1), bags):
         lockstep_run(graph(domain), bag, name, duration, params={'plant.seed': seed})
 
     cfg = load_config(overrides={'plant.seed': seed})
@@ -82,7 +86,7 @@ def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
 
 def test_two_namespaces_run_side_by_side_without_crosstalk(graph, tmp_path):
     from scp_ros.cli.plot import read_bag
-    g = graph(23)
+    g = graph(DOMAIN + 2)
     joints = {'/joint_a': (3.0, 6.0), '/joint_b': (9.0, 14.0)}    # angle deg, T_s degC
     for ns, (angle, ts) in joints.items():
         tag = ns.strip('/')
@@ -155,7 +159,7 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
 
     from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
 
-    domain = 24
+    domain = DOMAIN + 3
     g = graph(domain)
     # A params file with a typo, and one with a bad value: exit code 2 naming the parameter.
     doc = yaml.safe_load(CONFIG.read_text())
@@ -274,11 +278,11 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
 
 def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
     from scp_ros.cli.plot import read_bag
-    g = graph(25)
+    g = graph(DOMAIN + 4)
     bag = tmp_path / 'rt'
     g.start('recorder', 'recorder', params={'recorder.path': bag})
     g.start('setpoint', 'setpoint', '--angle-deg', '5', '--stiffness', '0.45')
-    # The loop (plant, bridge, controller) at nice -5 where allowed: the machine running the
+    # The loop (plant, bridge, controller) at nice -10 where allowed: the machine running the
     # tests may be shared; a deployed controller gets its CPU the same way.
     g.start('controller', 'mpc_controller', params={'mpc_controller.wait_for_setpoint': True}, priority=True)
     g.start('bridge', 'sensor_bridge', priority=True)

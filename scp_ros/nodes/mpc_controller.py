@@ -44,6 +44,7 @@ class MpcController(Node):
         self.controller = JointController(v)
         self._warm_up(v)
         self.Ts = 1.0 / v['sample_rate']
+        self.sim_time = self.get_parameter('use_sim_time').value
         self.joint_name = v['joint_name']
         self.temps: list[dict[int, float]] = [{}, {}]   # stamp ns -> degC, newest few
         self.newest_temp: list[tuple[int, float] | None] = [None, None]
@@ -270,8 +271,10 @@ class MpcController(Node):
         self.pub_cmd.publish(Float64MultiArray(data=[float(duty[0]), float(duty[1])]))
 
     def _check_stale(self) -> None:
-        """No joint_states for sensor_timeout after the last command: zero heating."""
-        if self.last_joint_rx is None or self.pending is not None:
+        """No joint_states for sensor_timeout after the last command: zero heating. Wall clock
+        only: in sim time a lockstep plant holds still until answered (its own timeout covers a
+        dead loop), and an extra command would answer the wrong sample."""
+        if self.sim_time or self.last_joint_rx is None or self.pending is not None:
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
         if time.monotonic() - since > self.params['mpc_controller.sensor_timeout']:

@@ -31,7 +31,7 @@ SENSOR_BRIDGE = [
     Spec('sensor_bridge.backend', str, 'topic', "device backend: 'topic' (device/* topics, e.g. "
          "plant_sim) or 'serial' (a microcontroller on a serial port)", choices=('topic', 'serial')),
     _f('sensor_bridge.command_timeout', 0.5, 's', 0.001, 60.0, 'no pwm_cmd for this long (wall '
-       'clock): the watchdog sends zero heating'),
+       'clock; sample clock in sim time): the watchdog sends zero heating'),
     _f('sensor_bridge.watchdog_rate', 10.0, 'Hz', 0.1, 1000.0, 'rate of the command watchdog'),
 ]
 
@@ -39,8 +39,8 @@ MPC_CONTROLLER = [
     _f('mpc_controller.pairing_wait', 0.02, 's', 0.0, 10.0, 'wall time to wait for the '
        'temperatures carrying the stamp of a joint_states sample before using the newest ones'),
     _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'temperatures older than this (by '
-       'stamp) than the joint_states sample, or no joint_states for this long (wall clock): zero '
-       'heating and ERROR until fresh data returns'),
+       'stamp) than the joint_states sample, or (wall clock only; in sim time the plant waits) no '
+       'joint_states for this long: zero heating and ERROR until fresh data returns'),
     Spec('mpc_controller.wait_for_setpoint', bool, False, 'report ready (which plant_sim waits for) '
          'only once a setpoint has arrived; set when a setpoint node is part of the run'),
     _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose latency (joint_states '

@@ -82,6 +82,7 @@ class PlantSim(Node):
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
         self.waiting = False
+        self.done = False
         self.deadline = 0.0
         self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
         self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
@@ -205,10 +206,14 @@ class PlantSim(Node):
     # -- output -------------------------------------------------------------------------------
     def _publish_sample(self) -> None:
         if self.n_samples is not None and self.samples >= self.n_samples:
-            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s, '
-                                   f'{self.lockstep_timeouts} lockstep timeouts')
-            self._diagnostics()
-            raise Finished
+            if not self.done:
+                self.done = True
+                self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s, '
+                                       f'{self.lockstep_timeouts} lockstep timeouts')
+                self._diagnostics()
+                # Stay a moment, so reliable delivery of the last samples can complete.
+                self.create_timer(1.0, self._finish, clock=self.wall)
+            return
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(self.rig.t)))
         frame = self.rig.frame()
@@ -221,6 +226,9 @@ class PlantSim(Node):
         if self.lockstep:
             self.waiting = True
             self.deadline = time.monotonic() + self.params['sim.lockstep_timeout']
+
+    def _finish(self) -> None:
+        raise Finished
 
     def _diagnostics(self) -> None:
         level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK

@@ -194,7 +194,7 @@ class SensorBridge(Node):
         self.pub_joint.publish(js)
         self.safety.observe(s.T1, s.T2, self._now())
         if self.last_command is None:
-            self.last_command = time.monotonic()   # the watchdog counts from the first sample
+            self.last_command = self._watch_clock()   # the watchdog counts from the first sample
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         now = self._now()
@@ -204,9 +204,15 @@ class SensorBridge(Node):
             self.last_error = error
             self.get_logger().error(error, throttle_duration_sec=1.0)
         self._log_warnings()
-        self.last_command = time.monotonic()
+        self.last_command = self._watch_clock()
         self.timed_out = False
         self._send(self.safety.output(now))
+
+    def _watch_clock(self) -> float:
+        """The command watchdog's clock: the sample clock in sim time (a lockstep plant waiting
+        for its answer holds still, and a zero sent then would answer the wrong sample), else
+        the monotonic wall clock."""
+        return self._now()
 
     def _send(self, duty) -> None:
         duty = [float(d) for d in duty]
@@ -223,15 +229,17 @@ class SensorBridge(Node):
     def _watchdog(self) -> None:
         if self.last_command is None:
             return
-        if time.monotonic() - self.last_command > self.params['sensor_bridge.command_timeout']:
+        timeout = self.params['sensor_bridge.command_timeout']
+        now = self._watch_clock()
+        if now - self.last_command > timeout:
             if not self.timed_out:
                 self.timed_out = True
                 self.watchdog_trips += 1
-                self.last_error = (f"no pwm_cmd for {self.params['sensor_bridge.command_timeout']} s: "
-                                   'zero heating')
+                self.last_error = f'no pwm_cmd for {timeout} s: zero heating'
                 self.get_logger().error(self.last_error)
             self._send([0.0, 0.0])
-            self.last_command = time.monotonic() - self.params['sensor_bridge.command_timeout']
+            # Once per timeout period (wall clock) or per new sample (sim time) from here on.
+            self.last_command = now - timeout if not self.sim_time else now - timeout + 1e-9
         elif not self.sim_time:
             # Wall clock: safety trips (sensor timeout, cut-off) act between commands too. In
             # lockstep every output answers a sample, so only commands and the timeout send.
