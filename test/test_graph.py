@@ -297,5 +297,8 @@ def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
     diag = _diag_values(topics['diagnostics'], '/scp/mpc_controller')
     assert int(diag['steps']) >= 495, diag
     assert int(diag['deadline_misses']) == 0, diag
-    bridge = _diag_values(topics['diagnostics'], '/scp/sensor_bridge')
-    assert int(bridge['watchdog_trips']) <= 1, bridge      # at most the one after the plant stopped
+    during = [arr for arr in topics['diagnostics'] if any(
+        s.name == '/scp/sensor_bridge' and any(kv.key == 'frames' and 0 < int(kv.value) < 500
+                                               for kv in s.values) for s in arr.status)]
+    bridge = _diag_values(during, '/scp/sensor_bridge')
+    assert int(bridge['watchdog_trips']) == 0, bridge       # while the plant ran
