@@ -1,0 +1,80 @@
+"""The graph's ROS-free pieces: setpoint flags -> profiles, and plot's bag reader on a bag
+written here with rosbags (no node processes)."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from scp_ros.cli.plot import BagError, runlog_from_bag
+from scp_ros.nodes.setpoint import build_parser, profile_from_args
+from scp_ros.params import defaults
+
+DEG = math.pi / 180.0
+
+
+def _profile(*argv):
+    return profile_from_args(build_parser().parse_args(list(argv)))
+
+
+def test_setpoint_flags_give_the_profiles_of_references():
+    assert _profile('--angle-deg', '5', '--stiffness', '0.45') is None       # a constant
+    p = _profile('--profile', 'composite_sine')
+    assert p.name == 'composite_sine' and p.temperature_offset is not None
+    p = _profile('--profile', 'step', '--start-deg', '2', '--end-deg', '8', '--at', '4', '--stiffness', '0.4')
+    assert p.angle(3.9) == pytest.approx(2 * DEG) and p.angle(4.0) == pytest.approx(8 * DEG)
+    assert p.stiffness(0.0) == pytest.approx(0.4)
+    p = _profile('--profile', 'multi_step', '--values-deg', '3,6,9', '--period', '10')
+    assert p.duration == 30.0 and p.angle(25.0) == pytest.approx(9 * DEG)
+    p = _profile('--profile', 'sine', '--offset-deg', '5', '--amplitude-deg', '1', '--frequency', '0.25')
+    assert p.angle(1.0) == pytest.approx(6 * DEG)
+
+
+def test_setpoint_flags_refuse_two_kinds_at_once():
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(['--angle-deg', '5', '--profile', 'angle_steps'])
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(['--angle-deg', '5', '--stiffness', '0.4', '--temperature-offset', '9'])
+
+
+def _write_bag(path, n, with_state=True):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    Arr = ts.types['std_msgs/msg/Float64MultiArray']
+    Layout = ts.types['std_msgs/msg/MultiArrayLayout']
+
+    def arr(data):
+        return ts.serialize_cdr(Arr(layout=Layout(dim=[], data_offset=0), data=np.array(data, float)),
+                                'std_msgs/msg/Float64MultiArray')
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        w.set_custom_data('scp_ros.values', json.dumps({'recorder.profile': 'stiffness_hold'}))
+        w.set_custom_data('scp_ros.namespace', '/scp')
+        topics = ['sim/ground_truth', 'pwm_cmd'] + (['controller/state'] if with_state else [])
+        conns = {t: w.add_connection(f'/scp/{t}', 'std_msgs/msg/Float64MultiArray', typestore=ts) for t in topics}
+        for k in range(n):
+            t = 0.04 * k
+            w.write(conns['sim/ground_truth'], k, arr([t, 0.08, 0.0, 30.0, 31.0, 0.4]))
+            if with_state:
+                w.write(conns['controller/state'], k, arr([t, 0.0873, 11.0, 0.41, 1.0, 2.0, 1e-4, 0]))
+            w.write(conns['pwm_cmd'], k, arr([0.1, 0.2]))
+
+
+def test_plot_rebuilds_the_run_log_from_a_bag(tmp_path):
+    _write_bag(tmp_path / 'bag', 30)
+    log = runlog_from_bag(tmp_path / 'bag')
+    assert log.t.size == 30 and log.name == 'stiffness_hold'
+    np.testing.assert_allclose(log.theta_ref, 0.0873)
+    np.testing.assert_allclose(log.duty, [[0.1, 0.2]] * 30)
+    assert log.T_max == defaults()['model.T_max']
+    assert log.steady_windows == []       # the 1.2 s run ends before the first window opens
+
+
+def test_plot_names_what_a_bag_lacks(tmp_path):
+    _write_bag(tmp_path / 'bag', 5, with_state=False)
+    with pytest.raises(BagError, match='controller/state'):
+        runlog_from_bag(tmp_path / 'bag')
+    with pytest.raises(BagError, match='does not exist'):
+        runlog_from_bag(tmp_path / 'nothing')
