@@ -18,20 +18,17 @@ scp_start() {
   SCP_NAMES+=("$name")
 }
 
-# scp_stop_all [GRACE_S]: SIGINT to every started node (reverse start order), SIGKILL after GRACE_S.
+# scp_stop_all [GRACE_S]: stop every started node, one after the other: the controller first (its
+# last command is zero heating), then the bridge (zero to the device), the plant, the setpoint
+# node, the recorder last (so it records all of that); SIGKILL after GRACE_S each.
 scp_stop_all() {
-  local grace="${1:-5}" i pid
-  for ((i=${#SCP_PIDS[@]}-1; i>=0; i--)); do
-    pid="${SCP_PIDS[$i]}"
-    kill -INT "$pid" 2>/dev/null || true
+  local grace="${1:-5}" name
+  for name in mpc_controller sensor_bridge plant_sim setpoint recorder; do
+    scp_stop "$name" "$grace"
   done
-  local end=$((SECONDS + grace))
+  local pid
   for pid in "${SCP_PIDS[@]}"; do
-    while kill -0 "$pid" 2>/dev/null && [ "$SECONDS" -lt "$end" ]; do sleep 0.1; done
-    if kill -0 "$pid" 2>/dev/null; then
-      echo "[scp_ros] node pid $pid did not stop in ${grace} s: killing it" >&2
-      kill -KILL "$pid" 2>/dev/null || true
-    fi
+    kill -INT "$pid" 2>/dev/null || true
     wait "$pid" 2>/dev/null || true
   done
   SCP_PIDS=()
@@ -47,8 +44,12 @@ scp_stop() {
       kill -INT "$pid" 2>/dev/null || true
       local end=$((SECONDS + grace))
       while kill -0 "$pid" 2>/dev/null && [ "$SECONDS" -lt "$end" ]; do sleep 0.1; done
-      kill -KILL "$pid" 2>/dev/null || true
+      if kill -0 "$pid" 2>/dev/null; then
+        echo "[scp_ros] $name (pid $pid) did not stop in ${grace} s: killing it" >&2
+        kill -KILL "$pid" 2>/dev/null || true
+      fi
       wait "$pid" 2>/dev/null || true
+      unset "SCP_PIDS[$i]" "SCP_NAMES[$i]"
     fi
   done
 }

@@ -67,7 +67,8 @@ def test_plot_rebuilds_the_run_log_from_a_bag(tmp_path):
     log = runlog_from_bag(tmp_path / 'bag')
     assert log.t.size == 30 and log.name == 'stiffness_hold'
     np.testing.assert_allclose(log.theta_ref, 0.0873)
-    np.testing.assert_allclose(log.duty, [[0.1, 0.2]] * 30)
+    R, V = defaults()['model.R'], defaults()['model.V_supply']
+    np.testing.assert_allclose(log.duty, [[1.0 * R / V**2, 2.0 * R / V**2]] * 30)   # from the powers
     assert log.T_max == defaults()['model.T_max']
     assert log.steady_windows == []       # the 1.2 s run ends before the first window opens
 

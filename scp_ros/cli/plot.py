@@ -3,7 +3,8 @@
 
 Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle, temperatures, stiffness) joined on the
 sample time with ``controller/state`` (setpoint, sum target, stiffness command, powers, solve
-time); duties are the ``pwm_cmd`` that answered each step.
+time); duties are the controller's (``pwm_cmd``), recovered from its powers with the model
+(stamped, so no pairing by arrival order is needed).
 """
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics import RunLog, compute_metrics
-from ..params import defaults
+from ..model import duty_from_power
+from ..params import ModelParams, defaults
 from ..references import PAPER_EXPERIMENTS, ProfileError, named_profile, profile_from_yaml
 
 
@@ -48,11 +50,8 @@ def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> 
     topics, v = read_bag(path)
     truth = np.array([m.data for m in topics.get('sim/ground_truth', [])], dtype=float)
     state = np.array([m.data for m in topics.get('controller/state', [])], dtype=float)
-    cmds = [list(m.data) for m in topics.get('pwm_cmd', [])]
     if truth.size == 0 or state.size == 0:
         raise BagError(f'{path}: needs sim/ground_truth and controller/state messages')
-    if len(cmds) != len(state):
-        raise BagError(f'{path}: {len(cmds)} pwm_cmd but {len(state)} controller/state messages')
     Ts = 1.0 / v['sample_rate']
     t0 = truth[0, 0]            # 0 in lockstep; the start's ROS time in wall-clock runs
     truth[:, 0] -= t0
@@ -66,7 +65,7 @@ def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> 
         raise BagError(f'{path}: no controller step matches a ground-truth sample time')
     ti, si = (np.array(x) for x in zip(*rows))
     g, s = truth[ti], state[si]
-    duty = np.array([cmds[i] if len(cmds[i]) == 2 else [np.nan, np.nan] for i in si], dtype=float)
+    duty = np.clip(duty_from_power(ModelParams.from_values(v), s[:, 4:6]), 0.0, 1.0)
     label = profile_name = v.get('recorder.profile') or ''
     if profile is None and profile_name in PAPER_EXPERIMENTS:
         profile = named_profile(profile_name)

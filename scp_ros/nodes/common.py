@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
+import time
 import traceback
 from typing import Any, Callable, Iterable
 
@@ -14,7 +16,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -164,24 +166,32 @@ class ReadyReporter:
             self.publish()
 
 
+_stop_requested = threading.Event()
+
+
 def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+    # Only a flag: an exception raised from a signal handler can land anywhere (even in a
+    # __del__, where Python swallows it) and the node would keep running.
+    _stop_requested.set()
 
 
 def run(node_factory: Callable[[], Node], args=None) -> int:
-    """``rclpy.init``, build the node, spin until Ctrl-C or shutdown, then the node's
+    """``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
     ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
     configuration error (message printed, no traceback), 1 for a crash, 0 otherwise."""
     # rclpy's own handlers would shut the context down on SIGINT before the node could send its
-    # last safe command; instead SIGINT and SIGTERM raise KeyboardInterrupt inside spin().
+    # last safe command; instead SIGINT and SIGTERM end the spin loop below.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
     code = 0
+    executor = SingleThreadedExecutor()
     try:
         node = node_factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        while not _stop_requested.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException, Finished):
         pass
     except ParamError as exc:
@@ -196,8 +206,10 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
             if safe_stop is not None:
                 try:
                     safe_stop()
+                    time.sleep(0.1)   # let the last (zero) command leave before the node goes
                 except Exception:  # noqa: BLE001 - shutting down: best effort
                     traceback.print_exc()
+            executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

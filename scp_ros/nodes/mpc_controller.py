@@ -58,6 +58,7 @@ class MpcController(Node):
         self.schedule: tuple[str, np.ndarray, np.ndarray] | None = None
         self.schedule_value = None
         self.have_setpoint = False
+        self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
                          'fallbacks': 0}
@@ -114,7 +115,9 @@ class MpcController(Node):
         self.controller.set_angle(theta)
         self.trajectory = None
         self.have_setpoint = True
-        self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
+        if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
+            self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
+        self.last_scalar['angle'] = theta
 
     def _on_scalar(self, kind: str, value: float) -> None:
         try:
@@ -123,7 +126,9 @@ class MpcController(Node):
             self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
             return
         self.schedule = None   # a scalar replaces the trajectory's schedule
-        self.get_logger().info(f'{kind} setpoint {value:g}' + (f' ({warning})' if warning else ''))
+        if self.last_scalar.get(kind) != value:
+            self.get_logger().info(f'{kind} setpoint {value:g}' + (f' ({warning})' if warning else ''))
+        self.last_scalar[kind] = value
 
     def _apply_schedule_value(self, kind: str, value: float) -> str | None:
         if kind == 'stiffness':
