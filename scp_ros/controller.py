@@ -1,10 +1,12 @@
 """One control step of the joint: sample + setpoints -> duties (MPC + TDE + thermal limits +
 fallback). Plain Python; the ``mpc_controller`` node and the offline runner both call it.
 
-Per sample: the measured state ``[theta, thetadot, T1 - T_amb, T2 - T_amb]`` updates the TDE
-(eq. 11), the references are previewed over the horizon, the first move is bounded by eq. 10
-and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc` is solved, and the first
-power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
+Per sample: the measured temperatures pass a model-based observer (gain 1: unchanged), the
+state ``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the references are previewed
+over the horizon, the first move is bounded by eq. 10 on the observed temperatures (never below
+the reading minus ``mpc.observer_reading_tolerance``; a raw reading above T_max cuts that
+bundle's heating at once) and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc`
+is solved, and the first power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
 by one sample and clipped to the current bounds (zero heating if there is none); bad numbers in
 the sample give zero heating. Nothing here raises during :meth:`JointController.step`.
 """
@@ -19,8 +21,9 @@ import numpy as np
 from . import model as mdl
 from .bridge import JointSample
 from .mpc import CondensedMPC, Weights
-from .params import ModelParams, defaults
+from .params import ModelParams, defaults, schema, validate
 from .tde import TimeDelayEstimator
+from .temperature_observer import TemperatureObserver
 from .thermal_limits import power_bounds
 
 STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
@@ -28,6 +31,10 @@ STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
 
 @dataclass
 class StepResult:
+    """What one step decided (see CONTRACTS.md): duty in [0, 1], power [W], status 'ok' /
+    'fallback' / 'invalid_input', solve time [s], sum target [degC above ambient], stiffness
+    command [N m/rad], angle setpoint [rad], warnings to log."""
+
     duty: np.ndarray
     power: np.ndarray
     status: str
@@ -86,6 +93,8 @@ class JointController:
         self._m_mech = M[0, :2].copy()
         self._g_ss = float(M[0, 3] / M[3, 3])
         self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
+        self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
+                                            v['mpc.temperature_observer_gain'])
         self.reference = _Reference()
         self._stiffness: float | None = None
         self._T_s: float = 0.0
@@ -105,16 +114,20 @@ class JointController:
         return np.array([a, a, a_T, a_T])
 
     def update(self, changed: Mapping[str, Any]) -> None:
-        """Apply changed dynamic ``mpc.*`` values from the next step on."""
-        structural = {'mpc.N_p', 'mpc.solver'} & set(changed)
-        if structural:
-            raise ValueError(f"parameter {sorted(structural)[0]} is read-only at run time")
-        self.values.update(changed)
+        """Apply changed dynamic ``mpc.*`` values from the next step on. Unknown, out-of-range or
+        structural (read-only) names raise ParamError/ValueError before anything changes."""
+        checked = validate(changed, 'JointController.update')
+        specs = schema()
+        fixed = sorted(n for n in checked if not specs[n].dynamic)
+        if fixed:
+            raise ValueError(f"parameter '{fixed[0]}' is read-only at run time")
+        self.values.update(checked)
         v = self.values
         self.mpc.set_weights(self._weights(v))
         self.mpc.set_horizon_temperature_limit(v['mpc.horizon_temperature_limit'])
         self.mpc.tolerance = v['mpc.solver_tolerance']
         self.tde.set_alpha(self._alphas(v))
+        self.observer.set_gain(v['mpc.temperature_observer_gain'])
 
     @property
     def margin(self) -> float:
@@ -195,6 +208,8 @@ class JointController:
     # --- running ------------------------------------------------------------------------------
     def reset(self) -> None:
         self.tde.reset()
+        self.observer.reset()
+        self._observer_input = None
         self.u_prev = np.zeros(2)
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
@@ -207,6 +222,7 @@ class JointController:
         self.u_prev = np.zeros(2)
         self.plan = None
         self.tde.invalidate()
+        self._observer_input = None
         return StepResult(np.zeros(2), np.zeros(2), status, 0.0, float('nan'), float('nan'),
                           theta_ref, warnings)
 
@@ -223,10 +239,19 @@ class JointController:
             self.invalid_count += 1
             return self._zero('invalid_input', vals[0] if math.isfinite(vals[0]) else float('nan'),
                               [f'sample has non-finite values {vals}: zero heating'])
-        t, theta, thetadot, T1, T2 = vals
+        try:
+            return self._step(*vals)
+        except Exception as exc:  # noqa: BLE001 - a control loop must get an answer every sample
+            self.fallback_count += 1
+            return self._zero('fallback', vals[0], [f'control step failed ({type(exc).__name__}: '
+                                                    f'{exc}); zero heating'])
+
+    def _step(self, t: float, theta: float, thetadot: float, T1: float, T2: float) -> StepResult:
         m = self.model
         warnings: list[str] = []
-        x = np.array([theta, thetadot, T1 - m.T_amb, T2 - m.T_amb])
+        d_T = self.tde.estimate[2:] if self.values['mpc.tde'] else None
+        dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
+        x = np.array([theta, thetadot, dT[0], dT[1]])
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
         d = estimate if self.values['mpc.tde'] else np.zeros(4)
@@ -235,12 +260,20 @@ class JointController:
         theta_ref = self.reference(t_prev)
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
-        bounds = power_bounds(m, self.Ts, (T1, T2), self.margin)
-        if np.any(bounds.over_limit) and t - self._hot_warned_at >= 5.0:
-            hot = [i + 1 for i in range(2) if bounds.over_limit[i]]
-            warnings.append(f'bundle {hot} reading {max(T1, T2):.2f} degC is at or above T_max - margin '
-                            f'({m.T_max - self.margin:.1f} degC): its heating is cut back to hold '
-                            '(repeats at most every 5 s)')
+        # eq. 10 on the observed temperatures, never below the reading minus a noise tolerance;
+        # a raw reading above T_max itself cuts that bundle's heating at once
+        readings = np.array([T1, T2])
+        T_eq10 = np.maximum(m.T_amb + dT, readings - self.values['mpc.observer_reading_tolerance'])
+        bounds = power_bounds(m, self.Ts, T_eq10, self.margin)
+        raw_hot = readings > m.T_max
+        bounds.upper[raw_hot] = 0.0
+        bounds.lower[raw_hot] = 0.0
+        over = bounds.over_limit | raw_hot
+        if np.any(over) and t - self._hot_warned_at >= 5.0:
+            hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
+                            f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
+            warnings.append(f'{hot} at or above T_max - margin ({m.T_max - self.margin:.1f} degC): '
+                            'heating cut back to hold (repeats at most every 5 s)')
             self._hot_warned_at = t
         lb = np.zeros(2 * self.N)
         ub = np.full(2 * self.N, self.p_max)
@@ -266,6 +299,7 @@ class JointController:
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)
+        self._observer_input = power
         theta_now = float(self.reference(t))
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.stiffness_command(theta_now)), theta_now, warnings)

@@ -93,7 +93,7 @@ def test_reading_above_T_max_gives_finite_bounded_output():
         assert res.status in ('ok', 'fallback')
         assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0) & (res.duty <= 1))
         assert res.power[1] == 0.0
-        assert any('bundle [2] reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
+        assert any('bundle 2 reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
 
 
 class FailingBackend:
@@ -126,7 +126,8 @@ def test_failed_solve_falls_back_and_is_counted(backend):
     for k in range(2, 30):   # keeps running on fallbacks, always bounded
         res = c.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 79.5))
         assert res.status == 'fallback' and np.all(np.isfinite(res.duty))
-        assert np.all(res.power <= power_bounds(c.model, c.Ts, (30.0, 79.5), c.margin).upper + 1e-9)
+        seen = np.array([30.0, 79.5]) - c.values['mpc.observer_reading_tolerance']
+        assert np.all(res.power <= power_bounds(c.model, c.Ts, seen, c.margin).upper + 1e-9)
     assert c.fallback_count == 29
 
 
@@ -192,6 +193,11 @@ def test_update_changes_weights_and_refuses_structural():
     assert not np.allclose(H0, c.mpc.H)
     with pytest.raises(ValueError, match='N_p'):
         c.update({'mpc.N_p': 10})
+    with pytest.raises(ValueError, match='model.c'):
+        c.update({'model.c': 0.05})
+    with pytest.raises(ValueError, match='tde_filter_alpha'):
+        c.update({'mpc.tde_filter_alpha': 0.0})
+    assert c.values['mpc.tde_filter_alpha'] == load_config().values['mpc.tde_filter_alpha']
 
 
 def test_angle_converges_without_offset_on_the_nominal_plant():
@@ -214,3 +220,20 @@ def test_unreachable_angle_is_reported():
     res = c.step(JointSample(0.0, 0.0, 0.0, 25.0, 25.0))
     assert res.status == 'ok'
     assert any('not reachable' in w for w in res.warnings)
+
+
+def test_reading_jump_above_T_max_cuts_heating_at_once_despite_the_observer():
+    c = JointController(values())
+    c.set_angle(10 * DEG)
+    c.set_temperature_offset(10.0)
+    for k in range(20):
+        c.step(JointSample(0.04 * k, 0.1, 0.0, 26.0, 70.0))
+    res = c.step(JointSample(0.8, 0.1, 0.0, 26.0, 80.5))   # observer alone would still say about 71
+    assert res.power[1] == 0.0
+
+
+def test_unexpected_error_inside_a_step_gives_zero_heating():
+    c = JointController(values())
+    c.observer = None   # anything that breaks inside the step
+    res = c.step(JointSample(0.0, 0.0, 0.0, 30.0, 30.0))
+    assert res.status == 'fallback' and np.all(res.duty == 0.0) and c.fallback_count == 1
