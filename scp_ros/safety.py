@@ -202,23 +202,16 @@ class SafetyLayer:
         if not np.all(np.isfinite(T)) and self._t_temperatures is not None:
             active.append('temperature reading not trusted')
             level = ERROR
-        if not active:
-            for i in range(2):
-                if self._cut[i]:
-                    active.append(f'bundle {i + 1} cut off')
-                    level = ERROR
-                    continue
+        blocked = bool(active)  # both bundles off
+        for i in range(2):
+            if self._cut[i]:
+                active.append(f'bundle {i + 1} cut off')
+                level = ERROR
+            elif not blocked:
                 cap = self.thermal_cap(T[i], self._last_output[i])
                 if self._command[i] > cap:
                     self.counters[f'thermal_cap_{i + 1}'] += 1
-                    duty[i] = cap
-                else:
-                    duty[i] = self._command[i]
-        else:
-            for i in range(2):
-                if self._cut[i]:
-                    active.append(f'bundle {i + 1} cut off')
-                    level = ERROR
+                duty[i] = min(self._command[i], cap)
         self._active = active
         self._level = level
         self._last_output = duty
