@@ -230,14 +230,17 @@ class VirtualDevice:
             return
         try:
             ready, _, _ = select.select([fd], [], [], wait)
-            data = os.read(fd, 4096) if ready else b''
         except (OSError, ValueError):
-            data = b''  # the host closed the port (EIO until it reopens) or the pty was closed
-            time.sleep(wait)
-        if not data:
-            return
-        now = time.monotonic()
+            ready = []  # the pty was closed meanwhile
         with self._lock:
+            if not ready or self._master != fd:  # closed (and its number maybe reused) meanwhile
+                return
+            try:
+                data = os.read(fd, 4096)
+            except OSError:
+                data = b''
+                time.sleep(0.001)  # a pty that keeps failing must not spin this thread
+            now = time.monotonic()
             for frame in self.parser.feed(data):
                 if isinstance(frame, protocol.DutyFrame):
                     self._duty = np.array([frame.d1, frame.d2])
