@@ -41,14 +41,16 @@
     mpc:
       N_p: 20                    # samples (paper: 20)
       solver: daqp               # daqp | osqp_direct | qpsolvers_daqp | qpsolvers_osqp | quadprog | proxqp
-      weight_theta: 2.0e+5       # 1/rad^2, angle error
-      weight_sum: 1.0            # 1/degC^2, temperature-sum error
+      weight_theta: 1.0e+7       # 1/rad^2, angle error (0.1 deg costs as much as 3.2 degC of sum error)
+      weight_sum: 3.0            # 1/degC^2, temperature-sum error
       weight_u: 1.0e-4           # 1/W^2, heating power
-      weight_du: 0.05            # 1/W^2, power change between samples
+      weight_du: 1.0             # 1/W^2, power change between samples (damps noise-driven chatter)
       temperature_margin: 1.0    # degC below T_max for eq. 10 and the horizon rows
       horizon_temperature_limit: true
       tde: true
-      tde_filter_alpha: 0.15     # low-pass gain on the TDE estimate (1 = raw, as in the paper)
+      tde_filter_alpha: 0.1      # low-pass gain on the angle/velocity TDE estimate (1 = raw, as in the paper)
+      tde_filter_alpha_thermal: 0.01   # low-pass gain on the temperature TDE estimate (IR noise)
+      load_aware_sum: true       # sum target at least what the angle needs against the estimated load
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution
 
     # Safety layer in sensor_bridge (scp_ros/safety.py): between pwm_cmd and the device.
@@ -85,8 +87,8 @@
       lockstep_timeout: 2.0      # s wall; then the sample is held with zero heating (counted)
       duration: 0.0              # s sim time; 0 = run forever
       device: topic              # topic | serial_pty
-      wait_for_nodes: ''         # lockstep: e.g. sensor_bridge,mpc_controller,setpoint,recorder
-      start_delay: 1.0           # s wall after those nodes appeared
+      wait_for_nodes: ''         # nodes that must report ready first, e.g. sensor_bridge,mpc_controller
+      start_delay: 0.5           # s wall after the graph is ready
       disturbance: none          # none | paper (the TDE experiment's d_k)
     sensor_bridge:
       backend: topic             # topic | serial
@@ -95,6 +97,7 @@
     mpc_controller:
       pairing_wait: 0.02         # s wall to wait for the temperatures of a joint_states stamp
       sensor_timeout: 0.5        # s: older sensor data -> zero heating, ERROR
+      wait_for_setpoint: false   # report ready only with a setpoint (scripts: true with a setpoint node)
       deadline_fraction: 1.0     # step longer than this x sample period = deadline miss
     setpoint:
       preview_s: 10.0            # s of trajectory per message (> MPC horizon + period_s)

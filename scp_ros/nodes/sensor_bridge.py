@@ -24,8 +24,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..params import schema
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters,
-                     diagnostic_status, publish_diagnostics, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
+                     SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
 
 
 class CommandCheck:
@@ -109,6 +109,7 @@ class SensorBridge(Node):
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
             from ..serial_link import SerialLink
@@ -117,7 +118,8 @@ class SensorBridge(Node):
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
-            self.create_subscription(Float64MultiArray, 'device/sample', self._on_frame, SENSOR_QOS)
+            self.sub_frame = self.create_subscription(Float64MultiArray, 'device/sample',
+                                                      self._on_frame, SENSOR_QOS)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.create_timer(1.0, self._diagnostics, clock=wall)
 
@@ -238,6 +240,13 @@ class SensorBridge(Node):
                 self._send(out)
         self._log_warnings()
 
+    def ready(self) -> bool:
+        """Topic backend: the device's frames and command input are matched. Serial: always (a
+        virtual device only opens its port once the graph is ready; the link reconnects)."""
+        if self.serial:
+            return True
+        return self.sub_frame.get_publisher_count() > 0 and self.pub_pwm.get_subscription_count() > 0
+
     def _diagnostics(self) -> None:
         s_level, s_message, counters = self.safety.status()
         level = max(int(s_level), ERROR if self.timed_out else OK,
@@ -245,7 +254,8 @@ class SensorBridge(Node):
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out, 'safety': s_message,
-                  'duty_sent': self.last_sent, **{f'safety.{k}': c for k, c in counters.items()}}
+                  'duty_sent': self.last_sent, 'ready': self.ready(),
+                  **{f'safety.{k}': c for k, c in counters.items()}}
         message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
         hardware = 'backend topic'
         if self.serial:
