@@ -119,7 +119,10 @@ def test_corrupted_host_bytes_are_counted_by_the_device(config, link_path):
         bad = bytearray(protocol.encode_duty(999, 0.9, 0.9))
         bad[5] ^= 0x01
         link._port.write(bytes(bad) + b'garbage$D,1')
-        pump(link, 10.0, until=lambda f: len(f) >= 5, duty=(0.1, 0.1))
+        # the device reads on its own thread: wait until the next duty frame has cut the
+        # unfinished one short
+        pump(link, 10.0, until=lambda f: len(f) >= 5 and device.parser.counters['truncated'] >= 1,
+             duty=(0.1, 0.1))
         assert device.parser.counters['bad_checksum'] == 1
         assert device.parser.counters['truncated'] == 1
         assert np.allclose(device.rig.applied_duty, [0.1, 0.1], atol=1e-3)
