@@ -72,6 +72,7 @@
       reconnect_period: 1.0      # s between attempts to reopen a vanished port
       hello_timeout: 3.0         # s to wait for the version answer (Arduino boots ~2 s on open)
       hello_period: 0.5          # s, hello repeated until answered
+      write_timeout: 0.5         # s, a write blocked this long -> treated as unplugged
       stale_timeout: 1.0         # s without a valid frame -> treated as unplugged
 
     # The simulator as a serial device on a pty (scp_ros/virtual_device.py, plant_sim device: serial_pty).

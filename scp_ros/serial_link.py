@@ -24,6 +24,9 @@ SERIAL = [
     Spec('serial.hello_timeout', float, 3.0, 'wait this long for the version answer after opening '
          '(Arduino boards reset on open and boot for about 2 s)', 's', 0.01, 60.0),
     Spec('serial.hello_period', float, 0.5, 'repeat the hello this often until answered', 's', 0.01, 60.0),
+    Spec('serial.write_timeout', float, 0.5, 'a write blocked this long means the device stopped '
+         'reading: treated as unplugged (pyserial also reports a write as timed out when the '
+         'process was descheduled that long, so not too small on a busy machine)', 's', 0.01, 60.0),
     Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> treated '
          'as unplugged: close and reconnect', 's', 0.01, 600.0),
 ]
@@ -44,6 +47,7 @@ class SerialLink:
         self.hello_timeout: float = v['serial.hello_timeout']
         self.hello_period: float = v['serial.hello_period']
         self.stale_timeout: float = v['serial.stale_timeout']
+        self.write_timeout: float = v['serial.write_timeout']
         self.clock = clock
         self.open_port = open_port
         self.parser = protocol.FrameParser()
@@ -135,7 +139,8 @@ class SerialLink:
     # -- internals ------------------------------------------------------------------------
     def _open(self, now: float) -> None:
         try:
-            port = self.open_port(self.port_name, baudrate=self.baud, timeout=0, write_timeout=0.1)
+            port = self.open_port(self.port_name, baudrate=self.baud, timeout=0,
+                                  write_timeout=self.write_timeout)
             port.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
             self.counters['open_failures'] += 1
