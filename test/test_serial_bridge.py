@@ -26,6 +26,9 @@ from scp_ros.virtual_device import VirtualDevice  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)
 DELIVERY = 0.05  # s, pwm_cmd from this process to the bridge process, and their scheduling
+# This file's ROS domains: three in 50-89, picked by process id so that two runs of it at the
+# same time (parallel sessions on one machine) rarely share one.
+DOMAIN_BASE = 50 + 3 * (os.getpid() % 13)
 
 
 def ros_env(domain_id: int) -> dict:
@@ -140,9 +143,9 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
     device = VirtualDevice(config, link=link, on_sample=record)
     device.start()
     bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
-                                           'serial.reconnect_period': 0.1}, ros_env(52), tmp_path / 'bridge.log')
+                                           'serial.reconnect_period': 0.1}, ros_env(DOMAIN_BASE), tmp_path / 'bridge.log')
     try:
-        probe = probe_factory(52)
+        probe = probe_factory(DOMAIN_BASE)
         rogue = (1.0, 1.0)
         assert probe.spin(60.0, rogue, until=lambda: probe.joint_states >= 10), bridge.log.read_text()
         probe.spin(3.0, rogue)
@@ -240,9 +243,9 @@ def test_lockstep_applies_each_answer_over_the_sample_it_answers(tmp_path, probe
     device = VirtualDevice(config, link=link, lockstep=True, timeout=5.0, on_sample=record, max_samples=100)
     bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
                                            'serial.reconnect_period': 0.1, 'use_sim_time': True},
-                         ros_env(54), tmp_path / 'bridge.log')
+                         ros_env(DOMAIN_BASE + 1), tmp_path / 'bridge.log')
     try:
-        probe = probe_factory(54)
+        probe = probe_factory(DOMAIN_BASE + 1)
         answer_each_sample(probe, lambda t: [level(int(round(t / Ts))) / pwm_levels, 0.0])
         # the bridge's joint_states discovered (and a moment to match) before the first sample
         assert probe.spin(60.0, until=lambda: probe.node.count_publishers('joint_states') > 0)
@@ -265,7 +268,7 @@ def test_lockstep_applies_each_answer_over_the_sample_it_answers(tmp_path, probe
 
 def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factory):
     link = str(tmp_path / 'scp_pty')
-    env = ros_env(55)
+    env = ros_env(DOMAIN_BASE + 2)
     sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link,
                                     'sim.lockstep': True, 'sim.duration': 2.0,
                                     'sim.wait_for_nodes': 'sensor_bridge,probe', 'sim.start_delay': 0.2},
@@ -275,7 +278,7 @@ def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factor
                          env, tmp_path / 'bridge.log')
     truth = []
     try:
-        probe = probe_factory(55)
+        probe = probe_factory(DOMAIN_BASE + 2)
         answer_each_sample(probe, lambda t: [1.0, 1.0])
         probe.node.create_subscription(
             Float64MultiArray, 'sim/ground_truth', lambda msg: truth.append(list(msg.data)), SENSOR_QOS)
