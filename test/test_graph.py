@@ -203,7 +203,12 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
             pub[topic].publish(Float64(data=value))
         for data in ([math.nan, 0.5], [0.5], [0.1, 0.2, 0.3], [2.0, -1.0], [math.inf, 0.0]):
             pub_cmd.publish(Float64MultiArray(data=data))
-        _spin(rclpy, node, 2.5)
+        def counted():
+            c = _diag_values(diags, f'{ns}/mpc_controller')
+            b = _diag_values(diags, f'{ns}/sensor_bridge')
+            return (int(c.get('rejected_setpoints', 0)) >= 5 and int(b.get('dropped_commands', 0)) >= 4
+                    and len(state) > n_before + 20)
+        _spin(rclpy, node, 15.0, until=counted)
         assert len(state) > n_before + 20, 'the loop kept running'
         refs = np.array(state[n_before:])[:, 1]
         np.testing.assert_allclose(refs[np.isfinite(refs)], 5 * DEG)
@@ -240,9 +245,9 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
         _spin(rclpy, node, 10.0, until=lambda: pub_js.get_subscription_count() > 0)
         pub_sp.publish(Float64(data=5 * DEG))
 
-        def feed(seconds: float, temperatures: bool):
+        def feed(seconds: float, temperatures: bool, until=None):
             t_end = time.monotonic() + seconds
-            while time.monotonic() < t_end:
+            while time.monotonic() < t_end and not (until and until()):
                 stamp = node.get_clock().now().to_msg()
                 if temperatures:
                     for p in pub_t:
@@ -253,12 +258,15 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
                 js.header.stamp = stamp
                 pub_js.publish(js)
                 _spin(rclpy, node, 0.04)
-        feed(2.5, temperatures=False)
+        def reported():
+            d = _diag_values(diags, '/nosensor/mpc_controller')
+            return len(nosensor_cmd) > 10 and d.get('level') == 2 and 'temperatures' in d['message']
+        feed(15.0, temperatures=False, until=reported)
         assert nosensor_cmd and all(d == [0.0, 0.0] for d in nosensor_cmd)
         d = _diag_values(diags, '/nosensor/mpc_controller')
         assert d['level'] == 2 and 'temperatures' in d['message'], d
         nosensor_cmd.clear()
-        feed(1.5, temperatures=True)
+        feed(10.0, temperatures=True, until=lambda: len(nosensor_cmd) > 20 and any(max(c) > 0.0 for c in nosensor_cmd))
         assert any(max(c) > 0.0 for c in nosensor_cmd), 'control resumed with fresh temperatures'
         assert all(np.isfinite(c).all() and min(c) >= 0.0 and max(c) <= 1.0 for c in nosensor_cmd)
         for label in ('plant', 'controller', 'bridge', 'nosensor'):
