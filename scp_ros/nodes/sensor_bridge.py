@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -23,75 +22,20 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
-from ..params import schema
+from ..safety import SafetyLayer
 from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
                      SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
-
-
-class CommandCheck:
-    """What the bridge does with a command when :mod:`scp_ros.safety` is not installed: drop
-    non-finite or wrongly sized commands (error), clamp to [0, 1] (warning). Same interface as
-    ``SafetyLayer``."""
-
-    def __init__(self, values):
-        self.duty = np.zeros(2)
-        self.drops = 0
-        self.clamps = 0
-        self._warnings: list[str] = []
-        self._message = 'no command yet'
-
-    def command(self, data, now: float) -> str | None:
-        data = list(data)
-        if len(data) != 2:
-            self.drops += 1
-            return f'pwm_cmd must have 2 duties, got {len(data)}: {data}; dropped'
-        if not all(np.isfinite(data)):
-            self.drops += 1
-            return f'pwm_cmd has non-finite duties {data}; dropped'
-        clipped = np.clip(np.asarray(data, dtype=float), 0.0, 1.0)
-        if not np.array_equal(clipped, data):
-            self.clamps += 1
-            self._warnings.append(f'pwm_cmd {data} outside [0, 1]; clamped to {clipped.tolist()}')
-        self.duty = clipped
-        self._message = 'ok'
-        return None
-
-    def observe(self, T1: float, T2: float, now: float) -> None:
-        pass
-
-    def output(self, now: float) -> np.ndarray:
-        return self.duty.copy()
-
-    def status(self) -> tuple[int, str, dict]:
-        level = 1 if self.drops or self.clamps else 0
-        return level, self._message, {'drops': self.drops, 'clamps': self.clamps}
-
-    def pop_warnings(self) -> list[str]:
-        out, self._warnings = self._warnings, []
-        return out
-
-
-def make_safety(values):
-    """The safety layer of :mod:`scp_ros.safety` where available, else :class:`CommandCheck`."""
-    try:
-        from ..safety import SafetyLayer
-    except ImportError:
-        return CommandCheck(values)
-    return SafetyLayer(values)
 
 
 class SensorBridge(Node):
     def __init__(self):
         super().__init__('sensor_bridge')
-        sections = ['', 'model', 'bridge', 'sensor_bridge', 'serial']
-        if any(s.section == 'safety' for s in schema().values()):
-            sections.append('safety')
-        self.params = SchemaParameters(self, sections)
+        self.params = SchemaParameters(self, ['', 'model', 'bridge', 'sensor_bridge', 'serial', 'safety'])
         v = self.params.values
         self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
         self.processor = SampleProcessor.from_values(v)
-        self.safety = make_safety(v)
+        self.safety = SafetyLayer(v)
         self.joint_name = v['joint_name']
         self.variance = v['bridge.temperature_variance']
         self.frames = 0
