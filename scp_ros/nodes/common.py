@@ -6,24 +6,35 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
+import time
 import traceback
 from typing import Any, Callable, Iterable
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..params import ParamError, Spec, cross_check, schema, unknown_message
+from . import parameters as _node_parameters  # noqa: F401  (registers the nodes' sections)
 
 # Sensor streams: keep-last, small depth (the controller acts on the newest sample). Reliable so
 # that lockstep runs lose nothing on loopback; still compatible with best-effort subscribers.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Publishers of streams keep a history of 200 messages, transient-local: a recorder that lags,
+# or whose subscriptions are matched a little late (discovery under load), still gets every
+# sample. Volatile subscribers (the control loop, SENSOR_QOS) get no replay.
+STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Commands and setpoints: reliable, volatile: what `ros2 topic pub` offers by default.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -31,8 +42,9 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 # Parameters rclpy itself owns; never reported as unknown.
 ROS_BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
-OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,
-                          DiagnosticStatus.STALE)
+# Diagnostic levels as ints (the message constants are bytes); diagnostic_status converts.
+OK, WARN, ERROR, STALE = (int.from_bytes(level, 'little') for level in (
+    DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
 
 
 def _descriptor(spec: Spec) -> ParameterDescriptor:
@@ -121,25 +133,66 @@ def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus])
     publisher.publish(msg)
 
 
+class Finished(Exception):
+    """Raised from a callback when a node has done its job (e.g. the simulation reached its
+    duration): ``run`` then stops it cleanly with exit code 0."""
+
+
+def to_seconds(stamp) -> float:
+    """builtin_interfaces/Time or Duration -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def to_stamp(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time (rounded to the nanosecond; before 0: negative sec)."""
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class ReadyReporter:
+    """Reports a node's readiness on /diagnostics (value ``ready``), at once when it turns true:
+    ``plant_sim`` starts only when every node it waits for said so. ``ready()`` checks the
+    node's own endpoints are matched (discovery under load can take seconds)."""
+
+    def __init__(self, node: Node, ready: Callable[[], bool], publish: Callable[[], None]):
+        self.ready = ready
+        self.publish = publish
+        self.reported = False
+        node.create_timer(0.1, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        if not self.reported and self.ready():
+            self.reported = True
+            self.publish()
+
+
+_stop_requested = threading.Event()
+
+
 def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+    # Only a flag: an exception raised from a signal handler can land anywhere (even in a
+    # __del__, where Python swallows it) and the node would keep running.
+    _stop_requested.set()
 
 
 def run(node_factory: Callable[[], Node], args=None) -> int:
-    """``rclpy.init``, build the node, spin until Ctrl-C or shutdown, then the node's
+    """``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
     ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
     configuration error (message printed, no traceback), 1 for a crash, 0 otherwise."""
     # rclpy's own handlers would shut the context down on SIGINT before the node could send its
-    # last safe command; instead SIGINT and SIGTERM raise KeyboardInterrupt inside spin().
+    # last safe command; instead SIGINT and SIGTERM end the spin loop below.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
     code = 0
+    executor = SingleThreadedExecutor()
     try:
         node = node_factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor.add_node(node)
+        while not _stop_requested.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException, Finished):
         pass
     except ParamError as exc:
         print(f'[scp_ros] configuration error: {exc}', file=sys.stderr, flush=True)
@@ -153,8 +206,10 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
             if safe_stop is not None:
                 try:
                     safe_stop()
+                    time.sleep(0.1)   # let the last (zero) command leave before the node goes
                 except Exception:  # noqa: BLE001 - shutting down: best effort
                     traceback.print_exc()
+            executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

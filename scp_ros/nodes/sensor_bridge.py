@@ -1,0 +1,240 @@
+"""``sensor_bridge``: the one boundary between the ROS graph and a device.
+
+Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
+``bundle_{1,2}/temperature`` stamped with the frame's sample time (calibration and the Kalman
+velocity estimate of :class:`scp_ros.bridge.SampleProcessor`). Each ``pwm_cmd`` goes through the
+safety layer and then to the device (``device/pwm``); a watchdog sends zero heating when commands
+stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial`` talks protocol
+v1 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
+:class:`scp_ros.serial_link.SerialLink`: while the port is gone it is reopened every
+``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
+diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
+with the safety layer's output (so a trip reaches the device within one sample).
+"""
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import Float64MultiArray
+
+from ..bridge import FrameError, SampleProcessor
+from ..safety import SafetyLayer
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
+                     SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
+
+
+class SensorBridge(Node):
+    def __init__(self):
+        super().__init__('sensor_bridge')
+        self.params = SchemaParameters(self, ['', 'model', 'bridge', 'sensor_bridge', 'serial', 'safety'])
+        v = self.params.values
+        self.serial = v['sensor_bridge.backend'] == 'serial'
+        self.sim_time = self.get_parameter('use_sim_time').value
+        self.processor = SampleProcessor.from_values(v)
+        self.safety = SafetyLayer(v)
+        self.joint_name = v['joint_name']
+        self.variance = v['bridge.temperature_variance']
+        self.frames = 0
+        self.dropped_frames = 0
+        self.dropped_commands = 0
+        self.watchdog_trips = 0
+        self.last_error = ''
+        self.t_sample = None          # s, time of the newest frame
+        self.last_command = None      # monotonic s of the newest pwm_cmd
+        self.last_sent = None
+        self.timed_out = False
+        self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
+        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
+                         for i in (1, 2)]
+        self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.serial:
+            from ..serial_link import SerialLink
+            self.link = SerialLink(v)
+            self.device_watchdog_samples = 0
+            self.device_clock_offset: float | None = None
+            self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
+        else:
+            self.sub_frame = self.create_subscription(Float64MultiArray, 'device/sample',
+                                                      self._on_frame, SENSOR_QOS)
+        self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
+        self.create_timer(1.0, self._diagnostics, clock=wall)
+
+    def _now(self) -> float:
+        """Seconds on the clock the safety layer uses: the sample clock in sim time (so
+        lockstep runs repeat), else the monotonic wall clock."""
+        if self.sim_time:
+            return self.t_sample if self.t_sample is not None else 0.0
+        return time.monotonic()
+
+    def _poll_serial(self) -> None:
+        """Frames from the serial device; connection changes logged; zero first after a connect."""
+        from ..protocol import FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_WATCHDOG
+        was_connected = self.link.state == 'connected'
+        frames = self.link.read_frames()
+        for text in self.link.pop_events():
+            if text.startswith('connected'):
+                self.get_logger().info(text)
+                self.last_error = ''
+            else:
+                self.get_logger().error(text)
+                self.last_error = text
+        if self.link.state == 'connected' and not was_connected:
+            self.device_clock_offset = None
+            if not self.sim_time:  # in lockstep every duty frame answers a sample: send none unasked
+                self._send([0.0, 0.0])
+        for frame in frames:
+            if frame.flags & FLAG_WATCHDOG:
+                self.device_watchdog_samples += 1
+            if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
+                self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
+            data = frame.as_list()
+            data[0] += self._device_clock_offset(frame.t)
+            self._process_frame(data)
+        if frames and not self.sim_time:
+            # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
+            # device within one sample and the device watchdog only fires if this node dies.
+            self._send(self.safety.output(self._now()))
+            self._log_warnings()
+
+    def _device_clock_offset(self, t_device: float) -> float:
+        """Device clock -> ROS time, fixed at the first frame after each connect: samples keep
+        the device's spacing and are stamped in ROS time like plant_sim's (0 in sim time, where
+        the device clock is the sim clock)."""
+        if self.sim_time:
+            return 0.0
+        if self.device_clock_offset is None:
+            self.device_clock_offset = self.get_clock().now().nanoseconds * 1e-9 - t_device
+        return self.device_clock_offset
+
+    def _on_frame(self, msg: Float64MultiArray) -> None:
+        self._process_frame(msg.data)
+
+    def _process_frame(self, data) -> None:
+        try:
+            s = self.processor.process(data)
+        except FrameError as exc:
+            self.dropped_frames += 1
+            self.last_error = f'dropped device frame: {exc}'
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+            return
+        self.frames += 1
+        self.t_sample = s.t
+        stamp = to_stamp(s.t)
+        js = JointState(name=[self.joint_name], position=[s.theta], velocity=[s.thetadot])
+        js.header.stamp = stamp
+        for i, (pub, T) in enumerate(zip(self.pub_temp, (s.T1, s.T2)), start=1):
+            m = Temperature(temperature=T, variance=self.variance)
+            m.header.stamp = stamp
+            m.header.frame_id = f'bundle_{i}'
+            pub.publish(m)
+        self.pub_joint.publish(js)
+        self.safety.observe(s.T1, s.T2, self._now())
+        if self.last_command is None:
+            self.last_command = self._watch_clock()   # the watchdog counts from the first sample
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        now = self._now()
+        error = self.safety.command(list(msg.data), now)
+        if error is not None:
+            self.dropped_commands += 1
+            self.last_error = error
+            self.get_logger().error(error, throttle_duration_sec=1.0)
+        self._log_warnings()
+        self.last_command = self._watch_clock()
+        self.timed_out = False
+        self._send(self.safety.output(now))
+
+    def _watch_clock(self) -> float:
+        """The command watchdog's clock: the sample clock in sim time (a lockstep plant waiting
+        for its answer holds still, and a zero sent then would answer the wrong sample), else
+        the monotonic wall clock."""
+        return self._now()
+
+    def _send(self, duty) -> None:
+        duty = [float(d) for d in duty]
+        self.last_sent = duty
+        if self.serial:
+            self.link.write_duty(*duty)  # False while disconnected: the device holds its outputs off
+        else:
+            self.pub_pwm.publish(Float64MultiArray(data=duty))
+
+    def _log_warnings(self) -> None:
+        for text in self.safety.pop_warnings():
+            self.get_logger().warn(text)
+
+    def _watchdog(self) -> None:
+        if self.last_command is None:
+            return
+        timeout = self.params['sensor_bridge.command_timeout']
+        now = self._watch_clock()
+        if now - self.last_command > timeout:
+            if not self.timed_out:
+                self.timed_out = True
+                self.watchdog_trips += 1
+                self.last_error = f'no pwm_cmd for {timeout} s: zero heating'
+                self.get_logger().error(self.last_error)
+            self._send([0.0, 0.0])
+            # Once per timeout period (wall clock) or per new sample (sim time) from here on.
+            self.last_command = now - timeout if not self.sim_time else now - timeout + 1e-9
+        elif not self.sim_time:
+            # Wall clock: safety trips (sensor timeout, cut-off) act between commands too. In
+            # lockstep every output answers a sample, so only commands and the timeout send.
+            out = [float(d) for d in self.safety.output(self._now())]
+            if self.last_sent is not None and out != self.last_sent:
+                self._send(out)
+        self._log_warnings()
+
+    def ready(self) -> bool:
+        """Topic backend: the device's frames and command input are matched. Serial: always (a
+        virtual device only opens its port once the graph is ready; the link reconnects)."""
+        if self.serial:
+            return True
+        return self.sub_frame.get_publisher_count() > 0 and self.pub_pwm.get_subscription_count() > 0
+
+    def _diagnostics(self) -> None:
+        s_level, s_message, counters = self.safety.status()
+        level = max(int(s_level), ERROR if self.timed_out else OK,
+                    WARN if (self.dropped_frames or self.dropped_commands) else OK)
+        values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
+                  'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
+                  'command_timed_out': self.timed_out, 'safety': s_message,
+                  'duty_sent': self.last_sent, 'ready': self.ready(),
+                  **{f'safety.{k}': c for k, c in counters.items()}}
+        message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
+        hardware = 'backend topic'
+        if self.serial:
+            hardware = f'backend serial {self.link.port_name}'
+            values.update({'link_state': self.link.state, 'device_watchdog_samples': self.device_watchdog_samples,
+                           'device': self.link.device.name if self.link.device else '',
+                           **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
+            if self.link.state != 'connected':
+                level = ERROR
+                message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
+        publish_diagnostics(self, self.pub_diag,
+                            [diagnostic_status(self, level, message, values, hardware)])
+
+    def safe_stop(self) -> None:
+        """Zero heating on the device before the node goes away."""
+        try:
+            self._send([0.0, 0.0])
+        except Exception:  # noqa: BLE001 - context may already be gone
+            pass
+        if self.serial:
+            self.link.close()
+
+
+def main(args=None) -> int:
+    from .common import run
+    return run(SensorBridge, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
