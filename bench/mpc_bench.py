@@ -1,0 +1,114 @@
+"""Controller benchmarks: MPC step time per solver on a real closed-loop sequence, a naive
+baseline measured in the same run, horizon scaling, and the offline closed loop's real-time
+factor.
+
+Every solver replays the same recorded sequence of samples and setpoints (taken from a closed
+loop of the default controller on the truth plant), so the figures compare like with like; the
+first moves are compared against the default solver's to show equal accuracy.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from scp_ros.bridge import JointSample, SampleProcessor
+from scp_ros.controller import JointController
+from scp_ros.experiments import _ProfileSetpoints, run_profile
+from scp_ros.mpc import SOLVERS, CondensedMPC
+from scp_ros.params import JointConfig
+from scp_ros.references import Profile
+from scp_ros.simulator import SimulatedRig
+
+
+def stats_ms(seconds) -> dict:
+    a = np.asarray(seconds, dtype=float) * 1e3
+    return {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)), 'max': float(a.max()),
+            'mean': float(a.mean()), 'n': int(a.size)}
+
+
+@dataclass
+class Recording:
+    """Samples a closed loop fed to the controller, in order."""
+
+    samples: list[JointSample]
+    duties: np.ndarray
+
+
+def record_closed_loop(config: JointConfig, profile: Profile, duration: float) -> Recording:
+    """Closed loop of the default controller on the truth plant; keeps every sample."""
+    rig = SimulatedRig(config)
+    proc = SampleProcessor.from_values(config.values)
+    ctrl = JointController(config.values)
+    sp = _ProfileSetpoints(profile, ctrl, rig.Ts)
+    samples, duties = [], []
+    for _ in range(int(round(duration / rig.Ts))):
+        s = proc.process(rig.frame())
+        sp.apply(s.t)
+        res = ctrl.step(s)
+        samples.append(s)
+        duties.append(res.duty)
+        rig.apply(res.duty)
+    return Recording(samples, np.array(duties))
+
+
+class NaiveController(JointController):
+    """The baseline: rebuilds the whole condensed QP with numpy every step and solves it with
+    ``qpsolvers.solve_qp(..., solver='osqp')`` (no persistent solver, no warm start)."""
+
+    def step(self, sample):
+        self.mpc = CondensedMPC(self.dm, self.N, self._weights(self.values), 'qpsolvers_osqp',
+                                self.values['mpc.horizon_temperature_limit'],
+                                self.values['mpc.solver_tolerance'])
+        return super().step(sample)
+
+
+def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls=JointController,
+           **overrides) -> dict:
+    """Time ``controller.step`` (vector update + TDE + solve) over the recorded samples."""
+    cfg = config.with_values(**overrides) if overrides else config
+    ctrl = controller_cls(cfg.values)
+    sp = _ProfileSetpoints(profile, ctrl, cfg.sample_time)
+    step_s, solve_s, duties = [], [], []
+    for s in rec.samples:
+        sp.apply(s.t)
+        t0 = time.perf_counter()
+        res = ctrl.step(s)
+        step_s.append(time.perf_counter() - t0)
+        solve_s.append(res.solve_time_s)
+        duties.append(res.duty)
+    return {'solver': ctrl.solver, 'step_ms': stats_ms(step_s), 'solve_ms': stats_ms(solve_s),
+            'fallbacks': ctrl.fallback_count, 'duties': np.array(duties)}
+
+
+def solver_table(config: JointConfig, profile: Profile, rec: Recording) -> dict:
+    """Each solver and the naive baseline on the same replay; accuracy against the default."""
+    default = config.values['mpc.solver']
+    out = {}
+    ref = replay(config, profile, rec)
+    ref_duties = ref['duties']
+    for solver in SOLVERS:
+        r = ref if solver == default else replay(config, profile, rec, mpc__solver=solver)
+        out[solver] = r
+    out['naive_baseline'] = replay(config, profile, rec, NaiveController)
+    out['naive_baseline']['solver'] = 'naive: rebuild QP + qpsolvers.solve_qp(osqp) every step'
+    base_median = out['naive_baseline']['step_ms']['median']
+    for r in out.values():
+        r['max_first_move_diff_duty'] = float(np.max(np.abs(r.pop('duties') - ref_duties)))
+        r['speedup_vs_naive_median'] = base_median / r['step_ms']['median']
+    return out
+
+
+def horizon_table(config: JointConfig, profile: Profile, rec: Recording,
+                  horizons=(10, 20, 50, 100)) -> dict:
+    return {str(n): replay(config, profile, rec, mpc__N_p=n)['step_ms'] for n in horizons}
+
+
+def offline_realtime_factor(config: JointConfig, profile: Profile) -> dict:
+    """Truth plant + bridge core + MPC closed loop: simulated seconds per wall second."""
+    t0 = time.perf_counter()
+    result = run_profile(config, profile)
+    wall = time.perf_counter() - t0
+    return {'simulated_s': profile.duration, 'wall_s': wall, 'realtime_factor': profile.duration / wall,
+            'max_abs_error_deg': result.metrics['max_abs_error_deg']}
