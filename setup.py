@@ -15,6 +15,8 @@ EXECUTABLES = {
     'setpoint': 'scp_ros.nodes.setpoint:main',
     'recorder': 'scp_ros.nodes.recorder:main',
     'plot': 'scp_ros.cli.plot:main',
+    'identify': 'scp_ros.cli.identify:main',
+    'characterize': 'scp_ros.cli.characterize:main',
 }
 
 setup(
