@@ -1,0 +1,190 @@
+"""``scripts/bench.sh``: every benchmark of issue 7, a printed table with the targets, and
+``results/bench/bench.json``. Figures only: nothing here asserts a time.
+
+    python -m benchmarks.run [--quick] [--only mpc,horizon,offline,lockstep,wallclock,rate,multi,soak]
+                             [--soak-seconds 3600] [--out results/bench]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SECTIONS = ('mpc', 'horizon', 'offline', 'lockstep', 'wallclock', 'rate', 'multi', 'soak')
+
+
+def machine() -> dict:
+    cpu = ''
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numpy
+    import scipy
+    return {'cpu': cpu, 'cores': os.cpu_count(), 'python': platform.python_version(),
+            'numpy': numpy.__version__, 'scipy': scipy.__version__, 'platform': platform.platform(),
+            'load_average_at_start': os.getloadavg()}
+
+
+def log(msg: str) -> None:
+    print(f'[bench] {msg}', file=sys.stderr, flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--quick', action='store_true', help='short runs (a smoke check of the suite)')
+    ap.add_argument('--only', default=','.join(SECTIONS), help='comma-separated sections')
+    ap.add_argument('--soak-seconds', type=float, default=3600.0, help='simulated seconds of the soak')
+    ap.add_argument('--out', default='results/bench')
+    ap.add_argument('--domain', type=int, default=120, help='first ROS domain id to use (each run its own)')
+    args = ap.parse_args(argv)
+    only = [s.strip() for s in args.only.split(',') if s.strip()]
+    unknown = set(only) - set(SECTIONS)
+    if unknown:
+        ap.error(f'unknown sections {sorted(unknown)}; known: {", ".join(SECTIONS)}')
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from scp_ros.params import load_config
+    from scp_ros.references import composite_sine
+
+    from . import graph_bench as gb
+    from . import mpc_bench as mb
+
+    cfg = load_config()
+    profile = composite_sine()
+    q = args.quick
+    report: dict = {'machine': machine(), 'quick': q, 'started': time.strftime('%Y-%m-%d %H:%M:%S')}
+    domain = args.domain
+    logs = out / 'logs'
+
+    if {'mpc', 'horizon'} & set(only):
+        seconds = 40.0 if q else profile.duration
+        log(f'recording a closed loop of composite_sine ({seconds:.0f} s) for the replays')
+        rec = mb.record_closed_loop(cfg, profile, seconds)
+        if 'mpc' in only:
+            log('MPC step time per solver and the naive baseline')
+            report['mpc'] = mb.solver_table(cfg, profile, rec)
+            report['mpc_default_solver'] = cfg.values['mpc.solver']
+        if 'horizon' in only:
+            log('horizon scaling')
+            report['horizon'] = mb.horizon_table(cfg, profile, rec)
+    if 'offline' in only:
+        log('offline closed loop')
+        report['offline'] = mb.offline_realtime_factor(cfg, profile)
+    if 'lockstep' in only:
+        log('lockstep graph, one joint')
+        report['lockstep'] = gb.run_graphs(1, True, 40.0 if q else 200.0, domain, logs / 'lockstep')
+        domain += 1
+    if 'wallclock' in only:
+        log('wall clock, one joint at 25 Hz')
+        report['wallclock'] = gb.run_graphs(1, False, 10.0 if q else 60.0, domain, logs / 'wallclock')
+        domain += 1
+    if 'rate' in only:
+        report['rate'] = {}
+        for rate in ((50.0, 200.0) if q else (25.0, 50.0, 100.0, 200.0, 300.0, 400.0)):
+            log(f'wall clock at {rate:.0f} Hz')
+            r = gb.run_graphs(1, False, 10.0, domain, logs / f'rate_{rate:.0f}', sample_rate=rate)
+            domain += 1
+            j = next(iter(r['joints'].values()))
+            report['rate'][f'{rate:.0f}'] = {'missed_deadlines': j['missed_deadlines'], 'samples': j['samples'],
+                                             'expected_samples': int(10.0 * rate),
+                                             'latency_ms': j['latency_ms'], 'period_ms': j['period_ms']}
+    if 'multi' in only:
+        report['multi'] = {}
+        for n in ((1, 2) if q else (1, 2, 4, 8)):
+            log(f'{n} joints, lockstep')
+            lock = gb.run_graphs(n, True, 20.0 if q else 60.0, domain, logs / f'multi_lock_{n}')
+            domain += 1
+            entry = {'lockstep_realtime_factor': [j['realtime_factor'] for j in lock['joints'].values()]}
+            if n <= 4:
+                log(f'{n} joints, wall clock 25 Hz')
+                wall = gb.run_graphs(n, False, 10.0 if q else 60.0, domain, logs / f'multi_wall_{n}')
+                domain += 1
+                entry['wallclock_missed_deadlines'] = [j['missed_deadlines'] for j in wall['joints'].values()]
+                entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in wall['joints'].values()]
+            report['multi'][str(n)] = entry
+    if 'soak' in only:
+        seconds = 120.0 if q else args.soak_seconds
+        log(f'soak: {seconds:.0f} s of simulated time in lockstep')
+        r = gb.run_graphs(1, True, seconds, domain, logs / 'soak', rss_every=10.0,
+                          timeout=120.0 + seconds)
+        domain += 1
+        first, last = r['rss_mb'][0], r['rss_mb'][-1]
+        report['soak'] = {'simulated_s': seconds, 'finished': r['finished'],
+                          'realtime_factor': next(iter(r['joints'].values()))['realtime_factor'],
+                          'rss_start_mb': first, 'rss_end_mb': last,
+                          'rss_growth_mb': {k: last[k] - first[k] for k in first if k in last},
+                          'counters': r['counters']}
+    report['finished'] = time.strftime('%Y-%m-%d %H:%M:%S')
+    (out / 'bench.json').write_text(json.dumps(report, indent=2, default=float))
+    print(table(report))
+    log(f'wrote {out / "bench.json"}')
+    return 0
+
+
+def _f(x, nd=3):
+    return 'n/a' if x is None or (isinstance(x, float) and not np.isfinite(x)) else f'{x:.{nd}f}'
+
+
+def table(r: dict) -> str:
+    """The printed summary: each figure next to its target."""
+    rows = [('figure', 'measured', 'target')]
+    if 'mpc' in r:
+        default = r.get('mpc_default_solver')
+        for name, v in r['mpc'].items():
+            s = v['step_ms']
+            rows.append((f'MPC step {name} median / p99 / max [ms]',
+                         f"{_f(s['median'])} / {_f(s['p99'])} / {_f(s['max'])}",
+                         '<= 0.1 / <= 0.5 (default)' if name == default else ''))
+            rows.append((f'  speed-up vs naive; max |duty diff| vs default; fallbacks',
+                         f"{_f(v['speedup_vs_naive_median'], 1)}x; {v['max_first_move_diff_duty']:.1e}; {v['fallbacks']}",
+                         '>= 10x' if name == default else ''))
+    if 'horizon' in r:
+        for n, s in r['horizon'].items():
+            rows.append((f'N_p = {n} median / p99 [ms]', f"{_f(s['median'])} / {_f(s['p99'])}",
+                         '< 1 median' if n == '100' else ''))
+    if 'offline' in r:
+        rows.append(('offline closed loop real-time factor', _f(r['offline']['realtime_factor'], 0) + 'x', '>= 100x'))
+    if 'lockstep' in r:
+        j = next(iter(r['lockstep']['joints'].values()))
+        rows.append(('lockstep graph real-time factor', _f(j['realtime_factor'], 1) + 'x', '>= 20x'))
+    if 'wallclock' in r:
+        j = next(iter(r['wallclock']['joints'].values()))
+        lat = j['latency_ms']
+        rows.append(('wall clock 25 Hz latency median / p99 / max [ms]',
+                     f"{_f(lat['median'])} / {_f(lat['p99'])} / {_f(lat['max'])}", 'p99 <= 5'))
+        rows.append(('wall clock 25 Hz missed deadlines', f"{j['missed_deadlines']} of {j['samples']}", '0'))
+    if 'rate' in r:
+        ok = [float(k) for k, v in r['rate'].items()
+              if v['missed_deadlines'] == 0 and v['samples'] >= 0.98 * v['expected_samples']]
+        rows.append(('highest sustained rate, no missed deadline [Hz]', _f(max(ok) if ok else float('nan'), 0), '>= 200'))
+        for k, v in r['rate'].items():
+            rows.append((f'  {k} Hz: samples / missed / p99 latency [ms]',
+                         f"{v['samples']}/{v['expected_samples']} / {v['missed_deadlines']} / {_f(v['latency_ms']['p99'])}", ''))
+    if 'multi' in r:
+        for n, v in r['multi'].items():
+            rows.append((f'{n} joints lockstep real-time factor (min)', _f(min(v['lockstep_realtime_factor']), 1) + 'x', ''))
+            if 'wallclock_missed_deadlines' in v:
+                rows.append((f'{n} joints wall clock missed deadlines', str(v['wallclock_missed_deadlines']),
+                             '0 (4 joints, 60 s)' if n == '4' else ''))
+    if 'soak' in r:
+        s = r['soak']
+        growth = max(s['rss_growth_mb'].values()) if s['rss_growth_mb'] else float('nan')
+        rows.append((f"soak {s['simulated_s']:.0f} s: max RSS growth [MB]", _f(growth, 2), '< 10'))
+        bad = {f'{node}:{k}': v for node, c in s['counters'].items() for k, v in c.items() if v}
+        rows.append(('soak: non-zero failure counters', json.dumps(bad) if bad else 'none', 'none'))
+    w = [max(len(str(row[i])) for row in rows) for i in range(3)]
+    return '\n'.join(f'{a:<{w[0]}}  {b:<{w[1]}}  {c}' for a, b, c in rows)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
