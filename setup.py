@@ -17,6 +17,7 @@ EXECUTABLES = {
     'plot': 'scp_ros.cli.plot:main',
     'identify': 'scp_ros.cli.identify:main',
     'characterize': 'scp_ros.cli.characterize:main',
+    'virtual_device': 'scp_ros.virtual_device:main',
 }
 
 setup(

@@ -53,6 +53,33 @@
       load_aware_sum: true       # sum target at least what the angle needs against the estimated load
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution
 
+    # Safety layer in sensor_bridge (scp_ros/safety.py): between pwm_cmd and the device.
+    safety:
+      duty_max: 1.0              # effective bound: min(this, model.P_max R / V_supply^2) = 0.283
+      T_cutoff: 85.0             # degC measured: that bundle off ...
+      T_reset: 70.0              # degC ... until back below this
+      T_min_plausible: 5.0       # degC, a reading below is a sensor fault: zero heating
+      command_timeout: 0.25      # s without pwm_cmd -> zero heating
+      sensor_timeout: 0.25       # s without temperatures -> zero heating
+      thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
+      sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
+      warning_period: 2.0        # s, throttle of repeated warnings
+
+    # Host side of the serial link (scp_ros/serial_link.py, sensor_bridge backend: serial).
+    serial:
+      port: /dev/ttyACM0         # or the virtual device's symlink, e.g. /tmp/scp_ros_pty
+      baud: 115200
+      reconnect_period: 1.0      # s between attempts to reopen a vanished port
+      hello_timeout: 3.0         # s to wait for the version answer (Arduino boots ~2 s on open)
+      hello_period: 0.5          # s, hello repeated until answered
+      stale_timeout: 1.0         # s without a valid frame -> treated as unplugged
+
+    # The simulator as a serial device on a pty (scp_ros/virtual_device.py, plant_sim device: serial_pty).
+    virtual_device:
+      link: ''                   # symlink to create for the pty slave ('' = none)
+      timeout: 0.25              # s, device watchdog: no duty frame -> outputs off
+      lockstep: false            # one sample frame per answered duty frame
+
     # ROS 2 nodes (issue 4): each node reads its own section (plant_sim: sim.*), so a command-line
     # `-p sim.duration:=20` overrides these (a `/**/<node>` section would win over -p).
     sim:
@@ -60,8 +87,8 @@
       lockstep_timeout: 2.0      # s wall; then the sample is held with zero heating (counted)
       duration: 0.0              # s sim time; 0 = run forever
       device: topic              # topic | serial_pty
-      wait_for_nodes: ''         # lockstep: e.g. sensor_bridge,mpc_controller,setpoint,recorder
-      start_delay: 1.0           # s wall after those nodes appeared
+      wait_for_nodes: ''         # nodes that must report ready first, e.g. sensor_bridge,mpc_controller
+      start_delay: 0.5           # s wall after the graph is ready
       disturbance: none          # none | paper (the TDE experiment's d_k)
     sensor_bridge:
       backend: topic             # topic | serial
@@ -70,6 +97,7 @@
     mpc_controller:
       pairing_wait: 0.02         # s wall to wait for the temperatures of a joint_states stamp
       sensor_timeout: 0.5        # s: older sensor data -> zero heating, ERROR
+      wait_for_setpoint: false   # report ready only with a setpoint (scripts: true with a setpoint node)
       deadline_fraction: 1.0     # step longer than this x sample period = deadline miss
     setpoint:
       preview_s: 10.0            # s of trajectory per message (> MPC horizon + period_s)

@@ -93,7 +93,7 @@ def test_reading_above_T_max_gives_finite_bounded_output():
         assert res.status in ('ok', 'fallback')
         assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0) & (res.duty <= 1))
         assert res.power[1] == 0.0
-        assert any('T_max' in w for w in res.warnings) == (k == 0)   # warned once, then throttled
+        assert any('bundle [2] reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
 
 
 class FailingBackend:
@@ -205,3 +205,12 @@ def test_angle_converges_without_offset_on_the_nominal_plant():
     S = r.log.T1 + r.log.T2 - 2 * r.log.T_amb
     assert S[-1] == pytest.approx(r.log.T_sum_target[-1], abs=0.5)
     assert r.log.fallback_count == 0
+
+
+def test_unreachable_angle_is_reported():
+    c = JointController(values())
+    c.set_angle(25 * DEG)    # needs about 87 degC of difference; a bundle may rise 54 degC
+    c.set_temperature_offset(5.0)
+    res = c.step(JointSample(0.0, 0.0, 0.0, 25.0, 25.0))
+    assert res.status == 'ok'
+    assert any('not reachable' in w for w in res.warnings)

@@ -10,10 +10,19 @@ sample and holds the duties last received on ``device/pwm`` for one sample.
   ``sim.lockstep_timeout`` wall seconds, with zero heating, counted). A run is then repeatable and
   runs as fast as the graph allows.
 
-Before the first sample it waits for the nodes named in ``sim.wait_for_nodes``, for every
-subscription of its streams to be matched, then ``sim.start_delay``.
+Before the first sample it waits until the nodes named in ``sim.wait_for_nodes`` have reported
+``ready`` on /diagnostics (their endpoints matched, the controller holding a setpoint), every
+subscription of its own streams is matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
+
+With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
+(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
+``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
+and ``sim/ground_truth`` are still published here, and in lockstep the device waits
+``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
+on the wall clock ``sim/ground_truth`` is in ROS time from the start, as the bridge stamps the
+samples (the two agree to the serial latency, not exactly).
 """
 from __future__ import annotations
 
@@ -33,19 +42,33 @@ from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, F
 from diagnostic_msgs.msg import DiagnosticArray
 
 
+# This package's nodes report readiness on /diagnostics; any other awaited node counts once present.
+REPORTS_READY = ('sensor_bridge', 'mpc_controller', 'setpoint', 'recorder')
+
+
 class PlantSim(Node):
     def __init__(self):
         super().__init__('plant_sim')
-        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim'])
+        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device'])
         v = self.params.values
-        if v['sim.device'] != 'topic':
-            raise ParamError(f"parameter 'sim.device': '{v['sim.device']}' is not available in this "
-                             "build (only 'topic')")
-        self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
-        self.Ts = self.rig.Ts
-        self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
         self.lockstep = v['sim.lockstep']
-        self.n_samples = int(round(v['sim.duration'] / self.Ts)) if v['sim.duration'] > 0 else None
+        self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
+        Ts = 1.0 / v['sample_rate']
+        self.n_samples = int(round(v['sim.duration'] / Ts)) if v['sim.duration'] > 0 else None
+        self.device = None
+        if v['sim.device'] == 'serial_pty':
+            if self.disturbance is not None:
+                raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
+                                 "sim.device 'serial_pty'")
+            from ..virtual_device import VirtualDevice
+            self.device = VirtualDevice(
+                JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
+                timeout=v['sim.lockstep_timeout'] if self.lockstep else v['virtual_device.timeout'],
+                on_sample=self._on_device_sample, max_samples=self.n_samples)
+            self.rig = self.device.rig
+        else:
+            self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
+        self.Ts = self.rig.Ts
         self.duty = np.zeros(2)
         self.bad_commands = 0
         self.lockstep_timeouts = 0
@@ -57,12 +80,17 @@ class PlantSim(Node):
         self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
-            self.pub_clock = self.create_publisher(ClockMsg, '/clock', COMMAND_QOS)
+            self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
         self.waiting = False
+        self.done = False
         self.deadline = 0.0
         self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
         self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
         self.ready_since = None
+        self.ready_nodes: set[str] = set()
+        prefix = self.get_namespace().rstrip('/')
+        self.awaited = {f'{prefix}/{n}' for n in self.wait_for if n in REPORTS_READY}
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, COMMAND_QOS)
         self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
         self.create_timer(1.0, self._diagnostics, clock=self.wall)
 
@@ -95,12 +123,40 @@ class PlantSim(Node):
         if now - self.ready_since < self.params['sim.start_delay']:
             return
         self.destroy_timer(self.startup)
+        if self.device is not None:
+            self._start_device()
+            return
         if self.lockstep:
             self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
         else:
             self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
             self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
         self._publish_sample()
+
+    # -- virtual serial device ----------------------------------------------------------------
+    def _start_device(self) -> None:
+        if not self.lockstep:
+            self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
+        path = self.device.start()
+        self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+                               + (f' -> {self.device.slave_name}' if self.device.link else ''))
+        self.create_timer(0.05, self._device_watch, clock=self.wall)
+
+    def _device_watch(self) -> None:
+        """Stop once the device has sent sim.duration worth of samples."""
+        if self.device.finished:
+            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
+            self._diagnostics()
+            raise Finished
+
+    def _on_device_sample(self, frame, truth, duty) -> None:
+        """From the device thread, just before the frame goes out on the pty."""
+        if self.lockstep:
+            self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
+        truth[0] += self.origin
+        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
+        self.samples += 1
+        self.duty = duty
 
     # -- wall clock ---------------------------------------------------------------------------
     def _tick_wall(self) -> None:
@@ -118,13 +174,21 @@ class PlantSim(Node):
             self.waiting = False
             self._advance()
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name in self.awaited and any(kv.key == 'ready' and kv.value == 'True'
+                                                   for kv in status.values):
+                self.ready_nodes.add(status.name)
+
     def _graph_ready(self) -> bool:
         """The awaited nodes are up and every subscription the graph knows of for this node's
         streams is matched (discovery alone would let the first samples get lost)."""
         ns = self.get_namespace()
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        if not all(n in present for n in self.wait_for):
+        if not all(n in present for n in self.wait_for) or self.ready_nodes != self.awaited:
             return False
+        if self.device is not None:  # samples go out on the pty: only the truth stream here
+            return self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth')
         return (self.pub_sample.get_subscription_count() >= max(1, self.count_subscribers('device/sample'))
                 and self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth'))
 
@@ -142,10 +206,14 @@ class PlantSim(Node):
     # -- output -------------------------------------------------------------------------------
     def _publish_sample(self) -> None:
         if self.n_samples is not None and self.samples >= self.n_samples:
-            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s, '
-                                   f'{self.lockstep_timeouts} lockstep timeouts')
-            self._diagnostics()
-            raise Finished
+            if not self.done:
+                self.done = True
+                self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s, '
+                                       f'{self.lockstep_timeouts} lockstep timeouts')
+                self._diagnostics()
+                # Stay a moment, so reliable delivery of the last samples can complete.
+                self.create_timer(1.0, self._finish, clock=self.wall)
+            return
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(self.rig.t)))
         frame = self.rig.frame()
@@ -159,16 +227,27 @@ class PlantSim(Node):
             self.waiting = True
             self.deadline = time.monotonic() + self.params['sim.lockstep_timeout']
 
+    def _finish(self) -> None:
+        raise Finished
+
     def _diagnostics(self) -> None:
         level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK
         message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, {
+        values = {
             't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
             'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
-            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}, 'simulated rig')])
+            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}
+        hardware = 'simulated rig'
+        if self.device is not None:
+            hardware = f'simulated rig on virtual serial device {self.device.path}'
+            values.update({f'device.{k}': n for k, n in self.device.counters.items()})
+            values.update({f'device.frames_{k}': n for k, n in self.device.parser.counters.items()})
+        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values, hardware)])
 
     def safe_stop(self) -> None:
         self.duty = np.zeros(2)
+        if self.device is not None:
+            self.device.stop()
 
 
 def main(args=None) -> int:
