@@ -1,0 +1,238 @@
+"""Graph benchmarks: the real node processes (plant_sim, sensor_bridge, mpc_controller,
+setpoint) of one or several joints, measured from outside by a monitor node in this process.
+
+- lockstep real-time factor: simulated seconds of ``device/sample`` per wall second;
+- wall-clock latency: from a ``device/sample`` leaving plant_sim to the ``device/pwm`` that
+  answers it arriving back (both seen by the monitor, so its own delivery delay cancels);
+  a sample whose answer does not arrive before the next sample is a missed deadline;
+- resident memory of every process (``/proc/<pid>/status``) and the counters the nodes report
+  on ``/diagnostics``.
+Each run uses its own ROS domain (discovery on localhost only) and stops every process it started.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config' / 'scp_joint.yaml'
+NODES = ('sensor_bridge', 'mpc_controller', 'setpoint', 'plant_sim')
+COUNTER_WORDS = ('drop', 'fail', 'fallback', 'trip', 'timeout', 'miss', 'bad', 'reject', 'invalid',
+                 'unpaired', 'error')
+
+
+def rss_mb(pid: int) -> float:
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float('nan')
+
+
+class Processes:
+    """Node processes in one ROS domain; :meth:`stop` always ends all of them."""
+
+    def __init__(self, domain: int, logdir: Path):
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                        PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''),
+                        PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0', MPLBACKEND='Agg')
+        self.logdir = logdir
+        logdir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, label: str, module: str, args: list[str], ns: str, params: dict) -> None:
+        cmd = [sys.executable, '-m', f'scp_ros.nodes.{module}', *args, '--ros-args',
+               '--params-file', str(CONFIG), '-r', f'__ns:={ns}']
+        for k, v in params.items():
+            cmd += ['-p', f'{k}:={str(v).lower() if isinstance(v, bool) else v}']
+        log = open(self.logdir / f'{label}.log', 'w')
+        self.procs[label] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                             start_new_session=True)
+
+    def start_joint(self, ns: str, lockstep: bool, duration: float, sample_rate: float = 25.0,
+                    profile: str = 'composite_sine') -> None:
+        tag = ns.strip('/').replace('/', '_')
+        common = {'use_sim_time': lockstep, 'sample_rate': sample_rate}
+        self.start(f'{tag}_bridge', 'sensor_bridge', [], ns, common)
+        self.start(f'{tag}_mpc', 'mpc_controller', [], ns, common)
+        self.start(f'{tag}_setpoint', 'setpoint', ['--profile', profile], ns, common)
+        self.start(f'{tag}_plant', 'plant_sim', [], ns, {
+            'sample_rate': sample_rate, 'sim.lockstep': lockstep, 'sim.duration': duration,
+            'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint'})
+
+    def rss(self) -> dict[str, float]:
+        return {label: rss_mb(p.pid) for label, p in self.procs.items() if p.poll() is None}
+
+    def wait_plants(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        for label, p in self.procs.items():
+            if label.endswith('_plant'):
+                try:
+                    p.wait(max(0.1, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    return False
+        return True
+
+    def stop(self, grace: float = 5.0) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        end = time.monotonic() + grace
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+@dataclass
+class JointTrace:
+    sample_wall: list[float] = field(default_factory=list)
+    sample_t: list[float] = field(default_factory=list)
+    pwm_wall: list[float] = field(default_factory=list)
+
+
+class Monitor:
+    """A node in this process that timestamps every sample and command of the given joints."""
+
+    def __init__(self, domain: int, namespaces: list[str]):
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64MultiArray
+
+        from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('bench_monitor', context=self.context)
+        self.traces = {ns: JointTrace() for ns in namespaces}
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        for ns in namespaces:
+            tr = self.traces[ns]
+            self.node.create_subscription(Float64MultiArray, f'{ns}/device/sample',
+                                          lambda m, tr=tr: self._sample(tr, m), SENSOR_QOS)
+            self.node.create_subscription(Float64MultiArray, f'{ns}/device/pwm',
+                                          lambda m, tr=tr: tr.pwm_wall.append(time.monotonic()), SENSOR_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, COMMAND_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    @staticmethod
+    def _sample(tr: JointTrace, msg) -> None:
+        tr.sample_wall.append(time.monotonic())
+        tr.sample_t.append(float(msg.data[0]))
+
+    def _diag(self, msg) -> None:
+        for s in msg.status:
+            self.diagnostics[s.name] = {kv.key: kv.value for kv in s.values}
+
+    def _spin(self) -> None:
+        while not self._stop and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+    def counters(self) -> dict[str, dict[str, float]]:
+        out = {}
+        for name, values in self.diagnostics.items():
+            picked = {}
+            for k, v in values.items():
+                if any(w in k.lower() for w in COUNTER_WORDS):
+                    try:
+                        picked[k] = float(v)
+                    except ValueError:
+                        pass
+            out[name] = picked
+        return out
+
+
+def realtime_factor(tr: JointTrace) -> float:
+    if len(tr.sample_t) < 10:
+        return float('nan')
+    return (tr.sample_t[-1] - tr.sample_t[0]) / (tr.sample_wall[-1] - tr.sample_wall[0])
+
+
+def latencies(tr: JointTrace, Ts: float) -> dict:
+    """Per sample: wall time to the first command after it; a sample with none before the next
+    sample is due (``Ts`` later) is a missed deadline."""
+    samples = np.asarray(tr.sample_wall)
+    pwm = np.asarray(tr.pwm_wall)
+    lat, missed = [], 0
+    for k in range(len(samples) - 1):
+        i = np.searchsorted(pwm, samples[k])
+        if i < len(pwm) and pwm[i] < samples[k + 1] and pwm[i] - samples[k] <= Ts:
+            lat.append(pwm[i] - samples[k])
+        else:
+            missed += 1
+    a = np.asarray(lat) * 1e3 if lat else np.array([np.nan])
+    period = np.diff(samples) if len(samples) > 1 else np.array([np.nan])
+    return {'samples': int(len(samples)), 'missed_deadlines': int(missed),
+            'latency_ms': {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)),
+                           'max': float(np.max(a))},
+            'period_ms': {'median': float(np.median(period) * 1e3), 'max': float(np.max(period) * 1e3)}}
+
+
+def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logdir: Path,
+               sample_rate: float = 25.0, rss_every: float = 0.0, timeout: float | None = None) -> dict:
+    """``n_joints`` independent joints (namespaces /j0 ...) for ``duration`` s of sim time."""
+    namespaces = [f'/bench/j{i}' for i in range(n_joints)]
+    procs = Processes(domain, logdir)
+    monitor = Monitor(domain, namespaces)
+    rss_log: list[dict[str, float]] = []
+    try:
+        for ns in namespaces:
+            procs.start_joint(ns, lockstep, duration, sample_rate)
+        budget = timeout if timeout is not None else 60.0 + (duration / 5.0 if lockstep else duration * 1.5)
+        end = time.monotonic() + budget
+        started = False
+        next_rss = 0.0
+        while time.monotonic() < end:
+            flowing = all(len(monitor.traces[ns].sample_t) > 5 for ns in namespaces)
+            if flowing and not started:
+                started = True
+                rss_log.append(procs.rss())
+                next_rss = time.monotonic() + rss_every
+            if started and rss_every and time.monotonic() >= next_rss:
+                rss_log.append(procs.rss())
+                next_rss = time.monotonic() + rss_every
+            if all(p.poll() is not None for label, p in procs.procs.items() if label.endswith('_plant')):
+                break
+            if started and not rss_every:
+                pass
+            time.sleep(0.2)
+        time.sleep(1.5)  # last diagnostics
+        alive = procs.rss()
+        if alive:
+            rss_log.append(alive)
+        finished = procs.wait_plants(0.1)
+    finally:
+        procs.stop()
+        monitor.close()
+    Ts = 1.0 / sample_rate
+    joints = {}
+    for ns in namespaces:
+        tr = monitor.traces[ns]
+        joints[ns] = {'realtime_factor': realtime_factor(tr), **(latencies(tr, Ts) if not lockstep else
+                                                                  {'samples': len(tr.sample_t)})}
+    return {'joints': joints, 'finished': finished, 'rss_mb': rss_log, 'counters': monitor.counters()}
