@@ -4,6 +4,7 @@ diagnostics, and the ``main`` wrapper (init, spin, clean shutdown with a safe la
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -17,6 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -133,9 +135,10 @@ def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus])
     publisher.publish(msg)
 
 
-class Finished(Exception):
-    """Raised from a callback when a node has done its job (e.g. the simulation reached its
-    duration): ``run`` then stops it cleanly with exit code 0."""
+def request_stop() -> None:
+    """End the node's spin loop after the current callback (then ``safe_stop`` runs). Callbacks
+    use this instead of raising: the executor logs and swallows exceptions from callbacks."""
+    _stop_requested.set()
 
 
 def to_seconds(stamp) -> float:
@@ -186,13 +189,16 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
     code = 0
-    executor = SingleThreadedExecutor()
+    # rclpy's C++ events executor: the Python SingleThreadedExecutor rebuilds its wait set in
+    # Python on every spin and cost most of each lockstep cycle (profiled: benchmarks/README).
+    executor = EventsExecutor() if os.environ.get('SCP_ROS_EXECUTOR', 'events') == 'events' \
+        else SingleThreadedExecutor()
     try:
         node = node_factory()
         executor.add_node(node)
         while not _stop_requested.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException, Finished):
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParamError as exc:
         print(f'[scp_ros] configuration error: {exc}', file=sys.stderr, flush=True)

@@ -37,7 +37,7 @@ from std_msgs.msg import Float64MultiArray
 from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, Finished, SchemaParameters,
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters, request_stop,
                      diagnostic_status, publish_diagnostics, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -147,7 +147,7 @@ class PlantSim(Node):
         if self.device.finished:
             self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
             self._diagnostics()
-            raise Finished
+            request_stop()
 
     def _on_device_sample(self, frame, truth, duty) -> None:
         """From the device thread, just before the frame goes out on the pty."""
@@ -228,7 +228,7 @@ class PlantSim(Node):
             self.deadline = time.monotonic() + self.params['sim.lockstep_timeout']
 
     def _finish(self) -> None:
-        raise Finished
+        request_stop()
 
     def _diagnostics(self) -> None:
         level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK
