@@ -67,9 +67,12 @@ run_graph() {
   echo "[scp_ros] $name ($label): ${duration} s, $([ "$realtime" = true ] && echo 'wall clock' || echo lockstep); logs in $logs" >&2
   scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$bag" -p "recorder.profile:=$name"
   scp_start "$logs" setpoint setpoint --profile "$name" "${common[@]}"
-  # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load.
-  scp_start "$logs" mpc_controller mpc_controller "${common[@]}" -p mpc_controller.pairing_wait:=1.0 \
-    -p mpc_controller.wait_for_setpoint:=true
+  # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load,
+  # and start only with the setpoint in hand. Wall clock: the profile starts at the first sample
+  # (the setpoint node takes its origin from it), so the controller cannot wait for it.
+  local ctl=(-p mpc_controller.wait_for_setpoint:=true -p mpc_controller.pairing_wait:=1.0)
+  [ "$realtime" = true ] && ctl=(-p mpc_controller.wait_for_setpoint:=false)
+  scp_start "$logs" mpc_controller mpc_controller "${common[@]}" "${ctl[@]}"
   scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}"
   scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" \
     -p "sim.lockstep:=$([ "$realtime" = true ] && echo false || echo true)" -p "sim.duration:=$duration" \
