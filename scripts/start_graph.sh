@@ -51,7 +51,7 @@ wait_for=sensor_bridge,mpc_controller
 [ -z "$record" ] || scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$(realpath -m "$record")"
 [ ${#setpoint_args[@]} -eq 0 ] || scp_start "$logs" setpoint setpoint "${setpoint_args[@]}" "${common[@]}"
 scp_start "$logs" mpc_controller mpc_controller "${common[@]}" \
-  -p "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && echo true || echo false)"
+  -p "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ] && echo true || echo false)"
 scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}"
 # plant_sim publishes /clock itself, so it never runs on sim time.
 scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" \
