@@ -52,6 +52,8 @@ class Spec:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
         if self.type is bool:
             return 'true or false'
+        if self.type is str:
+            return 'a string'
         lo = '-inf' if self.min is None else f'{self.min:g}'
         hi = 'inf' if self.max is None else f'{self.max:g}'
         unit = f' {self.unit}' if self.unit else ''
