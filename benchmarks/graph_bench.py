@@ -195,44 +195,48 @@ def latencies(tr: JointTrace, Ts: float) -> dict:
 
 def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logdir: Path,
                sample_rate: float = 25.0, rss_every: float = 0.0, timeout: float | None = None) -> dict:
-    """``n_joints`` independent joints (namespaces /j0 ...) for ``duration`` s of sim time."""
+    """``n_joints`` independent joints (namespaces /bench/j0 ...) for ``duration`` s of sim time.
+
+    Each joint gets its own ROS domain (``domain + i``): lockstep joints each publish their own
+    ``/clock``, which must not reach the other joints' nodes."""
     namespaces = [f'/bench/j{i}' for i in range(n_joints)]
-    procs = Processes(domain, logdir)
-    monitor = Monitor(domain, namespaces)
+    groups = [(Processes(domain + i, logdir), Monitor(domain + i, [ns])) for i, ns in enumerate(namespaces)]
     rss_log: list[dict[str, float]] = []
+
+    def rss() -> dict[str, float]:
+        return {k: v for procs, _ in groups for k, v in procs.rss().items()}
+
+    def plants_done() -> bool:
+        return all(p.poll() is not None for procs, _ in groups
+                   for label, p in procs.procs.items() if label.endswith('_plant'))
     try:
-        for ns in namespaces:
+        for (procs, _), ns in zip(groups, namespaces):
             procs.start_joint(ns, lockstep, duration, sample_rate)
-        budget = timeout if timeout is not None else 60.0 + (duration / 5.0 if lockstep else duration * 1.5)
+        budget = timeout if timeout is not None else 60.0 + (duration / 2.0 if lockstep else duration * 1.5)
         end = time.monotonic() + budget
         started = False
         next_rss = 0.0
-        while time.monotonic() < end:
-            flowing = all(len(monitor.traces[ns].sample_t) > 5 for ns in namespaces)
-            if flowing and not started:
+        while time.monotonic() < end and not plants_done():
+            flowing = all(len(mon.traces[ns].sample_t) > 5 for (_, mon), ns in zip(groups, namespaces))
+            if flowing and (not started or (rss_every and time.monotonic() >= next_rss)):
                 started = True
-                rss_log.append(procs.rss())
+                rss_log.append(rss())
                 next_rss = time.monotonic() + rss_every
-            if started and rss_every and time.monotonic() >= next_rss:
-                rss_log.append(procs.rss())
-                next_rss = time.monotonic() + rss_every
-            if all(p.poll() is not None for label, p in procs.procs.items() if label.endswith('_plant')):
-                break
-            if started and not rss_every:
-                pass
             time.sleep(0.2)
         time.sleep(1.5)  # last diagnostics
-        alive = procs.rss()
+        alive = rss()
         if alive:
             rss_log.append(alive)
-        finished = procs.wait_plants(0.1)
+        finished = plants_done()
     finally:
-        procs.stop()
-        monitor.close()
+        for procs, mon in groups:
+            procs.stop()
+            mon.close()
     Ts = 1.0 / sample_rate
-    joints = {}
-    for ns in namespaces:
-        tr = monitor.traces[ns]
-        joints[ns] = {'realtime_factor': realtime_factor(tr), **(latencies(tr, Ts) if not lockstep else
-                                                                  {'samples': len(tr.sample_t)})}
-    return {'joints': joints, 'finished': finished, 'rss_mb': rss_log, 'counters': monitor.counters()}
+    joints, counters = {}, {}
+    for (_, mon), ns in zip(groups, namespaces):
+        tr = mon.traces[ns]
+        joints[ns] = {'realtime_factor': realtime_factor(tr),
+                      **(latencies(tr, Ts) if not lockstep else {'samples': len(tr.sample_t)})}
+        counters.update(mon.counters())
+    return {'joints': joints, 'finished': finished, 'rss_mb': rss_log, 'counters': counters}

@@ -103,12 +103,12 @@ def main(argv=None) -> int:
         for n in ((1, 2) if q else (1, 2, 4, 8)):
             log(f'{n} joints, lockstep')
             lock = gb.run_graphs(n, True, 20.0 if q else 60.0, domain, logs / f'multi_lock_{n}')
-            domain += 1
+            domain += n
             entry = {'lockstep_realtime_factor': [j['realtime_factor'] for j in lock['joints'].values()]}
             if n <= 4:
                 log(f'{n} joints, wall clock 25 Hz')
                 wall = gb.run_graphs(n, False, 10.0 if q else 60.0, domain, logs / f'multi_wall_{n}')
-                domain += 1
+                domain += n
                 entry['wallclock_missed_deadlines'] = [j['missed_deadlines'] for j in wall['joints'].values()]
                 entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in wall['joints'].values()]
             report['multi'][str(n)] = entry
