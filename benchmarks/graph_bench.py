@@ -118,7 +118,7 @@ class Monitor:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node('bench_monitor', context=self.context)
+        self.node = rclpy.create_node(f'bench_monitor_{domain}', context=self.context)
         self.traces = {ns: JointTrace() for ns in namespaces}
         self.diagnostics: dict[str, dict[str, str]] = {}
         for ns in namespaces:
