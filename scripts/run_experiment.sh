@@ -10,11 +10,13 @@
 #                (tde_ablation runs twice, with and without TDE, under the paper's disturbance:
 #                 results/tde_ablation/{run, run_without_tde, metrics.json with both})
 #   --realtime   wall clock instead of lockstep (takes the experiment's real duration)
+#   --backend B  topic (default) or serial: plant_sim offers the rig as a serial device on a
+#                pseudo-terminal (protocol v1) and sensor_bridge talks to it, the rig's path
 #   --duration S cut the run to S s (quick checks)
 set -euo pipefail
 . "$(dirname "$0")/graph_lib.sh"
 
-usage() { sed -n '2,13p' "$0"; }
+usage() { sed -n '2,15p' "$0"; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 name="$1"; shift
 case "$name" in
@@ -23,6 +25,7 @@ case "$name" in
   *) echo "run_experiment.sh: unknown experiment '$name' (stiffness_hold, angle_steps, composite_sine, tde_ablation)" >&2; exit 2 ;;
 esac
 realtime=false
+backend=topic
 seed=''
 config="$SCP_ROS_ROOT/config/scp_joint.yaml"
 out=results
@@ -32,6 +35,7 @@ params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --realtime) realtime=true; shift ;;
+    --backend) backend="$2"; shift 2 ;;
     --seed) seed="$2"; shift 2 ;;
     --config) config="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
@@ -42,6 +46,7 @@ while [ $# -gt 0 ]; do
     *) echo "run_experiment.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
+case "$backend" in topic|serial) ;; *) echo "run_experiment.sh: --backend must be topic or serial, not '$backend'" >&2; exit 2 ;; esac
 [ -f "$config" ] || { echo "run_experiment.sh: config file $config does not exist" >&2; exit 2; }
 [ -z "$seed" ] || params+=(-p "plant.seed:=$seed")
 
@@ -73,8 +78,13 @@ run_graph() {
   local ctl=(-p mpc_controller.wait_for_setpoint:=true -p mpc_controller.pairing_wait:=1.0)
   [ "$realtime" = true ] && ctl=(-p mpc_controller.wait_for_setpoint:=false)
   scp_start "$logs" mpc_controller mpc_controller "${common[@]}" "${ctl[@]}"
-  scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}"
-  scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" \
+  local bridge_dev=() plant_dev=()
+  if [ "$backend" = serial ]; then
+    plant_dev=(-p sim.device:=serial_pty -p "virtual_device.link:=$logs/pty")
+    bridge_dev=(-p sensor_bridge.backend:=serial -p "serial.port:=$logs/pty" -p serial.reconnect_period:=0.1)
+  fi
+  scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}" "${bridge_dev[@]}"
+  scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" "${plant_dev[@]}" \
     -p "sim.lockstep:=$([ "$realtime" = true ] && echo false || echo true)" -p "sim.duration:=$duration" \
     -p "sim.disturbance:=$disturbance" -p sim.wait_for_nodes:=sensor_bridge,mpc_controller,setpoint,recorder
   local plant_pid rc=0

@@ -1,0 +1,40 @@
+"""The hardware path end to end in simulation: run_experiment.sh with the serial backend
+(plant_sim as a virtual serial device on a pty, sensor_bridge speaking protocol v1 to it) gives
+the topic backend's result within 0.05 deg."""
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from scp_ros.metrics import RunLog
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(tmp_path: Path, backend: str, domain: int) -> tuple[dict, RunLog]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               SCP_ROS_VENV=os.environ.get('SCP_ROS_VENV', str(ROOT / '.venv')))
+    out = tmp_path / backend
+    proc = subprocess.run([str(ROOT / 'scripts' / 'run_experiment.sh'), 'composite_sine', '--duration', '8',
+                           '--backend', backend, '--out', str(out)], env=env, capture_output=True,
+                          text=True, timeout=240, start_new_session=True)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    folder = out / 'composite_sine'
+    return json.loads((folder / 'metrics.json').read_text()), RunLog.load_npz(folder / 'composite_sine.npz')
+
+
+def test_serial_backend_matches_topic_backend(tmp_path):
+    m_topic, log_topic = run(tmp_path, 'topic', 91 + os.getpid() % 4)
+    m_serial, log_serial = run(tmp_path, 'serial', 95 + os.getpid() % 4)
+    assert len(log_serial.t) == len(log_topic.t) == 200
+    assert np.degrees(np.max(np.abs(log_serial.theta - log_topic.theta))) < 0.05
+    assert abs(m_serial['max_abs_error_deg'] - m_topic['max_abs_error_deg']) < 0.05
+    assert m_serial['temperature_limit_violations'] == 0
+
+
+def test_unknown_backend_is_refused(tmp_path):
+    proc = subprocess.run([str(ROOT / 'scripts' / 'run_experiment.sh'), 'composite_sine', '--backend', 'usb'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--backend must be topic or serial, not 'usb'" in proc.stderr
