@@ -73,16 +73,6 @@ class Processes:
     def rss(self) -> dict[str, float]:
         return {label: rss_mb(p.pid) for label, p in self.procs.items() if p.poll() is None}
 
-    def wait_plants(self, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        for label, p in self.procs.items():
-            if label.endswith('_plant'):
-                try:
-                    p.wait(max(0.1, end - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    return False
-        return True
-
     def stop(self, grace: float = 5.0) -> None:
         for p in self.procs.values():
             if p.poll() is None:
