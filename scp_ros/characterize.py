@@ -26,27 +26,12 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from .params import JointConfig, Spec, register
+from .bench_params import BENCH  # noqa: F401  (the bench.* section)
+from .params import JointConfig
 from .sensors import Calibration
 
 GRAVITY = 9.80665
 
-BENCH = [
-    Spec('bench.rate_hz', float, 10.0, 'sample rate of the simulated characterisation bench', 'Hz', 1.0, 1000.0),
-    Spec('bench.length_m', float, 0.105, 'unstretched bundle length (strain reference)', 'm', 1e-3, 10.0),
-    Spec('bench.cubic', float, 1.3e4, 'cubic force-strain term k3 of the bench bundle (F += k3 x^3)',
-         'N/m^3', -1e9, 1e9),
-    Spec('bench.load_kg', float, 1.9, 'mass lifted in the dynamic test', 'kg', 1e-3, 100.0),
-    Spec('bench.isometric_strain', float, 0.02, 'fixed strain of the isometric test', '', 0.0, 1.0),
-    Spec('bench.temperature_variation_c', float, 2.0, 'peak variation of a held temperature (isothermal)',
-         'degC', 0.0, 20.0),
-    Spec('bench.force_noise_n', float, 0.01, 'load-cell noise (standard deviation)', 'N', 0.0, 100.0),
-    Spec('bench.displacement_noise_m', float, 5e-6, 'displacement-sensor noise (standard deviation)',
-         'm', 0.0, 1.0),
-    Spec('bench.ambient_noise_c', float, 0.05, 'room-thermometer noise of the ambient_c column',
-         'degC', 0.0, 10.0),
-]
-register(BENCH)
 
 TESTS = ('thermal', 'isometric', 'isothermal', 'dynamic', 'joint')
 ISOTHERMAL_RATES = (0.2e-3, 0.4e-3, 1.0e-3)      # m/s, the paper's elongation rates
