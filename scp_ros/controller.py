@@ -24,7 +24,7 @@ from .mpc import CondensedMPC, Weights
 from .params import ModelParams, defaults, schema, validate
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
-from .thermal_limits import power_bounds
+from .thermal_limits import power_bounds_pair
 
 STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
 
@@ -91,11 +91,16 @@ class JointController:
         self.solver = self.mpc.backend.name
         M = np.linalg.inv(np.eye(4) - self.dm.A)
         self._m_mech = M[0, :2].copy()
+        self._no_disturbance = np.zeros(4)
         self._g_ss = float(M[0, 3] / M[3, 3])
         self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
         self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
                                             v['mpc.temperature_observer_gain'])
         self.reference = _Reference()
+        self._limited: tuple[float, ModelParams, float] | None = None
+        self._preview_offsets = self.Ts * np.arange(self.N + 1)   # now, then the horizon
+        self._lb0 = np.zeros(2 * self.N)
+        self._ub0 = np.full(2 * self.N, self.p_max)
         self._stiffness: float | None = None
         self._T_s: float = 0.0
         self.fallback_count = 0
@@ -135,7 +140,18 @@ class JointController:
 
     @property
     def _limited_model(self) -> ModelParams:
-        return self.model.replace(T_max=max(self.model.T_max - self.margin, self.model.T_amb + 1e-6))
+        """The model with ``T_max - margin`` (cached per margin: the step uses it every sample)."""
+        margin = self.margin
+        if self._limited is None or self._limited[0] != margin:
+            lim = self.model.replace(T_max=max(self.model.T_max - margin, self.model.T_amb + 1e-6))
+            self._limited = (margin, lim, mdl.max_temperature_rise(lim))
+        return self._limited[1]
+
+    @property
+    def _dT_max(self) -> float:
+        """Largest temperature rise [degC] a bundle may have below ``T_max - margin``."""
+        self._limited_model  # noqa: B018 - refreshes the cache
+        return self._limited[2]
 
     # --- setpoints ----------------------------------------------------------------------------
     def set_angle(self, theta: float) -> None:
@@ -235,7 +251,9 @@ class JointController:
         except (TypeError, ValueError, AttributeError) as exc:
             self.invalid_count += 1
             return self._zero('invalid_input', float('nan'), [f'sample is not usable: {exc}'])
-        if not all(math.isfinite(x) for x in vals):
+        isfinite = math.isfinite
+        if not (isfinite(vals[0]) and isfinite(vals[1]) and isfinite(vals[2]) and isfinite(vals[3])
+                and isfinite(vals[4])):
             self.invalid_count += 1
             return self._zero('invalid_input', vals[0] if math.isfinite(vals[0]) else float('nan'),
                               [f'sample has non-finite values {vals}: zero heating'])
@@ -248,41 +266,47 @@ class JointController:
 
     def _step(self, t: float, theta: float, thetadot: float, T1: float, T2: float) -> StepResult:
         m = self.model
+        v = self.values
+        use_tde = v['mpc.tde']
         warnings: list[str] = []
-        d_T = self.tde.estimate[2:] if self.values['mpc.tde'] else None
+        d_T = self.tde.estimate[2:] if use_tde else None
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
-        x = np.array([theta, thetadot, dT[0], dT[1]])
+        dT1, dT2 = float(dT[0]), float(dT[1])
+        x = np.array([theta, thetadot, dT1, dT2])
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
-        d = estimate if self.values['mpc.tde'] else np.zeros(4)
+        d = estimate if use_tde else self._no_disturbance
 
-        t_prev = t + self.Ts * np.arange(1, self.N + 1)
-        theta_ref = self.reference(t_prev)
+        refs = self.reference(t + self._preview_offsets)
+        theta_now, theta_ref = float(refs[0]), refs[1:]
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
         # eq. 10 on the observed temperatures, never below the reading minus a noise tolerance;
         # a raw reading above T_max itself cuts that bundle's heating at once
-        readings = np.array([T1, T2])
-        T_eq10 = np.maximum(m.T_amb + dT, readings - self.values['mpc.observer_reading_tolerance'])
-        bounds = power_bounds(m, self.Ts, T_eq10, self.margin)
-        raw_hot = readings > m.T_max
-        bounds.upper[raw_hot] = 0.0
-        bounds.lower[raw_hot] = 0.0
-        over = bounds.over_limit | raw_hot
-        if np.any(over) and t - self._hot_warned_at >= 5.0:
+        tol = v['mpc.observer_reading_tolerance']
+        margin = self.margin
+        lower, upper, over = power_bounds_pair(m, self.Ts, max(m.T_amb + dT1, T1 - tol),
+                                               max(m.T_amb + dT2, T2 - tol), margin)
+        readings = (T1, T2)
+        for i in (0, 1):
+            if readings[i] > m.T_max:
+                lower[i] = upper[i] = 0.0
+                over[i] = True
+        if (over[0] or over[1]) and t - self._hot_warned_at >= 5.0:
             hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
                             f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
-            warnings.append(f'{hot} at or above T_max - margin ({m.T_max - self.margin:.1f} degC): '
+            warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
                             'heating cut back to hold (repeats at most every 5 s)')
             self._hot_warned_at = t
-        lb = np.zeros(2 * self.N)
-        ub = np.full(2 * self.N, self.p_max)
-        lb[:2], ub[:2] = bounds.lower, bounds.upper
-        dT_ceiling = m.T_max - self.margin - m.T_amb
+        lb = self._lb0.copy()
+        ub = self._ub0.copy()
+        lb[0], lb[1] = lower
+        ub[0], ub[1] = upper
+        dT_ceiling = m.T_max - margin - m.T_amb
 
         sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
         if sol.ok:
-            plan = np.clip(sol.u, lb, ub)
+            plan = np.minimum(np.maximum(sol.u, lb), ub)
             status = 'ok'
         else:
             self.fallback_count += 1
@@ -291,32 +315,35 @@ class JointController:
                 plan = np.concatenate([self.plan[2:], self.plan[-2:]])
             else:
                 plan = np.zeros(2 * self.N)
-            plan = np.clip(plan, lb, ub)
+            plan = np.minimum(np.maximum(plan, lb), ub)
             status = 'fallback'
-        power = plan[:2].copy()
-        duty = np.clip(mdl.duty_from_power(m, power), 0.0, 1.0)
-        power = mdl.power_from_duty(m, duty)
+        # power -> duty in [0, 1] -> the power that duty really gives
+        watts_per_duty = m.V_supply ** 2 / m.R
+        duty = np.array([min(max(float(plan[0]) / watts_per_duty, 0.0), 1.0),
+                         min(max(float(plan[1]) / watts_per_duty, 0.0), 1.0)])
+        power = duty * watts_per_duty
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)
         self._observer_input = power
-        theta_now = float(self.reference(t))
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.stiffness_command(theta_now)), theta_now, warnings)
 
     def temperature_difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
         """``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state with
         the disturbance ``d`` held: ``theta = M[0,:2] d[:2] + g (dT2 - dT1)``, ``M = (I - A_d)^-1``."""
-        return (theta_ref - self._m_mech @ d[:2]) / self._g_ss
+        m0, m1 = self._m_mech
+        return (theta_ref - (m0 * float(d[0]) + m1 * float(d[1]))) / self._g_ss
 
     def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
                      warnings: list[str]) -> np.ndarray:
         """Sum target clipped to what the bundles can hold at each preview angle: at least the
         temperature difference the angle needs (with the estimated load when
-        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when clamping starts
-        (at most every 10 s)."""
+        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's target starts being
+        clamped (at most every 10 s)."""
         s = self.sum_target(theta_ref)
-        dT_max = mdl.max_temperature_rise(self._limited_model)
+        dT_max = self._limited[2] if self._limited is not None and self._limited[0] == self.margin \
+            else self._dT_max
         if self.values['mpc.load_aware_sum'] and self.values['mpc.tde']:
             D = np.abs(self.temperature_difference_needed(theta_ref, d))
         else:
@@ -328,8 +355,8 @@ class JointController:
                             'the joint is held as close as the limits allow')
             self._angle_warned_at = t
         lo, hi = D, np.maximum(2.0 * dT_max - D, D)
-        clipped = np.clip(s, lo, hi)
-        is_clamped = bool(np.any(np.abs(clipped - s) > 1e-9))
+        clipped = np.minimum(np.maximum(s, lo), hi)
+        is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
         if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:
             warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles can '
                             f'hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, with the '

@@ -15,6 +15,7 @@ is always feasible: heating can only raise a temperature).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -109,12 +110,19 @@ class DaqpBackend(Backend):
         self.model = None
 
     def solve(self, f, lb, ub, h):
-        A = self.G  # general rows after the simple bounds (DAQP's convention)
-        bu = np.concatenate([ub, h])
-        bl = np.concatenate([lb, np.full(h.shape, -1e30)])
+        n = lb.shape[0]
+        if self.model is None:
+            # general rows after the simple bounds (DAQP's convention); the general rows have
+            # no lower bound
+            self._bu = np.empty(n + h.shape[0])
+            self._bl = np.full(n + h.shape[0], -1e30)
+        bu, bl = self._bu, self._bl
+        bu[:n] = ub
+        bu[n:] = h
+        bl[:n] = lb
         if self.model is None:
             self.model = self._daqp.Model()
-            self.model.setup(np.ascontiguousarray(self.H), f, np.ascontiguousarray(A), bu, bl)
+            self.model.setup(np.ascontiguousarray(self.H), f, np.ascontiguousarray(self.G), bu, bl)
         else:
             self.model.update(f=f, bupper=bu, blower=bl)
         x, _, flag, _ = self.model.solve()
@@ -239,8 +247,16 @@ class CondensedMPC:
         self.D = np.eye(N * nu) - np.eye(N * nu, k=-nu)
         self.horizon_temperature_limit = horizon_temperature_limit
         self.solver_name = solver
+        # per-step data as one matrix-vector product on one stacked vector
+        # z = [x0 (nx), d (nx), theta_ref (N), sum_ref (N), u_prev (nu), dT_ceiling (1)]
+        self._z = np.zeros(2 * nx + 2 * N + nu + 1)
+        self._sl_theta = slice(2 * nx, 2 * nx + N)
+        self._sl_sum = slice(2 * nx + N, 2 * nx + 2 * N)
+        self._sl_u = slice(2 * nx + 2 * N, 2 * nx + 2 * N + nu)
+        self._check: tuple[np.ndarray, np.ndarray] | None = None
         self.weights = weights
         self.H = self._hessian(weights)
+        self._M = self._data_map(weights)
         self.backend = make_backend(solver, self.H, self._G())
 
     def _G(self) -> np.ndarray:
@@ -252,10 +268,29 @@ class CondensedMPC:
                    + w.u * np.eye(n) + w.du * self.D.T @ self.D)
         return 0.5 * (H + H.T)
 
+    def _data_map(self, w: Weights) -> np.ndarray:
+        """``M`` with ``M z = [f; dT_ceiling - free temperatures]`` (see ``_z``): eq. 7's linear
+        term and the horizon rows' right side (before clipping at 0) as one product per step."""
+        N, nx, nu = self.N, self.nx, self.nu
+        free_theta = np.hstack([self.Phi[self.i_theta], self.Psi[self.i_theta]])
+        sum_rows = [np.arange(N) * nx + 2, np.arange(N) * nx + 3]
+        free_sum = (np.hstack([self.Phi[sum_rows[0]], self.Psi[sum_rows[0]]])
+                    + np.hstack([self.Phi[sum_rows[1]], self.Psi[sum_rows[1]]]))
+        F_u = np.zeros((N * nu, nu))
+        F_u[:nu] = -2.0 * w.du * np.eye(nu)
+        F = np.hstack([2.0 * (w.theta * self.Gt.T @ free_theta + w.sum * self.Gs.T @ free_sum),
+                       -2.0 * w.theta * self.Gt.T, -2.0 * w.sum * self.Gs.T, F_u, np.zeros((N * nu, 1))])
+        T_rows = self._T_rows
+        ceiling = np.zeros((T_rows.size, F.shape[1]))
+        ceiling[:, :2 * nx] = -np.hstack([self.Phi[T_rows], self.Psi[T_rows]])
+        ceiling[:, -1] = 1.0
+        return np.vstack([F, ceiling])
+
     def set_weights(self, w: Weights) -> None:
         if w != self.weights:
             self.weights = w
             self.H = self._hessian(w)
+            self._M = self._data_map(w)
             self.backend.set_hessian(self.H)
 
     def set_horizon_temperature_limit(self, on: bool) -> None:
@@ -280,12 +315,18 @@ class CondensedMPC:
     def solve(self, x0, d, theta_ref, sum_ref, u_prev, lb, ub, dT_ceiling: float) -> QPSolution:
         """One QP: ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length
         ``2N`` [W], ``dT_ceiling`` the horizon temperature limit [degC above ambient]."""
-        free = self.free_response(x0, d)
-        f = self.linear_term(free, theta_ref, sum_ref, u_prev)
-        if self.horizon_temperature_limit:
-            h = np.maximum(dT_ceiling - free[self._T_rows], 0.0)
-        else:
-            h = np.zeros(0)
+        z = self._z
+        nx = self.nx
+        z[:nx] = x0
+        z[nx:2 * nx] = d
+        z[self._sl_theta] = theta_ref
+        z[self._sl_sum] = sum_ref
+        z[self._sl_u] = u_prev
+        z[-1] = dT_ceiling
+        fh = self._M @ z
+        n = lb.shape[0]
+        f = fh[:n]
+        h = np.maximum(fh[n:], 0.0) if self.horizon_temperature_limit else fh[:0]
         start = time.perf_counter()
         try:
             u, message = self.backend.solve(f, lb, ub, h)
@@ -294,15 +335,25 @@ class CondensedMPC:
         elapsed = time.perf_counter() - start
         if u is None:
             return QPSolution(None, False, message, elapsed)
-        if u.shape != lb.shape or not np.all(np.isfinite(u)):
+        if u.shape != lb.shape or not math.isfinite(u.sum()):   # a sum is finite only if every entry is
             return QPSolution(None, False, f'{self.backend.name} returned a non-finite solution', elapsed)
-        tol = self.tolerance
-        viol = max(float(np.max(lb - u)), float(np.max(u - ub)),
-                   float(np.max(self.GT @ u - h)) if h.size else 0.0)
-        if viol > max(tol, 1e-9) * (1.0 + float(np.max(np.abs(ub)))):
+        viol = self._violation(u, lb, ub, h)
+        if viol > max(self.tolerance, 1e-9) * (1.0 + abs(ub.max())):
             return QPSolution(None, False, f'{self.backend.name} solution violates constraints by {viol:.3g}',
                               elapsed)
         return QPSolution(u, True, 'ok', elapsed)
+
+    def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:
+        """Largest constraint violation of ``u`` as one product: ``[-I; I; G] u - [-lb; ub; h]``."""
+        n = lb.shape[0]
+        if self._check is None or self._check[0].shape[0] != 2 * n + h.shape[0]:
+            C = np.vstack([-np.eye(n), np.eye(n), self._G()])
+            self._check = (C, np.empty(C.shape[0]))
+        C, b = self._check
+        np.negative(lb, out=b[:n])
+        b[n:2 * n] = ub
+        b[2 * n:] = h
+        return float((C @ u - b).max())
 
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""

@@ -16,6 +16,7 @@ class TimeDelayEstimator:
     def __init__(self, A: np.ndarray, B: np.ndarray, alpha=1.0):
         self.A = np.asarray(A, dtype=float)
         self.B = np.asarray(B, dtype=float)
+        self._AB = np.hstack([self.A, self.B])
         self.set_alpha(alpha)
         self.reset()
 
@@ -45,7 +46,8 @@ class TimeDelayEstimator:
         """
         x = np.asarray(x, dtype=float)
         if self.x_prev is not None and self.u_prev is not None:
-            self.raw = self.raw_estimate(x, self.x_prev, self.u_prev)
+            # eq. 11 as one product: x_k - [A_d B_d] [x_{k-1}; u_{k-1}]
+            self.raw = x - self._AB @ np.concatenate((self.x_prev, self.u_prev))
             self.estimate = self.estimate + self.alpha * (self.raw - self.estimate)
         self.x_prev = x.copy()
         self.u_prev = None
@@ -53,7 +55,7 @@ class TimeDelayEstimator:
 
     def applied(self, u: np.ndarray) -> None:
         """The input ``u_k`` that is held until the next sample."""
-        self.u_prev = np.asarray(u, dtype=float).copy()
+        self.u_prev = np.array(u, dtype=float)
 
     def invalidate(self) -> None:
         """Forget the last (state, input) pair (a sample could not be used); keep the estimate."""

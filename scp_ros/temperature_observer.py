@@ -15,6 +15,7 @@ class TemperatureObserver:
     def __init__(self, a, b, gain: float = 1.0):
         self.a = np.asarray(a, dtype=float)
         self.b = np.asarray(b, dtype=float)
+        self._a, self._b = self.a.tolist(), self.b.tolist()
         self.set_gain(gain)
         self.reset()
 
@@ -28,13 +29,17 @@ class TemperatureObserver:
 
     def update(self, measured, power_prev, d_T=None) -> np.ndarray:
         """Temperatures above ambient [degC] for this sample; ``power_prev`` [W] is the input held
-        since the last sample (None: restart from the reading)."""
-        y = np.asarray(measured, dtype=float)
+        since the last sample (None: restart from the reading). Plain floats per bundle: with two
+        bundles numpy's per-call cost would be most of the work."""
+        y = [float(v) for v in measured]
         if self.estimate is None or power_prev is None:
-            self.estimate = y.copy()
+            self.estimate = np.array(y)
             return self.estimate.copy()
-        pred = self.a * self.estimate + self.b * np.asarray(power_prev, dtype=float)
-        if d_T is not None:
-            pred = pred + np.asarray(d_T, dtype=float)
-        self.estimate = pred + self.gain * (y - pred)
+        d = [0.0] * len(y) if d_T is None else d_T
+        g = self.gain
+        est = []
+        for a, b, e, p, di, yi in zip(self._a, self._b, self.estimate.tolist(), power_prev, d, y):
+            pred = a * e + b * float(p) + float(di)
+            est.append(pred + g * (yi - pred))
+        self.estimate = np.array(est)
         return self.estimate.copy()

@@ -44,3 +44,20 @@ def power_bounds(m: ModelParams, Ts: float, temperatures, margin: float) -> Powe
     upper = np.clip(p_max, 0.0, p_hw)
     lower = np.clip(p_min, 0.0, upper)
     return PowerBounds(lower, upper, T >= T_ceiling)
+
+
+def power_bounds_pair(m: ModelParams, Ts: float, T1: float, T2: float,
+                      margin: float) -> tuple[list[float], list[float], list[bool]]:
+    """:func:`power_bounds` for the two bundles in plain floats (the controller calls it every
+    sample; numpy's per-call cost would be most of the work): ``([lower1, lower2],
+    [upper1, upper2], [over1, over2])``."""
+    p_hw = max_power(m)
+    T_ceiling = m.T_max - margin
+    lower, upper, over = [0.0, 0.0], [0.0, 0.0], [False, False]
+    for i, T in enumerate((T1, T2)):
+        held = m.lam * (T - m.T_amb)
+        up = min(max(m.C_th * (T_ceiling - T) / Ts + held, 0.0), p_hw)
+        lower[i] = min(max(m.C_th * (m.T_amb - T) / Ts + held, 0.0), up)
+        upper[i] = up
+        over[i] = T >= T_ceiling
+    return lower, upper, over

@@ -237,3 +237,68 @@ def test_unexpected_error_inside_a_step_gives_zero_heating():
     c.observer = None   # anything that breaks inside the step
     res = c.step(JointSample(0.0, 0.0, 0.0, 30.0, 30.0))
     assert res.status == 'fallback' and np.all(res.duty == 0.0) and c.fallback_count == 1
+
+
+@settings(max_examples=100, deadline=None)
+@given(T1=st.floats(-20.0, 150.0), T2=st.floats(-20.0, 150.0), margin=st.floats(0.0, 10.0))
+def test_scalar_power_bounds_equal_the_array_form(T1, T2, margin):
+    from scp_ros.thermal_limits import power_bounds_pair
+    m = load_config().model
+    ref = power_bounds(m, 0.04, (T1, T2), margin)
+    lower, upper, over = power_bounds_pair(m, 0.04, T1, T2, margin)
+    np.testing.assert_allclose(lower, ref.lower, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(upper, ref.upper, rtol=1e-12, atol=1e-12)
+    assert list(over) == list(ref.over_limit)
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.lists(st.floats(-50.0, 50.0), min_size=4, max_size=4),
+       d=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4),
+       ceiling=st.floats(0.0, 80.0), horizon_rows=st.booleans())
+def test_fused_step_data_equal_the_textbook_terms(x, d, ceiling, horizon_rows):
+    """The one-product linear term and horizon right side equal eq. 7's terms written out."""
+    c = JointController(values(mpc__horizon_temperature_limit=horizon_rows))
+    mpc = c.mpc
+    N = mpc.N
+    x0, dd = np.array(x), np.array(d)
+    theta_ref = np.linspace(0.0, 0.2, N)
+    sum_ref = np.linspace(10.0, 30.0, N)
+    u_prev = np.array([1.0, 2.0])
+    seen = {}
+
+    class Spy:
+        name = 'spy'
+
+        def solve(self, f, lb, ub, h):
+            seen.update(f=f.copy(), h=h.copy())
+            return None, 'spy'
+
+    mpc.backend = Spy()
+    mpc.solve(x0, dd, theta_ref, sum_ref, u_prev, np.zeros(2 * N), np.full(2 * N, 5.0), ceiling)
+    free = mpc.free_response(x0, dd)
+    np.testing.assert_allclose(seen['f'], mpc.linear_term(free, theta_ref, sum_ref, u_prev),
+                               rtol=1e-9, atol=1e-6 * (1 + np.abs(seen['f']).max()))
+    expected_h = np.maximum(ceiling - free[mpc._T_rows], 0.0) if horizon_rows else np.zeros(0)
+    np.testing.assert_allclose(seen['h'], expected_h, rtol=1e-9, atol=1e-9)
+
+
+def test_sum_clamp_warns_once_when_it_starts_then_again_after_release():
+    c = JointController(values())
+    c.set_angle(5 * DEG)
+    c.set_temperature_offset(0.0)
+    c._T_s = 500.0   # past what any bundle can hold (set_temperature_offset would clamp it)
+    warned = [any('temperature-sum target' in w for w in c.step(JointSample(0.04 * k, 5 * DEG, 0.0, 40.0, 50.0)).warnings)
+              for k in range(5)]
+    assert warned == [True, False, False, False, False]
+    c._T_s = 5.0
+    assert not any('temperature-sum target' in w for w in c.step(JointSample(0.2, 5 * DEG, 0.0, 40.0, 50.0)).warnings)
+    c._T_s = 500.0
+    quiet = c.step(JointSample(0.24, 5 * DEG, 0.0, 40.0, 50.0)).warnings    # within 10 s: throttled
+    late = c.step(JointSample(12.0, 5 * DEG, 0.0, 40.0, 50.0)).warnings
+    c._T_s = 5.0
+    c.step(JointSample(12.04, 5 * DEG, 0.0, 40.0, 50.0))
+    c._T_s = 500.0
+    assert not any('temperature-sum target' in w for w in quiet)
+    assert not any('temperature-sum target' in w for w in late)   # still clamped since 0.24 s
+    again = c.step(JointSample(23.0, 5 * DEG, 0.0, 40.0, 50.0)).warnings
+    assert any('temperature-sum target' in w for w in again)
