@@ -51,6 +51,7 @@ class TruthPlant:
         A[3, 3] = -b2.lam / b2.C_th
         self.A = A
         self.E, self.G = _exp_and_integral(A, self.h)
+        self._E_rows, self._G_rows = self.E.tolist(), self.G.tolist()
         self._inv_C = np.array([1.0 / b1.C_th, 1.0 / b2.C_th])
         self._pretension_torque = (b2.k0 - b1.k0) * p.x0 * r
         self._has_remainder = not p.nominal and (
@@ -71,33 +72,39 @@ class TruthPlant:
         d = np.clip(np.asarray(duty, dtype=float), 0.0, 1.0)
         return d * self.p.V_supply**2 / np.array([b.R for b in self.p.bundles])
 
-    def _remainder(self, x: np.ndarray) -> np.ndarray:
-        """Nonlinear terms left out of ``A``: stiffening, gravity, pretension, convection."""
+    def _remainder(self, theta: float, dT1: float, dT2: float) -> tuple[float, float, float]:
+        """Nonlinear terms left out of ``A`` (stiffening, gravity, pretension, convection) as
+        ``(thetaddot, dT1', dT2')`` contributions."""
         p = self.p
-        theta, _, dT1, dT2 = x
         torque = (-p.kappa * p.r**2 * (dT1 + dT2) * theta + p.gravity_torque * math.cos(theta)
                   + self._pretension_torque)
         b1, b2 = p.bundles
         beta = p.convection_beta
-        return np.array([0.0, torque / p.J,
-                         -b1.lam * beta * dT1 * dT1 / b1.C_th,
-                         -b2.lam * beta * dT2 * dT2 / b2.C_th])
+        return (torque / p.J, -b1.lam * beta * dT1 * dT1 / b1.C_th,
+                -b2.lam * beta * dT2 * dT2 / b2.C_th)
 
     def step(self, duty) -> np.ndarray:
-        """Advance one sample with ``duty`` (already PWM-quantised by the caller) held."""
-        forcing = np.zeros(4)
-        forcing[2:] = self.powers(duty) * self._inv_C
-        x = self.x
-        if self._has_remainder:
-            for _ in range(self.substeps):
-                x = self.E @ x + self.G @ (forcing + self._remainder(x))
-        else:
-            Gf = self.G @ forcing
-            for _ in range(self.substeps):
-                x = self.E @ x + Gf
-        self.x = x
+        """Advance one sample with ``duty`` (already PWM-quantised by the caller) held.
+
+        Each substep is ``x <- E x + G (forcing + remainder(x))`` written out in floats: with a
+        4-state system numpy's per-call cost would be most of the work."""
+        P1, P2 = self.powers(duty).tolist()
+        q1, q2 = P1 * self._inv_C[0], P2 * self._inv_C[1]   # forcing [0, 0, q1, q2]
+        (E0, E1, E2, E3), G = self._E_rows, self._G_rows
+        x0, x1, x2, x3 = self.x.tolist()
+        r1 = r2 = r3 = 0.0
+        for _ in range(self.substeps):
+            if self._has_remainder:
+                r1, r2, r3 = self._remainder(x0, x2, x3)
+            g2, g3 = q1 + r2, q2 + r3
+            x0, x1, x2, x3 = (
+                E0[0] * x0 + E0[1] * x1 + E0[2] * x2 + E0[3] * x3 + G[0][1] * r1 + G[0][2] * g2 + G[0][3] * g3,
+                E1[0] * x0 + E1[1] * x1 + E1[2] * x2 + E1[3] * x3 + G[1][1] * r1 + G[1][2] * g2 + G[1][3] * g3,
+                E2[0] * x0 + E2[1] * x1 + E2[2] * x2 + E2[3] * x3 + G[2][1] * r1 + G[2][2] * g2 + G[2][3] * g3,
+                E3[0] * x0 + E3[1] * x1 + E3[2] * x2 + E3[3] * x3 + G[3][1] * r1 + G[3][2] * g2 + G[3][3] * g3)
+        self.x = np.array([x0, x1, x2, x3])
         self.k += 1
-        return x
+        return self.x
 
     @property
     def temperatures(self) -> np.ndarray:
