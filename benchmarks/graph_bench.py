@@ -1,7 +1,9 @@
 """Graph benchmarks: the real node processes (plant_sim, sensor_bridge, mpc_controller,
 setpoint) of one or several joints, measured from outside by a monitor node in this process.
 
-- lockstep real-time factor: simulated seconds of ``device/sample`` per wall second;
+- lockstep real-time factor: simulated seconds per wall second from the first sample to the
+  last, as plant_sim reports it on ``/diagnostics`` (an outside subscriber to the streams would
+  itself load the 2 cores; the wall-clock figures need one);
 - wall-clock latency: from a ``device/sample`` leaving plant_sim to the ``device/pwm`` that
   answers it arriving back (both seen by the monitor, so its own delivery delay cancels);
   a sample whose answer does not arrive before the next sample is a missed deadline;
@@ -96,7 +98,7 @@ class JointTrace:
 class Monitor:
     """A node in this process that timestamps every sample and command of the given joints."""
 
-    def __init__(self, domain: int, namespaces: list[str]):
+    def __init__(self, domain: int, namespaces: list[str], watch_streams: bool = True):
         os.environ['ROS_DOMAIN_ID'] = str(domain)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
@@ -104,19 +106,24 @@ class Monitor:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
 
-        from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from scp_ros.nodes.common import COMMAND_QOS
+        # deep enough that a busy moment in this process loses no timestamp
+        watch_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                               reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(f'bench_monitor_{domain}', context=self.context)
         self.traces = {ns: JointTrace() for ns in namespaces}
         self.diagnostics: dict[str, dict[str, str]] = {}
-        for ns in namespaces:
+        for ns in namespaces if watch_streams else []:
             tr = self.traces[ns]
             self.node.create_subscription(Float64MultiArray, f'{ns}/device/sample',
-                                          lambda m, tr=tr: self._sample(tr, m), SENSOR_QOS)
+                                          lambda m, tr=tr: self._sample(tr, m), watch_qos)
             self.node.create_subscription(Float64MultiArray, f'{ns}/device/pwm',
-                                          lambda m, tr=tr: tr.pwm_wall.append(time.monotonic()), SENSOR_QOS)
+                                          lambda m, tr=tr: tr.pwm_wall.append(time.monotonic()), watch_qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, COMMAND_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -142,6 +149,18 @@ class Monitor:
         self.thread.join(timeout=2.0)
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
+
+    def plant_value(self, ns: str, key: str) -> float:
+        """A number from ``ns``'s plant_sim diagnostics (nan until reported)."""
+        try:
+            return float(self.diagnostics.get(f'{ns}/plant_sim', {})[key])
+        except (KeyError, ValueError):
+            return float('nan')
+
+    def samples_seen(self, ns: str) -> float:
+        if self.traces[ns].sample_t:
+            return len(self.traces[ns].sample_t)
+        return self.plant_value(ns, 'samples')
 
     def counters(self) -> dict[str, dict[str, float]]:
         out = {}
@@ -190,7 +209,8 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     Each joint gets its own ROS domain (``domain + i``): lockstep joints each publish their own
     ``/clock``, which must not reach the other joints' nodes."""
     namespaces = [f'/bench/j{i}' for i in range(n_joints)]
-    groups = [(Processes(domain + i, logdir), Monitor(domain + i, [ns])) for i, ns in enumerate(namespaces)]
+    groups = [(Processes(domain + i, logdir), Monitor(domain + i, [ns], watch_streams=not lockstep))
+              for i, ns in enumerate(namespaces)]
     rss_log: list[dict[str, float]] = []
 
     def rss() -> dict[str, float]:
@@ -207,7 +227,7 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
         started = False
         next_rss = 0.0
         while time.monotonic() < end and not plants_done():
-            flowing = all(len(mon.traces[ns].sample_t) > 5 for (_, mon), ns in zip(groups, namespaces))
+            flowing = all(mon.samples_seen(ns) > 5 for (_, mon), ns in zip(groups, namespaces))
             if flowing and (not started or (rss_every and time.monotonic() >= next_rss)):
                 started = True
                 rss_log.append(rss())
@@ -226,7 +246,10 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     joints, counters = {}, {}
     for (_, mon), ns in zip(groups, namespaces):
         tr = mon.traces[ns]
-        joints[ns] = {'realtime_factor': realtime_factor(tr),
-                      **(latencies(tr, Ts) if not lockstep else {'samples': len(tr.sample_t)})}
+        if lockstep:
+            joints[ns] = {'realtime_factor': mon.plant_value(ns, 'realtime_factor'),
+                          'samples': mon.plant_value(ns, 'samples')}
+        else:
+            joints[ns] = {'realtime_factor': realtime_factor(tr), **latencies(tr, Ts)}
         counters.update(mon.counters())
     return {'joints': joints, 'finished': finished, 'rss_mb': rss_log, 'counters': counters}

@@ -71,9 +71,9 @@ class SampleProcessor:
     def process(self, frame: Sequence[float]) -> JointSample:
         if len(frame) != 4:
             raise FrameError(f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]')
-        if not all(math.isfinite(v) for v in frame):
+        t, counts, ir1, ir2 = float(frame[0]), float(frame[1]), float(frame[2]), float(frame[3])
+        if not (math.isfinite(t) and math.isfinite(counts) and math.isfinite(ir1) and math.isfinite(ir2)):
             raise FrameError(f'device frame has non-finite values: {list(frame)}')
-        t, counts, ir1, ir2 = (float(v) for v in frame)
         cal = self.calibration
         theta = cal.angle(counts)
         return JointSample(t, theta, self.velocity.update(t, theta),

@@ -157,9 +157,16 @@ class JointController:
     def set_angle(self, theta: float) -> None:
         self.reference.set_constant(_finite(theta, 'angle setpoint [rad]'))
 
-    def set_trajectory(self, times: Sequence[float], positions: Sequence[float]) -> None:
+    def set_trajectory(self, times: Sequence[float], positions: Sequence[float],
+                       validate: bool = True) -> None:
+        """Angle reference [rad] at ``times`` [s] (linear in between, held at the ends).
+        ``validate=False`` skips the checks for data the caller built from an already validated
+        trajectory (the node's per-step horizon window)."""
         t = np.asarray(times, dtype=float)
         p = np.asarray(positions, dtype=float)
+        if not validate:
+            self.reference.set_trajectory(t, p)
+            return
         if t.ndim != 1 or p.shape != t.shape or t.size == 0:
             raise ValueError(f'trajectory: times ({t.shape}) and positions ({p.shape}) must be '
                              'non-empty 1-D sequences of equal length')

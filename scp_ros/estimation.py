@@ -31,20 +31,28 @@ class VelocityEstimator:
             P = Pp - np.outer(K, Pp[0, :])
         self.F = F
         self.gain = K
+        self._k0, self._k1 = float(K[0]), float(K[1])
         self.reset()
 
     def reset(self) -> None:
-        self.x: np.ndarray | None = None
+        self._x: tuple[float, float] | None = None
         self.last_t: float | None = None
 
+    @property
+    def x(self) -> np.ndarray | None:
+        """Filter state ``[theta, thetadot]`` (None before the first sample)."""
+        return None if self._x is None else np.array(self._x)
+
     def update(self, t: float, theta: float) -> float:
-        """Feed the sample at time ``t`` [s]; returns the velocity estimate [rad/s]."""
-        if self.x is None or self.last_t is None or not math.isfinite(theta):
-            self.x = np.array([theta if math.isfinite(theta) else 0.0, 0.0])
+        """Feed the sample at time ``t`` [s]; returns the velocity estimate [rad/s]. Plain
+        floats: a 2-state filter costs more in numpy calls than in arithmetic."""
+        if self._x is None or self.last_t is None or not math.isfinite(theta):
+            self._x = (theta if math.isfinite(theta) else 0.0, 0.0)
         else:
+            p, v = self._x
             steps = max(1, round((t - self.last_t) / self.Ts))
-            for _ in range(steps):
-                self.x = self.F @ self.x
-            self.x = self.x + self.gain * (theta - self.x[0])
+            p += steps * self.Ts * v          # F^steps x: constant velocity
+            innovation = theta - p
+            self._x = (p + self._k0 * innovation, v + self._k1 * innovation)
         self.last_t = t
-        return float(self.x[1])
+        return self._x[1]

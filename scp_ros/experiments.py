@@ -50,7 +50,7 @@ class _ProfileSetpoints:
     def apply(self, t: float) -> str | None:
         p, c = self.profile, self.controller
         times = t + self.Ts * np.arange(self.n_preview)
-        c.set_trajectory(times, np.asarray(p.angle(times), dtype=float))
+        c.set_trajectory(times, np.asarray(p.angle(times), dtype=float), validate=False)
         if p.stiffness is not None:
             key = ('stiffness', float(p.stiffness(t)))
         elif p.temperature_offset is not None:

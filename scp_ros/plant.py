@@ -69,8 +69,13 @@ class TruthPlant:
 
     def powers(self, duty) -> np.ndarray:
         """True heating powers [W] for duties in [0, 1] (true resistances)."""
-        d = np.clip(np.asarray(duty, dtype=float), 0.0, 1.0)
-        return d * self.p.V_supply**2 / np.array([b.R for b in self.p.bundles])
+        return np.array(self._powers(duty))
+
+    def _powers(self, duty) -> tuple[float, float]:
+        V2 = self.p.V_supply ** 2
+        b1, b2 = self.p.bundles
+        return (min(max(float(duty[0]), 0.0), 1.0) * V2 / b1.R,
+                min(max(float(duty[1]), 0.0), 1.0) * V2 / b2.R)
 
     def _remainder(self, theta: float, dT1: float, dT2: float) -> tuple[float, float, float]:
         """Nonlinear terms left out of ``A`` (stiffening, gravity, pretension, convection) as
@@ -88,7 +93,7 @@ class TruthPlant:
 
         Each substep is ``x <- E x + G (forcing + remainder(x))`` written out in floats: with a
         4-state system numpy's per-call cost would be most of the work."""
-        P1, P2 = self.powers(duty).tolist()
+        P1, P2 = self._powers(duty)
         q1, q2 = P1 * self._inv_C[0], P2 * self._inv_C[1]   # forcing [0, 0, q1, q2]
         (E0, E1, E2, E3), G = self._E_rows, self._G_rows
         x0, x1, x2, x3 = self.x.tolist()

@@ -101,12 +101,13 @@ class SafetyLayer:
         self.lam = lam
         self.C_th = C
         self.sensor_lag = v['safety.sensor_lag']
-        self._last_output = np.zeros(2)
+        self._last_output = [0.0, 0.0]
         self.a = math.exp(-lam * self.Ts / C)  # one-sample decay of dT
         self.counters = {name: 0 for name in COUNTER_NAMES}
-        self._command = np.zeros(2)
+        # two bundles as plain floats: this runs for every sample and command
+        self._command = [0.0, 0.0]
         self._t_command: float | None = None
-        self._temperatures = np.full(2, math.nan)
+        self._temperatures = [math.nan, math.nan]
         self._t_temperatures: float | None = None
         self._cut = [False, False]
         self._timed_out = {'command': False, 'sensor': False}
@@ -129,31 +130,30 @@ class SafetyLayer:
             error = f'pwm_cmd dropped: {size}, expected 2 duties [duty_1, duty_2]'
             self._warn('dropped_wrong_size', error, now)
             return error
-        if not all(math.isfinite(x) for x in values):
+        if not (math.isfinite(values[0]) and math.isfinite(values[1])):
             self.counters['dropped_nonfinite'] += 1
             error = f'pwm_cmd dropped: non-finite duty {values}'
             self._warn('dropped_nonfinite', error, now)
             return error
         self.counters['commands_accepted'] += 1
-        cmd = np.array(values)
-        clamped = np.clip(cmd, 0.0, self.duty_max)
-        if np.any(clamped != cmd):
+        clamped = [min(max(x, 0.0), self.duty_max) for x in values]
+        if clamped != values:
             self.counters['clamped'] += 1
             self._warn('clamped', f'pwm_cmd {values} clamped to [0, {self.duty_max:.4g}] '
-                                  f'-> {clamped.tolist()}', now)
+                                  f'-> {clamped}', now)
         self._command = clamped
         self._t_command = now
         return None
 
     def observe(self, T1: float, T2: float, now: float) -> None:
         """Newest measured bundle temperatures [degC absolute] at ``now`` [s]."""
-        T = np.array([T1, T2], dtype=float)
-        trusted = np.isfinite(T) & (T >= self.T_min_plausible)
-        if not np.all(trusted):
+        T = [float(T1), float(T2)]
+        trusted = [math.isfinite(x) and x >= self.T_min_plausible for x in T]
+        if not (trusted[0] and trusted[1]):
             self.counters['bad_temperature'] += 1
-            self._warn('bad_temperature', f'temperature reading {T.tolist()} not finite or below '
+            self._warn('bad_temperature', f'temperature reading {T} not finite or below '
                                           f'{self.T_min_plausible:g} degC (sensor fault?): zero heating', now)
-            T[~trusted] = math.nan
+            T = [x if ok else math.nan for x, ok in zip(T, trusted)]
         self._temperatures = T
         self._t_temperatures = now
         for i in range(2):
@@ -188,7 +188,7 @@ class SafetyLayer:
                    f'no valid pwm_cmd for more than {self.command_timeout:g} s: zero heating')
         self._edge('sensor', sensor_stale and self._t_temperatures is not None, now,
                    f'no temperatures for more than {self.sensor_timeout:g} s: zero heating')
-        duty = np.zeros(2)
+        duty = [0.0, 0.0]
         if self._t_command is None or self._t_temperatures is None:
             active.append('waiting for the first command and temperatures')
             level = WARN
@@ -199,7 +199,7 @@ class SafetyLayer:
             active.append('sensor timeout')
             level = ERROR
         T = self._temperatures
-        if not np.all(np.isfinite(T)) and self._t_temperatures is not None:
+        if not (math.isfinite(T[0]) and math.isfinite(T[1])) and self._t_temperatures is not None:
             active.append('temperature reading not trusted')
             level = ERROR
         blocked = bool(active)  # both bundles off
@@ -215,7 +215,7 @@ class SafetyLayer:
         self._active = active
         self._level = level
         self._last_output = duty
-        return duty.copy()
+        return np.array(duty)
 
     def status(self) -> tuple[int, str, dict]:
         """(0 ok / 1 warn / 2 error, what limits the output now, counters by reason)."""

@@ -69,9 +69,15 @@ class EmulatedDAQ:
         counts = encoder_counts(theta, self.p.encoder_counts_per_rev, quantise=not self.p.nominal)
         return [t, counts, self.ir[0].read(T1, dt), self.ir[1].read(T2, dt)]
 
-    def actuate(self, duty) -> np.ndarray:
-        """Duties the power stage really applies (PWM resolution)."""
-        return quantise_duty(duty, self.p.pwm_bits)
+    def actuate(self, duty) -> list[float]:
+        """Duties the power stage really applies (PWM resolution): :func:`quantise_duty` for the
+        two bundles in plain floats (called every sample)."""
+        bits = self.p.pwm_bits
+        d = [min(max(float(x), 0.0), 1.0) for x in duty]
+        if bits <= 0:
+            return d
+        levels = (1 << bits) - 1
+        return [round(x * levels) / levels for x in d]
 
 
 @dataclass(frozen=True)

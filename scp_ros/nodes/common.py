@@ -4,6 +4,7 @@ diagnostics, and the ``main`` wrapper (init, spin, clean shutdown with a safe la
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -196,6 +197,10 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
     try:
         node = node_factory()
         executor.add_node(node)
+        # Start-up objects (rclpy, numpy, the schema) never die: keep them out of the collector's
+        # full passes, which otherwise stall a callback for milliseconds now and then.
+        gc.collect()
+        gc.freeze()
         while not _stop_requested.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

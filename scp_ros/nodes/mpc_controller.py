@@ -82,7 +82,13 @@ class MpcController(Node):
         self.subs_in = [self.joint_sub, *self.temp_subs]
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.002, self._check_pending, clock=wall)
+        # one-shot: armed by a joint_states sample still waiting for its temperatures
+        self.pairing_timer = self.create_timer(max(v['mpc_controller.pairing_wait'], 1e-4),
+                                               self._pairing_expired, clock=wall)
+        self.pairing_timer.cancel()
+        # outgoing messages, filled in place each step (building a message costs more than the step)
+        self.msg_cmd = Float64MultiArray()
+        self.msg_state = Float64MultiArray()
         self.create_timer(0.05, self._check_stale, clock=wall)
         self.create_timer(1.0, self._diagnostics, clock=wall)
 
@@ -206,14 +212,18 @@ class MpcController(Node):
         self.pending = (_ns(msg.header.stamp), theta, thetadot, rx)
         if all(self.pending[0] in b for b in self.temps):
             self._step_pending()
+        else:
+            self.pairing_timer.reset()
 
-    def _check_pending(self) -> None:
-        if self.pending is not None and time.monotonic() - self.pending[3] > self.params['mpc_controller.pairing_wait']:
+    def _pairing_expired(self) -> None:
+        self.pairing_timer.cancel()
+        if self.pending is not None:
             self._step_pending(paired=False)
 
     def _step_pending(self, paired: bool = True) -> None:
         ns, theta, thetadot, rx = self.pending
         self.pending = None
+        self.pairing_timer.cancel()
         t = ns * 1e-9
         if paired:
             T1, T2 = self.temps[0][ns], self.temps[1][ns]
@@ -230,7 +240,7 @@ class MpcController(Node):
                 stale_temps = age > self.params['mpc_controller.sensor_timeout']
         if self.trajectory is not None:
             times = t + self.preview_steps
-            self.controller.set_trajectory(times, np.interp(times, *self.trajectory))
+            self.controller.set_trajectory(times, np.interp(times, *self.trajectory), validate=False)
         if self.schedule is not None:
             kind, times, values = self.schedule
             value = float(np.interp(t, times, values))
@@ -270,10 +280,13 @@ class MpcController(Node):
 
     def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time, status) -> None:
         self.last['status'] = status
-        self.pub_state.publish(Float64MultiArray(data=[
-            float(t), float(theta_ref), float(sum_target), float(stiffness_cmd), float(power[0]),
-            float(power[1]), float(solve_time), float(STATUS_CODES[status])]))
-        self.pub_cmd.publish(Float64MultiArray(data=[float(duty[0]), float(duty[1])]))
+        # the command first: it is what the loop waits for
+        self.msg_cmd.data = [float(duty[0]), float(duty[1])]
+        self.pub_cmd.publish(self.msg_cmd)
+        self.msg_state.data = [float(t), float(theta_ref), float(sum_target), float(stiffness_cmd),
+                               float(power[0]), float(power[1]), float(solve_time),
+                               float(STATUS_CODES[status])]
+        self.pub_state.publish(self.msg_state)
 
     def _check_stale(self) -> None:
         """No joint_states for sensor_timeout after the last command: zero heating. Wall clock

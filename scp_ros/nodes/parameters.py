@@ -49,7 +49,7 @@ MPC_CONTROLLER = [
 ]
 
 SETPOINT = [
-    _f('setpoint.preview_s', 10.0, 's', 0.1, 3600.0, 'length of each published setpoint/trajectory '
+    _f('setpoint.preview_s', 3.0, 's', 0.1, 3600.0, 'length of each published setpoint/trajectory '
        '(must exceed the MPC horizon plus setpoint.period_s)'),
     _f('setpoint.period_s', 1.0, 's', 0.01, 3600.0, 'sim/ROS time between trajectory updates'),
 ]

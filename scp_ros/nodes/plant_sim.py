@@ -83,7 +83,10 @@ class PlantSim(Node):
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
         self.waiting = False
         self.done = False
-        self.deadline = 0.0
+        self.wall_first_sample: float | None = None   # monotonic s
+        self.wall_last_sample = 0.0
+        # outgoing messages, filled in place each sample (building a message costs more than the plant)
+        self.msg_clock, self.msg_sample, self.msg_truth = ClockMsg(), Float64MultiArray(), Float64MultiArray()
         self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
         self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
         self.ready_since = None
@@ -107,6 +110,7 @@ class PlantSim(Node):
         self.duty = np.asarray(data, dtype=float)
         if self.lockstep and self.waiting:
             self.waiting = False
+            self.lockstep_timer.cancel()
             self._advance()
 
     # -- start --------------------------------------------------------------------------------
@@ -127,7 +131,9 @@ class PlantSim(Node):
             self._start_device()
             return
         if self.lockstep:
-            self.create_timer(0.005, self._lockstep_watch, clock=self.wall)
+            # one-shot, armed by each sample: fires only when its answer is late
+            self.lockstep_timer = self.create_timer(self.params['sim.lockstep_timeout'],
+                                                    self._lockstep_watch, clock=self.wall)
         else:
             self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
             self.create_timer(self.Ts, self._tick_wall, clock=self.wall)
@@ -156,6 +162,9 @@ class PlantSim(Node):
         truth[0] += self.origin
         self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
         self.samples += 1
+        self.wall_last_sample = time.monotonic()
+        if self.wall_first_sample is None:
+            self.wall_first_sample = self.wall_last_sample
         self.duty = duty
 
     # -- wall clock ---------------------------------------------------------------------------
@@ -165,7 +174,8 @@ class PlantSim(Node):
 
     # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watch(self) -> None:
-        if self.waiting and time.monotonic() > self.deadline:
+        self.lockstep_timer.cancel()
+        if self.waiting:
             self.lockstep_timeouts += 1
             self.last_error = (f'lockstep: no device/pwm within {self.params["sim.lockstep_timeout"]} s '
                                f'of the sample at t = {self.rig.t:.3f} s')
@@ -215,17 +225,30 @@ class PlantSim(Node):
                 self.create_timer(1.0, self._finish, clock=self.wall)
             return
         if self.lockstep:
-            self.pub_clock.publish(ClockMsg(clock=to_stamp(self.rig.t)))
+            self.msg_clock.clock = to_stamp(self.rig.t)
+            self.pub_clock.publish(self.msg_clock)
         frame = self.rig.frame()
         truth = self.rig.ground_truth()
         frame[0] += self.origin
         truth[0] += self.origin
-        self.pub_sample.publish(Float64MultiArray(data=[float(x) for x in frame]))
-        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
+        self.msg_sample.data = [float(x) for x in frame]
+        self.pub_sample.publish(self.msg_sample)
+        self.msg_truth.data = [float(x) for x in truth]
+        self.pub_truth.publish(self.msg_truth)
         self.samples += 1
+        self.wall_last_sample = time.monotonic()
+        if self.wall_first_sample is None:
+            self.wall_first_sample = self.wall_last_sample
         if self.lockstep:
             self.waiting = True
-            self.deadline = time.monotonic() + self.params['sim.lockstep_timeout']
+            self.lockstep_timer.reset()
+
+    def _realtime_factor(self) -> float:
+        """Sim seconds per wall second from the first sample to the newest (nan before two)."""
+        if self.wall_first_sample is None or self.samples < 2:
+            return float('nan')
+        wall = self.wall_last_sample - self.wall_first_sample
+        return (self.samples - 1) * self.Ts / wall if wall > 0 else float('nan')
 
     def _finish(self) -> None:
         request_stop()
@@ -236,7 +259,8 @@ class PlantSim(Node):
         values = {
             't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
             'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
-            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}'}
+            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}',
+            'realtime_factor': f'{self._realtime_factor():.3f}'}
         hardware = 'simulated rig'
         if self.device is not None:
             hardware = f'simulated rig on virtual serial device {self.device.path}'

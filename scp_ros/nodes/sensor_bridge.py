@@ -48,6 +48,12 @@ class SensorBridge(Node):
         self.last_sent = None
         self.timed_out = False
         self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
+        # outgoing messages, filled in place each sample (building a message costs more than the work)
+        self.msg_joint = JointState(name=[self.joint_name])
+        self.msg_temp = [Temperature(variance=self.variance) for _ in (1, 2)]
+        for i, m in enumerate(self.msg_temp, start=1):
+            m.header.frame_id = f'bundle_{i}'
+        self.msg_pwm = Float64MultiArray()
         self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
@@ -128,13 +134,14 @@ class SensorBridge(Node):
         self.frames += 1
         self.t_sample = s.t
         stamp = to_stamp(s.t)
-        js = JointState(name=[self.joint_name], position=[s.theta], velocity=[s.thetadot])
-        js.header.stamp = stamp
-        for i, (pub, T) in enumerate(zip(self.pub_temp, (s.T1, s.T2)), start=1):
-            m = Temperature(temperature=T, variance=self.variance)
+        for pub, m, T in zip(self.pub_temp, self.msg_temp, (s.T1, s.T2)):
             m.header.stamp = stamp
-            m.header.frame_id = f'bundle_{i}'
+            m.temperature = T
             pub.publish(m)
+        js = self.msg_joint
+        js.header.stamp = stamp
+        js.position = [s.theta]
+        js.velocity = [s.thetadot]
         self.pub_joint.publish(js)
         self.safety.observe(s.T1, s.T2, self._now())
         if self.last_command is None:
@@ -164,7 +171,8 @@ class SensorBridge(Node):
         if self.serial:
             self.link.write_duty(*duty)  # False while disconnected: the device holds its outputs off
         else:
-            self.pub_pwm.publish(Float64MultiArray(data=duty))
+            self.msg_pwm.data = duty
+            self.pub_pwm.publish(self.msg_pwm)
 
     def _log_warnings(self) -> None:
         for text in self.safety.pop_warnings():
