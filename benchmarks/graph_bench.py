@@ -13,6 +13,7 @@ Each run uses its own ROS domain (discovery on localhost only) and stops every p
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import subprocess
@@ -219,6 +220,10 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     def plants_done() -> bool:
         return all(p.poll() is not None for procs, _ in groups
                    for label, p in procs.procs.items() if label.endswith('_plant'))
+    # This process only timestamps arrivals: keep the collector's full passes (tens of ms with
+    # rclpy and numpy loaded) from delaying a timestamp, which would read as a late command.
+    gc.collect()
+    gc.freeze()
     try:
         for (procs, _), ns in zip(groups, namespaces):
             procs.start_joint(ns, lockstep, duration, sample_rate)

@@ -5,6 +5,7 @@ diagnostics, and the ``main`` wrapper (init, spin, clean shutdown with a safe la
 from __future__ import annotations
 
 import gc
+import math
 import os
 import signal
 import sys
@@ -170,6 +171,33 @@ class ReadyReporter:
             self.publish()
 
 
+class PacedDiagnostics:
+    """Publishes a node's diagnostics about once per ``period`` s, preferably right after the
+    node's work for a sample (:meth:`after_sample`), so building the message never delays the
+    next sample's path through the loop; a timer publishes when no samples flow."""
+
+    IDLE_CHECK = 0.1   # s: a stalled loop delays diagnostics by at most this much
+
+    def __init__(self, node: Node, publish: Callable[[], None], period: float = 1.0):
+        self.publish = publish
+        self.period = period
+        self.last = -math.inf
+        node.create_timer(self.IDLE_CHECK, self._idle, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def after_sample(self) -> None:
+        if time.monotonic() - self.last >= self.period:
+            self.now()
+
+    def now(self) -> None:
+        """Publish at once (a state change worth reporting without delay)."""
+        self.last = time.monotonic()
+        self.publish()
+
+    def _idle(self) -> None:
+        if time.monotonic() - self.last >= self.period + self.IDLE_CHECK:
+            self.now()
+
+
 _stop_requested = threading.Event()
 
 
@@ -201,6 +229,9 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
         # full passes, which otherwise stall a callback for milliseconds now and then.
         gc.collect()
         gc.freeze()
+        # rclpy's first log call in a process indexes every loaded module for its caller lookup
+        # (~20-40 ms with numpy and scipy loaded): pay that here, not at the first warning of a run.
+        node.get_logger().info(f'spinning ({type(executor).__name__})')
         while not _stop_requested.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):

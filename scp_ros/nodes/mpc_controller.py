@@ -24,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..bridge import JointSample
 from ..controller import STATUS_CODES, JointController
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
-                     SchemaParameters, diagnostic_status, publish_diagnostics)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
@@ -90,7 +90,7 @@ class MpcController(Node):
         self.msg_cmd = Float64MultiArray()
         self.msg_state = Float64MultiArray()
         self.create_timer(0.05, self._check_stale, clock=wall)
-        self.create_timer(1.0, self._diagnostics, clock=wall)
+        self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
     @staticmethod
     def _warm_up(values) -> None:
@@ -277,6 +277,7 @@ class MpcController(Node):
         self.last['max_step_time_s'] = max(self.last['max_step_time_s'], step_time)
         if step_time > self.params['mpc_controller.deadline_fraction'] * self.Ts:
             self.counters['deadline_misses'] += 1
+        self.diagnostics.after_sample()
 
     def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time, status) -> None:
         self.last['status'] = status

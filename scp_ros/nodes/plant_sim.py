@@ -26,6 +26,7 @@ samples (the two agree to the serial latency, not exactly).
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -37,7 +38,8 @@ from std_msgs.msg import Float64MultiArray
 from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, SchemaParameters, request_stop,
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     SchemaParameters, request_stop,
                      diagnostic_status, publish_diagnostics, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -93,14 +95,15 @@ class PlantSim(Node):
         self.ready_nodes: set[str] = set()
         prefix = self.get_namespace().rstrip('/')
         self.awaited = {f'{prefix}/{n}' for n in self.wait_for if n in REPORTS_READY}
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, COMMAND_QOS)
+        self.diagnostics_sub = self.create_subscription(DiagnosticArray, '/diagnostics',
+                                                        self._on_diagnostics, COMMAND_QOS)
         self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
-        self.create_timer(1.0, self._diagnostics, clock=self.wall)
+        self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
     # -- commands ---------------------------------------------------------------------------
     def _on_pwm(self, msg: Float64MultiArray) -> None:
         data = list(msg.data)
-        if len(data) != 2 or not all(np.isfinite(data)):
+        if len(data) != 2 or not (math.isfinite(data[0]) and math.isfinite(data[1])):
             # The bridge's safety layer should never send this; hold zero heating and say so.
             self.bad_commands += 1
             self.last_error = f'device/pwm must be 2 finite duties, got {data}'
@@ -112,6 +115,7 @@ class PlantSim(Node):
             self.waiting = False
             self.lockstep_timer.cancel()
             self._advance()
+        self.diagnostics.after_sample()
 
     # -- start --------------------------------------------------------------------------------
     def _startup(self) -> None:
@@ -127,6 +131,8 @@ class PlantSim(Node):
         if now - self.ready_since < self.params['sim.start_delay']:
             return
         self.destroy_timer(self.startup)
+        # readiness is settled: stop waking up for every node's diagnostics
+        self.destroy_subscription(self.diagnostics_sub)
         if self.device is not None:
             self._start_device()
             return

@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, ReadyReporter,
-                     SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
 
 
 class SensorBridge(Node):
@@ -71,7 +71,7 @@ class SensorBridge(Node):
             self.sub_frame = self.create_subscription(Float64MultiArray, 'device/sample',
                                                       self._on_frame, SENSOR_QOS)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
-        self.create_timer(1.0, self._diagnostics, clock=wall)
+        self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
     def _now(self) -> float:
         """Seconds on the clock the safety layer uses: the sample clock in sim time (so
@@ -158,6 +158,7 @@ class SensorBridge(Node):
         self.last_command = self._watch_clock()
         self.timed_out = False
         self._send(self.safety.output(now))
+        self.diagnostics.after_sample()
 
     def _watch_clock(self) -> float:
         """The command watchdog's clock: the sample clock in sim time (a lockstep plant waiting
@@ -189,6 +190,7 @@ class SensorBridge(Node):
                 self.watchdog_trips += 1
                 self.last_error = f'no pwm_cmd for {timeout} s: zero heating'
                 self.get_logger().error(self.last_error)
+                self.diagnostics.now()
             self._send([0.0, 0.0])
             # Once per timeout period (wall clock) or per new sample (sim time) from here on.
             self.last_command = now - timeout if not self.sim_time else now - timeout + 1e-9

@@ -9,6 +9,9 @@
   ``<joint>`` is the angle [rad], column ``<joint>/temperature_offset`` [degC] or
   ``<joint>/stiffness`` [N m/rad] the time-tagged schedule (scalar messages would reach the
   controller at a racy step). No scalar angle is published then: it would replace the preview.
+  On the wall clock a due trajectory goes out right after a ``joint_states`` sample (the
+  controller has just stepped, so taking it never delays a step; a 0.1 s timer covers a stalled
+  stream); in sim time a 20 ms wall timer checks.
 """
 from __future__ import annotations
 
@@ -117,12 +120,17 @@ class SetpointNode(Node):
             self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory', COMMAND_QOS)
             # Profile time 0 is sim time 0 (lockstep: the offline runner's clock), else the stamp
             # of the first joint_states sample.
-            self.origin = 0.0 if self.get_parameter('use_sim_time').value else None
-            if self.origin is None:
-                self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
+            sim_time = self.get_parameter('use_sim_time').value
+            self.origin = 0.0 if sim_time else None
             self.last_start = None
             self.last_wall = 0.0
-            self.create_timer(0.02, self._maybe_publish, clock=wall)
+            if sim_time:
+                # lockstep: the clock runs as fast as the graph; a wall timer checks often enough
+                # (an extra joint_states reader would cost every cycle)
+                self.create_timer(0.02, self._maybe_publish, clock=wall)
+            else:
+                self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
+                self.create_timer(0.1, self._maybe_publish, clock=wall)   # when samples stall
             self._maybe_publish()
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -152,7 +160,9 @@ class SetpointNode(Node):
         if self.origin is None:
             self.origin = to_seconds(msg.header.stamp)
             self.get_logger().info(f'profile starts at the first sample, t = {self.origin:.3f} s')
-            self._maybe_publish()
+        # right after a sample: the controller has just stepped, so a trajectory built and sent
+        # now lands in its idle time instead of next to a sample
+        self._maybe_publish()
 
     def _maybe_publish(self) -> None:
         if self.origin is None:

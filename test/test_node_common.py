@@ -1,0 +1,37 @@
+"""Node helpers that need no running graph."""
+import pytest
+
+from scp_ros.nodes import common
+
+
+class StubNode:
+    def __init__(self):
+        self.timers = []
+
+    def create_timer(self, period, callback, clock=None):
+        self.timers.append((period, callback))
+
+
+def test_paced_diagnostics_follow_samples_fall_back_to_the_timer_and_report_at_once(monkeypatch):
+    now = [100.0]
+    monkeypatch.setattr(common.time, 'monotonic', lambda: now[0])
+    published = []
+    node = StubNode()
+    d = common.PacedDiagnostics(node, lambda: published.append(now[0]), period=1.0)
+    (check_period, idle), = node.timers
+    assert check_period == pytest.approx(0.1)
+    d.after_sample()                       # first sample: at once
+    for k in range(1, 60):                 # 25 Hz samples: once per second, right after one
+        now[0] = 100.0 + 0.04 * k
+        d.after_sample()
+        idle()                             # the timer stays quiet while samples flow
+    assert published == pytest.approx([100.0, 101.0, 102.0])
+    now[0] = 103.05                        # samples stop: the timer takes over within 0.1 s
+    idle()
+    assert len(published) == 3
+    now[0] = 103.11
+    idle()
+    assert published[-1] == pytest.approx(103.11)
+    now[0] = 103.2
+    d.now()                                # a trip is reported without waiting
+    assert published[-1] == pytest.approx(103.2)
