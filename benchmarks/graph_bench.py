@@ -28,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
 NODES = ('sensor_bridge', 'mpc_controller', 'setpoint', 'plant_sim')
+MONITOR_NAME = 'bench_monitor'
 COUNTER_WORDS = ('drop', 'fail', 'fallback', 'trip', 'timeout', 'miss', 'bad', 'reject', 'invalid',
                  'unpaired', 'error')
 
@@ -68,10 +69,13 @@ class Processes:
         common = {'use_sim_time': lockstep, 'sample_rate': sample_rate}
         self.start(f'{tag}_bridge', 'sensor_bridge', [], ns, common)
         self.start(f'{tag}_mpc', 'mpc_controller', [], ns, common)
-        self.start(f'{tag}_setpoint', 'setpoint', ['--profile', profile], ns, common)
+        # the same trajectory per sample at every rate: 76 points every 25 samples (the 25 Hz
+        # defaults, 3 s every 1 s); one point per sample at 3 s would be 1201 points at 400 Hz
+        self.start(f'{tag}_setpoint', 'setpoint', ['--profile', profile], ns,
+                   {**common, 'setpoint.preview_s': 75.0 / sample_rate, 'setpoint.period_s': 25.0 / sample_rate})
         self.start(f'{tag}_plant', 'plant_sim', [], ns, {
             'sample_rate': sample_rate, 'sim.lockstep': lockstep, 'sim.duration': duration,
-            'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint'})
+            'sim.wait_for_nodes': f'sensor_bridge,mpc_controller,setpoint,{MONITOR_NAME}'})
 
     def rss(self) -> dict[str, float]:
         return {label: rss_mb(p.pid) for label, p in self.procs.items() if p.poll() is None}
@@ -104,7 +108,7 @@ class Monitor:
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from std_msgs.msg import Float64MultiArray
 
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -116,7 +120,10 @@ class Monitor:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f'bench_monitor_{domain}', context=self.context)
+        # in the joint's namespace, so plant_sim can wait for it (sim.wait_for_nodes) and no
+        # sample goes out before this monitor's subscriptions are matched
+        self.node = rclpy.create_node(MONITOR_NAME, namespace=namespaces[0] if len(namespaces) == 1 else '/',
+                                      context=self.context)
         self.traces = {ns: JointTrace() for ns in namespaces}
         self.diagnostics: dict[str, dict[str, str]] = {}
         for ns in namespaces if watch_streams else []:
@@ -126,7 +133,7 @@ class Monitor:
             self.node.create_subscription(Float64MultiArray, f'{ns}/device/pwm',
                                           lambda m, tr=tr: tr.pwm_wall.append(time.monotonic()), watch_qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, COMMAND_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = False
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -224,6 +231,11 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     # rclpy and numpy loaded) from delaying a timestamp, which would read as a late command.
     gc.collect()
     gc.freeze()
+    # One monitor thread per joint: at Python's default 5 ms switch interval a monitor waiting
+    # for the GIL stamped arrivals up to 5 ms late (4 joints: p99 6-10 ms, 30 ms max, against
+    # 3.4-4.4 ms and 5 ms at 0.2 ms on the same graphs).
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(2e-4)
     try:
         for (procs, _), ns in zip(groups, namespaces):
             procs.start_joint(ns, lockstep, duration, sample_rate)
@@ -247,6 +259,8 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
         for procs, mon in groups:
             procs.stop()
             mon.close()
+        sys.setswitchinterval(switch)
+        gc.unfreeze()
     Ts = 1.0 / sample_rate
     joints, counters = {}, {}
     for (_, mon), ns in zip(groups, namespaces):

@@ -1,7 +1,7 @@
 """``scripts/bench.sh``: every benchmark of issue 7, a printed table with the targets, and
 ``results/bench/bench.json``. Figures only: nothing here asserts a time.
 
-    python -m benchmarks.run [--quick] [--only mpc,horizon,offline,lockstep,wallclock,rate,multi,soak]
+    python -m benchmarks.run [--quick] [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,soak]
                              [--soak-seconds 3600] [--out results/bench]
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ('mpc', 'horizon', 'offline', 'lockstep', 'wallclock', 'rate', 'multi', 'soak')
+SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi', 'soak')
 
 
 def machine() -> dict:
@@ -57,6 +57,7 @@ def main(argv=None) -> int:
     from scp_ros.references import composite_sine
 
     from . import graph_bench as gb
+    from . import middleware_floor as floor
     from . import mpc_bench as mb
 
     cfg = load_config()
@@ -80,6 +81,10 @@ def main(argv=None) -> int:
     if 'offline' in only:
         log('offline closed loop')
         report['offline'] = mb.offline_realtime_factor(cfg, profile)
+    if 'floor' in only:
+        log('middleware floor: the loop\'s messages with empty callbacks')
+        report['floor'] = floor.measure(domain, cycles=1000 if q else 3000)
+        domain += 1
     if 'lockstep' in only:
         log('lockstep graph, one joint')
         report['lockstep'] = gb.run_graphs(1, True, 40.0 if q else 200.0, domain, logs / 'lockstep')
@@ -154,14 +159,28 @@ def table(r: dict) -> str:
                          '< 1 median' if n == '100' else ''))
     if 'offline' in r:
         rows.append(('offline closed loop real-time factor', _f(r['offline']['realtime_factor'], 0) + 'x', '>= 100x'))
+    fl = r.get('floor', {})
+    if 'back_to_back_cycle_ms' in fl:
+        lat = fl['paced_25Hz_latency_ms']
+        rows.append(('middleware floor (empty callbacks): lockstep real-time factor',
+                     _f(fl['lockstep_realtime_factor_at_25Hz'], 1) + 'x', 'baseline'))
+        rows.append(('middleware floor: 25 Hz latency median / p99 / max [ms]',
+                     f"{_f(lat['median'])} / {_f(lat['p99'])} / {_f(lat['max'])}", 'baseline'))
+    elif fl:
+        rows.append(('middleware floor', fl.get('error', 'n/a'), ''))
     if 'lockstep' in r:
         j = next(iter(r['lockstep']['joints'].values()))
         rows.append(('lockstep graph real-time factor', _f(j['realtime_factor'], 1) + 'x', '>= 20x'))
+        if 'lockstep_realtime_factor_at_25Hz' in fl:
+            rows.append(('  graph / middleware floor', _f(j['realtime_factor'] / fl['lockstep_realtime_factor_at_25Hz'], 2), ''))
     if 'wallclock' in r:
         j = next(iter(r['wallclock']['joints'].values()))
         lat = j['latency_ms']
         rows.append(('wall clock 25 Hz latency median / p99 / max [ms]',
                      f"{_f(lat['median'])} / {_f(lat['p99'])} / {_f(lat['max'])}", 'p99 <= 5'))
+        if 'paced_25Hz_latency_ms' in fl:
+            rows.append(('  median added over the middleware floor [ms]',
+                         _f(lat['median'] - fl['paced_25Hz_latency_ms']['median']), ''))
         rows.append(('wall clock 25 Hz missed deadlines', f"{j['missed_deadlines']} of {j['samples']}", '0'))
     if 'rate' in r:
         ok = [float(k) for k, v in r['rate'].items()

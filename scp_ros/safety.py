@@ -217,6 +217,12 @@ class SafetyLayer:
         self._last_output = duty
         return np.array(duty)
 
+    @property
+    def active(self) -> tuple[str, ...]:
+        """What limits the output after the last :meth:`output` (empty: the command passes,
+        up to the thermal cap)."""
+        return tuple(self._active)
+
     def status(self) -> tuple[int, str, dict]:
         """(0 ok / 1 warn / 2 error, what limits the output now, counters by reason)."""
         message = '; '.join(self._active) if self._active else 'ok'

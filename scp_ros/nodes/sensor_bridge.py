@@ -46,6 +46,7 @@ class SensorBridge(Node):
         self.t_sample = None          # s, time of the newest frame
         self.last_command = None      # monotonic s of the newest pwm_cmd
         self.last_sent = None
+        self.active_at_send: tuple[str, ...] = ()
         self.timed_out = False
         self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
         # outgoing messages, filled in place each sample (building a message costs more than the work)
@@ -169,6 +170,7 @@ class SensorBridge(Node):
     def _send(self, duty) -> None:
         duty = [float(d) for d in duty]
         self.last_sent = duty
+        self.active_at_send = self.safety.active
         if self.serial:
             self.link.write_duty(*duty)  # False while disconnected: the device holds its outputs off
         else:
@@ -195,10 +197,12 @@ class SensorBridge(Node):
             # Once per timeout period (wall clock) or per new sample (sim time) from here on.
             self.last_command = now - timeout if not self.sim_time else now - timeout + 1e-9
         elif not self.sim_time:
-            # Wall clock: safety trips (sensor timeout, cut-off) act between commands too. In
-            # lockstep every output answers a sample, so only commands and the timeout send.
-            out = [float(d) for d in self.safety.output(self._now())]
-            if self.last_sent is not None and out != self.last_sent:
+            # Wall clock: safety trips (sensor timeout, cut-off) act between commands too: send
+            # when what limits the output changed since the last send (re-evaluating the thermal
+            # cap on the same reading is no news). In lockstep every output answers a sample, so
+            # only commands and the timeout send.
+            out = self.safety.output(self._now())
+            if self.last_sent is not None and self.safety.active != self.active_at_send:
                 self._send(out)
         self._log_warnings()
 
