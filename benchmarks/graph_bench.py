@@ -195,16 +195,22 @@ def latencies(tr: JointTrace, Ts: float) -> dict:
     sample is due (``Ts`` later) is a missed deadline."""
     samples = np.asarray(tr.sample_wall)
     pwm = np.asarray(tr.pwm_wall)
-    lat, missed = [], 0
+    lat, missed, missed_at_stall = [], 0, 0
     for k in range(len(samples) - 1):
         i = np.searchsorted(pwm, samples[k])
         if i < len(pwm) and pwm[i] < samples[k + 1] and pwm[i] - samples[k] <= Ts:
             lat.append(pwm[i] - samples[k])
         else:
             missed += 1
+            # the simulated device itself was held up around this sample (its own period > 2 Ts:
+            # the whole VM stalled), which no loop can answer through
+            around = samples[max(k - 1, 0):k + 2]
+            if np.any(np.diff(around) > 2.0 * Ts):
+                missed_at_stall += 1
     a = np.asarray(lat) * 1e3 if lat else np.array([np.nan])
     period = np.diff(samples) if len(samples) > 1 else np.array([np.nan])
     return {'samples': int(len(samples)), 'missed_deadlines': int(missed),
+            'missed_next_to_a_device_stall': int(missed_at_stall),
             'latency_ms': {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)),
                            'max': float(np.max(a))},
             'period_ms': {'median': float(np.median(period) * 1e3), 'max': float(np.max(period) * 1e3)}}

@@ -101,6 +101,7 @@ def main(argv=None) -> int:
             domain += 1
             j = next(iter(r['joints'].values()))
             report['rate'][f'{rate:.0f}'] = {'missed_deadlines': j['missed_deadlines'], 'samples': j['samples'],
+                                             'missed_next_to_a_device_stall': j['missed_next_to_a_device_stall'],
                                              'expected_samples': int(10.0 * rate),
                                              'latency_ms': j['latency_ms'], 'period_ms': j['period_ms']}
     if 'multi' in only:
@@ -115,6 +116,9 @@ def main(argv=None) -> int:
                 wall = gb.run_graphs(n, False, 10.0 if q else 60.0, domain, logs / f'multi_wall_{n}')
                 domain += n
                 entry['wallclock_missed_deadlines'] = [j['missed_deadlines'] for j in wall['joints'].values()]
+                entry['wallclock_missed_next_to_a_device_stall'] = [j['missed_next_to_a_device_stall']
+                                                                    for j in wall['joints'].values()]
+                entry['wallclock_device_period_max_ms'] = [j['period_ms']['max'] for j in wall['joints'].values()]
                 entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in wall['joints'].values()]
             report['multi'][str(n)] = entry
     if 'soak' in only:
@@ -181,19 +185,29 @@ def table(r: dict) -> str:
         if 'paced_25Hz_latency_ms' in fl:
             rows.append(('  median added over the middleware floor [ms]',
                          _f(lat['median'] - fl['paced_25Hz_latency_ms']['median']), ''))
-        rows.append(('wall clock 25 Hz missed deadlines', f"{j['missed_deadlines']} of {j['samples']}", '0'))
+        rows.append(('wall clock 25 Hz missed deadlines (at a device stall); longest device period [ms]',
+                     f"{j['missed_deadlines']} ({j.get('missed_next_to_a_device_stall', 'n/a')}) of {j['samples']}; "
+                     f"{_f(j['period_ms']['max'], 0)}", '0'))
     if 'rate' in r:
         ok = [float(k) for k, v in r['rate'].items()
               if v['missed_deadlines'] == 0 and v['samples'] >= 0.98 * v['expected_samples']]
         rows.append(('highest sustained rate, no missed deadline [Hz]', _f(max(ok) if ok else float('nan'), 0), '>= 200'))
+        ok_stall = [float(k) for k, v in r['rate'].items()
+                    if v['missed_deadlines'] - v.get('missed_next_to_a_device_stall', 0) == 0
+                    and v['samples'] >= 0.98 * v['expected_samples']]
+        rows.append(('  the same, not counting misses next to a stall of the device itself [Hz]',
+                     _f(max(ok_stall) if ok_stall else float('nan'), 0), ''))
         for k, v in r['rate'].items():
-            rows.append((f'  {k} Hz: samples / missed / p99 latency [ms]',
-                         f"{v['samples']}/{v['expected_samples']} / {v['missed_deadlines']} / {_f(v['latency_ms']['p99'])}", ''))
+            rows.append((f'  {k} Hz: samples / missed (at a device stall) / p99 latency / longest device period [ms]',
+                         f"{v['samples']}/{v['expected_samples']} / {v['missed_deadlines']} "
+                         f"({v.get('missed_next_to_a_device_stall', 'n/a')}) / {_f(v['latency_ms']['p99'])} / "
+                         f"{_f(v['period_ms']['max'], 0)}", ''))
     if 'multi' in r:
         for n, v in r['multi'].items():
             rows.append((f'{n} joints lockstep real-time factor (min)', _f(min(v['lockstep_realtime_factor']), 1) + 'x', ''))
             if 'wallclock_missed_deadlines' in v:
-                rows.append((f'{n} joints wall clock missed deadlines', str(v['wallclock_missed_deadlines']),
+                rows.append((f'{n} joints wall clock missed deadlines (at a device stall)',
+                             f"{v['wallclock_missed_deadlines']} ({v.get('wallclock_missed_next_to_a_device_stall', 'n/a')})",
                              '0 (4 joints, 60 s)' if n == '4' else ''))
     if 'soak' in r:
         s = r['soak']

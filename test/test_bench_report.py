@@ -14,9 +14,12 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
         'floor': {'lockstep_realtime_factor_at_25Hz': 40.0, 'back_to_back_cycle_ms': lat,
                   'paced_25Hz_latency_ms': {'median': 1.5, 'p99': 3.0, 'max': 4.0}},
         'lockstep': {'joints': {'/bench/j0': {'realtime_factor': 20.0}}},
-        'wallclock': {'joints': {'/bench/j0': {'latency_ms': lat, 'missed_deadlines': 0, 'samples': 1500}}},
-        'rate': {'25': {'missed_deadlines': 0, 'samples': 250, 'expected_samples': 250, 'latency_ms': lat},
-                 '200': {'missed_deadlines': 3, 'samples': 2000, 'expected_samples': 2000, 'latency_ms': lat}},
+        'wallclock': {'joints': {'/bench/j0': {'latency_ms': lat, 'missed_deadlines': 0, 'samples': 1500,
+                                                'period_ms': {'median': 40.0, 'max': 45.0}}}},
+        'rate': {'25': {'missed_deadlines': 0, 'samples': 250, 'expected_samples': 250, 'latency_ms': lat,
+                        'period_ms': {'max': 45.0}, 'missed_next_to_a_device_stall': 0},
+                 '200': {'missed_deadlines': 3, 'samples': 2000, 'expected_samples': 2000, 'latency_ms': lat,
+                         'period_ms': {'max': 300.0}, 'missed_next_to_a_device_stall': 3}},
     }
     text = table(report)
     rows = {line.strip().split('  ')[0]: line for line in text.splitlines()}
@@ -26,3 +29,19 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
     assert '0.50' in rows['graph / middleware floor']                      # 20x of a 40x floor
     assert '0.500' in rows['median added over the middleware floor [ms]']  # 2.0 - 1.5 ms
     assert re.split(r'\s{2,}', rows['highest sustained rate, no missed deadline [Hz]'].strip())[1] == '25'
+    stall_row = rows['the same, not counting misses next to a stall of the device itself [Hz]']
+    assert re.split(r'\s{2,}', stall_row.strip())[1] == '200'
+
+
+def test_a_miss_next_to_a_stall_of_the_device_is_counted_apart():
+    from benchmarks.graph_bench import JointTrace, latencies
+    Ts = 0.04
+    tr = JointTrace()
+    t = 0.0
+    for k in range(20):
+        t += 0.4 if k == 10 else Ts            # the device held up for 0.4 s before sample 10
+        tr.sample_wall.append(t)
+        if k not in (9, 15):                   # no answer to samples 9 and 15
+            tr.pwm_wall.append(t + 0.002)
+    r = latencies(tr, Ts)
+    assert r['missed_deadlines'] == 2 and r['missed_next_to_a_device_stall'] == 1
