@@ -349,8 +349,7 @@ class JointController:
         ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's target starts being
         clamped (at most every 10 s)."""
         s = self.sum_target(theta_ref)
-        dT_max = self._limited[2] if self._limited is not None and self._limited[0] == self.margin \
-            else self._dT_max
+        dT_max = self._dT_max
         if self.values['mpc.load_aware_sum'] and self.values['mpc.tde']:
             D = np.abs(self.temperature_difference_needed(theta_ref, d))
         else:

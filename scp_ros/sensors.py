@@ -14,12 +14,13 @@ from .params import PlantParams
 
 
 def quantise_duty(duty, bits: int) -> np.ndarray:
-    """Duty clipped to [0, 1] and rounded to ``bits`` of PWM resolution (0 bits: unquantised)."""
-    d = np.clip(np.asarray(duty, dtype=float), 0.0, 1.0)
-    if bits <= 0:
-        return d
-    levels = (1 << bits) - 1
-    return np.round(d * levels) / levels
+    """Duty clipped to [0, 1] and rounded to ``bits`` of PWM resolution (0 bits: unquantised).
+    Per element in plain floats: it runs every sample on two duties."""
+    d = [min(max(float(x), 0.0), 1.0) for x in duty]
+    if bits > 0:
+        levels = (1 << bits) - 1
+        d = [round(x * levels) / levels for x in d]
+    return np.array(d)
 
 
 def encoder_counts(theta: float, counts_per_rev: int, quantise: bool = True) -> float:
@@ -69,15 +70,9 @@ class EmulatedDAQ:
         counts = encoder_counts(theta, self.p.encoder_counts_per_rev, quantise=not self.p.nominal)
         return [t, counts, self.ir[0].read(T1, dt), self.ir[1].read(T2, dt)]
 
-    def actuate(self, duty) -> list[float]:
-        """Duties the power stage really applies (PWM resolution): :func:`quantise_duty` for the
-        two bundles in plain floats (called every sample)."""
-        bits = self.p.pwm_bits
-        d = [min(max(float(x), 0.0), 1.0) for x in duty]
-        if bits <= 0:
-            return d
-        levels = (1 << bits) - 1
-        return [round(x * levels) / levels for x in d]
+    def actuate(self, duty) -> np.ndarray:
+        """Duties the power stage really applies (PWM resolution)."""
+        return quantise_duty(duty, self.p.pwm_bits)
 
 
 @dataclass(frozen=True)

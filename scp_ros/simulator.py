@@ -35,9 +35,8 @@ class SimulatedRig:
 
     def apply(self, duty) -> None:
         """Hold ``duty`` (quantised by the power stage) for one sample and advance the plant."""
-        applied = self.daq.actuate(duty)
-        self.plant.step(applied)
-        self.applied_duty = np.array(applied)
+        self.applied_duty = self.daq.actuate(duty)
+        self.plant.step(self.applied_duty)
 
     def ground_truth(self) -> list[float]:
         return self.plant.ground_truth()

@@ -19,9 +19,9 @@ from .params import ModelParams
 
 
 def eq10_limits(C_th: float, lam: float, Ts: float, T_amb: float, T_min: float, T_max: float,
-                T_k) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 10 as printed: ``(P_min, P_max)`` [W] for bundle temperature(s) ``T_k`` [degC]."""
-    T_k = np.asarray(T_k, dtype=float)
+                T_k: float) -> tuple[float, float]:
+    """Eq. 10 as printed: ``(P_min, P_max)`` [W] for a bundle temperature ``T_k`` [degC]
+    (floats; numpy arrays work too)."""
     p_min = C_th * (T_min - T_k) / Ts + lam * (T_k - T_amb)
     p_max = C_th * (T_max - T_k) / Ts + lam * (T_k - T_amb)
     return p_min, p_max
@@ -34,30 +34,25 @@ class PowerBounds:
     over_limit: np.ndarray  # bool per bundle: the reading is at or above T_max - margin
 
 
-def power_bounds(m: ModelParams, Ts: float, temperatures, margin: float) -> PowerBounds:
-    """Bounds for the next input given absolute temperatures [degC]: eq. 10 with
-    ``T_max - margin`` and ``T_min = T_amb``, intersected with ``[0, max_power]``."""
-    T = np.asarray(temperatures, dtype=float)
-    p_hw = max_power(m)
-    T_ceiling = m.T_max - margin
-    p_min, p_max = eq10_limits(m.C_th, m.lam, Ts, m.T_amb, m.T_amb, T_ceiling, T)
-    upper = np.clip(p_max, 0.0, p_hw)
-    lower = np.clip(p_min, 0.0, upper)
-    return PowerBounds(lower, upper, T >= T_ceiling)
-
-
 def power_bounds_pair(m: ModelParams, Ts: float, T1: float, T2: float,
                       margin: float) -> tuple[list[float], list[float], list[bool]]:
-    """:func:`power_bounds` for the two bundles in plain floats (the controller calls it every
-    sample; numpy's per-call cost would be most of the work): ``([lower1, lower2],
-    [upper1, upper2], [over1, over2])``."""
+    """Bounds for the next input of both bundles given their absolute temperatures [degC]:
+    eq. 10 with ``T_max - margin`` and ``T_min = T_amb``, intersected with ``[0, max_power]``,
+    as ``([lower1, lower2], [upper1, upper2], [over1, over2])``. Plain floats: the controller
+    calls this every sample and numpy's per-call cost would be most of the work."""
     p_hw = max_power(m)
     T_ceiling = m.T_max - margin
     lower, upper, over = [0.0, 0.0], [0.0, 0.0], [False, False]
-    for i, T in enumerate((T1, T2)):
-        held = m.lam * (T - m.T_amb)
-        up = min(max(m.C_th * (T_ceiling - T) / Ts + held, 0.0), p_hw)
-        lower[i] = min(max(m.C_th * (m.T_amb - T) / Ts + held, 0.0), up)
-        upper[i] = up
+    for i, T in enumerate((float(T1), float(T2))):
+        p_min, p_max = eq10_limits(m.C_th, m.lam, Ts, m.T_amb, m.T_amb, T_ceiling, T)
+        upper[i] = min(max(p_max, 0.0), p_hw)
+        lower[i] = min(max(p_min, 0.0), upper[i])
         over[i] = T >= T_ceiling
     return lower, upper, over
+
+
+def power_bounds(m: ModelParams, Ts: float, temperatures, margin: float) -> PowerBounds:
+    """:func:`power_bounds_pair` as arrays, for temperatures ``(T1, T2)`` [degC]."""
+    T1, T2 = temperatures
+    lower, upper, over = power_bounds_pair(m, Ts, T1, T2, margin)
+    return PowerBounds(np.array(lower), np.array(upper), np.array(over))

@@ -239,18 +239,6 @@ def test_unexpected_error_inside_a_step_gives_zero_heating():
     assert res.status == 'fallback' and np.all(res.duty == 0.0) and c.fallback_count == 1
 
 
-@settings(max_examples=100, deadline=None)
-@given(T1=st.floats(-20.0, 150.0), T2=st.floats(-20.0, 150.0), margin=st.floats(0.0, 10.0))
-def test_scalar_power_bounds_equal_the_array_form(T1, T2, margin):
-    from scp_ros.thermal_limits import power_bounds_pair
-    m = load_config().model
-    ref = power_bounds(m, 0.04, (T1, T2), margin)
-    lower, upper, over = power_bounds_pair(m, 0.04, T1, T2, margin)
-    np.testing.assert_allclose(lower, ref.lower, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(upper, ref.upper, rtol=1e-12, atol=1e-12)
-    assert list(over) == list(ref.over_limit)
-
-
 @settings(max_examples=40, deadline=None)
 @given(x=st.lists(st.floats(-50.0, 50.0), min_size=4, max_size=4),
        d=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4),
