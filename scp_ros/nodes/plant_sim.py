@@ -39,8 +39,7 @@ from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
 from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     SchemaParameters, request_stop,
-                     diagnostic_status, publish_diagnostics, to_stamp)
+                     SchemaParameters, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
 
@@ -167,10 +166,7 @@ class PlantSim(Node):
             self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
         truth[0] += self.origin
         self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
-        self.samples += 1
-        self.wall_last_sample = time.monotonic()
-        if self.wall_first_sample is None:
-            self.wall_first_sample = self.wall_last_sample
+        self._count_sample()
         self.duty = duty
 
     # -- wall clock ---------------------------------------------------------------------------
@@ -241,13 +237,16 @@ class PlantSim(Node):
         self.pub_sample.publish(self.msg_sample)
         self.msg_truth.data = [float(x) for x in truth]
         self.pub_truth.publish(self.msg_truth)
+        self._count_sample()
+        if self.lockstep:
+            self.waiting = True
+            self.lockstep_timer.reset()
+
+    def _count_sample(self) -> None:
         self.samples += 1
         self.wall_last_sample = time.monotonic()
         if self.wall_first_sample is None:
             self.wall_first_sample = self.wall_last_sample
-        if self.lockstep:
-            self.waiting = True
-            self.lockstep_timer.reset()
 
     def _realtime_factor(self) -> float:
         """Sim seconds per wall second from the first sample to the newest (nan before two)."""
