@@ -35,8 +35,9 @@ class TimeDelayEstimator:
         self.estimate = np.zeros(self.A.shape[0])
 
     def raw_estimate(self, x: np.ndarray, x_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11)."""
-        return x - self.A @ x_prev - self.B @ u_prev
+        """``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11), as one product with
+        ``[A_d B_d]``."""
+        return x - self._AB @ np.concatenate((x_prev, u_prev))
 
     def update(self, x: np.ndarray) -> np.ndarray:
         """Feed the measured state ``x_k``; returns the filtered estimate held over the horizon.
@@ -46,8 +47,7 @@ class TimeDelayEstimator:
         """
         x = np.asarray(x, dtype=float)
         if self.x_prev is not None and self.u_prev is not None:
-            # eq. 11 as one product: x_k - [A_d B_d] [x_{k-1}; u_{k-1}]
-            self.raw = x - self._AB @ np.concatenate((self.x_prev, self.u_prev))
+            self.raw = self.raw_estimate(x, self.x_prev, self.u_prev)
             self.estimate = self.estimate + self.alpha * (self.raw - self.estimate)
         self.x_prev = x.copy()
         self.u_prev = None
