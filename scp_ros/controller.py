@@ -325,10 +325,8 @@ class JointController:
             plan = np.minimum(np.maximum(plan, lb), ub)
             status = 'fallback'
         # power -> duty in [0, 1] -> the power that duty really gives
-        watts_per_duty = m.V_supply ** 2 / m.R
-        duty = np.array([min(max(float(plan[0]) / watts_per_duty, 0.0), 1.0),
-                         min(max(float(plan[1]) / watts_per_duty, 0.0), 1.0)])
-        power = duty * watts_per_duty
+        duty = np.minimum(np.maximum(mdl.duty_from_power(m, plan[:2]), 0.0), 1.0)
+        power = mdl.power_from_duty(m, duty)
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)
@@ -346,8 +344,8 @@ class JointController:
                      warnings: list[str]) -> np.ndarray:
         """Sum target clipped to what the bundles can hold at each preview angle: at least the
         temperature difference the angle needs (with the estimated load when
-        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's target starts being
-        clamped (at most every 10 s)."""
+        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's
+        target starts being clamped (at most every 10 s)."""
         s = self.sum_target(theta_ref)
         dT_max = self._dT_max
         if self.values['mpc.load_aware_sum'] and self.values['mpc.tde']:
