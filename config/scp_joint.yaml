@@ -94,13 +94,22 @@
       timeout: 0.25              # s, device watchdog: no duty frame -> outputs off
       lockstep: false            # one sample frame per answered duty frame
 
+    # The shipped firmware on an emulated ATmega328P wired to the truth plant (scp_ros/firmware_rig.py,
+    # plant_sim device: firmware; build: make -C firmware && make -C firmware/emulator).
+    firmware:
+      elf: ''                    # '' = firmware/build/scp_device.elf of this checkout
+      emulator: ''               # '' = firmware/emulator/build/scp_rig_emu of this checkout
+      link: ''                   # symlink to the emulated UART0 pty ('' = one in a temporary directory)
+      slice: 0.001               # s of emulated time between exchanges with the truth plant
+      hold_timeout: 2.0          # s wall, lockstep: hold after a sample frame for the duty frame
+
     # ROS 2 nodes (issue 4): each node reads its own section (plant_sim: sim.*), so a command-line
     # `-p sim.duration:=20` overrides these (a `/**/<node>` section would win over -p).
     sim:
       lockstep: false            # true: /clock + wait for each sample's command (repeatable runs)
       lockstep_timeout: 2.0      # s wall; then the sample is held with zero heating (counted)
       duration: 0.0              # s sim time; 0 = run forever
-      device: topic              # topic | serial_pty
+      device: topic              # topic | serial_pty | firmware
       wait_for_nodes: ''         # nodes that must report ready first, e.g. sensor_bridge,mpc_controller
       start_delay: 0.5           # s wall after the graph is ready
       disturbance: none          # none | paper (the TDE experiment's d_k)

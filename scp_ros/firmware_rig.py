@@ -6,8 +6,11 @@ the emulator runs the AVR in slices of ``firmware.slice`` s of emulated time and
 slice boundary, reports the fraction of the slice each MOSFET gate was high; this side
 advances the truth plant by exactly that slice with those duties (true resistances, so PWM
 resolution and the timer's real duty are in the result) and answers with the encoder count of
-the true angle and the two MLX90614 RAM words (the package's IR sensor model: lag, noise,
-resolution, updated once per sample period of emulated time). A run therefore depends on
+the true angle. When the firmware begins a sample (addresses the first thermometer) it gets
+both MLX90614 RAM words from the package's IR sensor model (lag, noise, resolution; one noise
+draw per sample, as the other backends' emulated DAQ). The truth plant starts at the device's
+first sample frame (the joint is held at ``plant.theta_init`` while the board boots), so
+sample k sees the plant k sample periods in, as on the other backends. A run therefore depends on
 emulated time only, not on the host's speed.
 
 The host (``sensor_bridge`` with ``backend: serial``, a test) opens the pty at ``path`` as it
@@ -111,6 +114,7 @@ class FirmwareRig:
                  slice_s: float | None = None, boot_on_open: bool | None = None,
                  on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
                  max_samples: int | None = None, log_path: str | None = None):
+        """``log_path``: the emulator's stderr (default: next to the pty link, ``<link>.emu.log``)."""
         v: Mapping[str, Any] = config.values
         if mode not in MODES:
             raise ParamError(f"firmware rig mode must be one of {', '.join(MODES)}, not '{mode}'")
@@ -136,8 +140,8 @@ class FirmwareRig:
         self.sensor_faults: list[str | None] = [None, None]
         self.ir_override: list[float | None] = [None, None]
         self._hang = [False, False]
-        self._ir = [config.plant.T_amb, config.plant.T_amb]
-        self._next_ir_k = 0
+        self._ir_t: float | None = None     # plant time of the newest IR reading
+        self.running = False               # the truth plant runs from the first sample frame on
         self.t = 0.0                       # emulated s since power-on
         self.duty = np.zeros(2)            # gate duties over the newest slice
         self.resets = 0
@@ -148,7 +152,7 @@ class FirmwareRig:
         self.loop_time: LoopTime | None = None
         self.finished = False
         self.error: str | None = None
-        self._parser = protocol.FrameParser()
+        self.parser = protocol.FrameParser()   # the device's lines, as the plant side sees them
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._proc: subprocess.Popen | None = None
@@ -159,15 +163,19 @@ class FirmwareRig:
 
     # -- running --------------------------------------------------------------------------
     @property
+    def counters(self) -> dict[str, int]:
+        return {'samples_sent': self.samples, 'avr_resets': self.resets, 'host_bytes': self.host_bytes}
+
+    @property
     def path(self) -> str:
         return self.link or ''
 
     def start(self) -> str:
         """Start the emulator; returns the pty path once it exists."""
-        if self.log_path is None or self.link is None:
+        if self.link is None:
             self._tmp = tempfile.TemporaryDirectory(prefix='scp_fw_')
-            self.log_path = self.log_path or f'{self._tmp.name}/scp_rig_emu.log'
-            self.link = self.link or f'{self._tmp.name}/pty'
+            self.link = f'{self._tmp.name}/pty'
+        self.log_path = self.log_path or f'{self.link}.emu.log'
         ours, theirs = socket.socketpair()
         cmd = [str(self.emulator), '--elf', str(self.elf), '--control-fd', str(theirs.fileno()),
                '--mode', self.mode, '--slice-us', str(int(round(self.slice_s * 1e6))),
@@ -254,6 +262,8 @@ class FirmwareRig:
                     return
                 if line.startswith(b'L '):
                     self._on_line(line)
+                elif line.startswith(b'T '):
+                    self._on_thermometers()
                 elif line.startswith(b'Q '):
                     self._on_quit(line)
                     return
@@ -276,22 +286,11 @@ class FirmwareRig:
             self._reply('Q\n')
             return
         duty = np.array([h1 / period, h2 / period])
-        if cycle > 0:
+        if cycle > 0 and self.running:
             self.plant.step(duty)
-        T1, T2 = self.plant.temperatures
-        while self.plant.t >= self._next_ir_k * self.Ts - 1e-12:   # IR model at the sample rate
-            frame = self.daq.frame(self.plant.t, float(self.plant.x[0]), float(T1), float(T2),
-                                   self._next_ir_k == 0)
-            self._ir = [frame[2], frame[3]]
-            self._next_ir_k += 1
         counts = int(encoder_counts(float(self.plant.x[0]), self.cpr))
-        raw, codes = [], []
+        codes = []
         for i in range(2):
-            value = self.ir_override[i] if self.ir_override[i] is not None else self._ir[i]
-            r = mlx_raw(value)
-            if self.sensor_faults[i] == 'error_flag':
-                r |= MLX_ERROR_FLAG
-            raw.append(r)
             code = FAULT_CODES.get(self.sensor_faults[i])
             if code is None:
                 raise ValueError(f'sensor_faults[{i}] must be one of {sorted(k for k in FAULT_CODES if k)}'
@@ -305,16 +304,32 @@ class FirmwareRig:
             self.resets = resets
             self.host_bytes = host_bytes
             self.duty_log.append((self.t, float(duty[0]), float(duty[1])))
-        self._reply(f'{counts} {raw[0]} {raw[1]} {codes[0]} {codes[1]}\n')
+        self._reply(f'{counts} {codes[0]} {codes[1]}\n')
+
+    def _on_thermometers(self) -> None:
+        """The firmware starts a sample: both IR readings now (the package's sensor model, one
+        noise draw per sample as the emulated DAQ of the other backends)."""
+        dt = 0.0 if self._ir_t is None else self.plant.t - self._ir_t
+        self._ir_t = self.plant.t
+        raw = []
+        for i, T in enumerate(self.plant.temperatures):
+            reading = self.daq.ir[i].read(float(T), dt)
+            value = self.ir_override[i] if self.ir_override[i] is not None else reading
+            r = mlx_raw(value)
+            if self.sensor_faults[i] == 'error_flag':
+                r |= MLX_ERROR_FLAG
+            raw.append(r)
+        self._reply(f'{raw[0]} {raw[1]}\n')
 
     def _on_line(self, line: bytes) -> None:
         _, cycle, text = line.rstrip(b'\n').split(b' ', 2)
-        frames = self._parser.feed(text + b'\n')
+        frames = self.parser.feed(text + b'\n')
         frame = frames[0] if frames else None
         t = int(cycle) / F_CPU
         with self._lock:
             self.lines.append(DeviceLine(t, text.decode(errors='replace'), frame))
         if isinstance(frame, protocol.SampleFrame):
+            self.running = True
             if self.max_samples is not None and self.samples >= self.max_samples:
                 self.finished = True
                 self._reply('Q\n')

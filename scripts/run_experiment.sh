@@ -10,13 +10,15 @@
 #                (tde_ablation runs twice, with and without TDE, under the paper's disturbance:
 #                 results/tde_ablation/{run, run_without_tde, metrics.json with both})
 #   --realtime   wall clock instead of lockstep (takes the experiment's real duration)
-#   --backend B  topic (default) or serial: plant_sim offers the rig as a serial device on a
-#                pseudo-terminal (protocol v1) and sensor_bridge talks to it, the rig's path
+#   --backend B  topic (default); serial: plant_sim offers the rig as a serial device on a
+#                pseudo-terminal (protocol v1) and sensor_bridge talks to it, the rig's path;
+#                firmware: as serial, but the device is the shipped firmware on an emulated
+#                ATmega328P (simavr) wired to the simulated joint (built here with make)
 #   --duration S cut the run to S s (quick checks)
 set -euo pipefail
 . "$(dirname "$0")/graph_lib.sh"
 
-usage() { sed -n '2,15p' "$0"; }
+usage() { sed -n '2,17p' "$0"; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 name="$1"; shift
 case "$name" in
@@ -46,11 +48,15 @@ while [ $# -gt 0 ]; do
     *) echo "run_experiment.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
-case "$backend" in topic|serial) ;; *) echo "run_experiment.sh: --backend must be topic or serial, not '$backend'" >&2; exit 2 ;; esac
+case "$backend" in topic|serial|firmware) ;; *) echo "run_experiment.sh: --backend must be topic, serial or firmware, not '$backend'" >&2; exit 2 ;; esac
 [ -f "$config" ] || { echo "run_experiment.sh: config file $config does not exist" >&2; exit 2; }
 [ -z "$seed" ] || params+=(-p "plant.seed:=$seed")
 
 scp_ensure_build
+if [ "$backend" = firmware ]; then
+  make -s -C "$SCP_ROS_ROOT/firmware" >/dev/null && make -s -C "$SCP_ROS_ROOT/firmware/emulator" >/dev/null \
+    || { echo "run_experiment.sh: building the firmware or its emulator failed (needs gcc-avr avr-libc arduino-core-avr arduino-mk libsimavr-dev)" >&2; exit 1; }
+fi
 folder="$out/$name"
 mkdir -p "$folder"
 folder="$(realpath "$folder")"
@@ -81,6 +87,9 @@ run_graph() {
   local bridge_dev=() plant_dev=()
   if [ "$backend" = serial ]; then
     plant_dev=(-p sim.device:=serial_pty -p "virtual_device.link:=$logs/pty")
+    bridge_dev=(-p sensor_bridge.backend:=serial -p "serial.port:=$logs/pty" -p serial.reconnect_period:=0.1)
+  elif [ "$backend" = firmware ]; then
+    plant_dev=(-p sim.device:=firmware -p "firmware.link:=$logs/pty")
     bridge_dev=(-p sensor_bridge.backend:=serial -p "serial.port:=$logs/pty" -p serial.reconnect_period:=0.1)
   fi
   scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}" "${bridge_dev[@]}"

@@ -16,9 +16,12 @@
  * (gate k is high high_k/period of the time over the slice just ended; resets: AVR resets so
  * far; host_bytes: bytes received from the host so far) and reads the plant's answer for the
  * next slice:
- *   "<encoder counts> <raw1> <raw2> <fault1> <fault2>\n"
- * raw_k: the 16-bit RAM 0x07 word of thermometer k; fault_k: 0 none, 1 NACK (no answer),
- * 2 bad PEC, 3 hung bus (SCL held low: the TWI never completes, until the next AVR reset).
+ *   "<encoder counts> <fault1> <fault2>\n"
+ * fault_k of thermometer k: 0 none, 1 NACK (no answer), 2 bad PEC, 3 hung bus (SCL held low:
+ * the TWI never completes, until the next AVR reset).
+ * When the firmware addresses the first thermometer (a sample begins), the emulator asks
+ *   "T <cycle>\n"
+ * and the plant side answers both thermometers' RAM 0x07 words as read now: "<raw1> <raw2>\n".
  * Each complete line the device sends goes to the plant side first, as
  *   "L <cycle> <line without the newline>\n"
  * and reaches the pty once the plant side answered "A\n" (so it can publish /clock first).
@@ -267,6 +270,26 @@ static uint8_t crc8(const uint8_t *d, size_t n)  /* SMBus PEC: CRC-8, poly 0x07,
     return c;
 }
 
+static int read_control_line(char *line, size_t cap);
+static void write_control(const char *s);
+
+/* Both thermometers' readings at this instant, from the plant side. */
+static void sample_thermometers(void)
+{
+    char line[64];
+    snprintf(line, sizeof line, "T %llu\n", (unsigned long long)avr->cycle);
+    write_control(line);
+    unsigned int raw[2];
+    if (!read_control_line(line, sizeof line))
+        exit(0);
+    if (sscanf(line, "%u %u", &raw[0], &raw[1]) != 2) {
+        fprintf(stderr, "scp_rig_emu: bad thermometer line '%s'\n", line);
+        exit(2);
+    }
+    mlx[0].raw = (uint16_t)raw[0];
+    mlx[1].raw = (uint16_t)raw[1];
+}
+
 static void twi_reply(uint8_t msg, uint8_t addr, uint8_t data)
 {
     avr_raise_irq(twi_in, avr_twi_irq_msg(msg, addr, data));
@@ -282,6 +305,8 @@ static void twi_hook(avr_irq_t *irq, uint32_t value, void *param)
         for (int i = 0; i < 2; ++i)
             mlx[i].selected = 0;
     if (v.u.twi.msg & TWI_COND_START) {
+        if ((v.u.twi.addr >> 1) == mlx[0].address && !(v.u.twi.addr & 1))
+            sample_thermometers();
         for (int i = 0; i < 2; ++i) {
             mlx_t *m = &mlx[i];
             m->selected = 0;
@@ -499,14 +524,12 @@ static int exchange(void)
     if (line[0] == 'Q')
         quit_with_stats();
     long long counts;
-    unsigned int raw[2];
     int fault[2];
-    if (sscanf(line, "%lld %u %u %d %d", &counts, &raw[0], &raw[1], &fault[0], &fault[1]) != 5) {
+    if (sscanf(line, "%lld %d %d", &counts, &fault[0], &fault[1]) != 3) {
         fprintf(stderr, "scp_rig_emu: bad control line '%s'\n", line);
         exit(2);
     }
     for (int i = 0; i < 2; ++i) {
-        mlx[i].raw = (uint16_t)raw[i];
         if (mlx[i].fault != FAULT_HUNG || fault[i] != FAULT_NONE)  /* a hang lasts to the reset */
             mlx[i].fault = fault[i];
     }

@@ -17,8 +17,9 @@ SIM = [
     _f('sim.lockstep_timeout', 2.0, 's', 0.001, 3600.0, 'lockstep: wall time to wait for the '
        'command answering a sample; then the sample is held with zero heating and counted'),
     _f('sim.duration', 0.0, 's', 0.0, 1e7, 'stop after this much sim time (0: run forever)'),
-    Spec('sim.device', str, 'topic', 'how the simulated DAQ is offered: device/* topics, or a '
-         'virtual serial port (serial_pty)', choices=('topic', 'serial_pty')),
+    Spec('sim.device', str, 'topic', 'how the simulated DAQ is offered: device/* topics, a '
+         'virtual serial port (serial_pty), or the shipped firmware on an emulated ATmega328P '
+         'behind a serial port (firmware)', choices=('topic', 'serial_pty', 'firmware')),
     Spec('sim.wait_for_nodes', str, '', 'comma-separated node names (in this namespace) that must '
          'report ready on /diagnostics before the first sample, e.g. sensor_bridge,mpc_controller'),
     _f('sim.start_delay', 0.5, 's', 0.0, 600.0, 'extra wall time after the graph is ready, before '

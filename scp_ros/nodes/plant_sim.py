@@ -23,6 +23,11 @@ and ``sim/ground_truth`` are still published here, and in lockstep the device wa
 ``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
 on the wall clock ``sim/ground_truth`` is in ROS time from the start, as the bridge stamps the
 samples (the two agree to the serial latency, not exactly).
+
+With ``sim.device: firmware`` the shipped firmware runs on an emulated ATmega328P wired to the
+truth plant (:class:`scp_ros.firmware_rig.FirmwareRig`, its UART on a pty at ``firmware.link``);
+in lockstep the emulator holds after each sample frame for the duty frame, otherwise it is
+paced to the wall clock. ``/clock`` and ``sim/ground_truth`` carry the firmware's clock.
 """
 from __future__ import annotations
 
@@ -50,17 +55,26 @@ REPORTS_READY = ('sensor_bridge', 'mpc_controller', 'setpoint', 'recorder')
 class PlantSim(Node):
     def __init__(self):
         super().__init__('plant_sim')
-        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device'])
+        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device', 'firmware'])
         v = self.params.values
         self.lockstep = v['sim.lockstep']
         self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
         Ts = 1.0 / v['sample_rate']
         self.n_samples = int(round(v['sim.duration'] / Ts)) if v['sim.duration'] > 0 else None
         self.device = None
-        if v['sim.device'] == 'serial_pty':
-            if self.disturbance is not None:
-                raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
-                                 "sim.device 'serial_pty'")
+        self.device_kind = ('firmware on an emulated ATmega328P' if v['sim.device'] == 'firmware'
+                            else 'virtual serial device (protocol v1)')
+        if v['sim.device'] != 'topic' and self.disturbance is not None:
+            raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
+                             f"sim.device '{v['sim.device']}'")
+        if v['sim.device'] == 'firmware':
+            from ..firmware_rig import FirmwareRig
+            self.device = FirmwareRig(
+                JointConfig(dict(v), 'ros parameters'), mode='lockstep' if self.lockstep else 'realtime',
+                hold_timeout=v['sim.lockstep_timeout'], on_sample=self._on_device_sample,
+                max_samples=self.n_samples)
+            self.rig = self.device
+        elif v['sim.device'] == 'serial_pty':
             from ..virtual_device import VirtualDevice
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
@@ -149,7 +163,7 @@ class PlantSim(Node):
         if not self.lockstep:
             self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
         path = self.device.start()
-        self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+        self.get_logger().info(f'{self.device_kind} at {path}'
                                + (f' -> {self.device.slave_name}' if self.device.link else ''))
         self.create_timer(0.05, self._device_watch, clock=self.wall)
 
@@ -268,7 +282,7 @@ class PlantSim(Node):
             'realtime_factor': f'{self._realtime_factor():.3f}'}
         hardware = 'simulated rig'
         if self.device is not None:
-            hardware = f'simulated rig on virtual serial device {self.device.path}'
+            hardware = f'simulated rig, {self.device_kind} {self.device.path}'
             values.update({f'device.{k}': n for k, n in self.device.counters.items()})
             values.update({f'device.frames_{k}': n for k, n in self.device.parser.counters.items()})
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values, hardware)])
