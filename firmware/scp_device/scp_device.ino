@@ -1,5 +1,6 @@
 // scp_device: reference firmware for an SCP joint rig, Arduino Uno / Nano (ATmega328P, 16 MHz).
-// Protocol v1 (docs/hardware.md); the protocol logic is scp_protocol.c, tested on the host.
+// Protocol v2 (docs/hardware.md); the protocol logic is scp_protocol.c and the protections are
+// scp_protection.c, both portable C tested on the host against the Python implementation.
 //
 // Wiring (see docs/hardware.md):
 //   D9  (OC1A) -> gate driver / logic-level N-MOSFET of bundle 1 (10 k pull-down on the gate)
@@ -7,13 +8,23 @@
 //   D2, D3 (INT0, INT1) <- quadrature encoder A, B (2048 counts/rev after x4 decoding)
 //   A4/A5 (SDA/SCL) <-> two MLX90614 IR thermometers at I2C addresses 0x5A (bundle 1), 0x5B (bundle 2)
 //
-// Safety on the device: outputs are off from reset until the first valid duty frame, and go off
-// again whenever no valid duty frame arrived within WATCHDOG_MS; the AVR hardware watchdog resets
-// the board (gates pulled low) if the loop ever hangs.
+// Safety on the device, independent of the host:
+// - outputs are off from reset until the first valid duty frame, and go off again whenever no
+//   valid duty frame arrived within WATCHDOG_MS;
+// - every MLX90614 read is checked (SMBus PEC, NACK, error flag, range): a faulted sensor turns
+//   its bundle's output off while the fault lasts;
+// - a reading at or above TRIP_CENTI_C latches an over-temperature trip: both outputs off until
+//   an R frame finds the bundle below TRIP_CENTI_C - HYSTERESIS_CENTI_C, or a power cycle;
+// - duties are clamped to a ceiling (default and maximum CEILING_MAX, settable lower once per
+//   connection with a C frame);
+// - the loop cannot hang silently: every Wire wait ends after WIRE_TIMEOUT_US (Wire's timeout in
+//   core 1.8.x, which also resets the TWI hardware), and the AVR hardware watchdog (250 ms) resets
+//   the board (gates pulled low) if anything else blocks.
 #include <Wire.h>
 #include <avr/wdt.h>
 
 extern "C" {
+#include "scp_protection.h"
 #include "scp_protocol.h"
 }
 
@@ -23,10 +34,16 @@ static const uint16_t WATCHDOG_MS = 250;     // host silent this long -> outputs
 static const uint8_t PWM_BITS = 10;
 static const uint16_t PWM_TOP = (1u << PWM_BITS) - 1u;
 static const uint8_t IR_ADDRESS[2] = {0x5A, 0x5B};
+static const uint8_t IR_RAM_TOBJ1 = 0x07;
+static const uint32_t WIRE_TIMEOUT_US = 5000;  // one SMBus read takes about 0.6 ms at 100 kHz
+static const int32_t TRIP_CENTI_C = 8200;        // model.T_max 80 + 2 degC: above every host limit
+static const int32_t HYSTERESIS_CENTI_C = 1000;  // a reset needs the bundle below 72 degC
+static const uint16_t CEILING_MAX = 2833;        // 75 W at 30 V on 3.4 ohm: 75 * 3.4 / 900
 static const uint8_t PIN_ENC_A = 2, PIN_ENC_B = 3, PIN_PWM_1 = 9, PIN_PWM_2 = 10;
 
 static scp_parser_t parser;
 static scp_watchdog_t watchdog;
+static scp_protection_t protection;
 static volatile int32_t encoder_counts = 0;
 static volatile uint8_t encoder_state = 0;
 static uint16_t sample_seq = 0;
@@ -48,37 +65,41 @@ static void set_outputs(uint16_t d1, uint16_t d2)  // duties 0..SCP_DUTY_SCALE
     OCR1B = (uint16_t)(((uint32_t)d2 * PWM_TOP + SCP_DUTY_SCALE / 2) / SCP_DUTY_SCALE);
 }
 
-// MLX90614 object temperature (RAM 0x07, 0.02 K per LSB) in centi-degC; false on a fault.
+// MLX90614 object temperature (RAM 0x07) in centi-degC; false on a fault (NACK, Wire timeout,
+// short read, bad PEC, the sensor's error flag, out of range).
 static bool read_ir(uint8_t address, int32_t *centi_c)
 {
     Wire.beginTransmission(address);
-    Wire.write(0x07);
+    Wire.write(IR_RAM_TOBJ1);
     if (Wire.endTransmission(false) != 0)
         return false;
     if (Wire.requestFrom(address, (uint8_t)3) != 3)
         return false;
-    uint16_t raw = (uint16_t)Wire.read();
-    raw |= (uint16_t)Wire.read() << 8;
-    Wire.read();  // PEC, not checked: the value range check below catches most bus errors
-    if (raw & 0x8000u)
-        return false;  // the sensor's error flag
-    *centi_c = (int32_t)raw * 2 - 27315;
-    return *centi_c > -7000 && *centi_c < 38000;
+    uint8_t lsb = (uint8_t)Wire.read();
+    uint8_t msb = (uint8_t)Wire.read();
+    uint8_t pec = (uint8_t)Wire.read();
+    return scp_mlx90614_decode(address, IR_RAM_TOBJ1, lsb, msb, pec, centi_c) != 0;
 }
 
 static void send_version()
 {
     char line[SCP_MAX_FRAME + 8];
-    size_t n = scp_encode_version(line, sizeof line, DEVICE_NAME, PERIOD_US, WATCHDOG_MS, PWM_BITS);
+    size_t n = scp_encode_version(line, sizeof line, DEVICE_NAME, PERIOD_US, WATCHDOG_MS, PWM_BITS,
+                                  TRIP_CENTI_C, protection.ceiling, protection.ceiling_max);
     Serial.write((const uint8_t *)line, n);
 }
 
+// Read both thermometers into the protections, then send the sample with their flags.
 static void send_sample(uint8_t flags)
 {
     int32_t ir[2] = {0, 0};
-    for (uint8_t i = 0; i < 2; ++i)
-        if (!read_ir(IR_ADDRESS[i], &ir[i]))
-            flags |= (uint8_t)(i == 0 ? SCP_FLAG_SENSOR_1_FAULT : SCP_FLAG_SENSOR_2_FAULT);
+    for (uint8_t i = 0; i < 2; ++i) {
+        bool valid = read_ir(IR_ADDRESS[i], &ir[i]);
+        if (!valid)
+            ir[i] = 0;
+        scp_protection_observe(&protection, i, valid ? 1 : 0, ir[i]);
+    }
+    flags |= scp_protection_take_flags(&protection);
     noInterrupts();
     int32_t counts = encoder_counts;
     interrupts();
@@ -108,9 +129,11 @@ void setup()
 
     Wire.begin();
     Wire.setClock(100000);  // MLX90614 SMBus: at most 100 kHz
+    Wire.setWireTimeout(WIRE_TIMEOUT_US, true);  // a stuck bus ends the read (a fault), TWI reset
     Serial.begin(115200);
     scp_parser_init(&parser);
     scp_watchdog_init(&watchdog, WATCHDOG_MS);
+    scp_protection_init(&protection, TRIP_CENTI_C, HYSTERESIS_CENTI_C, CEILING_MAX, CEILING_MAX);
     send_version();  // unasked, so a host sees a reboot (it resets its sequence check)
     next_sample_us = micros() + PERIOD_US;
 }
@@ -122,10 +145,20 @@ void loop()
     while (Serial.available() > 0) {
         switch (scp_parser_feed(&parser, (uint8_t)Serial.read(), &cmd)) {
         case SCP_DUTY:
-            scp_watchdog_feed(&watchdog, millis(), cmd.d1, cmd.d2);
+            scp_watchdog_feed(&watchdog, millis(), scp_protection_clamp(&protection, cmd.d1),
+                              scp_protection_clamp(&protection, cmd.d2));
             break;
         case SCP_HELLO:
-            send_version();
+            if (cmd.version == SCP_PROTOCOL_VERSION)
+                scp_protection_connect(&protection);  // a new connection: default ceiling
+            send_version();  // another version: the host sees ours and refuses us
+            break;
+        case SCP_CEILING:
+            if (scp_protection_set_ceiling(&protection, cmd.ceiling))
+                send_version();  // the host confirms the ceiling in force
+            break;
+        case SCP_RESET:
+            scp_protection_reset(&protection, cmd.mask);  // the sample flags show the result
             break;
         default:
             break;
@@ -133,9 +166,10 @@ void loop()
     }
     uint16_t d1, d2;
     uint8_t expired = scp_watchdog_outputs(&watchdog, millis(), &d1, &d2);
-    set_outputs(d1, d2);
     if ((int32_t)(micros() - next_sample_us) >= 0) {
         next_sample_us += PERIOD_US;
         send_sample(expired ? SCP_FLAG_WATCHDOG : 0);
     }
+    scp_protection_outputs(&protection, d1, d2, &d1, &d2);
+    set_outputs(d1, d2);
 }

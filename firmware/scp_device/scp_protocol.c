@@ -1,4 +1,4 @@
-/* SCP serial protocol v1, device side (see scp_protocol.h). Mirrors scp_ros/protocol.py. */
+/* SCP serial protocol v2, device side (see scp_protocol.h). Mirrors scp_ros/protocol.py. */
 #include "scp_protocol.h"
 
 #define SEQ_MODULUS 65536L
@@ -95,6 +95,20 @@ static scp_kind_t decode(scp_parser_t *p, const char *body, size_t len, scp_comm
         out->version = (uint16_t)v[0];
         return SCP_HELLO;
     }
+    if (n == 2 && lens[0] == 1 && body[0] == 'C') {
+        if (!parse_int(body + starts[1], lens[1], 0, SCP_DUTY_SCALE, &v[0]))
+            return SCP_NONE;
+        out->kind = SCP_CEILING;
+        out->ceiling = (uint16_t)v[0];
+        return SCP_CEILING;
+    }
+    if (n == 2 && lens[0] == 1 && body[0] == 'R') {
+        if (!parse_int(body + starts[1], lens[1], 1, 3, &v[0]))
+            return SCP_NONE;
+        out->kind = SCP_RESET;
+        out->mask = (uint8_t)v[0];
+        return SCP_RESET;
+    }
     (void)p;
     return SCP_NONE; /* S and V frames are the device's own output: never valid input */
 }
@@ -139,7 +153,7 @@ static scp_kind_t finish(scp_parser_t *p, scp_command_t *out)
     if (kind == SCP_HELLO) {
         p->have_seq = 0; /* the host (re)connected: its duty sequence starts afresh */
         p->behind = 0;
-    } else {
+    } else if (kind == SCP_DUTY) {
         if (p->have_seq) {
             long ahead = ((long)out->seq - (long)p->last_seq + SEQ_MODULUS) % SEQ_MODULUS;
             if (ahead == 0) {
@@ -261,7 +275,8 @@ size_t scp_encode_sample(char *out, size_t cap, uint16_t seq, uint32_t t_ms, int
 }
 
 size_t scp_encode_version(char *out, size_t cap, const char *name, uint32_t period_us,
-                          uint16_t timeout_ms, uint8_t pwm_bits)
+                          uint16_t timeout_ms, uint8_t pwm_bits, int32_t trip_centi_c,
+                          uint16_t ceiling, uint16_t ceiling_max)
 {
     writer_t w = {out, cap, 0, 1};
     put_str(&w, "$V,");
@@ -274,6 +289,12 @@ size_t scp_encode_version(char *out, size_t cap, const char *name, uint32_t peri
     put_int(&w, timeout_ms);
     put(&w, ',');
     put_int(&w, pwm_bits);
+    put(&w, ',');
+    put_int(&w, trip_centi_c);
+    put(&w, ',');
+    put_int(&w, ceiling);
+    put(&w, ',');
+    put_int(&w, ceiling_max);
     return close_frame(&w);
 }
 
