@@ -1,4 +1,4 @@
-"""SCP serial protocol, version 1 (see docs/hardware.md): frames, checksum, streaming parser.
+"""SCP serial protocol, version 2 (see docs/hardware.md): frames, checksum, streaming parser.
 
 Every frame is one ASCII line ``$<type>,<fields...>*<crc>\\n``; ``crc`` is CRC-16/CCITT-FALSE
 (poly 0x1021, init 0xFFFF, as ``binascii.crc_hqx(body, 0xFFFF)``) over the bytes between ``$``
@@ -10,13 +10,21 @@ type   direction  fields
 ``S``  device->   sample: ``seq`` (0..65535, wraps), ``t_ms`` (device clock, 0..2^32-1),
        host       ``counts`` (signed encoder counts), ``ir1``, ``ir2`` (centi-degC, signed),
                   ``flags`` (bit 0 outputs off by the device watchdog, bit 1/2 sensor 1/2
-                  fault)
+                  fault, bit 3/4 latched over-temperature trip of bundle 1/2, bit 5 a duty
+                  was clamped to the ceiling since the last sample)
 ``D``  host->     duty: ``seq`` (0..65535, wraps), ``d1``, ``d2`` (0..10000 = duty 0..1)
        device
 ``H``  host->     hello: ``version`` (protocol version the host speaks)
        device
 ``V``  device->   version: ``version``, ``name`` (no ``,*$``), ``period_us`` (sample period),
-       host       ``timeout_ms`` (device watchdog), ``pwm_bits``
+       host       ``timeout_ms`` (device watchdog), ``pwm_bits``, ``trip`` (over-temperature
+                  trip, centi-degC), ``ceiling`` (duty ceiling in force, 0..10000),
+                  ``ceiling_max`` (its compile-time maximum). A ``V`` of another version
+                  decodes as :class:`ForeignVersionFrame` (version and name only).
+``C``  host->     duty ceiling: ``ceiling`` (0..10000); accepted once per connection, answered
+       device     by ``V``
+``R``  host->     reset over-temperature trips: ``mask`` (1, 2, 3 = bundle 1, 2, both)
+       device
 =====  =========  ==========================================================================
 
 The parser never raises: it counts every bad frame by reason and passes the valid frames
@@ -28,7 +36,7 @@ import binascii
 import math
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 DUTY_SCALE = 10000  # duty 1.0 on the wire
 TEMPERATURE_SCALE = 100  # centi-degC on the wire
 MAX_FRAME = 96  # bytes between '$' and '\n'; longer is corruption
@@ -37,6 +45,9 @@ SEQ_MODULUS = 1 << 16
 FLAG_WATCHDOG = 1  # device turned its outputs off: no valid duty frame within its timeout
 FLAG_SENSOR_1_FAULT = 2
 FLAG_SENSOR_2_FAULT = 4
+FLAG_TRIP_1 = 8  # latched over-temperature trip of bundle 1 (device outputs off)
+FLAG_TRIP_2 = 16
+FLAG_CLAMPED = 32  # the device clamped a duty to its ceiling since the last sample
 
 
 @dataclass(frozen=True)
@@ -73,14 +84,37 @@ class HelloFrame:
 
 @dataclass(frozen=True)
 class VersionFrame:
+    """The device's identity and protections: trip limit in degC, duty ceilings in [0, 1]."""
+
     version: int
     name: str
     period_us: int
     timeout_ms: int
     pwm_bits: int
+    trip_c: float
+    ceiling: float
+    ceiling_max: float
 
 
-Frame = SampleFrame | DutyFrame | HelloFrame | VersionFrame
+@dataclass(frozen=True)
+class ForeignVersionFrame:
+    """A version frame of another protocol version: only its version and name are read."""
+
+    version: int
+    name: str
+
+
+@dataclass(frozen=True)
+class CeilingFrame:
+    ceiling: float
+
+
+@dataclass(frozen=True)
+class ResetFrame:
+    mask: int
+
+
+Frame = SampleFrame | DutyFrame | HelloFrame | VersionFrame | ForeignVersionFrame | CeilingFrame | ResetFrame
 
 
 def crc16(data: bytes) -> int:
@@ -130,13 +164,26 @@ def encode_hello(version: int = PROTOCOL_VERSION) -> bytes:
     return _wrap(f'H,{_check_int("version", version, 0, 65535)}')
 
 
-def encode_version(name: str, period_us: int, timeout_ms: int, pwm_bits: int,
-                   version: int = PROTOCOL_VERSION) -> bytes:
+def encode_version(name: str, period_us: int, timeout_ms: int, pwm_bits: int, trip_c: float,
+                   ceiling: float, ceiling_max: float, version: int = PROTOCOL_VERSION) -> bytes:
+    """Version frame; ``trip_c`` in degC, ``ceiling`` and ``ceiling_max`` as duties in [0, 1]."""
     if not name or any(c in name for c in ',*$\r\n') or not name.isascii():
         raise ValueError(f'device name {name!r} must be non-empty ASCII without , * $ or line breaks')
     return _wrap(f'V,{_check_int("version", version, 0, 65535)},{name},'
                  f'{_check_int("period_us", period_us, 1, 2**32 - 1)},'
-                 f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},{_check_int("pwm_bits", pwm_bits, 0, 32)}')
+                 f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},{_check_int("pwm_bits", pwm_bits, 0, 32)},'
+                 f'{_check_int("trip", temperature_to_wire(trip_c), -2**31, 2**31 - 1)},'
+                 f'{duty_to_wire(ceiling)},{duty_to_wire(ceiling_max)}')
+
+
+def encode_ceiling(ceiling: float) -> bytes:
+    """Duty ceiling frame (a duty in [0, 1])."""
+    return _wrap(f'C,{duty_to_wire(ceiling)}')
+
+
+def encode_reset(mask: int) -> bytes:
+    """Reset the latched over-temperature trips of the bundles in ``mask`` (1, 2 or 3)."""
+    return _wrap(f'R,{_check_int("mask", mask, 1, 3)}')
 
 
 def encode(frame: Frame) -> bytes:
@@ -146,7 +193,14 @@ def encode(frame: Frame) -> bytes:
         return encode_duty(frame.seq, frame.d1, frame.d2)
     if isinstance(frame, HelloFrame):
         return encode_hello(frame.version)
-    return encode_version(frame.name, frame.period_us, frame.timeout_ms, frame.pwm_bits, frame.version)
+    if isinstance(frame, VersionFrame):
+        return encode_version(frame.name, frame.period_us, frame.timeout_ms, frame.pwm_bits, frame.trip_c,
+                              frame.ceiling, frame.ceiling_max, frame.version)
+    if isinstance(frame, CeilingFrame):
+        return encode_ceiling(frame.ceiling)
+    if isinstance(frame, ResetFrame):
+        return encode_reset(frame.mask)
+    raise TypeError(f'{type(frame).__name__} is received only, never encoded (it has no fields beyond its name)')
 
 
 def _ints(fields: list[str], ranges: list[tuple[int, int]]) -> list[int] | None:
@@ -185,12 +239,25 @@ def decode_body(body: bytes) -> Frame | None:
     if kind == 'H' and len(fields) == 1:
         v = _ints(fields, [(0, 65535)])
         return None if v is None else HelloFrame(v[0])
-    if kind == 'V' and len(fields) == 5:
+    if kind == 'V' and len(fields) >= 2:
         version, name, *rest = fields
-        v = _ints([version, *rest], [(0, 65535), (1, 2**32 - 1), (1, 65535), (0, 32)])
-        if v is None or not name:
+        known = _ints([version], [(0, 65535)])
+        if known is None or not name:
             return None
-        return VersionFrame(v[0], name, v[1], v[2], v[3])
+        if known[0] != PROTOCOL_VERSION:
+            return ForeignVersionFrame(known[0], name)
+        v = _ints(rest, [(1, 2**32 - 1), (1, 65535), (0, 32), (-2**31, 2**31 - 1), (0, DUTY_SCALE),
+                         (0, DUTY_SCALE)]) if len(rest) == 6 else None
+        if v is None:
+            return None
+        return VersionFrame(known[0], name, v[0], v[1], v[2], v[3] / TEMPERATURE_SCALE, v[4] / DUTY_SCALE,
+                            v[5] / DUTY_SCALE)
+    if kind == 'C' and len(fields) == 1:
+        v = _ints(fields, [(0, DUTY_SCALE)])
+        return None if v is None else CeilingFrame(v[0] / DUTY_SCALE)
+    if kind == 'R' and len(fields) == 1:
+        v = _ints(fields, [(1, 3)])
+        return None if v is None else ResetFrame(v[0])
     return None
 
 
@@ -206,7 +273,7 @@ class FrameParser:
     Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number
     is a duplicate, a number behind it (modulo 2^16, within half the range) is out of order;
     both are dropped. A jump ahead is accepted and the skipped numbers are counted as ``lost``.
-    A ``V`` frame (the device (re)started), an ``H`` frame (the host (re)connected) and
+    A ``V`` frame of any version (the device (re)started), an ``H`` frame (the host (re)connected) and
     :meth:`reset_sequence` restart the check, and so do
     ``RESYNC_AFTER`` out-of-order frames in a row (a device that restarted silently; counted
     as ``resyncs``).
@@ -275,7 +342,7 @@ class FrameParser:
         if frame is None:
             self.counters['malformed'] += 1
             return None
-        if isinstance(frame, (VersionFrame, HelloFrame)):
+        if isinstance(frame, (VersionFrame, ForeignVersionFrame, HelloFrame)):
             self.reset_sequence()
         elif isinstance(frame, (SampleFrame, DutyFrame)):
             kind = 'S' if isinstance(frame, SampleFrame) else 'D'

@@ -1,5 +1,6 @@
-"""The reference firmware's portable protocol code (firmware/scp_device/scp_protocol.c), compiled
-with gcc and checked byte for byte against scp_ros.protocol."""
+"""The reference firmware's portable protocol and protection code (firmware/scp_device/
+scp_protocol.c, scp_protection.c), compiled with gcc and checked byte for byte against
+scp_ros.protocol and decision for decision against scp_ros.device_protection."""
 import random
 import shutil
 import subprocess
@@ -9,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from scp_ros import device_protection as dp
 from scp_ros import protocol as p
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,7 +27,8 @@ def harness(tmp_path_factory):
     subprocess.run([GCC, '-std=c99', '-Wall', '-Wextra', '-Wpedantic', '-Werror', '-O2',
                     f'-I{FIRMWARE / "scp_device"}', '-o', str(exe),
                     str(FIRMWARE / 'test' / 'protocol_harness.c'),
-                    str(FIRMWARE / 'scp_device' / 'scp_protocol.c')],
+                    str(FIRMWARE / 'scp_device' / 'scp_protocol.c'),
+                    str(FIRMWARE / 'scp_device' / 'scp_protection.c')],
                    check=True, capture_output=True, timeout=60)
     return exe
 
@@ -43,6 +46,10 @@ def c_parse(harness, data: bytes):
             frames.append(p.DutyFrame(int(v[0]), int(v[1]) / p.DUTY_SCALE, int(v[2]) / p.DUTY_SCALE))
         elif kind == 'H':
             frames.append(p.HelloFrame(int(v[0])))
+        elif kind == 'C':
+            frames.append(p.CeilingFrame(int(v[0]) / p.DUTY_SCALE))
+        elif kind == 'R':
+            frames.append(p.ResetFrame(int(v[0])))
         else:
             counters = dict(zip(COUNTERS, map(int, v)))
     return frames, counters
@@ -58,24 +65,36 @@ def test_c_encoder_matches_python_byte_for_byte(harness):
     lines, expected = [], b''
     for i in range(2000):
         seq, t, counts = (65000 + i) % 65536, rng.randrange(2**32), rng.randint(-2**31, 2**31 - 1)
-        ir1, ir2, flags = rng.randint(-5000, 60000), rng.randint(-5000, 60000), rng.choice([0, 1])
+        ir1, ir2, flags = rng.randint(-5000, 60000), rng.randint(-5000, 60000), rng.randrange(64)
         lines.append(f'S {seq} {t} {counts} {ir1} {ir2} {flags}')
         expected += p.encode_sample(seq, t, counts, ir1 / 100, ir2 / 100, flags)
-    lines.append('V scp-uno-1 40000 250 10')
-    expected += p.encode_version('scp-uno-1', 40000, 250, 10)
+    versions = [('scp-uno-1', 40000, 250, 10, 8200, 2833, 2833), ('x', 1, 1, 0, -27315, 0, 10000),
+                ('scp-uno-1', 2**32 - 1, 65535, 16, -1, 10000, 10000)]
+    for name, period, timeout, bits, trip, ceiling, ceiling_max in versions:
+        lines.append(f'V {name} {period} {timeout} {bits} {trip} {ceiling} {ceiling_max}')
+        expected += p.encode_version(name, period, timeout, bits, trip / 100, ceiling / 1e4, ceiling_max / 1e4)
     out = run(harness, 'encode', data=('\n'.join(lines) + '\n').encode())
     assert out == expected
-    assert len(p.FrameParser().feed(out)) == 2001
+    assert out.endswith(b'$V,2,scp-uno-1,4294967295,65535,16,-1,10000,10000*'
+                        + f'{p.crc16(b"V,2,scp-uno-1,4294967295,65535,16,-1,10000,10000"):04X}'.encode() + b'\n')
+    parsed = p.FrameParser().feed(out)
+    assert len(parsed) == 2003
+    assert parsed[-3] == p.VersionFrame(2, 'scp-uno-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)
 
 
 def corrupted_command_stream(seed: int, n: int) -> bytes:
-    """Duty and hello frames with bit flips, truncations, noise, duplicates and reordering."""
+    """Duty, hello, ceiling and reset frames with bit flips, truncations, noise, duplicates and
+    reordering."""
     rng = random.Random(seed)
     stream = bytearray()
     sent = []
     for seq in range(n):
         if rng.random() < 0.01:
             stream += p.encode_hello()
+        if rng.random() < 0.01:
+            stream += p.encode_ceiling(rng.randint(0, 10000) / 1e4)
+        if rng.random() < 0.01:
+            stream += p.encode_reset(rng.randint(1, 3))
         line = bytearray(p.encode_duty(seq % 65536, rng.randint(0, 10000) / 1e4, rng.randint(0, 10000) / 1e4))
         roll = rng.random()
         if roll < 0.08:
@@ -106,7 +125,11 @@ def test_c_parser_agrees_with_python_on_corrupted_streams(harness, seed):
 
 @given(st.lists(st.one_of(st.binary(max_size=40),
                           st.builds(p.encode_duty, st.integers(0, 65535), st.just(0.5), st.just(0.25)),
-                          st.just(p.encode_hello())), max_size=30))
+                          st.just(p.encode_hello()),
+                          st.builds(p.encode_ceiling, st.integers(0, 10000).map(lambda c: c / 1e4)),
+                          st.builds(p.encode_reset, st.integers(1, 3)),
+                          st.sampled_from([b'$C,10001*', b'$R,0*', b'$R,4*', b'$C,-1*', b'$C,1,2*', b'$R*'])
+                          .map(lambda h: h + f'{p.crc16(h[1:-1]):04X}\n'.encode())), max_size=30))
 @settings(max_examples=40, deadline=None)
 def test_c_parser_agrees_with_python_on_arbitrary_bytes(harness, chunks):
     data = b''.join(chunks)
@@ -126,6 +149,99 @@ def test_c_watchdog_turns_outputs_off_after_timeout_and_survives_clock_wrap(harn
     assert out[:6] == ['0 0 1', '5000 2500 0', '5000 2500 0', '0 0 1', '100 200 0', '0 0 1']
 
 
+def test_mlx90614_pec_matches_the_datasheet_example_and_python(harness):
+    # MLX90614 datasheet SMBus read example: SA 0x5A, RAM 0x07, data 0x3AD2, PEC 0x30
+    assert dp.mlx90614_pec(0x5A, 0x07, 0xD2, 0x3A) == 0x30
+    assert run(harness, 'mlx', data=b'P 180 7 181 210 58\n') == b'48\n'
+    assert dp.mlx90614_decode(0x5A, 0x07, 0xD2, 0x3A, 0x30) == 2801  # 28.01 degC
+    assert dp.mlx90614_decode(0x5A, 0x07, 0xD2, 0x3A, 0x31) is None
+
+
+@given(st.lists(st.tuples(st.sampled_from([0x5A, 0x5B]), st.sampled_from([0x06, 0x07]), st.integers(0, 255),
+                          st.integers(0, 255), st.one_of(st.none(), st.integers(0, 255))), min_size=1, max_size=60))
+@settings(max_examples=40, deadline=None)
+def test_c_thermometer_read_checks_agree_with_python(harness, reads):
+    """PEC, error flag and range: the C decoder accepts exactly what the Python one does
+    (``None``: the right PEC, so mostly valid reads)."""
+    lines, expected = [], []
+    for address, command, lsb, msb, pec in reads:
+        pec = dp.mlx90614_pec(address, command, lsb, msb) if pec is None else pec
+        lines.append(f'{address} {command} {lsb} {msb} {pec}')
+        value = dp.mlx90614_decode(address, command, lsb, msb, pec)
+        expected.append('0' if value is None else f'1 {value}')
+    out = run(harness, 'mlx', data=('\n'.join(lines) + '\n').encode()).decode().splitlines()
+    assert out == expected
+
+
+def py_protect(args: tuple[int, int, int, int], script: list[str]) -> list[str]:
+    """The harness's protect mode, step for step, on scp_ros.device_protection."""
+    d = dp.DeviceProtection(*args)
+    out = []
+    for line in script:
+        kind, *v = line.split()
+        n = [int(x) for x in v]
+        if kind == 'O':
+            d.observe(n[0], n[2] if n[1] else None)
+        elif kind == 'H':
+            d.connect()
+        elif kind == 'C':
+            out.append(f'c {int(d.set_ceiling(n[0]))} {d.ceiling}')
+        elif kind == 'R':
+            out.append(f'r {d.reset(n[0])} {d.resets_refused}')
+        elif kind == 'D':
+            out.append(f'd {d.clamp(n[0])} {d.clamp(n[1])}')
+        elif kind == 'U':
+            out.append('u %d %d' % d.outputs(n[0], n[1]))
+        elif kind == 'F':
+            out.append(f'f {d.take_flags()}')
+    return out
+
+
+def c_protect(harness, args, script: list[str]) -> list[str]:
+    return run(harness, 'protect', *map(str, args), data=('\n'.join(script) + '\n').encode()).decode().splitlines()
+
+
+steps = st.one_of(
+    st.builds(lambda b, valid, t: f'O {b} {int(valid)} {t}', st.integers(0, 1), st.booleans(),
+              st.integers(6000, 9000)),
+    st.just('H'), st.just('F'),
+    st.builds('C {}'.format, st.integers(0, 10000)), st.builds('R {}'.format, st.integers(1, 3)),
+    st.builds('D {} {}'.format, st.integers(0, 10000), st.integers(0, 10000)),
+    st.builds('U {} {}'.format, st.integers(0, 10000), st.integers(0, 10000)))
+
+
+@given(st.lists(steps, max_size=80), st.sampled_from([(8200, 1000, 2833, 2833), (5000, 0, 1000, 10000),
+                                                       (8000, 500, 9000, 4000)]))
+@settings(max_examples=60, deadline=None)
+def test_c_protection_agrees_with_python_step_for_step(harness, script, args):
+    assert c_protect(harness, args, script) == py_protect(args, script)
+
+
+def test_c_protection_trips_latches_and_resets_only_when_cool(harness):
+    args = (dp.TRIP_CENTI_C, dp.HYSTERESIS_CENTI_C, dp.CEILING_MAX, dp.CEILING_MAX)
+    script = [
+        'U 1000 1000',                                # no valid read yet: both sensors faulted
+        'F',
+        'O 0 1 5000', 'O 1 1 5000', 'U 1000 1000', 'F',
+        'D 5000 2000', 'F', 'F',                      # clamped to 2833, flagged once
+        'O 0 1 8200', 'U 1000 1000', 'F',             # 82.00 degC trips bundle 1: both off
+        'O 0 1 7500', 'R 1', 'U 1000 1000',           # 75 degC: above 82 - 10, refused
+        'O 0 0 0', 'O 0 1 6000', 'U 1000 1000', 'F',  # cooled, still latched
+        'O 1 0 0', 'U 1000 1000', 'R 3', 'U 1000 1000', 'F',  # bundle 2 faulted: only its output off
+        'C 9000', 'C 1000', 'H', 'C 1000', 'D 2000 500', 'F',
+    ]
+    out = c_protect(harness, args, script)
+    assert out == py_protect(args, script)
+    assert out == ['u 0 0', f'f {p.FLAG_SENSOR_1_FAULT | p.FLAG_SENSOR_2_FAULT}',
+                   'u 1000 1000', 'f 0',
+                   'd 2833 2000', f'f {p.FLAG_CLAMPED}', 'f 0',
+                   'u 0 0', f'f {p.FLAG_TRIP_1}',
+                   'r 1 1', 'u 0 0',
+                   'u 0 0', f'f {p.FLAG_TRIP_1}',
+                   'u 0 0', 'r 0 1', 'u 1000 0', f'f {p.FLAG_SENSOR_2_FAULT}',
+                   'c 1 2833', 'c 0 2833', 'c 1 1000', 'd 1000 500', f'f {p.FLAG_SENSOR_2_FAULT | p.FLAG_CLAMPED}']
+
+
 AVR_CORE = Path('/usr/share/arduino/hardware/arduino/avr')  # Debian's arduino-core-avr
 
 
@@ -136,8 +252,9 @@ def test_sketch_compiles_for_arduino_uno(tmp_path):
              '-DARDUINO_ARCH_AVR', '-Os', '-Wall', '-Wextra', '-Werror',
              f'-I{AVR_CORE / "cores/arduino"}', f'-I{AVR_CORE / "variants/standard"}',
              f'-I{AVR_CORE / "libraries/Wire/src"}', f'-I{FIRMWARE / "scp_device"}']
-    subprocess.run(['avr-gcc', *flags, '-std=gnu11', '-c', str(FIRMWARE / 'scp_device' / 'scp_protocol.c'),
-                    '-o', str(tmp_path / 'scp_protocol.o')], check=True, capture_output=True, timeout=120)
+    for source in ('scp_protocol', 'scp_protection'):
+        subprocess.run(['avr-gcc', *flags, '-std=gnu11', '-c', str(FIRMWARE / 'scp_device' / f'{source}.c'),
+                        '-o', str(tmp_path / f'{source}.o')], check=True, capture_output=True, timeout=120)
     subprocess.run(['avr-g++', *flags, '-std=gnu++11', '-fno-exceptions', '-x', 'c++', '-include', 'Arduino.h',
                     '-c', str(FIRMWARE / 'scp_device' / 'scp_device.ino'), '-o', str(tmp_path / 'sketch.o')],
                    check=True, capture_output=True, timeout=120)

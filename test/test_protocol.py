@@ -12,15 +12,20 @@ samples = st.builds(
     p.SampleFrame,
     seq=st.integers(0, 65535), t_ms=st.integers(0, 2**32 - 1), counts=st.integers(-2**31, 2**31 - 1),
     ir1=st.integers(-5000, 40000).map(lambda c: c / 100), ir2=st.integers(-5000, 40000).map(lambda c: c / 100),
-    flags=st.sampled_from([0, p.FLAG_WATCHDOG]))
+    flags=st.sampled_from([0, p.FLAG_WATCHDOG, p.FLAG_TRIP_1 | p.FLAG_CLAMPED, p.FLAG_TRIP_2]))
 duties = st.builds(p.DutyFrame, seq=st.integers(0, 65535),
                    d1=st.integers(0, 10000).map(lambda d: d / 10000), d2=st.integers(0, 10000).map(lambda d: d / 10000))
 hellos = st.builds(p.HelloFrame, version=st.integers(0, 65535))
 versions = st.builds(p.VersionFrame, version=st.integers(0, 65535),
                      name=st.text(st.characters(min_codepoint=33, max_codepoint=126, blacklist_characters=',*$'),
                                   min_size=1, max_size=20),
-                     period_us=st.integers(1, 2**32 - 1), timeout_ms=st.integers(1, 65535), pwm_bits=st.integers(0, 32))
-frames = st.one_of(samples, duties, hellos, versions)
+                     period_us=st.integers(1, 2**32 - 1), timeout_ms=st.integers(1, 65535), pwm_bits=st.integers(0, 32),
+                     trip_c=st.integers(-2**31, 2**31 - 1).map(lambda c: c / 100),
+                     ceiling=st.integers(0, 10000).map(lambda d: d / 10000),
+                     ceiling_max=st.integers(0, 10000).map(lambda d: d / 10000))
+ceilings = st.builds(p.CeilingFrame, st.integers(0, 10000).map(lambda d: d / 10000))
+resets = st.builds(p.ResetFrame, st.integers(1, 3))
+frames = st.one_of(samples, duties, hellos, versions, ceilings, resets)
 
 
 def test_known_frame_and_checksum():
@@ -35,8 +40,29 @@ def test_known_frame_and_checksum():
 @settings(deadline=None)
 def test_every_frame_round_trips(frame):
     parser = p.FrameParser()
-    assert parser.feed(p.encode(frame)) == [frame]
+    if isinstance(frame, p.VersionFrame) and frame.version != p.PROTOCOL_VERSION:
+        assert parser.feed(p.encode(frame)) == [p.ForeignVersionFrame(frame.version, frame.name)]
+    else:
+        assert parser.feed(p.encode(frame)) == [frame]
     assert parser.bad_frames == 0
+
+
+def test_version_2_frames_and_a_version_1_device():
+    assert p.PROTOCOL_VERSION == 2
+    line = p.encode_version('scp-uno-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)
+    assert line.startswith(b'$V,2,scp-uno-1,40000,250,10,8200,2833,2833*')
+    assert p.encode_ceiling(0.25) == b'$C,2500*' + f'{p.crc16(b"C,2500"):04X}'.encode() + b'\n'
+    assert p.encode_reset(3) == b'$R,3*' + f'{p.crc16(b"R,3"):04X}'.encode() + b'\n'
+    # a v1 device's version frame (the firmware's before v2, seen in simavr) is read as foreign,
+    # so the host can refuse it by name instead of timing out on a frame it cannot parse
+    parser = p.FrameParser()
+    assert parser.feed(b'$V,1,scp-uno-1,40000,250,10*2007\n') == [p.ForeignVersionFrame(1, 'scp-uno-1')]
+    # a v2 version frame with v1's fields (or any other count) is malformed
+    body = b'V,2,scp-uno-1,40000,250,10'
+    assert parser.feed(b'$' + body + b'*' + f'{p.crc16(body):04X}'.encode() + b'\n') == []
+    assert parser.counters['malformed'] == 1
+    with pytest.raises(TypeError):
+        p.encode(p.ForeignVersionFrame(1, 'x'))
 
 
 @given(st.binary(max_size=600))
@@ -44,7 +70,8 @@ def test_every_frame_round_trips(frame):
 def test_random_bytes_never_raise(data):
     parser = p.FrameParser()
     for frame in parser.feed(data):
-        assert isinstance(frame, (p.SampleFrame, p.DutyFrame, p.HelloFrame, p.VersionFrame))
+        assert isinstance(frame, (p.SampleFrame, p.DutyFrame, p.HelloFrame, p.VersionFrame, p.ForeignVersionFrame,
+                                  p.CeilingFrame, p.ResetFrame))
 
 
 @given(samples, st.integers(0, 10**6), st.integers(0, 7))
@@ -144,12 +171,13 @@ def test_silent_device_restart_resyncs_and_version_frame_resets():
     out = parser.feed(b''.join(p.encode_sample(s, 0, 0, 1.0, 1.0) for s in range(0, 5)))
     assert [f.seq for f in out] == [2, 3, 4]
     assert parser.counters['out_of_order'] == 2 and parser.counters['resyncs'] == 1
-    out = parser.feed(p.encode_version('dev', 40000, 250, 10) + p.encode_sample(0, 0, 0, 1.0, 1.0))
+    out = parser.feed(p.encode_version('dev', 40000, 250, 10, 82.0, 0.2833, 0.2833)
+                      + p.encode_sample(0, 0, 0, 1.0, 1.0))
     assert len(out) == 2 and parser.counters['out_of_order'] == 2
     # device side: a new host process starts its duty sequence at 0 after its hello
     parser.feed(b''.join(p.encode_duty(s, 0.0, 0.0) for s in range(100, 103)))
     out = parser.feed(p.encode_hello() + p.encode_duty(0, 0.1, 0.1))
-    assert out == [p.HelloFrame(1), p.DutyFrame(0, 0.1, 0.1)] and parser.counters['out_of_order'] == 2
+    assert out == [p.HelloFrame(2), p.DutyFrame(0, 0.1, 0.1)] and parser.counters['out_of_order'] == 2
 
 
 def test_sensor_fault_is_nan_on_the_host():
@@ -160,7 +188,10 @@ def test_sensor_fault_is_nan_on_the_host():
 @pytest.mark.parametrize('call', [
     lambda: p.encode_duty(0, 1.5, 0.0), lambda: p.encode_duty(0, math.nan, 0.0),
     lambda: p.encode_duty(70000, 0.1, 0.0), lambda: p.encode_sample(0, -1, 0, 1.0, 1.0),
-    lambda: p.encode_version('a,b', 1, 1, 1), lambda: p.encode_sample(0, 0, 1.5, 1.0, 1.0),
+    lambda: p.encode_version('a,b', 1, 1, 1, 82.0, 0.1, 0.1), lambda: p.encode_sample(0, 0, 1.5, 1.0, 1.0),
+    lambda: p.encode_version('a', 1, 1, 1, math.nan, 0.1, 0.1), lambda: p.encode_version('a', 1, 1, 1, 82.0, 1.1, 1.0),
+    lambda: p.encode_ceiling(-0.1), lambda: p.encode_ceiling(math.inf), lambda: p.encode_reset(0),
+    lambda: p.encode_reset(4),
 ])
 def test_encoders_refuse_bad_values(call):
     with pytest.raises(ValueError):
@@ -171,5 +202,5 @@ def test_overlong_and_malformed_lines_are_counted():
     parser = p.FrameParser()
     body = b'S,1,2,3'  # valid checksum, wrong field count
     data = b'$' + b'1' * 200 + b'\n' + b'$' + body + b'*' + f'{p.crc16(body):04X}'.encode() + b'\n'
-    assert parser.feed(data + p.encode_hello()) == [p.HelloFrame(1)]
+    assert parser.feed(data + p.encode_hello()) == [p.HelloFrame(p.PROTOCOL_VERSION)]
     assert parser.counters['malformed'] == 2
