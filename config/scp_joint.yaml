@@ -87,12 +87,16 @@
       hello_period: 0.5          # s, hello repeated until answered
       write_timeout: 0.5         # s, a write blocked this long -> treated as unplugged
       stale_timeout: 1.0         # s without a valid frame -> treated as unplugged
+      duty_ceiling: -1.0         # duty ceiling sent to the device after each handshake; -1 = the device's own
 
     # The simulator as a serial device on a pty (scp_ros/virtual_device.py, plant_sim device: serial_pty).
     virtual_device:
       link: ''                   # symlink to create for the pty slave ('' = none)
       timeout: 0.25              # s, device watchdog: no duty frame -> outputs off
       lockstep: false            # one sample frame per answered duty frame
+      trip_temperature: 82.0     # degC, the device's own latched over-temperature trip (as the firmware)
+      trip_hysteresis: 10.0      # degC, a reset frame clears a trip only below trip - this
+      duty_ceiling_max: 0.2833   # the device's duty ceiling, default and maximum (as the firmware)
 
     # ROS 2 nodes (issue 4): each node reads its own section (plant_sim: sim.*), so a command-line
     # `-p sim.duration:=20` overrides these (a `/**/<node>` section would win over -p).

@@ -1,5 +1,5 @@
-"""Host side of the serial link (pyserial): connect with a hello/version check, read sample
-frames, write duty frames, survive unplug/replug.
+"""Host side of the serial link (pyserial): connect with a hello/version check (and the duty
+ceiling, if configured), read sample frames, write duty and reset frames, survive unplug/replug.
 
 The link is polled, never blocks longer than asked, and never raises for I/O trouble: a port
 that fails closes, the state becomes ``'disconnected'``, an event says why, and it is reopened
@@ -29,6 +29,9 @@ SERIAL = [
          'process was descheduled that long, so not too small on a busy machine)', 's', 0.01, 60.0),
     Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> treated '
          'as unplugged: close and reconnect', 's', 0.01, 600.0),
+    Spec('serial.duty_ceiling', float, -1.0, 'duty ceiling sent to the device with a C frame after each '
+         'handshake and confirmed from its answer (the device never goes above its compile-time '
+         'maximum); -1: keep the device\'s own default', '', -1.0, 1.0),
 ]
 register(SERIAL)
 
@@ -48,13 +51,18 @@ class SerialLink:
         self.hello_period: float = v['serial.hello_period']
         self.stale_timeout: float = v['serial.stale_timeout']
         self.write_timeout: float = v['serial.write_timeout']
+        ceiling = v['serial.duty_ceiling']
+        if ceiling != -1.0 and not 0.0 <= ceiling <= 1.0:
+            raise ValueError(f'serial.duty_ceiling = {ceiling!r}: -1 (the device\'s own) or a duty in [0, 1]')
+        self.duty_ceiling: float | None = None if ceiling == -1.0 else ceiling
         self.clock = clock
         self.open_port = open_port
         self.parser = protocol.FrameParser()
         self.state = DISCONNECTED
         self.device: protocol.VersionFrame | None = None
         self.counters = {'connects': 0, 'disconnects': 0, 'open_failures': 0, 'handshake_failures': 0,
-                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0}
+                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0,
+                         'ceiling_frames_sent': 0, 'reset_frames_sent': 0, 'reboots': 0}
         self._port: serial.SerialBase | None = None
         self._events: list[str] = []
         self._next_attempt = -float('inf')
@@ -63,6 +71,9 @@ class SerialLink:
         self._t_frame = 0.0
         self._seq = 0
         self._last_error = ''
+        self._ceiling_sent = False  # a C frame went out since the last hello
+        self._asked = 0  # H and C frames sent whose version answer has not arrived
+        self._t_asked = -float('inf')
 
     # -- public ---------------------------------------------------------------------------
     @property
@@ -74,6 +85,16 @@ class SerialLink:
         """Link and parser counters in one dict (for diagnostics)."""
         return {**self.counters, **{f'frames_{k}': n for k, n in self.parser.counters.items()},
                 'dropped_frames': self.dropped_frames}
+
+    @property
+    def device_trip_limit(self) -> float | None:
+        """The device's own over-temperature trip in degC (None before a handshake)."""
+        return self.device.trip_c if self.device else None
+
+    @property
+    def device_ceiling(self) -> float | None:
+        """The duty ceiling in force on the device, as it last reported it (None before a handshake)."""
+        return self.device.ceiling if self.device else None
 
     def pop_events(self) -> list[str]:
         """State changes and errors since the last call (connected, disconnected: why, ...)."""
@@ -99,7 +120,7 @@ class SerialLink:
             now = self.clock()
             for frame in self.parser.feed(data):
                 self._t_frame = now
-                if isinstance(frame, protocol.VersionFrame):
+                if isinstance(frame, (protocol.VersionFrame, protocol.ForeignVersionFrame)):
                     self._on_version(frame, now)
                     if self.state == DISCONNECTED:
                         return out
@@ -124,6 +145,16 @@ class SerialLink:
             return False
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
         self.counters['duty_frames_sent'] += 1
+        return True
+
+    def send_reset(self, mask: int) -> bool:
+        """Ask the device to clear its latched over-temperature trips of the bundles in ``mask``
+        (1, 2 or 3); it refuses while a cause persists, and the sample flags show the result.
+        False (nothing sent) unless connected; ValueError for another mask."""
+        frame = protocol.encode_reset(mask)
+        if self.state != CONNECTED or not self._write(frame):
+            return False
+        self.counters['reset_frames_sent'] += 1
         return True
 
     def close(self) -> None:
@@ -152,36 +183,93 @@ class SerialLink:
             return
         self._port = port
         self.parser.reset()
+        self.device = None
+        self._asked = 0
         self.state = HANDSHAKE
         self._t_open = now
         self._send_hello(now)
 
     def _send_hello(self, now: float) -> None:
         self._t_hello = now
-        self._write(protocol.encode_hello())
+        self._ceiling_sent = False
+        if self._write(protocol.encode_hello()):
+            self._asked_for_version(now)
 
-    def _on_version(self, frame: protocol.VersionFrame, now: float) -> None:
-        if frame.version != protocol.PROTOCOL_VERSION:
+    def _send_ceiling(self, now: float) -> None:
+        self._ceiling_sent = True
+        if self._write(protocol.encode_ceiling(self.duty_ceiling)):
+            self.counters['ceiling_frames_sent'] += 1
+            self._asked_for_version(now)
+
+    def _asked_for_version(self, now: float) -> None:
+        self._asked += 1
+        self._t_asked = now
+
+    def _answered(self, now: float) -> bool:
+        """Whether a version frame arriving now answers one of our H or C frames (answers come
+        within milliseconds; one outstanding longer than the hello timeout was lost)."""
+        if self._asked > 0 and now - self._t_asked > self.hello_timeout:
+            self._asked = 0
+        if self._asked == 0:
+            return False
+        self._asked -= 1
+        return True
+
+    def _expected_ceiling(self, frame: protocol.VersionFrame) -> int:
+        """The ceiling (wire units) the device must report once it took ours."""
+        return min(protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max))
+
+    def _on_version(self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float) -> None:
+        answered = self._answered(now)
+        if isinstance(frame, protocol.ForeignVersionFrame) or frame.version != protocol.PROTOCOL_VERSION:
             self.counters['handshake_failures'] += 1
             self._drop(now, f'{self.port_name}: device {frame.name!r} speaks protocol version '
-                            f'{frame.version}, this host speaks {protocol.PROTOCOL_VERSION}')
+                            f'{frame.version}, this host speaks {protocol.PROTOCOL_VERSION} only')
+            return
+        if self.state == CONNECTED:
+            if answered:
+                self.device = frame
+            else:
+                self._on_unasked_version(frame)
             return
         self.device = frame
-        if self.state != CONNECTED:
-            self.state = CONNECTED
-            self.counters['connects'] += 1
-            self._last_error = ''
-            self._events.append(
-                f'connected to {self.port_name}: device {frame.name!r}, protocol v{frame.version}, '
-                f'sample period {frame.period_us} us, device watchdog {frame.timeout_ms} ms, '
-                f'{frame.pwm_bits}-bit PWM')
+        if self.duty_ceiling is not None and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame):
+            if not self._ceiling_sent:
+                self._send_ceiling(now)
+            return  # a hello's answer or a stale one: wait for the answer to our C (or time out)
+        self.state = CONNECTED
+        self.counters['connects'] += 1
+        self._last_error = ''
+        note = ''
+        if self.duty_ceiling is not None and protocol.duty_to_wire(self.duty_ceiling) > self._expected_ceiling(frame):
+            note = (f' (serial.duty_ceiling {self.duty_ceiling:g} is above the device\'s maximum: '
+                    f'{frame.ceiling:g} in force)')
+        self._events.append(
+            f'connected to {self.port_name}: device {frame.name!r}, protocol v{frame.version}, '
+            f'sample period {frame.period_us} us, device watchdog {frame.timeout_ms} ms, '
+            f'{frame.pwm_bits}-bit PWM, device over-temperature trip {frame.trip_c:.2f} degC, '
+            f'duty ceiling {frame.ceiling:g} (maximum {frame.ceiling_max:g}){note}')
+
+    # -- a device reboot (H2 owns what the bridge does about it) -------------------------
+    def _on_unasked_version(self, frame: protocol.VersionFrame) -> None:
+        """A version frame while connected that answers no H or C of ours: the device rebooted
+        (outputs off until a duty frame, ceiling back at its default, trips cleared)."""
+        self.device = frame
+        self.counters['reboots'] += 1
+        self._events.append(f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '
+                            f'frame unasked (duty ceiling now {frame.ceiling:g})')
 
     def _check_timeouts(self, now: float) -> None:
         if self.state == HANDSHAKE:
             if now - self._t_open > self.hello_timeout:
                 self.counters['handshake_failures'] += 1
-                self._drop(now, f'{self.port_name}: no version answer to hello within '
-                                f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)')
+                if self.device is not None:
+                    self._drop(now, f'{self.port_name}: device {self.device.name!r} did not confirm the duty '
+                                    f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s (it reports '
+                                    f'{self.device.ceiling:g}, maximum {self.device.ceiling_max:g})')
+                else:
+                    self._drop(now, f'{self.port_name}: no version answer to hello within '
+                                    f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)')
             elif now - self._t_hello > self.hello_period:
                 self._send_hello(now)
         elif self.state == CONNECTED and now - self._t_frame > self.stale_timeout:

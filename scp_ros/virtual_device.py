@@ -1,6 +1,6 @@
 """A simulated rig offering itself as a serial device on a pseudo-terminal.
 
-:class:`VirtualDevice` wraps a :class:`~scp_ros.simulator.SimulatedRig` and speaks protocol v1
+:class:`VirtualDevice` wraps a :class:`~scp_ros.simulator.SimulatedRig` and speaks protocol v2
 (:mod:`scp_ros.protocol`) on the master side of a pty; the host opens the slave path (or a
 stable symlink to it) with pyserial exactly as it would open a microcontroller's USB port.
 
@@ -11,6 +11,12 @@ stable symlink to it) with pyserial exactly as it would open a microcontroller's
 - Device watchdog, as the firmware's: no valid duty frame for ``virtual_device.timeout`` s of
   wall clock -> both outputs off and ``FLAG_WATCHDOG`` set in the sample frames (in lockstep
   the device then advances one sample with outputs off per timeout).
+- The firmware's own protections (:mod:`scp_ros.device_protection`, the same decisions as
+  scp_protection.c): a sensor fault turns that output off, a reading at or above
+  ``virtual_device.trip_temperature`` latches a trip (both outputs off) until an R frame finds
+  the bundle below trip - ``virtual_device.trip_hysteresis``, duties are clamped to the ceiling
+  (default and maximum ``virtual_device.duty_ceiling_max``, set once per connection by a C
+  frame, answered by a V frame), and the sample flags report all of it.
 - :meth:`disappear` / :meth:`reappear` close the pty (the host sees the port vanish, like an
   unplugged USB cable) and offer a new one at the same symlink; :attr:`sensor_faults` makes a
   temperature sensor report a fault (flag set, as the firmware does for a dead sensor).
@@ -33,6 +39,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from . import protocol
+from .device_protection import DeviceProtection
 from .params import JointConfig, Spec, load_config, register
 from .simulator import SimulatedRig
 
@@ -43,6 +50,12 @@ VIRTUAL_DEVICE = [
          'long (wall clock) -> outputs off', 's', 1e-3, 60.0),
     Spec('virtual_device.lockstep', bool, False, 'one sample frame per answered duty frame '
          '(repeatable runs) instead of frames at the sample rate on the wall clock'),
+    Spec('virtual_device.trip_temperature', float, 82.0, 'the device\'s own over-temperature trip on '
+         'its readings (the firmware\'s: model.T_max + 2): both outputs off, latched', 'degC', -70.0, 380.0),
+    Spec('virtual_device.trip_hysteresis', float, 10.0, 'a reset frame clears a trip only below trip '
+         'minus this', 'degC', 0.0, 400.0),
+    Spec('virtual_device.duty_ceiling_max', float, 0.2833, 'the device\'s duty ceiling: default and '
+         'maximum (the firmware\'s: 75 W at 30 V on 3.4 ohm)', '', 0.0, 1.0),
 ]
 register(VIRTUAL_DEVICE)
 
@@ -70,8 +83,12 @@ class VirtualDevice:
         self.max_samples = max_samples
         self.sensor_faults = [False, False]  # set True to report that sensor as faulty (rehearsals, tests)
         self.parser = protocol.FrameParser()
+        ceiling = protocol.duty_to_wire(v.get('virtual_device.duty_ceiling_max', 0.2833))
+        self.protection = DeviceProtection(
+            protocol.temperature_to_wire(v.get('virtual_device.trip_temperature', 82.0)),
+            protocol.temperature_to_wire(v.get('virtual_device.trip_hysteresis', 10.0)), ceiling, ceiling)
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
-                         'disappearances': 0}
+                         'disappearances': 0, 'ceiling_frames': 0, 'reset_frames': 0}
         self._lock = threading.RLock()
         self._master: int | None = None
         self._slave: int | None = None
@@ -187,12 +204,14 @@ class VirtualDevice:
             self._await_duty_since = now
 
     def _effective_duty(self, now: float) -> np.ndarray:
-        """The duty the power stage holds now: zero when the device watchdog has expired."""
+        """The duty the power stage holds now: zero when the device watchdog has expired, and
+        what the device's protections let through."""
         expired = self._t_duty is None or now - self._t_duty > self.timeout
         if expired and not self._watchdog and self._t_duty is not None:
             self.counters['watchdog_trips'] += 1
         self._watchdog = expired
-        return np.zeros(2) if expired else self._duty.copy()
+        wire = (0, 0) if expired else (protocol.duty_to_wire(self._duty[0]), protocol.duty_to_wire(self._duty[1]))
+        return np.array(self.protection.outputs(*wire), dtype=float) / protocol.DUTY_SCALE
 
     @property
     def finished(self) -> bool:
@@ -202,10 +221,13 @@ class VirtualDevice:
         if self.finished:
             return
         t, counts, ir1, ir2 = self.rig.frame()
-        ir1, ir2 = (math.nan if fault else ir for ir, fault in zip((ir1, ir2), self.sensor_faults))
+        ir1, ir2 = (math.nan if fault or not math.isfinite(ir) else ir
+                    for ir, fault in zip((ir1, ir2), self.sensor_faults))
+        for bundle, ir in enumerate((ir1, ir2)):  # the device's own checks on its own readings
+            self.protection.observe(bundle, protocol.temperature_to_wire(ir) if math.isfinite(ir) else None)
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
-        flags = protocol.FLAG_WATCHDOG if self._watchdog else 0
+        flags = (protocol.FLAG_WATCHDOG if self._watchdog else 0) | self.protection.take_flags()
         frame = protocol.SampleFrame(self._seq, int(round(t * 1000.0)) % 2**32, int(round(counts)),
                                      ir1, ir2, flags)
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
@@ -243,23 +265,41 @@ class VirtualDevice:
             now = time.monotonic()
             for frame in self.parser.feed(data):
                 if isinstance(frame, protocol.DutyFrame):
-                    self._duty = np.array([frame.d1, frame.d2])
+                    self._duty = np.array([self.protection.clamp(protocol.duty_to_wire(d))
+                                           for d in (frame.d1, frame.d2)], dtype=float) / protocol.DUTY_SCALE
                     self._t_duty = now
                     self._watchdog = False
                     self._got_duty = True
                     self.counters['duty_frames'] += 1
                 elif isinstance(frame, protocol.HelloFrame):
                     self.counters['hellos'] += 1
-                    period_us = max(1, int(round(self.Ts * 1e6)))
-                    timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
-                    self._write(protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits))
+                    if frame.version == protocol.PROTOCOL_VERSION:
+                        self.protection.connect()
+                    self._send_version()  # another version: the host sees ours and refuses us
                     if self.lockstep and self._host_ready and self._await_duty_since is not None:
                         self._got_duty = True  # a reconnected host: answer it with a fresh sample
                     self._host_ready = True
+                elif isinstance(frame, protocol.CeilingFrame):
+                    self.counters['ceiling_frames'] += 1
+                    if self.protection.set_ceiling(protocol.duty_to_wire(frame.ceiling)):
+                        self._send_version()
+                        if self.lockstep and self._await_duty_since is not None:
+                            self._got_duty = True  # the host ignored the sample before its ceiling
+                elif isinstance(frame, protocol.ResetFrame):
+                    self.counters['reset_frames'] += 1
+                    self.protection.reset(frame.mask)  # the sample flags show the result
+
+    def _send_version(self) -> None:
+        period_us = max(1, int(round(self.Ts * 1e6)))
+        timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
+        p = self.protection
+        self._write(protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits,
+                                            p.trip_centi_c / protocol.TEMPERATURE_SCALE,
+                                            p.ceiling / protocol.DUTY_SCALE, p.ceiling_max / protocol.DUTY_SCALE))
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description='Simulated SCP rig on a pseudo-terminal (protocol v1).')
+    ap = argparse.ArgumentParser(description='Simulated SCP rig on a pseudo-terminal (protocol v2).')
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
     ap.add_argument('--link', default=None, help='symlink path to create for the pty slave')
     ap.add_argument('--lockstep', action='store_true', help='one sample per answered duty frame')

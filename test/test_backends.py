@@ -1,5 +1,5 @@
 """The hardware path end to end in simulation: run_experiment.sh with the serial backend
-(plant_sim as a virtual serial device on a pty, sensor_bridge speaking protocol v1 to it) gives
+(plant_sim as a virtual serial device on a pty, sensor_bridge speaking protocol v2 to it) gives
 the topic backend's result within 0.05 deg."""
 import json
 import os

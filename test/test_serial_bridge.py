@@ -286,7 +286,7 @@ def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factor
     finally:
         codes = sim.stop(), bridge.stop()
     assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
-    assert 'virtual serial device (protocol v1) at' in sim.log.read_text()
+    assert 'virtual serial device (protocol v2) at' in sim.log.read_text()
     assert [row[0] for row in truth] == pytest.approx([0.04 * k for k in range(50)])
     assert truth[-1][3] > 30.0  # the rogue command heated, capped by the bridge's safety layer
     assert not os.path.exists(link)  # the device closed its pty on shutdown

@@ -43,7 +43,7 @@ def test_connects_streams_and_applies_duty(config, link_path):
         link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
         frames = pump(link, 10.0, until=lambda f: len(f) >= 30, duty=(0.1, 0.25))
         assert link.state == CONNECTED
-        assert any('connected' in e and 'protocol v1' in e for e in link.pop_events())
+        assert any('connected' in e and 'protocol v2' in e for e in link.pop_events())
         assert link.device.period_us == 40000 and link.device.name == 'scp-virtual-1'
         assert len(frames) >= 30
         seqs = [f.seq for f in frames]
@@ -144,18 +144,26 @@ def test_missing_port_and_silent_port_never_raise():
 
 
 class _FakePort:
-    """A port whose device answers the hello with another protocol version."""
+    """A port whose device answers every hello with ``answer`` (a version frame) and every C
+    frame with ``ceiling_answer`` (None: ignores C frames)."""
+
+    answer = b''
+    ceiling_answer = None
 
     def __init__(self, *args, **kwargs):
         self.timeout = 0
         self._out = b''
+        self.written = []
 
     def reset_input_buffer(self):
         pass
 
     def write(self, data):
+        self.written.append(data)
         if data.startswith(b'$H'):
-            self._out += protocol.encode_version('future-dev', 40000, 250, 10, version=2)
+            self._out += self.answer
+        elif data.startswith(b'$C') and self.ceiling_answer is not None:
+            self._out += self.ceiling_answer
 
     @property
     def in_waiting(self):
@@ -169,9 +177,106 @@ class _FakePort:
         pass
 
 
-def test_protocol_version_mismatch_is_refused():
-    link = SerialLink({'serial.port': 'fake'}, open_port=_FakePort)
+def fake_port(answer: bytes, ceiling_answer: bytes | None = None):
+    return type('Port', (_FakePort,), {'answer': answer, 'ceiling_answer': ceiling_answer})
+
+
+V1_DEVICE = b'$V,1,scp-uno-1,40000,250,10*2007\n'  # what the firmware sent before protocol v2
+
+
+@pytest.mark.parametrize('answer, version, name', [
+    (V1_DEVICE, 1, 'scp-uno-1'),
+    (protocol.encode_version('future-dev', 40000, 250, 10, 82.0, 0.2, 0.2, version=3), 3, 'future-dev'),
+])
+def test_unknown_protocol_versions_are_refused_naming_both_versions_and_the_device(answer, version, name):
+    link = SerialLink({'serial.port': 'fake'}, open_port=fake_port(answer))
     link.read_frames()
-    assert link.state == DISCONNECTED
+    assert link.state == DISCONNECTED and link.device is None
     assert link.counters['handshake_failures'] == 1
-    assert any('protocol version 2' in e for e in link.pop_events())
+    events = link.pop_events()
+    assert any(f'device {name!r} speaks protocol version {version}, this host speaks 2' in e for e in events), events
+
+
+def test_ceiling_handshake_confirms_the_ceiling_in_force():
+    v = protocol.encode_version('dev', 40000, 250, 10, 82.0, 0.2833, 0.2833)
+    port = fake_port(v, protocol.encode_version('dev', 40000, 250, 10, 82.0, 0.1, 0.2833))
+    link = SerialLink({'serial.port': 'fake', 'serial.duty_ceiling': 0.1}, open_port=port)
+    link.read_frames()  # the hello's answer: the C frame goes out
+    assert link.state == 'handshake'
+    link.read_frames()  # the C frame's answer
+    assert link.state == CONNECTED
+    assert link._port.written[:2] == [protocol.encode_hello(), protocol.encode_ceiling(0.1)]
+    assert link.device_ceiling == 0.1 and link.device_trip_limit == 82.0
+    assert link.counters['ceiling_frames_sent'] == 1
+    assert any('duty ceiling 0.1 (maximum 0.2833)' in e for e in link.pop_events())
+    # without a configured ceiling no C frame is sent and the device's default stands
+    link = SerialLink({'serial.port': 'fake'}, open_port=port)
+    link.read_frames()
+    assert link.state == CONNECTED and link.device_ceiling == 0.2833
+    assert link._port.written == [protocol.encode_hello()]
+
+
+def test_a_ceiling_the_device_does_not_confirm_fails_the_handshake():
+    v = protocol.encode_version('dev', 40000, 250, 10, 82.0, 0.2833, 0.2833)
+    link = SerialLink({'serial.port': 'fake', 'serial.duty_ceiling': 0.1, 'serial.hello_timeout': 0.1},
+                      open_port=fake_port(v))  # ignores C frames
+    pump(link, 1.0, until=lambda f: link.counters['handshake_failures'] > 0)
+    assert link.state == DISCONNECTED and link.counters['connects'] == 0
+    assert any("device 'dev' did not confirm the duty ceiling 0.1" in e and 'reports 0.2833' in e
+               for e in link.pop_events())
+    with pytest.raises(ValueError, match='serial.duty_ceiling'):
+        SerialLink({'serial.duty_ceiling': -0.5})
+
+
+def test_an_unasked_version_frame_while_connected_is_a_reboot():
+    v = protocol.encode_version('dev', 40000, 250, 10, 82.0, 0.2833, 0.2833)
+    link = SerialLink({'serial.port': 'fake'}, open_port=fake_port(v))
+    link.read_frames()
+    assert link.state == CONNECTED and link.counters['reboots'] == 0
+    link.pop_events()
+    link._port._out += v + protocol.encode_sample(0, 0, 0, 25.0, 25.0)
+    assert len(link.read_frames()) == 1
+    assert link.state == CONNECTED and link.counters['reboots'] == 1
+    assert [e for e in link.pop_events() if e.startswith('device rebooted')]
+
+
+def test_ceiling_clamp_and_trip_reset_against_the_virtual_device(config, link_path):
+    config = load_config(overrides={'virtual_device.trip_temperature': 27.0, 'virtual_device.trip_hysteresis': 1.0})
+    with VirtualDevice(config, link=link_path, lockstep=True, timeout=5.0) as device:
+        link = SerialLink({'serial.port': link_path, 'serial.duty_ceiling': 0.15})
+        frames = pump(link, 10.0, until=lambda f: len(f) >= 3, duty=(0.25, 0.0))
+        assert link.device_ceiling == 0.15 and link.device_trip_limit == 27.0
+        assert frames[-1].flags & protocol.FLAG_CLAMPED
+        assert np.allclose(device.rig.applied_duty, [0.15, 0.0], atol=1e-3)
+        frames = pump(link, 20.0, until=lambda f: f and f[-1].flags & protocol.FLAG_TRIP_1, duty=(0.15, 0.1))
+        hot = frames[-1]
+        assert hot.flags & protocol.FLAG_TRIP_1 and not hot.flags & protocol.FLAG_TRIP_2 and hot.ir1 >= 27.0
+        pump(link, 5.0, until=lambda f: len(f) >= 2, duty=(0.15, 0.1))
+        assert np.all(device.rig.applied_duty == 0.0)  # a trip turns both outputs off
+        assert link.send_reset(1)  # still hot: refused
+        frames = pump(link, 5.0, until=lambda f: len(f) >= 2, duty=(0.0, 0.0))
+        assert frames[-1].flags & protocol.FLAG_TRIP_1 and device.protection.resets_refused == 1
+        pump(link, 60.0, until=lambda f: f and f[-1].ir1 < 25.5, duty=(0.0, 0.0))  # cools in lockstep
+        assert link.send_reset(3)
+        frames = pump(link, 5.0, until=lambda f: len(f) >= 3, duty=(0.1, 0.1))
+        assert not frames[-1].flags & (protocol.FLAG_TRIP_1 | protocol.FLAG_TRIP_2)
+        assert np.allclose(device.rig.applied_duty, [0.1, 0.1], atol=1e-3)
+        link.close()
+    with pytest.raises(ValueError):
+        link.send_reset(4)
+
+
+def test_virtual_device_sensor_fault_turns_that_output_off(config, link_path):
+    with VirtualDevice(config, link=link_path, lockstep=True, timeout=5.0) as device:
+        link = SerialLink({'serial.port': link_path})
+        pump(link, 10.0, until=lambda f: len(f) >= 3, duty=(0.1, 0.2))
+        assert np.allclose(device.rig.applied_duty, [0.1, 0.2], atol=1e-3)
+        device.sensor_faults[1] = True
+        frames = pump(link, 10.0, until=lambda f: len(f) >= 3, duty=(0.1, 0.2))
+        assert frames[-1].flags & protocol.FLAG_SENSOR_2_FAULT and np.isnan(frames[-1].ir2)
+        assert np.allclose(device.rig.applied_duty, [0.1, 0.0], atol=1e-3)
+        device.sensor_faults[1] = False  # not latched: back as soon as the sensor reads again
+        frames = pump(link, 10.0, until=lambda f: len(f) >= 3, duty=(0.1, 0.2))
+        assert not frames[-1].flags & protocol.FLAG_SENSOR_2_FAULT
+        assert np.allclose(device.rig.applied_duty, [0.1, 0.2], atol=1e-3)
+        link.close()

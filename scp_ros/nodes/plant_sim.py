@@ -17,7 +17,7 @@ subscription of its own streams is matched, then ``sim.start_delay``.
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 
 With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
-(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
+(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v2 on a pty at
 ``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
 and ``sim/ground_truth`` are still published here, and in lockstep the device waits
 ``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
@@ -149,7 +149,7 @@ class PlantSim(Node):
         if not self.lockstep:
             self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
         path = self.device.start()
-        self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+        self.get_logger().info(f'virtual serial device (protocol v2) at {path}'
                                + (f' -> {self.device.slave_name}' if self.device.link else ''))
         self.create_timer(0.05, self._device_watch, clock=self.wall)
 

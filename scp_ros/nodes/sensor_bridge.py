@@ -5,7 +5,7 @@ Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
 velocity estimate of :class:`scp_ros.bridge.SampleProcessor`). Each ``pwm_cmd`` goes through the
 safety layer and then to the device (``device/pwm``); a watchdog sends zero heating when commands
 stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial`` talks protocol
-v1 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
+v2 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
 :class:`scp_ros.serial_link.SerialLink`: while the port is gone it is reopened every
 ``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
 diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
