@@ -205,6 +205,20 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
         assert int(values['link.disconnects']) >= 1
         assert int(values['link.connects']) == int(values['link.disconnects']) + 1
 
+        # the device's own over-temperature trip (its limit lowered below what the bundles read):
+        # outputs off on the device whatever comes, and the bridge says ERROR naming the bundles
+        t_trip = time.monotonic()
+        with device._lock:
+            device.protection.trip_centi_c = 2000
+        assert probe.spin(5.0, rogue, until=lambda: any(
+            s.level == b'\x02' and 'device over-temperature trip of bundle 1 and 2' in s.message
+            for s in probe.statuses('sensor_bridge', since=t_trip))), bridge.log.read_text()
+        probe.spin(0.5, rogue)
+        with lock:
+            assert all(np.all(d == 0.0) for t, d, _, _ in ticks if t > t_trip + 2 * Ts)
+        values = {kv.key: kv.value for kv in probe.statuses('sensor_bridge')[-1].values}
+        assert int(values['device_trip_samples']) >= 1 and float(values['device_trip_limit']) == 82.0
+
         with lock:
             true_max = max(max(T1, T2) for _, _, T1, T2 in ticks)
         assert true_max <= v['model.T_max'] + 0.5

@@ -280,3 +280,12 @@ def test_virtual_device_sensor_fault_turns_that_output_off(config, link_path):
         assert not frames[-1].flags & protocol.FLAG_SENSOR_2_FAULT
         assert np.allclose(device.rig.applied_duty, [0.1, 0.2], atol=1e-3)
         link.close()
+
+
+def test_device_protection_status_names_the_tripped_bundle():
+    from scp_ros.serial_link import device_protection_status
+    dev = protocol.VersionFrame(2, 'dev', 40000, 250, 10, 82.0, 0.2, 0.2833)
+    level, text = device_protection_status(protocol.FLAG_TRIP_2 | protocol.FLAG_CLAMPED, dev)
+    assert level == 2 and 'trip of bundle 2 at its 82.00 degC limit' in text
+    assert device_protection_status(protocol.FLAG_CLAMPED, dev) == (1, 'device clamped a duty to its ceiling 0.2')
+    assert device_protection_status(protocol.FLAG_WATCHDOG | protocol.FLAG_SENSOR_1_FAULT, dev) == (0, '')

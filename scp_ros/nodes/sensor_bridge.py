@@ -66,6 +66,9 @@ class SensorBridge(Node):
             from ..serial_link import SerialLink
             self.link = SerialLink(v)
             self.device_watchdog_samples = 0
+            self.device_flags = 0  # of the newest sample frame
+            self.device_trip_samples = 0
+            self.device_clamp_samples = 0
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
@@ -83,7 +86,8 @@ class SensorBridge(Node):
 
     def _poll_serial(self) -> None:
         """Frames from the serial device; connection changes logged; zero first after a connect."""
-        from ..protocol import FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_WATCHDOG
+        from ..protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_TRIP_1, FLAG_TRIP_2,
+                                FLAG_WATCHDOG)
         was_connected = self.link.state == 'connected'
         frames = self.link.read_frames()
         for text in self.link.pop_events():
@@ -100,6 +104,11 @@ class SensorBridge(Node):
         for frame in frames:
             if frame.flags & FLAG_WATCHDOG:
                 self.device_watchdog_samples += 1
+            self.device_trip_samples += bool(frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2))
+            self.device_clamp_samples += bool(frame.flags & FLAG_CLAMPED)
+            if frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2) and not self.device_flags & (FLAG_TRIP_1 | FLAG_TRIP_2):
+                self.diagnostics.now()
+            self.device_flags = frame.flags
             if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
                 self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
             data = frame.as_list()
@@ -226,9 +235,16 @@ class SensorBridge(Node):
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
+            from ..serial_link import device_protection_status
             values.update({'link_state': self.link.state, 'device_watchdog_samples': self.device_watchdog_samples,
                            'device': self.link.device.name if self.link.device else '',
+                           'device_flags': self.device_flags, 'device_trip_samples': self.device_trip_samples,
+                           'device_clamp_samples': self.device_clamp_samples,
+                           'device_trip_limit': self.link.device_trip_limit, 'device_ceiling': self.link.device_ceiling,
                            **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
+            d_level, d_message = device_protection_status(self.device_flags, self.link.device)
+            if d_level > level or (d_level == level and d_level > OK):
+                level, message = max(level, d_level), d_message
             if self.link.state != 'connected':
                 level = ERROR
                 message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
