@@ -210,8 +210,10 @@ steps = st.one_of(
     st.builds('U {} {}'.format, st.integers(0, 10000), st.integers(0, 10000)))
 
 
-@given(st.lists(steps, max_size=80), st.sampled_from([(8200, 1000, 2833, 2833), (5000, 0, 1000, 10000),
-                                                       (8000, 500, 9000, 4000)]))
+PROTECTION_ARGS = [(8200, 1000, 2833, 2833), (5000, 0, 1000, 10000), (8000, 500, 9000, 4000)]
+
+
+@given(st.lists(steps, max_size=80), st.sampled_from(PROTECTION_ARGS))
 @settings(max_examples=60, deadline=None)
 def test_c_protection_agrees_with_python_step_for_step(harness, script, args):
     assert c_protect(harness, args, script) == py_protect(args, script)
@@ -240,6 +242,19 @@ def test_c_protection_trips_latches_and_resets_only_when_cool(harness):
                    'u 0 0', f'f {p.FLAG_TRIP_1}',
                    'u 0 0', 'r 0 1', 'u 1000 0', f'f {p.FLAG_SENSOR_2_FAULT}',
                    'c 1 2833', 'c 0 2833', 'c 1 1000', 'd 1000 500', f'f {p.FLAG_SENSOR_2_FAULT | p.FLAG_CLAMPED}']
+
+
+@pytest.mark.parametrize('script, expected', [
+    (['O 0 1 2500', 'O 1 1 8199', 'F', 'O 1 1 8200', 'F'], ['f 0', f'f {p.FLAG_TRIP_2}']),    # trip at the limit
+    (['O 0 1 2500', 'O 1 1 8300', 'O 1 1 7200', 'R 2', 'O 1 1 7199', 'R 2', 'F'], ['r 2 1', 'r 0 1', 'f 0']),  # 72 degC
+    (['O 1 1 2500', 'O 0 1 8300', 'O 0 1 6000', 'O 0 0 0', 'R 1', 'F'],             # faulted: cause unknown, refused
+     ['r 1 1', f'f {p.FLAG_TRIP_1 | p.FLAG_SENSOR_1_FAULT}']),
+    (['O 0 1 2500', 'O 1 1 2500', 'D 2833 2834', 'F', 'C 20000', 'D 10000 0', 'F'],  # the maximum holds
+     ['d 2833 2833', f'f {p.FLAG_CLAMPED}', 'c 1 2833', 'd 2833 0', f'f {p.FLAG_CLAMPED}']),
+])
+def test_c_protection_limits_at_their_boundaries(harness, script, expected):
+    args = (dp.TRIP_CENTI_C, dp.HYSTERESIS_CENTI_C, dp.CEILING_MAX, dp.CEILING_MAX)
+    assert c_protect(harness, args, script) == expected == py_protect(args, script)
 
 
 AVR_CORE = Path('/usr/share/arduino/hardware/arduino/avr')  # Debian's arduino-core-avr
