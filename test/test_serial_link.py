@@ -289,3 +289,27 @@ def test_device_protection_status_names_the_tripped_bundle():
     assert level == 2 and 'trip of bundle 2 at its 82.00 degC limit' in text
     assert device_protection_status(protocol.FLAG_CLAMPED, dev) == (1, 'device clamped a duty to its ceiling 0.2')
     assert device_protection_status(protocol.FLAG_WATCHDOG | protocol.FLAG_SENSOR_1_FAULT, dev) == (0, '')
+
+
+def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connection(config, link_path):
+    import serial
+
+    def answers(port, data, wait=0.5):
+        port.write(data)
+        parser, frames, end = protocol.FrameParser(), [], time.monotonic() + wait
+        while time.monotonic() < end:
+            frames += [f for f in parser.feed(port.read(4096)) if not isinstance(f, protocol.SampleFrame)]
+        return frames
+
+    with VirtualDevice(config, link=link_path) as device:
+        port = serial.serial_for_url(link_path, timeout=0.05)
+        assert answers(port, protocol.encode_hello(1)) == [
+            protocol.VersionFrame(2, 'scp-virtual-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)]
+        assert answers(port, protocol.encode_hello()) == [
+            protocol.VersionFrame(2, 'scp-virtual-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)]
+        assert [f.ceiling for f in answers(port, protocol.encode_ceiling(0.5))] == [0.2833]  # its maximum
+        assert answers(port, protocol.encode_ceiling(0.1)) == []  # once per connection
+        assert device.protection.ceiling == 2833 and device.protection.ceilings_ignored == 1
+        assert [f.ceiling for f in answers(port, protocol.encode_hello() + protocol.encode_ceiling(0.1))] \
+            == [0.2833, 0.1]  # a new connection starts at the default and may set it again
+        port.close()
