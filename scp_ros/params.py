@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+import sysconfig
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -381,18 +383,25 @@ class JointConfig:
 
 
 def default_config_path() -> Path:
-    """The shipped ``config/scp_joint.yaml`` (source tree, or share/scp_ros/config when installed)."""
+    """The shipped ``config/scp_joint.yaml``: the source tree, the ament index (colcon install),
+    or ``<prefix>/share/scp_ros/config`` of a plain ``pip install`` (venv, ``--user``, ``--prefix``).
+    """
     here = Path(__file__).resolve().parent
+    relative = Path('share') / 'scp_ros' / 'config' / 'scp_joint.yaml'
     candidates = [here.parent / 'config' / 'scp_joint.yaml']
     try:
         from ament_index_python.packages import get_package_share_directory
         candidates.append(Path(get_package_share_directory('scp_ros')) / 'config' / 'scp_joint.yaml')
-    except Exception:  # noqa: BLE001 - no ament index: source tree only
+    except Exception:  # noqa: BLE001 - no ament index: the other places
         pass
+    # pip puts data_files under the install prefix: <prefix>/lib/pythonX.Y/site-packages/scp_ros
+    candidates += [parent / relative for parent in here.parents]
+    candidates += [Path(p) / relative for p in (sysconfig.get_path('data'), sys.prefix)]
     for c in candidates:
-        if c.exists():
+        if c.is_file():
             return c
-    raise ParamError('cannot find config/scp_joint.yaml; pass --config FILE')
+    raise ParamError('cannot find config/scp_joint.yaml (looked in the source tree, the ament '
+                     f'index and {sys.prefix}/share/scp_ros/config); pass --config FILE')
 
 
 def validate_file(path: str | Path) -> None:

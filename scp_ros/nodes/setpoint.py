@@ -181,8 +181,12 @@ class SetpointNode(Node):
     def trajectory(self, start: float) -> JointTrajectory:
         """Points on the sample grid from ``start`` over ``setpoint.preview_s``."""
         k0 = int(round(start / self.Ts))
-        if k0 == 0 and self.origin == 0.0:
-            k0 = -1     # a stamp of exactly 0 would mean "start now" to the controller
+        # The stamp must be positive: rclpy and rclcpp refuse a negative Time, and a stamp of
+        # exactly 0 means "start now" (a racy instant in lockstep). So in sim time the first
+        # trajectory starts at the first sample after 0; the controller holds its first point
+        # at t = 0 (its horizon starts one sample ahead, so no command changes).
+        while self.origin + k0 * self.Ts <= 0.0:
+            k0 += 1
         n = int(math.ceil(self.params['setpoint.preview_s'] / self.Ts)) + 1
         times = self.Ts * np.arange(k0, k0 + n)
         columns = [np.asarray(self.profile.angle(times), dtype=float)]
