@@ -17,6 +17,7 @@ EXECUTABLES = {
     'setpoint': 'scp_ros.nodes.setpoint:main',
     'recorder': 'scp_ros.nodes.recorder:main',
     'plot': 'scp_ros.cli.plot:main',
+    'bag_finish': 'scp_ros.split_bag:main',
     'virtual_device': 'scp_ros.virtual_device:main',
 }
 

@@ -55,10 +55,12 @@ SETPOINT = [
 ]
 
 RECORDER = [
-    Spec('recorder.path', str, 'run', 'output bag directory (rosbag2, MCAP storage: PATH/PATH.mcap '
-         '+ metadata.yaml); must not exist'),
+    Spec('recorder.path', str, 'run', 'output bag directory (rosbag2 split layout, MCAP storage: '
+         'PATH/PATH_0.mcap, PATH_1.mcap, ... + metadata.yaml); must not exist'),
     Spec('recorder.profile', str, '', "the run's profile (a paper experiment name), kept in the bag "
          'so `plot BAG` finds its steady-state windows'),
+    _f('recorder.max_bag_duration', 5.0, 's', 0.1, 3600.0, 'log time per split (rosbag2 '
+       'max_bag_duration): each finished split is a complete file, so a crash loses at most this'),
 ]
 
 register(SIM + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)

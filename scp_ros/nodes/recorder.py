@@ -1,27 +1,38 @@
 """``recorder``: every topic of one joint (plus ``/clock`` and ``/diagnostics``) into a rosbag2
-bag with MCAP storage, written with the ``rosbags`` library (``ros2 bag info``, Foxglove and
-PlotJuggler open it). Messages are stored as received (serialized CDR), stamped with the node's
-clock (sim time in lockstep). The bag's custom metadata keeps the run's parameters, so
-``plot BAG`` can rebuild the offline runner's log and metrics.
+bag with MCAP storage in splits of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a
+crash loses at most the split in progress (``bag_finish BAG`` completes such a bag; ``ros2 bag
+info``, Foxglove and PlotJuggler open it). Messages are stored as received (serialized CDR).
+
+QoS as rosbag2 does it: each topic is subscribed once a publisher is discovered, volatile, and
+reliable only when every publisher offers reliable (a best-effort driver is recorded best
+effort); the offered profiles go into the bag's metadata. The graph's start-up handshake (the
+recorder reports ``ready`` once its streams are matched) makes a lockstep run complete.
+
+Log times: the node's clock, plus, in sim time, the wall-clock time at which the recorder
+started, so Foxglove shows a lockstep run at the date it ran (header stamps stay sim time; the
+offset is kept as custom data ``scp_ros.log_time_offset_ns``). A write error (full disk, folder
+removed) stops the recording: the finished splits stay, the subscriptions go (nothing piles up
+in memory) and the diagnostics say ERROR with the error.
 """
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from ..params import ParamError
-from .common import (COMMAND_QOS, OK, ReadyReporter, SchemaParameters, diagnostic_status,
+from ..split_bag import SplitBagWriter
+from .common import (COMMAND_QOS, ERROR, OK, ReadyReporter, SchemaParameters, diagnostic_status,
                      publish_diagnostics)
 
 # Relative names resolve in the node's namespace.
@@ -41,21 +52,27 @@ TOPICS = {
     '/clock': ClockMsg,
     '/diagnostics': DiagnosticArray,
 }
-# Streams the graph publishes with STREAM_PUB_QOS (transient local): a late match replays their
-# history, so a run is recorded from its first sample. The others (setpoints, which `ros2 topic
-# pub` offers volatile, and /diagnostics) are recorded volatile.
-STREAMS = ('joint_states', 'bundle_1/temperature', 'bundle_2/temperature', 'pwm_cmd', 'device/pwm',
-           'device/sample', 'sim/ground_truth', 'controller/state', '/clock')
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# The run's main streams: matched before the recorder reports ready.
+MAIN_STREAMS = ('sim/ground_truth', 'joint_states', 'controller/state')
+DISCOVERY_PERIOD = 0.1   # s (wall): how often unsubscribed topics look for a publisher
 
 
 def ros_type_name(cls) -> str:
     module = cls.__module__.split('.')[0]
     return f'{module}/msg/{cls.__name__}'
+
+
+def _duration(d) -> QosTime:
+    return QosTime(int(d.nanoseconds // 1_000_000_000), int(d.nanoseconds % 1_000_000_000))
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """An offered rclpy QoS profile as rosbags records it in the metadata."""
+    return Qos(QosHistory(int(profile.history)), int(profile.depth),
+               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+               _duration(profile.deadline), _duration(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)), _duration(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
 
 
 class Recorder(Node):
@@ -65,47 +82,91 @@ class Recorder(Node):
         path = Path(self.params['recorder.path'])
         if path.exists():
             raise ParamError(f"parameter 'recorder.path': {path} exists already; a bag is never overwritten")
-        typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.writer.set_custom_data('scp_ros.values', json.dumps(self.params.values, sort_keys=True))
-        self.writer.set_custom_data('scp_ros.namespace', self.get_namespace())
-        self.counts: dict[str, int] = {}
+        sim_time = self.get_parameter('use_sim_time').value
+        self.log_offset_ns = time.time_ns() if sim_time else 0
+        self.writer = SplitBagWriter(path, self.params['recorder.max_bag_duration'], {
+            'scp_ros.values': json.dumps(self.params.values, sort_keys=True),
+            'scp_ros.namespace': self.get_namespace(),
+            'scp_ros.log_time_offset_ns': str(self.log_offset_ns)})
+        self.error = ''
+        self.counts = {topic: 0 for topic in TOPICS}
         self.subs = {}
         for topic, cls in TOPICS.items():
-            sub = self.create_subscription(cls, topic, lambda data, t=topic: self._on(t, data),
-                                           STREAM_QOS if topic in STREAMS else OTHER_QOS, raw=True)
-            self.subs[topic] = sub
-            name = sub.topic_name
-            conn = self.writer.add_connection(name, ros_type_name(cls), typestore=typestore)
-            self._conns = getattr(self, '_conns', {})
-            self._conns[topic] = conn
-            self.counts[topic] = 0
-        self.get_logger().info(f'recording {len(TOPICS)} topics into {path}')
+            self.writer.add_topic(self.resolve_topic_name(topic), ros_type_name(cls))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_timer(1.0, self._diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=wall)
+        self._discover()
+        self.get_logger().info(f'recording {len(TOPICS)} topics into {path}')
+        self.create_timer(1.0, self._diagnostics, clock=wall)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
+    def _discover(self) -> None:
+        """Subscribe each topic whose publishers have appeared, with QoS they all can serve."""
+        if self.writer is None:
+            return
+        for topic, cls in TOPICS.items():
+            if topic in self.subs:
+                continue
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(
+                self.resolve_topic_name(topic))]
+            if not offered:
+                continue
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+            self.writer.set_qos(self.resolve_topic_name(topic), [bag_qos(q) for q in offered])
+            self.subs[topic] = self.create_subscription(
+                cls, topic, lambda data, t=topic: self._on(t, data), qos, raw=True)
+
     def ready(self) -> bool:
-        """The run's main streams are matched (the rest replay their history when matched)."""
-        return all(self.subs[t].get_publisher_count() > 0
-                   for t in ('sim/ground_truth', 'joint_states', 'controller/state'))
+        """The run's main streams are matched (volatile: nothing is replayed later)."""
+        return all(t in self.subs and self.subs[t].get_publisher_count() > 0 for t in MAIN_STREAMS)
 
     def _diagnostics(self) -> None:
+        level, message = (ERROR, f'recording stopped: {self.error}') if self.error else (OK, 'recording')
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, OK, 'recording', {'messages': sum(self.counts.values()), 'ready': self.ready(),
-                                    **{f'count.{t}': c for t, c in self.counts.items()}})])
+            self, level, message, {'messages': sum(self.counts.values()), 'ready': self.ready(),
+                                   'splits': len(self.writer.finished) if self.writer else 'stopped',
+                                   **{f'count.{t}': c for t, c in self.counts.items()}})])
 
     def _on(self, topic: str, data: bytes) -> None:
-        self.writer.write(self._conns[topic], self.get_clock().now().nanoseconds, data)
+        if self.writer is None:
+            return
+        try:
+            self.writer.write(self.resolve_topic_name(topic),
+                              self.get_clock().now().nanoseconds + self.log_offset_ns, data)
+        except Exception as exc:  # noqa: BLE001 - any write failure stops the recording
+            self._stop_recording(exc)
+            return
         self.counts[topic] += 1
 
+    def _stop_recording(self, exc: Exception) -> None:
+        """After a write error: keep the finished splits, drop the rest, take nothing more in."""
+        self.error = f'{type(exc).__name__}: {exc}'
+        self.get_logger().error(f'recording stopped after {sum(self.counts.values())} messages '
+                                f'({len(self.writer.finished)} finished splits kept): {self.error}')
+        self.writer.abort()
+        self.writer = None
+        for sub in self.subs.values():
+            self.destroy_subscription(sub)
+        self.subs.clear()
+        self.destroy_timer(self.discovery)
+        self._diagnostics()
+
     def safe_stop(self) -> None:
-        """Close the bag (writes the metadata) as the node's last action."""
+        """Close the bag (the last split and the metadata) as the node's last action."""
         if self.writer is not None:
-            self.writer.close()
+            try:
+                self.writer.close()
+            except Exception as exc:  # noqa: BLE001 - report, keep the finished splits
+                self._stop_recording(exc)
+                return
+            self.get_logger().info(f'bag closed: {sum(self.counts.values())} messages in '
+                                   f'{len(self.writer.finished)} splits')
             self.writer = None
-            self.get_logger().info(f'bag closed: {sum(self.counts.values())} messages')
 
 
 def main(args=None) -> int:
