@@ -24,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..bridge import JointSample
 from ..controller import STATUS_CODES, JointController
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics)
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
@@ -69,9 +69,9 @@ class MpcController(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.joint_sub = self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
-        self.temp_subs = [self.create_subscription(Temperature, f'bundle_{i + 1}/temperature',
-                                                   lambda m, i=i: self._on_temperature(i, m), SENSOR_QOS)
+        self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint)
+        self.temp_subs = [StreamSubscription(self, Temperature, f'bundle_{i + 1}/temperature',
+                                             lambda m, i=i: self._on_temperature(i, m))
                           for i in (0, 1)]
         self.create_subscription(Float64, 'setpoint/angle', self._on_angle, COMMAND_QOS)
         self.create_subscription(Float64, 'setpoint/stiffness',

@@ -38,8 +38,8 @@ from std_msgs.msg import Float64MultiArray
 from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     SchemaParameters, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
 
@@ -78,7 +78,7 @@ class PlantSim(Node):
         self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
         self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
+        StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)

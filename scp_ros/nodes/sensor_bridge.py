@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics, to_stamp)
 
 
 class SensorBridge(Node):
@@ -59,7 +59,7 @@ class SensorBridge(Node):
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        StreamSubscription(self, Float64MultiArray, 'pwm_cmd', self._on_command)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
@@ -69,8 +69,7 @@ class SensorBridge(Node):
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
-            self.sub_frame = self.create_subscription(Float64MultiArray, 'device/sample',
-                                                      self._on_frame, SENSOR_QOS)
+            self.sub_frame = StreamSubscription(self, Float64MultiArray, 'device/sample', self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 

@@ -32,7 +32,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .. import references as ref
 from ..params import ParamError
-from .common import (COMMAND_QOS, OK, SENSOR_QOS, ReadyReporter, SchemaParameters,
+from .common import (COMMAND_QOS, OK, ReadyReporter, SchemaParameters, StreamSubscription,
                      diagnostic_status, publish_diagnostics, to_seconds, to_stamp)
 
 DEG = math.pi / 180.0
@@ -129,7 +129,7 @@ class SetpointNode(Node):
                 # (an extra joint_states reader would cost every cycle)
                 self.create_timer(0.02, self._maybe_publish, clock=wall)
             else:
-                self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
+                StreamSubscription(self, JointState, 'joint_states', self._on_joint)
                 self.create_timer(0.1, self._maybe_publish, clock=wall)   # when samples stall
             self._maybe_publish()
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")

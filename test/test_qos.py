@@ -1,0 +1,73 @@
+"""QoS by REP-2003 against ordinary ROS software: the graph's streams are offered reliable and
+volatile, and a sensor driver that publishes best effort (SensorDataQoS) drives the controller."""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+from graph_util import node_command, ros_env
+
+DOMAIN = 91 + 2 * (os.getpid() % 4)
+
+
+def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import JointState, Temperature
+    from std_msgs.msg import Float64, Float64MultiArray, Header
+
+    from scp_ros.nodes.common import COMMAND_QOS
+    log = open(tmp_path / 'controller.log', 'w')
+    ctrl = subprocess.Popen(node_command('mpc_controller', ns='/scp'), env=ros_env(DOMAIN),
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node('driver', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        cmds = []
+        node.create_subscription(Float64MultiArray, '/scp/pwm_cmd', lambda m: cmds.append(list(m.data)),
+                                 COMMAND_QOS)
+        js = node.create_publisher(JointState, '/scp/joint_states', qos_profile_sensor_data)
+        temps = [node.create_publisher(Temperature, f'/scp/bundle_{i}/temperature', qos_profile_sensor_data)
+                 for i in (1, 2)]
+        angle = node.create_publisher(Float64, '/scp/setpoint/angle', COMMAND_QOS)
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and not (js.get_subscription_count() and temps[1].get_subscription_count()
+                                               and angle.get_subscription_count()):
+            ex.spin_once(timeout_sec=0.05)
+        assert js.get_subscription_count(), (tmp_path / 'controller.log').read_text()
+        angle.publish(Float64(data=math.radians(5.0)))
+        k = 0
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and len(cmds) < 50:
+            stamp = node.get_clock().now().to_msg()
+            js.publish(JointState(header=Header(stamp=stamp), name=['scp_joint'],
+                                  position=[0.0], velocity=[0.0]))
+            for pub in temps:
+                pub.publish(Temperature(header=Header(stamp=stamp), temperature=30.0))
+            k += 1
+            t_next = time.monotonic() + 0.04
+            while time.monotonic() < t_next:
+                ex.spin_once(timeout_sec=0.005)
+        assert len(cmds) >= 50, (len(cmds), k, (tmp_path / 'controller.log').read_text()[-2000:])
+        assert any(c[1] > 0.0 for c in cmds), 'a 5 deg setpoint from 0 deg heats bundle 2'
+        offered = node.get_publishers_info_by_topic('/scp/pwm_cmd')
+        assert offered and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                               and i.qos_profile.durability == DurabilityPolicy.VOLATILE for i in offered)
+    finally:
+        if ctrl.poll() is None:
+            ctrl.send_signal(signal.SIGINT)
+            try:
+                ctrl.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(ctrl.pid, signal.SIGKILL)
+                ctrl.wait()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
