@@ -79,3 +79,23 @@ def test_plot_names_what_a_bag_lacks(tmp_path):
         runlog_from_bag(tmp_path / 'bag')
     with pytest.raises(BagError, match='does not exist'):
         runlog_from_bag(tmp_path / 'nothing')
+
+
+def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
+    """rclpy's Time.from_msg and rclcpp refuse a negative stamp; 0 would mean 'start now'."""
+    from types import SimpleNamespace
+
+    from rclpy.time import Time
+
+    from scp_ros.nodes.setpoint import SetpointNode
+    for origin, start in ((0.0, -0.04), (0.0, 0.0), (12.5, -0.04)):
+        fake = SimpleNamespace(origin=origin, Ts=0.04, params={'setpoint.preview_s': 1.0},
+                               profile=_profile('--profile', 'composite_sine'), kind='temperature_offset',
+                               joint_name='scp_joint')
+        msg = SetpointNode.trajectory(fake, start)
+        ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        assert msg.header.stamp.sec >= 0 and ns > 0, (origin, msg.header.stamp)
+        Time.from_msg(msg.header.stamp)
+        first = (ns + msg.points[0].time_from_start.nanosec) * 1e-9 - origin
+        assert first <= max(start, 0.0) + 0.04 + 1e-9     # it still covers the next sample
+        assert msg.points[0].positions[0] == pytest.approx(fake.profile.angle(first))

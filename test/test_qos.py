@@ -1,5 +1,6 @@
 """QoS by REP-2003 against ordinary ROS software: the graph's streams are offered reliable and
-volatile, and a sensor driver that publishes best effort (SensorDataQoS) drives the controller."""
+volatile, a sensor driver that publishes best effort (SensorDataQoS) drives the controller, and a
+robot-wide joint_states (other joints too, as robot_state_publisher expects) is taken by name."""
 from __future__ import annotations
 
 import math
@@ -18,6 +19,7 @@ def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_p
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy, qos_profile_sensor_data
+    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState, Temperature
     from std_msgs.msg import Float64, Float64MultiArray, Header
 
@@ -58,6 +60,34 @@ def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_p
                 ex.spin_once(timeout_sec=0.005)
         assert len(cmds) >= 50, (len(cmds), k, (tmp_path / 'controller.log').read_text()[-2000:])
         assert any(c[1] > 0.0 for c in cmds), 'a 5 deg setpoint from 0 deg heats bundle 2'
+        # A robot-wide joint_states: this joint among others is used, other joints only ignored.
+        diags = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, COMMAND_QOS)
+        for names in (['elbow', 'scp_joint'], ['elbow']):
+            cmds.clear()
+            for _ in range(25):
+                stamp = node.get_clock().now().to_msg()
+                js.publish(JointState(header=Header(stamp=stamp), name=names, position=[1.0, 0.0][:len(names)],
+                                      velocity=[0.0, 0.0][:len(names)]))
+                for pub in temps:
+                    pub.publish(Temperature(header=Header(stamp=stamp), temperature=30.0))
+                t_next = time.monotonic() + 0.04
+                while time.monotonic() < t_next:
+                    ex.spin_once(timeout_sec=0.005)
+            if names == ['elbow']:
+                assert len(cmds) <= 2, cmds          # a step already under way, nothing more
+            else:
+                assert len(cmds) >= 15, len(cmds)
+        end = time.monotonic() + 3.0
+        status = None
+        while time.monotonic() < end and status is None:
+            ex.spin_once(timeout_sec=0.05)
+            status = next((st for arr in diags for st in arr.status if st.name == '/scp/mpc_controller'
+                           and any(kv.key == 'other_joint_messages' and int(kv.value) >= 25 for kv in st.values)),
+                          None)
+        assert status is not None, diags[-1:] if diags else 'no diagnostics'
+        values = {kv.key: kv.value for kv in status.values}
+        assert values['invalid_samples'] == '0', status     # other joints are not an error
         offered = node.get_publishers_info_by_topic('/scp/pwm_cmd')
         assert offered and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                                and i.qos_profile.durability == DurabilityPolicy.VOLATILE for i in offered)

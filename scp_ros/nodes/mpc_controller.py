@@ -61,7 +61,7 @@ class MpcController(Node):
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
-                         'fallbacks': 0}
+                         'fallbacks': 0, 'other_joint_messages': 0}
         self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
                      'step_time_s': 0.0, 'max_step_time_s': 0.0}
         self.error = ''
@@ -197,14 +197,18 @@ class MpcController(Node):
             self._step_pending()
 
     def _on_joint(self, msg: JointState) -> None:
+        names = list(msg.name)
+        if self.joint_name not in names:   # a robot-wide joint_states carrying other joints only
+            self.counters['other_joint_messages'] += 1
+            return
         rx = time.monotonic()
         self.last_joint_rx = rx
         if self.pending is not None:          # the previous sample never got its temperatures
             self._step_pending(paired=False)
         try:
-            idx = list(msg.name).index(self.joint_name)
+            idx = names.index(self.joint_name)
             theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
-        except (ValueError, IndexError):
+        except IndexError:
             self.counters['invalid_samples'] += 1
             self.error = f"joint_states without position/velocity of '{self.joint_name}': {msg.name}"
             self.get_logger().error(self.error, throttle_duration_sec=1.0)

@@ -53,7 +53,7 @@ class SensorBridge(Node):
         self.msg_joint = JointState(name=[self.joint_name])
         self.msg_temp = [Temperature(variance=self.variance) for _ in (1, 2)]
         for i, m in enumerate(self.msg_temp, start=1):
-            m.header.frame_id = f'bundle_{i}'
+            m.header.frame_id = f'{self.joint_name}/bundle_{i}'
         self.msg_pwm = Float64MultiArray()
         self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
                          for i in (1, 2)]

@@ -100,6 +100,7 @@ class SetpointNode(Node):
             raise ParamError(str(exc)) from None
         self.options = options
         self.published = 0
+        self.other_joints = 0     # joint_states messages without this joint (robot-wide topic)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._diagnostics, clock=wall)
@@ -143,7 +144,7 @@ class SetpointNode(Node):
     def _diagnostics(self) -> None:
         mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, OK, mode, {'messages': self.published, 'ready': self.ready(),
+            self, OK, mode, {'messages': self.published, 'other_joint_messages': self.other_joints, 'ready': self.ready(),
                              'origin_s': getattr(self, 'origin', 0.0)})])
 
     def _publish_constant(self) -> None:
@@ -157,6 +158,9 @@ class SetpointNode(Node):
                 Float64(data=10.0 if o.temperature_offset is None else o.temperature_offset))
 
     def _on_joint(self, msg: JointState) -> None:
+        if self.joint_name not in msg.name:     # a robot-wide joint_states: another joint's
+            self.other_joints += 1
+            return
         if self.origin is None:
             self.origin = to_seconds(msg.header.stamp)
             self.get_logger().info(f'profile starts at the first sample, t = {self.origin:.3f} s')
