@@ -17,16 +17,17 @@ EXECUTABLES = {
     'setpoint': 'scp_ros.nodes.setpoint:main',
     'recorder': 'scp_ros.nodes.recorder:main',
     'plot': 'scp_ros.cli.plot:main',
+    'bag_finish': 'scp_ros.split_bag:main',
     'virtual_device': 'scp_ros.virtual_device:main',
 }
 
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    packages=find_packages(include=[PACKAGE, PACKAGE + '.*']),  # not test/ nor benchmarks/
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE, ['package.xml', 'LICENSE']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
     ],
     install_requires=['setuptools'],

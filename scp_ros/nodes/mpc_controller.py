@@ -24,8 +24,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..bridge import JointSample
 from ..controller import STATUS_CODES, JointController
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics)
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
@@ -61,7 +61,7 @@ class MpcController(Node):
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
-                         'fallbacks': 0}
+                         'fallbacks': 0, 'other_joint_messages': 0}
         self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
                      'step_time_s': 0.0, 'max_step_time_s': 0.0}
         self.error = ''
@@ -69,9 +69,9 @@ class MpcController(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.joint_sub = self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
-        self.temp_subs = [self.create_subscription(Temperature, f'bundle_{i + 1}/temperature',
-                                                   lambda m, i=i: self._on_temperature(i, m), SENSOR_QOS)
+        self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint)
+        self.temp_subs = [StreamSubscription(self, Temperature, f'bundle_{i + 1}/temperature',
+                                             lambda m, i=i: self._on_temperature(i, m))
                           for i in (0, 1)]
         self.create_subscription(Float64, 'setpoint/angle', self._on_angle, COMMAND_QOS)
         self.create_subscription(Float64, 'setpoint/stiffness',
@@ -197,14 +197,18 @@ class MpcController(Node):
             self._step_pending()
 
     def _on_joint(self, msg: JointState) -> None:
+        names = list(msg.name)
+        if self.joint_name not in names:   # a robot-wide joint_states carrying other joints only
+            self.counters['other_joint_messages'] += 1
+            return
         rx = time.monotonic()
         self.last_joint_rx = rx
         if self.pending is not None:          # the previous sample never got its temperatures
             self._step_pending(paired=False)
         try:
-            idx = list(msg.name).index(self.joint_name)
+            idx = names.index(self.joint_name)
             theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
-        except (ValueError, IndexError):
+        except IndexError:
             self.counters['invalid_samples'] += 1
             self.error = f"joint_states without position/velocity of '{self.joint_name}': {msg.name}"
             self.get_logger().error(self.error, throttle_duration_sec=1.0)

@@ -5,7 +5,7 @@ Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
 velocity estimate of :class:`scp_ros.bridge.SampleProcessor`). Each ``pwm_cmd`` goes through the
 safety layer and then to the device (``device/pwm``); a watchdog sends zero heating when commands
 stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial`` talks protocol
-v1 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
+v2 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
 :class:`scp_ros.serial_link.SerialLink`: while the port is gone it is reopened every
 ``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
 diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics, to_stamp)
 
 
 class SensorBridge(Node):
@@ -53,24 +53,26 @@ class SensorBridge(Node):
         self.msg_joint = JointState(name=[self.joint_name])
         self.msg_temp = [Temperature(variance=self.variance) for _ in (1, 2)]
         for i, m in enumerate(self.msg_temp, start=1):
-            m.header.frame_id = f'bundle_{i}'
+            m.header.frame_id = f'{self.joint_name}/bundle_{i}'
         self.msg_pwm = Float64MultiArray()
         self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        StreamSubscription(self, Float64MultiArray, 'pwm_cmd', self._on_command)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
             from ..serial_link import SerialLink
             self.link = SerialLink(v)
             self.device_watchdog_samples = 0
+            self.device_flags = 0  # of the newest sample frame
+            self.device_trip_samples = 0
+            self.device_clamp_samples = 0
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
-            self.sub_frame = self.create_subscription(Float64MultiArray, 'device/sample',
-                                                      self._on_frame, SENSOR_QOS)
+            self.sub_frame = StreamSubscription(self, Float64MultiArray, 'device/sample', self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
@@ -83,7 +85,8 @@ class SensorBridge(Node):
 
     def _poll_serial(self) -> None:
         """Frames from the serial device; connection changes logged; zero first after a connect."""
-        from ..protocol import FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_WATCHDOG
+        from ..protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_TRIP_1, FLAG_TRIP_2,
+                                FLAG_WATCHDOG)
         was_connected = self.link.state == 'connected'
         frames = self.link.read_frames()
         for text in self.link.pop_events():
@@ -100,6 +103,11 @@ class SensorBridge(Node):
         for frame in frames:
             if frame.flags & FLAG_WATCHDOG:
                 self.device_watchdog_samples += 1
+            self.device_trip_samples += bool(frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2))
+            self.device_clamp_samples += bool(frame.flags & FLAG_CLAMPED)
+            if frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2) and not self.device_flags & (FLAG_TRIP_1 | FLAG_TRIP_2):
+                self.diagnostics.now()
+            self.device_flags = frame.flags
             if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
                 self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
             data = frame.as_list()
@@ -226,9 +234,16 @@ class SensorBridge(Node):
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
+            from ..serial_link import device_protection_status
             values.update({'link_state': self.link.state, 'device_watchdog_samples': self.device_watchdog_samples,
                            'device': self.link.device.name if self.link.device else '',
+                           'device_flags': self.device_flags, 'device_trip_samples': self.device_trip_samples,
+                           'device_clamp_samples': self.device_clamp_samples,
+                           'device_trip_limit': self.link.device_trip_limit, 'device_ceiling': self.link.device_ceiling,
                            **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
+            d_level, d_message = device_protection_status(self.device_flags, self.link.device)
+            if d_level > level or (d_level == level and d_level > OK):
+                level, message = max(level, d_level), d_message
             if self.link.state != 'connected':
                 level = ERROR
                 message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
