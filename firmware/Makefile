@@ -13,14 +13,14 @@ ARDUINO_LIBS    = Wire
 TARGET          = scp_device
 OBJDIR          = build
 LOCAL_INO_SRCS  = scp_device/scp_device.ino
-LOCAL_C_SRCS    = scp_device/scp_protocol.c
+LOCAL_C_SRCS    = $(wildcard scp_device/*.c)
 LOCAL_CPP_SRCS  =
 LOCAL_CC_SRCS   =
 LOCAL_AS_SRCS   =
 LOCAL_PDE_SRCS  =
 # The IDE's -DARDUINO for 1.8.x; Debian's core 1.8.7 with gcc-avr 5.4 needs DECIMAL_DIG (WString.cpp).
 ARDUINO_VERSION = 10819
-CPPFLAGS       += -DDECIMAL_DIG=17
+CPPFLAGS       += -DARDUINO_AVR_UNO -DDECIMAL_DIG=17
 # Only the project's own objects are built with warnings as errors (the core is not ours).
 PROJECT_WARNINGS = -Wall -Wextra -Werror
 $(OBJDIR)/scp_device/%.o: CPPFLAGS += $(PROJECT_WARNINGS)

@@ -20,7 +20,8 @@ repeatable), ``realtime`` (paced to the wall clock), ``free`` (as fast as it goe
 
 Fault injection for tests: :attr:`sensor_faults` per thermometer (``'nack'``, ``'bad_pec'``,
 ``'error_flag'``), :attr:`ir_override` (a fixed reading in degC), :meth:`hang_bus` (SCL held
-low until the AVR's next reset: the firmware's TWI wait never ends).
+low until the AVR's next reset: the TWI never completes), :meth:`hang_cpu` (no instruction
+executes until the AVR's next reset: only the hardware watchdog can end it).
 """
 from __future__ import annotations
 
@@ -140,6 +141,7 @@ class FirmwareRig:
         self.sensor_faults: list[str | None] = [None, None]
         self.ir_override: list[float | None] = [None, None]
         self._hang = [False, False]
+        self._hang_cpu = False
         self._ir_t: float | None = None     # plant time of the newest IR reading
         self.running = False               # the truth plant runs from the first sample frame on
         self.t = 0.0                       # emulated s since power-on
@@ -147,7 +149,7 @@ class FirmwareRig:
         self.resets = 0
         self.host_bytes = 0
         self.samples = 0
-        self.duty_log: list[tuple[float, float, float]] = []   # (t, d1, d2) per slice
+        self.duty_log: list[tuple[float, float, float, int]] = []   # (t, d1, d2, host_bytes) per slice
         self.lines: list[DeviceLine] = []
         self.loop_time: LoopTime | None = None
         self.finished = False
@@ -241,6 +243,11 @@ class FirmwareRig:
         AVR's next reset."""
         self._hang[sensor] = True
 
+    def hang_cpu(self) -> None:
+        """Stop the CPU from the next slice on (a hung firmware: Timer1 keeps its PWM, the
+        watchdog runs) until the AVR's next reset."""
+        self._hang_cpu = True
+
     def wait_until(self, t: float, wall_timeout: float = 60.0) -> None:
         """Block until emulated time reaches ``t`` [s]."""
         deadline = time.monotonic() + wall_timeout
@@ -298,13 +305,14 @@ class FirmwareRig:
             if self._hang[i]:
                 code, self._hang[i] = HUNG_BUS, False
             codes.append(code)
+        hang, self._hang_cpu = self._hang_cpu, False
         with self._lock:
             self.t = cycle / F_CPU
             self.duty = duty
             self.resets = resets
             self.host_bytes = host_bytes
-            self.duty_log.append((self.t, float(duty[0]), float(duty[1])))
-        self._reply(f'{counts} {codes[0]} {codes[1]}\n')
+            self.duty_log.append((self.t, float(duty[0]), float(duty[1]), host_bytes))
+        self._reply(f'{counts} {codes[0]} {codes[1]} {int(hang)}\n')
 
     def _on_thermometers(self) -> None:
         """The firmware starts a sample: both IR readings now (the package's sensor model, one
@@ -347,6 +355,8 @@ class FirmwareRig:
         with self._lock:
             return [ln for ln in self.lines if ln.t >= since and (kind is None or isinstance(ln.frame, kind))]
 
-    def duties(self, since: float = 0.0) -> list[tuple[float, float, float]]:
+    def duties(self, since: float = 0.0) -> list[tuple[float, float, float, int]]:
+        """``(t, d1, d2, host_bytes)`` per slice from emulated time ``since`` on: the gate
+        duties over the slice ending at ``t`` and the bytes received from the host by then."""
         with self._lock:
             return [d for d in self.duty_log if d[0] >= since]

@@ -16,9 +16,10 @@
  * (gate k is high high_k/period of the time over the slice just ended; resets: AVR resets so
  * far; host_bytes: bytes received from the host so far) and reads the plant's answer for the
  * next slice:
- *   "<encoder counts> <fault1> <fault2>\n"
+ *   "<encoder counts> <fault1> <fault2> <hang>\n"
  * fault_k of thermometer k: 0 none, 1 NACK (no answer), 2 bad PEC, 3 hung bus (SCL held low:
- * the TWI never completes, until the next AVR reset).
+ * the TWI never completes, until the next AVR reset); hang 1: the CPU stops executing (a hung
+ * firmware) until the next AVR reset, while the peripherals (Timer1's PWM, the watchdog) run.
  * When the firmware addresses the first thermometer (a sample begins), the emulator asks
  *   "T <cycle>\n"
  * and the plant side answers both thermometers' RAM 0x07 words as read now: "<raw1> <raw2>\n".
@@ -114,6 +115,10 @@ static unsigned long resets;
 static uint32_t *loop_hist;
 static unsigned long long loop_passes, loop_max, loop_min = ~0ull, last_wdr;
 static int have_wdr;
+
+/* an injected CPU hang: no instruction executes until the next reset */
+static int cpu_hung;
+static void (*core_run)(avr_t *);
 
 /* gate duty integrated over a slice */
 static unsigned long long high_acc[2], period_acc;
@@ -409,6 +414,7 @@ static void gate_fraction(unsigned int out, unsigned long long *high, unsigned l
 static void on_reset(avr_t *a)
 {
     resets++;
+    cpu_hung = 0;
     twi_vector->vector = TWI_VECTOR;  /* the bus hang ends with the board's reset */
     for (int i = 0; i < 2; ++i)
         if (mlx[i].fault == FAULT_HUNG)
@@ -524,8 +530,8 @@ static int exchange(void)
     if (line[0] == 'Q')
         quit_with_stats();
     long long counts;
-    int fault[2];
-    if (sscanf(line, "%lld %d %d", &counts, &fault[0], &fault[1]) != 3) {
+    int fault[2], hang;
+    if (sscanf(line, "%lld %d %d %d", &counts, &fault[0], &fault[1], &hang) != 4) {
         fprintf(stderr, "scp_rig_emu: bad control line '%s'\n", line);
         exit(2);
     }
@@ -533,6 +539,8 @@ static int exchange(void)
         if (mlx[i].fault != FAULT_HUNG || fault[i] != FAULT_NONE)  /* a hang lasts to the reset */
             mlx[i].fault = fault[i];
     }
+    if (hang)
+        cpu_hung = 1;
     enc_target = counts;
     if (enc_pos != enc_target && !enc_timer_armed) {
         enc_timer_armed = 1;
@@ -639,6 +647,7 @@ int main(int argc, char **argv)
     }
     mcu_reset = avr->reset;
     avr->reset = on_reset;
+    core_run = avr->run;
     loop_hist = calloc(LOOP_HIST, sizeof *loop_hist);
     if (!loop_hist)
         die("calloc");
@@ -669,7 +678,7 @@ int main(int argc, char **argv)
     unsigned long long gh[2] = {0, 0}, gp = 1;
     for (;;) {
         const uint8_t *f = avr->flash;
-        if ((f[avr->pc] | (unsigned int)f[avr->pc + 1] << 8) == WDR_OPCODE) {
+        if (!cpu_hung && (f[avr->pc] | (unsigned int)f[avr->pc + 1] << 8) == WDR_OPCODE) {
             if (have_wdr) {
                 unsigned long long dt = avr->cycle - last_wdr;
                 loop_hist[dt < LOOP_HIST ? dt : LOOP_HIST - 1]++;
@@ -681,7 +690,13 @@ int main(int argc, char **argv)
             last_wdr = avr->cycle;
         }
         avr_cycle_count_t before = avr->cycle;
-        int state = avr_run(avr);
+        int state = cpu_Running;
+        if (cpu_hung && avr->run == core_run) {
+            avr->cycle += 16;  /* a microsecond without instructions; timers and the watchdog run */
+            avr_cycle_timer_process(avr);
+        } else {
+            state = avr_run(avr);  /* an instruction, or the reset the watchdog scheduled */
+        }
         if (state == cpu_Done || state == cpu_Crashed) {
             fprintf(stderr, "scp_rig_emu: the AVR %s at cycle %llu (pc 0x%x)\n",
                     state == cpu_Done ? "stopped" : "crashed", (unsigned long long)avr->cycle, avr->pc);

@@ -59,10 +59,24 @@ static void on_encoder_edge()
     encoder_state = ab;
 }
 
+// Fast PWM holds a gate high for OCR1x + 1 of the TOP + 1 timer clocks of a period (at OCR1x = 0
+// still a one-clock spike), so duty d is OCR1x = round(d (TOP + 1)) - 1, and a duty of no clock
+// at all disconnects the compare output: the pin's PORT bit (LOW) holds the gate off.
+static void set_gate(volatile uint16_t *ocr, uint8_t com_bit, uint16_t duty)  // 0..SCP_DUTY_SCALE
+{
+    uint16_t clocks = (uint16_t)(((uint32_t)duty * (PWM_TOP + 1u) + SCP_DUTY_SCALE / 2) / SCP_DUTY_SCALE);
+    if (clocks == 0) {
+        TCCR1A &= (uint8_t)~_BV(com_bit);
+    } else {
+        *ocr = clocks - 1u;
+        TCCR1A |= _BV(com_bit);
+    }
+}
+
 static void set_outputs(uint16_t d1, uint16_t d2)  // duties 0..SCP_DUTY_SCALE
 {
-    OCR1A = (uint16_t)(((uint32_t)d1 * PWM_TOP + SCP_DUTY_SCALE / 2) / SCP_DUTY_SCALE);
-    OCR1B = (uint16_t)(((uint32_t)d2 * PWM_TOP + SCP_DUTY_SCALE / 2) / SCP_DUTY_SCALE);
+    set_gate(&OCR1A, COM1A1, d1);
+    set_gate(&OCR1B, COM1B1, d2);
 }
 
 // MLX90614 object temperature (RAM 0x07) in centi-degC; false on a fault (NACK, Wire timeout,
@@ -114,8 +128,9 @@ void setup()
     digitalWrite(PIN_PWM_2, LOW);
     pinMode(PIN_PWM_1, OUTPUT);
     pinMode(PIN_PWM_2, OUTPUT);
-    // Timer1: fast PWM, TOP = ICR1 = 1023 (10 bit), no prescaler -> 15.6 kHz, outputs start at 0
-    TCCR1A = _BV(COM1A1) | _BV(COM1B1) | _BV(WGM11);
+    // Timer1: fast PWM, TOP = ICR1 = 1023 (10 bit), no prescaler -> 15.6 kHz; compare outputs
+    // disconnected (gates low) until set_outputs gives a gate a duty
+    TCCR1A = _BV(WGM11);
     TCCR1B = _BV(WGM13) | _BV(WGM12) | _BV(CS10);
     ICR1 = PWM_TOP;
     set_outputs(0, 0);
