@@ -60,3 +60,39 @@ scp_exe() {
     "$SCP_ROS_WS/install/scp_ros/lib/scp_ros/$exe" "$@"
   fi
 }
+
+# The firmware's toolchain (issue 12): Debian's AVR compiler, Arduino core and arduino-mk to
+# build the sketch, libsimavr to run it in the rig emulator. Installed with apt-get when a piece
+# is missing (as root, or with password-less sudo); otherwise a clear error, never a skip.
+SCP_FIRMWARE_PACKAGES=(make gcc libc6-dev gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libsimavrparts1)
+scp_ensure_firmware_toolchain() {
+  local missing=0 tool
+  for tool in make gcc avr-gcc avr-g++ avr-size avr-objcopy; do
+    command -v "$tool" >/dev/null 2>&1 || missing=1
+  done
+  for tool in /usr/share/arduino/Arduino.mk /usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h \
+              /usr/share/arduino/hardware/arduino/avr/libraries/Wire/src/Wire.h /usr/include/simavr/sim_avr.h; do
+    [ -e "$tool" ] || missing=1
+  done
+  ldconfig -p 2>/dev/null | grep -q 'libsimavr\.so' || missing=1
+  [ "$missing" -eq 0 ] && return 0
+  local sudo=()
+  if [ "$(id -u)" -ne 0 ]; then
+    if command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then
+      sudo=(sudo -n)
+    else
+      echo "[scp_ros] the firmware toolchain is missing and this user cannot install it; as root run:" >&2
+      echo "  apt-get update && apt-get install -y ${SCP_FIRMWARE_PACKAGES[*]}" >&2
+      return 1
+    fi
+  fi
+  echo "[scp_ros] installing the firmware toolchain (${SCP_FIRMWARE_PACKAGES[*]}) ..." >&2
+  local log="${TMPDIR:-/tmp}/scp_ros_apt.$$.log"
+  if ! { "${sudo[@]}" apt-get update && DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y \
+         "${SCP_FIRMWARE_PACKAGES[@]}"; } >"$log" 2>&1; then
+    tail -20 "$log" >&2
+    echo "[scp_ros] installing the firmware toolchain failed (full log: $log)" >&2
+    return 1
+  fi
+  rm -f "$log"
+}

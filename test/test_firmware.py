@@ -2,7 +2,6 @@
 scp_protocol.c, scp_protection.c), compiled with gcc and checked byte for byte against
 scp_ros.protocol and decision for decision against scp_ros.device_protection."""
 import random
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -15,8 +14,7 @@ from scp_ros import protocol as p
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / 'firmware'
-GCC = shutil.which('gcc')
-pytestmark = pytest.mark.skipif(GCC is None, reason='gcc is not installed')
+GCC = 'gcc'  # scripts/test.sh installs it with the AVR toolchain when missing
 COUNTERS = ('frames', 'bad_checksum', 'malformed', 'truncated', 'duplicate', 'out_of_order', 'lost',
             'resyncs', 'noise_bytes')
 
@@ -257,19 +255,25 @@ def test_c_protection_limits_at_their_boundaries(harness, script, expected):
     assert c_protect(harness, args, script) == expected == py_protect(args, script)
 
 
-AVR_CORE = Path('/usr/share/arduino/hardware/arduino/avr')  # Debian's arduino-core-avr
+UNO_FLASH = 32256   # 32 KiB less the Uno's 512-byte Optiboot bootloader
+UNO_RAM = 2048
 
 
-@pytest.mark.skipif(shutil.which('avr-g++') is None or not (AVR_CORE / 'cores/arduino/Arduino.h').exists(),
-                    reason='no AVR toolchain (Debian: gcc-avr avr-libc arduino-core-avr)')
-def test_sketch_compiles_for_arduino_uno(tmp_path):
-    flags = ['-mmcu=atmega328p', '-DF_CPU=16000000L', '-DARDUINO=10819', '-DARDUINO_AVR_UNO',
-             '-DARDUINO_ARCH_AVR', '-Os', '-Wall', '-Wextra', '-Werror',
-             f'-I{AVR_CORE / "cores/arduino"}', f'-I{AVR_CORE / "variants/standard"}',
-             f'-I{AVR_CORE / "libraries/Wire/src"}', f'-I{FIRMWARE / "scp_device"}']
-    for source in ('scp_protocol', 'scp_protection'):
-        subprocess.run(['avr-gcc', *flags, '-std=gnu11', '-c', str(FIRMWARE / 'scp_device' / f'{source}.c'),
-                        '-o', str(tmp_path / f'{source}.o')], check=True, capture_output=True, timeout=120)
-    subprocess.run(['avr-g++', *flags, '-std=gnu++11', '-fno-exceptions', '-x', 'c++', '-include', 'Arduino.h',
-                    '-c', str(FIRMWARE / 'scp_device' / 'scp_device.ino'), '-o', str(tmp_path / 'sketch.o')],
-                   check=True, capture_output=True, timeout=120)
+def test_firmware_builds_for_the_uno_with_the_makefile_and_fits(tmp_path):
+    """firmware/Makefile (arduino-mk, the IDE's Uno flags, -Werror on the project's sources)
+    builds the ELF and hex from a clean object directory; flash and static RAM leave room
+    (RAM: a quarter of it for the stack)."""
+    obj = tmp_path / 'build'
+    proc = subprocess.run(['make', '-C', str(FIRMWARE), f'OBJDIR={obj}'], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    compiles = [line for line in proc.stdout.splitlines() if ' -c ' in line and 'scp_device/' in line]
+    assert len(compiles) == 3 and all('-Werror' in line and '-mmcu=atmega328p' in line for line in compiles)
+    assert (obj / 'scp_device.hex').stat().st_size > 0
+    size = subprocess.run(['avr-size', '-A', str(obj / 'scp_device.elf')], capture_output=True, text=True,
+                          check=True).stdout
+    sections = {f[0]: int(f[1]) for f in (line.split() for line in size.splitlines()) if len(f) >= 2 and f[1].isdigit()}
+    flash = sections['.text'] + sections.get('.data', 0)
+    ram = sections.get('.data', 0) + sections.get('.bss', 0)
+    print(f'firmware: {flash} bytes flash of {UNO_FLASH}, {ram} bytes static RAM of {UNO_RAM}')
+    assert flash <= UNO_FLASH and ram <= UNO_RAM * 3 // 4

@@ -55,7 +55,8 @@ REPORTS_READY = ('sensor_bridge', 'mpc_controller', 'setpoint', 'recorder')
 class PlantSim(Node):
     def __init__(self):
         super().__init__('plant_sim')
-        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device', 'firmware'])
+        self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device',
+                                              'firmware'])
         v = self.params.values
         self.lockstep = v['sim.lockstep']
         self.disturbance = paper_disturbance if v['sim.disturbance'] == 'paper' else None
