@@ -1,7 +1,7 @@
 """``scripts/bench.sh``: every benchmark of issue 7, a printed table with the targets, and
 ``results/bench/bench.json``. Figures only: nothing here asserts a time.
 
-    python -m benchmarks.run [--quick] [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,soak]
+    python -m benchmarks.run [--quick] [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,soak,firmware]
                              [--soak-seconds 3600] [--out results/bench]
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi', 'soak')
+SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi', 'soak', 'firmware')
 
 
 def machine() -> dict:
@@ -133,6 +133,10 @@ def main(argv=None) -> int:
                           'rss_start_mb': first, 'rss_end_mb': last,
                           'rss_growth_mb': {k: last[k] - first[k] for k in first if k in last},
                           'counters': r['counters']}
+    if 'firmware' in only:
+        from . import firmware_bench
+        log('the shipped firmware in the rig emulator: emulation speed and loop time')
+        report['firmware'] = firmware_bench.measure(cfg, q)
     report['finished'] = time.strftime('%Y-%m-%d %H:%M:%S')
     (out / 'bench.json').write_text(json.dumps(report, indent=2, default=float))
     print(table(report))
@@ -215,6 +219,17 @@ def table(r: dict) -> str:
         rows.append((f"soak {s['simulated_s']:.0f} s: max RSS growth [MB]", _f(growth, 2), '< 10'))
         bad = {f'{node}:{k}': v for node, c in s['counters'].items() for k, v in c.items() if v}
         rows.append(('soak: non-zero failure counters', json.dumps(bad) if bad else 'none', 'none'))
+    if 'firmware' in r:
+        free, lock = r['firmware']['free_no_answers'], r['firmware']['lockstep_answered']
+        rows.append(('firmware emulation speed, free / lockstep with a host [emulated s per wall s]',
+                     f"{_f(free['emulated_s_per_wall_s'], 2)} / {_f(lock['emulated_s_per_wall_s'], 2)}",
+                     '> 1 (faster than real time)'))
+        for label, v in (('idle host', free), ('answering host', lock)):
+            if 'loop_us' in v:
+                us = v['loop_us']
+                rows.append((f'firmware loop time ({label}) min / median / max [us]',
+                             f"{_f(us['min'], 1)} / {_f(us['median'], 1)} / {_f(us['max'], 1)}",
+                             'max < 40000 (one sample), << 250000 (AVR watchdog)'))
     w = [max(len(str(row[i])) for row in rows) for i in range(3)]
     return '\n'.join(f'{a:<{w[0]}}  {b:<{w[1]}}  {c}' for a, b, c in rows)
 

@@ -45,3 +45,12 @@ def test_a_miss_next_to_a_stall_of_the_device_is_counted_apart():
             tr.pwm_wall.append(t + 0.002)
     r = latencies(tr, Ts)
     assert r['missed_deadlines'] == 2 and r['missed_next_to_a_device_stall'] == 1
+
+
+def test_table_shows_the_firmware_emulation_speed_and_loop_time():
+    us = {'min': 85.6, 'median': 89.2, 'max': 1957.0}
+    report = {'firmware': {'free_no_answers': {'emulated_s_per_wall_s': 2.5, 'loop_us': us},
+                           'lockstep_answered': {'emulated_s_per_wall_s': 1.8, 'loop_us': us}}}
+    rows = {line.strip().split('  ')[0]: line for line in table(report).splitlines()}
+    assert '2.50 / 1.80' in rows['firmware emulation speed, free / lockstep with a host [emulated s per wall s]']
+    assert '85.6 / 89.2 / 1957.0' in rows['firmware loop time (answering host) min / median / max [us]']
