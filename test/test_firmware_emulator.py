@@ -229,3 +229,21 @@ def test_corrupted_partial_and_overlong_frames_never_move_an_output(rig, host):
         host.run(1, duty=(0.12, 0.22), extra=junk)
     moved = [(d1, d2) for _, d1, d2, _ in rig.duties(t) if not (gate_near(d1, 0.12) and gate_near(d2, 0.22))]
     assert not moved
+
+
+def test_lockstep_runs_repeat_exactly(firmware, tmp_path):
+    """The same host answers give the same device lines at the same emulated instants and the
+    same gate duties, whatever the host's speed (emulated time holds while it computes)."""
+    elf, emulator = firmware
+    runs = []
+    for k in range(2):
+        with FirmwareRig(load_config(None), link=str(tmp_path / f'pty{k}'), mode='lockstep', elf=str(elf),
+                         emulator=str(emulator), hold_timeout=HOLD) as rig:
+            host = Host(rig)
+            for i in range(20):
+                host.run(1, duty=(0.01 * i, 0.2 - 0.01 * i))
+            host.close()
+            t_end = rig.frames(p.SampleFrame)[19].t      # the 20th sample, answered in both runs
+            runs.append(([(ln.t, ln.text) for ln in rig.frames() if ln.t <= t_end],
+                         [d for d in rig.duties() if d[0] <= t_end]))
+    assert len(runs[0][0]) >= 21 and runs[0] == runs[1]   # frames carry the plant's counts and IR
