@@ -6,6 +6,7 @@ Every figure here is in emulated time, read from the emulator's own record: the 
 emulated time they were sent. The rig runs in lockstep (it holds after each sample frame for
 the host's answer, at most HOLD s of wall clock), so a test host that answers is repeatable.
 """
+import math
 import random
 
 import pytest
@@ -247,3 +248,22 @@ def test_lockstep_runs_repeat_exactly(firmware, tmp_path):
             runs.append(([(ln.t, ln.text) for ln in rig.frames() if ln.t <= t_end],
                          [d for d in rig.duties() if d[0] <= t_end]))
     assert len(runs[0][0]) >= 21 and runs[0] == runs[1]   # frames carry the plant's counts and IR
+
+
+def test_the_firmware_counts_the_encoder_edges_of_the_true_angle(firmware, tmp_path):
+    """Quadrature edges on D2/D3 from the plant's angle, decoded by the firmware's interrupts:
+    each sample's count is the true angle's (one count of slack: the count is latched a few
+    ms before the frame's last byte, when the truth is taken)."""
+    elf, emulator = firmware
+    pairs = []
+
+    def on_sample(frame, truth, duty):
+        pairs.append((frame.counts, truth[1] * 2048 / (2 * math.pi)))
+
+    with FirmwareRig(load_config(None), link=str(tmp_path / 'pty'), mode='lockstep', elf=str(elf),
+                     emulator=str(emulator), hold_timeout=HOLD, on_sample=on_sample) as rig:
+        host = Host(rig)
+        host.run(125, duty=(0.0, 0.25))
+        host.close()
+    assert max(abs(c) for c, _ in pairs) >= 10                   # the joint moved
+    assert all(abs(c - true) <= 1.5 for c, true in pairs)

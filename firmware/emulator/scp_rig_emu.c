@@ -367,6 +367,9 @@ static void set_encoder_pins(long long pos)
     /* x4 quadrature, (A, B) = (PD2, PD3): 00 -> 10 -> 11 -> 01 -> 00 counts up */
     static const uint8_t A[4] = {0, 1, 1, 0}, B[4] = {0, 0, 1, 1};
     int phase = (int)(((pos % 4) + 4) % 4);
+    /* the encoder drives PD2/PD3 push-pull: the pull-ups the firmware enables must not win */
+    avr_ioport_external_t ext = {.name = 'D', .mask = 0x0C, .value = (uint8_t)(A[phase] << 2 | B[phase] << 3)};
+    avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &ext);
     avr_raise_irq(enc_a, A[phase]);
     avr_raise_irq(enc_b, B[phase]);
 }
