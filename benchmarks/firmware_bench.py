@@ -3,6 +3,7 @@ wall second) and the firmware's loop time measured in emulation (cycles between 
 passes of ``loop()``, i.e. between its ``wdt_reset`` instructions). Figures only."""
 from __future__ import annotations
 
+import select
 import tempfile
 import time
 
@@ -28,13 +29,14 @@ def _run(cfg, mode: str, seconds: float, answer: bool) -> dict:
     with tempfile.TemporaryDirectory(prefix='scp_fw_bench_') as tmp:
         rig = FirmwareRig(cfg, link=f'{tmp}/pty', mode=mode, hold_timeout=1.0)
         rig.start()
-        port = serial.Serial(rig.path, 115200, timeout=0.005)
+        port = serial.Serial(rig.path, 115200, timeout=0)
         parser = p.FrameParser()
         seq = samples = 0
         wall0 = time.monotonic()
         try:
             while rig.t < seconds:
                 rig.wait_until(0.0)   # raises if the emulator died
+                select.select([port.fd], [], [], 0.05)    # a host that waits for bytes, not for a count
                 for frame in parser.feed(port.read(4096)):
                     if isinstance(frame, p.SampleFrame):
                         samples += 1
