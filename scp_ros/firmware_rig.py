@@ -278,7 +278,7 @@ class FirmwareRig:
                     self._on_slice(line)
         except (OSError, ValueError) as exc:
             if not self._stop.is_set():
-                self.error = f'rig emulator control channel: {exc}'
+                self.error = f'rig emulator ended (control channel: {exc}): {self._stderr_tail()}'
 
     def _reply(self, text: str) -> None:
         self._sock.sendall(text.encode())

@@ -14,7 +14,7 @@ import serial
 
 from scp_ros import protocol as p
 from scp_ros.firmware_rig import FirmwareRig, build
-from scp_ros.params import load_config
+from scp_ros.params import ParamError, load_config
 
 HOLD = 0.1          # s wall the lockstep rig waits for the host's answer to a sample
 Ts = 0.04           # the firmware's sample period
@@ -267,3 +267,20 @@ def test_the_firmware_counts_the_encoder_edges_of_the_true_angle(firmware, tmp_p
         host.close()
     assert max(abs(c) for c, _ in pairs) >= 10                   # the joint moved
     assert all(abs(c - true) <= 1.5 for c, true in pairs)
+
+
+def test_a_missing_firmware_or_a_dead_emulator_is_an_error_by_name(firmware, tmp_path):
+    elf, emulator = firmware
+    with pytest.raises(ParamError, match="'firmware.elf'.*nothing.elf does not exist"):
+        FirmwareRig(load_config(None), elf=str(tmp_path / 'nothing.elf'), emulator=str(emulator))
+    rig = FirmwareRig(load_config(None), link=str(tmp_path / 'pty'), mode='free', elf=str(elf),
+                      emulator=str(emulator))
+    rig.start()
+    try:
+        rig.wait_until(0.1)
+        rig._proc.kill()                      # the emulator process this rig started
+        with pytest.raises(RuntimeError, match='rig emulator ended'):
+            rig.wait_until(1e6)
+        assert rig.error and 'rig emulator ended' in rig.error
+    finally:
+        rig.stop()

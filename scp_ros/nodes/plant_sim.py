@@ -169,7 +169,11 @@ class PlantSim(Node):
         self.create_timer(0.05, self._device_watch, clock=self.wall)
 
     def _device_watch(self) -> None:
-        """Stop once the device has sent sim.duration worth of samples."""
+        """Stop once the device has sent sim.duration worth of samples; end with an error if the
+        rig emulator died (the firmware device's ``error``)."""
+        error = getattr(self.device, 'error', None)
+        if error:
+            raise RuntimeError(f'{self.device_kind}: {error}')
         if self.device.finished:
             self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
             self._diagnostics()
