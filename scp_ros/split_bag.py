@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import yaml
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_typestore
-from ruamel.yaml import YAML
 
 PARTIAL = '.partial'
 
@@ -33,12 +33,6 @@ class _Topic:
     name: str
     msgtype: str
     qos: list[Qos] = field(default_factory=list)
-
-
-def _yaml() -> YAML:
-    yaml = YAML(typ='safe')
-    yaml.default_flow_style = False
-    return yaml
 
 
 class SplitBagWriter:
@@ -158,7 +152,7 @@ def write_metadata(path: Path, splits: Sequence[Path], custom_data: dict[str, st
         'files': files, 'custom_data': custom_data or None, 'ros_distro': 'rosbags'}}
     tmp = path / 'metadata.yaml.tmp'
     with tmp.open('w') as f:
-        _yaml().dump(meta, f)
+        yaml.safe_dump(meta, f, default_flow_style=False, sort_keys=False)
     tmp.replace(path / 'metadata.yaml')
 
 
@@ -203,7 +197,7 @@ def finish_bag(path: str | Path) -> tuple[int, int]:
         raise FileNotFoundError(f'{path}: no readable split')
     custom = None
     if (path / 'metadata.yaml').is_file():
-        info = _yaml().load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
         custom = info.get('custom_data')
     write_metadata(path, finished, custom)
     with Reader(path) as reader:
