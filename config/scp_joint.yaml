@@ -104,6 +104,7 @@
       wait_for_nodes: ''         # nodes that must report ready first, e.g. sensor_bridge,mpc_controller
       start_delay: 0.5           # s wall after the graph is ready
       disturbance: none          # none | paper (the TDE experiment's d_k)
+      device_timeout: 0.25       # s wall without device/pwm -> zero heating (firmware's watchdog)
     sensor_bridge:
       backend: topic             # topic | serial
       command_timeout: 0.5       # s wall without pwm_cmd -> zero heating
@@ -111,6 +112,7 @@
     mpc_controller:
       pairing_wait: 0.02         # s wall to wait for the temperatures of a joint_states stamp
       sensor_timeout: 0.5        # s: older sensor data -> zero heating, ERROR
+      max_sample_gap: 5.0        # sample periods; a stamp going back or jumping further resets buffers, estimators
       wait_for_setpoint: false   # report ready only with a setpoint (scripts: true with a setpoint node)
       deadline_fraction: 1.0     # step longer than this x sample period = deadline miss
     setpoint:

@@ -6,7 +6,9 @@ state ``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the references a
 over the horizon, the first move is bounded by eq. 10 on the observed temperatures (never below
 the reading minus ``mpc.observer_reading_tolerance``; a raw reading above T_max cuts that
 bundle's heating at once) and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.mpc`
-is solved, and the first power is converted to duty. A failed or inaccurate solve falls back to the previous plan shifted
+is solved, and the first power is converted to duty. The TDE and observer estimates are bounded
+by what the physics allows (:mod:`scp_ros.estimator_bounds`): beyond it that estimator resets
+and the step says so in its warnings (``tde_resets`` / ``observer_resets`` count). A failed or inaccurate solve falls back to the previous plan shifted
 by one sample and clipped to the current bounds (zero heating if there is none); bad numbers in
 the sample give zero heating. Nothing here raises during :meth:`JointController.step`.
 """
@@ -20,6 +22,7 @@ import numpy as np
 
 from . import model as mdl
 from .bridge import JointSample
+from .estimator_bounds import observer_bound, tde_bounds
 from .mpc import CondensedMPC, Weights
 from .params import ModelParams, defaults, schema, validate
 from .tde import TimeDelayEstimator
@@ -96,6 +99,7 @@ class JointController:
         self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
         self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
                                             v['mpc.temperature_observer_gain'])
+        self._set_estimator_bounds()
         self.reference = _Reference()
         self._limited: tuple[float, ModelParams, float] | None = None
         self._preview_offsets = self.Ts * np.arange(self.N + 1)   # now, then the horizon
@@ -133,6 +137,22 @@ class JointController:
         self.mpc.tolerance = v['mpc.solver_tolerance']
         self.tde.set_alpha(self._alphas(v))
         self.observer.set_gain(v['mpc.temperature_observer_gain'])
+        self._set_estimator_bounds()
+
+    def _set_estimator_bounds(self) -> None:
+        tol = self.values['mpc.observer_reading_tolerance']
+        self.tde.set_bound(tde_bounds(self.dm, tol))
+        self.observer.bound = observer_bound(self.dm, self.observer.gain, tol)
+
+    @property
+    def tde_resets(self) -> int:
+        """Out-of-bounds TDE estimates so far (each reset the estimator)."""
+        return self.tde.resets
+
+    @property
+    def observer_resets(self) -> int:
+        """Out-of-bounds observer estimates so far (each restarted it from the readings)."""
+        return self.observer.resets
 
     @property
     def margin(self) -> float:
@@ -277,11 +297,16 @@ class JointController:
         use_tde = v['mpc.tde']
         warnings: list[str] = []
         d_T = self.tde.estimate[2:] if use_tde else None
+        observer_resets, tde_resets = self.observer.resets, self.tde.resets
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
         dT1, dT2 = float(dT[0]), float(dT[1])
         x = np.array([theta, thetadot, dT1, dT2])
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
+        if self.observer.resets != observer_resets:
+            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
+        if self.tde.resets != tde_resets:
+            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
         d = estimate if use_tde else self._no_disturbance
 
         refs = self.reference(t + self._preview_offsets)

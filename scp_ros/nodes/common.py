@@ -1,6 +1,7 @@
 """What every scp_ros node shares: parameters declared from the one schema (with descriptions
 and ranges, typos and bad values refused at start-up with the parameter's name), QoS profiles,
-diagnostics, and the ``main`` wrapper (init, spin, clean shutdown with a safe last action).
+diagnostics, callbacks guarded at the node boundary (:class:`GuardedNode`), and the ``main``
+wrapper (init, spin, clean shutdown with a safe last action).
 """
 from __future__ import annotations
 
@@ -137,10 +138,108 @@ def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus])
     publisher.publish(msg)
 
 
-def request_stop() -> None:
-    """End the node's spin loop after the current callback (then ``safe_stop`` runs). Callbacks
-    use this instead of raising: the executor logs and swallows exceptions from callbacks."""
+def request_stop(exit_code: int = 0) -> None:
+    """End the node's spin loop after the current callback (then ``safe_stop`` runs); ``run``
+    returns the largest ``exit_code`` asked for. Callbacks use this instead of raising: the
+    executor logs and swallows exceptions from callbacks."""
+    global _exit_code
+    _exit_code = max(_exit_code, int(exit_code))
     _stop_requested.set()
+
+
+class GuardedNode(Node):
+    """A node whose every callback registered through ``create_subscription``, ``create_timer``
+    or ``create_service`` is guarded: rclpy's executors log and swallow a callback's exception,
+    which would leave the node alive but doing nothing. Here an exception calls the node's
+    :meth:`fault_output` (its own zero heating) at once, is logged with its traceback, is
+    counted and shown as ERROR on /diagnostics (see :meth:`guard_status`, for
+    ``GUARD_ERROR_HOLD`` s after the newest one, WARN with the count afterwards), and then,
+    by the class's ``ON_CALLBACK_ERROR``:
+
+    - ``'recover'``: the node keeps running; the next callback runs normally.
+    - ``'exit'``: the spin loop ends after this callback, ``safe_stop`` runs and the process
+      exits with code 1.
+    """
+
+    ON_CALLBACK_ERROR = 'recover'
+    GUARD_ERROR_HOLD = 5.0   # s (monotonic): ERROR shown this long after the newest exception
+
+    def __init__(self, node_name: str, **kwargs):
+        if self.ON_CALLBACK_ERROR not in ('recover', 'exit'):
+            raise ValueError(f"ON_CALLBACK_ERROR must be 'recover' or 'exit', got {self.ON_CALLBACK_ERROR!r}")
+        self.callback_errors = 0
+        self.callback_error = ''
+        self._callback_error_at = -math.inf
+        super().__init__(node_name, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
+        return super().create_subscription(msg_type, topic, self.guard(callback, f"subscription '{topic}'"),
+                                           *args, **kwargs)
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        name = getattr(callback, '__qualname__', repr(callback))
+        return super().create_timer(timer_period_sec, self.guard(callback, f'timer {name}'), *args, **kwargs)
+
+    def create_service(self, srv_type, srv_name, callback, *args, **kwargs):
+        return super().create_service(srv_type, srv_name, self.guard(callback, f"service '{srv_name}'"),
+                                      *args, **kwargs)
+
+    def guard(self, callback: Callable, where: str) -> Callable:
+        """``callback`` wrapped: an exception goes to :meth:`callback_failed` instead of the
+        executor (a service answers with its response as it stands)."""
+        def guarded(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:  # noqa: BLE001 - the node boundary: nothing passes silently
+                self.callback_failed(where, exc)
+                return args[-1] if len(args) >= 2 else None
+        guarded.__wrapped__ = callback
+        return guarded
+
+    def callback_failed(self, where: str, exc: BaseException) -> None:
+        """Zero heating, log, count, ERROR on /diagnostics, then recover or stop (exit 1)."""
+        self.callback_errors += 1
+        self.callback_error = f'{where} raised {type(exc).__name__}: {exc}'
+        self._callback_error_at = time.monotonic()
+        action = 'recovering' if self.ON_CALLBACK_ERROR == 'recover' else 'stopping (exit 1)'
+        logger = self.get_logger()
+        try:
+            self.fault_output()
+        except Exception as inner:  # noqa: BLE001 - report both; the process must stay answerable
+            logger.error(f'fault_output failed too: {type(inner).__name__}: {inner}')
+        logger.error(f'{self.callback_error}; zero heating, {action}\n'
+                     + ''.join(traceback.format_exception(exc)))
+        if self.ON_CALLBACK_ERROR == 'exit':
+            request_stop(1)
+        diagnostics = getattr(self, 'diagnostics', None)
+        try:
+            if isinstance(diagnostics, PacedDiagnostics):
+                diagnostics.now()
+            else:
+                self.publish_guard_diagnostics()
+        except Exception as inner:  # noqa: BLE001 - the error is logged above in any case
+            logger.error(f'diagnostics after the exception failed: {type(inner).__name__}: {inner}')
+
+    def fault_output(self) -> None:
+        """The node's own safe output after an exception (zero heating); nothing by default."""
+
+    def publish_guard_diagnostics(self) -> None:
+        """For nodes without :class:`PacedDiagnostics`: publish their status now."""
+
+    def guard_status(self, level: int, message: str) -> tuple[int, str]:
+        """The node's (level, message) with callback exceptions folded in: ERROR with the
+        exception text for ``GUARD_ERROR_HOLD`` s after the newest one, at least WARN after."""
+        if not self.callback_errors:
+            return level, message
+        if time.monotonic() - self._callback_error_at <= self.GUARD_ERROR_HOLD:
+            return ERROR, self.callback_error
+        if level < WARN:
+            return WARN, f'{self.callback_errors} callback exception(s), last: {self.callback_error}'
+        return level, message
+
+    def guard_values(self) -> dict[str, Any]:
+        return {'callback_errors': self.callback_errors, 'last_callback_error': self.callback_error,
+                'on_callback_error': self.ON_CALLBACK_ERROR}
 
 
 def to_seconds(stamp) -> float:
@@ -199,6 +298,7 @@ class PacedDiagnostics:
 
 
 _stop_requested = threading.Event()
+_exit_code = 0
 
 
 def _interrupt(signum, frame):
@@ -210,7 +310,9 @@ def _interrupt(signum, frame):
 def run(node_factory: Callable[[], Node], args=None) -> int:
     """``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
     ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
-    configuration error (message printed, no traceback), 1 for a crash, 0 otherwise."""
+    configuration error (message printed, no traceback), 1 for a crash or a guarded callback's
+    exception in a node that exits on one (:class:`GuardedNode`), else what ``request_stop``
+    asked for (0)."""
     # rclpy's own handlers would shut the context down on SIGINT before the node could send its
     # last safe command; instead SIGINT and SIGTERM end the spin loop below.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -254,4 +356,4 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
             executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
-    return code
+    return max(code, _exit_code)

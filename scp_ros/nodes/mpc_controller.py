@@ -8,6 +8,12 @@ and ``setpoint/trajectory`` (preview; an extra column ``<joint>/temperature_offs
 ``<joint>/stiffness`` carries a time-tagged schedule so lockstep runs repeat). Stale sensor data
 gives zero heating and ERROR diagnostics until fresh data returns. Dynamic ``mpc.*`` parameters
 can be changed with ``ros2 param set``.
+
+A ``joint_states`` stamp that is not after the previous one or jumps more than
+``mpc_controller.max_sample_gap`` periods ahead (a device reboot, lost samples, a second source)
+resets the pairing buffers and the controller's estimators, with a WARN; a temperature stream
+going back restarts its buffer. An exception in any callback gives a zero ``pwm_cmd``, ERROR
+on /diagnostics and the node carries on (:class:`~scp_ros.nodes.common.GuardedNode`, 'recover').
 """
 from __future__ import annotations
 
@@ -17,15 +23,16 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from ..bridge import JointSample
 from ..controller import STATUS_CODES, JointController
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics)
+from ..sample_clock import SampleClock
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, GuardedNode,
+                     PacedDiagnostics, ReadyReporter, SchemaParameters, diagnostic_status,
+                     publish_diagnostics)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
@@ -35,7 +42,9 @@ def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-class MpcController(Node):
+class MpcController(GuardedNode):
+    ON_CALLBACK_ERROR = 'recover'   # the loop keeps answering (zero heating), control resumes
+
     def __init__(self):
         super().__init__('mpc_controller')
         self.params = SchemaParameters(self, ['', 'model', 'mpc', 'mpc_controller'],
@@ -51,6 +60,9 @@ class MpcController(Node):
         self.pending: tuple[int, float, float, float] | None = None   # stamp ns, theta, thetadot, rx
         self.last_joint_rx = None
         self.last_step_end = None
+        self.last_t: float | None = None   # s, stamp of the newest joint_states sample
+        self.estimator_resets = (0, 0)
+        self.sample_clock = SampleClock(self.Ts, v['mpc_controller.max_sample_gap'])
         # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
         # its horizon window of it, exactly as the offline runner does.
         self.trajectory: tuple[np.ndarray, np.ndarray] | None = None
@@ -61,7 +73,7 @@ class MpcController(Node):
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
-                         'fallbacks': 0}
+                         'fallbacks': 0, 'time_jumps': 0}
         self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
                      'step_time_s': 0.0, 'max_step_time_s': 0.0}
         self.error = ''
@@ -163,19 +175,30 @@ class MpcController(Node):
             cols = np.array([list(p.positions) for p in msg.points], dtype=float)
             if cols.shape != (len(msg.points), len(names)):
                 raise ValueError(f'every point needs {len(names)} positions')
+            if not np.all(np.isfinite(times)):
+                raise ValueError('non-finite times')
+            if np.any(np.diff(times) <= 0.0):
+                raise ValueError('time_from_start must be strictly increasing')
             schedule = None
             for kind in SCHEDULE_KINDS:
                 name = f'{self.joint_name}/{kind}'
                 if name in names:
                     values = cols[:, names.index(name)]
                     if not np.all(np.isfinite(values)):
-                        raise ValueError(f'non-finite {kind} values')
+                        raise ValueError(f"non-finite values in column '{name}'")
+                    if kind == 'stiffness':
+                        if not np.all(values > 0.0):
+                            raise ValueError(f"column '{name}' must be positive [N m/rad], got "
+                                             f'{float(np.min(values))!r}')
+                        if self.controller.model.kappa == 0.0:
+                            raise ValueError(f"column '{name}': model.kappa is 0, stiffness is not "
+                                             'set by the temperature sum')
                     schedule = (kind, times, values)
             angles = cols[:, names.index(self.joint_name)]
+            if not np.all(np.isfinite(angles)):
+                raise ValueError(f"non-finite positions in column '{self.joint_name}'")
             if np.any(np.abs(angles) > MAX_ANGLE):
                 raise ValueError('positions beyond +-pi rad')
-            if np.any(np.diff(times) <= 0.0):
-                raise ValueError('time_from_start must be strictly increasing')
         except ValueError as exc:
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
             return
@@ -188,6 +211,12 @@ class MpcController(Node):
     def _on_temperature(self, i: int, msg: Temperature) -> None:
         ns = _ns(msg.header.stamp)
         buf = self.temps[i]
+        newest = self.newest_temp[i]
+        if newest is not None and ns <= newest[0]:
+            # one stream from one publisher arrives in order: its clock restarted (a device
+            # reboot) or a second source publishes; what the buffer holds is of another clock
+            buf.clear()
+            self.newest_temp[i] = None
         buf[ns] = msg.temperature
         if len(buf) > 20:
             del buf[min(buf)]
@@ -209,11 +238,29 @@ class MpcController(Node):
             self.error = f"joint_states without position/velocity of '{self.joint_name}': {msg.name}"
             self.get_logger().error(self.error, throttle_duration_sec=1.0)
             return
-        self.pending = (_ns(msg.header.stamp), theta, thetadot, rx)
+        ns = _ns(msg.header.stamp)
+        jump = self.sample_clock.check(ns * 1e-9)
+        if jump is not None:
+            self._time_jump(jump, ns)
+        self.last_t = ns * 1e-9
+        self.pending = (ns, theta, thetadot, rx)
         if all(self.pending[0] in b for b in self.temps):
             self._step_pending()
         else:
             self.pairing_timer.reset()
+
+    def _time_jump(self, why: str, ns: int) -> None:
+        """The joint_states clock broke: nothing paired across the break belongs together.
+        Temperatures stamped after this sample (the old clock) are dropped, the estimators reset."""
+        self.counters['time_jumps'] += 1
+        for i, buf in enumerate(self.temps):
+            for stamp in [s for s in buf if s > ns]:
+                del buf[stamp]
+            if self.newest_temp[i] is not None and self.newest_temp[i][0] > ns:
+                self.newest_temp[i] = None
+        self.controller.reset()
+        self.error = f'joint_states {why}: pairing buffers and estimators reset'
+        self.get_logger().warn(self.error, throttle_duration_sec=1.0)
 
     def _pairing_expired(self) -> None:
         self.pairing_timer.cancel()
@@ -245,7 +292,12 @@ class MpcController(Node):
             kind, times, values = self.schedule
             value = float(np.interp(t, times, values))
             if self.schedule_value != (kind, value):
-                self._apply_schedule_value(kind, value)
+                try:
+                    self._apply_schedule_value(kind, value)
+                except ValueError as exc:
+                    self.schedule = None
+                    self._reject(f'setpoint/trajectory {kind} {value!r} at t = {t:.3f} s rejected: '
+                                 f'{exc}; schedule dropped, previous setpoint kept')
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
@@ -261,6 +313,11 @@ class MpcController(Node):
             res = self.controller.step(JointSample(t, theta, thetadot, T1, T2))
             for w in res.warnings:
                 self.get_logger().warn(w, throttle_duration_sec=5.0)
+            resets = (self.controller.tde_resets, self.controller.observer_resets)
+            if resets != self.estimator_resets:
+                self.estimator_resets = resets
+                self.error = (f'estimate beyond what the physics allows at t = {t:.3f} s: TDE reset '
+                              f'{resets[0]}x, observer restarted {resets[1]}x so far (see the log)')
             self._publish(t, res.duty, res.power, res.theta_reference, res.temperature_sum_target,
                           res.stiffness_command, res.solve_time_s, res.status)
             self.last['solve_time_s'] = res.solve_time_s
@@ -320,10 +377,12 @@ class MpcController(Node):
             level, message = ERROR, self.error
         elif self.last_joint_rx is None:
             level, message = WARN, 'waiting for joint_states'
-        elif c['deadline_misses'] or c['fallbacks'] or c['rejected_setpoints']:
+        elif (c['deadline_misses'] or c['fallbacks'] or c['rejected_setpoints'] or c['time_jumps']
+              or self.controller.tde_resets or self.controller.observer_resets):
             level, message = WARN, self.error or f"last step: {self.last['status']}"
         else:
             level, message = OK, f"last step: {self.last['status']}"
+        level, message = self.guard_status(level, message)
         values = {'solver': self.controller.solver, 'solver_status': self.last['status'],
                   'solve_time_s': f"{self.last['solve_time_s']:.6f}",
                   'max_solve_time_s': f"{self.last['max_solve_time_s']:.6f}",
@@ -331,8 +390,21 @@ class MpcController(Node):
                   'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
                   'sensor_watchdog': 'tripped' if self.stale else 'ok',
                   'fallback_count': self.controller.fallback_count,
-                  'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c}
+                  'tde_resets': self.controller.tde_resets,
+                  'observer_resets': self.controller.observer_resets,
+                  'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
+                  **self.guard_values()}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
+
+    def fault_output(self) -> None:
+        """After an exception: drop the sample in hand, reset the estimators (their last pair
+        was never completed) and send a zero pwm_cmd."""
+        self.pending = None
+        self.pairing_timer.cancel()
+        self.controller.reset()
+        t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
+        self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
+                      0.0, 'invalid_input')
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""

@@ -41,11 +41,21 @@ MPC_CONTROLLER = [
     _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'temperatures older than this (by '
        'stamp) than the joint_states sample, or (wall clock only; in sim time the plant waits) no '
        'joint_states for this long: zero heating and ERROR until fresh data returns'),
+    _f('mpc_controller.max_sample_gap', 5.0, 'samples', 1.5, 1000.0, 'a joint_states stamp that is '
+       'not after the previous one, or more than this many sample periods after it (a device '
+       'reboot, lost samples, a second source on the topic), resets the pairing buffers and the '
+       'estimators, with a warning'),
     Spec('mpc_controller.wait_for_setpoint', bool, False, 'report ready (which plant_sim waits for) '
          'only once a setpoint has arrived; set when a setpoint node is part of the run'),
     _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose latency (joint_states '
        'received -> pwm_cmd sent, wall clock) exceeds this fraction of the sample period counts as a '
        'deadline miss', dynamic=True),
+]
+
+SIM_DEVICE = [
+    _f('sim.device_timeout', 0.25, 's', 0.001, 60.0, "topic device on the wall clock: no device/pwm "
+       "for this long -> zero heating, counted (the firmware's watchdog; in lockstep "
+       'sim.lockstep_timeout applies instead)'),
 ]
 
 SETPOINT = [
@@ -61,4 +71,4 @@ RECORDER = [
          'so `plot BAG` finds its steady-state windows'),
 ]
 
-register(SIM + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)
+register(SIM + SIM_DEVICE + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)
