@@ -6,6 +6,11 @@ that fails closes, the state becomes ``'disconnected'``, an event says why, and 
 every ``serial.reconnect_period`` s. While not ``'connected'`` :meth:`write_duty` sends
 nothing and returns False; the caller treats that as zero heating (the device's own watchdog
 turns the outputs off) and reports the state.
+
+A version frame while connected is a device reboot (an AVR watchdog reset boots and announces
+itself): an event starting 'device rebooted', counted in ``reboots``. :meth:`read_frames`
+returns the frames before the reboot together with that event and holds back the ones after it
+for the next call, so the caller can re-sync its clock offset in between.
 """
 from __future__ import annotations
 
@@ -54,7 +59,9 @@ class SerialLink:
         self.state = DISCONNECTED
         self.device: protocol.VersionFrame | None = None
         self.counters = {'connects': 0, 'disconnects': 0, 'open_failures': 0, 'handshake_failures': 0,
-                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0}
+                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0,
+                         'reboots': 0}
+        self._held: list[protocol.SampleFrame] = []   # frames after a reboot, for the next call
         self._port: serial.SerialBase | None = None
         self._events: list[str] = []
         self._next_attempt = -float('inf')
@@ -90,7 +97,10 @@ class SerialLink:
             self._open(now)
             if self.state == DISCONNECTED:
                 return []
-        out: list[protocol.SampleFrame] = []
+        out, self._held = self._held, []
+        if out:
+            return out
+        rebooted = False
         deadline = now + max(timeout, 0.0)
         while True:
             data = self._read(max(deadline - self.clock(), 0.0) if timeout > 0.0 else 0.0)
@@ -100,16 +110,20 @@ class SerialLink:
             for frame in self.parser.feed(data):
                 self._t_frame = now
                 if isinstance(frame, protocol.VersionFrame):
+                    was_connected = self.state == CONNECTED
                     self._on_version(frame, now)
                     if self.state == DISCONNECTED:
                         return out
+                    if was_connected:
+                        rebooted = True
+                        self._on_reboot(frame)
                 elif isinstance(frame, protocol.SampleFrame):
                     if self.state == CONNECTED:
                         self.counters['samples_received'] += 1
-                        out.append(frame)
+                        (self._held if rebooted else out).append(frame)
                     else:
                         self.counters['samples_before_hello'] += 1
-            if out or timeout <= 0.0 or self.clock() >= deadline:
+            if out or rebooted or timeout <= 0.0 or self.clock() >= deadline:
                 break
         self._check_timeouts(self.clock())
         return out
@@ -175,6 +189,13 @@ class SerialLink:
                 f'connected to {self.port_name}: device {frame.name!r}, protocol v{frame.version}, '
                 f'sample period {frame.period_us} us, device watchdog {frame.timeout_ms} ms, '
                 f'{frame.pwm_bits}-bit PWM')
+
+    def _on_reboot(self, frame: protocol.VersionFrame) -> None:
+        """A version frame while connected: the device restarted (its clock and sequence too)."""
+        self.counters['reboots'] += 1
+        self._events.append(f'device rebooted: {self.port_name}: unasked version frame from '
+                            f'{frame.name!r} while connected (reboot {self.counters["reboots"]}); '
+                            'its clock and sample sequence restarted')
 
     def _check_timeouts(self, now: float) -> None:
         if self.state == HANDSHAKE:

@@ -14,6 +14,9 @@ stable symlink to it) with pyserial exactly as it would open a microcontroller's
 - :meth:`disappear` / :meth:`reappear` close the pty (the host sees the port vanish, like an
   unplugged USB cable) and offer a new one at the same symlink; :attr:`sensor_faults` makes a
   temperature sensor report a fault (flag set, as the firmware does for a dead sensor).
+- :meth:`reboot` restarts the device as an AVR watchdog reset does, with the port kept open:
+  outputs off, its clock and sample sequence back to 0, and an unasked version frame (as the
+  firmware sends at boot); the simulated physics carries on.
 
 Run it by hand: ``python -m scp_ros.virtual_device --link /tmp/scp0`` (or ``ros2 run scp_ros
 virtual_device``) prints the path.
@@ -71,7 +74,7 @@ class VirtualDevice:
         self.sensor_faults = [False, False]  # set True to report that sensor as faulty (rehearsals, tests)
         self.parser = protocol.FrameParser()
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
-                         'disappearances': 0}
+                         'disappearances': 0, 'reboots': 0}
         self._lock = threading.RLock()
         self._master: int | None = None
         self._slave: int | None = None
@@ -80,6 +83,7 @@ class VirtualDevice:
         self._t_duty: float | None = None  # wall clock of the newest valid duty frame
         self._watchdog = False
         self._seq = 0
+        self._t_boot = 0.0  # rig time [s] of the last (re)boot: the device clock counts from it
         self._host_ready = False  # lockstep: a hello arrived since the pty (re)appeared
         self._await_duty_since: float | None = None
         self._got_duty = False
@@ -126,6 +130,24 @@ class VirtualDevice:
             if self._master is None:
                 self._open_pty()
             return self.path
+
+    def reboot(self) -> None:
+        """A watchdog reset with the port kept open: outputs off, clock and sequence restart,
+        the boot's unasked version frame."""
+        with self._lock:
+            self._duty = np.zeros(2)
+            self._t_duty = None
+            self._watchdog = True
+            self._seq = 0
+            self._t_boot = self.rig.t
+            self.parser.reset()
+            self.counters['reboots'] += 1
+            self._write(self._version_frame())
+
+    def _version_frame(self) -> bytes:
+        period_us = max(1, int(round(self.Ts * 1e6)))
+        timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
+        return protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits)
 
     # -- running --------------------------------------------------------------------------
     def start(self) -> str:
@@ -206,7 +228,8 @@ class VirtualDevice:
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
         flags = protocol.FLAG_WATCHDOG if self._watchdog else 0
-        frame = protocol.SampleFrame(self._seq, int(round(t * 1000.0)) % 2**32, int(round(counts)),
+        t_device = t - self._t_boot
+        frame = protocol.SampleFrame(self._seq, int(round(t_device * 1000.0)) % 2**32, int(round(counts)),
                                      ir1, ir2, flags)
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
         if self.on_sample is not None:  # before the host can see the frame (e.g. /clock first)
@@ -250,9 +273,7 @@ class VirtualDevice:
                     self.counters['duty_frames'] += 1
                 elif isinstance(frame, protocol.HelloFrame):
                     self.counters['hellos'] += 1
-                    period_us = max(1, int(round(self.Ts * 1e6)))
-                    timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
-                    self._write(protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits))
+                    self._write(self._version_frame())
                     if self.lockstep and self._host_ready and self._await_duty_since is not None:
                         self._got_duty = True  # a reconnected host: answer it with a fresh sample
                     self._host_ready = True

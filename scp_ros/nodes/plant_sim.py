@@ -16,6 +16,12 @@ subscription of its own streams is matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 
+On the wall clock the topic device has the firmware's watchdog: no ``device/pwm`` for
+``sim.device_timeout`` s and it holds zero heating until the next one (counted, on
+/diagnostics). A callback that raises applies zero heating, reports ERROR and stops the node
+with exit code 1 (:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a simulation whose step
+failed no longer stands for the plant.
+
 With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
 (:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
 ``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
@@ -31,15 +37,15 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
+from ..device_watchdog import DeviceWatchdog
 from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     SchemaParameters, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, GuardedNode,
+                     PacedDiagnostics, SchemaParameters, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
 
@@ -47,7 +53,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 REPORTS_READY = ('sensor_bridge', 'mpc_controller', 'setpoint', 'recorder')
 
 
-class PlantSim(Node):
+class PlantSim(GuardedNode):
+    ON_CALLBACK_ERROR = 'exit'
+
     def __init__(self):
         super().__init__('plant_sim')
         self.params = SchemaParameters(self, ['', 'model', 'plant', 'sim', 'virtual_device'])
@@ -71,6 +79,7 @@ class PlantSim(Node):
             self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
         self.Ts = self.rig.Ts
         self.duty = np.zeros(2)
+        self.watchdog = DeviceWatchdog(v['sim.device_timeout'])
         self.bad_commands = 0
         self.lockstep_timeouts = 0
         self.samples = 0
@@ -110,6 +119,7 @@ class PlantSim(Node):
                                     throttle_duration_sec=1.0)
             data = [0.0, 0.0]
         self.duty = np.asarray(data, dtype=float)
+        self.watchdog.command(self.duty, time.monotonic())
         if self.lockstep and self.waiting:
             self.waiting = False
             self.lockstep_timer.cancel()
@@ -171,6 +181,13 @@ class PlantSim(Node):
 
     # -- wall clock ---------------------------------------------------------------------------
     def _tick_wall(self) -> None:
+        trips = self.watchdog.trips
+        self.duty = self.watchdog.duty(time.monotonic())
+        if self.watchdog.trips != trips:
+            self.last_error = (f"device watchdog: no device/pwm for {self.params['sim.device_timeout']} s: "
+                               'zero heating')
+            self.get_logger().warn(self.last_error)
+            self.diagnostics.now()
         self._apply()
         self._publish_sample()
 
@@ -259,19 +276,31 @@ class PlantSim(Node):
         request_stop()
 
     def _diagnostics(self) -> None:
-        level = ERROR if self.bad_commands else WARN if self.lockstep_timeouts else OK
+        watchdog_on = not self.lockstep and self.device is None
+        expired = watchdog_on and self.watchdog.expired and self.watchdog.trips > 0
+        level = (ERROR if self.bad_commands else
+                 WARN if self.lockstep_timeouts or expired else OK)
         message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
+        level, message = self.guard_status(level, message)
         values = {
             't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
             'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
             'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}',
-            'realtime_factor': f'{self._realtime_factor():.3f}'}
+            'realtime_factor': f'{self._realtime_factor():.3f}', **self.guard_values()}
+        if watchdog_on:
+            values.update({'device_watchdog': 'expired: zero heating' if expired else 'ok',
+                           'device_watchdog_trips': self.watchdog.trips})
         hardware = 'simulated rig'
         if self.device is not None:
             hardware = f'simulated rig on virtual serial device {self.device.path}'
             values.update({f'device.{k}': n for k, n in self.device.counters.items()})
             values.update({f'device.frames_{k}': n for k, n in self.device.parser.counters.items()})
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values, hardware)])
+
+    def fault_output(self) -> None:
+        """After an exception: zero heating from here on."""
+        self.duty = np.zeros(2)
+        self.watchdog = DeviceWatchdog(self.watchdog.timeout)   # no command held any more
 
     def safe_stop(self) -> None:
         self.duty = np.zeros(2)

@@ -2,7 +2,9 @@
 bag with MCAP storage, written with the ``rosbags`` library (``ros2 bag info``, Foxglove and
 PlotJuggler open it). Messages are stored as received (serialized CDR), stamped with the node's
 clock (sim time in lockstep). The bag's custom metadata keeps the run's parameters, so
-``plot BAG`` can rebuild the offline runner's log and metrics.
+``plot BAG`` can rebuild the offline runner's log and metrics. A callback that raises (a write
+that failed) is reported (ERROR on /diagnostics) and stops the node with exit code 1, closing
+the bag (:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a bag with holes must not look whole.
 """
 from __future__ import annotations
 
@@ -11,7 +13,6 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -21,8 +22,8 @@ from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from ..params import ParamError
-from .common import (COMMAND_QOS, OK, ReadyReporter, SchemaParameters, diagnostic_status,
-                     publish_diagnostics)
+from .common import (COMMAND_QOS, OK, GuardedNode, ReadyReporter, SchemaParameters,
+                     diagnostic_status, publish_diagnostics)
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -58,7 +59,9 @@ def ros_type_name(cls) -> str:
     return f'{module}/msg/{cls.__name__}'
 
 
-class Recorder(Node):
+class Recorder(GuardedNode):
+    ON_CALLBACK_ERROR = 'exit'   # no heating output of its own; a broken run must not look whole
+
     def __init__(self):
         super().__init__('recorder')
         self.params = SchemaParameters(self, ['', 'model', 'plant', 'mpc', 'sim', 'recorder'])
@@ -92,9 +95,14 @@ class Recorder(Node):
                    for t in ('sim/ground_truth', 'joint_states', 'controller/state'))
 
     def _diagnostics(self) -> None:
+        level, message = self.guard_status(OK, 'recording')
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, OK, 'recording', {'messages': sum(self.counts.values()), 'ready': self.ready(),
-                                    **{f'count.{t}': c for t, c in self.counts.items()}})])
+            self, level, message, {'messages': sum(self.counts.values()), 'ready': self.ready(),
+                                   **{f'count.{t}': c for t, c in self.counts.items()},
+                                   **self.guard_values()})])
+
+    def publish_guard_diagnostics(self) -> None:
+        self._diagnostics()
 
     def _on(self, topic: str, data: bytes) -> None:
         self.writer.write(self._conns[topic], self.get_clock().now().nanoseconds, data)

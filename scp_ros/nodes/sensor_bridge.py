@@ -9,7 +9,10 @@ v1 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` t
 :class:`scp_ros.serial_link.SerialLink`: while the port is gone it is reopened every
 ``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
 diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
-with the safety layer's output (so a trip reaches the device within one sample).
+with the safety layer's output (so a trip reaches the device within one sample). A device
+reboot (a version frame while connected) re-syncs the device clock offset and resets the
+velocity filter, with a WARN. An exception in any callback sends zero duties to the device,
+reports ERROR and the node carries on (:class:`~scp_ros.nodes.common.GuardedNode`, 'recover').
 """
 from __future__ import annotations
 
@@ -17,17 +20,18 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, GuardedNode,
+                     PacedDiagnostics, ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
 
 
-class SensorBridge(Node):
+class SensorBridge(GuardedNode):
+    ON_CALLBACK_ERROR = 'recover'   # the safety boundary stays up; zero until the next command
+
     def __init__(self):
         super().__init__('sensor_bridge')
         self.params = SchemaParameters(self, ['', 'model', 'bridge', 'sensor_bridge', 'serial', 'safety'])
@@ -86,10 +90,15 @@ class SensorBridge(Node):
         from ..protocol import FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_WATCHDOG
         was_connected = self.link.state == 'connected'
         frames = self.link.read_frames()
+        rebooted = False
         for text in self.link.pop_events():
             if text.startswith('connected'):
                 self.get_logger().info(text)
                 self.last_error = ''
+            elif text.startswith('device rebooted'):
+                rebooted = True
+                self.last_error = text
+                self.get_logger().warn(f'{text}: device clock re-synced, velocity filter reset')
             else:
                 self.get_logger().error(text)
                 self.last_error = text
@@ -105,6 +114,11 @@ class SensorBridge(Node):
             data = frame.as_list()
             data[0] += self._device_clock_offset(frame.t)
             self._process_frame(data)
+        if rebooted:
+            # the frames above came before the reboot (the link holds back later ones): from
+            # the next frame on the device clock restarts, so does the velocity filter
+            self.device_clock_offset = None
+            self.processor = SampleProcessor.from_values(self.params.values)
         if frames and not self.sim_time:
             # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
             # device within one sample and the device watchdog only fires if this node dies.
@@ -217,11 +231,12 @@ class SensorBridge(Node):
         s_level, s_message, counters = self.safety.status()
         level = max(int(s_level), ERROR if self.timed_out else OK,
                     WARN if (self.dropped_frames or self.dropped_commands) else OK)
+        guard_level, guard_message = self.guard_status(OK, '')
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out, 'safety': s_message,
                   'duty_sent': self.last_sent, 'ready': self.ready(),
-                  **{f'safety.{k}': c for k, c in counters.items()}}
+                  **{f'safety.{k}': c for k, c in counters.items()}, **self.guard_values()}
         message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
         hardware = 'backend topic'
         if self.serial:
@@ -232,8 +247,15 @@ class SensorBridge(Node):
             if self.link.state != 'connected':
                 level = ERROR
                 message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
+        if guard_level > level:
+            level, message = guard_level, guard_message
         publish_diagnostics(self, self.pub_diag,
                             [diagnostic_status(self, level, message, values, hardware)])
+
+    def fault_output(self) -> None:
+        """After an exception: zero duties to the device (the next command goes through the
+        safety layer as usual)."""
+        self._send([0.0, 0.0])
 
     def safe_stop(self) -> None:
         """Zero heating on the device before the node goes away."""

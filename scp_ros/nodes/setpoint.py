@@ -12,6 +12,9 @@
   On the wall clock a due trajectory goes out right after a ``joint_states`` sample (the
   controller has just stepped, so taking it never delays a step; a 0.1 s timer covers a stalled
   stream); in sim time a 20 ms wall timer checks.
+
+A callback that raises is reported (ERROR on /diagnostics) and stops the node with exit code 1
+(:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'); the controller keeps its last reference.
 """
 from __future__ import annotations
 
@@ -24,7 +27,6 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -32,7 +34,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .. import references as ref
 from ..params import ParamError
-from .common import (COMMAND_QOS, OK, SENSOR_QOS, ReadyReporter, SchemaParameters,
+from .common import (COMMAND_QOS, OK, SENSOR_QOS, GuardedNode, ReadyReporter, SchemaParameters,
                      diagnostic_status, publish_diagnostics, to_seconds, to_stamp)
 
 DEG = math.pi / 180.0
@@ -87,7 +89,9 @@ def profile_from_args(a: argparse.Namespace) -> ref.Profile | None:
     return None
 
 
-class SetpointNode(Node):
+class SetpointNode(GuardedNode):
+    ON_CALLBACK_ERROR = 'exit'   # no heating output of its own; a broken run must not look whole
+
     def __init__(self, options: argparse.Namespace):
         super().__init__('setpoint')
         self.params = SchemaParameters(self, ['', 'setpoint'])
@@ -142,9 +146,13 @@ class SetpointNode(Node):
 
     def _diagnostics(self) -> None:
         mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
+        level, message = self.guard_status(OK, mode)
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, OK, mode, {'messages': self.published, 'ready': self.ready(),
-                             'origin_s': getattr(self, 'origin', 0.0)})])
+            self, level, message, {'messages': self.published, 'ready': self.ready(),
+                                   'origin_s': getattr(self, 'origin', 0.0), **self.guard_values()})])
+
+    def publish_guard_diagnostics(self) -> None:
+        self._diagnostics()
 
     def _publish_constant(self) -> None:
         self.published += 1
