@@ -175,3 +175,26 @@ def test_protocol_version_mismatch_is_refused():
     assert link.state == DISCONNECTED
     assert link.counters['handshake_failures'] == 1
     assert any('protocol version 2' in e for e in link.pop_events())
+
+
+def test_device_reboot_is_an_event_and_splits_the_frames_at_it(config, link_path):
+    with VirtualDevice(config, link=link_path) as device:
+        link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
+        before = pump(link, 10.0, until=lambda f: len(f) >= 20, duty=(0.2, 0.2))
+        assert link.state == CONNECTED and before[-1].t_ms > 500
+        link.pop_events()
+        device.reboot()
+        # the call that sees the version frame returns only frames from before it, with the event
+        events, batches = [], []
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not events:
+            batches.append(link.read_frames(timeout=0.05))
+            events = [e for e in link.pop_events() if e.startswith('device rebooted')]
+        assert len(events) == 1 and link.counters['reboots'] == 1
+        assert all(f.t_ms >= before[-1].t_ms for f in batches[-1])
+        after = pump(link, 10.0, until=lambda f: len(f) >= 5, duty=(0.2, 0.2))
+        assert after[0].t_ms < before[-1].t_ms        # the device clock restarted
+        assert after[0].seq < 5
+        assert link.state == CONNECTED and link.counters['connects'] == 1
+        assert device.counters['reboots'] == 1
+        link.close()
