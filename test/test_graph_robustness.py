@@ -1,0 +1,134 @@
+"""Bad references and a broken sample clock sent to a running loop (separate node processes on
+the wall clock): the controller rejects them by name, keeps one pwm_cmd per sample, reports
+WARN and never an exception (issue 11, items 5 and 6)."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from graph_util import Graph
+
+pytestmark = pytest.mark.timeout(150)
+# The scheme of test_graph.py (a block of five in 10-49 by process id); offset 2 here.
+DOMAIN = 10 + 5 * (os.getpid() % 8) + 2
+JOINT = 'scp_joint'
+
+
+@pytest.fixture
+def graph(tmp_path):
+    g = Graph(tmp_path, DOMAIN)
+    yield g
+    g.stop()
+
+
+def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(graph, monkeypatch):
+    import rclpy
+    from builtin_interfaces.msg import Duration
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState, Temperature
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS, to_stamp
+
+    ns = '/rob'
+    graph.start('plant', 'plant_sim', ns=ns, params={'sim.wait_for_nodes': 'sensor_bridge,mpc_controller'})
+    graph.start('controller', 'mpc_controller', ns=ns)
+    graph.start('bridge', 'sensor_bridge', ns=ns)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node('tester', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
+    def spin(seconds, until=None):
+        import time
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not (until and until()):
+            ex.spin_once(timeout_sec=0.02)
+
+    try:
+        state, diags, stamps = [], [], []
+        node.create_subscription(Float64MultiArray, f'{ns}/controller/state',
+                                 lambda m: state.append(list(m.data)), SENSOR_QOS)
+        node.create_subscription(JointState, f'{ns}/joint_states',
+                                 lambda m: stamps.append(m.header.stamp), SENSOR_QOS)
+        node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, COMMAND_QOS)
+        pub = node.create_publisher(JointTrajectory, f'{ns}/setpoint/trajectory', COMMAND_QOS)
+        pub_js = node.create_publisher(JointState, f'{ns}/joint_states', SENSOR_QOS)
+        pub_t = [node.create_publisher(Temperature, f'{ns}/bundle_{i}/temperature', SENSOR_QOS)
+                 for i in (1, 2)]
+
+        def controller_status():
+            for arr in reversed(diags):
+                for s in arr.status:
+                    if s.name == f'{ns}/mpc_controller':
+                        return {'level': s.level[0], 'message': s.message,
+                                **{kv.key: kv.value for kv in s.values}}
+            return {}
+
+        def trajectory(angle, stiffness):
+            msg = JointTrajectory(joint_names=[JOINT, f'{JOINT}/stiffness'])   # stamp 0: now
+            for k in range(100):
+                ns_ = k * 40_000_000
+                msg.points.append(JointTrajectoryPoint(
+                    positions=[float(angle[k]), float(stiffness[k])],
+                    time_from_start=Duration(sec=ns_ // 1_000_000_000, nanosec=ns_ % 1_000_000_000)))
+            return msg
+
+        spin(30.0, until=lambda: len(state) > 10 and pub.get_subscription_count() > 0)
+        assert len(state) > 10, graph.log('plant')
+        good = math.radians(4.0)
+        pub.publish(trajectory(np.full(100, good), np.full(100, 0.45)))
+        spin(1.5)
+        n = len(state)
+        nan_angles = np.full(100, good)
+        nan_angles[50] = math.nan
+        pub.publish(trajectory(nan_angles, np.full(100, 0.45)))
+        pub.publish(trajectory(np.full(100, good), np.linspace(0.45, -0.1, 100)))
+        spin(15.0, until=lambda: int(controller_status().get('rejected_setpoints', 0)) >= 2 and len(state) > n + 25)
+        d = controller_status()
+        assert int(d['rejected_setpoints']) >= 2, d
+        assert d['level'] == 1 and d['callback_errors'] == '0', d
+        after = np.array(state[n:])
+        assert len(after) > 25, 'the controller kept stepping'
+        assert np.all(after[:, 7] == 0.0)                                 # every step ok
+        np.testing.assert_allclose(after[:, 1], good)                     # previous reference kept
+        np.testing.assert_allclose(after[:, 3], 0.45, rtol=1e-6)
+        log = graph.log('controller')
+        assert "non-finite positions in column 'scp_joint'" in log
+        assert "column 'scp_joint/stiffness' must be positive" in log
+
+        # A second source stamping its samples 5 s back (a rebooted device, a second graph):
+        # time jumps reported, the loop carries on with one answer per sample.
+        spin(5.0, until=lambda: len(stamps) > 0)
+        back = stamps[-1].sec + stamps[-1].nanosec * 1e-9 - 5.0
+        for k in range(3):
+            stamp = to_stamp(back + 0.04 * k)
+            for p in pub_t:
+                m = Temperature(temperature=30.0)
+                m.header.stamp = stamp
+                p.publish(m)
+            js = JointState(name=[JOINT], position=[0.0], velocity=[0.0])
+            js.header.stamp = stamp
+            pub_js.publish(js)
+            spin(0.04)
+        m = len(state)
+        spin(15.0, until=lambda: int(controller_status().get('time_jumps', 0)) >= 2 and len(state) > m + 25)
+        d = controller_status()
+        assert int(d['time_jumps']) >= 2 and d['level'] == 1, d
+        assert len(state) > m + 25 and d['callback_errors'] == '0'
+        assert 'pairing buffers and estimators reset' in graph.log('controller')
+        for label in ('plant', 'controller', 'bridge'):
+            assert graph.alive(label), graph.log(label)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    codes = graph.stop()
+    assert all(code == 0 for code in codes.values()), codes
