@@ -325,11 +325,8 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
     pwm_sub = next(s for s in node.subscriptions if s.topic_name.endswith('device/pwm'))
     pwm_sub.callback(Float64MultiArray(data=[0.7, 0.2]))
     monkeypatch.setattr(node.rig, 'frame', lambda: 1 / 0)
-    timer = next(t for t in node.timers if 'diagnostics' not in repr(t.callback))
-    node._tick_wall.__func__   # the timer's target exists
-    guarded = node.guard(node._tick_wall, 'timer PlantSim._tick_wall')
-    guarded()
-    assert timer is not None
+    # the wall-clock timer starts once the graph is ready: its callback, guarded as create_timer does
+    node.guard(node._tick_wall, 'timer PlantSim._tick_wall')()
     np.testing.assert_array_equal(node.duty, [0.0, 0.0])
     np.testing.assert_array_equal(node.watchdog.duty(time.monotonic()), [0.0, 0.0])
     assert common._stop_requested.is_set() and common._exit_code == 1

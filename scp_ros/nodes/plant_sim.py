@@ -300,7 +300,7 @@ class PlantSim(GuardedNode):
     def fault_output(self) -> None:
         """After an exception: zero heating from here on."""
         self.duty = np.zeros(2)
-        self.watchdog = DeviceWatchdog(self.watchdog.timeout)   # no command held any more
+        self.watchdog.command(self.duty, time.monotonic())   # the held command is zero now
 
     def safe_stop(self) -> None:
         self.duty = np.zeros(2)
