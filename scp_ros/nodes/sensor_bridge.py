@@ -26,7 +26,8 @@ from std_msgs.msg import Float64MultiArray
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
 from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, GuardedNode,
-                     PacedDiagnostics, ReadyReporter, SchemaParameters, diagnostic_status, publish_diagnostics, to_stamp)
+                     PacedDiagnostics, ReadyReporter, SchemaParameters, diagnostic_status,
+                     publish_diagnostics, to_stamp)
 
 
 class SensorBridge(GuardedNode):
