@@ -10,7 +10,8 @@ is solved, and the first power is converted to duty. The TDE and observer estima
 by what the physics allows (:mod:`scp_ros.estimator_bounds`): beyond it that estimator resets
 and the step says so in its warnings (``tde_resets`` / ``observer_resets`` count). A failed or
 inaccurate solve falls back to the previous plan shifted by one sample and clipped to the
-current bounds (zero heating if there is none); bad numbers in the sample give zero heating. Nothing here raises during :meth:`JointController.step`.
+current bounds (zero heating if there is none); bad numbers in the sample give zero heating.
+Nothing here raises during :meth:`JointController.step`.
 """
 from __future__ import annotations
 
