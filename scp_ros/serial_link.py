@@ -6,6 +6,11 @@ that fails closes, the state becomes ``'disconnected'``, an event says why, and 
 every ``serial.reconnect_period`` s. While not ``'connected'`` :meth:`write_duty` sends
 nothing and returns False; the caller treats that as zero heating (the device's own watchdog
 turns the outputs off) and reports the state.
+
+A version frame while connected is a device reboot (an AVR watchdog reset boots and announces
+itself): an event starting 'device rebooted', counted in ``reboots``. :meth:`read_frames`
+returns the frames before the reboot together with that event and holds back the ones after it
+for the next call, so the caller can re-sync its clock offset in between.
 """
 from __future__ import annotations
 
@@ -78,6 +83,7 @@ class SerialLink:
         self.counters = {'connects': 0, 'disconnects': 0, 'open_failures': 0, 'handshake_failures': 0,
                          'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0,
                          'ceiling_frames_sent': 0, 'reset_frames_sent': 0, 'reboots': 0}
+        self._held: list[protocol.SampleFrame] = []   # frames after a reboot, for the next call
         self._port: serial.SerialBase | None = None
         self._events: list[str] = []
         self._next_attempt = -float('inf')
@@ -126,7 +132,10 @@ class SerialLink:
             self._open(now)
             if self.state == DISCONNECTED:
                 return []
-        out: list[protocol.SampleFrame] = []
+        out, self._held = self._held, []
+        if out:
+            return out
+        rebooted = False
         deadline = now + max(timeout, 0.0)
         while True:
             data = self._read(max(deadline - self.clock(), 0.0) if timeout > 0.0 else 0.0)
@@ -136,16 +145,17 @@ class SerialLink:
             for frame in self.parser.feed(data):
                 self._t_frame = now
                 if isinstance(frame, (protocol.VersionFrame, protocol.ForeignVersionFrame)):
-                    self._on_version(frame, now)
+                    if self._on_version(frame, now):
+                        rebooted = True
                     if self.state == DISCONNECTED:
                         return out
                 elif isinstance(frame, protocol.SampleFrame):
                     if self.state == CONNECTED:
                         self.counters['samples_received'] += 1
-                        out.append(frame)
+                        (self._held if rebooted else out).append(frame)
                     else:
                         self.counters['samples_before_hello'] += 1
-            if out or timeout <= 0.0 or self.clock() >= deadline:
+            if out or rebooted or timeout <= 0.0 or self.clock() >= deadline:
                 break
         self._check_timeouts(self.clock())
         return out
@@ -234,24 +244,26 @@ class SerialLink:
         """The ceiling (wire units) the device must report once it took ours."""
         return min(protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max))
 
-    def _on_version(self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float) -> None:
+    def _on_version(self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float) -> bool:
+        """Handshake, refusal of unknown versions, and reboot detection: True if ``frame`` tells
+        that the connected device rebooted."""
         answered = self._answered(now)
         if isinstance(frame, protocol.ForeignVersionFrame) or frame.version != protocol.PROTOCOL_VERSION:
             self.counters['handshake_failures'] += 1
             self._drop(now, f'{self.port_name}: device {frame.name!r} speaks protocol version '
                             f'{frame.version}, this host speaks {protocol.PROTOCOL_VERSION} only')
-            return
+            return False
         if self.state == CONNECTED:
             if answered:
                 self.device = frame
-            else:
-                self._on_unasked_version(frame)
-            return
+                return False
+            self._on_unasked_version(frame)
+            return True
         self.device = frame
         if self.duty_ceiling is not None and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame):
             if not self._ceiling_sent:
                 self._send_ceiling(now)
-            return  # a hello's answer or a stale one: wait for the answer to our C (or time out)
+            return False  # a hello's answer or a stale one: wait for the answer to our C (or time out)
         self.state = CONNECTED
         self.counters['connects'] += 1
         self._last_error = ''
@@ -264,15 +276,17 @@ class SerialLink:
             f'sample period {frame.period_us} us, device watchdog {frame.timeout_ms} ms, '
             f'{frame.pwm_bits}-bit PWM, device over-temperature trip {frame.trip_c:.2f} degC, '
             f'duty ceiling {frame.ceiling:g} (maximum {frame.ceiling_max:g}){note}')
+        return False
 
-    # -- a device reboot (H2 owns what the bridge does about it) -------------------------
+    # -- a device reboot ------------------------------------------------------------------
     def _on_unasked_version(self, frame: protocol.VersionFrame) -> None:
         """A version frame while connected that answers no H or C of ours: the device rebooted
         (outputs off until a duty frame, ceiling back at its default, trips cleared)."""
         self.device = frame
         self.counters['reboots'] += 1
         self._events.append(f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '
-                            f'frame unasked (duty ceiling now {frame.ceiling:g})')
+                            f'frame unasked (reboot {self.counters["reboots"]}; its clock and sample '
+                            f'sequence restarted, duty ceiling now {frame.ceiling:g})')
 
     def _check_timeouts(self, now: float) -> None:
         if self.state == HANDSHAKE:
