@@ -26,7 +26,7 @@ def install(tmp_path_factory):
     ws = tmp_path_factory.mktemp('ws')
     src = ws / 'src' / 'scp_ros'
     src.mkdir(parents=True)
-    for name in ('package.xml', 'setup.py', 'setup.cfg', 'README.md'):
+    for name in ('package.xml', 'setup.py', 'setup.cfg', 'README.md', 'LICENSE'):
         if (ROOT / name).exists():
             shutil.copy(ROOT / name, src / name)
     for name in ('resource', 'config', 'scp_ros'):
@@ -49,7 +49,7 @@ def test_every_executable_is_in_lib_scp_ros(install):
 def test_resource_index_package_xml_and_config(install):
     share = install / 'scp_ros' / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'scp_ros').is_file()
-    assert (share / 'scp_ros' / 'package.xml').is_file()
+    assert (share / 'scp_ros' / 'package.xml').is_file() and (share / 'scp_ros' / 'LICENSE').is_file()
     shipped = sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
     assert shipped and sorted(p.name for p in (share / 'scp_ros' / 'config').glob('*.yaml')) == shipped
 
