@@ -20,6 +20,9 @@ stable symlink to it) with pyserial exactly as it would open a microcontroller's
 - :meth:`disappear` / :meth:`reappear` close the pty (the host sees the port vanish, like an
   unplugged USB cable) and offer a new one at the same symlink; :attr:`sensor_faults` makes a
   temperature sensor report a fault (flag set, as the firmware does for a dead sensor).
+- :meth:`reboot` restarts the device as an AVR watchdog reset does, with the port kept open:
+  outputs off, its clock and sample sequence back to 0, and an unasked version frame (as the
+  firmware sends at boot); the simulated physics carries on.
 
 Run it by hand: ``python -m scp_ros.virtual_device --link /tmp/scp0`` (or ``ros2 run scp_ros
 virtual_device``) prints the path.
@@ -88,7 +91,7 @@ class VirtualDevice:
             protocol.temperature_to_wire(v.get('virtual_device.trip_temperature', 82.0)),
             protocol.temperature_to_wire(v.get('virtual_device.trip_hysteresis', 10.0)), ceiling, ceiling)
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
-                         'disappearances': 0, 'ceiling_frames': 0, 'reset_frames': 0}
+                         'disappearances': 0, 'ceiling_frames': 0, 'reset_frames': 0, 'reboots': 0}
         self._lock = threading.RLock()
         self._master: int | None = None
         self._slave: int | None = None
@@ -97,6 +100,7 @@ class VirtualDevice:
         self._t_duty: float | None = None  # wall clock of the newest valid duty frame
         self._watchdog = False
         self._seq = 0
+        self._t_boot = 0.0  # rig time [s] of the last (re)boot: the device clock counts from it
         self._host_ready = False  # lockstep: a hello arrived since the pty (re)appeared
         self._await_duty_since: float | None = None
         self._got_duty = False
@@ -143,6 +147,22 @@ class VirtualDevice:
             if self._master is None:
                 self._open_pty()
             return self.path
+
+    def reboot(self) -> None:
+        """A watchdog reset with the port kept open: outputs off, clock and sequence restart,
+        the boot's unasked version frame."""
+        with self._lock:
+            self._duty = np.zeros(2)
+            self._t_duty = None
+            self._watchdog = True
+            self._seq = 0
+            self._t_boot = self.rig.t
+            self.parser.reset()
+            p = self.protection   # a power cycle: trips cleared, ceiling back at its default
+            self.protection = DeviceProtection(p.trip_centi_c, p.hysteresis_centi_c, p.ceiling_default,
+                                               p.ceiling_max)
+            self.counters['reboots'] += 1
+            self._send_version()
 
     # -- running --------------------------------------------------------------------------
     def start(self) -> str:
@@ -228,7 +248,8 @@ class VirtualDevice:
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
         flags = (protocol.FLAG_WATCHDOG if self._watchdog else 0) | self.protection.take_flags()
-        frame = protocol.SampleFrame(self._seq, int(round(t * 1000.0)) % 2**32, int(round(counts)),
+        t_device = t - self._t_boot
+        frame = protocol.SampleFrame(self._seq, int(round(t_device * 1000.0)) % 2**32, int(round(counts)),
                                      ir1, ir2, flags)
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
         if self.on_sample is not None:  # before the host can see the frame (e.g. /clock first)

@@ -235,6 +235,7 @@ def test_an_unasked_version_frame_while_connected_is_a_reboot():
     assert link.state == CONNECTED and link.counters['reboots'] == 0
     link.pop_events()
     link._port._out += v + protocol.encode_sample(0, 0, 0, 25.0, 25.0)
+    assert link.read_frames() == []           # the frames after a reboot come with the next call
     assert len(link.read_frames()) == 1
     assert link.state == CONNECTED and link.counters['reboots'] == 1
     assert [e for e in link.pop_events() if e.startswith('device rebooted')]
@@ -313,3 +314,26 @@ def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connect
         assert [f.ceiling for f in answers(port, protocol.encode_hello() + protocol.encode_ceiling(0.1))] \
             == [0.2833, 0.1]  # a new connection starts at the default and may set it again
         port.close()
+
+
+def test_device_reboot_is_an_event_and_splits_the_frames_at_it(config, link_path):
+    with VirtualDevice(config, link=link_path) as device:
+        link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
+        before = pump(link, 10.0, until=lambda f: len(f) >= 20, duty=(0.2, 0.2))
+        assert link.state == CONNECTED and before[-1].t_ms > 500
+        link.pop_events()
+        device.reboot()
+        # the call that sees the version frame returns only frames from before it, with the event
+        events, batches = [], []
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not events:
+            batches.append(link.read_frames(timeout=0.05))
+            events = [e for e in link.pop_events() if e.startswith('device rebooted')]
+        assert len(events) == 1 and link.counters['reboots'] == 1
+        assert all(f.t_ms >= before[-1].t_ms for f in batches[-1])
+        after = pump(link, 10.0, until=lambda f: len(f) >= 5, duty=(0.2, 0.2))
+        assert after[0].t_ms < before[-1].t_ms        # the device clock restarted
+        assert after[0].seq < 5
+        assert link.state == CONNECTED and link.counters['connects'] == 1
+        assert device.counters['reboots'] == 1
+        link.close()
