@@ -16,7 +16,10 @@ emulated time only, not on the host's speed.
 The host (``sensor_bridge`` with ``backend: serial``, a test) opens the pty at ``path`` as it
 opens ``/dev/ttyACM0``. Modes: ``lockstep`` (emulated time stands still after each sample
 frame until the host's duty frame arrived, or ``firmware.hold_timeout`` s of wall clock;
-repeatable), ``realtime`` (paced to the wall clock), ``free`` (as fast as it goes).
+repeatable; by default the board boots once the host has opened the port and sent its first
+bytes, which are lost, as an Uno resets on DTR and its bootloader swallows them, so the boot's
+version frame answers the host's first hello), ``realtime`` (paced to the wall clock), ``free``
+(as fast as it goes).
 
 Fault injection for tests: :attr:`sensor_faults` per thermometer (``'nack'``, ``'bad_pec'``,
 ``'error_flag'``), :attr:`ir_override` (a fixed reading in degC), :meth:`hang_bus` (SCL held

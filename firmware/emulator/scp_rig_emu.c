@@ -33,8 +33,9 @@
  * Time: --mode lockstep holds emulated time after each sample frame ("$S...\n") the device
  * sent until a duty or hello line from the host has arrived (or --hold-ms of wall clock), so a run is
  * repeatable; realtime paces emulated time to the wall clock; free runs as fast as it can.
- * --boot-on-open holds the AVR in reset until a host first opens the port (an Uno resets on
- * DTR when its USB port is opened), so the host sees the boot.
+ * --boot-on-open holds the AVR in reset until a host has opened the port and sent something
+ * (an Uno resets on DTR when its USB port is opened, and its bootloader swallows the first
+ * bytes), so the host sees the boot's version frame as the answer to its first hello.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -559,14 +560,21 @@ static double now_s(void)
     return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
-/* Like an Uno's auto-reset on DTR: the board boots when the host first opens the port. */
+/* Like an Uno's auto-reset on DTR: the board boots when a host has opened the port and sent
+ * its first bytes; those are lost (the Uno's bootloader swallows what arrives while it waits),
+ * so the host takes the boot's version frame as the answer to its hello. */
 static void wait_for_host(void)
 {
     for (;;) {
         struct pollfd pfd = {.fd = pty_master, .events = POLLIN};
-        if (poll(&pfd, 1, 100) >= 0 && !(pfd.revents & POLLHUP))
+        if (poll(&pfd, 1, 100) > 0 && (pfd.revents & POLLIN)) {
+            uint8_t chunk[1024];
+            while (read(pty_master, chunk, sizeof chunk) > 0)
+                ;
             return;
-        usleep(2000);
+        }
+        if (pfd.revents & POLLHUP)
+            usleep(2000);  /* no host has the port open yet */
     }
 }
 
