@@ -26,13 +26,15 @@
  * Each complete line the device sends goes to the plant side first, as
  *   "L <cycle> <line without the newline>\n"
  * and reaches the pty once the plant side answered "A\n" (so it can publish /clock first).
- * "Q\n" instead of an answer ends the run: the emulator answers "Q <passes> <min> <median> <max>\n",
+ * "Q\n" instead of an answer ends the run: the emulator answers
+ *   "Q <passes> <min> <median> <max>\n"
  * the firmware's loop time as cycles between consecutive WDR instructions (one per loop pass),
  * and exits when the control channel closes (the pty stays open until then).
  *
  * Time: --mode lockstep holds emulated time after each sample frame ("$S...\n") the device
- * sent until a duty or hello line from the host has arrived (or --hold-ms of wall clock), so a run is
- * repeatable; realtime paces emulated time to the wall clock; free runs as fast as it can.
+ * sent until a duty or hello line from the host has arrived (or --hold-ms of wall clock), so
+ * a run is repeatable; realtime paces emulated time to the wall clock; free runs as fast as it
+ * can.
  * --boot-on-open holds the AVR in reset until a host has opened the port and sent something
  * (an Uno resets on DTR when its USB port is opened, and its bootloader swallows the first
  * bytes), so the host sees the boot's version frame as the answer to its first hello.
