@@ -11,7 +11,7 @@
 #                 results/tde_ablation/{run, run_without_tde, metrics.json with both})
 #   --realtime   wall clock instead of lockstep (takes the experiment's real duration)
 #   --backend B  topic (default); serial: plant_sim offers the rig as a serial device on a
-#                pseudo-terminal (protocol v1) and sensor_bridge talks to it, the rig's path;
+#                pseudo-terminal (protocol v2) and sensor_bridge talks to it, the rig's path;
 #                firmware: as serial, but the device is the shipped firmware on an emulated
 #                ATmega328P (simavr) wired to the simulated joint (built here with make)
 #   --duration S cut the run to S s (quick checks)
