@@ -32,8 +32,9 @@ samples (the two agree to the serial latency, not exactly).
 
 With ``sim.device: firmware`` the shipped firmware runs on an emulated ATmega328P wired to the
 truth plant (:class:`scp_ros.firmware_rig.FirmwareRig`, its UART on a pty at ``firmware.link``);
-in lockstep the emulator holds after each sample frame for the duty frame, otherwise it is
-paced to the wall clock. ``/clock`` and ``sim/ground_truth`` carry the firmware's clock.
+in lockstep the emulator holds after each sample frame for the duty frame (at most
+``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/clock`` and
+``sim/ground_truth`` carry the firmware's clock.
 """
 from __future__ import annotations
 
@@ -81,8 +82,7 @@ class PlantSim(GuardedNode):
             from ..firmware_rig import FirmwareRig
             self.device = FirmwareRig(
                 JointConfig(dict(v), 'ros parameters'), mode='lockstep' if self.lockstep else 'realtime',
-                hold_timeout=v['sim.lockstep_timeout'], on_sample=self._on_device_sample,
-                max_samples=self.n_samples)
+                on_sample=self._on_device_sample, max_samples=self.n_samples)
             self.rig = self.device
         elif v['sim.device'] == 'serial_pty':
             from ..virtual_device import VirtualDevice
