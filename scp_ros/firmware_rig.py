@@ -111,13 +111,15 @@ class FirmwareRig:
     before the host can read it (e.g. to publish ``/clock`` and ``sim/ground_truth``);
     ``ground_truth`` is ``[t, theta, thetadot, T1, T2, joint_stiffness]`` stamped with the
     frame's device time. After ``max_samples`` sample frames the emulator stops (the last
-    frame is not delivered) and :attr:`finished` is set."""
+    frame is not delivered) and :attr:`finished` is set. With ``record`` (tests) every slice's
+    gate duties and every device line are kept (:meth:`duties`, :meth:`frames`; 1000 entries per
+    emulated second), else only the newest."""
 
     def __init__(self, config: JointConfig, link: str | None = None, mode: str = 'lockstep',
                  elf: str | None = None, emulator: str | None = None, hold_timeout: float | None = None,
                  slice_s: float | None = None, boot_on_open: bool | None = None,
                  on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
-                 max_samples: int | None = None, log_path: str | None = None):
+                 max_samples: int | None = None, log_path: str | None = None, record: bool = True):
         """``log_path``: the emulator's stderr (default: next to the pty link, ``<link>.emu.log``)."""
         v: Mapping[str, Any] = config.values
         if mode not in MODES:
@@ -137,6 +139,7 @@ class FirmwareRig:
         self.on_sample = on_sample
         self.max_samples = max_samples
         self.log_path = log_path
+        self.record = record
         self.Ts = config.sample_time
         self.cpr = config.plant.encoder_counts_per_rev
         self.plant = TruthPlant(config.plant, self.slice_cycles / F_CPU, substeps=1)
@@ -185,9 +188,8 @@ class FirmwareRig:
         cmd = [str(self.emulator), '--elf', str(self.elf), '--control-fd', str(theirs.fileno()),
                '--mode', self.mode, '--slice-us', str(int(round(self.slice_s * 1e6))),
                '--hold-ms', f'{self.hold_timeout * 1000.0:.3f}']
-        if self.link:
-            Path(self.link).unlink(missing_ok=True)
-            cmd += ['--link', self.link]
+        Path(self.link).unlink(missing_ok=True)
+        cmd += ['--link', self.link]
         if self.boot_on_open:
             cmd.append('--boot-on-open')
         with open(self.log_path, 'ab') as log:
@@ -314,7 +316,8 @@ class FirmwareRig:
             self.duty = duty
             self.resets = resets
             self.host_bytes = host_bytes
-            self.duty_log.append((self.t, float(duty[0]), float(duty[1]), host_bytes))
+            if self.record:
+                self.duty_log.append((self.t, float(duty[0]), float(duty[1]), host_bytes))
         self._reply(f'{counts} {codes[0]} {codes[1]} {int(hang)}\n')
 
     def _on_thermometers(self) -> None:
@@ -337,8 +340,9 @@ class FirmwareRig:
         frames = self.parser.feed(text + b'\n')
         frame = frames[0] if frames else None
         t = int(cycle) / F_CPU
-        with self._lock:
-            self.lines.append(DeviceLine(t, text.decode(errors='replace'), frame))
+        if self.record:
+            with self._lock:
+                self.lines.append(DeviceLine(t, text.decode(errors='replace'), frame))
         if isinstance(frame, protocol.SampleFrame):
             self.running = True
             if self.max_samples is not None and self.samples >= self.max_samples:

@@ -82,14 +82,14 @@ class PlantSim(GuardedNode):
             from ..firmware_rig import FirmwareRig
             self.device = FirmwareRig(
                 JointConfig(dict(v), 'ros parameters'), mode='lockstep' if self.lockstep else 'realtime',
-                on_sample=self._on_device_sample, max_samples=self.n_samples)
+                on_sample=self._on_device_sample, max_samples=self.n_samples, record=False)
             self.rig = self.device
         elif v['sim.device'] == 'serial_pty':
             from ..virtual_device import VirtualDevice
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
                 timeout=v['sim.lockstep_timeout'] if self.lockstep else v['virtual_device.timeout'],
-                on_sample=self._on_device_sample, max_samples=self.n_samples)
+                on_sample=self._on_device_sample, max_samples=self.n_samples, record=False)
             self.rig = self.device.rig
         else:
             self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
