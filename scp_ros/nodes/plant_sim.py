@@ -89,7 +89,7 @@ class PlantSim(GuardedNode):
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
                 timeout=v['sim.lockstep_timeout'] if self.lockstep else v['virtual_device.timeout'],
-                on_sample=self._on_device_sample, max_samples=self.n_samples, record=False)
+                on_sample=self._on_device_sample, max_samples=self.n_samples)
             self.rig = self.device.rig
         else:
             self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
