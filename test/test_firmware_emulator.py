@@ -286,3 +286,12 @@ def test_a_missing_firmware_or_a_dead_emulator_is_an_error_by_name(firmware, tmp
         assert rig.error and 'rig emulator ended' in rig.error
     finally:
         rig.stop()
+
+
+def test_each_gate_is_high_for_the_commanded_duty_to_the_nearest_timer_clock(rig, host):
+    """Timer1 drives a gate high for OCR1x + 1 of 1024 clocks: the sketch's mapping gives the
+    commanded duty to the nearest clock, and a duty below half a clock is no pulse at all."""
+    for d in (0.0004, 0.001, 0.05, 0.1234, 0.2, 0.2833):
+        host.run(3, duty=(d, 0.2833 - d))
+        want = (round(d * 1024) / 1024, round((0.2833 - d) * 1024) / 1024)
+        assert tuple(rig.duty) == want, (d, tuple(rig.duty), want)
