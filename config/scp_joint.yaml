@@ -66,17 +66,49 @@
       load_aware_sum: true       # sum target at least what the angle needs against the estimated load
       solver_tolerance: 1.0e-6   # W, accepted constraint violation of a solution
 
-    # Safety layer in sensor_bridge (scp_ros/safety.py): between pwm_cmd and the device.
+    # Safety layer in sensor_bridge (scp_ros/safety.py, plausibility.py): between pwm_cmd and the
+    # device. Its limits and thermal model are its own copy, not model.*: at start-up model.R,
+    # V_supply, P_max, C_th, lambda must agree within cross_check_tolerance (a typo such as
+    # model.R: 34 stops the node with exit 2), model.T_max must not exceed safety.T_max.
     safety:
-      duty_max: 1.0              # effective bound: min(this, model.P_max R / V_supply^2) = 0.283
-      T_cutoff: 85.0             # degC measured: that bundle off ...
-      T_reset: 70.0              # degC ... until back below this
+      R: 3.4                     # ohm
+      V_supply: 30.0             # V
+      P_max: 75.0                # W per bundle
+      T_max: 80.0                # degC, the bundle's limit
+      C_th: 7.81                 # J/degC   (thermal model of the cap and the plausibility monitor)
+      lambda: 0.651              # W/degC
+      T_amb: 25.0                # degC
+      cross_check_tolerance: 0.1 # fraction model.* may differ from the values above
+      T_amb_tolerance: 5.0       # degC: model.T_amb within this; a reading further below is a fault
+      duty_max: 1.0              # effective bound: min(this, P_max R / V_supply^2) = 0.283
+      T_cutoff: 80.0             # degC, mean of the last 3 readings: that bundle off, latched
+      T_reset: 70.0              # degC, ~/reset refused while a bundle reads at or above this
       T_min_plausible: 5.0       # degC, a reading below is a sensor fault: zero heating
       command_timeout: 0.25      # s without pwm_cmd -> zero heating
       sensor_timeout: 0.25       # s without temperatures -> zero heating
       thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
       sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
       warning_period: 2.0        # s, throttle of repeated warnings
+      # plausibility monitor: a healthy rig lies in this box; a reading outside it is a fault
+      model_tolerance: 0.2       # C_th, lambda, R within +-20 %
+      convection_beta: 0.003     # 1/degC extra convective cooling allowed
+      ir_noise: 0.25             # degC, largest healthy IR noise sigma (0: stuck check off)
+      noise_k: 4.0               # sigmas
+      sensor_lag_max: 0.3        # s, slowest healthy IR lag
+      envelope_window: 5.0       # s, oldest anchor of the envelope check
+      anchor_spacing: 0.2        # s
+      stuck_samples: 8           # unchanged readings while heating -> stuck
+      stuck_band: 0.005          # degC
+      idle_band: 2.0             # degC around T_amb where a constant reading at zero power is fine
+      bound_samples: 6           # the true-temperature bound starts from a reading this old
+      bound_overshoot: 0.5       # degC: that bound is held at or below T_max + this
+      angle_check: true          # encoder angle against the readings (mechanical model.*)
+      angle_gain_tolerance: 0.2  # c, k, kappa within +-20 %
+      bundle_mismatch: 0.1       # c of one bundle against the other
+      angle_tolerance: 1.0       # deg, load change, encoder, dynamics
+      angle_window: 4.0          # s
+      twin_tolerance: 0.3        # same power from the same temperature: rises within 30 %
+      twin_min_rise: 2.0         # degC, rises compared from this size on
 
     # Host side of the serial link (scp_ros/serial_link.py, sensor_bridge backend: serial).
     serial:

@@ -22,3 +22,6 @@
       T_max: 80.0
       V_supply: 30.0
       P_max: 75.0
+    # the safety layer's own thermal model has to match (no fans)
+    safety:
+      lambda: 0.03

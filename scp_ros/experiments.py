@@ -100,7 +100,7 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
         warnings.extend(f't={t:.2f}s: {x}' for x in res.warnings)
         duty = res.duty
         if safety is not None:
-            safety.observe(sample.T1, sample.T2, t)
+            safety.observe(sample.T1, sample.T2, t, sample.theta)
             rejected = safety.command([float(duty[0]), float(duty[1])], t)
             if rejected:
                 warnings.append(f't={t:.2f}s: safety rejected command: {rejected}')

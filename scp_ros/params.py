@@ -255,6 +255,10 @@ def cross_check(values: Mapping[str, Any], where: str = '') -> None:
     if 'model.T_max' in values and 'model.T_amb' in values and values['model.T_max'] <= values['model.T_amb']:
         raise ParamError(f"parameter 'model.T_max'{at}: {values['model.T_max']} must be above "
                          f"model.T_amb = {values['model.T_amb']}")
+    if 'safety.R' in values:
+        # the safety layer's own limits against model.* (scp_ros.safety registers the section)
+        from .safety import check_values
+        check_values(values, where)
 
 
 @dataclass(frozen=True)

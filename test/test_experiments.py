@@ -34,7 +34,7 @@ class RecordingSafety:
     def __init__(self):
         self.calls = []
 
-    def observe(self, T1, T2, now):
+    def observe(self, T1, T2, now, theta=None):
         self.calls.append(('observe', now))
 
     def command(self, data, now):

@@ -1,0 +1,404 @@
+"""Plausibility monitor (no ROS, plain floats): the safety layer's own evidence that each IR
+reading still follows its bundle.
+
+The monitor keeps an independent thermal model of each bundle, ``C dT' = g P - lambda dT``,
+driven by the power the safety layer actually let through, with every parameter known only to
+within a tolerance box (``C_th``, ``lambda`` and ``R`` each ``+-tol``; extra convective cooling
+``lambda beta dT`` on top). Interval arithmetic over that box gives, from any past reading (an
+*anchor*), the lowest and the highest temperature the bundle can have now, and through the
+sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. Four checks
+run on every sample, each on plain floats:
+
+* **envelope**: from a sliding set of anchors up to ``window`` s old, the reading must stay
+  inside the propagated range widened by the IR noise, on two consecutive samples. It catches a
+  reading frozen or lagging while the bundle heats, falling faster than the bundle can cool,
+  rising faster than it can heat, and large gain errors.
+* **stuck**: a reading that does not change at all (spread within ``stuck_band`` over
+  ``stuck_samples`` samples) while power flows or the bundle is away from ambient. Real IR
+  noise (sigma >= 0.1 degC) makes an unchanged value over 8 samples practically impossible; an
+  idle rig at ambient (zero power, within ``idle_band``) is not flagged.
+* **angle** (both bundles, the evidence is ambiguous): over ``angle_window`` s, the change of
+  the encoder angle must match the change the readings predict through the mechanical model,
+  ``theta = c (dT2 - dT1) r / K`` with ``K = r^2 (2 k + kappa (dT1 + dT2))``, within the gain
+  tolerance, a bundle mismatch bound and ``angle_tolerance``. Differences cancel a constant load
+  torque; this is the evidence independent of the thermal parameters (a half-gain sensor on a
+  rig at the hot corner of the box passes the envelope but predicts the wrong angle).
+* the **bound** used by the safety layer's cap: the highest temperature the bundle can reach
+  after the next sample, propagated from a reading ``bound_samples`` samples old (older than the
+  stuck check needs to fire), so that while a fault is still being detected the true bundle is
+  held below ``T_max + bound_overshoot`` even if the newest readings are already wrong.
+
+Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2 / R``), times s.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """Everything the monitor assumes (the safety layer builds it from ``safety.*``)."""
+
+    Ts: float                  # s, sample period
+    C_th: float                # J/degC
+    lam: float                 # W/degC
+    T_amb: float               # degC
+    T_amb_tolerance: float     # degC, how well the ambient is known
+    tolerance: float           # relative, on C_th, lambda and R
+    convection_beta: float     # 1/degC, extra cooling allowed on top of lambda (1 + tol)
+    noise: float               # degC, IR noise sigma bound
+    noise_k: float             # allowance in sigmas
+    lag_max: float             # s, the slowest lag a healthy sensor has
+    sensor_lag: float          # s, the lag the bound corrects the anchor reading for
+    window: float              # s, oldest envelope anchor
+    anchor_spacing: float      # s between envelope anchors
+    stuck_samples: int
+    stuck_band: float          # degC
+    idle_band: float           # degC
+    bound_samples: int
+    # mechanical model for the angle check
+    c: float
+    k: float
+    r: float
+    kappa: float
+    mech_tau: float            # s, b/k: theta follows the temperature difference with this lag
+    mech_tolerance: float      # relative, on c, k and kappa
+    bundle_mismatch: float     # relative, c of one bundle against the other
+    angle_tolerance: float     # rad
+    angle_window: float        # s
+    twin_tolerance: float      # relative: two bundles under the same power rise alike
+    twin_min_rise: float       # degC: the twin check compares rises from this size on
+
+    @classmethod
+    def from_values(cls, v: Mapping[str, Any]) -> 'MonitorConfig':
+        return cls(
+            Ts=1.0 / v['sample_rate'], C_th=v['safety.C_th'], lam=v['safety.lambda'],
+            T_amb=v['safety.T_amb'], T_amb_tolerance=v['safety.T_amb_tolerance'], tolerance=v['safety.model_tolerance'],
+            convection_beta=v['safety.convection_beta'], noise=v['safety.ir_noise'],
+            noise_k=v['safety.noise_k'], lag_max=v['safety.sensor_lag_max'],
+            sensor_lag=v['safety.sensor_lag'],
+            window=v['safety.envelope_window'], anchor_spacing=v['safety.anchor_spacing'],
+            stuck_samples=v['safety.stuck_samples'], stuck_band=v['safety.stuck_band'],
+            idle_band=v['safety.idle_band'], bound_samples=v['safety.bound_samples'],
+            c=v['model.c'], k=v['model.k'], r=v['model.r'], kappa=v['model.kappa'],
+            mech_tau=v['model.b'] / v['model.k'], mech_tolerance=v['safety.angle_gain_tolerance'],
+            bundle_mismatch=v['safety.bundle_mismatch'],
+            angle_tolerance=math.radians(v['safety.angle_tolerance']),
+            angle_window=v['safety.angle_window'], twin_tolerance=v['safety.twin_tolerance'],
+            twin_min_rise=v['safety.twin_min_rise'])
+
+
+ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
+ANGLE_SETTLE = 3.0    # s after a start or reset before the angle check takes its first anchor
+
+
+class ThermalBox:
+    """Fastest and slowest temperature rate over the tolerance box (interval arithmetic)."""
+
+    def __init__(self, cfg: MonitorConfig):
+        tol = cfg.tolerance
+        self.Ts = cfg.Ts
+        self.g_lo, self.g_hi = 1.0 / (1.0 + tol), 1.0 / (1.0 - tol)   # true/model power (R)
+        self.lam_lo, self.lam_hi = cfg.lam * (1.0 - tol), cfg.lam * (1.0 + tol)
+        self.C_lo, self.C_hi = cfg.C_th * (1.0 - tol), cfg.C_th * (1.0 + tol)
+        self.beta = cfg.convection_beta
+
+    def rate_hi(self, P: float, dT: float) -> float:
+        """Highest dT' [degC/s] any rig in the box has at rise ``dT`` under model power ``P``."""
+        num = P * self.g_hi - (self.lam_lo * dT if dT >= 0.0 else self.lam_hi * dT)
+        return num / (self.C_lo if num > 0.0 else self.C_hi)
+
+    def rate_lo(self, P: float, dT: float) -> float:
+        """Lowest dT' [degC/s] (fastest cooling, slowest heating)."""
+        lam = self.lam_hi * (1.0 + self.beta * dT) if dT >= 0.0 else self.lam_lo
+        num = P * self.g_lo - lam * dT
+        return num / (self.C_hi if num > 0.0 else self.C_lo)
+
+    def cap_power(self, dT_hi: float, dT_limit: float) -> float:
+        """Largest model power after which the highest rise stays at or below ``dT_limit``."""
+        headroom = (dT_limit - dT_hi) / self.Ts
+        if headroom <= 0.0:
+            # the bound is at or above the limit: at most the power under which it cannot rise
+            return max(0.0, self.lam_lo * dT_hi / self.g_hi)
+        return (self.C_lo * headroom + self.lam_lo * dT_hi) / self.g_hi
+
+
+class _Anchor:
+    """Bounds of the true rise and of the lagged reading, propagated from one past reading."""
+
+    __slots__ = ('t0', 'y0', 'lo', 'hi', 'ylo', 'yhi', 'energy')
+
+    def __init__(self, t0: float, y0: float, lo: float, hi: float, ylo: float, yhi: float):
+        self.t0, self.y0 = t0, y0
+        self.lo, self.hi, self.ylo, self.yhi = lo, hi, ylo, yhi
+        self.energy = 0.0   # J let through since the anchor (for the evidence text)
+
+
+class _Bundle:
+    """Per-bundle state of the thermal checks."""
+
+    def __init__(self):
+        self.readings: list[float] = []     # newest last, at most max(stuck, bound + anchor) long
+        self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
+        self.anchors: list[_Anchor] = []
+        self.outside = 0
+        self.fault: str | None = None
+
+
+class PlausibilityMonitor:
+    """Holds both readings (and the angle) against the layer's own model of what it let through.
+
+    Call :meth:`update` once per sample with the readings, the encoder angle and the range of
+    model powers held since the previous sample. ``faults[i]`` is the latched evidence against
+    sensor ``i + 1`` (None while plausible); an angle fault latches both.
+    """
+
+    def __init__(self, cfg: MonitorConfig):
+        self.cfg = cfg
+        self.box = ThermalBox(cfg)
+        self.n_read = cfg.noise_k * cfg.noise
+        self.n_anchor = cfg.noise_k * cfg.noise / math.sqrt(ANCHOR_READINGS)
+        # the bound: two sigmas of the anchor's mean (being wrong costs a fraction of a degC for a
+        # sample, not a false trip)
+        self.n_bound = 2.0 * cfg.noise / math.sqrt(ANCHOR_READINGS)
+        self.alpha_lag = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
+        self.anchor_every = max(1, int(round(cfg.anchor_spacing / cfg.Ts)))
+        self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
+        self.history = max(cfg.stuck_samples, cfg.bound_samples + ANCHOR_READINGS) + 1
+        # mechanical model
+        tol = cfg.mech_tolerance
+        self.gain_lo = cfg.c * (1.0 - tol) * cfg.r / ((1.0 + tol) * cfg.r * cfg.r)
+        self.gain_hi = cfg.c * (1.0 + tol) * cfg.r / ((1.0 - tol) * cfg.r * cfg.r)
+        self.alpha_mech = 1.0 - math.exp(-cfg.Ts / cfg.mech_tau) if cfg.mech_tau > 0.0 else 1.0
+        self.alpha_filter = 1.0 - math.exp(-cfg.Ts / 0.5)
+        self.angle_every = self.anchor_every
+        self.angle_slots = max(1, int(round(cfg.angle_window / (self.angle_every * cfg.Ts))))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every history and fault (a reset of the safety layer): the checks start anew."""
+        self.bundles = [_Bundle(), _Bundle()]
+        self.angle_fault: str | None = None
+        self.twin_fault: str | None = None
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the histories but keep the faults (after a gap in the readings)."""
+        for b in self.bundles:
+            b.readings.clear()
+            b.powers.clear()
+            b.anchors.clear()
+            b.outside = 0
+        self.samples = 0
+        self._theta_f = self._u_m = self._u_f = None
+        self._angle_ring: list[tuple[float, float, float, float, float]] = []
+        self._twins: list[tuple[float, float, float]] = []   # (t, mean reading 1, mean reading 2)
+        self._twin_outside = 0
+
+    def still_stuck(self, i: int) -> bool:
+        """The last ``stuck_samples`` readings of sensor ``i`` are still unchanged."""
+        window = self.bundles[i].readings[-self.cfg.stuck_samples:]
+        return len(window) >= self.cfg.stuck_samples and max(window) - min(window) <= self.cfg.stuck_band
+
+    @property
+    def faults(self) -> tuple[str | None, str | None]:
+        a = self.angle_fault or self.twin_fault
+        return (self.bundles[0].fault or a, self.bundles[1].fault or a)
+
+    @property
+    def ready(self) -> bool:
+        """Enough history for the bound (before that the layer sends zero heating)."""
+        return all(len(b.readings) >= self.cfg.bound_samples + ANCHOR_READINGS for b in self.bundles)
+
+    # -- per sample ---------------------------------------------------------------------------
+    def update(self, t: float, readings: tuple[float, float], powers: tuple[tuple[float, float], ...],
+               theta: float | None = None) -> list[str]:
+        """One sample: ``readings`` [degC], ``powers[i] = (P_lo, P_hi)`` model W held on bundle
+        ``i`` since the previous sample, ``theta`` [rad] or None. Returns new fault texts."""
+        new: list[str] = []
+        self.samples += 1
+        for i, b in enumerate(self.bundles):
+            y = readings[i]
+            P_lo, P_hi = powers[i]
+            b.readings.append(y)
+            b.powers.append((P_lo, P_hi))
+            if len(b.readings) > self.history:
+                del b.readings[0]
+                del b.powers[0]
+            if b.fault is not None:
+                continue
+            text = self._check_envelope(i, b, t, y, P_lo, P_hi) or self._check_stuck(i, b)
+            if text is not None:
+                b.fault = text
+                new.append(text)
+            elif self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
+                self._new_anchor(b, t, P_lo, P_hi)
+        healthy = not any(self.faults)
+        if healthy and len(self.bundles[0].readings) >= ANCHOR_READINGS:
+            text = self._check_twins(t, powers)
+            if text is not None:
+                self.twin_fault = text
+                new.append(text)
+        if theta is not None and not any(self.faults):
+            text = self._check_angle(t, readings, theta)
+            if text is not None:
+                self.angle_fault = text
+                new.append(text)
+        return new
+
+    def _check_twins(self, t: float, powers) -> str | None:
+        """Two bundles held at the same power from about the same temperature rise alike (up to
+        the bundle mismatch); a sensor with a gain or lag error shows a different rise. Which
+        one is wrong is not known: both."""
+        cfg = self.cfg
+        (a_lo, a_hi), (b_lo, b_hi) = powers
+        same = max(a_hi - b_lo, b_hi - a_lo) <= 0.02 * max(a_hi, b_hi) + 0.5
+        if not same:
+            self._twins.clear()
+            self._twin_outside = 0
+            return None
+        m1 = sum(self.bundles[0].readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
+        m2 = sum(self.bundles[1].readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
+        worst = None
+        for t0, y1, y2 in self._twins:
+            d1, d2 = m1 - y1, m2 - y2
+            big = max(abs(d1), abs(d2))
+            if big < cfg.twin_min_rise:
+                continue
+            if abs(d1 - d2) > cfg.twin_tolerance * big + 2.0 * self.n_anchor:
+                worst = worst or (t0, y1, y2, d1, d2)
+        if self.samples % self.anchor_every == 0 and abs(m1 - m2) <= 3.0:
+            self._twins.append((t, m1, m2))
+            if len(self._twins) > self.max_anchors:
+                del self._twins[0]
+        if worst is None:
+            self._twin_outside = 0
+            return None
+        self._twin_outside += 1
+        if self._twin_outside < 2:
+            return None
+        t0, y1, y2, d1, d2 = worst
+        return (f'sensors 1 and 2 disagree: under the same power for {t - t0:.2f} s from '
+                f'{y1:.2f} and {y2:.2f} degC they rose {d1:+.2f} and {d2:+.2f} degC (more than '
+                f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: both off')
+
+    def _new_anchor(self, b: _Bundle, t: float, P_lo: float, P_hi: float) -> None:
+        box = self.box
+        y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
+        dT = y - self.cfg.T_amb
+        lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts  # the mean lags too
+        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT))
+        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT))
+        b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
+        if len(b.anchors) > self.max_anchors:
+            del b.anchors[0]
+
+    def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
+                        P_hi: float) -> str | None:
+        box, Ts, a = self.box, self.cfg.Ts, self.alpha_lag
+        dT = y - self.cfg.T_amb
+        worst = None
+        if dT < -self.cfg.T_amb_tolerance - self.n_read:
+            # a bundle is never colder than the room (a gain typo on the absolute reading)
+            worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
+        for an in b.anchors:
+            an.lo += Ts * box.rate_lo(P_lo, an.lo)
+            an.hi += Ts * box.rate_hi(P_hi, an.hi)
+            an.ylo += a * (an.lo - an.ylo)
+            an.yhi += a * (an.hi - an.yhi)
+            an.energy += Ts * 0.5 * (P_lo + P_hi)
+            low = min(an.lo, an.ylo) - self.n_read
+            high = max(an.hi, an.yhi) + self.n_read
+            if dT < low:
+                worst = worst or (an, 'below the lowest', low)
+            elif dT > high:
+                worst = worst or (an, 'above the highest', high)
+        if worst is None:
+            b.outside = 0
+            return None
+        b.outside += 1
+        if b.outside < 2:
+            return None
+        an, where, bound = worst
+        if an is None:
+            return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC by more '
+                    f'than {-bound:.2f} degC')
+        age = t - an.t0
+        return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {bound + self.cfg.T_amb:.2f} degC '
+                f'the thermal model allows from {an.y0:.2f} degC {age:.2f} s ago with '
+                f'{an.energy / max(age, Ts):.1f} W let through on average')
+
+    def _check_stuck(self, i: int, b: _Bundle) -> str | None:
+        n = self.cfg.stuck_samples
+        if self.cfg.noise <= 0.0 or len(b.readings) < n:
+            return None
+        window = b.readings[-n:]
+        spread = max(window) - min(window)
+        if spread > self.cfg.stuck_band:
+            return None
+        powered = max(p[1] for p in b.powers[-n:])
+        if powered <= 0.0 and abs(window[-1] - self.cfg.T_amb) <= self.cfg.idle_band:
+            return None  # an idle rig at ambient
+        return (f'sensor {i + 1}: reading stuck at {window[-1]:.2f} degC (spread {spread:.3f} degC '
+                f'over {n} samples) with up to {powered:.1f} W let through')
+
+    def _check_angle(self, t: float, readings: tuple[float, float], theta: float) -> str | None:
+        cfg = self.cfg
+        dT1, dT2 = readings[0] - cfg.T_amb, readings[1] - cfg.T_amb
+        S = dT1 + dT2
+        K = 2.0 * cfg.k + cfg.kappa * S        # stiffness / r^2
+        u = (dT2 - dT1) / K                    # theta = c r u / r^2 ... gains below
+        if self._theta_f is None:
+            self._theta_f, self._u_m, self._u_f = theta, u, u
+        self._u_m += self.alpha_mech * (u - self._u_m)
+        self._u_f += self.alpha_filter * (self._u_m - self._u_f)
+        self._theta_f += self.alpha_filter * (theta - self._theta_f)
+        if self.samples % self.angle_every or self.samples * cfg.Ts < ANGLE_SETTLE:
+            return None
+        ring = self._angle_ring
+        ring.append((t, self._theta_f, self._u_f, dT1, dT2))
+        if len(ring) <= self.angle_slots:
+            return None
+        t0, th0, u0, dT1_0, dT2_0 = ring.pop(0)
+        d_theta = self._theta_f - th0
+        du = self._u_f - u0
+        lo, hi = sorted((self.gain_lo * du, self.gain_hi * du))
+        # one bundle's c may differ from the other's by the mismatch (times the larger change of
+        # a rise); the mechanical lag is known to within the tolerance (times the transient)
+        slack = (cfg.bundle_mismatch * self.gain_hi * max(abs(dT1 - dT1_0), abs(dT2 - dT2_0)) / K
+                 + cfg.angle_tolerance + 2.0 * cfg.mech_tolerance * self.gain_hi * abs(u - self._u_m))
+        if lo - slack <= d_theta <= hi + slack:
+            return None
+        deg = math.degrees
+        return (f'sensors 1 and 2 disagree with the encoder: over {t - t0:.1f} s the angle moved '
+                f'{deg(d_theta):+.2f} deg, the readings ({readings[0]:.2f}, {readings[1]:.2f} degC) '
+                f'predict {deg(lo):+.2f} to {deg(hi):+.2f} deg (+-{deg(slack):.2f} deg); '
+                f'one of them is wrong, which is not known: both off')
+
+    # -- the bound the cap uses -----------------------------------------------------------------
+    def suspect(self, i: int) -> bool:
+        """The newest reading of sensor ``i`` repeats the one before (within ``stuck_band``): the
+        first sign of a frozen sensor, seen on a few % of healthy samples."""
+        r = self.bundles[i].readings
+        return len(r) >= 2 and abs(r[-1] - r[-2]) <= self.cfg.stuck_band
+
+    def power_bound(self, i: int, T_limit: float) -> float:
+        """Largest model power [W] for the next sample that keeps the highest possible
+        temperature of bundle ``i``, from the reading ``bound_samples`` samples ago and the powers
+        let through since, at or below ``T_limit`` [degC]; 0 without enough history."""
+        b = self.bundles[i]
+        D = self.cfg.bound_samples
+        if len(b.readings) < D + ANCHOR_READINGS:
+            return 0.0
+        box = self.box
+        end = len(b.readings) - D          # the anchor is the mean of readings[end-4:end]
+        y = sum(b.readings[end - ANCHOR_READINGS:end]) / ANCHOR_READINGS
+        hi = y - self.cfg.T_amb
+        lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
+        hi += self.n_bound + lag * max(0.0, box.rate_hi(b.powers[end - 1][1], hi))
+        Ts = self.cfg.Ts
+        for _, P_hi in b.powers[end:]:
+            hi += Ts * box.rate_hi(P_hi, hi)
+        return box.cap_power(hi, T_limit - self.cfg.T_amb)
