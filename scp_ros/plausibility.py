@@ -288,7 +288,9 @@ class PlausibilityMonitor:
         box = self.box
         y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
         dT = y - self.cfg.T_amb
-        lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts  # the mean lags too
+        # the true temperature is ahead of the reading by the sensor lag times its rate (and the
+        # mean lags by half its length); a slower lag shows through the lagged bounds below
+        lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
         lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT))
         hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT))
         b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
