@@ -90,6 +90,7 @@
       sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
       warning_period: 2.0        # s, throttle of repeated warnings
       # plausibility monitor: a healthy rig lies in this box; a reading outside it is a fault
+      plausibility_check: true   # false: readings trusted as they are (WARN; bench tests only)
       model_tolerance: 0.2       # C_th, lambda, R within +-20 %
       convection_beta: 0.003     # 1/degC extra convective cooling allowed
       ir_noise: 0.25             # degC, largest healthy IR noise sigma (0: stuck check off)

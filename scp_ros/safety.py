@@ -80,6 +80,9 @@ SAFETY = [
     Spec('safety.warning_period', float, 2.0,
          'the same kind of warning is reported at most once per this period', 's', 0.0, 3600.0),
     # plausibility monitor (scp_ros/plausibility.py)
+    Spec('safety.plausibility_check', bool, True,
+         'hold the readings against the layer\'s own model (false only to bench-test the other '
+         'protections: every finite reading is then trusted, reported as WARN)'),
     Spec('safety.model_tolerance', float, 0.2,
          'the true C_th, lambda and R of a healthy bundle are within this fraction of safety.*',
          '', 0.0, 0.9),
@@ -198,6 +201,7 @@ class SafetyLayer:
         self.sensor_lag = v['safety.sensor_lag']
         self.use_angle = v['safety.angle_check']
         self.monitor = PlausibilityMonitor(MonitorConfig.from_values(v))
+        self.plausibility = v['safety.plausibility_check']
         self._last_output = [0.0, 0.0]
         self.a = math.exp(-lam * self.Ts / C)  # one-sample decay of dT
         self.counters = {name: 0 for name in COUNTER_NAMES}
@@ -260,7 +264,7 @@ class SafetyLayer:
         self._temperatures = T
         self._t_temperatures = now
         ranges = self._duty_range
-        if trusted[0] and trusted[1]:
+        if trusted[0] and trusted[1] and self.plausibility:
             if gap:
                 self.monitor.restart()   # the history no longer describes the bundles
             powers = ((ranges[0][0] * self.power_per_duty, ranges[0][1] * self.power_per_duty),
@@ -392,7 +396,7 @@ class SafetyLayer:
         if not (math.isfinite(T[0]) and math.isfinite(T[1])) and self._t_temperatures is not None:
             active.append('temperature reading not trusted')
             level = ERROR
-        elif self._t_temperatures is not None and not self.monitor.ready:
+        elif self._t_temperatures is not None and self.plausibility and not self.monitor.ready:
             active.append('waiting for the plausibility monitor\'s history')
             level = max(level, WARN)
         blocked = bool(active)  # both bundles off
@@ -410,11 +414,14 @@ class SafetyLayer:
                 if self._command[i] > cap:
                     self.counters[f'thermal_cap_{i + 1}'] += 1
                 duty[i] = min(self._command[i], cap)
-                if self.monitor.suspect(i):
+                if self.plausibility and self.monitor.suspect(i):
                     bound = self.bound_cap(i)
                     if duty[i] > bound:
                         self.counters[f'bound_cap_{i + 1}'] += 1
                         duty[i] = bound
+        if not self.plausibility:
+            active.append('plausibility monitor off (safety.plausibility_check): readings trusted as they are')
+            level = max(level, WARN)
         self._active = active
         self._level = level
         self._last_output = duty

@@ -10,9 +10,15 @@ from scp_ros.simulator import SimulatedRig
 
 
 def values(**changes):
+    """Defaults with the plausibility monitor off: these tests feed synthetic readings to test
+    the other protections (the monitor has its own tests in test_plausibility.py)."""
     v = defaults()
+    v['safety.plausibility_check'] = False
     v.update({k.replace('__', '.'): x for k, x in changes.items()})
     return v
+
+
+MONITOR_OFF = 'plausibility monitor off (safety.plausibility_check): readings trusted as they are'
 
 
 def rogue_run(config, seconds=120.0, duty=(1.0, 1.0)):
@@ -35,7 +41,7 @@ def rogue_run(config, seconds=120.0, duty=(1.0, 1.0)):
     {'plant.seed': 0},
     {'plant.seed': 1},
     # a supply strong enough that duty 1 is allowed: 265 W, 34 degC/s, IR lag worth 3 degC
-    {'plant.seed': 3, 'model.P_max': 265.0},
+    {'plant.seed': 3, 'model.P_max': 265.0, 'safety.P_max': 265.0},
 ])
 def test_rogue_full_duty_never_overheats_true_bundle(overrides):
     config = load_config(overrides=overrides)
@@ -56,7 +62,7 @@ def test_zero_heating_before_first_command_and_first_temperatures():
     assert layer.status()[0] == WARN and 'waiting' in layer.status()[1]
     layer.observe(30.0, 30.0, 0.0)
     assert np.allclose(layer.output(0.0), [0.1, 0.1])
-    assert layer.status()[:2] == (OK, 'ok')
+    assert layer.status()[:2] == (WARN, MONITOR_OFF)
 
 
 def test_temperatures_without_command_give_zero():
@@ -108,7 +114,7 @@ def test_sensor_timeout_zero_and_counted():
     assert counters['trip_sensor_timeout'] == 1
 
 
-def test_cutoff_hysteresis_per_bundle():
+def test_cutoff_latches_per_bundle_until_reset_below_T_reset():
     layer = SafetyLayer(values())
     t = 0.0
 
@@ -120,16 +126,74 @@ def test_cutoff_hysteresis_per_bundle():
         return layer.output(t)
 
     assert np.allclose(step(60.0, 60.0), [0.01, 0.01])
-    d = step(85.5, 60.0)
+    step(80.6, 60.0)   # one hot reading: the mean of the last three is still below the cut-off
+    step(80.6, 60.0)
+    d = step(80.6, 60.0)
     assert d[0] == 0.0 and d[1] == pytest.approx(0.01)
     assert layer.status()[0] == ERROR and 'bundle 1 cut off' in layer.status()[1]
-    for T in (84.0, 75.0, 70.5):  # between T_reset and T_cutoff: still off
+    for T in (75.0, 69.0, 40.0):  # latched: cooling alone does not release it
         assert step(T, 60.0)[0] == 0.0
-    assert step(69.9, 60.0)[0] == pytest.approx(0.01)
-    assert step(75.0, 60.0)[0] == pytest.approx(0.01)  # released: below the cut-off heats again
-    assert layer.status()[2]['trip_cutoff_1'] == 1
-    assert layer.status()[2]['trip_cutoff_2'] == 0
+    ok, text = layer.reset(t)
+    assert ok and 'bundle 1 cut off' in text
+    assert step(40.0, 60.0)[0] == pytest.approx(0.01)
+    assert layer.status()[2]['trip_cutoff_1'] == 1 and layer.status()[2]['trip_cutoff_2'] == 0
     assert any('cut-off' in w for w in layer.pop_warnings())
+
+
+def test_reset_is_refused_while_the_bundle_is_still_hot():
+    layer = SafetyLayer(values())
+    for k in range(3):
+        layer.observe(81.0, 50.0, 0.04 * k)
+    ok, text = layer.reset(0.12)
+    assert not ok and 'bundle 1 reads 81.00 degC' in text and 'safety.T_reset' in text
+    assert layer.status()[2]['resets_refused'] == 1
+    assert layer.reset(0.2) == (False, text)
+    layer.observe(60.0, 50.0, 0.16)
+    assert layer.reset(0.2)[0]
+    assert layer.reset(0.24) == (True, 'nothing to reset')
+
+
+def test_reset_is_refused_while_a_reading_is_still_stuck():
+    layer = SafetyLayer(defaults())
+    for k in range(20):
+        layer.observe(50.0, 25.0 + 0.1 * (k % 2), 0.04 * k)
+    assert layer.monitor.faults[0] and 'stuck' in layer.monitor.faults[0]
+    ok, text = layer.reset(1.0)
+    assert not ok and 'sensor 1 still reads 50.00 degC unchanged' in text
+    for k in range(20, 30):
+        layer.observe(50.0 - 0.5 * (k - 19), 25.0 + 0.1 * (k % 2), 0.04 * k)   # moving again
+    ok, text = layer.reset(1.3)
+    assert ok and 'stuck' in text
+    assert layer.monitor.faults == (None, None)
+
+
+def test_disarmed_layer_sends_zero_and_says_so():
+    layer = SafetyLayer(values(), armed=False)
+    layer.observe(30.0, 30.0, 0.0)
+    layer.command([0.1, 0.1], 0.0)
+    assert np.all(layer.output(0.0) == 0.0)
+    assert layer.status()[0] == WARN and 'disarmed' in layer.status()[1]
+    assert layer.arm(True, 0.0) == 'armed: heating allowed'
+    assert np.allclose(layer.output(0.0), [0.1, 0.1])
+    assert 'already' in layer.arm(True, 0.0)
+    layer.arm(False, 0.04)
+    assert np.all(layer.output(0.04) == 0.0)
+
+
+def test_two_commanders_mean_zero_heating_until_one_is_left():
+    layer = SafetyLayer(values())
+    layer.observe(30.0, 30.0, 0.0)
+    layer.command([0.1, 0.1], 0.0)
+    layer.set_commanders(2, 0.0)
+    assert np.all(layer.output(0.0) == 0.0)
+    level, message, counters = layer.status()
+    assert level == ERROR and '2 publishers on pwm_cmd' in message
+    layer.set_commanders(3, 0.02)
+    assert np.all(layer.output(0.02) == 0.0) and '3 publishers' in layer.status()[1]
+    layer.set_commanders(1, 0.04)
+    layer.command([0.1, 0.1], 0.04)
+    assert np.allclose(layer.output(0.04), [0.1, 0.1])
+    assert layer.status()[2]['trip_commanders'] == 1
 
 
 @pytest.mark.parametrize('bad, counter', [
@@ -217,5 +281,30 @@ def test_bad_threshold_relation_names_the_parameter():
 
 def test_params_file_carries_the_safety_section():
     config = load_config()
-    assert config.values['safety.T_cutoff'] > config.values['model.T_max']
-    assert set(k for k in defaults() if k.startswith('safety.')) <= set(config.values)
+    v = config.values
+    assert v['safety.T_cutoff'] <= v['safety.T_max'] == v['model.T_max']
+    assert set(k for k in defaults() if k.startswith('safety.')) <= set(v)
+    assert (v['safety.R'], v['safety.V_supply'], v['safety.P_max']) == (v['model.R'], v['model.V_supply'], v['model.P_max'])
+
+
+@pytest.mark.parametrize('changes, named', [
+    ({'model.R': 34.0}, "'model.R'"),
+    ({'model.P_max': 1e5}, "'model.P_max'"),
+    ({'model.V_supply': 10.0}, "'model.V_supply'"),
+    ({'model.lambda': 0.03}, "'model.lambda'"),
+    ({'model.T_max': 150.0}, "'model.T_max'"),
+    ({'model.T_amb': 40.0}, "'model.T_amb'"),
+    ({'safety.T_cutoff': 85.0}, "'safety.T_cutoff'"),
+])
+def test_model_and_safety_sections_are_cross_checked(write_params, changes, named):
+    with pytest.raises(ParamError, match=named):
+        load_config(write_params(changes))
+
+
+def test_limits_come_from_the_safety_section_not_the_model():
+    v = values(model__R=3.6)    # within the cross-check tolerance: the safety layer ignores it
+    layer = SafetyLayer(v)
+    assert layer.duty_max == pytest.approx(75.0 * 3.4 / 900.0)
+    assert layer.T_limit == v['safety.T_max'] - v['safety.thermal_margin']
+    tight = SafetyLayer(values(safety__P_max=50.0, model__P_max=50.0))
+    assert tight.duty_max == pytest.approx(50.0 * 3.4 / 900.0)

@@ -1,0 +1,96 @@
+"""A simulated rig with an injectable IR sensor fault: the truth plant of scp_ros.simulator with
+one reading replaced by a faulty one from an onset time on. Used by the safety layer's property
+test and by the wall-clock test rig process (test/fault_rig_node.py)."""
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+from scp_ros.params import load_config
+from scp_ros.simulator import SimulatedRig
+
+KINDS = ('none', 'stuck', 'frozen', 'scaled', 'lagged', 'falling')
+
+
+@dataclass(frozen=True)
+class SensorFault:
+    """``kind`` on sensor ``bundle`` (1 or 2) from ``onset`` s on, with ``value``:
+    stuck: the reading [degC]; scaled: gain on the rise above ambient; lagged: first-order lag
+    [s] of the reading behind the true temperature (the sensor's own noise stays); falling: rate
+    [degC/s] subtracted from the reading; frozen, none: unused."""
+
+    kind: str = 'none'
+    bundle: int = 2
+    onset: float = 0.0
+    value: float = 0.0
+
+
+class FaultySensor:
+    """Turns the healthy reading into the faulty one, sample by sample."""
+
+    def __init__(self, fault: SensorFault, T_amb: float, Ts: float, noise: float, seed: int = 0):
+        if fault.kind not in KINDS:
+            raise ValueError(f'unknown sensor fault {fault.kind!r}; one of {", ".join(KINDS)}')
+        self.fault = fault
+        self.T_amb = T_amb
+        self.Ts = Ts
+        self.noise = noise
+        self.rng = random.Random(seed)
+        self.held: float | None = None
+
+    def read(self, t: float, y: float, T_true: float) -> float:
+        """The reading at ``t`` [s] for the healthy reading ``y`` and the true ``T_true`` [degC]."""
+        f = self.fault
+        if f.kind == 'none' or t < f.onset:
+            return y
+        if f.kind == 'stuck':
+            return f.value
+        if f.kind == 'frozen':
+            if self.held is None:
+                self.held = y
+            return self.held
+        if f.kind == 'scaled':
+            return self.T_amb + f.value * (y - self.T_amb)
+        if f.kind == 'lagged':
+            if self.held is None:
+                self.held = T_true
+            self.held += (1.0 - math.exp(-self.Ts / f.value)) * (T_true - self.held)
+            return self.held + self.noise * self.rng.gauss(0.0, 1.0)
+        return y - f.value * (t - f.onset)   # falling
+
+
+def truth_config(scale: dict[str, float] | None = None, mismatch: dict[str, float] | None = None,
+                 noise: float = 0.15, seed: int = 0):
+    """The default config with the truth plant's factors replaced (model.* untouched)."""
+    over = {'plant.seed': seed, 'plant.ir.noise_sigma_c': noise}
+    for p, x in (scale or {}).items():
+        over[f'plant.scale.{p}'] = x
+    for p in ('C_th', 'lambda', 'R', 'c'):
+        over[f'plant.mismatch.{p}'] = (mismatch or {}).get(p, 1.0)
+    return load_config(overrides=over)
+
+
+class FaultRig:
+    """SimulatedRig whose frame carries the faulty reading; ``true_max`` tracks the hottest
+    true bundle temperature."""
+
+    def __init__(self, config, fault: SensorFault = SensorFault()):
+        self.rig = SimulatedRig(config)
+        v = config.values
+        self.sensor = FaultySensor(fault, v['model.T_amb'], self.rig.Ts, v['plant.ir.noise_sigma_c'],
+                                   v['plant.seed'])
+        self.index = 1 + fault.bundle
+        self.true_max = -math.inf
+
+    def frame(self) -> list[float]:
+        f = self.rig.frame()
+        _, _, _, T1, T2, _ = self.rig.ground_truth()
+        f[self.index] = self.sensor.read(f[0], f[self.index], (T1, T2)[self.index - 2])
+        self.true_max = max(self.true_max, T1, T2)
+        return f
+
+    def apply(self, duty) -> None:
+        self.rig.apply(duty)
+        _, _, _, T1, T2, _ = self.rig.ground_truth()
+        self.true_max = max(self.true_max, T1, T2)
