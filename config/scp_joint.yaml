@@ -141,6 +141,7 @@
       backend: topic             # topic | serial
       command_timeout: 0.5       # s wall without pwm_cmd -> zero heating
       watchdog_rate: 10.0        # Hz
+      start_armed: true          # false: zero heating until `ros2 service call .../sensor_bridge/enable std_srvs/srv/SetBool "{data: true}"`
     mpc_controller:
       pairing_wait: 0.02         # s wall to wait for the temperatures of a joint_states stamp
       sensor_timeout: 0.5        # s: older sensor data -> zero heating, ERROR

@@ -33,6 +33,8 @@ SENSOR_BRIDGE = [
     _f('sensor_bridge.command_timeout', 0.5, 's', 0.001, 60.0, 'no pwm_cmd for this long (wall '
        'clock; sample clock in sim time): the watchdog sends zero heating'),
     _f('sensor_bridge.watchdog_rate', 10.0, 'Hz', 0.1, 1000.0, 'rate of the command watchdog'),
+    Spec('sensor_bridge.start_armed', bool, True, 'heating allowed from the start; false: zero '
+         'heating until ~/enable (std_srvs/SetBool) arms it'),
 ]
 
 MPC_CONTROLLER = [

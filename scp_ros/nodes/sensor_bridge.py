@@ -10,6 +10,11 @@ v1 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` t
 ``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
 diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
 with the safety layer's output (so a trip reaches the device within one sample).
+
+Services (std_srvs): ``~/reset`` (Trigger) clears the safety layer's latched trips (cut-off,
+sensor faults), refused with the reason while a cause persists; ``~/enable`` (SetBool) arms or
+disarms heating (``sensor_bridge.start_armed``, default true). Exactly one commander: while
+``pwm_cmd`` has more than one publisher the output is zero and the diagnostics say ERROR.
 """
 from __future__ import annotations
 
@@ -20,6 +25,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
@@ -35,7 +41,7 @@ class SensorBridge(Node):
         self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
         self.processor = SampleProcessor.from_values(v)
-        self.safety = SafetyLayer(v)
+        self.safety = SafetyLayer(v, armed=v['sensor_bridge.start_armed'])
         self.joint_name = v['joint_name']
         self.variance = v['bridge.temperature_variance']
         self.frames = 0
@@ -59,7 +65,9 @@ class SensorBridge(Node):
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        self.sub_cmd = self.create_subscription(Float64MultiArray, 'pwm_cmd', self._on_command, SENSOR_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
@@ -144,12 +152,13 @@ class SensorBridge(Node):
         js.position = [s.theta]
         js.velocity = [s.thetadot]
         self.pub_joint.publish(js)
-        self.safety.observe(s.T1, s.T2, self._now())
+        self.safety.observe(s.T1, s.T2, self._now(), s.theta)
         if self.last_command is None:
             self.last_command = self._watch_clock()   # the watchdog counts from the first sample
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         now = self._now()
+        self.safety.set_commanders(self.sub_cmd.get_publisher_count(), now)
         error = self.safety.command(list(msg.data), now)
         if error is not None:
             self.dropped_commands += 1
@@ -160,6 +169,33 @@ class SensorBridge(Node):
         self.timed_out = False
         self._send(self.safety.output(now))
         self.diagnostics.after_sample()
+
+    def _on_reset(self, request, response):
+        """~/reset: clear the latched trips unless a cause persists (the device too, if its
+        link can reset it)."""
+        ok, text = self.safety.reset(self._now())
+        if ok and self.serial and hasattr(self.link, 'send_reset'):
+            self.link.send_reset()
+        (self.get_logger().info if ok else self.get_logger().warn)(text)
+        self._after_service()
+        response.success, response.message = ok, text
+        return response
+
+    def _on_enable(self, request, response):
+        """~/enable: arm (true) or disarm (false) heating."""
+        text = self.safety.arm(bool(request.data), self._now())
+        self.get_logger().info(text)
+        self._after_service()
+        response.success, response.message = True, text
+        return response
+
+    def _after_service(self) -> None:
+        """A changed state reaches the device now on the wall clock (in lockstep each duty
+        answers a sample: the next command carries it)."""
+        self._log_warnings()
+        if not self.sim_time and self.last_sent is not None:
+            self._send(self.safety.output(self._now()))
+        self.diagnostics.now()
 
     def _watch_clock(self) -> float:
         """The command watchdog's clock: the sample clock in sim time (a lockstep plant waiting
@@ -182,6 +218,7 @@ class SensorBridge(Node):
             self.get_logger().warn(text)
 
     def _watchdog(self) -> None:
+        self.safety.set_commanders(self.sub_cmd.get_publisher_count(), self._now())
         if self.last_command is None:
             return
         timeout = self.params['sensor_bridge.command_timeout']
@@ -220,9 +257,12 @@ class SensorBridge(Node):
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out, 'safety': s_message,
+                  'armed': self.safety.armed, 'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
+                  'latched': '; '.join(self.safety.latched()),
                   'duty_sent': self.last_sent, 'ready': self.ready(),
                   **{f'safety.{k}': c for k, c in counters.items()}}
-        message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
+        message = ('command timeout: zero heating' if self.timed_out
+                   else s_message if s_level == ERROR else self.last_error or s_message)
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'

@@ -1,0 +1,245 @@
+"""The safety layer through the real nodes on the wall clock: sensor_bridge on the topic backend
+with a test rig process (test/fault_rig_node.py: the truth plant, an injectable IR fault, the
+firmware's watchdog) on device/sample and device/pwm. In every run the true bundles stay at or
+below T_max + 0.5 degC. Each test has its own ROS domain (120-159), localhost only."""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from graph_util import CONFIG, ROOT, Graph, node_command, ros_env
+
+pytestmark = pytest.mark.timeout(120)
+DOMAIN = 120 + 8 * (os.getpid() % 5)
+T_MAX = 80.0
+RATE = 25.0
+
+
+@pytest.fixture
+def graph(tmp_path):
+    graphs = []
+
+    def make(domain: int) -> Graph:
+        g = Graph(tmp_path, domain)
+        graphs.append(g)
+        return g
+    yield make
+    for g in graphs:
+        g.stop()
+
+
+def start_rig(g: Graph, *args: str, config=CONFIG, ns: str = '/scp'):
+    """The test rig process; returns the path of its truth CSV."""
+    truth = g.dir / 'truth.csv'
+    log = open(g.dir / 'fault_rig.log', 'w')
+    cmd = [sys.executable, str(ROOT / 'test' / 'fault_rig_node.py'), '--config', str(config),
+           '--truth', str(truth), *args, '--ros-args', '-r', f'__ns:={ns}']
+    g.procs['fault_rig'] = subprocess.Popen(cmd, env=g.env, stdout=log, stderr=subprocess.STDOUT,
+                                            start_new_session=True)
+    return truth
+
+
+def read_truth(path) -> np.ndarray:
+    """Rows ``t, theta, T1, T2, duty1, duty2`` (the last line may be half written)."""
+    lines = path.read_text().splitlines()[1:]
+    rows = [[float(x) for x in line.split(',')] for line in lines if line.count(',') == 5]
+    return np.array(rows).reshape(-1, 6)
+
+
+class RosTester:
+    """The test's own node: commander(s) on pwm_cmd, /diagnostics listener, service client."""
+
+    def __init__(self, domain: int, monkeypatch, ns: str = '/scp'):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.rclpy = rclpy
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('tester', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.ns = ns
+        self.status: dict = {}
+        self.history: list[dict] = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.commanders = []
+
+    def _on_diag(self, msg) -> None:
+        for s in msg.status:
+            if s.name == f'{self.ns}/sensor_bridge':
+                level = s.level[0] if isinstance(s.level, bytes) else s.level
+                self.status = {'level': level, 'message': s.message, **{kv.key: kv.value for kv in s.values}}
+                self.history.append(self.status)
+
+    def add_commander(self):
+        from std_msgs.msg import Float64MultiArray
+        pub = self.node.create_publisher(Float64MultiArray, f'{self.ns}/pwm_cmd', 10)
+        self.commanders.append(pub)
+        return pub
+
+    def run(self, seconds: float, duty=(1.0, 1.0), until=None) -> None:
+        """Publish ``duty`` from every commander at the sample rate for ``seconds`` (or until)."""
+        from std_msgs.msg import Float64MultiArray
+        msg = Float64MultiArray(data=[float(d) for d in duty])
+        end = time.monotonic() + seconds
+        next_pub = time.monotonic()
+        while time.monotonic() < end:
+            if time.monotonic() >= next_pub:
+                for pub in self.commanders:
+                    pub.publish(msg)
+                next_pub += 1.0 / RATE
+            self.executor.spin_once(timeout_sec=0.005)
+            if until is not None and until():
+                return
+
+    def call(self, service: str, srv_type, request, seconds: float = 10.0, duty=(1.0, 1.0)):
+        """Call ``~/service`` of the bridge while the commanders go on publishing ``duty``."""
+        client = self.node.create_client(srv_type, f'{self.ns}/sensor_bridge/{service}')
+        self.run(seconds, duty, until=client.service_is_ready)
+        assert client.service_is_ready(), f'no service {service}'
+        future = client.call_async(request)
+        self.run(seconds, duty, until=future.done)
+        assert future.done(), f'{service} did not answer'
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def tester(monkeypatch):
+    made = []
+
+    def make(domain: int) -> RosTester:
+        t = RosTester(domain, monkeypatch)
+        made.append(t)
+        return t
+    yield make
+    for t in made:
+        t.close()
+
+
+def bridge_and_rig(graph, tester, domain, *rig_args, config=CONFIG, params=None):
+    g = graph(domain)
+    g.start('sensor_bridge', 'sensor_bridge', config=config, params=params)
+    truth = start_rig(g, *rig_args, config=config)
+    t = tester(domain)
+    t.add_commander()
+    # the run starts once the bridge answers samples (the rig waits for the bridge)
+    t.run(30.0, (0.0, 0.0), until=lambda: t.status.get('ready') == 'True')
+    assert t.status.get('ready') == 'True', g.log('sensor_bridge')[-2000:]
+    return g, t, truth
+
+
+def test_frozen_reading_under_full_duty_trips_that_bundle_until_reset(graph, tester):
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN, '--fault', 'frozen', '--bundle', '2',
+                                 '--onset', '2.0')
+    t.run(8.0, until=lambda: 'stuck' in t.status.get('message', ''))
+    assert t.status['level'] == 2 and 'sensor 2' in t.status['message'], t.status
+    t.run(3.0)
+    data = read_truth(truth)
+    assert data[:, 2:4].max() <= T_MAX + 0.5
+    assert np.all(data[-25:, 5] == 0.0) and np.all(data[-25:, 4] > 0.0)   # bundle 2 off, 1 heats
+    from std_srvs.srv import Trigger
+    answer = t.call('reset', Trigger, Trigger.Request())
+    assert not answer.success and 'sensor 2 still reads' in answer.message
+    t.run(1.0)
+    assert np.all(read_truth(truth)[-20:, 5] == 0.0)
+    assert int(t.status['safety.trip_sensor_2']) == 1
+
+
+def test_half_gain_reading_trips_and_reset_rearms_the_check(graph, tester, tmp_path):
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 1, '--fault', 'scaled', '--bundle', '2',
+                                 '--value', '0.5')
+    t.run(10.0, until=lambda: t.status.get('level') == 2)
+    assert t.status['level'] == 2 and 'disagree' in t.status['message'], t.status
+    t.run(2.0)
+    data = read_truth(truth)
+    assert data[:, 2:4].max() <= T_MAX + 0.5
+    assert np.all(data[-25:, 4:6] == 0.0)   # ambiguous evidence: both off
+    from std_srvs.srv import Trigger
+    t.run(4.0)   # cool below safety.T_reset
+    answer = t.call('reset', Trigger, Trigger.Request())
+    assert answer.success and 'cleared' in answer.message, answer.message
+    t.history.clear()
+    t.run(10.0, until=lambda: any(h['level'] == 2 for h in t.history))
+    assert any(h['level'] == 2 for h in t.history)    # the fault is still there: caught again
+    assert read_truth(truth)[:, 2:4].max() <= T_MAX + 0.5
+
+
+def test_two_commanders_mean_zero_heating_and_error_until_one_is_left(graph, tester):
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 2)
+    t.run(3.0)
+    assert read_truth(truth)[-10:, 4].min() > 0.0
+    second = t.add_commander()
+    t.run(5.0, until=lambda: '2 publishers on pwm_cmd' in t.status.get('message', ''))
+    assert t.status['level'] == 2 and t.status['pwm_cmd_publishers'] == '2', t.status
+    t.run(1.0)
+    assert np.all(read_truth(truth)[-15:, 4:6] == 0.0)
+    t.commanders.remove(second)
+    t.node.destroy_publisher(second)
+    t.run(5.0, until=lambda: t.status.get('pwm_cmd_publishers') == '1' and t.status.get('level') != 2)
+    t.run(1.0)
+    assert read_truth(truth)[-10:, 4].min() > 0.0
+    assert int(t.status['safety.trip_commanders']) == 1
+
+
+def test_resistance_typo_in_the_params_file_refuses_to_start(tmp_path):
+    doc = yaml.safe_load(CONFIG.read_text())
+    doc['/**']['ros__parameters']['model']['R'] = 34
+    bad = tmp_path / 'typo.yaml'
+    bad.write_text(yaml.safe_dump(doc))
+    p = subprocess.run(node_command('sensor_bridge', config=bad), env=ros_env(DOMAIN + 3),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert "'model.R'" in p.stderr and 'safety.R = 3.4' in p.stderr
+
+
+def test_good_sensors_full_duty_is_capped_below_T_max_and_arming_works(graph, tester):
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 4, params={'sensor_bridge.start_armed': False})
+    t.run(2.0)
+    assert np.all(read_truth(truth)[-25:, 4:6] == 0.0)
+    assert 'disarmed' in t.status['message'] and t.status['armed'] == 'False'
+    from std_srvs.srv import SetBool
+    answer = t.call('enable', SetBool, SetBool.Request(data=True))
+    assert answer.success and 'armed' in answer.message
+    t.run(14.0)
+    data = read_truth(truth)
+    assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5
+    assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
+    assert int(t.status['safety.thermal_cap_1']) > 0
+    answer = t.call('enable', SetBool, SetBool.Request(data=False))
+    t.run(1.0)
+    assert np.all(read_truth(truth)[-15:, 4:6] == 0.0)
+
+
+def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(graph, tester):
+    domain = DOMAIN + 5
+    g = graph(domain)
+    g.start('sensor_bridge', 'sensor_bridge')
+    g.start('mpc_controller', 'mpc_controller')
+    g.start('setpoint', 'setpoint', '--angle-deg', '5', '--stiffness', '0.45')
+    truth = start_rig(g, '--set', 'plant.scale.C_th=0.85', '--set', 'plant.scale.lambda=1.15',
+                      '--set', 'plant.scale.R=0.88', '--set', 'plant.scale.c=1.12',
+                      '--set', 'plant.scale.k=0.9')
+    t = tester(domain)
+    t.run(40.0, duty=(), until=lambda: (truth.exists() and len(read_truth(truth)) > 25 * 25))
+    data = read_truth(truth)
+    assert len(data) > 25 * 25, g.log('sensor_bridge')[-2000:]
+    last = data[-5 * 25:]
+    assert abs(np.degrees(last[:, 1]).mean() - 5.0) < 0.5, np.degrees(last[:, 1]).mean()
+    assert data[:, 2:4].max() <= T_MAX + 0.5
+    assert all(h['level'] != 2 for h in t.history[2:]), [h['message'] for h in t.history if h['level'] == 2]
+    assert t.status['safety.trip_sensor_1'] == '0' and t.status['safety.trip_sensor_2'] == '0'
+    assert math.isfinite(float(data[-1, 2]))
