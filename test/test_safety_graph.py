@@ -4,7 +4,6 @@ firmware's watchdog) on device/sample and device/pwm. In every run the true bund
 below T_max + 0.5 degC. Each test has its own ROS domain (120-159), localhost only."""
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys
@@ -240,6 +239,8 @@ def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(grap
     last = data[-5 * 25:]
     assert abs(np.degrees(last[:, 1]).mean() - 5.0) < 0.5, np.degrees(last[:, 1]).mean()
     assert data[:, 2:4].max() <= T_MAX + 0.5
-    assert all(h['level'] != 2 for h in t.history[2:]), [h['message'] for h in t.history if h['level'] == 2]
-    assert t.status['safety.trip_sensor_1'] == '0' and t.status['safety.trip_sensor_2'] == '0'
-    assert math.isfinite(float(data[-1, 2]))
+    # no trip (a command timeout while the controller starts up is no safety trip)
+    assert t.status['level'] != 2, t.status
+    for counter in ('trip_sensor_1', 'trip_sensor_2', 'trip_cutoff_1', 'trip_cutoff_2', 'trip_commanders'):
+        assert t.status[f'safety.{counter}'] == '0', (counter, t.status)
+    assert data[:, 4:6].max() > 0.0

@@ -261,8 +261,9 @@ class SensorBridge(Node):
                   'latched': '; '.join(self.safety.latched()),
                   'duty_sent': self.last_sent, 'ready': self.ready(),
                   **{f'safety.{k}': c for k, c in counters.items()}}
+        # what limits the output now comes first; a past error (e.g. a dropped frame) after it
         message = ('command timeout: zero heating' if self.timed_out
-                   else s_message if s_level == ERROR else self.last_error or s_message)
+                   else s_message if s_level != OK else self.last_error or s_message)
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
