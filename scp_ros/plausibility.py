@@ -207,11 +207,6 @@ class PlausibilityMonitor:
         a = self.angle_fault or self.twin_fault
         return (self.bundles[0].fault or a, self.bundles[1].fault or a)
 
-    @property
-    def ready(self) -> bool:
-        """Enough history for the bound (before that the layer sends zero heating)."""
-        return all(len(b.readings) >= self.cfg.bound_samples + ANCHOR_READINGS for b in self.bundles)
-
     # -- per sample ---------------------------------------------------------------------------
     def update(self, t: float, readings: tuple[float, float], powers: tuple[tuple[float, float], ...],
                theta: float | None = None) -> list[str]:
@@ -389,7 +384,8 @@ class PlausibilityMonitor:
     def power_bound(self, i: int, T_limit: float) -> float:
         """Largest model power [W] for the next sample that keeps the highest possible
         temperature of bundle ``i``, from the reading ``bound_samples`` samples ago and the powers
-        let through since, at or below ``T_limit`` [degC]; 0 without enough history."""
+        let through since, at or below ``T_limit`` [degC]; 0 without enough history (a reading
+        that repeats itself before there is any history is not trusted with heating)."""
         b = self.bundles[i]
         D = self.cfg.bound_samples
         if len(b.readings) < D + ANCHOR_READINGS:

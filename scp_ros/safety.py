@@ -396,9 +396,6 @@ class SafetyLayer:
         if not (math.isfinite(T[0]) and math.isfinite(T[1])) and self._t_temperatures is not None:
             active.append('temperature reading not trusted')
             level = ERROR
-        elif self._t_temperatures is not None and self.plausibility and not self.monitor.ready:
-            active.append('waiting for the plausibility monitor\'s history')
-            level = max(level, WARN)
         blocked = bool(active)  # both bundles off
         faults = self.monitor.faults
         for i in range(2):
