@@ -783,6 +783,8 @@ def params_yaml(result: FitResult) -> str:
     for e in result.estimates:
         if e.name in result.model_keys:
             lines.append(f'#   {e.name} = {e.value:.6g} +- {e.ci95:.3g} {e.unit} (95 %)')
+    lines.append('# The safety layer keeps its own copy (safety.R, C_th, lambda, T_amb, ...), cross-checked '
+                 'against model.* at start-up: update it deliberately.')
     body = {'/**': {'ros__parameters': {'model': {k: float(f'{v:.6g}') for k, v in result.model_keys.items()}}}}
     return '\n'.join(lines) + '\n' + yaml.safe_dump(body, sort_keys=False)
 

@@ -163,6 +163,7 @@ class PlausibilityMonitor:
         # the bound: two sigmas of the anchor's mean (being wrong costs a fraction of a degC for a
         # sample, not a false trip)
         self.n_bound = 2.0 * cfg.noise / math.sqrt(ANCHOR_READINGS)
+        self.n_drop = 2.0 * cfg.noise * math.sqrt(1.0 + 1.0 / ANCHOR_READINGS)
         self.alpha_lag = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.anchor_every = max(1, int(round(cfg.anchor_spacing / cfg.Ts)))
         self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
@@ -376,10 +377,18 @@ class PlausibilityMonitor:
 
     # -- the bound the cap uses -----------------------------------------------------------------
     def suspect(self, i: int) -> bool:
-        """The newest reading of sensor ``i`` repeats the one before (within ``stuck_band``): the
-        first sign of a frozen sensor, seen on a few % of healthy samples."""
+        """The newest reading of sensor ``i`` repeats the one before (within ``stuck_band``), or
+        dropped below the mean of the four before by more than two noise sigmas: the first sign
+        of a frozen or falling sensor, seen on a few % of healthy samples."""
         r = self.bundles[i].readings
-        return len(r) >= 2 and abs(r[-1] - r[-2]) <= self.cfg.stuck_band
+        if len(r) < 2:
+            return False
+        if abs(r[-1] - r[-2]) <= self.cfg.stuck_band:
+            return True
+        if len(r) < ANCHOR_READINGS + 1:
+            return False
+        before = sum(r[-ANCHOR_READINGS - 1:-1]) / ANCHOR_READINGS
+        return r[-1] < before - self.n_drop
 
     def power_bound(self, i: int, T_limit: float) -> float:
         """Largest model power [W] for the next sample that keeps the highest possible
