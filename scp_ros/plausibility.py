@@ -210,10 +210,11 @@ class PlausibilityMonitor:
 
     # -- per sample ---------------------------------------------------------------------------
     def update(self, t: float, readings: tuple[float, float], powers: tuple[tuple[float, float], ...],
-               theta: float | None = None) -> list[str]:
+               theta: float | None = None) -> list[tuple[tuple[int, ...], str]]:
         """One sample: ``readings`` [degC], ``powers[i] = (P_lo, P_hi)`` model W held on bundle
-        ``i`` since the previous sample, ``theta`` [rad] or None. Returns new fault texts."""
-        new: list[str] = []
+        ``i`` since the previous sample, ``theta`` [rad] or None. Returns the new faults as
+        (indices of the bundles they stop, evidence)."""
+        new: list[tuple[tuple[int, ...], str]] = []
         self.samples += 1
         for i, b in enumerate(self.bundles):
             y = readings[i]
@@ -228,7 +229,7 @@ class PlausibilityMonitor:
             text = self._check_envelope(i, b, t, y, P_lo, P_hi) or self._check_stuck(i, b)
             if text is not None:
                 b.fault = text
-                new.append(text)
+                new.append(((i,), text))
             elif self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
                 self._new_anchor(b, t, P_lo, P_hi)
         healthy = not any(self.faults)
@@ -236,12 +237,12 @@ class PlausibilityMonitor:
             text = self._check_twins(t, powers)
             if text is not None:
                 self.twin_fault = text
-                new.append(text)
+                new.append(((0, 1), text))
         if theta is not None and not any(self.faults):
             text = self._check_angle(t, readings, theta)
             if text is not None:
                 self.angle_fault = text
-                new.append(text)
+                new.append(((0, 1), text))
         return new
 
     def _check_twins(self, t: float, powers) -> str | None:

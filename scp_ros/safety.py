@@ -1,17 +1,25 @@
 """Safety layer (no ROS, no I/O): the one place between ``pwm_cmd`` and the device that keeps
-the muscles safe whatever is commanded.
+the muscles safe whatever is commanded. Its limits and thermal model are its own ``safety.*``
+values, cross-checked against ``model.*`` at start-up (:func:`check_values`, called from
+``params.cross_check``): a typo in the controller's model cannot lift them.
 
 Per output, in this order, each bundle's duty is
 
-1. zero before the first valid command and the first valid temperatures, on command timeout,
-   on sensor timeout and while a measured temperature is not trusted (not finite, or below
-   ``safety.T_min_plausible``: a failed sensor must not read as a cold bundle);
+1. zero while disarmed (:meth:`SafetyLayer.arm`), while ``pwm_cmd`` has more than one publisher
+   (:meth:`SafetyLayer.set_commanders`), before the first valid command and the first valid
+   temperatures, on command timeout, on sensor timeout and while a measured temperature is not
+   trusted (not finite, or below ``safety.T_min_plausible``: a failed sensor must not read as a
+   cold bundle);
 2. the commanded duty clamped to ``[0, duty_max]`` (with a throttled warning), where
-   ``duty_max = min(safety.duty_max, model.P_max model.R / model.V_supply^2)``;
-3. zero while that bundle's hard cut-off is tripped (measured above ``safety.T_cutoff``, held
-   until the reading is back below ``safety.T_reset``);
+   ``duty_max = min(safety.duty_max, safety.P_max safety.R / safety.V_supply^2)``;
+3. zero while that bundle's cut-off (the mean of its last 3 readings above ``safety.T_cutoff``)
+   or a sensor fault of the plausibility monitor (:mod:`scp_ros.plausibility`) is latched, until
+   :meth:`SafetyLayer.reset` (refused while the cause persists);
 4. at most the thermal cap: the largest duty that keeps the bundle, started from the newest
-   measured temperature corrected for the sensor lag, at or below ``model.T_max - safety.thermal_margin`` after one sample.
+   measured temperature corrected for the sensor lag, at or below
+   ``safety.T_max - safety.thermal_margin`` after one sample;
+5. while the newest reading looks like the first sample of a freeze or a fall, at most the
+   bound from older readings (:meth:`SafetyLayer.bound_cap`).
 
 The thermal cap uses the layer's own copy of the bundle model ``C_th dT' = P - lambda dT`` with
 the power held over the sample, stepped *exactly*:
@@ -271,11 +279,10 @@ class SafetyLayer:
                       (ranges[1][0] * self.power_per_duty, ranges[1][1] * self.power_per_duty))
             if theta is not None and not (self.use_angle and math.isfinite(theta)):
                 theta = None
-            for text in self.monitor.update(now, (T[0], T[1]), powers, theta):
-                for i in (0, 1):
-                    if text.startswith(f'sensor {i + 1}:') or text.startswith('sensors 1 and 2'):
-                        self.counters[f'trip_sensor_{i + 1}'] += 1
-                self._warn('fault:' + text[:12], text + ': zero heating until ~/reset', now)
+            for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta):
+                for i in stopped:
+                    self.counters[f'trip_sensor_{i + 1}'] += 1
+                self._warnings.append(text + ': zero heating until ~/reset')   # latched: once
         self._duty_range = [[d, d] for d in self._last_output]
         for i in range(2):
             if not math.isfinite(T[i]):

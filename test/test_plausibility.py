@@ -1,6 +1,5 @@
 """Plausibility monitor in the safety layer: each check on its own, then a property test against
 a true-temperature oracle (the truth plant) with model errors, noise and random sensor faults."""
-import math
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
