@@ -6,8 +6,8 @@ driven by the power the safety layer actually let through, with every parameter 
 within a tolerance box (``C_th``, ``lambda`` and ``R`` each ``+-tol``; extra convective cooling
 ``lambda beta dT`` on top). Interval arithmetic over that box gives, from any past reading (an
 *anchor*), the lowest and the highest temperature the bundle can have now, and through the
-sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. Four checks
-run on every sample, each on plain floats:
+sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. These checks run
+on every sample, each on plain floats:
 
 * **envelope**: from a sliding set of anchors up to ``window`` s old, the reading must stay
   inside the propagated range widened by the IR noise, on two consecutive samples. It catches a
@@ -17,16 +17,21 @@ run on every sample, each on plain floats:
   ``stuck_samples`` samples) while power flows or the bundle is away from ambient. Real IR
   noise (sigma >= 0.1 degC) makes an unchanged value over 8 samples practically impossible; an
   idle rig at ambient (zero power, within ``idle_band``) is not flagged.
+* **twin** (both bundles, the evidence is ambiguous): two bundles held at the same power from
+  about the same temperature rise alike, up to ``twin_tolerance`` (the bundle mismatch). A
+  half-gain sensor on a rig at the hot corner of the box passes the envelope (it looks like a
+  healthy rig at the cold corner) but not the other bundle under the same power.
 * **angle** (both bundles, the evidence is ambiguous): over ``angle_window`` s, the change of
   the encoder angle must match the change the readings predict through the mechanical model,
   ``theta = c (dT2 - dT1) r / K`` with ``K = r^2 (2 k + kappa (dT1 + dT2))``, within the gain
   tolerance, a bundle mismatch bound and ``angle_tolerance``. Differences cancel a constant load
-  torque; this is the evidence independent of the thermal parameters (a half-gain sensor on a
-  rig at the hot corner of the box passes the envelope but predicts the wrong angle).
-* the **bound** used by the safety layer's cap: the highest temperature the bundle can reach
-  after the next sample, propagated from a reading ``bound_samples`` samples old (older than the
-  stuck check needs to fire), so that while a fault is still being detected the true bundle is
-  held below ``T_max + bound_overshoot`` even if the newest readings are already wrong.
+  torque; this is the evidence independent of the thermal parameters (it starts
+  ``ANGLE_SETTLE`` s after a start or reset, once the arm has settled under its load).
+* the **bound** used by the safety layer's cap while a reading is :meth:`suspect` (it repeats
+  the one before, or drops by more than two sigmas): the highest temperature the bundle can
+  reach after the next sample, propagated from a reading ``bound_samples`` samples old (older
+  than the stuck check needs to fire), so that while a fault is still being detected the true
+  bundle is held below ``T_max + bound_overshoot`` even if the newest readings are already wrong.
 
 Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2 / R``), times s.
 """
@@ -152,7 +157,7 @@ class PlausibilityMonitor:
 
     Call :meth:`update` once per sample with the readings, the encoder angle and the range of
     model powers held since the previous sample. ``faults[i]`` is the latched evidence against
-    sensor ``i + 1`` (None while plausible); an angle fault latches both.
+    sensor ``i + 1`` (None while plausible); a twin or angle fault latches both.
     """
 
     def __init__(self, cfg: MonitorConfig):
