@@ -220,6 +220,7 @@ class SafetyLayer:
         self._t_temperatures: float | None = None
         self._recent: list[list[float]] = [[], []]   # last 3 trusted readings, for the cut-off
         self._duty_range = [[0.0, 0.0], [0.0, 0.0]]  # min/max duty output since the last reading
+        self._unsure_samples = 0                      # samples whose least power is not known
         self._cut = [False, False]
         self._armed = bool(armed)
         self._commanders = 1
@@ -268,15 +269,20 @@ class SafetyLayer:
             self._warn('bad_temperature', f'temperature reading {T} not finite or below '
                                           f'{self.T_min_plausible:g} degC (sensor fault?): zero heating', now)
             T = [x if ok else math.nan for x, ok in zip(T, trusted)]
-        gap = self._t_temperatures is not None and abs(now - self._t_temperatures) > self.sensor_timeout
+        dt = math.inf if self._t_temperatures is None else abs(now - self._t_temperatures)
         self._temperatures = T
         self._t_temperatures = now
+        if 2.0 * self.Ts < dt < math.inf:
+            # this node stalled: the device's watchdog may have held zero heating meanwhile, so
+            # for the samples that covered the stall the least power is not known (zero)
+            self._unsure_samples = int(dt / self.Ts) + 1
         ranges = self._duty_range
         if trusted[0] and trusted[1] and self.plausibility:
-            if gap:
+            if dt > self.sensor_timeout and dt < math.inf:
                 self.monitor.restart()   # the history no longer describes the bundles
-            powers = ((ranges[0][0] * self.power_per_duty, ranges[0][1] * self.power_per_duty),
-                      (ranges[1][0] * self.power_per_duty, ranges[1][1] * self.power_per_duty))
+            unsure = self._unsure_samples > 0
+            powers = ((0.0 if unsure else ranges[0][0] * self.power_per_duty, ranges[0][1] * self.power_per_duty),
+                      (0.0 if unsure else ranges[1][0] * self.power_per_duty, ranges[1][1] * self.power_per_duty))
             if theta is not None and not (self.use_angle and math.isfinite(theta)):
                 theta = None
             for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta):
@@ -284,6 +290,7 @@ class SafetyLayer:
                     self.counters[f'trip_sensor_{i + 1}'] += 1
                 self._warnings.append(text + ': zero heating until ~/reset')   # latched: once
         self._duty_range = [[d, d] for d in self._last_output]
+        self._unsure_samples = max(0, self._unsure_samples - 1)
         for i in range(2):
             if not math.isfinite(T[i]):
                 continue

@@ -156,6 +156,30 @@ def test_suspect_reading_is_held_by_the_older_bound():
     assert layer.status()[2]['bound_cap_2'] == 1
 
 
+def test_a_stalled_bridge_is_not_taken_for_a_sensor_fault():
+    """The node stalls for 0.2 s (less than the sensor timeout) while heating; the device's
+    watchdog held zero meanwhile and the queued frames arrive at once: the cooling they show is
+    no fault, and the least power of those samples is taken as zero."""
+    v = defaults()
+    layer = SafetyLayer(v)
+    C, lam, T_amb, Ts = v['safety.C_th'], v['safety.lambda'], v['safety.T_amb'], 0.04
+    rng = np.random.default_rng(1)
+    dT, duty = 20.0, [0.0, 0.0]
+    stall = range(200, 205)                     # samples taken while the node stood still
+    for k in range(400):
+        applied = 0.0 if k in stall else duty[0]
+        dT += Ts * (applied * layer.power_per_duty - lam * dT) / C
+        now = (stall[-1] + 0.5) * Ts if k in stall else k * Ts   # they arrive together, late
+        layer.observe(T_amb + dT + rng.normal(0, 0.1), T_amb + rng.normal(0, 0.1), now)
+        if k == stall[-1]:
+            assert [p[0] for p in layer.monitor.bundles[0].powers[-len(stall):]] == [0.0] * len(stall)
+        if k not in stall:
+            layer.command([0.15, 0.0], now)
+            duty = list(layer.output(now))
+    assert layer.monitor.faults == (None, None)
+    assert layer.monitor.samples == 400   # no restart: the history was kept
+
+
 def test_monitor_costs_little_per_sample():
     """Plain floats: prints the layer's cost per sample on a healthy rig under full duty (no
     timed assert: the machine is shared)."""
