@@ -336,21 +336,21 @@ class SafetyLayer:
 
     def reset(self, now: float) -> tuple[bool, str]:
         """Clear the latched trips (cut-off, sensor faults); refused, with the reason, while a
-        cause persists: a reading not trusted, a bundle at or above ``safety.T_reset``, a stuck
-        reading that still does not change. The monitor then starts its history anew."""
+        cause persists on a tripped bundle: its reading not trusted, at or above
+        ``safety.T_reset``, or stuck and still not changing. The monitor then starts anew."""
         latched = self.latched()
         if not latched:
             return True, 'nothing to reset'
         T = self._temperatures
+        faults = self.monitor.faults
         reasons = []
-        for i in range(2):
+        for i in (j for j in range(2) if self._cut[j] or faults[j]):
             if not math.isfinite(T[i]):
                 reasons.append(f'bundle {i + 1} has no trusted reading')
             elif T[i] >= self.T_reset:
                 reasons.append(f'bundle {i + 1} reads {T[i]:.2f} degC, not below safety.T_reset '
                                f'{self.T_reset:g} degC')
-        for i, fault in enumerate(self.monitor.faults):
-            if fault and 'stuck' in fault and self.monitor.still_stuck(i):
+            if self.monitor.still_stuck(i):
                 reasons.append(f'sensor {i + 1} still reads {T[i]:.2f} degC unchanged')
         if reasons:
             self.counters['resets_refused'] += 1

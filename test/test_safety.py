@@ -148,9 +148,10 @@ def test_reset_is_refused_while_the_bundle_is_still_hot():
     assert not ok and 'bundle 1 reads 81.00 degC' in text and 'safety.T_reset' in text
     assert layer.status()[2]['resets_refused'] == 1
     assert layer.reset(0.2) == (False, text)
-    layer.observe(60.0, 50.0, 0.16)
-    assert layer.reset(0.2)[0]
-    assert layer.reset(0.24) == (True, 'nothing to reset')
+    for k in range(3):   # bundle 2 is hot but has no trip: it does not hold the reset back
+        layer.observe(60.0, 75.0, 0.16 + 0.04 * k)
+    assert layer.reset(0.3)[0]
+    assert layer.reset(0.34) == (True, 'nothing to reset')
 
 
 def test_reset_is_refused_while_a_reading_is_still_stuck():
