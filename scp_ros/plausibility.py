@@ -150,7 +150,6 @@ class _Bundle:
         self.anchors: list[_Anchor] = []
         self.outside = 0
         self.fault: str | None = None
-        self.stuck = False                  # the fault is a stuck reading
 
 
 class PlausibilityMonitor:
@@ -205,10 +204,8 @@ class PlausibilityMonitor:
         self._twin_outside = 0
 
     def still_stuck(self, i: int) -> bool:
-        """Sensor ``i`` was found stuck and its last ``stuck_samples`` readings are still
-        unchanged."""
-        if not self.bundles[i].stuck:
-            return False
+        """The last ``stuck_samples`` readings of sensor ``i`` are unchanged (a healthy, noisy
+        sensor never repeats itself that long; whichever check caught it, it is stuck now)."""
         window = self.bundles[i].readings[-self.cfg.stuck_samples:]
         return len(window) >= self.cfg.stuck_samples and max(window) - min(window) <= self.cfg.stuck_band
 
@@ -235,10 +232,7 @@ class PlausibilityMonitor:
                 del b.powers[0]
             if b.fault is not None:
                 continue
-            text = self._check_envelope(i, b, t, y, P_lo, P_hi)
-            if text is None:
-                text = self._check_stuck(i, b)
-                b.stuck = text is not None
+            text = self._check_envelope(i, b, t, y, P_lo, P_hi) or self._check_stuck(i, b)
             if text is not None:
                 b.fault = text
                 new.append(((i,), text))

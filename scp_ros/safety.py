@@ -337,7 +337,7 @@ class SafetyLayer:
     def reset(self, now: float) -> tuple[bool, str]:
         """Clear the latched trips (cut-off, sensor faults); refused, with the reason, while a
         cause persists on a tripped bundle: its reading not trusted, at or above
-        ``safety.T_reset``, or stuck and still not changing. The monitor then starts anew."""
+        ``safety.T_reset``, or not changing at all. The monitor then starts anew."""
         latched = self.latched()
         if not latched:
             return True, 'nothing to reset'

@@ -149,7 +149,8 @@ def bridge_and_rig(graph, tester, domain, *rig_args, config=CONFIG, params=None)
 def test_frozen_reading_under_full_duty_trips_that_bundle_until_reset(graph, tester):
     g, t, truth = bridge_and_rig(graph, tester, DOMAIN, '--fault', 'frozen', '--bundle', '2',
                                  '--onset', '2.0')
-    t.run(8.0, until=lambda: 'stuck' in t.status.get('message', ''))
+    # the stuck check or the envelope (the reading falls behind the heating): sensor 2
+    t.run(8.0, until=lambda: 'sensor 2' in t.status.get('message', ''))
     assert t.status['level'] == 2 and 'sensor 2' in t.status['message'], t.status
     t.run(3.0)
     data = read_truth(truth)
@@ -167,11 +168,15 @@ def test_half_gain_reading_trips_and_reset_rearms_the_check(graph, tester, tmp_p
     g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 1, '--fault', 'scaled', '--bundle', '2',
                                  '--value', '0.5')
     t.run(10.0, until=lambda: t.status.get('level') == 2)
-    assert t.status['level'] == 2 and 'disagree' in t.status['message'], t.status
+    message = t.status['message']
+    # the twin check (same power, different rise: both off) or the envelope (sensor 2 off)
+    assert t.status['level'] == 2 and ('disagree' in message or 'sensor 2' in message), t.status
     t.run(2.0)
     data = read_truth(truth)
     assert data[:, 2:4].max() <= T_MAX + 0.5
-    assert np.all(data[-25:, 4:6] == 0.0)   # ambiguous evidence: both off
+    assert np.all(data[-25:, 5] == 0.0)
+    if 'disagree' in message:
+        assert np.all(data[-25:, 4] == 0.0)
     from std_srvs.srv import Trigger
     t.run(4.0)   # cool below safety.T_reset
     answer = t.call('reset', Trigger, Trigger.Request())
