@@ -67,6 +67,9 @@ Watch and tune:
   ros2 topic echo $ns/joint_states
   ros2 topic echo /diagnostics
   ros2 param set $ns/mpc_controller mpc.weight_du 0.1
+Safety (sensor_bridge): disarm / arm heating, clear a latched trip (refused while its cause persists):
+  ros2 service call $ns/sensor_bridge/enable std_srvs/srv/SetBool "{data: false}"
+  ros2 service call $ns/sensor_bridge/reset std_srvs/srv/Trigger
 Ctrl-C stops every node of this graph (zero heating first).
 EOF
 
