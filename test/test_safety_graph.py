@@ -243,7 +243,7 @@ def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(grap
                       '--set', 'plant.scale.R=0.88', '--set', 'plant.scale.c=1.12',
                       '--set', 'plant.scale.k=0.9')
     t = tester(domain)
-    t.run(40.0, duty=(), until=lambda: (truth.exists() and len(read_truth(truth)) > 25 * 25))
+    t.run(40.0, until=lambda: truth.exists() and len(read_truth(truth)) > 25 * 25)   # no commander of its own
     data = read_truth(truth)
     assert len(data) > 25 * 25, g.log('sensor_bridge')[-2000:]
     last = data[-5 * 25:]
