@@ -306,6 +306,12 @@ class SafetyLayer:
                                               f'{len(recent)} readings) is above the cut-off '
                                               f'{self.T_cutoff:g} degC: off until ~/reset', now)
 
+    def device_held_off(self) -> None:
+        """The device reports (its watchdog or its own trip flag) that it held its outputs off
+        over the sample about to be observed: the power let through then lies between zero and
+        what was sent, so the monitor's model must not count on the heating."""
+        self._unsure_samples = max(self._unsure_samples, 1)
+
     def set_commanders(self, count: int, now: float) -> None:
         """How many publishers ``pwm_cmd`` has now; more than one means zero heating."""
         if count > 1 and self._commanders <= 1:

@@ -230,8 +230,9 @@ def test_bridge_callback_exception_sends_zero_reports_error_and_recovers(ros, mo
     pwm = Recorded(bridge.pub_pwm)
     frame_sub = bridge.sub_frame
     cmd_sub = next(s for s in bridge.subscriptions if s.topic_name.endswith('pwm_cmd'))
-    for k in range(3):
-        frame_sub.callback(Float64MultiArray(data=[0.04 * k, 0.0, 30.0, 30.0]))
+    for k in range(12):      # readings with a little noise, as a real IR sensor gives
+        T = 30.0 + 0.1 * ((k * 7) % 5)
+        frame_sub.callback(Float64MultiArray(data=[0.04 * k, 0.0, T, T - 0.05]))
         cmd_sub.callback(Float64MultiArray(data=[0.3, 0.3]))
     heating = pwm.data[-1]
     assert min(heating) > 0.0
@@ -245,7 +246,7 @@ def test_bridge_callback_exception_sends_zero_reports_error_and_recovers(ros, mo
     d = diagnostics_of(bridge)
     assert d['level'] == ERROR and "KeyError: 'corrupted safety state'" in d['message']
     monkeypatch.setattr(bridge.safety, 'command', real)
-    frame_sub.callback(Float64MultiArray(data=[0.16, 0.0, 30.0, 30.0]))
+    frame_sub.callback(Float64MultiArray(data=[0.48, 0.0, 30.2, 30.15]))
     cmd_sub.callback(Float64MultiArray(data=[0.3, 0.3]))
     assert pwm.data[-1] == pytest.approx(heating)                   # recovered
     assert common._exit_code == 0 and not common._stop_requested.is_set()

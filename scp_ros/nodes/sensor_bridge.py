@@ -126,6 +126,8 @@ class SensorBridge(GuardedNode):
             if frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2) and not self.device_flags & (FLAG_TRIP_1 | FLAG_TRIP_2):
                 self.diagnostics.now()
             self.device_flags = frame.flags
+            if frame.flags & (FLAG_WATCHDOG | FLAG_TRIP_1 | FLAG_TRIP_2):
+                self.safety.device_held_off()   # the monitor's model: no heating assured then
             if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
                 self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
             data = frame.as_list()
