@@ -23,6 +23,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -286,6 +287,117 @@ class GuardedNode(Node):
                 'on_callback_error': self.ON_CALLBACK_ERROR}
 
 
+class ManagedNode(LifecycleNodeMixin, GuardedNode):
+    """A guarded lifecycle node (``rclpy.lifecycle``: ``ros2 lifecycle get/set`` and the
+    ``lifecycle_msgs`` services work on it) whose heating output is allowed only while active.
+
+    Parameters are declared and validated when the node is built, so a typo in a params file
+    still stops it at start-up (exit 2). The transitions, as ros2_control and nav2 users expect:
+
+    - configure: :meth:`configure` builds the node's core from its parameters (e.g. opens the
+      port); a refusal (ParamError, ValueError, OSError) leaves it unconfigured, named on
+      /diagnostics;
+    - activate: heating allowed (:attr:`active`), :meth:`activate`;
+    - deactivate: zero heating (:meth:`fault_output`);
+    - cleanup, shutdown, error: zero heating, then :meth:`cleanup` (e.g. the port closed).
+
+    ``<SECTION>.autostart`` (default true, as nav2's lifecycle manager does) makes :func:`run`
+    configure and activate the node at once, so ``ros2 run`` and the scripts work as before;
+    a failed configure then ends the process with code 2.
+    """
+
+    SECTION = ''   # the node's parameter section, which holds ``autostart``
+
+    def __init__(self, node_name: str, **kwargs):
+        GuardedNode.__init__(self, node_name, **kwargs)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        self.configured = False
+        self.transition_error = ''
+
+    # -- what a managed node provides ----------------------------------------------------------
+    def configure(self) -> None:
+        """Build the core from the parameters; raise ParamError/ValueError/OSError to refuse."""
+
+    def activate(self) -> None:
+        """Called when heating becomes allowed."""
+
+    def cleanup(self) -> None:
+        """Release what :meth:`configure` built (called with zero heating already sent)."""
+
+    # -- state ---------------------------------------------------------------------------------
+    @property
+    def lifecycle_state(self) -> str:
+        """'unconfigured', 'inactive', 'active' or 'finalized' (or a transition's label)."""
+        return self._state_machine.current_state[1]
+
+    @property
+    def active(self) -> bool:
+        return self.lifecycle_state == 'active'
+
+    def lifecycle_status(self, level: int, message: str) -> tuple[int, str]:
+        """(level, message) for /diagnostics: WARN with the reason while not active."""
+        state = self.lifecycle_state
+        if state == 'active':
+            return level, message
+        why = f': {self.transition_error}' if self.transition_error and state == 'unconfigured' else ''
+        return max(level, WARN), f'lifecycle {state}{why}: zero heating'
+
+    def autostart(self) -> None:
+        """configure + activate when ``<SECTION>.autostart``; ParamError if configure fails."""
+        if not self.get_parameter(f'{self.SECTION}.autostart').value:
+            self.get_logger().info('autostart off: waiting in unconfigured (ros2 lifecycle set ... configure)')
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise ParamError(self.transition_error or f'{self.get_name()}: configure failed')
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise ParamError(self.transition_error or f'{self.get_name()}: activate failed')
+
+    # -- rclpy's transition callbacks ----------------------------------------------------------
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        try:
+            self.configure()
+        except (ParamError, ValueError, OSError) as exc:
+            self.transition_error = f'configure refused: {exc}'
+            self.get_logger().error(self.transition_error)
+            return TransitionCallbackReturn.FAILURE
+        except Exception as exc:  # noqa: BLE001 - rclpy would turn it into a silent ERROR
+            self.transition_error = f'configure raised {type(exc).__name__}: {exc}'
+            self.get_logger().error(self.transition_error + '\n' + ''.join(traceback.format_exception(exc)))
+            return TransitionCallbackReturn.ERROR
+        self.configured = True
+        self.transition_error = ''
+        self.get_logger().info('configured')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.activate()
+        self.get_logger().info('active: heating allowed')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.fault_output()
+        self.get_logger().info('inactive: zero heating')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        self.fault_output()
+        if self.configured:
+            self.configured = False
+            self.cleanup()
+
+
 def to_seconds(stamp) -> float:
     """builtin_interfaces/Time or Duration -> seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
@@ -371,6 +483,8 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
     try:
         node = node_factory()
         executor.add_node(node)
+        if isinstance(node, ManagedNode):
+            node.autostart()
         # Start-up objects (rclpy, numpy, the schema) never die: keep them out of the collector's
         # full passes, which otherwise stall a callback for milliseconds now and then.
         gc.collect()
