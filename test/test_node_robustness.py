@@ -51,6 +51,8 @@ def ros(monkeypatch):
         rclpy.init(args=['node', '--ros-args', *overrides], domain_id=DOMAIN)
         node = cls(*args)
         made.append(node)
+        if isinstance(node, common.ManagedNode):
+            node.autostart()      # what run() does: configure + activate
         return node
     yield make
     for node in made:

@@ -30,7 +30,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..bridge import JointSample
 from ..controller import STATUS_CODES, JointController
 from ..sample_clock import SampleClock
-from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, GuardedNode, PacedDiagnostics,
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, ManagedNode, PacedDiagnostics,
                      ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status,
                      publish_diagnostics)
 
@@ -42,16 +42,19 @@ def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-class MpcController(GuardedNode):
+class MpcController(ManagedNode):
+    """A lifecycle node: configure builds the controller, only an active one steps and publishes
+    commands, deactivating sends one zero command and stops stepping."""
+
     ON_CALLBACK_ERROR = 'recover'   # the loop keeps answering (zero heating), control resumes
+    SECTION = 'mpc_controller'
 
     def __init__(self):
         super().__init__('mpc_controller')
         self.params = SchemaParameters(self, ['', 'model', 'mpc', 'mpc_controller'],
                                        on_change=self._on_params)
         v = self.params.values
-        self.controller = JointController(v)
-        self._warm_up(v)
+        self.controller: JointController | None = None   # built by configure
         self.Ts = 1.0 / v['sample_rate']
         self.sim_time = self.get_parameter('use_sim_time').value
         self.joint_name = v['joint_name']
@@ -66,14 +69,15 @@ class MpcController(GuardedNode):
         # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
         # its horizon window of it, exactly as the offline runner does.
         self.trajectory: tuple[np.ndarray, np.ndarray] | None = None
-        self.preview_steps = (1.0 / v['sample_rate']) * np.arange(self.controller.N + 1)
+        self.preview_steps = np.zeros(1)
         self.schedule: tuple[str, np.ndarray, np.ndarray] | None = None
         self.schedule_value = None
         self.have_setpoint = False
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
-                         'fallbacks': 0, 'time_jumps': 0, 'other_joint_messages': 0}
+                         'fallbacks': 0, 'time_jumps': 0, 'other_joint_messages': 0,
+                         'inactive_samples': 0}
         self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
                      'step_time_s': 0.0, 'max_step_time_s': 0.0}
         self.error = ''
@@ -104,6 +108,18 @@ class MpcController(GuardedNode):
         self.create_timer(0.05, self._check_stale, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
+    def configure(self) -> None:
+        """The controller from the current parameters (and a warm-up step)."""
+        v = self.params.values
+        self.controller = JointController(v)
+        self._warm_up(v)
+        self.preview_steps = self.Ts * np.arange(self.controller.N + 1)
+        self.trajectory = self.schedule = self.schedule_value = None
+        self.have_setpoint = False
+
+    def cleanup(self) -> None:
+        self.controller = None
+
     @staticmethod
     def _warm_up(values) -> None:
         """One step on a throw-away controller, so the first real step meets its deadline."""
@@ -114,17 +130,26 @@ class MpcController(GuardedNode):
 
     def _on_params(self, changed) -> None:
         mpc = {k: v for k, v in changed.items() if k.startswith('mpc.')}
-        if mpc:
+        if mpc and self.controller is not None:
             self.controller.update(mpc)
             self.get_logger().info(f'parameters changed: {mpc}')
 
     # -- setpoints -----------------------------------------------------------------------------
+    def _unconfigured(self, what: str) -> bool:
+        """True (and the setpoint refused by name) while there is no controller to take it."""
+        if self.controller is not None:
+            return False
+        self._reject(f'{what} ignored: mpc_controller is {self.lifecycle_state} (configure it first)')
+        return True
+
     def _reject(self, text: str) -> None:
         self.counters['rejected_setpoints'] += 1
         self.error = text
         self.get_logger().error(text)
 
     def _on_angle(self, msg: Float64) -> None:
+        if self._unconfigured('setpoint/angle'):
+            return
         theta = msg.data
         if not math.isfinite(theta) or abs(theta) > MAX_ANGLE:
             self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
@@ -138,6 +163,8 @@ class MpcController(GuardedNode):
         self.last_scalar['angle'] = theta
 
     def _on_scalar(self, kind: str, value: float) -> None:
+        if self._unconfigured(f'setpoint/{kind}'):
+            return
         try:
             warning = self._apply_schedule_value(kind, value)
         except ValueError as exc:
@@ -161,6 +188,8 @@ class MpcController(GuardedNode):
         return warning
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        if self._unconfigured('setpoint/trajectory'):
+            return
         try:
             names = list(msg.joint_names)
             if self.joint_name not in names:
@@ -229,6 +258,9 @@ class MpcController(GuardedNode):
         names = list(msg.name)
         if self.joint_name not in names:   # a robot-wide joint_states carrying other joints only
             self.counters['other_joint_messages'] += 1
+            return
+        if not self.active:                # lifecycle: only an active controller steps
+            self.counters['inactive_samples'] += 1
             return
         rx = time.monotonic()
         self.last_joint_rx = rx
@@ -354,7 +386,7 @@ class MpcController(GuardedNode):
         """No joint_states for sensor_timeout after the last command: zero heating. Wall clock
         only: in sim time a lockstep plant holds still until answered (its own timeout covers a
         dead loop), and an extra command would answer the wrong sample."""
-        if self.sim_time or self.last_joint_rx is None or self.pending is not None:
+        if self.sim_time or self.last_joint_rx is None or self.pending is not None or not self.active:
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
         if time.monotonic() - since > self.params['mpc_controller.sensor_timeout']:
@@ -371,41 +403,46 @@ class MpcController(GuardedNode):
 
     def ready(self) -> bool:
         """Sensor inputs and the command output matched, and a setpoint (when waited for)."""
-        return (all(sub.get_publisher_count() > 0 for sub in self.subs_in)
+        return (self.active and all(sub.get_publisher_count() > 0 for sub in self.subs_in)
                 and self.pub_cmd.get_subscription_count() > 0
                 and (self.have_setpoint or not self.params['mpc_controller.wait_for_setpoint']))
 
     def _diagnostics(self) -> None:
         c = self.counters
-        if self.stale:
+        ctl = self.controller
+        if ctl is None:
+            level, message = WARN, 'not configured'
+        elif self.stale:
             level, message = ERROR, self.error
         elif self.last_joint_rx is None:
             level, message = WARN, 'waiting for joint_states'
         elif (c['deadline_misses'] or c['fallbacks'] or c['rejected_setpoints'] or c['time_jumps']
-              or self.controller.tde_resets or self.controller.observer_resets):
+              or ctl.tde_resets or ctl.observer_resets):
             level, message = WARN, self.error or f"last step: {self.last['status']}"
         else:
             level, message = OK, f"last step: {self.last['status']}"
-        level, message = self.guard_status(level, message)
-        values = {'solver': self.controller.solver, 'solver_status': self.last['status'],
+        level, message = self.guard_status(*self.lifecycle_status(level, message))
+        values = {'lifecycle_state': self.lifecycle_state,
+                  'solver': ctl.solver if ctl else '', 'solver_status': self.last['status'],
                   'solve_time_s': f"{self.last['solve_time_s']:.6f}",
                   'max_solve_time_s': f"{self.last['max_solve_time_s']:.6f}",
                   'step_time_s': f"{self.last['step_time_s']:.6f}",
                   'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
                   'sensor_watchdog': 'tripped' if self.stale else 'ok',
-                  'fallback_count': self.controller.fallback_count,
-                  'tde_resets': self.controller.tde_resets,
-                  'observer_resets': self.controller.observer_resets,
+                  'fallback_count': ctl.fallback_count if ctl else 0,
+                  'tde_resets': ctl.tde_resets if ctl else 0,
+                  'observer_resets': ctl.observer_resets if ctl else 0,
                   'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
                   **self.guard_values()}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def fault_output(self) -> None:
-        """After an exception: drop the sample in hand, reset the estimators (their last pair
-        was never completed) and send a zero pwm_cmd."""
+        """After an exception or a lifecycle deactivate/cleanup: drop the sample in hand, reset
+        the estimators (their last pair was never completed) and send a zero pwm_cmd."""
         self.pending = None
         self.pairing_timer.cancel()
-        self.controller.reset()
+        if self.controller is not None:
+            self.controller.reset()
         t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
         self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
                       0.0, 'invalid_input')

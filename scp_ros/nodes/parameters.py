@@ -29,6 +29,9 @@ SIM = [
 ]
 
 SENSOR_BRIDGE = [
+    Spec('sensor_bridge.autostart', bool, True, 'configure and activate the lifecycle node at '
+         'start (as nav2\'s lifecycle manager does); false: it waits unconfigured, zero heating, '
+         'for `ros2 lifecycle set`'),
     Spec('sensor_bridge.backend', str, 'topic', "device backend: 'topic' (device/* topics, e.g. "
          "plant_sim) or 'serial' (a microcontroller on a serial port)", choices=('topic', 'serial')),
     _f('sensor_bridge.command_timeout', 0.5, 's', 0.001, 60.0, 'no pwm_cmd for this long (wall '
@@ -37,6 +40,9 @@ SENSOR_BRIDGE = [
 ]
 
 MPC_CONTROLLER = [
+    Spec('mpc_controller.autostart', bool, True, 'configure and activate the lifecycle node at '
+         'start (as nav2\'s lifecycle manager does); false: it waits unconfigured for '
+         '`ros2 lifecycle set`'),
     _f('mpc_controller.pairing_wait', 0.02, 's', 0.0, 10.0, 'wall time to wait for the '
        'temperatures carrying the stamp of a joint_states sample before using the newest ones'),
     _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'temperatures older than this (by '
