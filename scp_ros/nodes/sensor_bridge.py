@@ -13,6 +13,11 @@ with the safety layer's output (so a trip reaches the device within one sample).
 reboot (a version frame while connected) re-syncs the device clock offset and resets the
 velocity filter, with a WARN. An exception in any callback sends zero duties to the device,
 reports ERROR and the node carries on (:class:`~scp_ros.nodes.common.GuardedNode`, 'recover').
+
+Services (std_srvs): ``~/reset`` (Trigger) clears the safety layer's latched trips (cut-off,
+sensor faults), refused with the reason while a cause persists; ``~/enable`` (SetBool) arms or
+disarms heating (``sensor_bridge.start_armed``, default true). Exactly one commander: while
+``pwm_cmd`` has more than one publisher the output is zero and the diagnostics say ERROR.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
@@ -40,7 +46,7 @@ class SensorBridge(GuardedNode):
         self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
         self.processor = SampleProcessor.from_values(v)
-        self.safety = SafetyLayer(v)
+        self.safety = SafetyLayer(v, armed=v['sensor_bridge.start_armed'])
         self.joint_name = v['joint_name']
         self.variance = v['bridge.temperature_variance']
         self.frames = 0
@@ -64,7 +70,9 @@ class SensorBridge(GuardedNode):
                          for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        StreamSubscription(self, Float64MultiArray, 'pwm_cmd', self._on_command)
+        self.sub_cmd = StreamSubscription(self, Float64MultiArray, 'pwm_cmd', self._on_command)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
@@ -167,12 +175,13 @@ class SensorBridge(GuardedNode):
         js.position = [s.theta]
         js.velocity = [s.thetadot]
         self.pub_joint.publish(js)
-        self.safety.observe(s.T1, s.T2, self._now())
+        self.safety.observe(s.T1, s.T2, self._now(), s.theta)
         if self.last_command is None:
             self.last_command = self._watch_clock()   # the watchdog counts from the first sample
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         now = self._now()
+        self.safety.set_commanders(self.sub_cmd.get_publisher_count(), now)
         error = self.safety.command(list(msg.data), now)
         if error is not None:
             self.dropped_commands += 1
@@ -183,6 +192,34 @@ class SensorBridge(GuardedNode):
         self.timed_out = False
         self._send(self.safety.output(now))
         self.diagnostics.after_sample()
+
+    def _on_reset(self, request, response):
+        """~/reset: clear the latched trips unless a cause persists; on the serial backend the
+        device is asked to clear its own over-temperature trips too (it refuses while a bundle
+        is still hot, and its sample flags show the result)."""
+        ok, text = self.safety.reset(self._now())
+        if ok and self.serial and self.link.send_reset(3):
+            text += '; reset frame sent to the device (its trip flags tell whether it cleared)'
+        (self.get_logger().info if ok else self.get_logger().warn)(text)
+        self._after_service()
+        response.success, response.message = ok, text
+        return response
+
+    def _on_enable(self, request, response):
+        """~/enable: arm (true) or disarm (false) heating."""
+        text = self.safety.arm(bool(request.data), self._now())
+        self.get_logger().info(text)
+        self._after_service()
+        response.success, response.message = True, text
+        return response
+
+    def _after_service(self) -> None:
+        """A changed state reaches the device now on the wall clock (in lockstep each duty
+        answers a sample: the next command carries it)."""
+        self._log_warnings()
+        if not self.sim_time and self.last_sent is not None:
+            self._send(self.safety.output(self._now()))
+        self.diagnostics.now()
 
     def _watch_clock(self) -> float:
         """The command watchdog's clock: the sample clock in sim time (a lockstep plant waiting
@@ -205,6 +242,7 @@ class SensorBridge(GuardedNode):
             self.get_logger().warn(text)
 
     def _watchdog(self) -> None:
+        self.safety.set_commanders(self.sub_cmd.get_publisher_count(), self._now())
         if self.last_command is None:
             return
         timeout = self.params['sensor_bridge.command_timeout']
@@ -244,9 +282,13 @@ class SensorBridge(GuardedNode):
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out, 'safety': s_message,
+                  'armed': self.safety.armed, 'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
+                  'latched': '; '.join(self.safety.latched()),
                   'duty_sent': self.last_sent, 'ready': self.ready(),
                   **{f'safety.{k}': c for k, c in counters.items()}, **self.guard_values()}
-        message = 'command timeout: zero heating' if self.timed_out else self.last_error or s_message
+        # what limits the output now comes first; a past error (e.g. a dropped frame) after it
+        message = ('command timeout: zero heating' if self.timed_out
+                   else s_message if s_level != OK else self.last_error or s_message)
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
