@@ -30,7 +30,7 @@ def _stop(p):
     return p.wait()
 
 
-class Tester:
+class LifecycleClient:
     def __init__(self, domain):
         import rclpy
         from rclpy.context import Context
@@ -80,7 +80,7 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
     from scp_ros.nodes.common import COMMAND_QOS
     procs = [_start(tmp_path, 'controller', 'mpc_controller', DOMAIN),
              _start(tmp_path, 'bridge', 'sensor_bridge', DOMAIN)]
-    t = Tester(DOMAIN)
+    t = LifecycleClient(DOMAIN)
     try:
         assert t.state('mpc_controller') == 'active', (tmp_path / 'controller.log').read_text()
         assert t.state('sensor_bridge') == 'active', (tmp_path / 'bridge.log').read_text()
@@ -105,12 +105,14 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
                 t.spin(0.04)
         feed(25)
         assert cmds and max(cmds[-1]) > 0.0, 'an active controller heats toward 5 deg'
+        cmds.clear()
         assert t.change('mpc_controller', Transition.TRANSITION_DEACTIVATE)
         assert t.state('mpc_controller') == 'inactive'
-        cmds.clear()
+        t.spin(0.5)
+        assert cmds and cmds[-1] == [0.0, 0.0], cmds        # one zero command on deactivate
+        n = len(cmds)
         feed(10)
-        assert cmds and all(c == [0.0, 0.0] for c in cmds), cmds   # zero, then silent
-        assert len(cmds) <= 2, len(cmds)
+        assert len(cmds) == n, cmds[n:]                       # then silent: no steps
         assert t.change('mpc_controller', Transition.TRANSITION_ACTIVATE)
         cmds.clear()
         feed(10)
@@ -132,7 +134,7 @@ def test_autostart_off_waits_unconfigured_until_told(tmp_path):
     from lifecycle_msgs.msg import Transition
     domain = 99
     proc = _start(tmp_path, 'controller', 'mpc_controller', domain, **{'mpc_controller.autostart': False})
-    t = Tester(domain)
+    t = LifecycleClient(domain)
     try:
         assert t.state('mpc_controller') == 'unconfigured', (tmp_path / 'controller.log').read_text()
         assert t.change('mpc_controller', Transition.TRANSITION_CONFIGURE)

@@ -31,13 +31,18 @@ from std_srvs.srv import SetBool, Trigger
 
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
-from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, GuardedNode, PacedDiagnostics,
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, ManagedNode, PacedDiagnostics,
                      ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status,
                      publish_diagnostics, to_stamp)
 
 
-class SensorBridge(GuardedNode):
+class SensorBridge(ManagedNode):
+    """A lifecycle node: configure builds the calibration, the safety layer and (serial) the
+    link, which then opens the port and shakes hands; only an active bridge lets heating through
+    (inactive: samples are still published, every duty sent is zero); cleanup closes the port."""
+
     ON_CALLBACK_ERROR = 'recover'   # the safety boundary stays up; zero until the next command
+    SECTION = 'sensor_bridge'
 
     def __init__(self):
         super().__init__('sensor_bridge')
@@ -45,8 +50,9 @@ class SensorBridge(GuardedNode):
         v = self.params.values
         self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
-        self.processor = SampleProcessor.from_values(v)
-        self.safety = SafetyLayer(v, armed=v['sensor_bridge.start_armed'])
+        self.processor: SampleProcessor | None = None   # configure builds these three
+        self.safety: SafetyLayer | None = None
+        self.link = None
         self.joint_name = v['joint_name']
         self.variance = v['bridge.temperature_variance']
         self.frames = 0
@@ -76,8 +82,6 @@ class SensorBridge(GuardedNode):
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
-            from ..serial_link import SerialLink
-            self.link = SerialLink(v)
             self.device_watchdog_samples = 0
             self.device_flags = 0  # of the newest sample frame
             self.device_trip_samples = 0
@@ -88,6 +92,23 @@ class SensorBridge(GuardedNode):
             self.sub_frame = StreamSubscription(self, Float64MultiArray, 'device/sample', self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
+
+    def configure(self) -> None:
+        """Calibration, safety layer and (serial) the link from the current parameters."""
+        v = self.params.values
+        self.processor = SampleProcessor.from_values(v)
+        self.safety = SafetyLayer(v, armed=v['sensor_bridge.start_armed'])
+        self.last_command = None
+        self.timed_out = False
+        if self.serial:
+            from ..serial_link import SerialLink
+            self.link = SerialLink(v)
+            self.device_clock_offset = None
+
+    def cleanup(self) -> None:
+        if self.link is not None:
+            self.link.close()
+        self.processor = self.safety = self.link = None
 
     def _now(self) -> float:
         """Seconds on the clock the safety layer uses: the sample clock in sim time (so
@@ -100,6 +121,8 @@ class SensorBridge(GuardedNode):
         """Frames from the serial device; connection changes logged; zero first after a connect."""
         from ..protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_TRIP_1, FLAG_TRIP_2,
                                 FLAG_WATCHDOG)
+        if self.link is None:          # unconfigured: the port stays closed
+            return
         was_connected = self.link.state == 'connected'
         frames = self.link.read_frames()
         rebooted = False
@@ -153,7 +176,8 @@ class SensorBridge(GuardedNode):
         return self.device_clock_offset
 
     def _on_frame(self, msg: Float64MultiArray) -> None:
-        self._process_frame(msg.data)
+        if self.processor is not None:     # unconfigured: nothing to calibrate with
+            self._process_frame(msg.data)
 
     def _process_frame(self, data) -> None:
         try:
@@ -180,6 +204,8 @@ class SensorBridge(GuardedNode):
             self.last_command = self._watch_clock()   # the watchdog counts from the first sample
 
     def _on_command(self, msg: Float64MultiArray) -> None:
+        if self.safety is None:            # unconfigured: no output at all
+            return
         now = self._now()
         self.safety.set_commanders(self.sub_cmd.get_publisher_count(), now)
         error = self.safety.command(list(msg.data), now)
@@ -197,6 +223,9 @@ class SensorBridge(GuardedNode):
         """~/reset: clear the latched trips unless a cause persists; on the serial backend the
         device is asked to clear its own over-temperature trips too (it refuses while a bundle
         is still hot, and its sample flags show the result)."""
+        if self.safety is None:
+            response.success, response.message = False, f'not configured (lifecycle {self.lifecycle_state})'
+            return response
         ok, text = self.safety.reset(self._now())
         if ok and self.serial and self.link.send_reset(3):
             text += '; reset frame sent to the device (its trip flags tell whether it cleared)'
@@ -207,6 +236,9 @@ class SensorBridge(GuardedNode):
 
     def _on_enable(self, request, response):
         """~/enable: arm (true) or disarm (false) heating."""
+        if self.safety is None:
+            response.success, response.message = False, f'not configured (lifecycle {self.lifecycle_state})'
+            return response
         text = self.safety.arm(bool(request.data), self._now())
         self.get_logger().info(text)
         self._after_service()
@@ -228,11 +260,13 @@ class SensorBridge(GuardedNode):
         return self._now()
 
     def _send(self, duty) -> None:
-        duty = [float(d) for d in duty]
+        """Duties to the device; zero unless the lifecycle node is active."""
+        duty = [float(d) for d in duty] if self.active else [0.0, 0.0]
         self.last_sent = duty
-        self.active_at_send = self.safety.active
+        self.active_at_send = self.safety.active if self.safety is not None else ()
         if self.serial:
-            self.link.write_duty(*duty)  # False while disconnected: the device holds its outputs off
+            if self.link is not None:    # False while disconnected: the device holds its outputs off
+                self.link.write_duty(*duty)
         else:
             self.msg_pwm.data = duty
             self.pub_pwm.publish(self.msg_pwm)
@@ -242,6 +276,8 @@ class SensorBridge(GuardedNode):
             self.get_logger().warn(text)
 
     def _watchdog(self) -> None:
+        if self.safety is None:
+            return
         self.safety.set_commanders(self.sub_cmd.get_publisher_count(), self._now())
         if self.last_command is None:
             return
@@ -270,11 +306,19 @@ class SensorBridge(GuardedNode):
     def ready(self) -> bool:
         """Topic backend: the device's frames and command input are matched. Serial: always (a
         virtual device only opens its port once the graph is ready; the link reconnects)."""
+        if not self.active:
+            return False
         if self.serial:
             return True
         return self.sub_frame.get_publisher_count() > 0 and self.pub_pwm.get_subscription_count() > 0
 
     def _diagnostics(self) -> None:
+        if self.safety is None:
+            level, message = self.guard_status(*self.lifecycle_status(OK, ''))
+            publish_diagnostics(self, self.pub_diag, [diagnostic_status(
+                self, level, message, {'lifecycle_state': self.lifecycle_state, 'ready': False,
+                                       **self.guard_values()})])
+            return
         s_level, s_message, counters = self.safety.status()
         level = max(int(s_level), ERROR if self.timed_out else OK,
                     WARN if (self.dropped_frames or self.dropped_commands) else OK)
@@ -307,12 +351,14 @@ class SensorBridge(GuardedNode):
                 message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
         if guard_level > level:
             level, message = guard_level, guard_message
+        level, message = self.lifecycle_status(level, message)
+        values['lifecycle_state'] = self.lifecycle_state
         publish_diagnostics(self, self.pub_diag,
                             [diagnostic_status(self, level, message, values, hardware)])
 
     def fault_output(self) -> None:
-        """After an exception: zero duties to the device (the next command goes through the
-        safety layer as usual)."""
+        """After an exception or a lifecycle deactivate/cleanup: zero duties to the device (the
+        next command goes through the safety layer as usual)."""
         self._send([0.0, 0.0])
 
     def safe_stop(self) -> None:
@@ -321,7 +367,7 @@ class SensorBridge(GuardedNode):
             self._send([0.0, 0.0])
         except Exception:  # noqa: BLE001 - context may already be gone
             pass
-        if self.serial:
+        if self.link is not None:
             self.link.close()
 
 
