@@ -1,6 +1,10 @@
-"""The ``bench.*`` section of the schema: the simulated characterisation test bed
-(:mod:`scp_ros.characterize`). Kept apart from it so that loading the schema, which every node
-does at start-up, does not import the test bed and its scipy solvers."""
+"""
+The ``bench.*`` section of the schema.
+
+The simulated characterisation test bed (:mod:`scp_ros.characterize`). Kept apart from it so that
+loading the schema, which every node does at start-up, does not import the test bed and its scipy
+solvers.
+"""
 from .params import Spec, register
 
 BENCH = [

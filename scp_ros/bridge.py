@@ -1,4 +1,5 @@
-"""Bridge core (no ROS): one raw device frame -> a calibrated joint sample in SI units.
+"""
+Bridge core (no ROS): one raw device frame -> a calibrated joint sample in SI units.
 
 Used by the ``sensor_bridge`` node for every backend and by the offline runner, so both see
 exactly the same angle, velocity estimate and temperatures.

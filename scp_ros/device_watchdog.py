@@ -1,13 +1,20 @@
-"""The firmware's output watchdog, for simulated devices: no valid duty command for ``timeout``
-seconds (wall clock) and the power stage holds zero heating until the next command."""
+"""
+The firmware's output watchdog, for simulated devices.
+
+No valid duty command for ``timeout`` seconds (wall clock) and the power stage holds zero heating
+until the next command.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 
 class DeviceWatchdog:
-    """Holds the newest duties; :meth:`duty` gives zero once they are older than ``timeout`` s.
-    ``trips`` counts the times it expired after a command (never before the first one)."""
+    """
+    Holds the newest duties; :meth:`duty` gives zero once they are older than ``timeout`` s.
+
+    ``trips`` counts the times it expired after a command (never before the first one).
+    """
 
     def __init__(self, timeout: float):
         if not timeout > 0.0:

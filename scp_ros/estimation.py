@@ -1,4 +1,5 @@
-"""Joint velocity from a quantised encoder, as the bridge computes it.
+"""
+Joint velocity from a quantised encoder, as the bridge computes it.
 
 Raw differencing of a 2048-count encoder at 25 Hz jumps by 0.077 rad/s per count; instead a
 constant-velocity Kalman filter (position, velocity) with the encoder's quantisation noise as
@@ -12,7 +13,8 @@ import numpy as np
 
 
 class VelocityEstimator:
-    """Steady-state constant-velocity Kalman filter on ``theta`` samples.
+    """
+    Steady-state constant-velocity Kalman filter on ``theta`` samples.
 
     ``resolution`` is one encoder count [rad] (measurement noise ``resolution^2 / 12``);
     ``accel_sigma`` [rad/s^2] is the white-acceleration process noise that sets bandwidth.
@@ -44,8 +46,11 @@ class VelocityEstimator:
         return None if self._x is None else np.array(self._x)
 
     def update(self, t: float, theta: float) -> float:
-        """Feed the sample at time ``t`` [s]; returns the velocity estimate [rad/s]. Plain
-        floats: a 2-state filter costs more in numpy calls than in arithmetic."""
+        """
+        Feed the sample at time ``t`` [s]; returns the velocity estimate [rad/s].
+
+        Plain floats: a 2-state filter costs more in numpy calls than in arithmetic.
+        """
         if self._x is None or self.last_t is None or not math.isfinite(theta):
             self._x = (theta if math.isfinite(theta) else 0.0, 0.0)
         else:

@@ -1,4 +1,5 @@
-"""What the physics allows the controller's estimators to show, per sample.
+"""
+What the physics allows the controller's estimators to show, per sample.
 
 The TDE's one-step estimate ``d = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11) and the temperature
 observer's estimate are only ever used as corrections of a model that is right to some tens of

@@ -18,9 +18,12 @@ N_INPUT = 2
 
 
 def continuous_matrices(m: ModelParams) -> tuple[np.ndarray, np.ndarray]:
-    """``A_c, B_c`` of eq. 4 with the pulley kinematics ``x1 = x0 + r theta``, ``x2 = x0 - r theta``:
-    ``J thetaddot = -2 b r^2 thetadot - 2 k r^2 theta + c r (dT2 - dT1)``,
-    ``C_th dT_i' = P_i - lambda dT_i``."""
+    """
+    ``A_c, B_c`` of eq. 4 with the pulley kinematics ``x1 = x0 + r theta``, ``x2 = x0 - r theta``.
+
+    ``J thetaddot = -2 b r^2 thetadot - 2 k r^2 theta + c r (dT2 - dT1)``, ``C_th dT_i' = P_i -
+    lambda dT_i``.
+    """
     A = np.zeros((N_STATE, N_STATE))
     B = np.zeros((N_STATE, N_INPUT))
     A[0, 1] = 1.0

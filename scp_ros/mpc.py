@@ -1,4 +1,5 @@
-"""Condensed MPC of paper eq. 7-8 (SI units) and its QP solver backends.
+"""
+Condensed MPC of paper eq. 7-8 (SI units) and its QP solver backends.
 
 Prediction over ``N`` samples with the TDE disturbance held (eq. 11):
 ``X = Phi x_0 + Gam U + Psi d`` where ``X = [x_1; ...; x_N]`` and ``U = [u_0; ...; u_{N-1}]``.
@@ -269,8 +270,12 @@ class CondensedMPC:
         return 0.5 * (H + H.T)
 
     def _data_map(self, w: Weights) -> np.ndarray:
-        """``M`` with ``M z = [f; dT_ceiling - free temperatures]`` (see ``_z``): eq. 7's linear
-        term and the horizon rows' right side (before clipping at 0) as one product per step."""
+        """
+        ``M`` with ``M z = [f; dT_ceiling - free temperatures]`` (see ``_z``).
+
+        Eq. 7's linear term and the horizon rows' right side (before clipping at 0) as one product
+        per step.
+        """
         N, nx, nu = self.N, self.nx, self.nu
         free_theta = np.hstack([self.Phi[self.i_theta], self.Psi[self.i_theta]])
         sum_rows = [np.arange(N) * nx + 2, np.arange(N) * nx + 3]

@@ -1,4 +1,5 @@
-"""The simulator's nonlinear truth plant (design notes, "Truth plant") and its integrator.
+"""
+The simulator's nonlinear truth plant (design notes, "Truth plant") and its integrator.
 
 Per bundle ``i``: ``C_i dT_i' = P_i - lambda_i dT_i (1 + beta dT_i)`` and
 ``F_i = b_i xdot_i + k0_i x_i + c_i dT_i + kappa dT_i (x_i - x0)`` with ``x1 = x0 + r theta``,
@@ -89,10 +90,12 @@ class TruthPlant:
                 -b2.lam * beta * dT2 * dT2 / b2.C_th)
 
     def step(self, duty) -> np.ndarray:
-        """Advance one sample with ``duty`` (already PWM-quantised by the caller) held.
+        """
+        Advance one sample with ``duty`` (already PWM-quantised by the caller) held.
 
         Each substep is ``x <- E x + G (forcing + remainder(x))`` written out in floats: with a
-        4-state system numpy's per-call cost would be most of the work."""
+        4-state system numpy's per-call cost would be most of the work.
+        """
         P1, P2 = self._powers(duty)
         q1, q2 = P1 * self._inv_C[0], P2 * self._inv_C[1]   # forcing [0, 0, q1, q2]
         (E0, E1, E2, E3), G = self._E_rows, self._G_rows

@@ -1,6 +1,10 @@
-"""Paper-style figure of one run (Fig. 8-10 layout): angle and setpoint, angle error, both
-bundle temperatures with T_max, temperature sum against its target, joint stiffness against
-the command, and both heating powers. Degrees only here, at the edge."""
+"""
+Paper-style figure of one run (Fig. 8-10 layout).
+
+Angle and setpoint, angle error, both bundle temperatures with T_max, temperature sum against its
+target, joint stiffness against the command, and both heating powers. Degrees only here, at the
+edge.
+"""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,5 @@
-"""SCP serial protocol, version 2 (see docs/hardware.md): frames, checksum, streaming parser.
+"""
+SCP serial protocol, version 2 (see docs/hardware.md): frames, checksum, streaming parser.
 
 Every frame is one ASCII line ``$<type>,<fields...>*<crc>\\n``; ``crc`` is CRC-16/CCITT-FALSE
 (poly 0x1021, init 0xFFFF, as ``binascii.crc_hqx(body, 0xFFFF)``) over the bytes between ``$``
@@ -268,7 +269,8 @@ RESYNC_AFTER = 3
 
 
 class FrameParser:
-    """Streaming parser: ``feed(bytes) -> frames``; never raises, counts every bad frame.
+    """
+    Streaming parser: ``feed(bytes) -> frames``; never raises, counts every bad frame.
 
     Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number
     is a duplicate, a number behind it (modulo 2^16, within half the range) is out of order;

@@ -1,4 +1,5 @@
-"""Setpoint profiles as functions of time, with preview over a horizon.
+"""
+Setpoint profiles as functions of time, with preview over a horizon.
 
 A :class:`Profile` gives the desired angle [rad] and either a stiffness [N m/rad] or the paper's
 temperature offset ``T_s`` [degC] at any time, and knows its angle steps (for the metrics'

@@ -1,4 +1,5 @@
-"""Honest sample clocks: a stream's sample times must move forward by about one sample period.
+"""
+Honest sample clocks: a stream's sample times must move forward by about one sample period.
 
 A time that goes backwards (or repeats) means the source restarted or a second source publishes
 on the same topic; a jump ahead of more than a few periods means samples were lost. Either way,
@@ -26,8 +27,12 @@ class SampleClock:
         self.previous = None
 
     def check(self, t: float) -> str | None:
-        """Take ``t`` as the newest sample time; returns why it breaks the stream (backwards,
-        repeated or a jump ahead of more than ``max_gap_periods`` periods), or None."""
+        """
+        Take ``t`` as the newest sample time.
+
+        Returns why it breaks the stream (backwards, repeated or a jump ahead of more than
+        ``max_gap_periods`` periods), or None.
+        """
         prev, self.previous = self.previous, t
         if prev is None:
             return None

@@ -14,8 +14,11 @@ from .params import PlantParams
 
 
 def quantise_duty(duty, bits: int) -> np.ndarray:
-    """Duty clipped to [0, 1] and rounded to ``bits`` of PWM resolution (0 bits: unquantised).
-    Per element in plain floats: it runs every sample on two duties."""
+    """
+    Duty clipped to [0, 1] and rounded to ``bits`` of PWM resolution (0 bits: unquantised).
+
+    Per element in plain floats: it runs every sample on two duties.
+    """
     d = [min(max(float(x), 0.0), 1.0) for x in duty]
     if bits > 0:
         levels = (1 << bits) - 1
@@ -77,8 +80,11 @@ class EmulatedDAQ:
 
 @dataclass(frozen=True)
 class Calibration:
-    """Bridge side: raw device readings -> SI. ``theta = sign (counts 2 pi / cpr) - offset``;
-    ``T_i = gain_i reading_i + offset_i`` [degC]."""
+    """
+    Bridge side: raw device readings -> SI.
+
+    ``theta = sign (counts 2 pi / cpr) - offset``; ``T_i = gain_i reading_i + offset_i`` [degC].
+    """
 
     counts_per_rev: int = 2048
     angle_offset: float = 0.0

@@ -1,5 +1,8 @@
-"""Host side of the serial link (pyserial): connect with a hello/version check (and the duty
-ceiling, if configured), read sample frames, write duty and reset frames, survive unplug/replug.
+"""
+Host side of the serial link (pyserial).
+
+Connect with a hello/version check (and the duty ceiling, if configured), read sample frames, write
+duty and reset frames, survive unplug/replug.
 
 The link is polled, never blocks longer than asked, and never raises for I/O trouble: a port
 that fails closes, the state becomes ``'disconnected'``, an event says why, and it is reopened
@@ -161,8 +164,12 @@ class SerialLink:
         return out
 
     def write_duty(self, d1: float, d2: float) -> bool:
-        """Send one duty frame; False (nothing sent) unless connected. ValueError for duties
-        outside [0, 1] or non-finite (the caller's safety layer must never produce those)."""
+        """
+        Send one duty frame; False (nothing sent) unless connected.
+
+        ValueError for duties outside [0, 1] or non-finite (the caller's safety layer must never
+        produce those).
+        """
         frame = protocol.encode_duty(self._seq, d1, d2)
         if self.state != CONNECTED:
             return False
@@ -245,8 +252,11 @@ class SerialLink:
         return min(protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max))
 
     def _on_version(self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float) -> bool:
-        """Handshake, refusal of unknown versions, and reboot detection: True if ``frame`` tells
-        that the connected device rebooted."""
+        """
+        Handshake, refusal of unknown versions, and reboot detection.
+
+        True if ``frame`` tells that the connected device rebooted.
+        """
         answered = self._answered(now)
         if isinstance(frame, protocol.ForeignVersionFrame) or frame.version != protocol.PROTOCOL_VERSION:
             self.counters['handshake_failures'] += 1
@@ -280,8 +290,12 @@ class SerialLink:
 
     # -- a device reboot ------------------------------------------------------------------
     def _on_unasked_version(self, frame: protocol.VersionFrame) -> None:
-        """A version frame while connected that answers no H or C of ours: the device rebooted
-        (outputs off until a duty frame, ceiling back at its default, trips cleared)."""
+        """
+        A version frame while connected that answers no H or C of ours.
+
+        The device rebooted (outputs off until a duty frame, ceiling back at its default, trips
+        cleared).
+        """
         self.device = frame
         self.counters['reboots'] += 1
         self._events.append(f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '

@@ -1,4 +1,5 @@
-"""A simulated rig: truth plant + emulated DAQ, advanced one sample at a time.
+"""
+A simulated rig: truth plant + emulated DAQ, advanced one sample at a time.
 
 This is the one piece both the offline runner and the ``plant_sim`` node drive, so a result
 measured offline is the result the graph gives. Per sample: :meth:`frame` reports what the DAQ

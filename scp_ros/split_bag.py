@@ -1,4 +1,5 @@
-"""A rosbag2 bag written in splits that survive a crash (no ROS; the ``rosbags`` library).
+"""
+A rosbag2 bag written in splits that survive a crash (no ROS; the ``rosbags`` library).
 
 rosbags keeps a bag's MCAP chunk and its index in memory and writes ``metadata.yaml`` on close,
 so a killed process leaves an unreadable file. Here the bag directory follows rosbag2's split
@@ -181,8 +182,12 @@ def _info_of(reader: Reader, filename: str) -> dict:
 
 
 def finish_bag(path: str | Path) -> tuple[int, int]:
-    """Complete a bag whose recorder died: the unfinished split's readable messages become a
-    finished split, and ``metadata.yaml`` lists every split. Returns (splits, messages)."""
+    """
+    Complete a bag whose recorder died.
+
+    The unfinished split's readable messages become a finished split, and ``metadata.yaml`` lists
+    every split. Returns (splits, messages).
+    """
     path = Path(path)
     partial = path / PARTIAL
     finished = sorted((p for p in path.glob('*.mcap')), key=_split_index)

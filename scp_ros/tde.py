@@ -1,4 +1,5 @@
-"""Time delay estimation (paper eq. 11) with an optional first-order low-pass filter.
+"""
+Time delay estimation (paper eq. 11) with an optional first-order low-pass filter.
 
 The one-step estimate ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` lumps every model error and
 external disturbance of the last sample into a state-sized vector, which the MPC then holds over
@@ -37,8 +38,11 @@ class TimeDelayEstimator:
         self.bound = b
 
     def set_alpha(self, alpha) -> None:
-        """Filter gain in (0, 1] per sample, one for all states or one per state: 1 is the
-        paper's raw estimate."""
+        """
+        Filter gain in (0, 1] per sample, one for all states or one per state.
+
+        1 is the paper's raw estimate.
+        """
         a = np.broadcast_to(np.asarray(alpha, dtype=float), (self.A.shape[0],)).copy()
         if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError(f'TDE filter alpha must be in (0, 1], got {alpha!r}')
@@ -51,12 +55,14 @@ class TimeDelayEstimator:
         self.estimate = np.zeros(self.A.shape[0])
 
     def raw_estimate(self, x: np.ndarray, x_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11), as one product with
-        ``[A_d B_d]``."""
+        """
+        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11), as one product with ``[A_d B_d]``.
+        """
         return x - self._AB @ np.concatenate((x_prev, u_prev))
 
     def update(self, x: np.ndarray) -> np.ndarray:
-        """Feed the measured state ``x_k``; returns the filtered estimate held over the horizon.
+        """
+        Feed the measured state ``x_k``; returns the filtered estimate held over the horizon.
 
         The input of the previous sample must have been given with :meth:`applied`; without a
         previous (state, input) pair the estimate is kept as it is.

@@ -1,4 +1,5 @@
-"""Model-based smoothing of the measured bundle temperatures before they enter the MPC.
+"""
+Model-based smoothing of the measured bundle temperatures before they enter the MPC.
 
 Per bundle, with the ZOH heat model and the TDE's thermal disturbance estimate:
 ``predicted = a dT_hat + b P_prev + d_T``, then ``dT_hat = predicted + L (measured - predicted)``.
@@ -34,9 +35,13 @@ class TemperatureObserver:
         self.estimate: np.ndarray | None = None
 
     def update(self, measured, power_prev, d_T=None) -> np.ndarray:
-        """Temperatures above ambient [degC] for this sample; ``power_prev`` [W] is the input held
-        since the last sample (None: restart from the reading). Plain floats per bundle: with two
-        bundles numpy's per-call cost would be most of the work."""
+        """
+        Temperatures above ambient [degC] for this sample.
+
+        ``power_prev`` [W] is the input held since the last sample (None: restart from the
+        reading). Plain floats per bundle: with two bundles numpy's per-call cost would be most of
+        the work.
+        """
         y = [float(v) for v in measured]
         if self.estimate is None or power_prev is None:
             self.estimate = np.array(y)

@@ -1,4 +1,5 @@
-"""Per-sample power limits from the heat model (paper eq. 9-10).
+"""
+Per-sample power limits from the heat model (paper eq. 9-10).
 
 From ``C_th (T_{k+1} - T_k) / T = P_k - lambda (T_k - T_amb)`` the power that brings a bundle
 exactly to a temperature bound within one sample is
@@ -36,10 +37,13 @@ class PowerBounds:
 
 def power_bounds_pair(m: ModelParams, Ts: float, T1: float, T2: float,
                       margin: float) -> tuple[list[float], list[float], list[bool]]:
-    """Bounds for the next input of both bundles given their absolute temperatures [degC]:
-    eq. 10 with ``T_max - margin`` and ``T_min = T_amb``, intersected with ``[0, max_power]``,
-    as ``([lower1, lower2], [upper1, upper2], [over1, over2])``. Plain floats: the controller
-    calls this every sample and numpy's per-call cost would be most of the work."""
+    """
+    Bounds for the next input of both bundles given their absolute temperatures [degC].
+
+    Eq. 10 with ``T_max - margin`` and ``T_min = T_amb``, intersected with ``[0, max_power]``, as
+    ``([lower1, lower2], [upper1, upper2], [over1, over2])``. Plain floats: the controller calls
+    this every sample and numpy's per-call cost would be most of the work.
+    """
     p_hw = max_power(m)
     T_ceiling = m.T_max - margin
     lower, upper, over = [0.0, 0.0], [0.0, 0.0], [False, False]

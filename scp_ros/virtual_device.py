@@ -1,4 +1,5 @@
-"""A simulated rig offering itself as a serial device on a pseudo-terminal.
+"""
+A simulated rig offering itself as a serial device on a pseudo-terminal.
 
 :class:`VirtualDevice` wraps a :class:`~scp_ros.simulator.SimulatedRig` and speaks protocol v2
 (:mod:`scp_ros.protocol`) on the master side of a pty; the host opens the slave path (or a
@@ -66,10 +67,14 @@ DEVICE_NAME = 'scp-virtual-1'
 
 
 class VirtualDevice:
-    """Simulated rig behind a pty. ``on_sample(frame, ground_truth, duty)`` is called (from the
-    device thread) for each sample just before its frame is sent, e.g. to publish ``/clock`` and
-    ``sim/ground_truth``. After ``max_samples`` samples (if given) the device stops sampling
-    and holds its outputs off (:attr:`finished`)."""
+    """
+    Simulated rig behind a pty.
+
+    ``on_sample(frame, ground_truth, duty)`` is called (from the device thread) for each sample
+    just before its frame is sent, e.g. to publish ``/clock`` and ``sim/ground_truth``. After
+    ``max_samples`` samples (if given) the device stops sampling and holds its outputs off
+    (:attr:`finished`).
+    """
 
     def __init__(self, config: JointConfig, link: str | None = None, lockstep: bool | None = None,
                  timeout: float | None = None,
@@ -149,8 +154,11 @@ class VirtualDevice:
             return self.path
 
     def reboot(self) -> None:
-        """A watchdog reset with the port kept open: outputs off, clock and sequence restart,
-        the boot's unasked version frame."""
+        """
+        A watchdog reset with the port kept open.
+
+        Outputs off, clock and sequence restart, the boot's unasked version frame.
+        """
         with self._lock:
             self._duty = np.zeros(2)
             self._t_duty = None
@@ -224,8 +232,11 @@ class VirtualDevice:
             self._await_duty_since = now
 
     def _effective_duty(self, now: float) -> np.ndarray:
-        """The duty the power stage holds now: zero when the device watchdog has expired, and
-        what the device's protections let through."""
+        """
+        The duty the power stage holds now.
+
+        Zero when the device watchdog has expired, and what the device's protections let through.
+        """
         expired = self._t_duty is None or now - self._t_duty > self.timeout
         if expired and not self._watchdog and self._t_duty is not None:
             self.counters['watchdog_trips'] += 1

@@ -1,5 +1,9 @@
-"""Starting real node processes for the graph tests: each test its own ROS domain, discovery on
-localhost only, every process stopped (SIGINT, then SIGKILL) whatever happens."""
+"""
+Starting real node processes for the graph tests.
+
+Each test its own ROS domain, discovery on localhost only, every process stopped (SIGINT, then
+SIGKILL) whatever happens.
+"""
 from __future__ import annotations
 
 import os

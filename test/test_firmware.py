@@ -161,8 +161,12 @@ def test_mlx90614_pec_matches_the_datasheet_example_and_python(harness):
                           st.integers(0, 255), st.one_of(st.none(), st.integers(0, 255))), min_size=1, max_size=60))
 @settings(max_examples=40, deadline=None)
 def test_c_thermometer_read_checks_agree_with_python(harness, reads):
-    """PEC, error flag and range: the C decoder accepts exactly what the Python one does
-    (``None``: the right PEC, so mostly valid reads)."""
+    """
+    PEC, error flag and range.
+
+    The C decoder accepts exactly what the Python one does (``None``: the right PEC, so mostly
+    valid reads).
+    """
     lines, expected = [], []
     for address, command, lsb, msb, pec in reads:
         pec = dp.mlx90614_pec(address, command, lsb, msb) if pec is None else pec

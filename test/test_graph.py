@@ -1,6 +1,10 @@
-"""The ROS 2 graph as separate node processes: lockstep runs reproduce the offline runner and
-each other, namespaces keep joints apart, bad inputs give clear errors and safe heating, and a
-wall-clock run keeps its deadline. Each test has its own ROS domain (10-49), localhost only."""
+"""
+The ROS 2 graph as separate node processes.
+
+Lockstep runs reproduce the offline runner and each other, namespaces keep joints apart, bad inputs
+give clear errors and safe heating, and a wall-clock run keeps its deadline. Each test has its own
+ROS domain (10-49), localhost only.
+"""
 from __future__ import annotations
 
 import math

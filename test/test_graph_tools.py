@@ -1,5 +1,9 @@
-"""The graph's ROS-free pieces: setpoint flags -> profiles, and plot's bag reader on a bag
-written here with rosbags (no node processes)."""
+"""
+The graph's ROS-free pieces.
+
+Setpoint flags -> profiles, and plot's bag reader on a bag written here with rosbags (no node
+processes).
+"""
 from __future__ import annotations
 
 import json

@@ -26,8 +26,11 @@ JOINT = 'scp_joint'
 
 
 class Recorded:
-    """Stands in for a publisher's ``publish``: keeps copies of the messages (the nodes fill
-    one message in place per sample)."""
+    """
+    Stands in for a publisher's ``publish``.
+
+    Keeps copies of the messages (the nodes fill one message in place per sample).
+    """
 
     def __init__(self, publisher):
         self.messages = []

@@ -1,6 +1,10 @@
-"""Packaging for a real Jazzy install: every dependency is declared with a rosdep key that exists
-in rosdistro (or installed by the documented pip step), and a plain ``pip install`` gives a
-package whose tools find the shipped config from any folder."""
+"""
+Packaging for a real Jazzy install.
+
+Every dependency is declared with a rosdep key that exists in rosdistro (or installed by the
+documented pip step), and a plain ``pip install`` gives a package whose tools find the shipped
+config from any folder.
+"""
 from __future__ import annotations
 
 import ast

@@ -1,5 +1,9 @@
-"""Truth plant, sensors and the simulated rig: nominal == linear model, physics of the truth
-terms, determinism, and speed-independent sanity of the sensor models."""
+"""
+Truth plant, sensors and the simulated rig.
+
+Nominal == linear model, physics of the truth terms, determinism, and speed-independent sanity of
+the sensor models.
+"""
 import math
 
 import numpy as np

@@ -1,6 +1,10 @@
-"""QoS by REP-2003 against ordinary ROS software: the graph's streams are offered reliable and
-volatile, a sensor driver that publishes best effort (SensorDataQoS) drives the controller, and a
-robot-wide joint_states (other joints too, as robot_state_publisher expects) is taken by name."""
+"""
+QoS by REP-2003 against ordinary ROS software.
+
+The graph's streams are offered reliable and volatile, a sensor driver that publishes best effort
+(SensorDataQoS) drives the controller, and a robot-wide joint_states (other joints too, as
+robot_state_publisher expects) is taken by name.
+"""
 from __future__ import annotations
 
 import math

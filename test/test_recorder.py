@@ -1,6 +1,9 @@
-"""The recorder node against ordinary ROS publishers: volatile and best-effort streams are
-recorded, a SIGKILL loses at most the split in progress, and a write error stops the recording
-with ERROR on /diagnostics instead of raising in callbacks."""
+"""
+The recorder node against ordinary ROS publishers.
+
+Volatile and best-effort streams are recorded, a SIGKILL loses at most the split in progress, and a
+write error stops the recording with ERROR on /diagnostics instead of raising in callbacks.
+"""
 from __future__ import annotations
 
 import os

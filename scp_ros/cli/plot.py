@@ -1,5 +1,8 @@
-"""``plot BAG [--out DIR]``: a bag of the ROS graph (``recorder``) -> the offline runner's
-:class:`scp_ros.metrics.RunLog`, metrics.json and paper-style figure.
+"""
+``plot BAG [--out DIR]``.
+
+A bag of the ROS graph (``recorder``) -> the offline runner's :class:`scp_ros.metrics.RunLog`,
+metrics.json and paper-style figure.
 
 Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle, temperatures, stiffness) joined on the
 sample time with ``controller/state`` (setpoint, sum target, stiffness command, powers, solve
