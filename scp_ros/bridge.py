@@ -49,12 +49,23 @@ def calibration_from_values(values: Mapping[str, Any]) -> Calibration:
     sign = values['bridge.angle_sign']
     if sign not in (-1.0, 1.0):
         from .params import ParamError
-        raise ParamError(f"parameter 'bridge.angle_sign': {sign!r} is not allowed; expected -1 or 1")
+
+        raise ParamError(
+            f"parameter 'bridge.angle_sign': {sign!r} is not allowed; expected -1 or 1"
+        )
     return Calibration(
-        counts_per_rev=values['bridge.counts_per_rev'], angle_offset=values['bridge.angle_offset'],
+        counts_per_rev=values['bridge.counts_per_rev'],
+        angle_offset=values['bridge.angle_offset'],
         angle_sign=sign,
-        temperature_gain=(values['bridge.temperature_gain_1'], values['bridge.temperature_gain_2']),
-        temperature_offset=(values['bridge.temperature_offset_1'], values['bridge.temperature_offset_2']))
+        temperature_gain=(
+            values['bridge.temperature_gain_1'],
+            values['bridge.temperature_gain_2'],
+        ),
+        temperature_offset=(
+            values['bridge.temperature_offset_1'],
+            values['bridge.temperature_offset_2'],
+        ),
+    )
 
 
 class SampleProcessor:
@@ -71,9 +82,16 @@ class SampleProcessor:
 
     def process(self, frame: Sequence[float]) -> JointSample:
         if len(frame) != 4:
-            raise FrameError(f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]')
+            raise FrameError(
+                f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]'
+            )
         t, counts, ir1, ir2 = float(frame[0]), float(frame[1]), float(frame[2]), float(frame[3])
-        if not (math.isfinite(t) and math.isfinite(counts) and math.isfinite(ir1) and math.isfinite(ir2)):
+        if not (
+            math.isfinite(t)
+            and math.isfinite(counts)
+            and math.isfinite(ir1)
+            and math.isfinite(ir2)
+        ):
             raise FrameError(f'device frame has non-finite values: {list(frame)}')
         cal = self.calibration
         theta = cal.angle(counts)

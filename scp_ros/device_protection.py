@@ -54,8 +54,13 @@ def mlx90614_decode(address: int, command: int, lsb: int, msb: int, pec: int) ->
 class DeviceProtection:
     """State of the device's protections; the methods are the firmware's, one for one."""
 
-    def __init__(self, trip_centi_c: int = TRIP_CENTI_C, hysteresis_centi_c: int = HYSTERESIS_CENTI_C,
-                 ceiling_default: int = CEILING_MAX, ceiling_max: int = CEILING_MAX):
+    def __init__(
+        self,
+        trip_centi_c: int = TRIP_CENTI_C,
+        hysteresis_centi_c: int = HYSTERESIS_CENTI_C,
+        ceiling_default: int = CEILING_MAX,
+        ceiling_max: int = CEILING_MAX,
+    ):
         self.trip_centi_c = trip_centi_c
         self.hysteresis_centi_c = hysteresis_centi_c
         self.ceiling_max = min(ceiling_max, protocol.DUTY_SCALE)

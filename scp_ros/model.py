@@ -119,7 +119,9 @@ def steady_temperature_rise(m: ModelParams, power: float) -> float:
     return power / m.lam
 
 
-def steady_temperatures(m: ModelParams, theta: float, temperature_sum: float) -> tuple[float, float]:
+def steady_temperatures(
+    m: ModelParams, theta: float, temperature_sum: float
+) -> tuple[float, float]:
     """``(dT1, dT2)`` [degC] with the given sum that holds ``theta`` at steady state."""
     diff = temperature_difference_for_angle(m, theta)
     return 0.5 * (temperature_sum - diff), 0.5 * (temperature_sum + diff)

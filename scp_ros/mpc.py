@@ -173,8 +173,10 @@ class QpsolversBackend(Backend):
         super().__init__(H, G)
         import qpsolvers
         if solver not in qpsolvers.available_solvers:
-            raise ValueError(f"parameter 'mpc.solver': qpsolvers backend '{solver}' is not installed "
-                             f"(available: {', '.join(qpsolvers.available_solvers)})")
+            raise ValueError(
+                f"parameter 'mpc.solver': qpsolvers backend '{solver}' is not installed "
+                f"(available: {', '.join(qpsolvers.available_solvers)})"
+            )
         self._qpsolvers = qpsolvers
         self.solver = solver
         self.name = solver if solver in ('quadprog', 'proxqp') else f'qpsolvers_{solver}'
@@ -209,7 +211,9 @@ def make_backend(solver: str, H: np.ndarray, G: np.ndarray) -> Backend:
         return QpsolversBackend(H, G, solver[len('qpsolvers_'):])
     if solver in ('quadprog', 'proxqp'):
         return QpsolversBackend(H, G, solver)
-    raise ValueError(f"parameter 'mpc.solver': unknown solver '{solver}'; one of {', '.join(SOLVERS)}")
+    raise ValueError(
+        f"parameter 'mpc.solver': unknown solver '{solver}'; one of {', '.join(SOLVERS)}"
+    )
 
 
 class CondensedMPC:
@@ -232,7 +236,9 @@ class CondensedMPC:
         for j in range(N):
             powers.append(powers[-1] @ A)
         S = np.zeros((nx, nx))
-        for j in range(N):  # row block j is x_{j+1} = A^{j+1} x_0 + sum_i A^{j-i} B u_i + sum A^i d
+        for j in range(
+            N
+        ):  # row block j is x_{j+1} = A^{j+1} x_0 + sum_i A^{j-i} B u_i + sum A^i d
             Phi[j * nx:(j + 1) * nx] = powers[j + 1]
             S = S + powers[j]
             Psi[j * nx:(j + 1) * nx] = S
@@ -283,8 +289,15 @@ class CondensedMPC:
                     + np.hstack([self.Phi[sum_rows[1]], self.Psi[sum_rows[1]]]))
         F_u = np.zeros((N * nu, nu))
         F_u[:nu] = -2.0 * w.du * np.eye(nu)
-        F = np.hstack([2.0 * (w.theta * self.Gt.T @ free_theta + w.sum * self.Gs.T @ free_sum),
-                       -2.0 * w.theta * self.Gt.T, -2.0 * w.sum * self.Gs.T, F_u, np.zeros((N * nu, 1))])
+        F = np.hstack(
+            [
+                2.0 * (w.theta * self.Gt.T @ free_theta + w.sum * self.Gs.T @ free_sum),
+                -2.0 * w.theta * self.Gt.T,
+                -2.0 * w.sum * self.Gs.T,
+                F_u,
+                np.zeros((N * nu, 1)),
+            ]
+        )
         T_rows = self._T_rows
         ceiling = np.zeros((T_rows.size, F.shape[1]))
         ceiling[:, :2 * nx] = -np.hstack([self.Phi[T_rows], self.Psi[T_rows]])
@@ -340,12 +353,20 @@ class CondensedMPC:
         elapsed = time.perf_counter() - start
         if u is None:
             return QPSolution(None, False, message, elapsed)
-        if u.shape != lb.shape or not math.isfinite(u.sum()):   # a sum is finite only if every entry is
-            return QPSolution(None, False, f'{self.backend.name} returned a non-finite solution', elapsed)
+        if u.shape != lb.shape or not math.isfinite(
+            u.sum()
+        ):  # a sum is finite only if every entry is
+            return QPSolution(
+                None, False, f'{self.backend.name} returned a non-finite solution', elapsed
+            )
         viol = self._violation(u, lb, ub, h)
         if viol > max(self.tolerance, 1e-9) * (1.0 + abs(ub.max())):
-            return QPSolution(None, False, f'{self.backend.name} solution violates constraints by {viol:.3g}',
-                              elapsed)
+            return QPSolution(
+                None,
+                False,
+                f'{self.backend.name} solution violates constraints by {viol:.3g}',
+                elapsed,
+            )
         return QPSolution(u, True, 'ok', elapsed)
 
     def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:

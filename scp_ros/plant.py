@@ -106,10 +106,35 @@ class TruthPlant:
                 r1, r2, r3 = self._remainder(x0, x2, x3)
             g2, g3 = q1 + r2, q2 + r3
             x0, x1, x2, x3 = (
-                E0[0] * x0 + E0[1] * x1 + E0[2] * x2 + E0[3] * x3 + G[0][1] * r1 + G[0][2] * g2 + G[0][3] * g3,
-                E1[0] * x0 + E1[1] * x1 + E1[2] * x2 + E1[3] * x3 + G[1][1] * r1 + G[1][2] * g2 + G[1][3] * g3,
-                E2[0] * x0 + E2[1] * x1 + E2[2] * x2 + E2[3] * x3 + G[2][1] * r1 + G[2][2] * g2 + G[2][3] * g3,
-                E3[0] * x0 + E3[1] * x1 + E3[2] * x2 + E3[3] * x3 + G[3][1] * r1 + G[3][2] * g2 + G[3][3] * g3)
+                E0[0] * x0
+                + E0[1] * x1
+                + E0[2] * x2
+                + E0[3] * x3
+                + G[0][1] * r1
+                + G[0][2] * g2
+                + G[0][3] * g3,
+                E1[0] * x0
+                + E1[1] * x1
+                + E1[2] * x2
+                + E1[3] * x3
+                + G[1][1] * r1
+                + G[1][2] * g2
+                + G[1][3] * g3,
+                E2[0] * x0
+                + E2[1] * x1
+                + E2[2] * x2
+                + E2[3] * x3
+                + G[2][1] * r1
+                + G[2][2] * g2
+                + G[2][3] * g3,
+                E3[0] * x0
+                + E3[1] * x1
+                + E3[2] * x2
+                + E3[3] * x3
+                + G[3][1] * r1
+                + G[3][2] * g2
+                + G[3][3] * g3,
+            )
         self.x = np.array([x0, x1, x2, x3])
         self.k += 1
         return self.x
@@ -127,4 +152,11 @@ class TruthPlant:
     def ground_truth(self) -> list[float]:
         """``[t, theta, thetadot, T1, T2, joint_stiffness]`` as on ``sim/ground_truth``."""
         T1, T2 = self.temperatures
-        return [self.t, float(self.x[0]), float(self.x[1]), float(T1), float(T2), self.joint_stiffness()]
+        return [
+            self.t,
+            float(self.x[0]),
+            float(self.x[1]),
+            float(T1),
+            float(T2),
+            self.joint_stiffness(),
+        ]

@@ -53,7 +53,9 @@ def plot_run(log: RunLog, path) -> None:
     ax[5].set_ylabel('power [W]')
     ax[5].set_xlabel('time [s]')
     ax[5].legend(loc='best', fontsize=8)
-    fig.suptitle(f'{log.name}  (solver {log.solver}, TDE {"on" if log.tde else "off"}, seed {log.seed})')
+    fig.suptitle(
+        f'{log.name}  (solver {log.solver}, TDE {"on" if log.tde else "off"}, seed {log.seed})'
+    )
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)

@@ -115,7 +115,15 @@ class ResetFrame:
     mask: int
 
 
-Frame = SampleFrame | DutyFrame | HelloFrame | VersionFrame | ForeignVersionFrame | CeilingFrame | ResetFrame
+Frame = (
+    SampleFrame
+    | DutyFrame
+    | HelloFrame
+    | VersionFrame
+    | ForeignVersionFrame
+    | CeilingFrame
+    | ResetFrame
+)
 
 
 def crc16(data: bytes) -> int:
@@ -142,23 +150,31 @@ def duty_to_wire(duty: float) -> int:
 
 def temperature_to_wire(value: float) -> int:
     if not math.isfinite(value):
-        raise ValueError(f'temperature {value!r} is not finite (set the sensor fault flag instead)')
+        raise ValueError(
+            f'temperature {value!r} is not finite (set the sensor fault flag instead)'
+        )
     return int(round(value * TEMPERATURE_SCALE))
 
 
-def encode_sample(seq: int, t_ms: int, counts: int, ir1: float, ir2: float, flags: int = 0) -> bytes:
+def encode_sample(
+    seq: int, t_ms: int, counts: int, ir1: float, ir2: float, flags: int = 0
+) -> bytes:
     """Sample frame; a non-finite temperature is sent as 0 with its sensor fault flag set."""
     if not math.isfinite(ir1):
         ir1, flags = 0.0, flags | FLAG_SENSOR_1_FAULT
     if not math.isfinite(ir2):
         ir2, flags = 0.0, flags | FLAG_SENSOR_2_FAULT
-    return _wrap(f'S,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{_check_int("t_ms", t_ms, 0, 2**32 - 1)},'
-                 f'{_check_int("counts", counts, -2**31, 2**31 - 1)},{temperature_to_wire(ir1)},'
-                 f'{temperature_to_wire(ir2)},{_check_int("flags", flags, 0, 255)}')
+    return _wrap(
+        f'S,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{_check_int("t_ms", t_ms, 0, 2**32 - 1)},'
+        f'{_check_int("counts", counts, -2**31, 2**31 - 1)},{temperature_to_wire(ir1)},'
+        f'{temperature_to_wire(ir2)},{_check_int("flags", flags, 0, 255)}'
+    )
 
 
 def encode_duty(seq: int, d1: float, d2: float) -> bytes:
-    return _wrap(f'D,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{duty_to_wire(d1)},{duty_to_wire(d2)}')
+    return _wrap(
+        f'D,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{duty_to_wire(d1)},{duty_to_wire(d2)}'
+    )
 
 
 def encode_hello(version: int = PROTOCOL_VERSION) -> bytes:
@@ -169,12 +185,16 @@ def encode_version(name: str, period_us: int, timeout_ms: int, pwm_bits: int, tr
                    ceiling: float, ceiling_max: float, version: int = PROTOCOL_VERSION) -> bytes:
     """Version frame; ``trip_c`` in degC, ``ceiling`` and ``ceiling_max`` as duties in [0, 1]."""
     if not name or any(c in name for c in ',*$\r\n') or not name.isascii():
-        raise ValueError(f'device name {name!r} must be non-empty ASCII without , * $ or line breaks')
-    return _wrap(f'V,{_check_int("version", version, 0, 65535)},{name},'
-                 f'{_check_int("period_us", period_us, 1, 2**32 - 1)},'
-                 f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},{_check_int("pwm_bits", pwm_bits, 0, 32)},'
-                 f'{_check_int("trip", temperature_to_wire(trip_c), -2**31, 2**31 - 1)},'
-                 f'{duty_to_wire(ceiling)},{duty_to_wire(ceiling_max)}')
+        raise ValueError(
+            f'device name {name!r} must be non-empty ASCII without , * $ or line breaks'
+        )
+    return _wrap(
+        f'V,{_check_int("version", version, 0, 65535)},{name},'
+        f'{_check_int("period_us", period_us, 1, 2**32 - 1)},'
+        f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},{_check_int("pwm_bits", pwm_bits, 0, 32)},'
+        f'{_check_int("trip", temperature_to_wire(trip_c), -2**31, 2**31 - 1)},'
+        f'{duty_to_wire(ceiling)},{duty_to_wire(ceiling_max)}'
+    )
 
 
 def encode_ceiling(ceiling: float) -> bytes:
@@ -189,19 +209,31 @@ def encode_reset(mask: int) -> bytes:
 
 def encode(frame: Frame) -> bytes:
     if isinstance(frame, SampleFrame):
-        return encode_sample(frame.seq, frame.t_ms, frame.counts, frame.ir1, frame.ir2, frame.flags)
+        return encode_sample(
+            frame.seq, frame.t_ms, frame.counts, frame.ir1, frame.ir2, frame.flags
+        )
     if isinstance(frame, DutyFrame):
         return encode_duty(frame.seq, frame.d1, frame.d2)
     if isinstance(frame, HelloFrame):
         return encode_hello(frame.version)
     if isinstance(frame, VersionFrame):
-        return encode_version(frame.name, frame.period_us, frame.timeout_ms, frame.pwm_bits, frame.trip_c,
-                              frame.ceiling, frame.ceiling_max, frame.version)
+        return encode_version(
+            frame.name,
+            frame.period_us,
+            frame.timeout_ms,
+            frame.pwm_bits,
+            frame.trip_c,
+            frame.ceiling,
+            frame.ceiling_max,
+            frame.version,
+        )
     if isinstance(frame, CeilingFrame):
         return encode_ceiling(frame.ceiling)
     if isinstance(frame, ResetFrame):
         return encode_reset(frame.mask)
-    raise TypeError(f'{type(frame).__name__} is received only, never encoded (it has no fields beyond its name)')
+    raise TypeError(
+        f'{type(frame).__name__} is received only, never encoded (it has no fields beyond its name)'
+    )
 
 
 def _ints(fields: list[str], ranges: list[tuple[int, int]]) -> list[int] | None:
@@ -251,8 +283,16 @@ def decode_body(body: bytes) -> Frame | None:
                          (0, DUTY_SCALE)]) if len(rest) == 6 else None
         if v is None:
             return None
-        return VersionFrame(known[0], name, v[0], v[1], v[2], v[3] / TEMPERATURE_SCALE, v[4] / DUTY_SCALE,
-                            v[5] / DUTY_SCALE)
+        return VersionFrame(
+            known[0],
+            name,
+            v[0],
+            v[1],
+            v[2],
+            v[3] / TEMPERATURE_SCALE,
+            v[4] / DUTY_SCALE,
+            v[5] / DUTY_SCALE,
+        )
     if kind == 'C' and len(fields) == 1:
         v = _ints(fields, [(0, DUTY_SCALE)])
         return None if v is None else CeilingFrame(v[0] / DUTY_SCALE)

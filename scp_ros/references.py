@@ -88,9 +88,13 @@ class Profile:
 
     def __post_init__(self):
         if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ProfileError(f'profile {self.name}: duration must be a positive number of seconds')
+            raise ProfileError(
+                f'profile {self.name}: duration must be a positive number of seconds'
+            )
         if self.stiffness is not None and self.temperature_offset is not None:
-            raise ProfileError(f'profile {self.name}: give a stiffness or a temperature offset, not both')
+            raise ProfileError(
+                f'profile {self.name}: give a stiffness or a temperature offset, not both'
+            )
 
     def angle_preview(self, t0: float, Ts: float, n: int) -> np.ndarray:
         """Desired angles at ``t0 + Ts, ..., t0 + n Ts`` (the MPC horizon after this sample)."""
@@ -118,10 +122,14 @@ def stiffness_hold() -> Profile:
 
 def angle_steps() -> Profile:
     """Fig. 9: angle 5 <-> 10 deg every 60 s; T_s 5 <-> 10 degC every 60 s, offset 30 s (240 s)."""
-    return Profile('angle_steps', 240.0,
-                   Steps((0.0, 60.0, 120.0, 180.0), (5 * DEG, 10 * DEG, 5 * DEG, 10 * DEG)),
-                   temperature_offset=Steps((0.0, 30.0, 90.0, 150.0, 210.0), (5.0, 10.0, 5.0, 10.0, 5.0)),
-                   angle_step_times=(0.0, 60.0, 120.0, 180.0), settle_s=15.0)
+    return Profile(
+        'angle_steps',
+        240.0,
+        Steps((0.0, 60.0, 120.0, 180.0), (5 * DEG, 10 * DEG, 5 * DEG, 10 * DEG)),
+        temperature_offset=Steps((0.0, 30.0, 90.0, 150.0, 210.0), (5.0, 10.0, 5.0, 10.0, 5.0)),
+        angle_step_times=(0.0, 60.0, 120.0, 180.0),
+        settle_s=15.0,
+    )
 
 
 def composite_sine() -> Profile:
@@ -156,9 +164,13 @@ def constant(angle: float, stiffness: float | None = None, temperature_offset: f
     """Hold one angle [rad] with a stiffness [N m/rad] or T_s [degC] (default T_s = 10 degC)."""
     if stiffness is None and temperature_offset is None:
         temperature_offset = 10.0
-    return Profile('constant', duration, Constant(angle),
-                   stiffness=None if stiffness is None else Constant(stiffness),
-                   temperature_offset=None if temperature_offset is None else Constant(temperature_offset))
+    return Profile(
+        'constant',
+        duration,
+        Constant(angle),
+        stiffness=None if stiffness is None else Constant(stiffness),
+        temperature_offset=None if temperature_offset is None else Constant(temperature_offset),
+    )
 
 
 def _signal(spec: Any, what: str, scale: float = 1.0):
@@ -170,7 +182,9 @@ def _signal(spec: Any, what: str, scale: float = 1.0):
             raise ProfileError(f'{what}: {spec!r} is not a finite number')
         return Constant(float(spec) * scale)
     if not isinstance(spec, Mapping) or len(spec) != 1:
-        raise ProfileError(f"{what}: expected a number, {{steps: ...}} or {{sine: ...}}, got {spec!r}")
+        raise ProfileError(
+            f"{what}: expected a number, {{steps: ...}} or {{sine: ...}}, got {spec!r}"
+        )
     kind, body = next(iter(spec.items()))
     try:
         if kind == 'steps':
@@ -189,23 +203,47 @@ def _signal(spec: Any, what: str, scale: float = 1.0):
 def profile_from_mapping(doc: Mapping[str, Any], name: str = 'custom') -> Profile:
     """A profile from a mapping with ``duration`` [s], ``angle_deg`` (or ``angle`` in rad), and
     optionally ``stiffness`` [N m/rad] or ``temperature_offset`` [degC], ``settle_s``."""
-    known = {'duration', 'angle_deg', 'angle', 'stiffness', 'temperature_offset', 'settle_s', 'name'}
+    known = {
+        'duration',
+        'angle_deg',
+        'angle',
+        'stiffness',
+        'temperature_offset',
+        'settle_s',
+        'name',
+    }
     unknown = set(doc) - known
     if unknown:
-        raise ProfileError(f"profile {name}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}")
+        raise ProfileError(
+            f"profile {name}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}"
+        )
     if ('angle' in doc) == ('angle_deg' in doc):
         raise ProfileError(f'profile {name}: give exactly one of angle (rad) or angle_deg')
-    angle = _signal(doc['angle'], 'angle') if 'angle' in doc else _signal(doc['angle_deg'], 'angle_deg', DEG)
+    angle = (
+        _signal(doc['angle'], 'angle')
+        if 'angle' in doc
+        else _signal(doc['angle_deg'], 'angle_deg', DEG)
+    )
     steps = angle.times if isinstance(angle, Steps) else (0.0,)
     try:
         duration = float(doc.get('duration', 3600.0))
     except (TypeError, ValueError):
-        raise ProfileError(f"profile {name}: duration {doc.get('duration')!r} is not a number") from None
-    return Profile(str(doc.get('name', name)), duration, angle,
-                   stiffness=_signal(doc['stiffness'], 'stiffness') if 'stiffness' in doc else None,
-                   temperature_offset=(_signal(doc['temperature_offset'], 'temperature_offset')
-                                       if 'temperature_offset' in doc else None),
-                   angle_step_times=tuple(steps), settle_s=float(doc.get('settle_s', 20.0)))
+        raise ProfileError(
+            f"profile {name}: duration {doc.get('duration')!r} is not a number"
+        ) from None
+    return Profile(
+        str(doc.get('name', name)),
+        duration,
+        angle,
+        stiffness=_signal(doc['stiffness'], 'stiffness') if 'stiffness' in doc else None,
+        temperature_offset=(
+            _signal(doc['temperature_offset'], 'temperature_offset')
+            if 'temperature_offset' in doc
+            else None
+        ),
+        angle_step_times=tuple(steps),
+        settle_s=float(doc.get('settle_s', 20.0)),
+    )
 
 
 def profile_from_yaml(path: str | Path) -> Profile:
@@ -232,18 +270,27 @@ def multi_step(values: Sequence[float], period: float = 60.0, **kw) -> Profile:
                               angle_step_times=times, settle_s=kw.pop('settle_s', 15.0)), **kw)
 
 
-def sine(offset: float, amplitude: float, frequency: float, duration: float = 200.0, **kw) -> Profile:
+def sine(
+    offset: float, amplitude: float, frequency: float, duration: float = 200.0, **kw
+) -> Profile:
     """Angle sine [rad] ``offset + amplitude sin(2 pi f t)``."""
     return _with_tail(Profile('sine', duration, Sines(offset, (amplitude,), (frequency,))), **kw)
 
 
-def _with_tail(p: Profile, stiffness: float | None = None, temperature_offset: float | None = None) -> Profile:
+def _with_tail(
+    p: Profile, stiffness: float | None = None, temperature_offset: float | None = None
+) -> Profile:
     if stiffness is None and temperature_offset is None:
         temperature_offset = 10.0
-    return Profile(p.name, p.duration, p.angle,
-                   stiffness=None if stiffness is None else Constant(stiffness),
-                   temperature_offset=None if temperature_offset is None else Constant(temperature_offset),
-                   angle_step_times=p.angle_step_times, settle_s=p.settle_s)
+    return Profile(
+        p.name,
+        p.duration,
+        p.angle,
+        stiffness=None if stiffness is None else Constant(stiffness),
+        temperature_offset=None if temperature_offset is None else Constant(temperature_offset),
+        angle_step_times=p.angle_step_times,
+        settle_s=p.settle_s,
+    )
 
 
 def named_profile(name: str) -> Profile:
@@ -251,4 +298,6 @@ def named_profile(name: str) -> Profile:
     try:
         return PAPER_EXPERIMENTS[name]()
     except KeyError:
-        raise ProfileError(f"unknown profile '{name}'; known: {', '.join(PAPER_EXPERIMENTS)}") from None
+        raise ProfileError(
+            f"unknown profile '{name}'; known: {', '.join(PAPER_EXPERIMENTS)}"
+        ) from None

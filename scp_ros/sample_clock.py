@@ -43,6 +43,8 @@ class SampleClock:
             what = 'repeated' if dt == 0.0 else f'went back by {-dt:.3f} s'
             return f'sample time {what} ({prev:.3f} -> {t:.3f} s)'
         if dt > self.max_gap:
-            return (f'sample time jumped ahead by {dt:.3f} s ({dt / self.period:.1f} sample periods, '
-                    f'more than {self.max_gap / self.period:g}; {prev:.3f} -> {t:.3f} s)')
+            return (
+                f'sample time jumped ahead by {dt:.3f} s ({dt / self.period:.1f} sample periods, '
+                f'more than {self.max_gap / self.period:g}; {prev:.3f} -> {t:.3f} s)'
+            )
         return None

@@ -67,7 +67,9 @@ class EmulatedDAQ:
         self.ir = [IRSensor(p.ir_lag_s, p.ir_noise_sigma_c, p.ir_resolution_c, self.rng, p.T_amb)
                    for _ in range(2)]
 
-    def frame(self, t: float, theta: float, T1: float, T2: float, first: bool = False) -> list[float]:
+    def frame(
+        self, t: float, theta: float, T1: float, T2: float, first: bool = False
+    ) -> list[float]:
         """One ``device/sample`` frame for the true state at time ``t``."""
         dt = 0.0 if first else self.Ts
         counts = encoder_counts(theta, self.p.encoder_counts_per_rev, quantise=not self.p.nominal)

@@ -49,12 +49,16 @@ DISCONNECTED, HANDSHAKE, CONNECTED = 'disconnected', 'handshake', 'connected'
 def device_protection_status(flags: int, device: protocol.VersionFrame | None) -> tuple[int, str]:
     """What a sample's flags say about the device's own protections, as a diagnostic level
     (0 OK, 1 WARN, 2 ERROR) and a message ('' when none acted)."""
-    tripped = [i for i, bit in ((1, protocol.FLAG_TRIP_1), (2, protocol.FLAG_TRIP_2)) if flags & bit]
+    tripped = [
+        i for i, bit in ((1, protocol.FLAG_TRIP_1), (2, protocol.FLAG_TRIP_2)) if flags & bit
+    ]
     if tripped:
         limit = f' at its {device.trip_c:.2f} degC limit' if device else ''
-        return 2, (f'device over-temperature trip of bundle {" and ".join(map(str, tripped))}{limit}: '
-                   'both outputs off on the device, latched until a reset frame (refused while still hot) '
-                   'or a power cycle')
+        return 2, (
+            f'device over-temperature trip of bundle {" and ".join(map(str, tripped))}{limit}: '
+            'both outputs off on the device, latched until a reset frame (refused while still hot) '
+            'or a power cycle'
+        )
     if flags & protocol.FLAG_CLAMPED:
         ceiling = f' {device.ceiling:g}' if device else ''
         return 1, f'device clamped a duty to its ceiling{ceiling}'
@@ -76,16 +80,27 @@ class SerialLink:
         self.write_timeout: float = v['serial.write_timeout']
         ceiling = v['serial.duty_ceiling']
         if ceiling != -1.0 and not 0.0 <= ceiling <= 1.0:
-            raise ValueError(f'serial.duty_ceiling = {ceiling!r}: -1 (the device\'s own) or a duty in [0, 1]')
+            raise ValueError(
+                f'serial.duty_ceiling = {ceiling!r}: -1 (the device\'s own) or a duty in [0, 1]'
+            )
         self.duty_ceiling: float | None = None if ceiling == -1.0 else ceiling
         self.clock = clock
         self.open_port = open_port
         self.parser = protocol.FrameParser()
         self.state = DISCONNECTED
         self.device: protocol.VersionFrame | None = None
-        self.counters = {'connects': 0, 'disconnects': 0, 'open_failures': 0, 'handshake_failures': 0,
-                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0,
-                         'ceiling_frames_sent': 0, 'reset_frames_sent': 0, 'reboots': 0}
+        self.counters = {
+            'connects': 0,
+            'disconnects': 0,
+            'open_failures': 0,
+            'handshake_failures': 0,
+            'duty_frames_sent': 0,
+            'samples_received': 0,
+            'samples_before_hello': 0,
+            'ceiling_frames_sent': 0,
+            'reset_frames_sent': 0,
+            'reboots': 0,
+        }
         self._held: list[protocol.SampleFrame] = []   # frames after a reboot, for the next call
         self._port: serial.SerialBase | None = None
         self._events: list[str] = []
@@ -249,16 +264,23 @@ class SerialLink:
 
     def _expected_ceiling(self, frame: protocol.VersionFrame) -> int:
         """The ceiling (wire units) the device must report once it took ours."""
-        return min(protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max))
+        return min(
+            protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max)
+        )
 
-    def _on_version(self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float) -> bool:
+    def _on_version(
+        self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float
+    ) -> bool:
         """
         Handshake, refusal of unknown versions, and reboot detection.
 
         True if ``frame`` tells that the connected device rebooted.
         """
         answered = self._answered(now)
-        if isinstance(frame, protocol.ForeignVersionFrame) or frame.version != protocol.PROTOCOL_VERSION:
+        if (
+            isinstance(frame, protocol.ForeignVersionFrame)
+            or frame.version != protocol.PROTOCOL_VERSION
+        ):
             self.counters['handshake_failures'] += 1
             self._drop(now, f'{self.port_name}: device {frame.name!r} speaks protocol version '
                             f'{frame.version}, this host speaks {protocol.PROTOCOL_VERSION} only')
@@ -270,7 +292,8 @@ class SerialLink:
             self._on_unasked_version(frame)
             return True
         self.device = frame
-        if self.duty_ceiling is not None and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame):
+        if (self.duty_ceiling is not None
+                and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame)):
             if not self._ceiling_sent:
                 self._send_ceiling(now)
             return False  # a hello's answer or a stale one: wait for the answer to our C (or time out)
@@ -278,7 +301,8 @@ class SerialLink:
         self.counters['connects'] += 1
         self._last_error = ''
         note = ''
-        if self.duty_ceiling is not None and protocol.duty_to_wire(self.duty_ceiling) > self._expected_ceiling(frame):
+        if (self.duty_ceiling is not None
+                and protocol.duty_to_wire(self.duty_ceiling) > self._expected_ceiling(frame)):
             note = (f' (serial.duty_ceiling {self.duty_ceiling:g} is above the device\'s maximum: '
                     f'{frame.ceiling:g} in force)')
         self._events.append(
@@ -298,21 +322,29 @@ class SerialLink:
         """
         self.device = frame
         self.counters['reboots'] += 1
-        self._events.append(f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '
-                            f'frame unasked (reboot {self.counters["reboots"]}; its clock and sample '
-                            f'sequence restarted, duty ceiling now {frame.ceiling:g})')
+        self._events.append(
+            f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '
+            f'frame unasked (reboot {self.counters["reboots"]}; its clock and sample '
+            f'sequence restarted, duty ceiling now {frame.ceiling:g})'
+        )
 
     def _check_timeouts(self, now: float) -> None:
         if self.state == HANDSHAKE:
             if now - self._t_open > self.hello_timeout:
                 self.counters['handshake_failures'] += 1
                 if self.device is not None:
-                    self._drop(now, f'{self.port_name}: device {self.device.name!r} did not confirm the duty '
-                                    f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s (it reports '
-                                    f'{self.device.ceiling:g}, maximum {self.device.ceiling_max:g})')
+                    self._drop(
+                        now,
+                        f'{self.port_name}: device {self.device.name!r} did not confirm the duty '
+                        f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s (it reports '
+                        f'{self.device.ceiling:g}, maximum {self.device.ceiling_max:g})',
+                    )
                 else:
-                    self._drop(now, f'{self.port_name}: no version answer to hello within '
-                                    f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)')
+                    self._drop(
+                        now,
+                        f'{self.port_name}: no version answer to hello within '
+                        f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)',
+                    )
             elif now - self._t_hello > self.hello_period:
                 self._send_hello(now)
         elif self.state == CONNECTED and now - self._t_frame > self.stale_timeout:

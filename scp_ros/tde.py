@@ -72,9 +72,11 @@ class TimeDelayEstimator:
             raw = self.raw_estimate(x, self.x_prev, self.u_prev)
             if self.bound is not None and not np.all(np.abs(raw) <= self.bound):  # nan fails too
                 self.resets += 1
-                self.reset_reason = (f'TDE one-step estimate {np.array2string(raw, precision=4)} is '
-                                     f'beyond what the physics allows '
-                                     f'({np.array2string(self.bound, precision=4)}): estimator reset')
+                self.reset_reason = (
+                    f'TDE one-step estimate {np.array2string(raw, precision=4)} is '
+                    f'beyond what the physics allows '
+                    f'({np.array2string(self.bound, precision=4)}): estimator reset'
+                )
                 self.reset()
                 self.x_prev = x.copy()
                 return self.estimate

@@ -56,9 +56,11 @@ class TemperatureObserver:
             off = [abs(e - yi) for e, yi in zip(est, y)]
             if not all(o <= self.bound for o in off):   # nan fails too
                 self.resets += 1
-                self.reset_reason = (f'temperature observer estimate {est} is {max(off):.4g} degC off '
-                                     f'the readings {y}, more than a healthy observer can be '
-                                     f'({self.bound:.4g} degC): restarted from the readings')
+                self.reset_reason = (
+                    f'temperature observer estimate {est} is {max(off):.4g} degC off '
+                    f'the readings {y}, more than a healthy observer can be '
+                    f'({self.bound:.4g} degC): restarted from the readings'
+                )
                 est = y
         self.estimate = np.array(est)
         return self.estimate.copy()

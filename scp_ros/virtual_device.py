@@ -76,10 +76,15 @@ class VirtualDevice:
     (:attr:`finished`).
     """
 
-    def __init__(self, config: JointConfig, link: str | None = None, lockstep: bool | None = None,
-                 timeout: float | None = None,
-                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
-                 max_samples: int | None = None):
+    def __init__(
+        self,
+        config: JointConfig,
+        link: str | None = None,
+        lockstep: bool | None = None,
+        timeout: float | None = None,
+        on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
+        max_samples: int | None = None,
+    ):
         v: Mapping[str, Any] = config.values
         self.rig = SimulatedRig(config)
         self.Ts = config.sample_time
@@ -89,12 +94,18 @@ class VirtualDevice:
         self.pwm_bits = config.plant.pwm_bits
         self.on_sample = on_sample
         self.max_samples = max_samples
-        self.sensor_faults = [False, False]  # set True to report that sensor as faulty (rehearsals, tests)
+        self.sensor_faults = [
+            False,
+            False,
+        ]  # set True to report that sensor as faulty (rehearsals, tests)
         self.parser = protocol.FrameParser()
         ceiling = protocol.duty_to_wire(v.get('virtual_device.duty_ceiling_max', 0.2833))
         self.protection = DeviceProtection(
             protocol.temperature_to_wire(v.get('virtual_device.trip_temperature', 82.0)),
-            protocol.temperature_to_wire(v.get('virtual_device.trip_hysteresis', 10.0)), ceiling, ceiling)
+            protocol.temperature_to_wire(v.get('virtual_device.trip_hysteresis', 10.0)),
+            ceiling,
+            ceiling,
+        )
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
                          'disappearances': 0, 'ceiling_frames': 0, 'reset_frames': 0, 'reboots': 0}
         self._lock = threading.RLock()
@@ -167,8 +178,9 @@ class VirtualDevice:
             self._t_boot = self.rig.t
             self.parser.reset()
             p = self.protection   # a power cycle: trips cleared, ceiling back at its default
-            self.protection = DeviceProtection(p.trip_centi_c, p.hysteresis_centi_c, p.ceiling_default,
-                                               p.ceiling_max)
+            self.protection = DeviceProtection(
+                p.trip_centi_c, p.hysteresis_centi_c, p.ceiling_default, p.ceiling_max
+            )
             self.counters['reboots'] += 1
             self._send_version()
 
@@ -241,7 +253,11 @@ class VirtualDevice:
         if expired and not self._watchdog and self._t_duty is not None:
             self.counters['watchdog_trips'] += 1
         self._watchdog = expired
-        wire = (0, 0) if expired else (protocol.duty_to_wire(self._duty[0]), protocol.duty_to_wire(self._duty[1]))
+        wire = (
+            (0, 0)
+            if expired
+            else (protocol.duty_to_wire(self._duty[0]), protocol.duty_to_wire(self._duty[1]))
+        )
         return np.array(self.protection.outputs(*wire), dtype=float) / protocol.DUTY_SCALE
 
     @property
@@ -255,13 +271,16 @@ class VirtualDevice:
         ir1, ir2 = (math.nan if fault or not math.isfinite(ir) else ir
                     for ir, fault in zip((ir1, ir2), self.sensor_faults))
         for bundle, ir in enumerate((ir1, ir2)):  # the device's own checks on its own readings
-            self.protection.observe(bundle, protocol.temperature_to_wire(ir) if math.isfinite(ir) else None)
+            self.protection.observe(
+                bundle, protocol.temperature_to_wire(ir) if math.isfinite(ir) else None
+            )
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
         flags = (protocol.FLAG_WATCHDOG if self._watchdog else 0) | self.protection.take_flags()
         t_device = t - self._t_boot
-        frame = protocol.SampleFrame(self._seq, int(round(t_device * 1000.0)) % 2**32, int(round(counts)),
-                                     ir1, ir2, flags)
+        frame = protocol.SampleFrame(
+            self._seq, int(round(t_device * 1000.0)) % 2**32, int(round(counts)), ir1, ir2, flags
+        )
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
         if self.on_sample is not None:  # before the host can see the frame (e.g. /clock first)
             self.on_sample(frame, self.rig.ground_truth(), self.rig.applied_duty.copy())
@@ -297,8 +316,16 @@ class VirtualDevice:
             now = time.monotonic()
             for frame in self.parser.feed(data):
                 if isinstance(frame, protocol.DutyFrame):
-                    self._duty = np.array([self.protection.clamp(protocol.duty_to_wire(d))
-                                           for d in (frame.d1, frame.d2)], dtype=float) / protocol.DUTY_SCALE
+                    self._duty = (
+                        np.array(
+                            [
+                                self.protection.clamp(protocol.duty_to_wire(d))
+                                for d in (frame.d1, frame.d2)
+                            ],
+                            dtype=float,
+                        )
+                        / protocol.DUTY_SCALE
+                    )
                     self._t_duty = now
                     self._watchdog = False
                     self._got_duty = True
@@ -325,18 +352,30 @@ class VirtualDevice:
         period_us = max(1, int(round(self.Ts * 1e6)))
         timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
         p = self.protection
-        self._write(protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits,
-                                            p.trip_centi_c / protocol.TEMPERATURE_SCALE,
-                                            p.ceiling / protocol.DUTY_SCALE, p.ceiling_max / protocol.DUTY_SCALE))
+        self._write(
+            protocol.encode_version(
+                DEVICE_NAME,
+                period_us,
+                timeout_ms,
+                self.pwm_bits,
+                p.trip_centi_c / protocol.TEMPERATURE_SCALE,
+                p.ceiling / protocol.DUTY_SCALE,
+                p.ceiling_max / protocol.DUTY_SCALE,
+            )
+        )
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description='Simulated SCP rig on a pseudo-terminal (protocol v2).')
+    ap = argparse.ArgumentParser(
+        description='Simulated SCP rig on a pseudo-terminal (protocol v2).'
+    )
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
     ap.add_argument('--link', default=None, help='symlink path to create for the pty slave')
     ap.add_argument('--lockstep', action='store_true', help='one sample per answered duty frame')
     args = ap.parse_args(argv)
-    device = VirtualDevice(load_config(args.config), link=args.link, lockstep=args.lockstep or None)
+    device = VirtualDevice(
+        load_config(args.config), link=args.link, lockstep=args.lockstep or None
+    )
     print(device.start(), flush=True)
     try:
         while True:

@@ -53,7 +53,9 @@ class Graph:
         self.env = ros_env(domain)
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, label: str, module: str, *args: str, priority: bool = False, **kw) -> subprocess.Popen:
+    def start(
+        self, label: str, module: str, *args: str, priority: bool = False, **kw
+    ) -> subprocess.Popen:
         """``priority``: a higher scheduling priority where allowed, as a control loop is deployed."""
         log = open(self.dir / f'{label}.log', 'w')
         p = subprocess.Popen(node_command(module, *args, **kw), env=self.env, stdout=log,
@@ -69,7 +71,9 @@ class Graph:
         try:
             return self.procs[label].wait(timeout)
         except subprocess.TimeoutExpired:
-            raise AssertionError(f'{label} did not finish within {timeout} s:\n{self.log(label)[-3000:]}') from None
+            raise AssertionError(
+                f'{label} did not finish within {timeout} s:\n{self.log(label)[-3000:]}'
+            ) from None
 
     def alive(self, label: str) -> bool:
         return self.procs[label].poll() is None
@@ -93,7 +97,12 @@ def lockstep_run(g: Graph, bag: Path, profile: str, duration: float, ns: str = '
                  params: dict | None = None, timeout: float = 90.0) -> dict[str, int]:
     """The whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``."""
     common = {'use_sim_time': True, **(params or {})}
-    g.start('recorder', 'recorder', ns=ns, params={**common, 'recorder.path': bag, 'recorder.profile': profile})
+    g.start(
+        'recorder',
+        'recorder',
+        ns=ns,
+        params={**common, 'recorder.path': bag, 'recorder.profile': profile},
+    )
     g.start('setpoint', 'setpoint', '--profile', profile, ns=ns, params=common)
     g.start('mpc_controller', 'mpc_controller', ns=ns,
             params={**common, 'mpc_controller.pairing_wait': 1.0,

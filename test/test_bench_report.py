@@ -8,18 +8,49 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
     lat = {'median': 2.0, 'p99': 4.0, 'max': 6.0}
     report = {
         'mpc_default_solver': 'daqp',
-        'mpc': {'daqp': {'step_ms': {'median': 0.09, 'p99': 0.2, 'max': 0.5}, 'speedup_vs_naive_median': 60.0,
-                         'max_first_move_diff_duty': 0.0, 'fallbacks': 0}},
+        'mpc': {
+            'daqp': {
+                'step_ms': {'median': 0.09, 'p99': 0.2, 'max': 0.5},
+                'speedup_vs_naive_median': 60.0,
+                'max_first_move_diff_duty': 0.0,
+                'fallbacks': 0,
+            }
+        },
         'offline': {'realtime_factor': 200.0},
-        'floor': {'lockstep_realtime_factor_at_25Hz': 40.0, 'back_to_back_cycle_ms': lat,
-                  'paced_25Hz_latency_ms': {'median': 1.5, 'p99': 3.0, 'max': 4.0}},
+        'floor': {
+            'lockstep_realtime_factor_at_25Hz': 40.0,
+            'back_to_back_cycle_ms': lat,
+            'paced_25Hz_latency_ms': {'median': 1.5, 'p99': 3.0, 'max': 4.0},
+        },
         'lockstep': {'joints': {'/bench/j0': {'realtime_factor': 20.0}}},
-        'wallclock': {'joints': {'/bench/j0': {'latency_ms': lat, 'missed_deadlines': 0, 'samples': 1500,
-                                                'period_ms': {'median': 40.0, 'max': 45.0}}}},
-        'rate': {'25': {'missed_deadlines': 0, 'samples': 250, 'expected_samples': 250, 'latency_ms': lat,
-                        'period_ms': {'max': 45.0}, 'missed_next_to_a_device_stall': 0},
-                 '200': {'missed_deadlines': 3, 'samples': 2000, 'expected_samples': 2000, 'latency_ms': lat,
-                         'period_ms': {'max': 300.0}, 'missed_next_to_a_device_stall': 3}},
+        'wallclock': {
+            'joints': {
+                '/bench/j0': {
+                    'latency_ms': lat,
+                    'missed_deadlines': 0,
+                    'samples': 1500,
+                    'period_ms': {'median': 40.0, 'max': 45.0},
+                }
+            }
+        },
+        'rate': {
+            '25': {
+                'missed_deadlines': 0,
+                'samples': 250,
+                'expected_samples': 250,
+                'latency_ms': lat,
+                'period_ms': {'max': 45.0},
+                'missed_next_to_a_device_stall': 0,
+            },
+            '200': {
+                'missed_deadlines': 3,
+                'samples': 2000,
+                'expected_samples': 2000,
+                'latency_ms': lat,
+                'period_ms': {'max': 300.0},
+                'missed_next_to_a_device_stall': 3,
+            },
+        },
     }
     text = table(report)
     rows = {line.strip().split('  ')[0]: line for line in text.splitlines()}
@@ -28,7 +59,10 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
     assert '200x' in rows['offline closed loop real-time factor']
     assert '0.50' in rows['graph / middleware floor']                      # 20x of a 40x floor
     assert '0.500' in rows['median added over the middleware floor [ms]']  # 2.0 - 1.5 ms
-    assert re.split(r'\s{2,}', rows['highest sustained rate, no missed deadline [Hz]'].strip())[1] == '25'
+    assert (
+        re.split(r'\s{2,}', rows['highest sustained rate, no missed deadline [Hz]'].strip())[1]
+        == '25'
+    )
     stall_row = rows['the same, not counting misses next to a stall of the device itself [Hz]']
     assert re.split(r'\s{2,}', stall_row.strip())[1] == '200'
 

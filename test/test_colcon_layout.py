@@ -49,9 +49,14 @@ def test_every_executable_is_in_lib_scp_ros(install):
 def test_resource_index_package_xml_and_config(install):
     share = install / 'scp_ros' / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'scp_ros').is_file()
-    assert (share / 'scp_ros' / 'package.xml').is_file() and (share / 'scp_ros' / 'LICENSE').is_file()
+    assert (share / 'scp_ros' / 'package.xml').is_file() and (
+        share / 'scp_ros' / 'LICENSE'
+    ).is_file()
     shipped = sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
-    assert shipped and sorted(p.name for p in (share / 'scp_ros' / 'config').glob('*.yaml')) == shipped
+    assert (
+        shipped
+        and sorted(p.name for p in (share / 'scp_ros' / 'config').glob('*.yaml')) == shipped
+    )
 
 
 def test_installed_executable_runs_and_finds_its_share(install, tmp_path):
@@ -59,8 +64,14 @@ def test_installed_executable_runs_and_finds_its_share(install, tmp_path):
     env = {**os.environ, 'PYTHONPATH': str(site), 'AMENT_PREFIX_PATH': str(install / 'scp_ros'),
            'MPLBACKEND': 'Agg'}
     exe = install / 'scp_ros' / 'lib' / 'scp_ros' / 'simulate'
-    proc = subprocess.run([str(exe), '--duration', '4', '--out', str(tmp_path)], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [str(exe), '--duration', '4', '--out', str(tmp_path)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / 'simulate.png').is_file()
     code = ('from scp_ros.params import default_config_path; print(default_config_path())')

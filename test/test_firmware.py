@@ -17,8 +17,17 @@ ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / 'firmware'
 GCC = shutil.which('gcc')
 pytestmark = pytest.mark.skipif(GCC is None, reason='gcc is not installed')
-COUNTERS = ('frames', 'bad_checksum', 'malformed', 'truncated', 'duplicate', 'out_of_order', 'lost',
-            'resyncs', 'noise_bytes')
+COUNTERS = (
+    'frames',
+    'bad_checksum',
+    'malformed',
+    'truncated',
+    'duplicate',
+    'out_of_order',
+    'lost',
+    'resyncs',
+    'noise_bytes',
+)
 
 
 @pytest.fixture(scope='module')
@@ -43,7 +52,9 @@ def c_parse(harness, data: bytes):
     for line in run(harness, 'parse', data=data).decode().splitlines():
         kind, *v = line.split()
         if kind == 'D':
-            frames.append(p.DutyFrame(int(v[0]), int(v[1]) / p.DUTY_SCALE, int(v[2]) / p.DUTY_SCALE))
+            frames.append(
+                p.DutyFrame(int(v[0]), int(v[1]) / p.DUTY_SCALE, int(v[2]) / p.DUTY_SCALE)
+            )
         elif kind == 'H':
             frames.append(p.HelloFrame(int(v[0])))
         elif kind == 'C':
@@ -72,11 +83,16 @@ def test_c_encoder_matches_python_byte_for_byte(harness):
                 ('scp-uno-1', 2**32 - 1, 65535, 16, -1, 10000, 10000)]
     for name, period, timeout, bits, trip, ceiling, ceiling_max in versions:
         lines.append(f'V {name} {period} {timeout} {bits} {trip} {ceiling} {ceiling_max}')
-        expected += p.encode_version(name, period, timeout, bits, trip / 100, ceiling / 1e4, ceiling_max / 1e4)
+        expected += p.encode_version(
+            name, period, timeout, bits, trip / 100, ceiling / 1e4, ceiling_max / 1e4
+        )
     out = run(harness, 'encode', data=('\n'.join(lines) + '\n').encode())
     assert out == expected
-    assert out.endswith(b'$V,2,scp-uno-1,4294967295,65535,16,-1,10000,10000*'
-                        + f'{p.crc16(b"V,2,scp-uno-1,4294967295,65535,16,-1,10000,10000"):04X}'.encode() + b'\n')
+    assert out.endswith(
+        b'$V,2,scp-uno-1,4294967295,65535,16,-1,10000,10000*'
+        + f'{p.crc16(b"V,2,scp-uno-1,4294967295,65535,16,-1,10000,10000"):04X}'.encode()
+        + b'\n'
+    )
     parsed = p.FrameParser().feed(out)
     assert len(parsed) == 2003
     assert parsed[-3] == p.VersionFrame(2, 'scp-uno-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)
@@ -95,7 +111,9 @@ def corrupted_command_stream(seed: int, n: int) -> bytes:
             stream += p.encode_ceiling(rng.randint(0, 10000) / 1e4)
         if rng.random() < 0.01:
             stream += p.encode_reset(rng.randint(1, 3))
-        line = bytearray(p.encode_duty(seq % 65536, rng.randint(0, 10000) / 1e4, rng.randint(0, 10000) / 1e4))
+        line = bytearray(
+            p.encode_duty(seq % 65536, rng.randint(0, 10000) / 1e4, rng.randint(0, 10000) / 1e4)
+        )
         roll = rng.random()
         if roll < 0.08:
             for b in rng.sample(range(8 * (len(line) - 1)), rng.randint(1, 3)):
@@ -123,13 +141,21 @@ def test_c_parser_agrees_with_python_on_corrupted_streams(harness, seed):
     assert len(c_frames) > 2000 and c_counters['bad_checksum'] > 0 and c_counters['duplicate'] > 0
 
 
-@given(st.lists(st.one_of(st.binary(max_size=40),
-                          st.builds(p.encode_duty, st.integers(0, 65535), st.just(0.5), st.just(0.25)),
-                          st.just(p.encode_hello()),
-                          st.builds(p.encode_ceiling, st.integers(0, 10000).map(lambda c: c / 1e4)),
-                          st.builds(p.encode_reset, st.integers(1, 3)),
-                          st.sampled_from([b'$C,10001*', b'$R,0*', b'$R,4*', b'$C,-1*', b'$C,1,2*', b'$R*'])
-                          .map(lambda h: h + f'{p.crc16(h[1:-1]):04X}\n'.encode())), max_size=30))
+@given(
+    st.lists(
+        st.one_of(
+            st.binary(max_size=40),
+            st.builds(p.encode_duty, st.integers(0, 65535), st.just(0.5), st.just(0.25)),
+            st.just(p.encode_hello()),
+            st.builds(p.encode_ceiling, st.integers(0, 10000).map(lambda c: c / 1e4)),
+            st.builds(p.encode_reset, st.integers(1, 3)),
+            st.sampled_from([b'$C,10001*', b'$R,0*', b'$R,4*', b'$C,-1*', b'$C,1,2*', b'$R*']).map(
+                lambda h: h + f'{p.crc16(h[1:-1]):04X}\n'.encode()
+            ),
+        ),
+        max_size=30,
+    )
+)
 @settings(max_examples=40, deadline=None)
 def test_c_parser_agrees_with_python_on_arbitrary_bytes(harness, chunks):
     data = b''.join(chunks)
@@ -157,8 +183,19 @@ def test_mlx90614_pec_matches_the_datasheet_example_and_python(harness):
     assert dp.mlx90614_decode(0x5A, 0x07, 0xD2, 0x3A, 0x31) is None
 
 
-@given(st.lists(st.tuples(st.sampled_from([0x5A, 0x5B]), st.sampled_from([0x06, 0x07]), st.integers(0, 255),
-                          st.integers(0, 255), st.one_of(st.none(), st.integers(0, 255))), min_size=1, max_size=60))
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([0x5A, 0x5B]),
+            st.sampled_from([0x06, 0x07]),
+            st.integers(0, 255),
+            st.integers(0, 255),
+            st.one_of(st.none(), st.integers(0, 255)),
+        ),
+        min_size=1,
+        max_size=60,
+    )
+)
 @settings(max_examples=40, deadline=None)
 def test_c_thermometer_read_checks_agree_with_python(harness, reads):
     """
@@ -202,7 +239,11 @@ def py_protect(args: tuple[int, int, int, int], script: list[str]) -> list[str]:
 
 
 def c_protect(harness, args, script: list[str]) -> list[str]:
-    return run(harness, 'protect', *map(str, args), data=('\n'.join(script) + '\n').encode()).decode().splitlines()
+    return (
+        run(harness, 'protect', *map(str, args), data=('\n'.join(script) + '\n').encode())
+        .decode()
+        .splitlines()
+    )
 
 
 steps = st.one_of(
@@ -226,36 +267,101 @@ def test_c_protection_agrees_with_python_step_for_step(harness, script, args):
 def test_c_protection_trips_latches_and_resets_only_when_cool(harness):
     args = (dp.TRIP_CENTI_C, dp.HYSTERESIS_CENTI_C, dp.CEILING_MAX, dp.CEILING_MAX)
     script = [
-        'U 1000 1000',                                # no valid read yet: both sensors faulted
+        'U 1000 1000',  # no valid read yet: both sensors faulted
         'F',
-        'O 0 1 5000', 'O 1 1 5000', 'U 1000 1000', 'F',
-        'D 5000 2000', 'F', 'F',                      # clamped to 2833, flagged once
-        'O 0 1 8200', 'U 1000 1000', 'F',             # 82.00 degC trips bundle 1: both off
-        'O 0 1 7500', 'R 1', 'U 1000 1000',           # 75 degC: above 82 - 10, refused
-        'O 0 0 0', 'O 0 1 6000', 'U 1000 1000', 'F',  # cooled, still latched
-        'O 1 0 0', 'U 1000 1000', 'R 3', 'U 1000 1000', 'F',  # bundle 2 faulted: only its output off
-        'C 9000', 'C 1000', 'H', 'C 1000', 'D 2000 500', 'F',
+        'O 0 1 5000',
+        'O 1 1 5000',
+        'U 1000 1000',
+        'F',
+        'D 5000 2000',
+        'F',
+        'F',  # clamped to 2833, flagged once
+        'O 0 1 8200',
+        'U 1000 1000',
+        'F',  # 82.00 degC trips bundle 1: both off
+        'O 0 1 7500',
+        'R 1',
+        'U 1000 1000',  # 75 degC: above 82 - 10, refused
+        'O 0 0 0',
+        'O 0 1 6000',
+        'U 1000 1000',
+        'F',  # cooled, still latched
+        'O 1 0 0',
+        'U 1000 1000',
+        'R 3',
+        'U 1000 1000',
+        'F',  # bundle 2 faulted: only its output off
+        'C 9000',
+        'C 1000',
+        'H',
+        'C 1000',
+        'D 2000 500',
+        'F',
     ]
     out = c_protect(harness, args, script)
     assert out == py_protect(args, script)
-    assert out == ['u 0 0', f'f {p.FLAG_SENSOR_1_FAULT | p.FLAG_SENSOR_2_FAULT}',
-                   'u 1000 1000', 'f 0',
-                   'd 2833 2000', f'f {p.FLAG_CLAMPED}', 'f 0',
-                   'u 0 0', f'f {p.FLAG_TRIP_1}',
-                   'r 1 1', 'u 0 0',
-                   'u 0 0', f'f {p.FLAG_TRIP_1}',
-                   'u 0 0', 'r 0 1', 'u 1000 0', f'f {p.FLAG_SENSOR_2_FAULT}',
-                   'c 1 2833', 'c 0 2833', 'c 1 1000', 'd 1000 500', f'f {p.FLAG_SENSOR_2_FAULT | p.FLAG_CLAMPED}']
+    assert out == [
+        'u 0 0',
+        f'f {p.FLAG_SENSOR_1_FAULT | p.FLAG_SENSOR_2_FAULT}',
+        'u 1000 1000',
+        'f 0',
+        'd 2833 2000',
+        f'f {p.FLAG_CLAMPED}',
+        'f 0',
+        'u 0 0',
+        f'f {p.FLAG_TRIP_1}',
+        'r 1 1',
+        'u 0 0',
+        'u 0 0',
+        f'f {p.FLAG_TRIP_1}',
+        'u 0 0',
+        'r 0 1',
+        'u 1000 0',
+        f'f {p.FLAG_SENSOR_2_FAULT}',
+        'c 1 2833',
+        'c 0 2833',
+        'c 1 1000',
+        'd 1000 500',
+        f'f {p.FLAG_SENSOR_2_FAULT | p.FLAG_CLAMPED}',
+    ]
 
 
-@pytest.mark.parametrize('script, expected', [
-    (['O 0 1 2500', 'O 1 1 8199', 'F', 'O 1 1 8200', 'F'], ['f 0', f'f {p.FLAG_TRIP_2}']),    # trip at the limit
-    (['O 0 1 2500', 'O 1 1 8300', 'O 1 1 7200', 'R 2', 'O 1 1 7199', 'R 2', 'F'], ['r 2 1', 'r 0 1', 'f 0']),  # 72 degC
-    (['O 1 1 2500', 'O 0 1 8300', 'O 0 1 6000', 'O 0 0 0', 'R 1', 'F'],             # faulted: cause unknown, refused
-     ['r 1 1', f'f {p.FLAG_TRIP_1 | p.FLAG_SENSOR_1_FAULT}']),
-    (['O 0 1 2500', 'O 1 1 2500', 'D 2833 2834', 'F', 'C 20000', 'D 10000 0', 'F'],  # the maximum holds
-     ['d 2833 2833', f'f {p.FLAG_CLAMPED}', 'c 1 2833', 'd 2833 0', f'f {p.FLAG_CLAMPED}']),
-])
+@pytest.mark.parametrize(
+    'script, expected',
+    [
+        (
+            ['O 0 1 2500', 'O 1 1 8199', 'F', 'O 1 1 8200', 'F'],
+            ['f 0', f'f {p.FLAG_TRIP_2}'],
+        ),  # trip at the limit
+        (
+            ['O 0 1 2500', 'O 1 1 8300', 'O 1 1 7200', 'R 2', 'O 1 1 7199', 'R 2', 'F'],
+            ['r 2 1', 'r 0 1', 'f 0'],
+        ),  # 72 degC
+        (
+            [
+                'O 1 1 2500',
+                'O 0 1 8300',
+                'O 0 1 6000',
+                'O 0 0 0',
+                'R 1',
+                'F',
+            ],  # faulted: cause unknown, refused
+            ['r 1 1', f'f {p.FLAG_TRIP_1 | p.FLAG_SENSOR_1_FAULT}'],
+        ),
+        (
+            [
+                'O 0 1 2500',
+                'O 1 1 2500',
+                'D 2833 2834',
+                'F',
+                'C 20000',
+                'D 10000 0',
+                'F',
+            ],  # the maximum holds
+            ['d 2833 2833', f'f {p.FLAG_CLAMPED}', 'c 1 2833', 'd 2833 0', f'f {p.FLAG_CLAMPED}'],
+        ),
+    ],
+)
 def test_c_protection_limits_at_their_boundaries(harness, script, expected):
     args = (dp.TRIP_CENTI_C, dp.HYSTERESIS_CENTI_C, dp.CEILING_MAX, dp.CEILING_MAX)
     assert c_protect(harness, args, script) == expected == py_protect(args, script)
@@ -264,16 +370,46 @@ def test_c_protection_limits_at_their_boundaries(harness, script, expected):
 AVR_CORE = Path('/usr/share/arduino/hardware/arduino/avr')  # Debian's arduino-core-avr
 
 
-@pytest.mark.skipif(shutil.which('avr-g++') is None or not (AVR_CORE / 'cores/arduino/Arduino.h').exists(),
-                    reason='no AVR toolchain (Debian: gcc-avr avr-libc arduino-core-avr)')
+@pytest.mark.skipif(
+    shutil.which('avr-g++') is None or not (AVR_CORE / 'cores/arduino/Arduino.h').exists(),
+    reason='no AVR toolchain (Debian: gcc-avr avr-libc arduino-core-avr)',
+)
 def test_sketch_compiles_for_arduino_uno(tmp_path):
     flags = ['-mmcu=atmega328p', '-DF_CPU=16000000L', '-DARDUINO=10819', '-DARDUINO_AVR_UNO',
              '-DARDUINO_ARCH_AVR', '-Os', '-Wall', '-Wextra', '-Werror',
              f'-I{AVR_CORE / "cores/arduino"}', f'-I{AVR_CORE / "variants/standard"}',
              f'-I{AVR_CORE / "libraries/Wire/src"}', f'-I{FIRMWARE / "scp_device"}']
     for source in ('scp_protocol', 'scp_protection'):
-        subprocess.run(['avr-gcc', *flags, '-std=gnu11', '-c', str(FIRMWARE / 'scp_device' / f'{source}.c'),
-                        '-o', str(tmp_path / f'{source}.o')], check=True, capture_output=True, timeout=120)
-    subprocess.run(['avr-g++', *flags, '-std=gnu++11', '-fno-exceptions', '-x', 'c++', '-include', 'Arduino.h',
-                    '-c', str(FIRMWARE / 'scp_device' / 'scp_device.ino'), '-o', str(tmp_path / 'sketch.o')],
-                   check=True, capture_output=True, timeout=120)
+        subprocess.run(
+            [
+                'avr-gcc',
+                *flags,
+                '-std=gnu11',
+                '-c',
+                str(FIRMWARE / 'scp_device' / f'{source}.c'),
+                '-o',
+                str(tmp_path / f'{source}.o'),
+            ],
+            check=True,
+            capture_output=True,
+            timeout=120,
+        )
+    subprocess.run(
+        [
+            'avr-g++',
+            *flags,
+            '-std=gnu++11',
+            '-fno-exceptions',
+            '-x',
+            'c++',
+            '-include',
+            'Arduino.h',
+            '-c',
+            str(FIRMWARE / 'scp_device' / 'scp_device.ino'),
+            '-o',
+            str(tmp_path / 'sketch.o'),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )

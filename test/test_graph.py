@@ -74,7 +74,11 @@ def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
     np.testing.assert_allclose(log.t, offline.log.t, atol=1e-9)
     on_graph = compute_metrics(log)
     for key in ('max_abs_error_deg', 'rms_error_deg'):
-        assert abs(on_graph[key] - offline.metrics[key]) < 0.02, (key, on_graph[key], offline.metrics[key])
+        assert abs(on_graph[key] - offline.metrics[key]) < 0.02, (
+            key,
+            on_graph[key],
+            offline.metrics[key],
+        )
     assert abs(on_graph['max_temperature_c'] - offline.metrics['max_temperature_c']) < 0.02
     assert np.degrees(np.max(np.abs(log.theta - offline.log.theta))) < 0.02
     assert np.ptp(log.theta_ref) > 0.5 * DEG, 'the preview trajectory reached the controller'
@@ -95,13 +99,33 @@ def test_two_namespaces_run_side_by_side_without_crosstalk(graph, tmp_path):
     for ns, (angle, ts) in joints.items():
         tag = ns.strip('/')
         g.start(f'{tag}_recorder', 'recorder', ns=ns, params={'recorder.path': tmp_path / tag})
-        g.start(f'{tag}_setpoint', 'setpoint', '--angle-deg', str(angle), '--temperature-offset', str(ts), ns=ns)
-        g.start(f'{tag}_controller', 'mpc_controller', ns=ns, params={'mpc_controller.wait_for_setpoint': True})
+        g.start(
+            f'{tag}_setpoint',
+            'setpoint',
+            '--angle-deg',
+            str(angle),
+            '--temperature-offset',
+            str(ts),
+            ns=ns,
+        )
+        g.start(
+            f'{tag}_controller',
+            'mpc_controller',
+            ns=ns,
+            params={'mpc_controller.wait_for_setpoint': True},
+        )
         g.start(f'{tag}_bridge', 'sensor_bridge', ns=ns)
     for ns in joints:
         tag = ns.strip('/')
-        g.start(f'{tag}_plant', 'plant_sim', ns=ns, params={
-            'sim.duration': 6.0, 'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint,recorder'})
+        g.start(
+            f'{tag}_plant',
+            'plant_sim',
+            ns=ns,
+            params={
+                'sim.duration': 6.0,
+                'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint,recorder',
+            },
+        )
     for ns in joints:
         assert g.wait(f'{ns.strip("/")}_plant', 60) == 0
     time.sleep(1.0)
@@ -181,37 +205,65 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
 
     # The full loop, wall clock, with a valid setpoint; then garbage from a tester node.
     ns = '/bad'
-    g.start('plant', 'plant_sim', ns=ns, params={'sim.wait_for_nodes': 'sensor_bridge,mpc_controller'})
+    g.start(
+        'plant', 'plant_sim', ns=ns, params={'sim.wait_for_nodes': 'sensor_bridge,mpc_controller'}
+    )
     g.start('controller', 'mpc_controller', ns=ns)
     g.start('bridge', 'sensor_bridge', ns=ns)
     g.start('nosensor', 'mpc_controller', ns='/nosensor')
     rclpy, ctx, node = _tester(domain, monkeypatch)
     try:
         pwm, state, diags, nosensor_cmd = [], [], [], []
-        node.create_subscription(Float64MultiArray, f'{ns}/device/pwm', lambda m: pwm.append(list(m.data)), SENSOR_QOS)
-        node.create_subscription(Float64MultiArray, f'{ns}/controller/state', lambda m: state.append(list(m.data)), SENSOR_QOS)
-        node.create_subscription(Float64MultiArray, '/nosensor/pwm_cmd', lambda m: nosensor_cmd.append(list(m.data)), SENSOR_QOS)
+        node.create_subscription(
+            Float64MultiArray, f'{ns}/device/pwm', lambda m: pwm.append(list(m.data)), SENSOR_QOS
+        )
+        node.create_subscription(
+            Float64MultiArray,
+            f'{ns}/controller/state',
+            lambda m: state.append(list(m.data)),
+            SENSOR_QOS,
+        )
+        node.create_subscription(
+            Float64MultiArray,
+            '/nosensor/pwm_cmd',
+            lambda m: nosensor_cmd.append(list(m.data)),
+            SENSOR_QOS,
+        )
         node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, COMMAND_QOS)
         pub = {k: node.create_publisher(Float64, f'{ns}/setpoint/{k}', COMMAND_QOS)
                for k in ('angle', 'stiffness', 'temperature_offset')}
         pub_cmd = node.create_publisher(Float64MultiArray, f'{ns}/pwm_cmd', SENSOR_QOS)
-        _spin(rclpy, node, 30.0, until=lambda: len(state) > 10 and pub['angle'].get_subscription_count())
+        _spin(
+            rclpy,
+            node,
+            30.0,
+            until=lambda: len(state) > 10 and pub['angle'].get_subscription_count(),
+        )
         assert len(state) > 10, g.log('plant')
         pub['angle'].publish(Float64(data=5 * DEG))
         pub['temperature_offset'].publish(Float64(data=10.0))
         _spin(rclpy, node, 1.0)
         n_before = len(state)
-        for topic, value in (('angle', math.nan), ('angle', math.inf), ('angle', 1e9),
-                             ('stiffness', -1.0), ('stiffness', math.nan), ('temperature_offset', math.inf),
-                             ('temperature_offset', 1e6)):
+        for topic, value in (
+            ('angle', math.nan),
+            ('angle', math.inf),
+            ('angle', 1e9),
+            ('stiffness', -1.0),
+            ('stiffness', math.nan),
+            ('temperature_offset', math.inf),
+            ('temperature_offset', 1e6),
+        ):
             pub[topic].publish(Float64(data=value))
         for data in ([math.nan, 0.5], [0.5], [0.1, 0.2, 0.3], [2.0, -1.0], [math.inf, 0.0]):
             pub_cmd.publish(Float64MultiArray(data=data))
         def counted():
             c = _diag_values(diags, f'{ns}/mpc_controller')
             b = _diag_values(diags, f'{ns}/sensor_bridge')
-            return (int(c.get('rejected_setpoints', 0)) >= 5 and int(b.get('dropped_commands', 0)) >= 4
-                    and len(state) > n_before + 20)
+            return (
+                int(c.get('rejected_setpoints', 0)) >= 5
+                and int(b.get('dropped_commands', 0)) >= 4
+                and len(state) > n_before + 20
+            )
         _spin(rclpy, node, 15.0, until=counted)
         assert len(state) > n_before + 20, 'the loop kept running'
         refs = np.array(state[n_before:])[:, 1]
@@ -233,7 +285,9 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
                                else ParameterType.PARAMETER_INTEGER,
                                double_value=value if isinstance(value, float) else 0.0,
                                integer_value=value if isinstance(value, int) else 0)
-            fut = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+            fut = client.call_async(
+                SetParameters.Request(parameters=[Parameter(name=name, value=v)])
+            )
             _spin(rclpy, node, 10.0, until=fut.done)
             return fut.result().results[0]
         assert set_param('mpc.weight_du', 0.1).successful
@@ -244,7 +298,10 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
 
         # A missing temperature stream: zero heating and ERROR, then control resumes.
         pub_js = node.create_publisher(JointState, '/nosensor/joint_states', SENSOR_QOS)
-        pub_t = [node.create_publisher(Temperature, f'/nosensor/bundle_{i}/temperature', SENSOR_QOS) for i in (1, 2)]
+        pub_t = [
+            node.create_publisher(Temperature, f'/nosensor/bundle_{i}/temperature', SENSOR_QOS)
+            for i in (1, 2)
+        ]
         pub_sp = node.create_publisher(Float64, '/nosensor/setpoint/angle', COMMAND_QOS)
         _spin(rclpy, node, 10.0, until=lambda: pub_js.get_subscription_count() > 0)
         pub_sp.publish(Float64(data=5 * DEG))
@@ -264,13 +321,19 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
                 _spin(rclpy, node, 0.04)
         def reported():
             d = _diag_values(diags, '/nosensor/mpc_controller')
-            return len(nosensor_cmd) > 10 and d.get('level') == 2 and 'temperatures' in d['message']
+            return (
+                len(nosensor_cmd) > 10 and d.get('level') == 2 and 'temperatures' in d['message']
+            )
         feed(15.0, temperatures=False, until=reported)
         assert nosensor_cmd and all(d == [0.0, 0.0] for d in nosensor_cmd)
         d = _diag_values(diags, '/nosensor/mpc_controller')
         assert d['level'] == 2 and 'temperatures' in d['message'], d
         nosensor_cmd.clear()
-        feed(10.0, temperatures=True, until=lambda: len(nosensor_cmd) > 20 and any(max(c) > 0.0 for c in nosensor_cmd))
+        feed(
+            10.0,
+            temperatures=True,
+            until=lambda: len(nosensor_cmd) > 20 and any(max(c) > 0.0 for c in nosensor_cmd),
+        )
         assert any(max(c) > 0.0 for c in nosensor_cmd), 'control resumed with fresh temperatures'
         assert all(np.isfinite(c).all() and min(c) >= 0.0 and max(c) <= 1.0 for c in nosensor_cmd)
         for label in ('plant', 'controller', 'bridge', 'nosensor'):
@@ -296,10 +359,22 @@ def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
     g.start('setpoint', 'setpoint', '--angle-deg', '5', '--stiffness', '0.45')
     # The loop (plant, bridge, controller) at nice -10 where allowed: the machine running the
     # tests may be shared; a deployed controller gets its CPU the same way.
-    g.start('controller', 'mpc_controller', params={'mpc_controller.wait_for_setpoint': True}, priority=True)
+    g.start(
+        'controller',
+        'mpc_controller',
+        params={'mpc_controller.wait_for_setpoint': True},
+        priority=True,
+    )
     g.start('bridge', 'sensor_bridge', priority=True)
-    g.start('plant', 'plant_sim', priority=True, params={'sim.duration': 20.0,
-                                          'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint,recorder'})
+    g.start(
+        'plant',
+        'plant_sim',
+        priority=True,
+        params={
+            'sim.duration': 20.0,
+            'sim.wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint,recorder',
+        },
+    )
     assert g.wait('plant', 60) == 0
     time.sleep(1.5)
     g.stop()

@@ -37,7 +37,9 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
     from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS, to_stamp
 
     ns = '/rob'
-    graph.start('plant', 'plant_sim', ns=ns, params={'sim.wait_for_nodes': 'sensor_bridge,mpc_controller'})
+    graph.start(
+        'plant', 'plant_sim', ns=ns, params={'sim.wait_for_nodes': 'sensor_bridge,mpc_controller'}
+    )
     graph.start('controller', 'mpc_controller', ns=ns)
     graph.start('bridge', 'sensor_bridge', ns=ns)
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -77,9 +79,14 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
             msg = JointTrajectory(joint_names=[JOINT, f'{JOINT}/stiffness'])   # stamp 0: now
             for k in range(100):
                 ns_ = k * 40_000_000
-                msg.points.append(JointTrajectoryPoint(
-                    positions=[float(angle[k]), float(stiffness[k])],
-                    time_from_start=Duration(sec=ns_ // 1_000_000_000, nanosec=ns_ % 1_000_000_000)))
+                msg.points.append(
+                    JointTrajectoryPoint(
+                        positions=[float(angle[k]), float(stiffness[k])],
+                        time_from_start=Duration(
+                            sec=ns_ // 1_000_000_000, nanosec=ns_ % 1_000_000_000
+                        ),
+                    )
+                )
             return msg
 
         spin(30.0, until=lambda: len(state) > 10 and pub.get_subscription_count() > 0)
@@ -92,7 +99,11 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
         nan_angles[50] = math.nan
         pub.publish(trajectory(nan_angles, np.full(100, 0.45)))
         pub.publish(trajectory(np.full(100, good), np.linspace(0.45, -0.1, 100)))
-        spin(15.0, until=lambda: int(controller_status().get('rejected_setpoints', 0)) >= 2 and len(state) > n + 25)
+        spin(
+            15.0,
+            until=lambda: int(controller_status().get('rejected_setpoints', 0)) >= 2
+            and len(state) > n + 25,
+        )
         d = controller_status()
         assert int(d['rejected_setpoints']) >= 2, d
         assert d['level'] == 1 and d['callback_errors'] == '0', d
@@ -120,7 +131,11 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
             pub_js.publish(js)
             spin(0.04)
         m = len(state)
-        spin(15.0, until=lambda: int(controller_status().get('time_jumps', 0)) >= 2 and len(state) > m + 25)
+        spin(
+            15.0,
+            until=lambda: int(controller_status().get('time_jumps', 0)) >= 2
+            and len(state) > m + 25,
+        )
         d = controller_status()
         assert int(d['time_jumps']) >= 2 and d['level'] == 1, d
         assert len(state) > m + 25 and d['callback_errors'] == '0'

@@ -27,12 +27,25 @@ def test_setpoint_flags_give_the_profiles_of_references():
     assert _profile('--angle-deg', '5', '--stiffness', '0.45') is None       # a constant
     p = _profile('--profile', 'composite_sine')
     assert p.name == 'composite_sine' and p.temperature_offset is not None
-    p = _profile('--profile', 'step', '--start-deg', '2', '--end-deg', '8', '--at', '4', '--stiffness', '0.4')
+    p = _profile(
+        '--profile',
+        'step',
+        '--start-deg',
+        '2',
+        '--end-deg',
+        '8',
+        '--at',
+        '4',
+        '--stiffness',
+        '0.4',
+    )
     assert p.angle(3.9) == pytest.approx(2 * DEG) and p.angle(4.0) == pytest.approx(8 * DEG)
     assert p.stiffness(0.0) == pytest.approx(0.4)
     p = _profile('--profile', 'multi_step', '--values-deg', '3,6,9', '--period', '10')
     assert p.duration == 30.0 and p.angle(25.0) == pytest.approx(9 * DEG)
-    p = _profile('--profile', 'sine', '--offset-deg', '5', '--amplitude-deg', '1', '--frequency', '0.25')
+    p = _profile(
+        '--profile', 'sine', '--offset-deg', '5', '--amplitude-deg', '1', '--frequency', '0.25'
+    )
     assert p.angle(1.0) == pytest.approx(6 * DEG)
 
 
@@ -40,7 +53,9 @@ def test_setpoint_flags_refuse_two_kinds_at_once():
     with pytest.raises(SystemExit):
         build_parser().parse_args(['--angle-deg', '5', '--profile', 'angle_steps'])
     with pytest.raises(SystemExit):
-        build_parser().parse_args(['--angle-deg', '5', '--stiffness', '0.4', '--temperature-offset', '9'])
+        build_parser().parse_args(
+            ['--angle-deg', '5', '--stiffness', '0.4', '--temperature-offset', '9']
+        )
 
 
 def _write_bag(path, n, with_state=True):
@@ -51,18 +66,25 @@ def _write_bag(path, n, with_state=True):
     Layout = ts.types['std_msgs/msg/MultiArrayLayout']
 
     def arr(data):
-        return ts.serialize_cdr(Arr(layout=Layout(dim=[], data_offset=0), data=np.array(data, float)),
-                                'std_msgs/msg/Float64MultiArray')
+        return ts.serialize_cdr(
+            Arr(layout=Layout(dim=[], data_offset=0), data=np.array(data, float)),
+            'std_msgs/msg/Float64MultiArray',
+        )
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         w.set_custom_data('scp_ros.values', json.dumps({'recorder.profile': 'stiffness_hold'}))
         w.set_custom_data('scp_ros.namespace', '/scp')
         topics = ['sim/ground_truth', 'pwm_cmd'] + (['controller/state'] if with_state else [])
-        conns = {t: w.add_connection(f'/scp/{t}', 'std_msgs/msg/Float64MultiArray', typestore=ts) for t in topics}
+        conns = {
+            t: w.add_connection(f'/scp/{t}', 'std_msgs/msg/Float64MultiArray', typestore=ts)
+            for t in topics
+        }
         for k in range(n):
             t = 0.04 * k
             w.write(conns['sim/ground_truth'], k, arr([t, 0.08, 0.0, 30.0, 31.0, 0.4]))
             if with_state:
-                w.write(conns['controller/state'], k, arr([t, 0.0873, 11.0, 0.41, 1.0, 2.0, 1e-4, 0]))
+                w.write(
+                    conns['controller/state'], k, arr([t, 0.0873, 11.0, 0.41, 1.0, 2.0, 1e-4, 0])
+                )
             w.write(conns['pwm_cmd'], k, arr([0.1, 0.2]))
 
 
@@ -72,7 +94,9 @@ def test_plot_rebuilds_the_run_log_from_a_bag(tmp_path):
     assert log.t.size == 30 and log.name == 'stiffness_hold'
     np.testing.assert_allclose(log.theta_ref, 0.0873)
     R, V = defaults()['model.R'], defaults()['model.V_supply']
-    np.testing.assert_allclose(log.duty, [[1.0 * R / V**2, 2.0 * R / V**2]] * 30)   # from the powers
+    np.testing.assert_allclose(
+        log.duty, [[1.0 * R / V**2, 2.0 * R / V**2]] * 30
+    )  # from the powers
     assert log.T_max == defaults()['model.T_max']
     assert log.steady_windows == []       # the 1.2 s run ends before the first window opens
 
@@ -93,9 +117,14 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
 
     from scp_ros.nodes.setpoint import SetpointNode
     for origin, start in ((0.0, -0.04), (0.0, 0.0), (12.5, -0.04)):
-        fake = SimpleNamespace(origin=origin, Ts=0.04, params={'setpoint.preview_s': 1.0},
-                               profile=_profile('--profile', 'composite_sine'), kind='temperature_offset',
-                               joint_name='scp_joint')
+        fake = SimpleNamespace(
+            origin=origin,
+            Ts=0.04,
+            params={'setpoint.preview_s': 1.0},
+            profile=_profile('--profile', 'composite_sine'),
+            kind='temperature_offset',
+            joint_name='scp_joint',
+        )
         msg = SetpointNode.trajectory(fake, start)
         ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
         assert msg.header.stamp.sec >= 0 and ns > 0, (origin, msg.header.stamp)

@@ -37,7 +37,9 @@ def test_zoh_matches_a_stiff_ode_integration(m):
     dm = mdl.DiscreteModel.from_params(m, 0.04)
     x0 = np.array([0.05, -0.1, 10.0, 20.0])
     u = np.array([12.0, 30.0])
-    sol = solve_ivp(lambda t, x: A @ x + B @ u, (0, 0.04), x0, method='Radau', rtol=1e-11, atol=1e-13)
+    sol = solve_ivp(
+        lambda t, x: A @ x + B @ u, (0, 0.04), x0, method='Radau', rtol=1e-11, atol=1e-13
+    )
     np.testing.assert_allclose(dm.step(x0, u), sol.y[:, -1], rtol=1e-7, atol=1e-9)
 
 

@@ -29,7 +29,9 @@ def controller():
 @given(theta=st.floats(-0.4, 0.4), thetadot=st.floats(-2.0, 2.0), T1=st.floats(15.0, 110.0),
        T2=st.floats(15.0, 110.0), ref=st.floats(-0.3, 0.3), T_s=st.floats(-5.0, 60.0),
        horizon_rows=st.booleans())
-def test_first_move_respects_every_bound(controller, theta, thetadot, T1, T2, ref, T_s, horizon_rows):
+def test_first_move_respects_every_bound(
+    controller, theta, thetadot, T1, T2, ref, T_s, horizon_rows
+):
     c = controller
     c.reset()
     c.update({'mpc.horizon_temperature_limit': horizon_rows})
@@ -93,7 +95,9 @@ def test_reading_above_T_max_gives_finite_bounded_output():
         assert res.status in ('ok', 'fallback')
         assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0) & (res.duty <= 1))
         assert res.power[1] == 0.0
-        assert any('bundle 2 reading' in w for w in res.warnings) == (k == 0)   # once, then throttled
+        assert any('bundle 2 reading' in w for w in res.warnings) == (
+            k == 0
+        )  # once, then throttled
 
 
 class FailingBackend:
@@ -122,7 +126,9 @@ def test_failed_solve_falls_back_and_is_counted(backend):
     c.mpc.backend = backend()
     res = c.step(JointSample(0.04, 0.0, 0.0, 30.0, 40.0))
     assert res.status == 'fallback' and c.fallback_count == 1
-    np.testing.assert_allclose(res.power, mdl.power_from_duty(c.model, mdl.duty_from_power(c.model, plan[2:4])))
+    np.testing.assert_allclose(
+        res.power, mdl.power_from_duty(c.model, mdl.duty_from_power(c.model, plan[2:4]))
+    )
     for k in range(2, 30):   # keeps running on fallbacks, always bounded
         res = c.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 79.5))
         assert res.status == 'fallback' and np.all(np.isfinite(res.duty))
@@ -138,7 +144,9 @@ def test_fallback_without_plan_is_zero():
     assert res.status == 'fallback' and np.all(res.duty == 0.0)
 
 
-@pytest.mark.parametrize('bad', [dict(theta=float('nan')), dict(T1=float('inf')), dict(t=float('nan'))])
+@pytest.mark.parametrize(
+    'bad', [dict(theta=float('nan')), dict(T1=float('inf')), dict(t=float('nan'))]
+)
 def test_untrusted_sample_gives_zero_heating(bad):
     c = JointController(values())
     s = dict(t=0.0, theta=0.0, thetadot=0.0, T1=30.0, T2=30.0)
@@ -154,8 +162,9 @@ def test_stiffness_setpoint_maps_through_the_model_and_clamps_with_warning():
     assert c.set_stiffness(0.45) is None
     res = c.step(JointSample(0.0, 5 * DEG, 0.0, 40.0, 60.0))
     assert res.stiffness_command == 0.45
-    assert res.temperature_sum_target == pytest.approx(mdl.temperature_sum_for_stiffness(m, 0.45), abs=1e-9) \
-        or res.temperature_sum_target > mdl.temperature_sum_for_stiffness(m, 0.45)  # raised by the load
+    target = mdl.temperature_sum_for_stiffness(m, 0.45)
+    assert (res.temperature_sum_target == pytest.approx(target, abs=1e-9)
+            or res.temperature_sum_target > target)  # raised by the load
     fr = mdl.feasible_range(m.replace(T_max=m.T_max - c.margin), 5 * DEG)
     w = c.set_stiffness(10.0)
     assert w is not None and 'clamped' in w and c._stiffness == pytest.approx(fr.stiffness_max)
@@ -171,15 +180,24 @@ def test_paper_T_s_form_sum_target():
     c.set_angle(5 * DEG)
     c.set_temperature_offset(10.0)
     res = c.step(JointSample(0.0, 5 * DEG, 0.0, 40.0, 60.0))
-    assert res.temperature_sum_target == pytest.approx(mdl.paper_K(c.model) * 5 * DEG + 10.0, rel=1e-6)
-    assert res.stiffness_command == pytest.approx(mdl.joint_stiffness(c.model, res.temperature_sum_target))
+    assert res.temperature_sum_target == pytest.approx(
+        mdl.paper_K(c.model) * 5 * DEG + 10.0, rel=1e-6
+    )
+    assert res.stiffness_command == pytest.approx(
+        mdl.joint_stiffness(c.model, res.temperature_sum_target)
+    )
 
 
 def test_trajectory_is_interpolated_and_validated():
     c = JointController(values())
     c.set_trajectory([0.0, 1.0], [0.0, 0.1])
     np.testing.assert_allclose(c.reference(np.array([0.5, 2.0])), [0.05, 0.1])
-    for times, pos in (([0.0, 0.0], [1, 2]), ([0.0], [1.0, 2.0]), ([], []), ([0.0, 1.0], [0.0, float('nan')])):
+    for times, pos in (
+        ([0.0, 0.0], [1, 2]),
+        ([0.0], [1.0, 2.0]),
+        ([], []),
+        ([0.0, 1.0], [0.0, float('nan')]),
+    ):
         with pytest.raises(ValueError):
             c.set_trajectory(times, pos)
     with pytest.raises(ValueError):
@@ -228,7 +246,7 @@ def test_reading_jump_above_T_max_cuts_heating_at_once_despite_the_observer():
     c.set_temperature_offset(10.0)
     for k in range(20):
         c.step(JointSample(0.04 * k, 0.1, 0.0, 26.0, 70.0))
-    res = c.step(JointSample(0.8, 0.1, 0.0, 26.0, 80.5))   # observer alone would still say about 71
+    res = c.step(JointSample(0.8, 0.1, 0.0, 26.0, 80.5))  # observer alone would still say about 71
     assert res.power[1] == 0.0
 
 
@@ -275,13 +293,21 @@ def test_sum_clamp_warns_once_when_it_starts_then_again_after_release():
     c.set_angle(5 * DEG)
     c.set_temperature_offset(0.0)
     c._T_s = 500.0   # past what any bundle can hold (set_temperature_offset would clamp it)
-    warned = [any('temperature-sum target' in w for w in c.step(JointSample(0.04 * k, 5 * DEG, 0.0, 40.0, 50.0)).warnings)
-              for k in range(5)]
+    warned = [
+        any(
+            'temperature-sum target' in w
+            for w in c.step(JointSample(0.04 * k, 5 * DEG, 0.0, 40.0, 50.0)).warnings
+        )
+        for k in range(5)
+    ]
     assert warned == [True, False, False, False, False]
     c._T_s = 5.0
-    assert not any('temperature-sum target' in w for w in c.step(JointSample(0.2, 5 * DEG, 0.0, 40.0, 50.0)).warnings)
+    assert not any(
+        'temperature-sum target' in w
+        for w in c.step(JointSample(0.2, 5 * DEG, 0.0, 40.0, 50.0)).warnings
+    )
     c._T_s = 500.0
-    quiet = c.step(JointSample(0.24, 5 * DEG, 0.0, 40.0, 50.0)).warnings    # within 10 s: throttled
+    quiet = c.step(JointSample(0.24, 5 * DEG, 0.0, 40.0, 50.0)).warnings  # within 10 s: throttled
     late = c.step(JointSample(12.0, 5 * DEG, 0.0, 40.0, 50.0)).warnings
     c._T_s = 5.0
     c.step(JointSample(12.04, 5 * DEG, 0.0, 40.0, 50.0))

@@ -96,9 +96,14 @@ def controller(ros):
     node = ros(MpcController, {'mpc_controller.pairing_wait': 5.0})
     node.cmd = Recorded(node.pub_cmd)
     node.state = Recorded(node.pub_state)
-    node.scalar = {s.topic_name.rsplit('/', 1)[-1]: s for s in node.subscriptions
-                   if s.topic_name.rsplit('/', 1)[-1] in ('angle', 'stiffness', 'temperature_offset')}
-    node.traj_sub = next(s for s in node.subscriptions if s.topic_name.endswith('setpoint/trajectory'))
+    node.scalar = {
+        s.topic_name.rsplit('/', 1)[-1]: s
+        for s in node.subscriptions
+        if s.topic_name.rsplit('/', 1)[-1] in ('angle', 'stiffness', 'temperature_offset')
+    }
+    node.traj_sub = next(
+        s for s in node.subscriptions if s.topic_name.endswith('setpoint/trajectory')
+    )
     return node
 
 
@@ -115,7 +120,9 @@ def trajectory(t0, angles, column=None):
     return msg
 
 
-def test_controller_callback_exception_gives_zero_heating_error_and_recovers(controller, monkeypatch):
+def test_controller_callback_exception_gives_zero_heating_error_and_recovers(
+    controller, monkeypatch
+):
     controller.scalar['temperature_offset'].callback(_float(10.0))
     controller.scalar['angle'].callback(_float(math.radians(5.0)))
     for k in range(5):
@@ -135,7 +142,7 @@ def test_controller_callback_exception_gives_zero_heating_error_and_recovers(con
     n = len(controller.cmd.messages)
     for k in range(6, 10):
         feed(controller, 100.0 + 0.04 * k)
-    assert len(controller.cmd.messages) == n + 4                  # recovered: one command per sample
+    assert len(controller.cmd.messages) == n + 4  # recovered: one command per sample
     assert max(controller.cmd.data[-1]) > 0.0
     assert common._exit_code == 0 and not common._stop_requested.is_set()
 
@@ -145,14 +152,25 @@ def _float(x):
     return Float64(data=float(x))
 
 
-@pytest.mark.parametrize('bad, named', [
-    (trajectory(100.0, [0.1, math.nan, 0.1]), "non-finite positions in column 'scp_joint'"),
-    (trajectory(100.0, [0.1, math.inf, 0.1]), "non-finite positions"),
-    (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), "must be positive"),
-    (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [-0.4, -0.4, -0.4])), "must be positive"),
-    (trajectory(100.0, [0.1, 0.1, 0.1], ('temperature_offset', [10.0, math.nan, 10.0])), 'non-finite values'),
-])
-def test_bad_trajectory_is_rejected_by_name_and_the_previous_reference_kept(controller, bad, named):
+@pytest.mark.parametrize(
+    'bad, named',
+    [
+        (trajectory(100.0, [0.1, math.nan, 0.1]), "non-finite positions in column 'scp_joint'"),
+        (trajectory(100.0, [0.1, math.inf, 0.1]), "non-finite positions"),
+        (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), "must be positive"),
+        (
+            trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [-0.4, -0.4, -0.4])),
+            "must be positive",
+        ),
+        (
+            trajectory(100.0, [0.1, 0.1, 0.1], ('temperature_offset', [10.0, math.nan, 10.0])),
+            'non-finite values',
+        ),
+    ],
+)
+def test_bad_trajectory_is_rejected_by_name_and_the_previous_reference_kept(
+    controller, bad, named
+):
     good = trajectory(99.0, np.full(200, math.radians(5.0)), ('stiffness', np.full(200, 0.45)))
     controller.traj_sub.callback(good)
     for k in range(3):
@@ -196,7 +214,9 @@ def test_device_clock_going_back_resets_pairing_and_estimators(controller):
     assert len(controller.cmd.messages) == 35
     assert controller.state.data[-1][7] == 0.0
     # the controller acts on the new readings: its observer sits at them, not at 70 degC
-    np.testing.assert_allclose(controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0)
+    np.testing.assert_allclose(
+        controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0
+    )
     assert controller.temps[0] and max(controller.temps[0]) < 1e9
 
 
@@ -222,7 +242,9 @@ def test_runaway_estimates_are_reset_and_reported(controller):
     d = diagnostics_of(controller)
     assert int(d['tde_resets']) > 5 and d['level'] == WARN
     assert len(controller.cmd.messages) == 60
-    assert all(np.isfinite(c).all() and 0.0 <= min(c) and max(c) <= 1.0 for c in controller.cmd.data)
+    assert all(
+        np.isfinite(c).all() and 0.0 <= min(c) and max(c) <= 1.0 for c in controller.cmd.data
+    )
 
 
 # -- sensor_bridge ------------------------------------------------------------------------------
@@ -285,7 +307,9 @@ def test_bridge_resyncs_the_device_clock_after_a_reboot(ros, tmp_path):
         device.reboot()
         poll(10.0, lambda: len(joints.messages) >= n + 10)
         stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in joints.messages]
-        assert all(np.diff(stamps) > 0.0), f'stamps went backwards across the reboot: {np.diff(stamps)}'
+        assert all(
+            np.diff(stamps) > 0.0
+        ), f'stamps went backwards across the reboot: {np.diff(stamps)}'
         assert max(np.diff(stamps)) < 0.5                           # re-synced to ROS time
         assert bridge.link.counters['reboots'] == 1
         assert any(w.startswith('device rebooted') and 're-synced' in w for w in warnings)
@@ -334,7 +358,11 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
     np.testing.assert_array_equal(node.watchdog.duty(time.monotonic()), [0.0, 0.0])
     assert common._stop_requested.is_set() and common._exit_code == 1
     d = diagnostics_of(node)
-    assert d['level'] == ERROR and 'ZeroDivisionError' in d['message'] and d['on_callback_error'] == 'exit'
+    assert (
+        d['level'] == ERROR
+        and 'ZeroDivisionError' in d['message']
+        and d['on_callback_error'] == 'exit'
+    )
 
 
 def test_setpoint_callback_exception_reports_error_and_exits_1(ros, monkeypatch):

@@ -36,14 +36,28 @@ ROSDISTRO_KEYS = {
 NOT_IN_ROSDISTRO = {'python3-osqp-pip', 'python3-daqp-pip', 'python3-osqp', 'python3-daqp'}
 # Top-level modules the package imports -> the key (or the pip step) that provides them.
 MODULE_SOURCE = {
-    'rclpy': 'rclpy', 'builtin_interfaces': 'builtin_interfaces', 'rcl_interfaces': 'rcl_interfaces',
-    'lifecycle_msgs': 'lifecycle_msgs', 'std_msgs': 'std_msgs', 'std_srvs': 'std_srvs',
-    'sensor_msgs': 'sensor_msgs', 'trajectory_msgs': 'trajectory_msgs',
-    'diagnostic_msgs': 'diagnostic_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
-    'ament_index_python': 'ament_index_python', 'numpy': 'python3-numpy', 'scipy': 'python3-scipy',
-    'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib', 'serial': 'python3-serial',
-    'qpsolvers': 'python3-qpsolvers-pip', 'rosbags': 'python3-rosbags-pip',
-    'quadprog': 'quadprog-pip', 'osqp': 'pip', 'daqp': 'pip', 'proxsuite': 'pip',
+    'rclpy': 'rclpy',
+    'builtin_interfaces': 'builtin_interfaces',
+    'rcl_interfaces': 'rcl_interfaces',
+    'lifecycle_msgs': 'lifecycle_msgs',
+    'std_msgs': 'std_msgs',
+    'std_srvs': 'std_srvs',
+    'sensor_msgs': 'sensor_msgs',
+    'trajectory_msgs': 'trajectory_msgs',
+    'diagnostic_msgs': 'diagnostic_msgs',
+    'rosgraph_msgs': 'rosgraph_msgs',
+    'ament_index_python': 'ament_index_python',
+    'numpy': 'python3-numpy',
+    'scipy': 'python3-scipy',
+    'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib',
+    'serial': 'python3-serial',
+    'qpsolvers': 'python3-qpsolvers-pip',
+    'rosbags': 'python3-rosbags-pip',
+    'quadprog': 'quadprog-pip',
+    'osqp': 'pip',
+    'daqp': 'pip',
+    'proxsuite': 'pip',
 }
 
 
@@ -69,7 +83,9 @@ def _imported_modules(folder: Path) -> set[str]:
 
 def _pip_step() -> set[str]:
     lines = (ROOT / 'requirements-pip.txt').read_text().splitlines()
-    return {line.split('==')[0].strip() for line in lines if line.strip() and not line.startswith('#')}
+    return {
+        line.split('==')[0].strip() for line in lines if line.strip() and not line.startswith('#')
+    }
 
 
 def test_every_package_xml_key_is_in_rosdistro():
@@ -123,8 +139,11 @@ def test_plain_pip_install_runs_experiment_from_another_folder(tmp_path):
                        if p.is_dir() and not p.name.endswith(('.dist-info', '__pycache__')))
     assert installed == ['scp_ros'], installed
     assert (prefix / 'share' / 'scp_ros' / 'config' / 'scp_joint.yaml').is_file()
-    exe = next(p for p in (prefix / 'bin' / 'experiment', prefix / 'lib' / 'scp_ros' / 'experiment')
-               if p.exists())
+    exe = next(
+        p
+        for p in (prefix / 'bin' / 'experiment', prefix / 'lib' / 'scp_ros' / 'experiment')
+        if p.exists()
+    )
     elsewhere = tmp_path / 'elsewhere'
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}

@@ -52,8 +52,11 @@ def test_truth_steady_state_includes_gravity_stiffening_and_mismatch(config_path
         assert bi.lam * dTi * (1 + p.convection_beta * dTi) == pytest.approx(Pi, rel=1e-6)
     dT1, dT2 = plant.x[2:]
     theta = plant.x[0]
-    torque = (p.r * (b2.c * dT2 - b1.c * dT1) - p.r**2 * (b1.k0 + b2.k0 + p.kappa * (dT1 + dT2)) * theta
-              + p.gravity_torque * math.cos(theta))
+    torque = (
+        p.r * (b2.c * dT2 - b1.c * dT1)
+        - p.r**2 * (b1.k0 + b2.k0 + p.kappa * (dT1 + dT2)) * theta
+        + p.gravity_torque * math.cos(theta)
+    )
     assert abs(torque) < 1e-7
     assert plant.joint_stiffness() == pytest.approx(p.r**2 * (2 * 319.0 + 3.0 * (dT1 + dT2)))
 

@@ -10,19 +10,35 @@ from scp_ros import protocol as p
 
 samples = st.builds(
     p.SampleFrame,
-    seq=st.integers(0, 65535), t_ms=st.integers(0, 2**32 - 1), counts=st.integers(-2**31, 2**31 - 1),
-    ir1=st.integers(-5000, 40000).map(lambda c: c / 100), ir2=st.integers(-5000, 40000).map(lambda c: c / 100),
-    flags=st.sampled_from([0, p.FLAG_WATCHDOG, p.FLAG_TRIP_1 | p.FLAG_CLAMPED, p.FLAG_TRIP_2]))
-duties = st.builds(p.DutyFrame, seq=st.integers(0, 65535),
-                   d1=st.integers(0, 10000).map(lambda d: d / 10000), d2=st.integers(0, 10000).map(lambda d: d / 10000))
+    seq=st.integers(0, 65535),
+    t_ms=st.integers(0, 2**32 - 1),
+    counts=st.integers(-(2**31), 2**31 - 1),
+    ir1=st.integers(-5000, 40000).map(lambda c: c / 100),
+    ir2=st.integers(-5000, 40000).map(lambda c: c / 100),
+    flags=st.sampled_from([0, p.FLAG_WATCHDOG, p.FLAG_TRIP_1 | p.FLAG_CLAMPED, p.FLAG_TRIP_2]),
+)
+duties = st.builds(
+    p.DutyFrame,
+    seq=st.integers(0, 65535),
+    d1=st.integers(0, 10000).map(lambda d: d / 10000),
+    d2=st.integers(0, 10000).map(lambda d: d / 10000),
+)
 hellos = st.builds(p.HelloFrame, version=st.integers(0, 65535))
-versions = st.builds(p.VersionFrame, version=st.integers(0, 65535),
-                     name=st.text(st.characters(min_codepoint=33, max_codepoint=126, blacklist_characters=',*$'),
-                                  min_size=1, max_size=20),
-                     period_us=st.integers(1, 2**32 - 1), timeout_ms=st.integers(1, 65535), pwm_bits=st.integers(0, 32),
-                     trip_c=st.integers(-2**31, 2**31 - 1).map(lambda c: c / 100),
-                     ceiling=st.integers(0, 10000).map(lambda d: d / 10000),
-                     ceiling_max=st.integers(0, 10000).map(lambda d: d / 10000))
+versions = st.builds(
+    p.VersionFrame,
+    version=st.integers(0, 65535),
+    name=st.text(
+        st.characters(min_codepoint=33, max_codepoint=126, blacklist_characters=',*$'),
+        min_size=1,
+        max_size=20,
+    ),
+    period_us=st.integers(1, 2**32 - 1),
+    timeout_ms=st.integers(1, 65535),
+    pwm_bits=st.integers(0, 32),
+    trip_c=st.integers(-(2**31), 2**31 - 1).map(lambda c: c / 100),
+    ceiling=st.integers(0, 10000).map(lambda d: d / 10000),
+    ceiling_max=st.integers(0, 10000).map(lambda d: d / 10000),
+)
 ceilings = st.builds(p.CeilingFrame, st.integers(0, 10000).map(lambda d: d / 10000))
 resets = st.builds(p.ResetFrame, st.integers(1, 3))
 frames = st.one_of(samples, duties, hellos, versions, ceilings, resets)
@@ -32,7 +48,12 @@ def test_known_frame_and_checksum():
     # CRC-16/CCITT-FALSE check value: crc("123456789") = 0x29B1
     assert p.crc16(b'123456789') == 0x29B1
     line = p.encode_sample(7, 280, -12, 25.34, 80.0)
-    assert line == b'$S,7,280,-12,2534,8000,0*' + f'{p.crc16(b"S,7,280,-12,2534,8000,0"):04X}'.encode() + b'\n'
+    assert (
+        line
+        == b'$S,7,280,-12,2534,8000,0*'
+        + f'{p.crc16(b"S,7,280,-12,2534,8000,0"):04X}'.encode()
+        + b'\n'
+    )
     assert p.FrameParser().feed(line) == [p.SampleFrame(7, 280, -12, 25.34, 80.0, 0)]
 
 
@@ -56,7 +77,9 @@ def test_version_2_frames_and_a_version_1_device():
     # a v1 device's version frame (the firmware's before v2, seen in simavr) is read as foreign,
     # so the host can refuse it by name instead of timing out on a frame it cannot parse
     parser = p.FrameParser()
-    assert parser.feed(b'$V,1,scp-uno-1,40000,250,10*2007\n') == [p.ForeignVersionFrame(1, 'scp-uno-1')]
+    assert parser.feed(b'$V,1,scp-uno-1,40000,250,10*2007\n') == [
+        p.ForeignVersionFrame(1, 'scp-uno-1')
+    ]
     # a v2 version frame with v1's fields (or any other count) is malformed
     body = b'V,2,scp-uno-1,40000,250,10'
     assert parser.feed(b'$' + body + b'*' + f'{p.crc16(body):04X}'.encode() + b'\n') == []
@@ -70,8 +93,18 @@ def test_version_2_frames_and_a_version_1_device():
 def test_random_bytes_never_raise(data):
     parser = p.FrameParser()
     for frame in parser.feed(data):
-        assert isinstance(frame, (p.SampleFrame, p.DutyFrame, p.HelloFrame, p.VersionFrame, p.ForeignVersionFrame,
-                                  p.CeilingFrame, p.ResetFrame))
+        assert isinstance(
+            frame,
+            (
+                p.SampleFrame,
+                p.DutyFrame,
+                p.HelloFrame,
+                p.VersionFrame,
+                p.ForeignVersionFrame,
+                p.CeilingFrame,
+                p.ResetFrame,
+            ),
+        )
 
 
 @given(samples, st.integers(0, 10**6), st.integers(0, 7))
@@ -152,7 +185,11 @@ def test_seeded_corrupted_stream_of_thousands_of_frames():
     c = parser.counters
     assert c['duplicate'] == duplicated
     assert c['out_of_order'] == reordered
-    assert corrupted - unmarked <= c['bad_checksum'] + c['truncated'] + c['malformed'] <= 4 * corrupted
+    assert (
+        corrupted - unmarked
+        <= c['bad_checksum'] + c['truncated'] + c['malformed']
+        <= 4 * corrupted
+    )
     assert c['frames'] == len(expected)
     assert len(expected) > 4500
 
@@ -177,7 +214,9 @@ def test_silent_device_restart_resyncs_and_version_frame_resets():
     # device side: a new host process starts its duty sequence at 0 after its hello
     parser.feed(b''.join(p.encode_duty(s, 0.0, 0.0) for s in range(100, 103)))
     out = parser.feed(p.encode_hello() + p.encode_duty(0, 0.1, 0.1))
-    assert out == [p.HelloFrame(2), p.DutyFrame(0, 0.1, 0.1)] and parser.counters['out_of_order'] == 2
+    assert (
+        out == [p.HelloFrame(2), p.DutyFrame(0, 0.1, 0.1)] and parser.counters['out_of_order'] == 2
+    )
 
 
 def test_sensor_fault_is_nan_on_the_host():
@@ -185,14 +224,23 @@ def test_sensor_fault_is_nan_on_the_host():
     assert math.isnan(frame.ir1) and frame.ir2 == 30.0 and frame.flags & p.FLAG_SENSOR_1_FAULT
 
 
-@pytest.mark.parametrize('call', [
-    lambda: p.encode_duty(0, 1.5, 0.0), lambda: p.encode_duty(0, math.nan, 0.0),
-    lambda: p.encode_duty(70000, 0.1, 0.0), lambda: p.encode_sample(0, -1, 0, 1.0, 1.0),
-    lambda: p.encode_version('a,b', 1, 1, 1, 82.0, 0.1, 0.1), lambda: p.encode_sample(0, 0, 1.5, 1.0, 1.0),
-    lambda: p.encode_version('a', 1, 1, 1, math.nan, 0.1, 0.1), lambda: p.encode_version('a', 1, 1, 1, 82.0, 1.1, 1.0),
-    lambda: p.encode_ceiling(-0.1), lambda: p.encode_ceiling(math.inf), lambda: p.encode_reset(0),
-    lambda: p.encode_reset(4),
-])
+@pytest.mark.parametrize(
+    'call',
+    [
+        lambda: p.encode_duty(0, 1.5, 0.0),
+        lambda: p.encode_duty(0, math.nan, 0.0),
+        lambda: p.encode_duty(70000, 0.1, 0.0),
+        lambda: p.encode_sample(0, -1, 0, 1.0, 1.0),
+        lambda: p.encode_version('a,b', 1, 1, 1, 82.0, 0.1, 0.1),
+        lambda: p.encode_sample(0, 0, 1.5, 1.0, 1.0),
+        lambda: p.encode_version('a', 1, 1, 1, math.nan, 0.1, 0.1),
+        lambda: p.encode_version('a', 1, 1, 1, 82.0, 1.1, 1.0),
+        lambda: p.encode_ceiling(-0.1),
+        lambda: p.encode_ceiling(math.inf),
+        lambda: p.encode_reset(0),
+        lambda: p.encode_reset(4),
+    ],
+)
 def test_encoders_refuse_bad_values(call):
     with pytest.raises(ValueError):
         call()

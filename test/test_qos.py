@@ -38,15 +38,23 @@ def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_p
     ex.add_node(node)
     try:
         cmds = []
-        node.create_subscription(Float64MultiArray, '/scp/pwm_cmd', lambda m: cmds.append(list(m.data)),
-                                 COMMAND_QOS)
+        node.create_subscription(
+            Float64MultiArray, '/scp/pwm_cmd', lambda m: cmds.append(list(m.data)), COMMAND_QOS
+        )
         js = node.create_publisher(JointState, '/scp/joint_states', qos_profile_sensor_data)
-        temps = [node.create_publisher(Temperature, f'/scp/bundle_{i}/temperature', qos_profile_sensor_data)
-                 for i in (1, 2)]
+        temps = [
+            node.create_publisher(
+                Temperature, f'/scp/bundle_{i}/temperature', qos_profile_sensor_data
+            )
+            for i in (1, 2)
+        ]
         angle = node.create_publisher(Float64, '/scp/setpoint/angle', COMMAND_QOS)
         end = time.monotonic() + 30.0
-        while time.monotonic() < end and not (js.get_subscription_count() and temps[1].get_subscription_count()
-                                               and angle.get_subscription_count()):
+        while time.monotonic() < end and not (
+            js.get_subscription_count()
+            and temps[1].get_subscription_count()
+            and angle.get_subscription_count()
+        ):
             ex.spin_once(timeout_sec=0.05)
         assert js.get_subscription_count(), (tmp_path / 'controller.log').read_text()
         angle.publish(Float64(data=math.radians(5.0)))
@@ -71,8 +79,14 @@ def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_p
             cmds.clear()
             for _ in range(25):
                 stamp = node.get_clock().now().to_msg()
-                js.publish(JointState(header=Header(stamp=stamp), name=names, position=[1.0, 0.0][:len(names)],
-                                      velocity=[0.0, 0.0][:len(names)]))
+                js.publish(
+                    JointState(
+                        header=Header(stamp=stamp),
+                        name=names,
+                        position=[1.0, 0.0][: len(names)],
+                        velocity=[0.0, 0.0][: len(names)],
+                    )
+                )
                 for pub in temps:
                     pub.publish(Temperature(header=Header(stamp=stamp), temperature=30.0))
                 t_next = time.monotonic() + 0.04
@@ -86,15 +100,28 @@ def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_p
         status = None
         while time.monotonic() < end and status is None:
             ex.spin_once(timeout_sec=0.05)
-            status = next((st for arr in diags for st in arr.status if st.name == '/scp/mpc_controller'
-                           and any(kv.key == 'other_joint_messages' and int(kv.value) >= 25 for kv in st.values)),
-                          None)
+            status = next(
+                (
+                    st
+                    for arr in diags
+                    for st in arr.status
+                    if st.name == '/scp/mpc_controller'
+                    and any(
+                        kv.key == 'other_joint_messages' and int(kv.value) >= 25
+                        for kv in st.values
+                    )
+                ),
+                None,
+            )
         assert status is not None, diags[-1:] if diags else 'no diagnostics'
         values = {kv.key: kv.value for kv in status.values}
         assert values['invalid_samples'] == '0', status     # other joints are not an error
         offered = node.get_publishers_info_by_topic('/scp/pwm_cmd')
-        assert offered and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                               and i.qos_profile.durability == DurabilityPolicy.VOLATILE for i in offered)
+        assert offered and all(
+            i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+            and i.qos_profile.durability == DurabilityPolicy.VOLATILE
+            for i in offered
+        )
     finally:
         if ctrl.poll() is None:
             ctrl.send_signal(signal.SIGINT)

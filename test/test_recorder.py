@@ -107,7 +107,11 @@ def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(t
     splits, _ = finish_bag(bag)
     with Reader(bag) as reader:
         after = sum(c.msgcount for c in reader.connections if c.topic == '/scp/joint_states')
-        qos = [c.ext.offered_qos_profiles for c in reader.connections if c.topic == '/scp/joint_states']
+        qos = [
+            c.ext.offered_qos_profiles
+            for c in reader.connections
+            if c.topic == '/scp/joint_states'
+        ]
     assert sent >= 450
     assert before >= 0.6 * sent, (before, sent)
     assert after >= before and splits >= 3

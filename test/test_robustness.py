@@ -36,7 +36,9 @@ def test_bounds_follow_the_model_and_leave_healthy_runs_far_inside(dm):
     m = dm.params
     tol = 0.5
     a, b = dm.A[2, 2], dm.B[2, 0]
-    expected_thermal = 2.0 * (b * min(m.P_max, m.V_supply**2 / m.R) + (1 - a) * 2 * (m.T_max - m.T_amb)) + 4 * tol
+    expected_thermal = (
+        2.0 * (b * min(m.P_max, m.V_supply**2 / m.R) + (1 - a) * 2 * (m.T_max - m.T_amb)) + 4 * tol
+    )
     bounds = tde_bounds(dm, tol)
     assert bounds[2] == bounds[3] == pytest.approx(expected_thermal)
     assert thermal_step_bound(dm, tol) == pytest.approx(expected_thermal)
@@ -50,7 +52,9 @@ def test_bounds_follow_the_model_and_leave_healthy_runs_far_inside(dm):
     assert np.all(bounds < 1e3)
     assert observer_bound(dm, 1.0, tol) == pytest.approx(tol)
     assert observer_bound(dm, 0.1, tol) == pytest.approx(9.0 * expected_thermal + tol)
-    assert observer_bound(dm, 0.1, tol) > 10.0 * 0.83   # healthy: estimate within 0.83 of its reading
+    assert (
+        observer_bound(dm, 0.1, tol) > 10.0 * 0.83
+    )  # healthy: estimate within 0.83 of its reading
 
 
 def test_tde_resets_on_an_impossible_estimate_and_counts_it(dm):

@@ -184,17 +184,29 @@ def fake_port(answer: bytes, ceiling_answer: bytes | None = None):
 V1_DEVICE = b'$V,1,scp-uno-1,40000,250,10*2007\n'  # what the firmware sent before protocol v2
 
 
-@pytest.mark.parametrize('answer, version, name', [
-    (V1_DEVICE, 1, 'scp-uno-1'),
-    (protocol.encode_version('future-dev', 40000, 250, 10, 82.0, 0.2, 0.2, version=3), 3, 'future-dev'),
-])
-def test_unknown_protocol_versions_are_refused_naming_both_versions_and_the_device(answer, version, name):
+@pytest.mark.parametrize(
+    'answer, version, name',
+    [
+        (V1_DEVICE, 1, 'scp-uno-1'),
+        (
+            protocol.encode_version('future-dev', 40000, 250, 10, 82.0, 0.2, 0.2, version=3),
+            3,
+            'future-dev',
+        ),
+    ],
+)
+def test_unknown_protocol_versions_are_refused_naming_both_versions_and_the_device(
+    answer, version, name
+):
     link = SerialLink({'serial.port': 'fake'}, open_port=fake_port(answer))
     link.read_frames()
     assert link.state == DISCONNECTED and link.device is None
     assert link.counters['handshake_failures'] == 1
     events = link.pop_events()
-    assert any(f'device {name!r} speaks protocol version {version}, this host speaks 2' in e for e in events), events
+    assert any(
+        f'device {name!r} speaks protocol version {version}, this host speaks 2' in e
+        for e in events
+    ), events
 
 
 def test_ceiling_handshake_confirms_the_ceiling_in_force():
@@ -218,8 +230,10 @@ def test_ceiling_handshake_confirms_the_ceiling_in_force():
 
 def test_a_ceiling_the_device_does_not_confirm_fails_the_handshake():
     v = protocol.encode_version('dev', 40000, 250, 10, 82.0, 0.2833, 0.2833)
-    link = SerialLink({'serial.port': 'fake', 'serial.duty_ceiling': 0.1, 'serial.hello_timeout': 0.1},
-                      open_port=fake_port(v))  # ignores C frames
+    link = SerialLink(
+        {'serial.port': 'fake', 'serial.duty_ceiling': 0.1, 'serial.hello_timeout': 0.1},
+        open_port=fake_port(v),
+    )  # ignores C frames
     pump(link, 1.0, until=lambda f: link.counters['handshake_failures'] > 0)
     assert link.state == DISCONNECTED and link.counters['connects'] == 0
     assert any("device 'dev' did not confirm the duty ceiling 0.1" in e and 'reports 0.2833' in e
@@ -242,22 +256,32 @@ def test_an_unasked_version_frame_while_connected_is_a_reboot():
 
 
 def test_ceiling_clamp_and_trip_reset_against_the_virtual_device(config, link_path):
-    config = load_config(overrides={'virtual_device.trip_temperature': 27.0, 'virtual_device.trip_hysteresis': 1.0})
+    config = load_config(
+        overrides={'virtual_device.trip_temperature': 27.0, 'virtual_device.trip_hysteresis': 1.0}
+    )
     with VirtualDevice(config, link=link_path, lockstep=True, timeout=5.0) as device:
         link = SerialLink({'serial.port': link_path, 'serial.duty_ceiling': 0.15})
         frames = pump(link, 10.0, until=lambda f: len(f) >= 3, duty=(0.25, 0.0))
         assert link.device_ceiling == 0.15 and link.device_trip_limit == 27.0
         assert frames[-1].flags & protocol.FLAG_CLAMPED
         assert np.allclose(device.rig.applied_duty, [0.15, 0.0], atol=1e-3)
-        frames = pump(link, 20.0, until=lambda f: f and f[-1].flags & protocol.FLAG_TRIP_1, duty=(0.15, 0.1))
+        frames = pump(
+            link, 20.0, until=lambda f: f and f[-1].flags & protocol.FLAG_TRIP_1, duty=(0.15, 0.1)
+        )
         hot = frames[-1]
-        assert hot.flags & protocol.FLAG_TRIP_1 and not hot.flags & protocol.FLAG_TRIP_2 and hot.ir1 >= 27.0
+        assert (
+            hot.flags & protocol.FLAG_TRIP_1
+            and not hot.flags & protocol.FLAG_TRIP_2
+            and hot.ir1 >= 27.0
+        )
         pump(link, 5.0, until=lambda f: len(f) >= 2, duty=(0.15, 0.1))
         assert np.all(device.rig.applied_duty == 0.0)  # a trip turns both outputs off
         assert link.send_reset(1)  # still hot: refused
         frames = pump(link, 5.0, until=lambda f: len(f) >= 2, duty=(0.0, 0.0))
         assert frames[-1].flags & protocol.FLAG_TRIP_1 and device.protection.resets_refused == 1
-        pump(link, 60.0, until=lambda f: f and f[-1].ir1 < 25.5, duty=(0.0, 0.0))  # cools in lockstep
+        pump(
+            link, 60.0, until=lambda f: f and f[-1].ir1 < 25.5, duty=(0.0, 0.0)
+        )  # cools in lockstep
         assert link.send_reset(3)
         frames = pump(link, 5.0, until=lambda f: len(f) >= 3, duty=(0.1, 0.1))
         assert not frames[-1].flags & (protocol.FLAG_TRIP_1 | protocol.FLAG_TRIP_2)
@@ -288,18 +312,27 @@ def test_device_protection_status_names_the_tripped_bundle():
     dev = protocol.VersionFrame(2, 'dev', 40000, 250, 10, 82.0, 0.2, 0.2833)
     level, text = device_protection_status(protocol.FLAG_TRIP_2 | protocol.FLAG_CLAMPED, dev)
     assert level == 2 and 'trip of bundle 2 at its 82.00 degC limit' in text
-    assert device_protection_status(protocol.FLAG_CLAMPED, dev) == (1, 'device clamped a duty to its ceiling 0.2')
-    assert device_protection_status(protocol.FLAG_WATCHDOG | protocol.FLAG_SENSOR_1_FAULT, dev) == (0, '')
+    assert device_protection_status(protocol.FLAG_CLAMPED, dev) == (
+        1,
+        'device clamped a duty to its ceiling 0.2',
+    )
+    assert device_protection_status(
+        protocol.FLAG_WATCHDOG | protocol.FLAG_SENSOR_1_FAULT, dev
+    ) == (0, '')
 
 
-def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connection(config, link_path):
+def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connection(
+    config, link_path
+):
     import serial
 
     def answers(port, data, wait=0.5):
         port.write(data)
         parser, frames, end = protocol.FrameParser(), [], time.monotonic() + wait
         while time.monotonic() < end:
-            frames += [f for f in parser.feed(port.read(4096)) if not isinstance(f, protocol.SampleFrame)]
+            frames += [
+                f for f in parser.feed(port.read(4096)) if not isinstance(f, protocol.SampleFrame)
+            ]
         return frames
 
     with VirtualDevice(config, link=link_path) as device:
@@ -308,11 +341,18 @@ def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connect
             protocol.VersionFrame(2, 'scp-virtual-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)]
         assert answers(port, protocol.encode_hello()) == [
             protocol.VersionFrame(2, 'scp-virtual-1', 40000, 250, 10, 82.0, 0.2833, 0.2833)]
-        assert [f.ceiling for f in answers(port, protocol.encode_ceiling(0.5))] == [0.2833]  # its maximum
+        assert [f.ceiling for f in answers(port, protocol.encode_ceiling(0.5))] == [
+            0.2833
+        ]  # its maximum
         assert answers(port, protocol.encode_ceiling(0.1)) == []  # once per connection
         assert device.protection.ceiling == 2833 and device.protection.ceilings_ignored == 1
-        assert [f.ceiling for f in answers(port, protocol.encode_hello() + protocol.encode_ceiling(0.1))] \
-            == [0.2833, 0.1]  # a new connection starts at the default and may set it again
+        assert [
+            f.ceiling
+            for f in answers(port, protocol.encode_hello() + protocol.encode_ceiling(0.1))
+        ] == [
+            0.2833,
+            0.1,
+        ]  # a new connection starts at the default and may set it again
         port.close()
 
 

@@ -17,7 +17,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='characterize', description=__doc__)
     ap.add_argument('test', choices=(*TESTS, 'all'), help='which protocol to run')
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
-    ap.add_argument('--out', default='results/characterize', help='output folder for the CSV files')
+    ap.add_argument(
+        '--out', default='results/characterize', help='output folder for the CSV files'
+    )
     ap.add_argument('--seed', type=int, help='seed of every noise source (default: plant.seed)')
     args = ap.parse_args(argv)
     try:

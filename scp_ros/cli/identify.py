@@ -28,10 +28,16 @@ def known_values(paths: list[str]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='identify', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument('test', choices=sorted(IDENTIFIERS), help='which characterisation test the files hold')
-    ap.add_argument('files', nargs='+', metavar='FILE', help='CSV files of that test (header row, SI units)')
+    ap.add_argument(
+        'test', choices=sorted(IDENTIFIERS), help='which characterisation test the files hold'
+    )
+    ap.add_argument(
+        'files', nargs='+', metavar='FILE', help='CSV files of that test (header row, SI units)'
+    )
     ap.add_argument('--out', help='write the identified model keys to this params file')
-    ap.add_argument('--plot', metavar='DIR', help='write identify_<test>.png (data against fit) here')
+    ap.add_argument(
+        '--plot', metavar='DIR', help='write identify_<test>.png (data against fit) here'
+    )
     ap.add_argument('--config', action='append', default=[], metavar='FILE',
                     help='params file with known values (repeatable; default: the shipped config)')
     args = ap.parse_args(argv)
@@ -50,8 +56,11 @@ def main(argv=None) -> int:
                 out.write_text(params_yaml(result))
                 print(f'model keys {", ".join(result.model_keys)} written to {out}')
             else:
-                print(f'identify: a {args.test} test identifies no model keys (it checks the model); '
-                      f'{args.out} not written', file=sys.stderr)
+                print(
+                    f'identify: a {args.test} test identifies no model keys (it checks the model); '
+                    f'{args.out} not written',
+                    file=sys.stderr,
+                )
         if args.plot:
             print(f'figure: {plot(result, Path(args.plot) / f"identify_{args.test}.png")}')
     except OSError as exc:

@@ -9,6 +9,7 @@ sample time with ``controller/state`` (setpoint, sum target, stiffness command, 
 time); duties are the controller's (``pwm_cmd``), recovered from its powers with the model
 (stamped, so no pairing by arrival order is needed).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,7 +43,11 @@ def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
         ns = custom.get('scp_ros.namespace', '/').rstrip('/')
         topics: dict[str, list] = {}
         for conn, _, raw in reader.messages():
-            name = conn.topic[len(ns) + 1:] if ns and conn.topic.startswith(ns + '/') else conn.topic.lstrip('/')
+            name = (
+                conn.topic[len(ns) + 1 :]
+                if ns and conn.topic.startswith(ns + '/')
+                else conn.topic.lstrip('/')
+            )
             topics.setdefault(name, []).append(typestore.deserialize_cdr(raw, conn.msgtype))
     return topics, values
 
@@ -89,8 +94,11 @@ def main(argv=None) -> int:
     ap.add_argument('bag', help='bag directory written by the recorder node')
     ap.add_argument('--out', help='output directory (default: the directory holding the bag)')
     ap.add_argument('--name', help='run name for the files (default: the recorded profile name)')
-    ap.add_argument('--profile-file', help="profile YAML for the steady-state windows (default: the "
-                    "recorded paper experiment's)")
+    ap.add_argument(
+        '--profile-file',
+        help="profile YAML for the steady-state windows (default: the "
+        "recorded paper experiment's)",
+    )
     args = ap.parse_args(argv)
     try:
         profile = profile_from_yaml(args.profile_file) if args.profile_file else None

@@ -53,9 +53,16 @@ MPC_CONTROLLER = [
 ]
 
 SIM_DEVICE = [
-    _f('sim.device_timeout', 0.25, 's', 0.001, 60.0, "topic device on the wall clock: no device/pwm "
-       "for this long -> zero heating, counted (the firmware's watchdog; in lockstep "
-       'sim.lockstep_timeout applies instead)'),
+    _f(
+        'sim.device_timeout',
+        0.25,
+        's',
+        0.001,
+        60.0,
+        "topic device on the wall clock: no device/pwm "
+        "for this long -> zero heating, counted (the firmware's watchdog; in lockstep "
+        'sim.lockstep_timeout applies instead)',
+    )
 ]
 
 SETPOINT = [

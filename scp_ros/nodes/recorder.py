@@ -25,7 +25,14 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
@@ -69,11 +76,17 @@ def _duration(d) -> QosTime:
 
 def bag_qos(profile: QoSProfile) -> Qos:
     """An offered rclpy QoS profile as rosbags records it in the metadata."""
-    return Qos(QosHistory(int(profile.history)), int(profile.depth),
-               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
-               _duration(profile.deadline), _duration(profile.lifespan),
-               QosLiveliness(int(profile.liveliness)), _duration(profile.liveliness_lease_duration),
-               bool(profile.avoid_ros_namespace_conventions))
+    return Qos(
+        QosHistory(int(profile.history)),
+        int(profile.depth),
+        QosReliability(int(profile.reliability)),
+        QosDurability(int(profile.durability)),
+        _duration(profile.deadline),
+        _duration(profile.lifespan),
+        QosLiveliness(int(profile.liveliness)),
+        _duration(profile.liveliness_lease_duration),
+        bool(profile.avoid_ros_namespace_conventions),
+    )
 
 
 class Recorder(GuardedNode):
@@ -84,7 +97,9 @@ class Recorder(GuardedNode):
         self.params = SchemaParameters(self, ['', 'model', 'plant', 'mpc', 'sim', 'recorder'])
         path = Path(self.params['recorder.path'])
         if path.exists():
-            raise ParamError(f"parameter 'recorder.path': {path} exists already; a bag is never overwritten")
+            raise ParamError(
+                f"parameter 'recorder.path': {path} exists already; a bag is never overwritten"
+            )
         sim_time = self.get_parameter('use_sim_time').value
         self.log_offset_ns = time.time_ns() if sim_time else 0
         self.writer = SplitBagWriter(path, self.params['recorder.max_bag_duration'], {
@@ -133,11 +148,24 @@ class Recorder(GuardedNode):
             level, message = ERROR, f'recording stopped: {self.error}'
         else:
             level, message = self.guard_status(OK, 'recording')
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, level, message, {'messages': sum(self.counts.values()), 'ready': self.ready(),
-                                   'splits': len(self.writer.finished) if self.writer else 'stopped',
-                                   **{f'count.{t}': c for t, c in self.counts.items()},
-                                   **self.guard_values()})])
+        publish_diagnostics(
+            self,
+            self.pub_diag,
+            [
+                diagnostic_status(
+                    self,
+                    level,
+                    message,
+                    {
+                        'messages': sum(self.counts.values()),
+                        'ready': self.ready(),
+                        'splits': len(self.writer.finished) if self.writer else 'stopped',
+                        **{f'count.{t}': c for t, c in self.counts.items()},
+                        **self.guard_values(),
+                    },
+                )
+            ],
+        )
 
     def publish_guard_diagnostics(self) -> None:
         self._diagnostics()
@@ -156,8 +184,10 @@ class Recorder(GuardedNode):
     def _stop_recording(self, exc: Exception) -> None:
         """After a write error: keep the finished splits, drop the rest, take nothing more in."""
         self.error = f'{type(exc).__name__}: {exc}'
-        self.get_logger().error(f'recording stopped after {sum(self.counts.values())} messages '
-                                f'({len(self.writer.finished)} finished splits kept): {self.error}')
+        self.get_logger().error(
+            f'recording stopped after {sum(self.counts.values())} messages '
+            f'({len(self.writer.finished)} finished splits kept): {self.error}'
+        )
         self.writer.abort()
         self.writer = None
         for sub in self.subs.values():
