@@ -6,24 +6,28 @@ exactly the same angle, velocity estimate and temperatures.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping, Sequence
 
 from .estimation import VelocityEstimator
-from .params import Spec, register
+from .params import register, Spec
 from .sensors import Calibration
 
 BRIDGE = [
     Spec('bridge.counts_per_rev', int, 2048, 'encoder counts per joint revolution', '', 1, 2**30),
-    Spec('bridge.angle_offset', float, 0.0, 'subtracted from the scaled encoder angle', 'rad', -10.0, 10.0),
-    Spec('bridge.angle_sign', float, 1.0, '+1 or -1: encoder direction against REP-103 theta', '', -1.0, 1.0),
+    Spec('bridge.angle_offset', float, 0.0, 'subtracted from the scaled encoder angle', 'rad',
+         -10.0, 10.0),
+    Spec('bridge.angle_sign', float, 1.0, '+1 or -1: encoder direction against REP-103 theta', '',
+         -1.0, 1.0),
     Spec('bridge.temperature_gain_1', float, 1.0, 'IR 1 reading -> degC gain', '', -100.0, 100.0),
     Spec('bridge.temperature_gain_2', float, 1.0, 'IR 2 reading -> degC gain', '', -100.0, 100.0),
-    Spec('bridge.temperature_offset_1', float, 0.0, 'IR 1 offset added after the gain', 'degC', -500.0, 500.0),
-    Spec('bridge.temperature_offset_2', float, 0.0, 'IR 2 offset added after the gain', 'degC', -500.0, 500.0),
-    Spec('bridge.temperature_variance', float, 0.0225, 'variance reported on the temperature topics',
-         'degC^2', 0.0, 1e4),
+    Spec('bridge.temperature_offset_1', float, 0.0, 'IR 1 offset added after the gain', 'degC',
+         -500.0, 500.0),
+    Spec('bridge.temperature_offset_2', float, 0.0, 'IR 2 offset added after the gain', 'degC',
+         -500.0, 500.0),
+    Spec('bridge.temperature_variance', float, 0.0225,
+         'variance reported on the temperature topics', 'degC^2', 0.0, 1e4),
     Spec('bridge.velocity_accel_sigma', float, 0.2, 'process noise of the velocity Kalman filter',
          'rad/s^2', 1e-6, 1e6),
 ]

@@ -16,15 +16,15 @@ is always feasible: heating can only raise a temperature).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from .model import DiscreteModel
-from .params import Spec, register
+from .params import register, Spec
 
 SOLVERS = ('daqp', 'osqp_direct', 'qpsolvers_daqp', 'qpsolvers_osqp', 'quadprog', 'proxqp')
 
@@ -36,27 +36,28 @@ MPC = [
          0.0, 1e12, dynamic=True),
     Spec('mpc.weight_sum', float, 3.0, 'weight on temperature-sum error over the horizon',
          '1/degC^2', 0.0, 1e12, dynamic=True),
-    Spec('mpc.weight_u', float, 1.0e-4, 'weight on heating power (the paper\'s mu)', '1/W^2',
+    Spec('mpc.weight_u', float, 1.0e-4, "weight on heating power (the paper's mu)", '1/W^2',
          0.0, 1e12, dynamic=True),
     Spec('mpc.weight_du', float, 1.0, 'weight on power changes between samples', '1/W^2',
          0.0, 1e12, dynamic=True),
     Spec('mpc.temperature_margin', float, 1.0, 'eq. 10 and the horizon rows use T_max minus this',
          'degC', 0.0, 100.0, dynamic=True),
-    Spec('mpc.horizon_temperature_limit', bool, True, 'add predicted-temperature ceiling rows over '
-         'the whole horizon (besides eq. 10 on the first move)', dynamic=True),
+    Spec('mpc.horizon_temperature_limit', bool, True, 'add predicted-temperature ceiling rows '
+         'over the whole horizon (besides eq. 10 on the first move)', dynamic=True),
     Spec('mpc.tde', bool, True, 'time delay estimation (eq. 11) on or off', dynamic=True),
     Spec('mpc.tde_filter_alpha', float, 0.1, 'low-pass gain per sample on the mechanical TDE '
-         'estimate (angle, velocity; 1 = the paper\'s raw estimate)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.tde_filter_alpha_thermal', float, 0.05, 'low-pass gain per sample on the thermal TDE '
-         'estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.temperature_observer_gain', float, 0.1, 'gain of the model-based temperature observer '
-         'on the IR readings (1 = use the readings as they are)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.observer_reading_tolerance', float, 0.5, 'eq. 10 uses the observed temperature but '
-         'never less than the reading minus this (about 3 sigma of the IR noise)', 'degC', 0.0, 100.0,
+         "estimate (angle, velocity; 1 = the paper's raw estimate)", '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.tde_filter_alpha_thermal', float, 0.05, 'low-pass gain per sample on the thermal '
+         'TDE estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.temperature_observer_gain', float, 0.1, 'gain of the model-based temperature '
+         'observer on the IR readings (1 = use the readings as they are)', '', 1e-6, 1.0,
          dynamic=True),
-    Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum that '
-         'holds the previewed angle against the load the TDE estimates (else only the unloaded '
-         'K|theta_d|)', dynamic=True),
+    Spec('mpc.observer_reading_tolerance', float, 0.5, 'eq. 10 uses the observed temperature but '
+         'never less than the reading minus this (about 3 sigma of the IR noise)', 'degC', 0.0,
+         100.0, dynamic=True),
+    Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum '
+         'that holds the previewed angle against the load the TDE estimates (else only the '
+         'unloaded K|theta_d|)', dynamic=True),
     Spec('mpc.solver_tolerance', float, 1e-6, 'accepted constraint violation of a solution before '
          'it counts as inaccurate (in W)', 'W', 1e-12, 10.0, dynamic=True),
 ]
@@ -66,7 +67,7 @@ register(MPC)
 @dataclass(frozen=True)
 class Weights:
     theta: float
-    sum: float
+    sum: float  # noqa: A003 (a field, read as w.sum: it shadows no builtin in any scope)
     u: float
     du: float
 
@@ -150,16 +151,16 @@ class OsqpBackend(Backend):
     def solve(self, f, lb, ub, h):
         osqp = self._osqp
         n = self.H.shape[0]
-        l = np.concatenate([lb, np.full(h.shape, -np.inf)])
+        lower = np.concatenate([lb, np.full(h.shape, -np.inf)])
         u = np.concatenate([ub, h])
         if self.solver is None:
             A = sp.vstack([sp.identity(n, format='csc'), sp.csc_matrix(self.G)], format='csc')
             self.solver = osqp.OSQP()
-            self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=l, u=u,
-                              verbose=False, warm_starting=True, polishing=False,
+            self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=lower,
+                              u=u, verbose=False, warm_starting=True, polishing=False,
                               eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
         else:
-            self.solver.update(q=f, l=l, u=u)
+            self.solver.update(q=f, l=lower, u=u)
         res = self.solver.solve(raise_error=False)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             return None, f'osqp status {res.info.status}'
@@ -193,7 +194,7 @@ class QpsolversBackend(Backend):
         kw = {}
         if self.solver == 'osqp':
             G = sp.csc_matrix(G) if G is not None else None
-            kw = dict(eps_abs=1e-7, eps_rel=1e-7, polishing=False, max_iter=20000)
+            kw = {'eps_abs': 1e-7, 'eps_rel': 1e-7, 'polishing': False, 'max_iter': 20000}
         x = self._qpsolvers.solve_qp(self._Hs, f, G, hh, lb=lb, ub=ub, solver=self.solver,
                                      initvals=self._prev, **kw)
         if x is None:
@@ -370,7 +371,11 @@ class CondensedMPC:
         return QPSolution(u, True, 'ok', elapsed)
 
     def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:
-        """Largest constraint violation of ``u`` as one product: ``[-I; I; G] u - [-lb; ub; h]``."""
+        """
+        Largest constraint violation of ``u``.
+
+        As one product: ``[-I; I; G] u - [-lb; ub; h]``.
+        """
         n = lb.shape[0]
         if self._check is None or self._check[0].shape[0] != 2 * n + h.shape[0]:
             C = np.vstack([-np.eye(n), np.eye(n), self._G()])

@@ -34,8 +34,8 @@ between bad ones.
 from __future__ import annotations
 
 import binascii
-import math
 from dataclasses import dataclass
+import math
 
 PROTOCOL_VERSION = 2
 DUTY_SCALE = 10000  # duty 1.0 on the wire
@@ -191,7 +191,8 @@ def encode_version(name: str, period_us: int, timeout_ms: int, pwm_bits: int, tr
     return _wrap(
         f'V,{_check_int("version", version, 0, 65535)},{name},'
         f'{_check_int("period_us", period_us, 1, 2**32 - 1)},'
-        f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},{_check_int("pwm_bits", pwm_bits, 0, 32)},'
+        f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},'
+        f'{_check_int("pwm_bits", pwm_bits, 0, 32)},'
         f'{_check_int("trip", temperature_to_wire(trip_c), -2**31, 2**31 - 1)},'
         f'{duty_to_wire(ceiling)},{duty_to_wire(ceiling_max)}'
     )
@@ -232,7 +233,8 @@ def encode(frame: Frame) -> bytes:
     if isinstance(frame, ResetFrame):
         return encode_reset(frame.mask)
     raise TypeError(
-        f'{type(frame).__name__} is received only, never encoded (it has no fields beyond its name)'
+        f'{type(frame).__name__} is received only, never encoded '
+        '(it has no fields beyond its name)'
     )
 
 
@@ -322,7 +324,7 @@ class FrameParser:
     """
 
     def __init__(self) -> None:
-        self.counters = {'frames': 0, **{r: 0 for r in BAD_REASONS}, 'lost': 0, 'resyncs': 0,
+        self.counters = {'frames': 0, **dict.fromkeys(BAD_REASONS, 0), 'lost': 0, 'resyncs': 0,
                          'noise_bytes': 0}
         self._behind: dict[str, int] = {}
         self._buf = bytearray()

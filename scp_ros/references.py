@@ -8,8 +8,8 @@ named profiles; others come from flags or a profile YAML.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -183,7 +183,7 @@ def _signal(spec: Any, what: str, scale: float = 1.0):
         return Constant(float(spec) * scale)
     if not isinstance(spec, Mapping) or len(spec) != 1:
         raise ProfileError(
-            f"{what}: expected a number, {{steps: ...}} or {{sine: ...}}, got {spec!r}"
+            f'{what}: expected a number, {{steps: ...}} or {{sine: ...}}, got {spec!r}'
         )
     kind, body = next(iter(spec.items()))
     try:
@@ -215,7 +215,7 @@ def profile_from_mapping(doc: Mapping[str, Any], name: str = 'custom') -> Profil
     unknown = set(doc) - known
     if unknown:
         raise ProfileError(
-            f"profile {name}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}"
+            f'profile {name}: unknown keys {sorted(unknown)}; allowed: {sorted(known)}'
         )
     if ('angle' in doc) == ('angle_deg' in doc):
         raise ProfileError(f'profile {name}: give exactly one of angle (rad) or angle_deg')

@@ -5,8 +5,8 @@ A DAQ frame is ``[t_s, encoder_counts, ir_1_degC, ir_2_degC]`` as on ``device/sa
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 

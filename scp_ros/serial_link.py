@@ -23,23 +23,28 @@ from typing import Any, Callable, Mapping
 import serial
 
 from . import protocol
-from .params import Spec, defaults, register
+from .params import defaults, register, Spec
 
 SERIAL = [
-    Spec('serial.port', str, '/dev/ttyACM0', 'serial port of the device (a path, or a pyserial URL)'),
-    Spec('serial.baud', int, 115200, 'baud rate (ignored by USB CDC and ptys)', 'Bd', 300, 4_000_000),
-    Spec('serial.reconnect_period', float, 1.0, 'time between attempts to (re)open the port', 's', 0.01, 600.0),
+    Spec('serial.port', str, '/dev/ttyACM0',
+         'serial port of the device (a path, or a pyserial URL)'),
+    Spec('serial.baud', int, 115200, 'baud rate (ignored by USB CDC and ptys)', 'Bd',
+         300, 4_000_000),
+    Spec('serial.reconnect_period', float, 1.0, 'time between attempts to (re)open the port', 's',
+         0.01, 600.0),
     Spec('serial.hello_timeout', float, 3.0, 'wait this long for the version answer after opening '
          '(Arduino boards reset on open and boot for about 2 s)', 's', 0.01, 60.0),
-    Spec('serial.hello_period', float, 0.5, 'repeat the hello this often until answered', 's', 0.01, 60.0),
+    Spec('serial.hello_period', float, 0.5, 'repeat the hello this often until answered', 's',
+         0.01, 60.0),
     Spec('serial.write_timeout', float, 0.5, 'a write blocked this long means the device stopped '
          'reading: treated as unplugged (pyserial also reports a write as timed out when the '
-         'process was descheduled that long, so not too small on a busy machine)', 's', 0.01, 60.0),
-    Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> treated '
-         'as unplugged: close and reconnect', 's', 0.01, 600.0),
-    Spec('serial.duty_ceiling', float, -1.0, 'duty ceiling sent to the device with a C frame after each '
-         'handshake and confirmed from its answer (the device never goes above its compile-time '
-         'maximum); -1: keep the device\'s own default', '', -1.0, 1.0),
+         'process was descheduled that long, so not too small on a busy machine)',
+         's', 0.01, 60.0),
+    Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> '
+         'treated as unplugged: close and reconnect', 's', 0.01, 600.0),
+    Spec('serial.duty_ceiling', float, -1.0, 'duty ceiling sent to the device with a C frame '
+         'after each handshake and confirmed from its answer (the device never goes above its '
+         "compile-time maximum); -1: keep the device's own default", '', -1.0, 1.0),
 ]
 register(SERIAL)
 
@@ -56,8 +61,8 @@ def device_protection_status(flags: int, device: protocol.VersionFrame | None) -
         limit = f' at its {device.trip_c:.2f} degC limit' if device else ''
         return 2, (
             f'device over-temperature trip of bundle {" and ".join(map(str, tripped))}{limit}: '
-            'both outputs off on the device, latched until a reset frame (refused while still hot) '
-            'or a power cycle'
+            'both outputs off on the device, latched until a reset frame '
+            '(refused while still hot) or a power cycle'
         )
     if flags & protocol.FLAG_CLAMPED:
         ceiling = f' {device.ceiling:g}' if device else ''
@@ -81,7 +86,7 @@ class SerialLink:
         ceiling = v['serial.duty_ceiling']
         if ceiling != -1.0 and not 0.0 <= ceiling <= 1.0:
             raise ValueError(
-                f'serial.duty_ceiling = {ceiling!r}: -1 (the device\'s own) or a duty in [0, 1]'
+                f"serial.duty_ceiling = {ceiling!r}: -1 (the device's own) or a duty in [0, 1]"
             )
         self.duty_ceiling: float | None = None if ceiling == -1.0 else ceiling
         self.clock = clock
@@ -296,14 +301,15 @@ class SerialLink:
                 and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame)):
             if not self._ceiling_sent:
                 self._send_ceiling(now)
-            return False  # a hello's answer or a stale one: wait for the answer to our C (or time out)
+            # a hello's answer or a stale one: wait for the answer to our C (or time out)
+            return False
         self.state = CONNECTED
         self.counters['connects'] += 1
         self._last_error = ''
         note = ''
         if (self.duty_ceiling is not None
                 and protocol.duty_to_wire(self.duty_ceiling) > self._expected_ceiling(frame)):
-            note = (f' (serial.duty_ceiling {self.duty_ceiling:g} is above the device\'s maximum: '
+            note = (f" (serial.duty_ceiling {self.duty_ceiling:g} is above the device's maximum: "
                     f'{frame.ceiling:g} in force)')
         self._events.append(
             f'connected to {self.port_name}: device {frame.name!r}, protocol v{frame.version}, '
@@ -336,8 +342,9 @@ class SerialLink:
                     self._drop(
                         now,
                         f'{self.port_name}: device {self.device.name!r} did not confirm the duty '
-                        f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s (it reports '
-                        f'{self.device.ceiling:g}, maximum {self.device.ceiling_max:g})',
+                        f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s '
+                        f'(it reports {self.device.ceiling:g}, '
+                        f'maximum {self.device.ceiling_max:g})',
                     )
                 else:
                     self._drop(

@@ -14,17 +14,17 @@ holds and completes the metadata.
 from __future__ import annotations
 
 import argparse
-import shutil
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+import shutil
+import sys
 from typing import Sequence
 
-import yaml
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
+import yaml
 
 PARTIAL = '.partial'
 

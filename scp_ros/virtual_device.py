@@ -33,18 +33,18 @@ from __future__ import annotations
 import argparse
 import math
 import os
+from pathlib import Path
 import select
 import threading
 import time
 import tty
-from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from . import protocol
 from .device_protection import DeviceProtection
-from .params import JointConfig, Spec, load_config, register
+from .params import JointConfig, load_config, register, Spec
 from .simulator import SimulatedRig
 
 VIRTUAL_DEVICE = [
@@ -54,12 +54,13 @@ VIRTUAL_DEVICE = [
          'long (wall clock) -> outputs off', 's', 1e-3, 60.0),
     Spec('virtual_device.lockstep', bool, False, 'one sample frame per answered duty frame '
          '(repeatable runs) instead of frames at the sample rate on the wall clock'),
-    Spec('virtual_device.trip_temperature', float, 82.0, 'the device\'s own over-temperature trip on '
-         'its readings (the firmware\'s: model.T_max + 2): both outputs off, latched', 'degC', -70.0, 380.0),
-    Spec('virtual_device.trip_hysteresis', float, 10.0, 'a reset frame clears a trip only below trip '
-         'minus this', 'degC', 0.0, 400.0),
-    Spec('virtual_device.duty_ceiling_max', float, 0.2833, 'the device\'s duty ceiling: default and '
-         'maximum (the firmware\'s: 75 W at 30 V on 3.4 ohm)', '', 0.0, 1.0),
+    Spec('virtual_device.trip_temperature', float, 82.0, "the device's own over-temperature trip "
+         "on its readings (the firmware's: model.T_max + 2): both outputs off, latched", 'degC',
+         -70.0, 380.0),
+    Spec('virtual_device.trip_hysteresis', float, 10.0, 'a reset frame clears a trip only below '
+         'trip minus this', 'degC', 0.0, 400.0),
+    Spec('virtual_device.duty_ceiling_max', float, 0.2833, "the device's duty ceiling: default "
+         "and maximum (the firmware's: 75 W at 30 V on 3.4 ohm)", '', 0.0, 1.0),
 ]
 register(VIRTUAL_DEVICE)
 
@@ -293,7 +294,8 @@ class VirtualDevice:
         try:
             os.write(self._master, data)
         except (BlockingIOError, OSError):
-            pass  # nobody reading and the pty buffer full, or the pty just closed: the bytes are lost
+            # nobody reading and the pty buffer full, or the pty just closed: the bytes are lost
+            pass
 
     def _receive(self, wait: float) -> None:
         with self._lock:

@@ -7,11 +7,11 @@ SIGKILL) whatever happens.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
@@ -106,7 +106,7 @@ def lockstep_run(g: Graph, bag: Path, profile: str, duration: float, ns: str = '
     g.start('setpoint', 'setpoint', '--profile', profile, ns=ns, params=common)
     g.start('mpc_controller', 'mpc_controller', ns=ns,
             params={**common, 'mpc_controller.pairing_wait': 1.0,
-                                      'mpc_controller.wait_for_setpoint': True})
+                    'mpc_controller.wait_for_setpoint': True})
     g.start('sensor_bridge', 'sensor_bridge', ns=ns, params=common)
     g.start('plant_sim', 'plant_sim', ns=ns, params={
         **(params or {}), 'sim.lockstep': True, 'sim.duration': duration,

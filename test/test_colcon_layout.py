@@ -2,10 +2,10 @@
 tree that `ros2 run scp_ros <exe>` relies on on a real Jazzy install."""
 import ast
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

@@ -1,14 +1,14 @@
 """The reference firmware's portable protocol and protection code (firmware/scp_device/
 scp_protocol.c, scp_protection.c), compiled with gcc and checked byte for byte against
 scp_ros.protocol and decision for decision against scp_ros.device_protection."""
+from pathlib import Path
 import random
 import shutil
 import subprocess
-from pathlib import Path
 
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import pytest
 
 from scp_ros import device_protection as dp
 from scp_ros import protocol as p

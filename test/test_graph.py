@@ -12,11 +12,10 @@ import os
 import subprocess
 import time
 
+from graph_util import CONFIG, Graph, lockstep_run, node_command, ros_env
 import numpy as np
 import pytest
 import yaml
-
-from graph_util import CONFIG, Graph, lockstep_run, node_command, ros_env
 
 pytestmark = pytest.mark.timeout(150)
 # Five ROS domains per session, a block of 10-49 chosen by the process id, so two sessions of
@@ -256,6 +255,7 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
             pub[topic].publish(Float64(data=value))
         for data in ([math.nan, 0.5], [0.5], [0.1, 0.2, 0.3], [2.0, -1.0], [math.inf, 0.0]):
             pub_cmd.publish(Float64MultiArray(data=data))
+
         def counted():
             c = _diag_values(diags, f'{ns}/mpc_controller')
             b = _diag_values(diags, f'{ns}/sensor_bridge')
@@ -319,6 +319,7 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
                 js.header.stamp = stamp
                 pub_js.publish(js)
                 _spin(rclpy, node, 0.04)
+
         def reported():
             d = _diag_values(diags, '/nosensor/mpc_controller')
             return (

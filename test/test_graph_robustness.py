@@ -6,10 +6,9 @@ from __future__ import annotations
 import math
 import os
 
+from graph_util import Graph
 import numpy as np
 import pytest
-
-from graph_util import Graph
 
 pytestmark = pytest.mark.timeout(150)
 # The scheme of test_graph.py (a block of five in 10-49 by process id); offset 2 here.
@@ -25,9 +24,9 @@ def graph(tmp_path):
 
 
 def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(graph, monkeypatch):
-    import rclpy
     from builtin_interfaces.msg import Duration
     from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState, Temperature

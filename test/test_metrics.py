@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.metrics import RunLog, compute_metrics
+from scp_ros.metrics import compute_metrics, RunLog
 from scp_ros.plotting import plot_run
 
 

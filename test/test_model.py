@@ -1,9 +1,10 @@
 """Linear model, ZOH discretisation and steady-state maps, checked against independent maths."""
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 

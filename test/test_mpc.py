@@ -1,14 +1,15 @@
 """Controller core: QP constraints, solver agreement, eq. 10, fallbacks, setpoint handling."""
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 
 from scp_ros import model as mdl
 from scp_ros.bridge import JointSample
 from scp_ros.controller import JointController
-from scp_ros.params import defaults, load_config
+from scp_ros.params import load_config
 from scp_ros.thermal_limits import eq10_limits, power_bounds
 
 DEG = math.pi / 180.0
@@ -145,11 +146,11 @@ def test_fallback_without_plan_is_zero():
 
 
 @pytest.mark.parametrize(
-    'bad', [dict(theta=float('nan')), dict(T1=float('inf')), dict(t=float('nan'))]
+    'bad', [{'theta': float('nan')}, {'T1': float('inf')}, {'t': float('nan')}]
 )
 def test_untrusted_sample_gives_zero_heating(bad):
     c = JointController(values())
-    s = dict(t=0.0, theta=0.0, thetadot=0.0, T1=30.0, T2=30.0)
+    s = {'t': 0.0, 'theta': 0.0, 'thetadot': 0.0, 'T1': 30.0, 'T2': 30.0}
     s.update(bad)
     res = c.step(JointSample(**s))
     assert res.status == 'invalid_input' and np.all(res.duty == 0.0)

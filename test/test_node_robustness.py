@@ -6,17 +6,15 @@ import math
 import os
 import time
 
+from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-from builtin_interfaces.msg import Duration  # noqa: E402
-from sensor_msgs.msg import JointState, Temperature  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
-
-from scp_ros.nodes import common  # noqa: E402
-from scp_ros.nodes.common import ERROR, WARN, to_stamp  # noqa: E402
+import rclpy
+from scp_ros.nodes import common
+from scp_ros.nodes.common import ERROR, to_stamp, WARN
+from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.timeout(120)
 # This file's ROS domain: one in 90-99 by process id (graph tests use 10-49, serial 50-89). The
@@ -156,11 +154,11 @@ def _float(x):
     'bad, named',
     [
         (trajectory(100.0, [0.1, math.nan, 0.1]), "non-finite positions in column 'scp_joint'"),
-        (trajectory(100.0, [0.1, math.inf, 0.1]), "non-finite positions"),
-        (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), "must be positive"),
+        (trajectory(100.0, [0.1, math.inf, 0.1]), 'non-finite positions'),
+        (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), 'must be positive'),
         (
             trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [-0.4, -0.4, -0.4])),
-            "must be positive",
+            'must be positive',
         ),
         (
             trajectory(100.0, [0.1, 0.1, 0.1], ('temperature_offset', [10.0, math.nan, 10.0])),
@@ -352,7 +350,8 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
     pwm_sub = next(s for s in node.subscriptions if s.topic_name.endswith('device/pwm'))
     pwm_sub.callback(Float64MultiArray(data=[0.7, 0.2]))
     monkeypatch.setattr(node.rig, 'frame', lambda: 1 / 0)
-    # the wall-clock timer starts once the graph is ready: its callback, guarded as create_timer does
+    # the wall-clock timer starts once the graph is ready: its callback, guarded as
+    # create_timer does
     node.guard(node._tick_wall, 'timer PlantSim._tick_wall')()
     np.testing.assert_array_equal(node.duty, [0.0, 0.0])
     np.testing.assert_array_equal(node.watchdog.duty(time.monotonic()), [0.0, 0.0])
@@ -366,7 +365,7 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
 
 
 def test_setpoint_callback_exception_reports_error_and_exits_1(ros, monkeypatch):
-    from scp_ros.nodes.setpoint import SetpointNode, build_parser
+    from scp_ros.nodes.setpoint import build_parser, SetpointNode
     options = build_parser().parse_args(['--profile', 'composite_sine'])
     node = ros(SetpointNode, None, options)
     diag = Recorded(node.pub_diag)

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import ast
 import os
+from pathlib import Path
 import subprocess
 import sys
 import sysconfig
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 

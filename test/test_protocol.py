@@ -2,9 +2,9 @@
 import math
 import random
 
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import pytest
 
 from scp_ros import protocol as p
 

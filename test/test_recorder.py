@@ -12,11 +12,11 @@ import signal
 import subprocess
 import time
 
+from graph_util import node_command, ros_env
 import pytest
 from rosbags.rosbag2 import Reader
 
-from graph_util import node_command, ros_env
-from scp_ros.split_bag import PARTIAL, SplitBagWriter, finish_bag
+from scp_ros.split_bag import finish_bag, PARTIAL, SplitBagWriter
 
 DOMAIN = 90 + 2 * (os.getpid() % 5)
 
@@ -57,7 +57,7 @@ def _stop(p: subprocess.Popen) -> None:
 
 
 def test_split_writer_keeps_every_finished_split_readable(tmp_path):
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     ts = get_typestore(Stores.ROS2_JAZZY)
     writer = SplitBagWriter(tmp_path / 'bag', 1.0, {'k': 'v'})
     writer.add_topic('/x', 'std_msgs/msg/Float64')

@@ -2,10 +2,10 @@
 items 6 and 7), without a ROS graph."""
 import math
 
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 from scp_ros.bridge import JointSample
 from scp_ros.controller import JointController

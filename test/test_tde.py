@@ -14,7 +14,7 @@ def test_raw_estimate_recovers_a_constant_disturbance():
     x = np.array([0.05, 0.0, 10.0, 20.0])
     rng = np.random.default_rng(0)
     for _ in range(5):
-        est = tde.update(x)
+        tde.update(x)
         u = rng.uniform(0, 50, 2)
         tde.applied(u)
         x = dm.A @ x + dm.B @ u + d

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
+import sys
 
-from ..characterize import TESTS, characterize
-from ..params import ParamError, load_config
+from ..characterize import characterize, TESTS
+from ..params import load_config, ParamError
 
 
 def main(argv=None) -> int:

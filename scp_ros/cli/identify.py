@@ -9,11 +9,11 @@ earlier identify run wrote).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
-from ..identify import IDENTIFIERS, IdentificationError, identify, params_yaml, plot
-from ..params import ParamError, default_config_path, read_params_file, validate, load_config
+from ..identify import IdentificationError, IDENTIFIERS, identify, params_yaml, plot
+from ..params import default_config_path, load_config, ParamError, read_params_file, validate
 
 
 def known_values(paths: list[str]) -> dict:
@@ -57,8 +57,8 @@ def main(argv=None) -> int:
                 print(f'model keys {", ".join(result.model_keys)} written to {out}')
             else:
                 print(
-                    f'identify: a {args.test} test identifies no model keys (it checks the model); '
-                    f'{args.out} not written',
+                    f'identify: a {args.test} test identifies no model keys '
+                    f'(it checks the model); {args.out} not written',
                     file=sys.stderr,
                 )
         if args.plot:

@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 
-from ..metrics import RunLog, compute_metrics
+from ..metrics import compute_metrics, RunLog
 from ..model import duty_from_power
-from ..params import ModelParams, defaults
-from ..references import PAPER_EXPERIMENTS, ProfileError, named_profile, profile_from_yaml
+from ..params import defaults, ModelParams
+from ..references import named_profile, PAPER_EXPERIMENTS, profile_from_yaml, ProfileError
 
 
 class BagError(ValueError):
@@ -32,7 +32,7 @@ class BagError(ValueError):
 def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
     """``{relative topic: [message, ...]}`` in bag order, and the run's parameter values."""
     from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     typestore = get_typestore(Stores.ROS2_JAZZY)
     path = Path(path)
     if not path.exists():
@@ -44,7 +44,7 @@ def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
         topics: dict[str, list] = {}
         for conn, _, raw in reader.messages():
             name = (
-                conn.topic[len(ns) + 1 :]
+                conn.topic[len(ns) + 1:]
                 if ns and conn.topic.startswith(ns + '/')
                 else conn.topic.lstrip('/')
             )
@@ -96,8 +96,8 @@ def main(argv=None) -> int:
     ap.add_argument('--name', help='run name for the files (default: the recorded profile name)')
     ap.add_argument(
         '--profile-file',
-        help="profile YAML for the steady-state windows (default: the "
-        "recorded paper experiment's)",
+        help='profile YAML for the steady-state windows '
+        "(default: the recorded paper experiment's)",
     )
     args = ap.parse_args(argv)
     try:

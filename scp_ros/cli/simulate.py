@@ -6,14 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 
 from ..bridge import SampleProcessor
 from ..model import angle_from_temperature_difference
-from ..params import ParamError, load_config
+from ..params import load_config, ParamError
 from ..simulator import SimulatedRig
 
 

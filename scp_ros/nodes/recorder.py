@@ -19,29 +19,23 @@ exception in a callback stops the node with exit code 1, closing the bag
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, publish_diagnostics,
+                     ReadyReporter, SchemaParameters)
 from ..params import ParamError
 from ..split_bag import SplitBagWriter
-from .common import (COMMAND_QOS, ERROR, OK, GuardedNode, ReadyReporter, SchemaParameters,
-                     diagnostic_status, publish_diagnostics)
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -107,7 +101,7 @@ class Recorder(GuardedNode):
             'scp_ros.namespace': self.get_namespace(),
             'scp_ros.log_time_offset_ns': str(self.log_offset_ns)})
         self.error = ''
-        self.counts = {topic: 0 for topic in TOPICS}
+        self.counts = dict.fromkeys(TOPICS, 0)
         self.subs = {}
         for topic, cls in TOPICS.items():
             self.writer.add_topic(self.resolve_topic_name(topic), ros_type_name(cls))
