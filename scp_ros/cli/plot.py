@@ -1,13 +1,13 @@
 """
-``plot BAG [--out DIR]``.
+``plot BAG [--out DIR]``: metrics and a paper-style figure of a bag the recorder wrote.
 
 A bag of the ROS graph (``recorder``) -> the offline runner's :class:`scp_ros.metrics.RunLog`,
 metrics.json and paper-style figure.
 
-Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle, temperatures, stiffness) joined on the
-sample time with ``controller/state`` (setpoint, sum target, stiffness command, powers, solve
-time); duties are the controller's (``pwm_cmd``), recovered from its powers with the model
-(stamped, so no pairing by arrival order is needed).
+Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle,
+temperatures, stiffness) joined on the sample time with ``controller/state`` (setpoint, sum
+target, stiffness command, powers, solve time); duties are the controller's (``pwm_cmd``),
+recovered from its powers with the model (stamped, so no pairing by arrival order is needed).
 """
 
 from __future__ import annotations
