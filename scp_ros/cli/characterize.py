@@ -1,6 +1,9 @@
-"""``characterize``: run the paper's characterisation protocols on a simulated bundle bench
-(truth from the config's ``model``, ``plant.kappa``, ``plant.ir.*`` and ``bench.*``) and write one
-CSV per test, plus ``truth.json`` with the values an identification should recover.
+"""
+``characterize``: run the paper's characterisation tests on a simulated bundle bench.
+
+The bench's truth comes from the config's ``model``, ``plant.kappa``, ``plant.ir.*`` and
+``bench.*``; one CSV is written per test, plus ``truth.json`` with the values an identification
+should recover.
 """
 from __future__ import annotations
 

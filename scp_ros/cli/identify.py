@@ -1,6 +1,8 @@
-"""``identify``: fit the ``model`` parameters of one characterisation test from CSV files, print
-each estimate with its 95 % confidence interval and the fit quality, write the identified keys
-as a ROS 2 params file and a figure of data against fit.
+"""
+``identify``: fit the ``model`` parameters of one characterisation test from CSV files.
+
+Prints each estimate with its 95 % confidence interval and the fit quality, and writes the
+identified keys as a ROS 2 params file and a figure of data against fit.
 
 Known values a test needs (k, c, kappa, T_amb, V_supply, R, the IR lag plant.ir.lag_s) come from
 --config; several --config files merge, later ones win (e.g. the lab's config, then the YAML an

@@ -53,8 +53,12 @@ def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
 
 
 def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> RunLog:
-    """The :class:`RunLog` of a recorded run (``profile`` gives the steady-state windows; by
-    default the one named by the recorder's ``recorder.profile``)."""
+    """
+    Read the :class:`RunLog` of a recorded run from its bag.
+
+    ``profile`` gives the steady-state windows; by default the one named by the recorder's
+    ``recorder.profile``.
+    """
     topics, v = read_bag(path)
     truth = np.array([m.data for m in topics.get('sim/ground_truth', [])], dtype=float)
     state = np.array([m.data for m in topics.get('controller/state', [])], dtype=float)

@@ -1,5 +1,8 @@
-"""``simulate``: an open-loop run of the simulated joint (truth plant + DAQ + bridge core) under
-a duty profile, with a figure and a printed summary. A quick look at the physics, no controller.
+"""
+``simulate``: an open-loop run of the simulated joint under a duty profile.
+
+The run goes through the truth plant, the DAQ and the bridge core and ends with a figure and a
+printed summary: a quick look at the physics, no controller.
 """
 from __future__ import annotations
 

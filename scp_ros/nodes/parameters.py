@@ -1,6 +1,8 @@
-"""Schema of the nodes' own parameters (one section per node; no ROS imports, so offline tools
-can validate a whole params file). Defaults are also in config/scp_joint.yaml under
-``/**/<node_name>``.
+"""
+Schema of the nodes' own parameters, one section per node.
+
+No ROS imports, so offline tools can validate a whole params file. Defaults are also in
+config/scp_joint.yaml under ``/**/<node_name>``.
 """
 from __future__ import annotations
 

@@ -1,7 +1,10 @@
-"""``recorder``: every topic of one joint (plus ``/clock`` and ``/diagnostics``) into a rosbag2
-bag with MCAP storage in splits of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a
-crash loses at most the split in progress (``bag_finish BAG`` completes such a bag; ``ros2 bag
-info``, Foxglove and PlotJuggler open it). Messages are stored as received (serialized CDR).
+"""
+``recorder``: every topic of one joint into a rosbag2 bag, in splits a crash cannot spoil.
+
+The joint's topics, plus ``/clock`` and ``/diagnostics``, go into a bag with MCAP storage in splits
+of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a crash loses at most the split in
+progress (``bag_finish BAG`` completes such a bag; ``ros2 bag info``, Foxglove and PlotJuggler open
+it). Messages are stored as received (serialized CDR).
 
 QoS as rosbag2 does it: each topic is subscribed once a publisher is discovered, volatile, and
 reliable only when every publisher offers reliable (a best-effort driver is recorded best
@@ -69,7 +72,7 @@ def _duration(d) -> QosTime:
 
 
 def bag_qos(profile: QoSProfile) -> Qos:
-    """An offered rclpy QoS profile as rosbags records it in the metadata."""
+    """Return an offered rclpy QoS profile as rosbags records it in the metadata."""
     return Qos(
         QosHistory(int(profile.history)),
         int(profile.depth),
@@ -134,7 +137,11 @@ class Recorder(GuardedNode):
                 cls, topic, lambda data, t=topic: self._on(t, data), qos, raw=True)
 
     def ready(self) -> bool:
-        """The run's main streams are matched (volatile: nothing is replayed later)."""
+        """
+        Tell whether the run's main streams are matched.
+
+        They are volatile: nothing is replayed later.
+        """
         return all(t in self.subs and self.subs[t].get_publisher_count() > 0 for t in MAIN_STREAMS)
 
     def _diagnostics(self) -> None:
