@@ -1,7 +1,7 @@
 """
-The ``bench.*`` section of the schema.
+The ``bench.*`` section of the schema: the simulated characterisation test bed.
 
-The simulated characterisation test bed (:mod:`scp_ros.characterize`). Kept apart from it so that
+The test bed itself is :mod:`scp_ros.characterize`; this section is kept apart from it so that
 loading the schema, which every node does at start-up, does not import the test bed and its scipy
 solvers.
 """

@@ -1,5 +1,8 @@
-"""The device's own protections, as the firmware implements them (firmware/scp_device/
-scp_protection.c, tested against this module step for step in test/test_firmware.py).
+"""
+The device's own protections, as the firmware implements them.
+
+The firmware's code is firmware/scp_device/scp_protection.c, tested against this module step for
+step in test/test_firmware.py.
 
 Independent of the host's safety layer, on the device's own readings, in wire units (duty
 0..10000, temperatures in centi-degC):
@@ -38,13 +41,20 @@ def smbus_pec(data: bytes) -> int:
 
 
 def mlx90614_pec(address: int, command: int, lsb: int, msb: int) -> int:
-    """The PEC an MLX90614 at 7-bit ``address`` sends after answering ``command`` with LSB, MSB."""
+    """
+    Return the SMBus PEC an MLX90614 sends after answering ``command`` with LSB, MSB.
+
+    ``address`` is the sensor's 7-bit address.
+    """
     return smbus_pec(bytes([address << 1, command, (address << 1) | 1, lsb, msb]))
 
 
 def mlx90614_decode(address: int, command: int, lsb: int, msb: int, pec: int) -> int | None:
-    """The read in centi-degC (0.02 K per LSB), or None for a bad PEC, the error flag or a value
-    out of range."""
+    """
+    Decode a read into centi-degC (0.02 K per LSB).
+
+    Return None for a bad PEC, the error flag or a value out of range.
+    """
     if mlx90614_pec(address, command, lsb, msb) != pec or msb & 0x80:
         return None
     centi_c = (lsb | msb << 8) * 2 - 27315
@@ -86,12 +96,12 @@ class DeviceProtection:
             self.tripped |= bit
 
     def connect(self) -> None:
-        """A hello of this protocol version: a new connection, the ceiling back to its default."""
+        """Handle a hello of this version: a new connection, the ceiling back to its default."""
         self.ceiling = self.ceiling_default
         self.ceiling_set = False
 
     def set_ceiling(self, value: int) -> bool:
-        """A C frame: True if accepted (answer with a version frame), False if ignored."""
+        """Handle a C frame: True if accepted (answer with a version frame), False if ignored."""
         if self.ceiling_set:
             self.ceilings_ignored += 1
             return False
@@ -100,7 +110,11 @@ class DeviceProtection:
         return True
 
     def reset(self, mask: int) -> int:
-        """An R frame: clear the trips in ``mask`` whose cause is gone; the trips still latched."""
+        """
+        Handle an R frame: clear the trips in ``mask`` whose cause is gone.
+
+        Return the trips still latched.
+        """
         for i in range(2):
             bit = 1 << i
             if not mask & bit or not self.tripped & bit:
@@ -112,14 +126,14 @@ class DeviceProtection:
         return self.tripped
 
     def clamp(self, duty: int) -> int:
-        """A received duty, clamped to the ceiling in force."""
+        """Clamp a received duty to the ceiling in force."""
         if duty <= self.ceiling:
             return duty
         self.clamped = True
         return self.ceiling
 
     def outputs(self, d1: int, d2: int) -> tuple[int, int]:
-        """The duties to drive from the host's (clamped, watchdog-checked) ones."""
+        """Return the duties to drive from the host's (clamped, watchdog-checked) ones."""
         off = 3 if self.tripped else self.fault
         return (0 if off & 1 else min(d1, self.ceiling), 0 if off & 2 else min(d2, self.ceiling))
 

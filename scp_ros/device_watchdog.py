@@ -26,13 +26,13 @@ class DeviceWatchdog:
         self._t_command: float | None = None
 
     def command(self, duty, now: float) -> None:
-        """A valid duty command arrived at ``now`` [s]."""
+        """Record a valid duty command that arrived at ``now`` [s]."""
         self._duty = np.array(duty, dtype=float)
         self._t_command = now
         self.expired = False
 
     def duty(self, now: float) -> np.ndarray:
-        """The duties the power stage holds at ``now`` [s]."""
+        """Return the duties the power stage holds at ``now`` [s]."""
         if self._t_command is None:
             return np.zeros(2)
         if now - self._t_command > self.timeout:

@@ -1,5 +1,5 @@
-"""The controller's linear model of the antagonistic SCP joint (paper eq. 1-6) and its
-steady-state maps.
+"""
+The controller's linear model of the antagonistic SCP joint (eq. 1-6) and its steady-state maps.
 
 State ``x = [theta, thetadot, dT1, dT2]`` (rad, rad/s, degC above ambient), input
 ``u = [P1, P2]`` (W). Heating bundle 2 increases theta (eq. 3: ``J thetaddot = (F2 - F1) r``).
@@ -83,7 +83,11 @@ def temperature_difference_for_angle(m: ModelParams, theta: float) -> float:
 
 
 def paper_K(m: ModelParams) -> float:
-    """The paper's ``K = 2 k r / c`` [degC/rad]: the least temperature sum that holds an angle."""
+    """
+    Return the paper's ``K = 2 k r / c`` [degC/rad].
+
+    ``K |theta|`` is the least temperature sum that holds the angle ``theta``.
+    """
     return 1.0 / angle_gain(m)
 
 
@@ -144,8 +148,11 @@ class FeasibleRange:
 
 
 def feasible_range(m: ModelParams, theta: float = 0.0) -> FeasibleRange:
-    """Reachable angle, temperature sum and stiffness at ``theta`` with both ``dT`` in
-    ``[0, dT_max]``: ``|D| <= S <= 2 dT_max - |D|`` where ``D = dT2 - dT1``."""
+    """
+    Reachable angle, temperature sum and stiffness at ``theta``, both ``dT`` in ``[0, dT_max]``.
+
+    ``|D| <= S <= 2 dT_max - |D|`` where ``D = dT2 - dT1``.
+    """
     dT_max = max_temperature_rise(m)
     theta_max = angle_from_temperature_difference(m, dT_max)
     D = abs(temperature_difference_for_angle(m, theta))

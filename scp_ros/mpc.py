@@ -332,8 +332,12 @@ class CondensedMPC:
         return f
 
     def solve(self, x0, d, theta_ref, sum_ref, u_prev, lb, ub, dT_ceiling: float) -> QPSolution:
-        """One QP: ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length
-        ``2N`` [W], ``dT_ceiling`` the horizon temperature limit [degC above ambient]."""
+        """
+        Solve one QP.
+
+        ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length ``2N`` [W],
+        ``dT_ceiling`` the horizon temperature limit [degC above ambient].
+        """
         z = self._z
         nx = self.nx
         z[:nx] = x0

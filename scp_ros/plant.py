@@ -69,7 +69,7 @@ class TruthPlant:
         return self.k * self.Ts
 
     def powers(self, duty) -> np.ndarray:
-        """True heating powers [W] for duties in [0, 1] (true resistances)."""
+        """Return the true heating powers [W] for duties in [0, 1] (true resistances)."""
         return np.array(self._powers(duty))
 
     def _powers(self, duty) -> tuple[float, float]:
@@ -79,8 +79,11 @@ class TruthPlant:
                 min(max(float(duty[1]), 0.0), 1.0) * V2 / b2.R)
 
     def _remainder(self, theta: float, dT1: float, dT2: float) -> tuple[float, float, float]:
-        """Nonlinear terms left out of ``A`` (stiffening, gravity, pretension, convection) as
-        ``(thetaddot, dT1', dT2')`` contributions."""
+        """
+        Return the nonlinear terms left out of ``A`` as ``(thetaddot, dT1', dT2')`` contributions.
+
+        They are stiffening, gravity, pretension and convection.
+        """
         p = self.p
         torque = (-p.kappa * p.r**2 * (dT1 + dT2) * theta + p.gravity_torque * math.cos(theta)
                   + self._pretension_torque)
@@ -145,7 +148,11 @@ class TruthPlant:
         return self.p.T_amb + self.x[2:]
 
     def joint_stiffness(self) -> float:
-        """True joint stiffness of the muscles [N m/rad]: ``r^2 (k01 + k02 + kappa (dT1 + dT2))``."""
+        """
+        Return the true joint stiffness of the muscles [N m/rad].
+
+        ``r^2 (k01 + k02 + kappa (dT1 + dT2))``.
+        """
         p = self.p
         return p.r**2 * (p.bundles[0].k0 + p.bundles[1].k0 + p.kappa * (self.x[2] + self.x[3]))
 

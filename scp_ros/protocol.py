@@ -1,9 +1,9 @@
-"""
+r"""
 SCP serial protocol, version 2 (see docs/hardware.md): frames, checksum, streaming parser.
 
-Every frame is one ASCII line ``$<type>,<fields...>*<crc>\\n``; ``crc`` is CRC-16/CCITT-FALSE
+Every frame is one ASCII line ``$<type>,<fields...>*<crc>\n``; ``crc`` is CRC-16/CCITT-FALSE
 (poly 0x1021, init 0xFFFF, as ``binascii.crc_hqx(body, 0xFFFF)``) over the bytes between ``$``
-and ``*``, as four upper-case hex digits. ``\\r`` before ``\\n`` is ignored.
+and ``*``, as four upper-case hex digits. ``\r`` before ``\n`` is ignored.
 
 =====  =========  ==========================================================================
 type   direction  fields
@@ -253,7 +253,7 @@ def _ints(fields: list[str], ranges: list[tuple[int, int]]) -> list[int] | None:
 
 
 def decode_body(body: bytes) -> Frame | None:
-    """The frame in a checksum-verified body (between '$' and '*'), or None if malformed."""
+    """Return the frame in a checksum-verified body (between '$' and '*'), or None if malformed."""
     try:
         text = body.decode('ascii')
     except UnicodeDecodeError:
@@ -314,13 +314,12 @@ class FrameParser:
     """
     Streaming parser: ``feed(bytes) -> frames``; never raises, counts every bad frame.
 
-    Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number
-    is a duplicate, a number behind it (modulo 2^16, within half the range) is out of order;
-    both are dropped. A jump ahead is accepted and the skipped numbers are counted as ``lost``.
-    A ``V`` frame of any version (the device (re)started), an ``H`` frame (the host (re)connected) and
-    :meth:`reset_sequence` restart the check, and so do
-    ``RESYNC_AFTER`` out-of-order frames in a row (a device that restarted silently; counted
-    as ``resyncs``).
+    Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number is a
+    duplicate, a number behind it (modulo 2^16, within half the range) is out of order; both are
+    dropped. A jump ahead is accepted and the skipped numbers are counted as ``lost``. A ``V``
+    frame of any version (the device (re)started), an ``H`` frame (the host (re)connected) and
+    :meth:`reset_sequence` restart the check, and so do ``RESYNC_AFTER`` out-of-order frames in a
+    row (a device that restarted silently; counted as ``resyncs``).
     """
 
     def __init__(self) -> None:

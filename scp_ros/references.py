@@ -104,8 +104,12 @@ class Profile:
         return Ts * np.arange(int(round(self.duration / Ts)))
 
     def steady_windows(self, margin_s: float = 0.8) -> list[tuple[float, float]]:
-        """``[(start, end)]``: from ``settle_s`` after each angle step to ``margin_s`` before the
-        next (or the end): where the metrics judge tracking."""
+        """
+        Return the windows where the metrics judge tracking, as ``[(start, end)]``.
+
+        Each runs from ``settle_s`` after an angle step to ``margin_s`` before the next (or the
+        end).
+        """
         steps = list(self.angle_step_times) + [self.duration + margin_s]
         return [(a + self.settle_s, b - margin_s) for a, b in zip(steps, steps[1:])
                 if b - margin_s > a + self.settle_s]
@@ -133,21 +137,32 @@ def angle_steps() -> Profile:
 
 
 def composite_sine() -> Profile:
-    """Fig. 10: 7.5 + 1.5 sin(2 pi 0.02 t) + 1.0 sin(2 pi 0.1 t) deg; T_s = 10 + 5 sin(2 pi 0.01 t)."""
+    """
+    Fig. 10: angle 7.5 + 1.5 sin(2 pi 0.02 t) + 1.0 sin(2 pi 0.1 t) deg.
+
+    T_s = 10 + 5 sin(2 pi 0.01 t) degC.
+    """
     return Profile('composite_sine', 200.0, Sines(7.5 * DEG, (1.5 * DEG, 1.0 * DEG), (0.02, 0.1)),
                    temperature_offset=Sines(10.0, (5.0,), (0.01,)), settle_s=20.0)
 
 
 def tde_ablation() -> Profile:
-    """Fig. 7: set-point regulation at 5 deg, T_s 10 degC, under the paper's disturbance
-    (the runner adds ``d_k``; see :data:`PAPER_DISTURBANCE`)."""
+    """
+    Fig. 7: set-point regulation at 5 deg, T_s 10 degC, under the paper's disturbance.
+
+    The runner adds ``d_k``; see :data:`PAPER_DISTURBANCE`.
+    """
     return Profile('tde_ablation', 120.0, Constant(5 * DEG), temperature_offset=Constant(10.0),
                    settle_s=20.0, extra={'disturbance': 'paper'})
 
 
 def paper_disturbance(t):
-    """The paper's simulated disturbance ``d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1, 1, 1, 1]``
-    (per sample, in the model's state units)."""
+    """
+    Return the paper's simulated disturbance ``d_k`` at ``t``.
+
+    ``d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1, 1, 1, 1]``, per sample, in the model's state
+    units.
+    """
     return 0.0005 * (1.0 + 0.01 * np.sin(2.0 * math.pi * 0.01 * np.asarray(t))) * np.ones(4)
 
 
@@ -174,7 +189,11 @@ def constant(angle: float, stiffness: float | None = None, temperature_offset: f
 
 
 def _signal(spec: Any, what: str, scale: float = 1.0):
-    """A signal from a YAML value: a number, ``{steps: {times, values}}`` or ``{sine: {...}}``."""
+    """
+    Build a signal from a YAML value.
+
+    The value is a number, ``{steps: {times, values}}`` or ``{sine: {...}}``.
+    """
     if isinstance(spec, bool):
         raise ProfileError(f'{what}: expected a number or a mapping, got {spec!r}')
     if isinstance(spec, (int, float)):
@@ -201,8 +220,12 @@ def _signal(spec: Any, what: str, scale: float = 1.0):
 
 
 def profile_from_mapping(doc: Mapping[str, Any], name: str = 'custom') -> Profile:
-    """A profile from a mapping with ``duration`` [s], ``angle_deg`` (or ``angle`` in rad), and
-    optionally ``stiffness`` [N m/rad] or ``temperature_offset`` [degC], ``settle_s``."""
+    """
+    Build a profile from a mapping.
+
+    The mapping has ``duration`` [s], ``angle_deg`` (or ``angle`` in rad), and optionally
+    ``stiffness`` [N m/rad] or ``temperature_offset`` [degC], ``settle_s``.
+    """
     known = {
         'duration',
         'angle_deg',

@@ -1,5 +1,8 @@
-"""Sensor and actuator models of the emulated DAQ (simulator side) and the calibration that
-turns raw readings back into SI values (bridge side).
+"""
+Sensor and actuator models of the emulated DAQ, and the calibration back to SI values.
+
+The models are the simulator side; the calibration that turns raw readings back into SI values is
+the bridge side.
 
 A DAQ frame is ``[t_s, encoder_counts, ir_1_degC, ir_2_degC]`` as on ``device/sample``.
 """

@@ -52,8 +52,11 @@ DISCONNECTED, HANDSHAKE, CONNECTED = 'disconnected', 'handshake', 'connected'
 
 
 def device_protection_status(flags: int, device: protocol.VersionFrame | None) -> tuple[int, str]:
-    """What a sample's flags say about the device's own protections, as a diagnostic level
-    (0 OK, 1 WARN, 2 ERROR) and a message ('' when none acted)."""
+    """
+    Summarise what a sample's flags say about the device's own protections.
+
+    Return a diagnostic level (0 OK, 1 WARN, 2 ERROR) and a message ('' when none acted).
+    """
     tripped = [
         i for i, bit in ((1, protocol.FLAG_TRIP_1), (2, protocol.FLAG_TRIP_2)) if flags & bit
     ]
@@ -132,12 +135,16 @@ class SerialLink:
 
     @property
     def device_trip_limit(self) -> float | None:
-        """The device's own over-temperature trip in degC (None before a handshake)."""
+        """Return the device's own over-temperature trip in degC (None before a handshake)."""
         return self.device.trip_c if self.device else None
 
     @property
     def device_ceiling(self) -> float | None:
-        """The duty ceiling in force on the device, as it last reported it (None before a handshake)."""
+        """
+        Return the duty ceiling in force on the device, as it last reported it.
+
+        None before a handshake.
+        """
         return self.device.ceiling if self.device else None
 
     def pop_events(self) -> list[str]:
@@ -146,8 +153,12 @@ class SerialLink:
         return out
 
     def read_frames(self, timeout: float = 0.0) -> list[protocol.SampleFrame]:
-        """Sample frames received since the last call (waits up to ``timeout`` s for the first
-        one when connected). Also drives connecting, the handshake and stale detection."""
+        """
+        Return the sample frames received since the last call.
+
+        Waits up to ``timeout`` s for the first one when connected. Also drives connecting, the
+        handshake and stale detection.
+        """
         now = self.clock()
         if self.state == DISCONNECTED:
             if now < self._next_attempt:
@@ -200,9 +211,12 @@ class SerialLink:
         return True
 
     def send_reset(self, mask: int) -> bool:
-        """Ask the device to clear its latched over-temperature trips of the bundles in ``mask``
-        (1, 2 or 3); it refuses while a cause persists, and the sample flags show the result.
-        False (nothing sent) unless connected; ValueError for another mask."""
+        """
+        Ask the device to clear its latched over-temperature trips of the bundles in ``mask``.
+
+        ``mask`` is 1, 2 or 3; the device refuses while a cause persists, and the sample flags show
+        the result. False (nothing sent) unless connected; ValueError for another mask.
+        """
         frame = protocol.encode_reset(mask)
         if self.state != CONNECTED or not self._write(frame):
             return False
@@ -258,8 +272,11 @@ class SerialLink:
         self._t_asked = now
 
     def _answered(self, now: float) -> bool:
-        """Whether a version frame arriving now answers one of our H or C frames (answers come
-        within milliseconds; one outstanding longer than the hello timeout was lost)."""
+        """
+        Tell whether a version frame arriving now answers one of our H or C frames.
+
+        Answers come within milliseconds; one outstanding longer than the hello timeout was lost.
+        """
         if self._asked > 0 and now - self._t_asked > self.hello_timeout:
             self._asked = 0
         if self._asked == 0:
@@ -268,7 +285,7 @@ class SerialLink:
         return True
 
     def _expected_ceiling(self, frame: protocol.VersionFrame) -> int:
-        """The ceiling (wire units) the device must report once it took ours."""
+        """Return the ceiling (wire units) the device must report once it took ours."""
         return min(
             protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max)
         )
@@ -321,7 +338,7 @@ class SerialLink:
     # -- a device reboot ------------------------------------------------------------------
     def _on_unasked_version(self, frame: protocol.VersionFrame) -> None:
         """
-        A version frame while connected that answers no H or C of ours.
+        Handle a version frame while connected that answers no H or C of ours.
 
         The device rebooted (outputs off until a duty frame, ceiling back at its default, trips
         cleared).
@@ -358,8 +375,11 @@ class SerialLink:
             self._drop(now, f'{self.port_name}: no valid frame for {self.stale_timeout:g} s')
 
     def _read(self, wait: float) -> bytes | None:
-        """Available bytes (waiting up to ``wait`` s for the first), b'' if none, None if the
-        port failed (then already dropped)."""
+        """
+        Read the available bytes, waiting up to ``wait`` s for the first.
+
+        Return b'' if none, None if the port failed (then already dropped).
+        """
         port = self._port
         if port is None:
             return None

@@ -37,9 +37,13 @@ class _Topic:
 
 
 class SplitBagWriter:
-    """Writes serialized messages into ``path`` (a new directory), one complete MCAP file per
-    ``split_duration`` s of log time. Any I/O error raises (OSError or the rosbags error) and
-    leaves the finished splits intact; :meth:`abort` then drops the split in progress."""
+    """
+    Writes serialized messages into ``path`` (a new directory), split by log time.
+
+    Each split is one complete MCAP file of ``split_duration`` s of log time. Any I/O error raises
+    (OSError or the rosbags error) and leaves the finished splits intact; :meth:`abort` then drops
+    the split in progress.
+    """
 
     def __init__(self, path: str | Path, split_duration: float,
                  custom_data: dict[str, str] | None = None):

@@ -56,7 +56,9 @@ class TimeDelayEstimator:
 
     def raw_estimate(self, x: np.ndarray, x_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """
-        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}`` (eq. 11), as one product with ``[A_d B_d]``.
+        Return the raw one-step TDE estimate ``d_{k-1}`` (eq. 11).
+
+        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}``, as one product with ``[A_d B_d]``.
         """
         return x - self._AB @ np.concatenate((x_prev, u_prev))
 
@@ -87,7 +89,7 @@ class TimeDelayEstimator:
         return self.estimate
 
     def applied(self, u: np.ndarray) -> None:
-        """The input ``u_k`` that is held until the next sample."""
+        """Record the input ``u_k`` that is held until the next sample."""
         self.u_prev = np.array(u, dtype=float)
 
     def invalidate(self) -> None:

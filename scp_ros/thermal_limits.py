@@ -21,8 +21,11 @@ from .params import ModelParams
 
 def eq10_limits(C_th: float, lam: float, Ts: float, T_amb: float, T_min: float, T_max: float,
                 T_k: float) -> tuple[float, float]:
-    """Eq. 10 as printed: ``(P_min, P_max)`` [W] for a bundle temperature ``T_k`` [degC]
-    (floats; numpy arrays work too)."""
+    """
+    Return eq. 10 as printed: ``(P_min, P_max)`` [W] for a bundle temperature ``T_k`` [degC].
+
+    Takes floats; numpy arrays work too.
+    """
     p_min = C_th * (T_min - T_k) / Ts + lam * (T_k - T_amb)
     p_max = C_th * (T_max - T_k) / Ts + lam * (T_k - T_amb)
     return p_min, p_max

@@ -167,7 +167,7 @@ class VirtualDevice:
 
     def reboot(self) -> None:
         """
-        A watchdog reset with the port kept open.
+        Reboot as a watchdog reset does, with the port kept open.
 
         Outputs off, clock and sequence restart, the boot's unasked version frame.
         """
@@ -246,7 +246,7 @@ class VirtualDevice:
 
     def _effective_duty(self, now: float) -> np.ndarray:
         """
-        The duty the power stage holds now.
+        Return the duty the power stage holds now.
 
         Zero when the device watchdog has expired, and what the device's protections let through.
         """
