@@ -36,8 +36,11 @@ def node_command(module: str, *args: str, ns: str = '/scp', config: Path = CONFI
 
 
 def _raise_priority() -> None:
-    """nice -10 where allowed (never a real-time class: the middleware's threads could then
-    starve the machine)."""
+    """
+    Lower this process's nice value by 10 where allowed.
+
+    Never a real-time class: the middleware's threads could then starve the machine.
+    """
     try:
         os.nice(-10)
     except OSError:
@@ -56,7 +59,11 @@ class Graph:
     def start(
         self, label: str, module: str, *args: str, priority: bool = False, **kw
     ) -> subprocess.Popen:
-        """``priority``: a higher scheduling priority where allowed, as a control loop is deployed."""
+        """
+        Start the node ``module`` as ``label``, its output logged to ``<label>.log``.
+
+        ``priority``: a higher scheduling priority where allowed, as a control loop is deployed.
+        """
         log = open(self.dir / f'{label}.log', 'w')
         p = subprocess.Popen(node_command(module, *args, **kw), env=self.env, stdout=log,
                              stderr=subprocess.STDOUT, start_new_session=True,
@@ -95,7 +102,7 @@ class Graph:
 
 def lockstep_run(g: Graph, bag: Path, profile: str, duration: float, ns: str = '/scp',
                  params: dict | None = None, timeout: float = 90.0) -> dict[str, int]:
-    """The whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``."""
+    """Run the whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``."""
     common = {'use_sim_time': True, **(params or {})}
     g.start(
         'recorder',

@@ -1,5 +1,9 @@
-"""Builds the package with colcon (from PyPI) into a temporary workspace and checks the install
-tree that `ros2 run scp_ros <exe>` relies on on a real Jazzy install."""
+"""
+The colcon build of the package and the install tree ``ros2 run`` relies on.
+
+Colcon (from PyPI) builds the package into a temporary workspace; the install tree is checked as
+`ros2 run scp_ros <exe>` uses it on a real Jazzy install.
+"""
 import ast
 import os
 from pathlib import Path

@@ -1,6 +1,10 @@
-"""The reference firmware's portable protocol and protection code (firmware/scp_device/
-scp_protocol.c, scp_protection.c), compiled with gcc and checked byte for byte against
-scp_ros.protocol and decision for decision against scp_ros.device_protection."""
+"""
+The reference firmware's portable C code against scp_ros.protocol and device_protection.
+
+The firmware's protocol and protection code (firmware/scp_device/scp_protocol.c, scp_protection.c)
+is compiled with gcc and checked byte for byte against scp_ros.protocol and decision for decision
+against scp_ros.device_protection.
+"""
 from pathlib import Path
 import random
 import shutil
@@ -99,8 +103,11 @@ def test_c_encoder_matches_python_byte_for_byte(harness):
 
 
 def corrupted_command_stream(seed: int, n: int) -> bytes:
-    """Duty, hello, ceiling and reset frames with bit flips, truncations, noise, duplicates and
-    reordering."""
+    """
+    Build a seeded stream of duty, hello, ceiling and reset frames, corrupted.
+
+    The corruptions are bit flips, truncations, noise, duplicates and reordering.
+    """
     rng = random.Random(seed)
     stream = bytearray()
     sent = []
@@ -199,7 +206,7 @@ def test_mlx90614_pec_matches_the_datasheet_example_and_python(harness):
 @settings(max_examples=40, deadline=None)
 def test_c_thermometer_read_checks_agree_with_python(harness, reads):
     """
-    PEC, error flag and range.
+    The C thermometer-read checks (PEC, error flag, range) agree with the Python ones.
 
     The C decoder accepts exactly what the Python one does (``None``: the right PEC, so mostly
     valid reads).
@@ -215,7 +222,7 @@ def test_c_thermometer_read_checks_agree_with_python(harness, reads):
 
 
 def py_protect(args: tuple[int, int, int, int], script: list[str]) -> list[str]:
-    """The harness's protect mode, step for step, on scp_ros.device_protection."""
+    """Run the harness's protect mode, step for step, on scp_ros.device_protection."""
     d = dp.DeviceProtection(*args)
     out = []
     for line in script:

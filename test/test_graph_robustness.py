@@ -1,6 +1,9 @@
-"""Bad references and a broken sample clock sent to a running loop (separate node processes on
-the wall clock): the controller rejects them by name, keeps one pwm_cmd per sample, reports
-WARN and never an exception (issue 11, items 5 and 6)."""
+"""
+Bad references and a broken sample clock sent to a running loop (issue 11, items 5 and 6).
+
+The loop runs as separate node processes on the wall clock: the controller rejects the bad input by
+name, keeps one pwm_cmd per sample, reports WARN and never an exception.
+"""
 from __future__ import annotations
 
 import math

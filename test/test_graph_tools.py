@@ -110,7 +110,7 @@ def test_plot_names_what_a_bag_lacks(tmp_path):
 
 
 def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
-    """rclpy's Time.from_msg and rclcpp refuse a negative stamp; 0 would mean 'start now'."""
+    """Both rclpy's Time.from_msg and rclcpp refuse a negative stamp; 0 would mean 'start now'."""
     from types import SimpleNamespace
 
     from rclpy.time import Time

@@ -1,5 +1,8 @@
-"""The ament linters a ROS 2 Python package runs (ament_flake8, ament_pep257), with their
-default configuration, over the package, its tests and the benchmarks."""
+"""
+The ament linters a ROS 2 Python package runs (ament_flake8, ament_pep257).
+
+Both run with their default configuration, over the package, its tests and the benchmarks.
+"""
 from pathlib import Path
 
 import pytest

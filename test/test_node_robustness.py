@@ -1,6 +1,10 @@
-"""The nodes themselves, in this process (their callbacks called as the executor would, their
-publishers recorded): guarded callbacks (zero heating, ERROR, recover or exit), inputs
-validated where they arrive, sample-time jumps, device reboots, plant_sim's device watchdog."""
+"""
+The nodes themselves, in this process, against bad inputs and device trouble.
+
+Their callbacks are called as the executor would and their publishers recorded: guarded callbacks
+(zero heating, ERROR, recover or exit), inputs validated where they arrive, sample-time jumps,
+device reboots, plant_sim's device watchdog.
+"""
 import copy
 import math
 import os
@@ -42,7 +46,7 @@ class Recorded:
 
 @pytest.fixture
 def ros(monkeypatch):
-    """rclpy on the default context with ``params`` as command-line overrides; a node factory."""
+    """Yield a node factory: rclpy on the default context, ``params`` as command-line overrides."""
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.setattr(common, '_exit_code', 0)
     made = []
@@ -61,7 +65,7 @@ def ros(monkeypatch):
 
 
 def diagnostics_of(node):
-    """The node's newest /diagnostics status as a dict (level, message, values)."""
+    """Return the node's newest /diagnostics status as a dict (level, message, values)."""
     rec = Recorded(node.pub_diag)
     (node.diagnostics.now if hasattr(node, 'diagnostics') else node._diagnostics)()
     status = rec.messages[-1].status[0]
@@ -106,7 +110,11 @@ def controller(ros):
 
 
 def trajectory(t0, angles, column=None):
-    """A JointTrajectory from ``t0`` [s] at the sample period; ``column`` = (kind, values)."""
+    """
+    Build a JointTrajectory from ``t0`` [s] at the sample period.
+
+    ``column`` is (kind, values).
+    """
     names = [JOINT] + ([f'{JOINT}/{column[0]}'] if column else [])
     msg = JointTrajectory(joint_names=names)
     msg.header.stamp = to_stamp(t0)
@@ -198,8 +206,11 @@ def test_non_increasing_trajectory_times_are_rejected(controller):
 
 
 def test_device_clock_going_back_resets_pairing_and_estimators(controller):
-    """The issue's repro: a device reboot that keeps the clock offset sends stamps back; the
-    controller kept stepping on the old 70 degC reading and threw each new one away."""
+    """
+    Reproduce the issue: a device reboot that keeps the clock offset sends stamps back.
+
+    The controller kept stepping on the old 70 degC reading and threw each new one away.
+    """
     controller.scalar['temperature_offset'].callback(_float(10.0))
     for k in range(25):
         feed(controller, 500.0 + 0.04 * k, T=(70.0, 70.0))

@@ -133,7 +133,7 @@ def test_truncated_frame_is_counted_and_next_frame_passes(frame, cut):
 
 
 def test_seeded_corrupted_stream_of_thousands_of_frames():
-    """Valid frames pass in order between bit flips, truncations, noise, duplicates, reorderings."""
+    """Valid frames pass in order amid bit flips, truncations, noise, duplicates, reorderings."""
     rng = random.Random(20261213)
     stream = bytearray()
     expected = []

@@ -1,5 +1,8 @@
-"""Bounded estimators, honest sample clocks and the simulated device's watchdog (issue 11,
-items 6 and 7), without a ROS graph."""
+"""
+Bounded estimators, honest sample clocks and the simulated device's watchdog (issue 11).
+
+Items 6 and 7 of the issue, tested without a ROS graph.
+"""
 import math
 
 from hypothesis import given, settings
@@ -89,8 +92,12 @@ def test_observer_restarts_from_the_readings_when_it_diverges(dm):
 
 
 def _alternating_graphs(controller, n=200):
-    """The issue's repro: two graphs on one namespace, so the controller sees the samples of two
-    rigs in turn (one cold and still, one hot and moving), each with its own clock."""
+    """
+    Reproduce the issue: two graphs on one namespace.
+
+    The controller sees the samples of two rigs in turn (one cold and still, one hot and moving),
+    each with its own clock.
+    """
     for k in range(n):
         if k % 2 == 0:
             s = JointSample(k * TS, 0.0, 0.0, 26.0, 26.0)

@@ -144,8 +144,11 @@ def test_missing_port_and_silent_port_never_raise():
 
 
 class _FakePort:
-    """A port whose device answers every hello with ``answer`` (a version frame) and every C
-    frame with ``ceiling_answer`` (None: ignores C frames)."""
+    """
+    A port whose device answers every hello with ``answer`` (a version frame).
+
+    It answers every C frame with ``ceiling_answer`` (None: ignores C frames).
+    """
 
     answer = b''
     ceiling_answer = None
