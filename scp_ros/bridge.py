@@ -1,28 +1,33 @@
-"""Bridge core (no ROS): one raw device frame -> a calibrated joint sample in SI units.
+"""
+Bridge core (no ROS): one raw device frame -> a calibrated joint sample in SI units.
 
 Used by the ``sensor_bridge`` node for every backend and by the offline runner, so both see
 exactly the same angle, velocity estimate and temperatures.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping, Sequence
 
 from .estimation import VelocityEstimator
-from .params import Spec, register
+from .params import register, Spec
 from .sensors import Calibration
 
 BRIDGE = [
     Spec('bridge.counts_per_rev', int, 2048, 'encoder counts per joint revolution', '', 1, 2**30),
-    Spec('bridge.angle_offset', float, 0.0, 'subtracted from the scaled encoder angle', 'rad', -10.0, 10.0),
-    Spec('bridge.angle_sign', float, 1.0, '+1 or -1: encoder direction against REP-103 theta', '', -1.0, 1.0),
+    Spec('bridge.angle_offset', float, 0.0, 'subtracted from the scaled encoder angle', 'rad',
+         -10.0, 10.0),
+    Spec('bridge.angle_sign', float, 1.0, '+1 or -1: encoder direction against REP-103 theta', '',
+         -1.0, 1.0),
     Spec('bridge.temperature_gain_1', float, 1.0, 'IR 1 reading -> degC gain', '', -100.0, 100.0),
     Spec('bridge.temperature_gain_2', float, 1.0, 'IR 2 reading -> degC gain', '', -100.0, 100.0),
-    Spec('bridge.temperature_offset_1', float, 0.0, 'IR 1 offset added after the gain', 'degC', -500.0, 500.0),
-    Spec('bridge.temperature_offset_2', float, 0.0, 'IR 2 offset added after the gain', 'degC', -500.0, 500.0),
-    Spec('bridge.temperature_variance', float, 0.0225, 'variance reported on the temperature topics',
-         'degC^2', 0.0, 1e4),
+    Spec('bridge.temperature_offset_1', float, 0.0, 'IR 1 offset added after the gain', 'degC',
+         -500.0, 500.0),
+    Spec('bridge.temperature_offset_2', float, 0.0, 'IR 2 offset added after the gain', 'degC',
+         -500.0, 500.0),
+    Spec('bridge.temperature_variance', float, 0.0225,
+         'variance reported on the temperature topics', 'degC^2', 0.0, 1e4),
     Spec('bridge.velocity_accel_sigma', float, 0.2, 'process noise of the velocity Kalman filter',
          'rad/s^2', 1e-6, 1e6),
 ]
@@ -48,12 +53,23 @@ def calibration_from_values(values: Mapping[str, Any]) -> Calibration:
     sign = values['bridge.angle_sign']
     if sign not in (-1.0, 1.0):
         from .params import ParamError
-        raise ParamError(f"parameter 'bridge.angle_sign': {sign!r} is not allowed; expected -1 or 1")
+
+        raise ParamError(
+            f"parameter 'bridge.angle_sign': {sign!r} is not allowed; expected -1 or 1"
+        )
     return Calibration(
-        counts_per_rev=values['bridge.counts_per_rev'], angle_offset=values['bridge.angle_offset'],
+        counts_per_rev=values['bridge.counts_per_rev'],
+        angle_offset=values['bridge.angle_offset'],
         angle_sign=sign,
-        temperature_gain=(values['bridge.temperature_gain_1'], values['bridge.temperature_gain_2']),
-        temperature_offset=(values['bridge.temperature_offset_1'], values['bridge.temperature_offset_2']))
+        temperature_gain=(
+            values['bridge.temperature_gain_1'],
+            values['bridge.temperature_gain_2'],
+        ),
+        temperature_offset=(
+            values['bridge.temperature_offset_1'],
+            values['bridge.temperature_offset_2'],
+        ),
+    )
 
 
 class SampleProcessor:
@@ -70,9 +86,16 @@ class SampleProcessor:
 
     def process(self, frame: Sequence[float]) -> JointSample:
         if len(frame) != 4:
-            raise FrameError(f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]')
+            raise FrameError(
+                f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]'
+            )
         t, counts, ir1, ir2 = float(frame[0]), float(frame[1]), float(frame[2]), float(frame[3])
-        if not (math.isfinite(t) and math.isfinite(counts) and math.isfinite(ir1) and math.isfinite(ir2)):
+        if not (
+            math.isfinite(t)
+            and math.isfinite(counts)
+            and math.isfinite(ir1)
+            and math.isfinite(ir2)
+        ):
             raise FrameError(f'device frame has non-finite values: {list(frame)}')
         cal = self.calibration
         theta = cal.angle(counts)

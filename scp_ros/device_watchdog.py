@@ -1,13 +1,20 @@
-"""The firmware's output watchdog, for simulated devices: no valid duty command for ``timeout``
-seconds (wall clock) and the power stage holds zero heating until the next command."""
+"""
+The firmware's output watchdog, for simulated devices.
+
+No valid duty command for ``timeout`` seconds (wall clock) and the power stage holds zero heating
+until the next command.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 
 class DeviceWatchdog:
-    """Holds the newest duties; :meth:`duty` gives zero once they are older than ``timeout`` s.
-    ``trips`` counts the times it expired after a command (never before the first one)."""
+    """
+    Holds the newest duties; :meth:`duty` gives zero once they are older than ``timeout`` s.
+
+    ``trips`` counts the times it expired after a command (never before the first one).
+    """
 
     def __init__(self, timeout: float):
         if not timeout > 0.0:
@@ -19,13 +26,13 @@ class DeviceWatchdog:
         self._t_command: float | None = None
 
     def command(self, duty, now: float) -> None:
-        """A valid duty command arrived at ``now`` [s]."""
+        """Record a valid duty command that arrived at ``now`` [s]."""
         self._duty = np.array(duty, dtype=float)
         self._t_command = now
         self.expired = False
 
     def duty(self, now: float) -> np.ndarray:
-        """The duties the power stage holds at ``now`` [s]."""
+        """Return the duties the power stage holds at ``now`` [s]."""
         if self._t_command is None:
             return np.zeros(2)
         if now - self._t_command > self.timeout:

@@ -1,5 +1,5 @@
-"""The controller's linear model of the antagonistic SCP joint (paper eq. 1-6) and its
-steady-state maps.
+"""
+The controller's linear model of the antagonistic SCP joint (eq. 1-6) and its steady-state maps.
 
 State ``x = [theta, thetadot, dT1, dT2]`` (rad, rad/s, degC above ambient), input
 ``u = [P1, P2]`` (W). Heating bundle 2 increases theta (eq. 3: ``J thetaddot = (F2 - F1) r``).
@@ -18,9 +18,12 @@ N_INPUT = 2
 
 
 def continuous_matrices(m: ModelParams) -> tuple[np.ndarray, np.ndarray]:
-    """``A_c, B_c`` of eq. 4 with the pulley kinematics ``x1 = x0 + r theta``, ``x2 = x0 - r theta``:
-    ``J thetaddot = -2 b r^2 thetadot - 2 k r^2 theta + c r (dT2 - dT1)``,
-    ``C_th dT_i' = P_i - lambda dT_i``."""
+    """
+    ``A_c, B_c`` of eq. 4 with the pulley kinematics ``x1 = x0 + r theta``, ``x2 = x0 - r theta``.
+
+    ``J thetaddot = -2 b r^2 thetadot - 2 k r^2 theta + c r (dT2 - dT1)``, ``C_th dT_i' = P_i -
+    lambda dT_i``.
+    """
     A = np.zeros((N_STATE, N_STATE))
     B = np.zeros((N_STATE, N_INPUT))
     A[0, 1] = 1.0
@@ -80,7 +83,11 @@ def temperature_difference_for_angle(m: ModelParams, theta: float) -> float:
 
 
 def paper_K(m: ModelParams) -> float:
-    """The paper's ``K = 2 k r / c`` [degC/rad]: the least temperature sum that holds an angle."""
+    """
+    Return the paper's ``K = 2 k r / c`` [degC/rad].
+
+    ``K |theta|`` is the least temperature sum that holds the angle ``theta``.
+    """
     return 1.0 / angle_gain(m)
 
 
@@ -116,7 +123,9 @@ def steady_temperature_rise(m: ModelParams, power: float) -> float:
     return power / m.lam
 
 
-def steady_temperatures(m: ModelParams, theta: float, temperature_sum: float) -> tuple[float, float]:
+def steady_temperatures(
+    m: ModelParams, theta: float, temperature_sum: float
+) -> tuple[float, float]:
     """``(dT1, dT2)`` [degC] with the given sum that holds ``theta`` at steady state."""
     diff = temperature_difference_for_angle(m, theta)
     return 0.5 * (temperature_sum - diff), 0.5 * (temperature_sum + diff)
@@ -139,8 +148,11 @@ class FeasibleRange:
 
 
 def feasible_range(m: ModelParams, theta: float = 0.0) -> FeasibleRange:
-    """Reachable angle, temperature sum and stiffness at ``theta`` with both ``dT`` in
-    ``[0, dT_max]``: ``|D| <= S <= 2 dT_max - |D|`` where ``D = dT2 - dT1``."""
+    """
+    Reachable angle, temperature sum and stiffness at ``theta``, both ``dT`` in ``[0, dT_max]``.
+
+    ``|D| <= S <= 2 dT_max - |D|`` where ``D = dT2 - dT1``.
+    """
     dT_max = max_temperature_rise(m)
     theta_max = angle_from_temperature_difference(m, dT_max)
     D = abs(temperature_difference_for_angle(m, theta))

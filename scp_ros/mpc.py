@@ -1,4 +1,5 @@
-"""Condensed MPC of paper eq. 7-8 (SI units) and its QP solver backends.
+"""
+Condensed MPC of paper eq. 7-8 (SI units) and its QP solver backends.
 
 Prediction over ``N`` samples with the TDE disturbance held (eq. 11):
 ``X = Phi x_0 + Gam U + Psi d`` where ``X = [x_1; ...; x_N]`` and ``U = [u_0; ...; u_{N-1}]``.
@@ -15,15 +16,15 @@ is always feasible: heating can only raise a temperature).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from .model import DiscreteModel
-from .params import Spec, register
+from .params import register, Spec
 
 SOLVERS = ('daqp', 'osqp_direct', 'qpsolvers_daqp', 'qpsolvers_osqp', 'quadprog', 'proxqp')
 
@@ -35,27 +36,28 @@ MPC = [
          0.0, 1e12, dynamic=True),
     Spec('mpc.weight_sum', float, 3.0, 'weight on temperature-sum error over the horizon',
          '1/degC^2', 0.0, 1e12, dynamic=True),
-    Spec('mpc.weight_u', float, 1.0e-4, 'weight on heating power (the paper\'s mu)', '1/W^2',
+    Spec('mpc.weight_u', float, 1.0e-4, "weight on heating power (the paper's mu)", '1/W^2',
          0.0, 1e12, dynamic=True),
     Spec('mpc.weight_du', float, 1.0, 'weight on power changes between samples', '1/W^2',
          0.0, 1e12, dynamic=True),
     Spec('mpc.temperature_margin', float, 1.0, 'eq. 10 and the horizon rows use T_max minus this',
          'degC', 0.0, 100.0, dynamic=True),
-    Spec('mpc.horizon_temperature_limit', bool, True, 'add predicted-temperature ceiling rows over '
-         'the whole horizon (besides eq. 10 on the first move)', dynamic=True),
+    Spec('mpc.horizon_temperature_limit', bool, True, 'add predicted-temperature ceiling rows '
+         'over the whole horizon (besides eq. 10 on the first move)', dynamic=True),
     Spec('mpc.tde', bool, True, 'time delay estimation (eq. 11) on or off', dynamic=True),
     Spec('mpc.tde_filter_alpha', float, 0.1, 'low-pass gain per sample on the mechanical TDE '
-         'estimate (angle, velocity; 1 = the paper\'s raw estimate)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.tde_filter_alpha_thermal', float, 0.05, 'low-pass gain per sample on the thermal TDE '
-         'estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.temperature_observer_gain', float, 0.1, 'gain of the model-based temperature observer '
-         'on the IR readings (1 = use the readings as they are)', '', 1e-6, 1.0, dynamic=True),
-    Spec('mpc.observer_reading_tolerance', float, 0.5, 'eq. 10 uses the observed temperature but '
-         'never less than the reading minus this (about 3 sigma of the IR noise)', 'degC', 0.0, 100.0,
+         "estimate (angle, velocity; 1 = the paper's raw estimate)", '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.tde_filter_alpha_thermal', float, 0.05, 'low-pass gain per sample on the thermal '
+         'TDE estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.temperature_observer_gain', float, 0.1, 'gain of the model-based temperature '
+         'observer on the IR readings (1 = use the readings as they are)', '', 1e-6, 1.0,
          dynamic=True),
-    Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum that '
-         'holds the previewed angle against the load the TDE estimates (else only the unloaded '
-         'K|theta_d|)', dynamic=True),
+    Spec('mpc.observer_reading_tolerance', float, 0.5, 'eq. 10 uses the observed temperature but '
+         'never less than the reading minus this (about 3 sigma of the IR noise)', 'degC', 0.0,
+         100.0, dynamic=True),
+    Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum '
+         'that holds the previewed angle against the load the TDE estimates (else only the '
+         'unloaded K|theta_d|)', dynamic=True),
     Spec('mpc.solver_tolerance', float, 1e-6, 'accepted constraint violation of a solution before '
          'it counts as inaccurate (in W)', 'W', 1e-12, 10.0, dynamic=True),
 ]
@@ -65,7 +67,7 @@ register(MPC)
 @dataclass(frozen=True)
 class Weights:
     theta: float
-    sum: float
+    sum: float  # noqa: A003 (a field, read as w.sum: it shadows no builtin in any scope)
     u: float
     du: float
 
@@ -149,16 +151,16 @@ class OsqpBackend(Backend):
     def solve(self, f, lb, ub, h):
         osqp = self._osqp
         n = self.H.shape[0]
-        l = np.concatenate([lb, np.full(h.shape, -np.inf)])
+        lower = np.concatenate([lb, np.full(h.shape, -np.inf)])
         u = np.concatenate([ub, h])
         if self.solver is None:
             A = sp.vstack([sp.identity(n, format='csc'), sp.csc_matrix(self.G)], format='csc')
             self.solver = osqp.OSQP()
-            self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=l, u=u,
-                              verbose=False, warm_starting=True, polishing=False,
+            self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=lower,
+                              u=u, verbose=False, warm_starting=True, polishing=False,
                               eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
         else:
-            self.solver.update(q=f, l=l, u=u)
+            self.solver.update(q=f, l=lower, u=u)
         res = self.solver.solve(raise_error=False)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             return None, f'osqp status {res.info.status}'
@@ -172,8 +174,10 @@ class QpsolversBackend(Backend):
         super().__init__(H, G)
         import qpsolvers
         if solver not in qpsolvers.available_solvers:
-            raise ValueError(f"parameter 'mpc.solver': qpsolvers backend '{solver}' is not installed "
-                             f"(available: {', '.join(qpsolvers.available_solvers)})")
+            raise ValueError(
+                f"parameter 'mpc.solver': qpsolvers backend '{solver}' is not installed "
+                f"(available: {', '.join(qpsolvers.available_solvers)})"
+            )
         self._qpsolvers = qpsolvers
         self.solver = solver
         self.name = solver if solver in ('quadprog', 'proxqp') else f'qpsolvers_{solver}'
@@ -190,7 +194,7 @@ class QpsolversBackend(Backend):
         kw = {}
         if self.solver == 'osqp':
             G = sp.csc_matrix(G) if G is not None else None
-            kw = dict(eps_abs=1e-7, eps_rel=1e-7, polishing=False, max_iter=20000)
+            kw = {'eps_abs': 1e-7, 'eps_rel': 1e-7, 'polishing': False, 'max_iter': 20000}
         x = self._qpsolvers.solve_qp(self._Hs, f, G, hh, lb=lb, ub=ub, solver=self.solver,
                                      initvals=self._prev, **kw)
         if x is None:
@@ -208,7 +212,9 @@ def make_backend(solver: str, H: np.ndarray, G: np.ndarray) -> Backend:
         return QpsolversBackend(H, G, solver[len('qpsolvers_'):])
     if solver in ('quadprog', 'proxqp'):
         return QpsolversBackend(H, G, solver)
-    raise ValueError(f"parameter 'mpc.solver': unknown solver '{solver}'; one of {', '.join(SOLVERS)}")
+    raise ValueError(
+        f"parameter 'mpc.solver': unknown solver '{solver}'; one of {', '.join(SOLVERS)}"
+    )
 
 
 class CondensedMPC:
@@ -231,7 +237,9 @@ class CondensedMPC:
         for j in range(N):
             powers.append(powers[-1] @ A)
         S = np.zeros((nx, nx))
-        for j in range(N):  # row block j is x_{j+1} = A^{j+1} x_0 + sum_i A^{j-i} B u_i + sum A^i d
+        for j in range(
+            N
+        ):  # row block j is x_{j+1} = A^{j+1} x_0 + sum_i A^{j-i} B u_i + sum A^i d
             Phi[j * nx:(j + 1) * nx] = powers[j + 1]
             S = S + powers[j]
             Psi[j * nx:(j + 1) * nx] = S
@@ -269,8 +277,12 @@ class CondensedMPC:
         return 0.5 * (H + H.T)
 
     def _data_map(self, w: Weights) -> np.ndarray:
-        """``M`` with ``M z = [f; dT_ceiling - free temperatures]`` (see ``_z``): eq. 7's linear
-        term and the horizon rows' right side (before clipping at 0) as one product per step."""
+        """
+        ``M`` with ``M z = [f; dT_ceiling - free temperatures]`` (see ``_z``).
+
+        Eq. 7's linear term and the horizon rows' right side (before clipping at 0) as one product
+        per step.
+        """
         N, nx, nu = self.N, self.nx, self.nu
         free_theta = np.hstack([self.Phi[self.i_theta], self.Psi[self.i_theta]])
         sum_rows = [np.arange(N) * nx + 2, np.arange(N) * nx + 3]
@@ -278,8 +290,15 @@ class CondensedMPC:
                     + np.hstack([self.Phi[sum_rows[1]], self.Psi[sum_rows[1]]]))
         F_u = np.zeros((N * nu, nu))
         F_u[:nu] = -2.0 * w.du * np.eye(nu)
-        F = np.hstack([2.0 * (w.theta * self.Gt.T @ free_theta + w.sum * self.Gs.T @ free_sum),
-                       -2.0 * w.theta * self.Gt.T, -2.0 * w.sum * self.Gs.T, F_u, np.zeros((N * nu, 1))])
+        F = np.hstack(
+            [
+                2.0 * (w.theta * self.Gt.T @ free_theta + w.sum * self.Gs.T @ free_sum),
+                -2.0 * w.theta * self.Gt.T,
+                -2.0 * w.sum * self.Gs.T,
+                F_u,
+                np.zeros((N * nu, 1)),
+            ]
+        )
         T_rows = self._T_rows
         ceiling = np.zeros((T_rows.size, F.shape[1]))
         ceiling[:, :2 * nx] = -np.hstack([self.Phi[T_rows], self.Psi[T_rows]])
@@ -313,8 +332,12 @@ class CondensedMPC:
         return f
 
     def solve(self, x0, d, theta_ref, sum_ref, u_prev, lb, ub, dT_ceiling: float) -> QPSolution:
-        """One QP: ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length
-        ``2N`` [W], ``dT_ceiling`` the horizon temperature limit [degC above ambient]."""
+        """
+        Solve one QP.
+
+        ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length ``2N`` [W],
+        ``dT_ceiling`` the horizon temperature limit [degC above ambient].
+        """
         z = self._z
         nx = self.nx
         z[:nx] = x0
@@ -335,16 +358,28 @@ class CondensedMPC:
         elapsed = time.perf_counter() - start
         if u is None:
             return QPSolution(None, False, message, elapsed)
-        if u.shape != lb.shape or not math.isfinite(u.sum()):   # a sum is finite only if every entry is
-            return QPSolution(None, False, f'{self.backend.name} returned a non-finite solution', elapsed)
+        if u.shape != lb.shape or not math.isfinite(
+            u.sum()
+        ):  # a sum is finite only if every entry is
+            return QPSolution(
+                None, False, f'{self.backend.name} returned a non-finite solution', elapsed
+            )
         viol = self._violation(u, lb, ub, h)
         if viol > max(self.tolerance, 1e-9) * (1.0 + abs(ub.max())):
-            return QPSolution(None, False, f'{self.backend.name} solution violates constraints by {viol:.3g}',
-                              elapsed)
+            return QPSolution(
+                None,
+                False,
+                f'{self.backend.name} solution violates constraints by {viol:.3g}',
+                elapsed,
+            )
         return QPSolution(u, True, 'ok', elapsed)
 
     def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:
-        """Largest constraint violation of ``u`` as one product: ``[-I; I; G] u - [-lb; ub; h]``."""
+        """
+        Largest constraint violation of ``u``.
+
+        As one product: ``[-I; I; G] u - [-lb; ub; h]``.
+        """
         n = lb.shape[0]
         if self._check is None or self._check[0].shape[0] != 2 * n + h.shape[0]:
             C = np.vstack([-np.eye(n), np.eye(n), self._G()])

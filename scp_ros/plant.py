@@ -1,4 +1,5 @@
-"""The simulator's nonlinear truth plant (design notes, "Truth plant") and its integrator.
+"""
+The simulator's nonlinear truth plant (design notes, "Truth plant") and its integrator.
 
 Per bundle ``i``: ``C_i dT_i' = P_i - lambda_i dT_i (1 + beta dT_i)`` and
 ``F_i = b_i xdot_i + k0_i x_i + c_i dT_i + kappa dT_i (x_i - x0)`` with ``x1 = x0 + r theta``,
@@ -68,7 +69,7 @@ class TruthPlant:
         return self.k * self.Ts
 
     def powers(self, duty) -> np.ndarray:
-        """True heating powers [W] for duties in [0, 1] (true resistances)."""
+        """Return the true heating powers [W] for duties in [0, 1] (true resistances)."""
         return np.array(self._powers(duty))
 
     def _powers(self, duty) -> tuple[float, float]:
@@ -78,8 +79,11 @@ class TruthPlant:
                 min(max(float(duty[1]), 0.0), 1.0) * V2 / b2.R)
 
     def _remainder(self, theta: float, dT1: float, dT2: float) -> tuple[float, float, float]:
-        """Nonlinear terms left out of ``A`` (stiffening, gravity, pretension, convection) as
-        ``(thetaddot, dT1', dT2')`` contributions."""
+        """
+        Return the nonlinear terms left out of ``A`` as ``(thetaddot, dT1', dT2')`` contributions.
+
+        They are stiffening, gravity, pretension and convection.
+        """
         p = self.p
         torque = (-p.kappa * p.r**2 * (dT1 + dT2) * theta + p.gravity_torque * math.cos(theta)
                   + self._pretension_torque)
@@ -89,10 +93,12 @@ class TruthPlant:
                 -b2.lam * beta * dT2 * dT2 / b2.C_th)
 
     def step(self, duty) -> np.ndarray:
-        """Advance one sample with ``duty`` (already PWM-quantised by the caller) held.
+        """
+        Advance one sample with ``duty`` (already PWM-quantised by the caller) held.
 
         Each substep is ``x <- E x + G (forcing + remainder(x))`` written out in floats: with a
-        4-state system numpy's per-call cost would be most of the work."""
+        4-state system numpy's per-call cost would be most of the work.
+        """
         P1, P2 = self._powers(duty)
         q1, q2 = P1 * self._inv_C[0], P2 * self._inv_C[1]   # forcing [0, 0, q1, q2]
         (E0, E1, E2, E3), G = self._E_rows, self._G_rows
@@ -103,10 +109,35 @@ class TruthPlant:
                 r1, r2, r3 = self._remainder(x0, x2, x3)
             g2, g3 = q1 + r2, q2 + r3
             x0, x1, x2, x3 = (
-                E0[0] * x0 + E0[1] * x1 + E0[2] * x2 + E0[3] * x3 + G[0][1] * r1 + G[0][2] * g2 + G[0][3] * g3,
-                E1[0] * x0 + E1[1] * x1 + E1[2] * x2 + E1[3] * x3 + G[1][1] * r1 + G[1][2] * g2 + G[1][3] * g3,
-                E2[0] * x0 + E2[1] * x1 + E2[2] * x2 + E2[3] * x3 + G[2][1] * r1 + G[2][2] * g2 + G[2][3] * g3,
-                E3[0] * x0 + E3[1] * x1 + E3[2] * x2 + E3[3] * x3 + G[3][1] * r1 + G[3][2] * g2 + G[3][3] * g3)
+                E0[0] * x0
+                + E0[1] * x1
+                + E0[2] * x2
+                + E0[3] * x3
+                + G[0][1] * r1
+                + G[0][2] * g2
+                + G[0][3] * g3,
+                E1[0] * x0
+                + E1[1] * x1
+                + E1[2] * x2
+                + E1[3] * x3
+                + G[1][1] * r1
+                + G[1][2] * g2
+                + G[1][3] * g3,
+                E2[0] * x0
+                + E2[1] * x1
+                + E2[2] * x2
+                + E2[3] * x3
+                + G[2][1] * r1
+                + G[2][2] * g2
+                + G[2][3] * g3,
+                E3[0] * x0
+                + E3[1] * x1
+                + E3[2] * x2
+                + E3[3] * x3
+                + G[3][1] * r1
+                + G[3][2] * g2
+                + G[3][3] * g3,
+            )
         self.x = np.array([x0, x1, x2, x3])
         self.k += 1
         return self.x
@@ -117,11 +148,22 @@ class TruthPlant:
         return self.p.T_amb + self.x[2:]
 
     def joint_stiffness(self) -> float:
-        """True joint stiffness of the muscles [N m/rad]: ``r^2 (k01 + k02 + kappa (dT1 + dT2))``."""
+        """
+        Return the true joint stiffness of the muscles [N m/rad].
+
+        ``r^2 (k01 + k02 + kappa (dT1 + dT2))``.
+        """
         p = self.p
         return p.r**2 * (p.bundles[0].k0 + p.bundles[1].k0 + p.kappa * (self.x[2] + self.x[3]))
 
     def ground_truth(self) -> list[float]:
         """``[t, theta, thetadot, T1, T2, joint_stiffness]`` as on ``sim/ground_truth``."""
         T1, T2 = self.temperatures
-        return [self.t, float(self.x[0]), float(self.x[1]), float(T1), float(T2), self.joint_stiffness()]
+        return [
+            self.t,
+            float(self.x[0]),
+            float(self.x[1]),
+            float(T1),
+            float(T2),
+            self.joint_stiffness(),
+        ]

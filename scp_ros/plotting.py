@@ -1,6 +1,10 @@
-"""Paper-style figure of one run (Fig. 8-10 layout): angle and setpoint, angle error, both
-bundle temperatures with T_max, temperature sum against its target, joint stiffness against
-the command, and both heating powers. Degrees only here, at the edge."""
+"""
+Paper-style figure of one run (Fig. 8-10 layout).
+
+Angle and setpoint, angle error, both bundle temperatures with T_max, temperature sum against its
+target, joint stiffness against the command, and both heating powers. Degrees only here, at the
+edge.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -49,7 +53,9 @@ def plot_run(log: RunLog, path) -> None:
     ax[5].set_ylabel('power [W]')
     ax[5].set_xlabel('time [s]')
     ax[5].legend(loc='best', fontsize=8)
-    fig.suptitle(f'{log.name}  (solver {log.solver}, TDE {"on" if log.tde else "off"}, seed {log.seed})')
+    fig.suptitle(
+        f'{log.name}  (solver {log.solver}, TDE {"on" if log.tde else "off"}, seed {log.seed})'
+    )
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)

@@ -1,8 +1,9 @@
-"""SCP serial protocol, version 2 (see docs/hardware.md): frames, checksum, streaming parser.
+r"""
+SCP serial protocol, version 2 (see docs/hardware.md): frames, checksum, streaming parser.
 
-Every frame is one ASCII line ``$<type>,<fields...>*<crc>\\n``; ``crc`` is CRC-16/CCITT-FALSE
+Every frame is one ASCII line ``$<type>,<fields...>*<crc>\n``; ``crc`` is CRC-16/CCITT-FALSE
 (poly 0x1021, init 0xFFFF, as ``binascii.crc_hqx(body, 0xFFFF)``) over the bytes between ``$``
-and ``*``, as four upper-case hex digits. ``\\r`` before ``\\n`` is ignored.
+and ``*``, as four upper-case hex digits. ``\r`` before ``\n`` is ignored.
 
 =====  =========  ==========================================================================
 type   direction  fields
@@ -33,8 +34,8 @@ between bad ones.
 from __future__ import annotations
 
 import binascii
-import math
 from dataclasses import dataclass
+import math
 
 PROTOCOL_VERSION = 2
 DUTY_SCALE = 10000  # duty 1.0 on the wire
@@ -114,7 +115,15 @@ class ResetFrame:
     mask: int
 
 
-Frame = SampleFrame | DutyFrame | HelloFrame | VersionFrame | ForeignVersionFrame | CeilingFrame | ResetFrame
+Frame = (
+    SampleFrame
+    | DutyFrame
+    | HelloFrame
+    | VersionFrame
+    | ForeignVersionFrame
+    | CeilingFrame
+    | ResetFrame
+)
 
 
 def crc16(data: bytes) -> int:
@@ -141,23 +150,31 @@ def duty_to_wire(duty: float) -> int:
 
 def temperature_to_wire(value: float) -> int:
     if not math.isfinite(value):
-        raise ValueError(f'temperature {value!r} is not finite (set the sensor fault flag instead)')
+        raise ValueError(
+            f'temperature {value!r} is not finite (set the sensor fault flag instead)'
+        )
     return int(round(value * TEMPERATURE_SCALE))
 
 
-def encode_sample(seq: int, t_ms: int, counts: int, ir1: float, ir2: float, flags: int = 0) -> bytes:
+def encode_sample(
+    seq: int, t_ms: int, counts: int, ir1: float, ir2: float, flags: int = 0
+) -> bytes:
     """Sample frame; a non-finite temperature is sent as 0 with its sensor fault flag set."""
     if not math.isfinite(ir1):
         ir1, flags = 0.0, flags | FLAG_SENSOR_1_FAULT
     if not math.isfinite(ir2):
         ir2, flags = 0.0, flags | FLAG_SENSOR_2_FAULT
-    return _wrap(f'S,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{_check_int("t_ms", t_ms, 0, 2**32 - 1)},'
-                 f'{_check_int("counts", counts, -2**31, 2**31 - 1)},{temperature_to_wire(ir1)},'
-                 f'{temperature_to_wire(ir2)},{_check_int("flags", flags, 0, 255)}')
+    return _wrap(
+        f'S,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{_check_int("t_ms", t_ms, 0, 2**32 - 1)},'
+        f'{_check_int("counts", counts, -2**31, 2**31 - 1)},{temperature_to_wire(ir1)},'
+        f'{temperature_to_wire(ir2)},{_check_int("flags", flags, 0, 255)}'
+    )
 
 
 def encode_duty(seq: int, d1: float, d2: float) -> bytes:
-    return _wrap(f'D,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{duty_to_wire(d1)},{duty_to_wire(d2)}')
+    return _wrap(
+        f'D,{_check_int("seq", seq, 0, SEQ_MODULUS - 1)},{duty_to_wire(d1)},{duty_to_wire(d2)}'
+    )
 
 
 def encode_hello(version: int = PROTOCOL_VERSION) -> bytes:
@@ -168,12 +185,17 @@ def encode_version(name: str, period_us: int, timeout_ms: int, pwm_bits: int, tr
                    ceiling: float, ceiling_max: float, version: int = PROTOCOL_VERSION) -> bytes:
     """Version frame; ``trip_c`` in degC, ``ceiling`` and ``ceiling_max`` as duties in [0, 1]."""
     if not name or any(c in name for c in ',*$\r\n') or not name.isascii():
-        raise ValueError(f'device name {name!r} must be non-empty ASCII without , * $ or line breaks')
-    return _wrap(f'V,{_check_int("version", version, 0, 65535)},{name},'
-                 f'{_check_int("period_us", period_us, 1, 2**32 - 1)},'
-                 f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},{_check_int("pwm_bits", pwm_bits, 0, 32)},'
-                 f'{_check_int("trip", temperature_to_wire(trip_c), -2**31, 2**31 - 1)},'
-                 f'{duty_to_wire(ceiling)},{duty_to_wire(ceiling_max)}')
+        raise ValueError(
+            f'device name {name!r} must be non-empty ASCII without , * $ or line breaks'
+        )
+    return _wrap(
+        f'V,{_check_int("version", version, 0, 65535)},{name},'
+        f'{_check_int("period_us", period_us, 1, 2**32 - 1)},'
+        f'{_check_int("timeout_ms", timeout_ms, 1, 65535)},'
+        f'{_check_int("pwm_bits", pwm_bits, 0, 32)},'
+        f'{_check_int("trip", temperature_to_wire(trip_c), -2**31, 2**31 - 1)},'
+        f'{duty_to_wire(ceiling)},{duty_to_wire(ceiling_max)}'
+    )
 
 
 def encode_ceiling(ceiling: float) -> bytes:
@@ -188,19 +210,32 @@ def encode_reset(mask: int) -> bytes:
 
 def encode(frame: Frame) -> bytes:
     if isinstance(frame, SampleFrame):
-        return encode_sample(frame.seq, frame.t_ms, frame.counts, frame.ir1, frame.ir2, frame.flags)
+        return encode_sample(
+            frame.seq, frame.t_ms, frame.counts, frame.ir1, frame.ir2, frame.flags
+        )
     if isinstance(frame, DutyFrame):
         return encode_duty(frame.seq, frame.d1, frame.d2)
     if isinstance(frame, HelloFrame):
         return encode_hello(frame.version)
     if isinstance(frame, VersionFrame):
-        return encode_version(frame.name, frame.period_us, frame.timeout_ms, frame.pwm_bits, frame.trip_c,
-                              frame.ceiling, frame.ceiling_max, frame.version)
+        return encode_version(
+            frame.name,
+            frame.period_us,
+            frame.timeout_ms,
+            frame.pwm_bits,
+            frame.trip_c,
+            frame.ceiling,
+            frame.ceiling_max,
+            frame.version,
+        )
     if isinstance(frame, CeilingFrame):
         return encode_ceiling(frame.ceiling)
     if isinstance(frame, ResetFrame):
         return encode_reset(frame.mask)
-    raise TypeError(f'{type(frame).__name__} is received only, never encoded (it has no fields beyond its name)')
+    raise TypeError(
+        f'{type(frame).__name__} is received only, never encoded '
+        '(it has no fields beyond its name)'
+    )
 
 
 def _ints(fields: list[str], ranges: list[tuple[int, int]]) -> list[int] | None:
@@ -218,7 +253,7 @@ def _ints(fields: list[str], ranges: list[tuple[int, int]]) -> list[int] | None:
 
 
 def decode_body(body: bytes) -> Frame | None:
-    """The frame in a checksum-verified body (between '$' and '*'), or None if malformed."""
+    """Return the frame in a checksum-verified body (between '$' and '*'), or None if malformed."""
     try:
         text = body.decode('ascii')
     except UnicodeDecodeError:
@@ -250,8 +285,16 @@ def decode_body(body: bytes) -> Frame | None:
                          (0, DUTY_SCALE)]) if len(rest) == 6 else None
         if v is None:
             return None
-        return VersionFrame(known[0], name, v[0], v[1], v[2], v[3] / TEMPERATURE_SCALE, v[4] / DUTY_SCALE,
-                            v[5] / DUTY_SCALE)
+        return VersionFrame(
+            known[0],
+            name,
+            v[0],
+            v[1],
+            v[2],
+            v[3] / TEMPERATURE_SCALE,
+            v[4] / DUTY_SCALE,
+            v[5] / DUTY_SCALE,
+        )
     if kind == 'C' and len(fields) == 1:
         v = _ints(fields, [(0, DUTY_SCALE)])
         return None if v is None else CeilingFrame(v[0] / DUTY_SCALE)
@@ -268,19 +311,19 @@ RESYNC_AFTER = 3
 
 
 class FrameParser:
-    """Streaming parser: ``feed(bytes) -> frames``; never raises, counts every bad frame.
+    """
+    Streaming parser: ``feed(bytes) -> frames``; never raises, counts every bad frame.
 
-    Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number
-    is a duplicate, a number behind it (modulo 2^16, within half the range) is out of order;
-    both are dropped. A jump ahead is accepted and the skipped numbers are counted as ``lost``.
-    A ``V`` frame of any version (the device (re)started), an ``H`` frame (the host (re)connected) and
-    :meth:`reset_sequence` restart the check, and so do
-    ``RESYNC_AFTER`` out-of-order frames in a row (a device that restarted silently; counted
-    as ``resyncs``).
+    Sequence numbers are checked per frame type (``S`` and ``D``): a repeat of the last number is a
+    duplicate, a number behind it (modulo 2^16, within half the range) is out of order; both are
+    dropped. A jump ahead is accepted and the skipped numbers are counted as ``lost``. A ``V``
+    frame of any version (the device (re)started), an ``H`` frame (the host (re)connected) and
+    :meth:`reset_sequence` restart the check, and so do ``RESYNC_AFTER`` out-of-order frames in a
+    row (a device that restarted silently; counted as ``resyncs``).
     """
 
     def __init__(self) -> None:
-        self.counters = {'frames': 0, **{r: 0 for r in BAD_REASONS}, 'lost': 0, 'resyncs': 0,
+        self.counters = {'frames': 0, **dict.fromkeys(BAD_REASONS, 0), 'lost': 0, 'resyncs': 0,
                          'noise_bytes': 0}
         self._behind: dict[str, int] = {}
         self._buf = bytearray()

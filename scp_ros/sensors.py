@@ -1,12 +1,15 @@
-"""Sensor and actuator models of the emulated DAQ (simulator side) and the calibration that
-turns raw readings back into SI values (bridge side).
+"""
+Sensor and actuator models of the emulated DAQ, and the calibration back to SI values.
+
+The models are the simulator side; the calibration that turns raw readings back into SI values is
+the bridge side.
 
 A DAQ frame is ``[t_s, encoder_counts, ir_1_degC, ir_2_degC]`` as on ``device/sample``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -14,8 +17,11 @@ from .params import PlantParams
 
 
 def quantise_duty(duty, bits: int) -> np.ndarray:
-    """Duty clipped to [0, 1] and rounded to ``bits`` of PWM resolution (0 bits: unquantised).
-    Per element in plain floats: it runs every sample on two duties."""
+    """
+    Duty clipped to [0, 1] and rounded to ``bits`` of PWM resolution (0 bits: unquantised).
+
+    Per element in plain floats: it runs every sample on two duties.
+    """
     d = [min(max(float(x), 0.0), 1.0) for x in duty]
     if bits > 0:
         levels = (1 << bits) - 1
@@ -64,7 +70,9 @@ class EmulatedDAQ:
         self.ir = [IRSensor(p.ir_lag_s, p.ir_noise_sigma_c, p.ir_resolution_c, self.rng, p.T_amb)
                    for _ in range(2)]
 
-    def frame(self, t: float, theta: float, T1: float, T2: float, first: bool = False) -> list[float]:
+    def frame(
+        self, t: float, theta: float, T1: float, T2: float, first: bool = False
+    ) -> list[float]:
         """One ``device/sample`` frame for the true state at time ``t``."""
         dt = 0.0 if first else self.Ts
         counts = encoder_counts(theta, self.p.encoder_counts_per_rev, quantise=not self.p.nominal)
@@ -77,8 +85,11 @@ class EmulatedDAQ:
 
 @dataclass(frozen=True)
 class Calibration:
-    """Bridge side: raw device readings -> SI. ``theta = sign (counts 2 pi / cpr) - offset``;
-    ``T_i = gain_i reading_i + offset_i`` [degC]."""
+    """
+    Bridge side: raw device readings -> SI.
+
+    ``theta = sign (counts 2 pi / cpr) - offset``; ``T_i = gain_i reading_i + offset_i`` [degC].
+    """
 
     counts_per_rev: int = 2048
     angle_offset: float = 0.0

@@ -1,5 +1,8 @@
-"""Host side of the serial link (pyserial): connect with a hello/version check (and the duty
-ceiling, if configured), read sample frames, write duty and reset frames, survive unplug/replug.
+"""
+Host side of the serial link (pyserial).
+
+Connect with a hello/version check (and the duty ceiling, if configured), read sample frames, write
+duty and reset frames, survive unplug/replug.
 
 The link is polled, never blocks longer than asked, and never raises for I/O trouble: a port
 that fails closes, the state becomes ``'disconnected'``, an event says why, and it is reopened
@@ -20,23 +23,28 @@ from typing import Any, Callable, Mapping
 import serial
 
 from . import protocol
-from .params import Spec, defaults, register
+from .params import defaults, register, Spec
 
 SERIAL = [
-    Spec('serial.port', str, '/dev/ttyACM0', 'serial port of the device (a path, or a pyserial URL)'),
-    Spec('serial.baud', int, 115200, 'baud rate (ignored by USB CDC and ptys)', 'Bd', 300, 4_000_000),
-    Spec('serial.reconnect_period', float, 1.0, 'time between attempts to (re)open the port', 's', 0.01, 600.0),
+    Spec('serial.port', str, '/dev/ttyACM0',
+         'serial port of the device (a path, or a pyserial URL)'),
+    Spec('serial.baud', int, 115200, 'baud rate (ignored by USB CDC and ptys)', 'Bd',
+         300, 4_000_000),
+    Spec('serial.reconnect_period', float, 1.0, 'time between attempts to (re)open the port', 's',
+         0.01, 600.0),
     Spec('serial.hello_timeout', float, 3.0, 'wait this long for the version answer after opening '
          '(Arduino boards reset on open and boot for about 2 s)', 's', 0.01, 60.0),
-    Spec('serial.hello_period', float, 0.5, 'repeat the hello this often until answered', 's', 0.01, 60.0),
+    Spec('serial.hello_period', float, 0.5, 'repeat the hello this often until answered', 's',
+         0.01, 60.0),
     Spec('serial.write_timeout', float, 0.5, 'a write blocked this long means the device stopped '
          'reading: treated as unplugged (pyserial also reports a write as timed out when the '
-         'process was descheduled that long, so not too small on a busy machine)', 's', 0.01, 60.0),
-    Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> treated '
-         'as unplugged: close and reconnect', 's', 0.01, 600.0),
-    Spec('serial.duty_ceiling', float, -1.0, 'duty ceiling sent to the device with a C frame after each '
-         'handshake and confirmed from its answer (the device never goes above its compile-time '
-         'maximum); -1: keep the device\'s own default', '', -1.0, 1.0),
+         'process was descheduled that long, so not too small on a busy machine)',
+         's', 0.01, 60.0),
+    Spec('serial.stale_timeout', float, 1.0, 'connected but no valid frame for this long -> '
+         'treated as unplugged: close and reconnect', 's', 0.01, 600.0),
+    Spec('serial.duty_ceiling', float, -1.0, 'duty ceiling sent to the device with a C frame '
+         'after each handshake and confirmed from its answer (the device never goes above its '
+         "compile-time maximum); -1: keep the device's own default", '', -1.0, 1.0),
 ]
 register(SERIAL)
 
@@ -44,14 +52,21 @@ DISCONNECTED, HANDSHAKE, CONNECTED = 'disconnected', 'handshake', 'connected'
 
 
 def device_protection_status(flags: int, device: protocol.VersionFrame | None) -> tuple[int, str]:
-    """What a sample's flags say about the device's own protections, as a diagnostic level
-    (0 OK, 1 WARN, 2 ERROR) and a message ('' when none acted)."""
-    tripped = [i for i, bit in ((1, protocol.FLAG_TRIP_1), (2, protocol.FLAG_TRIP_2)) if flags & bit]
+    """
+    Summarise what a sample's flags say about the device's own protections.
+
+    Return a diagnostic level (0 OK, 1 WARN, 2 ERROR) and a message ('' when none acted).
+    """
+    tripped = [
+        i for i, bit in ((1, protocol.FLAG_TRIP_1), (2, protocol.FLAG_TRIP_2)) if flags & bit
+    ]
     if tripped:
         limit = f' at its {device.trip_c:.2f} degC limit' if device else ''
-        return 2, (f'device over-temperature trip of bundle {" and ".join(map(str, tripped))}{limit}: '
-                   'both outputs off on the device, latched until a reset frame (refused while still hot) '
-                   'or a power cycle')
+        return 2, (
+            f'device over-temperature trip of bundle {" and ".join(map(str, tripped))}{limit}: '
+            'both outputs off on the device, latched until a reset frame '
+            '(refused while still hot) or a power cycle'
+        )
     if flags & protocol.FLAG_CLAMPED:
         ceiling = f' {device.ceiling:g}' if device else ''
         return 1, f'device clamped a duty to its ceiling{ceiling}'
@@ -73,16 +88,27 @@ class SerialLink:
         self.write_timeout: float = v['serial.write_timeout']
         ceiling = v['serial.duty_ceiling']
         if ceiling != -1.0 and not 0.0 <= ceiling <= 1.0:
-            raise ValueError(f'serial.duty_ceiling = {ceiling!r}: -1 (the device\'s own) or a duty in [0, 1]')
+            raise ValueError(
+                f"serial.duty_ceiling = {ceiling!r}: -1 (the device's own) or a duty in [0, 1]"
+            )
         self.duty_ceiling: float | None = None if ceiling == -1.0 else ceiling
         self.clock = clock
         self.open_port = open_port
         self.parser = protocol.FrameParser()
         self.state = DISCONNECTED
         self.device: protocol.VersionFrame | None = None
-        self.counters = {'connects': 0, 'disconnects': 0, 'open_failures': 0, 'handshake_failures': 0,
-                         'duty_frames_sent': 0, 'samples_received': 0, 'samples_before_hello': 0,
-                         'ceiling_frames_sent': 0, 'reset_frames_sent': 0, 'reboots': 0}
+        self.counters = {
+            'connects': 0,
+            'disconnects': 0,
+            'open_failures': 0,
+            'handshake_failures': 0,
+            'duty_frames_sent': 0,
+            'samples_received': 0,
+            'samples_before_hello': 0,
+            'ceiling_frames_sent': 0,
+            'reset_frames_sent': 0,
+            'reboots': 0,
+        }
         self._held: list[protocol.SampleFrame] = []   # frames after a reboot, for the next call
         self._port: serial.SerialBase | None = None
         self._events: list[str] = []
@@ -109,12 +135,16 @@ class SerialLink:
 
     @property
     def device_trip_limit(self) -> float | None:
-        """The device's own over-temperature trip in degC (None before a handshake)."""
+        """Return the device's own over-temperature trip in degC (None before a handshake)."""
         return self.device.trip_c if self.device else None
 
     @property
     def device_ceiling(self) -> float | None:
-        """The duty ceiling in force on the device, as it last reported it (None before a handshake)."""
+        """
+        Return the duty ceiling in force on the device, as it last reported it.
+
+        None before a handshake.
+        """
         return self.device.ceiling if self.device else None
 
     def pop_events(self) -> list[str]:
@@ -123,8 +153,12 @@ class SerialLink:
         return out
 
     def read_frames(self, timeout: float = 0.0) -> list[protocol.SampleFrame]:
-        """Sample frames received since the last call (waits up to ``timeout`` s for the first
-        one when connected). Also drives connecting, the handshake and stale detection."""
+        """
+        Return the sample frames received since the last call.
+
+        Waits up to ``timeout`` s for the first one when connected. Also drives connecting, the
+        handshake and stale detection.
+        """
         now = self.clock()
         if self.state == DISCONNECTED:
             if now < self._next_attempt:
@@ -161,8 +195,12 @@ class SerialLink:
         return out
 
     def write_duty(self, d1: float, d2: float) -> bool:
-        """Send one duty frame; False (nothing sent) unless connected. ValueError for duties
-        outside [0, 1] or non-finite (the caller's safety layer must never produce those)."""
+        """
+        Send one duty frame; False (nothing sent) unless connected.
+
+        ValueError for duties outside [0, 1] or non-finite (the caller's safety layer must never
+        produce those).
+        """
         frame = protocol.encode_duty(self._seq, d1, d2)
         if self.state != CONNECTED:
             return False
@@ -173,9 +211,12 @@ class SerialLink:
         return True
 
     def send_reset(self, mask: int) -> bool:
-        """Ask the device to clear its latched over-temperature trips of the bundles in ``mask``
-        (1, 2 or 3); it refuses while a cause persists, and the sample flags show the result.
-        False (nothing sent) unless connected; ValueError for another mask."""
+        """
+        Ask the device to clear its latched over-temperature trips of the bundles in ``mask``.
+
+        ``mask`` is 1, 2 or 3; the device refuses while a cause persists, and the sample flags show
+        the result. False (nothing sent) unless connected; ValueError for another mask.
+        """
         frame = protocol.encode_reset(mask)
         if self.state != CONNECTED or not self._write(frame):
             return False
@@ -231,8 +272,11 @@ class SerialLink:
         self._t_asked = now
 
     def _answered(self, now: float) -> bool:
-        """Whether a version frame arriving now answers one of our H or C frames (answers come
-        within milliseconds; one outstanding longer than the hello timeout was lost)."""
+        """
+        Tell whether a version frame arriving now answers one of our H or C frames.
+
+        Answers come within milliseconds; one outstanding longer than the hello timeout was lost.
+        """
         if self._asked > 0 and now - self._t_asked > self.hello_timeout:
             self._asked = 0
         if self._asked == 0:
@@ -241,14 +285,24 @@ class SerialLink:
         return True
 
     def _expected_ceiling(self, frame: protocol.VersionFrame) -> int:
-        """The ceiling (wire units) the device must report once it took ours."""
-        return min(protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max))
+        """Return the ceiling (wire units) the device must report once it took ours."""
+        return min(
+            protocol.duty_to_wire(self.duty_ceiling), protocol.duty_to_wire(frame.ceiling_max)
+        )
 
-    def _on_version(self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float) -> bool:
-        """Handshake, refusal of unknown versions, and reboot detection: True if ``frame`` tells
-        that the connected device rebooted."""
+    def _on_version(
+        self, frame: protocol.VersionFrame | protocol.ForeignVersionFrame, now: float
+    ) -> bool:
+        """
+        Handshake, refusal of unknown versions, and reboot detection.
+
+        True if ``frame`` tells that the connected device rebooted.
+        """
         answered = self._answered(now)
-        if isinstance(frame, protocol.ForeignVersionFrame) or frame.version != protocol.PROTOCOL_VERSION:
+        if (
+            isinstance(frame, protocol.ForeignVersionFrame)
+            or frame.version != protocol.PROTOCOL_VERSION
+        ):
             self.counters['handshake_failures'] += 1
             self._drop(now, f'{self.port_name}: device {frame.name!r} speaks protocol version '
                             f'{frame.version}, this host speaks {protocol.PROTOCOL_VERSION} only')
@@ -260,16 +314,19 @@ class SerialLink:
             self._on_unasked_version(frame)
             return True
         self.device = frame
-        if self.duty_ceiling is not None and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame):
+        if (self.duty_ceiling is not None
+                and protocol.duty_to_wire(frame.ceiling) != self._expected_ceiling(frame)):
             if not self._ceiling_sent:
                 self._send_ceiling(now)
-            return False  # a hello's answer or a stale one: wait for the answer to our C (or time out)
+            # a hello's answer or a stale one: wait for the answer to our C (or time out)
+            return False
         self.state = CONNECTED
         self.counters['connects'] += 1
         self._last_error = ''
         note = ''
-        if self.duty_ceiling is not None and protocol.duty_to_wire(self.duty_ceiling) > self._expected_ceiling(frame):
-            note = (f' (serial.duty_ceiling {self.duty_ceiling:g} is above the device\'s maximum: '
+        if (self.duty_ceiling is not None
+                and protocol.duty_to_wire(self.duty_ceiling) > self._expected_ceiling(frame)):
+            note = (f" (serial.duty_ceiling {self.duty_ceiling:g} is above the device's maximum: "
                     f'{frame.ceiling:g} in force)')
         self._events.append(
             f'connected to {self.port_name}: device {frame.name!r}, protocol v{frame.version}, '
@@ -280,33 +337,49 @@ class SerialLink:
 
     # -- a device reboot ------------------------------------------------------------------
     def _on_unasked_version(self, frame: protocol.VersionFrame) -> None:
-        """A version frame while connected that answers no H or C of ours: the device rebooted
-        (outputs off until a duty frame, ceiling back at its default, trips cleared)."""
+        """
+        Handle a version frame while connected that answers no H or C of ours.
+
+        The device rebooted (outputs off until a duty frame, ceiling back at its default, trips
+        cleared).
+        """
         self.device = frame
         self.counters['reboots'] += 1
-        self._events.append(f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '
-                            f'frame unasked (reboot {self.counters["reboots"]}; its clock and sample '
-                            f'sequence restarted, duty ceiling now {frame.ceiling:g})')
+        self._events.append(
+            f'device rebooted: {self.port_name}: device {frame.name!r} sent its version '
+            f'frame unasked (reboot {self.counters["reboots"]}; its clock and sample '
+            f'sequence restarted, duty ceiling now {frame.ceiling:g})'
+        )
 
     def _check_timeouts(self, now: float) -> None:
         if self.state == HANDSHAKE:
             if now - self._t_open > self.hello_timeout:
                 self.counters['handshake_failures'] += 1
                 if self.device is not None:
-                    self._drop(now, f'{self.port_name}: device {self.device.name!r} did not confirm the duty '
-                                    f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s (it reports '
-                                    f'{self.device.ceiling:g}, maximum {self.device.ceiling_max:g})')
+                    self._drop(
+                        now,
+                        f'{self.port_name}: device {self.device.name!r} did not confirm the duty '
+                        f'ceiling {self.duty_ceiling:g} within {self.hello_timeout:g} s '
+                        f'(it reports {self.device.ceiling:g}, '
+                        f'maximum {self.device.ceiling_max:g})',
+                    )
                 else:
-                    self._drop(now, f'{self.port_name}: no version answer to hello within '
-                                    f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)')
+                    self._drop(
+                        now,
+                        f'{self.port_name}: no version answer to hello within '
+                        f'{self.hello_timeout:g} s (not an SCP device, or wrong baud rate?)',
+                    )
             elif now - self._t_hello > self.hello_period:
                 self._send_hello(now)
         elif self.state == CONNECTED and now - self._t_frame > self.stale_timeout:
             self._drop(now, f'{self.port_name}: no valid frame for {self.stale_timeout:g} s')
 
     def _read(self, wait: float) -> bytes | None:
-        """Available bytes (waiting up to ``wait`` s for the first), b'' if none, None if the
-        port failed (then already dropped)."""
+        """
+        Read the available bytes, waiting up to ``wait`` s for the first.
+
+        Return b'' if none, None if the port failed (then already dropped).
+        """
         port = self._port
         if port is None:
             return None

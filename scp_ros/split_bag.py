@@ -1,4 +1,5 @@
-"""A rosbag2 bag written in splits that survive a crash (no ROS; the ``rosbags`` library).
+"""
+A rosbag2 bag written in splits that survive a crash (no ROS; the ``rosbags`` library).
 
 rosbags keeps a bag's MCAP chunk and its index in memory and writes ``metadata.yaml`` on close,
 so a killed process leaves an unreadable file. Here the bag directory follows rosbag2's split
@@ -13,17 +14,17 @@ holds and completes the metadata.
 from __future__ import annotations
 
 import argparse
-import shutil
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+import shutil
+import sys
 from typing import Sequence
 
-import yaml
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
+import yaml
 
 PARTIAL = '.partial'
 
@@ -36,9 +37,13 @@ class _Topic:
 
 
 class SplitBagWriter:
-    """Writes serialized messages into ``path`` (a new directory), one complete MCAP file per
-    ``split_duration`` s of log time. Any I/O error raises (OSError or the rosbags error) and
-    leaves the finished splits intact; :meth:`abort` then drops the split in progress."""
+    """
+    Writes serialized messages into ``path`` (a new directory), split by log time.
+
+    Each split is one complete MCAP file of ``split_duration`` s of log time. Any I/O error raises
+    (OSError or the rosbags error) and leaves the finished splits intact; :meth:`abort` then drops
+    the split in progress.
+    """
 
     def __init__(self, path: str | Path, split_duration: float,
                  custom_data: dict[str, str] | None = None):
@@ -181,8 +186,12 @@ def _info_of(reader: Reader, filename: str) -> dict:
 
 
 def finish_bag(path: str | Path) -> tuple[int, int]:
-    """Complete a bag whose recorder died: the unfinished split's readable messages become a
-    finished split, and ``metadata.yaml`` lists every split. Returns (splits, messages)."""
+    """
+    Complete a bag whose recorder died.
+
+    The unfinished split's readable messages become a finished split, and ``metadata.yaml`` lists
+    every split. Returns (splits, messages).
+    """
     path = Path(path)
     partial = path / PARTIAL
     finished = sorted((p for p in path.glob('*.mcap')), key=_split_index)

@@ -1,4 +1,5 @@
-"""A simulated rig offering itself as a serial device on a pseudo-terminal.
+"""
+A simulated rig offering itself as a serial device on a pseudo-terminal.
 
 :class:`VirtualDevice` wraps a :class:`~scp_ros.simulator.SimulatedRig` and speaks protocol v2
 (:mod:`scp_ros.protocol`) on the master side of a pty; the host opens the slave path (or a
@@ -32,18 +33,18 @@ from __future__ import annotations
 import argparse
 import math
 import os
+from pathlib import Path
 import select
 import threading
 import time
 import tty
-from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from . import protocol
 from .device_protection import DeviceProtection
-from .params import JointConfig, Spec, load_config, register
+from .params import JointConfig, load_config, register, Spec
 from .simulator import SimulatedRig
 
 VIRTUAL_DEVICE = [
@@ -53,12 +54,13 @@ VIRTUAL_DEVICE = [
          'long (wall clock) -> outputs off', 's', 1e-3, 60.0),
     Spec('virtual_device.lockstep', bool, False, 'one sample frame per answered duty frame '
          '(repeatable runs) instead of frames at the sample rate on the wall clock'),
-    Spec('virtual_device.trip_temperature', float, 82.0, 'the device\'s own over-temperature trip on '
-         'its readings (the firmware\'s: model.T_max + 2): both outputs off, latched', 'degC', -70.0, 380.0),
-    Spec('virtual_device.trip_hysteresis', float, 10.0, 'a reset frame clears a trip only below trip '
-         'minus this', 'degC', 0.0, 400.0),
-    Spec('virtual_device.duty_ceiling_max', float, 0.2833, 'the device\'s duty ceiling: default and '
-         'maximum (the firmware\'s: 75 W at 30 V on 3.4 ohm)', '', 0.0, 1.0),
+    Spec('virtual_device.trip_temperature', float, 82.0, "the device's own over-temperature trip "
+         "on its readings (the firmware's: model.T_max + 2): both outputs off, latched", 'degC',
+         -70.0, 380.0),
+    Spec('virtual_device.trip_hysteresis', float, 10.0, 'a reset frame clears a trip only below '
+         'trip minus this', 'degC', 0.0, 400.0),
+    Spec('virtual_device.duty_ceiling_max', float, 0.2833, "the device's duty ceiling: default "
+         "and maximum (the firmware's: 75 W at 30 V on 3.4 ohm)", '', 0.0, 1.0),
 ]
 register(VIRTUAL_DEVICE)
 
@@ -66,15 +68,24 @@ DEVICE_NAME = 'scp-virtual-1'
 
 
 class VirtualDevice:
-    """Simulated rig behind a pty. ``on_sample(frame, ground_truth, duty)`` is called (from the
-    device thread) for each sample just before its frame is sent, e.g. to publish ``/clock`` and
-    ``sim/ground_truth``. After ``max_samples`` samples (if given) the device stops sampling
-    and holds its outputs off (:attr:`finished`)."""
+    """
+    Simulated rig behind a pty.
 
-    def __init__(self, config: JointConfig, link: str | None = None, lockstep: bool | None = None,
-                 timeout: float | None = None,
-                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
-                 max_samples: int | None = None):
+    ``on_sample(frame, ground_truth, duty)`` is called (from the device thread) for each sample
+    just before its frame is sent, e.g. to publish ``/clock`` and ``sim/ground_truth``. After
+    ``max_samples`` samples (if given) the device stops sampling and holds its outputs off
+    (:attr:`finished`).
+    """
+
+    def __init__(
+        self,
+        config: JointConfig,
+        link: str | None = None,
+        lockstep: bool | None = None,
+        timeout: float | None = None,
+        on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
+        max_samples: int | None = None,
+    ):
         v: Mapping[str, Any] = config.values
         self.rig = SimulatedRig(config)
         self.Ts = config.sample_time
@@ -84,12 +95,18 @@ class VirtualDevice:
         self.pwm_bits = config.plant.pwm_bits
         self.on_sample = on_sample
         self.max_samples = max_samples
-        self.sensor_faults = [False, False]  # set True to report that sensor as faulty (rehearsals, tests)
+        self.sensor_faults = [
+            False,
+            False,
+        ]  # set True to report that sensor as faulty (rehearsals, tests)
         self.parser = protocol.FrameParser()
         ceiling = protocol.duty_to_wire(v.get('virtual_device.duty_ceiling_max', 0.2833))
         self.protection = DeviceProtection(
             protocol.temperature_to_wire(v.get('virtual_device.trip_temperature', 82.0)),
-            protocol.temperature_to_wire(v.get('virtual_device.trip_hysteresis', 10.0)), ceiling, ceiling)
+            protocol.temperature_to_wire(v.get('virtual_device.trip_hysteresis', 10.0)),
+            ceiling,
+            ceiling,
+        )
         self.counters = {'samples_sent': 0, 'duty_frames': 0, 'hellos': 0, 'watchdog_trips': 0,
                          'disappearances': 0, 'ceiling_frames': 0, 'reset_frames': 0, 'reboots': 0}
         self._lock = threading.RLock()
@@ -149,8 +166,11 @@ class VirtualDevice:
             return self.path
 
     def reboot(self) -> None:
-        """A watchdog reset with the port kept open: outputs off, clock and sequence restart,
-        the boot's unasked version frame."""
+        """
+        Reboot as a watchdog reset does, with the port kept open.
+
+        Outputs off, clock and sequence restart, the boot's unasked version frame.
+        """
         with self._lock:
             self._duty = np.zeros(2)
             self._t_duty = None
@@ -159,8 +179,9 @@ class VirtualDevice:
             self._t_boot = self.rig.t
             self.parser.reset()
             p = self.protection   # a power cycle: trips cleared, ceiling back at its default
-            self.protection = DeviceProtection(p.trip_centi_c, p.hysteresis_centi_c, p.ceiling_default,
-                                               p.ceiling_max)
+            self.protection = DeviceProtection(
+                p.trip_centi_c, p.hysteresis_centi_c, p.ceiling_default, p.ceiling_max
+            )
             self.counters['reboots'] += 1
             self._send_version()
 
@@ -224,13 +245,20 @@ class VirtualDevice:
             self._await_duty_since = now
 
     def _effective_duty(self, now: float) -> np.ndarray:
-        """The duty the power stage holds now: zero when the device watchdog has expired, and
-        what the device's protections let through."""
+        """
+        Return the duty the power stage holds now.
+
+        Zero when the device watchdog has expired, and what the device's protections let through.
+        """
         expired = self._t_duty is None or now - self._t_duty > self.timeout
         if expired and not self._watchdog and self._t_duty is not None:
             self.counters['watchdog_trips'] += 1
         self._watchdog = expired
-        wire = (0, 0) if expired else (protocol.duty_to_wire(self._duty[0]), protocol.duty_to_wire(self._duty[1]))
+        wire = (
+            (0, 0)
+            if expired
+            else (protocol.duty_to_wire(self._duty[0]), protocol.duty_to_wire(self._duty[1]))
+        )
         return np.array(self.protection.outputs(*wire), dtype=float) / protocol.DUTY_SCALE
 
     @property
@@ -244,13 +272,16 @@ class VirtualDevice:
         ir1, ir2 = (math.nan if fault or not math.isfinite(ir) else ir
                     for ir, fault in zip((ir1, ir2), self.sensor_faults))
         for bundle, ir in enumerate((ir1, ir2)):  # the device's own checks on its own readings
-            self.protection.observe(bundle, protocol.temperature_to_wire(ir) if math.isfinite(ir) else None)
+            self.protection.observe(
+                bundle, protocol.temperature_to_wire(ir) if math.isfinite(ir) else None
+            )
         if self._t_duty is None or now - self._t_duty > self.timeout:
             self._watchdog = True
         flags = (protocol.FLAG_WATCHDOG if self._watchdog else 0) | self.protection.take_flags()
         t_device = t - self._t_boot
-        frame = protocol.SampleFrame(self._seq, int(round(t_device * 1000.0)) % 2**32, int(round(counts)),
-                                     ir1, ir2, flags)
+        frame = protocol.SampleFrame(
+            self._seq, int(round(t_device * 1000.0)) % 2**32, int(round(counts)), ir1, ir2, flags
+        )
         self._seq = (self._seq + 1) % protocol.SEQ_MODULUS
         if self.on_sample is not None:  # before the host can see the frame (e.g. /clock first)
             self.on_sample(frame, self.rig.ground_truth(), self.rig.applied_duty.copy())
@@ -263,7 +294,8 @@ class VirtualDevice:
         try:
             os.write(self._master, data)
         except (BlockingIOError, OSError):
-            pass  # nobody reading and the pty buffer full, or the pty just closed: the bytes are lost
+            # nobody reading and the pty buffer full, or the pty just closed: the bytes are lost
+            pass
 
     def _receive(self, wait: float) -> None:
         with self._lock:
@@ -286,8 +318,16 @@ class VirtualDevice:
             now = time.monotonic()
             for frame in self.parser.feed(data):
                 if isinstance(frame, protocol.DutyFrame):
-                    self._duty = np.array([self.protection.clamp(protocol.duty_to_wire(d))
-                                           for d in (frame.d1, frame.d2)], dtype=float) / protocol.DUTY_SCALE
+                    self._duty = (
+                        np.array(
+                            [
+                                self.protection.clamp(protocol.duty_to_wire(d))
+                                for d in (frame.d1, frame.d2)
+                            ],
+                            dtype=float,
+                        )
+                        / protocol.DUTY_SCALE
+                    )
                     self._t_duty = now
                     self._watchdog = False
                     self._got_duty = True
@@ -314,18 +354,30 @@ class VirtualDevice:
         period_us = max(1, int(round(self.Ts * 1e6)))
         timeout_ms = max(1, min(65535, int(round(self.timeout * 1000))))
         p = self.protection
-        self._write(protocol.encode_version(DEVICE_NAME, period_us, timeout_ms, self.pwm_bits,
-                                            p.trip_centi_c / protocol.TEMPERATURE_SCALE,
-                                            p.ceiling / protocol.DUTY_SCALE, p.ceiling_max / protocol.DUTY_SCALE))
+        self._write(
+            protocol.encode_version(
+                DEVICE_NAME,
+                period_us,
+                timeout_ms,
+                self.pwm_bits,
+                p.trip_centi_c / protocol.TEMPERATURE_SCALE,
+                p.ceiling / protocol.DUTY_SCALE,
+                p.ceiling_max / protocol.DUTY_SCALE,
+            )
+        )
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description='Simulated SCP rig on a pseudo-terminal (protocol v2).')
+    ap = argparse.ArgumentParser(
+        description='Simulated SCP rig on a pseudo-terminal (protocol v2).'
+    )
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
     ap.add_argument('--link', default=None, help='symlink path to create for the pty slave')
     ap.add_argument('--lockstep', action='store_true', help='one sample per answered duty frame')
     args = ap.parse_args(argv)
-    device = VirtualDevice(load_config(args.config), link=args.link, lockstep=args.lockstep or None)
+    device = VirtualDevice(
+        load_config(args.config), link=args.link, lockstep=args.lockstep or None
+    )
     print(device.start(), flush=True)
     try:
         while True:

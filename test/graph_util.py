@@ -1,13 +1,17 @@
-"""Starting real node processes for the graph tests: each test its own ROS domain, discovery on
-localhost only, every process stopped (SIGINT, then SIGKILL) whatever happens."""
+"""
+Starting real node processes for the graph tests.
+
+Each test its own ROS domain, discovery on localhost only, every process stopped (SIGINT, then
+SIGKILL) whatever happens.
+"""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
@@ -32,8 +36,11 @@ def node_command(module: str, *args: str, ns: str = '/scp', config: Path = CONFI
 
 
 def _raise_priority() -> None:
-    """nice -10 where allowed (never a real-time class: the middleware's threads could then
-    starve the machine)."""
+    """
+    Lower this process's nice value by 10 where allowed.
+
+    Never a real-time class: the middleware's threads could then starve the machine.
+    """
     try:
         os.nice(-10)
     except OSError:
@@ -49,8 +56,14 @@ class Graph:
         self.env = ros_env(domain)
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, label: str, module: str, *args: str, priority: bool = False, **kw) -> subprocess.Popen:
-        """``priority``: a higher scheduling priority where allowed, as a control loop is deployed."""
+    def start(
+        self, label: str, module: str, *args: str, priority: bool = False, **kw
+    ) -> subprocess.Popen:
+        """
+        Start the node ``module`` as ``label``, its output logged to ``<label>.log``.
+
+        ``priority``: a higher scheduling priority where allowed, as a control loop is deployed.
+        """
         log = open(self.dir / f'{label}.log', 'w')
         p = subprocess.Popen(node_command(module, *args, **kw), env=self.env, stdout=log,
                              stderr=subprocess.STDOUT, start_new_session=True,
@@ -65,7 +78,9 @@ class Graph:
         try:
             return self.procs[label].wait(timeout)
         except subprocess.TimeoutExpired:
-            raise AssertionError(f'{label} did not finish within {timeout} s:\n{self.log(label)[-3000:]}') from None
+            raise AssertionError(
+                f'{label} did not finish within {timeout} s:\n{self.log(label)[-3000:]}'
+            ) from None
 
     def alive(self, label: str) -> bool:
         return self.procs[label].poll() is None
@@ -87,13 +102,18 @@ class Graph:
 
 def lockstep_run(g: Graph, bag: Path, profile: str, duration: float, ns: str = '/scp',
                  params: dict | None = None, timeout: float = 90.0) -> dict[str, int]:
-    """The whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``."""
+    """Run the whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``."""
     common = {'use_sim_time': True, **(params or {})}
-    g.start('recorder', 'recorder', ns=ns, params={**common, 'recorder.path': bag, 'recorder.profile': profile})
+    g.start(
+        'recorder',
+        'recorder',
+        ns=ns,
+        params={**common, 'recorder.path': bag, 'recorder.profile': profile},
+    )
     g.start('setpoint', 'setpoint', '--profile', profile, ns=ns, params=common)
     g.start('mpc_controller', 'mpc_controller', ns=ns,
             params={**common, 'mpc_controller.pairing_wait': 1.0,
-                                      'mpc_controller.wait_for_setpoint': True})
+                    'mpc_controller.wait_for_setpoint': True})
     g.start('sensor_bridge', 'sensor_bridge', ns=ns, params=common)
     g.start('plant_sim', 'plant_sim', ns=ns, params={
         **(params or {}), 'sim.lockstep': True, 'sim.duration': duration,

@@ -1,11 +1,15 @@
-"""Builds the package with colcon (from PyPI) into a temporary workspace and checks the install
-tree that `ros2 run scp_ros <exe>` relies on on a real Jazzy install."""
+"""
+The colcon build of the package and the install tree ``ros2 run`` relies on.
+
+Colcon (from PyPI) builds the package into a temporary workspace; the install tree is checked as
+`ros2 run scp_ros <exe>` uses it on a real Jazzy install.
+"""
 import ast
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -49,9 +53,14 @@ def test_every_executable_is_in_lib_scp_ros(install):
 def test_resource_index_package_xml_and_config(install):
     share = install / 'scp_ros' / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'scp_ros').is_file()
-    assert (share / 'scp_ros' / 'package.xml').is_file() and (share / 'scp_ros' / 'LICENSE').is_file()
+    assert (share / 'scp_ros' / 'package.xml').is_file() and (
+        share / 'scp_ros' / 'LICENSE'
+    ).is_file()
     shipped = sorted(p.name for p in (ROOT / 'config').glob('*.yaml'))
-    assert shipped and sorted(p.name for p in (share / 'scp_ros' / 'config').glob('*.yaml')) == shipped
+    assert (
+        shipped
+        and sorted(p.name for p in (share / 'scp_ros' / 'config').glob('*.yaml')) == shipped
+    )
 
 
 def test_installed_executable_runs_and_finds_its_share(install, tmp_path):
@@ -59,8 +68,14 @@ def test_installed_executable_runs_and_finds_its_share(install, tmp_path):
     env = {**os.environ, 'PYTHONPATH': str(site), 'AMENT_PREFIX_PATH': str(install / 'scp_ros'),
            'MPLBACKEND': 'Agg'}
     exe = install / 'scp_ros' / 'lib' / 'scp_ros' / 'simulate'
-    proc = subprocess.run([str(exe), '--duration', '4', '--out', str(tmp_path)], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [str(exe), '--duration', '4', '--out', str(tmp_path)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / 'simulate.png').is_file()
     code = ('from scp_ros.params import default_config_path; print(default_config_path())')

@@ -1,9 +1,10 @@
 """Linear model, ZOH discretisation and steady-state maps, checked against independent maths."""
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
@@ -37,7 +38,9 @@ def test_zoh_matches_a_stiff_ode_integration(m):
     dm = mdl.DiscreteModel.from_params(m, 0.04)
     x0 = np.array([0.05, -0.1, 10.0, 20.0])
     u = np.array([12.0, 30.0])
-    sol = solve_ivp(lambda t, x: A @ x + B @ u, (0, 0.04), x0, method='Radau', rtol=1e-11, atol=1e-13)
+    sol = solve_ivp(
+        lambda t, x: A @ x + B @ u, (0, 0.04), x0, method='Radau', rtol=1e-11, atol=1e-13
+    )
     np.testing.assert_allclose(dm.step(x0, u), sol.y[:, -1], rtol=1e-7, atol=1e-9)
 
 

@@ -1,22 +1,24 @@
-"""The nodes themselves, in this process (their callbacks called as the executor would, their
-publishers recorded): guarded callbacks (zero heating, ERROR, recover or exit), inputs
-validated where they arrive, sample-time jumps, device reboots, plant_sim's device watchdog."""
+"""
+The nodes themselves, in this process, against bad inputs and device trouble.
+
+Their callbacks are called as the executor would and their publishers recorded: guarded callbacks
+(zero heating, ERROR, recover or exit), inputs validated where they arrive, sample-time jumps,
+device reboots, plant_sim's device watchdog.
+"""
 import copy
 import math
 import os
 import time
 
+from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-from builtin_interfaces.msg import Duration  # noqa: E402
-from sensor_msgs.msg import JointState, Temperature  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
-
-from scp_ros.nodes import common  # noqa: E402
-from scp_ros.nodes.common import ERROR, WARN, to_stamp  # noqa: E402
+import rclpy
+from scp_ros.nodes import common
+from scp_ros.nodes.common import ERROR, to_stamp, WARN
+from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.timeout(120)
 # This file's ROS domain: one in 90-99 by process id (graph tests use 10-49, serial 50-89). The
@@ -26,8 +28,11 @@ JOINT = 'scp_joint'
 
 
 class Recorded:
-    """Stands in for a publisher's ``publish``: keeps copies of the messages (the nodes fill
-    one message in place per sample)."""
+    """
+    Stands in for a publisher's ``publish``.
+
+    Keeps copies of the messages (the nodes fill one message in place per sample).
+    """
 
     def __init__(self, publisher):
         self.messages = []
@@ -41,7 +46,7 @@ class Recorded:
 
 @pytest.fixture
 def ros(monkeypatch):
-    """rclpy on the default context with ``params`` as command-line overrides; a node factory."""
+    """Yield a node factory: rclpy on the default context, ``params`` as command-line overrides."""
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.setattr(common, '_exit_code', 0)
     made = []
@@ -62,7 +67,7 @@ def ros(monkeypatch):
 
 
 def diagnostics_of(node):
-    """The node's newest /diagnostics status as a dict (level, message, values)."""
+    """Return the node's newest /diagnostics status as a dict (level, message, values)."""
     rec = Recorded(node.pub_diag)
     (node.diagnostics.now if hasattr(node, 'diagnostics') else node._diagnostics)()
     status = rec.messages[-1].status[0]
@@ -95,14 +100,23 @@ def controller(ros):
     node = ros(MpcController, {'mpc_controller.pairing_wait': 5.0})
     node.cmd = Recorded(node.pub_cmd)
     node.state = Recorded(node.pub_state)
-    node.scalar = {s.topic_name.rsplit('/', 1)[-1]: s for s in node.subscriptions
-                   if s.topic_name.rsplit('/', 1)[-1] in ('angle', 'stiffness', 'temperature_offset')}
-    node.traj_sub = next(s for s in node.subscriptions if s.topic_name.endswith('setpoint/trajectory'))
+    node.scalar = {
+        s.topic_name.rsplit('/', 1)[-1]: s
+        for s in node.subscriptions
+        if s.topic_name.rsplit('/', 1)[-1] in ('angle', 'stiffness', 'temperature_offset')
+    }
+    node.traj_sub = next(
+        s for s in node.subscriptions if s.topic_name.endswith('setpoint/trajectory')
+    )
     return node
 
 
 def trajectory(t0, angles, column=None):
-    """A JointTrajectory from ``t0`` [s] at the sample period; ``column`` = (kind, values)."""
+    """
+    Build a JointTrajectory from ``t0`` [s] at the sample period.
+
+    ``column`` is (kind, values).
+    """
     names = [JOINT] + ([f'{JOINT}/{column[0]}'] if column else [])
     msg = JointTrajectory(joint_names=names)
     msg.header.stamp = to_stamp(t0)
@@ -114,7 +128,9 @@ def trajectory(t0, angles, column=None):
     return msg
 
 
-def test_controller_callback_exception_gives_zero_heating_error_and_recovers(controller, monkeypatch):
+def test_controller_callback_exception_gives_zero_heating_error_and_recovers(
+    controller, monkeypatch
+):
     controller.scalar['temperature_offset'].callback(_float(10.0))
     controller.scalar['angle'].callback(_float(math.radians(5.0)))
     for k in range(5):
@@ -134,7 +150,7 @@ def test_controller_callback_exception_gives_zero_heating_error_and_recovers(con
     n = len(controller.cmd.messages)
     for k in range(6, 10):
         feed(controller, 100.0 + 0.04 * k)
-    assert len(controller.cmd.messages) == n + 4                  # recovered: one command per sample
+    assert len(controller.cmd.messages) == n + 4  # recovered: one command per sample
     assert max(controller.cmd.data[-1]) > 0.0
     assert common._exit_code == 0 and not common._stop_requested.is_set()
 
@@ -144,14 +160,25 @@ def _float(x):
     return Float64(data=float(x))
 
 
-@pytest.mark.parametrize('bad, named', [
-    (trajectory(100.0, [0.1, math.nan, 0.1]), "non-finite positions in column 'scp_joint'"),
-    (trajectory(100.0, [0.1, math.inf, 0.1]), "non-finite positions"),
-    (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), "must be positive"),
-    (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [-0.4, -0.4, -0.4])), "must be positive"),
-    (trajectory(100.0, [0.1, 0.1, 0.1], ('temperature_offset', [10.0, math.nan, 10.0])), 'non-finite values'),
-])
-def test_bad_trajectory_is_rejected_by_name_and_the_previous_reference_kept(controller, bad, named):
+@pytest.mark.parametrize(
+    'bad, named',
+    [
+        (trajectory(100.0, [0.1, math.nan, 0.1]), "non-finite positions in column 'scp_joint'"),
+        (trajectory(100.0, [0.1, math.inf, 0.1]), 'non-finite positions'),
+        (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), 'must be positive'),
+        (
+            trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [-0.4, -0.4, -0.4])),
+            'must be positive',
+        ),
+        (
+            trajectory(100.0, [0.1, 0.1, 0.1], ('temperature_offset', [10.0, math.nan, 10.0])),
+            'non-finite values',
+        ),
+    ],
+)
+def test_bad_trajectory_is_rejected_by_name_and_the_previous_reference_kept(
+    controller, bad, named
+):
     good = trajectory(99.0, np.full(200, math.radians(5.0)), ('stiffness', np.full(200, 0.45)))
     controller.traj_sub.callback(good)
     for k in range(3):
@@ -181,8 +208,11 @@ def test_non_increasing_trajectory_times_are_rejected(controller):
 
 
 def test_device_clock_going_back_resets_pairing_and_estimators(controller):
-    """The issue's repro: a device reboot that keeps the clock offset sends stamps back; the
-    controller kept stepping on the old 70 degC reading and threw each new one away."""
+    """
+    Reproduce the issue: a device reboot that keeps the clock offset sends stamps back.
+
+    The controller kept stepping on the old 70 degC reading and threw each new one away.
+    """
     controller.scalar['temperature_offset'].callback(_float(10.0))
     for k in range(25):
         feed(controller, 500.0 + 0.04 * k, T=(70.0, 70.0))
@@ -195,7 +225,9 @@ def test_device_clock_going_back_resets_pairing_and_estimators(controller):
     assert len(controller.cmd.messages) == 35
     assert controller.state.data[-1][7] == 0.0
     # the controller acts on the new readings: its observer sits at them, not at 70 degC
-    np.testing.assert_allclose(controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0)
+    np.testing.assert_allclose(
+        controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0
+    )
     assert controller.temps[0] and max(controller.temps[0]) < 1e9
 
 
@@ -221,7 +253,9 @@ def test_runaway_estimates_are_reset_and_reported(controller):
     d = diagnostics_of(controller)
     assert int(d['tde_resets']) > 5 and d['level'] == WARN
     assert len(controller.cmd.messages) == 60
-    assert all(np.isfinite(c).all() and 0.0 <= min(c) and max(c) <= 1.0 for c in controller.cmd.data)
+    assert all(
+        np.isfinite(c).all() and 0.0 <= min(c) and max(c) <= 1.0 for c in controller.cmd.data
+    )
 
 
 # -- sensor_bridge ------------------------------------------------------------------------------
@@ -285,7 +319,9 @@ def test_bridge_resyncs_the_device_clock_after_a_reboot(ros, tmp_path):
         device.reboot()
         poll(10.0, lambda: len(joints.messages) >= n + 10)
         stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in joints.messages]
-        assert all(np.diff(stamps) > 0.0), f'stamps went backwards across the reboot: {np.diff(stamps)}'
+        assert all(
+            np.diff(stamps) > 0.0
+        ), f'stamps went backwards across the reboot: {np.diff(stamps)}'
         assert max(np.diff(stamps)) < 0.5                           # re-synced to ROS time
         assert bridge.link.counters['reboots'] == 1
         assert any(w.startswith('device rebooted') and 're-synced' in w for w in warnings)
@@ -328,17 +364,22 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
     pwm_sub = next(s for s in node.subscriptions if s.topic_name.endswith('device/pwm'))
     pwm_sub.callback(Float64MultiArray(data=[0.7, 0.2]))
     monkeypatch.setattr(node.rig, 'frame', lambda: 1 / 0)
-    # the wall-clock timer starts once the graph is ready: its callback, guarded as create_timer does
+    # the wall-clock timer starts once the graph is ready: its callback, guarded as
+    # create_timer does
     node.guard(node._tick_wall, 'timer PlantSim._tick_wall')()
     np.testing.assert_array_equal(node.duty, [0.0, 0.0])
     np.testing.assert_array_equal(node.watchdog.duty(time.monotonic()), [0.0, 0.0])
     assert common._stop_requested.is_set() and common._exit_code == 1
     d = diagnostics_of(node)
-    assert d['level'] == ERROR and 'ZeroDivisionError' in d['message'] and d['on_callback_error'] == 'exit'
+    assert (
+        d['level'] == ERROR
+        and 'ZeroDivisionError' in d['message']
+        and d['on_callback_error'] == 'exit'
+    )
 
 
 def test_setpoint_callback_exception_reports_error_and_exits_1(ros, monkeypatch):
-    from scp_ros.nodes.setpoint import SetpointNode, build_parser
+    from scp_ros.nodes.setpoint import build_parser, SetpointNode
     options = build_parser().parse_args(['--profile', 'composite_sine'])
     node = ros(SetpointNode, None, options)
     diag = Recorded(node.pub_diag)

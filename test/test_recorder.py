@@ -1,6 +1,9 @@
-"""The recorder node against ordinary ROS publishers: volatile and best-effort streams are
-recorded, a SIGKILL loses at most the split in progress, and a write error stops the recording
-with ERROR on /diagnostics instead of raising in callbacks."""
+"""
+The recorder node against ordinary ROS publishers.
+
+Volatile and best-effort streams are recorded, a SIGKILL loses at most the split in progress, and a
+write error stops the recording with ERROR on /diagnostics instead of raising in callbacks.
+"""
 from __future__ import annotations
 
 import os
@@ -9,11 +12,11 @@ import signal
 import subprocess
 import time
 
+from graph_util import node_command, ros_env
 import pytest
 from rosbags.rosbag2 import Reader
 
-from graph_util import node_command, ros_env
-from scp_ros.split_bag import PARTIAL, SplitBagWriter, finish_bag
+from scp_ros.split_bag import finish_bag, PARTIAL, SplitBagWriter
 
 DOMAIN = 90 + 2 * (os.getpid() % 5)
 
@@ -54,7 +57,7 @@ def _stop(p: subprocess.Popen) -> None:
 
 
 def test_split_writer_keeps_every_finished_split_readable(tmp_path):
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     ts = get_typestore(Stores.ROS2_JAZZY)
     writer = SplitBagWriter(tmp_path / 'bag', 1.0, {'k': 'v'})
     writer.add_topic('/x', 'std_msgs/msg/Float64')
@@ -104,7 +107,11 @@ def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(t
     splits, _ = finish_bag(bag)
     with Reader(bag) as reader:
         after = sum(c.msgcount for c in reader.connections if c.topic == '/scp/joint_states')
-        qos = [c.ext.offered_qos_profiles for c in reader.connections if c.topic == '/scp/joint_states']
+        qos = [
+            c.ext.offered_qos_profiles
+            for c in reader.connections
+            if c.topic == '/scp/joint_states'
+        ]
     assert sent >= 450
     assert before >= 0.6 * sent, (before, sent)
     assert after >= before and splits >= 3

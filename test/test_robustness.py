@@ -1,11 +1,14 @@
-"""Bounded estimators, honest sample clocks and the simulated device's watchdog (issue 11,
-items 6 and 7), without a ROS graph."""
+"""
+Bounded estimators, honest sample clocks and the simulated device's watchdog (issue 11).
+
+Items 6 and 7 of the issue, tested without a ROS graph.
+"""
 import math
 
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 from scp_ros.bridge import JointSample
 from scp_ros.controller import JointController
@@ -36,7 +39,9 @@ def test_bounds_follow_the_model_and_leave_healthy_runs_far_inside(dm):
     m = dm.params
     tol = 0.5
     a, b = dm.A[2, 2], dm.B[2, 0]
-    expected_thermal = 2.0 * (b * min(m.P_max, m.V_supply**2 / m.R) + (1 - a) * 2 * (m.T_max - m.T_amb)) + 4 * tol
+    expected_thermal = (
+        2.0 * (b * min(m.P_max, m.V_supply**2 / m.R) + (1 - a) * 2 * (m.T_max - m.T_amb)) + 4 * tol
+    )
     bounds = tde_bounds(dm, tol)
     assert bounds[2] == bounds[3] == pytest.approx(expected_thermal)
     assert thermal_step_bound(dm, tol) == pytest.approx(expected_thermal)
@@ -50,7 +55,9 @@ def test_bounds_follow_the_model_and_leave_healthy_runs_far_inside(dm):
     assert np.all(bounds < 1e3)
     assert observer_bound(dm, 1.0, tol) == pytest.approx(tol)
     assert observer_bound(dm, 0.1, tol) == pytest.approx(9.0 * expected_thermal + tol)
-    assert observer_bound(dm, 0.1, tol) > 10.0 * 0.83   # healthy: estimate within 0.83 of its reading
+    assert (
+        observer_bound(dm, 0.1, tol) > 10.0 * 0.83
+    )  # healthy: estimate within 0.83 of its reading
 
 
 def test_tde_resets_on_an_impossible_estimate_and_counts_it(dm):
@@ -85,8 +92,12 @@ def test_observer_restarts_from_the_readings_when_it_diverges(dm):
 
 
 def _alternating_graphs(controller, n=200):
-    """The issue's repro: two graphs on one namespace, so the controller sees the samples of two
-    rigs in turn (one cold and still, one hot and moving), each with its own clock."""
+    """
+    Reproduce the issue: two graphs on one namespace.
+
+    The controller sees the samples of two rigs in turn (one cold and still, one hot and moving),
+    each with its own clock.
+    """
     for k in range(n):
         if k % 2 == 0:
             s = JointSample(k * TS, 0.0, 0.0, 26.0, 26.0)

@@ -1,23 +1,28 @@
-"""``characterize``: run the paper's characterisation protocols on a simulated bundle bench
-(truth from the config's ``model``, ``plant.kappa``, ``plant.ir.*`` and ``bench.*``) and write one
-CSV per test, plus ``truth.json`` with the values an identification should recover.
+"""
+``characterize``: run the paper's characterisation tests on a simulated bundle bench.
+
+The bench's truth comes from the config's ``model``, ``plant.kappa``, ``plant.ir.*`` and
+``bench.*``; one CSV is written per test, plus ``truth.json`` with the values an identification
+should recover.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
+import sys
 
-from ..characterize import TESTS, characterize
-from ..params import ParamError, load_config
+from ..characterize import characterize, TESTS
+from ..params import load_config, ParamError
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='characterize', description=__doc__)
     ap.add_argument('test', choices=(*TESTS, 'all'), help='which protocol to run')
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
-    ap.add_argument('--out', default='results/characterize', help='output folder for the CSV files')
+    ap.add_argument(
+        '--out', default='results/characterize', help='output folder for the CSV files'
+    )
     ap.add_argument('--seed', type=int, help='seed of every noise source (default: plant.seed)')
     args = ap.parse_args(argv)
     try:

@@ -1,6 +1,8 @@
-"""``identify``: fit the ``model`` parameters of one characterisation test from CSV files, print
-each estimate with its 95 % confidence interval and the fit quality, write the identified keys
-as a ROS 2 params file and a figure of data against fit.
+"""
+``identify``: fit the ``model`` parameters of one characterisation test from CSV files.
+
+Prints each estimate with its 95 % confidence interval and the fit quality, and writes the
+identified keys as a ROS 2 params file and a figure of data against fit.
 
 Known values a test needs (k, c, kappa, T_amb, V_supply, R, the IR lag plant.ir.lag_s) come from
 --config; several --config files merge, later ones win (e.g. the lab's config, then the YAML an
@@ -9,11 +11,11 @@ earlier identify run wrote).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
-from ..identify import IDENTIFIERS, IdentificationError, identify, params_yaml, plot
-from ..params import ParamError, default_config_path, read_params_file, validate, load_config
+from ..identify import IdentificationError, IDENTIFIERS, identify, params_yaml, plot
+from ..params import default_config_path, load_config, ParamError, read_params_file, validate
 
 
 def known_values(paths: list[str]) -> dict:
@@ -28,10 +30,16 @@ def known_values(paths: list[str]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='identify', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument('test', choices=sorted(IDENTIFIERS), help='which characterisation test the files hold')
-    ap.add_argument('files', nargs='+', metavar='FILE', help='CSV files of that test (header row, SI units)')
+    ap.add_argument(
+        'test', choices=sorted(IDENTIFIERS), help='which characterisation test the files hold'
+    )
+    ap.add_argument(
+        'files', nargs='+', metavar='FILE', help='CSV files of that test (header row, SI units)'
+    )
     ap.add_argument('--out', help='write the identified model keys to this params file')
-    ap.add_argument('--plot', metavar='DIR', help='write identify_<test>.png (data against fit) here')
+    ap.add_argument(
+        '--plot', metavar='DIR', help='write identify_<test>.png (data against fit) here'
+    )
     ap.add_argument('--config', action='append', default=[], metavar='FILE',
                     help='params file with known values (repeatable; default: the shipped config)')
     args = ap.parse_args(argv)
@@ -50,8 +58,11 @@ def main(argv=None) -> int:
                 out.write_text(params_yaml(result))
                 print(f'model keys {", ".join(result.model_keys)} written to {out}')
             else:
-                print(f'identify: a {args.test} test identifies no model keys (it checks the model); '
-                      f'{args.out} not written', file=sys.stderr)
+                print(
+                    f'identify: a {args.test} test identifies no model keys '
+                    f'(it checks the model); {args.out} not written',
+                    file=sys.stderr,
+                )
         if args.plot:
             print(f'figure: {plot(result, Path(args.plot) / f"identify_{args.test}.png")}')
     except OSError as exc:

@@ -1,24 +1,28 @@
-"""``plot BAG [--out DIR]``: a bag of the ROS graph (``recorder``) -> the offline runner's
-:class:`scp_ros.metrics.RunLog`, metrics.json and paper-style figure.
-
-Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle, temperatures, stiffness) joined on the
-sample time with ``controller/state`` (setpoint, sum target, stiffness command, powers, solve
-time); duties are the controller's (``pwm_cmd``), recovered from its powers with the model
-(stamped, so no pairing by arrival order is needed).
 """
+``plot BAG [--out DIR]``: metrics and a paper-style figure of a bag the recorder wrote.
+
+A bag of the ROS graph (``recorder``) -> the offline runner's :class:`scp_ros.metrics.RunLog`,
+metrics.json and paper-style figure.
+
+Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle,
+temperatures, stiffness) joined on the sample time with ``controller/state`` (setpoint, sum
+target, stiffness command, powers, solve time); duties are the controller's (``pwm_cmd``),
+recovered from its powers with the model (stamped, so no pairing by arrival order is needed).
+"""
+
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 
-from ..metrics import RunLog, compute_metrics
+from ..metrics import compute_metrics, RunLog
 from ..model import duty_from_power
-from ..params import ModelParams, defaults
-from ..references import PAPER_EXPERIMENTS, ProfileError, named_profile, profile_from_yaml
+from ..params import defaults, ModelParams
+from ..references import named_profile, PAPER_EXPERIMENTS, profile_from_yaml, ProfileError
 
 
 class BagError(ValueError):
@@ -28,7 +32,7 @@ class BagError(ValueError):
 def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
     """``{relative topic: [message, ...]}`` in bag order, and the run's parameter values."""
     from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     typestore = get_typestore(Stores.ROS2_JAZZY)
     path = Path(path)
     if not path.exists():
@@ -39,14 +43,22 @@ def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
         ns = custom.get('scp_ros.namespace', '/').rstrip('/')
         topics: dict[str, list] = {}
         for conn, _, raw in reader.messages():
-            name = conn.topic[len(ns) + 1:] if ns and conn.topic.startswith(ns + '/') else conn.topic.lstrip('/')
+            name = (
+                conn.topic[len(ns) + 1:]
+                if ns and conn.topic.startswith(ns + '/')
+                else conn.topic.lstrip('/')
+            )
             topics.setdefault(name, []).append(typestore.deserialize_cdr(raw, conn.msgtype))
     return topics, values
 
 
 def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> RunLog:
-    """The :class:`RunLog` of a recorded run (``profile`` gives the steady-state windows; by
-    default the one named by the recorder's ``recorder.profile``)."""
+    """
+    Read the :class:`RunLog` of a recorded run from its bag.
+
+    ``profile`` gives the steady-state windows; by default the one named by the recorder's
+    ``recorder.profile``.
+    """
     topics, v = read_bag(path)
     truth = np.array([m.data for m in topics.get('sim/ground_truth', [])], dtype=float)
     state = np.array([m.data for m in topics.get('controller/state', [])], dtype=float)
@@ -86,8 +98,11 @@ def main(argv=None) -> int:
     ap.add_argument('bag', help='bag directory written by the recorder node')
     ap.add_argument('--out', help='output directory (default: the directory holding the bag)')
     ap.add_argument('--name', help='run name for the files (default: the recorded profile name)')
-    ap.add_argument('--profile-file', help="profile YAML for the steady-state windows (default: the "
-                    "recorded paper experiment's)")
+    ap.add_argument(
+        '--profile-file',
+        help='profile YAML for the steady-state windows '
+        "(default: the recorded paper experiment's)",
+    )
     args = ap.parse_args(argv)
     try:
         profile = profile_from_yaml(args.profile_file) if args.profile_file else None

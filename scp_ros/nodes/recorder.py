@@ -1,7 +1,10 @@
-"""``recorder``: every topic of one joint (plus ``/clock`` and ``/diagnostics``) into a rosbag2
-bag with MCAP storage in splits of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a
-crash loses at most the split in progress (``bag_finish BAG`` completes such a bag; ``ros2 bag
-info``, Foxglove and PlotJuggler open it). Messages are stored as received (serialized CDR).
+"""
+``recorder``: every topic of one joint into a rosbag2 bag, in splits a crash cannot spoil.
+
+The joint's topics, plus ``/clock`` and ``/diagnostics``, go into a bag with MCAP storage in splits
+of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a crash loses at most the split in
+progress (``bag_finish BAG`` completes such a bag; ``ros2 bag info``, Foxglove and PlotJuggler open
+it). Messages are stored as received (serialized CDR).
 
 QoS as rosbag2 does it: each topic is subscribed once a publisher is discovered, volatile, and
 reliable only when every publisher offers reliable (a best-effort driver is recorded best
@@ -19,22 +22,23 @@ exception in a callback stops the node with exit code 1, closing the bag
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, publish_diagnostics,
+                     ReadyReporter, SchemaParameters)
 from ..params import ParamError
 from ..split_bag import SplitBagWriter
-from .common import (COMMAND_QOS, ERROR, OK, GuardedNode, ReadyReporter, SchemaParameters,
-                     diagnostic_status, publish_diagnostics)
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -68,12 +72,18 @@ def _duration(d) -> QosTime:
 
 
 def bag_qos(profile: QoSProfile) -> Qos:
-    """An offered rclpy QoS profile as rosbags records it in the metadata."""
-    return Qos(QosHistory(int(profile.history)), int(profile.depth),
-               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
-               _duration(profile.deadline), _duration(profile.lifespan),
-               QosLiveliness(int(profile.liveliness)), _duration(profile.liveliness_lease_duration),
-               bool(profile.avoid_ros_namespace_conventions))
+    """Return an offered rclpy QoS profile as rosbags records it in the metadata."""
+    return Qos(
+        QosHistory(int(profile.history)),
+        int(profile.depth),
+        QosReliability(int(profile.reliability)),
+        QosDurability(int(profile.durability)),
+        _duration(profile.deadline),
+        _duration(profile.lifespan),
+        QosLiveliness(int(profile.liveliness)),
+        _duration(profile.liveliness_lease_duration),
+        bool(profile.avoid_ros_namespace_conventions),
+    )
 
 
 class Recorder(GuardedNode):
@@ -84,7 +94,9 @@ class Recorder(GuardedNode):
         self.params = SchemaParameters(self, ['', 'model', 'plant', 'mpc', 'sim', 'recorder'])
         path = Path(self.params['recorder.path'])
         if path.exists():
-            raise ParamError(f"parameter 'recorder.path': {path} exists already; a bag is never overwritten")
+            raise ParamError(
+                f"parameter 'recorder.path': {path} exists already; a bag is never overwritten"
+            )
         sim_time = self.get_parameter('use_sim_time').value
         self.log_offset_ns = time.time_ns() if sim_time else 0
         self.writer = SplitBagWriter(path, self.params['recorder.max_bag_duration'], {
@@ -92,7 +104,7 @@ class Recorder(GuardedNode):
             'scp_ros.namespace': self.get_namespace(),
             'scp_ros.log_time_offset_ns': str(self.log_offset_ns)})
         self.error = ''
-        self.counts = {topic: 0 for topic in TOPICS}
+        self.counts = dict.fromkeys(TOPICS, 0)
         self.subs = {}
         for topic, cls in TOPICS.items():
             self.writer.add_topic(self.resolve_topic_name(topic), ros_type_name(cls))
@@ -125,7 +137,11 @@ class Recorder(GuardedNode):
                 cls, topic, lambda data, t=topic: self._on(t, data), qos, raw=True)
 
     def ready(self) -> bool:
-        """The run's main streams are matched (volatile: nothing is replayed later)."""
+        """
+        Tell whether the run's main streams are matched.
+
+        They are volatile: nothing is replayed later.
+        """
         return all(t in self.subs and self.subs[t].get_publisher_count() > 0 for t in MAIN_STREAMS)
 
     def _diagnostics(self) -> None:
@@ -133,11 +149,24 @@ class Recorder(GuardedNode):
             level, message = ERROR, f'recording stopped: {self.error}'
         else:
             level, message = self.guard_status(OK, 'recording')
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, level, message, {'messages': sum(self.counts.values()), 'ready': self.ready(),
-                                   'splits': len(self.writer.finished) if self.writer else 'stopped',
-                                   **{f'count.{t}': c for t, c in self.counts.items()},
-                                   **self.guard_values()})])
+        publish_diagnostics(
+            self,
+            self.pub_diag,
+            [
+                diagnostic_status(
+                    self,
+                    level,
+                    message,
+                    {
+                        'messages': sum(self.counts.values()),
+                        'ready': self.ready(),
+                        'splits': len(self.writer.finished) if self.writer else 'stopped',
+                        **{f'count.{t}': c for t, c in self.counts.items()},
+                        **self.guard_values(),
+                    },
+                )
+            ],
+        )
 
     def publish_guard_diagnostics(self) -> None:
         self._diagnostics()
@@ -156,8 +185,10 @@ class Recorder(GuardedNode):
     def _stop_recording(self, exc: Exception) -> None:
         """After a write error: keep the finished splits, drop the rest, take nothing more in."""
         self.error = f'{type(exc).__name__}: {exc}'
-        self.get_logger().error(f'recording stopped after {sum(self.counts.values())} messages '
-                                f'({len(self.writer.finished)} finished splits kept): {self.error}')
+        self.get_logger().error(
+            f'recording stopped after {sum(self.counts.values())} messages '
+            f'({len(self.writer.finished)} finished splits kept): {self.error}'
+        )
         self.writer.abort()
         self.writer = None
         for sub in self.subs.values():
