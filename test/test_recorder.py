@@ -112,6 +112,8 @@ def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(t
             for c in reader.connections
             if c.topic == '/scp/joint_states'
         ]
+    print(f'SIGKILL after 20 s: {before} of {sent} messages readable as left, '
+          f'{after} after bag_finish')
     assert sent >= 450
     assert before >= 0.6 * sent, (before, sent)
     assert after >= before and splits >= 3
