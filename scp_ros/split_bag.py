@@ -57,6 +57,7 @@ class SplitBagWriter:
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self.topics: dict[str, _Topic] = {}
         self.finished: list[Path] = []
+        self._infos: list[dict] = []   # metadata entries of the finished splits
         self.messages = 0
         self._writer: Writer | None = None
         self._connections: dict[str, object] = {}
@@ -109,7 +110,10 @@ class SplitBagWriter:
         mcap.replace(target)
         shutil.rmtree(partial)
         self.finished.append(target)
-        write_metadata(self.path, self.finished, self.custom_data)
+        # only the new split is read: a rollover costs the same at the hundredth split as at
+        # the first (rereading every split made a long lockstep run's recorder fall behind)
+        self._infos.append(split_info(target))
+        write_metadata(self.path, self._infos, self.custom_data)
 
     def close(self) -> None:
         self.finish_split()
@@ -127,12 +131,14 @@ class SplitBagWriter:
                 pass
 
 
-def write_metadata(path: Path, splits: Sequence[Path], custom_data: dict[str, str] | None) -> None:
-    """``metadata.yaml`` of a bag made of the MCAP files ``splits`` (atomic replace)."""
-    infos = []
-    for split in splits:
-        with Reader(split) as reader:
-            infos.append(_info_of(reader, split.name))
+def split_info(mcap: Path) -> dict:
+    """The metadata entries (topics with counts, file) of one finished split file."""
+    with Reader(mcap) as reader:
+        return _info_of(reader, mcap.name)
+
+
+def write_metadata(path: Path, infos: Sequence[dict], custom_data: dict[str, str] | None) -> None:
+    """Write ``metadata.yaml`` of a bag made of the splits described by ``infos`` (atomically)."""
     topics: dict[str, dict] = {}
     for info in infos:
         for entry in info['topics_with_message_count']:
@@ -208,7 +214,7 @@ def finish_bag(path: str | Path) -> tuple[int, int]:
     if (path / 'metadata.yaml').is_file():
         info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
         custom = info.get('custom_data')
-    write_metadata(path, finished, custom)
+    write_metadata(path, [split_info(p) for p in finished], custom)
     with Reader(path) as reader:
         return len(finished), reader.message_count
 

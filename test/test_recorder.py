@@ -161,3 +161,25 @@ def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
         _stop(rec)
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_a_rollover_reads_only_the_new_split(tmp_path, monkeypatch):
+    """Rereading every finished split at each rollover made a long lockstep run's recorder fall
+    behind its publishers (bags with 40-70 % of a 200 s run); each split is read once."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from scp_ros import split_bag
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    raw = ts.serialize_cdr(ts.types['std_msgs/msg/Float64'](data=1.0), 'std_msgs/msg/Float64')
+    reads = []
+    real = split_bag.split_info
+    monkeypatch.setattr(split_bag, 'split_info', lambda p: reads.append(p.name) or real(p))
+    writer = SplitBagWriter(tmp_path / 'bag', 1.0)
+    writer.add_topic('/x', 'std_msgs/msg/Float64')
+    for i in range(25 * 20):                   # 20 s of log time: 20 splits
+        writer.write('/x', i * 40_000_000, raw)
+    writer.close()
+    assert len(writer.finished) == 20
+    assert sorted(reads) == sorted(p.name for p in writer.finished)   # once each
+    with Reader(tmp_path / 'bag') as reader:
+        assert reader.message_count == 500

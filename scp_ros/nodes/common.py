@@ -33,7 +33,7 @@ from . import parameters as _node_parameters  # noqa: F401  (registers the nodes
 
 # REP-2003. Publishers of streams: reliable and volatile, so `ros2 topic echo`, rosbag2 and
 # Foxglove get live data, not a replay; the depth covers a subscriber that lags for a while.
-STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)
 # Subscriptions of the control loop start reliable (the graph's own publishers: lossless in
