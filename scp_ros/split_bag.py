@@ -132,7 +132,7 @@ class SplitBagWriter:
 
 
 def split_info(mcap: Path) -> dict:
-    """The metadata entries (topics with counts, file) of one finished split file."""
+    """Return the metadata entries (topics with counts, file) of one finished split file."""
     with Reader(mcap) as reader:
         return _info_of(reader, mcap.name)
 
