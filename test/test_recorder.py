@@ -164,7 +164,8 @@ def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
 
 
 def test_a_rollover_reads_only_the_new_split(tmp_path, monkeypatch):
-    """Read each finished split once, not again at every later rollover.
+    """
+    Read each finished split once, not again at every later rollover.
 
     Rereading them all made a long lockstep run's recorder fall behind its publishers (bags
     with 40-70 % of a 200 s run).
