@@ -20,6 +20,7 @@ import numpy as np
 
 from . import model as mdl
 from .bridge import JointSample
+from .kappa_estimator import KappaEstimator, KappaSettings
 from .mpc import CondensedMPC, Weights
 from .params import ModelParams, defaults, schema, validate
 from .tde import TimeDelayEstimator
@@ -43,6 +44,8 @@ class StepResult:
     stiffness_command: float
     theta_reference: float
     warnings: list[str] = field(default_factory=list)
+    kappa: float = float('nan')          # N/(m degC) the stiffness map used (model.kappa when off)
+    kappa_std: float = float('nan')      # its standard deviation (inf: no fit yet)
 
 
 class _Reference:
@@ -97,6 +100,7 @@ class JointController:
         self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
                                             v['mpc.temperature_observer_gain'])
         self.reference = _Reference()
+        self.kappa_estimator = KappaEstimator(self.model, self.Ts, KappaSettings.from_values(v))
         self._limited: tuple[float, ModelParams, float] | None = None
         self._preview_offsets = self.Ts * np.arange(self.N + 1)   # now, then the horizon
         self._lb0 = np.zeros(2 * self.N)
@@ -133,6 +137,7 @@ class JointController:
         self.mpc.tolerance = v['mpc.solver_tolerance']
         self.tde.set_alpha(self._alphas(v))
         self.observer.set_gain(v['mpc.temperature_observer_gain'])
+        self.kappa_estimator.set_settings(KappaSettings.from_values(v))
 
     @property
     def margin(self) -> float:
@@ -215,12 +220,24 @@ class JointController:
         self._stiffness = None
         return warning
 
+    @property
+    def kappa(self) -> float:
+        """Stiffening [N/(m degC)] the stiffness map uses: the online estimate when
+        ``mpc.kappa_estimation`` and ``model.kappa`` > 0 (the estimator's physical range is
+        positive), else ``model.kappa``."""
+        if self.values['mpc.kappa_estimation'] and self.model.kappa > 0.0:
+            return self.kappa_estimator.value
+        return self.model.kappa
+
     def sum_target(self, theta_ref: np.ndarray) -> np.ndarray:
-        """Temperature-sum target [degC above ambient] at each preview angle."""
+        """Temperature-sum target [degC above ambient] at each preview angle. A ``T_s`` stands for
+        the stiffness the model gives its sum; with a kappa estimate the sum is rescaled so that
+        stiffness is reached: ``S' = S model.kappa / kappa``."""
         if self._stiffness is not None:
-            s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(self.model, self._stiffness))
+            s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
+                self.model.replace(kappa=self.kappa), self._stiffness))
         else:
-            s = self.K * np.abs(theta_ref) + self._T_s
+            s = (self.K * np.abs(theta_ref) + self._T_s) * (self.model.kappa / self.kappa)
         return s
 
     def stiffness_command(self, theta_ref: float) -> float:
@@ -280,6 +297,7 @@ class JointController:
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
         dT1, dT2 = float(dT[0]), float(dT[1])
         x = np.array([theta, thetadot, dT1, dT2])
+        self.kappa_estimator.update(theta, T1 - m.T_amb, T2 - m.T_amb)
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
         d = estimate if use_tde else self._no_disturbance
@@ -332,7 +350,8 @@ class JointController:
         self.tde.applied(power)
         self._observer_input = power
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
-                          float(self.stiffness_command(theta_now)), theta_now, warnings)
+                          float(self.stiffness_command(theta_now)), theta_now, warnings,
+                          self.kappa, self.kappa_estimator.std)
 
     def temperature_difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
         """``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state with
