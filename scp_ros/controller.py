@@ -23,6 +23,7 @@ from .bridge import JointSample
 from .kappa_estimator import KappaEstimator, KappaSettings
 from .mpc import CondensedMPC, Weights
 from .params import ModelParams, defaults, schema, validate
+from .reference_predictor import ReferencePredictor
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
 from .thermal_limits import power_bounds_pair
@@ -101,6 +102,8 @@ class JointController:
                                             v['mpc.temperature_observer_gain'])
         self.reference = _Reference()
         self.kappa_estimator = KappaEstimator(self.model, self.Ts, KappaSettings.from_values(v))
+        self.predictor = ReferencePredictor.from_values(v)
+        self._predicting = False    # scalar setpoints with their times: preview extrapolated
         self._limited: tuple[float, ModelParams, float] | None = None
         self._preview_offsets = self.Ts * np.arange(self.N + 1)   # now, then the horizon
         self._lb0 = np.zeros(2 * self.N)
@@ -138,6 +141,10 @@ class JointController:
         self.tde.set_alpha(self._alphas(v))
         self.observer.set_gain(v['mpc.temperature_observer_gain'])
         self.kappa_estimator.set_settings(KappaSettings.from_values(v))
+        self.predictor.configure(v['mpc.reference_history'], v['mpc.reference_max_acceleration'],
+                                 v['mpc.reference_step'], v['mpc.reference_stale'])
+        if not v['mpc.reference_prediction']:
+            self._stop_predicting()
 
     @property
     def margin(self) -> float:
@@ -159,8 +166,28 @@ class JointController:
         return self._limited[2]
 
     # --- setpoints ----------------------------------------------------------------------------
-    def set_angle(self, theta: float) -> None:
-        self.reference.set_constant(_finite(theta, 'angle setpoint [rad]'))
+    def set_angle(self, theta: float, t: float | None = None) -> None:
+        """Scalar angle setpoint [rad]. With its arrival time ``t`` [s] and
+        ``mpc.reference_prediction`` the preview is extrapolated from the recent setpoints
+        (:mod:`scp_ros.reference_predictor`); otherwise it is held flat."""
+        theta = _finite(theta, 'angle setpoint [rad]')
+        self.reference.set_constant(theta)
+        if t is not None and self.values['mpc.reference_prediction']:
+            self.predictor.add(_finite(t, 'angle setpoint time [s]'), theta)
+            self._predicting = True
+        else:
+            self._stop_predicting()
+
+    def _stop_predicting(self) -> None:
+        if self._predicting:
+            self.predictor.reset()
+        self._predicting = False
+
+    def _preview(self, times: np.ndarray) -> np.ndarray:
+        """The angle reference [rad] at ``times``: extrapolated scalars or the reference."""
+        if self._predicting:
+            return self.predictor.predict(times)
+        return self.reference(times)
 
     def set_trajectory(self, times: Sequence[float], positions: Sequence[float],
                        validate: bool = True) -> None:
@@ -169,6 +196,7 @@ class JointController:
         trajectory (the node's per-step horizon window)."""
         t = np.asarray(times, dtype=float)
         p = np.asarray(positions, dtype=float)
+        self._stop_predicting()
         if not validate:
             self.reference.set_trajectory(t, p)
             return
@@ -302,7 +330,7 @@ class JointController:
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
         d = estimate if use_tde else self._no_disturbance
 
-        refs = self.reference(t + self._preview_offsets)
+        refs = self._preview(t + self._preview_offsets)
         theta_now, theta_ref = float(refs[0]), refs[1:]
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 

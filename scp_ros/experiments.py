@@ -40,8 +40,10 @@ class RunResult:
 class _ProfileSetpoints:
     """What the ``setpoint`` node would publish for a profile, applied to a controller."""
 
-    def __init__(self, profile: Profile, controller: JointController, Ts: float):
+    def __init__(self, profile: Profile, controller: JointController, Ts: float,
+                 scalars: bool = False):
         self.profile = profile
+        self.scalars = scalars   # the angle as one scalar per sample (setpoint --as-scalars)
         self.controller = controller
         self.Ts = Ts
         self.n_preview = controller.N + 1
@@ -49,8 +51,11 @@ class _ProfileSetpoints:
 
     def apply(self, t: float) -> str | None:
         p, c = self.profile, self.controller
-        times = t + self.Ts * np.arange(self.n_preview)
-        c.set_trajectory(times, np.asarray(p.angle(times), dtype=float), validate=False)
+        if self.scalars:
+            c.set_angle(float(p.angle(t)), t)
+        else:
+            times = t + self.Ts * np.arange(self.n_preview)
+            c.set_trajectory(times, np.asarray(p.angle(times), dtype=float), validate=False)
         if p.stiffness is not None:
             key = ('stiffness', float(p.stiffness(t)))
         elif p.temperature_offset is not None:
@@ -74,16 +79,18 @@ def make_safety(config: JointConfig):
 
 def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable | None = None,
                 safety: Any = None, duration: float | None = None, progress: bool = False,
-                label: str | None = None) -> RunResult:
-    """Closed loop of ``profile`` on the simulated rig (the graph's data path, see module doc)."""
+                label: str | None = None, scalars: bool = False) -> RunResult:
+    """Closed loop of ``profile`` on the simulated rig (the graph's data path, see module doc).
+    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview."""
     rig = SimulatedRig(config)
     processor = SampleProcessor.from_values(config.values)
     controller = JointController(config.values)
-    setpoints = _ProfileSetpoints(profile, controller, rig.Ts)
+    setpoints = _ProfileSetpoints(profile, controller, rig.Ts, scalars)
     m = controller.model
     length = profile.duration if duration is None else min(duration, profile.duration)
     n = int(round(length / rig.Ts))
     rows = np.full((n, 11), np.nan)
+    kappa_log = np.full(n, np.nan)
     duty_log = np.zeros((n, 2))
     power_log = np.zeros((n, 2))
     warnings: list[str] = []
@@ -112,6 +119,7 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
         rows[k] = [t, truth[1], res.theta_reference, truth[3], truth[4], res.temperature_sum_target,
                    truth[5], res.stiffness_command, res.solve_time_s, 0, 0]
         duty_log[k] = duty
+        kappa_log[k] = res.kappa
         power_log[k] = res.power
         if progress and (k + 1) % max(1, n // 10) == 0:
             print(f'  {name}: {100 * (k + 1) // n:3d}% (t = {t:.0f} s)', file=sys.stderr, flush=True)
@@ -122,13 +130,15 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
                  duty=duty_log, power=power_log, solve_time_s=rows[:, 8], name=name,
                  T_max=m.T_max, T_amb=m.T_amb, steady_windows=windows, solver=controller.solver,
                  tde=bool(config.values['mpc.tde']), seed=int(config.values['plant.seed']),
-                 fallback_count=controller.fallback_count)
+                 fallback_count=controller.fallback_count, kappa=kappa_log)
     return RunResult(log, compute_metrics(log), warnings)
 
 
 def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
-                   duration: float | None = None, progress: bool = False) -> dict:
-    """One named experiment; returns ``{'metrics': ..., 'runs': {label: RunResult}}``."""
+                   duration: float | None = None, progress: bool = False,
+                   scalars: bool = False) -> dict:
+    """One named experiment; returns ``{'metrics': ..., 'runs': {label: RunResult}}``.
+    ``scalars``: angle setpoints as scalars (see :func:`run_profile`)."""
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment '{name}'; one of {', '.join(EXPERIMENTS)}, all")
     profile = named_profile(name)
@@ -136,7 +146,7 @@ def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
     def one(cfg: JointConfig, label: str, disturbance=None) -> RunResult:
         return run_profile(cfg, profile, disturbance=disturbance,
                            safety=make_safety(cfg) if safety else None,
-                           duration=duration, progress=progress, label=label)
+                           duration=duration, progress=progress, label=label, scalars=scalars)
 
     if name != 'tde_ablation':
         r = one(config, name)

@@ -40,6 +40,7 @@ class RunLog:
     tde: bool = True
     seed: int = 0
     fallback_count: int = 0
+    kappa: np.ndarray | None = None   # N/(m degC) the stiffness map used per sample (optional)
 
     def __post_init__(self):
         for name in _ARRAYS:
@@ -49,16 +50,24 @@ class RunLog:
             if getattr(self, name).shape[0] != n:
                 raise ValueError(f'RunLog.{name} has {getattr(self, name).shape[0]} rows, t has {n}')
         self.steady_windows = [(float(a), float(b)) for a, b in self.steady_windows]
+        if self.kappa is not None:
+            self.kappa = np.asarray(self.kappa, dtype=float)
+            if self.kappa.shape != self.t.shape:
+                raise ValueError(f'RunLog.kappa has shape {self.kappa.shape}, t has {self.t.shape}')
 
     def save_npz(self, path) -> None:
-        meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in _ARRAYS}
-        np.savez_compressed(path, **{n: getattr(self, n) for n in _ARRAYS}, meta=json.dumps(meta))
+        meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name not in _ARRAYS and f.name != 'kappa'}
+        extra = {} if self.kappa is None else {'kappa': self.kappa}
+        np.savez_compressed(path, **{n: getattr(self, n) for n in _ARRAYS}, **extra, meta=json.dumps(meta))
 
     @classmethod
     def load_npz(cls, path) -> 'RunLog':
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z['meta']))
             arrays = {n: z[n] for n in _ARRAYS}
+            if 'kappa' in z.files:
+                arrays['kappa'] = z['kappa']
         meta['steady_windows'] = [tuple(w) for w in meta.get('steady_windows', [])]
         return cls(**arrays, **meta)
 
@@ -102,4 +111,5 @@ def compute_metrics(log: RunLog) -> dict:
         'seed': int(log.seed),
         'duration_s': float(log.t[-1] - log.t[0] + dt) if log.t.size else 0.0,
         'fallback_count': int(log.fallback_count),
+        **({'kappa_final': float(log.kappa[-1])} if log.kappa is not None and log.kappa.size else {}),
     }

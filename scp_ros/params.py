@@ -166,7 +166,7 @@ def register(specs: Iterable[Spec]) -> None:
 register(COMMON + MODEL + PLANT)
 
 # Modules that own a section of the schema and register it on import.
-SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.bench_params', 'scp_ros.kappa_estimator', 'scp_ros.mpc', 'scp_ros.nodes.parameters', 'scp_ros.safety', 'scp_ros.serial_link', 'scp_ros.virtual_device')
+SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.bench_params', 'scp_ros.kappa_estimator', 'scp_ros.mpc', 'scp_ros.reference_predictor', 'scp_ros.nodes.parameters', 'scp_ros.safety', 'scp_ros.serial_link', 'scp_ros.virtual_device')
 
 
 def schema() -> dict[str, Spec]:

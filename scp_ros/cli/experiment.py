@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+import yaml
+
 from ..experiments import EXPERIMENTS, run_experiment
 from ..params import ParamError, load_config
 from ..plotting import plot_run
@@ -45,6 +47,10 @@ def main(argv=None) -> int:
     ap.add_argument('--duration', type=float, help='cut each run to this many seconds (quick checks)')
     ap.add_argument('--safety', action='store_true', help='put the bridge safety layer (scp_ros.safety) '
                     'between controller and rig')
+    ap.add_argument('--as-scalars', action='store_true', help='angle setpoints as one scalar per '
+                    'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='override one parameter (YAML value), e.g. --set plant.kappa=5.0')
     args = ap.parse_args(argv)
     try:
         overrides = {}
@@ -54,6 +60,11 @@ def main(argv=None) -> int:
             overrides['plant.seed'] = args.seed
         if args.solver is not None:
             overrides['mpc.solver'] = args.solver
+        for item in args.set:
+            name, sep, text = item.partition('=')
+            if not sep:
+                raise ParamError(f'--set {item!r}: expected NAME=VALUE')
+            overrides[name.strip()] = yaml.safe_load(text)
         cfg = load_config(args.config, overrides=overrides)
     except ParamError as exc:
         print(f'experiment: {exc}', file=sys.stderr)
@@ -72,7 +83,8 @@ def main(argv=None) -> int:
     print(HEADER)
     for name in names:
         print(f'running {name} ...', file=sys.stderr, flush=True)
-        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration, progress=True)
+        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration, progress=True,
+                                scalars=args.as_scalars)
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         (folder / 'metrics.json').write_text(json.dumps(result['metrics'], indent=2))
