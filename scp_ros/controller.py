@@ -178,6 +178,11 @@ class JointController:
         else:
             self._stop_predicting()
 
+    @property
+    def predicting(self) -> bool:
+        """The preview is extrapolated from scalar setpoints now."""
+        return self._predicting
+
     def _stop_predicting(self) -> None:
         if self._predicting:
             self.predictor.reset()

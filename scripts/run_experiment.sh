@@ -13,10 +13,12 @@
 #   --backend B  topic (default) or serial: plant_sim offers the rig as a serial device on a
 #                pseudo-terminal (protocol v1) and sensor_bridge talks to it, the rig's path
 #   --duration S cut the run to S s (quick checks)
+#   --as-scalars the setpoint node streams scalar setpoints (setpoint/angle, ...) per sample
+#                instead of a trajectory: the controller's reference prediction at work
 set -euo pipefail
 . "$(dirname "$0")/graph_lib.sh"
 
-usage() { sed -n '2,15p' "$0"; }
+usage() { sed -n '2,17p' "$0"; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 name="$1"; shift
 case "$name" in
@@ -32,6 +34,7 @@ out=results
 duration=''
 ns=/scp
 params=()
+setpoint_extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --realtime) realtime=true; shift ;;
@@ -41,6 +44,7 @@ while [ $# -gt 0 ]; do
     --out) out="$2"; shift 2 ;;
     --duration) duration="$2"; shift 2 ;;
     --ns) ns="$2"; shift 2 ;;
+    --as-scalars) setpoint_extra+=(--as-scalars); shift ;;
     -p) params+=(-p "$2"); shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run_experiment.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
@@ -71,7 +75,7 @@ run_graph() {
                 "${params[@]}" -p "mpc.tde:=$tde")
   echo "[scp_ros] $name ($label): ${duration} s, $([ "$realtime" = true ] && echo 'wall clock' || echo lockstep); logs in $logs" >&2
   scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$bag" -p "recorder.profile:=$name"
-  scp_start "$logs" setpoint setpoint --profile "$name" "${common[@]}"
+  scp_start "$logs" setpoint setpoint --profile "$name" "${setpoint_extra[@]}" "${common[@]}"
   # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load,
   # and start only with the setpoint in hand. Wall clock: the profile starts at the first sample
   # (the setpoint node takes its origin from it), so the controller cannot wait for it.

@@ -118,7 +118,8 @@ class MpcController(Node):
             self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
                          'previous setpoint kept')
             return
-        self.controller.set_angle(theta)
+        # its arrival time lets the controller extrapolate a stream (mpc.reference_prediction)
+        self.controller.set_angle(theta, self.get_clock().now().nanoseconds * 1e-9)
         self.trajectory = None
         self.have_setpoint = True
         if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
@@ -284,9 +285,12 @@ class MpcController(Node):
         # the command first: it is what the loop waits for
         self.msg_cmd.data = [float(duty[0]), float(duty[1])]
         self.pub_cmd.publish(self.msg_cmd)
+        c = self.controller
         self.msg_state.data = [float(t), float(theta_ref), float(sum_target), float(stiffness_cmd),
                                float(power[0]), float(power[1]), float(solve_time),
-                               float(STATUS_CODES[status])]
+                               float(STATUS_CODES[status]), float(c.kappa),
+                               float(c.kappa_estimator.std), float(c.kappa_estimator.excited),
+                               float(c.predicting)]
         self.pub_state.publish(self.msg_state)
 
     def _check_stale(self) -> None:
@@ -331,8 +335,19 @@ class MpcController(Node):
                   'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
                   'sensor_watchdog': 'tripped' if self.stale else 'ok',
                   'fallback_count': self.controller.fallback_count,
-                  'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c}
+                  'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
+                  **self._estimate_diagnostics()}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
+
+    def _estimate_diagnostics(self) -> dict:
+        """kappa estimate and scalar-setpoint prediction, with the line that keeps the estimate."""
+        c = self.controller
+        e = c.kappa_estimator
+        return {'kappa_estimation': bool(self.params['mpc.kappa_estimation']),
+                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}', 'kappa_std': f'{e.std:.4f}',
+                'kappa_excited': e.excited, 'kappa_at_bound': e.at_bound,
+                'kappa_keep': f'model.kappa: {c.kappa:.4f}  (in the params file for the next run)',
+                'reference_prediction': c.predicting, 'reference_steps': c.predictor.steps}
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""

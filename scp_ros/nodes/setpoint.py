@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--amplitude-deg', type=float, default=2.0, help='sine: amplitude [deg]')
     p.add_argument('--frequency', type=float, default=0.02, help='sine: frequency [Hz]')
     p.add_argument('--duration', type=float, default=None, help='profile duration [s]')
+    p.add_argument('--as-scalars', action='store_true', help='profile: publish the angle (and T_s or '
+                   'stiffness) as scalar setpoints, one per joint_states sample, instead of a '
+                   'trajectory (a streaming script or teleoperation slider)')
     return p
 
 
@@ -117,6 +120,9 @@ class SetpointNode(Node):
                 raise ParamError("parameter 'setpoint.preview_s' must exceed setpoint.period_s")
             self.kind = ('stiffness' if self.profile.stiffness is not None else
                          'temperature_offset' if self.profile.temperature_offset is not None else None)
+            if options.as_scalars:
+                self._start_scalars()
+                return
             self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory', COMMAND_QOS)
             # Profile time 0 is sim time 0 (lockstep: the offline runner's clock), else the stamp
             # of the first joint_states sample.
@@ -135,9 +141,33 @@ class SetpointNode(Node):
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
+    def _start_scalars(self) -> None:
+        """``--as-scalars``: the profile's value at each sample's stamp on the scalar topics."""
+        self.pub = {k: self.create_publisher(Float64, f'setpoint/{k}', COMMAND_QOS)
+                    for k in ('angle', 'stiffness', 'temperature_offset')}
+        self.origin = 0.0 if self.get_parameter('use_sim_time').value else None
+        self.last_kind_value = None
+        self.create_subscription(JointState, 'joint_states', self._on_joint_scalars, SENSOR_QOS)
+        self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s) as "
+                               'scalar setpoints')
+        self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
+
+    def _on_joint_scalars(self, msg: JointState) -> None:
+        stamp = to_seconds(msg.header.stamp)
+        if self.origin is None:
+            self.origin = stamp
+        t = stamp - self.origin
+        if self.kind is not None:
+            value = float(getattr(self.profile, self.kind)(t))
+            if value != self.last_kind_value:
+                self.pub[self.kind].publish(Float64(data=value))
+                self.last_kind_value = value
+        self.pub['angle'].publish(Float64(data=float(self.profile.angle(t))))
+        self.published += 1
+
     def ready(self) -> bool:
         """The setpoint publisher is matched (the controller will hear it)."""
-        pub = self.pub['angle'] if self.profile is None else self.pub_traj
+        pub = self.pub['angle'] if self.profile is None or self.options.as_scalars else self.pub_traj
         return pub.get_subscription_count() > 0
 
     def _diagnostics(self) -> None:
