@@ -9,6 +9,8 @@ extrapolation starts again from a flat hold whenever
 - a setpoint departs from what the history predicted by more than ``mpc.reference_step`` (a
   step: the jump itself is never extrapolated, so a step is never overshot by the preview),
 - the newest setpoint is older than ``mpc.reference_stale`` (the stream stopped: hold it),
+- the parabola misses a setpoint of its history by more than a quarter of that, or by more than
+  5 % of the history's spread (a small step or a jerky, noisy stream inside the history),
 - or fewer than three setpoints are known.
 
 With three or more points on a constant reference every coefficient is zero, so a held or
@@ -25,12 +27,13 @@ from .params import POSITIVE, Spec, register
 PREDICTION = [
     Spec('mpc.reference_prediction', bool, True, 'extrapolate scalar angle setpoints over the '
          'horizon from their history (never while a trajectory is received)', dynamic=True),
-    Spec('mpc.reference_history', float, 1.0, 'length of setpoint history the extrapolation fits',
+    Spec('mpc.reference_history', float, 0.5, 'length of setpoint history the extrapolation fits',
          's', 0.05, 60.0, dynamic=True),
     Spec('mpc.reference_max_acceleration', float, 0.05, 'largest angular acceleration the '
          'extrapolation may assume', 'rad/s^2', 0.0, 1e3, dynamic=True),
-    Spec('mpc.reference_step', float, 0.0035, 'departure from the predicted setpoint taken as a '
-         'step: the history restarts and the preview holds flat', 'rad', POSITIVE, 10.0, dynamic=True),
+    Spec('mpc.reference_step', float, 5e-4, 'departure from the predicted setpoint taken as a '
+         'step: the history restarts and the preview holds flat (a fit residual above a quarter '
+         'of it also holds the preview flat)', 'rad', POSITIVE, 10.0, dynamic=True),
     Spec('mpc.reference_stale', float, 0.2, 'age of the newest setpoint beyond which the preview '
          'holds it flat', 's', POSITIVE, 60.0, dynamic=True),
 ]
@@ -60,12 +63,14 @@ class ReferencePredictor:
         self.times: deque[float] = deque()
         self.values: deque[float] = deque()
         self._coef = (0.0, 0.0)      # rate [rad/s], half the acceleration [rad/s^2] at the newest
+        self._fitted = False         # the history is a smooth stream the parabola follows
         self.steps = 0
 
     def add(self, t: float, theta: float) -> None:
         """A setpoint ``theta`` [rad] received at ``t`` [s]. A time not after the newest one
         restarts the history (a clock jump)."""
-        if self.times and (t <= self.times[-1] or abs(theta - float(self.predict(t))) > self.step):
+        if self.times and (t <= self.times[-1] or (
+                self._fitted and abs(theta - float(self.predict(t))) > self.step)):
             if t > self.times[-1]:
                 self.steps += 1
             self.reset_history()
@@ -80,16 +85,22 @@ class ReferencePredictor:
         self.times.clear()
         self.values.clear()
         self._coef = (0.0, 0.0)
+        self._fitted = False
 
     def _fit(self) -> None:
+        self._coef = (0.0, 0.0)
+        self._fitted = False
         if len(self.times) < 3:
-            self._coef = (0.0, 0.0)
             return
         tau = np.asarray(self.times) - self.times[-1]
         y = np.asarray(self.values) - self.values[-1]
         # parabola through the newest point: y = v tau + h tau^2 (least squares on the rest)
         A = np.column_stack([tau, tau * tau])
         (v, h), *_ = np.linalg.lstsq(A, y, rcond=None)
+        miss = float(np.max(np.abs(A @ np.array([v, h]) - y)))
+        if miss > 0.25 * self.step or miss > 0.05 * float(np.ptp(y)):
+            return                      # not a smooth stream (a small step inside): hold flat
+        self._fitted = True
         h_max = 0.5 * self.max_acceleration
         self._coef = (float(v), float(min(max(h, -h_max), h_max)))
 

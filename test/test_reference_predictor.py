@@ -1,0 +1,116 @@
+"""Scalar setpoints previewed by extrapolation: follows a sine, holds flat on steps and when the
+stream stops, and stops whenever a trajectory arrives."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from scp_ros.bridge import JointSample
+from scp_ros.controller import JointController
+from scp_ros.reference_predictor import ReferencePredictor
+
+TS = 0.04
+HORIZON = TS * np.arange(21)
+
+
+def _pred(**kw):
+    args = dict(history_s=0.5, max_acceleration=0.05, step=5e-4, stale_s=0.2)
+    args.update(kw)
+    return ReferencePredictor(**args)
+
+
+def test_sine_previewed_much_better_than_held():
+    p = _pred()
+    f = lambda t: 0.13 + 0.026 * np.sin(2 * math.pi * 0.02 * t) + 0.017 * np.sin(2 * math.pi * 0.1 * t)
+    worst_pred = worst_hold = 0.0
+    for k in range(1000):
+        t = k * TS
+        p.add(t, float(f(t)))
+        if k > 50:
+            truth = f(t + HORIZON)
+            worst_pred = max(worst_pred, float(np.max(np.abs(p.predict(t + HORIZON) - truth))))
+            worst_hold = max(worst_hold, float(np.max(np.abs(f(t) - truth))))
+    assert worst_pred < 0.2 * worst_hold
+    assert p.steps == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(a=st.floats(-0.5, 0.5), b=st.floats(-0.5, 0.5) | st.floats(-1e-3, 1e-3), at=st.integers(5, 60))
+def test_steps_never_overshot(a, b, at):
+    p = _pred()
+    for k in range(100):
+        t = k * TS
+        p.add(t, a if k < at else b)
+        preview = np.asarray(p.predict(t + HORIZON))
+        tol = 1e-12
+        lo, hi = min(a, b), max(a, b)
+        assert np.all(preview >= lo - tol) and np.all(preview <= hi + tol)
+
+
+def test_step_after_a_ramp_restarts_flat():
+    p = _pred()
+    for k in range(30):
+        p.add(k * TS, 0.001 * k)
+    assert p.predict(30 * TS) > 0.0299
+    p.add(30 * TS, 0.2)                       # a step
+    assert p.steps == 1
+    assert np.allclose(p.predict(30 * TS + HORIZON), 0.2)
+
+
+def test_stale_stream_is_held():
+    p = _pred()
+    for k in range(30):
+        p.add(k * TS, 0.002 * k)
+    t_last = 29 * TS
+    assert p.predict(t_last + 0.1) > 0.058
+    assert np.allclose(p.predict(t_last + 0.5 + HORIZON), 0.058)
+
+
+def test_acceleration_bounded():
+    p = _pred(max_acceleration=0.01, step=10.0, stale_s=1.0)   # the acceleration bound alone
+    for k in range(25):
+        t = k * TS
+        p.add(t, 0.5 * 1.0 * t * t)           # 1 rad/s^2, far beyond the bound
+    t = 24 * TS
+    v = t                                      # true rate at the newest point
+    tau = 0.8
+    pred = p.predict(t + tau) - p.values[-1]
+    assert abs(pred - v * tau) <= 0.5 * 0.01 * tau**2 + 0.05
+
+
+def _sample(c, t):
+    T = c.model.T_amb
+    return JointSample(t, 0.0, 0.0, T, T)
+
+
+def test_controller_preview_starts_and_stops_mid_run():
+    c = JointController({})
+    c.set_temperature_offset(10.0)
+    for k in range(20):                       # a ramp of scalars: predicted
+        t = k * TS
+        c.set_angle(0.001 * k, t)
+        c.step(_sample(c, t))
+    assert c.predicting
+    assert c._preview(np.array([20 * TS]))[0] > 0.0195
+    t = 20 * TS                               # a trajectory arrives: prediction off
+    c.set_trajectory(t + HORIZON, np.full(HORIZON.shape, 0.05))
+    c.step(_sample(c, t))
+    assert not c.predicting
+    assert np.allclose(c._preview(t + HORIZON), 0.05)
+    c.set_angle(0.07, 21 * TS)                # scalars again: starts from a flat hold
+    assert c.predicting
+    assert np.allclose(c._preview(21 * TS + HORIZON), 0.07)
+    c.update({'mpc.reference_prediction': False})   # switched off mid-run
+    assert not c.predicting
+    c.set_angle(0.08, 22 * TS)
+    assert not c.predicting
+    assert np.allclose(c._preview(22 * TS + HORIZON), 0.08)
+
+
+def test_without_time_setpoints_are_held():
+    c = JointController({})
+    c.set_angle(0.1)
+    assert not c.predicting
+    with pytest.raises(ValueError, match='time'):
+        c.set_angle(0.1, float('nan'))
