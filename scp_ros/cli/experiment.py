@@ -51,6 +51,8 @@ def main(argv=None) -> int:
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='override one parameter (YAML value), e.g. --set plant.kappa=5.0')
+    ap.add_argument('--save-kappa', metavar='FILE', help='write the last run\'s kappa estimate as a '
+                    'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
     try:
         overrides = {}
@@ -81,6 +83,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
     out = Path(args.out)
     print(HEADER)
+    last_kappa = None
     for name in names:
         print(f'running {name} ...', file=sys.stderr, flush=True)
         result = run_experiment(name, cfg, safety=args.safety, duration=args.duration, progress=True,
@@ -95,9 +98,15 @@ def main(argv=None) -> int:
             if run.warnings:
                 (folder / f'{stem}_warnings.txt').write_text('\n'.join(run.warnings) + '\n')
             print(_row(run.log.name, run.metrics))
+            if run.log.kappa is not None:
+                last_kappa = float(run.log.kappa[-1])
         if name == 'tde_ablation':
             print(f'{"":26s} improvement ratio (max error without / with TDE): '
                   f'{result["metrics"]["improvement_ratio"]:.1f}')
+    if args.save_kappa and last_kappa is not None:
+        Path(args.save_kappa).write_text(yaml.safe_dump(
+            {'/**': {'ros__parameters': {'model': {'kappa': round(last_kappa, 4)}}}}))
+        print(f'kappa estimate {last_kappa:.4f} N/(m degC) written to {args.save_kappa}', file=sys.stderr)
     print(f'results in {out}/', file=sys.stderr)
     return 0
 
