@@ -81,6 +81,8 @@ run_graph() {
   # (the setpoint node takes its origin from it), so the controller cannot wait for it.
   local ctl=(-p mpc_controller.wait_for_setpoint:=true -p mpc_controller.pairing_wait:=1.0)
   [ "$realtime" = true ] && ctl=(-p mpc_controller.wait_for_setpoint:=false)
+  # scalars are sent per joint_states sample, so waiting for one before the first sample deadlocks
+  [ ${#setpoint_extra[@]} -gt 0 ] && ctl=(-p mpc_controller.wait_for_setpoint:=false -p mpc_controller.pairing_wait:=1.0)
   scp_start "$logs" mpc_controller mpc_controller "${common[@]}" "${ctl[@]}"
   local bridge_dev=() plant_dev=()
   if [ "$backend" = serial ]; then
