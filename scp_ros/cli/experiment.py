@@ -51,7 +51,7 @@ def main(argv=None) -> int:
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='override one parameter (YAML value), e.g. --set plant.kappa=5.0')
-    ap.add_argument('--save-kappa', metavar='FILE', help='write the last run\'s kappa estimate as a '
+    ap.add_argument('--save-kappa', metavar='FILE', help="write the last run's kappa estimate as a "
                     'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
     try:
