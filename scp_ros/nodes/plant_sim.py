@@ -17,7 +17,7 @@ subscription of its own streams is matched, then ``sim.start_delay``.
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 
 With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
-(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v1 on a pty at
+(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v2 on a pty at
 ``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
 and ``sim/ground_truth`` are still published here, and in lockstep the device waits
 ``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
@@ -38,8 +38,8 @@ from std_msgs.msg import Float64MultiArray
 from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, SENSOR_QOS, STREAM_PUB_QOS, WARN, PacedDiagnostics,
-                     SchemaParameters, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
+from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, PacedDiagnostics,
+                     SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics, request_stop, to_stamp)
 from diagnostic_msgs.msg import DiagnosticArray
 
 
@@ -78,7 +78,7 @@ class PlantSim(Node):
         self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
         self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, 'device/pwm', self._on_pwm, SENSOR_QOS)
+        StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
@@ -149,7 +149,7 @@ class PlantSim(Node):
         if not self.lockstep:
             self.origin = self.get_clock().now().nanoseconds // 1000 * 1e-6
         path = self.device.start()
-        self.get_logger().info(f'virtual serial device (protocol v1) at {path}'
+        self.get_logger().info(f'virtual serial device (protocol v2) at {path}'
                                + (f' -> {self.device.slave_name}' if self.device.link else ''))
         self.create_timer(0.05, self._device_watch, clock=self.wall)
 

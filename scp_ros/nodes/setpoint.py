@@ -32,7 +32,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .. import references as ref
 from ..params import ParamError
-from .common import (COMMAND_QOS, OK, SENSOR_QOS, ReadyReporter, SchemaParameters,
+from .common import (COMMAND_QOS, OK, ReadyReporter, SchemaParameters, StreamSubscription,
                      diagnostic_status, publish_diagnostics, to_seconds, to_stamp)
 
 DEG = math.pi / 180.0
@@ -103,6 +103,7 @@ class SetpointNode(Node):
             raise ParamError(str(exc)) from None
         self.options = options
         self.published = 0
+        self.other_joints = 0     # joint_states messages without this joint (robot-wide topic)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._diagnostics, clock=wall)
@@ -135,7 +136,7 @@ class SetpointNode(Node):
                 # (an extra joint_states reader would cost every cycle)
                 self.create_timer(0.02, self._maybe_publish, clock=wall)
             else:
-                self.create_subscription(JointState, 'joint_states', self._on_joint, SENSOR_QOS)
+                StreamSubscription(self, JointState, 'joint_states', self._on_joint)
                 self.create_timer(0.1, self._maybe_publish, clock=wall)   # when samples stall
             self._maybe_publish()
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
@@ -173,7 +174,7 @@ class SetpointNode(Node):
     def _diagnostics(self) -> None:
         mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, OK, mode, {'messages': self.published, 'ready': self.ready(),
+            self, OK, mode, {'messages': self.published, 'other_joint_messages': self.other_joints, 'ready': self.ready(),
                              'origin_s': getattr(self, 'origin', 0.0)})])
 
     def _publish_constant(self) -> None:
@@ -187,6 +188,9 @@ class SetpointNode(Node):
                 Float64(data=10.0 if o.temperature_offset is None else o.temperature_offset))
 
     def _on_joint(self, msg: JointState) -> None:
+        if self.joint_name not in msg.name:     # a robot-wide joint_states: another joint's
+            self.other_joints += 1
+            return
         if self.origin is None:
             self.origin = to_seconds(msg.header.stamp)
             self.get_logger().info(f'profile starts at the first sample, t = {self.origin:.3f} s')
@@ -211,8 +215,12 @@ class SetpointNode(Node):
     def trajectory(self, start: float) -> JointTrajectory:
         """Points on the sample grid from ``start`` over ``setpoint.preview_s``."""
         k0 = int(round(start / self.Ts))
-        if k0 == 0 and self.origin == 0.0:
-            k0 = -1     # a stamp of exactly 0 would mean "start now" to the controller
+        # The stamp must be positive: rclpy and rclcpp refuse a negative Time, and a stamp of
+        # exactly 0 means "start now" (a racy instant in lockstep). So in sim time the first
+        # trajectory starts at the first sample after 0; the controller holds its first point
+        # at t = 0 (its horizon starts one sample ahead, so no command changes).
+        while self.origin + k0 * self.Ts <= 0.0:
+            k0 += 1
         n = int(math.ceil(self.params['setpoint.preview_s'] / self.Ts)) + 1
         times = self.Ts * np.arange(k0, k0 + n)
         columns = [np.asarray(self.profile.angle(times), dtype=float)]
