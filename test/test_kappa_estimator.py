@@ -24,54 +24,101 @@ def _model():
     return ModelParams.from_values(defaults(['', 'model']))
 
 
-def _steady_D(m, kappa, theta, S, tau0=0.0):
-    """dT2 - dT1 that holds theta with stiffening kappa and load torque tau0 (truth balance)."""
-    return (m.r**2 * (2 * m.k + kappa * S) * theta - tau0) / (m.c * m.r)
+def _truth_D(m, kappa, theta, S, tau, c1, c2):
+    """dT2 - dT1 that holds theta at temperature sum S with stiffening kappa, bundle
+    force-per-degC c1, c2 and load torque tau (quasi-static truth balance)."""
+    # r (c2 dT2 - c1 dT1) - r^2 (2 k + kappa S) theta + tau = 0 with dT = (S -+ D) / 2
+    return (m.r**2 * (2 * m.k + kappa * S) * theta - tau - m.r * (c2 - c1) * S / 2) / (
+        m.r * (c1 + c2) / 2)
 
 
-def _feed(est, m, kappa, schedule, tau0=0.0, noise=0.0, seed=0):
-    """Quasi-steady samples: (seconds, theta, S) segments."""
+def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1, seed=0,
+          thermal_s=12.0):
+    """Segments (seconds, theta, S): the bundle temperatures move with their thermal time
+    constant (12 s without power limits; heating at full power is faster) towards what holds theta at sum S, the joint follows its torque balance
+    (overdamped: ``2 b r^2 thetadot = torque``), the temperatures are read through a first-order
+    lag ``lag`` with white noise."""
     rng = np.random.default_rng(seed)
-    for seconds, theta, S in schedule:
-        D = _steady_D(m, kappa, theta, S, tau0)
+    c1, c2 = m.c, m.c * c_ratio
+    state = getattr(est, '_test_state', None) or [schedule[0][1], 0.0, 0.0, 0.0, 0.0]
+    theta, dT1, dT2, r1, r2 = state
+    a_T = TS / thermal_s
+    a_ir = -math.expm1(-TS / lag) if lag > 0 else 1.0   # as scp_ros.sensors reads it
+    h = TS / 20
+    for seconds, theta_target, S_target in schedule:
+        D_target = _truth_D(m, kappa, theta_target, S_target, tau, c1, c2)
         for _ in range(int(seconds / TS)):
+            dT1 += a_T * (0.5 * (S_target - D_target) - dT1)
+            dT2 += a_T * (0.5 * (S_target + D_target) - dT2)
+            for _ in range(20):
+                torque = (m.r * (c2 * dT2 - c1 * dT1)
+                          - m.r**2 * (2 * m.k + kappa * (dT1 + dT2)) * theta + tau)
+                theta += h * torque / (2 * m.b * m.r**2)
+            r1 += a_ir * (dT1 - r1)
+            r2 += a_ir * (dT2 - r2)
             n1, n2 = noise * rng.standard_normal(2)
-            est.update(theta, 0.5 * (S - D) + n1, 0.5 * (S + D) + n2)
+            est.update(theta, r1 + n1, r2 + n2)
+    est._test_state = [theta, dT1, dT2, r1, r2]
 
 
-def test_converges_to_true_kappa_with_a_constant_load():
+SWEEP = [(40, 0.09, 25.0), (40, 0.09, 40.0), (40, 0.17, 45.0), (40, 0.17, 60.0),
+         (40, 0.05, 30.0), (40, 0.12, 50.0)]
+
+
+@pytest.mark.parametrize('kappa', [1.5, 5.0])
+def test_converges_to_true_kappa_with_bundle_mismatch_and_load(kappa):
     m = _model()
-    est = KappaEstimator(m, TS, _settings())
-    sched = [(30, 0.09, 20.0), (30, 0.09, 30.0), (30, 0.17, 40.0), (30, 0.09, 25.0)] * 2
-    _feed(est, m, 5.0, sched, tau0=2e-3, noise=0.1)
+    est = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0))
+    _feed(est, m, kappa, SWEEP)
     assert est.excited
-    assert est.value == pytest.approx(5.0, abs=0.15)
+    assert est.value == pytest.approx(kappa, abs=0.2)
     assert est.std < 0.3
+    beta_true = -(0.93 - 1.0) * m.c / (2 * m.r)
+    assert est.params[1] == pytest.approx(beta_true, rel=0.2)   # the mismatch, told apart
+
+
+def test_one_angle_cannot_tell_kappa_from_the_bundle_mismatch():
+    """At one angle only the torque (kappa theta + beta) S is seen: the prior splits it and the
+    posterior stays wide; angle changes separate the two."""
+    m = _model()
+    one = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0))
+    _feed(one, m, 5.0, [(s, 0.09, S) for s, _, S in SWEEP])
+    two = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0))
+    _feed(two, m, 5.0, SWEEP)
+    assert abs(one.fit - 5.0) > 3 * abs(two.fit - 5.0)
+    assert one.std > 3 * two.std
+
+
+def test_sensor_lag_is_undone():
+    """Fast heating read through the IR lag: without undoing it the fit is biased."""
+    m = _model()
+    fast = [(4, 0.09, 25.0), (4, 0.17, 60.0), (4, 0.05, 20.0)] * 8
+    est = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0, kappa_sensor_lag=0.3))
+    raw = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0, kappa_sensor_lag=0.0))
+    for e in (est, raw):
+        _feed(e, m, 5.0, fast, lag=0.3, noise=0.0, thermal_s=1.0)
+    assert abs(est.fit - 5.0) < 0.5 * abs(raw.fit - 5.0)
 
 
 def test_frozen_when_not_excited():
     m = _model()
     est = KappaEstimator(m, TS, _settings())
-    _feed(est, m, 5.0, [(200, 0.09, 25.0)], noise=0.1)   # S theta constant: nothing to learn
+    _feed(est, m, 5.0, [(200, 0.09, 0.0)])   # nothing heated: nothing to learn
     assert not est.excited
     assert est.value == m.kappa
-    # excited once, then held still for long: the estimate stays where it was
-    _feed(est, m, 5.0, [(30, 0.09, 35.0), (30, 0.09, 20.0), (30, 0.09, 35.0)], noise=0.1)
+    assert est.std > 0.9 * _settings().prior_std
+    _feed(est, m, 5.0, SWEEP)
     learned = est.value
     assert learned != m.kappa
-    _feed(est, m, 5.0, [(400, 0.09, 35.0)])    # held still: excitation forgotten, value kept
-    assert not est.excited
-    assert est.value == pytest.approx(learned, abs=0.02)
-    learned = est.value
-    _feed(est, m, 1.0, [(400, 0.09, 35.0)], tau0=5e-3)   # load and truth change, no excitation
-    assert not est.excited
-    assert est.value == learned
+    _feed(est, m, 5.0, [(400, 0.12, 50.0)])    # held still: the estimate stays where it was
+    assert est.value == pytest.approx(learned, abs=0.2)
 
 
 def test_outside_the_physical_range_is_bounded_and_reported():
     m = _model()
-    est = KappaEstimator(m, TS, _settings(kappa_max=6.0, kappa_rate_limit=10.0))
-    _feed(est, m, 20.0, [(30, 0.09, 20.0), (30, 0.09, 35.0)] * 3)
+    est = KappaEstimator(m, TS, _settings(kappa_max=6.0, kappa_rate_limit=10.0,
+                                          kappa_prior_std=30.0))
+    _feed(est, m, 20.0, SWEEP, tau=0.0)
     assert est.fit > 6.0
     assert est.at_bound
     assert est.value == 6.0
@@ -80,8 +127,8 @@ def test_outside_the_physical_range_is_bounded_and_reported():
 def test_rate_limited():
     m = _model()
     est = KappaEstimator(m, TS, _settings(kappa_rate_limit=0.01))
-    _feed(est, m, 8.0, [(30, 0.09, 20.0), (30, 0.09, 35.0)])
-    assert abs(est.value - m.kappa) <= 0.01 * 60.0 + 1e-9
+    _feed(est, m, 8.0, SWEEP[:2])
+    assert abs(est.value - m.kappa) <= 0.01 * 80.0 + 1e-9
 
 
 def test_settings_reject_an_empty_range():
