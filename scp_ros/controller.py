@@ -262,16 +262,28 @@ class JointController:
             return self.kappa_estimator.value
         return self.model.kappa
 
-    def sum_target(self, theta_ref: np.ndarray) -> np.ndarray:
-        """Temperature-sum target [degC above ambient] at each preview angle. A ``T_s`` stands for
-        the stiffness the model gives its sum; with a kappa estimate the sum is rescaled so that
-        stiffness is reached: ``S' = S model.kappa / kappa``."""
+    def sum_target(self, theta_ref: np.ndarray, kappa: float | None = None) -> np.ndarray:
+        """Temperature-sum target [degC above ambient] at each preview angle with stiffening
+        ``kappa`` (default :attr:`kappa`). A ``T_s`` stands for the stiffness the model gives its
+        sum; with a kappa estimate the sum is rescaled so that stiffness is reached:
+        ``S' = S model.kappa / kappa``."""
+        kappa = self.kappa if kappa is None else kappa
         if self._stiffness is not None:
             s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
-                self.model.replace(kappa=self.kappa), self._stiffness))
+                self.model.replace(kappa=kappa), self._stiffness))
         else:
-            s = (self.K * np.abs(theta_ref) + self._T_s) * (self.model.kappa / self.kappa)
+            s = (self.K * np.abs(theta_ref) + self._T_s) * (self.model.kappa / kappa)
         return s
+
+    def _kappa_headroom(self, theta_ref: np.ndarray, s: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """A sum the kappa estimate raised above the model's own target stays
+        ``mpc.kappa_sum_headroom`` below the most the bundles hold (``hi``), so the angle loop keeps
+        room to heat one bundle while the other cools; the model's target itself is untouched."""
+        if self.kappa == self.model.kappa:
+            return s
+        s_model = self.sum_target(theta_ref, self.model.kappa)
+        cap = np.maximum(s_model, hi - float(self.values['mpc.kappa_sum_headroom']))
+        return np.where(s > s_model, np.minimum(s, cap), s)
 
     def stiffness_command(self, theta_ref: float) -> float:
         if self._stiffness is not None:
@@ -411,6 +423,7 @@ class JointController:
                             'the joint is held as close as the limits allow')
             self._angle_warned_at = t
         lo, hi = D, np.maximum(2.0 * dT_max - D, D)
+        s = self._kappa_headroom(theta_ref, s, hi)
         clipped = np.minimum(np.maximum(s, lo), hi)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
         if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:

@@ -70,6 +70,10 @@ KAPPA = [
          'not excite the estimate: it is frozen', 'N/(m degC)', POSITIVE, 1e4),
     Spec('mpc.kappa_rate_limit', float, 0.5, 'fastest change of the kappa the map uses',
          'N/(m degC s)', POSITIVE, 1e4),
+    Spec('mpc.kappa_sum_headroom', float, 20.0, 'temperature sum the estimate may not take from '
+         'the most the bundles can hold at the previewed angle (the angle loop\'s room to move: '
+         'a bundle cools in tens of seconds); it never lowers the model\'s own target', 'degC',
+         0.0, 1e3, dynamic=True),
 ]
 register(KAPPA)
 

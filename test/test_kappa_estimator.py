@@ -162,3 +162,24 @@ def test_temperature_offset_stands_for_the_model_stiffness():
     assert s == pytest.approx(2.0 * s_nominal)
     assert m.r**2 * (2 * m.k + 1.5 * s) == pytest.approx(k_cmd)
     assert math.isfinite(k_cmd)
+
+
+def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
+    """An estimate below model.kappa raises the sum, but not into the last
+    mpc.kappa_sum_headroom degC the bundles can hold; the model's own target stays as it was."""
+    c = JointController({})
+    c.set_temperature_offset(15.0)
+    theta = np.full(c.N, 0.17)
+    d = np.zeros(4)
+    s_model = c._clamped_sum(0.0, theta, d, [])
+    c.kappa_estimator.value = 1.0
+    s = c._clamped_sum(0.0, theta, d, [])
+    D = np.abs(c.temperature_difference_needed(theta, d))
+    hi = 2.0 * c._dT_max - D
+    headroom = c.values['mpc.kappa_sum_headroom']
+    assert np.all(s > s_model)
+    assert np.all(s <= hi - headroom + 1e-9)
+    c.update({'mpc.kappa_sum_headroom': 0.0})
+    assert np.all(c._clamped_sum(0.0, theta, d, []) == pytest.approx(hi))
+    c.kappa_estimator.value = 6.0       # a lower sum is never held back
+    assert np.all(c._clamped_sum(0.0, theta, d, []) < s_model)
