@@ -33,7 +33,7 @@ from .sensors import Calibration
 GRAVITY = 9.80665
 
 
-TESTS = ('thermal', 'isometric', 'isothermal', 'dynamic', 'joint')
+TESTS = ('thermal', 'isometric', 'isothermal', 'dynamic', 'dynamic_load', 'joint')
 ISOTHERMAL_RATES = (0.2e-3, 0.4e-3, 1.0e-3)      # m/s, the paper's elongation rates
 ISOTHERMAL_LEVELS = (5.0, 20.0, 35.0, 50.0)       # degC above ambient
 MAX_STRAIN = 0.30
@@ -41,6 +41,7 @@ THERMAL_STEPS = ((20, 0.0), (60, 8.0), (60, 0.0), (60, 16.0), (60, 0.0), (60, 24
                  (60, 32.0), (80, 0.0))            # (duration s, power W)
 ISOMETRIC_STEPS = ((20, 0.0), (50, 8.0), (50, 16.0), (50, 24.0), (50, 16.0), (50, 8.0), (60, 0.0))
 DYNAMIC_STEPS = ((25, 0.0), (50, 10.0), (50, 0.0), (50, 20.0), (50, 0.0), (50, 30.0), (60, 0.0))
+LOAD_STEPS = ((25, 1.9), (15, 0.5), (15, 1.9), (15, 0.5), (15, 1.9))   # (duration s, load kg)
 JOINT_DUTIES = ((10, 0.0, 0.0), (40, 0.0, 0.6), (40, 0.6, 0.0), (40, 0.3, 0.3), (40, 0.0, 0.3),
                 (40, 0.45, 0.15), (40, 0.0, 0.0))  # (duration s, share of max duty 1, 2)
 
@@ -205,26 +206,34 @@ def run_isothermal(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np
     return {'time_s': t, 'displacement_m': x_read, 'force_n': F, 'temperature_c': T_ir}
 
 
-def run_dynamic(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.ndarray]:
+def run_dynamic(bench: BenchBundle, rng: np.random.Generator,
+                load_steps: Sequence[tuple[float, float]] = ()) -> dict[str, np.ndarray]:
     """The bundle lifts ``bench.load_kg`` under power steps: ``m xddot = m g - F(x, xdot, dT)``
-    from rest at the unheated equilibrium, one ODE solve per stretch of constant power (LSODA,
-    which switches to a stiff method for the fast pole near -b/m), ``dT`` exact within each."""
+    from rest at the unheated equilibrium, one ODE solve per stretch of constant power and load
+    (LSODA, which switches to a stiff method for the fast pole near -b/m), ``dT`` exact within
+    each. ``load_steps`` ``(duration s, load kg)`` come first, unheated (a mass hung on or taken
+    off at rest: the velocity carries over), then the power steps with ``bench.load_kg``."""
     fine = 5
-    t, tf = _grids(sum(d for d, _ in DYNAMIC_STEPS), bench, fine)
-    P, Pf = held_power(DYNAMIC_STEPS, t, fine)
-    m = bench.load_kg
-    x_eq = brentq(lambda x: bench.force(x, 0.0, 0.0) - m * GRAVITY, 0.0, 10.0)
+    pre = sum(d for d, _ in load_steps)
+    power_steps = (((pre, 0.0),) if pre else ()) + DYNAMIC_STEPS
+    t, tf = _grids(sum(d for d, _ in power_steps), bench, fine)
+    P, Pf = held_power(power_steps, t, fine)
+    load_edges = np.cumsum([0.0] + [d for d, _ in load_steps])
+    load = power_profile(tuple(load_steps) + ((math.inf, bench.load_kg),), t)
+    x_eq = brentq(lambda x: bench.force(x, 0.0, 0.0) - load[0] * GRAVITY, 0.0, 10.0)
     tau = bench.C_th / bench.lam
-    starts = np.concatenate([[0], np.flatnonzero(np.diff(P)) + 1])
+    changes = {int(i) for i in np.flatnonzero(np.diff(P)) + 1}
+    changes |= {int(np.searchsorted(t, e - 1e-9)) for e in load_edges[1:]}
+    starts = np.array(sorted({0, *changes} - {t.size}))
     stops = np.append(starts[1:], t.size - 1)
     state = np.array([x_eq, 0.0])
     dT0 = 0.0
     x = np.empty(t.size)
     x[0] = x_eq
     for i0, i1 in zip(starts, stops):
-        t_start, dT_inf = t[i0], P[i0] / bench.lam
+        t_start, dT_inf, m = t[i0], P[i0] / bench.lam, load[i0]
 
-        def rhs(tt, s, dT0=dT0, t_start=t_start, dT_inf=dT_inf):
+        def rhs(tt, s, dT0=dT0, t_start=t_start, dT_inf=dT_inf, m=m):
             dTt = dT_inf + (dT0 - dT_inf) * math.exp(-(tt - t_start) / tau)
             return [s[1], GRAVITY - bench.force(s[0], s[1], dTt) / m]
 
@@ -236,8 +245,14 @@ def run_dynamic(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.nd
     Tf = bench.T_amb + thermal_truth(tf, Pf, bench)
     return {'time_s': t, 'power_w': P, 'temperature_c': ir_reading(tf, Tf, fine, bench, rng),
             'displacement_m': x + bench.displacement_sigma * rng.standard_normal(t.size),
-            'load_kg': np.full(t.size, m),
+            'load_kg': load,
             'ambient_c': bench.T_amb + bench.ambient_sigma * rng.standard_normal(t.size)}
+
+
+def run_dynamic_load(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """``dynamic`` after load steps 1.9 <-> 0.5 kg (:data:`LOAD_STEPS`): a hanging load that
+    changes, as a lab's dynamic test with weights does."""
+    return run_dynamic(bench, rng, LOAD_STEPS)
 
 
 def run_joint(cfg: JointConfig) -> dict[str, np.ndarray]:
@@ -286,7 +301,7 @@ def characterize(cfg: JointConfig, tests: Sequence[str], out: Path, seed: int) -
             columns = run_joint(cfg.with_values(plant__seed=seed))
         else:
             columns = {'thermal': run_thermal, 'isometric': run_isometric, 'isothermal': run_isothermal,
-                       'dynamic': run_dynamic}[test](bench, rng)
+                       'dynamic': run_dynamic, 'dynamic_load': run_dynamic_load}[test](bench, rng)
         files[test] = str(write_csv(out / f'{test}.csv', columns))
     from .model import angle_gain
     truth = {**bench.truth(), 'k3': bench.k3, 'angle_gain': angle_gain(cfg.model),

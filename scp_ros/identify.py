@@ -588,6 +588,22 @@ def _quasi_static(t, dT, m, x0, b, k, k3, c, kappa):
     return np.array(out)
 
 
+LOAD_SETTLE_TAUS = 6.0   # mechanical time constants b/k after a load change left out of the b fit
+
+
+def _after_load_changes(t: np.ndarray, load: np.ndarray, settle_s: float) -> np.ndarray:
+    """Weights of the displacement residuals: 0 within ``settle_s`` after the logged load changes,
+    1 elsewhere. A load hung on or taken off moves the bundle in a transient of ``b / k`` that
+    the inertia-free model gets wrong twice: the change happened somewhere between two samples
+    (the log says only which), and the load's inertia (``m / b``) is not in the model. Both
+    errors scale with the sample interval and the load, not with ``b``, and would go into ``b``;
+    the static levels after the change still inform ``x0`` and the cubic."""
+    w = np.ones(t.size)
+    for i in np.flatnonzero(np.diff(load) != 0.0) + 1:
+        w[(t >= t[i - 1]) & (t < t[i] + settle_s)] = 0.0
+    return w
+
+
 def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:
     """``b`` from a load lifted under power steps, given ``k``, ``c`` and ``kappa``.
 
@@ -627,12 +643,20 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
         return [_quasi_static(d['time_s'], Tt - float(np.mean(a)), d['load_kg'], x0, b, k, k3, c, kappa)
                 for d, Tt, a, x0 in zip(datasets, true_T, thermal.ambient(p_th), p_mech[2:])]
 
-    def x_residuals(p_th, p_mech):
-        return np.concatenate([xs - d['displacement_m'] for xs, d in zip(displacement(p_th, p_mech), datasets)])
+    weights = [np.ones(d.n) for d in datasets]
 
-    # 1) mechanics on the separately fitted thermal model
+    def x_residuals(p_th, p_mech):
+        return np.concatenate([w * (xs - d['displacement_m'])
+                               for xs, d, w in zip(displacement(p_th, p_mech), datasets, weights)])
+
+    # 1) mechanics on the separately fitted thermal model; then once more without the
+    #    transients of load changes (see LOAD_SETTLE_TAUS), timed by the first fit's b
     p_mech0 = [math.log(150.0), 0.0] + [float(np.median(d['displacement_m'][:5])) for d in datasets]
     mech = least_squares(lambda q: x_residuals(th.p, q), p_mech0, method='lm', x_scale='jac')
+    settle = LOAD_SETTLE_TAUS * math.exp(mech.x[0]) / k
+    weights[:] = [_after_load_changes(d['time_s'], d['load_kg'], settle) for d in datasets]
+    if any(np.any(w == 0.0) for w in weights):
+        mech = least_squares(lambda q: x_residuals(th.p, q), mech.x, method='lm', x_scale='jac')
     sigma_T = max(float(np.sqrt(np.mean(thermal.residuals(th.p) ** 2))), 1e-9)
     sigma_x = max(float(np.sqrt(np.mean(mech.fun ** 2))), 1e-12)
 
@@ -669,6 +693,10 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     notes = [f'known: k = {k:g} N/m, c = {c:g} N/degC, kappa = {kappa:g} N/(m degC), IR lag {lag:g} s; '
              f'mean load {m_mean:g} kg, mean local stiffness {k_loc:.4g} N/m',
              'thermal and mechanical parts fitted together (the displacement also times the thermal response)']
+    left_out = sum(int(np.sum(w == 0.0)) for w in weights)
+    if left_out:
+        notes.append(f'{left_out} samples within {settle:.2g} s after load changes left out of the fit '
+                     '(their timing inside a sample interval and the load inertia are not modelled)')
     return FitResult('dynamic', [d.path for d in datasets], est, {'b': float(b)}, qs, traces, notes)
 
 

@@ -12,6 +12,7 @@ import yaml
 from scp_ros.characterize import characterize
 from scp_ros.cli import characterize as characterize_cli
 from scp_ros.cli import identify as identify_cli
+from scp_ros import identify as identify_module
 from scp_ros.identify import IdentificationError, identify, lti_response
 from scp_ros.model import DiscreteModel, angle_gain
 from scp_ros.params import default_config_path, load_config
@@ -111,6 +112,27 @@ def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
     res = identify('thermal', [stripped], cfg.values)
     assert res.model_keys['T_amb'] == pytest.approx(21.5, abs=0.1)
     assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, monkeypatch):
+    """Load steps 1.9 <-> 0.5 kg, then power steps (characterize dynamic_load): b within 3 %.
+    The cause of the bias it had: the transients of load changes, which the inertia-free model
+    times half a sample off (the change is logged at the sample after it) and shapes without the
+    load's inertia; left in the fit they push b up by about the half sample over b / k."""
+    cfg = load_config()
+    path = characterize(cfg, ['dynamic_load'], tmp_path, seed)['files']['dynamic_load']
+    b = identify('dynamic', [path], cfg.values).model_keys['b']
+    assert b == pytest.approx(cfg.model.b, rel=0.03)
+    monkeypatch.setattr(identify_module, 'LOAD_SETTLE_TAUS', 0.0)
+    b_biased = identify('dynamic', [path], cfg.values).model_keys['b']
+    assert b_biased > 1.05 * cfg.model.b
+
+
+def test_damping_round_trip_on_characterize_data_at_100_hz(tmp_path):
+    cfg = load_config(overrides={'bench.rate_hz': 100.0})
+    path = characterize(cfg, ['dynamic_load'], tmp_path, 0)['files']['dynamic_load']
+    assert identify('dynamic', [path], cfg.values).model_keys['b'] == pytest.approx(cfg.model.b, rel=0.03)
 
 
 def test_identified_yaml_drops_into_the_config_and_runs_the_model(chains, tmp_path):
