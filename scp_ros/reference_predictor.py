@@ -67,9 +67,12 @@ class ReferencePredictor:
         self.steps = 0
 
     def add(self, t: float, theta: float) -> None:
-        """A setpoint ``theta`` [rad] received at ``t`` [s]. A time not after the newest one
-        restarts the history (a clock jump)."""
-        if self.times and (t <= self.times[-1] or (
+        """A setpoint ``theta`` [rad] for time ``t`` [s]. A second one for the newest time
+        replaces it; a time before the newest restarts the history (a clock jump)."""
+        if self.times and t == self.times[-1]:
+            self.times.pop()
+            self.values.pop()
+        if self.times and (t < self.times[-1] or (
                 self._fitted and abs(theta - float(self.predict(t))) > self.step)):
             if t > self.times[-1]:
                 self.steps += 1

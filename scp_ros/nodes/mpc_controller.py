@@ -50,6 +50,7 @@ class MpcController(Node):
         self.newest_temp: list[tuple[int, float] | None] = [None, None]
         self.pending: tuple[int, float, float, float] | None = None   # stamp ns, theta, thetadot, rx
         self.last_joint_rx = None
+        self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
         # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
         # its horizon window of it, exactly as the offline runner does.
@@ -118,8 +119,11 @@ class MpcController(Node):
             self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
                          'previous setpoint kept')
             return
-        # its arrival time lets the controller extrapolate a stream (mpc.reference_prediction)
-        self.controller.set_angle(theta, self.get_clock().now().nanoseconds * 1e-9)
+        # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
+        # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
+        # (in lockstep the clock may not advance between two setpoints; samples do)
+        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns) * 1e-9
+        self.controller.set_angle(theta, t)
         self.trajectory = None
         self.have_setpoint = True
         if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
@@ -215,6 +219,7 @@ class MpcController(Node):
             self.get_logger().error(self.error, throttle_duration_sec=1.0)
             return
         self.pending = (_ns(msg.header.stamp), theta, thetadot, rx)
+        self.newest_joint_ns = max(self.newest_joint_ns, self.pending[0])
         if all(self.pending[0] in b for b in self.temps):
             self._step_pending()
         else:

@@ -148,12 +148,15 @@ class SetpointNode(Node):
                     for k in ('angle', 'stiffness', 'temperature_offset')}
         self.origin = 0.0 if self.get_parameter('use_sim_time').value else None
         self.last_kind_value = None
-        self.create_subscription(JointState, 'joint_states', self._on_joint_scalars, SENSOR_QOS)
+        self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint_scalars)
         self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s) as "
                                'scalar setpoints')
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
     def _on_joint_scalars(self, msg: JointState) -> None:
+        if self.joint_name not in msg.name:     # a robot-wide joint_states: another joint's
+            self.other_joints += 1
+            return
         stamp = to_seconds(msg.header.stamp)
         if self.origin is None:
             self.origin = stamp
