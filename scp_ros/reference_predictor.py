@@ -6,18 +6,25 @@ setpoints gives the value, rate and acceleration at the newest one; the accelera
 to ``mpc.reference_max_acceleration`` and the parabola continued from the newest setpoint. The
 extrapolation starts again from a flat hold whenever
 
-- a setpoint departs from what the history predicted by more than ``mpc.reference_step`` (a
-  step: the jump itself is never extrapolated, so a step is never overshot by the preview),
+- a setpoint departs from what the history predicted by more than ``mpc.reference_step`` and
+  the next one does too (a step: the jump itself is never extrapolated, so a step is never
+  overshot by the preview; the first departing setpoint is already held flat),
 - the newest setpoint is older than ``mpc.reference_stale`` (the stream stopped: hold it),
 - the parabola misses a setpoint of its history by more than a quarter of that, or by more than
   5 % of the history's spread (a small step or a jerky, noisy stream inside the history),
 - or fewer than three setpoints are known.
+
+Setpoints that cross a graph may arrive late (a stalled publisher sends a burst; in lockstep
+the clock then says the wrong sample): one that lies on the recent parabola at an earlier time
+since the newest setpoint is put in at that time, and a single one off the curve is dropped
+when the next is back on it.
 
 With three or more points on a constant reference every coefficient is zero, so a held or
 stepped setpoint is previewed flat, exactly as without prediction.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -64,31 +71,87 @@ class ReferencePredictor:
         self.values: deque[float] = deque()
         self._coef = (0.0, 0.0)      # rate [rad/s], half the acceleration [rad/s^2] at the newest
         self._fitted = False         # the history is a smooth stream the parabola follows
+        self._departed: tuple[float, float] | None = None   # a setpoint off the parabola, held
         self.steps = 0
+        self.outliers = 0
+        self.retimed = 0
 
     def add(self, t: float, theta: float) -> None:
         """A setpoint ``theta`` [rad] for time ``t`` [s]. A second one for the newest time
-        replaces it; a time before the newest restarts the history (a clock jump)."""
-        if self.times and t == self.times[-1]:
+        replaces it; a time before the newest restarts the history (a clock jump).
+
+        A setpoint off the parabola (by more than the fit tolerance ``step / 4``) that lies on it
+        at an earlier time since the newest setpoint (within ``stale_s``) was delayed on its way
+        and is put in at that time. Any other is held flat at once but kept apart: if the next one departs too it was a step (the history restarts from both),
+        if the next one is back on the parabola it was one mistimed or wrong setpoint (a sample
+        late through the graph) and is dropped."""
+        t, theta = float(t), float(theta)
+        if self._departed is not None and t == self._departed[0]:
+            self._departed = None                     # replaced by a newer value for its time
+        elif self.times and t == self.times[-1] and self._departed is None:
             self.times.pop()
             self.values.pop()
-        if self.times and (t < self.times[-1] or (
-                self._fitted and abs(theta - float(self.predict(t))) > self.step)):
-            if t > self.times[-1]:
-                self.steps += 1
+        newest = self._departed[0] if self._departed is not None else (
+            self.times[-1] if self.times else -np.inf)
+        if t < newest:
             self.reset_history()
-        self.times.append(float(t))
-        self.values.append(float(theta))
+        elif (self._fitted and self._departed is None
+              and abs(theta - float(self._parabola(t))) > 0.25 * self.step
+              and self._time_on_parabola(theta, t) is not None):
+            self.retimed += 1                         # arrived late: its own time goes in
+            self._append(self._time_on_parabola(theta, t), theta)
+            return
+        elif self._fitted and abs(theta - float(self._parabola(t))) > self.step:
+            if self._departed is None:
+                self._departed = (t, theta)
+                return
+            self.steps += 1                           # two in a row off the parabola: a step
+            first = self._departed
+            self.reset_history()
+            self.times.append(first[0])
+            self.values.append(first[1])
+        elif self._departed is not None:
+            self.outliers += 1
+            self._departed = None
+        self._append(t, theta)
+
+    def _append(self, t: float, theta: float) -> None:
+        self.times.append(t)
+        self.values.append(theta)
         while self.times[-1] - self.times[0] > self.history_s:
             self.times.popleft()
             self.values.popleft()
         self._fit()
+
+    def _time_on_parabola(self, theta: float, t: float) -> float | None:
+        """The time between the newest setpoint and ``t`` at which the parabola passes through
+        ``theta`` (within ``step / 4``), or None: a setpoint that lies on the recent curve, only
+        later than its value, was delayed on its way (a stalled publisher sending a burst), not a
+        step. Only earlier times qualify, so a step ahead of the curve is never taken for one."""
+        v, h = self._coef
+        t0, y0 = self.times[-1], self.values[-1]
+        span = t - t0
+        if span <= 0.0 or span > max(self.stale_s, self.history_s):
+            return None
+        dy = theta - y0
+        disc = v * v + 4.0 * h * dy           # h r^2 + v r - dy = 0, roots in the stable form
+        if disc < 0.0 or (v == 0.0 and h == 0.0):
+            return None
+        q = -0.5 * (v + math.copysign(math.sqrt(disc), v))
+        roots = [-dy / q] if q != 0.0 else []
+        if h != 0.0:
+            roots.append(q / h)
+        for r in sorted(roots):
+            if 0.0 < r < span and abs(theta - float(self._parabola(t0 + r))) <= 0.25 * self.step:
+                return t0 + r
+        return None
 
     def reset_history(self) -> None:
         self.times.clear()
         self.values.clear()
         self._coef = (0.0, 0.0)
         self._fitted = False
+        self._departed = None
 
     def _fit(self) -> None:
         self._coef = (0.0, 0.0)
@@ -107,18 +170,27 @@ class ReferencePredictor:
         h_max = 0.5 * self.max_acceleration
         self._coef = (float(v), float(min(max(h, -h_max), h_max)))
 
+    def _parabola(self, t):
+        """The fitted parabola continued from the newest setpoint of the history."""
+        v, h = self._coef
+        tau = np.maximum(np.asarray(t, dtype=float) - self.times[-1], 0.0)
+        return self.values[-1] + v * tau + h * tau * tau
+
     def predict(self, times) -> np.ndarray | float:
-        """Previewed angle [rad] at ``times`` [s] (flat before the newest setpoint and when stale)."""
-        if not self.times:
+        """Previewed angle [rad] at ``times`` [s] (flat before the newest setpoint, when stale and
+        while a departed setpoint waits for the next one)."""
+        if not self.times and self._departed is None:
             raise RuntimeError('ReferencePredictor.predict before any setpoint')
-        t_last, y_last = self.times[-1], self.values[-1]
+        if self._departed is not None:
+            t_last, y_last = self._departed
+        else:
+            t_last, y_last = self.times[-1], self.values[-1]
         tau = np.maximum(np.asarray(times, dtype=float) - t_last, 0.0)
         if np.ndim(times) == 0:
             stale = float(tau) > self.stale_s
         else:
             stale = tau.size > 0 and float(tau[0]) > self.stale_s
-        if stale:
+        if stale or self._departed is not None:
             return np.full(np.shape(times), y_last) if np.ndim(times) else y_last
-        v, h = self._coef
-        out = y_last + v * tau + h * tau * tau
+        out = self._parabola(times)
         return out if np.ndim(times) else float(out)

@@ -53,9 +53,36 @@ def test_step_after_a_ramp_restarts_flat():
     for k in range(30):
         p.add(k * TS, 0.001 * k)
     assert p.predict(30 * TS) > 0.0299
-    p.add(30 * TS, 0.2)                       # a step
-    assert p.steps == 1
+    p.add(30 * TS, 0.2)                       # a step: held flat at once
     assert np.allclose(p.predict(30 * TS + HORIZON), 0.2)
+    p.add(31 * TS, 0.2)                       # ... and confirmed by the next setpoint
+    assert p.steps == 1
+    assert np.allclose(p.predict(31 * TS + HORIZON), 0.2)
+    for k in range(32, 40):
+        p.add(k * TS, 0.2)
+        assert np.allclose(p.predict(k * TS + HORIZON), 0.2)
+
+
+def test_late_setpoints_are_retimed_or_dropped():
+    """Through the graph a setpoint may arrive a sample or a few late (a stalled publisher
+    sends a burst). One whose value lies on the recent curve since the newest setpoint is put in
+    at that earlier time and the extrapolation carries on; one that is off it is held flat for a
+    sample and dropped when the next is back on the curve."""
+    p = _pred()
+    rate = 0.02                               # rad/s: 0.8 mrad per sample, above the step
+    for k in range(30):
+        p.add(k * TS, rate * k * TS)
+    for k in (30, 31, 32):                    # a burst: three samples' values, all timed at 33
+        p.add(33 * TS, rate * k * TS)
+    assert p.retimed == 3 and p.steps == 0
+    assert np.allclose(p.predict(33 * TS + HORIZON), rate * (33 * TS + HORIZON))
+    p.add(33 * TS, rate * 33 * TS)
+    p.add(34 * TS, rate * 34 * TS)
+    p.add(36 * TS, rate * 33 * TS)           # older than the newest: off the curve since it
+    assert np.allclose(p.predict(36 * TS + HORIZON), rate * 33 * TS)     # held flat
+    p.add(37 * TS, rate * 37 * TS)           # back on the curve: that one is dropped
+    assert p.steps == 0 and p.outliers == 1
+    assert np.allclose(p.predict(37 * TS + HORIZON), rate * (37 * TS + HORIZON))
 
 
 def test_stale_stream_is_held():
