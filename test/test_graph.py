@@ -310,3 +310,42 @@ def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
                                                for kv in s.values) for s in arr.status)]
     bridge = _diag_values(during, '/scp/sensor_bridge')
     assert int(bridge['watchdog_trips']) == 0, bridge       # while the plant ran
+
+
+def test_setpoint_streams_a_profile_as_scalars_per_sample(graph, monkeypatch):
+    """``setpoint --profile NAME --as-scalars``: one setpoint/angle per joint_states sample, the
+    profile's value at that sample's stamp (time 0 at the first sample); other joints skipped."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+    from scp_ros.references import named_profile
+
+    domain = DOMAIN + 2
+    g = graph(domain)
+    g.start('setpoint', 'setpoint', '--profile', 'composite_sine', '--as-scalars')
+    rclpy, ctx, node = _tester(domain, monkeypatch)
+    try:
+        got, offsets = [], []
+        node.create_subscription(Float64, '/scp/setpoint/angle', lambda m: got.append(m.data), COMMAND_QOS)
+        pub = node.create_publisher(JointState, '/scp/joint_states', SENSOR_QOS)
+        _spin(rclpy, node, 30.0, until=lambda: pub.get_subscription_count() > 0
+              and node.count_publishers('/scp/setpoint/angle') > 0)
+        assert pub.get_subscription_count() > 0, g.log('setpoint')
+        _spin(rclpy, node, 1.0)
+        t0 = 1000.0
+        for k in range(30):
+            for name in ('other_joint', 'scp_joint'):
+                js = JointState(name=[name], position=[0.0], velocity=[0.0])
+                stamp = t0 + 0.04 * k
+                js.header.stamp.sec, js.header.stamp.nanosec = int(stamp), int(round((stamp % 1) * 1e9))
+                pub.publish(js)
+            offsets.append(0.04 * k)
+            _spin(rclpy, node, 0.05)
+        _spin(rclpy, node, 5.0, until=lambda: len(got) >= 30)
+        assert g.alive('setpoint'), g.log('setpoint')
+        profile = named_profile('composite_sine')
+        np.testing.assert_allclose(got, [float(profile.angle(t)) for t in offsets], atol=1e-9)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
