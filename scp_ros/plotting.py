@@ -54,3 +54,42 @@ def plot_run(log: RunLog, path) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def plot_comparison(logs: dict[str, RunLog], path, title: str = '') -> None:
+    """Runs side by side (e.g. with and without a feature): angle error, stiffness error against
+    the command [%] and the kappa the stiffness map used, over time."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for i, (label, log) in enumerate(logs.items()):
+        c = f'C{i}'
+        ax[0].plot(log.t, np.degrees(log.theta - log.theta_ref), c, lw=0.8, label=label)
+        cmd = log.stiffness_cmd
+        with np.errstate(invalid='ignore', divide='ignore'):
+            ax[1].plot(log.t, 100.0 * (log.stiffness - cmd) / cmd, c, lw=0.8, label=label)
+        if log.kappa is not None:
+            ax[2].plot(log.t, log.kappa, c, lw=1.0, label=label)
+    first = next(iter(logs.values()))
+    for a, b in first.steady_windows:
+        for x in ax[:2]:
+            x.axvspan(a, b, color='0.92', zorder=0)
+    steady = [np.degrees(np.abs(log.theta - log.theta_ref))[log.window_mask()] for log in logs.values()]
+    steady = np.concatenate(steady)
+    if steady.size:                     # the start-up ramp would hide the steady-window errors
+        lim = 1.2 * float(np.max(steady))
+        ax[0].set_ylim(-lim, lim)
+    ax[0].set_ylabel('angle error [deg]')
+    ax[1].set_ylabel('stiffness error [%]')
+    ax[2].set_ylabel('kappa used [N/(m degC)]')
+    ax[2].set_xlabel('t [s]')
+    ax[0].legend(loc='best', fontsize=8)
+    if title:
+        ax[0].set_title(title, fontsize=10)
+    for x in ax:
+        x.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(Path(path), dpi=90)
+    plt.close(fig)
