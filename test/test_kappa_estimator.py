@@ -183,3 +183,19 @@ def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
     assert np.all(c._clamped_sum(0.0, theta, d, []) == pytest.approx(hi))
     c.kappa_estimator.value = 6.0       # a lower sum is never held back
     assert np.all(c._clamped_sum(0.0, theta, d, []) < s_model)
+
+
+def test_stiffness_hold_with_a_softer_truth_meets_the_stiffness_target():
+    """Closed loop on the truth plant (plant.kappa 1.5, model 3): the estimate brings the
+    stiffness error under 5 % where the model's kappa leaves it above, the angle still held."""
+    from scp_ros.experiments import run_experiment
+    from scp_ros.params import load_config
+
+    on = run_experiment('stiffness_hold', load_config(overrides={'plant.kappa': 1.5}))['metrics']
+    off = run_experiment('stiffness_hold', load_config(overrides={
+        'plant.kappa': 1.5, 'mpc.kappa_estimation': False}))['metrics']
+    assert off['stiffness_error_pct'] > 5.0
+    assert on['stiffness_error_pct'] <= 5.0
+    assert 1.2 <= on['kappa_final'] <= 2.4
+    assert on['max_abs_error_deg'] <= 0.1
+    assert on['temperature_limit_violations'] == 0
