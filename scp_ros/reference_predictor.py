@@ -81,8 +81,9 @@ class ReferencePredictor:
         replaces it; a time before the newest restarts the history (a clock jump).
 
         A setpoint off the parabola (by more than the fit tolerance ``step / 4``) that lies on it
-        at an earlier time since the newest setpoint (within ``stale_s``) was delayed on its way
-        and is put in at that time. Any other is held flat at once but kept apart: if the next one departs too it was a step (the history restarts from both),
+        at an earlier time since the newest setpoint (at most ``history_s`` or ``stale_s`` back)
+        was delayed on its way and is put in at that time. Any other is held flat at once but
+        kept apart: if the next one departs too it was a step (the history restarts from both),
         if the next one is back on the parabola it was one mistimed or wrong setpoint (a sample
         late through the graph) and is dropped."""
         t, theta = float(t), float(theta)

@@ -35,7 +35,8 @@ def _truth_D(m, kappa, theta, S, tau, c1, c2):
 def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1, seed=0,
           thermal_s=12.0):
     """Segments (seconds, theta, S): the bundle temperatures move with their thermal time
-    constant (12 s without power limits; heating at full power is faster) towards what holds theta at sum S, the joint follows its torque balance
+    constant (12 s without power limits; heating at full power is faster) towards what holds
+    theta at sum S, the joint follows its torque balance
     (overdamped: ``2 b r^2 thetadot = torque``), the temperatures are read through a first-order
     lag ``lag`` with white noise."""
     rng = np.random.default_rng(seed)
