@@ -100,7 +100,8 @@ class KappaSettings:
     def from_values(cls, v) -> 'KappaSettings':
         s = cls(bool(v['mpc.kappa_estimation']), float(v['mpc.kappa_min']), float(v['mpc.kappa_max']),
                 float(v['mpc.kappa_memory']), float(v['mpc.kappa_filter']),
-                float(v['mpc.kappa_sensor_lag']), float(v['mpc.kappa_prior_std']), float(v['mpc.kappa_mismatch_std']),
+                float(v['mpc.kappa_sensor_lag']), float(v['mpc.kappa_prior_std']),
+                float(v['mpc.kappa_mismatch_std']),
                 float(v['mpc.kappa_max_std']), float(v['mpc.kappa_rate_limit']))
         if not s.kappa_min < s.kappa_max:
             raise ValueError(f'mpc.kappa_min ({s.kappa_min:g}) must be below mpc.kappa_max '
@@ -141,7 +142,6 @@ class KappaEstimator:
         self._g = np.zeros(4)            # ... of phi y
         self._yy = 0.0                   # ... of y^2
         self._n = 0.0                    # ... of 1
-        self._samples = 0
         self._last_reading: tuple[float, float] | None = None
 
     def set_settings(self, settings: KappaSettings) -> None:
@@ -173,7 +173,6 @@ class KappaEstimator:
         one_f += a * (1.0 - one_f)
         self._filt = (rel_f, sth_f, S_f, D_f, one_f)
         th_f = rel_f + self._theta0 * one_f
-        self._samples += 1
         phi = np.array([sth_f, S_f, D_f, one_f])
         y = m.c * D_f / m.r - 2.0 * m.k * th_f - 2.0 * m.b * thetadot_f
         w = math.exp(-self.Ts / s.memory_s)
