@@ -168,7 +168,7 @@ def register(specs: Iterable[Spec]) -> None:
 register(COMMON + MODEL + PLANT)
 
 # Modules that own a section of the schema and register it on import.
-SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.bench_params', 'scp_ros.kappa_estimator', 'scp_ros.mpc', 'scp_ros.reference_predictor', 'scp_ros.nodes.parameters', 'scp_ros.safety', 'scp_ros.serial_link', 'scp_ros.virtual_device')
+SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.bench_params', 'scp_ros.firmware_rig', 'scp_ros.kappa_estimator', 'scp_ros.mpc', 'scp_ros.reference_predictor', 'scp_ros.nodes.parameters', 'scp_ros.safety', 'scp_ros.serial_link', 'scp_ros.virtual_device')
 
 
 def schema() -> dict[str, Spec]:
@@ -257,6 +257,10 @@ def cross_check(values: Mapping[str, Any], where: str = '') -> None:
     if 'model.T_max' in values and 'model.T_amb' in values and values['model.T_max'] <= values['model.T_amb']:
         raise ParamError(f"parameter 'model.T_max'{at}: {values['model.T_max']} must be above "
                          f"model.T_amb = {values['model.T_amb']}")
+    if 'safety.R' in values:
+        # the safety layer's own limits against model.* (scp_ros.safety registers the section)
+        from .safety import check_values
+        check_values(values, where)
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,9 @@ SIM = [
     _f('sim.lockstep_timeout', 2.0, 's', 0.001, 3600.0, 'lockstep: wall time to wait for the '
        'command answering a sample; then the sample is held with zero heating and counted'),
     _f('sim.duration', 0.0, 's', 0.0, 1e7, 'stop after this much sim time (0: run forever)'),
-    Spec('sim.device', str, 'topic', 'how the simulated DAQ is offered: device/* topics, or a '
-         'virtual serial port (serial_pty)', choices=('topic', 'serial_pty')),
+    Spec('sim.device', str, 'topic', 'how the simulated DAQ is offered: device/* topics, a '
+         'virtual serial port (serial_pty), or the shipped firmware on an emulated ATmega328P '
+         'behind a serial port (firmware)', choices=('topic', 'serial_pty', 'firmware')),
     Spec('sim.wait_for_nodes', str, '', 'comma-separated node names (in this namespace) that must '
          'report ready on /diagnostics before the first sample, e.g. sensor_bridge,mpc_controller'),
     _f('sim.start_delay', 0.5, 's', 0.0, 600.0, 'extra wall time after the graph is ready, before '
@@ -33,6 +34,8 @@ SENSOR_BRIDGE = [
     _f('sensor_bridge.command_timeout', 0.5, 's', 0.001, 60.0, 'no pwm_cmd for this long (wall '
        'clock; sample clock in sim time): the watchdog sends zero heating'),
     _f('sensor_bridge.watchdog_rate', 10.0, 'Hz', 0.1, 1000.0, 'rate of the command watchdog'),
+    Spec('sensor_bridge.start_armed', bool, True, 'heating allowed from the start; false: zero '
+         'heating until ~/enable (std_srvs/SetBool) arms it'),
 ]
 
 MPC_CONTROLLER = [
@@ -41,11 +44,21 @@ MPC_CONTROLLER = [
     _f('mpc_controller.sensor_timeout', 0.5, 's', 0.001, 60.0, 'temperatures older than this (by '
        'stamp) than the joint_states sample, or (wall clock only; in sim time the plant waits) no '
        'joint_states for this long: zero heating and ERROR until fresh data returns'),
+    _f('mpc_controller.max_sample_gap', 5.0, 'samples', 1.5, 1000.0, 'a joint_states stamp that is '
+       'not after the previous one, or more than this many sample periods after it (a device '
+       'reboot, lost samples, a second source on the topic), resets the pairing buffers and the '
+       'estimators, with a warning'),
     Spec('mpc_controller.wait_for_setpoint', bool, False, 'report ready (which plant_sim waits for) '
          'only once a setpoint has arrived; set when a setpoint node is part of the run'),
     _f('mpc_controller.deadline_fraction', 1.0, '', 0.01, 10.0, 'a step whose latency (joint_states '
        'received -> pwm_cmd sent, wall clock) exceeds this fraction of the sample period counts as a '
        'deadline miss', dynamic=True),
+]
+
+SIM_DEVICE = [
+    _f('sim.device_timeout', 0.25, 's', 0.001, 60.0, "topic device on the wall clock: no device/pwm "
+       "for this long -> zero heating, counted (the firmware's watchdog; in lockstep "
+       'sim.lockstep_timeout applies instead)'),
 ]
 
 SETPOINT = [
@@ -63,4 +76,4 @@ RECORDER = [
        'max_bag_duration): each finished split is a complete file, so a crash loses at most this'),
 ]
 
-register(SIM + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)
+register(SIM + SIM_DEVICE + SENSOR_BRIDGE + MPC_CONTROLLER + SETPOINT + RECORDER)

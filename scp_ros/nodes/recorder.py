@@ -12,7 +12,9 @@ Log times: the node's clock, plus, in sim time, the wall-clock time at which the
 started, so Foxglove shows a lockstep run at the date it ran (header stamps stay sim time; the
 offset is kept as custom data ``scp_ros.log_time_offset_ns``). A write error (full disk, folder
 removed) stops the recording: the finished splits stay, the subscriptions go (nothing piles up
-in memory) and the diagnostics say ERROR with the error.
+in memory) and the diagnostics say ERROR with the error; the node stays up and reports. Any other
+exception in a callback stops the node with exit code 1, closing the bag
+(:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a bag with holes must not look whole.
 """
 from __future__ import annotations
 
@@ -22,7 +24,6 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -32,8 +33,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..params import ParamError
 from ..split_bag import SplitBagWriter
-from .common import (COMMAND_QOS, ERROR, OK, ReadyReporter, SchemaParameters, diagnostic_status,
-                     publish_diagnostics)
+from .common import (COMMAND_QOS, ERROR, OK, GuardedNode, ReadyReporter, SchemaParameters,
+                     diagnostic_status, publish_diagnostics)
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -75,7 +76,9 @@ def bag_qos(profile: QoSProfile) -> Qos:
                bool(profile.avoid_ros_namespace_conventions))
 
 
-class Recorder(Node):
+class Recorder(GuardedNode):
+    ON_CALLBACK_ERROR = 'exit'   # no heating output of its own; a broken run must not look whole
+
     def __init__(self):
         super().__init__('recorder')
         self.params = SchemaParameters(self, ['', 'model', 'plant', 'mpc', 'sim', 'recorder'])
@@ -126,11 +129,18 @@ class Recorder(Node):
         return all(t in self.subs and self.subs[t].get_publisher_count() > 0 for t in MAIN_STREAMS)
 
     def _diagnostics(self) -> None:
-        level, message = (ERROR, f'recording stopped: {self.error}') if self.error else (OK, 'recording')
+        if self.error:
+            level, message = ERROR, f'recording stopped: {self.error}'
+        else:
+            level, message = self.guard_status(OK, 'recording')
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
             self, level, message, {'messages': sum(self.counts.values()), 'ready': self.ready(),
                                    'splits': len(self.writer.finished) if self.writer else 'stopped',
-                                   **{f'count.{t}': c for t, c in self.counts.items()}})])
+                                   **{f'count.{t}': c for t, c in self.counts.items()},
+                                   **self.guard_values()})])
+
+    def publish_guard_diagnostics(self) -> None:
+        self._diagnostics()
 
     def _on(self, topic: str, data: bytes) -> None:
         if self.writer is None:
