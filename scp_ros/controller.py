@@ -23,9 +23,11 @@ import numpy as np
 
 from . import model as mdl
 from .bridge import JointSample
+from .kappa_estimator import KappaEstimator, KappaSettings
 from .estimator_bounds import observer_bound, tde_bounds
 from .mpc import CondensedMPC, Weights
 from .params import ModelParams, defaults, schema, validate
+from .reference_predictor import ReferencePredictor
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
 from .thermal_limits import power_bounds_pair
@@ -47,6 +49,8 @@ class StepResult:
     stiffness_command: float
     theta_reference: float
     warnings: list[str] = field(default_factory=list)
+    kappa: float = float('nan')          # N/(m degC) the stiffness map used (model.kappa when off)
+    kappa_std: float = float('nan')      # its standard deviation (inf: no fit yet)
 
 
 class _Reference:
@@ -102,6 +106,9 @@ class JointController:
                                             v['mpc.temperature_observer_gain'])
         self._set_estimator_bounds()
         self.reference = _Reference()
+        self.kappa_estimator = KappaEstimator(self.model, self.Ts, KappaSettings.from_values(v))
+        self.predictor = ReferencePredictor.from_values(v)
+        self._predicting = False    # scalar setpoints with their times: preview extrapolated
         self._limited: tuple[float, ModelParams, float] | None = None
         self._preview_offsets = self.Ts * np.arange(self.N + 1)   # now, then the horizon
         self._lb0 = np.zeros(2 * self.N)
@@ -138,6 +145,11 @@ class JointController:
         self.mpc.tolerance = v['mpc.solver_tolerance']
         self.tde.set_alpha(self._alphas(v))
         self.observer.set_gain(v['mpc.temperature_observer_gain'])
+        self.kappa_estimator.set_settings(KappaSettings.from_values(v))
+        self.predictor.configure(v['mpc.reference_history'], v['mpc.reference_max_acceleration'],
+                                 v['mpc.reference_step'], v['mpc.reference_stale'])
+        if not v['mpc.reference_prediction']:
+            self._stop_predicting()
         self._set_estimator_bounds()
 
     def _set_estimator_bounds(self) -> None:
@@ -175,8 +187,33 @@ class JointController:
         return self._limited[2]
 
     # --- setpoints ----------------------------------------------------------------------------
-    def set_angle(self, theta: float) -> None:
-        self.reference.set_constant(_finite(theta, 'angle setpoint [rad]'))
+    def set_angle(self, theta: float, t: float | None = None) -> None:
+        """Scalar angle setpoint [rad]. With its arrival time ``t`` [s] and
+        ``mpc.reference_prediction`` the preview is extrapolated from the recent setpoints
+        (:mod:`scp_ros.reference_predictor`); otherwise it is held flat."""
+        theta = _finite(theta, 'angle setpoint [rad]')
+        self.reference.set_constant(theta)
+        if t is not None and self.values['mpc.reference_prediction']:
+            self.predictor.add(_finite(t, 'angle setpoint time [s]'), theta)
+            self._predicting = True
+        else:
+            self._stop_predicting()
+
+    @property
+    def predicting(self) -> bool:
+        """The preview is extrapolated from scalar setpoints now."""
+        return self._predicting
+
+    def _stop_predicting(self) -> None:
+        if self._predicting:
+            self.predictor.reset()
+        self._predicting = False
+
+    def _preview(self, times: np.ndarray) -> np.ndarray:
+        """The angle reference [rad] at ``times``: extrapolated scalars or the reference."""
+        if self._predicting:
+            return self.predictor.predict(times)
+        return self.reference(times)
 
     def set_trajectory(self, times: Sequence[float], positions: Sequence[float],
                        validate: bool = True) -> None:
@@ -185,6 +222,7 @@ class JointController:
         trajectory (the node's per-step horizon window)."""
         t = np.asarray(times, dtype=float)
         p = np.asarray(positions, dtype=float)
+        self._stop_predicting()
         if not validate:
             self.reference.set_trajectory(t, p)
             return
@@ -236,13 +274,37 @@ class JointController:
         self._stiffness = None
         return warning
 
-    def sum_target(self, theta_ref: np.ndarray) -> np.ndarray:
-        """Temperature-sum target [degC above ambient] at each preview angle."""
+    @property
+    def kappa(self) -> float:
+        """Stiffening [N/(m degC)] the stiffness map uses: the online estimate when
+        ``mpc.kappa_estimation`` and ``model.kappa`` > 0 (the estimator's physical range is
+        positive), else ``model.kappa``."""
+        if self.values['mpc.kappa_estimation'] and self.model.kappa > 0.0:
+            return self.kappa_estimator.value
+        return self.model.kappa
+
+    def sum_target(self, theta_ref: np.ndarray, kappa: float | None = None) -> np.ndarray:
+        """Temperature-sum target [degC above ambient] at each preview angle with stiffening
+        ``kappa`` (default :attr:`kappa`). A ``T_s`` stands for the stiffness the model gives its
+        sum; with a kappa estimate the sum is rescaled so that stiffness is reached:
+        ``S' = S model.kappa / kappa``."""
+        kappa = self.kappa if kappa is None else kappa
         if self._stiffness is not None:
-            s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(self.model, self._stiffness))
+            s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
+                self.model.replace(kappa=kappa), self._stiffness))
         else:
-            s = self.K * np.abs(theta_ref) + self._T_s
+            s = (self.K * np.abs(theta_ref) + self._T_s) * (self.model.kappa / kappa)
         return s
+
+    def _kappa_headroom(self, theta_ref: np.ndarray, s: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """A sum the kappa estimate raised above the model's own target stays
+        ``mpc.kappa_sum_headroom`` below the most the bundles hold (``hi``), so the angle loop keeps
+        room to heat one bundle while the other cools; the model's target itself is untouched."""
+        if self.kappa == self.model.kappa:
+            return s
+        s_model = self.sum_target(theta_ref, self.model.kappa)
+        cap = np.maximum(s_model, hi - float(self.values['mpc.kappa_sum_headroom']))
+        return np.where(s > s_model, np.minimum(s, cap), s)
 
     def stiffness_command(self, theta_ref: float) -> float:
         if self._stiffness is not None:
@@ -302,6 +364,7 @@ class JointController:
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
         dT1, dT2 = float(dT[0]), float(dT[1])
         x = np.array([theta, thetadot, dT1, dT2])
+        self.kappa_estimator.update(theta, T1 - m.T_amb, T2 - m.T_amb)
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
         if self.observer.resets != observer_resets:
@@ -310,7 +373,7 @@ class JointController:
             warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
         d = estimate if use_tde else self._no_disturbance
 
-        refs = self.reference(t + self._preview_offsets)
+        refs = self._preview(t + self._preview_offsets)
         theta_now, theta_ref = float(refs[0]), refs[1:]
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
@@ -358,7 +421,8 @@ class JointController:
         self.tde.applied(power)
         self._observer_input = power
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
-                          float(self.stiffness_command(theta_now)), theta_now, warnings)
+                          float(self.stiffness_command(theta_now)), theta_now, warnings,
+                          self.kappa, self.kappa_estimator.std)
 
     def temperature_difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
         """``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state with
@@ -385,6 +449,7 @@ class JointController:
                             'the joint is held as close as the limits allow')
             self._angle_warned_at = t
         lo, hi = D, np.maximum(2.0 * dT_max - D, D)
+        s = self._kappa_headroom(theta_ref, s, hi)
         clipped = np.minimum(np.maximum(s, lo), hi)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
         if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:

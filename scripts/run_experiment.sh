@@ -15,6 +15,8 @@
 #                firmware: as serial, but the device is the shipped firmware on an emulated
 #                ATmega328P (simavr) wired to the simulated joint (built here with make)
 #   --duration S cut the run to S s (quick checks)
+#   --as-scalars the setpoint node streams scalar setpoints (setpoint/angle, ...) per sample
+#                instead of a trajectory: the controller's reference prediction at work
 set -euo pipefail
 . "$(dirname "$0")/graph_lib.sh"
 
@@ -34,6 +36,7 @@ out=results
 duration=''
 ns=/scp
 params=()
+setpoint_extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --realtime) realtime=true; shift ;;
@@ -43,6 +46,7 @@ while [ $# -gt 0 ]; do
     --out) out="$2"; shift 2 ;;
     --duration) duration="$2"; shift 2 ;;
     --ns) ns="$2"; shift 2 ;;
+    --as-scalars) setpoint_extra+=(--as-scalars); shift ;;
     -p) params+=(-p "$2"); shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "run_experiment.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
@@ -77,12 +81,14 @@ run_graph() {
                 "${params[@]}" -p "mpc.tde:=$tde")
   echo "[scp_ros] $name ($label): ${duration} s, $([ "$realtime" = true ] && echo 'wall clock' || echo lockstep); logs in $logs" >&2
   scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$bag" -p "recorder.profile:=$name"
-  scp_start "$logs" setpoint setpoint --profile "$name" "${common[@]}"
+  scp_start "$logs" setpoint setpoint --profile "$name" "${setpoint_extra[@]}" "${common[@]}"
   # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load,
   # and start only with the setpoint in hand. Wall clock: the profile starts at the first sample
   # (the setpoint node takes its origin from it), so the controller cannot wait for it.
   local ctl=(-p mpc_controller.wait_for_setpoint:=true -p mpc_controller.pairing_wait:=1.0)
   [ "$realtime" = true ] && ctl=(-p mpc_controller.wait_for_setpoint:=false)
+  # scalars are sent per joint_states sample, so waiting for one before the first sample deadlocks
+  [ ${#setpoint_extra[@]} -gt 0 ] && ctl=(-p mpc_controller.wait_for_setpoint:=false -p mpc_controller.pairing_wait:=1.0)
   scp_start "$logs" mpc_controller mpc_controller "${common[@]}" "${ctl[@]}"
   local bridge_dev=() plant_dev=()
   if [ "$backend" = serial ]; then

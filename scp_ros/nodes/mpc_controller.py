@@ -62,6 +62,7 @@ class MpcController(ManagedNode):
         self.newest_temp: list[tuple[int, float] | None] = [None, None]
         self.pending: tuple[int, float, float, float] | None = None   # stamp ns, theta, thetadot, rx
         self.last_joint_rx = None
+        self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
         self.last_t: float | None = None   # s, stamp of the newest joint_states sample
         self.estimator_resets = (0, 0)
@@ -155,7 +156,11 @@ class MpcController(ManagedNode):
             self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
                          'previous setpoint kept')
             return
-        self.controller.set_angle(theta)
+        # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
+        # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
+        # (in lockstep the clock may not advance between two setpoints; samples do)
+        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns) * 1e-9
+        self.controller.set_angle(theta, t)
         self.trajectory = None
         self.have_setpoint = True
         if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
@@ -280,6 +285,7 @@ class MpcController(ManagedNode):
             self._time_jump(jump, ns)
         self.last_t = ns * 1e-9
         self.pending = (ns, theta, thetadot, rx)
+        self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
         if all(self.pending[0] in b for b in self.temps):
             self._step_pending()
         else:
@@ -377,9 +383,12 @@ class MpcController(ManagedNode):
         # the command first: it is what the loop waits for
         self.msg_cmd.data = [float(duty[0]), float(duty[1])]
         self.pub_cmd.publish(self.msg_cmd)
+        c = self.controller
         self.msg_state.data = [float(t), float(theta_ref), float(sum_target), float(stiffness_cmd),
                                float(power[0]), float(power[1]), float(solve_time),
-                               float(STATUS_CODES[status])]
+                               float(STATUS_CODES[status]), float(c.kappa),
+                               float(c.kappa_estimator.std), float(c.kappa_estimator.excited),
+                               float(c.predicting)]
         self.pub_state.publish(self.msg_state)
 
     def _check_stale(self) -> None:
@@ -433,7 +442,7 @@ class MpcController(ManagedNode):
                   'tde_resets': ctl.tde_resets if ctl else 0,
                   'observer_resets': ctl.observer_resets if ctl else 0,
                   'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
-                  **self.guard_values()}
+                  **self.guard_values(), **self._estimate_diagnostics()}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def fault_output(self) -> None:
@@ -446,6 +455,16 @@ class MpcController(ManagedNode):
         t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
         self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
                       0.0, 'invalid_input')
+
+    def _estimate_diagnostics(self) -> dict:
+        """kappa estimate and scalar-setpoint prediction, with the line that keeps the estimate."""
+        c = self.controller
+        e = c.kappa_estimator
+        return {'kappa_estimation': bool(self.params['mpc.kappa_estimation']),
+                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}', 'kappa_std': f'{e.std:.4f}',
+                'kappa_excited': e.excited, 'kappa_at_bound': e.at_bound,
+                'kappa_keep': f'model.kappa: {c.kappa:.4f}  (in the params file for the next run)',
+                'reference_prediction': c.predicting, 'reference_steps': c.predictor.steps}
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""
