@@ -24,4 +24,4 @@ print(f"{'stiffness error [%]':26s}{m['stiffness_error_pct']:10.2f}")
 print(f"{'solve time median [ms]':26s}{m['solve_time_ms']['median']:10.3f}")
 PY
 echo "Figure:  $SCP_ROS_ROOT/results/composite_sine/composite_sine.png"
-echo "Bag:     $SCP_ROS_ROOT/results/composite_sine/run (run.mcap; ros2 bag info, Foxglove, PlotJuggler)"
+echo "Bag:     $SCP_ROS_ROOT/results/composite_sine/run (split run_N.mcap files + metadata.yaml; ros2 bag info, Foxglove, PlotJuggler)"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs one of the paper's experiments through the real ROS graph (separate node processes,
-# lockstep by default) and writes results/NAME/{run/ (bag: run.mcap + metadata.yaml),
+# lockstep by default) and writes results/NAME/{run/ (bag: run_N.mcap splits + metadata.yaml),
 # metrics.json, NAME.png, NAME.npz}: the same metrics and figure as the offline `experiment`.
 #
 #   scripts/run_experiment.sh NAME [--realtime] [--seed N] [--config F] [--out results]
