@@ -1,22 +1,25 @@
-"""``scripts/bench.sh``: every benchmark of issue 7, a printed table with the targets, and
-``results/bench/bench.json``. Figures only: nothing here asserts a time.
+"""
+``scripts/bench.sh``: every benchmark of issue 7, printed as a table with the targets.
 
-    python -m benchmarks.run [--quick] [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,soak,firmware]
-                             [--soak-seconds 3600] [--out results/bench]
+The same figures go to ``results/bench/bench.json``. Figures only: nothing here asserts a time.
+
+    python -m benchmarks.run [--quick] [--soak-seconds 3600] [--out results/bench]
+        [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,soak,firmware]
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+from pathlib import Path
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi', 'soak', 'firmware')
+SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi', 'soak',
+            'firmware')
 
 
 def machine() -> dict:
@@ -31,8 +34,8 @@ def machine() -> dict:
     import numpy
     import scipy
     return {'cpu': cpu, 'cores': os.cpu_count(), 'python': platform.python_version(),
-            'numpy': numpy.__version__, 'scipy': scipy.__version__, 'platform': platform.platform(),
-            'load_average_at_start': os.getloadavg()}
+            'numpy': numpy.__version__, 'scipy': scipy.__version__,
+            'platform': platform.platform(), 'load_average_at_start': os.getloadavg()}
 
 
 def log(msg: str) -> None:
@@ -40,12 +43,15 @@ def log(msg: str) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--quick', action='store_true', help='short runs (a smoke check of the suite)')
     ap.add_argument('--only', default=','.join(SECTIONS), help='comma-separated sections')
-    ap.add_argument('--soak-seconds', type=float, default=3600.0, help='simulated seconds of the soak')
+    ap.add_argument('--soak-seconds', type=float, default=3600.0,
+                    help='simulated seconds of the soak')
     ap.add_argument('--out', default='results/bench')
-    ap.add_argument('--domain', type=int, default=120, help='first ROS domain id to use (each run its own)')
+    ap.add_argument('--domain', type=int, default=120,
+                    help='first ROS domain id to use (each run its own)')
     args = ap.parse_args(argv)
     only = [s.strip() for s in args.only.split(',') if s.strip()]
     unknown = set(only) - set(SECTIONS)
@@ -63,7 +69,8 @@ def main(argv=None) -> int:
     cfg = load_config()
     profile = composite_sine()
     q = args.quick
-    report: dict = {'machine': machine(), 'quick': q, 'started': time.strftime('%Y-%m-%d %H:%M:%S')}
+    report: dict = {'machine': machine(), 'quick': q,
+                    'started': time.strftime('%Y-%m-%d %H:%M:%S')}
     domain = args.domain
     logs = out / 'logs'
 
@@ -82,16 +89,18 @@ def main(argv=None) -> int:
         log('offline closed loop')
         report['offline'] = mb.offline_realtime_factor(cfg, profile)
     if 'floor' in only:
-        log('middleware floor: the loop\'s messages with empty callbacks')
+        log("middleware floor: the loop's messages with empty callbacks")
         report['floor'] = floor.measure(domain, cycles=1000 if q else 3000)
         domain += 1
     if 'lockstep' in only:
         log('lockstep graph, one joint')
-        report['lockstep'] = gb.run_graphs(1, True, 40.0 if q else 200.0, domain, logs / 'lockstep')
+        report['lockstep'] = gb.run_graphs(1, True, 40.0 if q else 200.0, domain,
+                                           logs / 'lockstep')
         domain += 1
     if 'wallclock' in only:
         log('wall clock, one joint at 25 Hz')
-        report['wallclock'] = gb.run_graphs(1, False, 10.0 if q else 60.0, domain, logs / 'wallclock')
+        report['wallclock'] = gb.run_graphs(1, False, 10.0 if q else 60.0, domain,
+                                            logs / 'wallclock')
         domain += 1
     if 'rate' in only:
         report['rate'] = {}
@@ -100,26 +109,30 @@ def main(argv=None) -> int:
             r = gb.run_graphs(1, False, 10.0, domain, logs / f'rate_{rate:.0f}', sample_rate=rate)
             domain += 1
             j = next(iter(r['joints'].values()))
-            report['rate'][f'{rate:.0f}'] = {'missed_deadlines': j['missed_deadlines'], 'samples': j['samples'],
-                                             'missed_next_to_a_device_stall': j['missed_next_to_a_device_stall'],
-                                             'expected_samples': int(10.0 * rate),
-                                             'latency_ms': j['latency_ms'], 'period_ms': j['period_ms']}
+            report['rate'][f'{rate:.0f}'] = {
+                'missed_deadlines': j['missed_deadlines'], 'samples': j['samples'],
+                'missed_next_to_a_device_stall': j['missed_next_to_a_device_stall'],
+                'expected_samples': int(10.0 * rate),
+                'latency_ms': j['latency_ms'], 'period_ms': j['period_ms']}
     if 'multi' in only:
         report['multi'] = {}
         for n in ((1, 2) if q else (1, 2, 4, 8)):
             log(f'{n} joints, lockstep')
             lock = gb.run_graphs(n, True, 20.0 if q else 60.0, domain, logs / f'multi_lock_{n}')
             domain += n
-            entry = {'lockstep_realtime_factor': [j['realtime_factor'] for j in lock['joints'].values()]}
+            entry = {'lockstep_realtime_factor': [j['realtime_factor']
+                                                  for j in lock['joints'].values()]}
             if n <= 4:
                 log(f'{n} joints, wall clock 25 Hz')
-                wall = gb.run_graphs(n, False, 10.0 if q else 60.0, domain, logs / f'multi_wall_{n}')
+                wall = gb.run_graphs(n, False, 10.0 if q else 60.0, domain,
+                                     logs / f'multi_wall_{n}')
                 domain += n
-                entry['wallclock_missed_deadlines'] = [j['missed_deadlines'] for j in wall['joints'].values()]
-                entry['wallclock_missed_next_to_a_device_stall'] = [j['missed_next_to_a_device_stall']
-                                                                    for j in wall['joints'].values()]
-                entry['wallclock_device_period_max_ms'] = [j['period_ms']['max'] for j in wall['joints'].values()]
-                entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in wall['joints'].values()]
+                joints = wall['joints'].values()
+                entry['wallclock_missed_deadlines'] = [j['missed_deadlines'] for j in joints]
+                entry['wallclock_missed_next_to_a_device_stall'] = [
+                    j['missed_next_to_a_device_stall'] for j in joints]
+                entry['wallclock_device_period_max_ms'] = [j['period_ms']['max'] for j in joints]
+                entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in joints]
             report['multi'][str(n)] = entry
     if 'soak' in only:
         seconds = 120.0 if q else args.soak_seconds
@@ -149,7 +162,7 @@ def _f(x, nd=3):
 
 
 def table(r: dict) -> str:
-    """The printed summary: each figure next to its target."""
+    """Format the printed summary: each figure next to its target."""
     rows = [('figure', 'measured', 'target')]
     if 'mpc' in r:
         default = r.get('mpc_default_solver')
@@ -158,15 +171,17 @@ def table(r: dict) -> str:
             rows.append((f'MPC step {name} median / p99 / max [ms]',
                          f"{_f(s['median'])} / {_f(s['p99'])} / {_f(s['max'])}",
                          '<= 0.1 / <= 0.5 (default)' if name == default else ''))
-            rows.append((f'  speed-up vs naive; max |duty diff| vs default; fallbacks',
-                         f"{_f(v['speedup_vs_naive_median'], 1)}x; {v['max_first_move_diff_duty']:.1e}; {v['fallbacks']}",
+            rows.append(('  speed-up vs naive; max |duty diff| vs default; fallbacks',
+                         f"{_f(v['speedup_vs_naive_median'], 1)}x; "
+                         f"{v['max_first_move_diff_duty']:.1e}; {v['fallbacks']}",
                          '>= 10x' if name == default else ''))
     if 'horizon' in r:
         for n, s in r['horizon'].items():
             rows.append((f'N_p = {n} median / p99 [ms]', f"{_f(s['median'])} / {_f(s['p99'])}",
                          '< 1 median' if n == '100' else ''))
     if 'offline' in r:
-        rows.append(('offline closed loop real-time factor', _f(r['offline']['realtime_factor'], 0) + 'x', '>= 100x'))
+        rows.append(('offline closed loop real-time factor',
+                     _f(r['offline']['realtime_factor'], 0) + 'x', '>= 100x'))
     fl = r.get('floor', {})
     if 'back_to_back_cycle_ms' in fl:
         lat = fl['paced_25Hz_latency_ms']
@@ -178,9 +193,11 @@ def table(r: dict) -> str:
         rows.append(('middleware floor', fl.get('error', 'n/a'), ''))
     if 'lockstep' in r:
         j = next(iter(r['lockstep']['joints'].values()))
-        rows.append(('lockstep graph real-time factor', _f(j['realtime_factor'], 1) + 'x', '>= 20x'))
+        rows.append(('lockstep graph real-time factor', _f(j['realtime_factor'], 1) + 'x',
+                     '>= 20x'))
         if 'lockstep_realtime_factor_at_25Hz' in fl:
-            rows.append(('  graph / middleware floor', _f(j['realtime_factor'] / fl['lockstep_realtime_factor_at_25Hz'], 2), ''))
+            rows.append(('  graph / middleware floor',
+                         _f(j['realtime_factor'] / fl['lockstep_realtime_factor_at_25Hz'], 2), ''))
     if 'wallclock' in r:
         j = next(iter(r['wallclock']['joints'].values()))
         lat = j['latency_ms']
@@ -189,40 +206,48 @@ def table(r: dict) -> str:
         if 'paced_25Hz_latency_ms' in fl:
             rows.append(('  median added over the middleware floor [ms]',
                          _f(lat['median'] - fl['paced_25Hz_latency_ms']['median']), ''))
-        rows.append(('wall clock 25 Hz missed deadlines (at a device stall); longest device period [ms]',
-                     f"{j['missed_deadlines']} ({j.get('missed_next_to_a_device_stall', 'n/a')}) of {j['samples']}; "
-                     f"{_f(j['period_ms']['max'], 0)}", '0'))
+        rows.append(('wall clock 25 Hz missed deadlines (at a device stall); '
+                     'longest device period [ms]',
+                     f"{j['missed_deadlines']} ({j.get('missed_next_to_a_device_stall', 'n/a')}) "
+                     f"of {j['samples']}; {_f(j['period_ms']['max'], 0)}", '0'))
     if 'rate' in r:
         ok = [float(k) for k, v in r['rate'].items()
               if v['missed_deadlines'] == 0 and v['samples'] >= 0.98 * v['expected_samples']]
-        rows.append(('highest sustained rate, no missed deadline [Hz]', _f(max(ok) if ok else float('nan'), 0), '>= 200'))
+        rows.append(('highest sustained rate, no missed deadline [Hz]',
+                     _f(max(ok) if ok else float('nan'), 0), '>= 200'))
         ok_stall = [float(k) for k, v in r['rate'].items()
                     if v['missed_deadlines'] - v.get('missed_next_to_a_device_stall', 0) == 0
                     and v['samples'] >= 0.98 * v['expected_samples']]
         rows.append(('  the same, not counting misses next to a stall of the device itself [Hz]',
                      _f(max(ok_stall) if ok_stall else float('nan'), 0), ''))
         for k, v in r['rate'].items():
-            rows.append((f'  {k} Hz: samples / missed (at a device stall) / p99 latency / longest device period [ms]',
+            rows.append((f'  {k} Hz: samples / missed (at a device stall) / p99 latency / '
+                         'longest device period [ms]',
                          f"{v['samples']}/{v['expected_samples']} / {v['missed_deadlines']} "
-                         f"({v.get('missed_next_to_a_device_stall', 'n/a')}) / {_f(v['latency_ms']['p99'])} / "
-                         f"{_f(v['period_ms']['max'], 0)}", ''))
+                         f"({v.get('missed_next_to_a_device_stall', 'n/a')}) / "
+                         f"{_f(v['latency_ms']['p99'])} / {_f(v['period_ms']['max'], 0)}", ''))
     if 'multi' in r:
         for n, v in r['multi'].items():
-            rows.append((f'{n} joints lockstep real-time factor (min)', _f(min(v['lockstep_realtime_factor']), 1) + 'x', ''))
+            rows.append((f'{n} joints lockstep real-time factor (min)',
+                         _f(min(v['lockstep_realtime_factor']), 1) + 'x', ''))
             if 'wallclock_missed_deadlines' in v:
+                at_stall = v.get('wallclock_missed_next_to_a_device_stall', 'n/a')
                 rows.append((f'{n} joints wall clock missed deadlines (at a device stall)',
-                             f"{v['wallclock_missed_deadlines']} ({v.get('wallclock_missed_next_to_a_device_stall', 'n/a')})",
+                             f"{v['wallclock_missed_deadlines']} ({at_stall})",
                              '0 (4 joints, 60 s)' if n == '4' else ''))
     if 'soak' in r:
         s = r['soak']
         growth = max(s['rss_growth_mb'].values()) if s['rss_growth_mb'] else float('nan')
         rows.append((f"soak {s['simulated_s']:.0f} s: max RSS growth [MB]", _f(growth, 2), '< 10'))
         bad = {f'{node}:{k}': v for node, c in s['counters'].items() for k, v in c.items() if v}
-        rows.append(('soak: non-zero failure counters', json.dumps(bad) if bad else 'none', 'none'))
+        rows.append(('soak: non-zero failure counters', json.dumps(bad) if bad else 'none',
+                     'none'))
     if 'firmware' in r:
         free, lock = r['firmware']['free_no_answers'], r['firmware']['lockstep_answered']
-        rows.append(('firmware emulation speed, free / lockstep with a host [emulated s per wall s]',
-                     f"{_f(free['emulated_s_per_wall_s'], 2)} / {_f(lock['emulated_s_per_wall_s'], 2)}",
+        rows.append(('firmware emulation speed, free / lockstep with a host '
+                     '[emulated s per wall s]',
+                     f"{_f(free['emulated_s_per_wall_s'], 2)} / "
+                     f"{_f(lock['emulated_s_per_wall_s'], 2)}",
                      '> 1 (faster than real time)'))
         for label, v in (('idle host', free), ('answering host', lock)):
             if 'loop_us' in v:
