@@ -1,5 +1,8 @@
-"""Graph benchmarks: the real node processes (plant_sim, sensor_bridge, mpc_controller,
-setpoint) of one or several joints, measured from outside by a monitor node in this process.
+"""
+Graph benchmarks: the real node processes of one or several joints, measured from outside.
+
+A monitor node in this process measures the processes of each joint (plant_sim, sensor_bridge,
+mpc_controller, setpoint):
 
 - lockstep real-time factor: simulated seconds per wall second from the first sample to the
   last, as plant_sim reports it on ``/diagnostics`` (an outside subscriber to the streams would
@@ -9,19 +12,20 @@ setpoint) of one or several joints, measured from outside by a monitor node in t
   a sample whose answer does not arrive before the next sample is a missed deadline;
 - resident memory of every process (``/proc/<pid>/status``) and the counters the nodes report
   on ``/diagnostics``.
+
 Each run uses its own ROS domain (discovery on localhost only) and stops every process it started.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import gc
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -47,9 +51,11 @@ class Processes:
     """Node processes in one ROS domain; :meth:`stop` always ends all of them."""
 
     def __init__(self, domain: int, logdir: Path):
-        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                         PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''),
-                        PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0', MPLBACKEND='Agg')
+                        PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0',
+                        MPLBACKEND='Agg')
         self.logdir = logdir
         logdir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
@@ -60,8 +66,8 @@ class Processes:
         for k, v in params.items():
             cmd += ['-p', f'{k}:={str(v).lower() if isinstance(v, bool) else v}']
         log = open(self.logdir / f'{label}.log', 'w')
-        self.procs[label] = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                             start_new_session=True)
+        self.procs[label] = subprocess.Popen(cmd, env=self.env, stdout=log,
+                                             stderr=subprocess.STDOUT, start_new_session=True)
 
     def start_joint(self, ns: str, lockstep: bool, duration: float, sample_rate: float = 25.0,
                     profile: str = 'composite_sine') -> None:
@@ -72,7 +78,8 @@ class Processes:
         # the same trajectory per sample at every rate: 76 points every 25 samples (the 25 Hz
         # defaults, 3 s every 1 s); one point per sample at 3 s would be 1201 points at 400 Hz
         self.start(f'{tag}_setpoint', 'setpoint', ['--profile', profile], ns,
-                   {**common, 'setpoint.preview_s': 75.0 / sample_rate, 'setpoint.period_s': 25.0 / sample_rate})
+                   {**common, 'setpoint.preview_s': 75.0 / sample_rate,
+                    'setpoint.period_s': 25.0 / sample_rate})
         self.start(f'{tag}_plant', 'plant_sim', [], ns, {
             'sample_rate': sample_rate, 'sim.lockstep': lockstep, 'sim.duration': duration,
             'sim.wait_for_nodes': f'sensor_bridge,mpc_controller,setpoint,{MONITOR_NAME}'})
@@ -116,13 +123,15 @@ class Monitor:
         from scp_ros.nodes.common import COMMAND_QOS
         # deep enough that a busy moment in this process loses no timestamp
         watch_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                               reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         # in the joint's namespace, so plant_sim can wait for it (sim.wait_for_nodes) and no
         # sample goes out before this monitor's subscriptions are matched
-        self.node = rclpy.create_node(MONITOR_NAME, namespace=namespaces[0] if len(namespaces) == 1 else '/',
+        self.node = rclpy.create_node(MONITOR_NAME,
+                                      namespace=namespaces[0] if len(namespaces) == 1 else '/',
                                       context=self.context)
         self.traces = {ns: JointTrace() for ns in namespaces}
         self.diagnostics: dict[str, dict[str, str]] = {}
@@ -131,7 +140,8 @@ class Monitor:
             self.node.create_subscription(Float64MultiArray, f'{ns}/device/sample',
                                           lambda m, tr=tr: self._sample(tr, m), watch_qos)
             self.node.create_subscription(Float64MultiArray, f'{ns}/device/pwm',
-                                          lambda m, tr=tr: tr.pwm_wall.append(time.monotonic()), watch_qos)
+                                          lambda m, tr=tr: tr.pwm_wall.append(time.monotonic()),
+                                          watch_qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, COMMAND_QOS)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -159,7 +169,7 @@ class Monitor:
         self.rclpy.try_shutdown(context=self.context)
 
     def plant_value(self, ns: str, key: str) -> float:
-        """A number from ``ns``'s plant_sim diagnostics (nan until reported)."""
+        """Return a number from ``ns``'s plant_sim diagnostics (nan until reported)."""
         try:
             return float(self.diagnostics.get(f'{ns}/plant_sim', {})[key])
         except (KeyError, ValueError):
@@ -191,8 +201,11 @@ def realtime_factor(tr: JointTrace) -> float:
 
 
 def latencies(tr: JointTrace, Ts: float) -> dict:
-    """Per sample: wall time to the first command after it; a sample with none before the next
-    sample is due (``Ts`` later) is a missed deadline."""
+    """
+    Per sample: the wall time to the first command after it.
+
+    A sample with none before the next sample is due (``Ts`` later) is a missed deadline.
+    """
     samples = np.asarray(tr.sample_wall)
     pwm = np.asarray(tr.pwm_wall)
     lat, missed, missed_at_stall = [], 0, 0
@@ -213,17 +226,22 @@ def latencies(tr: JointTrace, Ts: float) -> dict:
             'missed_next_to_a_device_stall': int(missed_at_stall),
             'latency_ms': {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)),
                            'max': float(np.max(a))},
-            'period_ms': {'median': float(np.median(period) * 1e3), 'max': float(np.max(period) * 1e3)}}
+            'period_ms': {'median': float(np.median(period) * 1e3),
+                          'max': float(np.max(period) * 1e3)}}
 
 
 def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logdir: Path,
-               sample_rate: float = 25.0, rss_every: float = 0.0, timeout: float | None = None) -> dict:
-    """``n_joints`` independent joints (namespaces /bench/j0 ...) for ``duration`` s of sim time.
+               sample_rate: float = 25.0, rss_every: float = 0.0,
+               timeout: float | None = None) -> dict:
+    """
+    Run ``n_joints`` independent joints (namespaces /bench/j0 ...) for ``duration`` s of sim time.
 
     Each joint gets its own ROS domain (``domain + i``): lockstep joints each publish their own
-    ``/clock``, which must not reach the other joints' nodes."""
+    ``/clock``, which must not reach the other joints' nodes.
+    """
     namespaces = [f'/bench/j{i}' for i in range(n_joints)]
-    groups = [(Processes(domain + i, logdir), Monitor(domain + i, [ns], watch_streams=not lockstep))
+    groups = [(Processes(domain + i, logdir),
+               Monitor(domain + i, [ns], watch_streams=not lockstep))
               for i, ns in enumerate(namespaces)]
     rss_log: list[dict[str, float]] = []
 
@@ -245,7 +263,8 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     try:
         for (procs, _), ns in zip(groups, namespaces):
             procs.start_joint(ns, lockstep, duration, sample_rate)
-        budget = timeout if timeout is not None else 60.0 + (duration / 2.0 if lockstep else duration * 1.5)
+        budget = (timeout if timeout is not None
+                  else 60.0 + (duration / 2.0 if lockstep else duration * 1.5))
         end = time.monotonic() + budget
         started = False
         next_rss = 0.0
