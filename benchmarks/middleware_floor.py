@@ -1,9 +1,13 @@
-"""The middleware floor, measured in the same run as the graph: the loop's seven messages
-(``device/sample`` -> ``bundle_{1,2}/temperature`` + ``joint_states`` -> ``pwm_cmd`` ->
-``device/pwm``) between three processes with the graph's types, QoS and executor, but empty
-callbacks. What the real graph adds on top of this is the package's own cost.
+"""
+The middleware floor: the loop's messages with empty callbacks, in the same run as the graph.
 
-    python -m benchmarks.middleware_floor plant|bridge|controller [--cycles N] [--rate HZ] [--seconds S]
+The loop's seven messages (``device/sample`` -> ``bundle_{1,2}/temperature`` + ``joint_states``
+-> ``pwm_cmd`` -> ``device/pwm``) go between three processes with the graph's types, QoS and
+executor, but with empty callbacks. What the real graph adds on top of this is the package's own
+cost.
+
+    python -m benchmarks.middleware_floor plant|bridge|controller [--cycles N] [--rate HZ]
+        [--seconds S]
 
 :func:`measure` starts the three roles in their own ROS domain and returns the figures.
 """
@@ -12,10 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,10 +44,12 @@ def _role(args) -> None:
     executor.add_node(node)
     try:
         if args.role == 'bridge':
-            temps = [node.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS) for i in (1, 2)]
+            temps = [node.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
+                     for i in (1, 2)]
             joint = node.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
             pwm = node.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
-            m_t, m_j, m_p = Temperature(variance=0.0225), JointState(name=['scp_joint']), Float64MultiArray()
+            m_t, m_j, m_p = (Temperature(variance=0.0225), JointState(name=['scp_joint']),
+                             Float64MultiArray())
 
             def on_sample(msg):
                 for pub in temps:
@@ -71,7 +77,8 @@ def _role(args) -> None:
                     cmd.publish(m_c)
             node.create_subscription(JointState, 'joint_states', on_input, SENSOR_QOS)
             for i in (1, 2):
-                node.create_subscription(Temperature, f'bundle_{i}/temperature', on_input, SENSOR_QOS)
+                node.create_subscription(Temperature, f'bundle_{i}/temperature', on_input,
+                                         SENSOR_QOS)
             _spin_until(executor, lambda: False, args.seconds)
         else:
             sample = node.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
@@ -103,8 +110,8 @@ def _role(args) -> None:
             paced = np.asarray(state['rtt'][5:]) * 1e3
 
             def stats(a):
-                return {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)), 'max': float(a.max()),
-                        'n': int(a.size)}
+                return {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)),
+                        'max': float(a.max()), 'n': int(a.size)}
             print(json.dumps({'back_to_back_cycle_ms': stats(back_to_back),
                               'back_to_back_cycles_per_s': len(back_to_back) / wall,
                               f'paced_{args.rate:g}Hz_latency_ms': stats(paced)}), flush=True)
@@ -119,11 +126,12 @@ def measure(domain: int, cycles: int = 3000, rate: float = 25.0) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
     base = [sys.executable, '-m', 'benchmarks.middleware_floor']
-    echoes = [subprocess.Popen(base + [role, '--seconds', '120'], env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL) for role in ('bridge', 'controller')]
+    echoes = [subprocess.Popen(base + [role, '--seconds', '120'], env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+              for role in ('bridge', 'controller')]
     try:
-        out = subprocess.run(base + ['plant', '--cycles', str(cycles), '--rate', str(rate)], env=env,
-                             capture_output=True, text=True, timeout=150)
+        out = subprocess.run(base + ['plant', '--cycles', str(cycles), '--rate', str(rate)],
+                             env=env, capture_output=True, text=True, timeout=150)
         lines = [ln for ln in out.stdout.splitlines() if ln.startswith('{')]
         if not lines:
             return {'error': f'no result (exit {out.returncode}): {out.stderr[-500:]}'}
@@ -142,11 +150,13 @@ def measure(domain: int, cycles: int = 3000, rate: float = 25.0) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('role', choices=('plant', 'bridge', 'controller'))
     ap.add_argument('--cycles', type=int, default=3000, help='plant: back-to-back cycles')
     ap.add_argument('--rate', type=float, default=25.0, help='plant: paced sample rate [Hz]')
-    ap.add_argument('--seconds', type=float, default=120.0, help='bridge/controller: how long to serve')
+    ap.add_argument('--seconds', type=float, default=120.0,
+                    help='bridge/controller: how long to serve')
     _role(ap.parse_args(argv))
     return 0
 
