@@ -1,31 +1,40 @@
-"""The shipped firmware in the rig emulator: how fast the emulation runs (emulated seconds per
-wall second) and the firmware's loop time measured in emulation (cycles between consecutive
-passes of ``loop()``, i.e. between its ``wdt_reset`` instructions). Figures only."""
+"""
+The shipped firmware in the rig emulator: emulation speed and loop time.
+
+How fast the emulation runs (emulated seconds per wall second) and the firmware's loop time
+measured in emulation (cycles between consecutive passes of ``loop()``, i.e. between its
+``wdt_reset`` instructions). Figures only.
+"""
 from __future__ import annotations
 
 import select
 import tempfile
 import time
 
-import serial
-
 from scp_ros import protocol as p
-from scp_ros.firmware_rig import F_CPU, FirmwareRig, build
+from scp_ros.firmware_rig import build, F_CPU, FirmwareRig
+import serial
 
 
 def _loop_figures(rig: FirmwareRig) -> dict:
     lt = rig.loop_time
     if lt is None:
         return {}
-    return {'loop_passes': lt.passes, 'loop_cycles': {'min': lt.min_cycles, 'median': lt.median_cycles,
-                                                      'max': lt.max_cycles},
-            'loop_us': {k: v * 1e6 / F_CPU for k, v in (('min', lt.min_cycles), ('median', lt.median_cycles),
+    return {'loop_passes': lt.passes,
+            'loop_cycles': {'min': lt.min_cycles, 'median': lt.median_cycles,
+                            'max': lt.max_cycles},
+            'loop_us': {k: v * 1e6 / F_CPU for k, v in (('min', lt.min_cycles),
+                                                        ('median', lt.median_cycles),
                                                         ('max', lt.max_cycles))}}
 
 
 def _run(cfg, mode: str, seconds: float, answer: bool) -> dict:
-    """``seconds`` of emulated time with a host on the pty; ``answer``: the host answers every
-    sample frame with a duty frame at once (the loop then also parses frames and drives PWM)."""
+    """
+    Run ``seconds`` of emulated time with a host on the pty.
+
+    ``answer``: the host answers every sample frame with a duty frame at once (the loop then also
+    parses frames and drives PWM).
+    """
     with tempfile.TemporaryDirectory(prefix='scp_fw_bench_') as tmp:
         rig = FirmwareRig(cfg, link=f'{tmp}/pty', mode=mode, hold_timeout=1.0)
         rig.start()
@@ -36,7 +45,8 @@ def _run(cfg, mode: str, seconds: float, answer: bool) -> dict:
         try:
             while rig.t < seconds:
                 rig.wait_until(0.0)   # raises if the emulator died
-                select.select([port.fd], [], [], 0.05)    # a host that waits for bytes, not for a count
+                # a host that waits for bytes, not for a count
+                select.select([port.fd], [], [], 0.05)
                 for frame in parser.feed(port.read(4096)):
                     if isinstance(frame, p.SampleFrame):
                         samples += 1

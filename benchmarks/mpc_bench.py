@@ -1,6 +1,8 @@
-"""Controller benchmarks: MPC step time per solver on a real closed-loop sequence, a naive
-baseline measured in the same run, horizon scaling, and the offline closed loop's real-time
-factor.
+"""
+Controller benchmarks: MPC step time per solver, horizon scaling and the offline speed.
+
+Measured: the MPC step time per solver on a real closed-loop sequence, a naive baseline measured
+in the same run, horizon scaling, and the offline closed loop's real-time factor.
 
 Every solver replays the same recorded sequence of samples and setpoints (taken from a closed
 loop of the default controller on the truth plant), so the figures compare like with like; the
@@ -8,15 +10,15 @@ first moves are compared against the default solver's to show equal accuracy.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
+import time
 
 import numpy as np
 
 from scp_ros.bridge import JointSample, SampleProcessor
 from scp_ros.controller import JointController
 from scp_ros.experiments import _ProfileSetpoints, run_profile
-from scp_ros.mpc import SOLVERS, CondensedMPC
+from scp_ros.mpc import CondensedMPC, SOLVERS
 from scp_ros.params import JointConfig
 from scp_ros.references import Profile
 from scp_ros.simulator import SimulatedRig
@@ -24,8 +26,8 @@ from scp_ros.simulator import SimulatedRig
 
 def stats_ms(seconds) -> dict:
     a = np.asarray(seconds, dtype=float) * 1e3
-    return {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)), 'max': float(a.max()),
-            'mean': float(a.mean()), 'n': int(a.size)}
+    return {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99)),
+            'max': float(a.max()), 'mean': float(a.mean()), 'n': int(a.size)}
 
 
 @dataclass
@@ -37,7 +39,7 @@ class Recording:
 
 
 def record_closed_loop(config: JointConfig, profile: Profile, duration: float) -> Recording:
-    """Closed loop of the default controller on the truth plant; keeps every sample."""
+    """Run the default controller in closed loop on the truth plant; keep every sample."""
     rig = SimulatedRig(config)
     proc = SampleProcessor.from_values(config.values)
     ctrl = JointController(config.values)
@@ -54,8 +56,12 @@ def record_closed_loop(config: JointConfig, profile: Profile, duration: float) -
 
 
 class NaiveController(JointController):
-    """The baseline: rebuilds the whole condensed QP with numpy every step and solves it with
-    ``qpsolvers.solve_qp(..., solver='osqp')`` (no persistent solver, no warm start)."""
+    """
+    The baseline: rebuilds the whole condensed QP with numpy every step.
+
+    It solves it with ``qpsolvers.solve_qp(..., solver='osqp')`` (no persistent solver, no warm
+    start).
+    """
 
     def step(self, sample):
         self.mpc = CondensedMPC(self.dm, self.N, self._weights(self.values), 'qpsolvers_osqp',
@@ -110,5 +116,6 @@ def offline_realtime_factor(config: JointConfig, profile: Profile) -> dict:
     t0 = time.perf_counter()
     result = run_profile(config, profile)
     wall = time.perf_counter() - t0
-    return {'simulated_s': profile.duration, 'wall_s': wall, 'realtime_factor': profile.duration / wall,
+    return {'simulated_s': profile.duration, 'wall_s': wall,
+            'realtime_factor': profile.duration / wall,
             'max_abs_error_deg': result.metrics['max_abs_error_deg']}
