@@ -86,5 +86,7 @@ def test_table_shows_the_firmware_emulation_speed_and_loop_time():
     report = {'firmware': {'free_no_answers': {'emulated_s_per_wall_s': 2.5, 'loop_us': us},
                            'lockstep_answered': {'emulated_s_per_wall_s': 1.8, 'loop_us': us}}}
     rows = {line.strip().split('  ')[0]: line for line in table(report).splitlines()}
-    assert '2.50 / 1.80' in rows['firmware emulation speed, free / lockstep with a host [emulated s per wall s]']
-    assert '85.6 / 89.2 / 1957.0' in rows['firmware loop time (answering host) min / median / max [us]']
+    speed = 'firmware emulation speed, free / lockstep with a host [emulated s per wall s]'
+    assert '2.50 / 1.80' in rows[speed]
+    loop_time = 'firmware loop time (answering host) min / median / max [us]'
+    assert '85.6 / 89.2 / 1957.0' in rows[loop_time]
