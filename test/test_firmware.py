@@ -377,19 +377,25 @@ UNO_RAM = 2048
 
 
 def test_firmware_builds_for_the_uno_with_the_makefile_and_fits(tmp_path):
-    """firmware/Makefile (arduino-mk, the IDE's Uno flags, -Werror on the project's sources)
-    builds the ELF and hex from a clean object directory; flash and static RAM leave room
-    (RAM: a quarter of it for the stack)."""
+    """
+    Build the firmware for the Uno with firmware/Makefile; flash and static RAM leave room.
+
+    The Makefile (arduino-mk, the IDE's Uno flags, -Werror on the project's sources) builds the
+    ELF and hex from a clean object directory; a quarter of the RAM is left for the stack.
+    """
     obj = tmp_path / 'build'
-    proc = subprocess.run(['make', '-C', str(FIRMWARE), f'OBJDIR={obj}'], capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(['make', '-C', str(FIRMWARE), f'OBJDIR={obj}'], capture_output=True,
+                          text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    compiles = [line for line in proc.stdout.splitlines() if ' -c ' in line and 'scp_device/' in line]
-    assert len(compiles) == 3 and all('-Werror' in line and '-mmcu=atmega328p' in line for line in compiles)
+    compiles = [line for line in proc.stdout.splitlines()
+                if ' -c ' in line and 'scp_device/' in line]
+    assert len(compiles) == 3 and all('-Werror' in line and '-mmcu=atmega328p' in line
+                                      for line in compiles)
     assert (obj / 'scp_device.hex').stat().st_size > 0
-    size = subprocess.run(['avr-size', '-A', str(obj / 'scp_device.elf')], capture_output=True, text=True,
-                          check=True).stdout
-    sections = {f[0]: int(f[1]) for f in (line.split() for line in size.splitlines()) if len(f) >= 2 and f[1].isdigit()}
+    size = subprocess.run(['avr-size', '-A', str(obj / 'scp_device.elf')], capture_output=True,
+                          text=True, check=True).stdout
+    sections = {f[0]: int(f[1]) for f in (line.split() for line in size.splitlines())
+                if len(f) >= 2 and f[1].isdigit()}
     flash = sections['.text'] + sections.get('.data', 0)
     ram = sections.get('.data', 0) + sections.get('.bss', 0)
     print(f'firmware: {flash} bytes flash of {UNO_FLASH}, {ram} bytes static RAM of {UNO_RAM}')
