@@ -1,27 +1,28 @@
-"""End to end over the serial path: sensor_bridge (backend serial) <-> the virtual device on a pty,
-with a rogue 'controller' in the test: unplug/replug survived with zero heating meanwhile, the
+"""
+End to end over the serial path: sensor_bridge (backend serial) <-> the virtual device on a pty.
+
+With a rogue 'controller' in the test: unplug/replug survived with zero heating meanwhile, the
 controller going silent stops heating within command_timeout + one sample, and the true bundle
-temperature never passes T_max + 0.5 degC."""
+temperature never passes T_max + 0.5 degC.
+"""
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-
-rclpy = pytest.importorskip('rclpy')
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
-
-from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS  # noqa: E402
-from scp_ros.params import load_config  # noqa: E402
-from scp_ros.virtual_device import VirtualDevice  # noqa: E402
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+from scp_ros.params import load_config
+from scp_ros.virtual_device import VirtualDevice
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.timeout(120)
@@ -48,7 +49,8 @@ class NodeProcess:
                *[a for kv in args for a in ('-p', kv)]]
         self.log = log
         self._out = open(log, 'w')
-        self.proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=self._out, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=self._out,
+                                     stderr=subprocess.STDOUT)
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -77,7 +79,8 @@ class Probe:
         self.diagnostics: list = []  # (monotonic, DiagnosticStatus)
         self.pub = self.node.create_publisher(Float64MultiArray, 'pwm_cmd', SENSOR_QOS)
         self.node.create_subscription(JointState, 'joint_states', self._on_js, SENSOR_QOS)
-        self.node.create_subscription(Float64MultiArray, 'sim/ground_truth', self._on_truth, SENSOR_QOS)
+        self.node.create_subscription(Float64MultiArray, 'sim/ground_truth', self._on_truth,
+                                      SENSOR_QOS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, COMMAND_QOS)
         self.last_publish = None
 
@@ -94,7 +97,11 @@ class Probe:
         self.diagnostics += [(now, s) for s in msg.status]
 
     def spin(self, seconds: float, duty=None, until=None, period: float = 0.04) -> bool:
-        """Spin up to ``seconds``, publishing ``duty`` every ``period`` s; True if ``until()`` held."""
+        """
+        Spin up to ``seconds``, publishing ``duty`` every ``period`` s.
+
+        Return True if ``until()`` held (or no ``until`` was given).
+        """
         end = time.monotonic() + seconds
         next_pub = time.monotonic()
         while time.monotonic() < end:
@@ -127,7 +134,8 @@ def probe_factory():
         p.close()
 
 
-def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_dies(tmp_path, probe_factory):
+def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_dies(
+        tmp_path, probe_factory):
     config = load_config()
     v = config.values
     Ts = config.sample_time
@@ -143,11 +151,13 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
     device = VirtualDevice(config, link=link, on_sample=record)
     device.start()
     bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
-                                           'serial.reconnect_period': 0.1}, ros_env(DOMAIN_BASE), tmp_path / 'bridge.log')
+                                           'serial.reconnect_period': 0.1},
+                         ros_env(DOMAIN_BASE), tmp_path / 'bridge.log')
     try:
         probe = probe_factory(DOMAIN_BASE)
         rogue = (1.0, 1.0)
-        assert probe.spin(60.0, rogue, until=lambda: probe.joint_states >= 10), bridge.log.read_text()
+        assert probe.spin(60.0, rogue, until=lambda: probe.joint_states >= 10), (
+            bridge.log.read_text())
         probe.spin(3.0, rogue)
         with lock:
             duties = np.array([d for _, d, _, _ in ticks[-25:]])
@@ -170,7 +180,8 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
         # replug: reconnected, samples and heating resume
         device.reappear()
         n = probe.joint_states
-        assert probe.spin(30.0, rogue, until=lambda: probe.joint_states >= n + 25), bridge.log.read_text()
+        assert probe.spin(30.0, rogue, until=lambda: probe.joint_states >= n + 25), (
+            bridge.log.read_text())
         with lock:
             assert np.all(ticks[-1][1] > 0.0)
         assert 'connected to' in bridge.log.read_text()
@@ -217,7 +228,8 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
         with lock:
             assert all(np.all(d == 0.0) for t, d, _, _ in ticks if t > t_trip + 2 * Ts)
         values = {kv.key: kv.value for kv in probe.statuses('sensor_bridge')[-1].values}
-        assert int(values['device_trip_samples']) >= 1 and float(values['device_trip_limit']) == 82.0
+        assert (int(values['device_trip_samples']) >= 1
+                and float(values['device_trip_limit']) == 82.0)
 
         with lock:
             true_max = max(max(T1, T2) for _, _, T1, T2 in ticks)
@@ -230,16 +242,21 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
 
 
 def answer_each_sample(probe, duty_for_stamp):
-    """The probe as a controller: one pwm_cmd per joint_states, computed from its stamp [s]."""
+    """Make the probe a controller: one pwm_cmd per joint_states, computed from its stamp [s]."""
     probe.node.create_subscription(
         JointState, 'joint_states',
         lambda msg: probe.pub.publish(Float64MultiArray(
-            data=duty_for_stamp(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))), SENSOR_QOS)
+            data=duty_for_stamp(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))),
+        SENSOR_QOS)
 
 
 def test_lockstep_applies_each_answer_over_the_sample_it_answers(tmp_path, probe_factory):
-    """Over the serial path in lockstep the command computed from sample k is the duty held from
-    sample k to k+1, for every sample: no extra delay, nothing lost, repeatable."""
+    """
+    Over the serial path in lockstep, each command is held over the sample it answers.
+
+    The command computed from sample k is the duty held from sample k to k+1, for every sample:
+    no extra delay, nothing lost, repeatable.
+    """
     config = load_config()
     Ts = config.sample_time
     pwm_levels = 2 ** config.values['plant.pwm_bits'] - 1
@@ -254,7 +271,8 @@ def test_lockstep_applies_each_answer_over_the_sample_it_answers(tmp_path, probe
     def level(k):  # the duty the probe sends for sample k, in PWM levels
         return k % 50 + 1
 
-    device = VirtualDevice(config, link=link, lockstep=True, timeout=5.0, on_sample=record, max_samples=100)
+    device = VirtualDevice(config, link=link, lockstep=True, timeout=5.0, on_sample=record,
+                           max_samples=100)
     bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
                                            'serial.reconnect_period': 0.1, 'use_sim_time': True},
                          ros_env(DOMAIN_BASE + 1), tmp_path / 'bridge.log')
@@ -285,7 +303,8 @@ def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factor
     env = ros_env(DOMAIN_BASE + 2)
     sim = NodeProcess('plant_sim', {'sim.device': 'serial_pty', 'virtual_device.link': link,
                                     'sim.lockstep': True, 'sim.duration': 2.0,
-                                    'sim.wait_for_nodes': 'sensor_bridge,probe', 'sim.start_delay': 0.2},
+                                    'sim.wait_for_nodes': 'sensor_bridge,probe',
+                                    'sim.start_delay': 0.2},
                       env, tmp_path / 'plant_sim.log')
     bridge = NodeProcess('sensor_bridge', {'sensor_bridge.backend': 'serial', 'serial.port': link,
                                            'serial.reconnect_period': 0.1, 'use_sim_time': True},
@@ -295,7 +314,8 @@ def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factor
         probe = probe_factory(DOMAIN_BASE + 2)
         answer_each_sample(probe, lambda t: [1.0, 1.0])
         probe.node.create_subscription(
-            Float64MultiArray, 'sim/ground_truth', lambda msg: truth.append(list(msg.data)), SENSOR_QOS)
+            Float64MultiArray, 'sim/ground_truth', lambda msg: truth.append(list(msg.data)),
+            SENSOR_QOS)
         probe.spin(60.0, until=lambda: sim.proc.poll() is not None)
     finally:
         codes = sim.stop(), bridge.stop()
