@@ -1,5 +1,8 @@
-"""The shipped firmware (firmware/scp_device, built for the Uno) running in the rig emulator
-(firmware/emulator, libsimavr), driven from a host on its pty as sensor_bridge drives the rig.
+"""
+The shipped firmware (firmware/scp_device, built for the Uno) running in the rig emulator.
+
+The rig emulator (firmware/emulator, libsimavr) is driven from a host on its pty as sensor_bridge
+drives the rig.
 
 Every figure here is in emulated time, read from the emulator's own record: the gate duties per
 1 ms slice (the fraction of each slice Timer1 held a gate high) and the device's lines with the
@@ -10,11 +13,10 @@ import math
 import random
 
 import pytest
-import serial
-
 from scp_ros import protocol as p
-from scp_ros.firmware_rig import FirmwareRig, build
-from scp_ros.params import ParamError, load_config
+from scp_ros.firmware_rig import build, FirmwareRig
+from scp_ros.params import load_config, ParamError
+import serial
 
 HOLD = 0.1          # s wall the lockstep rig waits for the host's answer to a sample
 Ts = 0.04           # the firmware's sample period
@@ -48,8 +50,11 @@ class Host:
         self.seq = (self.seq + 1) % p.SEQ_MODULUS
 
     def run(self, samples: int, duty=None, extra: bytes = b'') -> list:
-        """Read until ``samples`` more sample frames arrived; answer each with ``duty`` (and
-        ``extra`` bytes) unless it is None; returns the frames read."""
+        """
+        Read until ``samples`` more sample frames arrived; return the frames read.
+
+        Each sample frame is answered with ``duty`` (and ``extra`` bytes) unless it is None.
+        """
         got, seen = [], 0
         while seen < samples:
             self.rig.wait_until(0.0)   # raises if the emulator died
@@ -103,7 +108,8 @@ def test_boot_outputs_off_until_first_valid_duty_frame_and_version_unasked(rig, 
     versions = [f for f in frames if isinstance(f, p.VersionFrame)]
     assert isinstance(frames[0], p.VersionFrame) and len(versions) == 1   # the boot's, unasked
     v = frames[0]
-    assert (v.version, v.name, v.period_us, v.timeout_ms, v.pwm_bits) == (2, 'scp-uno-1', 40000, 250, 10)
+    assert ((v.version, v.name, v.period_us, v.timeout_ms, v.pwm_bits)
+            == (2, 'scp-uno-1', 40000, 250, 10))
     assert v.trip_c == 82.0 and v.ceiling == v.ceiling_max == 0.2833
     assert all(s.flags & p.FLAG_WATCHDOG for s in samples(frames))
     assert rig.resets == 0
@@ -159,7 +165,8 @@ def test_an_emulated_thermometer_at_90c_trips_both_outputs_within_one_sample_lat
     rig.ir_override[0] = 90.0
     frames = host.run(2, duty=(0.2, 0.1))
     tripped = [ln for ln in rig.frames(p.SampleFrame) if ln.frame.flags & p.FLAG_TRIP_1]
-    assert tripped and abs(tripped[0].frame.ir1 - 90.0) <= 0.02 and samples(frames)[-1].flags & p.FLAG_TRIP_1
+    assert (tripped and abs(tripped[0].frame.ir1 - 90.0) <= 0.02
+            and samples(frames)[-1].flags & p.FLAG_TRIP_1)
     t_trip = tripped[0].t
     t_off = next(t for t, d1, d2, _ in rig.duties(t_trip - Ts) if d1 == 0.0 and d2 == 0.0)
     assert t_off <= t_trip + SLICE                       # off at the reading, before the frame
@@ -179,7 +186,8 @@ def test_a_faulty_thermometer_sets_its_fault_flag_and_turns_its_output_off(rig, 
     rig.sensor_faults[1] = fault
     frames = host.run(4, duty=(0.2, 0.1))
     late = samples(frames)[1:]
-    assert all(s.flags & p.FLAG_SENSOR_2_FAULT and not s.flags & p.FLAG_SENSOR_1_FAULT for s in late)
+    assert all(s.flags & p.FLAG_SENSOR_2_FAULT and not s.flags & p.FLAG_SENSOR_1_FAULT
+               for s in late)
     t = rig.frames(p.SampleFrame)[-3].t
     assert all(gate_near(d1, 0.2) and d2 == 0.0 for _, d1, d2, _ in rig.duties(t))
     rig.sensor_faults[1] = None                          # a sensor fault lasts while it lasts
@@ -230,18 +238,23 @@ def test_corrupted_partial_and_overlong_frames_never_move_an_output(rig, host):
     for _ in range(12):
         junk = b''.join(garbage(rng, host.seq + rng.randrange(3)) for _ in range(5))
         host.run(1, duty=(0.12, 0.22), extra=junk)
-    moved = [(d1, d2) for _, d1, d2, _ in rig.duties(t) if not (gate_near(d1, 0.12) and gate_near(d2, 0.22))]
+    moved = [(d1, d2) for _, d1, d2, _ in rig.duties(t)
+             if not (gate_near(d1, 0.12) and gate_near(d2, 0.22))]
     assert not moved
 
 
 def test_lockstep_runs_repeat_exactly(firmware, tmp_path):
-    """The same host answers give the same device lines at the same emulated instants and the
-    same gate duties, whatever the host's speed (emulated time holds while it computes)."""
+    """
+    Two lockstep runs with the same host answers repeat exactly.
+
+    The same host answers give the same device lines at the same emulated instants and the same
+    gate duties, whatever the host's speed (emulated time holds while it computes).
+    """
     elf, emulator = firmware
     runs = []
     for k in range(2):
-        with FirmwareRig(load_config(None), link=str(tmp_path / f'pty{k}'), mode='lockstep', elf=str(elf),
-                         emulator=str(emulator), hold_timeout=HOLD) as rig:
+        with FirmwareRig(load_config(None), link=str(tmp_path / f'pty{k}'), mode='lockstep',
+                         elf=str(elf), emulator=str(emulator), hold_timeout=HOLD) as rig:
             host = Host(rig)
             for i in range(20):
                 host.run(1, duty=(0.01 * i, 0.2 - 0.01 * i))
@@ -253,9 +266,12 @@ def test_lockstep_runs_repeat_exactly(firmware, tmp_path):
 
 
 def test_the_firmware_counts_the_encoder_edges_of_the_true_angle(firmware, tmp_path):
-    """Quadrature edges on D2/D3 from the plant's angle, decoded by the firmware's interrupts:
-    each sample's count is the true angle's (one count of slack: the count is latched a few
-    ms before the frame's last byte, when the truth is taken)."""
+    """
+    Quadrature edges on D2/D3 from the plant's angle are decoded by the firmware's interrupts.
+
+    Each sample's count is the true angle's (one count of slack: the count is latched a few ms
+    before the frame's last byte, when the truth is taken).
+    """
     elf, emulator = firmware
     pairs = []
 
@@ -289,8 +305,12 @@ def test_a_missing_firmware_or_a_dead_emulator_is_an_error_by_name(firmware, tmp
 
 
 def test_each_gate_is_high_for_the_commanded_duty_to_the_nearest_timer_clock(rig, host):
-    """Timer1 drives a gate high for OCR1x + 1 of 1024 clocks: the sketch's mapping gives the
-    commanded duty to the nearest clock, and a duty below half a clock is no pulse at all."""
+    """
+    Timer1 drives a gate high for OCR1x + 1 of 1024 clocks.
+
+    The sketch's mapping gives the commanded duty to the nearest clock, and a duty below half a
+    clock is no pulse at all.
+    """
     for d in (0.0004, 0.001, 0.05, 0.1234, 0.2, 0.2833):
         host.run(3, duty=(d, 0.2833 - d))
         want = (round(d * 1024) / 1024, round((0.2833 - d) * 1024) / 1024)
