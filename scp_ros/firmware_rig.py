@@ -154,6 +154,7 @@ class FirmwareRig:
         self.duty = np.zeros(2)            # gate duties over the newest slice
         self.resets = 0
         self.host_bytes = 0
+        self.hold_timeouts = 0             # lockstep holds ended by hold_timeout (run not repeatable)
         self.samples = 0
         self.duty_log: list[tuple[float, float, float, int]] = []   # (t, d1, d2, host_bytes) per slice
         self.lines: list[DeviceLine] = []
@@ -172,7 +173,8 @@ class FirmwareRig:
     # -- running --------------------------------------------------------------------------
     @property
     def counters(self) -> dict[str, int]:
-        return {'samples_sent': self.samples, 'avr_resets': self.resets, 'host_bytes': self.host_bytes}
+        return {'samples_sent': self.samples, 'avr_resets': self.resets, 'host_bytes': self.host_bytes,
+                'hold_timeouts': self.hold_timeouts}
 
     @property
     def path(self) -> str:
@@ -293,7 +295,7 @@ class FirmwareRig:
         self.loop_time = LoopTime(int(passes), int(lo), int(med), int(hi))
 
     def _on_slice(self, line: bytes) -> None:
-        cycle, h1, h2, period, resets, host_bytes = (int(x) for x in line.split())
+        cycle, h1, h2, period, resets, host_bytes, hold_timeouts = (int(x) for x in line.split())
         if self._stop.is_set() or self.finished:
             self._reply('Q\n')
             return
@@ -316,6 +318,7 @@ class FirmwareRig:
             self.duty = duty
             self.resets = resets
             self.host_bytes = host_bytes
+            self.hold_timeouts = hold_timeouts
             if self.record:
                 self.duty_log.append((self.t, float(duty[0]), float(duty[1]), host_bytes))
         self._reply(f'{counts} {codes[0]} {codes[1]} {int(hang)}\n')

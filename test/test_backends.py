@@ -1,16 +1,66 @@
 """The hardware path end to end in simulation: run_experiment.sh with the serial backend
 (plant_sim as a virtual serial device on a pty, sensor_bridge speaking protocol v2 to it) gives
-the topic backend's result within 0.05 deg."""
+the topic backend's result within 0.05 deg.
+
+Each test's runs share one ROS domain in 1-9, a range no other test file uses (graph tests
+10-49, serial 50-88, node, QoS, lifecycle and recorder tests 90-99, safety graph 120-159): the
+first free one from the process id on, held with a lock file while the test runs, so a
+concurrent pytest session on this machine takes another. A neighbour's graph in the run's
+domain and namespace feeds its messages into the run (its ``sim/ground_truth`` rows into the
+bag, its ``pwm_cmd`` publisher into the bridge, which then holds zero heating), which is what
+made these runs fail under load: :func:`assert_own_graph_only` checks for both, and that the
+firmware emulator never ran on after its lockstep hold timed out."""
+import fcntl
 import json
 import os
 import subprocess
+import tempfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from scp_ros.cli.plot import read_bag
 from scp_ros.metrics import RunLog
 
 ROOT = Path(__file__).resolve().parents[1]
+DOMAINS = range(1, 10)
+
+
+@pytest.fixture
+def domain():
+    """A ROS domain in :data:`DOMAINS` no other session on this machine holds, for the test."""
+    first = os.getpid() % len(DOMAINS)
+    order = [DOMAINS[(first + k) % len(DOMAINS)] for k in range(len(DOMAINS))]
+    for k, candidate in enumerate(order):
+        lock = open(Path(tempfile.gettempdir()) / f'scp_ros_test_domain_{candidate}.lock', 'w')
+        try:
+            # the last candidate is waited for: a session on every domain is only a matter of time
+            fcntl.flock(lock, fcntl.LOCK_EX | (0 if k == len(order) - 1 else fcntl.LOCK_NB))
+        except BlockingIOError:
+            lock.close()
+            continue
+        try:
+            yield candidate
+        finally:
+            lock.close()
+        return
+
+
+def assert_own_graph_only(folder: Path) -> None:
+    """The bag of a lockstep run holds only its own graph: ``sim/ground_truth`` stamps rise
+    one sample period at a time, and the bridge never saw a second ``pwm_cmd`` publisher; with
+    the firmware, no lockstep hold ran out (``firmware.hold_timeout``) before the host's answer."""
+    topics, values = read_bag(folder / 'run')
+    t = np.array([m.data[0] for m in topics['sim/ground_truth']])
+    steps = np.round(np.diff(t) * values['sample_rate']).astype(int)
+    assert np.all(steps == 1), f'sim/ground_truth stamps out of sequence: {t[1:][steps != 1][:5]} ...'
+    trips = [int(kv.value) for arr in topics['diagnostics'] for s in arr.status
+             if s.name.endswith('sensor_bridge') for kv in s.values if kv.key == 'safety.trip_commanders']
+    assert trips and max(trips) == 0, 'the bridge saw a second publisher on pwm_cmd'
+    holds = [int(kv.value) for arr in topics['diagnostics'] for s in arr.status
+             if s.name.endswith('plant_sim') for kv in s.values if kv.key == 'device.hold_timeouts']
+    assert max(holds, default=0) == 0, f'{max(holds)} lockstep holds of the firmware emulator timed out'
 
 
 def run(tmp_path: Path, backend: str, domain: int, name: str = 'composite_sine',
@@ -23,24 +73,25 @@ def run(tmp_path: Path, backend: str, domain: int, name: str = 'composite_sine',
                           text=True, timeout=600, start_new_session=True)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     folder = out / name
+    assert_own_graph_only(folder)
     return json.loads((folder / 'metrics.json').read_text()), RunLog.load_npz(folder / f'{name}.npz')
 
 
-def test_serial_backend_matches_topic_backend(tmp_path):
-    m_topic, log_topic = run(tmp_path, 'topic', 91 + os.getpid() % 4)
-    m_serial, log_serial = run(tmp_path, 'serial', 95 + os.getpid() % 4)
+def test_serial_backend_matches_topic_backend(tmp_path, domain):
+    m_topic, log_topic = run(tmp_path, 'topic', domain)
+    m_serial, log_serial = run(tmp_path, 'serial', domain)
     assert len(log_serial.t) == len(log_topic.t) == 200
     assert np.degrees(np.max(np.abs(log_serial.theta - log_topic.theta))) < 0.05
     assert abs(m_serial['max_abs_error_deg'] - m_topic['max_abs_error_deg']) < 0.05
     assert m_serial['temperature_limit_violations'] == 0
 
 
-def test_firmware_backend_matches_topic_backend_on_angle_steps(tmp_path):
+def test_firmware_backend_matches_topic_backend_on_angle_steps(tmp_path, domain):
     """40 s of angle_steps (the first settle window and a T_s step): the firmware's real PWM
     ((OCR1x + 1) / 1024 of the period), its serial latency and its IR read instant differ from
     the topic backend's ideal DAQ by little enough for the same angle error."""
-    m_topic, log_topic = run(tmp_path, 'topic', 91 + os.getpid() % 4, 'angle_steps', 40.0)
-    m_fw, log_fw = run(tmp_path, 'firmware', 95 + os.getpid() % 4, 'angle_steps', 40.0)
+    m_topic, log_topic = run(tmp_path, 'topic', domain, 'angle_steps', 40.0)
+    m_fw, log_fw = run(tmp_path, 'firmware', domain, 'angle_steps', 40.0)
     assert len(log_fw.t) == len(log_topic.t) == 1000
     print(f"max angle error: topic {m_topic['max_abs_error_deg']:.4f} deg, firmware "
           f"{m_fw['max_abs_error_deg']:.4f} deg; max true temperature {m_fw['max_temperature_c']:.2f} degC")

@@ -252,6 +252,16 @@ def test_lockstep_runs_repeat_exactly(firmware, tmp_path):
     assert len(runs[0][0]) >= 21 and runs[0] == runs[1]   # frames carry the plant's counts and IR
 
 
+def test_a_lockstep_hold_the_host_leaves_unanswered_runs_on_and_is_counted(rig, host):
+    """A sample frame the host does not answer holds emulated time for ``hold_timeout`` of wall
+    clock, then the AVR runs on; each such hold is counted (``hold_timeouts``), since from then
+    on the run depends on the host's speed."""
+    host.run(3, duty=(0.0, 0.0))
+    answered = rig.hold_timeouts
+    host.run(4)                    # read, never answered: the holds after the first three ran out
+    assert rig.counters['hold_timeouts'] == rig.hold_timeouts >= answered + 3
+
+
 def test_the_firmware_counts_the_encoder_edges_of_the_true_angle(firmware, tmp_path):
     """Quadrature edges on D2/D3 from the plant's angle, decoded by the firmware's interrupts:
     each sample's count is the true angle's (one count of slack: the count is latched a few

@@ -12,9 +12,11 @@
  *
  * The physics is on the other end of --control-fd (a socket, scp_ros/firmware_rig.py): the AVR
  * runs in slices of --slice-us of emulated time; at each slice boundary the emulator writes
- *   "<cycle> <high1> <high2> <period> <resets> <host_bytes>\n"
+ *   "<cycle> <high1> <high2> <period> <resets> <host_bytes> <hold_timeouts>\n"
  * (gate k is high high_k/period of the time over the slice just ended; resets: AVR resets so
- * far; host_bytes: bytes received from the host so far) and reads the plant's answer for the
+ * far; host_bytes: bytes received from the host so far; hold_timeouts: lockstep holds that
+ * ended on --hold-ms rather than on the host's line, each a point where the run depended on
+ * the host's speed) and reads the plant's answer for the
  * next slice:
  *   "<encoder counts> <fault1> <fault2> <hang>\n"
  * fault_k of thermometer k: 0 none, 1 NACK (no answer), 2 bad PEC, 3 hung bus (SCL held low:
@@ -87,6 +89,7 @@ static avr_irq_t *uart_in;
 
 /* device -> host: each complete line is shown to the plant side before the host gets it */
 static int line_start = 1, line_kind, hold;
+static unsigned long hold_timeouts;
 static uint8_t tx_buf[4096];
 static size_t tx_len;
 static char dev_line[128];
@@ -527,8 +530,8 @@ static int exchange(void)
 {
     char line[256];
     unsigned long long p = period_acc ? period_acc : 1;
-    snprintf(line, sizeof line, "%llu %llu %llu %llu %lu %llu\n", (unsigned long long)avr->cycle,
-             high_acc[0], high_acc[1], p, resets, host_bytes);
+    snprintf(line, sizeof line, "%llu %llu %llu %llu %lu %llu %lu\n", (unsigned long long)avr->cycle,
+             high_acc[0], high_acc[1], p, resets, host_bytes, hold_timeouts);
     high_acc[0] = high_acc[1] = period_acc = 0;
     write_control(line);
     if (!read_control_line(line, sizeof line))
@@ -587,8 +590,10 @@ static void hold_for_host(double hold_s)
     hold = 0;
     for (;;) {
         double left = deadline - now_s();
-        if (left <= 0)
+        if (left <= 0) {
+            hold_timeouts++;
             return;
+        }
         struct pollfd pfd = {.fd = pty_master, .events = POLLIN};
         int r = poll(&pfd, 1, (int)(left * 1000.0) + 1);
         if (r > 0 && (pfd.revents & POLLIN)) {

@@ -186,7 +186,9 @@ class PlantSim(GuardedNode):
         if error:
             raise RuntimeError(f'{self.device_kind}: {error}')
         if self.device.finished:
-            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
+            holds = self.device.counters.get('hold_timeouts')
+            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s'
+                                   + ('' if holds is None else f', {holds} lockstep hold timeouts'))
             self._diagnostics()
             request_stop()
 
@@ -298,8 +300,10 @@ class PlantSim(GuardedNode):
     def _diagnostics(self) -> None:
         watchdog_on = not self.lockstep and self.device is None
         expired = watchdog_on and self.watchdog.expired and self.watchdog.trips > 0
+        # the firmware emulator's lockstep holds that ran on after firmware.hold_timeout
+        holds = self.device.counters.get('hold_timeouts', 0) if self.device is not None else 0
         level = (ERROR if self.bad_commands else
-                 WARN if self.lockstep_timeouts or expired else OK)
+                 WARN if self.lockstep_timeouts or holds or expired else OK)
         message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
         level, message = self.guard_status(level, message)
         values = {
