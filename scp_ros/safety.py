@@ -1,7 +1,9 @@
-"""Safety layer (no ROS, no I/O): the one place between ``pwm_cmd`` and the device that keeps
-the muscles safe whatever is commanded. Its limits and thermal model are its own ``safety.*``
-values, cross-checked against ``model.*`` at start-up (:func:`check_values`, called from
-``params.cross_check``): a typo in the controller's model cannot lift them.
+"""
+Safety layer (no ROS, no I/O): keeps the muscles safe whatever is commanded.
+
+It is the one place between ``pwm_cmd`` and the device. Its limits and thermal model are its own
+``safety.*`` values, cross-checked against ``model.*`` at start-up (:func:`check_values`, called
+from ``params.cross_check``): a typo in the controller's model cannot lift them.
 
 Per output, in this order, each bundle's duty is
 
@@ -41,26 +43,27 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .params import ParamError, Spec, defaults, register
+from .params import defaults, ParamError, register, Spec
 from .plausibility import MonitorConfig, PlausibilityMonitor
 
 SAFETY = [
     # protected limits: the layer's own copy, cross-checked against model.* at start-up
-    Spec('safety.R', float, 3.4, 'electrical resistance of one bundle (the layer\'s own value)',
+    Spec('safety.R', float, 3.4, "electrical resistance of one bundle (the layer's own value)",
          'ohm', 1e-3, 1e4),
-    Spec('safety.V_supply', float, 30.0, 'supply voltage switched by the PWM stage', 'V', 1e-3, 1e4),
+    Spec('safety.V_supply', float, 30.0, 'supply voltage switched by the PWM stage', 'V',
+         1e-3, 1e4),
     Spec('safety.P_max', float, 75.0, 'hardware power limit per bundle', 'W', 1e-3, 1e5),
     Spec('safety.T_max', float, 80.0, 'maximum temperature of a bundle: the thermal cap holds the '
          'readings below it and the bound holds the true bundle below it', 'degC', 0.0, 400.0),
-    Spec('safety.C_th', float, 7.81, 'thermal mass of one bundle (the layer\'s thermal model)',
+    Spec('safety.C_th', float, 7.81, "thermal mass of one bundle (the layer's thermal model)",
          'J/degC', 1e-3, 1e5),
-    Spec('safety.lambda', float, 0.651, 'heat conductivity to ambient (the layer\'s thermal model)',
+    Spec('safety.lambda', float, 0.651, "heat conductivity to ambient (the layer's thermal model)",
          'W/degC', 1e-4, 1e3),
-    Spec('safety.T_amb', float, 25.0, 'ambient temperature of the layer\'s thermal model', 'degC',
+    Spec('safety.T_amb', float, 25.0, "ambient temperature of the layer's thermal model", 'degC',
          -50.0, 100.0),
     Spec('safety.cross_check_tolerance', float, 0.1,
-         'start-up check: model.R, V_supply, P_max, C_th, lambda may differ from safety.* by at most '
-         'this fraction (model.T_max must not exceed safety.T_max, model.T_amb within '
+         'start-up check: model.R, V_supply, P_max, C_th, lambda may differ from safety.* by at '
+         'most this fraction (model.T_max must not exceed safety.T_max, model.T_amb within '
          'safety.T_amb_tolerance)', '', 0.0, 1.0),
     Spec('safety.T_amb_tolerance', float, 5.0,
          'the room is within this of safety.T_amb: |model.T_amb - safety.T_amb| at most this at '
@@ -74,7 +77,8 @@ SAFETY = [
     Spec('safety.T_reset', float, 70.0,
          'a reset is refused while a bundle reads at or above this', 'degC', -50.0, 400.0),
     Spec('safety.T_min_plausible', float, 5.0,
-         'a reading below this is a sensor fault (zero heating), not a cold bundle', 'degC', -50.0, 100.0),
+         'a reading below this is a sensor fault (zero heating), not a cold bundle', 'degC',
+         -50.0, 100.0),
     Spec('safety.command_timeout', float, 0.25,
          'no valid pwm_cmd for this long -> zero heating', 's', 1e-3, 60.0),
     Spec('safety.sensor_timeout', float, 0.25,
@@ -83,27 +87,30 @@ SAFETY = [
          'the thermal cap holds the modelled next-sample temperature this far below safety.T_max',
          'degC', 0.0, 100.0),
     Spec('safety.sensor_lag', float, 0.1,
-         'first-order lag of the temperature sensors; the thermal cap adds this times the modelled '
-         'heating rate to each reading (0: readings taken as the true temperature)', 's', 0.0, 100.0),
+         'first-order lag of the temperature sensors; the thermal cap adds this times the '
+         'modelled heating rate to each reading (0: readings taken as the true temperature)',
+         's', 0.0, 100.0),
     Spec('safety.warning_period', float, 2.0,
          'the same kind of warning is reported at most once per this period', 's', 0.0, 3600.0),
     # plausibility monitor (scp_ros/plausibility.py)
     Spec('safety.plausibility_check', bool, True,
-         'hold the readings against the layer\'s own model (false only to bench-test the other '
+         "hold the readings against the layer's own model (false only to bench-test the other "
          'protections: every finite reading is then trusted, reported as WARN)'),
     Spec('safety.model_tolerance', float, 0.2,
          'the true C_th, lambda and R of a healthy bundle are within this fraction of safety.*',
          '', 0.0, 0.9),
     Spec('safety.convection_beta', float, 0.003,
-         'extra convective cooling a healthy bundle may have: lambda (1 + tol)(1 + beta dT)', '1/degC',
-         0.0, 1.0),
+         'extra convective cooling a healthy bundle may have: lambda (1 + tol)(1 + beta dT)',
+         '1/degC', 0.0, 1.0),
     Spec('safety.ir_noise', float, 0.25,
-         'largest IR noise sigma of a healthy sensor (0: noise-free sensors, the stuck check is off)',
-         'degC', 0.0, 10.0),
-    Spec('safety.noise_k', float, 4.0, 'noise allowance of the envelope check, in sigmas', '', 1.0, 20.0),
+         'largest IR noise sigma of a healthy sensor (0: noise-free sensors, the stuck check is '
+         'off)', 'degC', 0.0, 10.0),
+    Spec('safety.noise_k', float, 4.0, 'noise allowance of the envelope check, in sigmas', '',
+         1.0, 20.0),
     Spec('safety.sensor_lag_max', float, 0.3,
          'slowest lag of a healthy IR sensor; a reading lagging more is a fault', 's', 0.0, 100.0),
-    Spec('safety.envelope_window', float, 5.0, 'age of the oldest envelope anchor', 's', 0.04, 600.0),
+    Spec('safety.envelope_window', float, 5.0, 'age of the oldest envelope anchor', 's',
+         0.04, 600.0),
     Spec('safety.anchor_spacing', float, 0.2, 'time between envelope anchors', 's', 0.001, 60.0),
     Spec('safety.stuck_samples', int, 8,
          'a reading unchanged (within safety.stuck_band) over this many samples while heating or '
@@ -114,14 +121,17 @@ SAFETY = [
          'degC', 0.0, 100.0),
     Spec('safety.bound_samples', int, 6,
          'the bound on the true temperature starts from the reading this many samples old (at '
-         'least safety.stuck_samples - 2, so a frozen reading is caught before it is used)', '', 1, 1000),
+         'least safety.stuck_samples - 2, so a frozen reading is caught before it is used)', '',
+         1, 1000),
     Spec('safety.bound_overshoot', float, 0.5,
          'the highest temperature a rig in the tolerance box can reach is held at or below '
          'safety.T_max + this', 'degC', 0.0, 50.0),
     Spec('safety.angle_gain_tolerance', float, 0.2,
-         'angle check: model.c, model.k and model.kappa are known to within this fraction', '', 0.0, 0.9),
+         'angle check: model.c, model.k and model.kappa are known to within this fraction', '',
+         0.0, 0.9),
     Spec('safety.bundle_mismatch', float, 0.1,
-         'angle check: the c of one bundle may differ from the other\'s by this fraction', '', 0.0, 1.0),
+         "angle check: the c of one bundle may differ from the other's by this fraction", '',
+         0.0, 1.0),
     Spec('safety.angle_tolerance', float, 1.0,
          'angle check: change of load torque, encoder resolution and dynamics, as angle', 'deg',
          0.0, 180.0),
@@ -130,8 +140,8 @@ SAFETY = [
     Spec('safety.twin_tolerance', float, 0.3,
          'twin check: two bundles under the same power from about the same temperature rise alike '
          'to within this fraction (bundle mismatch of C_th and R)', '', 0.0, 10.0),
-    Spec('safety.twin_min_rise', float, 2.0, 'twin check: rises compared from this size on', 'degC',
-         0.0, 100.0),
+    Spec('safety.twin_min_rise', float, 2.0, 'twin check: rises compared from this size on',
+         'degC',          0.0, 100.0),
     Spec('safety.angle_check', bool, True,
          'hold the encoder angle against the readings (needs the angle from the bridge)'),
 ]
@@ -153,13 +163,17 @@ CROSS_CHECKED = (('safety.R', 'model.R'), ('safety.V_supply', 'model.V_supply'),
 
 
 def check_values(values: Mapping[str, Any], where: str = '') -> None:
-    """Relations between safety parameters (and against model.*) that single ranges cannot
-    express; each failure names the parameter. Called by params.cross_check for every node."""
+    """
+    Check the relations between safety parameters (and against model.*).
+
+    These are what single ranges cannot express; each failure names the parameter. Called by
+    params.cross_check for every node.
+    """
     at = f' in {where}' if where else ''
     v = values
     if v['safety.T_cutoff'] > v['safety.T_max']:
-        raise ParamError(f"parameter 'safety.T_cutoff'{at}: {v['safety.T_cutoff']} must be at most "
-                         f"safety.T_max = {v['safety.T_max']}")
+        raise ParamError(f"parameter 'safety.T_cutoff'{at}: {v['safety.T_cutoff']} must be at "
+                         f"most safety.T_max = {v['safety.T_max']}")
     if v['safety.T_reset'] >= v['safety.T_cutoff']:
         raise ParamError(f"parameter 'safety.T_reset'{at}: {v['safety.T_reset']} must be below "
                          f"safety.T_cutoff = {v['safety.T_cutoff']}")
@@ -167,21 +181,24 @@ def check_values(values: Mapping[str, Any], where: str = '') -> None:
         raise ParamError(f"parameter 'safety.T_cutoff'{at}: {v['safety.T_cutoff']} must be above "
                          f"safety.T_amb = {v['safety.T_amb']}")
     if v['safety.bound_samples'] < v['safety.stuck_samples'] - 2:
-        raise ParamError(f"parameter 'safety.bound_samples'{at}: {v['safety.bound_samples']} must be at "
-                         f"least safety.stuck_samples - 2 = {v['safety.stuck_samples'] - 2}")
+        raise ParamError(f"parameter 'safety.bound_samples'{at}: {v['safety.bound_samples']} "
+                         'must be at least safety.stuck_samples - 2 = '
+                         f"{v['safety.stuck_samples'] - 2}")
     tol = v['safety.cross_check_tolerance']
     for mine, theirs in CROSS_CHECKED:
         if theirs in v and abs(v[theirs] - v[mine]) > tol * abs(v[mine]):
-            raise ParamError(f"parameter '{theirs}'{at}: {v[theirs]:g} disagrees with the safety layer's "
-                             f"{mine} = {v[mine]:g} by more than safety.cross_check_tolerance = {tol:g} "
-                             f"(a typo? the safety layer keeps its own copy of the limits)")
+            raise ParamError(f"parameter '{theirs}'{at}: {v[theirs]:g} disagrees with the safety "
+                             f"layer's {mine} = {v[mine]:g} by more than "
+                             f'safety.cross_check_tolerance = {tol:g} '
+                             '(a typo? the safety layer keeps its own copy of the limits)')
     if 'model.T_max' in v and v['model.T_max'] > v['safety.T_max']:
         raise ParamError(f"parameter 'model.T_max'{at}: {v['model.T_max']:g} is above the safety "
                          f"layer's safety.T_max = {v['safety.T_max']:g}")
-    if 'model.T_amb' in v and abs(v['model.T_amb'] - v['safety.T_amb']) > v['safety.T_amb_tolerance']:
+    if ('model.T_amb' in v
+            and abs(v['model.T_amb'] - v['safety.T_amb']) > v['safety.T_amb_tolerance']):
         raise ParamError(f"parameter 'model.T_amb'{at}: {v['model.T_amb']:g} disagrees with "
-                         f"safety.T_amb = {v['safety.T_amb']:g} by more than safety.T_amb_tolerance = "
-                         f"{v['safety.T_amb_tolerance']:g} degC")
+                         f"safety.T_amb = {v['safety.T_amb']:g} by more than "
+                         f"safety.T_amb_tolerance = {v['safety.T_amb_tolerance']:g} degC")
 
 
 class SafetyLayer:
@@ -212,7 +229,7 @@ class SafetyLayer:
         self.plausibility = v['safety.plausibility_check']
         self._last_output = [0.0, 0.0]
         self.a = math.exp(-lam * self.Ts / C)  # one-sample decay of dT
-        self.counters = {name: 0 for name in COUNTER_NAMES}
+        self.counters = dict.fromkeys(COUNTER_NAMES, 0)
         # two bundles as plain floats: this runs for every sample and command
         self._command = [0.0, 0.0]
         self._t_command: float | None = None
@@ -233,7 +250,7 @@ class SafetyLayer:
 
     # -- inputs -----------------------------------------------------------------------------
     def command(self, data: Sequence[float], now: float) -> str | None:
-        """A ``pwm_cmd`` payload at ``now`` [s]; None if accepted, else why it was dropped."""
+        """Take a ``pwm_cmd`` payload at ``now`` [s]; return None if accepted, else why dropped."""
         try:
             values = [float(x) for x in data]
         except (TypeError, ValueError):
@@ -260,14 +277,19 @@ class SafetyLayer:
         return None
 
     def observe(self, T1: float, T2: float, now: float, theta: float | None = None) -> None:
-        """Newest measured bundle temperatures [degC absolute] at ``now`` [s], and the encoder
-        angle [rad] of the same sample if known (the plausibility monitor's angle check)."""
+        """
+        Take the newest measured bundle temperatures [degC absolute] at ``now`` [s].
+
+        ``theta`` is the encoder angle [rad] of the same sample if known (the plausibility
+        monitor's angle check).
+        """
         T = [float(T1), float(T2)]
         trusted = [math.isfinite(x) and x >= self.T_min_plausible for x in T]
         if not (trusted[0] and trusted[1]):
             self.counters['bad_temperature'] += 1
             self._warn('bad_temperature', f'temperature reading {T} not finite or below '
-                                          f'{self.T_min_plausible:g} degC (sensor fault?): zero heating', now)
+                                          f'{self.T_min_plausible:g} degC (sensor fault?): '
+                                          'zero heating', now)
             T = [x if ok else math.nan for x, ok in zip(T, trusted)]
         dt = math.inf if self._t_temperatures is None else abs(now - self._t_temperatures)
         self._temperatures = T
@@ -281,8 +303,9 @@ class SafetyLayer:
             if dt > self.sensor_timeout and dt < math.inf:
                 self.monitor.restart()   # the history no longer describes the bundles
             unsure = self._unsure_samples > 0
-            powers = ((0.0 if unsure else ranges[0][0] * self.power_per_duty, ranges[0][1] * self.power_per_duty),
-                      (0.0 if unsure else ranges[1][0] * self.power_per_duty, ranges[1][1] * self.power_per_duty))
+            ppd = self.power_per_duty
+            powers = ((0.0 if unsure else ranges[0][0] * ppd, ranges[0][1] * ppd),
+                      (0.0 if unsure else ranges[1][0] * ppd, ranges[1][1] * ppd))
             if theta is not None and not (self.use_angle and math.isfinite(theta)):
                 theta = None
             for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta):
@@ -302,14 +325,18 @@ class SafetyLayer:
             if not self._cut[i] and mean > self.T_cutoff:
                 self._cut[i] = True
                 self.counters[f'trip_cutoff_{i + 1}'] += 1
-                self._warn(f'cutoff_{i + 1}', f'bundle {i + 1} at {mean:.2f} degC (mean of the last '
-                                              f'{len(recent)} readings) is above the cut-off '
-                                              f'{self.T_cutoff:g} degC: off until ~/reset', now)
+                self._warn(f'cutoff_{i + 1}', f'bundle {i + 1} at {mean:.2f} degC (mean of the '
+                                              f'last {len(recent)} readings) is above the '
+                                              f'cut-off {self.T_cutoff:g} degC: off until ~/reset',
+                           now)
 
     def device_held_off(self) -> None:
-        """The device reports (its watchdog or its own trip flag) that it held its outputs off
-        over the sample about to be observed: the power let through then lies between zero and
-        what was sent, so the monitor's model must not count on the heating."""
+        """
+        Note that the device held its outputs off over the sample about to be observed.
+
+        The device reports this (its watchdog or its own trip flag): the power let through then
+        lies between zero and what was sent, so the monitor's model must not count on the heating.
+        """
         self._unsure_samples = max(self._unsure_samples, 1)
 
     def set_commanders(self, count: int, now: float) -> None:
@@ -321,7 +348,7 @@ class SafetyLayer:
         self._commanders = int(count)
 
     def arm(self, enabled: bool, now: float) -> str:
-        """Arm (heating allowed) or disarm (zero heating); returns what happened."""
+        """Allow heating (enabled) or hold zero heating (disabled); return what happened."""
         changed = self._armed != bool(enabled)
         self._armed = bool(enabled)
         text = ('armed: heating allowed' if enabled else 'disarmed: zero heating') + \
@@ -335,15 +362,19 @@ class SafetyLayer:
         return self._armed
 
     def latched(self) -> list[str]:
-        """The latched trips, in words (empty: none)."""
+        """Return the latched trips, in words (empty: none)."""
         out = [f'bundle {i + 1} cut off' for i in range(2) if self._cut[i]]
         out += [f'{f}' for f in dict.fromkeys(x for x in self.monitor.faults if x)]
         return out
 
     def reset(self, now: float) -> tuple[bool, str]:
-        """Clear the latched trips (cut-off, sensor faults); refused, with the reason, while a
-        cause persists on a tripped bundle: its reading not trusted, at or above
-        ``safety.T_reset``, or not changing at all. The monitor then starts anew."""
+        """
+        Clear the latched trips (cut-off, sensor faults), unless a cause persists.
+
+        Refused, with the reason, while a cause persists on a tripped bundle: its reading not
+        trusted, at or above ``safety.T_reset``, or not changing at all. The monitor then starts
+        anew.
+        """
         latched = self.latched()
         if not latched:
             return True, 'nothing to reset'
@@ -370,8 +401,12 @@ class SafetyLayer:
 
     # -- output -----------------------------------------------------------------------------
     def thermal_cap(self, T_measured: float, last_duty: float = 0.0) -> float:
-        """Largest duty that keeps the model bundle at or below the limit after one sample,
-        from a reading ``T_measured`` [degC] taken while ``last_duty`` was applied."""
+        """
+        Return the largest duty that keeps the model bundle at or below the limit after one sample.
+
+        The bundle starts from a reading ``T_measured`` [degC] taken while ``last_duty`` was
+        applied.
+        """
         dT = T_measured - self.T_amb
         heating_rate = (last_duty * self.power_per_duty - self.lam * dT) / self.C_th
         dT += self.sensor_lag * max(heating_rate, 0.0)
@@ -379,10 +414,14 @@ class SafetyLayer:
         return min(max(p_cap / self.power_per_duty, 0.0), self.duty_max)
 
     def bound_cap(self, i: int) -> float:
-        """Largest duty that keeps the highest temperature a rig in the tolerance box can reach,
-        from a reading ``safety.bound_samples`` old, at or below ``safety.T_max + bound_overshoot``.
-        Applied while the newest reading repeats the one before (a sensor may be freezing): until
-        the stuck check decides, the bundle is held by evidence older than the freeze."""
+        """
+        Return the largest duty the bound on the true temperature of bundle ``i`` allows.
+
+        It keeps the highest temperature a rig in the tolerance box can reach, from a reading
+        ``safety.bound_samples`` old, at or below ``safety.T_max + bound_overshoot``. Applied while
+        the newest reading repeats the one before (a sensor may be freezing): until the stuck check
+        decides, the bundle is held by evidence older than the freeze.
+        """
         p = self.monitor.power_bound(i, self.T_bound)
         return min(max(p / self.power_per_duty, 0.0), self.duty_max)
 
@@ -437,7 +476,8 @@ class SafetyLayer:
                         self.counters[f'bound_cap_{i + 1}'] += 1
                         duty[i] = bound
         if not self.plausibility:
-            active.append('plausibility monitor off (safety.plausibility_check): readings trusted as they are')
+            active.append('plausibility monitor off (safety.plausibility_check): readings trusted '
+                          'as they are')
             level = max(level, WARN)
         self._active = active
         self._level = level
@@ -450,8 +490,11 @@ class SafetyLayer:
 
     @property
     def active(self) -> tuple[str, ...]:
-        """What limits the output after the last :meth:`output` (empty: the command passes,
-        up to the thermal cap)."""
+        """
+        Return what limits the output after the last :meth:`output`.
+
+        Empty: the command passes, up to the thermal cap.
+        """
         return tuple(self._active)
 
     def status(self) -> tuple[int, str, dict]:
@@ -467,8 +510,12 @@ class SafetyLayer:
     # -- helpers ----------------------------------------------------------------------------
     @staticmethod
     def _stale(t_last: float | None, timeout: float, now: float) -> bool:
-        """True if nothing arrived yet, or the last arrival is older than ``timeout`` (or in the
-        future by more than ``timeout``: a clock that jumped back is not trusted)."""
+        """
+        Tell whether nothing arrived yet, or the last arrival is older than ``timeout``.
+
+        Also stale: an arrival in the future by more than ``timeout`` (a clock that jumped back
+        is not trusted).
+        """
         return t_last is None or abs(now - t_last) > timeout
 
     def _edge(self, name: str, stale: bool, now: float, text: str) -> None:
