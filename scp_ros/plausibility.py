@@ -1,13 +1,15 @@
-"""Plausibility monitor (no ROS, plain floats): the safety layer's own evidence that each IR
-reading still follows its bundle.
+"""
+Plausibility monitor (no ROS, plain floats) for the IR readings of the safety layer.
+
+It is the safety layer's own evidence that each IR reading still follows its bundle.
 
 The monitor keeps an independent thermal model of each bundle, ``C dT' = g P - lambda dT``,
 driven by the power the safety layer actually let through, with every parameter known only to
 within a tolerance box (``C_th``, ``lambda`` and ``R`` each ``+-tol``; extra convective cooling
 ``lambda beta dT`` on top). Interval arithmetic over that box gives, from any past reading (an
 *anchor*), the lowest and the highest temperature the bundle can have now, and through the
-sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. These checks run
-on every sample, each on plain floats:
+sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. These checks
+run on every sample, each on plain floats:
 
 * **envelope**: from a sliding set of anchors up to ``window`` s old, the reading must stay
   inside the propagated range widened by the IR noise, on two consecutive samples. It catches a
@@ -37,8 +39,8 @@ Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping
 
 
@@ -80,7 +82,8 @@ class MonitorConfig:
     def from_values(cls, v: Mapping[str, Any]) -> 'MonitorConfig':
         return cls(
             Ts=1.0 / v['sample_rate'], C_th=v['safety.C_th'], lam=v['safety.lambda'],
-            T_amb=v['safety.T_amb'], T_amb_tolerance=v['safety.T_amb_tolerance'], tolerance=v['safety.model_tolerance'],
+            T_amb=v['safety.T_amb'], T_amb_tolerance=v['safety.T_amb_tolerance'],
+            tolerance=v['safety.model_tolerance'],
             convection_beta=v['safety.convection_beta'], noise=v['safety.ir_noise'],
             noise_k=v['safety.noise_k'], lag_max=v['safety.sensor_lag_max'],
             sensor_lag=v['safety.sensor_lag'],
@@ -153,7 +156,8 @@ class _Bundle:
 
 
 class PlausibilityMonitor:
-    """Holds both readings (and the angle) against the layer's own model of what it let through.
+    """
+    Holds both readings (and the angle) against the layer's own model of what it let through.
 
     Call :meth:`update` once per sample with the readings, the encoder angle and the range of
     model powers held since the previous sample. ``faults[i]`` is the latched evidence against
@@ -204,10 +208,15 @@ class PlausibilityMonitor:
         self._twin_outside = 0
 
     def still_stuck(self, i: int) -> bool:
-        """The last ``stuck_samples`` readings of sensor ``i`` are unchanged (a healthy, noisy
-        sensor never repeats itself that long; whichever check caught it, it is stuck now)."""
+        """
+        Tell whether the last ``stuck_samples`` readings of sensor ``i`` are unchanged.
+
+        A healthy, noisy sensor never repeats itself that long; whichever check caught it, it is
+        stuck now.
+        """
         window = self.bundles[i].readings[-self.cfg.stuck_samples:]
-        return len(window) >= self.cfg.stuck_samples and max(window) - min(window) <= self.cfg.stuck_band
+        return (len(window) >= self.cfg.stuck_samples
+                and max(window) - min(window) <= self.cfg.stuck_band)
 
     @property
     def faults(self) -> tuple[str | None, str | None]:
@@ -215,11 +224,16 @@ class PlausibilityMonitor:
         return (self.bundles[0].fault or a, self.bundles[1].fault or a)
 
     # -- per sample ---------------------------------------------------------------------------
-    def update(self, t: float, readings: tuple[float, float], powers: tuple[tuple[float, float], ...],
+    def update(self, t: float, readings: tuple[float, float],
+               powers: tuple[tuple[float, float], ...],
                theta: float | None = None) -> list[tuple[tuple[int, ...], str]]:
-        """One sample: ``readings`` [degC], ``powers[i] = (P_lo, P_hi)`` model W held on bundle
-        ``i`` since the previous sample, ``theta`` [rad] or None. Returns the new faults as
-        (indices of the bundles they stop, evidence)."""
+        """
+        Run every check on one sample; return the new faults.
+
+        ``readings`` [degC], ``powers[i] = (P_lo, P_hi)`` model W held on bundle ``i`` since the
+        previous sample, ``theta`` [rad] or None. Returns the new faults as (indices of the
+        bundles they stop, evidence).
+        """
         new: list[tuple[tuple[int, ...], str]] = []
         self.samples += 1
         for i, b in enumerate(self.bundles):
@@ -252,9 +266,13 @@ class PlausibilityMonitor:
         return new
 
     def _check_twins(self, t: float, powers) -> str | None:
-        """Two bundles held at the same power from about the same temperature rise alike (up to
+        """
+        Check that two bundles under the same power rise alike.
+
+        Two bundles held at the same power from about the same temperature rise alike (up to
         the bundle mismatch); a sensor with a gain or lag error shows a different rise. Which
-        one is wrong is not known: both."""
+        one is wrong is not known: both.
+        """
         cfg = self.cfg
         (a_lo, a_hi), (b_lo, b_hi) = powers
         same = max(a_hi - b_lo, b_hi - a_lo) <= 0.02 * max(a_hi, b_hi) + 0.5
@@ -285,7 +303,8 @@ class PlausibilityMonitor:
         t0, y1, y2, d1, d2 = worst
         return (f'sensors 1 and 2 disagree: under the same power for {t - t0:.2f} s from '
                 f'{y1:.2f} and {y2:.2f} degC they rose {d1:+.2f} and {d2:+.2f} degC (more than '
-                f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: both off')
+                f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: '
+                'both off')
 
     def _new_anchor(self, b: _Bundle, t: float, P_lo: float, P_hi: float) -> None:
         box = self.box
@@ -328,12 +347,13 @@ class PlausibilityMonitor:
             return None
         an, where, bound = worst
         if an is None:
-            return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC by more '
-                    f'than {-bound:.2f} degC')
+            return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC '
+                    f'by more than {-bound:.2f} degC')
         age = t - an.t0
-        return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {bound + self.cfg.T_amb:.2f} degC '
-                f'the thermal model allows from {an.y0:.2f} degC {age:.2f} s ago with '
-                f'{an.energy / max(age, Ts):.1f} W let through on average')
+        return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
+                f'{bound + self.cfg.T_amb:.2f} degC the thermal model allows from '
+                f'{an.y0:.2f} degC {age:.2f} s ago with {an.energy / max(age, Ts):.1f} W let '
+                'through on average')
 
     def _check_stuck(self, i: int, b: _Bundle) -> str | None:
         n = self.cfg.stuck_samples
@@ -346,8 +366,9 @@ class PlausibilityMonitor:
         powered = max(p[1] for p in b.powers[-n:])
         if powered <= 0.0 and abs(window[-1] - self.cfg.T_amb) <= self.cfg.idle_band:
             return None  # an idle rig at ambient
-        return (f'sensor {i + 1}: reading stuck at {window[-1]:.2f} degC (spread {spread:.3f} degC '
-                f'over {n} samples) with up to {powered:.1f} W let through')
+        return (f'sensor {i + 1}: reading stuck at {window[-1]:.2f} degC '
+                f'(spread {spread:.3f} degC over {n} samples) with up to {powered:.1f} W let '
+                'through')
 
     def _check_angle(self, t: float, readings: tuple[float, float], theta: float) -> str | None:
         cfg = self.cfg
@@ -373,20 +394,25 @@ class PlausibilityMonitor:
         # one bundle's c may differ from the other's by the mismatch (times the larger change of
         # a rise); the mechanical lag is known to within the tolerance (times the transient)
         slack = (cfg.bundle_mismatch * self.gain_hi * max(abs(dT1 - dT1_0), abs(dT2 - dT2_0)) / K
-                 + cfg.angle_tolerance + 2.0 * cfg.mech_tolerance * self.gain_hi * abs(u - self._u_m))
+                 + cfg.angle_tolerance
+                 + 2.0 * cfg.mech_tolerance * self.gain_hi * abs(u - self._u_m))
         if lo - slack <= d_theta <= hi + slack:
             return None
         deg = math.degrees
         return (f'sensors 1 and 2 disagree with the encoder: over {t - t0:.1f} s the angle moved '
-                f'{deg(d_theta):+.2f} deg, the readings ({readings[0]:.2f}, {readings[1]:.2f} degC) '
-                f'predict {deg(lo):+.2f} to {deg(hi):+.2f} deg (+-{deg(slack):.2f} deg); '
-                f'one of them is wrong, which is not known: both off')
+                f'{deg(d_theta):+.2f} deg, the readings ({readings[0]:.2f}, '
+                f'{readings[1]:.2f} degC) predict {deg(lo):+.2f} to {deg(hi):+.2f} deg '
+                f'(+-{deg(slack):.2f} deg); one of them is wrong, which is not known: both off')
 
     # -- the bound the cap uses -----------------------------------------------------------------
     def suspect(self, i: int) -> bool:
-        """The newest reading of sensor ``i`` repeats the one before (within ``stuck_band``), or
-        dropped below the mean of the four before by more than two noise sigmas: the first sign
-        of a frozen or falling sensor, seen on a few % of healthy samples."""
+        """
+        Tell whether the newest reading of sensor ``i`` looks like a freeze or a fall.
+
+        It repeats the one before (within ``stuck_band``), or dropped below the mean of the four
+        before by more than two noise sigmas: the first sign of a frozen or falling sensor, seen on
+        a few % of healthy samples.
+        """
         r = self.bundles[i].readings
         if len(r) < 2:
             return False
@@ -398,10 +424,14 @@ class PlausibilityMonitor:
         return r[-1] < before - self.n_drop
 
     def power_bound(self, i: int, T_limit: float) -> float:
-        """Largest model power [W] for the next sample that keeps the highest possible
-        temperature of bundle ``i``, from the reading ``bound_samples`` samples ago and the powers
-        let through since, at or below ``T_limit`` [degC]; 0 without enough history (a reading
-        that repeats itself before there is any history is not trusted with heating)."""
+        """
+        Return the largest model power [W] for the next sample the bound allows.
+
+        It keeps the highest possible temperature of bundle ``i``, from the reading
+        ``bound_samples`` samples ago and the powers let through since, at or below ``T_limit``
+        [degC]; 0 without enough history (a reading that repeats itself before there is any history
+        is not trusted with heating).
+        """
         b = self.bundles[i]
         D = self.cfg.bound_samples
         if len(b.readings) < D + ANCHOR_READINGS:
