@@ -1,5 +1,8 @@
-"""Parameters: one schema (name, type, range, unit, description) for every key of the joint's
-params file, a loader for ROS 2 params files, and typed objects built from the flat values.
+"""
+Parameters: the schema of the joint's params file, its loader and typed views.
+
+One schema (name, type, range, unit, description) for every key of the joint's params file, a
+loader for ROS 2 params files, and typed objects built from the flat values.
 
 The params file has the ROS 2 form: ``/**: ros__parameters: {...}`` for what every node shares
 (``model``, ``plant``, ``mpc``, ...) and ``<node_name>: ros__parameters: {...}`` per node.
@@ -10,11 +13,11 @@ a node accept and refuse the same files with the same messages.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import math
+from pathlib import Path
 import sys
 import sysconfig
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import yaml
@@ -28,19 +31,20 @@ class ParamError(ValueError):
 
 @dataclass(frozen=True)
 class Spec:
-    """One parameter: dotted name, Python type, default, inclusive range, unit, description.
+    """
+    One parameter: dotted name, Python type, default, inclusive range, unit, description.
 
     ``dynamic`` parameters may be changed at run time (``ros2 param set``); the others are
     structural and read-only once a node has started.
     """
 
     name: str
-    type: type
+    type: type  # noqa: A003 - the field names mirror a ROS parameter descriptor
     default: Any
     description: str
     unit: str = ''
-    min: float | None = None
-    max: float | None = None
+    min: float | None = None  # noqa: A003 - as type
+    max: float | None = None  # noqa: A003 - as type
     choices: tuple[str, ...] | None = None
     dynamic: bool = False
 
@@ -59,20 +63,22 @@ class Spec:
         lo = '-inf' if self.min is None else f'{self.min:g}'
         hi = 'inf' if self.max is None else f'{self.max:g}'
         unit = f' {self.unit}' if self.unit else ''
-        kind = 'an integer' if self.type is int else 'a number' if self.type is float else 'a string'
+        kind = ('an integer' if self.type is int
+                else 'a number' if self.type is float else 'a string')
         return f'{kind} in [{lo}, {hi}]{unit}'
 
     def check(self, value: Any, where: str = '') -> Any:
         """Return ``value`` converted to this spec's type, or raise :class:`ParamError`."""
         at = f' in {where}' if where else ''
-        bad = ParamError(f"parameter '{self.name}'{at}: {value!r} is not allowed; expected {self.allowed()}"
-                         f" ({self.description})")
+        bad = ParamError(f"parameter '{self.name}'{at}: {value!r} is not allowed; "
+                         f'expected {self.allowed()} ({self.description})')
         if self.type is bool:
             if not isinstance(value, bool):
                 raise bad
             return value
         if self.type is str:
-            if not isinstance(value, str) or (self.choices is not None and value not in self.choices):
+            if not isinstance(value, str) or (self.choices is not None
+                                              and value not in self.choices):
                 raise bad
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -85,7 +91,8 @@ class Spec:
             value = float(value)
             if not math.isfinite(value):
                 raise bad
-        if (self.min is not None and value < self.min) or (self.max is not None and value > self.max):
+        if ((self.min is not None and value < self.min)
+                or (self.max is not None and value > self.max)):
             raise bad
         return value
 
@@ -108,7 +115,8 @@ def _s(name, default, choices, description, dynamic=False):
 
 COMMON = [
     Spec('joint_name', str, 'scp_joint', 'name of the joint in joint_states and trajectories'),
-    _f('sample_rate', 25.0, 'Hz', 0.1, 2000.0, 'DAQ sample rate; the controller steps once per sample'),
+    _f('sample_rate', 25.0, 'Hz', 0.1, 2000.0,
+       'DAQ sample rate; the controller steps once per sample'),
 ]
 
 # Controller's nominal model (Table I with the fixes of the design notes), SI units.
@@ -145,7 +153,8 @@ PLANT = [
     _f('plant.gravity.tip_mass', 0.010, 'kg', 0.0, 100.0, 'point mass at the arm tip'),
     _f('plant.gravity.arm_mass', 0.005, 'kg', 0.0, 100.0, 'mass of the uniform arm'),
     _f('plant.gravity.arm_length', 0.1, 'm', 0.0, 100.0, 'arm length (theta = 0 is horizontal)'),
-    _f('plant.convection_beta', 0.002, '1/degC', 0.0, 1.0, 'convection rises as lambda (1 + beta dT)'),
+    _f('plant.convection_beta', 0.002, '1/degC', 0.0, 1.0,
+       'convection rises as lambda (1 + beta dT)'),
     _i('plant.encoder_counts_per_rev', 2048, 1, 2**30, 'encoder resolution'),
     _f('plant.ir.lag_s', 0.10, 's', 0.0, 100.0, 'first-order lag of the IR temperature sensors'),
     _f('plant.ir.noise_sigma_c', 0.15, 'degC', 0.0, 100.0, 'white noise on IR readings'),
@@ -168,11 +177,13 @@ def register(specs: Iterable[Spec]) -> None:
 register(COMMON + MODEL + PLANT)
 
 # Modules that own a section of the schema and register it on import.
-SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.bench_params', 'scp_ros.firmware_rig', 'scp_ros.mpc', 'scp_ros.nodes.parameters', 'scp_ros.safety', 'scp_ros.serial_link', 'scp_ros.virtual_device')
+SECTION_MODULES = ('scp_ros.bridge', 'scp_ros.bench_params', 'scp_ros.firmware_rig', 'scp_ros.mpc',
+                   'scp_ros.nodes.parameters', 'scp_ros.safety', 'scp_ros.serial_link',
+                   'scp_ros.virtual_device')
 
 
 def schema() -> dict[str, Spec]:
-    """The whole schema, with every section-owning module imported."""
+    """Return the whole schema, with every section-owning module imported."""
     import importlib
     for name in SECTION_MODULES:
         importlib.import_module(name)
@@ -199,12 +210,14 @@ def _read_document(path: Path) -> Mapping[str, Any]:
     except yaml.YAMLError as exc:
         raise ParamError(f'params file {path} is not valid YAML: {exc}') from None
     if not isinstance(doc, Mapping):
-        raise ParamError(f'params file {path}: expected a mapping of node names to ros__parameters')
+        raise ParamError(f'params file {path}: expected a mapping of node names to '
+                         'ros__parameters')
     return doc
 
 
 def read_params_file(path: str | Path, node_names: Iterable[str] = ()) -> dict[str, Any]:
-    """Read a ROS 2 params file: the ``/**`` section, then each named node's section on top.
+    """
+    Read a ROS 2 params file: the ``/**`` section, then each named node's section on top.
 
     Returns flat, unvalidated values. Sections of other nodes are ignored here (their keys are
     still checked by :func:`validate_file`).
@@ -217,7 +230,8 @@ def read_params_file(path: str | Path, node_names: Iterable[str] = ()) -> dict[s
         if entry is None:
             continue
         if not isinstance(entry, Mapping) or 'ros__parameters' not in entry:
-            raise ParamError(f"params file {path}: section '{section}' has no 'ros__parameters' mapping")
+            raise ParamError(f"params file {path}: section '{section}' has no "
+                             "'ros__parameters' mapping")
         flat.update(flatten(entry['ros__parameters'] or {}))
     return flat
 
@@ -246,7 +260,7 @@ def unknown_message(name: str, where: str = '') -> str:
 
 
 def defaults(sections: Iterable[str] | None = None) -> dict[str, Any]:
-    """Default values of the schema, optionally only of some sections ('' = top-level keys)."""
+    """Return the schema's default values, optionally only of some sections ('': top level)."""
     wanted = None if sections is None else set(sections)
     return {n: s.default for n, s in schema().items() if wanted is None or s.section in wanted}
 
@@ -254,7 +268,8 @@ def defaults(sections: Iterable[str] | None = None) -> dict[str, Any]:
 def cross_check(values: Mapping[str, Any], where: str = '') -> None:
     """Relations between parameters that single ranges cannot express."""
     at = f' in {where}' if where else ''
-    if 'model.T_max' in values and 'model.T_amb' in values and values['model.T_max'] <= values['model.T_amb']:
+    if ('model.T_max' in values and 'model.T_amb' in values
+            and values['model.T_max'] <= values['model.T_amb']):
         raise ParamError(f"parameter 'model.T_max'{at}: {values['model.T_max']} must be above "
                          f"model.T_amb = {values['model.T_amb']}")
     if 'safety.R' in values:
@@ -326,12 +341,15 @@ class PlantParams:
     theta_init: float
 
     @classmethod
-    def from_values(cls, values: Mapping[str, Any], model: ModelParams | None = None) -> 'PlantParams':
+    def from_values(cls, values: Mapping[str, Any],
+                    model: ModelParams | None = None) -> 'PlantParams':
         v = {**defaults(['model', 'plant']), **values}
         m = model or ModelParams.from_values(v)
         nominal = v['plant.nominal']
-        s = {p: (1.0 if nominal else v[f'plant.scale.{p}']) for p in ('R', 'C_th', 'lambda', 'b', 'k', 'c', 'J')}
-        mm = {p: (1.0 if nominal else v[f'plant.mismatch.{p}']) for p in ('C_th', 'lambda', 'R', 'c')}
+        s = {p: (1.0 if nominal else v[f'plant.scale.{p}'])
+             for p in ('R', 'C_th', 'lambda', 'b', 'k', 'c', 'J')}
+        mm = {p: (1.0 if nominal else v[f'plant.mismatch.{p}'])
+              for p in ('C_th', 'lambda', 'R', 'c')}
         b1 = BundleTruth(R=m.R * s['R'], C_th=m.C_th * s['C_th'], lam=m.lam * s['lambda'],
                          b=m.b * s['b'], k0=m.k * s['k'], c=m.c * s['c'])
         b2 = dataclasses.replace(b1, R=b1.R * mm['R'], C_th=b1.C_th * mm['C_th'],
@@ -379,7 +397,7 @@ class JointConfig:
         return {k[len(prefix):]: v for k, v in self.values.items() if k.startswith(prefix)}
 
     def with_values(self, **changes: Any) -> 'JointConfig':
-        """A copy with some dotted values replaced (keys use '__' for '.', e.g. plant__seed=3)."""
+        """Return a copy with some dotted values replaced ('__' stands for '.': plant__seed=3)."""
         upd = validate({k.replace('__', '.'): v for k, v in changes.items()}, 'override')
         merged = {**self.values, **upd}
         cross_check(merged, 'override')
@@ -387,15 +405,19 @@ class JointConfig:
 
 
 def default_config_path() -> Path:
-    """The shipped ``config/scp_joint.yaml``: the source tree, the ament index (colcon install),
-    or ``<prefix>/share/scp_ros/config`` of a plain ``pip install`` (venv, ``--user``, ``--prefix``).
+    """
+    Find the shipped ``config/scp_joint.yaml``.
+
+    Looked for in the source tree, the ament index (colcon install), or
+    ``<prefix>/share/scp_ros/config`` of a plain ``pip install`` (venv, ``--user``, ``--prefix``).
     """
     here = Path(__file__).resolve().parent
     relative = Path('share') / 'scp_ros' / 'config' / 'scp_joint.yaml'
     candidates = [here.parent / 'config' / 'scp_joint.yaml']
     try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('scp_ros')) / 'config' / 'scp_joint.yaml')
+        share = Path(get_package_share_directory('scp_ros'))
+        candidates.append(share / 'config' / 'scp_joint.yaml')
     except Exception:  # noqa: BLE001 - no ament index: the other places
         pass
     # pip puts data_files under the install prefix: <prefix>/lib/pythonX.Y/site-packages/scp_ros
@@ -413,7 +435,7 @@ def validate_file(path: str | Path) -> None:
     path = Path(path)
     for section, entry in _read_document(path).items():
         if isinstance(entry, Mapping) and 'ros__parameters' in entry:
-            validate(flatten(entry['ros__parameters'] or {}), f"{path} [{section}]")
+            validate(flatten(entry['ros__parameters'] or {}), f'{path} [{section}]')
 
 
 def load_config(path: str | Path | None = None, node_names: Iterable[str] = (),
