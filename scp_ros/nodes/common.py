@@ -1,7 +1,10 @@
-"""What every scp_ros node shares: parameters declared from the one schema (with descriptions
-and ranges, typos and bad values refused at start-up with the parameter's name), QoS profiles,
-diagnostics, callbacks guarded at the node boundary (:class:`GuardedNode`), and the ``main``
-wrapper (init, spin, clean shutdown with a safe last action).
+"""
+What every scp_ros node shares.
+
+Parameters declared from the one schema (with descriptions and ranges, typos and bad values
+refused at start-up with the parameter's name), QoS profiles, diagnostics, callbacks guarded at
+the node boundary (:class:`GuardedNode`), and the ``main`` wrapper (init, spin, clean shutdown
+with a safe last action).
 """
 from __future__ import annotations
 
@@ -15,21 +18,21 @@ import time
 import traceback
 from typing import Any, Callable, Iterable
 
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
-from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
-from ..params import ParamError, Spec, cross_check, schema, unknown_message
 from . import parameters as _node_parameters  # noqa: F401  (registers the nodes' sections)
+from ..params import cross_check, ParamError, schema, Spec, unknown_message
 
 # REP-2003. Publishers of streams: reliable and volatile, so `ros2 topic echo`, rosbag2 and
 # Foxglove get live data, not a replay; the depth covers a subscriber that lags for a while.
@@ -40,10 +43,12 @@ STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 # lockstep once the start-up handshake has matched them) and follow their publishers, so a
 # best-effort driver (SensorDataQoS) is taken too: see StreamSubscription.
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 # Commands and setpoints: reliable, volatile: what `ros2 topic pub` offers by default.
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 
 # Parameters rclpy itself owns; never reported as unknown.
 ROS_BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
@@ -57,7 +62,8 @@ def _descriptor(spec: Spec) -> ParameterDescriptor:
     d = ParameterDescriptor(description=f'{spec.description} [{spec.allowed()}]',
                             read_only=not spec.dynamic)
     if spec.type is float and spec.min is not None and spec.max is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max), step=0.0)]
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
+                                                     to_value=float(spec.max), step=0.0)]
     elif spec.type is int and spec.min is not None and spec.max is not None:
         d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=0)]
     if spec.choices:
@@ -66,7 +72,8 @@ def _descriptor(spec: Spec) -> ParameterDescriptor:
 
 
 class SchemaParameters:
-    """Declares a node's parameters from the schema and keeps their validated values.
+    """
+    Declares a node's parameters from the schema and keeps their validated values.
 
     Values come from the params file / command line overrides, validated by the schema (so an
     int where a float is expected is accepted, a string is refused with the parameter's name);
@@ -108,8 +115,8 @@ class SchemaParameters:
                     continue
                 return SetParametersResult(successful=False, reason=unknown_message(p.name))
             if not spec.dynamic:
-                return SetParametersResult(successful=False,
-                                           reason=f"parameter '{p.name}' is structural (read-only)")
+                return SetParametersResult(
+                    successful=False, reason=f"parameter '{p.name}' is structural (read-only)")
             try:
                 changed[p.name] = spec.check(p.value)
             except ParamError as exc:
@@ -125,10 +132,13 @@ class SchemaParameters:
 
 
 class StreamSubscription:
-    """A stream subscription whose reliability follows its publishers, as rosbag2's recorder
-    does: reliable while every publisher offers reliable, best effort as soon as one offers only
-    best effort (a reliable subscription would not match it at all). Checked every
-    ``FOLLOW_PERIOD`` s on the wall clock; switching recreates the subscription."""
+    """
+    A stream subscription whose reliability follows its publishers.
+
+    As rosbag2's recorder does: reliable while every publisher offers reliable, best effort as soon
+    as one offers only best effort (a reliable subscription would not match it at all). Checked
+    every ``FOLLOW_PERIOD`` s on the wall clock; switching recreates the subscription.
+    """
 
     FOLLOW_PERIOD = 0.5
 
@@ -138,7 +148,8 @@ class StreamSubscription:
         self.resolved = node.resolve_topic_name(topic)
         self.reliable = True
         self.sub = self._create()
-        node.create_timer(self.FOLLOW_PERIOD, self._follow, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        node.create_timer(self.FOLLOW_PERIOD, self._follow,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _create(self):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
@@ -148,7 +159,8 @@ class StreamSubscription:
         return self.node.create_subscription(self.msg_type, self.topic, self._callback, qos)
 
     def _follow(self) -> None:
-        offered = [i.qos_profile.reliability for i in self.node.get_publishers_info_by_topic(self.resolved)]
+        offered = [i.qos_profile.reliability
+                   for i in self.node.get_publishers_info_by_topic(self.resolved)]
         if not offered:
             return
         reliable = all(r == ReliabilityPolicy.RELIABLE for r in offered)
@@ -156,7 +168,8 @@ class StreamSubscription:
             self.reliable = reliable
             self.node.destroy_subscription(self.sub)
             self.sub = self._create()
-            self.node.get_logger().info(f"{self.resolved}: subscribed {'reliable' if reliable else 'best effort'} "
+            kind = 'reliable' if reliable else 'best effort'
+            self.node.get_logger().info(f'{self.resolved}: subscribed {kind} '
                                         'to match its publishers')
 
     def get_publisher_count(self) -> int:
@@ -164,7 +177,7 @@ class StreamSubscription:
 
     @property
     def callback(self) -> Callable:
-        """The callback as the executor calls it (through the node's guard, if any)."""
+        """Return the callback as the executor calls it (through the node's guard, if any)."""
         return self.sub.callback
 
 
@@ -184,17 +197,23 @@ def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus])
 
 
 def request_stop(exit_code: int = 0) -> None:
-    """End the node's spin loop after the current callback (then ``safe_stop`` runs); ``run``
-    returns the largest ``exit_code`` asked for. Callbacks use this instead of raising: the
-    executor logs and swallows exceptions from callbacks."""
+    """
+    End the node's spin loop after the current callback (then ``safe_stop`` runs).
+
+    ``run`` returns the largest ``exit_code`` asked for. Callbacks use this instead of raising:
+    the executor logs and swallows exceptions from callbacks.
+    """
     global _exit_code
     _exit_code = max(_exit_code, int(exit_code))
     _stop_requested.set()
 
 
 class GuardedNode(Node):
-    """A node whose every callback registered through ``create_subscription``, ``create_timer``
-    or ``create_service`` is guarded: rclpy's executors log and swallow a callback's exception,
+    """
+    A node whose every callback is guarded at the node boundary.
+
+    Every callback registered through ``create_subscription``, ``create_timer`` or
+    ``create_service`` is guarded: rclpy's executors log and swallow a callback's exception,
     which would leave the node alive but doing nothing. Here an exception calls the node's
     :meth:`fault_output` (its own zero heating) at once, is logged with its traceback, is
     counted and shown as ERROR on /diagnostics (see :meth:`guard_status`, for
@@ -211,27 +230,35 @@ class GuardedNode(Node):
 
     def __init__(self, node_name: str, **kwargs):
         if self.ON_CALLBACK_ERROR not in ('recover', 'exit'):
-            raise ValueError(f"ON_CALLBACK_ERROR must be 'recover' or 'exit', got {self.ON_CALLBACK_ERROR!r}")
+            raise ValueError("ON_CALLBACK_ERROR must be 'recover' or 'exit', "
+                             f'got {self.ON_CALLBACK_ERROR!r}')
         self.callback_errors = 0
         self.callback_error = ''
         self._callback_error_at = -math.inf
         super().__init__(node_name, **kwargs)
 
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
-        return super().create_subscription(msg_type, topic, self.guard(callback, f"subscription '{topic}'"),
+        return super().create_subscription(msg_type, topic,
+                                           self.guard(callback, f"subscription '{topic}'"),
                                            *args, **kwargs)
 
     def create_timer(self, timer_period_sec, callback, *args, **kwargs):
         name = getattr(callback, '__qualname__', repr(callback))
-        return super().create_timer(timer_period_sec, self.guard(callback, f'timer {name}'), *args, **kwargs)
+        return super().create_timer(timer_period_sec, self.guard(callback, f'timer {name}'),
+                                    *args, **kwargs)
 
     def create_service(self, srv_type, srv_name, callback, *args, **kwargs):
-        return super().create_service(srv_type, srv_name, self.guard(callback, f"service '{srv_name}'"),
+        return super().create_service(srv_type, srv_name,
+                                      self.guard(callback, f"service '{srv_name}'"),
                                       *args, **kwargs)
 
     def guard(self, callback: Callable, where: str) -> Callable:
-        """``callback`` wrapped: an exception goes to :meth:`callback_failed` instead of the
-        executor (a service answers with its response as it stands)."""
+        """
+        Wrap ``callback`` so that an exception goes to :meth:`callback_failed`.
+
+        The exception does not reach the executor (a service answers with its response as it
+        stands).
+        """
         def guarded(*args):
             try:
                 return callback(*args)
@@ -263,33 +290,43 @@ class GuardedNode(Node):
             else:
                 self.publish_guard_diagnostics()
         except Exception as inner:  # noqa: BLE001 - the error is logged above in any case
-            logger.error(f'diagnostics after the exception failed: {type(inner).__name__}: {inner}')
+            logger.error('diagnostics after the exception failed: '
+                         f'{type(inner).__name__}: {inner}')
 
     def fault_output(self) -> None:
-        """The node's own safe output after an exception (zero heating); nothing by default."""
+        """Send the node's safe output after an exception (zero heating); nothing by default."""
 
     def publish_guard_diagnostics(self) -> None:
         """For nodes without :class:`PacedDiagnostics`: publish their status now."""
 
     def guard_status(self, level: int, message: str) -> tuple[int, str]:
-        """The node's (level, message) with callback exceptions folded in: ERROR with the
-        exception text for ``GUARD_ERROR_HOLD`` s after the newest one, at least WARN after."""
+        """
+        Return the node's (level, message) with callback exceptions folded in.
+
+        ERROR with the exception text for ``GUARD_ERROR_HOLD`` s after the newest one, at least
+        WARN after.
+        """
         if not self.callback_errors:
             return level, message
         if time.monotonic() - self._callback_error_at <= self.GUARD_ERROR_HOLD:
             return ERROR, self.callback_error
         if level < WARN:
-            return WARN, f'{self.callback_errors} callback exception(s), last: {self.callback_error}'
+            return WARN, (f'{self.callback_errors} callback exception(s), '
+                          f'last: {self.callback_error}')
         return level, message
 
     def guard_values(self) -> dict[str, Any]:
-        return {'callback_errors': self.callback_errors, 'last_callback_error': self.callback_error,
+        return {'callback_errors': self.callback_errors,
+                'last_callback_error': self.callback_error,
                 'on_callback_error': self.ON_CALLBACK_ERROR}
 
 
 class ManagedNode(LifecycleNodeMixin, GuardedNode):
-    """A guarded lifecycle node (``rclpy.lifecycle``: ``ros2 lifecycle get/set`` and the
-    ``lifecycle_msgs`` services work on it) whose heating output is allowed only while active.
+    """
+    A guarded lifecycle node whose heating output is allowed only while active.
+
+    It is an ``rclpy.lifecycle`` node: ``ros2 lifecycle get/set`` and the ``lifecycle_msgs``
+    services work on it.
 
     Parameters are declared and validated when the node is built, so a typo in a params file
     still stops it at start-up (exit 2). The transitions, as ros2_control and nav2 users expect:
@@ -319,7 +356,7 @@ class ManagedNode(LifecycleNodeMixin, GuardedNode):
         """Build the core from the parameters; raise ParamError/ValueError/OSError to refuse."""
 
     def activate(self) -> None:
-        """Called when heating becomes allowed."""
+        """React to heating becoming allowed (a hook for subclasses; nothing by default)."""
 
     def cleanup(self) -> None:
         """Release what :meth:`configure` built (called with zero heating already sent)."""
@@ -339,13 +376,15 @@ class ManagedNode(LifecycleNodeMixin, GuardedNode):
         state = self.lifecycle_state
         if state == 'active':
             return level, message
-        why = f': {self.transition_error}' if self.transition_error and state == 'unconfigured' else ''
+        why = (f': {self.transition_error}'
+               if self.transition_error and state == 'unconfigured' else '')
         return max(level, WARN), f'lifecycle {state}{why}: zero heating'
 
     def autostart(self) -> None:
-        """configure + activate when ``<SECTION>.autostart``; ParamError if configure fails."""
+        """Configure and activate when ``<SECTION>.autostart``; ParamError if configure fails."""
         if not self.get_parameter(f'{self.SECTION}.autostart').value:
-            self.get_logger().info('autostart off: waiting in unconfigured (ros2 lifecycle set ... configure)')
+            self.get_logger().info('autostart off: waiting in unconfigured '
+                                   '(ros2 lifecycle set ... configure)')
             return
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise ParamError(self.transition_error or f'{self.get_name()}: configure failed')
@@ -362,7 +401,8 @@ class ManagedNode(LifecycleNodeMixin, GuardedNode):
             return TransitionCallbackReturn.FAILURE
         except Exception as exc:  # noqa: BLE001 - rclpy would turn it into a silent ERROR
             self.transition_error = f'configure raised {type(exc).__name__}: {exc}'
-            self.get_logger().error(self.transition_error + '\n' + ''.join(traceback.format_exception(exc)))
+            self.get_logger().error(self.transition_error + '\n'
+                                    + ''.join(traceback.format_exception(exc)))
             return TransitionCallbackReturn.ERROR
         self.configured = True
         self.transition_error = ''
@@ -410,9 +450,12 @@ def to_stamp(t: float) -> Time:
 
 
 class ReadyReporter:
-    """Reports a node's readiness on /diagnostics (value ``ready``), at once when it turns true:
-    ``plant_sim`` starts only when every node it waits for said so. ``ready()`` checks the
-    node's own endpoints are matched (discovery under load can take seconds)."""
+    """
+    Reports a node's readiness on /diagnostics (value ``ready``), at once when it turns true.
+
+    ``plant_sim`` starts only when every node it waits for said so. ``ready()`` checks the node's
+    own endpoints are matched (discovery under load can take seconds).
+    """
 
     def __init__(self, node: Node, ready: Callable[[], bool], publish: Callable[[], None]):
         self.ready = ready
@@ -427,9 +470,13 @@ class ReadyReporter:
 
 
 class PacedDiagnostics:
-    """Publishes a node's diagnostics about once per ``period`` s, preferably right after the
-    node's work for a sample (:meth:`after_sample`), so building the message never delays the
-    next sample's path through the loop; a timer publishes when no samples flow."""
+    """
+    Publishes a node's diagnostics about once per ``period`` s.
+
+    Preferably right after the node's work for a sample (:meth:`after_sample`), so building the
+    message never delays the next sample's path through the loop; a timer publishes when no samples
+    flow.
+    """
 
     IDLE_CHECK = 0.1   # s: a stalled loop delays diagnostics by at most this much
 
@@ -437,7 +484,8 @@ class PacedDiagnostics:
         self.publish = publish
         self.period = period
         self.last = -math.inf
-        node.create_timer(self.IDLE_CHECK, self._idle, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        node.create_timer(self.IDLE_CHECK, self._idle,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def after_sample(self) -> None:
         if time.monotonic() - self.last >= self.period:
@@ -464,11 +512,15 @@ def _interrupt(signum, frame):
 
 
 def run(node_factory: Callable[[], Node], args=None) -> int:
-    """``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
+    """
+    Run a node: init, spin, then its safe stop; return the exit code.
+
+    ``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
     ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
     configuration error (message printed, no traceback), 1 for a crash or a guarded callback's
     exception in a node that exits on one (:class:`GuardedNode`), else what ``request_stop``
-    asked for (0)."""
+    asked for (0).
+    """
     # rclpy's own handlers would shut the context down on SIGINT before the node could send its
     # last safe command; instead SIGINT and SIGTERM end the spin loop below.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -490,7 +542,8 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
         gc.collect()
         gc.freeze()
         # rclpy's first log call in a process indexes every loaded module for its caller lookup
-        # (~20-40 ms with numpy and scipy loaded): pay that here, not at the first warning of a run.
+        # (~20-40 ms with numpy and scipy loaded): pay that here, not at the first warning of a
+        # run.
         node.get_logger().info(f'spinning ({type(executor).__name__})')
         while not _stop_requested.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
