@@ -1,4 +1,5 @@
-"""``sensor_bridge``: the one boundary between the ROS graph and a device.
+"""
+``sensor_bridge``: the one boundary between the ROS graph and a device.
 
 Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
 ``bundle_{1,2}/temperature`` stamped with the frame's sample time (calibration and the Kalman
@@ -29,24 +30,29 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
+from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
+                     publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
+                     StreamSubscription, to_stamp, WARN)
 from ..bridge import FrameError, SampleProcessor
 from ..safety import SafetyLayer
-from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, ManagedNode, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status,
-                     publish_diagnostics, to_stamp)
 
 
 class SensorBridge(ManagedNode):
-    """A lifecycle node: configure builds the calibration, the safety layer and (serial) the
+    """
+    The bridge between the device and the graph, with the safety layer in between.
+
+    A lifecycle node: configure builds the calibration, the safety layer and (serial) the
     link, which then opens the port and shakes hands; only an active bridge lets heating through
-    (inactive: samples are still published, every duty sent is zero); cleanup closes the port."""
+    (inactive: samples are still published, every duty sent is zero); cleanup closes the port.
+    """
 
     ON_CALLBACK_ERROR = 'recover'   # the safety boundary stays up; zero until the next command
     SECTION = 'sensor_bridge'
 
     def __init__(self):
         super().__init__('sensor_bridge')
-        self.params = SchemaParameters(self, ['', 'model', 'bridge', 'sensor_bridge', 'serial', 'safety'])
+        self.params = SchemaParameters(self, ['', 'model', 'bridge', 'sensor_bridge', 'serial',
+                                              'safety'])
         v = self.params.values
         self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
@@ -66,14 +72,14 @@ class SensorBridge(ManagedNode):
         self.active_at_send: tuple[str, ...] = ()
         self.timed_out = False
         self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
-        # outgoing messages, filled in place each sample (building a message costs more than the work)
+        # outgoing messages, filled in place each sample (building one costs more than the work)
         self.msg_joint = JointState(name=[self.joint_name])
         self.msg_temp = [Temperature(variance=self.variance) for _ in (1, 2)]
         for i, m in enumerate(self.msg_temp, start=1):
             m.header.frame_id = f'{self.joint_name}/bundle_{i}'
         self.msg_pwm = Float64MultiArray()
-        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature', STREAM_PUB_QOS)
-                         for i in (1, 2)]
+        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature',
+                                               STREAM_PUB_QOS) for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.sub_cmd = StreamSubscription(self, Float64MultiArray, 'pwm_cmd', self._on_command)
@@ -89,7 +95,8 @@ class SensorBridge(ManagedNode):
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
-            self.sub_frame = StreamSubscription(self, Float64MultiArray, 'device/sample', self._on_frame)
+            self.sub_frame = StreamSubscription(self, Float64MultiArray, 'device/sample',
+                                                self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
@@ -111,16 +118,19 @@ class SensorBridge(ManagedNode):
         self.processor = self.safety = self.link = None
 
     def _now(self) -> float:
-        """Seconds on the clock the safety layer uses: the sample clock in sim time (so
-        lockstep runs repeat), else the monotonic wall clock."""
+        """
+        Return the time [s] on the clock the safety layer uses.
+
+        The sample clock in sim time (so lockstep runs repeat), else the monotonic wall clock.
+        """
         if self.sim_time:
             return self.t_sample if self.t_sample is not None else 0.0
         return time.monotonic()
 
     def _poll_serial(self) -> None:
         """Frames from the serial device; connection changes logged; zero first after a connect."""
-        from ..protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_TRIP_1, FLAG_TRIP_2,
-                                FLAG_WATCHDOG)
+        from ..protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT,
+                                FLAG_TRIP_1, FLAG_TRIP_2, FLAG_WATCHDOG)
         if self.link is None:          # unconfigured: the port stays closed
             return
         was_connected = self.link.state == 'connected'
@@ -139,14 +149,16 @@ class SensorBridge(ManagedNode):
                 self.last_error = text
         if self.link.state == 'connected' and not was_connected:
             self.device_clock_offset = None
-            if not self.sim_time:  # in lockstep every duty frame answers a sample: send none unasked
+            # in lockstep every duty frame answers a sample: send none unasked
+            if not self.sim_time:
                 self._send([0.0, 0.0])
         for frame in frames:
             if frame.flags & FLAG_WATCHDOG:
                 self.device_watchdog_samples += 1
             self.device_trip_samples += bool(frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2))
             self.device_clamp_samples += bool(frame.flags & FLAG_CLAMPED)
-            if frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2) and not self.device_flags & (FLAG_TRIP_1 | FLAG_TRIP_2):
+            trips = FLAG_TRIP_1 | FLAG_TRIP_2
+            if frame.flags & trips and not self.device_flags & trips:
                 self.diagnostics.now()
             self.device_flags = frame.flags
             if frame.flags & (FLAG_WATCHDOG | FLAG_TRIP_1 | FLAG_TRIP_2):
@@ -168,9 +180,12 @@ class SensorBridge(ManagedNode):
             self._log_warnings()
 
     def _device_clock_offset(self, t_device: float) -> float:
-        """Device clock -> ROS time, fixed at the first frame after each connect: samples keep
-        the device's spacing and are stamped in ROS time like plant_sim's (0 in sim time, where
-        the device clock is the sim clock)."""
+        """
+        Return the offset device clock -> ROS time, fixed at the first frame after each connect.
+
+        Samples keep the device's spacing and are stamped in ROS time like plant_sim's (0 in sim
+        time, where the device clock is the sim clock).
+        """
         if self.sim_time:
             return 0.0
         if self.device_clock_offset is None:
@@ -222,11 +237,15 @@ class SensorBridge(ManagedNode):
         self.diagnostics.after_sample()
 
     def _on_reset(self, request, response):
-        """~/reset: clear the latched trips unless a cause persists; on the serial backend the
-        device is asked to clear its own over-temperature trips too (it refuses while a bundle
-        is still hot, and its sample flags show the result)."""
+        """
+        Serve ~/reset: clear the latched trips unless a cause persists.
+
+        On the serial backend the device is asked to clear its own over-temperature trips too (it
+        refuses while a bundle is still hot, and its sample flags show the result).
+        """
         if self.safety is None:
-            response.success, response.message = False, f'not configured (lifecycle {self.lifecycle_state})'
+            response.success = False
+            response.message = f'not configured (lifecycle {self.lifecycle_state})'
             return response
         ok, text = self.safety.reset(self._now())
         if ok and self.serial and self.link.send_reset(3):
@@ -239,7 +258,8 @@ class SensorBridge(ManagedNode):
     def _on_enable(self, request, response):
         """~/enable: arm (true) or disarm (false) heating."""
         if self.safety is None:
-            response.success, response.message = False, f'not configured (lifecycle {self.lifecycle_state})'
+            response.success = False
+            response.message = f'not configured (lifecycle {self.lifecycle_state})'
             return response
         text = self.safety.arm(bool(request.data), self._now())
         self.get_logger().info(text)
@@ -248,17 +268,23 @@ class SensorBridge(ManagedNode):
         return response
 
     def _after_service(self) -> None:
-        """A changed state reaches the device now on the wall clock (in lockstep each duty
-        answers a sample: the next command carries it)."""
+        """
+        Send a changed state to the device now on the wall clock.
+
+        In lockstep each duty answers a sample: the next command carries it.
+        """
         self._log_warnings()
         if not self.sim_time and self.last_sent is not None:
             self._send(self.safety.output(self._now()))
         self.diagnostics.now()
 
     def _watch_clock(self) -> float:
-        """The command watchdog's clock: the sample clock in sim time (a lockstep plant waiting
-        for its answer holds still, and a zero sent then would answer the wrong sample), else
-        the monotonic wall clock."""
+        """
+        Return the time [s] on the command watchdog's clock.
+
+        The sample clock in sim time (a lockstep plant waiting for its answer holds still, and a
+        zero sent then would answer the wrong sample), else the monotonic wall clock.
+        """
         return self._now()
 
     def _send(self, duty) -> None:
@@ -267,7 +293,8 @@ class SensorBridge(ManagedNode):
         self.last_sent = duty
         self.active_at_send = self.safety.active if self.safety is not None else ()
         if self.serial:
-            if self.link is not None:    # False while disconnected: the device holds its outputs off
+            # False while disconnected: the device holds its outputs off
+            if self.link is not None:
                 self.link.write_duty(*duty)
         else:
             self.msg_pwm.data = duty
@@ -306,13 +333,18 @@ class SensorBridge(ManagedNode):
         self._log_warnings()
 
     def ready(self) -> bool:
-        """Topic backend: the device's frames and command input are matched. Serial: always (a
-        virtual device only opens its port once the graph is ready; the link reconnects)."""
+        """
+        Tell whether the bridge is ready for the graph to start.
+
+        Topic backend: the device's frames and command input are matched. Serial: always (a
+        virtual device only opens its port once the graph is ready; the link reconnects).
+        """
         if not self.active:
             return False
         if self.serial:
             return True
-        return self.sub_frame.get_publisher_count() > 0 and self.pub_pwm.get_subscription_count() > 0
+        return (self.sub_frame.get_publisher_count() > 0
+                and self.pub_pwm.get_subscription_count() > 0)
 
     def _diagnostics(self) -> None:
         if self.safety is None:
@@ -328,7 +360,8 @@ class SensorBridge(ManagedNode):
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out, 'safety': s_message,
-                  'armed': self.safety.armed, 'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
+                  'armed': self.safety.armed,
+                  'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
                   'latched': '; '.join(self.safety.latched()),
                   'duty_sent': self.last_sent, 'ready': self.ready(),
                   **{f'safety.{k}': c for k, c in counters.items()}, **self.guard_values()}
@@ -339,18 +372,22 @@ class SensorBridge(ManagedNode):
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
             from ..serial_link import device_protection_status
-            values.update({'link_state': self.link.state, 'device_watchdog_samples': self.device_watchdog_samples,
+            values.update({'link_state': self.link.state,
+                           'device_watchdog_samples': self.device_watchdog_samples,
                            'device': self.link.device.name if self.link.device else '',
-                           'device_flags': self.device_flags, 'device_trip_samples': self.device_trip_samples,
+                           'device_flags': self.device_flags,
+                           'device_trip_samples': self.device_trip_samples,
                            'device_clamp_samples': self.device_clamp_samples,
-                           'device_trip_limit': self.link.device_trip_limit, 'device_ceiling': self.link.device_ceiling,
+                           'device_trip_limit': self.link.device_trip_limit,
+                           'device_ceiling': self.link.device_ceiling,
                            **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
             d_level, d_message = device_protection_status(self.device_flags, self.link.device)
             if d_level > level or (d_level == level and d_level > OK):
                 level, message = max(level, d_level), d_message
             if self.link.state != 'connected':
                 level = ERROR
-                message = f'device disconnected ({self.link.state}): zero heating; {self.last_error}'
+                message = (f'device disconnected ({self.link.state}): zero heating; '
+                           f'{self.last_error}')
         if guard_level > level:
             level, message = guard_level, guard_message
         level, message = self.lifecycle_status(level, message)
@@ -359,8 +396,11 @@ class SensorBridge(ManagedNode):
                             [diagnostic_status(self, level, message, values, hardware)])
 
     def fault_output(self) -> None:
-        """After an exception or a lifecycle deactivate/cleanup: zero duties to the device (the
-        next command goes through the safety layer as usual)."""
+        """
+        Send zero duties to the device after an exception or a lifecycle deactivate/cleanup.
+
+        The next command goes through the safety layer as usual.
+        """
         self._send([0.0, 0.0])
 
     def safe_stop(self) -> None:
