@@ -1,4 +1,5 @@
-"""One run's samples (:class:`RunLog`) and the numbers judged on it (issue 3's metrics.json).
+"""
+One run's samples (:class:`RunLog`) and the numbers judged on it (issue 3's metrics.json).
 
 Angle errors use the TRUE angle over the profile's steady-state windows; temperatures are the
 TRUE bundle temperatures over the whole run; the stiffness error compares the TRUE joint
@@ -7,9 +8,8 @@ stiffness with the commanded one where a stiffness (or T_s) is commanded, inside
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
-from pathlib import Path
+import json
 
 import numpy as np
 
@@ -47,11 +47,13 @@ class RunLog:
         n = self.t.shape[0]
         for name in _ARRAYS:
             if getattr(self, name).shape[0] != n:
-                raise ValueError(f'RunLog.{name} has {getattr(self, name).shape[0]} rows, t has {n}')
+                rows = getattr(self, name).shape[0]
+                raise ValueError(f'RunLog.{name} has {rows} rows, t has {n}')
         self.steady_windows = [(float(a), float(b)) for a, b in self.steady_windows]
 
     def save_npz(self, path) -> None:
-        meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in _ARRAYS}
+        meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name not in _ARRAYS}
         np.savez_compressed(path, **{n: getattr(self, n) for n in _ARRAYS}, meta=json.dumps(meta))
 
     @classmethod
@@ -63,7 +65,7 @@ class RunLog:
         return cls(**arrays, **meta)
 
     def window_mask(self) -> np.ndarray:
-        """Samples inside any steady-state window (all samples when there is none)."""
+        """Return the mask of samples inside any steady-state window (all when there is none)."""
         if not self.steady_windows:
             return np.ones(self.t.shape, dtype=bool)
         mask = np.zeros(self.t.shape, dtype=bool)
@@ -73,7 +75,7 @@ class RunLog:
 
 
 def compute_metrics(log: RunLog) -> dict:
-    """The keys of issue 3's metrics.json for one run."""
+    """Compute the keys of issue 3's metrics.json for one run."""
     mask = log.window_mask()
     err = np.degrees(log.theta - log.theta_ref)[mask]
     temps = np.concatenate([log.T1, log.T2])

@@ -33,7 +33,7 @@ SIM = [
 
 SENSOR_BRIDGE = [
     Spec('sensor_bridge.autostart', bool, True, 'configure and activate the lifecycle node at '
-         'start (as nav2\'s lifecycle manager does); false: it waits unconfigured, zero heating, '
+         "start (as nav2's lifecycle manager does); false: it waits unconfigured, zero heating, "
          'for `ros2 lifecycle set`'),
     Spec('sensor_bridge.backend', str, 'topic', "device backend: 'topic' (device/* topics, e.g. "
          "plant_sim) or 'serial' (a microcontroller on a serial port)",
@@ -47,7 +47,7 @@ SENSOR_BRIDGE = [
 
 MPC_CONTROLLER = [
     Spec('mpc_controller.autostart', bool, True, 'configure and activate the lifecycle node at '
-         'start (as nav2\'s lifecycle manager does); false: it waits unconfigured for '
+         "start (as nav2's lifecycle manager does); false: it waits unconfigured for "
          '`ros2 lifecycle set`'),
     _f('mpc_controller.pairing_wait', 0.02, 's', 0.0, 10.0, 'wall time to wait for the '
        'temperatures carrying the stamp of a joint_states sample before using the newest ones'),

@@ -1,4 +1,5 @@
-"""``plant_sim``: the simulated rig (truth plant + emulated DAQ) as a device on ``device/*``.
+"""
+``plant_sim``: the simulated rig (truth plant + emulated DAQ) as a device on ``device/*``.
 
 Publishes one ``device/sample`` frame ``[t_s, counts, ir_1, ir_2]`` and ``sim/ground_truth`` per
 sample and holds the duties last received on ``device/pwm`` for one sample.
@@ -41,22 +42,23 @@ from __future__ import annotations
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
+from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, PacedDiagnostics,
+                     publish_diagnostics, request_stop, SchemaParameters, STREAM_PUB_QOS,
+                     StreamSubscription, to_stamp, WARN)
 from ..device_watchdog import DeviceWatchdog
 from ..params import JointConfig, ParamError
 from ..references import paper_disturbance
 from ..simulator import SimulatedRig
-from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, GuardedNode, PacedDiagnostics,
-                     SchemaParameters, StreamSubscription, diagnostic_status, publish_diagnostics,
-                     request_stop, to_stamp)
-from diagnostic_msgs.msg import DiagnosticArray
 
 
-# This package's nodes report readiness on /diagnostics; any other awaited node counts once present.
+# This package's nodes report readiness on /diagnostics; any other awaited node counts once
+# present.
 REPORTS_READY = ('sensor_bridge', 'mpc_controller', 'setpoint', 'recorder')
 
 
@@ -81,14 +83,16 @@ class PlantSim(GuardedNode):
         if v['sim.device'] == 'firmware':
             from ..firmware_rig import FirmwareRig
             self.device = FirmwareRig(
-                JointConfig(dict(v), 'ros parameters'), mode='lockstep' if self.lockstep else 'realtime',
+                JointConfig(dict(v), 'ros parameters'),
+                mode='lockstep' if self.lockstep else 'realtime',
                 on_sample=self._on_device_sample, max_samples=self.n_samples, record=False)
             self.rig = self.device
         elif v['sim.device'] == 'serial_pty':
             from ..virtual_device import VirtualDevice
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
-                timeout=v['sim.lockstep_timeout'] if self.lockstep else v['virtual_device.timeout'],
+                timeout=(v['sim.lockstep_timeout'] if self.lockstep
+                         else v['virtual_device.timeout']),
                 on_sample=self._on_device_sample, max_samples=self.n_samples)
             self.rig = self.device.rig
         else:
@@ -101,7 +105,8 @@ class PlantSim(GuardedNode):
         self.samples = 0
         self.last_error = ''
         self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
-        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth', STREAM_PUB_QOS)
+        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth',
+                                               STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -111,9 +116,10 @@ class PlantSim(GuardedNode):
         self.done = False
         self.wall_first_sample: float | None = None   # monotonic s
         self.wall_last_sample = 0.0
-        # outgoing messages, filled in place each sample (building a message costs more than the plant)
-        self.msg_clock, self.msg_sample, self.msg_truth = ClockMsg(), Float64MultiArray(), Float64MultiArray()
-        self.origin = 0.0   # s added to sample times: 0 in lockstep, ROS time of the start otherwise
+        # outgoing messages, filled in place each sample (building one costs more than the plant)
+        self.msg_clock = ClockMsg()
+        self.msg_sample, self.msg_truth = Float64MultiArray(), Float64MultiArray()
+        self.origin = 0.0  # s added to sample times: 0 in lockstep, else ROS time of the start
         self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
         self.ready_since = None
         self.ready_nodes: set[str] = set()
@@ -151,8 +157,9 @@ class PlantSim(GuardedNode):
             return
         if self.ready_since is None:
             self.ready_since = now
-            self.get_logger().info(f"graph ready, starting after {self.params['sim.start_delay']} s "
-                                   f"({'lockstep' if self.lockstep else 'wall clock'})")
+            clock = 'lockstep' if self.lockstep else 'wall clock'
+            self.get_logger().info('graph ready, starting after '
+                                   f"{self.params['sim.start_delay']} s ({clock})")
         if now - self.ready_since < self.params['sim.start_delay']:
             return
         self.destroy_timer(self.startup)
@@ -180,13 +187,17 @@ class PlantSim(GuardedNode):
         self.create_timer(0.05, self._device_watch, clock=self.wall)
 
     def _device_watch(self) -> None:
-        """Stop once the device has sent sim.duration worth of samples; end with an error if the
-        rig emulator died (the firmware device's ``error``)."""
+        """
+        Stop once the device has sent sim.duration worth of samples.
+
+        End with an error if the rig emulator died (the firmware device's ``error``).
+        """
         error = getattr(self.device, 'error', None)
         if error:
             raise RuntimeError(f'{self.device_kind}: {error}')
         if self.device.finished:
-            self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s')
+            self.get_logger().info(f'simulation done: {self.samples} samples, '
+                                   f't = {self.rig.t:.3f} s')
             self._diagnostics()
             request_stop()
 
@@ -204,8 +215,8 @@ class PlantSim(GuardedNode):
         trips = self.watchdog.trips
         self.duty = self.watchdog.duty(time.monotonic())
         if self.watchdog.trips != trips:
-            self.last_error = (f"device watchdog: no device/pwm for {self.params['sim.device_timeout']} s: "
-                               'zero heating')
+            self.last_error = ('device watchdog: no device/pwm for '
+                               f"{self.params['sim.device_timeout']} s: zero heating")
             self.get_logger().warn(self.last_error)
             self.diagnostics.now()
         self._apply()
@@ -216,7 +227,8 @@ class PlantSim(GuardedNode):
         self.lockstep_timer.cancel()
         if self.waiting:
             self.lockstep_timeouts += 1
-            self.last_error = (f'lockstep: no device/pwm within {self.params["sim.lockstep_timeout"]} s '
+            self.last_error = ('lockstep: no device/pwm within '
+                               f"{self.params['sim.lockstep_timeout']} s "
                                f'of the sample at t = {self.rig.t:.3f} s')
             self.get_logger().warn(self.last_error + '; advancing with zero heating')
             self.duty = np.zeros(2)
@@ -230,16 +242,23 @@ class PlantSim(GuardedNode):
                 self.ready_nodes.add(status.name)
 
     def _graph_ready(self) -> bool:
-        """The awaited nodes are up and every subscription the graph knows of for this node's
-        streams is matched (discovery alone would let the first samples get lost)."""
+        """
+        Tell whether the graph is ready for the first sample.
+
+        The awaited nodes are up and every subscription the graph knows of for this node's
+        streams is matched (discovery alone would let the first samples get lost).
+        """
         ns = self.get_namespace()
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
         if not all(n in present for n in self.wait_for) or self.ready_nodes != self.awaited:
             return False
         if self.device is not None:  # samples go out on the pty: only the truth stream here
-            return self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth')
-        return (self.pub_sample.get_subscription_count() >= max(1, self.count_subscribers('device/sample'))
-                and self.pub_truth.get_subscription_count() >= self.count_subscribers('sim/ground_truth'))
+            return (self.pub_truth.get_subscription_count()
+                    >= self.count_subscribers('sim/ground_truth'))
+        return (self.pub_sample.get_subscription_count()
+                >= max(1, self.count_subscribers('device/sample'))
+                and self.pub_truth.get_subscription_count()
+                >= self.count_subscribers('sim/ground_truth'))
 
     def _advance(self) -> None:
         self._apply()
@@ -257,7 +276,8 @@ class PlantSim(GuardedNode):
         if self.n_samples is not None and self.samples >= self.n_samples:
             if not self.done:
                 self.done = True
-                self.get_logger().info(f'simulation done: {self.samples} samples, t = {self.rig.t:.3f} s, '
+                self.get_logger().info(f'simulation done: {self.samples} samples, '
+                                       f't = {self.rig.t:.3f} s, '
                                        f'{self.lockstep_timeouts} lockstep timeouts')
                 self._diagnostics()
                 # Stay a moment, so reliable delivery of the last samples can complete.
@@ -314,8 +334,10 @@ class PlantSim(GuardedNode):
         if self.device is not None:
             hardware = f'simulated rig, {self.device_kind} {self.device.path}'
             values.update({f'device.{k}': n for k, n in self.device.counters.items()})
-            values.update({f'device.frames_{k}': n for k, n in self.device.parser.counters.items()})
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values, hardware)])
+            values.update({f'device.frames_{k}': n
+                           for k, n in self.device.parser.counters.items()})
+        publish_diagnostics(self, self.pub_diag,
+                            [diagnostic_status(self, level, message, values, hardware)])
 
     def fault_output(self) -> None:
         """After an exception: zero heating from here on."""
