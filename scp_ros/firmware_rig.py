@@ -1,4 +1,5 @@
-"""The shipped firmware driving the simulated joint: the rig emulator plus the truth plant.
+"""
+The shipped firmware driving the simulated joint: the rig emulator plus the truth plant.
 
 :class:`FirmwareRig` starts ``firmware/emulator/build/scp_rig_emu`` (the firmware ELF on an
 emulated ATmega328P, libsimavr) and is the physics on the other end of its control channel:
@@ -28,19 +29,19 @@ executes until the AVR's next reset: only the hardware watchdog can end it).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
 import socket
 import subprocess
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from . import protocol
-from .params import JointConfig, ParamError, Spec, register
+from .params import JointConfig, ParamError, register, Spec
 from .plant import TruthPlant
 from .sensors import EmulatedDAQ, encoder_counts
 
@@ -60,7 +61,7 @@ FIRMWARE = [
     Spec('firmware.slice', float, 0.001, 'emulated time between exchanges with the truth '
          'plant (encoder and IR inputs held, gate duties averaged over a slice)', 's', 1e-4, 0.01),
     Spec('firmware.hold_timeout', float, 2.0, 'lockstep: wall time the emulator holds after a '
-         'sample frame for the host\'s duty frame before it runs on', 's', 1e-3, 60.0),
+         "sample frame for the host's duty frame before it runs on", 's', 1e-3, 60.0),
 ]
 register(FIRMWARE)
 
@@ -76,12 +77,18 @@ def mlx_raw(temperature_c: float) -> int:
 
 
 def build(quiet: bool = True) -> tuple[Path, Path]:
-    """``make`` the firmware and the emulator of this checkout (quick when up to date); returns
-    ``(elf, emulator)``. Raises RuntimeError with make's output when a build fails."""
+    """
+    Build the firmware and the emulator of this checkout with ``make``; return their paths.
+
+    Quick when up to date; returns ``(elf, emulator)``. Raises RuntimeError with make's output
+    when a build fails.
+    """
     for folder in (REPO / 'firmware', REPO / 'firmware' / 'emulator'):
-        proc = subprocess.run(['make', '-C', str(folder)], capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(['make', '-C', str(folder)], capture_output=True, text=True,
+                              timeout=600)
         if proc.returncode != 0:
-            raise RuntimeError(f'make -C {folder} failed:\n{proc.stdout[-3000:]}{proc.stderr[-3000:]}')
+            raise RuntimeError(f'make -C {folder} failed:\n'
+                               f'{proc.stdout[-3000:]}{proc.stderr[-3000:]}')
     return DEFAULT_ELF, DEFAULT_EMULATOR
 
 
@@ -105,7 +112,8 @@ class DeviceLine:
 
 
 class FirmwareRig:
-    """The emulated board running the firmware, wired to the truth plant.
+    """
+    The emulated board running the firmware, wired to the truth plant.
 
     ``on_sample(frame, ground_truth, duty)`` is called for each sample frame the device sends,
     before the host can read it (e.g. to publish ``/clock`` and ``sim/ground_truth``);
@@ -113,14 +121,17 @@ class FirmwareRig:
     frame's device time. After ``max_samples`` sample frames the emulator stops (the last
     frame is not delivered) and :attr:`finished` is set. With ``record`` (tests) every slice's
     gate duties and every device line are kept (:meth:`duties`, :meth:`frames`; 1000 entries per
-    emulated second), else only the newest."""
+    emulated second), else only the newest.
+    """
 
     def __init__(self, config: JointConfig, link: str | None = None, mode: str = 'lockstep',
-                 elf: str | None = None, emulator: str | None = None, hold_timeout: float | None = None,
-                 slice_s: float | None = None, boot_on_open: bool | None = None,
-                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None] | None = None,
+                 elf: str | None = None, emulator: str | None = None,
+                 hold_timeout: float | None = None, slice_s: float | None = None,
+                 boot_on_open: bool | None = None,
+                 on_sample: Callable[[protocol.SampleFrame, list[float], np.ndarray], None]
+                 | None = None,
                  max_samples: int | None = None, log_path: str | None = None, record: bool = True):
-        """``log_path``: the emulator's stderr (default: next to the pty link, ``<link>.emu.log``)."""
+        """``log_path``: the emulator's stderr (default: ``<link>.emu.log`` by the pty link)."""
         v: Mapping[str, Any] = config.values
         if mode not in MODES:
             raise ParamError(f"firmware rig mode must be one of {', '.join(MODES)}, not '{mode}'")
@@ -130,9 +141,10 @@ class FirmwareRig:
         for name, path in (('firmware.elf', self.elf), ('firmware.emulator', self.emulator)):
             if not path.is_file():
                 raise ParamError(f"parameter '{name}': {path} does not exist "
-                                 f"(build it: make -C firmware && make -C firmware/emulator)")
+                                 '(build it: make -C firmware && make -C firmware/emulator)')
         self.link = (link if link is not None else v.get('firmware.link', '')) or None
-        self.hold_timeout = hold_timeout if hold_timeout is not None else v.get('firmware.hold_timeout', 2.0)
+        self.hold_timeout = (hold_timeout if hold_timeout is not None
+                             else v.get('firmware.hold_timeout', 2.0))
         self.slice_s = slice_s if slice_s is not None else v.get('firmware.slice', 0.001)
         self.slice_cycles = int(round(self.slice_s * F_CPU))
         self.boot_on_open = mode == 'lockstep' if boot_on_open is None else boot_on_open
@@ -155,7 +167,8 @@ class FirmwareRig:
         self.resets = 0
         self.host_bytes = 0
         self.samples = 0
-        self.duty_log: list[tuple[float, float, float, int]] = []   # (t, d1, d2, host_bytes) per slice
+        # (t, d1, d2, host_bytes) per slice
+        self.duty_log: list[tuple[float, float, float, int]] = []
         self.lines: list[DeviceLine] = []
         self.loop_time: LoopTime | None = None
         self.finished = False
@@ -172,7 +185,8 @@ class FirmwareRig:
     # -- running --------------------------------------------------------------------------
     @property
     def counters(self) -> dict[str, int]:
-        return {'samples_sent': self.samples, 'avr_resets': self.resets, 'host_bytes': self.host_bytes}
+        return {'samples_sent': self.samples, 'avr_resets': self.resets,
+                'host_bytes': self.host_bytes}
 
     @property
     def path(self) -> str:
@@ -193,8 +207,9 @@ class FirmwareRig:
         if self.boot_on_open:
             cmd.append('--boot-on-open')
         with open(self.log_path, 'ab') as log:
-            self._proc = subprocess.Popen(cmd, pass_fds=[theirs.fileno()], stdin=subprocess.DEVNULL,
-                                          stdout=subprocess.DEVNULL, stderr=log)
+            self._proc = subprocess.Popen(cmd, pass_fds=[theirs.fileno()],
+                                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                          stderr=log)
         theirs.close()
         self._sock = ours
         self._io = ours.makefile('rb')   # buffered reads; replies go out with sendall
@@ -233,7 +248,7 @@ class FirmwareRig:
         return self.loop_time
 
     def log_text(self) -> str:
-        """The emulator's stderr so far."""
+        """Return the emulator's stderr so far."""
         return self._stderr_tail()
 
     def __enter__(self) -> 'FirmwareRig':
@@ -244,13 +259,19 @@ class FirmwareRig:
         self.stop()
 
     def hang_bus(self, sensor: int) -> None:
-        """Hold the I2C bus (SCL low) at thermometer ``sensor``'s next transaction, until the
-        AVR's next reset."""
+        """
+        Hold the I2C bus (SCL low) at thermometer ``sensor``'s next transaction.
+
+        It stays held until the AVR's next reset.
+        """
         self._hang[sensor] = True
 
     def hang_cpu(self) -> None:
-        """Stop the CPU from the next slice on (a hung firmware: Timer1 keeps its PWM, the
-        watchdog runs) until the AVR's next reset."""
+        """
+        Stop the CPU from the next slice on, until the AVR's next reset.
+
+        A hung firmware: Timer1 keeps its PWM, the watchdog runs.
+        """
         self._hang_cpu = True
 
     def wait_until(self, t: float, wall_timeout: float = 60.0) -> None:
@@ -305,7 +326,8 @@ class FirmwareRig:
         for i in range(2):
             code = FAULT_CODES.get(self.sensor_faults[i])
             if code is None:
-                raise ValueError(f'sensor_faults[{i}] must be one of {sorted(k for k in FAULT_CODES if k)}'
+                kinds = sorted(k for k in FAULT_CODES if k)
+                raise ValueError(f'sensor_faults[{i}] must be one of {kinds}'
                                  f' or None, not {self.sensor_faults[i]!r}')
             if self._hang[i]:
                 code, self._hang[i] = HUNG_BUS, False
@@ -321,8 +343,12 @@ class FirmwareRig:
         self._reply(f'{counts} {codes[0]} {codes[1]} {int(hang)}\n')
 
     def _on_thermometers(self) -> None:
-        """The firmware starts a sample: both IR readings now (the package's sensor model, one
-        noise draw per sample as the emulated DAQ of the other backends)."""
+        """
+        Answer the firmware starting a sample with both IR readings now.
+
+        The readings come from the package's sensor model, one noise draw per sample as the
+        emulated DAQ of the other backends.
+        """
         dt = 0.0 if self._ir_t is None else self.plant.t - self._ir_t
         self._ir_t = self.plant.t
         raw = []
@@ -360,10 +386,15 @@ class FirmwareRig:
     def frames(self, kind: type | None = None, since: float = 0.0) -> list[DeviceLine]:
         """Device lines from emulated time ``since`` on, optionally only frames of ``kind``."""
         with self._lock:
-            return [ln for ln in self.lines if ln.t >= since and (kind is None or isinstance(ln.frame, kind))]
+            return [ln for ln in self.lines
+                    if ln.t >= since and (kind is None or isinstance(ln.frame, kind))]
 
     def duties(self, since: float = 0.0) -> list[tuple[float, float, float, int]]:
-        """``(t, d1, d2, host_bytes)`` per slice from emulated time ``since`` on: the gate
-        duties over the slice ending at ``t`` and the bytes received from the host by then."""
+        """
+        Return ``(t, d1, d2, host_bytes)`` per slice from emulated time ``since`` on.
+
+        The gate duties over the slice ending at ``t`` and the bytes received from the host by
+        then.
+        """
         with self._lock:
             return [d for d in self.duty_log if d[0] >= since]
