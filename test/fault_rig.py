@@ -1,11 +1,15 @@
-"""A simulated rig with an injectable IR sensor fault: the truth plant of scp_ros.simulator with
-one reading replaced by a faulty one from an onset time on. Used by the safety layer's property
-test and by the wall-clock test rig process (test/fault_rig_node.py)."""
+"""
+A simulated rig with an injectable IR sensor fault.
+
+The truth plant of scp_ros.simulator with one reading replaced by a faulty one from an onset
+time on. Used by the safety layer's property
+test and by the wall-clock test rig process (test/fault_rig_node.py).
+"""
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import random
-from dataclasses import dataclass
 
 from scp_ros.params import load_config
 from scp_ros.simulator import SimulatedRig
@@ -15,10 +19,13 @@ KINDS = ('none', 'stuck', 'frozen', 'scaled', 'lagged', 'falling')
 
 @dataclass(frozen=True)
 class SensorFault:
-    """``kind`` on sensor ``bundle`` (1 or 2) from ``onset`` s on, with ``value``:
+    """
+    A fault ``kind`` on sensor ``bundle`` (1 or 2) from ``onset`` s on, with ``value``.
+
     stuck: the reading [degC]; scaled: gain on the rise above ambient; lagged: first-order lag
     [s] of the reading behind the true temperature (the sensor's own noise stays); falling: rate
-    [degC/s] subtracted from the reading; frozen, none: unused."""
+    [degC/s] subtracted from the reading; frozen, none: unused.
+    """
 
     kind: str = 'none'
     bundle: int = 2
@@ -40,7 +47,7 @@ class FaultySensor:
         self.held: float | None = None
 
     def read(self, t: float, y: float, T_true: float) -> float:
-        """The reading at ``t`` [s] for the healthy reading ``y`` and the true ``T_true`` [degC]."""
+        """Return the reading at ``t`` [s] for the healthy ``y`` and the true ``T_true`` [degC]."""
         f = self.fault
         if f.kind == 'none' or t < f.onset:
             return y
@@ -62,7 +69,7 @@ class FaultySensor:
 
 def truth_config(scale: dict[str, float] | None = None, mismatch: dict[str, float] | None = None,
                  noise: float = 0.15, seed: int = 0):
-    """The default config with the truth plant's factors replaced (model.* untouched)."""
+    """Return the default config with the truth plant's factors replaced (model.* untouched)."""
     over = {'plant.seed': seed, 'plant.ir.noise_sigma_c': noise}
     for p, x in (scale or {}).items():
         over[f'plant.scale.{p}'] = x
@@ -72,14 +79,17 @@ def truth_config(scale: dict[str, float] | None = None, mismatch: dict[str, floa
 
 
 class FaultRig:
-    """SimulatedRig whose frame carries the faulty reading; ``true_max`` tracks the hottest
-    true bundle temperature."""
+    """
+    SimulatedRig whose frame carries the faulty reading.
+
+    ``true_max`` tracks the hottest true bundle temperature.
+    """
 
     def __init__(self, config, fault: SensorFault = SensorFault()):
         self.rig = SimulatedRig(config)
         v = config.values
-        self.sensor = FaultySensor(fault, v['model.T_amb'], self.rig.Ts, v['plant.ir.noise_sigma_c'],
-                                   v['plant.seed'])
+        self.sensor = FaultySensor(fault, v['model.T_amb'], self.rig.Ts,
+                                   v['plant.ir.noise_sigma_c'], v['plant.seed'])
         self.index = 1 + fault.bundle
         self.true_max = -math.inf
 

@@ -1,7 +1,10 @@
-"""A small test rig process for the wall-clock safety runs: the truth plant with an injectable
-IR fault (test/fault_rig.py) offered as the device on ``device/sample`` / ``device/pwm``, with
-the firmware's watchdog (no duty for 0.25 s: zero heating). Every sample's true temperatures go
-to ``--truth`` (CSV ``t,theta,T1,T2,duty1,duty2``, rad and degC), so the test knows how hot the bundles really got.
+"""
+A small test rig process for the wall-clock safety runs.
+
+The truth plant with an injectable IR fault (test/fault_rig.py) offered as the device on
+``device/sample`` / ``device/pwm``, with the firmware's watchdog (no duty for 0.25 s: zero
+heating). Every sample's true temperatures go to ``--truth`` (CSV ``t,theta,T1,T2,duty1,duty2``,
+rad and degC), so the test knows how hot the bundles really got.
 
     python test/fault_rig_node.py --config F --truth out.csv [--fault frozen --bundle 2 --onset 3]
         [--set plant.scale.R=0.85 ...] --ros-args -r __ns:=/scp
@@ -9,20 +12,19 @@ to ``--truth`` (CSV ``t,theta,T1,T2,duty1,duty2``, rad and degC), so the test kn
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from fault_rig import FaultRig, KINDS, SensorFault  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
-
-from fault_rig import KINDS, FaultRig, SensorFault  # noqa: E402
 from scp_ros.nodes.common import SENSOR_QOS, STREAM_PUB_QOS  # noqa: E402
 from scp_ros.params import load_config  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 DEVICE_TIMEOUT = 0.25  # s, as the firmware's watchdog
 
@@ -35,7 +37,8 @@ class FaultRigNode(Node):
             key, value = item.split('=', 1)
             overrides[key] = float(value)
         self.config = load_config(args.config, overrides=overrides)
-        self.rig = FaultRig(self.config, SensorFault(args.fault, args.bundle, args.onset, args.value))
+        self.rig = FaultRig(self.config,
+                            SensorFault(args.fault, args.bundle, args.onset, args.value))
         self.duty = [0.0, 0.0]
         self.t_duty = None
         self.truth = open(args.truth, 'w', buffering=1)
@@ -57,11 +60,13 @@ class FaultRigNode(Node):
                 return
             self.started = time.monotonic()
         now = time.monotonic()
-        duty = self.duty if self.t_duty is not None and now - self.t_duty <= DEVICE_TIMEOUT else [0.0, 0.0]
+        fresh = self.t_duty is not None and now - self.t_duty <= DEVICE_TIMEOUT
+        duty = self.duty if fresh else [0.0, 0.0]
         self.rig.apply(duty)
         frame = self.rig.frame()
         _, theta, _, T1, T2, _ = self.rig.rig.ground_truth()
-        self.truth.write(f'{frame[0]:.3f},{theta:.6f},{T1:.4f},{T2:.4f},{duty[0]:.5f},{duty[1]:.5f}\n')
+        self.truth.write(f'{frame[0]:.3f},{theta:.6f},{T1:.4f},{T2:.4f},'
+                         f'{duty[0]:.5f},{duty[1]:.5f}\n')
         self.msg.data = [float(x) for x in frame]
         self.pub.publish(self.msg)
 
@@ -74,7 +79,8 @@ def main() -> int:
     ap.add_argument('--bundle', type=int, default=2, choices=(1, 2))
     ap.add_argument('--onset', type=float, default=0.0)
     ap.add_argument('--value', type=float, default=0.0)
-    ap.add_argument('--set', action='append', default=[], help='KEY=VALUE override of the truth config')
+    ap.add_argument('--set', action='append', default=[],
+                    help='KEY=VALUE override of the truth config')
     args, ros_args = ap.parse_known_args()
     rclpy.init(args=ros_args)
     node = FaultRigNode(args)

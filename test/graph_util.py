@@ -51,7 +51,8 @@ class Graph:
     """Node processes of one test; ``stop()`` always ends all of them."""
 
     def __init__(self, tmp_path: Path, domain: int):
-        assert 10 <= domain <= 159, 'graph tests use ROS domains 10-49 (test_graph), 120-159 (test_safety_graph)'
+        assert 10 <= domain <= 159, ('graph tests use ROS domains 10-49 (test_graph), '
+                                     '120-159 (test_safety_graph)')
         self.dir = tmp_path
         self.env = ros_env(domain)
         self.procs: dict[str, subprocess.Popen] = {}

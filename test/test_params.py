@@ -1,13 +1,14 @@
 """The params schema and loader: defaults, typed objects, and a named error for each bad case."""
 import pytest
 
-from scp_ros.params import ParamError, load_config, read_params_file, schema
+from scp_ros.params import load_config, ParamError, read_params_file, schema
 
 
 def test_shipped_config_loads_with_design_defaults(config_path):
     cfg = load_config(config_path)
     m = cfg.model
-    assert (m.R, m.C_th, m.lam, m.b, m.k, m.c, m.r) == (3.4, 7.81, 0.651, 176.49, 319.0, 0.0798, 0.025)
+    assert ((m.R, m.C_th, m.lam, m.b, m.k, m.c, m.r)
+            == (3.4, 7.81, 0.651, 176.49, 319.0, 0.0798, 0.025))
     assert (m.J, m.T_amb, m.T_max, m.V_supply, m.P_max) == (1.2e-4, 25.0, 80.0, 30.0, 75.0)
     assert cfg.sample_time == pytest.approx(0.04)
     p = cfg.plant
@@ -20,7 +21,8 @@ def test_shipped_config_loads_with_design_defaults(config_path):
 
 def test_table_i_is_verbatim(config_path):
     m = load_config(config_path.parent / 'table_i.yaml').model
-    assert (m.R, m.C_th, m.lam, m.b, m.k, m.c, m.r) == (3.4, 7.81, 0.03, 176.49, 319.0, 0.03, 0.025)
+    assert ((m.R, m.C_th, m.lam, m.b, m.k, m.c, m.r)
+            == (3.4, 7.81, 0.03, 176.49, 319.0, 0.03, 0.025))
 
 
 def test_every_spec_has_description_and_default_in_range():
