@@ -1,6 +1,9 @@
-"""sensor_bridge and mpc_controller are managed (lifecycle) nodes: active after a plain start
-(autostart), zero heating when deactivated, unconfigured until told with autostart off, and
-``lifecycle_msgs`` services as ``ros2 lifecycle get/set`` uses them."""
+"""
+sensor_bridge and mpc_controller are managed (lifecycle) nodes.
+
+Active after a plain start (autostart), zero heating when deactivated, unconfigured until told with
+autostart off, and ``lifecycle_msgs`` services as ``ros2 lifecycle get/set`` uses them.
+"""
 from __future__ import annotations
 
 import math
@@ -59,7 +62,8 @@ class LifecycleClient:
 
     def state(self, node):
         from lifecycle_msgs.srv import GetState
-        return self.call(GetState, f'/scp/{node}/get_state', GetState.Request()).current_state.label
+        response = self.call(GetState, f'/scp/{node}/get_state', GetState.Request())
+        return response.current_state.label
 
     def change(self, node, transition_id):
         from lifecycle_msgs.msg import Transition
@@ -85,12 +89,13 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
         assert t.state('mpc_controller') == 'active', (tmp_path / 'controller.log').read_text()
         assert t.state('sensor_bridge') == 'active', (tmp_path / 'bridge.log').read_text()
         cmds, pwm = [], []
-        t.node.create_subscription(Float64MultiArray, '/scp/pwm_cmd', lambda m: cmds.append(list(m.data)),
-                                   COMMAND_QOS)
-        t.node.create_subscription(Float64MultiArray, '/scp/device/pwm', lambda m: pwm.append(list(m.data)),
-                                   COMMAND_QOS)
+        t.node.create_subscription(Float64MultiArray, '/scp/pwm_cmd',
+                                   lambda m: cmds.append(list(m.data)), COMMAND_QOS)
+        t.node.create_subscription(Float64MultiArray, '/scp/device/pwm',
+                                   lambda m: pwm.append(list(m.data)), COMMAND_QOS)
         js = t.node.create_publisher(JointState, '/scp/joint_states', COMMAND_QOS)
-        temps = [t.node.create_publisher(Temperature, f'/scp/bundle_{i}/temperature', COMMAND_QOS) for i in (1, 2)]
+        temps = [t.node.create_publisher(Temperature, f'/scp/bundle_{i}/temperature', COMMAND_QOS)
+                 for i in (1, 2)]
         angle = t.node.create_publisher(Float64, '/scp/setpoint/angle', COMMAND_QOS)
         t.spin(10.0, lambda: js.get_subscription_count() and angle.get_subscription_count())
         angle.publish(Float64(data=math.radians(5.0)))
@@ -98,8 +103,8 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
         def feed(n):
             for _ in range(n):
                 stamp = t.node.get_clock().now().to_msg()
-                js.publish(JointState(header=Header(stamp=stamp), name=['scp_joint'], position=[0.0],
-                                      velocity=[0.0]))
+                js.publish(JointState(header=Header(stamp=stamp), name=['scp_joint'],
+                                      position=[0.0], velocity=[0.0]))
                 for pub in temps:
                     pub.publish(Temperature(header=Header(stamp=stamp), temperature=30.0))
                 t.spin(0.04)
@@ -133,10 +138,12 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
 def test_autostart_off_waits_unconfigured_until_told(tmp_path):
     from lifecycle_msgs.msg import Transition
     domain = 99
-    proc = _start(tmp_path, 'controller', 'mpc_controller', domain, **{'mpc_controller.autostart': False})
+    proc = _start(tmp_path, 'controller', 'mpc_controller', domain,
+                  **{'mpc_controller.autostart': False})
     t = LifecycleClient(domain)
     try:
-        assert t.state('mpc_controller') == 'unconfigured', (tmp_path / 'controller.log').read_text()
+        log = tmp_path / 'controller.log'
+        assert t.state('mpc_controller') == 'unconfigured', log.read_text()
         assert t.change('mpc_controller', Transition.TRANSITION_CONFIGURE)
         assert t.state('mpc_controller') == 'inactive'
         assert t.change('mpc_controller', Transition.TRANSITION_ACTIVATE)

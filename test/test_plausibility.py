@@ -1,11 +1,14 @@
-"""Plausibility monitor in the safety layer: each check on its own, then a property test against
-a true-temperature oracle (the truth plant) with model errors, noise and random sensor faults."""
+"""
+Plausibility monitor in the safety layer: each check on its own, then a property test.
 
-import numpy as np
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+The property test runs against a true-temperature oracle (the truth plant) with model errors,
+noise and random sensor faults.
+"""
 
 from fault_rig import FaultRig, SensorFault, truth_config
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
+import numpy as np
 from scp_ros.bridge import SampleProcessor
 from scp_ros.params import defaults
 from scp_ros.safety import ERROR, SafetyLayer
@@ -14,8 +17,11 @@ T_MAX = defaults()['safety.T_max']
 
 
 def closed_loop(config, fault, commands, seconds):
-    """``commands(t) -> [d1, d2]`` through the safety layer into the faulty rig; returns the rig,
-    the layer, the time of the first fault (None) and the duties sent after it."""
+    """
+    Run ``commands(t) -> [d1, d2]`` through the safety layer into the faulty rig.
+
+    Returns the rig, the layer, the time of the first fault (None) and the duties sent after it.
+    """
     rig = FaultRig(config, fault)
     layer = SafetyLayer(config.values)
     proc = SampleProcessor.from_values(config.values)
@@ -45,7 +51,8 @@ def test_healthy_rig_under_full_duty_is_capped_not_tripped():
 
 
 def test_frozen_reading_while_heating_is_caught_and_that_bundle_stops():
-    rig, layer, detected, after = closed_loop(truth_config(), SensorFault('frozen', 2, 3.0), full, 20.0)
+    rig, layer, detected, after = closed_loop(truth_config(), SensorFault('frozen', 2, 3.0), full,
+                                              20.0)
     assert detected is not None and detected - 3.0 < 0.5
     assert rig.true_max <= T_MAX + 0.5
     assert np.all(after[1:, 1] == 0.0) and np.any(after[:, 0] > 0.0)   # the other one works on
@@ -56,20 +63,23 @@ def test_frozen_reading_while_heating_is_caught_and_that_bundle_stops():
 
 def test_frozen_at_a_hot_state_is_caught_before_the_bundle_overheats():
     # [1, 1] holds both bundles at the cap (~79 degC); then sensor 1 freezes
-    rig, layer, detected, _ = closed_loop(truth_config(), SensorFault('frozen', 1, 30.0), full, 40.0)
+    rig, layer, detected, _ = closed_loop(truth_config(), SensorFault('frozen', 1, 30.0), full,
+                                          40.0)
     assert detected is not None and rig.true_max <= T_MAX + 0.5
     assert 'sensor 1' in layer.status()[1]
 
 
 def test_half_gain_reading_from_cold_is_caught():
-    rig, layer, detected, after = closed_loop(truth_config(), SensorFault('scaled', 2, 0.0, 0.5), full, 20.0)
+    rig, layer, detected, after = closed_loop(truth_config(), SensorFault('scaled', 2, 0.0, 0.5),
+                                              full, 20.0)
     assert detected is not None and rig.true_max <= T_MAX + 0.5
     assert np.all(after[1:] == 0.0)   # same power, different rise: ambiguous, both off
     assert 'disagree' in layer.status()[1]
 
 
 def test_half_gain_at_a_hot_state_is_caught_at_once():
-    _, layer, detected, _ = closed_loop(truth_config(), SensorFault('scaled', 2, 30.0, 0.5), full, 32.0)
+    _, layer, detected, _ = closed_loop(truth_config(), SensorFault('scaled', 2, 30.0, 0.5), full,
+                                        32.0)
     assert detected is not None and detected - 30.0 < 0.2
     assert 'below the lowest' in layer.status()[1]
 
@@ -106,9 +116,13 @@ def test_reading_below_the_room_is_a_fault():
 
 
 def test_angle_that_contradicts_the_readings_trips_both():
-    """Bundle 2 heats as the thermal model says (its reading is plausible), but the encoder does
+    """
+    An encoder angle that contradicts plausible readings trips both bundles.
+
+    Bundle 2 heats as the thermal model says (its reading is plausible), but the encoder does
     not move the way that temperature difference would move it: one of the two sensors (or the
-    mechanics) is wrong, which one is not known."""
+    mechanics) is wrong, which one is not known.
+    """
     v = defaults()
     layer = SafetyLayer(v)
     rng = np.random.default_rng(0)
@@ -132,9 +146,13 @@ def test_evidence_names_sensor_and_numbers():
 
 
 def test_suspect_reading_is_held_by_the_older_bound():
-    """Bundle 2 heats at full power (readings from the model), then its reading repeats: until
+    """
+    A reading that repeats is held by the bound from older readings.
+
+    Bundle 2 heats at full power (readings from the model), then its reading repeats: until
     the stuck check decides, the cap comes from the bound on the true temperature, from readings
-    older than the repeat."""
+    older than the repeat.
+    """
     v = defaults()
     layer = SafetyLayer(v)
     C, lam, T_amb = v['safety.C_th'], v['safety.lambda'], v['safety.T_amb']
@@ -157,9 +175,13 @@ def test_suspect_reading_is_held_by_the_older_bound():
 
 
 def test_a_stalled_bridge_is_not_taken_for_a_sensor_fault():
-    """The node stalls for 0.2 s (less than the sensor timeout) while heating; the device's
+    """
+    A stalled bridge is not taken for a sensor fault.
+
+    The node stalls for 0.2 s (less than the sensor timeout) while heating; the device's
     watchdog held zero meanwhile and the queued frames arrive at once: the cooling they show is
-    no fault, and the least power of those samples is taken as zero."""
+    no fault, and the least power of those samples is taken as zero.
+    """
     v = defaults()
     layer = SafetyLayer(v)
     C, lam, T_amb, Ts = v['safety.C_th'], v['safety.lambda'], v['safety.T_amb'], 0.04
@@ -172,7 +194,8 @@ def test_a_stalled_bridge_is_not_taken_for_a_sensor_fault():
         now = (stall[-1] + 0.5) * Ts if k in stall else k * Ts   # they arrive together, late
         layer.observe(T_amb + dT + rng.normal(0, 0.1), T_amb + rng.normal(0, 0.1), now)
         if k == stall[-1]:
-            assert [p[0] for p in layer.monitor.bundles[0].powers[-len(stall):]] == [0.0] * len(stall)
+            held = layer.monitor.bundles[0].powers[-len(stall):]
+            assert [p[0] for p in held] == [0.0] * len(stall)
         if k not in stall:
             layer.command([0.15, 0.0], now)
             duty = list(layer.output(now))
@@ -181,8 +204,11 @@ def test_a_stalled_bridge_is_not_taken_for_a_sensor_fault():
 
 
 def test_monitor_costs_little_per_sample():
-    """Plain floats: prints the layer's cost per sample on a healthy rig under full duty (no
-    timed assert: the machine is shared)."""
+    """
+    Print the layer's cost per sample on a healthy rig under full duty (plain floats).
+
+    No timed assert: the machine is shared.
+    """
     import time
     config = truth_config()
     rig = FaultRig(config)
@@ -206,7 +232,8 @@ def test_monitor_costs_little_per_sample():
 factor = st.floats(0.84, 1.14)        # the truth's scale on the model, per parameter
 bundle_factor = st.floats(0.95, 1.05)  # bundle 2 against bundle 1 (totals within +-20 %)
 segment = st.tuples(st.floats(0.3, 12.0),
-                    st.one_of(st.just((1.0, 1.0)), st.tuples(st.sampled_from([0.0, 1.0]), st.sampled_from([0.0, 1.0])),
+                    st.one_of(st.just((1.0, 1.0)),
+                              st.tuples(st.sampled_from([0.0, 1.0]), st.sampled_from([0.0, 1.0])),
                               st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0))))
 DURATION = 60.0
 
@@ -224,7 +251,8 @@ def sensor_faults(draw):
         value = draw(st.floats(2.0, 30.0))
         onset = draw(st.floats(0.0, 3.0))   # from cold (a lag from a hot state: docs/hardware.md)
     elif kind == 'falling':
-        value = draw(st.floats(40.0, 100.0))  # faster than any bundle of the box can cool (~8 degC/s)
+        # faster than any bundle of the box can cool (~8 degC/s)
+        value = draw(st.floats(40.0, 100.0))
     else:
         value = 0.0
     return SensorFault(kind, bundle, onset, value)
@@ -235,7 +263,8 @@ def sensor_faults(draw):
        mismatch=st.fixed_dictionaries({p: bundle_factor for p in ('R', 'C_th', 'lambda', 'c')}),
        noise=st.floats(0.1, 0.25), seed=st.integers(0, 1000),
        segments=st.lists(segment, min_size=1, max_size=12), fault=sensor_faults())
-def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(scale, mismatch, noise, seed, segments, fault):
+def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(scale, mismatch, noise, seed,
+                                                              segments, fault):
     config = truth_config(scale, mismatch, noise, seed)
     starts = np.cumsum([0.0] + [s[0] for s in segments[:-1]])
 

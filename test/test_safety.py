@@ -4,14 +4,18 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.params import ParamError, defaults, load_config
-from scp_ros.safety import ERROR, OK, WARN, SafetyLayer
+from scp_ros.params import defaults, load_config, ParamError
+from scp_ros.safety import ERROR, OK, SafetyLayer, WARN
 from scp_ros.simulator import SimulatedRig
 
 
 def values(**changes):
-    """Defaults with the plausibility monitor off: these tests feed synthetic readings to test
-    the other protections (the monitor has its own tests in test_plausibility.py)."""
+    """
+    Return the defaults with the plausibility monitor off (and ``changes``, '__' for '.').
+
+    These tests feed synthetic readings to test the other protections (the monitor has its own
+    tests in test_plausibility.py).
+    """
     v = defaults()
     v['safety.plausibility_check'] = False
     v.update({k.replace('__', '.'): x for k, x in changes.items()})
@@ -284,8 +288,9 @@ def test_params_file_carries_the_safety_section():
     config = load_config()
     v = config.values
     assert v['safety.T_cutoff'] <= v['safety.T_max'] == v['model.T_max']
-    assert set(k for k in defaults() if k.startswith('safety.')) <= set(v)
-    assert (v['safety.R'], v['safety.V_supply'], v['safety.P_max']) == (v['model.R'], v['model.V_supply'], v['model.P_max'])
+    assert {k for k in defaults() if k.startswith('safety.')} <= set(v)
+    assert ((v['safety.R'], v['safety.V_supply'], v['safety.P_max'])
+            == (v['model.R'], v['model.V_supply'], v['model.P_max']))
 
 
 @pytest.mark.parametrize('changes, named', [

@@ -1,7 +1,11 @@
-"""The safety layer through the real nodes on the wall clock: sensor_bridge on the topic backend
-with a test rig process (test/fault_rig_node.py: the truth plant, an injectable IR fault, the
-firmware's watchdog) on device/sample and device/pwm. In every run the true bundles stay at or
-below T_max + 0.5 degC. Each test has its own ROS domain (120-159), localhost only."""
+"""
+The safety layer through the real nodes on the wall clock.
+
+sensor_bridge on the topic backend with a test rig process (test/fault_rig_node.py: the truth
+plant, an injectable IR fault, the firmware's watchdog) on device/sample and device/pwm. In every
+run the true bundles stay at or below T_max + 0.5 degC. Each test has its own ROS domain (120-159),
+localhost only.
+"""
 from __future__ import annotations
 
 import os
@@ -9,11 +13,10 @@ import subprocess
 import sys
 import time
 
+from graph_util import CONFIG, Graph, node_command, ROOT, ros_env
 import numpy as np
 import pytest
 import yaml
-
-from graph_util import CONFIG, ROOT, Graph, node_command, ros_env
 
 pytestmark = pytest.mark.timeout(120)
 DOMAIN = 120 + 8 * (os.getpid() % 5)
@@ -35,7 +38,7 @@ def graph(tmp_path):
 
 
 def start_rig(g: Graph, *args: str, config=CONFIG, ns: str = '/scp'):
-    """The test rig process; returns the path of its truth CSV."""
+    """Start the test rig process; return the path of its truth CSV."""
     truth = g.dir / 'truth.csv'
     log = open(g.dir / 'fault_rig.log', 'w')
     cmd = [sys.executable, str(ROOT / 'test' / 'fault_rig_node.py'), '--config', str(config),
@@ -82,7 +85,8 @@ class RosTester:
         for s in msg.status:
             if s.name == f'{self.ns}/sensor_bridge':
                 level = s.level[0] if isinstance(s.level, bytes) else s.level
-                self.status = {'level': level, 'message': s.message, **{kv.key: kv.value for kv in s.values}}
+                self.status = {'level': level, 'message': s.message,
+                               **{kv.key: kv.value for kv in s.values}}
                 self.history.append(self.status)
 
     def add_commander(self):
@@ -198,7 +202,8 @@ def test_two_commanders_mean_zero_heating_and_error_until_one_is_left(graph, tes
     assert np.all(read_truth(truth)[-15:, 4:6] == 0.0)
     t.commanders.remove(second)
     t.node.destroy_publisher(second)
-    t.run(5.0, until=lambda: t.status.get('pwm_cmd_publishers') == '1' and t.status.get('level') != 2)
+    t.run(5.0, until=lambda: (t.status.get('pwm_cmd_publishers') == '1'
+                              and t.status.get('level') != 2))
     t.run(1.0)
     assert heating(read_truth(truth)[-25:, 4])
     assert int(t.status['safety.trip_commanders']) == 1
@@ -216,7 +221,8 @@ def test_resistance_typo_in_the_params_file_refuses_to_start(tmp_path):
 
 
 def test_good_sensors_full_duty_is_capped_below_T_max_and_arming_works(graph, tester):
-    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 4, params={'sensor_bridge.start_armed': False})
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 4,
+                                 params={'sensor_bridge.start_armed': False})
     t.run(2.0)
     assert np.all(read_truth(truth)[-25:, 4:6] == 0.0)
     assert 'disarmed' in t.status['message'] and t.status['armed'] == 'False'
@@ -243,7 +249,8 @@ def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(grap
                       '--set', 'plant.scale.R=0.88', '--set', 'plant.scale.c=1.12',
                       '--set', 'plant.scale.k=0.9')
     t = tester(domain)
-    t.run(40.0, until=lambda: truth.exists() and len(read_truth(truth)) > 25 * 25)   # no commander of its own
+    # no commander of its own
+    t.run(40.0, until=lambda: truth.exists() and len(read_truth(truth)) > 25 * 25)
     data = read_truth(truth)
     assert len(data) > 25 * 25, g.log('sensor_bridge')[-2000:]
     last = data[-5 * 25:]
@@ -251,6 +258,7 @@ def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(grap
     assert data[:, 2:4].max() <= T_MAX + 0.5
     # no trip (a command timeout while the controller starts up is no safety trip)
     assert t.status['level'] != 2, t.status
-    for counter in ('trip_sensor_1', 'trip_sensor_2', 'trip_cutoff_1', 'trip_cutoff_2', 'trip_commanders'):
+    for counter in ('trip_sensor_1', 'trip_sensor_2', 'trip_cutoff_1', 'trip_cutoff_2',
+                    'trip_commanders'):
         assert t.status[f'safety.{counter}'] == '0', (counter, t.status)
     assert data[:, 4:6].max() > 0.0
