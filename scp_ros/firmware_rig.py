@@ -166,7 +166,7 @@ class FirmwareRig:
         self.duty = np.zeros(2)            # gate duties over the newest slice
         self.resets = 0
         self.host_bytes = 0
-        self.hold_timeouts = 0             # lockstep holds ended by hold_timeout (run not repeatable)
+        self.hold_timeouts = 0   # lockstep holds ended by hold_timeout (run not repeatable)
         self.samples = 0
         # (t, d1, d2, host_bytes) per slice
         self.duty_log: list[tuple[float, float, float, int]] = []

@@ -54,7 +54,8 @@ class RunLog:
         if self.kappa is not None:
             self.kappa = np.asarray(self.kappa, dtype=float)
             if self.kappa.shape != self.t.shape:
-                raise ValueError(f'RunLog.kappa has shape {self.kappa.shape}, t has {self.t.shape}')
+                raise ValueError(f'RunLog.kappa has shape {self.kappa.shape}, '
+                                 f't has {self.t.shape}')
 
     def save_npz(self, path) -> None:
         meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
@@ -113,5 +114,6 @@ def compute_metrics(log: RunLog) -> dict:
         'seed': int(log.seed),
         'duration_s': float(log.t[-1] - log.t[0] + dt) if log.t.size else 0.0,
         'fallback_count': int(log.fallback_count),
-        **({'kappa_final': float(log.kappa[-1])} if log.kappa is not None and log.kappa.size else {}),
+        **({'kappa_final': float(log.kappa[-1])}
+           if log.kappa is not None and log.kappa.size else {}),
     }

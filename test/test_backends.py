@@ -17,10 +17,9 @@ firmware emulator never ran on after its lockstep hold timed out.
 import fcntl
 import json
 import os
-import subprocess
-import tempfile
 from pathlib import Path
 import subprocess
+import tempfile
 
 import numpy as np
 import pytest
@@ -34,7 +33,7 @@ DOMAINS = range(1, 10)
 
 @pytest.fixture
 def domain():
-    """A ROS domain in :data:`DOMAINS` no other session on this machine holds, for the test."""
+    """Hold a ROS domain in :data:`DOMAINS` that no other session on this machine holds."""
     first = os.getpid() % len(DOMAINS)
     order = [DOMAINS[(first + k) % len(DOMAINS)] for k in range(len(DOMAINS))]
     for k, candidate in enumerate(order):
@@ -53,19 +52,27 @@ def domain():
 
 
 def assert_own_graph_only(folder: Path) -> None:
-    """The bag of a lockstep run holds only its own graph: ``sim/ground_truth`` stamps rise
-    one sample period at a time, and the bridge never saw a second ``pwm_cmd`` publisher; with
-    the firmware, no lockstep hold ran out (``firmware.hold_timeout``) before the host's answer."""
+    """
+    Check that the bag of a lockstep run holds only its own graph.
+
+    ``sim/ground_truth`` stamps rise one sample period at a time, and the bridge never saw a
+    second ``pwm_cmd`` publisher; with the firmware, no lockstep hold ran out
+    (``firmware.hold_timeout``) before the host's answer.
+    """
     topics, values = read_bag(folder / 'run')
     t = np.array([m.data[0] for m in topics['sim/ground_truth']])
     steps = np.round(np.diff(t) * values['sample_rate']).astype(int)
-    assert np.all(steps == 1), f'sim/ground_truth stamps out of sequence: {t[1:][steps != 1][:5]} ...'
-    trips = [int(kv.value) for arr in topics['diagnostics'] for s in arr.status
-             if s.name.endswith('sensor_bridge') for kv in s.values if kv.key == 'safety.trip_commanders']
+    assert np.all(steps == 1), \
+        f'sim/ground_truth stamps out of sequence: {t[1:][steps != 1][:5]} ...'
+
+    def values_of(node: str, key: str) -> list[int]:
+        return [int(kv.value) for arr in topics['diagnostics'] for s in arr.status
+                if s.name.endswith(node) for kv in s.values if kv.key == key]
+    trips = values_of('sensor_bridge', 'safety.trip_commanders')
     assert trips and max(trips) == 0, 'the bridge saw a second publisher on pwm_cmd'
-    holds = [int(kv.value) for arr in topics['diagnostics'] for s in arr.status
-             if s.name.endswith('plant_sim') for kv in s.values if kv.key == 'device.hold_timeouts']
-    assert max(holds, default=0) == 0, f'{max(holds)} lockstep holds of the firmware emulator timed out'
+    holds = values_of('plant_sim', 'device.hold_timeouts')
+    assert max(holds, default=0) == 0, \
+        f'{max(holds)} lockstep holds of the firmware emulator timed out'
 
 
 def run(tmp_path: Path, backend: str, domain: int, name: str = 'composite_sine',

@@ -266,9 +266,13 @@ def test_lockstep_runs_repeat_exactly(firmware, tmp_path):
 
 
 def test_a_lockstep_hold_the_host_leaves_unanswered_runs_on_and_is_counted(rig, host):
-    """A sample frame the host does not answer holds emulated time for ``hold_timeout`` of wall
+    """
+    Count every lockstep hold the host leaves unanswered; the AVR then runs on.
+
+    A sample frame the host does not answer holds emulated time for ``hold_timeout`` of wall
     clock, then the AVR runs on; each such hold is counted (``hold_timeouts``), since from then
-    on the run depends on the host's speed."""
+    on the run depends on the host's speed.
+    """
     host.run(3, duty=(0.0, 0.0))
     answered = rig.hold_timeouts
     host.run(4)                    # read, never answered: the holds after the first three ran out

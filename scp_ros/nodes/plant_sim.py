@@ -199,7 +199,8 @@ class PlantSim(GuardedNode):
             holds = self.device.counters.get('hold_timeouts')
             self.get_logger().info(f'simulation done: {self.samples} samples, '
                                    f't = {self.rig.t:.3f} s'
-                                   + ('' if holds is None else f', {holds} lockstep hold timeouts'))
+                                   + ('' if holds is None
+                                      else f', {holds} lockstep hold timeouts'))
             self._diagnostics()
             request_stop()
 
