@@ -31,6 +31,7 @@ ROSDISTRO_KEYS = {
     'python3-qpsolvers-pip': 'python.yaml', 'python3-rosbags-pip': 'python.yaml',
     'python3-pytest': 'python.yaml', 'python3-pytest-timeout': 'python.yaml',
     'python3-hypothesis': 'python.yaml', 'quadprog-pip': 'python.yaml',
+    'ament_flake8': 'jazzy: ament_lint', 'ament_pep257': 'jazzy: ament_lint',
 }
 # Keys that looked right but are not in rosdistro (rosdep stops at an unresolvable key).
 NOT_IN_ROSDISTRO = {'python3-osqp-pip', 'python3-daqp-pip', 'python3-osqp', 'python3-daqp'}
@@ -58,6 +59,8 @@ MODULE_SOURCE = {
     'osqp': 'pip',
     'daqp': 'pip',
     'proxsuite': 'pip',
+    'ament_flake8': 'ament_flake8',
+    'ament_pep257': 'ament_pep257',
 }
 
 
