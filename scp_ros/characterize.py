@@ -1,5 +1,8 @@
-"""A simulated characterisation bench for one SCP bundle (and the joint), running the paper's
-protocols (section II) and writing the CSV files that :mod:`scp_ros.identify` reads.
+"""
+A simulated characterisation bench for one SCP bundle (and the joint).
+
+It runs the paper's protocols (section II) and writes the CSV files that
+:mod:`scp_ros.identify` reads.
 
 The bench's bundle is the config's ``model`` (``kappa`` from ``plant.kappa``) with the force law
 of the truth plant, ``F = b xdot + k x + k3 x^3 + c dT + kappa dT x`` (``x``: elongation from the
@@ -17,8 +20,8 @@ temperatures, +-2 degC), ``dynamic`` (a 1.9 kg load lifted under power steps) an
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -73,17 +76,20 @@ class BenchBundle:
     @classmethod
     def from_config(cls, cfg: JointConfig) -> 'BenchBundle':
         v, m = cfg.values, cfg.model
-        return cls(C_th=m.C_th, lam=m.lam, b=m.b, k=m.k, k3=v['bench.cubic'], c=m.c, kappa=v['plant.kappa'],
+        return cls(C_th=m.C_th, lam=m.lam, b=m.b, k=m.k, k3=v['bench.cubic'], c=m.c,
+                   kappa=v['plant.kappa'],
                    T_amb=m.T_amb, length=v['bench.length_m'], rate_hz=v['bench.rate_hz'],
                    load_kg=v['bench.load_kg'], isometric_strain=v['bench.isometric_strain'],
                    temperature_variation=v['bench.temperature_variation_c'],
                    ir_lag=v['plant.ir.lag_s'], ir_sigma=v['plant.ir.noise_sigma_c'],
                    ir_resolution=v['plant.ir.resolution_c'], force_sigma=v['bench.force_noise_n'],
-                   displacement_sigma=v['bench.displacement_noise_m'], ambient_sigma=v['bench.ambient_noise_c'])
+                   displacement_sigma=v['bench.displacement_noise_m'],
+                   ambient_sigma=v['bench.ambient_noise_c'])
 
     def truth(self) -> dict[str, float]:
-        """The values an identification should recover (``model`` key names)."""
-        return {'C_th': self.C_th, 'lambda': self.lam, 'b': self.b, 'k': self.k, 'kappa': self.kappa,
+        """Return the values an identification should recover (``model`` key names)."""
+        return {'C_th': self.C_th, 'lambda': self.lam, 'b': self.b, 'k': self.k,
+                'kappa': self.kappa,
                 'c': self.c, 'T_amb': self.T_amb}
 
     def force(self, x, xdot, dT):
@@ -94,8 +100,12 @@ class BenchBundle:
 
 def ir_reading(t_fine: np.ndarray, T_fine: np.ndarray, every: int, bench: BenchBundle,
                rng: np.random.Generator) -> np.ndarray:
-    """IR readings at every ``every``-th fine sample: continuous first-order lag (trapezoidal
-    input on the fine grid), then white noise and resolution."""
+    """
+    Return the IR readings at every ``every``-th fine sample.
+
+    The reading is a continuous first-order lag (trapezoidal input on the fine grid), then white
+    noise and resolution.
+    """
     y = np.empty_like(T_fine)
     y[0] = T_fine[0]
     if bench.ir_lag > 0:
@@ -118,9 +128,14 @@ def power_profile(steps: Sequence[tuple[float, float]], t: np.ndarray) -> np.nda
     return np.array([p for _, p in steps])[idx]
 
 
-def held_power(steps: Sequence[tuple[float, float]], t: np.ndarray, fine: int) -> tuple[np.ndarray, np.ndarray]:
-    """Power as the bench applies it: set at each sample time (as a DAQ does) and held to the
-    next; returned at the samples ``t`` and on the ``fine``-times finer grid."""
+def held_power(steps: Sequence[tuple[float, float]], t: np.ndarray,
+               fine: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the power as the bench applies it, at the samples ``t`` and on a finer grid.
+
+    The power is set at each sample time (as a DAQ does) and held to the next; the finer grid
+    has ``fine`` times as many points.
+    """
     P = power_profile(steps, t)
     return P, np.append(np.repeat(P[:-1], fine), P[-1])
 
@@ -155,14 +170,19 @@ def run_thermal(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.nd
 
 
 def run_isometric(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Fixed length (``bench.isometric_strain``), power staircase up and down; force and temperature."""
+    """
+    Run the isometric test: fixed length (``bench.isometric_strain``), power staircase.
+
+    The power steps up and down; force and temperature are recorded.
+    """
     fine = 5
     t, tf = _grids(sum(d for d, _ in ISOMETRIC_STEPS), bench, fine)
     P, Pf = held_power(ISOMETRIC_STEPS, t, fine)
     dTf = thermal_truth(tf, Pf, bench)
     x = bench.isometric_strain * bench.length
     F = bench.force(x, 0.0, dTf[::fine]) + bench.force_sigma * rng.standard_normal(t.size)
-    return {'time_s': t, 'power_w': P, 'temperature_c': ir_reading(tf, bench.T_amb + dTf, fine, bench, rng),
+    return {'time_s': t, 'power_w': P,
+            'temperature_c': ir_reading(tf, bench.T_amb + dTf, fine, bench, rng),
             'force_n': F, 'displacement_m': np.full(t.size, x)}
 
 
@@ -173,8 +193,12 @@ def _ramp_positions(rate: float, x_max: float, hold: float, h: float) -> np.ndar
 
 
 def run_isothermal(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Strain ramps 0-30 % at 0.2, 0.4 and 1 mm/s at each held temperature (+-2 degC), with
-    30 s transitions at zero strain between the temperatures."""
+    """
+    Run the isothermal test: strain ramps 0-30 % at 0.2, 0.4 and 1 mm/s per held temperature.
+
+    Each temperature is held within +-2 degC, with 30 s transitions at zero strain between the
+    temperatures.
+    """
     h = 1.0 / bench.rate_hz
     x_max = MAX_STRAIN * bench.length
     xs, Ts = [], []
@@ -208,11 +232,15 @@ def run_isothermal(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np
 
 def run_dynamic(bench: BenchBundle, rng: np.random.Generator,
                 load_steps: Sequence[tuple[float, float]] = ()) -> dict[str, np.ndarray]:
-    """The bundle lifts ``bench.load_kg`` under power steps: ``m xddot = m g - F(x, xdot, dT)``
-    from rest at the unheated equilibrium, one ODE solve per stretch of constant power and load
-    (LSODA, which switches to a stiff method for the fast pole near -b/m), ``dT`` exact within
-    each. ``load_steps`` ``(duration s, load kg)`` come first, unheated (a mass hung on or taken
-    off at rest: the velocity carries over), then the power steps with ``bench.load_kg``."""
+    """
+    Run the dynamic test: the bundle lifts ``bench.load_kg`` under power steps.
+
+    The motion is ``m xddot = m g - F(x, xdot, dT)`` from rest at the unheated equilibrium, one ODE
+    solve per stretch of constant power and load (LSODA, which switches to a stiff method for the
+    fast pole near -b/m), ``dT`` exact within each. ``load_steps`` ``(duration s, load kg)`` come
+    first, unheated (a mass hung on or taken off at rest: the velocity carries over), then the
+    power steps with ``bench.load_kg``.
+    """
     fine = 5
     pre = sum(d for d, _ in load_steps)
     power_steps = (((pre, 0.0),) if pre else ()) + DYNAMIC_STEPS
@@ -250,8 +278,11 @@ def run_dynamic(bench: BenchBundle, rng: np.random.Generator,
 
 
 def run_dynamic_load(bench: BenchBundle, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """``dynamic`` after load steps 1.9 <-> 0.5 kg (:data:`LOAD_STEPS`): a hanging load that
-    changes, as a lab's dynamic test with weights does."""
+    """
+    Run ``dynamic`` after load steps 1.9 <-> 0.5 kg (:data:`LOAD_STEPS`).
+
+    The hanging load changes, as it does in a lab's dynamic test with weights.
+    """
     return run_dynamic(bench, rng, LOAD_STEPS)
 
 
@@ -289,8 +320,11 @@ def write_csv(path: Path, columns: Mapping[str, np.ndarray]) -> Path:
 
 
 def characterize(cfg: JointConfig, tests: Sequence[str], out: Path, seed: int) -> dict[str, Any]:
-    """Run ``tests`` on the bench of ``cfg`` and write ``<out>/<test>.csv``; returns the files and
-    the truth they should identify."""
+    """
+    Run ``tests`` on the bench of ``cfg`` and write ``<out>/<test>.csv``.
+
+    Return the files and the truth they should identify.
+    """
     bench = BenchBundle.from_config(cfg)
     files = {}
     for i, test in enumerate(tests):
@@ -300,7 +334,8 @@ def characterize(cfg: JointConfig, tests: Sequence[str], out: Path, seed: int) -
         if test == 'joint':
             columns = run_joint(cfg.with_values(plant__seed=seed))
         else:
-            columns = {'thermal': run_thermal, 'isometric': run_isometric, 'isothermal': run_isothermal,
+            columns = {'thermal': run_thermal, 'isometric': run_isometric,
+                       'isothermal': run_isothermal,
                        'dynamic': run_dynamic, 'dynamic_load': run_dynamic_load}[test](bench, rng)
         files[test] = str(write_csv(out / f'{test}.csv', columns))
     from .model import angle_gain

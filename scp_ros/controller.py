@@ -1,5 +1,8 @@
-"""One control step of the joint: sample + setpoints -> duties (MPC + TDE + thermal limits +
-fallback). Plain Python; the ``mpc_controller`` node and the offline runner both call it.
+"""
+One control step of the joint: sample + setpoints -> duties.
+
+The step is MPC + TDE + thermal limits + fallback. Plain Python; the ``mpc_controller`` node
+and the offline runner both call it.
 
 Per sample: the measured temperatures pass a model-based observer (gain 1: unchanged), the
 state ``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the references are previewed
@@ -15,18 +18,18 @@ Nothing here raises during :meth:`JointController.step`.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from . import model as mdl
 from .bridge import JointSample
-from .kappa_estimator import KappaEstimator, KappaSettings
 from .estimator_bounds import observer_bound, tde_bounds
+from .kappa_estimator import KappaEstimator, KappaSettings
 from .mpc import CondensedMPC, Weights
-from .params import ModelParams, defaults, schema, validate
+from .params import defaults, ModelParams, schema, validate
 from .reference_predictor import ReferencePredictor
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
@@ -37,9 +40,13 @@ STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
 
 @dataclass
 class StepResult:
-    """What one step decided (see CONTRACTS.md): duty in [0, 1], power [W], status 'ok' /
-    'fallback' / 'invalid_input', solve time [s], sum target [degC above ambient], stiffness
-    command [N m/rad], angle setpoint [rad], warnings to log."""
+    """
+    What one step decided (see CONTRACTS.md).
+
+    Duty in [0, 1], power [W], status 'ok' / 'fallback' / 'invalid_input', solve time [s], sum
+    target [degC above ambient], stiffness command [N m/rad], angle setpoint [rad], warnings to
+    log.
+    """
 
     duty: np.ndarray
     power: np.ndarray
@@ -123,7 +130,8 @@ class JointController:
     # --- parameters ---------------------------------------------------------------------------
     @staticmethod
     def _weights(v: Mapping[str, Any]) -> Weights:
-        return Weights(v['mpc.weight_theta'], v['mpc.weight_sum'], v['mpc.weight_u'], v['mpc.weight_du'])
+        return Weights(v['mpc.weight_theta'], v['mpc.weight_sum'], v['mpc.weight_u'],
+                       v['mpc.weight_du'])
 
     @staticmethod
     def _alphas(v: Mapping[str, Any]) -> np.ndarray:
@@ -131,8 +139,12 @@ class JointController:
         return np.array([a, a, a_T, a_T])
 
     def update(self, changed: Mapping[str, Any]) -> None:
-        """Apply changed dynamic ``mpc.*`` values from the next step on. Unknown, out-of-range or
-        structural (read-only) names raise ParamError/ValueError before anything changes."""
+        """
+        Apply changed dynamic ``mpc.*`` values from the next step on.
+
+        Unknown, out-of-range or structural (read-only) names raise ParamError/ValueError before
+        anything changes.
+        """
         checked = validate(changed, 'JointController.update')
         specs = schema()
         fixed = sorted(n for n in checked if not specs[n].dynamic)
@@ -173,7 +185,11 @@ class JointController:
 
     @property
     def _limited_model(self) -> ModelParams:
-        """The model with ``T_max - margin`` (cached per margin: the step uses it every sample)."""
+        """
+        Return the model with ``T_max - margin``.
+
+        It is cached per margin: the step uses it every sample.
+        """
         margin = self.margin
         if self._limited is None or self._limited[0] != margin:
             lim = self.model.replace(T_max=max(self.model.T_max - margin, self.model.T_amb + 1e-6))
@@ -188,9 +204,13 @@ class JointController:
 
     # --- setpoints ----------------------------------------------------------------------------
     def set_angle(self, theta: float, t: float | None = None) -> None:
-        """Scalar angle setpoint [rad]. With its arrival time ``t`` [s] and
-        ``mpc.reference_prediction`` the preview is extrapolated from the recent setpoints
-        (:mod:`scp_ros.reference_predictor`); otherwise it is held flat."""
+        """
+        Set a scalar angle setpoint [rad].
+
+        With its arrival time ``t`` [s] and ``mpc.reference_prediction`` the preview is
+        extrapolated from the recent setpoints (:mod:`scp_ros.reference_predictor`); otherwise it
+        is held flat.
+        """
         theta = _finite(theta, 'angle setpoint [rad]')
         self.reference.set_constant(theta)
         if t is not None and self.values['mpc.reference_prediction']:
@@ -201,7 +221,7 @@ class JointController:
 
     @property
     def predicting(self) -> bool:
-        """The preview is extrapolated from scalar setpoints now."""
+        """Tell whether the preview is extrapolated from scalar setpoints now."""
         return self._predicting
 
     def _stop_predicting(self) -> None:
@@ -210,16 +230,19 @@ class JointController:
         self._predicting = False
 
     def _preview(self, times: np.ndarray) -> np.ndarray:
-        """The angle reference [rad] at ``times``: extrapolated scalars or the reference."""
+        """Return the angle reference [rad] at ``times``: extrapolated scalars or the reference."""
         if self._predicting:
             return self.predictor.predict(times)
         return self.reference(times)
 
     def set_trajectory(self, times: Sequence[float], positions: Sequence[float],
                        validate: bool = True) -> None:
-        """Angle reference [rad] at ``times`` [s] (linear in between, held at the ends).
+        """
+        Set the angle reference [rad] at ``times`` [s] (linear in between, held at the ends).
+
         ``validate=False`` skips the checks for data the caller built from an already validated
-        trajectory (the node's per-step horizon window)."""
+        trajectory (the node's per-step horizon window).
+        """
         t = np.asarray(times, dtype=float)
         p = np.asarray(positions, dtype=float)
         self._stop_predicting()
@@ -244,8 +267,8 @@ class JointController:
         if k <= 0.0:
             raise ValueError(f'stiffness setpoint [N m/rad]: {k!r} must be positive')
         if self.model.kappa == 0.0:
-            raise ValueError('stiffness setpoint: model.kappa is 0, so the temperature sum does not '
-                             'set the joint stiffness; use a temperature offset (T_s) instead')
+            raise ValueError('stiffness setpoint: model.kappa is 0, so the temperature sum does '
+                             'not set the joint stiffness; use a temperature offset (T_s) instead')
         fr = mdl.feasible_range(self._limited_model, self._theta_for_range())
         warning = None
         if math.isfinite(fr.stiffness_min) and not (fr.stiffness_min <= k <= fr.stiffness_max):
@@ -259,7 +282,7 @@ class JointController:
         return warning
 
     def set_temperature_offset(self, T_s: float) -> str | None:
-        """The paper's ``T_s`` [degC]: sum target ``K |theta_d| + T_s``."""
+        """Set the paper's ``T_s`` [degC]: sum target ``K |theta_d| + T_s``."""
         T_s = _finite(T_s, 'temperature offset T_s [degC]')
         fr = mdl.feasible_range(self._limited_model, self._theta_for_range())
         warning = None
@@ -267,8 +290,9 @@ class JointController:
         if not (0.0 <= T_s <= hi):
             T_c = min(max(T_s, 0.0), max(hi, 0.0))
             warning = (f'temperature offset T_s = {T_s:.3g} degC is outside the reachable range '
-                       f'[0, {hi:.3g}] degC at {math.degrees(self._theta_for_range()):.2f} deg within '
-                       f'T_max - margin = {self._limited_model.T_max:.1f} degC; clamped to {T_c:.3g} degC')
+                       f'[0, {hi:.3g}] degC at {math.degrees(self._theta_for_range()):.2f} deg '
+                       f'within T_max - margin = {self._limited_model.T_max:.1f} degC; clamped to '
+                       f'{T_c:.3g} degC')
             T_s = T_c
         self._T_s = T_s
         self._stiffness = None
@@ -276,18 +300,24 @@ class JointController:
 
     @property
     def kappa(self) -> float:
-        """Stiffening [N/(m degC)] the stiffness map uses: the online estimate when
-        ``mpc.kappa_estimation`` and ``model.kappa`` > 0 (the estimator's physical range is
-        positive), else ``model.kappa``."""
+        """
+        Return the stiffening [N/(m degC)] the stiffness map uses.
+
+        It is the online estimate when ``mpc.kappa_estimation`` and ``model.kappa`` > 0 (the
+        estimator's physical range is positive), else ``model.kappa``.
+        """
         if self.values['mpc.kappa_estimation'] and self.model.kappa > 0.0:
             return self.kappa_estimator.value
         return self.model.kappa
 
     def sum_target(self, theta_ref: np.ndarray, kappa: float | None = None) -> np.ndarray:
-        """Temperature-sum target [degC above ambient] at each preview angle with stiffening
-        ``kappa`` (default :attr:`kappa`). A ``T_s`` stands for the stiffness the model gives its
-        sum; with a kappa estimate the sum is rescaled so that stiffness is reached:
-        ``S' = S model.kappa / kappa``."""
+        """
+        Temperature-sum target [degC above ambient] at each preview angle.
+
+        The stiffening is ``kappa`` (default :attr:`kappa`). A ``T_s`` stands for the stiffness the
+        model gives its sum; with a kappa estimate the sum is rescaled so that stiffness is
+        reached: ``S' = S model.kappa / kappa``.
+        """
         kappa = self.kappa if kappa is None else kappa
         if self._stiffness is not None:
             s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
@@ -297,9 +327,13 @@ class JointController:
         return s
 
     def _kappa_headroom(self, theta_ref: np.ndarray, s: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """A sum the kappa estimate raised above the model's own target stays
-        ``mpc.kappa_sum_headroom`` below the most the bundles hold (``hi``), so the angle loop keeps
-        room to heat one bundle while the other cools; the model's target itself is untouched."""
+        """
+        Keep a sum the kappa estimate raised below the most the bundles hold, with headroom.
+
+        Such a sum stays ``mpc.kappa_sum_headroom`` below the most the bundles hold (``hi``), so
+        the angle loop keeps room to heat one bundle while the other cools; the model's target
+        itself is untouched.
+        """
         if self.kappa == self.model.kappa:
             return s
         s_model = self.sum_target(theta_ref, self.model.kappa)
@@ -425,17 +459,24 @@ class JointController:
                           self.kappa, self.kappa_estimator.std)
 
     def temperature_difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state with
-        the disturbance ``d`` held: ``theta = M[0,:2] d[:2] + g (dT2 - dT1)``, ``M = (I - A_d)^-1``."""
+        """
+        ``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state.
+
+        The disturbance ``d`` is held: ``theta = M[0,:2] d[:2] + g (dT2 - dT1)``,
+        ``M = (I - A_d)^-1``.
+        """
         m0, m1 = self._m_mech
         return (theta_ref - (m0 * float(d[0]) + m1 * float(d[1]))) / self._g_ss
 
     def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
                      warnings: list[str]) -> np.ndarray:
-        """Sum target clipped to what the bundles can hold at each preview angle: at least the
-        temperature difference the angle needs (with the estimated load when
-        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's
-        target starts being clamped (at most every 10 s)."""
+        """
+        Sum target clipped to what the bundles can hold at each preview angle.
+
+        It is at least the temperature difference the angle needs (with the estimated load when
+        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's target
+        starts being clamped (at most every 10 s).
+        """
         s = self.sum_target(theta_ref)
         dT_max = self._dT_max
         if self.values['mpc.load_aware_sum'] and self.values['mpc.tde']:
@@ -443,19 +484,20 @@ class JointController:
         else:
             D = np.abs(theta_ref) * self.K
         if D[0] > dT_max and t - self._angle_warned_at >= 10.0:
-            warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a temperature '
-                            f'difference of {D[0]:.1f} degC (with the estimated load), more than the '
-                            f'{dT_max:.1f} degC a bundle may rise below T_max - margin: not reachable, '
-                            'the joint is held as close as the limits allow')
+            warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a '
+                            f'temperature difference of {D[0]:.1f} degC (with the estimated '
+                            f'load), more than the {dT_max:.1f} degC a bundle may rise below '
+                            'T_max - margin: not reachable, the joint is held as close as the '
+                            'limits allow')
             self._angle_warned_at = t
         lo, hi = D, np.maximum(2.0 * dT_max - D, D)
         s = self._kappa_headroom(theta_ref, s, hi)
         clipped = np.minimum(np.maximum(s, lo), hi)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
         if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:
-            warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles can '
-                            f'hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, with the '
-                            f'estimated load); clamped to {clipped[0]:.2f} degC')
+            warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles '
+                            f'can hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, '
+                            f'with the estimated load); clamped to {clipped[0]:.2f} degC')
             self._sum_warned_at = t
         self._sum_clamped = is_clamped
         return clipped

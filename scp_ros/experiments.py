@@ -1,4 +1,7 @@
-"""The paper's experiments offline, on exactly the graph's data path, one sample at a time:
+"""
+The paper's experiments offline, on exactly the graph's data path, one sample at a time.
+
+Each sample goes through:
 
     frame = rig.frame()                      # plant_sim: DAQ frame of the true state
     sample = processor.process(frame)        # sensor_bridge: calibration + velocity estimate
@@ -13,18 +16,18 @@ sample), and runs with and without TDE.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import sys
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
 from .bridge import SampleProcessor
 from .controller import JointController
-from .metrics import RunLog, compute_metrics
+from .metrics import compute_metrics, RunLog
 from .params import JointConfig
-from .references import Profile, named_profile, paper_disturbance
+from .references import named_profile, paper_disturbance, Profile
 from .simulator import SimulatedRig
 
 EXPERIMENTS = ('stiffness_hold', 'angle_steps', 'composite_sine', 'tde_ablation')
@@ -65,11 +68,13 @@ class _ProfileSetpoints:
         if key == self._last:
             return None
         self._last = key
-        return c.set_stiffness(key[1]) if key[0] == 'stiffness' else c.set_temperature_offset(key[1])
+        if key[0] == 'stiffness':
+            return c.set_stiffness(key[1])
+        return c.set_temperature_offset(key[1])
 
 
 def make_safety(config: JointConfig):
-    """The bridge's safety layer if this tree has one (scp_ros.safety), else None."""
+    """Return the bridge's safety layer if this tree has one (scp_ros.safety), else None."""
     try:
         from .safety import SafetyLayer  # noqa: PLC0415 - optional module of another issue
     except ImportError:
@@ -80,8 +85,11 @@ def make_safety(config: JointConfig):
 def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable | None = None,
                 safety: Any = None, duration: float | None = None, progress: bool = False,
                 label: str | None = None, scalars: bool = False) -> RunResult:
-    """Closed loop of ``profile`` on the simulated rig (the graph's data path, see module doc).
-    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview."""
+    """
+    Run ``profile`` in closed loop on the simulated rig (the graph's data path, see module doc).
+
+    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview.
+    """
     rig = SimulatedRig(config)
     processor = SampleProcessor.from_values(config.values)
     controller = JointController(config.values)
@@ -116,16 +124,19 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
         rig.apply(duty)
         if disturbance is not None:
             rig.plant.x = rig.plant.x + disturbance(t)
-        rows[k] = [t, truth[1], res.theta_reference, truth[3], truth[4], res.temperature_sum_target,
+        rows[k] = [t, truth[1], res.theta_reference, truth[3], truth[4],
+                   res.temperature_sum_target,
                    truth[5], res.stiffness_command, res.solve_time_s, 0, 0]
         duty_log[k] = duty
         kappa_log[k] = res.kappa
         power_log[k] = res.power
         if progress and (k + 1) % max(1, n // 10) == 0:
-            print(f'  {name}: {100 * (k + 1) // n:3d}% (t = {t:.0f} s)', file=sys.stderr, flush=True)
+            print(f'  {name}: {100 * (k + 1) // n:3d}% (t = {t:.0f} s)', file=sys.stderr,
+                  flush=True)
     windows = [(a, b) for a, b in profile.steady_windows() if a < length]
     windows = [(a, min(b, length)) for a, b in windows]
-    log = RunLog(t=rows[:, 0], theta=rows[:, 1], theta_ref=rows[:, 2], T1=rows[:, 3], T2=rows[:, 4],
+    log = RunLog(t=rows[:, 0], theta=rows[:, 1], theta_ref=rows[:, 2], T1=rows[:, 3],
+                 T2=rows[:, 4],
                  T_sum_target=rows[:, 5], stiffness=rows[:, 6], stiffness_cmd=rows[:, 7],
                  duty=duty_log, power=power_log, solve_time_s=rows[:, 8], name=name,
                  T_max=m.T_max, T_amb=m.T_amb, steady_windows=windows, solver=controller.solver,
@@ -137,8 +148,11 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
 def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
                    duration: float | None = None, progress: bool = False,
                    scalars: bool = False) -> dict:
-    """One named experiment; returns ``{'metrics': ..., 'runs': {label: RunResult}}``.
-    ``scalars``: angle setpoints as scalars (see :func:`run_profile`)."""
+    """
+    Run one named experiment; return ``{'metrics': ..., 'runs': {label: RunResult}}``.
+
+    ``scalars``: angle setpoints as scalars (see :func:`run_profile`).
+    """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment '{name}'; one of {', '.join(EXPERIMENTS)}, all")
     profile = named_profile(name)
@@ -152,15 +166,17 @@ def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
         r = one(config, name)
         return {'metrics': r.metrics, 'runs': {name: r}}
     with_tde = one(config.with_values(mpc__tde=True), 'tde_ablation', paper_disturbance)
-    without = one(config.with_values(mpc__tde=False), 'tde_ablation_without_tde', paper_disturbance)
+    without = one(config.with_values(mpc__tde=False), 'tde_ablation_without_tde',
+                  paper_disturbance)
     a, b = with_tde.metrics, without.metrics
-    ratio = b['max_abs_error_deg'] / a['max_abs_error_deg'] if a['max_abs_error_deg'] > 0 else math.inf
+    ratio = (b['max_abs_error_deg'] / a['max_abs_error_deg'] if a['max_abs_error_deg'] > 0
+             else math.inf)
     rms_ratio = b['rms_error_deg'] / a['rms_error_deg'] if a['rms_error_deg'] > 0 else math.inf
     metrics = {'with_tde': a, 'without_tde': b, 'improvement_ratio': ratio,
                'improvement_ratio_kind': 'max_abs_error_deg without TDE / with TDE',
                'rms_improvement_ratio': rms_ratio,
-               'disturbance': 'paper: d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1 1 1 1] added to the '
-                              'plant state [rad, rad/s, degC, degC] after every sample'}
+               'disturbance': 'paper: d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1 1 1 1] added to '
+                              'the plant state [rad, rad/s, degC, degC] after every sample'}
     for key in ('seed', 'solver', 'duration_s'):
         metrics[key] = a[key]
     return {'metrics': metrics, 'runs': {'with_tde': with_tde, 'without_tde': without}}

@@ -1,4 +1,5 @@
-"""System identification: characterisation data (CSV) -> the ``model`` section of the params file.
+"""
+System identification: characterisation data (CSV) -> the ``model`` section of the params file.
 
 One function per test of the paper's protocol (section II-III), each returning a
 :class:`FitResult` with every estimate's 95 % confidence interval (from the least-squares
@@ -22,8 +23,8 @@ Bad data raise :class:`IdentificationError` naming the file and the column.
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -80,8 +81,12 @@ class Dataset:
 
 
 def read_csv(path: str | Path, test: str) -> Dataset:
-    """Read one test file: header row, numeric rows; required columns of ``test`` must exist,
-    be finite, with strictly increasing ``time_s`` and at least :data:`MIN_POINTS` rows."""
+    """
+    Read one test file: header row, numeric rows.
+
+    The required columns of ``test`` must exist and be finite, with strictly increasing
+    ``time_s`` and at least :data:`MIN_POINTS` rows.
+    """
     if test not in TESTS:
         raise IdentificationError(f'unknown test {test!r}; expected one of {", ".join(TESTS)}')
     path = Path(path)
@@ -116,7 +121,8 @@ def read_csv(path: str | Path, test: str) -> Dataset:
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             raise IdentificationError(
-                f"{path}: column '{name}': {bad.size} NaN or infinite value(s), first at row {bad[0] + 2}")
+                f"{path}: column '{name}': {bad.size} NaN or infinite value(s), first at row "
+                f'{bad[0] + 2}')
         columns[name] = values
     data = Dataset(str(path), columns)
     if data.n < MIN_POINTS:
@@ -133,7 +139,8 @@ def require_excitation(data: Dataset, column: str, min_range: float, unit: str, 
     """Refuse a test whose input ``column`` spans less than ``min_range``: it excites nothing."""
     span = float(np.ptp(data[column]))
     if span < min_range:
-        raise data.error(column, f'spans only {span:.3g} {unit} (needs at least {min_range:g} {unit}): {why}')
+        raise data.error(column, f'spans only {span:.3g} {unit} (needs at least {min_range:g} '
+                                 f'{unit}): {why}')
 
 
 # --- results -------------------------------------------------------------------------------------
@@ -151,7 +158,8 @@ class Estimate:
     def line(self) -> str:
         rel = abs(self.ci95 / self.value) * 100 if self.value else float('nan')
         note = f'  ({self.note})' if self.note else ''
-        return f'{self.name:<16} = {self.value:<12.6g} +- {self.ci95:<10.3g} {self.unit:<11} [{rel:.2f} %]{note}'
+        return (f'{self.name:<16} = {self.value:<12.6g} +- {self.ci95:<10.3g} {self.unit:<11} '
+                f'[{rel:.2f} %]{note}')
 
 
 @dataclass(frozen=True)
@@ -166,8 +174,8 @@ class Quality:
     r1: float  # lag-1 autocorrelation of the residual: near 0 when the model explains the data
 
     def line(self) -> str:
-        return (f'{self.signal:<16} R^2 = {self.r2:.5f}  residual RMS = {self.rms:.4g} {self.unit}  '
-                f'residual lag-1 autocorrelation = {self.r1:.2f}  (n = {self.n})')
+        return (f'{self.signal:<16} R^2 = {self.r2:.5f}  residual RMS = {self.rms:.4g} '
+                f'{self.unit}  residual lag-1 autocorrelation = {self.r1:.2f}  (n = {self.n})')
 
 
 @dataclass(frozen=True)
@@ -199,13 +207,15 @@ class FitResult:
         raise KeyError(name)
 
     def report(self) -> str:
-        lines = [f'{self.test} fit of {", ".join(self.files)}', 'parameters (95 % confidence interval):']
+        lines = [f'{self.test} fit of {", ".join(self.files)}',
+                 'parameters (95 % confidence interval):']
         lines += ['  ' + e.line() for e in self.estimates]
         lines.append('fit quality:')
         lines += ['  ' + q.line() for q in self.quality]
         lines += [f'note: {n}' for n in self.notes]
-        lines += [f'note: the {q.signal} residual is correlated (lag-1 {q.r1:.2f}): part of it is model error, '
-                  f'and the intervals, which assume white residuals, understate the uncertainty'
+        lines += [f'note: the {q.signal} residual is correlated (lag-1 {q.r1:.2f}): part of it is '
+                  f'model error, and the intervals, which assume white residuals, understate the '
+                  f'uncertainty'
                   for q in self.quality if q.r1 > 0.5]
         return '\n'.join(lines)
 
@@ -237,18 +247,26 @@ def linear_regression(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndar
 # --- linear simulation with piecewise-constant inputs --------------------------------------------
 
 def _mode_step(w, h):
-    """Exact ZOH step of ``z' = w z + v``: ``z+ = a z + g v`` with ``a = e^{w h}``, ``g = (a - 1) / w``."""
+    """
+    Exact ZOH step of ``z' = w z + v``: ``z+ = a z + g v``.
+
+    Here ``a = e^{w h}`` and ``g = (a - 1) / w``.
+    """
     a = np.exp(w * h)
     small = np.abs(w * h) < 1e-12
     g = np.where(small, h, (a - 1.0) / np.where(small, 1.0, w))
     return a, g
 
 
-def lti_response(A: np.ndarray, B: np.ndarray, t: np.ndarray, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """States at the times ``t`` of ``x' = A x + B u`` with ``u[k]`` held over ``[t_k, t_k+1)``
-    (exact zero-order hold). Modal form: one recursive filter per mode for uniform sampling, a
-    per-sample modal step otherwise; matrix exponentials only for a defective ``A``.
-    Returns shape ``(len(t), n)``."""
+def lti_response(A: np.ndarray, B: np.ndarray, t: np.ndarray, u: np.ndarray,
+                 x0: np.ndarray) -> np.ndarray:
+    """
+    States at the times ``t`` of ``x' = A x + B u`` with ``u[k]`` held over ``[t_k, t_k+1)``.
+
+    The hold is an exact zero-order hold. Modal form: one recursive filter per mode for uniform
+    sampling, a per-sample modal step otherwise; matrix exponentials only for a defective ``A``.
+    Returns shape ``(len(t), n)``.
+    """
     A = np.atleast_2d(np.asarray(A, dtype=float))
     n = A.shape[0]
     u = np.asarray(u, dtype=float).reshape(len(t), -1)
@@ -298,7 +316,7 @@ def lti_response(A: np.ndarray, B: np.ndarray, t: np.ndarray, u: np.ndarray, x0:
 # --- thermal ------------------------------------------------------------------------------------
 
 def thermal_response(t, power, ambient, C_th, lam, T0, sensor_lag):
-    """True bundle temperature and the IR reading [degC] for ``power`` [W] held per sample."""
+    """Return the true bundle temperature and IR reading [degC] for ``power`` [W] per sample."""
     if sensor_lag > 0:
         A = np.array([[-lam / C_th, 0.0], [1.0 / sensor_lag, -1.0 / sensor_lag]])
         B = np.array([[1.0 / C_th, lam / C_th], [0.0, 0.0]])
@@ -324,9 +342,12 @@ class ThermalFit:
 
 
 class ThermalSeries:
-    """The thermal model of one or more ``(label, t, power, temperature, ambient_or_None)``
-    series: parameters ``[log C_th, log lambda, (T_amb), T0 per series]``; ``T_amb`` is fitted
-    when a series has no ambient reading."""
+    """
+    The thermal model of one or more ``(label, t, power, temperature, ambient_or_None)`` series.
+
+    Its parameters are ``[log C_th, log lambda, (T_amb), T0 per series]``; ``T_amb`` is fitted
+    when a series has no ambient reading.
+    """
 
     def __init__(self, series, sensor_lag: float, guess: tuple[float, float] = (8.0, 0.5)):
         self.series = list(series)
@@ -345,7 +366,7 @@ class ThermalSeries:
         return [s[4] if s[4] is not None else np.full_like(s[1], Ta) for s in self.series]
 
     def simulate(self, p) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``(true, measured)`` temperature of each series [degC]."""
+        """Return the ``(true, measured)`` temperature of each series [degC]."""
         C, lam, _, T0s = self.unpack(p)
         return [thermal_response(s[1], s[2], a, C, lam, T0, self.sensor_lag)
                 for s, a, T0 in zip(self.series, self.ambient(p), T0s)]
@@ -354,26 +375,35 @@ class ThermalSeries:
         return np.concatenate([m - s[3] for (_, m), s in zip(self.simulate(p), self.series)])
 
     def result(self, p, cov_p) -> ThermalFit:
-        """The fit at ``p`` with covariance ``cov_p`` of these parameters."""
+        """Return the fit at ``p`` with covariance ``cov_p`` of these parameters."""
         C, lam, Ta, _ = self.unpack(p)
         scale = np.ones(len(p))  # back from log parameters: d(exp q) = exp q dq
         scale[0], scale[1] = C, lam
         sims = self.simulate(p)
-        names = ['C_th', 'lambda'] + (['T_amb'] if self.fit_amb else []) + [f'T0[{s[0]}]' for s in self.series]
+        names = (['C_th', 'lambda'] + (['T_amb'] if self.fit_amb else [])
+                 + [f'T0[{s[0]}]' for s in self.series])
         return ThermalFit(C, lam, Ta, cov_p * np.outer(scale, scale), names, [x[0] for x in sims],
                           [x[1] for x in sims], self.ambient(p), np.asarray(p))
 
 
-def fit_thermal_series(series, sensor_lag: float, guess: tuple[float, float] = (8.0, 0.5)) -> ThermalFit:
-    """Fit ``C_th``, ``lambda`` (and ``T_amb``, one initial temperature per series) to
-    ``(label, t, power, temperature, ambient_or_None)`` series by least squares."""
+def fit_thermal_series(series, sensor_lag: float,
+                       guess: tuple[float, float] = (8.0, 0.5)) -> ThermalFit:
+    """
+    Fit ``C_th``, ``lambda`` (and ``T_amb``, one initial temperature per series) to series.
+
+    The series are ``(label, t, power, temperature, ambient_or_None)``; the fit is least squares.
+    """
     model = ThermalSeries(series, sensor_lag, guess)
     sol = least_squares(model.residuals, model.p0, method='lm', x_scale='jac')
     return model.result(sol.x, covariance_from_jacobian(sol.jac, sol.fun))
 
 
 def _sensor_lag(known: Mapping[str, Any]) -> float:
-    """The IR sensor's first-order lag [s]: ``plant.ir.lag_s`` (none on a ``plant.nominal`` rig)."""
+    """
+    Return the IR sensor's first-order lag [s].
+
+    It is ``plant.ir.lag_s`` (none on a ``plant.nominal`` rig).
+    """
     if known.get('plant.nominal', False):
         return 0.0
     return float(known.get('plant.ir.lag_s', 0.0))
@@ -381,7 +411,8 @@ def _sensor_lag(known: Mapping[str, Any]) -> float:
 
 def _need(known: Mapping[str, Any], name: str, test: str) -> float:
     if name not in known:
-        raise IdentificationError(f'a {test} fit needs the known value {name}; pass --config FILE with it')
+        raise IdentificationError(f'a {test} fit needs the known value {name}; '
+                                  'pass --config FILE with it')
     return float(known[name])
 
 
@@ -398,7 +429,8 @@ def identify_thermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     se = np.sqrt(np.diag(th.cov))
     est = [Estimate('C_th', th.C_th, Z95 * se[0], 'J/degC'),
            Estimate('lambda', th.lam, Z95 * se[1], 'W/degC'),
-           Estimate('tau_th', th.C_th / th.lam, Z95 * _ratio_se(th.C_th, th.lam, th.cov[:2, :2]), 's',
+           Estimate('tau_th', th.C_th / th.lam, Z95 * _ratio_se(th.C_th, th.lam, th.cov[:2, :2]),
+                    's',
                     'C_th / lambda')]
     keys = {'C_th': th.C_th, 'lambda': th.lam}
     if th.T_amb is not None:
@@ -406,7 +438,8 @@ def identify_thermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
         keys['T_amb'] = th.T_amb
     all_T = np.concatenate([s[3] for s in series])
     all_fit = np.concatenate(th.measured_fit)
-    traces = [Trace(f'temperature ({s[0]})', s[1], s[3], m, 'degC') for s, m in zip(series, th.measured_fit)]
+    traces = [Trace(f'temperature ({s[0]})', s[1], s[3], m, 'degC')
+              for s, m in zip(series, th.measured_fit)]
     notes = [f'IR sensor lag {lag:g} s (plant.ir.lag_s) is part of the fitted model']
     return FitResult('thermal', [d.path for d in datasets], est, keys,
                      [quality('temperature_c', all_T, all_fit, 'degC')], traces, notes)
@@ -422,7 +455,8 @@ def _ratio_se(a: float, b: float, cov: np.ndarray) -> float:
 def identify_isometric(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:
     """``c`` from force against temperature at a fixed length: ``F = F0 + (c + kappa x) dT``."""
     for d in datasets:
-        require_excitation(d, 'temperature_c', 2.0, 'degC', 'an isometric test must heat the bundle')
+        require_excitation(d, 'temperature_c', 2.0, 'degC',
+                           'an isometric test must heat the bundle')
     T = np.concatenate([d['temperature_c'] for d in datasets])
     F = np.concatenate([d['force_n'] for d in datasets])
     # one force offset per file (each file may be at its own length), one common slope
@@ -450,19 +484,26 @@ def identify_isometric(datasets: Sequence[Dataset], known: Mapping[str, Any]) ->
     traces = []
     row = 0
     for d in datasets:
-        traces.append(Trace(f'force ({Path(d.path).name})', d['time_s'], d['force_n'], fit[row:row + d.n], 'N'))
+        traces.append(Trace(f'force ({Path(d.path).name})', d['time_s'], d['force_n'],
+                            fit[row:row + d.n], 'N'))
         row += d.n
     order = np.argsort(T)
-    traces.append(Trace('force against temperature', T[order], F[order], fit[order], 'N', 'temperature [degC]'))
+    traces.append(Trace('force against temperature', T[order], F[order], fit[order], 'N',
+                        'temperature [degC]'))
     return FitResult('isometric', [d.path for d in datasets], est, {'c': c},
                      [quality('force_n', F, fit, 'N')], traces, notes)
 
 
 # --- isothermal ---------------------------------------------------------------------------------
 
-def temperature_levels(T: np.ndarray, bin_c: float = 1.0, min_share: float = 0.01) -> list[np.ndarray]:
-    """Indices of the samples held at each temperature level: runs of 1 degC bins that each hold
-    at least ``min_share`` of the samples; samples in sparse bins (transitions) belong to none."""
+def temperature_levels(T: np.ndarray, bin_c: float = 1.0,
+                       min_share: float = 0.01) -> list[np.ndarray]:
+    """
+    Return the indices of the samples held at each temperature level.
+
+    A level is a run of 1 degC bins that each hold at least ``min_share`` of the samples; samples
+    in sparse bins (transitions) belong to none.
+    """
     lo = math.floor(T.min() / bin_c) * bin_c
     idx = np.floor((T - lo) / bin_c).astype(int)
     counts = np.bincount(idx)
@@ -478,8 +519,11 @@ def temperature_levels(T: np.ndarray, bin_c: float = 1.0, min_share: float = 0.0
 
 
 def _velocity(t: np.ndarray, x: np.ndarray, window_s: float = 1.0) -> np.ndarray:
-    """Smoothed derivative (Savitzky-Golay, cubic, about ``window_s`` wide) [unit/s]; jittered
-    samples go through a uniform grid and back."""
+    """
+    Smoothed derivative (Savitzky-Golay, cubic, about ``window_s`` wide) [unit/s].
+
+    Jittered samples go through a uniform grid and back.
+    """
     h = float(np.median(np.diff(t)))
     win = max(5, int(round(window_s / h)) | 1)
     if win >= x.size:
@@ -492,25 +536,30 @@ def _velocity(t: np.ndarray, x: np.ndarray, window_s: float = 1.0) -> np.ndarray
 
 
 def identify_isothermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:
-    """Paper's third-order force-strain fit at each held temperature, then ``k`` and ``kappa``.
+    """
+    Paper's third-order force-strain fit at each held temperature, then ``k`` and ``kappa``.
 
     Per level: ``F = p0 + p1 x + p2 x^2 + p3 x^3 + b xdot + q1 dT' + q2 dT' x`` where ``dT'`` is
     the deviation from the level's mean temperature (the +-2 degC of a held temperature); the
-    stiffness at the level is ``p1``. Then ``k(T) = k + kappa (T - T_amb)``."""
+    stiffness at the level is ``p1``. Then ``k(T) = k + kappa (T - T_amb)``.
+    """
     T_amb = _need(known, 'model.T_amb', 'isothermal')
     rows = []
     for d in datasets:
-        require_excitation(d, 'displacement_m', 1e-3, 'm', 'an isothermal test must stretch the bundle')
+        require_excitation(d, 'displacement_m', 1e-3, 'm',
+                           'an isothermal test must stretch the bundle')
         v = _velocity(d['time_s'], d['displacement_m'])
-        rows.append(np.column_stack([d['time_s'], d['displacement_m'], d['force_n'], d['temperature_c'], v]))
+        rows.append(np.column_stack([d['time_s'], d['displacement_m'], d['force_n'],
+                                     d['temperature_c'], v]))
     data = np.vstack(rows)
     file_of = np.concatenate([np.full(d.n, i) for i, d in enumerate(datasets)])
     levels = temperature_levels(data[:, 3])
     levels = [g for g in levels if np.ptp(data[g, 1]) > 1e-3]
     if len(levels) < 2:
         raise IdentificationError(
-            f"{', '.join(d.path for d in datasets)}: column 'temperature_c': found {len(levels)} held "
-            f'temperature level(s) with strain ramps; kappa needs ramps at two or more temperatures')
+            f"{', '.join(d.path for d in datasets)}: column 'temperature_c': found {len(levels)} "
+            f'held temperature level(s) with strain ramps; kappa needs ramps at two or more '
+            f'temperatures')
     fit = np.full(data.shape[0], np.nan)
     k_levels, k_se, T_levels, b_vals, p3_vals = [], [], [], [], []
     for g in levels:
@@ -537,9 +586,12 @@ def identify_isothermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -
     est = [Estimate('k', k, Z95 * math.sqrt(covk[0, 0]), 'N/m', f'at T_amb = {T_amb:g} degC'),
            Estimate('kappa', kappa, Z95 * math.sqrt(covk[1, 1]), 'N/(m degC)')]
     for Tm, kl, se in zip(T_levels, k_levels, k_se):
-        est.append(Estimate(f'k({Tm:.1f} degC)', kl, Z95 * se, 'N/m', 'third-order fit, linear term'))
-    est.append(Estimate('b (rate)', float(np.mean(b_vals)), Z95 * float(np.std(b_vals, ddof=1)) if len(b_vals) > 1 else float('nan'),
-                        'N s/m', 'from the ramp-rate dependence; not written (the dynamic test gives b)'))
+        est.append(Estimate(f'k({Tm:.1f} degC)', kl, Z95 * se, 'N/m',
+                            'third-order fit, linear term'))
+    est.append(Estimate('b (rate)', float(np.mean(b_vals)),
+                        Z95 * float(np.std(b_vals, ddof=1)) if len(b_vals) > 1 else float('nan'),
+                        'N s/m',
+                        'from the ramp-rate dependence; not written (the dynamic test gives b)'))
     est.append(Estimate('k3 (cubic)', float(np.mean(p3_vals)),
                         Z95 * float(np.std(p3_vals, ddof=1)) if len(p3_vals) > 1 else float('nan'),
                         'N/m^3', 'third-order coefficient, mean over levels'))
@@ -548,22 +600,29 @@ def identify_isothermal(datasets: Sequence[Dataset], known: Mapping[str, Any]) -
     for i, d in enumerate(datasets):
         sel = used & (file_of == i)
         order = np.argsort(data[sel, 0])
-        traces.append(Trace(f'force ({Path(d.path).name})', data[sel, 0][order], data[sel, 2][order],
+        traces.append(Trace(f'force ({Path(d.path).name})', data[sel, 0][order],
+                            data[sel, 2][order],
                             fit[sel][order], 'N'))
     for g, Tm in zip(levels, T_levels):
-        traces.append(Trace(f'force-strain {Tm:.0f} degC', data[g, 1], data[g, 2], fit[g], 'N', 'displacement [m]'))
+        traces.append(Trace(f'force-strain {Tm:.0f} degC', data[g, 1], data[g, 2], fit[g], 'N',
+                            'displacement [m]'))
     notes = [f'{used.sum()} of {used.size} samples lie on {len(levels)} held temperature levels '
-             f'({", ".join(f"{t:.1f}" for t in T_levels)} degC); the rest (transitions) are not fitted']
-    return FitResult('isothermal', [d.path for d in datasets], est, {'k': float(k), 'kappa': float(kappa)},
+             f'({", ".join(f"{t:.1f}" for t in T_levels)} degC); the rest (transitions) are not '
+             f'fitted']
+    return FitResult('isothermal', [d.path for d in datasets], est,
+                     {'k': float(k), 'kappa': float(kappa)},
                      [quality('force_n', data[used, 2], fit[used], 'N')], traces, notes)
 
 
 # --- dynamic ------------------------------------------------------------------------------------
 
 def _quasi_static(t, dT, m, x0, b, k, k3, c, kappa):
-    """Displacement of a hanging load with inertia neglected: ``b x' = m g - F_static`` with
-    ``F_static = (k + kappa dT) x + k3 x^3 + c dT`` (classic RK4 per sample, ``dT`` and ``m``
-    linear between samples)."""
+    """
+    Displacement of a hanging load with inertia neglected: ``b x' = m g - F_static``.
+
+    Here ``F_static = (k + kappa dT) x + k3 x^3 + c dT`` (classic RK4 per sample, ``dT`` and
+    ``m`` linear between samples).
+    """
     drive = (m * GRAVITY - c * dT) / b              # (m g - c dT) / b at the samples
     stiff = (k + kappa * dT) / b                    # (k + kappa dT) / b at the samples
     g0, s0 = drive[:-1].tolist(), stiff[:-1].tolist()
@@ -592,12 +651,15 @@ LOAD_SETTLE_TAUS = 6.0   # mechanical time constants b/k after a load change lef
 
 
 def _after_load_changes(t: np.ndarray, load: np.ndarray, settle_s: float) -> np.ndarray:
-    """Weights of the displacement residuals: 0 within ``settle_s`` after the logged load changes,
-    1 elsewhere. A load hung on or taken off moves the bundle in a transient of ``b / k`` that
-    the inertia-free model gets wrong twice: the change happened somewhere between two samples
-    (the log says only which), and the load's inertia (``m / b``) is not in the model. Both
-    errors scale with the sample interval and the load, not with ``b``, and would go into ``b``;
-    the static levels after the change still inform ``x0`` and the cubic."""
+    """
+    Weights of the displacement residuals: 0 within ``settle_s`` after load changes, else 1.
+
+    The load changes are the logged ones. A load hung on or taken off moves the bundle in a
+    transient of ``b / k`` that the inertia-free model gets wrong twice: the change happened
+    somewhere between two samples (the log says only which), and the load's inertia (``m / b``) is
+    not in the model. Both errors scale with the sample interval and the load, not with ``b``, and
+    would go into ``b``; the static levels after the change still inform ``x0`` and the cubic.
+    """
     w = np.ones(t.size)
     for i in np.flatnonzero(np.diff(load) != 0.0) + 1:
         w[(t >= t[i - 1]) & (t < t[i] + settle_s)] = 0.0
@@ -605,7 +667,8 @@ def _after_load_changes(t: np.ndarray, load: np.ndarray, settle_s: float) -> np.
 
 
 def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:
-    """``b`` from a load lifted under power steps, given ``k``, ``c`` and ``kappa``.
+    """
+    ``b`` from a load lifted under power steps, given ``k``, ``c`` and ``kappa``.
 
     Model: the thermal model of :func:`fit_thermal_series` for the true temperature, and
     ``b x' = m g - (k x + k3 x^3 + c dT + kappa dT x)`` for the displacement, with a nuisance
@@ -617,7 +680,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     thermal time constant passes into ``b`` almost second for second. The thermal and mechanical
     parameters are therefore fitted together at the end, each signal weighted by its residual
     RMS from the separate fits: the precise displacement then also informs the thermal time
-    constant."""
+    constant.
+    """
     k = _need(known, 'model.k', 'dynamic')
     c = _need(known, 'model.c', 'dynamic')
     kappa = float(known.get('model.kappa', 0.0))
@@ -640,7 +704,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
         true_T = [x[0] for x in thermal.simulate(p_th)]
         # force depends on T - T_amb with T_amb a constant reference: the file's mean ambient
         # (the ambient reading's own noise would otherwise enter the force)
-        return [_quasi_static(d['time_s'], Tt - float(np.mean(a)), d['load_kg'], x0, b, k, k3, c, kappa)
+        return [_quasi_static(d['time_s'], Tt - float(np.mean(a)), d['load_kg'], x0, b, k, k3, c,
+                              kappa)
                 for d, Tt, a, x0 in zip(datasets, true_T, thermal.ambient(p_th), p_mech[2:])]
 
     weights = [np.ones(d.n) for d in datasets]
@@ -651,7 +716,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
 
     # 1) mechanics on the separately fitted thermal model; then once more without the
     #    transients of load changes (see LOAD_SETTLE_TAUS), timed by the first fit's b
-    p_mech0 = [math.log(150.0), 0.0] + [float(np.median(d['displacement_m'][:5])) for d in datasets]
+    p_mech0 = ([math.log(150.0), 0.0]
+               + [float(np.median(d['displacement_m'][:5])) for d in datasets])
     mech = least_squares(lambda q: x_residuals(th.p, q), p_mech0, method='lm', x_scale='jac')
     settle = LOAD_SETTLE_TAUS * math.exp(mech.x[0]) / k
     weights[:] = [_after_load_changes(d['time_s'], d['load_kg'], settle) for d in datasets]
@@ -662,7 +728,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
 
     # 2) everything together, each signal in units of its own residual RMS
     def joint(q):
-        return np.concatenate([thermal.residuals(q[:n_th]) / sigma_T, x_residuals(q[:n_th], q[n_th:]) / sigma_x])
+        return np.concatenate([thermal.residuals(q[:n_th]) / sigma_T,
+                               x_residuals(q[:n_th], q[n_th:]) / sigma_x])
 
     sol = least_squares(joint, np.concatenate([th.p, mech.x]), method='lm', x_scale='jac')
     cov = covariance_from_jacobian(sol.jac, sol.fun)
@@ -671,7 +738,8 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     cov_m = cov[n_th:, n_th:]
     b, k3 = math.exp(p_mech[0]), p_mech[1] * 1e4
     sims = displacement(th.p, p_mech)
-    dT_all = np.concatenate([Tt - float(np.mean(a)) for Tt, a in zip(th.true_temperature, th.ambient)])
+    dT_all = np.concatenate([Tt - float(np.mean(a))
+                             for Tt, a in zip(th.true_temperature, th.ambient)])
     x_all = np.concatenate([d['displacement_m'] for d in datasets])
     m_mean = float(np.mean(np.concatenate([d['load_kg'] for d in datasets])))
     k_loc = float(np.mean(k + 3 * k3 * x_all**2 + kappa * dT_all))
@@ -679,9 +747,12 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     est = [Estimate('b', b, Z95 * b * b_rel, 'N s/m'),
            Estimate('tau_mech', b / k_loc, Z95 * b / k_loc * b_rel, 's',
                     'b / k_loc: lag of the load behind the temperature'),
-           Estimate('k3 (cubic)', k3, Z95 * 1e4 * math.sqrt(cov_m[1, 1]), 'N/m^3', 'nuisance: static nonlinearity'),
-           Estimate('C_th (aux)', th.C_th, Z95 * math.sqrt(th.cov[0, 0]), 'J/degC', 'thermal part, not written'),
-           Estimate('lambda (aux)', th.lam, Z95 * math.sqrt(th.cov[1, 1]), 'W/degC', 'thermal part, not written')]
+           Estimate('k3 (cubic)', k3, Z95 * 1e4 * math.sqrt(cov_m[1, 1]), 'N/m^3',
+                    'nuisance: static nonlinearity'),
+           Estimate('C_th (aux)', th.C_th, Z95 * math.sqrt(th.cov[0, 0]), 'J/degC',
+                    'thermal part, not written'),
+           Estimate('lambda (aux)', th.lam, Z95 * math.sqrt(th.cov[1, 1]), 'W/degC',
+                    'thermal part, not written')]
     traces = []
     for d, xs, Tm in zip(datasets, sims, th.measured_fit):
         name = Path(d.path).name
@@ -690,14 +761,17 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
     T_all = np.concatenate([d['temperature_c'] for d in datasets])
     qs = [quality('displacement_m', x_all, np.concatenate(sims), 'm'),
           quality('temperature_c', T_all, np.concatenate(th.measured_fit), 'degC')]
-    notes = [f'known: k = {k:g} N/m, c = {c:g} N/degC, kappa = {kappa:g} N/(m degC), IR lag {lag:g} s; '
-             f'mean load {m_mean:g} kg, mean local stiffness {k_loc:.4g} N/m',
-             'thermal and mechanical parts fitted together (the displacement also times the thermal response)']
+    notes = [f'known: k = {k:g} N/m, c = {c:g} N/degC, kappa = {kappa:g} N/(m degC), IR lag '
+             f'{lag:g} s; mean load {m_mean:g} kg, mean local stiffness {k_loc:.4g} N/m',
+             'thermal and mechanical parts fitted together (the displacement also times the '
+             'thermal response)']
     left_out = sum(int(np.sum(w == 0.0)) for w in weights)
     if left_out:
-        notes.append(f'{left_out} samples within {settle:.2g} s after load changes left out of the fit '
-                     '(their timing inside a sample interval and the load inertia are not modelled)')
-    return FitResult('dynamic', [d.path for d in datasets], est, {'b': float(b)}, qs, traces, notes)
+        notes.append(f'{left_out} samples within {settle:.2g} s after load changes left out of '
+                     'the fit (their timing inside a sample interval and the load inertia are not '
+                     'modelled)')
+    return FitResult('dynamic', [d.path for d in datasets], est, {'b': float(b)}, qs, traces,
+                     notes)
 
 
 # --- joint --------------------------------------------------------------------------------------
@@ -705,16 +779,19 @@ def identify_dynamic(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> F
 def first_order_lag(t: np.ndarray, u: np.ndarray, tau: float, y0: float) -> np.ndarray:
     """``tau y' = u - y`` for a sampled smooth ``u`` (mean of both ends held per sample)."""
     u_mid = np.append(0.5 * (u[:-1] + u[1:]), u[-1])
-    return lti_response(np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]), t, u_mid, np.array([y0]))[:, 0]
+    return lti_response(np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]), t, u_mid,
+                        np.array([y0]))[:, 0]
 
 
 def identify_joint(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> FitResult:
-    """Joint gain ``theta / (dT2 - dT1)`` and time constants from a duty sequence on the joint.
+    """
+    Joint gain ``theta / (dT2 - dT1)`` and time constants from a duty sequence on the joint.
 
     Each bundle's thermal model is fitted from its duty (power ``duty V^2 / R`` with the config's
     ``V_supply`` and ``R``), then ``theta = theta0 + G lag_tau_m(dT2 - dT1)`` with the fitted
     (unlagged) temperatures. Compared with the config's model: ``G`` against ``c / (2 k r)``,
-    ``tau_m`` against ``b / k``, ``tau_th`` against ``C_th / lambda``."""
+    ``tau_m`` against ``b / k``, ``tau_th`` against ``C_th / lambda``.
+    """
     V = _need(known, 'model.V_supply', 'joint')
     R = _need(known, 'model.R', 'joint')
     lag = _sensor_lag(known)
@@ -730,12 +807,14 @@ def identify_joint(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> Fit
     dT = {}
     th_fits = {}
     for i in (1, 2):
-        series = [(Path(d.path).name, d['time_s'], d[f'duty_{i}'] * V**2 / R, d[f'temperature_{i}_c'], None)
+        series = [(Path(d.path).name, d['time_s'], d[f'duty_{i}'] * V**2 / R,
+                   d[f'temperature_{i}_c'], None)
                   for d in datasets]
         th = fit_thermal_series(series, lag)
         th_fits[i] = th
         tau = th.C_th / th.lam
-        est.append(Estimate(f'tau_th_{i}', tau, Z95 * _ratio_se(th.C_th, th.lam, th.cov[:2, :2]), 's',
+        est.append(Estimate(f'tau_th_{i}', tau, Z95 * _ratio_se(th.C_th, th.lam, th.cov[:2, :2]),
+                            's',
                             f'bundle {i}: C_th {th.C_th:.4g} J/degC, lambda {th.lam:.4g} W/degC'))
         dT[i] = [Tt - th.T_amb for Tt in th.true_temperature]
         for s, m in zip(series, th.measured_fit):
@@ -747,7 +826,8 @@ def identify_joint(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> Fit
 
     def simulate(p):
         G, tau = p[0] * 1e-3, math.exp(p[1])
-        return [p[2 + j] + G * first_order_lag(d['time_s'], D, tau, (theta_first[j] - p[2 + j]) / G if G else 0.0)
+        return [p[2 + j] + G * first_order_lag(d['time_s'], D, tau,
+                                               (theta_first[j] - p[2 + j]) / G if G else 0.0)
                 for j, (d, D) in enumerate(zip(datasets, diffs))]
 
     def residuals(p):
@@ -757,19 +837,26 @@ def identify_joint(datasets: Sequence[Dataset], known: Mapping[str, Any]) -> Fit
     sol = least_squares(residuals, p0, method='lm', x_scale='jac')
     cov = covariance_from_jacobian(sol.jac, sol.fun)
     G, tau_m = sol.x[0] * 1e-3, math.exp(sol.x[1])
-    est.insert(0, Estimate('angle_gain', G, Z95 * 1e-3 * math.sqrt(cov[0, 0]), 'rad/degC', 'c / (2 k r)'))
+    est.insert(0,
+               Estimate('angle_gain', G, Z95 * 1e-3 * math.sqrt(cov[0, 0]), 'rad/degC',
+                        'c / (2 k r)'))
     est.insert(1, Estimate('tau_m', tau_m, Z95 * tau_m * math.sqrt(cov[1, 1]), 's', 'b / k'))
     for j, d in enumerate(datasets):
-        est.append(Estimate(f'theta0[{Path(d.path).name}]', sol.x[2 + j], Z95 * math.sqrt(cov[2 + j, 2 + j]),
+        est.append(Estimate(f'theta0[{Path(d.path).name}]', sol.x[2 + j],
+                            Z95 * math.sqrt(cov[2 + j, 2 + j]),
                             'rad', 'angle offset (gravity, pretension)'))
     sims = simulate(sol.x)
     for d, s in zip(datasets, sims):
-        traces.insert(0, Trace(f'angle ({Path(d.path).name})', d['time_s'], d['theta_rad'], s, 'rad'))
-    qs.insert(0, quality('theta_rad', np.concatenate([d['theta_rad'] for d in datasets]), np.concatenate(sims), 'rad'))
+        traces.insert(0,
+                      Trace(f'angle ({Path(d.path).name})', d['time_s'], d['theta_rad'], s, 'rad'))
+    qs.insert(0,
+              quality('theta_rad', np.concatenate([d['theta_rad'] for d in datasets]),
+                      np.concatenate(sims), 'rad'))
     notes = []
     if all(f'model.{n}' in known for n in ('c', 'k', 'r', 'b', 'C_th', 'lambda')):
         g_model = known['model.c'] / (2 * known['model.k'] * known['model.r'])
-        checks = [('angle_gain', G, g_model), ('tau_m', tau_m, known['model.b'] / known['model.k']),
+        checks = [('angle_gain', G, g_model),
+                  ('tau_m', tau_m, known['model.b'] / known['model.k']),
                   ('tau_th_1', est[2].value, known['model.C_th'] / known['model.lambda']),
                   ('tau_th_2', est[3].value, known['model.C_th'] / known['model.lambda'])]
         for name, got, want in checks:
@@ -788,9 +875,14 @@ IDENTIFIERS: dict[str, Callable[[Sequence[Dataset], Mapping[str, Any]], FitResul
 
 
 def identify(test: str, paths: Sequence[str | Path], known: Mapping[str, Any]) -> FitResult:
-    """Read ``paths`` as ``test`` data and fit; ``known`` holds flat config values (``model.k``)."""
+    """
+    Read ``paths`` as ``test`` data and fit.
+
+    ``known`` holds flat config values (``model.k``).
+    """
     if test not in IDENTIFIERS:
-        raise IdentificationError(f'unknown test {test!r}; expected one of {", ".join(IDENTIFIERS)}')
+        raise IdentificationError(f'unknown test {test!r}; expected one of '
+                                  f'{", ".join(IDENTIFIERS)}')
     if not paths:
         raise IdentificationError(f'a {test} fit needs at least one data file')
     datasets = [read_csv(p, test) for p in paths]
@@ -798,27 +890,29 @@ def identify(test: str, paths: Sequence[str | Path], known: Mapping[str, Any]) -
         result = IDENTIFIERS[test](datasets, known)
     bad = [e.name for e in result.estimates if not math.isfinite(e.value)]
     if bad:
-        raise IdentificationError(f'{", ".join(result.files)}: the {test} fit diverged ({", ".join(bad)} not finite)')
+        raise IdentificationError(f'{", ".join(result.files)}: the {test} fit diverged '
+                                  f'({", ".join(bad)} not finite)')
     return result
 
 
 # --- output -------------------------------------------------------------------------------------
 
 def params_yaml(result: FitResult) -> str:
-    """The identified ``model`` keys as a ROS 2 params file (drops into config/scp_joint.yaml)."""
+    """Return the identified ``model`` keys as a ROS 2 params file (for config/scp_joint.yaml)."""
     import yaml
     lines = [f'# model keys identified by `identify {result.test}` from {", ".join(result.files)}']
     for e in result.estimates:
         if e.name in result.model_keys:
             lines.append(f'#   {e.name} = {e.value:.6g} +- {e.ci95:.3g} {e.unit} (95 %)')
-    lines.append('# The safety layer keeps its own copy (safety.R, C_th, lambda, T_amb, ...), cross-checked '
-                 'against model.* at start-up: update it deliberately.')
-    body = {'/**': {'ros__parameters': {'model': {k: float(f'{v:.6g}') for k, v in result.model_keys.items()}}}}
+    lines.append('# The safety layer keeps its own copy (safety.R, C_th, lambda, T_amb, ...), '
+                 'cross-checked against model.* at start-up: update it deliberately.')
+    model = {k: float(f'{v:.6g}') for k, v in result.model_keys.items()}
+    body = {'/**': {'ros__parameters': {'model': model}}}
     return '\n'.join(lines) + '\n' + yaml.safe_dump(body, sort_keys=False)
 
 
 def plot(result: FitResult, path: str | Path) -> Path:
-    """Data against fit (and residuals) for every trace of ``result``."""
+    """Plot data against fit (and residuals) for every trace of ``result``."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -843,7 +937,8 @@ def plot(result: FitResult, path: str | Path) -> Path:
         axr.set_title('residual (data - fit)', fontsize=8)
         axr.set_xlabel(tr.x_label, fontsize=8)
         axr.tick_params(labelsize=7)
-    head = '; '.join(f'{e.name} = {e.value:.4g} +- {e.ci95:.2g} {e.unit}' for e in result.estimates[:3])
+    head = '; '.join(f'{e.name} = {e.value:.4g} +- {e.ci95:.2g} {e.unit}'
+                     for e in result.estimates[:3])
     fig.suptitle(f'identify {result.test}: {head}', fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=80)

@@ -1,5 +1,7 @@
-"""Online estimate of the stiffening coefficient ``kappa`` [N/(m degC)] from the joint's torque
-balance, for the stiffness -> temperature-sum map only.
+"""
+Online estimate of the stiffening coefficient ``kappa`` [N/(m degC)] from the torque balance.
+
+The estimate is for the stiffness -> temperature-sum map only.
 
 The truth has ``J thetaddot = r (c2 dT2 - c1 dT1) - r^2 (2 k + kappa S) theta - 2 b r^2 thetadot
 + tau`` with ``S = dT1 + dT2``, ``D = dT2 - dT1`` and a slowly varying load ``tau`` (gravity,
@@ -38,12 +40,12 @@ stiffness map; the fit measures torque in the model's units of ``c``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
-from .params import POSITIVE, ModelParams, Spec, register
+from .params import ModelParams, POSITIVE, register, Spec
 
 KAPPA = [
     Spec('mpc.kappa_estimation', bool, True, 'estimate the stiffening kappa online and map the '
@@ -53,17 +55,18 @@ KAPPA = [
          'positive: the stiffness map divides by it', 'N/(m degC)', POSITIVE, 1e4),
     Spec('mpc.kappa_max', float, 15.0, 'largest kappa the estimate may take (physical range)',
          'N/(m degC)', POSITIVE, 1e4),
-    Spec('mpc.kappa_memory', float, 600.0, 'time constant of the fit\'s exponential forgetting',
+    Spec('mpc.kappa_memory', float, 600.0, "time constant of the fit's exponential forgetting",
          's', 1.0, 1e6),
-    Spec('mpc.kappa_filter', float, 2.0, 'time constant of the low-pass on the fit\'s data',
+    Spec('mpc.kappa_filter', float, 2.0, "time constant of the low-pass on the fit's data",
          's', 0.01, 1e3),
     Spec('mpc.kappa_sensor_lag', float, 0.1, 'first-order lag of the temperature readings that '
-         'the fit undoes (inverse of the sampled lag); during fast heating a lag shows as a torque',
+         'the fit undoes (inverse of the sampled lag); during fast heating a lag shows as a '
+         'torque',
          's', 0.0, 10.0),
     Spec('mpc.kappa_prior_std', float, 3.0, 'prior standard deviation of kappa around '
          'model.kappa (above mpc.kappa_max_std: without data the estimate is frozen)',
          'N/(m degC)', POSITIVE, 1e4),
-    Spec('mpc.kappa_mismatch_std', float, 0.05, 'prior standard deviation of the bundles\' '
+    Spec('mpc.kappa_mismatch_std', float, 0.05, "prior standard deviation of the bundles' "
          'force-per-degC c, relative to model.c (both their difference and their mean)', '',
          POSITIVE, 10.0),
     Spec('mpc.kappa_max_std', float, 1.0, 'posterior standard deviation above which the data do '
@@ -71,14 +74,15 @@ KAPPA = [
     Spec('mpc.kappa_rate_limit', float, 0.5, 'fastest change of the kappa the map uses',
          'N/(m degC s)', POSITIVE, 1e4),
     Spec('mpc.kappa_sum_headroom', float, 20.0, 'temperature sum the estimate may not take from '
-         'the most the bundles can hold at the previewed angle (the angle loop\'s room to move: '
-         'a bundle cools in tens of seconds); it never lowers the model\'s own target', 'degC',
+         "the most the bundles can hold at the previewed angle (the angle loop's room to move: "
+         "a bundle cools in tens of seconds); it never lowers the model's own target", 'degC',
          0.0, 1e3, dynamic=True),
 ]
 register(KAPPA)
 
 _LOAD_PRIOR_STD = 1e4     # N/m (load torque per r^2): effectively free
-_NOISE_FLOOR = 0.01       # degC: residuals are never taken as smaller than this temperature's torque
+# residuals are never taken as smaller than this temperature's torque
+_NOISE_FLOOR = 0.01       # degC
 
 
 @dataclass(frozen=True)
@@ -98,7 +102,8 @@ class KappaSettings:
 
     @classmethod
     def from_values(cls, v) -> 'KappaSettings':
-        s = cls(bool(v['mpc.kappa_estimation']), float(v['mpc.kappa_min']), float(v['mpc.kappa_max']),
+        s = cls(bool(v['mpc.kappa_estimation']), float(v['mpc.kappa_min']),
+                float(v['mpc.kappa_max']),
                 float(v['mpc.kappa_memory']), float(v['mpc.kappa_filter']),
                 float(v['mpc.kappa_sensor_lag']), float(v['mpc.kappa_prior_std']),
                 float(v['mpc.kappa_mismatch_std']),
@@ -110,8 +115,11 @@ class KappaSettings:
 
 
 class KappaEstimator:
-    """Regularised forgetting least-squares fit of ``y = [S theta, S, D, 1] p`` (module docstring)
-    per sample; ``p = [kappa, beta, gamma, tau_0]``."""
+    """
+    Regularised forgetting least-squares fit of ``y = [S theta, S, D, 1] p`` per sample.
+
+    See the module docstring; ``p = [kappa, beta, gamma, tau_0]``.
+    """
 
     def __init__(self, model: ModelParams, Ts: float, settings: KappaSettings):
         self.model = model
@@ -149,8 +157,11 @@ class KappaEstimator:
         self.value = min(max(self.value, settings.kappa_min), settings.kappa_max)
 
     def update(self, theta: float, dT1: float, dT2: float) -> float:
-        """Feed one sample (angle [rad], temperature rises above ambient [degC]); returns the
-        kappa the stiffness map should use now."""
+        """
+        Feed one sample (angle [rad], temperature rises above ambient [degC]).
+
+        Return the kappa the stiffness map should use now.
+        """
         m, s = self.model, self.settings
         if self._last_reading is None:
             self._last_reading = (dT1, dT2)
@@ -189,8 +200,12 @@ class KappaEstimator:
         return self.value
 
     def _solve(self) -> None:
-        """Posterior of ``p`` from the sums and the prior. The residual variance per sample sets
-        the data's weight; a filtered sample counts as ``Ts / (2 filter_s)`` of an independent one."""
+        """
+        Solve for the posterior of ``p`` from the sums and the prior.
+
+        The residual variance per sample sets the data's weight; a filtered sample counts as
+        ``Ts / (2 filter_s)`` of an independent one.
+        """
         m, s = self.model, self.settings
         mean0, info0 = self._prior()
         # residual variance of the data-only least-squares fit (the prior barely moves it)

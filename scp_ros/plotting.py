@@ -63,8 +63,12 @@ def plot_run(log: RunLog, path) -> None:
 
 
 def plot_comparison(logs: dict[str, RunLog], path, title: str = '') -> None:
-    """Runs side by side (e.g. with and without a feature): angle error, stiffness error against
-    the command [%] and the kappa the stiffness map used, over time."""
+    """
+    Plot runs side by side (e.g. with and without a feature) over time.
+
+    The panels are the angle error, the stiffness error against the command [%] and the kappa
+    the stiffness map used.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -82,7 +86,8 @@ def plot_comparison(logs: dict[str, RunLog], path, title: str = '') -> None:
     for a, b in first.steady_windows:
         for x in ax[:2]:
             x.axvspan(a, b, color='0.92', zorder=0)
-    steady = [np.degrees(np.abs(log.theta - log.theta_ref))[log.window_mask()] for log in logs.values()]
+    steady = [np.degrees(np.abs(log.theta - log.theta_ref))[log.window_mask()]
+              for log in logs.values()]
     steady = np.concatenate(steady)
     if steady.size:                     # the start-up ramp would hide the steady-window errors
         lim = 1.2 * float(np.max(steady))

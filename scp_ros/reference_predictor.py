@@ -1,5 +1,8 @@
-"""Preview of a reference that arrives only as scalar setpoints (``setpoint/angle`` streamed at
-the sample rate, a teleoperation slider): extrapolated over the MPC horizon from its history.
+"""
+Preview of a reference that arrives only as scalar setpoints.
+
+The setpoints are ``setpoint/angle`` streamed at the sample rate (a teleoperation slider); the
+preview is extrapolated over the MPC horizon from their history.
 
 Method: a least-squares parabola through the last ``mpc.reference_history`` seconds of
 setpoints gives the value, rate and acceleration at the newest one; the acceleration is clipped
@@ -24,12 +27,12 @@ stepped setpoint is previewed flat, exactly as without prediction.
 """
 from __future__ import annotations
 
-import math
 from collections import deque
+import math
 
 import numpy as np
 
-from .params import POSITIVE, Spec, register
+from .params import POSITIVE, register, Spec
 
 PREDICTION = [
     Spec('mpc.reference_prediction', bool, True, 'extrapolate scalar angle setpoints over the '
@@ -59,7 +62,8 @@ class ReferencePredictor:
         return cls(v['mpc.reference_history'], v['mpc.reference_max_acceleration'],
                    v['mpc.reference_step'], v['mpc.reference_stale'])
 
-    def configure(self, history_s: float, max_acceleration: float, step: float, stale_s: float) -> None:
+    def configure(self, history_s: float, max_acceleration: float, step: float,
+                  stale_s: float) -> None:
         self.history_s = float(history_s)
         self.max_acceleration = float(max_acceleration)
         self.step = float(step)
@@ -77,15 +81,19 @@ class ReferencePredictor:
         self.retimed = 0
 
     def add(self, t: float, theta: float) -> None:
-        """A setpoint ``theta`` [rad] for time ``t`` [s]. A second one for the newest time
-        replaces it; a time before the newest restarts the history (a clock jump).
+        """
+        Add a setpoint ``theta`` [rad] for time ``t`` [s].
+
+        A second one for the newest time replaces it; a time before the newest restarts the history
+        (a clock jump).
 
         A setpoint off the parabola (by more than the fit tolerance ``step / 4``) that lies on it
         at an earlier time since the newest setpoint (at most ``history_s`` or ``stale_s`` back)
         was delayed on its way and is put in at that time. Any other is held flat at once but
         kept apart: if the next one departs too it was a step (the history restarts from both),
         if the next one is back on the parabola it was one mistimed or wrong setpoint (a sample
-        late through the graph) and is dropped."""
+        late through the graph) and is dropped.
+        """
         t, theta = float(t), float(theta)
         if self._departed is not None and t == self._departed[0]:
             self._departed = None                     # replaced by a newer value for its time
@@ -125,10 +133,14 @@ class ReferencePredictor:
         self._fit()
 
     def _time_on_parabola(self, theta: float, t: float) -> float | None:
-        """The time between the newest setpoint and ``t`` at which the parabola passes through
-        ``theta`` (within ``step / 4``), or None: a setpoint that lies on the recent curve, only
-        later than its value, was delayed on its way (a stalled publisher sending a burst), not a
-        step. Only earlier times qualify, so a step ahead of the curve is never taken for one."""
+        """
+        Return the time at which the parabola passes through ``theta``, or None.
+
+        The time lies between the newest setpoint and ``t``; the tolerance is ``step / 4``. A
+        setpoint that lies on the recent curve, only later than its value, was delayed on its way
+        (a stalled publisher sending a burst), not a step. Only earlier times qualify, so a step
+        ahead of the curve is never taken for one.
+        """
         v, h = self._coef
         t0, y0 = self.times[-1], self.values[-1]
         span = t - t0
@@ -172,14 +184,18 @@ class ReferencePredictor:
         self._coef = (float(v), float(min(max(h, -h_max), h_max)))
 
     def _parabola(self, t):
-        """The fitted parabola continued from the newest setpoint of the history."""
+        """Evaluate the fitted parabola continued from the newest setpoint of the history."""
         v, h = self._coef
         tau = np.maximum(np.asarray(t, dtype=float) - self.times[-1], 0.0)
         return self.values[-1] + v * tau + h * tau * tau
 
     def predict(self, times) -> np.ndarray | float:
-        """Previewed angle [rad] at ``times`` [s] (flat before the newest setpoint, when stale and
-        while a departed setpoint waits for the next one)."""
+        """
+        Previewed angle [rad] at ``times`` [s].
+
+        It is flat before the newest setpoint, when stale and while a departed setpoint waits for
+        the next one.
+        """
         if not self.times and self._departed is None:
             raise RuntimeError('ReferencePredictor.predict before any setpoint')
         if self._departed is not None:
