@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
-"""Figures of docs/experiments.md "Stiffening estimate and scalar setpoints": offline runs with
-and without the kappa estimate (stiffness_hold, plant.kappa 1.5 and 5, model 3) and with
-scalar setpoints against the trajectory preview (composite_sine).
+"""
+Figures of docs/experiments.md "Stiffening estimate and scalar setpoints".
+
+They are offline runs with and without the kappa estimate (stiffness_hold, plant.kappa 1.5 and 5,
+model 3) and with scalar setpoints against the trajectory preview (composite_sine).
 
     python scripts/kappa_figures.py [OUT_DIR]      # default docs/img
 """
-import sys
 from pathlib import Path
+import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -25,13 +27,15 @@ def main() -> None:
         for est in (False, True):
             cfg = load_config(overrides={'plant.kappa': kappa, 'mpc.kappa_estimation': est})
             r = run_profile(cfg, hold, label=f'estimate {"on" if est else "off"}')
-            logs[f'estimate {"on" if est else "off"}: K_err {r.metrics["stiffness_error_pct"]:.2f} %'] = r.log
+            err = r.metrics['stiffness_error_pct']
+            logs[f'estimate {"on" if est else "off"}: K_err {err:.2f} %'] = r.log
         name = f'kappa_stiffness_hold_{str(kappa).replace(".", "_")}.png'
         plot_comparison(logs, out / name, f'stiffness_hold, plant.kappa {kappa:g}, model.kappa 3')
         print(out / name)
     sine = named_profile('composite_sine')
     logs = {}
-    for label, kw in (('trajectory', {}), ('scalars, prediction off', {'scalars': True, 'off': True}),
+    for label, kw in (('trajectory', {}),
+                      ('scalars, prediction off', {'scalars': True, 'off': True}),
                       ('scalars, prediction on', {'scalars': True})):
         cfg = load_config(overrides={'mpc.reference_prediction': not kw.get('off', False)})
         r = run_profile(cfg, sine, scalars=kw.get('scalars', False), label=label)

@@ -1,5 +1,8 @@
-"""``experiment NAME``: the paper's experiments offline on the simulated rig (truth plant, DAQ,
-bridge core, controller), with metrics.json, a paper-style figure and a printed table.
+"""
+``experiment NAME``: run the paper's experiments offline on the simulated rig.
+
+The rig is the truth plant, DAQ, bridge core and controller; each experiment writes
+metrics.json and a paper-style figure and prints a table.
 
     experiment all --out results            # the four experiments, default config, seed 0
     experiment composite_sine --seed 3 --solver osqp_direct
@@ -8,13 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
+import sys
 
 import yaml
 
 from ..experiments import EXPERIMENTS, run_experiment
-from ..params import ParamError, load_config
+from ..params import load_config, ParamError
 from ..plotting import plot_run
 
 PAPER_MAX_ERROR_DEG = {'stiffness_hold': 0.3, 'angle_steps': 0.5, 'composite_sine': 0.6}
@@ -28,11 +31,13 @@ def _row(name: str, m: dict) -> str:
     paper_s = f'{paper:5.2f}' if paper is not None else '    -'
     return (f'{name:26s} {m["max_abs_error_deg"]:8.3f} {paper_s} {m["rms_error_deg"]:8.3f} '
             f'{m["max_temperature_c"]:7.2f} {m["temperature_limit_violations"]:5d} {stiff_s} '
-            f'{st["median"]:7.3f} {st["p99"]:7.3f} {st["max"]:7.3f} {m.get("fallback_count", 0):4d}')
+            f'{st["median"]:7.3f} {st["p99"]:7.3f} {st["max"]:7.3f} '
+            f'{m.get("fallback_count", 0):4d}')
 
 
-HEADER = (f'{"run":26s} {"max[deg]":>8s} {"paper":>5s} {"rms[deg]":>8s} {"Tmax[C]":>7s} {"viol":>5s} '
-          f'{"K_err%":>6s} {"med[ms]":>7s} {"p99[ms]":>7s} {"max[ms]":>7s} {"fb":>4s}')
+HEADER = (f'{"run":26s} {"max[deg]":>8s} {"paper":>5s} {"rms[deg]":>8s} {"Tmax[C]":>7s} '
+          f'{"viol":>5s} {"K_err%":>6s} {"med[ms]":>7s} {"p99[ms]":>7s} {"max[ms]":>7s} '
+          f'{"fb":>4s}')
 
 
 def main(argv=None) -> int:
@@ -42,16 +47,20 @@ def main(argv=None) -> int:
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
     ap.add_argument('--no-tde', action='store_true', help='turn time delay estimation off')
     ap.add_argument('--seed', type=int, help='plant.seed (sensor noise)')
-    ap.add_argument('--solver', help='mpc.solver (daqp, osqp_direct, qpsolvers_osqp, quadprog, proxqp, ...)')
+    ap.add_argument('--solver',
+                    help='mpc.solver (daqp, osqp_direct, qpsolvers_osqp, quadprog, proxqp, ...)')
     ap.add_argument('--out', default='results', help='output directory (DIR/NAME/...)')
-    ap.add_argument('--duration', type=float, help='cut each run to this many seconds (quick checks)')
-    ap.add_argument('--safety', action='store_true', help='put the bridge safety layer (scp_ros.safety) '
+    ap.add_argument('--duration', type=float,
+                    help='cut each run to this many seconds (quick checks)')
+    ap.add_argument('--safety', action='store_true',
+                    help='put the bridge safety layer (scp_ros.safety) '
                     'between controller and rig')
     ap.add_argument('--as-scalars', action='store_true', help='angle setpoints as one scalar per '
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='override one parameter (YAML value), e.g. --set plant.kappa=5.0')
-    ap.add_argument('--save-kappa', metavar='FILE', help="write the last run's kappa estimate as a "
+    ap.add_argument('--save-kappa', metavar='FILE',
+                    help="write the last run's kappa estimate as a "
                     'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
     try:
@@ -75,7 +84,8 @@ def main(argv=None) -> int:
         try:
             import scp_ros.safety  # noqa: F401
         except ImportError:
-            print('experiment: --safety needs scp_ros.safety, which this tree does not have', file=sys.stderr)
+            print('experiment: --safety needs scp_ros.safety, which this tree does not have',
+                  file=sys.stderr)
             return 2
     names = EXPERIMENTS if args.name == 'all' else (args.name,)
     if args.no_tde and 'tde_ablation' in names:
@@ -86,7 +96,8 @@ def main(argv=None) -> int:
     last_kappa = None
     for name in names:
         print(f'running {name} ...', file=sys.stderr, flush=True)
-        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration, progress=True,
+        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration,
+                                progress=True,
                                 scalars=args.as_scalars)
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
@@ -106,7 +117,8 @@ def main(argv=None) -> int:
     if args.save_kappa and last_kappa is not None:
         Path(args.save_kappa).write_text(yaml.safe_dump(
             {'/**': {'ros__parameters': {'model': {'kappa': round(last_kappa, 4)}}}}))
-        print(f'kappa estimate {last_kappa:.4f} N/(m degC) written to {args.save_kappa}', file=sys.stderr)
+        print(f'kappa estimate {last_kappa:.4f} N/(m degC) written to {args.save_kappa}',
+              file=sys.stderr)
     print(f'results in {out}/', file=sys.stderr)
     return 0
 

@@ -1,4 +1,5 @@
-"""``mpc_controller``: one :meth:`scp_ros.controller.JointController.step` per sample.
+"""
+``mpc_controller``: one :meth:`scp_ros.controller.JointController.step` per sample.
 
 A sample is a ``joint_states`` message plus both temperatures with the same header stamp (any
 arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest ones are
@@ -20,19 +21,19 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
+                     publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
+                     StreamSubscription, WARN)
 from ..bridge import JointSample
-from ..controller import STATUS_CODES, JointController
+from ..controller import JointController, STATUS_CODES
 from ..sample_clock import SampleClock
-from .common import (COMMAND_QOS, ERROR, OK, STREAM_PUB_QOS, WARN, ManagedNode, PacedDiagnostics,
-                     ReadyReporter, SchemaParameters, StreamSubscription, diagnostic_status,
-                     publish_diagnostics)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
@@ -43,8 +44,12 @@ def _ns(stamp) -> int:
 
 
 class MpcController(ManagedNode):
-    """A lifecycle node: configure builds the controller, only an active one steps and publishes
-    commands, deactivating sends one zero command and stops stepping."""
+    """
+    The MPC controller as a lifecycle node.
+
+    Configure builds the controller, only an active one steps and publishes commands,
+    deactivating sends one zero command and stops stepping.
+    """
 
     ON_CALLBACK_ERROR = 'recover'   # the loop keeps answering (zero heating), control resumes
     SECTION = 'mpc_controller'
@@ -60,7 +65,8 @@ class MpcController(ManagedNode):
         self.joint_name = v['joint_name']
         self.temps: list[dict[int, float]] = [{}, {}]   # stamp ns -> degC, newest few
         self.newest_temp: list[tuple[int, float] | None] = [None, None]
-        self.pending: tuple[int, float, float, float] | None = None   # stamp ns, theta, thetadot, rx
+        # stamp ns, theta, thetadot, rx
+        self.pending: tuple[int, float, float, float] | None = None
         self.last_joint_rx = None
         self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
@@ -84,7 +90,8 @@ class MpcController(ManagedNode):
         self.error = ''
         self.stale = False
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
-        self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state', STREAM_PUB_QOS)
+        self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state',
+                                               STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint)
         self.temp_subs = [StreamSubscription(self, Temperature, f'bundle_{i + 1}/temperature',
@@ -94,8 +101,10 @@ class MpcController(ManagedNode):
         self.create_subscription(Float64, 'setpoint/stiffness',
                                  lambda m: self._on_scalar('stiffness', m.data), COMMAND_QOS)
         self.create_subscription(Float64, 'setpoint/temperature_offset',
-                                 lambda m: self._on_scalar('temperature_offset', m.data), COMMAND_QOS)
-        self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory, COMMAND_QOS)
+                                 lambda m: self._on_scalar('temperature_offset', m.data),
+                                 COMMAND_QOS)
+        self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory,
+                                 COMMAND_QOS)
         self.subs_in = [self.joint_sub, *self.temp_subs]
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -103,14 +112,15 @@ class MpcController(ManagedNode):
         self.pairing_timer = self.create_timer(max(v['mpc_controller.pairing_wait'], 1e-4),
                                                self._pairing_expired, clock=wall)
         self.pairing_timer.cancel()
-        # outgoing messages, filled in place each step (building a message costs more than the step)
+        # outgoing messages, filled in place each step (building a message costs more than the
+        # step)
         self.msg_cmd = Float64MultiArray()
         self.msg_state = Float64MultiArray()
         self.create_timer(0.05, self._check_stale, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
     def configure(self) -> None:
-        """The controller from the current parameters (and a warm-up step)."""
+        """Build the controller from the current parameters (and a warm-up step)."""
         v = self.params.values
         self.controller = JointController(v)
         self._warm_up(v)
@@ -137,10 +147,11 @@ class MpcController(ManagedNode):
 
     # -- setpoints -----------------------------------------------------------------------------
     def _unconfigured(self, what: str) -> bool:
-        """True (and the setpoint refused by name) while there is no controller to take it."""
+        """Return True (and refuse the setpoint by name) while there is no controller to use."""
         if self.controller is not None:
             return False
-        self._reject(f'{what} ignored: mpc_controller is {self.lifecycle_state} (configure it first)')
+        self._reject(f'{what} ignored: mpc_controller is {self.lifecycle_state} '
+                     '(configure it first)')
         return True
 
     def _reject(self, text: str) -> None:
@@ -177,7 +188,8 @@ class MpcController(ManagedNode):
             return
         self.schedule = None   # a scalar replaces the trajectory's schedule
         if self.last_scalar.get(kind) != value:
-            self.get_logger().info(f'{kind} setpoint {value:g}' + (f' ({warning})' if warning else ''))
+            self.get_logger().info(f'{kind} setpoint {value:g}'
+                                   + (f' ({warning})' if warning else ''))
         self.last_scalar[kind] = value
 
     def _apply_schedule_value(self, kind: str, value: float) -> str | None:
@@ -225,8 +237,8 @@ class MpcController(ManagedNode):
                             raise ValueError(f"column '{name}' must be positive [N m/rad], got "
                                              f'{float(np.min(values))!r}')
                         if self.controller.model.kappa == 0.0:
-                            raise ValueError(f"column '{name}': model.kappa is 0, stiffness is not "
-                                             'set by the temperature sum')
+                            raise ValueError(f"column '{name}': model.kappa is 0, stiffness is "
+                                             'not set by the temperature sum')
                     schedule = (kind, times, values)
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
@@ -276,7 +288,8 @@ class MpcController(ManagedNode):
             theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
         except IndexError:
             self.counters['invalid_samples'] += 1
-            self.error = f"joint_states without position/velocity of '{self.joint_name}': {msg.name}"
+            self.error = (f"joint_states without position/velocity of '{self.joint_name}': "
+                          f'{msg.name}')
             self.get_logger().error(self.error, throttle_duration_sec=1.0)
             return
         ns = _ns(msg.header.stamp)
@@ -292,8 +305,11 @@ class MpcController(ManagedNode):
             self.pairing_timer.reset()
 
     def _time_jump(self, why: str, ns: int) -> None:
-        """The joint_states clock broke: nothing paired across the break belongs together.
-        Temperatures stamped after this sample (the old clock) are dropped, the estimators reset."""
+        """
+        Handle a break of the joint_states clock: nothing paired across it belongs together.
+
+        Temperatures stamped after this sample (the old clock) are dropped, the estimators reset.
+        """
         self.counters['time_jumps'] += 1
         for i, buf in enumerate(self.temps):
             for stamp in [s for s in buf if s > ns]:
@@ -329,7 +345,8 @@ class MpcController(ManagedNode):
                 stale_temps = age > self.params['mpc_controller.sensor_timeout']
         if self.trajectory is not None:
             times = t + self.preview_steps
-            self.controller.set_trajectory(times, np.interp(times, *self.trajectory), validate=False)
+            self.controller.set_trajectory(times, np.interp(times, *self.trajectory),
+                                           validate=False)
         if self.schedule is not None:
             kind, times, values = self.schedule
             value = float(np.interp(t, times, values))
@@ -338,8 +355,8 @@ class MpcController(ManagedNode):
                     self._apply_schedule_value(kind, value)
                 except ValueError as exc:
                     self.schedule = None
-                    self._reject(f'setpoint/trajectory {kind} {value!r} at t = {t:.3f} s rejected: '
-                                 f'{exc}; schedule dropped, previous setpoint kept')
+                    self._reject(f'setpoint/trajectory {kind} {value!r} at t = {t:.3f} s '
+                                 f'rejected: {exc}; schedule dropped, previous setpoint kept')
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
@@ -358,8 +375,9 @@ class MpcController(ManagedNode):
             resets = (self.controller.tde_resets, self.controller.observer_resets)
             if resets != self.estimator_resets:
                 self.estimator_resets = resets
-                self.error = (f'estimate beyond what the physics allows at t = {t:.3f} s: TDE reset '
-                              f'{resets[0]}x, observer restarted {resets[1]}x so far (see the log)')
+                self.error = (f'estimate beyond what the physics allows at t = {t:.3f} s: TDE '
+                              f'reset {resets[0]}x, observer restarted {resets[1]}x so far (see '
+                              f'the log)')
             self._publish(t, res.duty, res.power, res.theta_reference, res.temperature_sum_target,
                           res.stiffness_command, res.solve_time_s, res.status)
             self.last['solve_time_s'] = res.solve_time_s
@@ -378,7 +396,8 @@ class MpcController(ManagedNode):
             self.counters['deadline_misses'] += 1
         self.diagnostics.after_sample()
 
-    def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time, status) -> None:
+    def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time,
+                 status) -> None:
         self.last['status'] = status
         # the command first: it is what the loop waits for
         self.msg_cmd.data = [float(duty[0]), float(duty[1])]
@@ -392,16 +411,20 @@ class MpcController(ManagedNode):
         self.pub_state.publish(self.msg_state)
 
     def _check_stale(self) -> None:
-        """No joint_states for sensor_timeout after the last command: zero heating. Wall clock
-        only: in sim time a lockstep plant holds still until answered (its own timeout covers a
-        dead loop), and an extra command would answer the wrong sample."""
-        if self.sim_time or self.last_joint_rx is None or self.pending is not None or not self.active:
+        """
+        Send zero heating when no joint_states came for sensor_timeout after the last command.
+
+        Wall clock only: in sim time a lockstep plant holds still until answered (its own timeout
+        covers a dead loop), and an extra command would answer the wrong sample.
+        """
+        if (self.sim_time or self.last_joint_rx is None or self.pending is not None
+                or not self.active):
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
         if time.monotonic() - since > self.params['mpc_controller.sensor_timeout']:
             if not self.stale:
-                self.error = (f"no joint_states for {self.params['mpc_controller.sensor_timeout']} s: "
-                              'zero heating')
+                timeout = self.params['mpc_controller.sensor_timeout']
+                self.error = f'no joint_states for {timeout} s: zero heating'
                 self.get_logger().error(self.error)
             self.stale = True
             self.counters['stale_zero_commands'] += 1
@@ -446,8 +469,12 @@ class MpcController(ManagedNode):
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def fault_output(self) -> None:
-        """After an exception or a lifecycle deactivate/cleanup: drop the sample in hand, reset
-        the estimators (their last pair was never completed) and send a zero pwm_cmd."""
+        """
+        Drop the sample in hand, reset the estimators and send a zero pwm_cmd.
+
+        Called after an exception or a lifecycle deactivate/cleanup; the estimators' last pair
+        was never completed.
+        """
         self.pending = None
         self.pairing_timer.cancel()
         if self.controller is not None:
@@ -457,11 +484,16 @@ class MpcController(ManagedNode):
                       0.0, 'invalid_input')
 
     def _estimate_diagnostics(self) -> dict:
-        """kappa estimate and scalar-setpoint prediction, with the line that keeps the estimate."""
+        """
+        Return the kappa estimate and scalar-setpoint prediction.
+
+        With them goes the line that keeps the estimate.
+        """
         c = self.controller
         e = c.kappa_estimator
         return {'kappa_estimation': bool(self.params['mpc.kappa_estimation']),
-                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}', 'kappa_std': f'{e.std:.4f}',
+                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}',
+                'kappa_std': f'{e.std:.4f}',
                 'kappa_excited': e.excited, 'kappa_at_bound': e.at_bound,
                 'kappa_keep': f'model.kappa: {c.kappa:.4f}  (in the params file for the next run)',
                 'reference_prediction': c.predicting, 'reference_steps': c.predictor.steps}

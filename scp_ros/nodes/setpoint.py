@@ -1,17 +1,19 @@
-"""``setpoint``: publishes the joint's setpoints, a constant or a profile of
-:mod:`scp_ros.references`, on the node's clock (sim time with ``use_sim_time``).
+"""
+``setpoint``: publishes the joint's setpoints (a constant or a profile) on the node's clock.
+
+Profiles come from :mod:`scp_ros.references`; the clock is sim time with ``use_sim_time``.
 
 - Constant (``--angle-deg 5 --stiffness 0.45`` or ``--temperature-offset 10``): the scalar
   topics ``setpoint/angle`` and ``setpoint/stiffness`` / ``setpoint/temperature_offset``,
   repeated every second for late joiners.
-- Profile (``--profile NAME`` with its flags, or ``--profile-file X.yaml``): ``setpoint/trajectory``
-  every ``setpoint.period_s`` covering ``setpoint.preview_s`` ahead, one point per sample: column
-  ``<joint>`` is the angle [rad], column ``<joint>/temperature_offset`` [degC] or
-  ``<joint>/stiffness`` [N m/rad] the time-tagged schedule (scalar messages would reach the
-  controller at a racy step). No scalar angle is published then: it would replace the preview.
-  On the wall clock a due trajectory goes out right after a ``joint_states`` sample (the
-  controller has just stepped, so taking it never delays a step; a 0.1 s timer covers a stalled
-  stream); in sim time a 20 ms wall timer checks.
+- Profile (``--profile NAME`` with its flags, or ``--profile-file X.yaml``):
+  ``setpoint/trajectory`` every ``setpoint.period_s`` covering ``setpoint.preview_s`` ahead, one
+  point per sample: column ``<joint>`` is the angle [rad], column ``<joint>/temperature_offset``
+  [degC] or ``<joint>/stiffness`` [N m/rad] the time-tagged schedule (scalar messages would reach
+  the controller at a racy step). No scalar angle is published then: it would replace the preview.
+  On the wall clock a due trajectory goes out right after a ``joint_states`` sample (the controller
+  has just stepped, so taking it never delays a step; a 0.1 s timer covers a stalled stream); in
+  sim time a 20 ms wall timer checks.
 
 A callback that raises is reported (ERROR on /diagnostics) and stops the node with exit code 1
 (:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'); the controller keeps its last reference.
@@ -23,19 +25,19 @@ import math
 import sys
 import time
 
-import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from .common import (COMMAND_QOS, diagnostic_status, GuardedNode, OK, publish_diagnostics,
+                     ReadyReporter, SchemaParameters, StreamSubscription, to_seconds, to_stamp)
 from .. import references as ref
 from ..params import ParamError
-from .common import (COMMAND_QOS, OK, GuardedNode, ReadyReporter, SchemaParameters, StreamSubscription,
-                     diagnostic_status, publish_diagnostics, to_seconds, to_stamp)
 
 DEG = math.pi / 180.0
 PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
@@ -45,7 +47,8 @@ def _floats(text: str) -> list[float]:
     try:
         return [float(x) for x in text.split(',') if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not a comma-separated list of numbers') from None
+        raise argparse.ArgumentTypeError(
+            f'{text!r} is not a comma-separated list of numbers') from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,11 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--angle-deg', type=float, help='constant angle [deg]')
     g.add_argument('--profile', choices=PROFILES, help='a named profile (the paper experiments, '
                    'or step / multi_step / sine with the flags below)')
-    g.add_argument('--profile-file', help='a profile YAML (see scp_ros.references.profile_from_mapping)')
+    g.add_argument('--profile-file',
+                   help='a profile YAML (see scp_ros.references.profile_from_mapping)')
     s = p.add_mutually_exclusive_group()
     s.add_argument('--stiffness', type=float, help='joint stiffness [N m/rad]')
     s.add_argument('--temperature-offset', type=float, help="the paper's T_s [degC] (default 10)")
-    p.add_argument('--start-deg', type=float, default=5.0, help='step: angle before the step [deg]')
+    p.add_argument('--start-deg', type=float, default=5.0,
+                   help='step: angle before the step [deg]')
     p.add_argument('--end-deg', type=float, default=10.0, help='step: angle after the step [deg]')
     p.add_argument('--at', type=float, default=10.0, help='step: time of the step [s]')
     p.add_argument('--values-deg', type=_floats, default=[5.0, 10.0, 5.0],
@@ -69,14 +74,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--amplitude-deg', type=float, default=2.0, help='sine: amplitude [deg]')
     p.add_argument('--frequency', type=float, default=0.02, help='sine: frequency [Hz]')
     p.add_argument('--duration', type=float, default=None, help='profile duration [s]')
-    p.add_argument('--as-scalars', action='store_true', help='profile: publish the angle (and T_s or '
+    p.add_argument('--as-scalars', action='store_true',
+                   help='profile: publish the angle (and T_s or '
                    'stiffness) as scalar setpoints, one per joint_states sample, instead of a '
                    'trajectory (a streaming script or teleoperation slider)')
     return p
 
 
 def profile_from_args(a: argparse.Namespace) -> ref.Profile | None:
-    """The profile the flags describe, or None for a constant setpoint."""
+    """Return the profile the flags describe, or None for a constant setpoint."""
     tail = {'stiffness': a.stiffness, 'temperature_offset': a.temperature_offset}
     if a.profile_file:
         return ref.profile_from_yaml(a.profile_file)
@@ -115,7 +121,8 @@ class SetpointNode(GuardedNode):
             for name, value in (('angle', options.angle_deg), ('stiffness', options.stiffness),
                                 ('temperature_offset', options.temperature_offset)):
                 if value is not None and not math.isfinite(value):
-                    raise ParamError(f'--{name.replace("_", "-")}: {value!r} is not a finite number')
+                    raise ParamError(f'--{name.replace("_", "-")}: {value!r} is not a finite '
+                                     'number')
             self.pub = {k: self.create_publisher(Float64, f'setpoint/{k}', COMMAND_QOS)
                         for k in ('angle', 'stiffness', 'temperature_offset')}
             self.create_timer(1.0, self._publish_constant, clock=wall)
@@ -124,11 +131,13 @@ class SetpointNode(GuardedNode):
             if self.params['setpoint.preview_s'] <= self.params['setpoint.period_s']:
                 raise ParamError("parameter 'setpoint.preview_s' must exceed setpoint.period_s")
             self.kind = ('stiffness' if self.profile.stiffness is not None else
-                         'temperature_offset' if self.profile.temperature_offset is not None else None)
+                         'temperature_offset' if self.profile.temperature_offset is not None
+                         else None)
             if options.as_scalars:
                 self._start_scalars()
                 return
-            self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory', COMMAND_QOS)
+            self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory',
+                                                  COMMAND_QOS)
             # Profile time 0 is sim time 0 (lockstep: the offline runner's clock), else the stamp
             # of the first joint_states sample.
             sim_time = self.get_parameter('use_sim_time').value
@@ -152,7 +161,8 @@ class SetpointNode(GuardedNode):
                     for k in ('angle', 'stiffness', 'temperature_offset')}
         self.origin = 0.0 if self.get_parameter('use_sim_time').value else None
         self.last_kind_value = None
-        self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint_scalars)
+        self.joint_sub = StreamSubscription(self, JointState, 'joint_states',
+                                            self._on_joint_scalars)
         self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s) as "
                                'scalar setpoints')
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -174,15 +184,17 @@ class SetpointNode(GuardedNode):
         self.published += 1
 
     def ready(self) -> bool:
-        """The setpoint publisher is matched (the controller will hear it)."""
-        pub = self.pub['angle'] if self.profile is None or self.options.as_scalars else self.pub_traj
+        """Tell whether the setpoint publisher is matched (the controller will hear it)."""
+        scalars = self.profile is None or self.options.as_scalars
+        pub = self.pub['angle'] if scalars else self.pub_traj
         return pub.get_subscription_count() > 0
 
     def _diagnostics(self) -> None:
         mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
         level, message = self.guard_status(OK, mode)
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(
-            self, level, message, {'messages': self.published, 'other_joint_messages': self.other_joints,
+            self, level, message, {'messages': self.published,
+                                   'other_joint_messages': self.other_joints,
                                    'ready': self.ready(), 'origin_s': getattr(self, 'origin', 0.0),
                                    **self.guard_values()})])
 
@@ -216,7 +228,8 @@ class SetpointNode(GuardedNode):
         now = self.get_clock().now().nanoseconds * 1e-9 - self.origin
         # One sample back: a sample stamped just before now may still be on its way.
         start = (math.floor(now / self.Ts + 1e-9) - 1) * self.Ts
-        due = self.last_start is None or start - self.last_start >= self.params['setpoint.period_s'] - 1e-9
+        due = (self.last_start is None
+               or start - self.last_start >= self.params['setpoint.period_s'] - 1e-9)
         if not due and time.monotonic() - self.last_wall < 0.2:
             return
         self.last_start = start
