@@ -2,7 +2,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from scp_ros.cli.experiment import main
 from scp_ros.experiments import run_experiment, run_profile
@@ -65,7 +64,8 @@ def test_cli_tde_ablation_writes_metrics_and_figures(tmp_path, capsys):
     assert m['with_tde']['tde'] is True and m['without_tde']['tde'] is False
     assert m['with_tde']['seed'] == 1
     assert m['improvement_ratio'] > 1.0
-    for key in ('max_abs_error_deg', 'rms_error_deg', 'max_temperature_c', 'temperature_limit_violations',
+    for key in ('max_abs_error_deg', 'rms_error_deg', 'max_temperature_c',
+                'temperature_limit_violations',
                 'stiffness_error_pct', 'solve_time_ms', 'solver', 'tde', 'seed', 'duration_s'):
         assert key in m['with_tde']
     assert (tmp_path / 'tde_ablation' / 'tde_ablation.png').exists()

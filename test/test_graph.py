@@ -393,8 +393,12 @@ def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
 
 
 def test_setpoint_streams_a_profile_as_scalars_per_sample(graph, monkeypatch):
-    """``setpoint --profile NAME --as-scalars``: one setpoint/angle per joint_states sample, the
-    profile's value at that sample's stamp (time 0 at the first sample); other joints skipped."""
+    """
+    ``setpoint --profile NAME --as-scalars``: one setpoint/angle per joint_states sample.
+
+    It is the profile's value at that sample's stamp (time 0 at the first sample); other joints
+    are skipped.
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
@@ -407,7 +411,8 @@ def test_setpoint_streams_a_profile_as_scalars_per_sample(graph, monkeypatch):
     rclpy, ctx, node = _tester(domain, monkeypatch)
     try:
         got, offsets = [], []
-        node.create_subscription(Float64, '/scp/setpoint/angle', lambda m: got.append(m.data), COMMAND_QOS)
+        node.create_subscription(Float64, '/scp/setpoint/angle', lambda m: got.append(m.data),
+                                 COMMAND_QOS)
         pub = node.create_publisher(JointState, '/scp/joint_states', SENSOR_QOS)
         _spin(rclpy, node, 30.0, until=lambda: pub.get_subscription_count() > 0
               and node.count_publishers('/scp/setpoint/angle') > 0)
@@ -418,7 +423,8 @@ def test_setpoint_streams_a_profile_as_scalars_per_sample(graph, monkeypatch):
             for name in ('other_joint', 'scp_joint'):
                 js = JointState(name=[name], position=[0.0], velocity=[0.0])
                 stamp = t0 + 0.04 * k
-                js.header.stamp.sec, js.header.stamp.nanosec = int(stamp), int(round((stamp % 1) * 1e9))
+                js.header.stamp.sec = int(stamp)
+                js.header.stamp.nanosec = int(round((stamp % 1) * 1e9))
                 pub.publish(js)
             offsets.append(0.04 * k)
             _spin(rclpy, node, 0.05)

@@ -7,28 +7,31 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-
+from scp_ros import identify as identify_module
 from scp_ros.characterize import characterize
 from scp_ros.cli import characterize as characterize_cli
 from scp_ros.cli import identify as identify_cli
-from scp_ros import identify as identify_module
 from scp_ros.identify import IdentificationError, identify, lti_response
-from scp_ros.model import DiscreteModel, angle_gain
+from scp_ros.model import angle_gain, DiscreteModel
 from scp_ros.params import default_config_path, load_config
+import yaml
 
 BENCH_TESTS = ['thermal', 'isometric', 'isothermal', 'dynamic']
 
 
 def identify_chain(tmp: Path, seed: int) -> dict[str, float]:
-    """The lab's order: characterise, then thermal -> isothermal -> isometric -> dynamic, each
-    step taking the keys identified before it as known values (merged --config files)."""
+    """
+    Run the lab's order: characterise, then thermal -> isothermal -> isometric -> dynamic.
+
+    Each step takes the keys identified before it as known values (merged --config files).
+    """
     characterize(load_config(), BENCH_TESTS, tmp, seed)
     configs = ['--config', str(default_config_path())]
     found: dict[str, float] = {}
     for test in ('thermal', 'isothermal', 'isometric', 'dynamic'):
         out = tmp / f'{test}.yaml'
-        assert identify_cli.main([test, str(tmp / f'{test}.csv'), '--out', str(out), *configs]) == 0
+        assert identify_cli.main([test, str(tmp / f'{test}.csv'), '--out', str(out),
+                                  *configs]) == 0
         configs += ['--config', str(out)]
         found.update(yaml.safe_load(out.read_text())['/**']['ros__parameters']['model'])
     return found
@@ -36,7 +39,7 @@ def identify_chain(tmp: Path, seed: int) -> dict[str, float]:
 
 @pytest.fixture(scope='module')
 def chains(tmp_path_factory):
-    """Identified keys per seed (computed once, shared by the tests that read them)."""
+    """Return the identified keys per seed (computed once, shared by the tests that read them)."""
     cache: dict[int, tuple[Path, dict[str, float]]] = {}
 
     def get(seed: int):
@@ -61,7 +64,7 @@ def test_report_prints_intervals_and_quality(chains, capsys):
     d, _ = chains(0)
     assert identify_cli.main(['isothermal', str(d / 'isothermal.csv')]) == 0
     printed = capsys.readouterr().out
-    assert 'kappa' in printed and '+-' in printed and 'R^2' in printed and 'residual RMS' in printed
+    assert all(s in printed for s in ('kappa', '+-', 'R^2', 'residual RMS'))
 
 
 def test_estimates_carry_finite_intervals_and_quality(tmp_path):
@@ -78,7 +81,8 @@ def test_estimates_carry_finite_intervals_and_quality(tmp_path):
 
 def test_several_files_share_the_parameters(tmp_path):
     cfg = load_config()
-    files = [characterize(cfg, ['thermal'], tmp_path / str(seed), seed)['files']['thermal'] for seed in (8, 9)]
+    files = [characterize(cfg, ['thermal'], tmp_path / str(seed), seed)['files']['thermal']
+             for seed in (8, 9)]
     res = identify('thermal', files, cfg.values)
     assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
     assert res.model_keys['lambda'] == pytest.approx(cfg.values['model.lambda'], rel=0.02)
@@ -116,10 +120,13 @@ def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
 
 @pytest.mark.parametrize('seed', [0, 1])
 def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, monkeypatch):
-    """Load steps 1.9 <-> 0.5 kg, then power steps (characterize dynamic_load): b within 3 %.
+    """
+    Load steps 1.9 <-> 0.5 kg, then power steps (characterize dynamic_load): b within 3 %.
+
     The cause of the bias it had: the transients of load changes, which the inertia-free model
     times half a sample off (the change is logged at the sample after it) and shapes without the
-    load's inertia; left in the fit they push b up by about the half sample over b / k."""
+    load's inertia; left in the fit they push b up by about the half sample over b / k.
+    """
     cfg = load_config()
     path = characterize(cfg, ['dynamic_load'], tmp_path, seed)['files']['dynamic_load']
     b = identify('dynamic', [path], cfg.values).model_keys['b']
@@ -132,7 +139,8 @@ def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, mon
 def test_damping_round_trip_on_characterize_data_at_100_hz(tmp_path):
     cfg = load_config(overrides={'bench.rate_hz': 100.0})
     path = characterize(cfg, ['dynamic_load'], tmp_path, 0)['files']['dynamic_load']
-    assert identify('dynamic', [path], cfg.values).model_keys['b'] == pytest.approx(cfg.model.b, rel=0.03)
+    b = identify('dynamic', [path], cfg.values).model_keys['b']
+    assert b == pytest.approx(cfg.model.b, rel=0.03)
 
 
 def test_identified_yaml_drops_into_the_config_and_runs_the_model(chains, tmp_path):
@@ -172,8 +180,12 @@ def test_joint_gain_matches_the_model_on_a_nominal_rig(tmp_path):
 
 
 def test_joint_check_on_the_truth_plant_shows_the_stiffening(tmp_path):
-    """With stiffening, gravity and bundle mismatch the loaded joint moves less per degC than the
-    linear model says (about -24 % on the default plant, mostly kappa): the check reports it."""
+    """
+    The joint check reports that the loaded joint moves less per degC than the linear model.
+
+    With stiffening, gravity and bundle mismatch it is about -24 % on the default plant, mostly
+    kappa.
+    """
     cfg = load_config()
     path = characterize(cfg, ['joint'], tmp_path, seed=0)['files']['joint']
     res = identify('joint', [path], cfg.values)
@@ -187,7 +199,8 @@ def test_non_uniform_sampling_gives_the_same_response():
     B = np.array([[0.1, 0.05], [0.0, 0.0]])
     rng = np.random.default_rng(0)
     t = np.arange(400) * 0.1
-    u = np.column_stack([np.where(np.arange(t.size) >= 50, 10.0, 0.0), np.full(t.size, 25.0)])  # 10 W from t = 5 s
+    u = np.column_stack([np.where(np.arange(t.size) >= 50, 10.0, 0.0),
+                         np.full(t.size, 25.0)])  # 10 W from t = 5 s
     x0 = np.array([25.0, 25.0])
     uniform = lti_response(A, B, t, u, x0)
     t_jit = t + np.concatenate([[0.0], rng.uniform(-1e-3, 1e-3, t.size - 1)])
@@ -242,7 +255,8 @@ def bad_cases(header, body):
         r[p] = '12.0'
     return {
         'non_monotonic_time': (header, swapped, 'time_s', 'not strictly increasing'),
-        'missing_column': ([h if h != 'power_w' else 'pwr' for h in header], body, 'power_w', 'missing'),
+        'missing_column': ([h if h != 'power_w' else 'pwr' for h in header], body, 'power_w',
+                           'missing'),
         'nan': (header, nan, 'temperature_c', 'NaN'),
         'not_a_number': (header, text, 'power_w', 'not a number'),
         'too_few_points': (header, body[:8], 'time_s', 'at least'),
@@ -250,7 +264,8 @@ def bad_cases(header, body):
     }
 
 
-CASES = ['non_monotonic_time', 'missing_column', 'nan', 'not_a_number', 'too_few_points', 'constant_power']
+CASES = ['non_monotonic_time', 'missing_column', 'nan', 'not_a_number', 'too_few_points',
+         'constant_power']
 
 
 @pytest.mark.parametrize('case', CASES)
@@ -281,11 +296,15 @@ def test_other_tests_refuse_data_that_excites_nothing(tmp_path):
     with pytest.raises(IdentificationError, match=r"isometric\.csv: column 'temperature_c'"):
         identify('isometric', [iso], {})
     ramp = _write(tmp_path, ['time_s', 'displacement_m', 'force_n', 'temperature_c'],
-                  np.column_stack([t, np.full(n, 0.01), np.full(n, 3.0), np.full(n, 30.0)]), 'ramp.csv')
+                  np.column_stack([t, np.full(n, 0.01), np.full(n, 3.0),
+                                   np.full(n, 30.0)]), 'ramp.csv')
     with pytest.raises(IdentificationError, match=r"ramp\.csv: column 'displacement_m'"):
         identify('isothermal', [ramp], {'model.T_amb': 25.0})
-    joint = _write(tmp_path, ['time_s', 'duty_1', 'duty_2', 'temperature_1_c', 'temperature_2_c', 'theta_rad'],
-                   np.column_stack([t, np.zeros(n), np.zeros(n), np.full(n, 25.0), np.full(n, 25.0), np.zeros(n)]),
+    joint = _write(tmp_path,
+                   ['time_s', 'duty_1', 'duty_2', 'temperature_1_c', 'temperature_2_c',
+                    'theta_rad'],
+                   np.column_stack([t, np.zeros(n), np.zeros(n), np.full(n, 25.0),
+                                    np.full(n, 25.0), np.zeros(n)]),
                    'joint.csv')
     with pytest.raises(IdentificationError, match=r"joint\.csv: column 'duty_1'"):
         identify('joint', [joint], {'model.V_supply': 30.0, 'model.R': 3.4})
@@ -302,7 +321,8 @@ def test_a_missing_known_value_is_named(tmp_path):
 
 def test_characterize_is_seeded(tmp_path):
     for name, seed in (('a', 3), ('b', 3), ('c', 4)):
-        assert characterize_cli.main(['isometric', '--out', str(tmp_path / name), '--seed', str(seed)]) == 0
+        assert characterize_cli.main(['isometric', '--out', str(tmp_path / name), '--seed',
+                                      str(seed)]) == 0
     a, b, c = ((tmp_path / n / 'isometric.csv').read_text() for n in 'abc')
     assert a == b and a != c
     assert (tmp_path / 'a' / 'truth.json').exists()
@@ -319,13 +339,15 @@ def test_unwritable_output_exits_2(tmp_path, capsys):
     assert characterize_cli.main(['thermal', '--out', str(tmp_path), '--seed', '1']) == 0
     blocker = tmp_path / 'file'
     blocker.write_text('')
-    rc = identify_cli.main(['thermal', str(tmp_path / 'thermal.csv'), '--out', str(blocker / 'm.yaml')])
+    rc = identify_cli.main(['thermal', str(tmp_path / 'thermal.csv'), '--out',
+                            str(blocker / 'm.yaml')])
     assert rc == 2 and 'cannot write' in capsys.readouterr().err
 
 
 def test_plot_is_written(tmp_path, capsys):
     assert characterize_cli.main(['thermal', '--out', str(tmp_path), '--seed', '1']) == 0
-    assert identify_cli.main(['thermal', str(tmp_path / 'thermal.csv'), '--plot', str(tmp_path / 'fig')]) == 0
+    assert identify_cli.main(['thermal', str(tmp_path / 'thermal.csv'), '--plot',
+                              str(tmp_path / 'fig')]) == 0
     figure = tmp_path / 'fig' / 'identify_thermal.png'
     assert figure.stat().st_size > 10_000
     assert str(figure) in capsys.readouterr().out

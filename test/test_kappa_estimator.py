@@ -1,5 +1,9 @@
-"""Online kappa estimate: frozen without excitation, bounded to the physical range, converges on
-data from the torque balance, and drives the stiffness -> sum map of the controller."""
+"""
+Online kappa estimate: frozen, bounded, convergent, and driving the stiffness -> sum map.
+
+It is frozen without excitation, bounded to the physical range, converges on data from the
+torque balance, and drives the stiffness -> sum map of the controller.
+"""
 import math
 
 import numpy as np
@@ -7,7 +11,7 @@ import pytest
 
 from scp_ros.controller import JointController
 from scp_ros.kappa_estimator import KappaEstimator, KappaSettings
-from scp_ros.params import ModelParams, defaults
+from scp_ros.params import defaults, ModelParams
 
 TS = 0.04
 
@@ -25,8 +29,11 @@ def _model():
 
 
 def _truth_D(m, kappa, theta, S, tau, c1, c2):
-    """dT2 - dT1 that holds theta at temperature sum S with stiffening kappa, bundle
-    force-per-degC c1, c2 and load torque tau (quasi-static truth balance)."""
+    """
+    Return the dT2 - dT1 that holds theta at temperature sum S (quasi-static truth balance).
+
+    The stiffening is kappa, the bundle force-per-degC c1, c2 and the load torque tau.
+    """
     # r (c2 dT2 - c1 dT1) - r^2 (2 k + kappa S) theta + tau = 0 with dT = (S -+ D) / 2
     return (m.r**2 * (2 * m.k + kappa * S) * theta - tau - m.r * (c2 - c1) * S / 2) / (
         m.r * (c1 + c2) / 2)
@@ -34,11 +41,15 @@ def _truth_D(m, kappa, theta, S, tau, c1, c2):
 
 def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1, seed=0,
           thermal_s=12.0):
-    """Segments (seconds, theta, S): the bundle temperatures move with their thermal time
+    """
+    Feed segments (seconds, theta, S) of a simulated joint to ``est``.
+
+    The bundle temperatures move with their thermal time
     constant (12 s without power limits; heating at full power is faster) towards what holds
     theta at sum S, the joint follows its torque balance
     (overdamped: ``2 b r^2 thetadot = torque``), the temperatures are read through a first-order
-    lag ``lag`` with white noise."""
+    lag ``lag`` with white noise.
+    """
     rng = np.random.default_rng(seed)
     c1, c2 = m.c, m.c * c_ratio
     state = getattr(est, '_test_state', None) or [schedule[0][1], 0.0, 0.0, 0.0, 0.0]
@@ -79,8 +90,11 @@ def test_converges_to_true_kappa_with_bundle_mismatch_and_load(kappa):
 
 
 def test_one_angle_cannot_tell_kappa_from_the_bundle_mismatch():
-    """At one angle only the torque (kappa theta + beta) S is seen: the prior splits it and the
-    posterior stays wide; angle changes separate the two."""
+    """
+    At one angle only the torque (kappa theta + beta) S is seen.
+
+    The prior splits it and the posterior stays wide; angle changes separate the two.
+    """
     m = _model()
     one = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0))
     _feed(one, m, 5.0, [(s, 0.09, S) for s, _, S in SWEEP])
@@ -166,8 +180,12 @@ def test_temperature_offset_stands_for_the_model_stiffness():
 
 
 def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
-    """An estimate below model.kappa raises the sum, but not into the last
-    mpc.kappa_sum_headroom degC the bundles can hold; the model's own target stays as it was."""
+    """
+    An estimate below model.kappa raises the sum, but not into the last headroom.
+
+    The headroom is the last mpc.kappa_sum_headroom degC the bundles can hold; the model's own
+    target stays as it was.
+    """
     c = JointController({})
     c.set_temperature_offset(15.0)
     theta = np.full(c.N, 0.17)
@@ -187,8 +205,12 @@ def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
 
 
 def test_stiffness_hold_with_a_softer_truth_meets_the_stiffness_target():
-    """Closed loop on the truth plant (plant.kappa 1.5, model 3): the estimate brings the
-    stiffness error under 5 % where the model's kappa leaves it above, the angle still held."""
+    """
+    Closed loop on the truth plant (plant.kappa 1.5, model 3): stiffness error under 5 %.
+
+    The estimate brings the stiffness error under 5 % where the model's kappa leaves it above,
+    the angle still held.
+    """
     from scp_ros.experiments import run_experiment
     from scp_ros.params import load_config
 

@@ -1,10 +1,14 @@
-"""Scalar setpoints previewed by extrapolation: follows a sine, holds flat on steps and when the
-stream stops, and stops whenever a trajectory arrives."""
+"""
+Scalar setpoints previewed by extrapolation.
+
+The preview follows a sine, holds flat on steps and when the stream stops, and stops whenever a
+trajectory arrives.
+"""
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 
 from scp_ros.bridge import JointSample
 from scp_ros.controller import JointController
@@ -15,14 +19,18 @@ HORIZON = TS * np.arange(21)
 
 
 def _pred(**kw):
-    args = dict(history_s=0.5, max_acceleration=0.05, step=5e-4, stale_s=0.2)
+    args = {'history_s': 0.5, 'max_acceleration': 0.05, 'step': 5e-4, 'stale_s': 0.2}
     args.update(kw)
     return ReferencePredictor(**args)
 
 
 def test_sine_previewed_much_better_than_held():
     p = _pred()
-    f = lambda t: 0.13 + 0.026 * np.sin(2 * math.pi * 0.02 * t) + 0.017 * np.sin(2 * math.pi * 0.1 * t)
+
+    def f(t):
+        return (0.13 + 0.026 * np.sin(2 * math.pi * 0.02 * t)
+                + 0.017 * np.sin(2 * math.pi * 0.1 * t))
+
     worst_pred = worst_hold = 0.0
     for k in range(1000):
         t = k * TS
@@ -36,7 +44,8 @@ def test_sine_previewed_much_better_than_held():
 
 
 @settings(max_examples=30, deadline=None)
-@given(a=st.floats(-0.5, 0.5), b=st.floats(-0.5, 0.5) | st.floats(-1e-3, 1e-3), at=st.integers(5, 60))
+@given(a=st.floats(-0.5, 0.5), b=st.floats(-0.5, 0.5) | st.floats(-1e-3, 1e-3),
+       at=st.integers(5, 60))
 def test_steps_never_overshot(a, b, at):
     p = _pred()
     for k in range(100):
@@ -64,10 +73,14 @@ def test_step_after_a_ramp_restarts_flat():
 
 
 def test_late_setpoints_are_retimed_or_dropped():
-    """Through the graph a setpoint may arrive a sample or a few late (a stalled publisher
+    """
+    Late setpoints on the recent curve are re-timed, those off it dropped.
+
+    Through the graph a setpoint may arrive a sample or a few late (a stalled publisher
     sends a burst). One whose value lies on the recent curve since the newest setpoint is put in
     at that earlier time and the extrapolation carries on; one that is off it is held flat for a
-    sample and dropped when the next is back on the curve."""
+    sample and dropped when the next is back on the curve.
+    """
     p = _pred()
     rate = 0.02                               # rad/s: 0.8 mrad per sample, above the step
     for k in range(30):
