@@ -27,6 +27,9 @@ on every sample, each on plain floats:
   tolerance, a bundle mismatch bound and ``angle_tolerance``. Differences cancel a constant load
   torque; this is the evidence independent of the thermal parameters (it starts
   ``ANGLE_SETTLE`` s after a start or reset, once the arm has settled under its load).
+* **steady gain** (narrows the envelope): :class:`GainIdentifier` finds each bundle's
+  ``g / lambda`` from the energy balance of its trusted history (a rig held hot for a while:
+  to ~1 %); the envelope's rates then also obey it.
 * the **bound** used by the safety layer's cap while a reading is :meth:`suspect` (it repeats
   the one before, or drops by more than two sigmas): the highest temperature the bundle can
   reach after the next sample, propagated from a reading ``bound_samples`` samples old (older
@@ -97,6 +100,11 @@ class MonitorConfig:
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
 ANGLE_SETTLE = 3.0    # s after a start or reset before the angle check takes its first anchor
+IDENT_STEP = 1.0      # s between the checkpoints of the steady-gain identification
+IDENT_MIN = 5.0       # s, shortest span it compares
+IDENT_SPAN = 60.0     # s, longest span it compares
+IDENT_END = 15        # readings averaged at each end of a span
+IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
 
 
 class ThermalBox:
@@ -110,16 +118,37 @@ class ThermalBox:
         self.C_lo, self.C_hi = cfg.C_th * (1.0 - tol), cfg.C_th * (1.0 + tol)
         self.beta = cfg.convection_beta
 
-    def rate_hi(self, P: float, dT: float) -> float:
-        """Highest dT' [degC/s] any rig in the box has at rise ``dT`` under model power ``P``."""
-        num = P * self.g_hi - (self.lam_lo * dT if dT >= 0.0 else self.lam_hi * dT)
-        return num / (self.C_lo if num > 0.0 else self.C_hi)
+        self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
+        self.T_amb_tolerance = cfg.T_amb_tolerance
 
-    def rate_lo(self, P: float, dT: float) -> float:
+    def _offset(self, P: float, gain: tuple[float, ...]) -> float:
+        """What an ambient off by up to ``T_amb_tolerance`` changes in ``tau dT'`` [degC] with an
+        identified ``gain``: it is absorbed at the mean power of the spans it came from,
+        ``gain[4:6]``, and shows as ``offset (P / P_mean - 1)`` away from it."""
+        return self.T_amb_tolerance * max(abs(P / gain[4] - 1.0), abs(P / gain[5] - 1.0))
+
+    def rate_hi(self, P: float, dT: float, gain: tuple[float, ...] | None = None) -> float:
+        """Highest dT' [degC/s] any rig in the box has at rise ``dT`` under model power ``P``
+        (and, with an identified ``gain`` of :class:`GainIdentifier`, the same steady gain)."""
+        num = P * self.g_hi - (self.lam_lo * dT if dT >= 0.0 else self.lam_hi * dT)
+        rate = num / (self.C_lo if num > 0.0 else self.C_hi)
+        if gain is not None:
+            # tau dT' = K P - dT (1 + b dT), with K's interval linear in b: its ends b = 0, beta
+            n = max(gain[1] * P - dT, gain[3] * P - dT * (1.0 + self.beta * dT))
+            n += self._offset(P, gain)
+            rate = min(rate, n / (self.tau_lo if n > 0.0 else self.tau_hi))
+        return rate
+
+    def rate_lo(self, P: float, dT: float, gain: tuple[float, ...] | None = None) -> float:
         """Lowest dT' [degC/s] (fastest cooling, slowest heating)."""
         lam = self.lam_hi * (1.0 + self.beta * dT) if dT >= 0.0 else self.lam_lo
         num = P * self.g_lo - lam * dT
-        return num / (self.C_hi if num > 0.0 else self.C_lo)
+        rate = num / (self.C_hi if num > 0.0 else self.C_lo)
+        if gain is not None:
+            n = min(gain[0] * P - dT, gain[2] * P - dT * (1.0 + self.beta * dT))
+            n -= self._offset(P, gain)
+            rate = max(rate, n / (self.tau_hi if n > 0.0 else self.tau_lo))
+        return rate
 
     def cap_power(self, dT_hi: float, dT_limit: float) -> float:
         """Largest model power after which the highest rise stays at or below ``dT_limit``."""
@@ -128,6 +157,116 @@ class ThermalBox:
             # the bound is at or above the limit: at most the power under which it cannot rise
             return max(0.0, self.lam_lo * dT_hi / self.g_hi)
         return (self.C_lo * headroom + self.lam_lo * dT_hi) / self.g_hi
+
+
+class GainIdentifier:
+    """The steady gain ``K = g / lambda`` [degC per model W] of one bundle, identified online
+    from its trusted history by the energy balance between two checkpoints (every
+    ``IDENT_STEP`` s, up to ``IDENT_SPAN`` s back, at least ``IDENT_MIN`` s apart):
+    ``tau (dT_1 - dT_0) = K E - integral of dT (1 + b dT) dt``, with ``E`` the model energy let
+    through, ``tau = C_th / lambda`` anywhere in the box and ``b`` in ``[0, convection_beta]``.
+    What happens between the checkpoints does not matter, only their ends: a rig held at a
+    temperature for a while gives ``K`` to a few %, a heating transient nothing (its interval
+    is wider than ``IDENT_WIDTH`` and not used). ``E`` is the time integral of the layer's own
+    output, known up to one sample at each end (the ``(P_lo, P_hi)`` interval of every sample
+    would be far too wide at the thermal cap, whose output changes every sample). The ends are
+    means of ``IDENT_END`` readings, allowed ``noise_k`` sigmas and the sensor lag (``lag_max``
+    times the rate seen at each end). ``gain`` is the intersection of every usable interval
+    ending in the last ``IDENT_SPAN`` s as ``(K_lo, K_hi)`` for ``b = 0`` then ``b = beta``, then
+    the range of the spans' mean powers [model W] (an ambient off by ``a`` is absorbed into
+    ``K`` there), or None. An empty intersection keeps the gain identified before it."""
+
+    def __init__(self, cfg: MonitorConfig, box: ThermalBox):
+        self.cfg, self.box = cfg, box
+        self.step = max(1, int(round(IDENT_STEP / cfg.Ts)))
+        self.min_age = IDENT_MIN / cfg.Ts
+        self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
+        self.e_end = cfg.noise_k * cfg.noise / math.sqrt(IDENT_END)
+        self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / IDENT_END) / (IDENT_END * cfg.Ts)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a restart or reset of the monitor)."""
+        self.gain: tuple[float, ...] | None = None
+        self.results: list[tuple[float, ...]] = []   # one per checkpoint
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the checkpoints (the output is not known for a sample), keep the results."""
+        self.k = 0
+        self.E = self.L0 = self.L2 = 0.0
+        self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
+        self.points: list[tuple[int, float, float, float, float, float, float]] = []
+
+    def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
+        """One trusted sample: rise ``dT`` [degC] read after the layer's output averaged
+        ``P_mean`` [model W] (at most ``P_hi``) since the previous reading; None (not known: a
+        stall, the device held off) starts the checkpoints anew."""
+        if P_mean is None:
+            self.restart()
+            return
+        Ts = self.cfg.Ts
+        if self.recent:
+            self.E += Ts * P_mean
+            prev = self.recent[-1][0]
+            self.L0 += 0.5 * Ts * (prev + dT)
+            self.L2 += 0.5 * Ts * (prev * prev + dT * dT)
+        self.k += 1
+        self.recent.append((dT, P_hi, self.E, self.L0, self.L2))
+        m = IDENT_END
+        if len(self.recent) > 2 * m:
+            del self.recent[0]
+        if self.k % self.step or len(self.recent) < 2 * m:
+            return
+        r = self.recent
+        y = sum(q[0] for q in r[-m:]) / m
+        rate = (y - sum(q[0] for q in r[:m]) / m) / (m * Ts)
+        c = r[-1 - m // 2]                       # the centre of the end mean
+        P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
+        point = (self.k - m // 2, y, abs(rate), P_edge, c[2], c[3], c[4])
+        found = [self._interval(old, point) for old in self.points
+                 if point[0] - old[0] >= self.min_age]
+        found = [q for q in found if q is not None]
+        self.points.append(point)
+        if len(self.points) > self.keep:
+            del self.points[0]
+        if found:
+            self.results.append(_meet(found))
+            if len(self.results) > self.keep:
+                del self.results[0]
+            g = _meet(self.results)
+            if g[0] <= g[1] and g[2] <= g[3]:
+                self.gain = g
+
+    def _interval(self, p0, p1) -> tuple[float, ...] | None:
+        cfg, box = self.cfg, self.box
+        _, y0, r0, P0, E0, A0, B0 = p0
+        _, y1, r1, P1, E1, A1, B1 = p1
+        d = y1 - y0
+        slack = math.sqrt(2.0) * self.e_end + cfg.lag_max * (r0 + r1 + 2.0 * self.e_rate)
+        L0 = A1 - A0
+        L_slack = (cfg.lag_max * (abs(d) + slack)
+                   + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
+        E = E1 - E0
+        E_lo, E_hi = E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
+        tl, th = box.tau_lo, box.tau_hi
+        out = []
+        for L in (L0, L0 + box.beta * (B1 - B0)):
+            lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
+            hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
+            if lo <= 0.0 or E_lo <= 0.0 or hi / E_lo > IDENT_WIDTH * lo / E_hi:
+                return None
+            out += [lo / E_hi, hi / E_lo]
+        P_mean = E / (cfg.Ts * (p1[0] - p0[0]))
+        return (out[0], out[1], out[2], out[3], P_mean, P_mean)
+
+
+def _meet(intervals: list[tuple[float, ...]]) -> tuple[float, ...]:
+    """Intersection of gain intervals (``(K_lo, K_hi)`` for ``b = 0`` then ``b = beta``), and
+    the range of their mean powers."""
+    return (max(q[0] for q in intervals), min(q[1] for q in intervals),
+            max(q[2] for q in intervals), min(q[3] for q in intervals),
+            min(q[4] for q in intervals), max(q[5] for q in intervals))
 
 
 class _Anchor:
@@ -148,6 +287,7 @@ class _Bundle:
         self.readings: list[float] = []     # newest last, at most max(stuck, bound + anchor) long
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
         self.anchors: list[_Anchor] = []
+        self.ident: GainIdentifier | None = None
         self.outside = 0
         self.fault: str | None = None
 
@@ -186,6 +326,8 @@ class PlausibilityMonitor:
     def reset(self) -> None:
         """Forget every history and fault (a reset of the safety layer): the checks start anew."""
         self.bundles = [_Bundle(), _Bundle()]
+        for b in self.bundles:
+            b.ident = GainIdentifier(self.cfg, self.box)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
         self.restart()
@@ -196,6 +338,7 @@ class PlausibilityMonitor:
             b.readings.clear()
             b.powers.clear()
             b.anchors.clear()
+            b.ident.reset()
             b.outside = 0
         self.samples = 0
         self._theta_f = self._u_m = self._u_f = None
@@ -216,9 +359,13 @@ class PlausibilityMonitor:
 
     # -- per sample ---------------------------------------------------------------------------
     def update(self, t: float, readings: tuple[float, float], powers: tuple[tuple[float, float], ...],
-               theta: float | None = None) -> list[tuple[tuple[int, ...], str]]:
+               theta: float | None = None,
+               mean_powers: tuple[float | None, float | None] | None = None,
+               ) -> list[tuple[tuple[int, ...], str]]:
         """One sample: ``readings`` [degC], ``powers[i] = (P_lo, P_hi)`` model W held on bundle
-        ``i`` since the previous sample, ``theta`` [rad] or None. Returns the new faults as
+        ``i`` since the previous sample, ``theta`` [rad] or None, ``mean_powers[i]`` the time
+        average of the output [model W] since the previous sample for the gain identification
+        (None: not known; without it the identification is off). Returns the new faults as
         (indices of the bundles they stop, evidence)."""
         new: list[tuple[tuple[int, ...], str]] = []
         self.samples += 1
@@ -232,12 +379,23 @@ class PlausibilityMonitor:
                 del b.powers[0]
             if b.fault is not None:
                 continue
-            text = self._check_envelope(i, b, t, y, P_lo, P_hi) or self._check_stuck(i, b)
+            # the envelope runs on the time average of the output when it is known: the interval
+            # of a sample is far wider at the thermal cap (its output changes every sample), and
+            # the average is only shifted by at most one sample (the shift allowed at both ends)
+            mean = None if mean_powers is None else mean_powers[i]
+            shift, eps = 0.0, 1e-9 * (1.0 + P_hi)   # eps: rounding of the average
+            if mean is not None and P_lo - eps <= mean <= P_hi + eps:
+                P_lo = P_hi = min(max(mean, P_lo), P_hi)
+                shift = self.cfg.Ts * self.box.g_hi * P_hi / self.box.C_lo
+            text = self._check_envelope(i, b, t, y, P_lo, P_hi, shift) or self._check_stuck(i, b)
             if text is not None:
                 b.fault = text
                 new.append(((i,), text))
-            elif self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
-                self._new_anchor(b, t, P_lo, P_hi)
+                continue
+            if mean_powers is not None:
+                b.ident.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
+            if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
+                self._new_anchor(b, t, P_lo, P_hi, shift)
         healthy = not any(self.faults)
         if healthy and len(self.bundles[0].readings) >= ANCHOR_READINGS:
             text = self._check_twins(t, powers)
@@ -287,34 +445,35 @@ class PlausibilityMonitor:
                 f'{y1:.2f} and {y2:.2f} degC they rose {d1:+.2f} and {d2:+.2f} degC (more than '
                 f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: both off')
 
-    def _new_anchor(self, b: _Bundle, t: float, P_lo: float, P_hi: float) -> None:
+    def _new_anchor(self, b: _Bundle, t: float, P_lo: float, P_hi: float, shift: float) -> None:
         box = self.box
         y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
         dT = y - self.cfg.T_amb
         # the true temperature is ahead of the reading by the sensor lag times its rate (and the
         # mean lags by half its length); a slower lag shows through the lagged bounds below
         lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT))
+        g = b.ident.gain
+        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT, g))
+        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT, g)) + shift
         b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
         if len(b.anchors) > self.max_anchors:
             del b.anchors[0]
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
-                        P_hi: float) -> str | None:
-        box, Ts, a = self.box, self.cfg.Ts, self.alpha_lag
+                        P_hi: float, shift: float) -> str | None:
+        box, Ts, a, g = self.box, self.cfg.Ts, self.alpha_lag, b.ident.gain
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
         for an in b.anchors:
-            an.lo += Ts * box.rate_lo(P_lo, an.lo)
-            an.hi += Ts * box.rate_hi(P_hi, an.hi)
+            an.lo += Ts * box.rate_lo(P_lo, an.lo, g)
+            an.hi += Ts * box.rate_hi(P_hi, an.hi, g)
             an.ylo += a * (an.lo - an.ylo)
             an.yhi += a * (an.hi - an.yhi)
             an.energy += Ts * 0.5 * (P_lo + P_hi)
-            low = min(an.lo, an.ylo) - self.n_read
+            low = min(an.lo, an.ylo) - self.n_read - shift
             high = max(an.hi, an.yhi) + self.n_read
             if dT < low:
                 worst = worst or (an, 'below the lowest', low)

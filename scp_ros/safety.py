@@ -220,6 +220,8 @@ class SafetyLayer:
         self._t_temperatures: float | None = None
         self._recent: list[list[float]] = [[], []]   # last 3 trusted readings, for the cut-off
         self._duty_range = [[0.0, 0.0], [0.0, 0.0]]  # min/max duty output since the last reading
+        self._duty_time = [0.0, 0.0]                  # duty x s output since the last reading
+        self._t_output: float | None = None           # when the last output was made
         self._unsure_samples = 0                      # samples whose least power is not known
         self._cut = [False, False]
         self._armed = bool(armed)
@@ -277,6 +279,7 @@ class SafetyLayer:
             # for the samples that covered the stall the least power is not known (zero)
             self._unsure_samples = int(dt / self.Ts) + 1
         ranges = self._duty_range
+        mean = self._mean_powers(now, dt)
         if trusted[0] and trusted[1] and self.plausibility:
             if dt > self.sensor_timeout and dt < math.inf:
                 self.monitor.restart()   # the history no longer describes the bundles
@@ -285,7 +288,9 @@ class SafetyLayer:
                       (0.0 if unsure else ranges[1][0] * self.power_per_duty, ranges[1][1] * self.power_per_duty))
             if theta is not None and not (self.use_angle and math.isfinite(theta)):
                 theta = None
-            for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta):
+            if unsure:
+                mean = None
+            for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta, mean):
                 for i in stopped:
                     self.counters[f'trip_sensor_{i + 1}'] += 1
                 self._warnings.append(text + ': zero heating until ~/reset')   # latched: once
@@ -305,6 +310,20 @@ class SafetyLayer:
                 self._warn(f'cutoff_{i + 1}', f'bundle {i + 1} at {mean:.2f} degC (mean of the last '
                                               f'{len(recent)} readings) is above the cut-off '
                                               f'{self.T_cutoff:g} degC: off until ~/reset', now)
+
+    def _mean_powers(self, now: float, dt: float) -> tuple[float, float] | None:
+        """Time average of the output [model W] since the previous reading (None: not known)."""
+        ok = self._t_output is not None and self._t_output <= now and 0.0 < dt < 2.0 * self.Ts
+        if ok:
+            for i in range(2):
+                self._duty_time[i] += self._last_output[i] * (now - self._t_output)
+            self._t_output = now
+        mean = (self._duty_time[0] * self.power_per_duty / dt,
+                self._duty_time[1] * self.power_per_duty / dt) if ok else None
+        self._duty_time = [0.0, 0.0]
+        if self._t_output is not None:
+            self._t_output = now    # the next average starts at this reading
+        return mean
 
     def device_held_off(self) -> None:
         """The device reports (its watchdog or its own trip flag) that it held its outputs off
@@ -441,6 +460,10 @@ class SafetyLayer:
             level = max(level, WARN)
         self._active = active
         self._level = level
+        if self._t_output is not None and now >= self._t_output:
+            for i in range(2):
+                self._duty_time[i] += self._last_output[i] * (now - self._t_output)
+        self._t_output = now
         self._last_output = duty
         for i in range(2):
             r = self._duty_range[i]

@@ -2,6 +2,7 @@
 a true-temperature oracle (the truth plant) with model errors, noise and random sensor faults."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -79,6 +80,34 @@ def test_reading_falling_faster_than_a_bundle_cools_is_caught():
                                           lambda t: (0.0, 0.0) if t < 30.0 else (1.0, 0.0), 33.0)
     assert detected is not None and detected - 30.0 < 0.3
     assert rig.true_max <= T_MAX + 0.5
+
+
+@pytest.mark.parametrize('corner', [0.8, 1.0, 1.2])
+def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
+    """[1, 1] holds both bundles at the cap: the energy balance over the held spans gives each
+    bundle's steady gain K = g / lambda to a few %, and the interval holds the truth (the truth
+    plant's loss is lambda dT (1 + b dT): K lies in the interval for its b)."""
+    scale = {p: corner for p in ('R', 'C_th', 'lambda')}
+    config = truth_config(scale, noise=0.25)
+    _, layer, detected, _ = closed_loop(config, SensorFault(), full, 40.0)
+    assert detected is None
+    cfg = layer.monitor.cfg
+    K = (1.0 / corner) / (cfg.lam * corner)    # true power / model power = 1 / scale R
+    x = config.values['plant.convection_beta'] / cfg.convection_beta   # where the truth's b lies
+    for b in layer.monitor.bundles:
+        K0_lo, K0_hi, Kb_lo, Kb_hi = b.ident.gain[:4]
+        assert K0_hi / K0_lo < 1.05 and Kb_hi / Kb_lo < 1.05
+        assert K0_lo + x * (Kb_lo - K0_lo) <= K <= K0_hi + x * (Kb_hi - K0_hi)
+
+
+def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain():
+    """The reading drifts down at 5 degC/s from a held hot state: the cap lets more power through
+    to hold the reading, which the identified gain cannot explain (before: 1.52 s, 82.97 degC)."""
+    fault = SensorFault('falling', 2, 25.0, 5.0)
+    rig, layer, detected, _ = closed_loop(truth_config(noise=0.25), fault, full, 30.0)
+    assert detected is not None and detected - 25.0 < 1.0
+    assert rig.true_max <= T_MAX + 1.0
+    assert 'below the lowest' in layer.status()[1]
 
 
 def test_idle_rig_at_ambient_with_a_constant_reading_is_not_stuck():
@@ -203,8 +232,19 @@ def test_monitor_costs_little_per_sample():
 
 # -- property test ----------------------------------------------------------------------------
 
-factor = st.floats(0.84, 1.14)        # the truth's scale on the model, per parameter
-bundle_factor = st.floats(0.95, 1.05)  # bundle 2 against bundle 1 (totals within +-20 %)
+THERMAL = ('R', 'C_th', 'lambda', 'c')
+
+
+@st.composite
+def truths(draw):
+    """The truth's scale on the model per parameter anywhere in the +-20 % box, and bundle 2
+    within 5 % of bundle 1 and inside the box too."""
+    scale = {p: draw(st.floats(0.8, 1.2)) for p in ('R', 'C_th', 'lambda', 'c', 'k')}
+    mismatch = {p: draw(st.floats(max(0.8, 0.95 * scale[p]), min(1.2, 1.05 * scale[p]))) / scale[p]
+                for p in THERMAL}
+    return scale, mismatch
+
+
 segment = st.tuples(st.floats(0.3, 12.0),
                     st.one_of(st.just((1.0, 1.0)), st.tuples(st.sampled_from([0.0, 1.0]), st.sampled_from([0.0, 1.0])),
                               st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0))))
@@ -231,12 +271,10 @@ def sensor_faults(draw):
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(scale=st.fixed_dictionaries({p: factor for p in ('R', 'C_th', 'lambda', 'c', 'k')}),
-       mismatch=st.fixed_dictionaries({p: bundle_factor for p in ('R', 'C_th', 'lambda', 'c')}),
-       noise=st.floats(0.1, 0.25), seed=st.integers(0, 1000),
+@given(truth=truths(), noise=st.floats(0.1, 0.25), seed=st.integers(0, 1000),
        segments=st.lists(segment, min_size=1, max_size=12), fault=sensor_faults())
-def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(scale, mismatch, noise, seed, segments, fault):
-    config = truth_config(scale, mismatch, noise, seed)
+def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, seed, segments, fault):
+    config = truth_config(*truth, noise, seed)
     starts = np.cumsum([0.0] + [s[0] for s in segments[:-1]])
 
     def commands(t):
