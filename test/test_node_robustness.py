@@ -417,3 +417,13 @@ def test_run_returns_the_exit_code_a_guarded_node_asked_for(monkeypatch):
     finally:
         common._stop_requested.clear()
     assert code == 1 and Failing.zeroed
+
+
+def test_bridge_temperatures_name_the_joint_in_frame_id(ros):
+    """The temperature messages say which joint's bundle they measure (robot-wide tools)."""
+    from scp_ros.nodes.sensor_bridge import SensorBridge
+    bridge = ros(SensorBridge)
+    temps = [Recorded(p) for p in bridge.pub_temp]
+    bridge.sub_frame.callback(Float64MultiArray(data=[0.04, 0.0, 30.1, 30.2]))
+    assert [r.messages[-1].header.frame_id for r in temps] == [f'{JOINT}/bundle_1',
+                                                               f'{JOINT}/bundle_2']
