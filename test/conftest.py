@@ -29,3 +29,18 @@ def write_params(tmp_path):
         path.write_text(yaml.safe_dump(doc))
         return path
     return _write
+
+
+@pytest.fixture
+def graph(tmp_path):
+    """Make node graphs (:class:`graph_util.Graph`, one ROS domain each), all stopped after."""
+    from graph_util import Graph
+    graphs = []
+
+    def make(domain: int):
+        g = Graph(tmp_path, domain)
+        graphs.append(g)
+        return g
+    yield make
+    for g in graphs:
+        g.stop()

@@ -12,7 +12,7 @@ import os
 import subprocess
 import time
 
-from graph_util import CONFIG, Graph, lockstep_run, node_command, ros_env
+from graph_util import CONFIG, lockstep_run, node_command, ros_env
 import numpy as np
 import pytest
 import yaml
@@ -26,19 +26,6 @@ DEG = math.pi / 180.0
 # Topics whose content is a pure function of the run (wall-clock quantities excluded).
 DETERMINISTIC = ('device/sample', 'sim/ground_truth', 'joint_states', 'bundle_1/temperature',
                  'bundle_2/temperature', 'pwm_cmd', 'device/pwm', 'controller/state', 'clock')
-
-
-@pytest.fixture
-def graph(tmp_path, request):
-    graphs = []
-
-    def make(domain: int) -> Graph:
-        g = Graph(tmp_path, domain)
-        graphs.append(g)
-        return g
-    yield make
-    for g in graphs:
-        g.stop()
 
 
 def _payload(topic: str, msg) -> list[float]:

@@ -24,19 +24,6 @@ T_MAX = 80.0
 RATE = 25.0
 
 
-@pytest.fixture
-def graph(tmp_path):
-    graphs = []
-
-    def make(domain: int) -> Graph:
-        g = Graph(tmp_path, domain)
-        graphs.append(g)
-        return g
-    yield make
-    for g in graphs:
-        g.stop()
-
-
 def start_rig(g: Graph, *args: str, config=CONFIG, ns: str = '/scp'):
     """Start the test rig process; return the path of its truth CSV."""
     truth = g.dir / 'truth.csv'
