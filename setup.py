@@ -17,8 +17,8 @@ EXECUTABLES = {
     'setpoint': 'scp_ros.nodes.setpoint:main',
     'recorder': 'scp_ros.nodes.recorder:main',
     'plot': 'scp_ros.cli.plot:main',
-    'bag_finish': 'scp_ros.split_bag:main',
-    'virtual_device': 'scp_ros.virtual_device:main',
+    'bag_finish': 'scp_ros.cli.bag_finish:main',
+    'virtual_device': 'scp_ros.cli.virtual_device:main',
 }
 
 setup(

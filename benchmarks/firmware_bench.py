@@ -11,8 +11,8 @@ import select
 import tempfile
 import time
 
-from scp_ros import protocol as p
-from scp_ros.firmware_rig import build, F_CPU, FirmwareRig
+from scp_ros.hardware import protocol as p
+from scp_ros.sim.firmware_rig import build, F_CPU, FirmwareRig
 import serial
 
 

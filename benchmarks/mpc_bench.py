@@ -15,13 +15,14 @@ import time
 
 import numpy as np
 
-from scp_ros.bridge import JointSample, SampleProcessor
-from scp_ros.controller import JointController
-from scp_ros.experiments import _ProfileSetpoints, run_profile
-from scp_ros.mpc import CondensedMPC, SOLVERS
-from scp_ros.params import JointConfig
-from scp_ros.references import Profile
-from scp_ros.simulator import SimulatedRig
+from scp_ros.config.loader import JointConfig
+from scp_ros.control.controller import JointController
+from scp_ros.control.joint_sample import JointSample
+from scp_ros.control.mpc import CondensedMPC, SOLVERS
+from scp_ros.experiments.profiles import Profile
+from scp_ros.experiments.runner import _ProfileSetpoints, run_profile
+from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.sim.rig import SimulatedRig
 
 
 def stats_ms(seconds) -> dict:

@@ -59,8 +59,8 @@ def main(argv=None) -> int:
         ap.error(f'unknown sections {sorted(unknown)}; known: {", ".join(SECTIONS)}')
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from scp_ros.params import load_config
-    from scp_ros.references import composite_sine
+    from scp_ros.config.loader import load_config
+    from scp_ros.experiments.profiles import composite_sine
 
     from . import graph_bench as gb
     from . import middleware_floor as floor

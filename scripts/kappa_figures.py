@@ -12,10 +12,10 @@ import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from scp_ros.experiments import run_profile  # noqa: E402
-from scp_ros.params import load_config  # noqa: E402
-from scp_ros.plotting import plot_comparison  # noqa: E402
-from scp_ros.references import named_profile  # noqa: E402
+from scp_ros.config.loader import load_config  # noqa: E402
+from scp_ros.experiments.plotting import plot_comparison  # noqa: E402
+from scp_ros.experiments.profiles import named_profile  # noqa: E402
+from scp_ros.experiments.runner import run_profile  # noqa: E402
 
 
 def main() -> None:

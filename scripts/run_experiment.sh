@@ -67,7 +67,7 @@ folder="$(realpath "$folder")"
 trap 'scp_stop_all' EXIT
 trap 'exit 130' INT TERM
 
-profile_duration="$(python -c "from scp_ros.references import named_profile; print(named_profile('$name').duration)")"
+profile_duration="$(python -c "from scp_ros.experiments.profiles import named_profile; print(named_profile('$name').duration)")"
 duration="${duration:-$profile_duration}"
 sim_time=$([ "$realtime" = true ] && echo false || echo true)
 

@@ -1,7 +1,7 @@
 """
 A simulated rig with an injectable IR sensor fault.
 
-The truth plant of scp_ros.simulator with one reading replaced by a faulty one from an onset
+The truth plant of scp_ros.sim.rig with one reading replaced by a faulty one from an onset
 time on. Used by the safety layer's property
 test and by the wall-clock test rig process (test/fault_rig_node.py).
 """
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import math
 import random
 
-from scp_ros.params import load_config
-from scp_ros.simulator import SimulatedRig
+from scp_ros.config.loader import load_config
+from scp_ros.sim.rig import SimulatedRig
 
 KINDS = ('none', 'stuck', 'frozen', 'scaled', 'lagged', 'falling')
 

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from scp_ros.cli.plot import read_bag
-from scp_ros.metrics import RunLog
+from scp_ros.experiments.metrics import RunLog
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAINS = range(1, 10)

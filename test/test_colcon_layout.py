@@ -78,7 +78,7 @@ def test_installed_executable_runs_and_finds_its_share(install, tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / 'simulate.png').is_file()
-    code = ('from scp_ros.params import default_config_path; print(default_config_path())')
+    code = ('from scp_ros.config.loader import default_config_path; print(default_config_path())')
     out = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, env=env, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr

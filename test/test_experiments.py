@@ -4,9 +4,9 @@ import json
 import numpy as np
 
 from scp_ros.cli.experiment import main
-from scp_ros.experiments import run_experiment, run_profile
-from scp_ros.params import load_config
-from scp_ros.references import named_profile
+from scp_ros.config.loader import load_config
+from scp_ros.experiments.profiles import named_profile
+from scp_ros.experiments.runner import run_experiment, run_profile
 
 
 def test_short_stiffness_hold_tracks_and_stays_below_T_max():

@@ -1,9 +1,9 @@
 """
-The reference firmware's portable C code against scp_ros.protocol and device_protection.
+The reference firmware's portable C code against scp_ros.hardware.protocol and device_protection.
 
 The firmware's protocol and protection code (firmware/scp_device/scp_protocol.c, scp_protection.c)
-is compiled with gcc and checked byte for byte against scp_ros.protocol and decision for decision
-against scp_ros.device_protection.
+is compiled with gcc and checked byte for byte against scp_ros.hardware.protocol and decision for
+decision against scp_ros.sim.device_protection.
 """
 from pathlib import Path
 import random
@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from scp_ros import device_protection as dp
-from scp_ros import protocol as p
+from scp_ros.hardware import protocol as p
+from scp_ros.sim import device_protection as dp
 
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / 'firmware'
@@ -220,7 +220,7 @@ def test_c_thermometer_read_checks_agree_with_python(harness, reads):
 
 
 def py_protect(args: tuple[int, int, int, int], script: list[str]) -> list[str]:
-    """Run the harness's protect mode, step for step, on scp_ros.device_protection."""
+    """Run the harness's protect mode, step for step, on scp_ros.sim.device_protection."""
     d = dp.DeviceProtection(*args)
     out = []
     for line in script:

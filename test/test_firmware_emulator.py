@@ -13,9 +13,10 @@ import math
 import random
 
 import pytest
-from scp_ros import protocol as p
-from scp_ros.firmware_rig import build, FirmwareRig
-from scp_ros.params import load_config, ParamError
+from scp_ros.config.loader import load_config
+from scp_ros.config.spec import ParamError
+from scp_ros.hardware import protocol as p
+from scp_ros.sim.firmware_rig import build, FirmwareRig
 import serial
 
 HOLD = 0.1          # s wall the lockstep rig waits for the host's answer to a sample

@@ -15,6 +15,7 @@ import time
 from graph_util import CONFIG, lockstep_run, node_command, ros_env
 import numpy as np
 import pytest
+from scp_ros.units import DEG
 import yaml
 
 pytestmark = pytest.mark.timeout(150)
@@ -22,7 +23,6 @@ pytestmark = pytest.mark.timeout(150)
 # this suite (e.g. two worktrees) rarely share one.
 DOMAIN = 10 + 5 * (os.getpid() % 8)
 
-DEG = math.pi / 180.0
 # Topics whose content is a pure function of the run (wall-clock quantities excluded).
 DETERMINISTIC = ('device/sample', 'sim/ground_truth', 'joint_states', 'bundle_1/temperature',
                  'bundle_2/temperature', 'pwm_cmd', 'device/pwm', 'controller/state', 'clock')
@@ -43,10 +43,10 @@ def _payload(topic: str, msg) -> list[float]:
 
 def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
     from scp_ros.cli.plot import read_bag, runlog_from_bag
-    from scp_ros.experiments import make_safety, run_profile
-    from scp_ros.metrics import compute_metrics
-    from scp_ros.params import load_config
-    from scp_ros.references import named_profile
+    from scp_ros.experiments.runner import make_safety, run_profile
+    from scp_ros.experiments.metrics import compute_metrics
+    from scp_ros.config.loader import load_config
+    from scp_ros.experiments.profiles import named_profile
 
     seed, duration, name = 3, 8.0, 'composite_sine'
     bags = [tmp_path / 'run_a', tmp_path / 'run_b']
@@ -390,7 +390,7 @@ def test_setpoint_streams_a_profile_as_scalars_per_sample(graph, monkeypatch):
     from std_msgs.msg import Float64
 
     from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
-    from scp_ros.references import named_profile
+    from scp_ros.experiments.profiles import named_profile
 
     domain = DOMAIN + 2
     g = graph(domain)

@@ -7,16 +7,14 @@ processes).
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
 
 from scp_ros.cli.plot import BagError, runlog_from_bag
+from scp_ros.config.schema import defaults
 from scp_ros.nodes.setpoint import build_parser, profile_from_args
-from scp_ros.params import defaults
-
-DEG = math.pi / 180.0
+from scp_ros.units import DEG
 
 
 def _profile(*argv):

@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scp_ros import identify as identify_module
-from scp_ros.characterize import characterize
-from scp_ros.cli import characterize as characterize_cli
-from scp_ros.cli import identify as identify_cli
-from scp_ros.identify import IdentificationError, identify, lti_response
-from scp_ros.model import angle_gain, DiscreteModel
-from scp_ros.params import default_config_path, load_config
+from scp_ros.cli import characterize as characterize_cli, identify as identify_cli
+from scp_ros.config.loader import default_config_path, load_config
+from scp_ros.control.model import angle_gain, DiscreteModel
+from scp_ros.identification import identify as identify_module
+from scp_ros.identification.bench import characterize
+from scp_ros.identification.identify import IdentificationError, identify, lti_response
 import yaml
 
 BENCH_TESTS = ['thermal', 'isometric', 'isothermal', 'dynamic']

@@ -9,9 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.controller import JointController
-from scp_ros.kappa_estimator import KappaEstimator, KappaSettings
-from scp_ros.params import defaults, ModelParams
+from scp_ros.config.schema import defaults
+from scp_ros.control.controller import JointController
+from scp_ros.control.kappa_estimator import KappaEstimator, KappaSettings
+from scp_ros.control.model import ModelParams
 
 TS = 0.04
 
@@ -55,7 +56,7 @@ def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1,
     state = getattr(est, '_test_state', None) or [schedule[0][1], 0.0, 0.0, 0.0, 0.0]
     theta, dT1, dT2, r1, r2 = state
     a_T = TS / thermal_s
-    a_ir = -math.expm1(-TS / lag) if lag > 0 else 1.0   # as scp_ros.sensors reads it
+    a_ir = -math.expm1(-TS / lag) if lag > 0 else 1.0   # as scp_ros.sim.daq reads it
     h = TS / 20
     for seconds, theta_target, S_target in schedule:
         D_target = _truth_D(m, kappa, theta_target, S_target, tau, c1, c2)
@@ -211,8 +212,8 @@ def test_stiffness_hold_with_a_softer_truth_meets_the_stiffness_target():
     The estimate brings the stiffness error under 5 % where the model's kappa leaves it above,
     the angle still held.
     """
-    from scp_ros.experiments import run_experiment
-    from scp_ros.params import load_config
+    from scp_ros.experiments.runner import run_experiment
+    from scp_ros.config.loader import load_config
 
     on = run_experiment('stiffness_hold', load_config(overrides={'plant.kappa': 1.5}))['metrics']
     off = run_experiment('stiffness_hold', load_config(overrides={

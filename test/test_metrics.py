@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.metrics import compute_metrics, RunLog
-from scp_ros.plotting import plot_run
+from scp_ros.experiments.metrics import compute_metrics, RunLog
+from scp_ros.experiments.plotting import plot_run
 
 
 def synthetic_log(n=500):

@@ -8,8 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
-from scp_ros import model as mdl
-from scp_ros.params import load_config
+from scp_ros.config.loader import load_config
+from scp_ros.control import model as mdl
 
 
 @pytest.fixture
@@ -85,5 +85,5 @@ def test_feasible_range(m):
     assert r5.stiffness_min == pytest.approx(mdl.joint_stiffness(m, r5.sum_min))
     assert math.isnan(mdl.feasible_range(m, math.radians(20)).sum_min)
     # Table I's printed c cannot reach the paper's 10 deg
-    t1 = load_config(mdl.__file__.replace('scp_ros/model.py', 'config/table_i.yaml')).model
+    t1 = load_config(mdl.__file__.replace('scp_ros/control/model.py', 'config/table_i.yaml')).model
     assert math.degrees(mdl.feasible_range(t1).theta_max) == pytest.approx(5.9, abs=0.05)

@@ -6,13 +6,12 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from scp_ros import model as mdl
-from scp_ros.bridge import JointSample
-from scp_ros.controller import JointController
-from scp_ros.params import load_config
-from scp_ros.thermal_limits import eq10_limits, power_bounds
-
-DEG = math.pi / 180.0
+from scp_ros.config.loader import load_config
+from scp_ros.control import model as mdl
+from scp_ros.control.controller import JointController
+from scp_ros.control.joint_sample import JointSample
+from scp_ros.control.thermal_limits import eq10_limits, power_bounds
+from scp_ros.units import DEG
 
 
 def values(**changes):
@@ -220,8 +219,8 @@ def test_update_changes_weights_and_refuses_structural():
 
 
 def test_angle_converges_without_offset_on_the_nominal_plant():
-    from scp_ros.experiments import run_profile
-    from scp_ros.references import constant
+    from scp_ros.experiments.runner import run_profile
+    from scp_ros.experiments.profiles import constant
     cfg = load_config(overrides={'plant.nominal': True})
     r = run_profile(cfg, constant(6 * DEG, temperature_offset=10.0, duration=30.0))
     err = np.degrees(r.log.theta - r.log.theta_ref)

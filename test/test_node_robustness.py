@@ -290,8 +290,8 @@ def test_bridge_callback_exception_sends_zero_reports_error_and_recovers(ros, mo
 
 def test_bridge_resyncs_the_device_clock_after_a_reboot(ros, tmp_path):
     from scp_ros.nodes.sensor_bridge import SensorBridge
-    from scp_ros.params import load_config
-    from scp_ros.virtual_device import VirtualDevice
+    from scp_ros.config.loader import load_config
+    from scp_ros.sim.virtual_device import VirtualDevice
     link = str(tmp_path / 'scp0')
     with VirtualDevice(load_config(), link=link) as device:
         bridge = ros(SensorBridge, {'sensor_bridge.backend': 'serial', 'serial.port': link,

@@ -1,7 +1,9 @@
 """The params schema and loader: defaults, typed objects, and a named error for each bad case."""
 import pytest
 
-from scp_ros.params import load_config, ParamError, read_params_file, schema
+from scp_ros.config.loader import load_config, read_params_file
+from scp_ros.config.schema import schema
+from scp_ros.config.spec import ParamError
 
 
 def test_shipped_config_loads_with_design_defaults(config_path):

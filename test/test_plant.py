@@ -9,13 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.bridge import FrameError, SampleProcessor
-from scp_ros.estimation import VelocityEstimator
-from scp_ros.model import DiscreteModel, power_from_duty
-from scp_ros.params import load_config
-from scp_ros.plant import TruthPlant
-from scp_ros.sensors import encoder_counts, quantise_duty
-from scp_ros.simulator import SimulatedRig
+from scp_ros.config.loader import load_config
+from scp_ros.control.model import DiscreteModel, power_from_duty
+from scp_ros.hardware.bridge import FrameError, SampleProcessor
+from scp_ros.hardware.velocity import VelocityEstimator
+from scp_ros.sim.daq import encoder_counts, quantise_duty
+from scp_ros.sim.plant import TruthPlant
+from scp_ros.sim.rig import SimulatedRig
 
 
 def duty_sequence(n, seed=1):

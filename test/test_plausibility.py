@@ -10,9 +10,9 @@ from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
-from scp_ros.bridge import SampleProcessor
-from scp_ros.params import defaults
-from scp_ros.safety import ERROR, SafetyLayer
+from scp_ros.config.schema import defaults
+from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.safety.layer import ERROR, SafetyLayer
 
 T_MAX = defaults()['safety.T_max']
 

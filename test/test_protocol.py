@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from scp_ros import protocol as p
+from scp_ros.hardware import protocol as p
 
 samples = st.builds(
     p.SampleFrame,

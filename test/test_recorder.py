@@ -16,7 +16,7 @@ from graph_util import node_command, ros_env
 import pytest
 from rosbags.rosbag2 import Reader
 
-from scp_ros.split_bag import finish_bag, PARTIAL, SplitBagWriter
+from scp_ros.experiments.split_bag import finish_bag, PARTIAL, SplitBagWriter
 
 DOMAIN = 90 + 2 * (os.getpid() % 5)
 
@@ -172,7 +172,7 @@ def test_a_rollover_reads_only_the_new_split(tmp_path, monkeypatch):
     """
     from rosbags.typesys import Stores, get_typestore
 
-    from scp_ros import split_bag
+    from scp_ros.experiments import split_bag
     ts = get_typestore(Stores.ROS2_JAZZY)
     raw = ts.serialize_cdr(ts.types['std_msgs/msg/Float64'](data=1.0), 'std_msgs/msg/Float64')
     reads = []

@@ -10,9 +10,9 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
-from scp_ros.bridge import JointSample
-from scp_ros.controller import JointController
-from scp_ros.reference_predictor import ReferencePredictor
+from scp_ros.control.controller import JointController
+from scp_ros.control.joint_sample import JointSample
+from scp_ros.control.reference_predictor import ReferencePredictor
 
 TS = 0.04
 HORIZON = TS * np.arange(21)

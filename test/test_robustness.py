@@ -10,15 +10,15 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from scp_ros.bridge import JointSample
-from scp_ros.controller import JointController
-from scp_ros.device_watchdog import DeviceWatchdog
-from scp_ros.estimator_bounds import observer_bound, tde_bounds, thermal_step_bound
-from scp_ros.model import DiscreteModel
-from scp_ros.params import load_config
-from scp_ros.sample_clock import SampleClock
-from scp_ros.tde import TimeDelayEstimator
-from scp_ros.temperature_observer import TemperatureObserver
+from scp_ros.config.loader import load_config
+from scp_ros.control.controller import JointController
+from scp_ros.control.estimator_bounds import observer_bound, tde_bounds, thermal_step_bound
+from scp_ros.control.joint_sample import JointSample
+from scp_ros.control.model import DiscreteModel
+from scp_ros.control.sample_clock import SampleClock
+from scp_ros.control.tde import TimeDelayEstimator
+from scp_ros.control.temperature_observer import TemperatureObserver
+from scp_ros.sim.device_watchdog import DeviceWatchdog
 
 TS = 0.04
 

@@ -4,9 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.params import defaults, load_config, ParamError
-from scp_ros.safety import ERROR, OK, SafetyLayer, WARN
-from scp_ros.simulator import SimulatedRig
+from scp_ros.config.loader import load_config
+from scp_ros.config.schema import defaults
+from scp_ros.config.spec import ParamError
+from scp_ros.safety.layer import ERROR, OK, SafetyLayer, WARN
+from scp_ros.sim.rig import SimulatedRig
 
 
 def values(**changes):

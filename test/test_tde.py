@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from scp_ros.model import DiscreteModel
-from scp_ros.params import load_config
-from scp_ros.tde import TimeDelayEstimator
+from scp_ros.config.loader import load_config
+from scp_ros.control.model import DiscreteModel
+from scp_ros.control.tde import TimeDelayEstimator
 
 
 def test_raw_estimate_recovers_a_constant_disturbance():

@@ -12,8 +12,9 @@ import json
 from pathlib import Path
 import sys
 
-from ..characterize import characterize, TESTS
-from ..params import load_config, ParamError
+from ..config.loader import load_config
+from ..config.spec import ParamError
+from ..identification.bench import characterize, TESTS
 
 
 def main(argv=None) -> int:

@@ -16,9 +16,10 @@ import sys
 
 import yaml
 
-from ..experiments import EXPERIMENTS, run_experiment
-from ..params import load_config, ParamError
-from ..plotting import plot_run
+from ..config.loader import load_config
+from ..config.spec import ParamError
+from ..experiments.plotting import plot_run
+from ..experiments.runner import EXPERIMENTS, run_experiment
 
 PAPER_MAX_ERROR_DEG = {'stiffness_hold': 0.3, 'angle_steps': 0.5, 'composite_sine': 0.6}
 

@@ -14,8 +14,10 @@ import argparse
 from pathlib import Path
 import sys
 
-from ..identify import IdentificationError, IDENTIFIERS, identify, params_yaml, plot
-from ..params import default_config_path, load_config, ParamError, read_params_file, validate
+from ..config.loader import default_config_path, load_config, read_params_file
+from ..config.schema import validate
+from ..config.spec import ParamError
+from ..identification.identify import IdentificationError, IDENTIFIERS, identify, params_yaml, plot
 
 
 def known_values(paths: list[str]) -> dict:

@@ -1,8 +1,8 @@
 """
 ``plot BAG [--out DIR]``: metrics and a paper-style figure of a bag the recorder wrote.
 
-A bag of the ROS graph (``recorder``) -> the offline runner's :class:`scp_ros.metrics.RunLog`,
-metrics.json and paper-style figure.
+A bag of the ROS graph (``recorder``) -> the offline runner's
+:class:`scp_ros.experiments.metrics.RunLog`, metrics.json and paper-style figure.
 
 Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle,
 temperatures, stiffness) joined on the sample time with ``controller/state`` (setpoint, sum
@@ -19,10 +19,11 @@ import sys
 
 import numpy as np
 
-from ..metrics import compute_metrics, RunLog
-from ..model import duty_from_power
-from ..params import defaults, ModelParams
-from ..references import named_profile, PAPER_EXPERIMENTS, profile_from_yaml, ProfileError
+from ..config.schema import defaults
+from ..control.model import duty_from_power, ModelParams
+from ..experiments.metrics import compute_metrics, RunLog
+from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
+                                    ProfileError)
 
 
 class BagError(ValueError):
@@ -112,7 +113,7 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out) if args.out else Path(args.bag).resolve().parent
     out.mkdir(parents=True, exist_ok=True)
-    from ..plotting import plot_run
+    from ..experiments.plotting import plot_run
     metrics = compute_metrics(log)
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
     plot_run(log, out / f'{log.name}.png')

@@ -14,10 +14,11 @@ import sys
 
 import numpy as np
 
-from ..bridge import SampleProcessor
-from ..model import angle_from_temperature_difference
-from ..params import load_config, ParamError
-from ..simulator import SimulatedRig
+from ..config.loader import load_config
+from ..config.spec import ParamError
+from ..control.model import angle_from_temperature_difference
+from ..hardware.bridge import SampleProcessor
+from ..sim.rig import SimulatedRig
 
 
 def duty_profile(t: float, duty_max: float) -> tuple[float, float]:

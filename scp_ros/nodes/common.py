@@ -31,8 +31,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from . import parameters as _node_parameters  # noqa: F401  (registers the nodes' sections)
-from ..params import cross_check, ParamError, schema, Spec, unknown_message
+from ..config.schema import cross_check, schema, SPECS
+from ..config.spec import ParamError, Spec, unknown_message
 
 # REP-2003. Publishers of streams: reliable and volatile, so `ros2 topic echo`, rosbag2 and
 # Foxglove get live data, not a replay; the depth covers a subscriber that lags for a while.
@@ -93,7 +93,7 @@ class SchemaParameters:
             if name in ROS_BUILTIN_PARAMETERS or name.startswith('qos_overrides.'):
                 continue
             if name not in specs:
-                raise ParamError(unknown_message(name, where))
+                raise ParamError(unknown_message(name, where, SPECS))
         self.specs = {n: s for n, s in specs.items() if s.section in wanted}
         self.values: dict[str, Any] = {}
         for name, spec in self.specs.items():
@@ -113,7 +113,8 @@ class SchemaParameters:
             if spec is None:
                 if p.name in ROS_BUILTIN_PARAMETERS:
                     continue
-                return SetParametersResult(successful=False, reason=unknown_message(p.name))
+                return SetParametersResult(successful=False,
+                                           reason=unknown_message(p.name, '', SPECS))
             if not spec.dynamic:
                 return SetParametersResult(
                     successful=False, reason=f"parameter '{p.name}' is structural (read-only)")

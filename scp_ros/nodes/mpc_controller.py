@@ -1,5 +1,5 @@
 """
-``mpc_controller``: one :meth:`scp_ros.controller.JointController.step` per sample.
+``mpc_controller``: one :meth:`scp_ros.control.controller.JointController.step` per sample.
 
 A sample is a ``joint_states`` message plus both temperatures with the same header stamp (any
 arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest ones are
@@ -31,9 +31,9 @@ from trajectory_msgs.msg import JointTrajectory
 from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
                      publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
                      StreamSubscription, WARN)
-from ..bridge import JointSample
-from ..controller import JointController, STATUS_CODES
-from ..sample_clock import SampleClock
+from ..control.controller import JointController, STATUS_CODES
+from ..control.joint_sample import JointSample
+from ..control.sample_clock import SampleClock
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
 SCHEDULE_KINDS = ('temperature_offset', 'stiffness')

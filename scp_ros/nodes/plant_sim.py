@@ -24,7 +24,7 @@ with exit code 1 (:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a simulat
 failed no longer stands for the plant.
 
 With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
-(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v2 on a pty at
+(:class:`scp_ros.sim.virtual_device.VirtualDevice`, protocol v2 on a pty at
 ``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
 and ``sim/ground_truth`` are still published here, and in lockstep the device waits
 ``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
@@ -32,9 +32,9 @@ on the wall clock ``sim/ground_truth`` is in ROS time from the start, as the bri
 samples (the two agree to the serial latency, not exactly).
 
 With ``sim.device: firmware`` the shipped firmware runs on an emulated ATmega328P wired to the
-truth plant (:class:`scp_ros.firmware_rig.FirmwareRig`, its UART on a pty at ``firmware.link``);
-in lockstep the emulator holds after each sample frame for the duty frame (at most
-``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/clock`` and
+truth plant (:class:`scp_ros.sim.firmware_rig.FirmwareRig`, its UART on a pty at
+``firmware.link``); in lockstep the emulator holds after each sample frame for the duty frame (at
+most ``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/clock`` and
 ``sim/ground_truth`` carry the firmware's clock.
 """
 from __future__ import annotations
@@ -51,10 +51,11 @@ from std_msgs.msg import Float64MultiArray
 from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, PacedDiagnostics,
                      publish_diagnostics, request_stop, SchemaParameters, STREAM_PUB_QOS,
                      StreamSubscription, to_stamp, WARN)
-from ..device_watchdog import DeviceWatchdog
-from ..params import JointConfig, ParamError
-from ..references import paper_disturbance
-from ..simulator import SimulatedRig
+from ..config.loader import JointConfig
+from ..config.spec import ParamError
+from ..experiments.profiles import paper_disturbance
+from ..sim.device_watchdog import DeviceWatchdog
+from ..sim.rig import SimulatedRig
 
 
 # This package's nodes report readiness on /diagnostics; any other awaited node counts once
@@ -81,14 +82,14 @@ class PlantSim(GuardedNode):
             raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
                              f"sim.device '{v['sim.device']}'")
         if v['sim.device'] == 'firmware':
-            from ..firmware_rig import FirmwareRig
+            from ..sim.firmware_rig import FirmwareRig
             self.device = FirmwareRig(
                 JointConfig(dict(v), 'ros parameters'),
                 mode='lockstep' if self.lockstep else 'realtime',
                 on_sample=self._on_device_sample, max_samples=self.n_samples, record=False)
             self.rig = self.device
         elif v['sim.device'] == 'serial_pty':
-            from ..virtual_device import VirtualDevice
+            from ..sim.virtual_device import VirtualDevice
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
                 timeout=(v['sim.lockstep_timeout'] if self.lockstep

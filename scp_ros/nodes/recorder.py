@@ -2,7 +2,8 @@
 ``recorder``: every topic of one joint into a rosbag2 bag, in splits a crash cannot spoil.
 
 The joint's topics, plus ``/clock`` and ``/diagnostics``, go into a bag with MCAP storage in splits
-of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a crash loses at most the split in
+of ``recorder.max_bag_duration`` (:mod:`scp_ros.experiments.split_bag`), so a crash loses at most
+the split in
 progress (``bag_finish BAG`` completes such a bag; ``ros2 bag info``, Foxglove and PlotJuggler open
 it). Messages are stored as received (serialized CDR).
 
@@ -37,8 +38,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, publish_diagnostics,
                      ReadyReporter, SchemaParameters)
-from ..params import ParamError
-from ..split_bag import SplitBagWriter
+from ..config.spec import ParamError
+from ..experiments.split_bag import SplitBagWriter
 
 # Relative names resolve in the node's namespace.
 TOPICS = {

@@ -3,13 +3,13 @@
 
 Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
 ``bundle_{1,2}/temperature`` stamped with the frame's sample time (calibration and the Kalman
-velocity estimate of :class:`scp_ros.bridge.SampleProcessor`). Each ``pwm_cmd`` goes through the
-safety layer and then to the device (``device/pwm``); a watchdog sends zero heating when commands
-stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial`` talks protocol
-v2 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port`` through
-:class:`scp_ros.serial_link.SerialLink`: while the port is gone it is reopened every
-``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and the
-diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
+velocity estimate of :class:`scp_ros.hardware.bridge.SampleProcessor`). Each ``pwm_cmd`` goes
+through the safety layer and then to the device (``device/pwm``); a watchdog sends zero heating
+when commands stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial``
+talks protocol v2 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port``
+through :class:`scp_ros.hardware.serial_link.SerialLink`: while the port is gone it is reopened
+every ``serial.reconnect_period`` s, nothing heats (the device's own watchdog turns it off), and
+the diagnostics say ERROR 'device disconnected'. On the wall clock every sample frame is answered
 with the safety layer's output (so a trip reaches the device within one sample). A device
 reboot (a version frame while connected) re-syncs the device clock offset and resets the
 velocity filter, with a WARN. An exception in any callback sends zero duties to the device,
@@ -33,8 +33,8 @@ from std_srvs.srv import SetBool, Trigger
 from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
                      publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
                      StreamSubscription, to_stamp, WARN)
-from ..bridge import FrameError, SampleProcessor
-from ..safety import SafetyLayer
+from ..hardware.bridge import FrameError, SampleProcessor
+from ..safety.layer import SafetyLayer
 
 
 class SensorBridge(ManagedNode):
@@ -108,7 +108,7 @@ class SensorBridge(ManagedNode):
         self.last_command = None
         self.timed_out = False
         if self.serial:
-            from ..serial_link import SerialLink
+            from ..hardware.serial_link import SerialLink
             self.link = SerialLink(v)
             self.device_clock_offset = None
 
@@ -129,8 +129,8 @@ class SensorBridge(ManagedNode):
 
     def _poll_serial(self) -> None:
         """Frames from the serial device; connection changes logged; zero first after a connect."""
-        from ..protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT,
-                                FLAG_TRIP_1, FLAG_TRIP_2, FLAG_WATCHDOG)
+        from ..hardware.protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT,
+                                         FLAG_TRIP_1, FLAG_TRIP_2, FLAG_WATCHDOG)
         if self.link is None:          # unconfigured: the port stays closed
             return
         was_connected = self.link.state == 'connected'
@@ -371,7 +371,7 @@ class SensorBridge(ManagedNode):
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
-            from ..serial_link import device_protection_status
+            from ..hardware.serial_link import device_protection_status
             values.update({'link_state': self.link.state,
                            'device_watchdog_samples': self.device_watchdog_samples,
                            'device': self.link.device.name if self.link.device else '',

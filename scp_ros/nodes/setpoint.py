@@ -1,7 +1,8 @@
 """
 ``setpoint``: publishes the joint's setpoints (a constant or a profile) on the node's clock.
 
-Profiles come from :mod:`scp_ros.references`; the clock is sim time with ``use_sim_time``.
+Profiles come from :mod:`scp_ros.experiments.profiles`; the clock is sim time with
+``use_sim_time``.
 
 - Constant (``--angle-deg 5 --stiffness 0.45`` or ``--temperature-offset 10``): the scalar
   topics ``setpoint/angle`` and ``setpoint/stiffness`` / ``setpoint/temperature_offset``,
@@ -36,10 +37,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .common import (COMMAND_QOS, diagnostic_status, GuardedNode, OK, publish_diagnostics,
                      ReadyReporter, SchemaParameters, StreamSubscription, to_seconds, to_stamp)
-from .. import references as ref
-from ..params import ParamError
+from ..config.spec import ParamError
+from ..experiments import profiles as ref
+from ..units import DEG
 
-DEG = math.pi / 180.0
 PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
 
 
@@ -59,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--profile', choices=PROFILES, help='a named profile (the paper experiments, '
                    'or step / multi_step / sine with the flags below)')
     g.add_argument('--profile-file',
-                   help='a profile YAML (see scp_ros.references.profile_from_mapping)')
+                   help='a profile YAML (see scp_ros.experiments.profiles.profile_from_mapping)')
     s = p.add_mutually_exclusive_group()
     s.add_argument('--stiffness', type=float, help='joint stiffness [N m/rad]')
     s.add_argument('--temperature-offset', type=float, help="the paper's T_s [degC] (default 10)")

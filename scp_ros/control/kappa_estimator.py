@@ -1,0 +1,224 @@
+"""
+Online estimate of the stiffening coefficient ``kappa`` [N/(m degC)] from the torque balance.
+
+The estimate is for the stiffness -> temperature-sum map only.
+
+The truth has ``J thetaddot = r (c2 dT2 - c1 dT1) - r^2 (2 k + kappa S) theta - 2 b r^2 thetadot
++ tau`` with ``S = dT1 + dT2``, ``D = dT2 - dT1`` and a slowly varying load ``tau`` (gravity,
+pretension). The mechanical poles are fast (0.5 s) next to the thermal ones (12 s), so with
+``J thetaddot`` neglected the torque the linear model cannot explain, per ``r^2``,
+
+    y = c D / r - 2 k theta - 2 b thetadot                      (model's c, k, b)
+      = kappa (S theta) + beta S + gamma D + tau_0               (truth)
+
+is linear in four unknowns: ``kappa``, ``beta = -(c2 - c1) / (2 r)`` (bundles that differ in
+``c`` push with ``(c2 - c1) S / 2``), ``gamma = (c - (c1 + c2) / 2) / r`` (a common ``c`` off the
+model's) and the load ``tau_0 = -tau / r^2``. The estimator is the regularised least-squares fit of
+``y`` on ``[S theta, S, D, 1]`` with exponential forgetting (``mpc.kappa_memory``): weighted sums
+of the regressor products plus a Gaussian prior that does not fade (``kappa`` around
+``model.kappa`` with ``mpc.kappa_prior_std``, ``beta`` and ``gamma`` around 0 with
+``mpc.kappa_mismatch_std`` times ``c / r``, the load free). ``y`` and the regressors are low-pass
+filtered alike (IR and encoder noise; the velocity is the filtered angle's exact derivative, so
+the filter commutes with the linear relation).
+
+What the data can tell: at one constant angle ``S theta``, ``S`` and ``D`` all move together
+with the temperature sum, so only the torque ``(kappa theta + beta) S`` is seen: ``kappa`` and
+the bundle mismatch cannot be told apart, and the prior splits it (with the defaults a share
+``theta^2 sigma_kappa^2 / (theta^2 sigma_kappa^2 + sigma_beta^2)`` goes to ``kappa``). Once the
+angle changes as well (a start-up ramp, angle steps, a sine), the four terms separate and the fit
+is the truth's. The posterior standard deviation of ``kappa`` says which case holds.
+
+Safety of use: the estimate moves only while the data excite it: its posterior standard
+deviation is at most ``mpc.kappa_max_std`` (the prior alone is wider, so without data it is
+frozen). The value handed to the controller is clipped to ``[mpc.kappa_min, mpc.kappa_max]`` (an
+estimate outside is reported as at the bound) and moves at most ``mpc.kappa_rate_limit`` per
+second. It enters only the stiffness -> sum map, never the MPC's prediction model, and the sum
+target stays clamped to what the bundles can hold, so it cannot destabilise the angle loop.
+
+A ``c`` common to both bundles but off by a factor, or a ``k`` off the model's, are not in the
+stiffness map; the fit measures torque in the model's units of ``c``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from .model import ModelParams
+from ..config.spec import POSITIVE, Spec
+
+KAPPA = [
+    Spec('mpc.kappa_estimation', bool, True, 'estimate the stiffening kappa online and map the '
+         'stiffness (or the T_s stiffness it stands for) to the temperature sum with the estimate',
+         dynamic=True),
+    Spec('mpc.kappa_min', float, 0.3, 'smallest kappa the estimate may take (physical range); '
+         'positive: the stiffness map divides by it', 'N/(m degC)', POSITIVE, 1e4),
+    Spec('mpc.kappa_max', float, 15.0, 'largest kappa the estimate may take (physical range)',
+         'N/(m degC)', POSITIVE, 1e4),
+    Spec('mpc.kappa_memory', float, 600.0, "time constant of the fit's exponential forgetting",
+         's', 1.0, 1e6),
+    Spec('mpc.kappa_filter', float, 2.0, "time constant of the low-pass on the fit's data",
+         's', 0.01, 1e3),
+    Spec('mpc.kappa_sensor_lag', float, 0.1, 'first-order lag of the temperature readings that '
+         'the fit undoes (inverse of the sampled lag); during fast heating a lag shows as a '
+         'torque',
+         's', 0.0, 10.0),
+    Spec('mpc.kappa_prior_std', float, 3.0, 'prior standard deviation of kappa around '
+         'model.kappa (above mpc.kappa_max_std: without data the estimate is frozen)',
+         'N/(m degC)', POSITIVE, 1e4),
+    Spec('mpc.kappa_mismatch_std', float, 0.05, "prior standard deviation of the bundles' "
+         'force-per-degC c, relative to model.c (both their difference and their mean)', '',
+         POSITIVE, 10.0),
+    Spec('mpc.kappa_max_std', float, 1.0, 'posterior standard deviation above which the data do '
+         'not excite the estimate: it is frozen', 'N/(m degC)', POSITIVE, 1e4),
+    Spec('mpc.kappa_rate_limit', float, 0.5, 'fastest change of the kappa the map uses',
+         'N/(m degC s)', POSITIVE, 1e4),
+    Spec('mpc.kappa_sum_headroom', float, 20.0, 'temperature sum the estimate may not take from '
+         "the most the bundles can hold at the previewed angle (the angle loop's room to move: "
+         "a bundle cools in tens of seconds); it never lowers the model's own target", 'degC',
+         0.0, 1e3, dynamic=True),
+]
+
+_LOAD_PRIOR_STD = 1e4     # N/m (load torque per r^2): effectively free
+# residuals are never taken as smaller than this temperature's torque
+_NOISE_FLOOR = 0.01       # degC
+
+
+@dataclass(frozen=True)
+class KappaSettings:
+    """The ``mpc.kappa_*`` values (see :data:`KAPPA` for meaning and units)."""
+
+    enabled: bool
+    kappa_min: float
+    kappa_max: float
+    memory_s: float
+    filter_s: float
+    sensor_lag: float
+    prior_std: float
+    mismatch_std: float
+    max_std: float
+    rate_limit: float
+
+    @classmethod
+    def from_values(cls, v) -> 'KappaSettings':
+        s = cls(bool(v['mpc.kappa_estimation']), float(v['mpc.kappa_min']),
+                float(v['mpc.kappa_max']),
+                float(v['mpc.kappa_memory']), float(v['mpc.kappa_filter']),
+                float(v['mpc.kappa_sensor_lag']), float(v['mpc.kappa_prior_std']),
+                float(v['mpc.kappa_mismatch_std']),
+                float(v['mpc.kappa_max_std']), float(v['mpc.kappa_rate_limit']))
+        if not s.kappa_min < s.kappa_max:
+            raise ValueError(f'mpc.kappa_min ({s.kappa_min:g}) must be below mpc.kappa_max '
+                             f'({s.kappa_max:g})')
+        return s
+
+
+class KappaEstimator:
+    """
+    Regularised forgetting least-squares fit of ``y = [S theta, S, D, 1] p`` per sample.
+
+    See the module docstring; ``p = [kappa, beta, gamma, tau_0]``.
+    """
+
+    def __init__(self, model: ModelParams, Ts: float, settings: KappaSettings):
+        self.model = model
+        self.Ts = float(Ts)
+        self.settings = settings
+        self.reset()
+
+    def _prior(self) -> tuple[np.ndarray, np.ndarray]:
+        """Prior mean and information (inverse variance, diagonal) of ``p``."""
+        m, s = self.model, self.settings
+        mis = s.mismatch_std * m.c / m.r
+        mean = np.array([m.kappa, 0.0, 0.0, 0.0])
+        info = 1.0 / np.array([s.prior_std, mis, mis, _LOAD_PRIOR_STD]) ** 2
+        return mean, info
+
+    def reset(self) -> None:
+        """Back to the model's kappa with no data (also after a gap in the samples)."""
+        m = self.model
+        self.value = min(max(m.kappa, self.settings.kappa_min), self.settings.kappa_max)
+        self.fit = float('nan')          # latest posterior mean of kappa (unbounded)
+        self.std = float('inf')          # its posterior standard deviation
+        self.params = np.full(4, np.nan)  # [kappa, beta, gamma, tau_0] of the latest fit
+        self.excited = False
+        self.at_bound = False
+        self._filt: tuple[float, ...] | None = None   # theta - theta_0, S theta, S, D, 1 filtered
+        self._theta0 = 0.0
+        self._H = np.zeros((4, 4))       # forgetting sums of phi phi^T
+        self._g = np.zeros(4)            # ... of phi y
+        self._yy = 0.0                   # ... of y^2
+        self._n = 0.0                    # ... of 1
+        self._last_reading: tuple[float, float] | None = None
+
+    def set_settings(self, settings: KappaSettings) -> None:
+        self.settings = settings
+        self.value = min(max(self.value, settings.kappa_min), settings.kappa_max)
+
+    def update(self, theta: float, dT1: float, dT2: float) -> float:
+        """
+        Feed one sample (angle [rad], temperature rises above ambient [degC]).
+
+        Return the kappa the stiffness map should use now.
+        """
+        m, s = self.model, self.settings
+        if self._last_reading is None:
+            self._last_reading = (dT1, dT2)
+        # a first-order lag read every Ts: f_k = f_{k-1} + g (T_k - f_{k-1}), g = 1 - e^{-Ts/lag}
+        lag = 1.0 / -math.expm1(-self.Ts / s.sensor_lag) - 1.0 if s.sensor_lag > 0.0 else 0.0
+        dT1, dT2, self._last_reading = (dT1 + lag * (dT1 - self._last_reading[0]),
+                                        dT2 + lag * (dT2 - self._last_reading[1]), (dT1, dT2))
+        S, D = dT1 + dT2, dT2 - dT1
+        if self._filt is None:    # every signal, the constant too, is taken as 0 before the start
+            self._filt = (0.0, 0.0, 0.0, 0.0, 0.0)
+            self._theta0 = theta  # ... but the angle as its first value: no step, no velocity
+        rel_f, sth_f, S_f, D_f, one_f = self._filt
+        a = min(self.Ts / s.filter_s, 1.0)
+        rel = theta - self._theta0
+        thetadot_f = (rel - rel_f) / s.filter_s   # derivative of the filtered angle
+        rel_f += a * (rel - rel_f)
+        sth_f += a * (S * theta - sth_f)
+        S_f += a * (S - S_f)
+        D_f += a * (D - D_f)
+        one_f += a * (1.0 - one_f)
+        self._filt = (rel_f, sth_f, S_f, D_f, one_f)
+        th_f = rel_f + self._theta0 * one_f
+        phi = np.array([sth_f, S_f, D_f, one_f])
+        y = m.c * D_f / m.r - 2.0 * m.k * th_f - 2.0 * m.b * thetadot_f
+        w = math.exp(-self.Ts / s.memory_s)
+        self._H = w * self._H + np.outer(phi, phi)
+        self._g = w * self._g + phi * y
+        self._yy = w * self._yy + y * y
+        self._n = w * self._n + 1.0
+        self._solve()
+        if self.excited:
+            target = min(max(self.fit, s.kappa_min), s.kappa_max)
+            self.at_bound = target != self.fit
+            step = s.rate_limit * self.Ts
+            self.value += min(max(target - self.value, -step), step)
+        return self.value
+
+    def _solve(self) -> None:
+        """
+        Solve for the posterior of ``p`` from the sums and the prior.
+
+        The residual variance per sample sets the data's weight; a filtered sample counts as
+        ``Ts / (2 filter_s)`` of an independent one.
+        """
+        m, s = self.model, self.settings
+        mean0, info0 = self._prior()
+        # residual variance of the data-only least-squares fit (the prior barely moves it)
+        H_reg = self._H + np.diag(info0 * 1e-9 * max(self._n, 1.0))
+        p_ls = np.linalg.solve(H_reg, self._g)
+        ss = max(self._yy - 2.0 * p_ls @ self._g + p_ls @ self._H @ p_ls, 0.0)
+        n_eff = max(self._n * self.Ts / (2.0 * s.filter_s), 1.0)
+        var = max(ss / max(self._n - 4.0, 1.0), (_NOISE_FLOOR * m.c / m.r) ** 2)
+        scale = n_eff / (self._n * var)              # weight of one (filtered) sample
+        info = scale * self._H + np.diag(info0)
+        cov = np.linalg.inv(info)
+        p = cov @ (scale * self._g + info0 * mean0)
+        self.params = p
+        self.fit = float(p[0])
+        self.std = float(math.sqrt(max(cov[0, 0], 0.0)))
+        self.excited = self.std <= s.max_std

@@ -1,0 +1,395 @@
+"""
+Condensed MPC of paper eq. 7-8 (SI units) and its QP solver backends.
+
+Prediction over ``N`` samples with the TDE disturbance held (eq. 11):
+``X = Phi x_0 + Gam U + Psi d`` where ``X = [x_1; ...; x_N]`` and ``U = [u_0; ...; u_{N-1}]``.
+Cost (eq. 7 with SI weights plus a power-change term):
+
+    sum_j  w_theta (theta_j - theta_ref_j)^2 + w_sum (dT1_j + dT2_j - S_j)^2
+           + w_u |u_{j-1}|^2 + w_du |u_{j-1} - u_{j-2}|^2,     j = 1..N, u_{-1} = previous input
+
+which is ``1/2 U' H U + f' U`` with ``H`` fixed (built once, rebuilt only when a weight changes)
+and ``f`` affine in ``(x_0, d, references, u_prev)``. Constraints: box bounds on every input
+(hardware limit, eq. 10 on the first move) and optional horizon rows ``dT_j <= dT_ceiling``
+(upper rows ``Gam_T U <= dT_ceiling - free_T``; their right side is clipped at 0 so ``U = 0``
+is always feasible: heating can only raise a temperature).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from .model import DiscreteModel
+from ..config.spec import Spec
+
+SOLVERS = ('daqp', 'osqp_direct', 'qpsolvers_daqp', 'qpsolvers_osqp', 'quadprog', 'proxqp')
+
+MPC = [
+    Spec('mpc.N_p', int, 20, 'prediction horizon in samples (paper: 20)', '', 1, 500),
+    Spec('mpc.solver', str, 'daqp', 'QP solver: daqp (direct API), osqp_direct (persistent '
+         'osqp.OSQP, warm-started) or a qpsolvers backend', choices=SOLVERS),
+    Spec('mpc.weight_theta', float, 1.0e7, 'weight on angle error over the horizon', '1/rad^2',
+         0.0, 1e12, dynamic=True),
+    Spec('mpc.weight_sum', float, 3.0, 'weight on temperature-sum error over the horizon',
+         '1/degC^2', 0.0, 1e12, dynamic=True),
+    Spec('mpc.weight_u', float, 1.0e-4, "weight on heating power (the paper's mu)", '1/W^2',
+         0.0, 1e12, dynamic=True),
+    Spec('mpc.weight_du', float, 1.0, 'weight on power changes between samples', '1/W^2',
+         0.0, 1e12, dynamic=True),
+    Spec('mpc.temperature_margin', float, 1.0, 'eq. 10 and the horizon rows use T_max minus this',
+         'degC', 0.0, 100.0, dynamic=True),
+    Spec('mpc.horizon_temperature_limit', bool, True, 'add predicted-temperature ceiling rows '
+         'over the whole horizon (besides eq. 10 on the first move)', dynamic=True),
+    Spec('mpc.tde', bool, True, 'time delay estimation (eq. 11) on or off', dynamic=True),
+    Spec('mpc.tde_filter_alpha', float, 0.1, 'low-pass gain per sample on the mechanical TDE '
+         "estimate (angle, velocity; 1 = the paper's raw estimate)", '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.tde_filter_alpha_thermal', float, 0.05, 'low-pass gain per sample on the thermal '
+         'TDE estimate (both temperatures; 1 = raw)', '', 1e-6, 1.0, dynamic=True),
+    Spec('mpc.temperature_observer_gain', float, 0.1, 'gain of the model-based temperature '
+         'observer on the IR readings (1 = use the readings as they are)', '', 1e-6, 1.0,
+         dynamic=True),
+    Spec('mpc.observer_reading_tolerance', float, 0.5, 'eq. 10 uses the observed temperature but '
+         'never less than the reading minus this (about 3 sigma of the IR noise)', 'degC', 0.0,
+         100.0, dynamic=True),
+    Spec('mpc.load_aware_sum', bool, True, 'raise the temperature-sum target to the least sum '
+         'that holds the previewed angle against the load the TDE estimates (else only the '
+         'unloaded K|theta_d|)', dynamic=True),
+    Spec('mpc.solver_tolerance', float, 1e-6, 'accepted constraint violation of a solution before '
+         'it counts as inaccurate (in W)', 'W', 1e-12, 10.0, dynamic=True),
+]
+
+
+@dataclass(frozen=True)
+class Weights:
+    theta: float
+    sum: float  # noqa: A003 (a field, read as w.sum: it shadows no builtin in any scope)
+    u: float
+    du: float
+
+
+@dataclass
+class QPSolution:
+    u: np.ndarray | None     # (2N,) W, None when the solver failed
+    ok: bool
+    message: str
+    solve_time_s: float
+
+
+class Backend:
+    """A QP ``min 1/2 U'HU + f'U  s.t. lb <= U <= ub, G U <= h`` solved repeatedly."""
+
+    name = ''
+
+    def __init__(self, H: np.ndarray, G: np.ndarray):
+        self.H = H
+        self.G = G
+
+    def set_hessian(self, H: np.ndarray) -> None:
+        self.H = H
+
+    def solve(self, f, lb, ub, h) -> tuple[np.ndarray | None, str]:
+        raise NotImplementedError
+
+
+class DaqpBackend(Backend):
+    """DAQP through its Python API: one persistent workspace, bounds as simple bounds."""
+
+    name = 'daqp'
+
+    def __init__(self, H, G):
+        super().__init__(H, G)
+        import daqp
+        self._daqp = daqp
+        self.model = None
+
+    def set_hessian(self, H):
+        super().set_hessian(H)
+        self.model = None
+
+    def solve(self, f, lb, ub, h):
+        n = lb.shape[0]
+        if self.model is None:
+            # general rows after the simple bounds (DAQP's convention); the general rows have
+            # no lower bound
+            self._bu = np.empty(n + h.shape[0])
+            self._bl = np.full(n + h.shape[0], -1e30)
+        bu, bl = self._bu, self._bl
+        bu[:n] = ub
+        bu[n:] = h
+        bl[:n] = lb
+        if self.model is None:
+            self.model = self._daqp.Model()
+            self.model.setup(np.ascontiguousarray(self.H), f, np.ascontiguousarray(self.G), bu, bl)
+        else:
+            self.model.update(f=f, bupper=bu, blower=bl)
+        x, _, flag, _ = self.model.solve()
+        if flag != 1:
+            return None, f'daqp exit flag {flag}'
+        return np.asarray(x, dtype=float), 'ok'
+
+
+class OsqpBackend(Backend):
+    """OSQP 1.x used directly: set up once, then only ``q``, ``l``, ``u`` are updated."""
+
+    name = 'osqp_direct'
+
+    def __init__(self, H, G):
+        super().__init__(H, G)
+        import osqp
+        self._osqp = osqp
+        self.solver = None
+
+    def set_hessian(self, H):
+        super().set_hessian(H)
+        self.solver = None
+
+    def solve(self, f, lb, ub, h):
+        osqp = self._osqp
+        n = self.H.shape[0]
+        lower = np.concatenate([lb, np.full(h.shape, -np.inf)])
+        u = np.concatenate([ub, h])
+        if self.solver is None:
+            A = sp.vstack([sp.identity(n, format='csc'), sp.csc_matrix(self.G)], format='csc')
+            self.solver = osqp.OSQP()
+            self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=lower,
+                              u=u, verbose=False, warm_starting=True, polishing=False,
+                              eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
+        else:
+            self.solver.update(q=f, l=lower, u=u)
+        res = self.solver.solve(raise_error=False)
+        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+            return None, f'osqp status {res.info.status}'
+        return np.asarray(res.x, dtype=float), 'ok'
+
+
+class QpsolversBackend(Backend):
+    """Any solver qpsolvers offers (``solve_qp`` with the previous solution as initial guess)."""
+
+    def __init__(self, H, G, solver: str):
+        super().__init__(H, G)
+        import qpsolvers
+        if solver not in qpsolvers.available_solvers:
+            raise ValueError(
+                f"parameter 'mpc.solver': qpsolvers backend '{solver}' is not installed "
+                f"(available: {', '.join(qpsolvers.available_solvers)})"
+            )
+        self._qpsolvers = qpsolvers
+        self.solver = solver
+        self.name = solver if solver in ('quadprog', 'proxqp') else f'qpsolvers_{solver}'
+        self._prev = None
+        self._Hs = sp.csc_matrix(H) if solver == 'osqp' else H
+
+    def set_hessian(self, H):
+        super().set_hessian(H)
+        self._Hs = sp.csc_matrix(H) if self.solver == 'osqp' else H
+
+    def solve(self, f, lb, ub, h):
+        G = self.G if self.G.shape[0] else None
+        hh = h if self.G.shape[0] else None
+        kw = {}
+        if self.solver == 'osqp':
+            G = sp.csc_matrix(G) if G is not None else None
+            kw = {'eps_abs': 1e-7, 'eps_rel': 1e-7, 'polishing': False, 'max_iter': 20000}
+        x = self._qpsolvers.solve_qp(self._Hs, f, G, hh, lb=lb, ub=ub, solver=self.solver,
+                                     initvals=self._prev, **kw)
+        if x is None:
+            return None, f'{self.solver} found no solution'
+        self._prev = x
+        return np.asarray(x, dtype=float), 'ok'
+
+
+def make_backend(solver: str, H: np.ndarray, G: np.ndarray) -> Backend:
+    if solver == 'daqp':
+        return DaqpBackend(H, G)
+    if solver == 'osqp_direct':
+        return OsqpBackend(H, G)
+    if solver.startswith('qpsolvers_'):
+        return QpsolversBackend(H, G, solver[len('qpsolvers_'):])
+    if solver in ('quadprog', 'proxqp'):
+        return QpsolversBackend(H, G, solver)
+    raise ValueError(
+        f"parameter 'mpc.solver': unknown solver '{solver}'; one of {', '.join(SOLVERS)}"
+    )
+
+
+class CondensedMPC:
+    """Eq. 7-8 condensed to the inputs: matrices built once, vectors updated per step."""
+
+    def __init__(self, model: DiscreteModel, N: int, weights: Weights, solver: str = 'daqp',
+                 horizon_temperature_limit: bool = True, tolerance: float = 1e-6):
+        if N < 1:
+            raise ValueError(f"parameter 'mpc.N_p': horizon must be at least 1, got {N}")
+        self.model = model
+        self.N = N
+        self.nx, self.nu = model.B.shape
+        self.tolerance = tolerance
+        A, B = model.A, model.B
+        nx, nu = self.nx, self.nu
+        Phi = np.zeros((N * nx, nx))
+        Gam = np.zeros((N * nx, N * nu))
+        Psi = np.zeros((N * nx, nx))
+        powers = [np.eye(nx)]
+        for j in range(N):
+            powers.append(powers[-1] @ A)
+        S = np.zeros((nx, nx))
+        for j in range(
+            N
+        ):  # row block j is x_{j+1} = A^{j+1} x_0 + sum_i A^{j-i} B u_i + sum A^i d
+            Phi[j * nx:(j + 1) * nx] = powers[j + 1]
+            S = S + powers[j]
+            Psi[j * nx:(j + 1) * nx] = S
+            for i in range(j + 1):
+                Gam[j * nx:(j + 1) * nx, i * nu:(i + 1) * nu] = powers[j - i] @ B
+        self.Phi, self.Gam, self.Psi = Phi, Gam, Psi
+        self.i_theta = np.arange(N) * nx
+        self._T_rows = np.sort(np.concatenate([np.arange(N) * nx + 2, np.arange(N) * nx + 3]))
+        self.Gt = Gam[self.i_theta]                                          # angles
+        self.Gs = Gam[np.arange(N) * nx + 2] + Gam[np.arange(N) * nx + 3]     # temperature sums
+        self.GT = Gam[self._T_rows]                                          # both temperatures
+        # difference operator (D U)_j = u_j - u_{j-1}; u_{-1} (the previous input) enters f
+        self.D = np.eye(N * nu) - np.eye(N * nu, k=-nu)
+        self.horizon_temperature_limit = horizon_temperature_limit
+        self.solver_name = solver
+        # per-step data as one matrix-vector product on one stacked vector
+        # z = [x0 (nx), d (nx), theta_ref (N), sum_ref (N), u_prev (nu), dT_ceiling (1)]
+        self._z = np.zeros(2 * nx + 2 * N + nu + 1)
+        self._sl_theta = slice(2 * nx, 2 * nx + N)
+        self._sl_sum = slice(2 * nx + N, 2 * nx + 2 * N)
+        self._sl_u = slice(2 * nx + 2 * N, 2 * nx + 2 * N + nu)
+        self._check: tuple[np.ndarray, np.ndarray] | None = None
+        self.weights = weights
+        self.H = self._hessian(weights)
+        self._M = self._data_map(weights)
+        self.backend = make_backend(solver, self.H, self._G())
+
+    def _G(self) -> np.ndarray:
+        return self.GT if self.horizon_temperature_limit else np.zeros((0, self.N * self.nu))
+
+    def _hessian(self, w: Weights) -> np.ndarray:
+        n = self.N * self.nu
+        H = 2.0 * (w.theta * self.Gt.T @ self.Gt + w.sum * self.Gs.T @ self.Gs
+                   + w.u * np.eye(n) + w.du * self.D.T @ self.D)
+        return 0.5 * (H + H.T)
+
+    def _data_map(self, w: Weights) -> np.ndarray:
+        """
+        ``M`` with ``M z = [f; dT_ceiling - free temperatures]`` (see ``_z``).
+
+        Eq. 7's linear term and the horizon rows' right side (before clipping at 0) as one product
+        per step.
+        """
+        N, nx, nu = self.N, self.nx, self.nu
+        free_theta = np.hstack([self.Phi[self.i_theta], self.Psi[self.i_theta]])
+        sum_rows = [np.arange(N) * nx + 2, np.arange(N) * nx + 3]
+        free_sum = (np.hstack([self.Phi[sum_rows[0]], self.Psi[sum_rows[0]]])
+                    + np.hstack([self.Phi[sum_rows[1]], self.Psi[sum_rows[1]]]))
+        F_u = np.zeros((N * nu, nu))
+        F_u[:nu] = -2.0 * w.du * np.eye(nu)
+        F = np.hstack(
+            [
+                2.0 * (w.theta * self.Gt.T @ free_theta + w.sum * self.Gs.T @ free_sum),
+                -2.0 * w.theta * self.Gt.T,
+                -2.0 * w.sum * self.Gs.T,
+                F_u,
+                np.zeros((N * nu, 1)),
+            ]
+        )
+        T_rows = self._T_rows
+        ceiling = np.zeros((T_rows.size, F.shape[1]))
+        ceiling[:, :2 * nx] = -np.hstack([self.Phi[T_rows], self.Psi[T_rows]])
+        ceiling[:, -1] = 1.0
+        return np.vstack([F, ceiling])
+
+    def set_weights(self, w: Weights) -> None:
+        if w != self.weights:
+            self.weights = w
+            self.H = self._hessian(w)
+            self._M = self._data_map(w)
+            self.backend.set_hessian(self.H)
+
+    def set_horizon_temperature_limit(self, on: bool) -> None:
+        if on != self.horizon_temperature_limit:
+            self.horizon_temperature_limit = on
+            self.backend = make_backend(self.solver_name, self.H, self._G())
+
+    def free_response(self, x0: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Predicted ``X`` with ``U = 0`` (stacked ``x_1..x_N``)."""
+        return self.Phi @ x0 + self.Psi @ d
+
+    def linear_term(self, free: np.ndarray, theta_ref: np.ndarray, sum_ref: np.ndarray,
+                    u_prev: np.ndarray) -> np.ndarray:
+        w = self.weights
+        N, nx = self.N, self.nx
+        e_theta = free[self.i_theta] - theta_ref
+        e_sum = free[np.arange(N) * nx + 2] + free[np.arange(N) * nx + 3] - sum_ref
+        f = 2.0 * (w.theta * self.Gt.T @ e_theta + w.sum * self.Gs.T @ e_sum)
+        f[:self.nu] -= 2.0 * w.du * u_prev
+        return f
+
+    def solve(self, x0, d, theta_ref, sum_ref, u_prev, lb, ub, dT_ceiling: float) -> QPSolution:
+        """
+        Solve one QP.
+
+        ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length ``2N`` [W],
+        ``dT_ceiling`` the horizon temperature limit [degC above ambient].
+        """
+        z = self._z
+        nx = self.nx
+        z[:nx] = x0
+        z[nx:2 * nx] = d
+        z[self._sl_theta] = theta_ref
+        z[self._sl_sum] = sum_ref
+        z[self._sl_u] = u_prev
+        z[-1] = dT_ceiling
+        fh = self._M @ z
+        n = lb.shape[0]
+        f = fh[:n]
+        h = np.maximum(fh[n:], 0.0) if self.horizon_temperature_limit else fh[:0]
+        start = time.perf_counter()
+        try:
+            u, message = self.backend.solve(f, lb, ub, h)
+        except Exception as exc:  # noqa: BLE001 - a solver error must never stop the loop
+            u, message = None, f'{self.backend.name} raised {type(exc).__name__}: {exc}'
+        elapsed = time.perf_counter() - start
+        if u is None:
+            return QPSolution(None, False, message, elapsed)
+        if u.shape != lb.shape or not math.isfinite(
+            u.sum()
+        ):  # a sum is finite only if every entry is
+            return QPSolution(
+                None, False, f'{self.backend.name} returned a non-finite solution', elapsed
+            )
+        viol = self._violation(u, lb, ub, h)
+        if viol > max(self.tolerance, 1e-9) * (1.0 + abs(ub.max())):
+            return QPSolution(
+                None,
+                False,
+                f'{self.backend.name} solution violates constraints by {viol:.3g}',
+                elapsed,
+            )
+        return QPSolution(u, True, 'ok', elapsed)
+
+    def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:
+        """
+        Largest constraint violation of ``u``.
+
+        As one product: ``[-I; I; G] u - [-lb; ub; h]``.
+        """
+        n = lb.shape[0]
+        if self._check is None or self._check[0].shape[0] != 2 * n + h.shape[0]:
+            C = np.vstack([-np.eye(n), np.eye(n), self._G()])
+            self._check = (C, np.empty(C.shape[0]))
+        C, b = self._check
+        np.negative(lb, out=b[:n])
+        b[n:2 * n] = ub
+        b[2 * n:] = h
+        return float((C @ u - b).max())
+
+    def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
+        """Value of the QP objective (without constants) at ``U``; for tests."""
+        f = self.linear_term(self.free_response(x0, d), theta_ref, sum_ref, u_prev)
+        return float(0.5 * U @ self.H @ U + f @ U)

@@ -1,0 +1,66 @@
+"""
+Model-based smoothing of the measured bundle temperatures before they enter the MPC.
+
+Per bundle, with the ZOH heat model and the TDE's thermal disturbance estimate: ``predicted = a
+dT_hat + b P_prev + d_T``, then ``dT_hat = predicted + L (measured - predicted)``. ``L = 1`` passes
+the reading through unchanged (no observer). A gain below 1 averages the IR noise without the lag
+of a plain low-pass filter, because the prediction carries the known heating; with the TDE term the
+estimate has no steady-state bias. With a ``bound``
+(:func:`scp_ros.control.estimator_bounds.observer_bound`) an estimate further from its reading than
+a healthy observer gets, or not finite, restarts the observer from the readings (counted in
+``resets``, reason in ``reset_reason``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class TemperatureObserver:
+    def __init__(self, a, b, gain: float = 1.0, bound: float | None = None):
+        self.a = np.asarray(a, dtype=float)
+        self.b = np.asarray(b, dtype=float)
+        self._a, self._b = self.a.tolist(), self.b.tolist()
+        self.set_gain(gain)
+        self.bound = bound
+        self.resets = 0
+        self.reset_reason = ''
+        self.reset()
+
+    def set_gain(self, gain: float) -> None:
+        if not (0.0 < gain <= 1.0):
+            raise ValueError(f'temperature observer gain must be in (0, 1], got {gain!r}')
+        self.gain = float(gain)
+
+    def reset(self) -> None:
+        self.estimate: np.ndarray | None = None
+
+    def update(self, measured, power_prev, d_T=None) -> np.ndarray:
+        """
+        Temperatures above ambient [degC] for this sample.
+
+        ``power_prev`` [W] is the input held since the last sample (None: restart from the
+        reading). Plain floats per bundle: with two bundles numpy's per-call cost would be most of
+        the work.
+        """
+        y = [float(v) for v in measured]
+        if self.estimate is None or power_prev is None:
+            self.estimate = np.array(y)
+            return self.estimate.copy()
+        d = [0.0] * len(y) if d_T is None else d_T
+        g = self.gain
+        est = []
+        for a, b, e, p, di, yi in zip(self._a, self._b, self.estimate.tolist(), power_prev, d, y):
+            pred = a * e + b * float(p) + float(di)
+            est.append(pred + g * (yi - pred))
+        if self.bound is not None:
+            off = [abs(e - yi) for e, yi in zip(est, y)]
+            if not all(o <= self.bound for o in off):   # nan fails too
+                self.resets += 1
+                self.reset_reason = (
+                    f'temperature observer estimate {est} is {max(off):.4g} degC off '
+                    f'the readings {y}, more than a healthy observer can be '
+                    f'({self.bound:.4g} degC): restarted from the readings'
+                )
+                est = y
+        self.estimate = np.array(est)
+        return self.estimate.copy()

@@ -1,0 +1,557 @@
+"""
+Safety layer (no ROS, no I/O): keeps the muscles safe whatever is commanded.
+
+It is the one place between ``pwm_cmd`` and the device. Its limits and thermal model are its own
+``safety.*`` values, cross-checked against ``model.*`` at start-up (:func:`check_values`, called
+from ``params.cross_check``): a typo in the controller's model cannot lift them.
+
+Per output, in this order, each bundle's duty is
+
+1. zero while disarmed (:meth:`SafetyLayer.arm`), while ``pwm_cmd`` has more than one publisher
+   (:meth:`SafetyLayer.set_commanders`), before the first valid command and the first valid
+   temperatures, on command timeout, on sensor timeout and while a measured temperature is not
+   trusted (not finite, or below ``safety.T_min_plausible``: a failed sensor must not read as a
+   cold bundle);
+2. the commanded duty clamped to ``[0, duty_max]`` (with a throttled warning), where
+   ``duty_max = min(safety.duty_max, safety.P_max safety.R / safety.V_supply^2)``;
+3. zero while that bundle's cut-off (the mean of its last 3 readings above ``safety.T_cutoff``)
+   or a sensor fault of the plausibility monitor (:mod:`scp_ros.safety.plausibility`) is latched,
+   until :meth:`SafetyLayer.reset` (refused while the cause persists);
+4. at most the thermal cap: the largest duty that keeps the bundle, started from the newest
+   measured temperature corrected for the sensor lag, at or below
+   ``safety.T_max - safety.thermal_margin`` after one sample;
+5. while the newest reading looks like the first sample of a freeze or a fall, at most the
+   bound from older readings (:meth:`SafetyLayer.bound_cap`).
+
+The thermal cap uses the layer's own copy of the bundle model ``C_th dT' = P - lambda dT`` with
+the power held over the sample, stepped *exactly*:
+``dT_{k+1} = a dT_k + (1 - a) P / lambda`` with ``a = exp(-lambda Ts / C_th)``, so
+``P_cap = lambda (dT_lim - a dT_k) / (1 - a)``. The paper's eq. 10 is the forward-Euler version
+``P_cap = C_th (T_lim - T_k) / Ts + lambda (T_k - T_amb)``; for the model it is slightly
+conservative, the exact step reaches the limit and no further. A lagging sensor (IR, first-order
+lag ``safety.sensor_lag``) reads low while a bundle heats, by about lag x heating rate; the cap
+starts from ``T_meas + lag max(0, (P_last - lambda dT_meas) / C_th)`` with ``P_last`` the power
+it let through for the last sample (deterministic: no derivative of a noisy reading). The
+margin covers the rest (noise, bundle mismatch).
+
+Times ``now`` are seconds on whatever clock the caller uses (sim time in lockstep).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .plausibility import MonitorConfig, PlausibilityMonitor
+from ..config.spec import COMMON, defaults_of, ParamError, Spec
+
+SAFETY = [
+    # protected limits: the layer's own copy, cross-checked against model.* at start-up
+    Spec('safety.R', float, 3.4, "electrical resistance of one bundle (the layer's own value)",
+         'ohm', 1e-3, 1e4),
+    Spec('safety.V_supply', float, 30.0, 'supply voltage switched by the PWM stage', 'V',
+         1e-3, 1e4),
+    Spec('safety.P_max', float, 75.0, 'hardware power limit per bundle', 'W', 1e-3, 1e5),
+    Spec('safety.T_max', float, 80.0, 'maximum temperature of a bundle: the thermal cap holds the '
+         'readings below it and the bound holds the true bundle below it', 'degC', 0.0, 400.0),
+    Spec('safety.C_th', float, 7.81, "thermal mass of one bundle (the layer's thermal model)",
+         'J/degC', 1e-3, 1e5),
+    Spec('safety.lambda', float, 0.651, "heat conductivity to ambient (the layer's thermal model)",
+         'W/degC', 1e-4, 1e3),
+    Spec('safety.T_amb', float, 25.0, "ambient temperature of the layer's thermal model", 'degC',
+         -50.0, 100.0),
+    Spec('safety.cross_check_tolerance', float, 0.1,
+         'start-up check: model.R, V_supply, P_max, C_th, lambda may differ from safety.* by at '
+         'most this fraction (model.T_max must not exceed safety.T_max, model.T_amb within '
+         'safety.T_amb_tolerance)', '', 0.0, 1.0),
+    Spec('safety.T_amb_tolerance', float, 5.0,
+         'the room is within this of safety.T_amb: |model.T_amb - safety.T_amb| at most this at '
+         'start-up, a reading further below it is a sensor fault', 'degC', 0.0, 100.0),
+    Spec('safety.duty_max', float, 1.0,
+         'upper bound of the duty sent to the device; the effective bound is the smaller of this '
+         'and safety.P_max safety.R / safety.V_supply^2', '', 0.0, 1.0),
+    Spec('safety.T_cutoff', float, 80.0,
+         'hard cut-off: the mean of the last 3 readings of a bundle above this turns it off, '
+         'latched until ~/reset (at most safety.T_max)', 'degC', -50.0, 400.0),
+    Spec('safety.T_reset', float, 70.0,
+         'a reset is refused while a bundle reads at or above this', 'degC', -50.0, 400.0),
+    Spec('safety.T_min_plausible', float, 5.0,
+         'a reading below this is a sensor fault (zero heating), not a cold bundle', 'degC',
+         -50.0, 100.0),
+    Spec('safety.command_timeout', float, 0.25,
+         'no valid pwm_cmd for this long -> zero heating', 's', 1e-3, 60.0),
+    Spec('safety.sensor_timeout', float, 0.25,
+         'no valid temperatures for this long -> zero heating', 's', 1e-3, 60.0),
+    Spec('safety.thermal_margin', float, 1.0,
+         'the thermal cap holds the modelled next-sample temperature this far below safety.T_max',
+         'degC', 0.0, 100.0),
+    Spec('safety.sensor_lag', float, 0.1,
+         'first-order lag of the temperature sensors; the thermal cap adds this times the '
+         'modelled heating rate to each reading (0: readings taken as the true temperature)',
+         's', 0.0, 100.0),
+    Spec('safety.warning_period', float, 2.0,
+         'the same kind of warning is reported at most once per this period', 's', 0.0, 3600.0),
+    # plausibility monitor (scp_ros/safety/plausibility.py)
+    Spec('safety.plausibility_check', bool, True,
+         "hold the readings against the layer's own model (false only to bench-test the other "
+         'protections: every finite reading is then trusted, reported as WARN)'),
+    Spec('safety.model_tolerance', float, 0.2,
+         'the true C_th, lambda and R of a healthy bundle are within this fraction of safety.*',
+         '', 0.0, 0.9),
+    Spec('safety.convection_beta', float, 0.003,
+         'extra convective cooling a healthy bundle may have: lambda (1 + tol)(1 + beta dT)',
+         '1/degC', 0.0, 1.0),
+    Spec('safety.ir_noise', float, 0.25,
+         'largest IR noise sigma of a healthy sensor (0: noise-free sensors, the stuck check is '
+         'off)', 'degC', 0.0, 10.0),
+    Spec('safety.noise_k', float, 4.0, 'noise allowance of the envelope check, in sigmas', '',
+         1.0, 20.0),
+    Spec('safety.sensor_lag_max', float, 0.3,
+         'slowest lag of a healthy IR sensor; a reading lagging more is a fault', 's', 0.0, 100.0),
+    Spec('safety.envelope_window', float, 5.0, 'age of the oldest envelope anchor', 's',
+         0.04, 600.0),
+    Spec('safety.anchor_spacing', float, 0.2, 'time between envelope anchors', 's', 0.001, 60.0),
+    Spec('safety.stuck_samples', int, 8,
+         'a reading unchanged (within safety.stuck_band) over this many samples while heating or '
+         'away from ambient is stuck', '', 3, 10000),
+    Spec('safety.stuck_band', float, 0.005, 'spread that counts as unchanged', 'degC', 0.0, 10.0),
+    Spec('safety.idle_band', float, 2.0,
+         'a constant reading at zero power within this of safety.T_amb is an idle rig, not stuck',
+         'degC', 0.0, 100.0),
+    Spec('safety.bound_samples', int, 6,
+         'the bound on the true temperature starts from the reading this many samples old (at '
+         'least safety.stuck_samples - 2, so a frozen reading is caught before it is used)', '',
+         1, 1000),
+    Spec('safety.bound_overshoot', float, 0.5,
+         'the highest temperature a rig in the tolerance box can reach is held at or below '
+         'safety.T_max + this', 'degC', 0.0, 50.0),
+    Spec('safety.angle_gain_tolerance', float, 0.2,
+         'angle check: model.c, model.k and model.kappa are known to within this fraction', '',
+         0.0, 0.9),
+    Spec('safety.bundle_mismatch', float, 0.1,
+         "angle check: the c of one bundle may differ from the other's by this fraction", '',
+         0.0, 1.0),
+    Spec('safety.angle_tolerance', float, 1.0,
+         'angle check: change of load torque, encoder resolution and dynamics, as angle', 'deg',
+         0.0, 180.0),
+    Spec('safety.angle_window', float, 4.0, 'angle check: the change over this time is compared',
+         's', 0.1, 600.0),
+    Spec('safety.twin_tolerance', float, 0.3,
+         'twin check: two bundles under the same power from about the same temperature rise alike '
+         'to within this fraction (bundle mismatch of C_th and R)', '', 0.0, 10.0),
+    Spec('safety.twin_min_rise', float, 2.0, 'twin check: rises compared from this size on',
+         'degC',          0.0, 100.0),
+    Spec('safety.angle_check', bool, True,
+         'hold the encoder angle against the readings (needs the angle from the bridge)'),
+]
+
+OK, WARN, ERROR = 0, 1, 2
+
+COUNTER_NAMES = (
+    'commands_accepted', 'dropped_nonfinite', 'dropped_wrong_size', 'clamped', 'bad_temperature',
+    'thermal_cap_1', 'thermal_cap_2', 'bound_cap_1', 'bound_cap_2',
+    'trip_command_timeout', 'trip_sensor_timeout', 'trip_cutoff_1', 'trip_cutoff_2',
+    'trip_sensor_1', 'trip_sensor_2', 'trip_commanders', 'resets', 'resets_refused',
+)
+
+# (safety name, model name): relative cross-check at start-up
+CROSS_CHECKED = (('safety.R', 'model.R'), ('safety.V_supply', 'model.V_supply'),
+                 ('safety.P_max', 'model.P_max'), ('safety.C_th', 'model.C_th'),
+                 ('safety.lambda', 'model.lambda'))
+
+
+def check_values(values: Mapping[str, Any], where: str = '') -> None:
+    """
+    Check the relations between safety parameters (and against model.*).
+
+    These are what single ranges cannot express; each failure names the parameter. Called by
+    params.cross_check for every node.
+    """
+    at = f' in {where}' if where else ''
+    v = values
+    if v['safety.T_cutoff'] > v['safety.T_max']:
+        raise ParamError(f"parameter 'safety.T_cutoff'{at}: {v['safety.T_cutoff']} must be at "
+                         f"most safety.T_max = {v['safety.T_max']}")
+    if v['safety.T_reset'] >= v['safety.T_cutoff']:
+        raise ParamError(f"parameter 'safety.T_reset'{at}: {v['safety.T_reset']} must be below "
+                         f"safety.T_cutoff = {v['safety.T_cutoff']}")
+    if v['safety.T_cutoff'] <= v['safety.T_amb']:
+        raise ParamError(f"parameter 'safety.T_cutoff'{at}: {v['safety.T_cutoff']} must be above "
+                         f"safety.T_amb = {v['safety.T_amb']}")
+    if v['safety.bound_samples'] < v['safety.stuck_samples'] - 2:
+        raise ParamError(f"parameter 'safety.bound_samples'{at}: {v['safety.bound_samples']} "
+                         'must be at least safety.stuck_samples - 2 = '
+                         f"{v['safety.stuck_samples'] - 2}")
+    tol = v['safety.cross_check_tolerance']
+    for mine, theirs in CROSS_CHECKED:
+        if theirs in v and abs(v[theirs] - v[mine]) > tol * abs(v[mine]):
+            raise ParamError(f"parameter '{theirs}'{at}: {v[theirs]:g} disagrees with the safety "
+                             f"layer's {mine} = {v[mine]:g} by more than "
+                             f'safety.cross_check_tolerance = {tol:g} '
+                             '(a typo? the safety layer keeps its own copy of the limits)')
+    if 'model.T_max' in v and v['model.T_max'] > v['safety.T_max']:
+        raise ParamError(f"parameter 'model.T_max'{at}: {v['model.T_max']:g} is above the safety "
+                         f"layer's safety.T_max = {v['safety.T_max']:g}")
+    if ('model.T_amb' in v
+            and abs(v['model.T_amb'] - v['safety.T_amb']) > v['safety.T_amb_tolerance']):
+        raise ParamError(f"parameter 'model.T_amb'{at}: {v['model.T_amb']:g} disagrees with "
+                         f"safety.T_amb = {v['safety.T_amb']:g} by more than "
+                         f"safety.T_amb_tolerance = {v['safety.T_amb_tolerance']:g} degC")
+
+
+class SafetyLayer:
+    """Turns untrusted duty commands and measured temperatures into the duties to send now."""
+
+    def __init__(self, values: Mapping[str, Any], armed: bool = True):
+        v = {**defaults_of(COMMON + SAFETY), **values}
+        check_values(v, 'SafetyLayer')
+        self.Ts = 1.0 / v['sample_rate']
+        R, V, C, lam = v['safety.R'], v['safety.V_supply'], v['safety.C_th'], v['safety.lambda']
+        self.power_per_duty = V * V / R  # W at duty 1
+        self.duty_max = min(v['safety.duty_max'], v['safety.P_max'] / self.power_per_duty)
+        self.T_amb = v['safety.T_amb']
+        self.T_max = v['safety.T_max']
+        self.T_limit = self.T_max - v['safety.thermal_margin']
+        self.T_bound = self.T_max + v['safety.bound_overshoot']
+        self.T_cutoff = v['safety.T_cutoff']
+        self.T_reset = v['safety.T_reset']
+        self.T_min_plausible = v['safety.T_min_plausible']
+        self.command_timeout = v['safety.command_timeout']
+        self.sensor_timeout = v['safety.sensor_timeout']
+        self.warning_period = v['safety.warning_period']
+        self.lam = lam
+        self.C_th = C
+        self.sensor_lag = v['safety.sensor_lag']
+        self.use_angle = v['safety.angle_check']
+        self.monitor = PlausibilityMonitor(MonitorConfig.from_values(v))
+        self.plausibility = v['safety.plausibility_check']
+        self._last_output = [0.0, 0.0]
+        self.a = math.exp(-lam * self.Ts / C)  # one-sample decay of dT
+        self.counters = dict.fromkeys(COUNTER_NAMES, 0)
+        # two bundles as plain floats: this runs for every sample and command
+        self._command = [0.0, 0.0]
+        self._t_command: float | None = None
+        self._temperatures = [math.nan, math.nan]
+        self._t_temperatures: float | None = None
+        self._recent: list[list[float]] = [[], []]   # last 3 trusted readings, for the cut-off
+        self._duty_range = [[0.0, 0.0], [0.0, 0.0]]  # min/max duty output since the last reading
+        self._duty_time = [0.0, 0.0]                  # duty x s output since the last reading
+        self._t_output: float | None = None           # when the last output was made
+        self._unsure_samples = 0                      # samples whose least power is not known
+        self._cut = [False, False]
+        self._armed = bool(armed)
+        self._commanders = 1
+        self._timed_out = {'command': False, 'sensor': False}
+        self._active: list[str] = ['waiting for the first command and temperatures']
+        self._level = WARN
+        self._warnings: list[str] = []
+        self._last_warned: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    # -- inputs -----------------------------------------------------------------------------
+    def command(self, data: Sequence[float], now: float) -> str | None:
+        """Take a ``pwm_cmd`` payload at ``now`` [s]; return None if accepted, else why dropped."""
+        try:
+            values = [float(x) for x in data]
+        except (TypeError, ValueError):
+            values = None
+        if values is None or len(values) != 2:
+            self.counters['dropped_wrong_size'] += 1
+            size = 'not a sequence of numbers' if values is None else f'{len(values)} values'
+            error = f'pwm_cmd dropped: {size}, expected 2 duties [duty_1, duty_2]'
+            self._warn('dropped_wrong_size', error, now)
+            return error
+        if not (math.isfinite(values[0]) and math.isfinite(values[1])):
+            self.counters['dropped_nonfinite'] += 1
+            error = f'pwm_cmd dropped: non-finite duty {values}'
+            self._warn('dropped_nonfinite', error, now)
+            return error
+        self.counters['commands_accepted'] += 1
+        clamped = [min(max(x, 0.0), self.duty_max) for x in values]
+        if clamped != values:
+            self.counters['clamped'] += 1
+            self._warn('clamped', f'pwm_cmd {values} clamped to [0, {self.duty_max:.4g}] '
+                                  f'-> {clamped}', now)
+        self._command = clamped
+        self._t_command = now
+        return None
+
+    def observe(self, T1: float, T2: float, now: float, theta: float | None = None) -> None:
+        """
+        Take the newest measured bundle temperatures [degC absolute] at ``now`` [s].
+
+        ``theta`` is the encoder angle [rad] of the same sample if known (the plausibility
+        monitor's angle check).
+        """
+        T = [float(T1), float(T2)]
+        trusted = [math.isfinite(x) and x >= self.T_min_plausible for x in T]
+        if not (trusted[0] and trusted[1]):
+            self.counters['bad_temperature'] += 1
+            self._warn('bad_temperature', f'temperature reading {T} not finite or below '
+                                          f'{self.T_min_plausible:g} degC (sensor fault?): '
+                                          'zero heating', now)
+            T = [x if ok else math.nan for x, ok in zip(T, trusted)]
+        dt = math.inf if self._t_temperatures is None else abs(now - self._t_temperatures)
+        self._temperatures = T
+        self._t_temperatures = now
+        if 2.0 * self.Ts < dt < math.inf:
+            # this node stalled: the device's watchdog may have held zero heating meanwhile, so
+            # for the samples that covered the stall the least power is not known (zero)
+            self._unsure_samples = int(dt / self.Ts) + 1
+        ranges = self._duty_range
+        mean = self._mean_powers(now, dt)
+        if trusted[0] and trusted[1] and self.plausibility:
+            if dt > self.sensor_timeout and dt < math.inf:
+                self.monitor.restart()   # the history no longer describes the bundles
+            unsure = self._unsure_samples > 0
+            ppd = self.power_per_duty
+            powers = ((0.0 if unsure else ranges[0][0] * ppd, ranges[0][1] * ppd),
+                      (0.0 if unsure else ranges[1][0] * ppd, ranges[1][1] * ppd))
+            if theta is not None and not (self.use_angle and math.isfinite(theta)):
+                theta = None
+            if unsure:
+                mean = None
+            for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta, mean):
+                for i in stopped:
+                    self.counters[f'trip_sensor_{i + 1}'] += 1
+                self._warnings.append(text + ': zero heating until ~/reset')   # latched: once
+        self._duty_range = [[d, d] for d in self._last_output]
+        self._unsure_samples = max(0, self._unsure_samples - 1)
+        for i in range(2):
+            if not math.isfinite(T[i]):
+                continue
+            recent = self._recent[i]
+            recent.append(T[i])
+            if len(recent) > 3:
+                del recent[0]
+            mean = sum(recent) / len(recent)
+            if not self._cut[i] and mean > self.T_cutoff:
+                self._cut[i] = True
+                self.counters[f'trip_cutoff_{i + 1}'] += 1
+                self._warn(f'cutoff_{i + 1}', f'bundle {i + 1} at {mean:.2f} degC (mean of the '
+                                              f'last {len(recent)} readings) is above the '
+                                              f'cut-off {self.T_cutoff:g} degC: off until ~/reset',
+                           now)
+
+    def _mean_powers(self, now: float, dt: float) -> tuple[float, float] | None:
+        """Time average of the output [model W] since the previous reading (None: not known)."""
+        ok = self._t_output is not None and self._t_output <= now and 0.0 < dt < 2.0 * self.Ts
+        if ok:
+            for i in range(2):
+                self._duty_time[i] += self._last_output[i] * (now - self._t_output)
+            self._t_output = now
+        mean = (self._duty_time[0] * self.power_per_duty / dt,
+                self._duty_time[1] * self.power_per_duty / dt) if ok else None
+        self._duty_time = [0.0, 0.0]
+        if self._t_output is not None:
+            self._t_output = now    # the next average starts at this reading
+        return mean
+
+    def device_held_off(self) -> None:
+        """
+        Note that the device held its outputs off over the sample about to be observed.
+
+        The device reports this (its watchdog or its own trip flag): the power let through then
+        lies between zero and what was sent, so the monitor's model must not count on the heating.
+        """
+        self._unsure_samples = max(self._unsure_samples, 1)
+
+    def set_commanders(self, count: int, now: float) -> None:
+        """How many publishers ``pwm_cmd`` has now; more than one means zero heating."""
+        if count > 1 and self._commanders <= 1:
+            self.counters['trip_commanders'] += 1
+            self._warn('commanders', f'{count} publishers on pwm_cmd: zero heating until only one '
+                                     f'is left', now)
+        self._commanders = int(count)
+
+    def arm(self, enabled: bool, now: float) -> str:
+        """Allow heating (enabled) or hold zero heating (disabled); return what happened."""
+        changed = self._armed != bool(enabled)
+        self._armed = bool(enabled)
+        text = ('armed: heating allowed' if enabled else 'disarmed: zero heating') + \
+            ('' if changed else ' (already)')
+        if changed:
+            self._warn('arm', text, now)
+        return text
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    def latched(self) -> list[str]:
+        """Return the latched trips, in words (empty: none)."""
+        out = [f'bundle {i + 1} cut off' for i in range(2) if self._cut[i]]
+        out += [f'{f}' for f in dict.fromkeys(x for x in self.monitor.faults if x)]
+        return out
+
+    def reset(self, now: float) -> tuple[bool, str]:
+        """
+        Clear the latched trips (cut-off, sensor faults), unless a cause persists.
+
+        Refused, with the reason, while a cause persists on a tripped bundle: its reading not
+        trusted, at or above ``safety.T_reset``, or not changing at all. The monitor then starts
+        anew.
+        """
+        latched = self.latched()
+        if not latched:
+            return True, 'nothing to reset'
+        T = self._temperatures
+        faults = self.monitor.faults
+        reasons = []
+        for i in (j for j in range(2) if self._cut[j] or faults[j]):
+            if not math.isfinite(T[i]):
+                reasons.append(f'bundle {i + 1} has no trusted reading')
+            elif T[i] >= self.T_reset:
+                reasons.append(f'bundle {i + 1} reads {T[i]:.2f} degC, not below safety.T_reset '
+                               f'{self.T_reset:g} degC')
+            if self.monitor.still_stuck(i):
+                reasons.append(f'sensor {i + 1} still reads {T[i]:.2f} degC unchanged')
+        if reasons:
+            self.counters['resets_refused'] += 1
+            return False, 'reset refused: ' + '; '.join(reasons)
+        self._cut = [False, False]
+        self.monitor.reset()
+        self.counters['resets'] += 1
+        text = 'reset: cleared ' + '; '.join(latched)
+        self._warn('reset', text, now)
+        return True, text
+
+    # -- output -----------------------------------------------------------------------------
+    def thermal_cap(self, T_measured: float, last_duty: float = 0.0) -> float:
+        """
+        Return the largest duty that keeps the model bundle at or below the limit after one sample.
+
+        The bundle starts from a reading ``T_measured`` [degC] taken while ``last_duty`` was
+        applied.
+        """
+        dT = T_measured - self.T_amb
+        heating_rate = (last_duty * self.power_per_duty - self.lam * dT) / self.C_th
+        dT += self.sensor_lag * max(heating_rate, 0.0)
+        p_cap = self.lam * ((self.T_limit - self.T_amb) - self.a * dT) / (1.0 - self.a)
+        return min(max(p_cap / self.power_per_duty, 0.0), self.duty_max)
+
+    def bound_cap(self, i: int) -> float:
+        """
+        Return the largest duty the bound on the true temperature of bundle ``i`` allows.
+
+        It keeps the highest temperature a rig in the tolerance box can reach, from a reading
+        ``safety.bound_samples`` old, at or below ``safety.T_max + bound_overshoot``. Applied while
+        the newest reading repeats the one before (a sensor may be freezing): until the stuck check
+        decides, the bundle is held by evidence older than the freeze.
+        """
+        p = self.monitor.power_bound(i, self.T_bound)
+        return min(max(p / self.power_per_duty, 0.0), self.duty_max)
+
+    def output(self, now: float) -> np.ndarray:
+        """Duties [0, duty_max] to send to the device now."""
+        active: list[str] = []
+        level = OK
+        command_stale = self._stale(self._t_command, self.command_timeout, now)
+        sensor_stale = self._stale(self._t_temperatures, self.sensor_timeout, now)
+        self._edge('command', command_stale and self._t_command is not None, now,
+                   f'no valid pwm_cmd for more than {self.command_timeout:g} s: zero heating')
+        self._edge('sensor', sensor_stale and self._t_temperatures is not None, now,
+                   f'no temperatures for more than {self.sensor_timeout:g} s: zero heating')
+        duty = [0.0, 0.0]
+        if not self._armed:
+            active.append('disarmed (~/enable): zero heating')
+            level = WARN
+        if self._commanders > 1:
+            active.append(f'{self._commanders} publishers on pwm_cmd: zero heating')
+            level = ERROR
+        if self._t_command is None or self._t_temperatures is None:
+            active.append('waiting for the first command and temperatures')
+            level = max(level, WARN)
+        if self._t_command is not None and command_stale:
+            active.append('command timeout')
+            level = max(level, WARN)
+        if self._t_temperatures is not None and sensor_stale:
+            active.append('sensor timeout')
+            level = ERROR
+        T = self._temperatures
+        if not (math.isfinite(T[0]) and math.isfinite(T[1])) and self._t_temperatures is not None:
+            active.append('temperature reading not trusted')
+            level = ERROR
+        blocked = bool(active)  # both bundles off
+        faults = self.monitor.faults
+        for i in range(2):
+            if self._cut[i]:
+                active.append(f'bundle {i + 1} cut off')
+                level = ERROR
+            elif faults[i]:
+                if faults[i] not in active:
+                    active.append(faults[i])
+                level = ERROR
+            elif not blocked:
+                cap = self.thermal_cap(T[i], self._last_output[i])
+                if self._command[i] > cap:
+                    self.counters[f'thermal_cap_{i + 1}'] += 1
+                duty[i] = min(self._command[i], cap)
+                if self.plausibility and self.monitor.suspect(i):
+                    bound = self.bound_cap(i)
+                    if duty[i] > bound:
+                        self.counters[f'bound_cap_{i + 1}'] += 1
+                        duty[i] = bound
+        if not self.plausibility:
+            active.append('plausibility monitor off (safety.plausibility_check): readings trusted '
+                          'as they are')
+            level = max(level, WARN)
+        self._active = active
+        self._level = level
+        if self._t_output is not None and now >= self._t_output:
+            for i in range(2):
+                self._duty_time[i] += self._last_output[i] * (now - self._t_output)
+        self._t_output = now
+        self._last_output = duty
+        for i in range(2):
+            r = self._duty_range[i]
+            r[0] = min(r[0], duty[i])
+            r[1] = max(r[1], duty[i])
+        return np.array(duty)
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """
+        Return what limits the output after the last :meth:`output`.
+
+        Empty: the command passes, up to the thermal cap.
+        """
+        return tuple(self._active)
+
+    def status(self) -> tuple[int, str, dict]:
+        """(0 ok / 1 warn / 2 error, what limits the output now, counters by reason)."""
+        message = '; '.join(self._active) if self._active else 'ok'
+        return self._level, message, dict(self.counters)
+
+    def pop_warnings(self) -> list[str]:
+        """Warning texts (throttled) since the last call."""
+        out, self._warnings = self._warnings, []
+        return out
+
+    # -- helpers ----------------------------------------------------------------------------
+    @staticmethod
+    def _stale(t_last: float | None, timeout: float, now: float) -> bool:
+        """
+        Tell whether nothing arrived yet, or the last arrival is older than ``timeout``.
+
+        Also stale: an arrival in the future by more than ``timeout`` (a clock that jumped back
+        is not trusted).
+        """
+        return t_last is None or abs(now - t_last) > timeout
+
+    def _edge(self, name: str, stale: bool, now: float, text: str) -> None:
+        """Count a timeout trip once, when it begins."""
+        if stale and not self._timed_out[name]:
+            self.counters[f'trip_{name}_timeout'] += 1
+            self._warn(f'{name}_timeout', text, now)
+        self._timed_out[name] = stale
+
+    def _warn(self, key: str, text: str, now: float) -> None:
+        last = self._last_warned.get(key)
+        if last is not None and 0.0 <= now - last < self.warning_period:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        n = self._suppressed.pop(key, 0)
+        self._warnings.append(text + (f' ({n} similar suppressed)' if n else ''))
+        self._last_warned[key] = now
