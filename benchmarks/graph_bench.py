@@ -120,7 +120,7 @@ class Monitor:
 
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        from scp_ros.nodes.common import COMMAND_QOS
+        from scp_ros.nodes.qos import COMMAND_QOS
         # deep enough that a busy moment in this process loses no timestamp
         watch_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                reliability=ReliabilityPolicy.RELIABLE,

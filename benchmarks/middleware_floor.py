@@ -37,7 +37,7 @@ def _role(args) -> None:
     from sensor_msgs.msg import JointState, Temperature
     from std_msgs.msg import Float64MultiArray
 
-    from scp_ros.nodes.common import SENSOR_QOS, STREAM_PUB_QOS
+    from scp_ros.nodes.qos import SENSOR_QOS, STREAM_PUB_QOS
     rclpy.init()
     node = rclpy.create_node(f'floor_{args.role}')
     executor = EventsExecutor()

@@ -23,7 +23,7 @@ import rclpy  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from scp_ros.config.loader import load_config  # noqa: E402
-from scp_ros.nodes.common import SENSOR_QOS, STREAM_PUB_QOS  # noqa: E402
+from scp_ros.nodes.qos import SENSOR_QOS, STREAM_PUB_QOS  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 DEVICE_TIMEOUT = 0.25  # s, as the firmware's watchdog

@@ -171,7 +171,7 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
     from sensor_msgs.msg import JointState, Temperature
     from std_msgs.msg import Float64, Float64MultiArray
 
-    from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+    from scp_ros.nodes.qos import COMMAND_QOS, SENSOR_QOS
 
     domain = DOMAIN + 3
     g = graph(domain)
@@ -389,7 +389,7 @@ def test_setpoint_streams_a_profile_as_scalars_per_sample(graph, monkeypatch):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+    from scp_ros.nodes.qos import COMMAND_QOS, SENSOR_QOS
     from scp_ros.experiments.profiles import named_profile
 
     domain = DOMAIN + 2

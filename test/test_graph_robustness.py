@@ -36,7 +36,8 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS, to_stamp
+    from scp_ros.nodes.qos import COMMAND_QOS, SENSOR_QOS
+    from scp_ros.nodes.stamps import to_stamp
 
     ns = '/rob'
     graph.start(

@@ -81,7 +81,7 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
     from sensor_msgs.msg import JointState, Temperature
     from std_msgs.msg import Float64, Float64MultiArray, Header
 
-    from scp_ros.nodes.common import COMMAND_QOS
+    from scp_ros.nodes.qos import COMMAND_QOS
     procs = [_start(tmp_path, 'controller', 'mpc_controller', DOMAIN),
              _start(tmp_path, 'bridge', 'sensor_bridge', DOMAIN)]
     t = LifecycleClient(DOMAIN)

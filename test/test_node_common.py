@@ -1,7 +1,7 @@
 """Node helpers that need no running graph."""
 import pytest
 
-from scp_ros.nodes import common
+from scp_ros.nodes import diagnostics
 
 
 class StubNode:
@@ -14,10 +14,10 @@ class StubNode:
 
 def test_paced_diagnostics_follow_samples_fall_back_to_the_timer_and_report_at_once(monkeypatch):
     now = [100.0]
-    monkeypatch.setattr(common.time, 'monotonic', lambda: now[0])
+    monkeypatch.setattr(diagnostics.time, 'monotonic', lambda: now[0])
     published = []
     node = StubNode()
-    d = common.PacedDiagnostics(node, lambda: published.append(now[0]), period=1.0)
+    d = diagnostics.PacedDiagnostics(node, lambda: published.append(now[0]), period=1.0)
     (check_period, idle), = node.timers
     assert check_period == pytest.approx(0.1)
     d.after_sample()                       # first sample: at once

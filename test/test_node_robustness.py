@@ -14,8 +14,9 @@ from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
 import rclpy
-from scp_ros.nodes import common
-from scp_ros.nodes.common import ERROR, to_stamp, WARN
+from scp_ros.nodes import runtime
+from scp_ros.nodes.diagnostics import ERROR, WARN
+from scp_ros.nodes.stamps import to_stamp
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -48,7 +49,7 @@ class Recorded:
 def ros(monkeypatch):
     """Yield a node factory: rclpy on the default context, ``params`` as command-line overrides."""
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.setattr(common, '_exit_code', 0)
+    monkeypatch.setattr(runtime, '_exit_code', 0)
     made = []
 
     def make(cls, params=None, *args):
@@ -56,14 +57,14 @@ def ros(monkeypatch):
         rclpy.init(args=['node', '--ros-args', *overrides], domain_id=DOMAIN)
         node = cls(*args)
         made.append(node)
-        if isinstance(node, common.ManagedNode):
+        if isinstance(node, runtime.ManagedNode):
             node.autostart()      # what run() does: configure + activate
         return node
     yield make
     for node in made:
         node.destroy_node()
     rclpy.try_shutdown()
-    common._stop_requested.clear()
+    runtime._stop_requested.clear()
 
 
 def diagnostics_of(node):
@@ -152,7 +153,7 @@ def test_controller_callback_exception_gives_zero_heating_error_and_recovers(
         feed(controller, 100.0 + 0.04 * k)
     assert len(controller.cmd.messages) == n + 4  # recovered: one command per sample
     assert max(controller.cmd.data[-1]) > 0.0
-    assert common._exit_code == 0 and not common._stop_requested.is_set()
+    assert runtime._exit_code == 0 and not runtime._stop_requested.is_set()
 
 
 def _float(x):
@@ -285,7 +286,7 @@ def test_bridge_callback_exception_sends_zero_reports_error_and_recovers(ros, mo
     frame_sub.callback(Float64MultiArray(data=[0.48, 0.0, 30.2, 30.15]))
     cmd_sub.callback(Float64MultiArray(data=[0.3, 0.3]))
     assert pwm.data[-1] == pytest.approx(heating)                   # recovered
-    assert common._exit_code == 0 and not common._stop_requested.is_set()
+    assert runtime._exit_code == 0 and not runtime._stop_requested.is_set()
 
 
 def test_bridge_resyncs_the_device_clock_after_a_reboot(ros, tmp_path):
@@ -369,7 +370,7 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
     node.guard(node._tick_wall, 'timer PlantSim._tick_wall')()
     np.testing.assert_array_equal(node.duty, [0.0, 0.0])
     np.testing.assert_array_equal(node.watchdog.duty(time.monotonic()), [0.0, 0.0])
-    assert common._stop_requested.is_set() and common._exit_code == 1
+    assert runtime._stop_requested.is_set() and runtime._exit_code == 1
     d = diagnostics_of(node)
     assert (
         d['level'] == ERROR
@@ -390,16 +391,16 @@ def test_setpoint_callback_exception_reports_error_and_exits_1(ros, monkeypatch)
     js_sub.callback(js)
     status = diag.messages[-1].status[0]
     assert status.level[0] == ERROR and 'ZeroDivisionError' in status.message
-    assert common._stop_requested.is_set() and common._exit_code == 1
+    assert runtime._stop_requested.is_set() and runtime._exit_code == 1
 
 
 def test_run_returns_the_exit_code_a_guarded_node_asked_for(monkeypatch):
-    """nodes/common.run: a node that stops with request_stop(1) makes the process exit 1."""
+    """nodes/runtime.run: a node that stops with request_stop(1) makes the process exit 1."""
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.setattr(common, '_exit_code', 0)
-    monkeypatch.setattr(common.signal, 'signal', lambda *a: None)
+    monkeypatch.setattr(runtime, '_exit_code', 0)
+    monkeypatch.setattr(runtime.signal, 'signal', lambda *a: None)
 
-    class Failing(common.GuardedNode):
+    class Failing(runtime.GuardedNode):
         ON_CALLBACK_ERROR = 'exit'
         zeroed = False
 
@@ -413,9 +414,9 @@ def test_run_returns_the_exit_code_a_guarded_node_asked_for(monkeypatch):
         def fault_output(self):
             Failing.zeroed = True
     try:
-        code = common.run(Failing, args=['failing', '--ros-args'])
+        code = runtime.run(Failing, args=['failing', '--ros-args'])
     finally:
-        common._stop_requested.clear()
+        runtime._stop_requested.clear()
     assert code == 1 and Failing.zeroed
 
 

@@ -27,7 +27,7 @@ def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_p
     from sensor_msgs.msg import JointState, Temperature
     from std_msgs.msg import Float64, Float64MultiArray, Header
 
-    from scp_ros.nodes.common import COMMAND_QOS
+    from scp_ros.nodes.qos import COMMAND_QOS
     log = open(tmp_path / 'controller.log', 'w')
     ctrl = subprocess.Popen(node_command('mpc_controller', ns='/scp'), env=ros_env(DOMAIN),
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)

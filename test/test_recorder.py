@@ -124,7 +124,7 @@ def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray
 
-    from scp_ros.nodes.common import COMMAND_QOS
+    from scp_ros.nodes.qos import COMMAND_QOS
     bag = tmp_path / 'run'
     domain = DOMAIN + 1
     rec = _start_recorder(tmp_path, domain, bag, **{'recorder.max_bag_duration': 0.5})

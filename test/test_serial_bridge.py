@@ -19,7 +19,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from scp_ros.config.loader import load_config
-from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
+from scp_ros.nodes.qos import COMMAND_QOS, SENSOR_QOS
 from scp_ros.sim.virtual_device import VirtualDevice
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray

@@ -14,7 +14,7 @@ A ``joint_states`` stamp that is not after the previous one or jumps more than
 ``mpc_controller.max_sample_gap`` periods ahead (a device reboot, lost samples, a second source)
 resets the pairing buffers and the controller's estimators, with a WARN; a temperature stream
 going back restarts its buffer. An exception in any callback gives a zero ``pwm_cmd``, ERROR
-on /diagnostics and the node carries on (:class:`~scp_ros.nodes.common.GuardedNode`, 'recover').
+on /diagnostics and the node carries on (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'recover').
 """
 from __future__ import annotations
 
@@ -28,9 +28,11 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
-                     publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
-                     StreamSubscription, WARN)
+from .diagnostics import (diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics,
+                          ReadyReporter, WARN)
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
+from .runtime import ManagedNode
 from ..control.controller import JointController, STATUS_CODES
 from ..control.joint_sample import JointSample
 from ..control.sample_clock import SampleClock
@@ -509,7 +511,7 @@ class MpcController(ManagedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     return run(MpcController, args)
 
 

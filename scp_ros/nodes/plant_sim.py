@@ -20,7 +20,7 @@ Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 On the wall clock the topic device has the firmware's watchdog: no ``device/pwm`` for
 ``sim.device_timeout`` s and it holds zero heating until the next one (counted, on
 /diagnostics). A callback that raises applies zero heating, reports ERROR and stops the node
-with exit code 1 (:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a simulation whose step
+with exit code 1 (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'): a simulation whose step
 failed no longer stands for the plant.
 
 With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
@@ -48,9 +48,11 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
-from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, PacedDiagnostics,
-                     publish_diagnostics, request_stop, SchemaParameters, STREAM_PUB_QOS,
-                     StreamSubscription, to_stamp, WARN)
+from .diagnostics import diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics, WARN
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
+from .runtime import GuardedNode, request_stop
+from .stamps import to_stamp
 from ..config.loader import JointConfig
 from ..config.spec import ParamError
 from ..experiments.profiles import paper_disturbance
@@ -357,7 +359,7 @@ class PlantSim(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     return run(PlantSim, args)
 
 

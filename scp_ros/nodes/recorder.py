@@ -18,7 +18,7 @@ offset is kept as custom data ``scp_ros.log_time_offset_ns``). A write error (fu
 removed) stops the recording: the finished splits stay, the subscriptions go (nothing piles up
 in memory) and the diagnostics say ERROR with the error; the node stays up and reports. Any other
 exception in a callback stops the node with exit code 1, closing the bag
-(:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a bag with holes must not look whole.
+(:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'): a bag with holes must not look whole.
 """
 from __future__ import annotations
 
@@ -36,8 +36,10 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, publish_diagnostics,
-                     ReadyReporter, SchemaParameters)
+from .diagnostics import diagnostic_status, ERROR, OK, publish_diagnostics, ReadyReporter
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS
+from .runtime import GuardedNode
 from ..config.spec import ParamError
 from ..experiments.split_bag import SplitBagWriter
 
@@ -212,7 +214,7 @@ class Recorder(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     return run(Recorder, args)
 
 

@@ -13,7 +13,7 @@ the diagnostics say ERROR 'device disconnected'. On the wall clock every sample 
 with the safety layer's output (so a trip reaches the device within one sample). A device
 reboot (a version frame while connected) re-syncs the device clock offset and resets the
 velocity filter, with a WARN. An exception in any callback sends zero duties to the device,
-reports ERROR and the node carries on (:class:`~scp_ros.nodes.common.GuardedNode`, 'recover').
+reports ERROR and the node carries on (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'recover').
 
 Services (std_srvs): ``~/reset`` (Trigger) clears the safety layer's latched trips (cut-off,
 sensor faults), refused with the reason while a cause persists; ``~/enable`` (SetBool) arms or
@@ -30,9 +30,12 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
-                     publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
-                     StreamSubscription, to_stamp, WARN)
+from .diagnostics import (diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics,
+                          ReadyReporter, WARN)
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
+from .runtime import ManagedNode
+from .stamps import to_stamp
 from ..hardware.bridge import FrameError, SampleProcessor
 from ..safety.layer import SafetyLayer
 
@@ -414,7 +417,7 @@ class SensorBridge(ManagedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     return run(SensorBridge, args)
 
 

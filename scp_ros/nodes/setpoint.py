@@ -17,7 +17,7 @@ Profiles come from :mod:`scp_ros.experiments.profiles`; the clock is sim time wi
   sim time a 20 ms wall timer checks.
 
 A callback that raises is reported (ERROR on /diagnostics) and stops the node with exit code 1
-(:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'); the controller keeps its last reference.
+(:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'); the controller keeps its last reference.
 """
 from __future__ import annotations
 
@@ -35,8 +35,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .common import (COMMAND_QOS, diagnostic_status, GuardedNode, OK, publish_diagnostics,
-                     ReadyReporter, SchemaParameters, StreamSubscription, to_seconds, to_stamp)
+from .diagnostics import diagnostic_status, OK, publish_diagnostics, ReadyReporter
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS, StreamSubscription
+from .runtime import GuardedNode
+from .stamps import to_seconds, to_stamp
 from ..config.spec import ParamError
 from ..experiments import profiles as ref
 from ..units import DEG
@@ -266,7 +269,7 @@ class SetpointNode(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     argv = sys.argv if args is None else args
     options = build_parser().parse_args(remove_ros_args(argv)[1:])
     return run(lambda: SetpointNode(options), argv)

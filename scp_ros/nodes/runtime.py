@@ -1,10 +1,8 @@
 """
-What every scp_ros node shares.
+The node boundary: guarded callbacks, the lifecycle and ``main``.
 
-Parameters declared from the one schema (with descriptions and ranges, typos and bad values
-refused at start-up with the parameter's name), QoS profiles, diagnostics, callbacks guarded at
-the node boundary (:class:`GuardedNode`), and the ``main`` wrapper (init, spin, clean shutdown
-with a safe last action).
+An exception in a callback gives zero heating and ERROR on /diagnostics; ``run`` does init, spin
+and a clean shutdown with a safe last action.
 """
 from __future__ import annotations
 
@@ -16,185 +14,20 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any, Callable, Iterable
+from typing import Any, Callable
 
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 import rclpy
-from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from ..config.schema import cross_check, schema, SPECS
-from ..config.spec import ParamError, Spec, unknown_message
+from .diagnostics import ERROR, PacedDiagnostics, WARN
+from ..config.spec import ParamError
 
-# REP-2003. Publishers of streams: reliable and volatile, so `ros2 topic echo`, rosbag2 and
-# Foxglove get live data, not a replay; the depth covers a subscriber that lags for a while.
-STREAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                            reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.VOLATILE)
-# Subscriptions of the control loop start reliable (the graph's own publishers: lossless in
-# lockstep once the start-up handshake has matched them) and follow their publishers, so a
-# best-effort driver (SensorDataQoS) is taken too: see StreamSubscription.
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-# Commands and setpoints: reliable, volatile: what `ros2 topic pub` offers by default.
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-
-# Parameters rclpy itself owns; never reported as unknown.
-ROS_BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
-
-# Diagnostic levels as ints (the message constants are bytes); diagnostic_status converts.
-OK, WARN, ERROR, STALE = (int.from_bytes(level, 'little') for level in (
-    DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
-
-
-def _descriptor(spec: Spec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=f'{spec.description} [{spec.allowed()}]',
-                            read_only=not spec.dynamic)
-    if spec.type is float and spec.min is not None and spec.max is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
-                                                     to_value=float(spec.max), step=0.0)]
-    elif spec.type is int and spec.min is not None and spec.max is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=0)]
-    if spec.choices:
-        d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
-    return d
-
-
-class SchemaParameters:
-    """
-    Declares a node's parameters from the schema and keeps their validated values.
-
-    Values come from the params file / command line overrides, validated by the schema (so an
-    int where a float is expected is accepted, a string is refused with the parameter's name);
-    any override that names no known parameter stops the node. Dynamic parameters can be
-    changed with ``ros2 param set``; each change is validated, then ``on_change`` is called.
-    """
-
-    def __init__(self, node: Node, sections: Iterable[str],
-                 on_change: Callable[[dict[str, Any]], None] | None = None):
-        self.node = node
-        self.on_change = on_change
-        wanted = set(sections)
-        specs = schema()
-        where = f"node '{node.get_name()}'"
-        overrides = {name: p.value for name, p in node._parameter_overrides.items()}
-        for name in overrides:
-            if name in ROS_BUILTIN_PARAMETERS or name.startswith('qos_overrides.'):
-                continue
-            if name not in specs:
-                raise ParamError(unknown_message(name, where, SPECS))
-        self.specs = {n: s for n, s in specs.items() if s.section in wanted}
-        self.values: dict[str, Any] = {}
-        for name, spec in self.specs.items():
-            value = spec.check(overrides[name], where) if name in overrides else spec.default
-            self.values[name] = value
-            node.declare_parameter(name, value, _descriptor(spec), ignore_override=True)
-        cross_check(self.values, where)
-        node.add_on_set_parameters_callback(self._on_set)
-
-    def __getitem__(self, name: str) -> Any:
-        return self.values[name]
-
-    def _on_set(self, params) -> SetParametersResult:
-        changed = {}
-        for p in params:
-            spec = self.specs.get(p.name)
-            if spec is None:
-                if p.name in ROS_BUILTIN_PARAMETERS:
-                    continue
-                return SetParametersResult(successful=False,
-                                           reason=unknown_message(p.name, '', SPECS))
-            if not spec.dynamic:
-                return SetParametersResult(
-                    successful=False, reason=f"parameter '{p.name}' is structural (read-only)")
-            try:
-                changed[p.name] = spec.check(p.value)
-            except ParamError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        try:
-            cross_check({**self.values, **changed})
-        except ParamError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.values.update(changed)
-        if changed and self.on_change is not None:
-            self.on_change(changed)
-        return SetParametersResult(successful=True)
-
-
-class StreamSubscription:
-    """
-    A stream subscription whose reliability follows its publishers.
-
-    As rosbag2's recorder does: reliable while every publisher offers reliable, best effort as soon
-    as one offers only best effort (a reliable subscription would not match it at all). Checked
-    every ``FOLLOW_PERIOD`` s on the wall clock; switching recreates the subscription.
-    """
-
-    FOLLOW_PERIOD = 0.5
-
-    def __init__(self, node: Node, msg_type, topic: str, callback, depth: int = 5):
-        self.node, self.msg_type, self.topic, self._callback = node, msg_type, topic, callback
-        self.depth = depth
-        self.resolved = node.resolve_topic_name(topic)
-        self.reliable = True
-        self.sub = self._create()
-        node.create_timer(self.FOLLOW_PERIOD, self._follow,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-    def _create(self):
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
-                         reliability=ReliabilityPolicy.RELIABLE if self.reliable
-                         else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
-        return self.node.create_subscription(self.msg_type, self.topic, self._callback, qos)
-
-    def _follow(self) -> None:
-        offered = [i.qos_profile.reliability
-                   for i in self.node.get_publishers_info_by_topic(self.resolved)]
-        if not offered:
-            return
-        reliable = all(r == ReliabilityPolicy.RELIABLE for r in offered)
-        if reliable != self.reliable:
-            self.reliable = reliable
-            self.node.destroy_subscription(self.sub)
-            self.sub = self._create()
-            kind = 'reliable' if reliable else 'best effort'
-            self.node.get_logger().info(f'{self.resolved}: subscribed {kind} '
-                                        'to match its publishers')
-
-    def get_publisher_count(self) -> int:
-        return self.sub.get_publisher_count()
-
-    @property
-    def callback(self) -> Callable:
-        """Return the callback as the executor calls it (through the node's guard, if any)."""
-        return self.sub.callback
-
-
-def diagnostic_status(node: Node, level: int, message: str, values: dict[str, Any],
-                      hardware_id: str = '') -> DiagnosticStatus:
-    """One DiagnosticStatus named after the node's fully qualified name."""
-    return DiagnosticStatus(level=bytes([level]), name=node.get_fully_qualified_name(),
-                            message=message, hardware_id=hardware_id,
-                            values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
-
-
-def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus]) -> None:
-    msg = DiagnosticArray()
-    msg.header.stamp = node.get_clock().now().to_msg()
-    msg.status = statuses
-    publisher.publish(msg)
+_stop_requested = threading.Event()
+_exit_code = 0
 
 
 def request_stop(exit_code: int = 0) -> None:
@@ -236,6 +69,8 @@ class GuardedNode(Node):
         self.callback_errors = 0
         self.callback_error = ''
         self._callback_error_at = -math.inf
+        # overrides arrive declared, so SchemaParameters reads them through the public API
+        kwargs.setdefault('automatically_declare_parameters_from_overrides', True)
         super().__init__(node_name, **kwargs)
 
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
@@ -437,73 +272,6 @@ class ManagedNode(LifecycleNodeMixin, GuardedNode):
         if self.configured:
             self.configured = False
             self.cleanup()
-
-
-def to_seconds(stamp) -> float:
-    """builtin_interfaces/Time or Duration -> seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def to_stamp(t: float) -> Time:
-    """Seconds -> builtin_interfaces/Time (rounded to the nanosecond; before 0: negative sec)."""
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-class ReadyReporter:
-    """
-    Reports a node's readiness on /diagnostics (value ``ready``), at once when it turns true.
-
-    ``plant_sim`` starts only when every node it waits for said so. ``ready()`` checks the node's
-    own endpoints are matched (discovery under load can take seconds).
-    """
-
-    def __init__(self, node: Node, ready: Callable[[], bool], publish: Callable[[], None]):
-        self.ready = ready
-        self.publish = publish
-        self.reported = False
-        node.create_timer(0.1, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-    def _check(self) -> None:
-        if not self.reported and self.ready():
-            self.reported = True
-            self.publish()
-
-
-class PacedDiagnostics:
-    """
-    Publishes a node's diagnostics about once per ``period`` s.
-
-    Preferably right after the node's work for a sample (:meth:`after_sample`), so building the
-    message never delays the next sample's path through the loop; a timer publishes when no samples
-    flow.
-    """
-
-    IDLE_CHECK = 0.1   # s: a stalled loop delays diagnostics by at most this much
-
-    def __init__(self, node: Node, publish: Callable[[], None], period: float = 1.0):
-        self.publish = publish
-        self.period = period
-        self.last = -math.inf
-        node.create_timer(self.IDLE_CHECK, self._idle,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-    def after_sample(self) -> None:
-        if time.monotonic() - self.last >= self.period:
-            self.now()
-
-    def now(self) -> None:
-        """Publish at once (a state change worth reporting without delay)."""
-        self.last = time.monotonic()
-        self.publish()
-
-    def _idle(self) -> None:
-        if time.monotonic() - self.last >= self.period + self.IDLE_CHECK:
-            self.now()
-
-
-_stop_requested = threading.Event()
-_exit_code = 0
 
 
 def _interrupt(signum, frame):
