@@ -156,7 +156,10 @@ def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
         assert status is not None, (tmp_path / 'recorder.log').read_text()
         assert status.level == b'\x02'
         assert rec.poll() is None, 'the recorder must stay up and report'
-        assert pub.get_subscription_count() == 0   # it stopped taking messages in
+        end = time.monotonic() + 10.0          # it stopped taking messages in (the graph
+        while time.monotonic() < end and pub.get_subscription_count():  # learns it late when busy)
+            _spin(executor, 0.05)
+        assert pub.get_subscription_count() == 0
     finally:
         _stop(rec)
         node.destroy_node()
