@@ -10,9 +10,11 @@ import pytest
 from scp_ros.cli import characterize as characterize_cli, identify as identify_cli
 from scp_ros.config.loader import default_config_path, load_config
 from scp_ros.control.model import angle_gain, DiscreteModel
-from scp_ros.identification import identify as identify_module
+from scp_ros.identification import dynamic as dynamic_fit
 from scp_ros.identification.bench import characterize
-from scp_ros.identification.identify import IdentificationError, identify, lti_response
+from scp_ros.identification.dataset import IdentificationError
+from scp_ros.identification.identify import identify
+from scp_ros.identification.lti import lti_response
 import yaml
 
 BENCH_TESTS = ['thermal', 'isometric', 'isothermal', 'dynamic']
@@ -130,7 +132,7 @@ def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, mon
     path = characterize(cfg, ['dynamic_load'], tmp_path, seed)['files']['dynamic_load']
     b = identify('dynamic', [path], cfg.values).model_keys['b']
     assert b == pytest.approx(cfg.model.b, rel=0.03)
-    monkeypatch.setattr(identify_module, 'LOAD_SETTLE_TAUS', 0.0)
+    monkeypatch.setattr(dynamic_fit, 'LOAD_SETTLE_TAUS', 0.0)
     b_biased = identify('dynamic', [path], cfg.values).model_keys['b']
     assert b_biased > 1.05 * cfg.model.b
 

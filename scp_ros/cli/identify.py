@@ -17,7 +17,9 @@ import sys
 from ..config.loader import default_config_path, load_config, read_params_file
 from ..config.schema import validate
 from ..config.spec import ParamError
-from ..identification.identify import IdentificationError, IDENTIFIERS, identify, params_yaml, plot
+from ..identification.dataset import IdentificationError
+from ..identification.identify import IDENTIFIERS, identify
+from ..identification.output import params_yaml, plot
 
 
 def known_values(paths: list[str]) -> dict:

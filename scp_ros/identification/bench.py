@@ -310,11 +310,11 @@ def run_dynamic_load(bench: BenchBundle, rng: np.random.Generator) -> dict[str, 
 
 def run_joint(cfg: JointConfig) -> dict[str, np.ndarray]:
     """:class:`SimulatedRig` (truth plant + DAQ) under a duty sequence; angle from the encoder."""
+    from ..control.model import max_duty
     from ..sim.rig import SimulatedRig
-    m = cfg.model
     rig = SimulatedRig(cfg)
     cal = Calibration(counts_per_rev=cfg.values['plant.encoder_counts_per_rev'])
-    duty_max = min(1.0, m.P_max * m.R / m.V_supply**2)
+    duty_max = max_duty(cfg.model)
     edges = np.cumsum([0.0] + [d for d, _, _ in JOINT_DUTIES])
     n = int(round(edges[-1] / rig.Ts))
     rows = np.empty((n, 6))
