@@ -130,3 +130,30 @@ def test_velocity_estimate_is_smoother_than_differencing():
     err_est = np.sqrt(np.mean((w[100:] - true_w[100:]) ** 2))
     err_raw = np.sqrt(np.mean((raw[99:] - true_w[100:]) ** 2))
     assert err_est < 0.3 * err_raw
+
+
+def riccati_iteration_gain(Ts, resolution, accel_sigma, iterations):
+    """Kalman gain of the constant-velocity filter by iterating its Riccati recursion."""
+    F = np.array([[1.0, Ts], [0.0, 1.0]])
+    G = np.array([[0.5 * Ts**2], [Ts]])
+    Q = G @ G.T * accel_sigma**2
+    Rm = resolution**2 / 12.0
+    P = np.eye(2)
+    for _ in range(iterations):
+        Pp = F @ P @ F.T + Q
+        K = Pp[:, 0] / (Pp[0, 0] + Rm)
+        P = Pp - np.outer(K, Pp[0, :])
+    return K
+
+
+@pytest.mark.parametrize('Ts, counts, accel_sigma', [
+    (0.04, 2048, 0.2), (0.01, 2048, 0.2), (0.04, 4096, 2.0), (0.1, 512, 0.05)])
+def test_velocity_gain_from_the_riccati_equation_matches_the_iterated_recursion(
+        Ts, counts, accel_sigma):
+    res = 2 * math.pi / counts
+    est = VelocityEstimator(Ts, res, accel_sigma)
+    assert est.gain == pytest.approx(riccati_iteration_gain(Ts, res, accel_sigma, 20000),
+                                     rel=1e-9)
+    # the iteration had converged: fewer steps give the same gain
+    assert riccati_iteration_gain(Ts, res, accel_sigma, 10000) == pytest.approx(
+        riccati_iteration_gain(Ts, res, accel_sigma, 20000), rel=1e-12)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import solve_discrete_are
 
 
 class VelocityEstimator:
@@ -26,11 +27,9 @@ class VelocityEstimator:
         G = np.array([[0.5 * Ts**2], [Ts]])
         Q = G @ G.T * accel_sigma**2
         Rm = max(resolution, 1e-9) ** 2 / 12.0
-        P = np.eye(2)
-        for _ in range(2000):  # iterate the Riccati recursion to its steady-state gain
-            Pp = F @ P @ F.T + Q
-            K = Pp[:, 0] / (Pp[0, 0] + Rm)
-            P = Pp - np.outer(K, Pp[0, :])
+        # steady-state prediction covariance: the filter's discrete algebraic Riccati equation
+        Pp = solve_discrete_are(F.T, np.array([[1.0], [0.0]]), Q, np.array([[Rm]]))
+        K = Pp[:, 0] / (Pp[0, 0] + Rm)
         self.F = F
         self.gain = K
         self._k0, self._k1 = float(K[0]), float(K[1])
