@@ -69,6 +69,15 @@ def test_maps_invert(theta, s):
     assert mdl.duty_from_power(m, mdl.power_from_duty(m, 0.3)) == pytest.approx(0.3)
 
 
+def test_max_duty_is_the_power_limit_or_full_duty(m):
+    assert mdl.max_duty(m) == pytest.approx(m.P_max * m.R / m.V_supply**2)  # 75 W of 265 W
+    assert mdl.max_duty(m) < 1.0
+    weak_supply = m.replace(V_supply=10.0)  # 29 W at full duty
+    assert mdl.max_duty(weak_supply) == pytest.approx(1.0)
+    assert mdl.power_from_duty(weak_supply, mdl.max_duty(weak_supply)) == pytest.approx(
+        mdl.max_power(weak_supply))
+
+
 def test_stiffness_formula_and_paper_K(m):
     assert mdl.joint_stiffness(m, 0.0) == pytest.approx(0.39875)
     assert mdl.joint_stiffness(m, 10.0) - mdl.joint_stiffness(m, 0.0) == pytest.approx(0.01875)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..config.loader import load_config
 from ..config.spec import ParamError
-from ..control.model import angle_from_temperature_difference
+from ..control.model import angle_from_temperature_difference, max_duty
 from ..hardware.bridge import SampleProcessor
 from ..sim.rig import SimulatedRig
 
@@ -34,7 +34,7 @@ def run(config_path: str | None, duration: float, out: Path) -> dict:
     m = cfg.model
     rig = SimulatedRig(cfg)
     proc = SampleProcessor.from_values(cfg.values)
-    duty_max = min(1.0, m.P_max * m.R / m.V_supply**2)
+    duty_max = max_duty(m)
     rows = []
     for _ in range(int(round(duration / rig.Ts))):
         s = proc.process(rig.frame())

@@ -168,6 +168,11 @@ def max_power(m: ModelParams) -> float:
     return min(m.P_max, m.V_supply**2 / m.R)
 
 
+def max_duty(m: ModelParams) -> float:
+    """Duty of :func:`max_power`: ``min(1, P_max R / V_s^2)``."""
+    return float(duty_from_power(m, max_power(m)))
+
+
 def steady_temperature_rise(m: ModelParams, power: float) -> float:
     """``dT`` [degC] a constant power settles at: ``P / lambda``."""
     return power / m.lam

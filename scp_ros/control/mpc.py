@@ -132,6 +132,10 @@ class DaqpBackend(Backend):
         return np.asarray(x, dtype=float), 'ok'
 
 
+# OSQP's accuracy and iteration limit, the same for both routes to it (osqp_direct, qpsolvers_osqp)
+OSQP_SETTINGS = {'eps_abs': 1e-7, 'eps_rel': 1e-7, 'polishing': False, 'max_iter': 20000}
+
+
 class OsqpBackend(Backend):
     """OSQP 1.x used directly: set up once, then only ``q``, ``l``, ``u`` are updated."""
 
@@ -156,8 +160,7 @@ class OsqpBackend(Backend):
             A = sp.vstack([sp.identity(n, format='csc'), sp.csc_matrix(self.G)], format='csc')
             self.solver = osqp.OSQP()
             self.solver.setup(P=sp.triu(sp.csc_matrix(self.H), format='csc'), q=f, A=A, l=lower,
-                              u=u, verbose=False, warm_starting=True, polishing=False,
-                              eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
+                              u=u, verbose=False, warm_starting=True, **OSQP_SETTINGS)
         else:
             self.solver.update(q=f, l=lower, u=u)
         res = self.solver.solve(raise_error=False)
@@ -193,7 +196,7 @@ class QpsolversBackend(Backend):
         kw = {}
         if self.solver == 'osqp':
             G = sp.csc_matrix(G) if G is not None else None
-            kw = {'eps_abs': 1e-7, 'eps_rel': 1e-7, 'polishing': False, 'max_iter': 20000}
+            kw = OSQP_SETTINGS
         x = self._qpsolvers.solve_qp(self._Hs, f, G, hh, lb=lb, ub=ub, solver=self.solver,
                                      initvals=self._prev, **kw)
         if x is None:
