@@ -45,7 +45,7 @@ STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
 @dataclass
 class StepResult:
     """
-    What one step decided (see CONTRACTS.md).
+    What one step decided (mpc_controller publishes it as ``pwm_cmd`` and ``controller/state``).
 
     Duty in [0, 1], power [W], status 'ok' / 'fallback' / 'invalid_input', solve time [s], sum
     target [degC above ambient], stiffness command [N m/rad], angle setpoint [rad], warnings to

@@ -19,7 +19,7 @@ _ARRAYS = ('t', 'theta', 'theta_ref', 'T1', 'T2', 'T_sum_target', 'stiffness', '
 
 @dataclass
 class RunLog:
-    """One sample per row, numpy arrays of equal length (see CONTRACTS.md)."""
+    """One sample per row, numpy arrays of equal length (an experiment's ``NAME.npz``)."""
 
     t: np.ndarray
     theta: np.ndarray

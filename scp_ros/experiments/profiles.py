@@ -8,7 +8,7 @@ named profiles; others come from flags or a profile YAML.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -86,7 +86,6 @@ class Profile:
     angle_step_times: tuple[float, ...] = (0.0,)
     settle_s: float = 20.0
     notes: str = ''
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -97,13 +96,6 @@ class Profile:
             raise ProfileError(
                 f'profile {self.name}: give a stiffness or a temperature offset, not both'
             )
-
-    def angle_preview(self, t0: float, Ts: float, n: int) -> np.ndarray:
-        """Desired angles at ``t0 + Ts, ..., t0 + n Ts`` (the MPC horizon after this sample)."""
-        return np.asarray(self.angle(t0 + Ts * np.arange(1, n + 1)), dtype=float)
-
-    def sample_times(self, Ts: float) -> np.ndarray:
-        return Ts * np.arange(int(round(self.duration / Ts)))
 
     def steady_windows(self, margin_s: float = 0.8) -> list[tuple[float, float]]:
         """
@@ -149,10 +141,10 @@ def tde_ablation() -> Profile:
     """
     Fig. 7: set-point regulation at 5 deg, T_s 10 degC, under the paper's disturbance.
 
-    The runner adds ``d_k``; see :data:`PAPER_DISTURBANCE`.
+    The runner adds ``d_k``; see :func:`paper_disturbance`.
     """
     return Profile('tde_ablation', 120.0, Constant(5 * DEG), temperature_offset=Constant(10.0),
-                   settle_s=20.0, extra={'disturbance': 'paper'})
+                   settle_s=20.0)
 
 
 def paper_disturbance(t):

@@ -530,7 +530,8 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
     node = None
     code = 0
     # rclpy's C++ events executor: the Python SingleThreadedExecutor rebuilds its wait set in
-    # Python on every spin and cost most of each lockstep cycle (profiled: benchmarks/README).
+    # Python on every spin and cost most of each lockstep cycle (profiled, commit 7c9d498: the
+    # lockstep graph 4.6x -> 11.2x real time; compare with SCP_ROS_EXECUTOR=single).
     executor = EventsExecutor() if os.environ.get('SCP_ROS_EXECUTOR', 'events') == 'events' \
         else SingleThreadedExecutor()
     try:

@@ -119,9 +119,11 @@ class SensorBridge(ManagedNode):
 
     def _now(self) -> float:
         """
-        Return the time [s] on the clock the safety layer uses.
+        Return the time [s] on the clock the safety layer and the command watchdog use.
 
-        The sample clock in sim time (so lockstep runs repeat), else the monotonic wall clock.
+        The sample clock in sim time (so lockstep runs repeat, and the watchdog holds still while
+        a lockstep plant waits for its answer: a zero sent then would answer the wrong sample),
+        else the monotonic wall clock.
         """
         if self.sim_time:
             return self.t_sample if self.t_sample is not None else 0.0
@@ -218,7 +220,7 @@ class SensorBridge(ManagedNode):
         self.pub_joint.publish(js)
         self.safety.observe(s.T1, s.T2, self._now(), s.theta)
         if self.last_command is None:
-            self.last_command = self._watch_clock()   # the watchdog counts from the first sample
+            self.last_command = self._now()   # the watchdog counts from the first sample
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         if self.safety is None:            # unconfigured: no output at all
@@ -231,7 +233,7 @@ class SensorBridge(ManagedNode):
             self.last_error = error
             self.get_logger().error(error, throttle_duration_sec=1.0)
         self._log_warnings()
-        self.last_command = self._watch_clock()
+        self.last_command = self._now()
         self.timed_out = False
         self._send(self.safety.output(now))
         self.diagnostics.after_sample()
@@ -278,15 +280,6 @@ class SensorBridge(ManagedNode):
             self._send(self.safety.output(self._now()))
         self.diagnostics.now()
 
-    def _watch_clock(self) -> float:
-        """
-        Return the time [s] on the command watchdog's clock.
-
-        The sample clock in sim time (a lockstep plant waiting for its answer holds still, and a
-        zero sent then would answer the wrong sample), else the monotonic wall clock.
-        """
-        return self._now()
-
     def _send(self, duty) -> None:
         """Duties to the device; zero unless the lifecycle node is active."""
         duty = [float(d) for d in duty] if self.active else [0.0, 0.0]
@@ -311,7 +304,7 @@ class SensorBridge(ManagedNode):
         if self.last_command is None:
             return
         timeout = self.params['sensor_bridge.command_timeout']
-        now = self._watch_clock()
+        now = self._now()
         if now - self.last_command > timeout:
             if not self.timed_out:
                 self.timed_out = True
