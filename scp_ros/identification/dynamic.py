@@ -1,9 +1,10 @@
 """
 Dynamic fit: a load lifted by the bundle under power steps -> the damping ``b``.
 
-``m xddot = m g - F`` with ``F = b xdot + k x + k3 x^3 + c dT + kappa dT x`` (paper eq. 2-3;
-``k``, ``c``, ``kappa`` known from the config), the true temperature from the thermal model of
-:mod:`.thermal`, both parts fitted together.
+The paper's model check (section III-B, Fig. 5: 1.9 kg, voltage steps) used to fit ``b`` of
+eq. 2: ``m xddot = m g - F`` with ``F = b xdot + k x + k3 x^3 + c dT + kappa dT x`` (``k``,
+``c``, ``kappa`` known from the config), the true temperature from the thermal model (eq. 1,
+:mod:`.thermal`), both parts fitted together.
 """
 from __future__ import annotations
 

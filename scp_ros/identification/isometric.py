@@ -1,7 +1,8 @@
 """
 Isometric fit: force against temperature at a fixed length -> the thermal force gain ``c``.
 
-``F = F0 + (c + kappa x) (T - T_amb)`` (paper eq. 2 at a held length): the regression slope is
+The paper's isometric test (section II-B) for ``c`` of eq. 2, with the design notes' stiffening
+term: ``F = F0 + (c + kappa x) (T - T_amb)`` at a held length. The regression slope is
 ``c + kappa x``; ``kappa`` from the config removes the length part when a displacement column
 is given.
 """

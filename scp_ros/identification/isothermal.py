@@ -1,8 +1,9 @@
 """
 Isothermal fit: the paper's third-order force-strain fit at each held temperature -> ``k(T)``.
 
-A line through ``k(T)`` gives the stiffness ``k`` at ambient and its temperature slope
-``kappa`` (paper eq. 2, section III).
+The paper's isothermal test (section II-B, Fig. 3-4) for ``k`` of eq. 2. A line through
+``k(T)`` gives the stiffness ``k`` at ambient and its temperature slope ``kappa`` (the design
+notes' ``k0 + kappa dT``, from the paper's observation that the bundle stiffens when heated).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """
 Joint check: joint angle against both bundle temperatures -> gain and time constants.
 
-The gain ``theta / (dT2 - dT1)`` is compared with the model's ``c / (2 k r)`` (paper eq. 4-6),
+The gain ``theta / (dT2 - dT1)`` is compared with the model's ``c / (2 k r)`` (eq. 2-3 at rest),
 the mechanical lag with ``b / k`` and each bundle's thermal time constant with
 ``C_th / lambda``: a check of a full model against joint data, no model keys written.
 """

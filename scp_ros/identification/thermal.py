@@ -1,5 +1,5 @@
 """
-Thermal fit: ``C_th dT/dt = P - lambda (T - T_amb)`` (paper eq. 1) from power steps.
+Thermal fit: ``C_th dT/dt = P - lambda (T - T_amb)`` (paper eq. 1, section III-A) from power steps.
 
 The bundle temperature is seen through the IR sensor's first-order lag (known,
 ``plant.ir.lag_s`` of the config) and simulated exactly; ``C_th``, ``lambda`` (and ``T_amb``
