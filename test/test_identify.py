@@ -12,8 +12,8 @@ from scp_ros.config.loader import default_config_path, load_config
 from scp_ros.control.model import angle_gain, DiscreteModel
 from scp_ros.identification import dynamic as dynamic_fit
 from scp_ros.identification.bench import characterize
-from scp_ros.identification.dataset import IdentificationError
-from scp_ros.identification.identify import identify
+from scp_ros.identification.dataset import IdentificationError, OPTIONAL, TESTS
+from scp_ros.identification.identify import IDENTIFIERS, identify
 from scp_ros.identification.lti import lti_response
 import yaml
 
@@ -309,6 +309,12 @@ def test_other_tests_refuse_data_that_excites_nothing(tmp_path):
                    'joint.csv')
     with pytest.raises(IdentificationError, match=r"joint\.csv: column 'duty_1'"):
         identify('joint', [joint], {'model.V_supply': 30.0, 'model.R': 3.4})
+
+
+def test_every_test_with_columns_has_a_fit():
+    assert set(IDENTIFIERS) == set(TESTS) == set(OPTIONAL)
+    with pytest.raises(IdentificationError, match='unknown test'):
+        identify('isobaric', ['any.csv'], {})
 
 
 def test_a_missing_known_value_is_named(tmp_path):
