@@ -13,6 +13,8 @@ import pytest
 
 from scp_ros.cli.plot import BagError, runlog_from_bag
 from scp_ros.config.schema import defaults
+from scp_ros.experiments.metrics import compute_metrics
+from scp_ros.layouts import ControllerState, Duties, GroundTruth
 from scp_ros.nodes.setpoint import build_parser, profile_from_args
 from scp_ros.units import DEG
 
@@ -56,7 +58,7 @@ def test_setpoint_flags_refuse_two_kinds_at_once():
         )
 
 
-def _write_bag(path, n, with_state=True):
+def _write_bag(path, n, with_state=True, state_row=None):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -78,12 +80,16 @@ def _write_bag(path, n, with_state=True):
         }
         for k in range(n):
             t = 0.04 * k
-            w.write(conns['sim/ground_truth'], k, arr([t, 0.08, 0.0, 30.0, 31.0, 0.4]))
+            truth = GroundTruth(t=t, theta=0.08, thetadot=0.0, T1=30.0, T2=31.0, stiffness=0.4)
+            w.write(conns['sim/ground_truth'], k, arr(truth.to_array()))
             if with_state:
-                w.write(
-                    conns['controller/state'], k, arr([t, 0.0873, 11.0, 0.41, 1.0, 2.0, 1e-4, 0])
-                )
-            w.write(conns['pwm_cmd'], k, arr([0.1, 0.2]))
+                state = ControllerState(
+                    t=t, theta_ref=0.0873, T_sum_target=11.0, stiffness_cmd=0.41, power_1=1.0,
+                    power_2=2.0, solve_time=1e-4, status_code=float(k == 3), kappa=2.9,
+                    kappa_std=0.1, kappa_excited=1.0, predicting=0.0)
+                w.write(conns['controller/state'], k,
+                        arr(state.to_array() if state_row is None else state_row(t)))
+            w.write(conns['pwm_cmd'], k, arr(Duties(duty_1=0.1, duty_2=0.2).to_array()))
 
 
 def test_plot_rebuilds_the_run_log_from_a_bag(tmp_path):
@@ -97,6 +103,15 @@ def test_plot_rebuilds_the_run_log_from_a_bag(tmp_path):
     )  # from the powers
     assert log.T_max == defaults()['model.T_max']
     assert log.steady_windows == []       # the 1.2 s run ends before the first window opens
+    assert log.fallback_count == 1 and compute_metrics(log)['kappa_final'] == 2.9
+
+
+def test_plot_names_a_bag_of_another_layout(tmp_path):
+    """A controller/state of the wrong length: the error names the topic and its fields."""
+    _write_bag(tmp_path / 'bag', 5, state_row=lambda t: [t, 0.0873, 11.0, 0.41, 1.0, 2.0, 1e-4, 0])
+    with pytest.raises(BagError, match=r'controller/state rows have shape \(5, 8\), expected '
+                                       r'\(n, 12\): \[t s, theta_ref rad'):
+        runlog_from_bag(tmp_path / 'bag')
 
 
 def test_plot_names_what_a_bag_lacks(tmp_path):
@@ -113,6 +128,7 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
 
     from rclpy.time import Time
 
+    from scp_ros.nodes.messages import schedule_from_message, schedule_message
     from scp_ros.nodes.setpoint import SetpointNode
     for origin, start in ((0.0, -0.04), (0.0, 0.0), (12.5, -0.04)):
         fake = SimpleNamespace(
@@ -130,3 +146,12 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
         first = (ns + msg.points[0].time_from_start.nanosec) * 1e-9 - origin
         assert first <= max(start, 0.0) + 0.04 + 1e-9     # it still covers the next sample
         assert msg.points[0].positions[0] == pytest.approx(fake.profile.angle(first))
+        # the angle only; the T_s schedule on setpoint/schedule at the same absolute instants,
+        # as the same floats the controller gets from the trajectory (lockstep runs repeat)
+        assert list(msg.joint_names) == ['scp_joint']
+        absolute = [(ns + p.time_from_start.sec * 10**9 + p.time_from_start.nanosec) * 1e-9
+                    for p in msg.points]
+        schedule = schedule_from_message(schedule_message(SetpointNode.schedule(fake, start)))
+        assert schedule.kind == 'temperature_offset' and schedule.times.tolist() == absolute
+        np.testing.assert_allclose(
+            schedule.values, fake.profile.temperature_offset(np.array(absolute) - origin))

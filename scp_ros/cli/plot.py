@@ -6,8 +6,10 @@ A bag of the ROS graph (``recorder``) -> the offline runner's
 
 Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle,
 temperatures, stiffness) joined on the sample time with ``controller/state`` (setpoint, sum
-target, stiffness command, powers, solve time); duties are the controller's (``pwm_cmd``),
-recovered from its powers with the model (stamped, so no pairing by arrival order is needed).
+target, stiffness command, powers, solve time, kappa), both read through their
+:mod:`scp_ros.layouts`, and built into the log by :meth:`RunLog.from_rows` as the offline runner
+does; duties are the controller's (``pwm_cmd``), recovered from its powers with the model
+(stamped, so no pairing by arrival order is needed).
 """
 
 from __future__ import annotations
@@ -17,13 +19,12 @@ import json
 from pathlib import Path
 import sys
 
-import numpy as np
 
 from ..config.schema import defaults
-from ..control.model import duty_from_power, ModelParams
 from ..experiments.metrics import compute_metrics, RunLog
 from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
                                     ProfileError)
+from ..layouts import ControllerState, GroundTruth, LayoutError
 
 
 class BagError(ValueError):
@@ -61,37 +62,29 @@ def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> 
     ``recorder.profile``.
     """
     topics, v = read_bag(path)
-    truth = np.array([m.data for m in topics.get('sim/ground_truth', [])], dtype=float)
-    state = np.array([m.data for m in topics.get('controller/state', [])], dtype=float)
-    if truth.size == 0 or state.size == 0:
-        raise BagError(f'{path}: needs sim/ground_truth and controller/state messages')
+    truth = [m.data for m in topics.get(GroundTruth.TOPIC, [])]
+    state = [m.data for m in topics.get(ControllerState.TOPIC, [])]
+    if not truth or not state:
+        raise BagError(f'{path}: needs {GroundTruth.TOPIC} and {ControllerState.TOPIC} messages')
+    try:
+        truth_t = GroundTruth.columns(truth)['t']
+        state_t = ControllerState.columns(state)['t']
+    except LayoutError as exc:
+        raise BagError(f'{path}: {exc}') from None
     Ts = 1.0 / v['sample_rate']
-    t0 = truth[0, 0]            # 0 in lockstep; the start's ROS time in wall-clock runs
-    truth[:, 0] -= t0
-    state[:, 0] -= t0
+    t0 = truth_t[0]            # 0 in lockstep; the start's ROS time in wall-clock runs
     by_sample: dict[int, int] = {}
-    for i, row in enumerate(state):
-        by_sample.setdefault(int(round(row[0] / Ts)), i)     # the step, not a later zero command
-    rows = [(j, by_sample[int(round(t / Ts))]) for j, t in enumerate(truth[:, 0])
-            if int(round(t / Ts)) in by_sample]
+    for i, t in enumerate(state_t):
+        by_sample.setdefault(int(round((t - t0) / Ts)), i)   # the step, not a later zero command
+    rows = [(j, by_sample[int(round((t - t0) / Ts))]) for j, t in enumerate(truth_t)
+            if int(round((t - t0) / Ts)) in by_sample]
     if not rows:
         raise BagError(f'{path}: no controller step matches a ground-truth sample time')
-    ti, si = (np.array(x) for x in zip(*rows))
-    g, s = truth[ti], state[si]
-    duty = np.clip(duty_from_power(ModelParams.from_values(v), s[:, 4:6]), 0.0, 1.0)
     label = profile_name = v.get('recorder.profile') or ''
     if profile is None and profile_name in PAPER_EXPERIMENTS:
         profile = named_profile(profile_name)
-    length = float(g[-1, 0] - g[0, 0] + Ts)
-    windows = []
-    if profile is not None:
-        windows = [(a, min(b, length)) for a, b in profile.steady_windows() if a < length]
-    return RunLog(t=g[:, 0], theta=g[:, 1], theta_ref=s[:, 1], T1=g[:, 3], T2=g[:, 4],
-                  T_sum_target=s[:, 2], stiffness=g[:, 5], stiffness_cmd=s[:, 3], duty=duty,
-                  power=s[:, 4:6], solve_time_s=s[:, 6], name=name or label or Path(path).name,
-                  T_max=v['model.T_max'], T_amb=v['model.T_amb'], steady_windows=windows,
-                  solver=v['mpc.solver'], tde=bool(v['mpc.tde']), seed=int(v['plant.seed']),
-                  fallback_count=int(np.sum(s[:, 7] == 1)))
+    return RunLog.from_rows([truth[j] for j, _ in rows], [state[i] for _, i in rows], v,
+                            name=name or label or Path(path).name, profile=profile, t0=t0)
 
 
 def main(argv=None) -> int:

@@ -10,8 +10,16 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 import json
+from typing import Any, Mapping, TYPE_CHECKING
 
 import numpy as np
+
+from ..control.controller import STATUS_CODES
+from ..control.model import duty_from_power, ModelParams
+from ..layouts import ControllerState, GroundTruth
+
+if TYPE_CHECKING:
+    from .profiles import Profile
 
 _ARRAYS = ('t', 'theta', 'theta_ref', 'T1', 'T2', 'T_sum_target', 'stiffness', 'stiffness_cmd',
            'duty', 'power', 'solve_time_s')
@@ -19,7 +27,12 @@ _ARRAYS = ('t', 'theta', 'theta_ref', 'T1', 'T2', 'T_sum_target', 'stiffness', '
 
 @dataclass
 class RunLog:
-    """One sample per row, numpy arrays of equal length (see CONTRACTS.md)."""
+    """
+    One sample per row, numpy arrays of equal length.
+
+    Built by :meth:`from_rows` from the ``sim/ground_truth`` and ``controller/state`` rows of a
+    run, offline (the runner) and from a bag (``plot``) alike.
+    """
 
     t: np.ndarray
     theta: np.ndarray
@@ -56,6 +69,40 @@ class RunLog:
             if self.kappa.shape != self.t.shape:
                 raise ValueError(f'RunLog.kappa has shape {self.kappa.shape}, '
                                  f't has {self.t.shape}')
+
+    @classmethod
+    def from_rows(cls, truth, state, values: Mapping[str, Any], *, name: str,
+                  profile: Profile | None = None, duty=None, t0: float = 0.0) -> 'RunLog':
+        """
+        Build the log of a run from its rows, one per sample.
+
+        ``truth`` in the :class:`~scp_ros.layouts.GroundTruth` layout, ``state`` in the
+        :class:`~scp_ros.layouts.ControllerState` layout of the step at that sample; ``values``
+        the run's parameter values (model, ``mpc.solver``, ``mpc.tde``, ``plant.seed``,
+        ``sample_rate``); times relative to ``t0`` [s]. ``profile`` gives the steady-state
+        windows, cut to the run's length. ``duty`` (n x 2): the duties applied; by default
+        recovered from the state's powers with the model.
+        """
+        g, s = GroundTruth.columns(truth), ControllerState.columns(state)
+        if g['t'].shape != s['t'].shape:
+            raise ValueError(f"RunLog.from_rows: {g['t'].size} ground-truth rows but "
+                             f"{s['t'].size} controller-state rows")
+        t = g['t'] - t0
+        power = np.column_stack([s['power_1'], s['power_2']])
+        if duty is None:
+            duty = np.clip(duty_from_power(ModelParams.from_values(values), power), 0.0, 1.0)
+        length = float(t[-1] - t[0] + 1.0 / values['sample_rate']) if t.size else 0.0
+        windows = [] if profile is None else [
+            (a, min(b, length)) for a, b in profile.steady_windows() if a < length]
+        return cls(t=t, theta=g['theta'], theta_ref=s['theta_ref'], T1=g['T1'], T2=g['T2'],
+                   T_sum_target=s['T_sum_target'], stiffness=g['stiffness'],
+                   stiffness_cmd=s['stiffness_cmd'], duty=duty, power=power,
+                   solve_time_s=s['solve_time'], name=name, T_max=values['model.T_max'],
+                   T_amb=values['model.T_amb'], steady_windows=windows,
+                   solver=values['mpc.solver'], tde=bool(values['mpc.tde']),
+                   seed=int(values['plant.seed']),
+                   fallback_count=int(np.sum(s['status_code'] == STATUS_CODES['fallback'])),
+                   kappa=s['kappa'])
 
     def save_npz(self, path) -> None:
         meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)

@@ -27,6 +27,7 @@ from .metrics import compute_metrics, RunLog
 from .profiles import named_profile, paper_disturbance, Profile
 from ..config.loader import JointConfig
 from ..control.controller import JointController
+from ..control.controller_state import step_state
 from ..hardware.bridge import SampleProcessor
 from ..sim.rig import SimulatedRig
 
@@ -94,20 +95,16 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
     processor = SampleProcessor.from_values(config.values)
     controller = JointController(config.values)
     setpoints = _ProfileSetpoints(profile, controller, rig.Ts, scalars)
-    m = controller.model
     length = profile.duration if duration is None else min(duration, profile.duration)
     n = int(round(length / rig.Ts))
-    rows = np.full((n, 11), np.nan)
-    kappa_log = np.full(n, np.nan)
+    truth_rows, state_rows = [], []   # sim/ground_truth and controller/state, one per sample
     duty_log = np.zeros((n, 2))
-    power_log = np.zeros((n, 2))
     warnings: list[str] = []
     name = label or profile.name
     for k in range(n):
-        frame = rig.frame()
         truth = rig.ground_truth()
-        t = float(frame[0])
-        sample = processor.process(frame)
+        sample = processor.process(rig.frame())
+        t = sample.t
         w = setpoints.apply(t)
         if w:
             warnings.append(f't={t:.2f}s: {w}')
@@ -124,24 +121,14 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
         rig.apply(duty)
         if disturbance is not None:
             rig.plant.x = rig.plant.x + disturbance(t)
-        rows[k] = [t, truth[1], res.theta_reference, truth[3], truth[4],
-                   res.temperature_sum_target,
-                   truth[5], res.stiffness_command, res.solve_time_s, 0, 0]
+        truth_rows.append(truth)
+        state_rows.append(step_state(t, res, controller).to_array())
         duty_log[k] = duty
-        kappa_log[k] = res.kappa
-        power_log[k] = res.power
         if progress and (k + 1) % max(1, n // 10) == 0:
             print(f'  {name}: {100 * (k + 1) // n:3d}% (t = {t:.0f} s)', file=sys.stderr,
                   flush=True)
-    windows = [(a, b) for a, b in profile.steady_windows() if a < length]
-    windows = [(a, min(b, length)) for a, b in windows]
-    log = RunLog(t=rows[:, 0], theta=rows[:, 1], theta_ref=rows[:, 2], T1=rows[:, 3],
-                 T2=rows[:, 4],
-                 T_sum_target=rows[:, 5], stiffness=rows[:, 6], stiffness_cmd=rows[:, 7],
-                 duty=duty_log, power=power_log, solve_time_s=rows[:, 8], name=name,
-                 T_max=m.T_max, T_amb=m.T_amb, steady_windows=windows, solver=controller.solver,
-                 tde=bool(config.values['mpc.tde']), seed=int(config.values['plant.seed']),
-                 fallback_count=controller.fallback_count, kappa=kappa_log)
+    log = RunLog.from_rows(truth_rows, state_rows, config.values, name=name, profile=profile,
+                           duty=duty_log)
     return RunResult(log, compute_metrics(log), warnings)
 
 

@@ -13,6 +13,7 @@ from .calibration import Calibration, calibration_from_values
 from .velocity import VelocityEstimator
 from ..config.spec import Spec
 from ..control.joint_sample import JointSample
+from ..layouts import DeviceSample, LayoutError
 
 BRIDGE = [
     Spec('bridge.counts_per_rev', int, 2048, 'encoder counts per joint revolution', '', 1, 2**30),
@@ -50,19 +51,14 @@ class SampleProcessor:
                    values['bridge.velocity_accel_sigma'])
 
     def process(self, frame: Sequence[float]) -> JointSample:
-        if len(frame) != 4:
-            raise FrameError(
-                f'device frame has {len(frame)} values, expected 4 [t, counts, ir1, ir2]'
-            )
-        t, counts, ir1, ir2 = float(frame[0]), float(frame[1]), float(frame[2]), float(frame[3])
-        if not (
-            math.isfinite(t)
-            and math.isfinite(counts)
-            and math.isfinite(ir1)
-            and math.isfinite(ir2)
-        ):
+        """Calibrate one ``device/sample`` frame (:class:`~scp_ros.layouts.DeviceSample`)."""
+        try:
+            f = DeviceSample.from_array(frame)
+        except LayoutError as exc:
+            raise FrameError(f'device frame: {exc}') from None
+        if not all(math.isfinite(x) for x in f.to_array()):
             raise FrameError(f'device frame has non-finite values: {list(frame)}')
         cal = self.calibration
-        theta = cal.angle(counts)
-        return JointSample(t, theta, self.velocity.update(t, theta),
-                           cal.temperature(0, ir1), cal.temperature(1, ir2))
+        theta = cal.angle(f.encoder_counts)
+        return JointSample(f.t, theta, self.velocity.update(f.t, theta),
+                           cal.temperature(0, f.ir_1), cal.temperature(1, f.ir_2))

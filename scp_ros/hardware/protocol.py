@@ -37,6 +37,8 @@ import binascii
 from dataclasses import dataclass
 import math
 
+from ..layouts import DeviceSample
+
 PROTOCOL_VERSION = 2
 DUTY_SCALE = 10000  # duty 1.0 on the wire
 TEMPERATURE_SCALE = 100  # centi-degC on the wire
@@ -67,8 +69,9 @@ class SampleFrame:
         return self.t_ms / 1000.0
 
     def as_list(self) -> list[float]:
-        """``[t_s, encoder_counts, ir_1_degC, ir_2_degC]`` as on ``device/sample``."""
-        return [self.t, float(self.counts), self.ir1, self.ir2]
+        """Return the frame as on ``device/sample`` (:class:`~scp_ros.layouts.DeviceSample`)."""
+        return DeviceSample(t=self.t, encoder_counts=float(self.counts), ir_1=self.ir1,
+                            ir_2=self.ir2).to_array()
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,9 @@
 A sample is a ``joint_states`` message plus both temperatures with the same header stamp (any
 arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest ones are
 used. Each step publishes exactly one ``pwm_cmd`` and one ``controller/state``. Setpoints:
-``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64)
-and ``setpoint/trajectory`` (preview; an extra column ``<joint>/temperature_offset`` or
-``<joint>/stiffness`` carries a time-tagged schedule so lockstep runs repeat). Stale sensor data
+``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64),
+``setpoint/trajectory`` (the angle's preview) and ``setpoint/schedule`` (a time-tagged stiffness or
+T_s schedule, :class:`scp_ros.layouts.Schedule`, so lockstep runs repeat). Stale sensor data
 gives zero heating and ERROR diagnostics until fresh data returns. Dynamic ``mpc.*`` parameters
 can be changed with ``ros2 param set``.
 
@@ -31,12 +31,15 @@ from trajectory_msgs.msg import JointTrajectory
 from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
                      publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
                      StreamSubscription, WARN)
-from ..control.controller import JointController, STATUS_CODES
+from .messages import schedule_from_message
+from ..control.controller import JointController
+from ..control.controller_state import step_state, zero_heating_state
 from ..control.joint_sample import JointSample
 from ..control.sample_clock import SampleClock
+from ..layouts import (ControllerState, Duties, LayoutError, SCHEDULE_QUANTITIES,
+                       SCHEDULE_TOPIC)
 
 MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
-SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
 
 
 def _ns(stamp) -> int:
@@ -89,8 +92,8 @@ class MpcController(ManagedNode):
                      'step_time_s': 0.0, 'max_step_time_s': 0.0}
         self.error = ''
         self.stale = False
-        self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
-        self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state',
+        self.pub_cmd = self.create_publisher(Float64MultiArray, Duties.TOPIC, STREAM_PUB_QOS)
+        self.pub_state = self.create_publisher(Float64MultiArray, ControllerState.TOPIC,
                                                STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint)
@@ -104,6 +107,8 @@ class MpcController(ManagedNode):
                                  lambda m: self._on_scalar('temperature_offset', m.data),
                                  COMMAND_QOS)
         self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory,
+                                 COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, SCHEDULE_TOPIC, self._on_schedule,
                                  COMMAND_QOS)
         self.subs_in = [self.joint_sub, *self.temp_subs]
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -186,7 +191,7 @@ class MpcController(ManagedNode):
         except ValueError as exc:
             self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
             return
-        self.schedule = None   # a scalar replaces the trajectory's schedule
+        self.schedule = None   # a scalar replaces the schedule
         if self.last_scalar.get(kind) != value:
             self.get_logger().info(f'{kind} setpoint {value:g}'
                                    + (f' ({warning})' if warning else ''))
@@ -225,21 +230,11 @@ class MpcController(ManagedNode):
                 raise ValueError('non-finite times')
             if np.any(np.diff(times) <= 0.0):
                 raise ValueError('time_from_start must be strictly increasing')
-            schedule = None
-            for kind in SCHEDULE_KINDS:
-                name = f'{self.joint_name}/{kind}'
-                if name in names:
-                    values = cols[:, names.index(name)]
-                    if not np.all(np.isfinite(values)):
-                        raise ValueError(f"non-finite values in column '{name}'")
-                    if kind == 'stiffness':
-                        if not np.all(values > 0.0):
-                            raise ValueError(f"column '{name}' must be positive [N m/rad], got "
-                                             f'{float(np.min(values))!r}')
-                        if self.controller.model.kappa == 0.0:
-                            raise ValueError(f"column '{name}': model.kappa is 0, stiffness is "
-                                             'not set by the temperature sum')
-                    schedule = (kind, times, values)
+            schedules = [n for n in names
+                         if n in {f'{self.joint_name}/{k}' for k in SCHEDULE_QUANTITIES}]
+            if schedules:
+                raise ValueError(f'column {schedules[0]!r}: a stiffness or T_s schedule goes on '
+                                 f'{SCHEDULE_TOPIC}, not in the trajectory')
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
                 raise ValueError(f"non-finite positions in column '{self.joint_name}'")
@@ -249,9 +244,20 @@ class MpcController(ManagedNode):
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
             return
         self.trajectory = (times, angles)
-        if schedule is not None:
-            self.schedule = schedule
         self.have_setpoint = True
+
+    def _on_schedule(self, msg: Float64MultiArray) -> None:
+        if self._unconfigured(SCHEDULE_TOPIC):
+            return
+        try:
+            schedule = schedule_from_message(msg)
+            if schedule.kind == 'stiffness' and self.controller.model.kappa == 0.0:
+                raise LayoutError(f'{SCHEDULE_TOPIC}: model.kappa is 0, stiffness is not set by '
+                                  'the temperature sum')
+        except LayoutError as exc:
+            self._reject(f'{exc}; schedule rejected, previous setpoint kept')
+            return
+        self.schedule = (schedule.kind, schedule.times, schedule.values)
 
     # -- samples -------------------------------------------------------------------------------
     def _on_temperature(self, i: int, msg: Temperature) -> None:
@@ -355,15 +361,14 @@ class MpcController(ManagedNode):
                     self._apply_schedule_value(kind, value)
                 except ValueError as exc:
                     self.schedule = None
-                    self._reject(f'setpoint/trajectory {kind} {value!r} at t = {t:.3f} s '
+                    self._reject(f'{SCHEDULE_TOPIC} {kind} {value!r} at t = {t:.3f} s '
                                  f'rejected: {exc}; schedule dropped, previous setpoint kept')
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
                           f"{self.params['mpc_controller.sensor_timeout']} s: zero heating")
             self.get_logger().error(self.error, throttle_duration_sec=1.0)
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
             self.counters['stale_zero_commands'] += 1
         else:
             if self.stale:
@@ -378,8 +383,7 @@ class MpcController(ManagedNode):
                 self.error = (f'estimate beyond what the physics allows at t = {t:.3f} s: TDE '
                               f'reset {resets[0]}x, observer restarted {resets[1]}x so far (see '
                               f'the log)')
-            self._publish(t, res.duty, res.power, res.theta_reference, res.temperature_sum_target,
-                          res.stiffness_command, res.solve_time_s, res.status)
+            self._publish(res.duty, res.status, step_state(t, res, self.controller))
             self.last['solve_time_s'] = res.solve_time_s
             self.last['max_solve_time_s'] = max(self.last['max_solve_time_s'], res.solve_time_s)
             if res.status == 'fallback':
@@ -396,19 +400,18 @@ class MpcController(ManagedNode):
             self.counters['deadline_misses'] += 1
         self.diagnostics.after_sample()
 
-    def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time,
-                 status) -> None:
+    def _publish(self, duty, status: str, state: ControllerState) -> None:
+        """Publish ``pwm_cmd`` and then ``controller/state`` of one step (status its name)."""
         self.last['status'] = status
         # the command first: it is what the loop waits for
-        self.msg_cmd.data = [float(duty[0]), float(duty[1])]
+        self.msg_cmd.data = Duties(float(duty[0]), float(duty[1])).to_array()
         self.pub_cmd.publish(self.msg_cmd)
-        c = self.controller
-        self.msg_state.data = [float(t), float(theta_ref), float(sum_target), float(stiffness_cmd),
-                               float(power[0]), float(power[1]), float(solve_time),
-                               float(STATUS_CODES[status]), float(c.kappa),
-                               float(c.kappa_estimator.std), float(c.kappa_estimator.excited),
-                               float(c.predicting)]
+        self.msg_state.data = state.to_array()
         self.pub_state.publish(self.msg_state)
+
+    def _publish_zero(self, t: float) -> None:
+        """Publish a zero-heating command for sample time ``t`` [s] (no step behind it)."""
+        self._publish(np.zeros(2), 'invalid_input', zero_heating_state(t, self.controller))
 
     def _check_stale(self) -> None:
         """
@@ -429,8 +432,7 @@ class MpcController(ManagedNode):
             self.stale = True
             self.counters['stale_zero_commands'] += 1
             t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
             self.last_step_end = time.monotonic()
 
     def ready(self) -> bool:
@@ -480,8 +482,7 @@ class MpcController(ManagedNode):
         if self.controller is not None:
             self.controller.reset()
         t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
-        self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                      0.0, 'invalid_input')
+        self._publish_zero(t)
 
     def _estimate_diagnostics(self) -> dict:
         """
@@ -502,8 +503,7 @@ class MpcController(ManagedNode):
         """Zero heating as the last command."""
         try:
             t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
         except Exception:  # noqa: BLE001 - context may already be gone
             pass
 

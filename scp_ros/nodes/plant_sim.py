@@ -1,8 +1,9 @@
 """
 ``plant_sim``: the simulated rig (truth plant + emulated DAQ) as a device on ``device/*``.
 
-Publishes one ``device/sample`` frame ``[t_s, counts, ir_1, ir_2]`` and ``sim/ground_truth`` per
-sample and holds the duties last received on ``device/pwm`` for one sample.
+Publishes one ``device/sample`` frame and one ``sim/ground_truth`` per sample (layouts
+:class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`) and holds the
+duties last received on ``device/pwm`` for one sample.
 
 - Wall clock (default): a timer at the sample rate; sample times are ROS time (the start's
   ROS time plus the sim time), as a device with a synchronised clock would stamp them.
@@ -39,6 +40,7 @@ most ``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/c
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 import time
 
@@ -54,6 +56,7 @@ from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, Pac
 from ..config.loader import JointConfig
 from ..config.spec import ParamError
 from ..experiments.profiles import paper_disturbance
+from ..layouts import DeviceSample, Duties, GroundTruth, LayoutError
 from ..sim.device_watchdog import DeviceWatchdog
 from ..sim.rig import SimulatedRig
 
@@ -105,8 +108,9 @@ class PlantSim(GuardedNode):
         self.lockstep_timeouts = 0
         self.samples = 0
         self.last_error = ''
-        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
-        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth',
+        self.pub_sample = self.create_publisher(Float64MultiArray, DeviceSample.TOPIC,
+                                                STREAM_PUB_QOS)
+        self.pub_truth = self.create_publisher(Float64MultiArray, GroundTruth.TOPIC,
                                                STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
@@ -133,11 +137,14 @@ class PlantSim(GuardedNode):
 
     # -- commands ---------------------------------------------------------------------------
     def _on_pwm(self, msg: Float64MultiArray) -> None:
-        data = list(msg.data)
-        if len(data) != 2 or not (math.isfinite(data[0]) and math.isfinite(data[1])):
+        try:
+            data = Duties.from_array(msg.data, 'device/pwm').to_array()
+            if not all(math.isfinite(d) for d in data):
+                raise LayoutError(f'device/pwm must be 2 finite duties, got {data}')
+        except LayoutError as exc:
             # The bridge's safety layer should never send this; hold zero heating and say so.
             self.bad_commands += 1
-            self.last_error = f'device/pwm must be 2 finite duties, got {data}'
+            self.last_error = str(exc)
             self.get_logger().error(self.last_error + '; applying zero heating',
                                     throttle_duration_sec=1.0)
             data = [0.0, 0.0]
@@ -209,8 +216,9 @@ class PlantSim(GuardedNode):
         """From the device thread, just before the frame goes out on the pty."""
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
-        truth[0] += self.origin
-        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
+        truth = GroundTruth.from_array(truth)
+        self.pub_truth.publish(Float64MultiArray(
+            data=replace(truth, t=truth.t + self.origin).to_array()))
         self._count_sample()
         self.duty = duty
 
@@ -258,11 +266,11 @@ class PlantSim(GuardedNode):
             return False
         if self.device is not None:  # samples go out on the pty: only the truth stream here
             return (self.pub_truth.get_subscription_count()
-                    >= self.count_subscribers('sim/ground_truth'))
+                    >= self.count_subscribers(GroundTruth.TOPIC))
         return (self.pub_sample.get_subscription_count()
-                >= max(1, self.count_subscribers('device/sample'))
+                >= max(1, self.count_subscribers(DeviceSample.TOPIC))
                 and self.pub_truth.get_subscription_count()
-                >= self.count_subscribers('sim/ground_truth'))
+                >= self.count_subscribers(GroundTruth.TOPIC))
 
     def _advance(self) -> None:
         self._apply()
@@ -290,13 +298,11 @@ class PlantSim(GuardedNode):
         if self.lockstep:
             self.msg_clock.clock = to_stamp(self.rig.t)
             self.pub_clock.publish(self.msg_clock)
-        frame = self.rig.frame()
-        truth = self.rig.ground_truth()
-        frame[0] += self.origin
-        truth[0] += self.origin
-        self.msg_sample.data = [float(x) for x in frame]
+        frame = DeviceSample.from_array(self.rig.frame())
+        truth = GroundTruth.from_array(self.rig.ground_truth())
+        self.msg_sample.data = replace(frame, t=frame.t + self.origin).to_array()
         self.pub_sample.publish(self.msg_sample)
-        self.msg_truth.data = [float(x) for x in truth]
+        self.msg_truth.data = replace(truth, t=truth.t + self.origin).to_array()
         self.pub_truth.publish(self.msg_truth)
         self._count_sample()
         if self.lockstep:

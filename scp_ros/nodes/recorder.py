@@ -40,6 +40,7 @@ from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, pub
                      ReadyReporter, SchemaParameters)
 from ..config.spec import ParamError
 from ..experiments.split_bag import SplitBagWriter
+from ..layouts import ARRAY_LAYOUTS, ControllerState, GroundTruth, SCHEDULE_TOPIC
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -50,16 +51,15 @@ TOPICS = {
     'setpoint/stiffness': Float64,
     'setpoint/temperature_offset': Float64,
     'setpoint/trajectory': JointTrajectory,
-    'pwm_cmd': Float64MultiArray,
+    SCHEDULE_TOPIC: Float64MultiArray,
+    # pwm_cmd, device/sample, sim/ground_truth, controller/state, and device/pwm (as pwm_cmd)
+    **{layout.TOPIC: Float64MultiArray for layout in ARRAY_LAYOUTS},
     'device/pwm': Float64MultiArray,
-    'device/sample': Float64MultiArray,
-    'sim/ground_truth': Float64MultiArray,
-    'controller/state': Float64MultiArray,
     '/clock': ClockMsg,
     '/diagnostics': DiagnosticArray,
 }
 # The run's main streams: matched before the recorder reports ready.
-MAIN_STREAMS = ('sim/ground_truth', 'joint_states', 'controller/state')
+MAIN_STREAMS = (GroundTruth.TOPIC, 'joint_states', ControllerState.TOPIC)
 DISCOVERY_PERIOD = 0.1   # s (wall): how often unsubscribed topics look for a publisher
 
 

@@ -1,9 +1,10 @@
 """
 ``sensor_bridge``: the one boundary between the ROS graph and a device.
 
-Device frames ``[t_s, counts, ir_1, ir_2]`` become ``joint_states`` and
-``bundle_{1,2}/temperature`` stamped with the frame's sample time (calibration and the Kalman
-velocity estimate of :class:`scp_ros.hardware.bridge.SampleProcessor`). Each ``pwm_cmd`` goes
+Device frames (``device/sample``, :class:`~scp_ros.layouts.DeviceSample`) become
+``joint_states`` and ``bundle_{1,2}/temperature`` stamped with the frame's sample time
+(calibration and the Kalman velocity estimate of :class:`scp_ros.hardware.bridge.SampleProcessor`).
+Each ``pwm_cmd`` goes
 through the safety layer and then to the device (``device/pwm``); a watchdog sends zero heating
 when commands stop. Backend ``topic`` talks to ``plant_sim`` over ``device/*``; backend ``serial``
 talks protocol v2 to a microcontroller (or ``plant_sim``'s virtual device) on ``serial.port``
@@ -22,6 +23,7 @@ disarms heating (``sensor_bridge.start_armed``, default true). Exactly one comma
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -34,6 +36,7 @@ from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, Pac
                      publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
                      StreamSubscription, to_stamp, WARN)
 from ..hardware.bridge import FrameError, SampleProcessor
+from ..layouts import DeviceSample, Duties
 from ..safety.layer import SafetyLayer
 
 
@@ -81,8 +84,9 @@ class SensorBridge(ManagedNode):
         self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature',
                                                STREAM_PUB_QOS) for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
+        # pwm_cmd's payload is checked by the safety layer (it counts each kind of drop)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.sub_cmd = StreamSubscription(self, Float64MultiArray, 'pwm_cmd', self._on_command)
+        self.sub_cmd = StreamSubscription(self, Float64MultiArray, Duties.TOPIC, self._on_command)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -95,7 +99,7 @@ class SensorBridge(ManagedNode):
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
-            self.sub_frame = StreamSubscription(self, Float64MultiArray, 'device/sample',
+            self.sub_frame = StreamSubscription(self, Float64MultiArray, DeviceSample.TOPIC,
                                                 self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
@@ -165,9 +169,9 @@ class SensorBridge(ManagedNode):
                 self.safety.device_held_off()   # the monitor's model: no heating assured then
             if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
                 self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
-            data = frame.as_list()
-            data[0] += self._device_clock_offset(frame.t)
-            self._process_frame(data)
+            sample = DeviceSample.from_array(frame.as_list())
+            self._process_frame(
+                replace(sample, t=sample.t + self._device_clock_offset(frame.t)).to_array())
         if rebooted:
             # the frames above came before the reboot (the link holds back later ones): from
             # the next frame on the device clock restarts, so does the velocity filter
@@ -297,7 +301,7 @@ class SensorBridge(ManagedNode):
             if self.link is not None:
                 self.link.write_duty(*duty)
         else:
-            self.msg_pwm.data = duty
+            self.msg_pwm.data = Duties(*duty).to_array()
             self.pub_pwm.publish(self.msg_pwm)
 
     def _log_warnings(self) -> None:

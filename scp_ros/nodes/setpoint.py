@@ -8,10 +8,11 @@ Profiles come from :mod:`scp_ros.experiments.profiles`; the clock is sim time wi
   topics ``setpoint/angle`` and ``setpoint/stiffness`` / ``setpoint/temperature_offset``,
   repeated every second for late joiners.
 - Profile (``--profile NAME`` with its flags, or ``--profile-file X.yaml``):
-  ``setpoint/trajectory`` every ``setpoint.period_s`` covering ``setpoint.preview_s`` ahead, one
-  point per sample: column ``<joint>`` is the angle [rad], column ``<joint>/temperature_offset``
-  [degC] or ``<joint>/stiffness`` [N m/rad] the time-tagged schedule (scalar messages would reach
-  the controller at a racy step). No scalar angle is published then: it would replace the preview.
+  ``setpoint/trajectory`` (the angle [rad]) every ``setpoint.period_s`` covering
+  ``setpoint.preview_s`` ahead, one point per sample, and just before it, when the profile has a
+  T_s [degC] or stiffness [N m/rad], ``setpoint/schedule`` with the same sample times
+  (:class:`scp_ros.layouts.Schedule`; scalar messages would reach the controller at a racy step).
+  No scalar angle is published then: it would replace the preview.
   On the wall clock a due trajectory goes out right after a ``joint_states`` sample (the controller
   has just stepped, so taking it never delays a step; a 0.1 s timer covers a stalled stream); in
   sim time a 20 ms wall timer checks.
@@ -32,13 +33,15 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .common import (COMMAND_QOS, diagnostic_status, GuardedNode, OK, publish_diagnostics,
                      ReadyReporter, SchemaParameters, StreamSubscription, to_seconds, to_stamp)
+from .messages import schedule_message
 from ..config.spec import ParamError
 from ..experiments import profiles as ref
+from ..layouts import Schedule, SCHEDULE_TOPIC
 from ..units import DEG
 
 PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
@@ -50,6 +53,27 @@ def _floats(text: str) -> list[float]:
     except ValueError:
         raise argparse.ArgumentTypeError(
             f'{text!r} is not a comma-separated list of numbers') from None
+
+
+def sample_grid(origin: float, Ts: float, preview_s: float, start: float) -> np.ndarray:
+    """
+    Return profile times [s] on the sample grid from ``start`` over ``preview_s``.
+
+    The first is after sim time 0 (``origin + t > 0``): rclpy and rclcpp refuse a negative
+    stamp, and a stamp of exactly 0 means "start now" (a racy instant in lockstep). So in sim
+    time the first trajectory starts at the first sample after 0; the controller holds its first
+    point at t = 0 (its horizon starts one sample ahead, so no command changes).
+    """
+    k0 = int(round(start / Ts))
+    while origin + k0 * Ts <= 0.0:
+        k0 += 1
+    n = int(math.ceil(preview_s / Ts)) + 1
+    return Ts * np.arange(k0, k0 + n)
+
+
+def _absolute_ns(origin: float, times: np.ndarray) -> list[int]:
+    """Return the absolute times [integer ns] of profile times, as sample stamps carry them."""
+    return [int(round((origin + t) * 1e9)) for t in times]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -139,6 +163,8 @@ class SetpointNode(GuardedNode):
                 return
             self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory',
                                                   COMMAND_QOS)
+            self.pub_schedule = self.create_publisher(Float64MultiArray, SCHEDULE_TOPIC,
+                                                      COMMAND_QOS)
             # Profile time 0 is sim time 0 (lockstep: the offline runner's clock), else the stamp
             # of the first joint_states sample.
             sim_time = self.get_parameter('use_sim_time').value
@@ -186,9 +212,10 @@ class SetpointNode(GuardedNode):
 
     def ready(self) -> bool:
         """Tell whether the setpoint publisher is matched (the controller will hear it)."""
-        scalars = self.profile is None or self.options.as_scalars
-        pub = self.pub['angle'] if scalars else self.pub_traj
-        return pub.get_subscription_count() > 0
+        if self.profile is None or self.options.as_scalars:
+            return self.pub['angle'].get_subscription_count() > 0
+        return (self.pub_traj.get_subscription_count() > 0
+                and (self.kind is None or self.pub_schedule.get_subscription_count() > 0))
 
     def _diagnostics(self) -> None:
         mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
@@ -235,34 +262,32 @@ class SetpointNode(GuardedNode):
             return
         self.last_start = start
         self.last_wall = time.monotonic()
+        # the schedule first: the trajectory may start the controller (wait_for_setpoint)
+        if self.kind is not None:
+            self.pub_schedule.publish(schedule_message(self.schedule(start)))
         self.pub_traj.publish(self.trajectory(start))
         self.published += 1
 
     def trajectory(self, start: float) -> JointTrajectory:
-        """Points on the sample grid from ``start`` over ``setpoint.preview_s``."""
-        k0 = int(round(start / self.Ts))
-        # The stamp must be positive: rclpy and rclcpp refuse a negative Time, and a stamp of
-        # exactly 0 means "start now" (a racy instant in lockstep). So in sim time the first
-        # trajectory starts at the first sample after 0; the controller holds its first point
-        # at t = 0 (its horizon starts one sample ahead, so no command changes).
-        while self.origin + k0 * self.Ts <= 0.0:
-            k0 += 1
-        n = int(math.ceil(self.params['setpoint.preview_s'] / self.Ts)) + 1
-        times = self.Ts * np.arange(k0, k0 + n)
-        columns = [np.asarray(self.profile.angle(times), dtype=float)]
-        names = [self.joint_name]
-        if self.kind is not None:
-            columns.append(np.asarray(getattr(self.profile, self.kind)(times), dtype=float))
-            names.append(f'{self.joint_name}/{self.kind}')
-        msg = JointTrajectory(joint_names=names)
-        t0_ns = int(round((self.origin + times[0]) * 1e9))
+        """Return the angle [rad] on the sample grid from ``start`` over ``setpoint.preview_s``."""
+        times = sample_grid(self.origin, self.Ts, self.params['setpoint.preview_s'], start)
+        angles = np.asarray(self.profile.angle(times), dtype=float)
+        msg = JointTrajectory(joint_names=[self.joint_name])
+        stamps = _absolute_ns(self.origin, times)
         msg.header.stamp = to_stamp(self.origin + times[0])
-        for i, tt in enumerate(times):
-            dt = int(round((self.origin + tt) * 1e9)) - t0_ns
+        for angle, ns in zip(angles, stamps):
+            dt = ns - stamps[0]
             msg.points.append(JointTrajectoryPoint(
-                positions=[float(c[i]) for c in columns],
+                positions=[float(angle)],
                 time_from_start=Duration(sec=dt // 1_000_000_000, nanosec=dt % 1_000_000_000)))
         return msg
+
+    def schedule(self, start: float) -> Schedule:
+        """Return the T_s or stiffness schedule at the sample times of :meth:`trajectory`."""
+        times = sample_grid(self.origin, self.Ts, self.params['setpoint.preview_s'], start)
+        values = np.asarray(getattr(self.profile, self.kind)(times), dtype=float)
+        # integer ns first, as the controller reads sample stamps: the same float per instant
+        return Schedule(self.kind, np.array(_absolute_ns(self.origin, times)) * 1e-9, values)
 
 
 def main(args=None) -> int:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from .plant_params import PlantParams
+from ..layouts import DeviceSample
 
 
 def quantise_duty(duty, bits: int) -> np.ndarray:
@@ -71,10 +72,11 @@ class EmulatedDAQ:
     def frame(
         self, t: float, theta: float, T1: float, T2: float, first: bool = False
     ) -> list[float]:
-        """One ``device/sample`` frame for the true state at time ``t``."""
+        """Return the ``device/sample`` frame of the true state at time ``t`` (DeviceSample)."""
         dt = 0.0 if first else self.Ts
         counts = encoder_counts(theta, self.p.encoder_counts_per_rev, quantise=not self.p.nominal)
-        return [t, counts, self.ir[0].read(T1, dt), self.ir[1].read(T2, dt)]
+        return DeviceSample(t=t, encoder_counts=counts, ir_1=self.ir[0].read(T1, dt),
+                            ir_2=self.ir[1].read(T2, dt)).to_array()
 
     def actuate(self, duty) -> np.ndarray:
         """Duties the power stage really applies (PWM resolution)."""

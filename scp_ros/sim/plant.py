@@ -18,6 +18,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .plant_params import PlantParams
+from ..layouts import GroundTruth
 
 
 def _exp_and_integral(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -137,13 +138,7 @@ class TruthPlant:
         return p.r**2 * (p.bundles[0].k0 + p.bundles[1].k0 + p.kappa * (self.x[2] + self.x[3]))
 
     def ground_truth(self) -> list[float]:
-        """``[t, theta, thetadot, T1, T2, joint_stiffness]`` as on ``sim/ground_truth``."""
+        """Return the true state as on ``sim/ground_truth`` (layouts.GroundTruth)."""
         T1, T2 = self.temperatures
-        return [
-            self.t,
-            float(self.x[0]),
-            float(self.x[1]),
-            float(T1),
-            float(T2),
-            self.joint_stiffness(),
-        ]
+        return GroundTruth(t=self.t, theta=float(self.x[0]), thetadot=float(self.x[1]),
+                           T1=float(T1), T2=float(T2), stiffness=self.joint_stiffness()).to_array()

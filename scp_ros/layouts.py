@@ -1,0 +1,211 @@
+"""
+The layouts of the graph's ``std_msgs/Float64MultiArray`` topics, field by field, with units.
+
+One frozen dataclass per topic (:class:`DeviceSample`, :class:`Duties`, :class:`GroundTruth`,
+:class:`ControllerState`): its fields in wire order are the array's elements, so a field has one
+name, one unit and one index for every producer and consumer. ``to_array()`` gives the message
+data, ``from_array()`` reads it back (its length checked, the error naming the topic and the
+fields), ``columns()`` splits a table of recorded rows into named columns and ``field_table()``
+lists the fields for the docs.
+
+:class:`Schedule` is the ``setpoint/schedule`` layout: a time-tagged stiffness or
+temperature-offset schedule as a two-dimensional array, ``dim[0]`` the rows (label
+``'samples'``), ``dim[1]`` the two columns, labelled ``'time_s,<quantity>'``; each row is
+[absolute time on the node clock in s, value].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+import functools
+from typing import ClassVar, Sequence
+
+import numpy as np
+
+
+class LayoutError(ValueError):
+    """An array that does not have its topic's layout; the message names topic and fields."""
+
+
+def _field(unit: str, doc: str):
+    return field(metadata={'unit': unit, 'doc': doc})
+
+
+class ArrayLayout:
+    """A topic's array: one float per dataclass field, in field order (see the module doc)."""
+
+    TOPIC: ClassVar[str] = ''
+
+    @classmethod
+    @functools.cache
+    def names(cls) -> tuple[str, ...]:
+        """Return the field names in wire order."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def field_table(cls) -> list[tuple[str, str, str]]:
+        """Return ``(name, unit, meaning)`` per field, in wire order (for the docs)."""
+        return [(f.name, f.metadata['unit'], f.metadata['doc']) for f in fields(cls)]
+
+    @classmethod
+    def describe(cls) -> str:
+        """Return the layout as ``[name unit, ...]`` for error messages and docs."""
+        return '[' + ', '.join(f'{n} {u}'.strip() for n, u, _ in cls.field_table()) + ']'
+
+    @classmethod
+    def from_array(cls, data: Sequence[float], topic: str = ''):
+        """
+        Read one message's data; a wrong length raises :class:`LayoutError`.
+
+        ``topic`` names the topic in the error when the layout has more than one
+        (``device/pwm``).
+        """
+        values = [float(x) for x in data]
+        if len(values) != len(cls.names()):
+            raise LayoutError(f'{topic or cls.TOPIC} has {len(values)} values, expected '
+                              f'{len(cls.names())}: {cls.describe()}')
+        return cls(*values)
+
+    @classmethod
+    def columns(cls, rows) -> dict[str, np.ndarray]:
+        """Split recorded rows (one message per row) into ``{field name: column}``."""
+        table = np.asarray(rows, dtype=float)
+        if table.ndim != 2 or table.shape[1] != len(cls.names()):
+            raise LayoutError(f'{cls.TOPIC} rows have shape {table.shape}, expected '
+                              f'(n, {len(cls.names())}): {cls.describe()}')
+        return {name: table[:, i] for i, name in enumerate(cls.names())}
+
+    def to_array(self) -> list[float]:
+        """Return the message data, fields in wire order."""
+        return [float(getattr(self, name)) for name in self.names()]
+
+
+@dataclass(frozen=True)
+class DeviceSample(ArrayLayout):
+    """``device/sample``: one raw frame of the device (plant_sim or the rig's microcontroller)."""
+
+    TOPIC: ClassVar[str] = 'device/sample'
+    t: float = _field('s', 'sample time (device clock, ROS time on the topic backend)')
+    encoder_counts: float = _field('counts', 'raw encoder position')
+    ir_1: float = _field('degC', 'raw IR reading of bundle 1 (before calibration)')
+    ir_2: float = _field('degC', 'raw IR reading of bundle 2 (before calibration)')
+
+
+@dataclass(frozen=True)
+class Duties(ArrayLayout):
+    """``pwm_cmd`` (the controller's command) and ``device/pwm`` (after the safety layer)."""
+
+    TOPIC: ClassVar[str] = 'pwm_cmd'
+    duty_1: float = _field('', 'PWM duty of bundle 1 in [0, 1]')
+    duty_2: float = _field('', 'PWM duty of bundle 2 in [0, 1]')
+
+
+@dataclass(frozen=True)
+class GroundTruth(ArrayLayout):
+    """``sim/ground_truth``: the simulated plant's true state at a sample."""
+
+    TOPIC: ClassVar[str] = 'sim/ground_truth'
+    t: float = _field('s', 'sample time (same clock as device/sample)')
+    theta: float = _field('rad', 'true joint angle')
+    thetadot: float = _field('rad/s', 'true joint velocity')
+    T1: float = _field('degC', 'true temperature of bundle 1')
+    T2: float = _field('degC', 'true temperature of bundle 2')
+    stiffness: float = _field('N m/rad', 'true joint stiffness')
+
+
+@dataclass(frozen=True)
+class ControllerState(ArrayLayout):
+    """``controller/state``: what one controller step decided, one per ``pwm_cmd``."""
+
+    TOPIC: ClassVar[str] = 'controller/state'
+    t: float = _field('s', 'sample time of the step (joint_states stamp)')
+    theta_ref: float = _field('rad', 'angle reference at the step (nan: zero heating)')
+    T_sum_target: float = _field('degC', 'temperature-sum target above ambient')
+    stiffness_cmd: float = _field('N m/rad', 'stiffness command (nan: none)')
+    power_1: float = _field('W', 'heating power of bundle 1')
+    power_2: float = _field('W', 'heating power of bundle 2')
+    solve_time: float = _field('s', 'QP solve time (wall clock)')
+    status_code: float = _field('', '0 ok, 1 fallback, 2 zero heating (invalid input)')
+    kappa: float = _field('N/(m degC)', 'stiffening the stiffness map uses')
+    kappa_std: float = _field('N/(m degC)', 'standard deviation of its estimate (inf: no fit)')
+    kappa_excited: float = _field('', '1 when the data excite the kappa estimate')
+    predicting: float = _field('', '1 when scalar angle setpoints are extrapolated')
+
+
+ARRAY_LAYOUTS = (DeviceSample, Duties, GroundTruth, ControllerState)
+
+# setpoint/schedule: the kinds of schedule and the label of their value column
+SCHEDULE_TOPIC = 'setpoint/schedule'
+SCHEDULE_ROWS_LABEL = 'samples'
+SCHEDULE_QUANTITIES = {'stiffness': 'stiffness_Nm_per_rad',
+                       'temperature_offset': 'temperature_offset_degC'}
+
+
+def _label(kind: str) -> str:
+    return f'time_s,{SCHEDULE_QUANTITIES[kind]}'
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """
+    A time-tagged stiffness [N m/rad] or temperature-offset (T_s) [degC] schedule.
+
+    ``times`` are absolute [s] on the node clock (sim time with use_sim_time), strictly
+    increasing; ``values`` the quantity at those times. Checked on construction: finite, times
+    increasing, a stiffness positive.
+    """
+
+    kind: str
+    times: np.ndarray
+    values: np.ndarray
+
+    def __post_init__(self):
+        if self.kind not in SCHEDULE_QUANTITIES:
+            raise LayoutError(f"{SCHEDULE_TOPIC}: unknown kind '{self.kind}' (one of "
+                              f"{', '.join(SCHEDULE_QUANTITIES)})")
+        times = np.asarray(self.times, dtype=float)
+        values = np.asarray(self.values, dtype=float)
+        object.__setattr__(self, 'times', times)
+        object.__setattr__(self, 'values', values)
+        label = _label(self.kind)
+        if times.ndim != 1 or times.shape != values.shape or times.size == 0:
+            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): needs equally many times and values, '
+                              f'at least one, got {times.shape} and {values.shape}')
+        if not np.all(np.isfinite(times)):
+            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): non-finite times')
+        if np.any(np.diff(times) <= 0.0):
+            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): times must be strictly increasing')
+        if not np.all(np.isfinite(values)):
+            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): non-finite values')
+        if self.kind == 'stiffness' and not np.all(values > 0.0):
+            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): stiffness must be positive '
+                              f'[N m/rad], got {float(np.min(values))!r}')
+
+    def dims(self) -> list[tuple[str, int, int]]:
+        """Return the array's ``(label, size, stride)`` per dimension, row-major."""
+        n = int(self.times.size)
+        return [(SCHEDULE_ROWS_LABEL, n, 2 * n), (_label(self.kind), 2, 2)]
+
+    def to_array(self) -> list[float]:
+        """Return the data: rows ``[time_s, value]``, row after row."""
+        return [float(x) for row in zip(self.times, self.values) for x in row]
+
+    @classmethod
+    def from_array(cls, dims: Sequence[tuple[str, int, int]], data: Sequence[float],
+                   data_offset: int = 0) -> 'Schedule':
+        """Read a ``setpoint/schedule`` array; anything off its layout raises LayoutError."""
+        labels = {_label(k): k for k in SCHEDULE_QUANTITIES}
+        expected = (f"dim[0] '{SCHEDULE_ROWS_LABEL}' (rows), dim[1] one of "
+                    f"{', '.join(repr(x) for x in labels)} (size 2)")
+        if len(dims) != 2:
+            raise LayoutError(f'{SCHEDULE_TOPIC}: {len(dims)} dimensions, expected {expected}')
+        (rows_label, rows, rows_stride), (cols_label, cols, cols_stride) = dims
+        if rows_label != SCHEDULE_ROWS_LABEL or cols_label not in labels or cols != 2:
+            raise LayoutError(f"{SCHEDULE_TOPIC}: dimensions '{rows_label}' x '{cols_label}' "
+                              f'(size {cols}), expected {expected}')
+        if data_offset != 0 or rows_stride != 2 * rows or cols_stride != 2:
+            raise LayoutError(f'{SCHEDULE_TOPIC}: strides ({rows_stride}, {cols_stride}) and '
+                              f'data_offset {data_offset}, expected ({2 * rows}, 2) and 0')
+        if len(data) != 2 * rows:
+            raise LayoutError(f'{SCHEDULE_TOPIC}: {len(data)} values for {rows} rows of 2')
+        table = np.asarray(data, dtype=float).reshape(rows, 2)
+        return cls(labels[cols_label], table[:, 0], table[:, 1])

@@ -1,0 +1,127 @@
+"""
+The Float64MultiArray layouts (scp_ros.layouts): pinned field by field, as on the wire.
+
+A recorded bag stays readable only while names, order and length stay; a changed layout must
+change this file too. The schedule layout of ``setpoint/schedule`` and its rejections.
+"""
+import math
+
+from hypothesis import given, strategies as st
+import numpy as np
+import pytest
+from scp_ros.config.loader import load_config
+from scp_ros.layouts import (ARRAY_LAYOUTS, ControllerState, DeviceSample, Duties, GroundTruth,
+                             LayoutError, Schedule)
+from scp_ros.sim.rig import SimulatedRig
+
+PINNED = {
+    'device/sample': ['t', 'encoder_counts', 'ir_1', 'ir_2'],
+    'pwm_cmd': ['duty_1', 'duty_2'],
+    'sim/ground_truth': ['t', 'theta', 'thetadot', 'T1', 'T2', 'stiffness'],
+    'controller/state': ['t', 'theta_ref', 'T_sum_target', 'stiffness_cmd', 'power_1',
+                         'power_2', 'solve_time', 'status_code', 'kappa', 'kappa_std',
+                         'kappa_excited', 'predicting'],
+}
+
+
+def test_every_layout_is_pinned_name_by_name():
+    assert {layout.TOPIC: list(layout.names()) for layout in ARRAY_LAYOUTS} == PINNED
+    for layout in ARRAY_LAYOUTS:
+        table = layout.field_table()
+        assert [name for name, _, _ in table] == PINNED[layout.TOPIC]
+        assert all(meaning for _, _, meaning in table)          # every field explained
+    units = {n: u for n, u, _ in GroundTruth.field_table()}
+    assert units == {'t': 's', 'theta': 'rad', 'thetadot': 'rad/s', 'T1': 'degC', 'T2': 'degC',
+                     'stiffness': 'N m/rad'}
+
+
+@pytest.mark.parametrize('layout', ARRAY_LAYOUTS)
+def test_arrays_round_trip_and_a_wrong_length_names_topic_and_fields(layout):
+    data = [0.5 * k - 1.0 for k in range(len(PINNED[layout.TOPIC]))]
+    record = layout.from_array(data)
+    assert record.to_array() == data
+    assert getattr(record, PINNED[layout.TOPIC][-1]) == data[-1]
+    with pytest.raises(LayoutError, match=rf'{layout.TOPIC} has {len(data) + 1} values, '
+                                          rf'expected {len(data)}: \[{PINNED[layout.TOPIC][0]}'):
+        layout.from_array(data + [0.0])
+    columns = layout.columns([data, data])
+    assert list(columns) == PINNED[layout.TOPIC]
+    np.testing.assert_array_equal(columns[PINNED[layout.TOPIC][1]], [data[1], data[1]])
+    with pytest.raises(LayoutError, match=layout.TOPIC):
+        layout.columns([data[:-1]])
+
+
+def test_device_pwm_errors_name_device_pwm():
+    with pytest.raises(LayoutError, match=r'device/pwm has 3 values, expected 2: \[duty_1'):
+        Duties.from_array([0.1, 0.2, 0.3], 'device/pwm')
+
+
+def test_the_simulated_rig_produces_the_layouts():
+    rig = SimulatedRig(load_config())
+    frame = DeviceSample.from_array(rig.frame())
+    truth = GroundTruth.from_array(rig.ground_truth())
+    assert frame.t == truth.t == 0.0
+    assert truth.T1 == pytest.approx(rig.plant.temperatures[0])
+    assert truth.stiffness == pytest.approx(rig.plant.joint_stiffness())
+    assert ControllerState.describe().startswith('[t s, theta_ref rad, T_sum_target degC')
+
+
+def _schedule(kind='stiffness', n=3):
+    return Schedule(kind, 10.0 + 0.04 * np.arange(n), np.full(n, 0.45))
+
+
+def test_schedule_layout_is_rows_by_time_and_value():
+    s = _schedule()
+    assert s.dims() == [('samples', 3, 6), ('time_s,stiffness_Nm_per_rad', 2, 2)]
+    assert s.to_array() == [10.0, 0.45, 10.04, 0.45, 10.08, 0.45]
+    back = Schedule.from_array(s.dims(), s.to_array())
+    assert back.kind == 'stiffness'
+    np.testing.assert_array_equal(back.times, s.times)
+    t = Schedule('temperature_offset', [1.0], [-3.0])
+    assert t.dims()[1][0] == 'time_s,temperature_offset_degC'
+
+
+@given(st.sampled_from(['stiffness', 'temperature_offset']),
+       st.lists(st.floats(0.01, 1e3), min_size=1, max_size=50))
+def test_schedule_round_trips_through_the_std_msgs_message(kind, steps):
+    from scp_ros.nodes.messages import schedule_from_message, schedule_message
+    times = 1e4 + np.cumsum(steps)
+    s = Schedule(kind, times, np.linspace(0.1, 1.0, len(steps)))
+    msg = schedule_message(s)
+    assert [d.label for d in msg.layout.dim] == ['samples', s.dims()[1][0]]
+    back = schedule_from_message(msg)
+    assert back.kind == kind
+    assert back.times.tolist() == s.times.tolist() and back.values.tolist() == s.values.tolist()
+
+
+@pytest.mark.parametrize('dims, data, named', [
+    ([('samples', 2, 4)], [0.0, 1.0, 1.0, 1.0], '1 dimensions'),
+    ([('rows', 2, 4), ('time_s,stiffness_Nm_per_rad', 2, 2)], [0.0, 1.0, 1.0, 1.0],
+     "dimensions 'rows'"),
+    ([('samples', 2, 4), ('time_s,stiffness', 2, 2)], [0.0, 1.0, 1.0, 1.0],
+     "'time_s,stiffness'"),
+    ([('samples', 2, 4), ('time_s,stiffness_Nm_per_rad', 3, 3)], [0.0] * 6, r'\(size 3\)'),
+    ([('samples', 2, 2), ('time_s,stiffness_Nm_per_rad', 2, 2)], [0.0, 1.0, 1.0, 1.0],
+     'strides'),
+    ([('samples', 2, 4), ('time_s,stiffness_Nm_per_rad', 2, 2)], [0.0, 1.0, 1.0],
+     '3 values for 2 rows'),
+    ([('samples', 2, 4), ('time_s,stiffness_Nm_per_rad', 2, 2)], [0.0, 1.0, math.nan, 1.0],
+     'non-finite times'),
+    ([('samples', 2, 4), ('time_s,stiffness_Nm_per_rad', 2, 2)], [1.0, 1.0, 1.0, 1.0],
+     'strictly increasing'),
+    ([('samples', 2, 4), ('time_s,temperature_offset_degC', 2, 2)], [0.0, 1.0, 1.0, math.inf],
+     'non-finite values'),
+    ([('samples', 2, 4), ('time_s,stiffness_Nm_per_rad', 2, 2)], [0.0, 0.4, 1.0, 0.0],
+     'stiffness must be positive'),
+    ([('samples', 0, 0), ('time_s,stiffness_Nm_per_rad', 2, 2)], [], 'at least one'),
+])
+def test_bad_schedules_are_rejected_by_name(dims, data, named):
+    with pytest.raises(LayoutError, match=named) as info:
+        Schedule.from_array(dims, data)
+    assert str(info.value).startswith('setpoint/schedule')
+
+
+def test_a_schedule_with_a_data_offset_is_rejected():
+    s = _schedule()
+    with pytest.raises(LayoutError, match='data_offset 1'):
+        Schedule.from_array(s.dims(), [0.0] + s.to_array(), data_offset=1)
