@@ -120,25 +120,8 @@ if [ "$name" != tde_ablation ]; then
 else
   run_graph run true paper
   run_graph run_without_tde false paper
-  scp_exe plot "$folder/run" --out "$folder/with_tde" --name tde_ablation >/dev/null
-  scp_exe plot "$folder/run_without_tde" --out "$folder/without_tde" --name tde_ablation_without_tde >/dev/null
-  python - "$folder" <<'EOF'
-import json, math, pathlib, shutil, sys
-folder = pathlib.Path(sys.argv[1])
-a = json.loads((folder / 'with_tde' / 'metrics.json').read_text())
-b = json.loads((folder / 'without_tde' / 'metrics.json').read_text())
-ratio = lambda k: b[k] / a[k] if a[k] > 0 else math.inf
-metrics = {'with_tde': a, 'without_tde': b, 'improvement_ratio': ratio('max_abs_error_deg'),
-           'improvement_ratio_kind': 'max_abs_error_deg without TDE / with TDE',
-           'rms_improvement_ratio': ratio('rms_error_deg'),
-           'disturbance': 'paper: d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1 1 1 1] added to the '
-                          'plant state [rad, rad/s, degC, degC] after every sample',
-           **{k: a[k] for k in ('seed', 'solver', 'duration_s')}}
-(folder / 'metrics.json').write_text(json.dumps(metrics, indent=2))
-for sub, stem in (('with_tde', 'tde_ablation'), ('without_tde', 'tde_ablation_without_tde')):
-    for ext in ('png', 'npz'):
-        shutil.move(str(folder / sub / f'{stem}.{ext}'), str(folder / f'{stem}.{ext}'))
-EOF
+  # both runs' figures and npz, and one metrics.json combining them as `experiment` does
+  scp_exe plot "$folder/run" --without-tde "$folder/run_without_tde" --out "$folder" --name tde_ablation >/dev/null
 fi
 echo "[scp_ros] results in $folder: $(cd "$folder" && ls | tr '\n' ' ')" >&2
 python -c "import json,sys; m=json.load(open(sys.argv[1])); print(json.dumps({k: v for k, v in m.items() if not isinstance(v, dict)}, indent=1))" "$folder/metrics.json"

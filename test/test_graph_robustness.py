@@ -36,7 +36,9 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+    from scp_ros.layouts import ControllerState, Schedule
     from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS, to_stamp
+    from scp_ros.nodes.messages import schedule_message
 
     ns = '/rob'
     graph.start(
@@ -65,6 +67,8 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
                                  lambda m: stamps.append(m.header.stamp), SENSOR_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, COMMAND_QOS)
         pub = node.create_publisher(JointTrajectory, f'{ns}/setpoint/trajectory', COMMAND_QOS)
+        pub_schedule = node.create_publisher(Float64MultiArray, f'{ns}/setpoint/schedule',
+                                             COMMAND_QOS)
         pub_js = node.create_publisher(JointState, f'{ns}/joint_states', SENSOR_QOS)
         pub_t = [node.create_publisher(Temperature, f'{ns}/bundle_{i}/temperature', SENSOR_QOS)
                  for i in (1, 2)]
@@ -77,13 +81,13 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
                                 **{kv.key: kv.value for kv in s.values}}
             return {}
 
-        def trajectory(angle, stiffness):
-            msg = JointTrajectory(joint_names=[JOINT, f'{JOINT}/stiffness'])   # stamp 0: now
+        def trajectory(angle):
+            msg = JointTrajectory(joint_names=[JOINT])   # stamp 0: now
             for k in range(100):
                 ns_ = k * 40_000_000
                 msg.points.append(
                     JointTrajectoryPoint(
-                        positions=[float(angle[k]), float(stiffness[k])],
+                        positions=[float(angle[k])],
                         time_from_start=Duration(
                             sec=ns_ // 1_000_000_000, nanosec=ns_ % 1_000_000_000
                         ),
@@ -91,16 +95,26 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
                 )
             return msg
 
-        spin(30.0, until=lambda: len(state) > 10 and pub.get_subscription_count() > 0)
+        def stiffness_schedule(values):
+            """From the newest sample on (absolute times), unchecked: the controller checks."""
+            t0 = stamps[-1].sec + stamps[-1].nanosec * 1e-9
+            msg = schedule_message(Schedule('stiffness', t0 + 0.04 * np.arange(100),
+                                            np.full(100, 0.45)))
+            msg.data = [x for t, v in zip(msg.data[::2], values) for x in (t, float(v))]
+            return msg
+
+        spin(30.0, until=lambda: len(state) > 10 and pub.get_subscription_count() > 0
+             and pub_schedule.get_subscription_count() > 0)
         assert len(state) > 10, graph.log('plant')
         good = math.radians(4.0)
-        pub.publish(trajectory(np.full(100, good), np.full(100, 0.45)))
+        pub_schedule.publish(stiffness_schedule(np.full(100, 0.45)))
+        pub.publish(trajectory(np.full(100, good)))
         spin(1.5)
         n = len(state)
         nan_angles = np.full(100, good)
         nan_angles[50] = math.nan
-        pub.publish(trajectory(nan_angles, np.full(100, 0.45)))
-        pub.publish(trajectory(np.full(100, good), np.linspace(0.45, -0.1, 100)))
+        pub.publish(trajectory(nan_angles))
+        pub_schedule.publish(stiffness_schedule(np.linspace(0.45, -0.1, 100)))
         spin(
             15.0,
             until=lambda: int(controller_status().get('rejected_setpoints', 0)) >= 2
@@ -111,12 +125,13 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
         assert d['level'] == 1 and d['callback_errors'] == '0', d
         after = np.array(state[n:])
         assert len(after) > 25, 'the controller kept stepping'
-        assert np.all(after[:, 7] == 0.0)                                 # every step ok
-        np.testing.assert_allclose(after[:, 1], good)                     # previous reference kept
-        np.testing.assert_allclose(after[:, 3], 0.45, rtol=1e-6)
+        after = ControllerState.columns(after)
+        assert np.all(after['status_code'] == 0.0)                        # every step ok
+        np.testing.assert_allclose(after['theta_ref'], good)              # previous reference kept
+        np.testing.assert_allclose(after['stiffness_cmd'], 0.45, rtol=1e-6)
         log = graph.log('controller')
         assert "non-finite positions in column 'scp_joint'" in log
-        assert "column 'scp_joint/stiffness' must be positive" in log
+        assert 'setpoint/schedule (time_s,stiffness_Nm_per_rad): stiffness must be positive' in log
 
         # A second source stamping its samples 5 s back (a rebooted device, a second graph):
         # time jumps reported, the loop carries on with one answer per sample.

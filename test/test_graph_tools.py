@@ -155,3 +155,26 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
         assert schedule.kind == 'temperature_offset' and schedule.times.tolist() == absolute
         np.testing.assert_allclose(
             schedule.values, fake.profile.temperature_offset(np.array(absolute) - origin))
+
+
+def test_plot_combines_the_two_tde_ablation_bags_as_the_offline_experiment(tmp_path):
+    """run_experiment.sh tde_ablation: one Python call writes both figures and one metrics.json."""
+    from scp_ros.cli.plot import main
+    from scp_ros.experiments.metrics import tde_ablation_metrics
+    _write_bag(tmp_path / 'run', 30)
+    _write_bag(tmp_path / 'run_without_tde', 30, state_row=lambda t: ControllerState(
+        t=t, theta_ref=0.0, T_sum_target=11.0, stiffness_cmd=0.41, power_1=1.0, power_2=2.0,
+        solve_time=1e-4, status_code=0.0, kappa=2.9, kappa_std=0.1, kappa_excited=1.0,
+        predicting=0.0).to_array())
+    out = tmp_path / 'out'
+    assert main([str(tmp_path / 'run'), '--without-tde', str(tmp_path / 'run_without_tde'),
+                 '--out', str(out), '--name', 'tde_ablation']) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    a = compute_metrics(runlog_from_bag(tmp_path / 'run'))
+    b = compute_metrics(runlog_from_bag(tmp_path / 'run_without_tde'))
+    assert metrics == json.loads(json.dumps(tde_ablation_metrics(a, b)))
+    # true angle 0.08 rad against references 0.0873 (with) and 0 (without)
+    assert metrics['improvement_ratio'] == pytest.approx(0.08 / (0.0873 - 0.08))
+    assert sorted(p.name for p in out.iterdir()) == [
+        'metrics.json', 'tde_ablation.npz', 'tde_ablation.png', 'tde_ablation_without_tde.npz',
+        'tde_ablation_without_tde.png']

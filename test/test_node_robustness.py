@@ -14,10 +14,12 @@ from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
 import rclpy
+from scp_ros.layouts import ControllerState, Schedule
 from scp_ros.nodes import common
 from scp_ros.nodes.common import ERROR, to_stamp, WARN
+from scp_ros.nodes.messages import schedule_message
 from sensor_msgs.msg import JointState, Temperature
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.timeout(120)
@@ -42,6 +44,10 @@ class Recorded:
     @property
     def data(self):
         return [list(m.data) for m in self.messages]
+
+    def last_state(self):
+        """Return the newest message read as a controller/state record."""
+        return ControllerState.from_array(self.messages[-1].data)
 
 
 @pytest.fixture
@@ -108,6 +114,9 @@ def controller(ros):
     node.traj_sub = next(
         s for s in node.subscriptions if s.topic_name.endswith('setpoint/trajectory')
     )
+    node.schedule_sub = next(
+        s for s in node.subscriptions if s.topic_name.endswith('setpoint/schedule')
+    )
     return node
 
 
@@ -115,9 +124,9 @@ def trajectory(t0, angles, column=None):
     """
     Build a JointTrajectory from ``t0`` [s] at the sample period.
 
-    ``column`` is (kind, values).
+    ``column`` is (name, values): a second joint's positions.
     """
-    names = [JOINT] + ([f'{JOINT}/{column[0]}'] if column else [])
+    names = [JOINT] + ([column[0]] if column else [])
     msg = JointTrajectory(joint_names=names)
     msg.header.stamp = to_stamp(t0)
     for k, a in enumerate(angles):
@@ -125,6 +134,22 @@ def trajectory(t0, angles, column=None):
         pos = [float(a)] + ([float(column[1][k])] if column else [])
         msg.points.append(JointTrajectoryPoint(positions=pos, time_from_start=Duration(
             sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+    return msg
+
+
+def schedule(t0, kind, values, label=None):
+    """
+    Build a setpoint/schedule message from ``t0`` [s] at the sample period, unchecked.
+
+    ``label`` replaces the value column's label.
+    """
+    n = len(values)
+    cols = label or f"time_s,{kind}_{'Nm_per_rad' if kind == 'stiffness' else 'degC'}"
+    # times as the setpoint node makes them: integer ns first, the floats of the sample stamps
+    times = [int(round((t0 + 0.04 * k) * 1e9)) * 1e-9 for k in range(n)]
+    msg = Float64MultiArray(data=[x for t, v in zip(times, values) for x in (t, float(v))])
+    msg.layout.dim = [MultiArrayDimension(label='samples', size=n, stride=2 * n),
+                      MultiArrayDimension(label=cols, size=2, stride=2)]
     return msg
 
 
@@ -165,37 +190,56 @@ def _float(x):
     [
         (trajectory(100.0, [0.1, math.nan, 0.1]), "non-finite positions in column 'scp_joint'"),
         (trajectory(100.0, [0.1, math.inf, 0.1]), 'non-finite positions'),
-        (trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [0.4, 0.0, 0.4])), 'must be positive'),
-        (
-            trajectory(100.0, [0.1, 0.1, 0.1], ('stiffness', [-0.4, -0.4, -0.4])),
-            'must be positive',
+        (   # the old encoding: a schedule as a fake joint is refused, not silently ignored
+            trajectory(100.0, [0.1, 0.1, 0.1], ('scp_joint/stiffness', [0.4, 0.4, 0.4])),
+            "column 'scp_joint/stiffness': a stiffness or T_s schedule goes on setpoint/schedule",
         ),
-        (
-            trajectory(100.0, [0.1, 0.1, 0.1], ('temperature_offset', [10.0, math.nan, 10.0])),
-            'non-finite values',
-        ),
+        (schedule(100.0, 'stiffness', [0.4, 0.0, 0.4]), 'stiffness must be positive'),
+        (schedule(100.0, 'stiffness', [-0.4, -0.4, -0.4]), 'stiffness must be positive'),
+        (schedule(100.0, 'temperature_offset', [10.0, math.nan, 10.0]), 'non-finite values'),
+        (schedule(100.0, 'stiffness', [0.4, 0.4], label='time_s,stiffness'),
+         "'time_s,stiffness'"),
     ],
 )
-def test_bad_trajectory_is_rejected_by_name_and_the_previous_reference_kept(
+def test_bad_trajectory_or_schedule_is_rejected_by_name_and_the_previous_reference_kept(
     controller, bad, named
 ):
-    good = trajectory(99.0, np.full(200, math.radians(5.0)), ('stiffness', np.full(200, 0.45)))
-    controller.traj_sub.callback(good)
+    controller.traj_sub.callback(trajectory(99.0, np.full(200, math.radians(5.0))))
+    controller.schedule_sub.callback(schedule_message(
+        Schedule('stiffness', 99.0 + 0.04 * np.arange(200), np.full(200, 0.45))))
     for k in range(3):
         feed(controller, 100.0 + 0.04 * k)
-    before = controller.state.data[-1]
-    controller.traj_sub.callback(bad)
+    before = controller.state.last_state()
+    assert before.stiffness_cmd == pytest.approx(0.45, rel=1e-6)   # the schedule took effect
+    sub = controller.schedule_sub if isinstance(bad, Float64MultiArray) else controller.traj_sub
+    sub.callback(bad)
     d = diagnostics_of(controller)
     assert d['rejected_setpoints'] == '1' and d['level'] == WARN and named in d['message']
     assert 'previous setpoint kept' in d['message']
     for k in range(3, 8):
         feed(controller, 100.0 + 0.04 * k)
-    after = controller.state.data[-1]
+    after = controller.state.last_state()
     assert len(controller.cmd.messages) == 8                       # still one pwm_cmd per sample
-    assert after[7] == 0.0                                          # status ok
-    assert after[1] == pytest.approx(before[1]) == pytest.approx(math.radians(5.0))
-    assert after[3] == pytest.approx(0.45, rel=1e-6)                # stiffness command kept
+    assert after.status_code == 0.0                                 # status ok
+    assert after.theta_ref == pytest.approx(before.theta_ref) == pytest.approx(math.radians(5.0))
+    assert after.stiffness_cmd == pytest.approx(0.45, rel=1e-6)     # stiffness command kept
     assert diagnostics_of(controller)['callback_errors'] == '0'
+
+
+def test_a_schedule_is_followed_at_its_absolute_times(controller):
+    """T_s 6 degC until t = 100.08 s, then 12: each sample takes the value of its stamp."""
+    controller.traj_sub.callback(trajectory(99.0, np.full(200, math.radians(5.0))))
+    values = np.where(99.0 + 0.04 * np.arange(200) < 100.1, 6.0, 12.0)
+    controller.schedule_sub.callback(schedule(99.0, 'temperature_offset', values))
+    sums = []
+    for k in range(5):
+        feed(controller, 100.0 + 0.04 * k)
+        sums.append(controller.schedule_value)
+    assert sums == [('temperature_offset', 6.0)] * 3 + [('temperature_offset', 12.0)] * 2
+    controller.scalar['temperature_offset'].callback(_float(8.0))   # a scalar replaces it
+    feed(controller, 100.2)
+    assert controller.schedule is None
+    assert controller.schedule_value == ('temperature_offset', 8.0)
 
 
 def test_non_increasing_trajectory_times_are_rejected(controller):
@@ -223,7 +267,7 @@ def test_device_clock_going_back_resets_pairing_and_estimators(controller):
     assert d['time_jumps'] == '1' and 'went back' in d['message'] and d['level'] == WARN
     assert d['unpaired_samples'] == '0'                           # every new sample paired
     assert len(controller.cmd.messages) == 35
-    assert controller.state.data[-1][7] == 0.0
+    assert controller.state.last_state().status_code == 0.0
     # the controller acts on the new readings: its observer sits at them, not at 70 degC
     np.testing.assert_allclose(
         controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0

@@ -1,5 +1,5 @@
 """
-``plot BAG [--out DIR]``: metrics and a paper-style figure of a bag the recorder wrote.
+``plot BAG [--out DIR] [--without-tde BAG2]``: metrics and a paper-style figure of a recorded run.
 
 A bag of the ROS graph (``recorder``) -> the offline runner's
 :class:`scp_ros.experiments.metrics.RunLog`, metrics.json and paper-style figure.
@@ -21,7 +21,7 @@ import sys
 
 
 from ..config.schema import defaults
-from ..experiments.metrics import compute_metrics, RunLog
+from ..experiments.metrics import compute_metrics, RunLog, tde_ablation_metrics
 from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
                                     ProfileError)
 from ..layouts import ControllerState, GroundTruth, LayoutError
@@ -97,23 +97,35 @@ def main(argv=None) -> int:
         help='profile YAML for the steady-state windows '
         "(default: the recorded paper experiment's)",
     )
+    ap.add_argument('--without-tde', metavar='BAG2',
+                    help='tde_ablation: BAG is the run with TDE, BAG2 the one without; '
+                    'metrics.json combines both as `experiment tde_ablation` does')
     args = ap.parse_args(argv)
     try:
         profile = profile_from_yaml(args.profile_file) if args.profile_file else None
         log = runlog_from_bag(args.bag, args.name, profile)
+        without = (runlog_from_bag(args.without_tde, f'{log.name}_without_tde', profile)
+                   if args.without_tde else None)
     except (BagError, ProfileError) as exc:
         print(f'plot: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path(args.bag).resolve().parent
     out.mkdir(parents=True, exist_ok=True)
-    from ..experiments.plotting import plot_run
-    metrics = compute_metrics(log)
+    metrics = _write_run(log, out)
+    if without is not None:
+        metrics = tde_ablation_metrics(metrics, _write_run(without, out))
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
-    plot_run(log, out / f'{log.name}.png')
-    log.save_npz(out / f'{log.name}.npz')
     print(json.dumps(metrics, indent=2))
     print(f'plot: {out / "metrics.json"}, {out / (log.name + ".png")}', file=sys.stderr)
     return 0
+
+
+def _write_run(log: RunLog, out: Path) -> dict:
+    """Write the figure and the npz of one run into ``out``; return its metrics."""
+    from ..experiments.plotting import plot_run
+    plot_run(log, out / f'{log.name}.png')
+    log.save_npz(out / f'{log.name}.npz')
+    return compute_metrics(log)
 
 
 if __name__ == '__main__':

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 import json
+import math
 from typing import Any, Mapping, TYPE_CHECKING
 
 import numpy as np
@@ -164,3 +165,21 @@ def compute_metrics(log: RunLog) -> dict:
         **({'kappa_final': float(log.kappa[-1])}
            if log.kappa is not None and log.kappa.size else {}),
     }
+
+
+def tde_ablation_metrics(with_tde: dict, without_tde: dict) -> dict:
+    """
+    Combine the metrics of the two ``tde_ablation`` runs (paper Fig. 7) into one metrics.json.
+
+    The improvement ratios are the errors without TDE over those with it (inf if with is 0).
+    """
+    def ratio(key: str) -> float:
+        return without_tde[key] / with_tde[key] if with_tde[key] > 0 else math.inf
+
+    return {'with_tde': with_tde, 'without_tde': without_tde,
+            'improvement_ratio': ratio('max_abs_error_deg'),
+            'improvement_ratio_kind': 'max_abs_error_deg without TDE / with TDE',
+            'rms_improvement_ratio': ratio('rms_error_deg'),
+            'disturbance': 'paper: d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1 1 1 1] added to '
+                           'the plant state [rad, rad/s, degC, degC] after every sample',
+            **{key: with_tde[key] for key in ('seed', 'solver', 'duration_s')}}

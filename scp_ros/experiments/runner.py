@@ -17,13 +17,12 @@ the model's state units (rad, rad/s, degC, degC per sample), and runs with and w
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 import sys
 from typing import Any, Callable
 
 import numpy as np
 
-from .metrics import compute_metrics, RunLog
+from .metrics import compute_metrics, RunLog, tde_ablation_metrics
 from .profiles import named_profile, paper_disturbance, Profile
 from ..config.loader import JointConfig
 from ..control.controller import JointController
@@ -155,15 +154,5 @@ def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
     with_tde = one(config.with_values(mpc__tde=True), 'tde_ablation', paper_disturbance)
     without = one(config.with_values(mpc__tde=False), 'tde_ablation_without_tde',
                   paper_disturbance)
-    a, b = with_tde.metrics, without.metrics
-    ratio = (b['max_abs_error_deg'] / a['max_abs_error_deg'] if a['max_abs_error_deg'] > 0
-             else math.inf)
-    rms_ratio = b['rms_error_deg'] / a['rms_error_deg'] if a['rms_error_deg'] > 0 else math.inf
-    metrics = {'with_tde': a, 'without_tde': b, 'improvement_ratio': ratio,
-               'improvement_ratio_kind': 'max_abs_error_deg without TDE / with TDE',
-               'rms_improvement_ratio': rms_ratio,
-               'disturbance': 'paper: d_k = 0.0005 (1 + 0.01 sin(2 pi 0.01 t)) [1 1 1 1] added to '
-                              'the plant state [rad, rad/s, degC, degC] after every sample'}
-    for key in ('seed', 'solver', 'duration_s'):
-        metrics[key] = a[key]
-    return {'metrics': metrics, 'runs': {'with_tde': with_tde, 'without_tde': without}}
+    return {'metrics': tde_ablation_metrics(with_tde.metrics, without.metrics),
+            'runs': {'with_tde': with_tde, 'without_tde': without}}
