@@ -28,6 +28,7 @@ import threading
 import time
 
 import numpy as np
+from scp_ros.layouts import DeviceSample
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
@@ -152,7 +153,7 @@ class Monitor:
     @staticmethod
     def _sample(tr: JointTrace, msg) -> None:
         tr.sample_wall.append(time.monotonic())
-        tr.sample_t.append(float(msg.data[0]))
+        tr.sample_t.append(DeviceSample.from_array(msg.data).t)
 
     def _diag(self, msg) -> None:
         for s in msg.status:

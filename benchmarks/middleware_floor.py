@@ -37,6 +37,7 @@ def _role(args) -> None:
     from sensor_msgs.msg import JointState, Temperature
     from std_msgs.msg import Float64MultiArray
 
+    from scp_ros.layouts import DeviceSample
     from scp_ros.nodes.common import SENSOR_QOS, STREAM_PUB_QOS
     rclpy.init()
     node = rclpy.create_node(f'floor_{args.role}')
@@ -52,10 +53,11 @@ def _role(args) -> None:
                              Float64MultiArray())
 
             def on_sample(msg):
+                frame = DeviceSample.from_array(msg.data)
                 for pub in temps:
-                    m_t.temperature = msg.data[2]
+                    m_t.temperature = frame.ir_1
                     pub.publish(m_t)
-                m_j.position, m_j.velocity = [msg.data[1]], [0.0]
+                m_j.position, m_j.velocity = [frame.encoder_counts], [0.0]
                 joint.publish(m_j)
 
             def on_cmd(msg):
@@ -87,7 +89,8 @@ def _role(args) -> None:
 
             def send():
                 state['k'] += 1
-                m_s.data = [float(state['k']), 0.0, 40.0, 50.0]
+                m_s.data = DeviceSample(t=float(state['k']), encoder_counts=0.0, ir_1=40.0,
+                                        ir_2=50.0).to_array()
                 state['sent'] = time.perf_counter()
                 sample.publish(m_s)
 

@@ -7,11 +7,12 @@ test and by the wall-clock test rig process (test/fault_rig_node.py).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 import random
 
 from scp_ros.config.loader import load_config
+from scp_ros.layouts import DeviceSample, GroundTruth
 from scp_ros.sim.rig import SimulatedRig
 
 KINDS = ('none', 'stuck', 'frozen', 'scaled', 'lagged', 'falling')
@@ -90,17 +91,19 @@ class FaultRig:
         v = config.values
         self.sensor = FaultySensor(fault, v['model.T_amb'], self.rig.Ts,
                                    v['plant.ir.noise_sigma_c'], v['plant.seed'])
-        self.index = 1 + fault.bundle
+        self.bundle = fault.bundle
         self.true_max = -math.inf
 
     def frame(self) -> list[float]:
-        f = self.rig.frame()
-        _, _, _, T1, T2, _ = self.rig.ground_truth()
-        f[self.index] = self.sensor.read(f[0], f[self.index], (T1, T2)[self.index - 2])
-        self.true_max = max(self.true_max, T1, T2)
-        return f
+        f = DeviceSample.from_array(self.rig.frame())
+        truth = GroundTruth.from_array(self.rig.ground_truth())
+        ir = f'ir_{self.bundle}'
+        T = (truth.T1, truth.T2)[self.bundle - 1]
+        f = replace(f, **{ir: self.sensor.read(f.t, getattr(f, ir), T)})
+        self.true_max = max(self.true_max, truth.T1, truth.T2)
+        return f.to_array()
 
     def apply(self, duty) -> None:
         self.rig.apply(duty)
-        _, _, _, T1, T2, _ = self.rig.ground_truth()
-        self.true_max = max(self.true_max, T1, T2)
+        truth = GroundTruth.from_array(self.rig.ground_truth())
+        self.true_max = max(self.true_max, truth.T1, truth.T2)

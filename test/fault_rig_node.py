@@ -23,6 +23,7 @@ import rclpy  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from scp_ros.config.loader import load_config  # noqa: E402
+from scp_ros.layouts import DeviceSample, Duties, GroundTruth  # noqa: E402
 from scp_ros.nodes.common import SENSOR_QOS, STREAM_PUB_QOS  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
@@ -50,7 +51,7 @@ class FaultRigNode(Node):
         self.create_timer(self.config.sample_time, self._tick)
 
     def _on_pwm(self, msg) -> None:
-        self.duty = [float(x) for x in msg.data]
+        self.duty = Duties.from_array(msg.data, 'device/pwm').to_array()
         self.t_duty = time.monotonic()
 
     def _tick(self) -> None:
@@ -63,11 +64,11 @@ class FaultRigNode(Node):
         fresh = self.t_duty is not None and now - self.t_duty <= DEVICE_TIMEOUT
         duty = self.duty if fresh else [0.0, 0.0]
         self.rig.apply(duty)
-        frame = self.rig.frame()
-        _, theta, _, T1, T2, _ = self.rig.rig.ground_truth()
-        self.truth.write(f'{frame[0]:.3f},{theta:.6f},{T1:.4f},{T2:.4f},'
+        frame = DeviceSample.from_array(self.rig.frame())
+        truth = GroundTruth.from_array(self.rig.rig.ground_truth())
+        self.truth.write(f'{frame.t:.3f},{truth.theta:.6f},{truth.T1:.4f},{truth.T2:.4f},'
                          f'{duty[0]:.5f},{duty[1]:.5f}\n')
-        self.msg.data = [float(x) for x in frame]
+        self.msg.data = frame.to_array()
         self.pub.publish(self.msg)
 
 

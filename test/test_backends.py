@@ -26,6 +26,7 @@ import pytest
 
 from scp_ros.cli.plot import read_bag
 from scp_ros.experiments.metrics import RunLog
+from scp_ros.layouts import GroundTruth
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAINS = range(1, 10)
@@ -60,7 +61,7 @@ def assert_own_graph_only(folder: Path) -> None:
     (``firmware.hold_timeout``) before the host's answer.
     """
     topics, values = read_bag(folder / 'run')
-    t = np.array([m.data[0] for m in topics['sim/ground_truth']])
+    t = GroundTruth.columns([m.data for m in topics['sim/ground_truth']])['t']
     steps = np.round(np.diff(t) * values['sample_rate']).astype(int)
     assert np.all(steps == 1), \
         f'sim/ground_truth stamps out of sequence: {t[1:][steps != 1][:5]} ...'

@@ -7,6 +7,7 @@ ROS domain (10-49), localhost only.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 import os
 import subprocess
@@ -15,6 +16,7 @@ import time
 from graph_util import CONFIG, lockstep_run, node_command, ros_env
 import numpy as np
 import pytest
+from scp_ros.layouts import ControllerState, DeviceSample, Duties, GroundTruth
 from scp_ros.units import DEG
 import yaml
 
@@ -35,10 +37,9 @@ def _payload(topic: str, msg) -> list[float]:
         return [msg.header.stamp.sec, msg.header.stamp.nanosec, msg.temperature, msg.variance]
     if topic == 'clock':
         return [msg.clock.sec, msg.clock.nanosec]
-    data = list(msg.data)
-    if topic == 'controller/state':
-        del data[6]            # solve time: measured on the wall clock
-    return data
+    if topic == ControllerState.TOPIC:    # solve time: measured on the wall clock
+        return replace(ControllerState.from_array(msg.data), solve_time=0.0).to_array()
+    return list(msg.data)
 
 
 def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
@@ -124,13 +125,13 @@ def test_two_namespaces_run_side_by_side_without_crosstalk(graph, tmp_path):
         # Exactly one joint's stream in each namespace: no doubled samples, no foreign stamps.
         for topic in ('joint_states', 'device/sample', 'bundle_1/temperature'):
             assert len(topics[topic]) == n, topic
-        stamps = [m.data[0] for m in topics['device/sample']]
+        stamps = [DeviceSample.from_array(m.data).t for m in topics['device/sample']]
         assert stamps == sorted(stamps) and len(set(stamps)) == n
-        state = np.array([m.data for m in topics['controller/state']])
-        refs = state[state[:, 7] == 0, 1]
+        state = ControllerState.columns([m.data for m in topics['controller/state']])
+        refs = state['theta_ref'][state['status_code'] == 0]
         assert refs.size > 100
         np.testing.assert_allclose(refs[-100:], angle * DEG)
-        final[ns] = topics['sim/ground_truth'][-1].data[1]
+        final[ns] = GroundTruth.from_array(topics['sim/ground_truth'][-1].data).theta
     assert final['/joint_a'] < final['/joint_b']
 
 
@@ -253,10 +254,10 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
             )
         _spin(rclpy, node, 15.0, until=counted)
         assert len(state) > n_before + 20, 'the loop kept running'
-        refs = np.array(state[n_before:])[:, 1]
+        refs = ControllerState.columns(state[n_before:])['theta_ref']
         np.testing.assert_allclose(refs[np.isfinite(refs)], 5 * DEG)
-        duties = np.array(pwm)
-        assert duties.shape[1] == 2 and np.all(np.isfinite(duties))
+        duties = np.array([Duties.from_array(d, 'device/pwm').to_array() for d in pwm])
+        assert np.all(np.isfinite(duties))
         assert np.all((duties >= 0.0) & (duties <= 1.0))
         c = _diag_values(diags, f'{ns}/mpc_controller')
         assert int(c['rejected_setpoints']) >= 5, c
@@ -367,7 +368,7 @@ def test_wall_clock_run_keeps_the_25_hz_loop(graph, tmp_path):
     time.sleep(1.5)
     g.stop()
     topics, _ = read_bag(bag)
-    stamps = np.array([m.data[0] for m in topics['device/sample']])
+    stamps = DeviceSample.columns([m.data for m in topics['device/sample']])['t']
     assert stamps.size == 500
     diag = _diag_values(topics['diagnostics'], '/scp/mpc_controller')
     assert int(diag['steps']) >= 495, diag

@@ -7,6 +7,7 @@ import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.config.schema import defaults
 from scp_ros.config.spec import ParamError
+from scp_ros.layouts import DeviceSample, GroundTruth
 from scp_ros.safety.layer import ERROR, OK, SafetyLayer, WARN
 from scp_ros.sim.rig import SimulatedRig
 
@@ -34,12 +35,12 @@ def rogue_run(config, seconds=120.0, duty=(1.0, 1.0)):
     true_max = -math.inf
     n = int(round(seconds * config.values['sample_rate']))
     for _ in range(n):
-        t, _, ir1, ir2 = rig.frame()
-        layer.observe(ir1, ir2, t)
-        layer.command(list(duty), t)
-        rig.apply(layer.output(t))
-        _, _, _, T1, T2, _ = rig.ground_truth()
-        true_max = max(true_max, T1, T2)
+        frame = DeviceSample.from_array(rig.frame())
+        layer.observe(frame.ir_1, frame.ir_2, frame.t)
+        layer.command(list(duty), frame.t)
+        rig.apply(layer.output(frame.t))
+        truth = GroundTruth.from_array(rig.ground_truth())
+        true_max = max(true_max, truth.T1, truth.T2)
     return true_max, layer
 
 

@@ -19,6 +19,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from scp_ros.config.loader import load_config
+from scp_ros.layouts import GroundTruth
 from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS
 from scp_ros.sim.virtual_device import VirtualDevice
 from sensor_msgs.msg import JointState
@@ -146,7 +147,8 @@ def test_bridge_over_pty_survives_unplug_and_stops_heating_when_the_controller_d
 
     def record(frame, truth, duty):
         with lock:
-            ticks.append((time.monotonic(), duty.copy(), truth[3], truth[4]))
+            true = GroundTruth.from_array(truth)
+            ticks.append((time.monotonic(), duty.copy(), true.T1, true.T2))
 
     device = VirtualDevice(config, link=link, on_sample=record)
     device.start()
@@ -314,13 +316,13 @@ def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factor
         probe = probe_factory(DOMAIN_BASE + 2)
         answer_each_sample(probe, lambda t: [1.0, 1.0])
         probe.node.create_subscription(
-            Float64MultiArray, 'sim/ground_truth', lambda msg: truth.append(list(msg.data)),
-            SENSOR_QOS)
+            Float64MultiArray, 'sim/ground_truth',
+            lambda msg: truth.append(GroundTruth.from_array(msg.data)), SENSOR_QOS)
         probe.spin(60.0, until=lambda: sim.proc.poll() is not None)
     finally:
         codes = sim.stop(), bridge.stop()
     assert codes == (0, 0), sim.log.read_text() + bridge.log.read_text()
     assert 'virtual serial device (protocol v2) at' in sim.log.read_text()
-    assert [row[0] for row in truth] == pytest.approx([0.04 * k for k in range(50)])
-    assert truth[-1][3] > 30.0  # the rogue command heated, capped by the bridge's safety layer
+    assert [row.t for row in truth] == pytest.approx([0.04 * k for k in range(50)])
+    assert truth[-1].T1 > 30.0  # the rogue command heated, capped by the bridge's safety layer
     assert not os.path.exists(link)  # the device closed its pty on shutdown

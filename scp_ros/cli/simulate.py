@@ -18,6 +18,7 @@ from ..config.loader import load_config
 from ..config.spec import ParamError
 from ..control.model import angle_from_temperature_difference
 from ..hardware.bridge import SampleProcessor
+from ..layouts import GroundTruth
 from ..sim.rig import SimulatedRig
 
 
@@ -38,9 +39,9 @@ def run(config_path: str | None, duration: float, out: Path) -> dict:
     rows = []
     for _ in range(int(round(duration / rig.Ts))):
         s = proc.process(rig.frame())
-        truth = rig.ground_truth()
+        truth = GroundTruth.from_array(rig.ground_truth())
         duty = duty_profile(s.t, duty_max)
-        rows.append([s.t, s.theta, s.thetadot, s.T1, s.T2, truth[1], truth[3], truth[4], *duty])
+        rows.append([s.t, s.theta, s.thetadot, s.T1, s.T2, truth.theta, truth.T1, truth.T2, *duty])
         rig.apply(duty)
     data = np.array(rows)
     out.mkdir(parents=True, exist_ok=True)
