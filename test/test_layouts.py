@@ -125,3 +125,19 @@ def test_a_schedule_with_a_data_offset_is_rejected():
     s = _schedule()
     with pytest.raises(LayoutError, match='data_offset 1'):
         Schedule.from_array(s.dims(), [0.0] + s.to_array(), data_offset=1)
+
+
+def test_the_graph_docs_list_the_layouts_of_the_code():
+    """docs/graph.md's layout tables are the code's field_table(), field by field."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / 'docs' / 'graph.md').read_text()
+    documented = text.split('<!-- layouts:begin -->\n')[1].split('<!-- layouts:end -->')[0]
+    topics = {Duties: '`pwm_cmd`, `device/pwm`'}
+    blocks = []
+    for layout in ARRAY_LAYOUTS:
+        rows = [f'| {i} | `{name}` | {unit} | {meaning} |'
+                for i, (name, unit, meaning) in enumerate(layout.field_table())]
+        blocks.append('\n'.join([
+            f"{topics.get(layout, f'`{layout.TOPIC}`')} (`{layout.__name__}`)", '',
+            '| # | field | unit | meaning |', '|---|---|---|---|', *rows]) + '\n')
+    assert documented == '\n'.join(blocks)
