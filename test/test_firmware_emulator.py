@@ -16,6 +16,7 @@ import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.config.spec import ParamError
 from scp_ros.hardware import protocol as p
+from scp_ros.layouts import GroundTruth
 from scp_ros.sim.firmware_rig import build, FirmwareRig
 import serial
 
@@ -291,7 +292,7 @@ def test_the_firmware_counts_the_encoder_edges_of_the_true_angle(firmware, tmp_p
     pairs = []
 
     def on_sample(frame, truth, duty):
-        pairs.append((frame.counts, truth[1] * 2048 / (2 * math.pi)))
+        pairs.append((frame.counts, GroundTruth.from_array(truth).theta * 2048 / (2 * math.pi)))
 
     with FirmwareRig(load_config(None), link=str(tmp_path / 'pty'), mode='lockstep', elf=str(elf),
                      emulator=str(emulator), hold_timeout=HOLD, on_sample=on_sample) as rig:

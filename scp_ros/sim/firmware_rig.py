@@ -29,7 +29,7 @@ executes until the AVR's next reset: only the hardware watchdog can end it).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 import socket
 import subprocess
@@ -44,6 +44,7 @@ from .daq import EmulatedDAQ, encoder_counts
 from .plant import TruthPlant
 from ..config.spec import ParamError, Spec
 from ..hardware import protocol
+from ..layouts import GroundTruth
 
 if TYPE_CHECKING:  # the config is built above this layer; only its type is used here
     from ..config.loader import JointConfig
@@ -381,9 +382,8 @@ class FirmwareRig:
                 return
             self.samples += 1
             if self.on_sample is not None:
-                truth = self.plant.ground_truth()
-                truth[0] = frame.t
-                self.on_sample(frame, truth, self.duty.copy())
+                truth = GroundTruth.from_array(self.plant.ground_truth())
+                self.on_sample(frame, replace(truth, t=frame.t).to_array(), self.duty.copy())
         self._reply('A\n')
 
     # -- what tests look at -----------------------------------------------------------------
