@@ -37,8 +37,9 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from scp_ros.layouts import ControllerState, Schedule
-    from scp_ros.nodes.common import COMMAND_QOS, SENSOR_QOS, to_stamp
     from scp_ros.nodes.messages import schedule_message
+    from scp_ros.nodes.qos import COMMAND_QOS, SENSOR_QOS
+    from scp_ros.nodes.stamps import to_stamp
 
     ns = '/rob'
     graph.start(
