@@ -144,7 +144,7 @@ def _label(kind: str) -> str:
     return f'time_s,{SCHEDULE_QUANTITIES[kind]}'
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)   # arrays: compare times and values explicitly
 class Schedule:
     """
     A time-tagged stiffness [N m/rad] or temperature-offset (T_s) [degC] schedule.
