@@ -1,13 +1,15 @@
 """
-``plot BAG [--out DIR]``: metrics and a paper-style figure of a bag the recorder wrote.
+``plot BAG [--out DIR] [--without-tde BAG2]``: metrics and a paper-style figure of a recorded run.
 
 A bag of the ROS graph (``recorder``) -> the offline runner's
 :class:`scp_ros.experiments.metrics.RunLog`, metrics.json and paper-style figure.
 
 Times are relative to the first sample. Rows are the samples of ``sim/ground_truth`` (true angle,
 temperatures, stiffness) joined on the sample time with ``controller/state`` (setpoint, sum
-target, stiffness command, powers, solve time); duties are the controller's (``pwm_cmd``),
-recovered from its powers with the model (stamped, so no pairing by arrival order is needed).
+target, stiffness command, powers, solve time, kappa), both read through their
+:mod:`scp_ros.layouts`, and built into the log by :meth:`RunLog.from_rows` as the offline runner
+does; duties are the controller's (``pwm_cmd``), recovered from its powers with the model
+(stamped, so no pairing by arrival order is needed).
 """
 
 from __future__ import annotations
@@ -17,13 +19,12 @@ import json
 from pathlib import Path
 import sys
 
-import numpy as np
 
 from ..config.schema import defaults
-from ..control.model import duty_from_power, ModelParams
-from ..experiments.metrics import compute_metrics, RunLog
+from ..experiments.metrics import compute_metrics, RunLog, tde_ablation_metrics
 from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
                                     ProfileError)
+from ..layouts import ControllerState, GroundTruth, LayoutError
 
 
 class BagError(ValueError):
@@ -61,37 +62,29 @@ def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> 
     ``recorder.profile``.
     """
     topics, v = read_bag(path)
-    truth = np.array([m.data for m in topics.get('sim/ground_truth', [])], dtype=float)
-    state = np.array([m.data for m in topics.get('controller/state', [])], dtype=float)
-    if truth.size == 0 or state.size == 0:
-        raise BagError(f'{path}: needs sim/ground_truth and controller/state messages')
+    truth = [m.data for m in topics.get(GroundTruth.TOPIC, [])]
+    state = [m.data for m in topics.get(ControllerState.TOPIC, [])]
+    if not truth or not state:
+        raise BagError(f'{path}: needs {GroundTruth.TOPIC} and {ControllerState.TOPIC} messages')
+    try:
+        truth_t = GroundTruth.columns(truth)['t']
+        state_t = ControllerState.columns(state)['t']
+    except LayoutError as exc:
+        raise BagError(f'{path}: {exc}') from None
     Ts = 1.0 / v['sample_rate']
-    t0 = truth[0, 0]            # 0 in lockstep; the start's ROS time in wall-clock runs
-    truth[:, 0] -= t0
-    state[:, 0] -= t0
+    t0 = truth_t[0]            # 0 in lockstep; the start's ROS time in wall-clock runs
     by_sample: dict[int, int] = {}
-    for i, row in enumerate(state):
-        by_sample.setdefault(int(round(row[0] / Ts)), i)     # the step, not a later zero command
-    rows = [(j, by_sample[int(round(t / Ts))]) for j, t in enumerate(truth[:, 0])
-            if int(round(t / Ts)) in by_sample]
+    for i, t in enumerate(state_t):
+        by_sample.setdefault(int(round((t - t0) / Ts)), i)   # the step, not a later zero command
+    rows = [(j, by_sample[int(round((t - t0) / Ts))]) for j, t in enumerate(truth_t)
+            if int(round((t - t0) / Ts)) in by_sample]
     if not rows:
         raise BagError(f'{path}: no controller step matches a ground-truth sample time')
-    ti, si = (np.array(x) for x in zip(*rows))
-    g, s = truth[ti], state[si]
-    duty = np.clip(duty_from_power(ModelParams.from_values(v), s[:, 4:6]), 0.0, 1.0)
     label = profile_name = v.get('recorder.profile') or ''
     if profile is None and profile_name in PAPER_EXPERIMENTS:
         profile = named_profile(profile_name)
-    length = float(g[-1, 0] - g[0, 0] + Ts)
-    windows = []
-    if profile is not None:
-        windows = [(a, min(b, length)) for a, b in profile.steady_windows() if a < length]
-    return RunLog(t=g[:, 0], theta=g[:, 1], theta_ref=s[:, 1], T1=g[:, 3], T2=g[:, 4],
-                  T_sum_target=s[:, 2], stiffness=g[:, 5], stiffness_cmd=s[:, 3], duty=duty,
-                  power=s[:, 4:6], solve_time_s=s[:, 6], name=name or label or Path(path).name,
-                  T_max=v['model.T_max'], T_amb=v['model.T_amb'], steady_windows=windows,
-                  solver=v['mpc.solver'], tde=bool(v['mpc.tde']), seed=int(v['plant.seed']),
-                  fallback_count=int(np.sum(s[:, 7] == 1)))
+    return RunLog.from_rows([truth[j] for j, _ in rows], [state[i] for _, i in rows], v,
+                            name=name or label or Path(path).name, profile=profile, t0=t0)
 
 
 def main(argv=None) -> int:
@@ -104,23 +97,35 @@ def main(argv=None) -> int:
         help='profile YAML for the steady-state windows '
         "(default: the recorded paper experiment's)",
     )
+    ap.add_argument('--without-tde', metavar='BAG2',
+                    help='tde_ablation: BAG is the run with TDE, BAG2 the one without; '
+                    'metrics.json combines both as `experiment tde_ablation` does')
     args = ap.parse_args(argv)
     try:
         profile = profile_from_yaml(args.profile_file) if args.profile_file else None
         log = runlog_from_bag(args.bag, args.name, profile)
+        without = (runlog_from_bag(args.without_tde, f'{log.name}_without_tde', profile)
+                   if args.without_tde else None)
     except (BagError, ProfileError) as exc:
         print(f'plot: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path(args.bag).resolve().parent
     out.mkdir(parents=True, exist_ok=True)
-    from ..experiments.plotting import plot_run
-    metrics = compute_metrics(log)
+    metrics = _write_run(log, out)
+    if without is not None:
+        metrics = tde_ablation_metrics(metrics, _write_run(without, out))
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
-    plot_run(log, out / f'{log.name}.png')
-    log.save_npz(out / f'{log.name}.npz')
     print(json.dumps(metrics, indent=2))
     print(f'plot: {out / "metrics.json"}, {out / (log.name + ".png")}', file=sys.stderr)
     return 0
+
+
+def _write_run(log: RunLog, out: Path) -> dict:
+    """Write the figure and the npz of one run into ``out``; return its metrics."""
+    from ..experiments.plotting import plot_run
+    plot_run(log, out / f'{log.name}.png')
+    log.save_npz(out / f'{log.name}.npz')
+    return compute_metrics(log)
 
 
 if __name__ == '__main__':
