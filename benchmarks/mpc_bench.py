@@ -20,7 +20,7 @@ from scp_ros.control.controller import JointController
 from scp_ros.control.joint_sample import JointSample
 from scp_ros.control.mpc import CondensedMPC, SOLVERS
 from scp_ros.experiments.profiles import Profile
-from scp_ros.experiments.runner import _ProfileSetpoints, run_profile
+from scp_ros.experiments.runner import ProfileSetpoints, run_profile
 from scp_ros.hardware.bridge import SampleProcessor
 from scp_ros.sim.rig import SimulatedRig
 
@@ -44,7 +44,7 @@ def record_closed_loop(config: JointConfig, profile: Profile, duration: float) -
     rig = SimulatedRig(config)
     proc = SampleProcessor.from_values(config.values)
     ctrl = JointController(config.values)
-    sp = _ProfileSetpoints(profile, ctrl, rig.Ts)
+    sp = ProfileSetpoints(profile, ctrl, rig.Ts, duration)
     samples, duties = [], []
     for _ in range(int(round(duration / rig.Ts))):
         s = proc.process(rig.frame())
@@ -76,7 +76,7 @@ def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls
     """Time ``controller.step`` (vector update + TDE + solve) over the recorded samples."""
     cfg = config.with_values(**overrides) if overrides else config
     ctrl = controller_cls(cfg.values)
-    sp = _ProfileSetpoints(profile, ctrl, cfg.sample_time)
+    sp = ProfileSetpoints(profile, ctrl, cfg.sample_time, rec.samples[-1].t + cfg.sample_time)
     step_s, solve_s, duties = [], [], []
     for s in rec.samples:
         sp.apply(s.t)

@@ -27,34 +27,13 @@ def test_run_is_repeatable_for_a_seed_and_differs_across_seeds():
     assert not np.array_equal(a.T1, c.T1)
 
 
-class RecordingSafety:
-    """Stands in for scp_ros.safety.SafetyLayer: halves every duty; records the calls."""
-
-    def __init__(self):
-        self.calls = []
-
-    def observe(self, T1, T2, now, theta=None):
-        self.calls.append(('observe', now))
-
-    def command(self, data, now):
-        self.calls.append(('command', now))
-        self.last = np.asarray(data)
-        return None
-
-    def output(self, now):
-        self.calls.append(('output', now))
-        return 0.5 * self.last
-
-    def pop_warnings(self):
-        return []
-
-
-def test_safety_layer_sits_between_controller_and_rig():
-    s = RecordingSafety()
-    r = run_profile(load_config(), named_profile('stiffness_hold'), safety=s, duration=2.0)
-    assert [c[0] for c in s.calls[:3]] == ['observe', 'command', 'output']
-    assert len(s.calls) == 3 * 50
-    assert np.max(r.log.duty) <= 0.5 * 75.0 * 3.4 / 900.0 + 1e-9
+def test_safety_layer_always_sits_between_controller_and_rig():
+    """The bridge's SafetyLayer with its own limits: a lower duty_max caps what reaches the rig."""
+    cfg = load_config(overrides={'safety.duty_max': 0.05})
+    r = run_profile(cfg, named_profile('stiffness_hold'), duration=4.0)
+    assert np.max(r.log.duty) <= 0.05
+    assert np.max(r.log.power) > 0.05 * 900.0 / 3.4      # the controller asked for more
+    assert any('safety:' in w and 'clamped' in w for w in r.warnings)
 
 
 def test_cli_tde_ablation_writes_metrics_and_figures(tmp_path, capsys):

@@ -43,7 +43,7 @@ def _payload(topic: str, msg) -> list[float]:
 
 def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
     from scp_ros.cli.plot import read_bag, runlog_from_bag
-    from scp_ros.experiments.runner import make_safety, run_profile
+    from scp_ros.experiments.runner import run_profile
     from scp_ros.experiments.metrics import compute_metrics
     from scp_ros.config.loader import load_config
     from scp_ros.experiments.profiles import named_profile
@@ -54,7 +54,7 @@ def test_lockstep_graph_matches_offline_runner_and_repeats(graph, tmp_path):
         lockstep_run(graph(domain), bag, name, duration, params={'plant.seed': seed})
 
     cfg = load_config(overrides={'plant.seed': seed})
-    offline = run_profile(cfg, named_profile(name), duration=duration, safety=make_safety(cfg))
+    offline = run_profile(cfg, named_profile(name), duration=duration)
     log = runlog_from_bag(bags[0])
     assert log.t.size == offline.log.t.size == int(duration * 25)
     np.testing.assert_allclose(log.t, offline.log.t, atol=1e-9)

@@ -171,7 +171,7 @@ def test_temperature_offset_stands_for_the_model_stiffness():
     c.set_temperature_offset(10.0)
     theta = np.array([0.09])
     s_nominal = float(c.sum_target(theta)[0])
-    k_cmd = c.stiffness_command(0.09)
+    k_cmd = c.target.stiffness_command(0.09)
     c.kappa_estimator.value = 1.5
     s = float(c.sum_target(theta)[0])
     m = c.model
@@ -194,7 +194,7 @@ def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
     s_model = c._clamped_sum(0.0, theta, d, [])
     c.kappa_estimator.value = 1.0
     s = c._clamped_sum(0.0, theta, d, [])
-    D = np.abs(c.temperature_difference_needed(theta, d))
+    D = np.abs(c.sum_limits.difference_needed(theta, d))
     hi = 2.0 * c._dT_max - D
     headroom = c.values['mpc.kappa_sum_headroom']
     assert np.all(s > s_model)

@@ -167,9 +167,10 @@ def test_stiffness_setpoint_maps_through_the_model_and_clamps_with_warning():
             or res.temperature_sum_target > target)  # raised by the load
     fr = mdl.feasible_range(m.replace(T_max=m.T_max - c.margin), 5 * DEG)
     w = c.set_stiffness(10.0)
-    assert w is not None and 'clamped' in w and c._stiffness == pytest.approx(fr.stiffness_max)
+    assert w is not None and 'clamped' in w
+    assert c.target.stiffness == pytest.approx(fr.stiffness_max)
     w = c.set_temperature_offset(-3.0)
-    assert w is not None and 'clamped' in w and c._T_s == 0.0
+    assert w is not None and 'clamped' in w and c.target.T_s == 0.0
     for bad in (0.0, -1.0, float('nan')):
         with pytest.raises(ValueError):
             c.set_stiffness(bad)
@@ -191,7 +192,7 @@ def test_paper_T_s_form_sum_target():
 def test_trajectory_is_interpolated_and_validated():
     c = JointController(values())
     c.set_trajectory([0.0, 1.0], [0.0, 0.1])
-    np.testing.assert_allclose(c.reference(np.array([0.5, 2.0])), [0.05, 0.1])
+    np.testing.assert_allclose(c.reference.angles(np.array([0.5, 2.0])), [0.05, 0.1])
     for times, pos in (
         ([0.0, 0.0], [1, 2]),
         ([0.0], [1.0, 2.0]),
@@ -221,7 +222,9 @@ def test_update_changes_weights_and_refuses_structural():
 def test_angle_converges_without_offset_on_the_nominal_plant():
     from scp_ros.experiments.runner import run_profile
     from scp_ros.experiments.profiles import constant
-    cfg = load_config(overrides={'plant.nominal': True})
+    # noise-free readings hold still like a stuck sensor: the safety layer's plausibility
+    # monitor (in the loop, as in the graph) would latch zero heating
+    cfg = load_config(overrides={'plant.nominal': True, 'safety.plausibility_check': False})
     r = run_profile(cfg, constant(6 * DEG, temperature_offset=10.0, duration=30.0))
     err = np.degrees(r.log.theta - r.log.theta_ref)
     assert abs(err[-1]) < 1e-3
@@ -292,7 +295,7 @@ def test_sum_clamp_warns_once_when_it_starts_then_again_after_release():
     c = JointController(values())
     c.set_angle(5 * DEG)
     c.set_temperature_offset(0.0)
-    c._T_s = 500.0   # past what any bundle can hold (set_temperature_offset would clamp it)
+    c.target.T_s = 500.0   # past what any bundle can hold (set_temperature_offset would clamp it)
     warned = [
         any(
             'temperature-sum target' in w
@@ -301,17 +304,17 @@ def test_sum_clamp_warns_once_when_it_starts_then_again_after_release():
         for k in range(5)
     ]
     assert warned == [True, False, False, False, False]
-    c._T_s = 5.0
+    c.target.T_s = 5.0
     assert not any(
         'temperature-sum target' in w
         for w in c.step(JointSample(0.2, 5 * DEG, 0.0, 40.0, 50.0)).warnings
     )
-    c._T_s = 500.0
+    c.target.T_s = 500.0
     quiet = c.step(JointSample(0.24, 5 * DEG, 0.0, 40.0, 50.0)).warnings  # within 10 s: throttled
     late = c.step(JointSample(12.0, 5 * DEG, 0.0, 40.0, 50.0)).warnings
-    c._T_s = 5.0
+    c.target.T_s = 5.0
     c.step(JointSample(12.04, 5 * DEG, 0.0, 40.0, 50.0))
-    c._T_s = 500.0
+    c.target.T_s = 500.0
     assert not any('temperature-sum target' in w for w in quiet)
     assert not any('temperature-sum target' in w for w in late)   # still clamped since 0.24 s
     again = c.step(JointSample(23.0, 5 * DEG, 0.0, 40.0, 50.0)).warnings

@@ -132,20 +132,20 @@ def test_controller_preview_starts_and_stops_mid_run():
         c.set_angle(0.001 * k, t)
         c.step(_sample(c, t))
     assert c.predicting
-    assert c._preview(np.array([20 * TS]))[0] > 0.0195
+    assert c.reference.angles(np.array([20 * TS]))[0] > 0.0195
     t = 20 * TS                               # a trajectory arrives: prediction off
     c.set_trajectory(t + HORIZON, np.full(HORIZON.shape, 0.05))
     c.step(_sample(c, t))
     assert not c.predicting
-    assert np.allclose(c._preview(t + HORIZON), 0.05)
+    assert np.allclose(c.reference.angles(t + HORIZON), 0.05)
     c.set_angle(0.07, 21 * TS)                # scalars again: starts from a flat hold
     assert c.predicting
-    assert np.allclose(c._preview(21 * TS + HORIZON), 0.07)
+    assert np.allclose(c.reference.angles(21 * TS + HORIZON), 0.07)
     c.update({'mpc.reference_prediction': False})   # switched off mid-run
     assert not c.predicting
     c.set_angle(0.08, 22 * TS)
     assert not c.predicting
-    assert np.allclose(c._preview(22 * TS + HORIZON), 0.08)
+    assert np.allclose(c.reference.angles(22 * TS + HORIZON), 0.08)
 
 
 def test_without_time_setpoints_are_held():

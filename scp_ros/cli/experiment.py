@@ -1,8 +1,8 @@
 """
 ``experiment NAME``: run the paper's experiments offline on the simulated rig.
 
-The rig is the truth plant, DAQ, bridge core and controller; each experiment writes
-metrics.json and a paper-style figure and prints a table.
+The rig is the truth plant, DAQ, bridge core, controller and the bridge's safety layer (as in
+the graph); each experiment writes metrics.json and a paper-style figure and prints a table.
 
     experiment all --out results            # the four experiments, default config, seed 0
     experiment composite_sine --seed 3 --solver osqp_direct
@@ -53,9 +53,6 @@ def main(argv=None) -> int:
     ap.add_argument('--out', default='results', help='output directory (DIR/NAME/...)')
     ap.add_argument('--duration', type=float,
                     help='cut each run to this many seconds (quick checks)')
-    ap.add_argument('--safety', action='store_true',
-                    help='put the bridge safety layer (scp_ros.safety) '
-                    'between controller and rig')
     ap.add_argument('--as-scalars', action='store_true', help='angle setpoints as one scalar per '
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
@@ -81,13 +78,6 @@ def main(argv=None) -> int:
     except ParamError as exc:
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
-    if args.safety:
-        try:
-            import scp_ros.safety  # noqa: F401
-        except ImportError:
-            print('experiment: --safety needs scp_ros.safety, which this tree does not have',
-                  file=sys.stderr)
-            return 2
     names = EXPERIMENTS if args.name == 'all' else (args.name,)
     if args.no_tde and 'tde_ablation' in names:
         print('experiment: note: tde_ablation runs with and without TDE regardless of --no-tde',
@@ -97,8 +87,7 @@ def main(argv=None) -> int:
     last_kappa = None
     for name in names:
         print(f'running {name} ...', file=sys.stderr, flush=True)
-        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration,
-                                progress=True,
+        result = run_experiment(name, cfg, duration=args.duration, progress=True,
                                 scalars=args.as_scalars)
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)

@@ -5,13 +5,16 @@ The step is MPC + TDE + thermal limits + fallback. Plain Python; the ``mpc_contr
 and the offline runner both call it.
 
 Per sample: the measured temperatures pass a model-based observer (gain 1: unchanged), the state
-``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the references are previewed over the
-horizon, the first move is bounded by eq. 10 on the observed temperatures (never below the reading
-minus ``mpc.observer_reading_tolerance``; a raw reading above T_max cuts that bundle's heating at
-once) and every move by ``[0, max_power]``, the QP of :mod:`scp_ros.control.mpc` is solved, and the
-first power is converted to duty. The TDE and observer estimates are bounded by what the physics
-allows (:mod:`scp_ros.control.estimator_bounds`): beyond it that estimator resets and the step says
-so in its warnings (``tde_resets`` / ``observer_resets`` count). A failed or inaccurate solve falls
+``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the reference gives the angles over the
+horizon at the sample's time and the schedule's T_s / stiffness (:mod:`scp_ros.control.reference`;
+setpoints are checked by :mod:`scp_ros.control.setpoints`), the sum target is clipped to what the
+bundles can hold (:mod:`scp_ros.control.feasibility`), the first move is bounded by eq. 10 on the
+observed temperatures (never below the reading minus ``mpc.observer_reading_tolerance``; a raw
+reading above T_max cuts that bundle's heating at once) and every move by ``[0, max_power]``, the
+QP of :mod:`scp_ros.control.mpc` is solved, and the first power is converted to duty. The TDE and
+observer estimates are bounded by what the physics allows
+(:mod:`scp_ros.control.estimator_bounds`): beyond it that estimator resets and the step says so
+in its warnings (``tde_resets`` / ``observer_resets`` count). A failed or inaccurate solve falls
 back to the previous plan shifted by one sample and clipped to the current bounds (zero heating if
 there is none); bad numbers in the sample give zero heating. Nothing here raises during
 :meth:`JointController.step`.
@@ -25,15 +28,20 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import model as mdl
+from . import setpoints
 from .estimator_bounds import observer_bound, tde_bounds
+from .feasibility import first_move_bounds, kappa_headroom, MarginLimits, SumLimits
 from .joint_sample import JointSample
 from .kappa_estimator import KAPPA, KappaEstimator, KappaSettings
 from .model import MODEL, ModelParams
 from .mpc import CondensedMPC, MPC, Weights
+from .reference import Reference
 from .reference_predictor import PREDICTION, ReferencePredictor
+from .setpoints import Schedule, Trajectory
+from .sum_target import SumTarget
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
-from .thermal_limits import power_bounds_pair
+from .warning_throttle import WarningThrottle
 from ..config.spec import check_against, COMMON, defaults_of
 
 # the sections the controller reads: the top level, model.* and mpc.* (with kappa and prediction)
@@ -64,35 +72,6 @@ class StepResult:
     kappa_std: float = float('nan')      # its standard deviation (inf: no fit yet)
 
 
-class _Reference:
-    """Angle reference: a constant or a trajectory (linear interpolation, held at the ends)."""
-
-    def __init__(self):
-        self.times = np.array([0.0])
-        self.values = np.array([0.0])
-
-    def set_constant(self, theta: float) -> None:
-        self.times = np.array([0.0])
-        self.values = np.array([float(theta)])
-
-    def set_trajectory(self, times: np.ndarray, values: np.ndarray) -> None:
-        self.times = times
-        self.values = values
-
-    def __call__(self, t) -> np.ndarray:
-        return np.interp(t, self.times, self.values)
-
-
-def _finite(x: float, what: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f'{what}: {x!r} is not a number') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{what}: {x!r} is not finite')
-    return v
-
-
 class JointController:
     """MPC + TDE position-stiffness controller (see the module docstring)."""
 
@@ -108,24 +87,21 @@ class JointController:
         self.mpc = CondensedMPC(self.dm, self.N, self._weights(v), v['mpc.solver'],
                                 v['mpc.horizon_temperature_limit'], v['mpc.solver_tolerance'])
         self.solver = self.mpc.backend.name
-        M = np.linalg.inv(np.eye(4) - self.dm.A)
-        self._m_mech = M[0, :2].copy()
+        self.sum_limits = SumLimits(self.dm, self.K)
         self._no_disturbance = np.zeros(4)
-        self._g_ss = float(M[0, 3] / M[3, 3])
         self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
         self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
                                             v['mpc.temperature_observer_gain'])
         self._set_estimator_bounds()
-        self.reference = _Reference()
         self.kappa_estimator = KappaEstimator(self.model, self.Ts, KappaSettings.from_values(v))
         self.predictor = ReferencePredictor.from_values(v)
-        self._predicting = False    # scalar setpoints with their times: preview extrapolated
-        self._limited: tuple[float, ModelParams, float] | None = None
-        self._preview_offsets = self.Ts * np.arange(self.N + 1)   # now, then the horizon
+        self.reference = Reference(self.Ts * np.arange(self.N + 1), self.predictor)
+        self.target = SumTarget(self.model, self.K)
+        self.limits = MarginLimits(self.model)
         self._lb0 = np.zeros(2 * self.N)
         self._ub0 = np.full(2 * self.N, self.p_max)
-        self._stiffness: float | None = None
-        self._T_s: float = 0.0
+        self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
+                           'sum': WarningThrottle(10.0)}
         self.fallback_count = 0
         self.step_count = 0
         self.invalid_count = 0
@@ -164,7 +140,7 @@ class JointController:
         self.predictor.configure(v['mpc.reference_history'], v['mpc.reference_max_acceleration'],
                                  v['mpc.reference_step'], v['mpc.reference_stale'])
         if not v['mpc.reference_prediction']:
-            self._stop_predicting()
+            self.reference.stop_predicting()
         self._set_estimator_bounds()
 
     def _set_estimator_bounds(self) -> None:
@@ -188,118 +164,73 @@ class JointController:
 
     @property
     def _limited_model(self) -> ModelParams:
-        """
-        Return the model with ``T_max - margin``.
-
-        It is cached per margin: the step uses it every sample.
-        """
-        margin = self.margin
-        if self._limited is None or self._limited[0] != margin:
-            lim = self.model.replace(T_max=max(self.model.T_max - margin, self.model.T_amb + 1e-6))
-            self._limited = (margin, lim, mdl.max_temperature_rise(lim))
-        return self._limited[1]
+        """Return the model with ``T_max - margin``."""
+        return self.limits.at(self.margin)[0]
 
     @property
     def _dT_max(self) -> float:
         """Largest temperature rise [degC] a bundle may have below ``T_max - margin``."""
-        self._limited_model  # noqa: B018 - refreshes the cache
-        return self._limited[2]
+        return self.limits.at(self.margin)[1]
 
     # --- setpoints ----------------------------------------------------------------------------
     def set_angle(self, theta: float, t: float | None = None) -> None:
         """
-        Set a scalar angle setpoint [rad].
+        Set a scalar angle setpoint [rad]; it replaces a trajectory.
 
         With its arrival time ``t`` [s] and ``mpc.reference_prediction`` the preview is
         extrapolated from the recent setpoints (:mod:`scp_ros.control.reference_predictor`);
         otherwise it is held flat.
         """
-        theta = _finite(theta, 'angle setpoint [rad]')
-        self.reference.set_constant(theta)
+        theta = setpoints.angle(theta)
         if t is not None and self.values['mpc.reference_prediction']:
-            self.predictor.add(_finite(t, 'angle setpoint time [s]'), theta)
-            self._predicting = True
+            self.reference.set_angle(theta, setpoints.finite(t, 'angle setpoint time [s]'))
         else:
-            self._stop_predicting()
+            self.reference.set_angle(theta)
 
     @property
     def predicting(self) -> bool:
         """Tell whether the preview is extrapolated from scalar setpoints now."""
-        return self._predicting
-
-    def _stop_predicting(self) -> None:
-        if self._predicting:
-            self.predictor.reset()
-        self._predicting = False
-
-    def _preview(self, times: np.ndarray) -> np.ndarray:
-        """Return the angle reference [rad] at ``times``: extrapolated scalars or the reference."""
-        if self._predicting:
-            return self.predictor.predict(times)
-        return self.reference(times)
+        return self.reference.predicting
 
     def set_trajectory(self, times: Sequence[float], positions: Sequence[float],
-                       validate: bool = True) -> None:
+                       schedule: Schedule | None = None) -> None:
         """
-        Set the angle reference [rad] at ``times`` [s] (linear in between, held at the ends).
+        Follow the angles ``positions`` [rad] at absolute ``times`` [s], and ``schedule``.
 
-        ``validate=False`` skips the checks for data the caller built from an already validated
-        trajectory (the node's per-step horizon window).
+        Each step takes the window of its sample time over the horizon
+        (:class:`~scp_ros.control.reference.Reference`). A bad trajectory or schedule raises
+        ValueError and nothing changes; without ``schedule`` the current T_s / stiffness stays.
         """
-        t = np.asarray(times, dtype=float)
-        p = np.asarray(positions, dtype=float)
-        self._stop_predicting()
-        if not validate:
-            self.reference.set_trajectory(t, p)
-            return
-        if t.ndim != 1 or p.shape != t.shape or t.size == 0:
-            raise ValueError(f'trajectory: times ({t.shape}) and positions ({p.shape}) must be '
-                             'non-empty 1-D sequences of equal length')
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
-            raise ValueError('trajectory: times and positions must be finite')
-        if np.any(np.diff(t) <= 0.0):
-            raise ValueError('trajectory: times must be strictly increasing')
-        self.reference.set_trajectory(t, p)
+        trajectory = Trajectory(times, positions)
+        if schedule is not None:
+            self.target.check(schedule.kind)
+        self.reference.set_trajectory(trajectory)
+        if schedule is not None:
+            self.reference.schedule = schedule
 
-    def _theta_for_range(self) -> float:
-        return float(np.max(np.abs(self.reference.values)))
+    def set_schedule(self, schedule: Schedule) -> None:
+        """Follow ``schedule`` (T_s or stiffness at absolute times) from the next step on."""
+        self.target.check(schedule.kind)
+        self.reference.schedule = schedule
 
     def set_stiffness(self, stiffness: float) -> str | None:
-        """Joint stiffness setpoint [N m/rad] -> temperature-sum target via the model."""
-        k = _finite(stiffness, 'stiffness setpoint [N m/rad]')
-        if k <= 0.0:
-            raise ValueError(f'stiffness setpoint [N m/rad]: {k!r} must be positive')
-        if self.model.kappa == 0.0:
-            raise ValueError('stiffness setpoint: model.kappa is 0, so the temperature sum does '
-                             'not set the joint stiffness; use a temperature offset (T_s) instead')
-        fr = mdl.feasible_range(self._limited_model, self._theta_for_range())
-        warning = None
-        if math.isfinite(fr.stiffness_min) and not (fr.stiffness_min <= k <= fr.stiffness_max):
-            k_c = min(max(k, fr.stiffness_min), fr.stiffness_max)
-            warning = (f'stiffness setpoint {k:.4g} N m/rad is outside the reachable range '
-                       f'[{fr.stiffness_min:.4g}, {fr.stiffness_max:.4g}] N m/rad at '
-                       f'{math.degrees(self._theta_for_range()):.2f} deg within T_max - margin = '
-                       f'{self._limited_model.T_max:.1f} degC; clamped to {k_c:.4g} N m/rad')
-            k = k_c
-        self._stiffness = k
-        return warning
+        """
+        Set a joint stiffness setpoint [N m/rad]; it replaces a schedule.
+
+        The model maps it to the temperature-sum target. Beyond the reachable range it is
+        clamped; the warning saying so is returned.
+        """
+        k = setpoints.stiffness(stiffness)
+        self.target.check('stiffness')
+        self.reference.schedule = None
+        return self.target.take('stiffness', k, self._limited_model, self.reference.largest_angle)
 
     def set_temperature_offset(self, T_s: float) -> str | None:
-        """Set the paper's ``T_s`` [degC]: sum target ``K |theta_d| + T_s``."""
-        T_s = _finite(T_s, 'temperature offset T_s [degC]')
-        fr = mdl.feasible_range(self._limited_model, self._theta_for_range())
-        warning = None
-        hi = fr.sum_max - fr.sum_min if math.isfinite(fr.sum_max) else 0.0
-        if not (0.0 <= T_s <= hi):
-            T_c = min(max(T_s, 0.0), max(hi, 0.0))
-            warning = (f'temperature offset T_s = {T_s:.3g} degC is outside the reachable range '
-                       f'[0, {hi:.3g}] degC at {math.degrees(self._theta_for_range()):.2f} deg '
-                       f'within T_max - margin = {self._limited_model.T_max:.1f} degC; clamped to '
-                       f'{T_c:.3g} degC')
-            T_s = T_c
-        self._T_s = T_s
-        self._stiffness = None
-        return warning
+        """Set the paper's ``T_s`` [degC] (sum target ``K |theta_d| + T_s``); as set_stiffness."""
+        T_s = setpoints.finite(T_s, 'temperature offset T_s [degC]')
+        self.reference.schedule = None
+        return self.target.take('temperature_offset', T_s, self._limited_model,
+                                self.reference.largest_angle)
 
     @property
     def kappa(self) -> float:
@@ -314,39 +245,8 @@ class JointController:
         return self.model.kappa
 
     def sum_target(self, theta_ref: np.ndarray, kappa: float | None = None) -> np.ndarray:
-        """
-        Temperature-sum target [degC above ambient] at each preview angle.
-
-        The stiffening is ``kappa`` (default :attr:`kappa`). A ``T_s`` stands for the stiffness the
-        model gives its sum; with a kappa estimate the sum is rescaled so that stiffness is
-        reached: ``S' = S model.kappa / kappa``.
-        """
-        kappa = self.kappa if kappa is None else kappa
-        if self._stiffness is not None:
-            s = np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
-                self.model.replace(kappa=kappa), self._stiffness))
-        else:
-            s = (self.K * np.abs(theta_ref) + self._T_s) * (self.model.kappa / kappa)
-        return s
-
-    def _kappa_headroom(self, theta_ref: np.ndarray, s: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """
-        Keep a sum the kappa estimate raised below the most the bundles hold, with headroom.
-
-        Such a sum stays ``mpc.kappa_sum_headroom`` below the most the bundles hold (``hi``), so
-        the angle loop keeps room to heat one bundle while the other cools; the model's target
-        itself is untouched.
-        """
-        if self.kappa == self.model.kappa:
-            return s
-        s_model = self.sum_target(theta_ref, self.model.kappa)
-        cap = np.maximum(s_model, hi - float(self.values['mpc.kappa_sum_headroom']))
-        return np.where(s > s_model, np.minimum(s, cap), s)
-
-    def stiffness_command(self, theta_ref: float) -> float:
-        if self._stiffness is not None:
-            return self._stiffness
-        return mdl.joint_stiffness(self.model, self.K * abs(theta_ref) + self._T_s)
+        """Return the sum target [degC] at each angle; stiffening ``kappa`` (default kappa)."""
+        return self.target.at(theta_ref, self.kappa if kappa is None else kappa)
 
     # --- running ------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -356,12 +256,11 @@ class JointController:
         self.u_prev = np.zeros(2)
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
-        self._sum_warned_at = -math.inf
-        self._hot_warned_at = -math.inf
-        self._angle_warned_at = -math.inf
+        for throttle in self._throttles.values():
+            throttle.reset()
 
     def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
-        theta_ref = float(self.reference(t)) if math.isfinite(t) else float('nan')
+        theta_ref = self.reference.setpoint_at(t) if math.isfinite(t) else float('nan')
         self.u_prev = np.zeros(2)
         self.plan = None
         self.tde.invalidate()
@@ -395,7 +294,11 @@ class JointController:
         m = self.model
         v = self.values
         use_tde = v['mpc.tde']
-        warnings: list[str] = []
+        refs = self.reference.window(t)    # before the schedule: its clamp looks at this window
+        schedule = self.reference.schedule
+        setpoint_warning = None if schedule is None else self.target.follow(
+            schedule, t, self._limited_model, self.reference.largest_angle)
+        warnings = [setpoint_warning] if setpoint_warning else []
         d_T = self.tde.estimate[2:] if use_tde else None
         observer_resets, tde_resets = self.observer.resets, self.tde.resets
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
@@ -410,27 +313,19 @@ class JointController:
             warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
         d = estimate if use_tde else self._no_disturbance
 
-        refs = self._preview(t + self._preview_offsets)
         theta_now, theta_ref = float(refs[0]), refs[1:]
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
 
-        # eq. 10 on the observed temperatures, never below the reading minus a noise tolerance;
-        # a raw reading above T_max itself cuts that bundle's heating at once
-        tol = v['mpc.observer_reading_tolerance']
         margin = self.margin
-        lower, upper, over = power_bounds_pair(m, self.Ts, max(m.T_amb + dT1, T1 - tol),
-                                               max(m.T_amb + dT2, T2 - tol), margin)
         readings = (T1, T2)
-        for i in (0, 1):
-            if readings[i] > m.T_max:
-                lower[i] = upper[i] = 0.0
-                over[i] = True
-        if (over[0] or over[1]) and t - self._hot_warned_at >= 5.0:
+        lower, upper, over = first_move_bounds(m, self.Ts, (m.T_amb + dT1, m.T_amb + dT2),
+                                               readings, v['mpc.observer_reading_tolerance'],
+                                               margin)
+        if (over[0] or over[1]) and self._throttles['hot'].due(t):
             hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
                             f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
             warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
                             'heating cut back to hold (repeats at most every 5 s)')
-            self._hot_warned_at = t
         lb = self._lb0.copy()
         ub = self._ub0.copy()
         lb[0], lb[1] = lower
@@ -458,18 +353,8 @@ class JointController:
         self.tde.applied(power)
         self._observer_input = power
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
-                          float(self.stiffness_command(theta_now)), theta_now, warnings,
+                          float(self.target.stiffness_command(theta_now)), theta_now, warnings,
                           self.kappa, self.kappa_estimator.std)
-
-    def temperature_difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """
-        ``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state.
-
-        The disturbance ``d`` is held: ``theta = M[0,:2] d[:2] + g (dT2 - dT1)``,
-        ``M = (I - A_d)^-1``.
-        """
-        m0, m1 = self._m_mech
-        return (theta_ref - (m0 * float(d[0]) + m1 * float(d[1]))) / self._g_ss
 
     def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
                      warnings: list[str]) -> np.ndarray:
@@ -477,30 +362,29 @@ class JointController:
         Sum target clipped to what the bundles can hold at each preview angle.
 
         It is at least the temperature difference the angle needs (with the estimated load when
-        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it. Warns when the next sample's target
-        starts being clamped (at most every 10 s).
+        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
+        kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. Warns when the next
+        sample's target starts being clamped (at most every 10 s).
         """
+        v = self.values
         s = self.sum_target(theta_ref)
         dT_max = self._dT_max
-        if self.values['mpc.load_aware_sum'] and self.values['mpc.tde']:
-            D = np.abs(self.temperature_difference_needed(theta_ref, d))
-        else:
-            D = np.abs(theta_ref) * self.K
-        if D[0] > dT_max and t - self._angle_warned_at >= 10.0:
+        load = d if v['mpc.load_aware_sum'] and v['mpc.tde'] else None
+        lo, hi = self.sum_limits.bounds(theta_ref, load, dT_max)
+        if lo[0] > dT_max and self._throttles['angle'].due(t):
             warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a '
-                            f'temperature difference of {D[0]:.1f} degC (with the estimated '
+                            f'temperature difference of {lo[0]:.1f} degC (with the estimated '
                             f'load), more than the {dT_max:.1f} degC a bundle may rise below '
                             'T_max - margin: not reachable, the joint is held as close as the '
                             'limits allow')
-            self._angle_warned_at = t
-        lo, hi = D, np.maximum(2.0 * dT_max - D, D)
-        s = self._kappa_headroom(theta_ref, s, hi)
+        if self.kappa != self.model.kappa:
+            s = kappa_headroom(s, self.sum_target(theta_ref, self.model.kappa), hi,
+                               float(v['mpc.kappa_sum_headroom']))
         clipped = np.minimum(np.maximum(s, lo), hi)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
-        if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:
+        if is_clamped and not self._sum_clamped and self._throttles['sum'].due(t):
             warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles '
                             f'can hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, '
                             f'with the estimated load); clamped to {clipped[0]:.2f} degC')
-            self._sum_warned_at = t
         self._sum_clamped = is_clamped
         return clipped

@@ -5,9 +5,9 @@ Each sample goes through:
 
     frame = rig.frame()                      # plant_sim: DAQ frame of the true state
     sample = processor.process(frame)        # sensor_bridge: calibration + velocity estimate
-    controller setpoints from the profile    # setpoint node: trajectory preview + T_s/stiffness
-    result = controller.step(sample)         # mpc_controller
-    duty = safety(result.duty)               # sensor_bridge safety layer (optional here)
+    (the profile as trajectory + schedule)   # setpoint node, once (scalars: one per sample)
+    result = controller.step(sample)         # mpc_controller: its reference windows the profile
+    duty = safety(result.duty)               # sensor_bridge: the same SafetyLayer
     rig.apply(duty)                          # plant_sim: hold duty for one sample
 
 ``tde_ablation`` adds the paper's disturbance
@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import sys
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
@@ -27,7 +27,9 @@ from .metrics import compute_metrics, RunLog
 from .profiles import named_profile, paper_disturbance, Profile
 from ..config.loader import JointConfig
 from ..control.controller import JointController
+from ..control.setpoints import Schedule
 from ..hardware.bridge import SampleProcessor
+from ..safety.layer import SafetyLayer
 from ..sim.rig import SimulatedRig
 
 EXPERIMENTS = ('stiffness_hold', 'angle_steps', 'composite_sine', 'tde_ablation')
@@ -40,51 +42,40 @@ class RunResult:
     warnings: list[str]
 
 
-class _ProfileSetpoints:
-    """What the ``setpoint`` node would publish for a profile, applied to a controller."""
+class ProfileSetpoints:
+    """
+    What the ``setpoint`` node publishes for a profile, handed to a controller.
 
-    def __init__(self, profile: Profile, controller: JointController, Ts: float,
+    The profile on the sample grid over ``length`` s and one horizon more, as the node's
+    ``setpoint/trajectory`` carries it: the angle as a trajectory and T_s / stiffness as a
+    schedule. With ``scalars`` (``setpoint --as-scalars``) the angle goes in as one scalar setpoint
+    per sample instead (:meth:`apply`); the schedule stays.
+    """
+
+    def __init__(self, profile: Profile, controller: JointController, Ts: float, length: float,
                  scalars: bool = False):
         self.profile = profile
-        self.scalars = scalars   # the angle as one scalar per sample (setpoint --as-scalars)
         self.controller = controller
-        self.Ts = Ts
-        self.n_preview = controller.N + 1
-        self._last: tuple[str, float] | None = None
+        self.scalars = scalars
+        times = Ts * np.arange(int(round(length / Ts)) + controller.N + 1)
+        kind = ('stiffness' if profile.stiffness is not None else
+                'temperature_offset' if profile.temperature_offset is not None else None)
+        schedule = None if kind is None else Schedule(kind, times, getattr(profile, kind)(times))
+        if scalars:
+            if schedule is not None:
+                controller.set_schedule(schedule)
+        else:
+            controller.set_trajectory(times, profile.angle(times), schedule)
 
-    def apply(self, t: float) -> str | None:
-        p, c = self.profile, self.controller
+    def apply(self, t: float) -> None:
+        """Give the controller the setpoints of the sample at ``t`` [s] (scalars only)."""
         if self.scalars:
-            c.set_angle(float(p.angle(t)), t)
-        else:
-            times = t + self.Ts * np.arange(self.n_preview)
-            c.set_trajectory(times, np.asarray(p.angle(times), dtype=float), validate=False)
-        if p.stiffness is not None:
-            key = ('stiffness', float(p.stiffness(t)))
-        elif p.temperature_offset is not None:
-            key = ('T_s', float(p.temperature_offset(t)))
-        else:
-            return None
-        if key == self._last:
-            return None
-        self._last = key
-        if key[0] == 'stiffness':
-            return c.set_stiffness(key[1])
-        return c.set_temperature_offset(key[1])
-
-
-def make_safety(config: JointConfig):
-    """Return the bridge's safety layer if this tree has one (scp_ros.safety), else None."""
-    try:
-        from ..safety.layer import SafetyLayer  # noqa: PLC0415 - optional module of another issue
-    except ImportError:
-        return None
-    return SafetyLayer(config.values)
+            self.controller.set_angle(float(self.profile.angle(t)), t)
 
 
 def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable | None = None,
-                safety: Any = None, duration: float | None = None, progress: bool = False,
-                label: str | None = None, scalars: bool = False) -> RunResult:
+                duration: float | None = None, progress: bool = False, label: str | None = None,
+                scalars: bool = False) -> RunResult:
     """
     Run ``profile`` in closed loop on the simulated rig (the graph's data path, see module doc).
 
@@ -93,9 +84,10 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
     rig = SimulatedRig(config)
     processor = SampleProcessor.from_values(config.values)
     controller = JointController(config.values)
-    setpoints = _ProfileSetpoints(profile, controller, rig.Ts, scalars)
-    m = controller.model
+    safety = SafetyLayer(config.values)
     length = profile.duration if duration is None else min(duration, profile.duration)
+    setpoints = ProfileSetpoints(profile, controller, rig.Ts, length, scalars)
+    m = controller.model
     n = int(round(length / rig.Ts))
     rows = np.full((n, 11), np.nan)
     kappa_log = np.full(n, np.nan)
@@ -108,19 +100,15 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
         truth = rig.ground_truth()
         t = float(frame[0])
         sample = processor.process(frame)
-        w = setpoints.apply(t)
-        if w:
-            warnings.append(f't={t:.2f}s: {w}')
+        setpoints.apply(t)
         res = controller.step(sample)
         warnings.extend(f't={t:.2f}s: {x}' for x in res.warnings)
-        duty = res.duty
-        if safety is not None:
-            safety.observe(sample.T1, sample.T2, t, sample.theta)
-            rejected = safety.command([float(duty[0]), float(duty[1])], t)
-            if rejected:
-                warnings.append(f't={t:.2f}s: safety rejected command: {rejected}')
-            duty = np.asarray(safety.output(t), dtype=float)
-            warnings.extend(f't={t:.2f}s: safety: {x}' for x in safety.pop_warnings())
+        safety.observe(sample.T1, sample.T2, t, sample.theta)
+        rejected = safety.command([float(res.duty[0]), float(res.duty[1])], t)
+        if rejected:
+            warnings.append(f't={t:.2f}s: safety rejected command: {rejected}')
+        duty = np.asarray(safety.output(t), dtype=float)
+        warnings.extend(f't={t:.2f}s: safety: {x}' for x in safety.pop_warnings())
         rig.apply(duty)
         if disturbance is not None:
             rig.plant.x = rig.plant.x + disturbance(t)
@@ -145,9 +133,8 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
     return RunResult(log, compute_metrics(log), warnings)
 
 
-def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
-                   duration: float | None = None, progress: bool = False,
-                   scalars: bool = False) -> dict:
+def run_experiment(name: str, config: JointConfig, *, duration: float | None = None,
+                   progress: bool = False, scalars: bool = False) -> dict:
     """
     Run one named experiment; return ``{'metrics': ..., 'runs': {label: RunResult}}``.
 
@@ -158,9 +145,8 @@ def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
     profile = named_profile(name)
 
     def one(cfg: JointConfig, label: str, disturbance=None) -> RunResult:
-        return run_profile(cfg, profile, disturbance=disturbance,
-                           safety=make_safety(cfg) if safety else None,
-                           duration=duration, progress=progress, label=label, scalars=scalars)
+        return run_profile(cfg, profile, disturbance=disturbance, duration=duration,
+                           progress=progress, label=label, scalars=scalars)
 
     if name != 'tde_ablation':
         r = one(config, name)

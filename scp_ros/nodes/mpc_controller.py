@@ -34,9 +34,7 @@ from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, Pac
 from ..control.controller import JointController, STATUS_CODES
 from ..control.joint_sample import JointSample
 from ..control.sample_clock import SampleClock
-
-MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
-SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
+from ..control.setpoints import MAX_ANGLE, Schedule, SCHEDULE_KINDS
 
 
 def _ns(stamp) -> int:
@@ -73,12 +71,6 @@ class MpcController(ManagedNode):
         self.last_t: float | None = None   # s, stamp of the newest joint_states sample
         self.estimator_resets = (0, 0)
         self.sample_clock = SampleClock(self.Ts, v['mpc_controller.max_sample_gap'])
-        # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
-        # its horizon window of it, exactly as the offline runner does.
-        self.trajectory: tuple[np.ndarray, np.ndarray] | None = None
-        self.preview_steps = np.zeros(1)
-        self.schedule: tuple[str, np.ndarray, np.ndarray] | None = None
-        self.schedule_value = None
         self.have_setpoint = False
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
@@ -124,8 +116,6 @@ class MpcController(ManagedNode):
         v = self.params.values
         self.controller = JointController(v)
         self._warm_up(v)
-        self.preview_steps = self.Ts * np.arange(self.controller.N + 1)
-        self.trajectory = self.schedule = self.schedule_value = None
         self.have_setpoint = False
 
     def cleanup(self) -> None:
@@ -163,16 +153,15 @@ class MpcController(ManagedNode):
         if self._unconfigured('setpoint/angle'):
             return
         theta = msg.data
-        if not math.isfinite(theta) or abs(theta) > MAX_ANGLE:
-            self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
-                         'previous setpoint kept')
-            return
         # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
         # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
         # (in lockstep the clock may not advance between two setpoints; samples do)
         t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns) * 1e-9
-        self.controller.set_angle(theta, t)
-        self.trajectory = None
+        try:
+            self.controller.set_angle(theta, t)
+        except ValueError as exc:
+            self._reject(f'setpoint/angle rejected: {exc}; previous setpoint kept')
+            return
         self.have_setpoint = True
         if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
             self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
@@ -181,28 +170,18 @@ class MpcController(ManagedNode):
     def _on_scalar(self, kind: str, value: float) -> None:
         if self._unconfigured(f'setpoint/{kind}'):
             return
-        try:
-            warning = self._apply_schedule_value(kind, value)
+        try:   # a scalar replaces the trajectory's schedule
+            warning = (self.controller.set_stiffness(value) if kind == 'stiffness'
+                       else self.controller.set_temperature_offset(value))
         except ValueError as exc:
             self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
             return
-        self.schedule = None   # a scalar replaces the trajectory's schedule
+        if warning:
+            self.get_logger().warn(warning, throttle_duration_sec=5.0)
         if self.last_scalar.get(kind) != value:
             self.get_logger().info(f'{kind} setpoint {value:g}'
                                    + (f' ({warning})' if warning else ''))
         self.last_scalar[kind] = value
-
-    def _apply_schedule_value(self, kind: str, value: float) -> str | None:
-        if kind == 'stiffness':
-            warning = self.controller.set_stiffness(value)
-        else:
-            if not math.isfinite(value):
-                raise ValueError('not a finite number')
-            warning = self.controller.set_temperature_offset(value)
-        self.schedule_value = (kind, value)
-        if warning:
-            self.get_logger().warn(warning, throttle_duration_sec=5.0)
-        return warning
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self._unconfigured('setpoint/trajectory'):
@@ -229,28 +208,17 @@ class MpcController(ManagedNode):
             for kind in SCHEDULE_KINDS:
                 name = f'{self.joint_name}/{kind}'
                 if name in names:
-                    values = cols[:, names.index(name)]
-                    if not np.all(np.isfinite(values)):
-                        raise ValueError(f"non-finite values in column '{name}'")
-                    if kind == 'stiffness':
-                        if not np.all(values > 0.0):
-                            raise ValueError(f"column '{name}' must be positive [N m/rad], got "
-                                             f'{float(np.min(values))!r}')
-                        if self.controller.model.kappa == 0.0:
-                            raise ValueError(f"column '{name}': model.kappa is 0, stiffness is "
-                                             'not set by the temperature sum')
-                    schedule = (kind, times, values)
+                    schedule = Schedule(kind, times, cols[:, names.index(name)])
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
                 raise ValueError(f"non-finite positions in column '{self.joint_name}'")
             if np.any(np.abs(angles) > MAX_ANGLE):
                 raise ValueError('positions beyond +-pi rad')
+            # each step takes its horizon's window of it, exactly as the offline runner does
+            self.controller.set_trajectory(times, angles, schedule)
         except ValueError as exc:
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
             return
-        self.trajectory = (times, angles)
-        if schedule is not None:
-            self.schedule = schedule
         self.have_setpoint = True
 
     # -- samples -------------------------------------------------------------------------------
@@ -343,20 +311,6 @@ class MpcController(ManagedNode):
                 T1, T2 = newest[0][1], newest[1][1]
                 age = t - min(newest[0][0], newest[1][0]) * 1e-9
                 stale_temps = age > self.params['mpc_controller.sensor_timeout']
-        if self.trajectory is not None:
-            times = t + self.preview_steps
-            self.controller.set_trajectory(times, np.interp(times, *self.trajectory),
-                                           validate=False)
-        if self.schedule is not None:
-            kind, times, values = self.schedule
-            value = float(np.interp(t, times, values))
-            if self.schedule_value != (kind, value):
-                try:
-                    self._apply_schedule_value(kind, value)
-                except ValueError as exc:
-                    self.schedule = None
-                    self._reject(f'setpoint/trajectory {kind} {value!r} at t = {t:.3f} s '
-                                 f'rejected: {exc}; schedule dropped, previous setpoint kept')
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '

@@ -1,0 +1,107 @@
+"""
+What the controller accepts as a setpoint: angles, trajectories and schedules, checked.
+
+Each check raises ValueError naming what is wrong (the nodes pass the text on as the reason a
+setpoint was rejected; the previous one is kept). Angles [rad] are finite and within
+``MAX_ANGLE`` (beyond half a turn is a mistake, not a target); times [s] are absolute (the
+sample clock), finite and strictly increasing; a stiffness [N m/rad] is positive, a temperature
+offset ``T_s`` [degC] finite. A trajectory or schedule is linear between its points and held at
+its ends.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+MAX_ANGLE = math.pi
+SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
+
+
+def finite(x: float, what: str) -> float:
+    """Return ``x`` as a float; raise ValueError naming ``what`` if it is not a finite number."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f'{what}: {x!r} is not a number') from None
+    if not math.isfinite(v):
+        raise ValueError(f'{what}: {x!r} is not finite')
+    return v
+
+
+def angle(theta: float) -> float:
+    """Return a scalar angle setpoint [rad], checked finite and within +-MAX_ANGLE."""
+    v = finite(theta, 'angle setpoint [rad]')
+    if abs(v) > MAX_ANGLE:
+        raise ValueError(f'angle setpoint {v!r} rad is beyond +-pi')
+    return v
+
+
+def stiffness(k: float) -> float:
+    """Return a scalar stiffness setpoint [N m/rad], checked finite and positive."""
+    v = finite(k, 'stiffness setpoint [N m/rad]')
+    if v <= 0.0:
+        raise ValueError(f'stiffness setpoint [N m/rad]: {v!r} must be positive')
+    return v
+
+
+def _times(times, values, what: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(times, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if t.ndim != 1 or v.shape != t.shape or t.size == 0:
+        raise ValueError(f'{what}: times ({t.shape}) and values ({v.shape}) must be non-empty '
+                         '1-D sequences of equal length')
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f'{what}: times must be finite')
+    if np.any(np.diff(t) <= 0.0):
+        raise ValueError(f'{what}: times must be strictly increasing')
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f'{what}: non-finite values')
+    return t, v
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Joint angles [rad] at absolute times [s], checked (module docstring)."""
+
+    times: np.ndarray
+    angles: np.ndarray
+
+    def __post_init__(self):
+        t, a = _times(self.times, self.angles, 'trajectory')
+        if np.any(np.abs(a) > MAX_ANGLE):
+            raise ValueError('trajectory: angles beyond +-pi rad')
+        object.__setattr__(self, 'times', t)
+        object.__setattr__(self, 'angles', a)
+
+    def at(self, times) -> np.ndarray:
+        """Return the angles [rad] at ``times`` [s]."""
+        return np.interp(times, self.times, self.angles)
+
+
+@dataclass(frozen=True, eq=False)
+class Schedule:
+    """
+    A temperature offset ``T_s`` [degC] or a stiffness [N m/rad] at absolute times [s].
+
+    ``kind`` is one of ``SCHEDULE_KINDS``; checked as the module docstring says.
+    """
+
+    kind: str
+    times: np.ndarray
+    values: np.ndarray
+
+    def __post_init__(self):
+        if self.kind not in SCHEDULE_KINDS:
+            raise ValueError(f"schedule kind '{self.kind}' is not one of {SCHEDULE_KINDS}")
+        t, v = _times(self.times, self.values, f'{self.kind} schedule')
+        if self.kind == 'stiffness' and not np.all(v > 0.0):
+            raise ValueError(f'stiffness schedule must be positive [N m/rad], got '
+                             f'{float(np.min(v))!r}')
+        object.__setattr__(self, 'times', t)
+        object.__setattr__(self, 'values', v)
+
+    def at(self, t: float) -> float:
+        """Return the scheduled value at ``t`` [s]."""
+        return float(np.interp(t, self.times, self.values))
