@@ -228,7 +228,7 @@ def test_device_clock_going_back_resets_pairing_and_estimators(controller):
     np.testing.assert_allclose(
         controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0
     )
-    assert controller.temps[0] and max(controller.temps[0]) < 1e9
+    assert controller.pairing.buffers[0] and max(controller.pairing.buffers[0]) < 1e9
 
 
 def test_sample_time_jump_ahead_resets_and_counts(controller):

@@ -31,10 +31,13 @@ from trajectory_msgs.msg import JointTrajectory
 from .common import (COMMAND_QOS, diagnostic_status, ERROR, ManagedNode, OK, PacedDiagnostics,
                      publish_diagnostics, ReadyReporter, SchemaParameters, STREAM_PUB_QOS,
                      StreamSubscription, WARN)
+from .step_timing import StepTiming
 from ..control.controller import JointController, STATUS_CODES
+from ..control.controller_status import status_values
 from ..control.joint_sample import JointSample
 from ..control.sample_clock import SampleClock
-from ..control.setpoints import MAX_ANGLE, Schedule, SCHEDULE_KINDS
+from ..control.sample_pairing import SamplePairing
+from ..control.setpoints import Schedule, SCHEDULE_KINDS
 
 
 def _ns(stamp) -> int:
@@ -61,8 +64,7 @@ class MpcController(ManagedNode):
         self.Ts = 1.0 / v['sample_rate']
         self.sim_time = self.get_parameter('use_sim_time').value
         self.joint_name = v['joint_name']
-        self.temps: list[dict[int, float]] = [{}, {}]   # stamp ns -> degC, newest few
-        self.newest_temp: list[tuple[int, float] | None] = [None, None]
+        self.pairing = SamplePairing()
         # stamp ns, theta, thetadot, rx
         self.pending: tuple[int, float, float, float] | None = None
         self.last_joint_rx = None
@@ -77,8 +79,8 @@ class MpcController(ManagedNode):
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
                          'fallbacks': 0, 'time_jumps': 0, 'other_joint_messages': 0,
                          'inactive_samples': 0}
-        self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
-                     'step_time_s': 0.0, 'max_step_time_s': 0.0}
+        self.last = {'status': 'waiting for samples'}
+        self.timing = StepTiming()
         self.error = ''
         self.stale = False
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
@@ -200,10 +202,6 @@ class MpcController(ManagedNode):
             cols = np.array([list(p.positions) for p in msg.points], dtype=float)
             if cols.shape != (len(msg.points), len(names)):
                 raise ValueError(f'every point needs {len(names)} positions')
-            if not np.all(np.isfinite(times)):
-                raise ValueError('non-finite times')
-            if np.any(np.diff(times) <= 0.0):
-                raise ValueError('time_from_start must be strictly increasing')
             schedule = None
             for kind in SCHEDULE_KINDS:
                 name = f'{self.joint_name}/{kind}'
@@ -212,9 +210,8 @@ class MpcController(ManagedNode):
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
                 raise ValueError(f"non-finite positions in column '{self.joint_name}'")
-            if np.any(np.abs(angles) > MAX_ANGLE):
-                raise ValueError('positions beyond +-pi rad')
-            # each step takes its horizon's window of it, exactly as the offline runner does
+            # checked (times increasing, angles within +-pi); each step takes its horizon's
+            # window of it, exactly as the offline runner does
             self.controller.set_trajectory(times, angles, schedule)
         except ValueError as exc:
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
@@ -223,20 +220,8 @@ class MpcController(ManagedNode):
 
     # -- samples -------------------------------------------------------------------------------
     def _on_temperature(self, i: int, msg: Temperature) -> None:
-        ns = _ns(msg.header.stamp)
-        buf = self.temps[i]
-        newest = self.newest_temp[i]
-        if newest is not None and ns <= newest[0]:
-            # one stream from one publisher arrives in order: its clock restarted (a device
-            # reboot) or a second source publishes; what the buffer holds is of another clock
-            buf.clear()
-            self.newest_temp[i] = None
-        buf[ns] = msg.temperature
-        if len(buf) > 20:
-            del buf[min(buf)]
-        if self.newest_temp[i] is None or ns >= self.newest_temp[i][0]:
-            self.newest_temp[i] = (ns, msg.temperature)
-        if self.pending is not None and all(self.pending[0] in b for b in self.temps):
+        self.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
+        if self.pending is not None and self.pairing.complete(self.pending[0]):
             self._step_pending()
 
     def _on_joint(self, msg: JointState) -> None:
@@ -267,7 +252,7 @@ class MpcController(ManagedNode):
         self.last_t = ns * 1e-9
         self.pending = (ns, theta, thetadot, rx)
         self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
-        if all(self.pending[0] in b for b in self.temps):
+        if self.pairing.complete(ns):
             self._step_pending()
         else:
             self.pairing_timer.reset()
@@ -279,11 +264,7 @@ class MpcController(ManagedNode):
         Temperatures stamped after this sample (the old clock) are dropped, the estimators reset.
         """
         self.counters['time_jumps'] += 1
-        for i, buf in enumerate(self.temps):
-            for stamp in [s for s in buf if s > ns]:
-                del buf[stamp]
-            if self.newest_temp[i] is not None and self.newest_temp[i][0] > ns:
-                self.newest_temp[i] = None
+        self.pairing.drop_after(ns)
         self.controller.reset()
         self.error = f'joint_states {why}: pairing buffers and estimators reset'
         self.get_logger().warn(self.error, throttle_duration_sec=1.0)
@@ -299,25 +280,17 @@ class MpcController(ManagedNode):
         self.pairing_timer.cancel()
         t = ns * 1e-9
         if paired:
-            T1, T2 = self.temps[0][ns], self.temps[1][ns]
-            stale_temps = False
+            (T1, T2), stale_temps = self.pairing.paired(ns), False
         else:
             self.counters['unpaired_samples'] += 1
-            newest = self.newest_temp
-            if newest[0] is None or newest[1] is None:
-                T1 = T2 = float('nan')
-                stale_temps = True
-            else:
-                T1, T2 = newest[0][1], newest[1][1]
-                age = t - min(newest[0][0], newest[1][0]) * 1e-9
-                stale_temps = age > self.params['mpc_controller.sensor_timeout']
+            T1, T2, stale_temps = self.pairing.newest_pair(
+                ns, self.params['mpc_controller.sensor_timeout'])
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
                           f"{self.params['mpc_controller.sensor_timeout']} s: zero heating")
             self.get_logger().error(self.error, throttle_duration_sec=1.0)
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
             self.counters['stale_zero_commands'] += 1
         else:
             if self.stale:
@@ -334,19 +307,15 @@ class MpcController(ManagedNode):
                               f'the log)')
             self._publish(t, res.duty, res.power, res.theta_reference, res.temperature_sum_target,
                           res.stiffness_command, res.solve_time_s, res.status)
-            self.last['solve_time_s'] = res.solve_time_s
-            self.last['max_solve_time_s'] = max(self.last['max_solve_time_s'], res.solve_time_s)
+            self.timing.solved(res.solve_time_s)
             if res.status == 'fallback':
                 self.counters['fallbacks'] += 1
             if res.status == 'invalid_input':
                 self.counters['invalid_samples'] += 1
         self.counters['steps'] += 1
-        end = time.monotonic()
-        self.last_step_end = end
-        step_time = end - rx
-        self.last['step_time_s'] = step_time
-        self.last['max_step_time_s'] = max(self.last['max_step_time_s'], step_time)
-        if step_time > self.params['mpc_controller.deadline_fraction'] * self.Ts:
+        self.last_step_end = time.monotonic()
+        if self.timing.stepped(self.last_step_end - rx,
+                               self.params['mpc_controller.deadline_fraction'] * self.Ts):
             self.counters['deadline_misses'] += 1
         self.diagnostics.after_sample()
 
@@ -363,6 +332,11 @@ class MpcController(ManagedNode):
                                float(c.kappa_estimator.std), float(c.kappa_estimator.excited),
                                float(c.predicting)]
         self.pub_state.publish(self.msg_state)
+
+    def _publish_zero(self, t: float) -> None:
+        """Publish zero heating for time ``t`` [s] (nothing trusted to control with)."""
+        self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'), 0.0,
+                      'invalid_input')
 
     def _check_stale(self) -> None:
         """
@@ -383,8 +357,7 @@ class MpcController(ManagedNode):
             self.stale = True
             self.counters['stale_zero_commands'] += 1
             t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
             self.last_step_end = time.monotonic()
 
     def ready(self) -> bool:
@@ -408,18 +381,10 @@ class MpcController(ManagedNode):
         else:
             level, message = OK, f"last step: {self.last['status']}"
         level, message = self.guard_status(*self.lifecycle_status(level, message))
-        values = {'lifecycle_state': self.lifecycle_state,
-                  'solver': ctl.solver if ctl else '', 'solver_status': self.last['status'],
-                  'solve_time_s': f"{self.last['solve_time_s']:.6f}",
-                  'max_solve_time_s': f"{self.last['max_solve_time_s']:.6f}",
-                  'step_time_s': f"{self.last['step_time_s']:.6f}",
-                  'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
-                  'sensor_watchdog': 'tripped' if self.stale else 'ok',
-                  'fallback_count': ctl.fallback_count if ctl else 0,
-                  'tde_resets': ctl.tde_resets if ctl else 0,
-                  'observer_resets': ctl.observer_resets if ctl else 0,
+        values = {'lifecycle_state': self.lifecycle_state, 'solver_status': self.last['status'],
+                  **self.timing.values(), 'sensor_watchdog': 'tripped' if self.stale else 'ok',
                   'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
-                  **self.guard_values(), **self._estimate_diagnostics()}
+                  **self.guard_values(), **status_values(ctl)}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def fault_output(self) -> None:
@@ -434,30 +399,13 @@ class MpcController(ManagedNode):
         if self.controller is not None:
             self.controller.reset()
         t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
-        self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                      0.0, 'invalid_input')
-
-    def _estimate_diagnostics(self) -> dict:
-        """
-        Return the kappa estimate and scalar-setpoint prediction.
-
-        With them goes the line that keeps the estimate.
-        """
-        c = self.controller
-        e = c.kappa_estimator
-        return {'kappa_estimation': bool(self.params['mpc.kappa_estimation']),
-                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}',
-                'kappa_std': f'{e.std:.4f}',
-                'kappa_excited': e.excited, 'kappa_at_bound': e.at_bound,
-                'kappa_keep': f'model.kappa: {c.kappa:.4f}  (in the params file for the next run)',
-                'reference_prediction': c.predicting, 'reference_steps': c.predictor.steps}
+        self._publish_zero(t)
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""
         try:
             t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
         except Exception:  # noqa: BLE001 - context may already be gone
             pass
 
