@@ -117,7 +117,7 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
         np.testing.assert_allclose(after[:, 3], 0.45, rtol=1e-6)
         log = graph.log('controller')
         assert "non-finite positions in column 'scp_joint'" in log
-        assert "column 'scp_joint/stiffness' must be positive" in log
+        assert "column 'scp_joint/stiffness': stiffness schedule must be positive" in log
 
         # A second source stamping its samples 5 s back (a rebooted device, a second graph):
         # time jumps reported, the loop carries on with one answer per sample.

@@ -208,7 +208,10 @@ class MpcController(ManagedNode):
             for kind in SCHEDULE_KINDS:
                 name = f'{self.joint_name}/{kind}'
                 if name in names:
-                    schedule = Schedule(kind, times, cols[:, names.index(name)])
+                    try:
+                        schedule = Schedule(kind, times, cols[:, names.index(name)])
+                    except ValueError as exc:
+                        raise ValueError(f"column '{name}': {exc}") from None
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
                 raise ValueError(f"non-finite positions in column '{self.joint_name}'")
