@@ -150,3 +150,18 @@ def test_pairing_matches_stamps_in_any_order_and_restarts_a_stream_that_goes_bac
     assert p.buffers[1] == {} and p.newest[1] is None
     T1, T2, stale = p.newest_pair(300, 1.0)
     assert math.isnan(T2) and stale
+
+
+def test_held_sample_is_released_paired_or_with_the_newest_readings():
+    p = SamplePairing()
+    p.hold(1_000, 'first')
+    assert not p.ready()
+    p.add(0, 1_000, 30.0)
+    p.add(1, 1_000, 31.0)
+    assert p.ready()
+    assert p.take(1.0) == (1_000, 'first', 30.0, 31.0, True, False)
+    assert p.pending is None
+    p.hold(2_000, 'second')                  # its temperatures never come
+    assert p.take(1.0) == (2_000, 'second', 30.0, 31.0, False, False)
+    p.hold(int(5e9), 'late')
+    assert p.take(1.0)[4:] == (False, True)  # the newest readings are 5 s old: stale

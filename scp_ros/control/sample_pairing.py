@@ -3,10 +3,14 @@ Pairing each ``joint_states`` sample with both bundles' temperatures of the same
 
 The three streams arrive on separate topics in any order. Each bundle keeps its newest readings
 [degC] by stamp [ns]; a stream whose stamp does not advance (a device reboot, a second source)
-restarts its buffer, since what it holds is of another clock. A sample whose temperatures do not
-come in time takes the newest of each, stale when they are missing or older than a timeout.
+restarts its buffer, since what it holds is of another clock. The newest joint sample is held
+until both its temperatures are in (:meth:`SamplePairing.ready`); one whose temperatures do not
+come in time is taken with the newest of each, stale when they are missing or older than a
+timeout.
 """
 from __future__ import annotations
+
+from typing import Any
 
 
 class SamplePairing:
@@ -16,6 +20,30 @@ class SamplePairing:
         self.keep = keep                  # readings kept per bundle
         self.buffers: list[dict[int, float]] = [{}, {}]       # stamp ns -> degC
         self.newest: list[tuple[int, float] | None] = [None, None]
+        self.pending: tuple[int, Any] | None = None            # stamp ns, the joint sample
+
+    def hold(self, ns: int, joint: Any) -> None:
+        """Hold the joint sample ``joint`` stamped ``ns`` until its temperatures are in."""
+        self.pending = (ns, joint)
+
+    def ready(self) -> bool:
+        """Tell whether a joint sample is held and both its temperatures are in."""
+        return self.pending is not None and self.complete(self.pending[0])
+
+    def take(self, timeout_s: float) -> tuple[int, Any, float, float, bool, bool]:
+        """
+        Release the held sample: ``(ns, joint, T1, T2, paired, stale)``.
+
+        Paired: both readings carry its stamp; otherwise the newest of each
+        (:meth:`newest_pair`, stale past ``timeout_s`` [s]).
+        """
+        ns, joint = self.pending
+        self.pending = None
+        if self.complete(ns):
+            T1, T2 = self.paired(ns)
+            return ns, joint, T1, T2, True, False
+        T1, T2, stale = self.newest_pair(ns, timeout_s)
+        return ns, joint, T1, T2, False, stale
 
     def add(self, i: int, ns: int, temperature: float) -> None:
         """Take bundle ``i``'s (0 or 1) reading [degC] stamped ``ns``."""

@@ -66,9 +66,7 @@ class MpcController(ManagedNode):
         self.Ts = 1.0 / v['sample_rate']
         self.sim_time = self.get_parameter('use_sim_time').value
         self.joint_name = v['joint_name']
-        self.pairing = SamplePairing()
-        # stamp ns, theta, thetadot, rx
-        self.pending: tuple[int, float, float, float] | None = None
+        self.pairing = SamplePairing()     # holds the newest sample: (theta, thetadot, rx)
         self.last_joint_rx = None
         self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
@@ -226,7 +224,7 @@ class MpcController(ManagedNode):
     # -- samples -------------------------------------------------------------------------------
     def _on_temperature(self, i: int, msg: Temperature) -> None:
         self.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
-        if self.pending is not None and self.pairing.complete(self.pending[0]):
+        if self.pairing.ready():
             self._step_pending()
 
     def _on_joint(self, msg: JointState) -> None:
@@ -239,8 +237,8 @@ class MpcController(ManagedNode):
             return
         rx = time.monotonic()
         self.last_joint_rx = rx
-        if self.pending is not None:          # the previous sample never got its temperatures
-            self._step_pending(paired=False)
+        if self.pairing.pending is not None:    # the previous one never got its temperatures
+            self._step_pending()
         try:
             idx = names.index(self.joint_name)
             theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
@@ -255,9 +253,9 @@ class MpcController(ManagedNode):
         if jump is not None:
             self._time_jump(jump, ns)
         self.last_t = ns * 1e-9
-        self.pending = (ns, theta, thetadot, rx)
+        self.pairing.hold(ns, (theta, thetadot, rx))
         self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
-        if self.pairing.complete(ns):
+        if self.pairing.ready():
             self._step_pending()
         else:
             self.pairing_timer.reset()
@@ -276,20 +274,16 @@ class MpcController(ManagedNode):
 
     def _pairing_expired(self) -> None:
         self.pairing_timer.cancel()
-        if self.pending is not None:
-            self._step_pending(paired=False)
+        if self.pairing.pending is not None:
+            self._step_pending()
 
-    def _step_pending(self, paired: bool = True) -> None:
-        ns, theta, thetadot, rx = self.pending
-        self.pending = None
+    def _step_pending(self) -> None:
+        ns, (theta, thetadot, rx), T1, T2, paired, stale_temps = self.pairing.take(
+            self.params['mpc_controller.sensor_timeout'])
         self.pairing_timer.cancel()
         t = ns * 1e-9
-        if paired:
-            (T1, T2), stale_temps = self.pairing.paired(ns), False
-        else:
+        if not paired:
             self.counters['unpaired_samples'] += 1
-            T1, T2, stale_temps = self.pairing.newest_pair(
-                ns, self.params['mpc_controller.sensor_timeout'])
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
@@ -350,7 +344,7 @@ class MpcController(ManagedNode):
         Wall clock only: in sim time a lockstep plant holds still until answered (its own timeout
         covers a dead loop), and an extra command would answer the wrong sample.
         """
-        if (self.sim_time or self.last_joint_rx is None or self.pending is not None
+        if (self.sim_time or self.last_joint_rx is None or self.pairing.pending is not None
                 or not self.active):
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
@@ -399,7 +393,7 @@ class MpcController(ManagedNode):
         Called after an exception or a lifecycle deactivate/cleanup; the estimators' last pair
         was never completed.
         """
-        self.pending = None
+        self.pairing.pending = None
         self.pairing_timer.cancel()
         if self.controller is not None:
             self.controller.reset()
