@@ -68,9 +68,8 @@ class MpcController(ManagedNode):
         self.joint_name = v['joint_name']
         self.pairing = SamplePairing()     # holds the newest sample: (theta, thetadot, rx)
         self.last_joint_rx = None
-        self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
+        self.newest_joint_ns: int | None = None    # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
-        self.last_t: float | None = None   # s, stamp of the newest joint_states sample
         self.estimator_resets = (0, 0)
         self.sample_clock = SampleClock(self.Ts, v['mpc_controller.max_sample_gap'])
         self.have_setpoint = False
@@ -158,7 +157,7 @@ class MpcController(ManagedNode):
         # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
         # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
         # (in lockstep the clock may not advance between two setpoints; samples do)
-        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns) * 1e-9
+        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns or 0) * 1e-9
         try:
             self.controller.set_angle(theta, t)
         except ValueError as exc:
@@ -252,7 +251,6 @@ class MpcController(ManagedNode):
         jump = self.sample_clock.check(ns * 1e-9)
         if jump is not None:
             self._time_jump(jump, ns)
-        self.last_t = ns * 1e-9
         self.pairing.hold(ns, (theta, thetadot, rx))
         self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
         if self.pairing.ready():
@@ -397,8 +395,8 @@ class MpcController(ManagedNode):
         self.pairing_timer.cancel()
         if self.controller is not None:
             self.controller.reset()
-        t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
-        self._publish_zero(t)
+        ns = self.newest_joint_ns
+        self._publish_zero((self.get_clock().now().nanoseconds if ns is None else ns) * 1e-9)
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""
