@@ -295,10 +295,12 @@ class JointController:
         v = self.values
         use_tde = v['mpc.tde']
         refs = self.reference.window(t)    # before the schedule: its clamp looks at this window
+        warnings: list[str] = []
         schedule = self.reference.schedule
-        setpoint_warning = None if schedule is None else self.target.follow(
-            schedule, t, self._limited_model, self.reference.largest_angle)
-        warnings = [setpoint_warning] if setpoint_warning else []
+        if schedule is not None and self.target.taken != (schedule.kind, schedule.at(t)):
+            warning = self.target.take(schedule.kind, schedule.at(t), self._limited_model,
+                                       self.reference.largest_angle)
+            warnings += [warning] if warning else []
         d_T = self.tde.estimate[2:] if use_tde else None
         observer_resets, tde_resets = self.observer.resets, self.tde.resets
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)

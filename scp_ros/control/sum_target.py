@@ -4,7 +4,8 @@ The temperature-sum target from the joint's T_s or stiffness setpoint.
 The paper's form is ``K |theta_d| + T_s`` [degC above ambient]; a stiffness setpoint [N m/rad]
 maps through the model (:func:`scp_ros.control.model.temperature_sum_for_stiffness`). A value
 is clamped to what is reachable at the reference's angles when it is taken
-(:mod:`scp_ros.control.feasibility`), whether it comes as a scalar or from a schedule.
+(:mod:`scp_ros.control.feasibility`), whether it comes as a scalar or from a schedule (the
+controller takes a schedule's value when it changes).
 """
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ import numpy as np
 from . import model as mdl
 from .feasibility import clamp_stiffness, clamp_temperature_offset
 from .model import ModelParams
-from .setpoints import Schedule
 
 
 class SumTarget:
@@ -46,14 +46,6 @@ class SumTarget:
             self.T_s, warning = clamp_temperature_offset(limited, theta, value)
             self.stiffness = None
         return warning
-
-    def follow(self, schedule: Schedule, t: float, limited: ModelParams,
-               theta: float) -> str | None:
-        """Take the schedule's value at ``t`` [s] when it is not the one in force (as take)."""
-        value = schedule.at(t)
-        if self.taken == (schedule.kind, value):
-            return None
-        return self.take(schedule.kind, value, limited, theta)
 
     def at(self, theta_ref: np.ndarray, kappa: float) -> np.ndarray:
         """
