@@ -180,6 +180,10 @@ class Schedule:
             raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): stiffness must be positive '
                               f'[N m/rad], got {float(np.min(values))!r}')
 
+    def at(self, t: float) -> float:
+        """Return the scheduled value at ``t`` [s]: linear between rows, held at the ends."""
+        return float(np.interp(t, self.times, self.values))
+
     def dims(self) -> list[tuple[str, int, int]]:
         """Return the array's ``(label, size, stride)`` per dimension, row-major."""
         n = int(self.times.size)

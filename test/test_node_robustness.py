@@ -235,12 +235,13 @@ def test_a_schedule_is_followed_at_its_absolute_times(controller):
     sums = []
     for k in range(5):
         feed(controller, 100.0 + 0.04 * k)
-        sums.append(controller.schedule_value)
-    assert sums == [('temperature_offset', 6.0)] * 3 + [('temperature_offset', 12.0)] * 2
+        sums.append(controller.state.last_state().T_sum_target)
+    # the sum target is K |theta_d| + T_s: the schedule's step shows as a 6 degC step
+    np.testing.assert_allclose(np.diff(sums), [0.0, 0.0, 6.0, 0.0], atol=1e-9)
     controller.scalar['temperature_offset'].callback(_float(8.0))   # a scalar replaces it
     feed(controller, 100.2)
-    assert controller.schedule is None
-    assert controller.schedule_value == ('temperature_offset', 8.0)
+    assert controller.controller.reference.schedule is None
+    assert controller.state.last_state().T_sum_target == pytest.approx(sums[0] + 2.0, abs=1e-9)
 
 
 def test_non_increasing_trajectory_times_are_rejected(controller):
@@ -273,7 +274,7 @@ def test_device_clock_going_back_resets_pairing_and_estimators(controller):
     np.testing.assert_allclose(
         controller.controller.observer.estimate + 25.0, [31.0, 33.0], atol=1.0
     )
-    assert controller.temps[0] and max(controller.temps[0]) < 1e9
+    assert controller.pairing.buffers[0] and max(controller.pairing.buffers[0]) < 1e9
 
 
 def test_sample_time_jump_ahead_resets_and_counts(controller):

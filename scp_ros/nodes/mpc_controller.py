@@ -34,14 +34,14 @@ from .messages import schedule_from_message
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import ManagedNode
+from .step_timing import StepTiming
 from ..control.controller import JointController
 from ..control.controller_state import step_state, zero_heating_state
+from ..control.controller_status import status_values
 from ..control.joint_sample import JointSample
 from ..control.sample_clock import SampleClock
-from ..layouts import (ControllerState, Duties, LayoutError, SCHEDULE_QUANTITIES,
-                       SCHEDULE_TOPIC)
-
-MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
+from ..control.sample_pairing import SamplePairing
+from ..layouts import ControllerState, Duties, SCHEDULE_QUANTITIES, SCHEDULE_TOPIC
 
 
 def _ns(stamp) -> int:
@@ -68,30 +68,20 @@ class MpcController(ManagedNode):
         self.Ts = 1.0 / v['sample_rate']
         self.sim_time = self.get_parameter('use_sim_time').value
         self.joint_name = v['joint_name']
-        self.temps: list[dict[int, float]] = [{}, {}]   # stamp ns -> degC, newest few
-        self.newest_temp: list[tuple[int, float] | None] = [None, None]
-        # stamp ns, theta, thetadot, rx
-        self.pending: tuple[int, float, float, float] | None = None
+        self.pairing = SamplePairing()     # holds the newest sample: (theta, thetadot, rx)
         self.last_joint_rx = None
-        self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
+        self.newest_joint_ns: int | None = None    # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
-        self.last_t: float | None = None   # s, stamp of the newest joint_states sample
         self.estimator_resets = (0, 0)
         self.sample_clock = SampleClock(self.Ts, v['mpc_controller.max_sample_gap'])
-        # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
-        # its horizon window of it, exactly as the offline runner does.
-        self.trajectory: tuple[np.ndarray, np.ndarray] | None = None
-        self.preview_steps = np.zeros(1)
-        self.schedule: tuple[str, np.ndarray, np.ndarray] | None = None
-        self.schedule_value = None
         self.have_setpoint = False
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
                          'fallbacks': 0, 'time_jumps': 0, 'other_joint_messages': 0,
                          'inactive_samples': 0}
-        self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
-                     'step_time_s': 0.0, 'max_step_time_s': 0.0}
+        self.last = {'status': 'waiting for samples'}
+        self.timing = StepTiming()
         self.error = ''
         self.stale = False
         self.pub_cmd = self.create_publisher(Float64MultiArray, Duties.TOPIC, STREAM_PUB_QOS)
@@ -131,8 +121,6 @@ class MpcController(ManagedNode):
         v = self.params.values
         self.controller = JointController(v)
         self._warm_up(v)
-        self.preview_steps = self.Ts * np.arange(self.controller.N + 1)
-        self.trajectory = self.schedule = self.schedule_value = None
         self.have_setpoint = False
 
     def cleanup(self) -> None:
@@ -170,16 +158,15 @@ class MpcController(ManagedNode):
         if self._unconfigured('setpoint/angle'):
             return
         theta = msg.data
-        if not math.isfinite(theta) or abs(theta) > MAX_ANGLE:
-            self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
-                         'previous setpoint kept')
-            return
         # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
         # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
         # (in lockstep the clock may not advance between two setpoints; samples do)
-        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns) * 1e-9
-        self.controller.set_angle(theta, t)
-        self.trajectory = None
+        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns or 0) * 1e-9
+        try:
+            self.controller.set_angle(theta, t)
+        except ValueError as exc:
+            self._reject(f'setpoint/angle rejected: {exc}; previous setpoint kept')
+            return
         self.have_setpoint = True
         if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
             self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
@@ -188,28 +175,18 @@ class MpcController(ManagedNode):
     def _on_scalar(self, kind: str, value: float) -> None:
         if self._unconfigured(f'setpoint/{kind}'):
             return
-        try:
-            warning = self._apply_schedule_value(kind, value)
+        try:   # a scalar replaces the trajectory's schedule
+            warning = (self.controller.set_stiffness(value) if kind == 'stiffness'
+                       else self.controller.set_temperature_offset(value))
         except ValueError as exc:
             self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
             return
-        self.schedule = None   # a scalar replaces the schedule
+        if warning:
+            self.get_logger().warn(warning, throttle_duration_sec=5.0)
         if self.last_scalar.get(kind) != value:
             self.get_logger().info(f'{kind} setpoint {value:g}'
                                    + (f' ({warning})' if warning else ''))
         self.last_scalar[kind] = value
-
-    def _apply_schedule_value(self, kind: str, value: float) -> str | None:
-        if kind == 'stiffness':
-            warning = self.controller.set_stiffness(value)
-        else:
-            if not math.isfinite(value):
-                raise ValueError('not a finite number')
-            warning = self.controller.set_temperature_offset(value)
-        self.schedule_value = (kind, value)
-        if warning:
-            self.get_logger().warn(warning, throttle_duration_sec=5.0)
-        return warning
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self._unconfigured('setpoint/trajectory'):
@@ -230,8 +207,6 @@ class MpcController(ManagedNode):
                 raise ValueError(f'every point needs {len(names)} positions')
             if not np.all(np.isfinite(times)):
                 raise ValueError('non-finite times')
-            if np.any(np.diff(times) <= 0.0):
-                raise ValueError('time_from_start must be strictly increasing')
             schedules = [n for n in names
                          if n in {f'{self.joint_name}/{k}' for k in SCHEDULE_QUANTITIES}]
             if schedules:
@@ -240,43 +215,26 @@ class MpcController(ManagedNode):
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
                 raise ValueError(f"non-finite positions in column '{self.joint_name}'")
-            if np.any(np.abs(angles) > MAX_ANGLE):
-                raise ValueError('positions beyond +-pi rad')
+            # checked (times increasing, angles within +-pi); each step takes its horizon's
+            # window of it, exactly as the offline runner does
+            self.controller.set_trajectory(times, angles)
         except ValueError as exc:
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
             return
-        self.trajectory = (times, angles)
         self.have_setpoint = True
 
     def _on_schedule(self, msg: Float64MultiArray) -> None:
         if self._unconfigured(SCHEDULE_TOPIC):
             return
         try:
-            schedule = schedule_from_message(msg)
-            if schedule.kind == 'stiffness' and self.controller.model.kappa == 0.0:
-                raise LayoutError(f'{SCHEDULE_TOPIC}: model.kappa is 0, stiffness is not set by '
-                                  'the temperature sum')
-        except LayoutError as exc:
+            self.controller.set_schedule(schedule_from_message(msg))
+        except ValueError as exc:   # a LayoutError is one
             self._reject(f'{exc}; schedule rejected, previous setpoint kept')
-            return
-        self.schedule = (schedule.kind, schedule.times, schedule.values)
 
     # -- samples -------------------------------------------------------------------------------
     def _on_temperature(self, i: int, msg: Temperature) -> None:
-        ns = _ns(msg.header.stamp)
-        buf = self.temps[i]
-        newest = self.newest_temp[i]
-        if newest is not None and ns <= newest[0]:
-            # one stream from one publisher arrives in order: its clock restarted (a device
-            # reboot) or a second source publishes; what the buffer holds is of another clock
-            buf.clear()
-            self.newest_temp[i] = None
-        buf[ns] = msg.temperature
-        if len(buf) > 20:
-            del buf[min(buf)]
-        if self.newest_temp[i] is None or ns >= self.newest_temp[i][0]:
-            self.newest_temp[i] = (ns, msg.temperature)
-        if self.pending is not None and all(self.pending[0] in b for b in self.temps):
+        self.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
+        if self.pairing.ready():
             self._step_pending()
 
     def _on_joint(self, msg: JointState) -> None:
@@ -289,8 +247,8 @@ class MpcController(ManagedNode):
             return
         rx = time.monotonic()
         self.last_joint_rx = rx
-        if self.pending is not None:          # the previous sample never got its temperatures
-            self._step_pending(paired=False)
+        if self.pairing.pending is not None:    # the previous one never got its temperatures
+            self._step_pending()
         try:
             idx = names.index(self.joint_name)
             theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
@@ -304,10 +262,9 @@ class MpcController(ManagedNode):
         jump = self.sample_clock.check(ns * 1e-9)
         if jump is not None:
             self._time_jump(jump, ns)
-        self.last_t = ns * 1e-9
-        self.pending = (ns, theta, thetadot, rx)
+        self.pairing.hold(ns, (theta, thetadot, rx))
         self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
-        if all(self.pending[0] in b for b in self.temps):
+        if self.pairing.ready():
             self._step_pending()
         else:
             self.pairing_timer.reset()
@@ -319,52 +276,23 @@ class MpcController(ManagedNode):
         Temperatures stamped after this sample (the old clock) are dropped, the estimators reset.
         """
         self.counters['time_jumps'] += 1
-        for i, buf in enumerate(self.temps):
-            for stamp in [s for s in buf if s > ns]:
-                del buf[stamp]
-            if self.newest_temp[i] is not None and self.newest_temp[i][0] > ns:
-                self.newest_temp[i] = None
+        self.pairing.drop_after(ns)
         self.controller.reset()
         self.error = f'joint_states {why}: pairing buffers and estimators reset'
         self.get_logger().warn(self.error, throttle_duration_sec=1.0)
 
     def _pairing_expired(self) -> None:
         self.pairing_timer.cancel()
-        if self.pending is not None:
-            self._step_pending(paired=False)
+        if self.pairing.pending is not None:
+            self._step_pending()
 
-    def _step_pending(self, paired: bool = True) -> None:
-        ns, theta, thetadot, rx = self.pending
-        self.pending = None
+    def _step_pending(self) -> None:
+        ns, (theta, thetadot, rx), T1, T2, paired, stale_temps = self.pairing.take(
+            self.params['mpc_controller.sensor_timeout'])
         self.pairing_timer.cancel()
         t = ns * 1e-9
-        if paired:
-            T1, T2 = self.temps[0][ns], self.temps[1][ns]
-            stale_temps = False
-        else:
+        if not paired:
             self.counters['unpaired_samples'] += 1
-            newest = self.newest_temp
-            if newest[0] is None or newest[1] is None:
-                T1 = T2 = float('nan')
-                stale_temps = True
-            else:
-                T1, T2 = newest[0][1], newest[1][1]
-                age = t - min(newest[0][0], newest[1][0]) * 1e-9
-                stale_temps = age > self.params['mpc_controller.sensor_timeout']
-        if self.trajectory is not None:
-            times = t + self.preview_steps
-            self.controller.set_trajectory(times, np.interp(times, *self.trajectory),
-                                           validate=False)
-        if self.schedule is not None:
-            kind, times, values = self.schedule
-            value = float(np.interp(t, times, values))
-            if self.schedule_value != (kind, value):
-                try:
-                    self._apply_schedule_value(kind, value)
-                except ValueError as exc:
-                    self.schedule = None
-                    self._reject(f'{SCHEDULE_TOPIC} {kind} {value!r} at t = {t:.3f} s '
-                                 f'rejected: {exc}; schedule dropped, previous setpoint kept')
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
@@ -386,19 +314,15 @@ class MpcController(ManagedNode):
                               f'reset {resets[0]}x, observer restarted {resets[1]}x so far (see '
                               f'the log)')
             self._publish(res.duty, res.status, step_state(t, res, self.controller))
-            self.last['solve_time_s'] = res.solve_time_s
-            self.last['max_solve_time_s'] = max(self.last['max_solve_time_s'], res.solve_time_s)
+            self.timing.solved(res.solve_time_s)
             if res.status == 'fallback':
                 self.counters['fallbacks'] += 1
             if res.status == 'invalid_input':
                 self.counters['invalid_samples'] += 1
         self.counters['steps'] += 1
-        end = time.monotonic()
-        self.last_step_end = end
-        step_time = end - rx
-        self.last['step_time_s'] = step_time
-        self.last['max_step_time_s'] = max(self.last['max_step_time_s'], step_time)
-        if step_time > self.params['mpc_controller.deadline_fraction'] * self.Ts:
+        self.last_step_end = time.monotonic()
+        if self.timing.stepped(self.last_step_end - rx,
+                               self.params['mpc_controller.deadline_fraction'] * self.Ts):
             self.counters['deadline_misses'] += 1
         self.diagnostics.after_sample()
 
@@ -412,7 +336,7 @@ class MpcController(ManagedNode):
         self.pub_state.publish(self.msg_state)
 
     def _publish_zero(self, t: float) -> None:
-        """Publish a zero-heating command for sample time ``t`` [s] (no step behind it)."""
+        """Publish zero heating for time ``t`` [s] (nothing trusted to control with)."""
         self._publish(np.zeros(2), 'invalid_input', zero_heating_state(t, self.controller))
 
     def _check_stale(self) -> None:
@@ -422,7 +346,7 @@ class MpcController(ManagedNode):
         Wall clock only: in sim time a lockstep plant holds still until answered (its own timeout
         covers a dead loop), and an extra command would answer the wrong sample.
         """
-        if (self.sim_time or self.last_joint_rx is None or self.pending is not None
+        if (self.sim_time or self.last_joint_rx is None or self.pairing.pending is not None
                 or not self.active):
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
@@ -458,18 +382,10 @@ class MpcController(ManagedNode):
         else:
             level, message = OK, f"last step: {self.last['status']}"
         level, message = self.guard_status(*self.lifecycle_status(level, message))
-        values = {'lifecycle_state': self.lifecycle_state,
-                  'solver': ctl.solver if ctl else '', 'solver_status': self.last['status'],
-                  'solve_time_s': f"{self.last['solve_time_s']:.6f}",
-                  'max_solve_time_s': f"{self.last['max_solve_time_s']:.6f}",
-                  'step_time_s': f"{self.last['step_time_s']:.6f}",
-                  'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
-                  'sensor_watchdog': 'tripped' if self.stale else 'ok',
-                  'fallback_count': ctl.fallback_count if ctl else 0,
-                  'tde_resets': ctl.tde_resets if ctl else 0,
-                  'observer_resets': ctl.observer_resets if ctl else 0,
+        values = {'lifecycle_state': self.lifecycle_state, 'solver_status': self.last['status'],
+                  **self.timing.values(), 'sensor_watchdog': 'tripped' if self.stale else 'ok',
                   'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
-                  **self.guard_values(), **self._estimate_diagnostics()}
+                  **self.guard_values(), **status_values(ctl)}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def fault_output(self) -> None:
@@ -479,27 +395,12 @@ class MpcController(ManagedNode):
         Called after an exception or a lifecycle deactivate/cleanup; the estimators' last pair
         was never completed.
         """
-        self.pending = None
+        self.pairing.pending = None
         self.pairing_timer.cancel()
         if self.controller is not None:
             self.controller.reset()
-        t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
-        self._publish_zero(t)
-
-    def _estimate_diagnostics(self) -> dict:
-        """
-        Return the kappa estimate and scalar-setpoint prediction.
-
-        With them goes the line that keeps the estimate.
-        """
-        c = self.controller
-        e = c.kappa_estimator
-        return {'kappa_estimation': bool(self.params['mpc.kappa_estimation']),
-                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}',
-                'kappa_std': f'{e.std:.4f}',
-                'kappa_excited': e.excited, 'kappa_at_bound': e.at_bound,
-                'kappa_keep': f'model.kappa: {c.kappa:.4f}  (in the params file for the next run)',
-                'reference_prediction': c.predicting, 'reference_steps': c.predictor.steps}
+        ns = self.newest_joint_ns
+        self._publish_zero((self.get_clock().now().nanoseconds if ns is None else ns) * 1e-9)
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""
