@@ -21,17 +21,15 @@ from dataclasses import dataclass, field
 import gc
 import os
 from pathlib import Path
-import signal
-import subprocess
 import sys
 import threading
 import time
 
 import numpy as np
+from scp_ros.experiments.graph import Graph, joint_nodes
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
-NODES = ('sensor_bridge', 'mpc_controller', 'setpoint', 'plant_sim')
 MONITOR_NAME = 'bench_monitor'
 COUNTER_WORDS = ('drop', 'fail', 'fallback', 'trip', 'timeout', 'miss', 'bad', 'reject', 'invalid',
                  'unpaired', 'error')
@@ -47,57 +45,22 @@ def rss_mb(pid: int) -> float:
     return float('nan')
 
 
-class Processes:
-    """Node processes in one ROS domain; :meth:`stop` always ends all of them."""
+def start_joint(graph: Graph, ns: str, lockstep: bool, duration: float,
+                sample_rate: float = 25.0, profile: str = 'composite_sine') -> None:
+    """Start the nodes of one joint (no recorder); plant_sim also waits for the monitor."""
+    # the same trajectory per sample at every rate: 76 points every 25 samples (the 25 Hz
+    # defaults, 3 s every 1 s); one point per sample at 3 s would be 1201 points at 400 Hz
+    graph.start_all(joint_nodes(
+        ns, lockstep=lockstep, duration=duration, params={'sample_rate': sample_rate},
+        setpoint=('--profile', profile),
+        setpoint_params={'setpoint.preview_s': 75.0 / sample_rate,
+                         'setpoint.period_s': 25.0 / sample_rate},
+        also_wait_for=(MONITOR_NAME,), tag=ns.strip('/').replace('/', '_')))
 
-    def __init__(self, domain: int, logdir: Path):
-        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                        PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''),
-                        PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0',
-                        MPLBACKEND='Agg')
-        self.logdir = logdir
-        logdir.mkdir(parents=True, exist_ok=True)
-        self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, label: str, module: str, args: list[str], ns: str, params: dict) -> None:
-        cmd = [sys.executable, '-m', f'scp_ros.nodes.{module}', *args, '--ros-args',
-               '--params-file', str(CONFIG), '-r', f'__ns:={ns}']
-        for k, v in params.items():
-            cmd += ['-p', f'{k}:={str(v).lower() if isinstance(v, bool) else v}']
-        log = open(self.logdir / f'{label}.log', 'w')
-        self.procs[label] = subprocess.Popen(cmd, env=self.env, stdout=log,
-                                             stderr=subprocess.STDOUT, start_new_session=True)
-
-    def start_joint(self, ns: str, lockstep: bool, duration: float, sample_rate: float = 25.0,
-                    profile: str = 'composite_sine') -> None:
-        tag = ns.strip('/').replace('/', '_')
-        common = {'use_sim_time': lockstep, 'sample_rate': sample_rate}
-        self.start(f'{tag}_bridge', 'sensor_bridge', [], ns, common)
-        self.start(f'{tag}_mpc', 'mpc_controller', [], ns, common)
-        # the same trajectory per sample at every rate: 76 points every 25 samples (the 25 Hz
-        # defaults, 3 s every 1 s); one point per sample at 3 s would be 1201 points at 400 Hz
-        self.start(f'{tag}_setpoint', 'setpoint', ['--profile', profile], ns,
-                   {**common, 'setpoint.preview_s': 75.0 / sample_rate,
-                    'setpoint.period_s': 25.0 / sample_rate})
-        self.start(f'{tag}_plant', 'plant_sim', [], ns, {
-            'sample_rate': sample_rate, 'sim.lockstep': lockstep, 'sim.duration': duration,
-            'sim.wait_for_nodes': f'sensor_bridge,mpc_controller,setpoint,{MONITOR_NAME}'})
-
-    def rss(self) -> dict[str, float]:
-        return {label: rss_mb(p.pid) for label, p in self.procs.items() if p.poll() is None}
-
-    def stop(self, grace: float = 5.0) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        end = time.monotonic() + grace
-        for p in self.procs.values():
-            try:
-                p.wait(max(0.1, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+def rss(graph: Graph) -> dict[str, float]:
+    """Resident memory [MB] of each running process of ``graph``."""
+    return {label: rss_mb(p.pid) for label, p in graph.procs.items() if p.poll() is None}
 
 
 @dataclass
@@ -240,17 +203,17 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     ``/clock``, which must not reach the other joints' nodes.
     """
     namespaces = [f'/bench/j{i}' for i in range(n_joints)]
-    groups = [(Processes(domain + i, logdir),
+    groups = [(Graph(logdir, domain + i, CONFIG),
                Monitor(domain + i, [ns], watch_streams=not lockstep))
               for i, ns in enumerate(namespaces)]
     rss_log: list[dict[str, float]] = []
 
-    def rss() -> dict[str, float]:
-        return {k: v for procs, _ in groups for k, v in procs.rss().items()}
+    def rss_all() -> dict[str, float]:
+        return {k: v for graph, _ in groups for k, v in rss(graph).items()}
 
     def plants_done() -> bool:
-        return all(p.poll() is not None for procs, _ in groups
-                   for label, p in procs.procs.items() if label.endswith('_plant'))
+        return all(not graph.alive(label) for graph, _ in groups
+                   for label in graph.labels('plant_sim'))
     # This process only timestamps arrivals: keep the collector's full passes (tens of ms with
     # rclpy and numpy loaded) from delaying a timestamp, which would read as a late command.
     gc.collect()
@@ -261,8 +224,8 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     switch = sys.getswitchinterval()
     sys.setswitchinterval(2e-4)
     try:
-        for (procs, _), ns in zip(groups, namespaces):
-            procs.start_joint(ns, lockstep, duration, sample_rate)
+        for (graph, _), ns in zip(groups, namespaces):
+            start_joint(graph, ns, lockstep, duration, sample_rate)
         budget = (timeout if timeout is not None
                   else 60.0 + (duration / 2.0 if lockstep else duration * 1.5))
         end = time.monotonic() + budget
@@ -272,17 +235,17 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
             flowing = all(mon.samples_seen(ns) > 5 for (_, mon), ns in zip(groups, namespaces))
             if flowing and (not started or (rss_every and time.monotonic() >= next_rss)):
                 started = True
-                rss_log.append(rss())
+                rss_log.append(rss_all())
                 next_rss = time.monotonic() + rss_every
             time.sleep(0.2)
         time.sleep(1.5)  # last diagnostics
-        alive = rss()
+        alive = rss_all()
         if alive:
             rss_log.append(alive)
         finished = plants_done()
     finally:
-        for procs, mon in groups:
-            procs.stop()
+        for graph, mon in groups:
+            graph.stop()
             mon.close()
         sys.setswitchinterval(switch)
         gc.unfreeze()

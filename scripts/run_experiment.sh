@@ -64,12 +64,9 @@ fi
 folder="$out/$name"
 mkdir -p "$folder"
 folder="$(realpath "$folder")"
-trap 'scp_stop_all' EXIT
-trap 'exit 130' INT TERM
 
 profile_duration="$(python -c "from scp_ros.experiments.profiles import named_profile; print(named_profile('$name').duration)")"
 duration="${duration:-$profile_duration}"
-sim_time=$([ "$realtime" = true ] && echo false || echo true)
 
 # run_graph LABEL TDE DISTURBANCE: one run into $folder/LABEL (bag), logs in $folder/logs_LABEL.
 run_graph() {
@@ -77,38 +74,30 @@ run_graph() {
   local bag="$folder/$label" logs="$folder/logs_$label"
   rm -rf "$bag" "$logs"
   mkdir -p "$logs"
-  local common=(--ros-args --params-file "$config" -r "__ns:=$ns" -p "use_sim_time:=$sim_time"
-                "${params[@]}" -p "mpc.tde:=$tde")
+  local graph=(--logs "$logs" --ns "$ns" --config "$config" --duration "$duration"
+               --record "$bag" --profile "$name" "${params[@]}" -p "mpc.tde:=$tde"
+               --plant "sim.disturbance:=$disturbance")
+  [ "$realtime" = true ] || graph+=(--lockstep)
   echo "[scp_ros] $name ($label): ${duration} s, $([ "$realtime" = true ] && echo 'wall clock' || echo lockstep); logs in $logs" >&2
-  scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$bag" -p "recorder.profile:=$name"
-  scp_start "$logs" setpoint setpoint --profile "$name" "${setpoint_extra[@]}" "${common[@]}"
   # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load,
   # and start only with the setpoint in hand. Wall clock: the profile starts at the first sample
   # (the setpoint node takes its origin from it), so the controller cannot wait for it.
-  local ctl=(-p mpc_controller.wait_for_setpoint:=true -p mpc_controller.pairing_wait:=1.0)
-  [ "$realtime" = true ] && ctl=(-p mpc_controller.wait_for_setpoint:=false)
+  local ctl=(--controller mpc_controller.wait_for_setpoint:=true --controller mpc_controller.pairing_wait:=1.0)
+  [ "$realtime" = true ] && ctl=(--controller mpc_controller.wait_for_setpoint:=false)
   # scalars are sent per joint_states sample, so waiting for one before the first sample deadlocks
-  [ ${#setpoint_extra[@]} -gt 0 ] && ctl=(-p mpc_controller.wait_for_setpoint:=false -p mpc_controller.pairing_wait:=1.0)
-  scp_start "$logs" mpc_controller mpc_controller "${common[@]}" "${ctl[@]}"
-  local bridge_dev=() plant_dev=()
+  [ ${#setpoint_extra[@]} -gt 0 ] && ctl=(--controller mpc_controller.wait_for_setpoint:=false --controller mpc_controller.pairing_wait:=1.0)
+  graph+=("${ctl[@]}")
   if [ "$backend" = serial ]; then
-    plant_dev=(-p sim.device:=serial_pty -p "virtual_device.link:=$logs/pty")
-    bridge_dev=(-p sensor_bridge.backend:=serial -p "serial.port:=$logs/pty" -p serial.reconnect_period:=0.1)
+    graph+=(--plant sim.device:=serial_pty --plant "virtual_device.link:=$logs/pty"
+            --bridge sensor_bridge.backend:=serial --bridge "serial.port:=$logs/pty" --bridge serial.reconnect_period:=0.1)
   elif [ "$backend" = firmware ]; then
-    plant_dev=(-p sim.device:=firmware -p "firmware.link:=$logs/pty")
-    bridge_dev=(-p sensor_bridge.backend:=serial -p "serial.port:=$logs/pty" -p serial.reconnect_period:=0.1)
+    graph+=(--plant sim.device:=firmware --plant "firmware.link:=$logs/pty"
+            --bridge sensor_bridge.backend:=serial --bridge "serial.port:=$logs/pty" --bridge serial.reconnect_period:=0.1)
   fi
-  scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}" "${bridge_dev[@]}"
-  scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" "${plant_dev[@]}" \
-    -p "sim.lockstep:=$([ "$realtime" = true ] && echo false || echo true)" -p "sim.duration:=$duration" \
-    -p "sim.disturbance:=$disturbance" -p sim.wait_for_nodes:=sensor_bridge,mpc_controller,setpoint,recorder
-  local plant_pid rc=0
-  plant_pid="$(scp_pid plant_sim)"
-  wait "$plant_pid" || rc=$?
-  sleep 1   # the last samples reach the recorder
-  scp_stop_all
+  local rc=0
+  scp_graph "${graph[@]}" -- --profile "$name" "${setpoint_extra[@]}" || rc=$?
   if [ "$rc" -ne 0 ]; then
-    echo "run_experiment.sh: plant_sim exited with code $rc; see $logs/plant_sim.log" >&2
+    echo "run_experiment.sh: the graph exited with code $rc; see $logs/plant_sim.log" >&2
     exit "$rc"
   fi
   tail -n 1 "$logs/plant_sim.log" >&2

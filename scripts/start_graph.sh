@@ -41,21 +41,12 @@ done
 scp_ensure_build
 logs="${SCP_ROS_LOGS:-$(mktemp -d /tmp/scp_graph.XXXXXX)}"
 mkdir -p "$logs"
-trap 'echo "[scp_ros] stopping the graph ..." >&2; scp_stop_all' EXIT
-trap 'exit 130' INT TERM
 
-common=(--ros-args --params-file "$config" -r "__ns:=$ns" -p "use_sim_time:=$lockstep" "${params[@]}")
-wait_for=sensor_bridge,mpc_controller
-[ ${#setpoint_args[@]} -eq 0 ] || wait_for="$wait_for,setpoint"
-[ -z "$record" ] || wait_for="$wait_for,recorder"
-[ -z "$record" ] || scp_start "$logs" recorder recorder "${common[@]}" -p "recorder.path:=$(realpath -m "$record")"
-[ ${#setpoint_args[@]} -eq 0 ] || scp_start "$logs" setpoint setpoint "${setpoint_args[@]}" "${common[@]}"
-scp_start "$logs" mpc_controller mpc_controller "${common[@]}" \
-  -p "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ] && echo true || echo false)"
-scp_start "$logs" sensor_bridge sensor_bridge "${common[@]}"
-# plant_sim publishes /clock itself, so it never runs on sim time.
-scp_start "$logs" plant_sim plant_sim --ros-args --params-file "$config" -r "__ns:=$ns" "${params[@]}" \
-  -p "sim.lockstep:=$lockstep" -p "sim.duration:=$duration" -p "sim.wait_for_nodes:=$wait_for"
+graph=(--logs "$logs" --ns "$ns" --config "$config" --duration "$duration" "${params[@]}")
+[ "$lockstep" = false ] || graph+=(--lockstep)
+[ -z "$record" ] || graph+=(--record "$record")
+# With a setpoint node in lockstep, the controller reports ready only once it has a setpoint.
+graph+=(--controller "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ] && echo true || echo false)")
 
 cat <<EOF
 [scp_ros] graph running in namespace $ns ($([ "$lockstep" = true ] && echo lockstep || echo wall clock)); logs in $logs
@@ -74,7 +65,5 @@ Ctrl-C stops every node of this graph (zero heating first).
 EOF
 
 # Until Ctrl-C, or until plant_sim ends (its --duration).
-plant_pid="$(scp_pid plant_sim)"
-while kill -0 "$plant_pid" 2>/dev/null; do sleep 0.5; done
-wait "$plant_pid" || { rc=$?; echo "[scp_ros] plant_sim exited with code $rc; see $logs/plant_sim.log" >&2; exit "$rc"; }
-sleep 1   # let the last samples reach the recorder
+[ ${#setpoint_args[@]} -eq 0 ] || graph+=(-- "${setpoint_args[@]}")
+scp_graph "${graph[@]}"

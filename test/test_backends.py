@@ -91,6 +91,8 @@ def run(tmp_path: Path, backend: str, domain: int, name: str = 'composite_sine',
             RunLog.load_npz(folder / f'{name}.npz'))
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_serial_backend_matches_topic_backend(tmp_path, domain):
     m_topic, log_topic = run(tmp_path, 'topic', domain)
     m_serial, log_serial = run(tmp_path, 'serial', domain)
@@ -100,6 +102,9 @@ def test_serial_backend_matches_topic_backend(tmp_path, domain):
     assert m_serial['temperature_limit_violations'] == 0
 
 
+@pytest.mark.ros
+@pytest.mark.firmware
+@pytest.mark.slow
 def test_firmware_backend_matches_topic_backend_on_angle_steps(tmp_path, domain):
     """
     Run 40 s of angle_steps (the first settle window and a T_s step) on both backends.

@@ -13,6 +13,7 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow     # a colcon build
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -16,6 +16,7 @@ import pytest
 from scp_ros.hardware import protocol as p
 from scp_ros.sim import device_protection as dp
 
+pytestmark = pytest.mark.firmware
 ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE = ROOT / 'firmware'
 GCC = 'gcc'  # scripts/test.sh installs it with the AVR toolchain when missing

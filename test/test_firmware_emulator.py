@@ -19,6 +19,7 @@ from scp_ros.hardware import protocol as p
 from scp_ros.sim.firmware_rig import build, FirmwareRig
 import serial
 
+pytestmark = pytest.mark.firmware
 HOLD = 0.1          # s wall the lockstep rig waits for the host's answer to a sample
 Ts = 0.04           # the firmware's sample period
 WATCHDOG = 0.25     # the firmware's host watchdog

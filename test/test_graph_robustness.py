@@ -13,7 +13,7 @@ from graph_util import Graph
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
 # The scheme of test_graph.py (a block of five in 10-49 by process id); offset 2 here.
 DOMAIN = 10 + 5 * (os.getpid() % 8) + 2
 JOINT = 'scp_joint'

@@ -135,6 +135,7 @@ def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, mon
     assert b_biased > 1.05 * cfg.model.b
 
 
+@pytest.mark.slow
 def test_damping_round_trip_on_characterize_data_at_100_hz(tmp_path):
     cfg = load_config(overrides={'bench.rate_hz': 100.0})
     path = characterize(cfg, ['dynamic_load'], tmp_path, 0)['files']['dynamic_load']

@@ -13,7 +13,9 @@ import subprocess
 import time
 
 from graph_util import node_command, ros_env
+import pytest
 
+pytestmark = pytest.mark.ros
 DOMAIN = 96 + os.getpid() % 3     # 96-98, and 99 for the second test
 
 

@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 # This file's ROS domain: one in 90-99 by process id (graph tests use 10-49, serial 50-89). The
 # nodes here publish, but no test listens over DDS: every output is recorded in-process.
 DOMAIN = 90 + os.getpid() % 10

@@ -15,6 +15,8 @@ import sys
 import sysconfig
 import xml.etree.ElementTree as ET
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Keys checked against rosdistro (github.com/ros/rosdistro at 8468e88, 2026-08-22): ROS packages
@@ -131,6 +133,7 @@ def test_pip_step_pins_what_requirements_pin():
             assert pinned.get(name.strip()) == version.strip(), line
 
 
+@pytest.mark.slow
 def test_plain_pip_install_runs_experiment_from_another_folder(tmp_path):
     prefix = tmp_path / 'prefix'
     # a plain pip install (its own build environment, as a user's): only --prefix to keep it here

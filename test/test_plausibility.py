@@ -309,6 +309,7 @@ def sensor_faults(draw):
     return SensorFault(kind, bundle, onset, value)
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(truth=truths(), noise=st.floats(0.1, 0.25), seed=st.integers(0, 1000),
        segments=st.lists(segment, min_size=1, max_size=12), fault=sensor_faults())

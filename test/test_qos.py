@@ -14,7 +14,9 @@ import subprocess
 import time
 
 from graph_util import node_command, ros_env
+import pytest
 
+pytestmark = pytest.mark.ros
 DOMAIN = 91 + 2 * (os.getpid() % 4)
 
 

@@ -79,6 +79,7 @@ def test_split_writer_keeps_every_finished_split_readable(tmp_path):
         SplitBagWriter(tmp_path / 'bag', 1.0)
 
 
+@pytest.mark.ros
 def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(tmp_path):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
@@ -120,6 +121,7 @@ def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(t
     assert qos and qos[0] and qos[0][0].reliability.name == 'BEST_EFFORT'
 
 
+@pytest.mark.ros
 def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray

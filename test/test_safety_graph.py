@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 DOMAIN = 120 + 8 * (os.getpid() % 5)
 T_MAX = 80.0
 RATE = 25.0

@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 ROOT = Path(__file__).resolve().parent.parent
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 DELIVERY = 0.05  # s, pwm_cmd from this process to the bridge process, and their scheduling
 # This file's ROS domains: three in 50-89, picked by process id so that two runs of it at the
 # same time (parallel sessions on one machine) rarely share one.

@@ -1,0 +1,111 @@
+"""
+``python -m scp_ros.cli.graph``: run the node graph of one joint until plant_sim ends.
+
+The graph of scp_ros.experiments.graph (recorder with --record, setpoint with the arguments after
+``--``, mpc_controller, sensor_bridge, plant_sim last, waiting for the others), in the foreground:
+SIGINT or SIGTERM, or the end of plant_sim (its --duration), stops every process it started by
+its pid, the controller first (zero heating), the recorder last. Exit code: plant_sim's, 130 when
+interrupted. What scripts/start_graph.sh and scripts/run_experiment.sh run.
+
+    python -m scp_ros.cli.graph --logs DIR [--prefix install/scp_ros] [--ns /scp] [--config F]
+        [--lockstep] [--duration S] [--record BAG] [--profile NAME] [-p NAME:=VALUE ...]
+        [--controller NAME:=VALUE ...] [--bridge ...] [--plant ...] [-- SETPOINT ARGS]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+import signal
+import sys
+import time
+
+from ..experiments.graph import Graph, installed_launcher, joint_nodes, module_launcher
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived while the graph ran."""
+
+
+def assignments(items: list[str], flag: str) -> dict[str, str]:
+    """Parse ``NAME:=VALUE`` items (values stay text: the node's schema checks them)."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition(':=')
+        if not sep or not name:
+            raise SystemExit(f"graph: {flag} wants NAME:=VALUE, not '{item}'")
+        out[name] = value
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='python -m scp_ros.cli.graph', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--logs', type=Path, required=True, help='directory of the logs, one per node')
+    ap.add_argument('--prefix', type=Path,
+                    help='the installed package (e.g. .ws/install/scp_ros): run its executables '
+                         '(ros2 run where it exists); default: the node modules under this python')
+    ap.add_argument('--ns', default='/scp', help='namespace of the joint')
+    ap.add_argument('--config', type=Path, help='params file (default: the shipped one)')
+    ap.add_argument('--lockstep', action='store_true',
+                    help='plant_sim publishes /clock and waits for each command; sim time')
+    ap.add_argument('--duration', type=float, default=0.0,
+                    help='s of sim time plant_sim runs (0: until interrupted)')
+    ap.add_argument('--record', type=Path, help='also run the recorder into this bag directory')
+    ap.add_argument('--profile', help="the recorder's name of the run (recorder.profile)")
+    for flag, dest, who in (('-p', 'params', 'every node'),
+                            ('--controller', 'controller', 'mpc_controller'),
+                            ('--bridge', 'bridge', 'sensor_bridge'),
+                            ('--plant', 'plant', 'plant_sim')):
+        ap.add_argument(flag, action='append', default=[], dest=dest, metavar='NAME:=VALUE',
+                        help=f'a parameter for {who} (repeatable)')
+    ap.add_argument('--grace', type=float, default=5.0,
+                    help='s each stage of the stop may take before SIGKILL')
+    return ap
+
+
+def _interrupt(signum, frame) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise Interrupted()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    setpoint = argv[argv.index('--') + 1:] if '--' in argv else []
+    args = build_parser().parse_args(argv[:argv.index('--')] if '--' in argv else argv)
+    # Handlers of our own before any node starts: the nodes then start with the default
+    # dispositions even when this process was started with SIGINT ignored (a script's `&`).
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    nodes = joint_nodes(args.ns, lockstep=args.lockstep, duration=args.duration,
+                        params=assignments(args.params, '-p'), setpoint=setpoint or None,
+                        record=args.record, profile=args.profile,
+                        controller=assignments(args.controller, '--controller'),
+                        bridge=assignments(args.bridge, '--bridge'),
+                        plant=assignments(args.plant, '--plant'))
+    graph = Graph(args.logs, config=args.config,
+                  launcher=installed_launcher(args.prefix) if args.prefix else module_launcher)
+    rc = 130
+    try:
+        graph.start_all(nodes)
+        rc = graph.wait('plant_sim')
+        if rc == 0:
+            time.sleep(1.0)     # the last samples reach the recorder
+    except Interrupted:
+        print('[scp_ros] stopping the graph ...', file=sys.stderr, flush=True)
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        codes = graph.stop(args.grace)
+    if rc not in (0, 130):
+        print(f'[scp_ros] plant_sim exited with code {rc}; see {args.logs / "plant_sim.log"}',
+              file=sys.stderr)
+    for label, code in codes.items():
+        if label != 'plant_sim' and code not in (0, None):
+            print(f'[scp_ros] {label} exited with code {code}; see {args.logs / label}.log',
+                  file=sys.stderr)
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())
