@@ -161,6 +161,15 @@ def _f(x, nd=3):
     return 'n/a' if x is None or (isinstance(x, float) and not np.isfinite(x)) else f'{x:.{nd}f}'
 
 
+def node_counters(counters: dict[str, dict[str, float]]) -> dict[str, float]:
+    """Pick the controller's deadline misses and the bridge's watchdog trips (nan if absent)."""
+    def pick(node: str, key: str) -> float:
+        return next((c[key] for name, c in counters.items()
+                     if name.endswith(f'/{node}') and key in c), float('nan'))
+    return {'deadline_misses': pick('mpc_controller', 'deadline_misses'),
+            'watchdog_trips': pick('sensor_bridge', 'watchdog_trips')}
+
+
 def table(r: dict) -> str:
     """Format the printed summary: each figure next to its target."""
     rows = [('figure', 'measured', 'target')]
@@ -210,6 +219,10 @@ def table(r: dict) -> str:
                      'longest device period [ms]',
                      f"{j['missed_deadlines']} ({j.get('missed_next_to_a_device_stall', 'n/a')}) "
                      f"of {j['samples']}; {_f(j['period_ms']['max'], 0)}", '0'))
+        node_counts = node_counters(r['wallclock'].get('counters', {}))
+        rows.append(("wall clock 25 Hz: the nodes' own counts: controller deadline misses; "
+                     'bridge watchdog trips', f"{_f(node_counts['deadline_misses'], 0)}; "
+                     f"{_f(node_counts['watchdog_trips'], 0)}", '0; 0'))
     if 'rate' in r:
         ok = [float(k) for k, v in r['rate'].items()
               if v['missed_deadlines'] == 0 and v['samples'] >= 0.98 * v['expected_samples']]

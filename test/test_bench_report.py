@@ -31,7 +31,9 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
                     'samples': 1500,
                     'period_ms': {'median': 40.0, 'max': 45.0},
                 }
-            }
+            },
+            'counters': {'/bench/j0/mpc_controller': {'deadline_misses': 2.0, 'fallbacks': 0.0},
+                         '/bench/j0/sensor_bridge': {'watchdog_trips': 1.0}},
         },
         'rate': {
             '25': {
@@ -65,6 +67,9 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
     )
     stall_row = rows['the same, not counting misses next to a stall of the device itself [Hz]']
     assert re.split(r'\s{2,}', stall_row.strip())[1] == '200'
+    own = rows["wall clock 25 Hz: the nodes' own counts: controller deadline misses; bridge "
+               'watchdog trips']
+    assert re.split(r'\s{2,}', own.strip())[1:] == ['2; 1', '0; 0']
 
 
 def test_a_miss_next_to_a_stall_of_the_device_is_counted_apart():
