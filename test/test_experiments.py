@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from scp_ros.cli.experiment import main
 from scp_ros.config.loader import load_config
@@ -57,6 +58,7 @@ def test_safety_layer_sits_between_controller_and_rig():
     assert np.max(r.log.duty) <= 0.5 * 75.0 * 3.4 / 900.0 + 1e-9
 
 
+@pytest.mark.slow
 def test_cli_tde_ablation_writes_metrics_and_figures(tmp_path, capsys):
     assert main(['tde_ablation', '--out', str(tmp_path), '--duration', '24', '--seed', '1']) == 0
     m = json.loads((tmp_path / 'tde_ablation' / 'metrics.json').read_text())

@@ -49,7 +49,7 @@ def chains(tmp_path_factory):
     return get
 
 
-@pytest.mark.parametrize('seed', [0, 1, 2])
+@pytest.mark.parametrize('seed', [0, *(pytest.param(k, marks=pytest.mark.slow) for k in (1, 2))])
 def test_round_trip_recovers_the_bench_truth(chains, seed):
     _, found = chains(seed)
     truth = load_config().values
@@ -117,6 +117,7 @@ def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
     assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('seed', [0, 1])
 def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, monkeypatch):
     """

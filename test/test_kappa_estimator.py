@@ -205,6 +205,7 @@ def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
     assert np.all(c._clamped_sum(0.0, theta, d, []) < s_model)
 
 
+@pytest.mark.slow
 def test_stiffness_hold_with_a_softer_truth_meets_the_stiffness_target():
     """
     Closed loop on the truth plant (plant.kappa 1.5, model 3): stiffness error under 5 %.

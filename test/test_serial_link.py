@@ -55,6 +55,7 @@ def test_connects_streams_and_applies_duty(config, link_path):
         link.close()
 
 
+@pytest.mark.slow
 def test_unplug_replug_is_survived_with_outputs_off_meanwhile(config, link_path):
     with VirtualDevice(config, link=link_path) as device:
         link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
@@ -324,6 +325,7 @@ def test_device_protection_status_names_the_tripped_bundle():
     ) == (0, '')
 
 
+@pytest.mark.slow
 def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connection(
     config, link_path
 ):
