@@ -161,13 +161,10 @@ def _f(x, nd=3):
     return 'n/a' if x is None or (isinstance(x, float) and not np.isfinite(x)) else f'{x:.{nd}f}'
 
 
-def node_counters(counters: dict[str, dict[str, float]]) -> dict[str, float]:
-    """Pick the controller's deadline misses and the bridge's watchdog trips (nan if absent)."""
-    def pick(node: str, key: str) -> float:
-        return next((c[key] for name, c in counters.items()
-                     if name.endswith(f'/{node}') and key in c), float('nan'))
-    return {'deadline_misses': pick('mpc_controller', 'deadline_misses'),
-            'watchdog_trips': pick('sensor_bridge', 'watchdog_trips')}
+def deadline_misses(counters: dict[str, dict[str, float]]) -> float:
+    """Return the controller's ``deadline_misses`` from the nodes' counters (nan if absent)."""
+    return next((c['deadline_misses'] for name, c in counters.items()
+                 if name.endswith('/mpc_controller') and 'deadline_misses' in c), float('nan'))
 
 
 def table(r: dict) -> str:
@@ -219,10 +216,11 @@ def table(r: dict) -> str:
                      'longest device period [ms]',
                      f"{j['missed_deadlines']} ({j.get('missed_next_to_a_device_stall', 'n/a')}) "
                      f"of {j['samples']}; {_f(j['period_ms']['max'], 0)}", '0'))
-        node_counts = node_counters(r['wallclock'].get('counters', {}))
-        rows.append(("wall clock 25 Hz: the nodes' own counts: controller deadline misses; "
-                     'bridge watchdog trips', f"{_f(node_counts['deadline_misses'], 0)}; "
-                     f"{_f(node_counts['watchdog_trips'], 0)}", '0; 0'))
+        # the controller's own count (the bridge's watchdog trips are left out: read after the
+        # run, they include the trip when plant_sim stops sending)
+        misses = deadline_misses(r['wallclock'].get('counters', {}))
+        rows.append(('wall clock 25 Hz: deadline misses the controller counted', _f(misses, 0),
+                     '0'))
     if 'rate' in r:
         ok = [float(k) for k, v in r['rate'].items()
               if v['missed_deadlines'] == 0 and v['samples'] >= 0.98 * v['expected_samples']]

@@ -67,9 +67,8 @@ def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
     )
     stall_row = rows['the same, not counting misses next to a stall of the device itself [Hz]']
     assert re.split(r'\s{2,}', stall_row.strip())[1] == '200'
-    own = rows["wall clock 25 Hz: the nodes' own counts: controller deadline misses; bridge "
-               'watchdog trips']
-    assert re.split(r'\s{2,}', own.strip())[1:] == ['2; 1', '0; 0']
+    own = rows['wall clock 25 Hz: deadline misses the controller counted']
+    assert re.split(r'\s{2,}', own.strip())[1:] == ['2', '0']
 
 
 def test_a_miss_next_to_a_stall_of_the_device_is_counted_apart():
