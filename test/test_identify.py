@@ -51,7 +51,7 @@ def chains(tmp_path_factory):
     return get
 
 
-@pytest.mark.parametrize('seed', [0, 1, 2])
+@pytest.mark.parametrize('seed', [0, *(pytest.param(k, marks=pytest.mark.slow) for k in (1, 2))])
 def test_round_trip_recovers_the_bench_truth(chains, seed):
     _, found = chains(seed)
     truth = load_config().values
@@ -119,6 +119,7 @@ def test_ambient_is_fitted_without_an_ambient_column(tmp_path):
     assert res.model_keys['C_th'] == pytest.approx(cfg.values['model.C_th'], rel=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('seed', [0, 1])
 def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, monkeypatch):
     """
@@ -137,6 +138,7 @@ def test_damping_round_trip_with_a_hanging_load_that_changes(tmp_path, seed, mon
     assert b_biased > 1.05 * cfg.model.b
 
 
+@pytest.mark.slow
 def test_damping_round_trip_on_characterize_data_at_100_hz(tmp_path):
     cfg = load_config(overrides={'bench.rate_hz': 100.0})
     path = characterize(cfg, ['dynamic_load'], tmp_path, 0)['files']['dynamic_load']
