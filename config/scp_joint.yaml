@@ -163,8 +163,8 @@
       wait_for_setpoint: false   # report ready only with a setpoint (scripts: true with a setpoint node)
       deadline_fraction: 1.0     # step longer than this x sample period = deadline miss
     setpoint:
-      preview_s: 3.0             # s of trajectory per message (> MPC horizon + period_s)
-      period_s: 1.0              # s between trajectory messages
+      preview_s: 10.0            # s of trajectory per message (> MPC horizon + period_s)
+      period_s: 2.0              # s between trajectory messages
     recorder:
       path: run                  # output bag directory (must not exist): run/run.mcap + metadata.yaml
       profile: ''                # the run's profile name (for `plot BAG`'s steady-state windows)

@@ -68,9 +68,9 @@ SIM_DEVICE = [
 ]
 
 SETPOINT = [
-    real('setpoint.preview_s', 3.0, 's', 0.1, 3600.0, 'length of each published '
+    real('setpoint.preview_s', 10.0, 's', 0.1, 3600.0, 'length of each published '
          'setpoint/trajectory (must exceed the MPC horizon plus setpoint.period_s)'),
-    real('setpoint.period_s', 1.0, 's', 0.01, 3600.0, 'sim/ROS time between trajectory updates'),
+    real('setpoint.period_s', 2.0, 's', 0.01, 3600.0, 'sim/ROS time between trajectory updates'),
 ]
 
 RECORDER = [
