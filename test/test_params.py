@@ -89,3 +89,61 @@ def test_with_values_validates(config_path):
     assert cfg.with_values(plant__seed=3).plant.seed == 3
     with pytest.raises(ParamError, match="'plant.seed'"):
         cfg.with_values(plant__seed=-1)
+
+
+ROBOT = """
+/**:
+  ros__parameters:
+    joints: [elbow, wrist]
+    elbow: {plant: {seed: 1}}
+    wrist: {plant: {kappa: 5.0}, mpc: {weight_du: 0.2}}
+mpc_controller:
+  ros__parameters:
+    wrist: {mpc_controller: {pairing_wait: 0.05}}
+"""
+
+
+def _robot(tmp_path, text=ROBOT):
+    path = tmp_path / 'robot.yaml'
+    path.write_text(text)
+    return path
+
+
+def test_a_robot_params_file_gives_each_joint_its_own_values(tmp_path):
+    cfg = load_config(_robot(tmp_path), ['mpc_controller'])
+    assert cfg.joint_names() == ('elbow', 'wrist')
+    elbow, wrist = cfg.for_joint('elbow'), cfg.for_joint('wrist')
+    assert (elbow.values['plant.seed'], wrist.values['plant.seed']) == (1, 0)
+    assert (elbow.values['plant.kappa'], wrist.values['plant.kappa']) == (3.0, 5.0)
+    assert wrist.values['mpc.weight_du'] == 0.2 and elbow.values['mpc.weight_du'] == 1.0
+    assert wrist.values['mpc_controller.pairing_wait'] == 0.05
+    # each joint's config is a single joint: no joints, its own name, no other joint's keys
+    assert wrist.values['joints'] == () and wrist.values['joint_name'] == 'wrist'
+    assert not any(k.startswith(('elbow.', 'wrist.')) for k in wrist.values)
+    assert wrist.plant.kappa == 5.0 and wrist.for_joint('wrist').values == wrist.values
+
+
+def test_a_single_joint_file_is_its_own_only_joint():
+    cfg = load_config()
+    assert cfg.joint_names() == ('scp_joint',)
+    assert cfg.for_joint('scp_joint').values == cfg.values
+    with pytest.raises(ParamError, match="joint 'elbow' is not served"):
+        cfg.for_joint('elbow')
+
+
+@pytest.mark.parametrize('edit, named', [
+    (('seed: 1', 'seeed: 1'), "unknown parameter 'elbow.plant.seeed'.*did you mean elbow.plant.seed"),
+    (('weight_du: 0.2', 'weight_du: -0.2'), "parameter 'wrist.mpc.weight_du'.*-0.2 is not allowed"),
+    (('[elbow, wrist]', '[elbow, wrist, model]'), "joint 'model' is the name of a parameter "
+     'section'),
+    (('[elbow, wrist]', '[elbow, elbow]'), "joint 'elbow' is repeated"),
+    (('[elbow, wrist]', '[elbow, 2nd]'), "joint '2nd' is not a ROS name token"),
+    (('[elbow, wrist]', '[elbow]'), "unknown parameter 'wrist.plant.kappa'"),
+    (('elbow: {plant: {seed: 1}}', 'elbow: {sample_rate: 50.0}'),
+     "unknown parameter 'elbow.sample_rate'"),
+    (('elbow: {plant: {seed: 1}}', 'elbow: {model: {R: 34.0}}'),
+     r"parameter 'model.R' in .* \[joint elbow\]: 34 disagrees with the safety layer"),
+])
+def test_robot_params_errors_name_the_joint_and_the_parameter(tmp_path, edit, named):
+    with pytest.raises(ParamError, match=named):
+        load_config(_robot(tmp_path, ROBOT.replace(*edit)), ['mpc_controller'])

@@ -15,7 +15,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .schema import cross_check, defaults, validate
+from .schema import cross_check, defaults, for_joint, validate
 from .spec import ParamError
 from ..control.model import ModelParams
 from ..sim.plant_params import PlantParams
@@ -91,9 +91,18 @@ class JointConfig:
         prefix = name + '.'
         return {k[len(prefix):]: v for k, v in self.values.items() if k.startswith(prefix)}
 
+    def joint_names(self) -> tuple[str, ...]:
+        """Return the joints served: ``joints``, or ``(joint_name,)`` for a single joint."""
+        return tuple(self.values['joints']) or (self.values['joint_name'],)
+
+    def for_joint(self, joint: str) -> 'JointConfig':
+        """Return one joint's config (its own keys on the shared ones) as a single joint."""
+        return JointConfig(for_joint(self.values, joint), f'{self.source} [joint {joint}]')
+
     def with_values(self, **changes: Any) -> 'JointConfig':
         """Return a copy with some dotted values replaced ('__' stands for '.': plant__seed=3)."""
-        upd = validate({k.replace('__', '.'): v for k, v in changes.items()}, 'override')
+        upd = validate({k.replace('__', '.'): v for k, v in changes.items()}, 'override',
+                       joints=self.values['joints'])
         merged = {**self.values, **upd}
         cross_check(merged, 'override')
         return JointConfig(merged, self.source)
@@ -128,9 +137,15 @@ def default_config_path() -> Path:
 def validate_file(path: str | Path) -> None:
     """Check every section of a params file (all nodes), so a typo anywhere is caught."""
     path = Path(path)
-    for section, entry in _read_document(path).items():
+    doc = _read_document(path)
+    shared = doc.get('/**')
+    joints = ()
+    if isinstance(shared, Mapping) and 'ros__parameters' in shared:
+        joints = validate(flatten(shared['ros__parameters'] or {}),
+                          f'{path} [/**]').get('joints', ())
+    for section, entry in doc.items():
         if isinstance(entry, Mapping) and 'ros__parameters' in entry:
-            validate(flatten(entry['ros__parameters'] or {}), f'{path} [{section}]')
+            validate(flatten(entry['ros__parameters'] or {}), f'{path} [{section}]', joints=joints)
 
 
 def load_config(path: str | Path | None = None, node_names: Iterable[str] = (),
@@ -141,6 +156,6 @@ def load_config(path: str | Path | None = None, node_names: Iterable[str] = (),
     raw = read_params_file(path, node_names)
     values = {**defaults(), **validate(raw, str(path))}
     if overrides:
-        values.update(validate(overrides, 'override'))
+        values.update(validate(overrides, 'override', joints=values['joints']))
     cross_check(values, str(path))
     return JointConfig(values, str(path))

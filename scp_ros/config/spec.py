@@ -26,7 +26,8 @@ class Spec:
     One parameter: dotted name, Python type, default, inclusive range, unit, description.
 
     ``dynamic`` parameters may be changed at run time (``ros2 param set``); the others are
-    structural and read-only once a node has started.
+    structural and read-only once a node has started. ``type`` ``list`` is a list of strings
+    (a ROS string array), read-only.
     """
 
     name: str
@@ -51,6 +52,8 @@ class Spec:
             return 'true or false'
         if self.type is str:
             return 'a string'
+        if self.type is list:
+            return 'a list of strings'
         lo = '-inf' if self.min is None else f'{self.min:g}'
         hi = 'inf' if self.max is None else f'{self.max:g}'
         unit = f' {self.unit}' if self.unit else ''
@@ -72,6 +75,10 @@ class Spec:
                                               and value not in self.choices):
                 raise bad
             return value
+        if self.type is list:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) for x in value):
+                raise bad
+            return tuple(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
         if self.type is int:
@@ -133,9 +140,12 @@ def defaults_of(specs: Iterable[Spec]) -> dict[str, Any]:
     return {s.name: s.default for s in specs}
 
 
-# The two top-level keys every node shares.
+# The top-level keys every node shares.
 COMMON = [
     Spec('joint_name', str, 'scp_joint', 'name of the joint in joint_states and trajectories'),
+    Spec('joints', list, (), 'the joints this graph serves, in the order of every array topic; '
+         'each may override any shared key in a section of its own name; empty: one joint named '
+         'joint_name on the single-joint topics'),
     real('sample_rate', 25.0, 'Hz', 0.1, 2000.0,
          'DAQ sample rate; the controller steps once per sample'),
 ]
