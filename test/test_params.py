@@ -132,8 +132,10 @@ def test_a_single_joint_file_is_its_own_only_joint():
 
 
 @pytest.mark.parametrize('edit, named', [
-    (('seed: 1', 'seeed: 1'), "unknown parameter 'elbow.plant.seeed'.*did you mean elbow.plant.seed"),
-    (('weight_du: 0.2', 'weight_du: -0.2'), "parameter 'wrist.mpc.weight_du'.*-0.2 is not allowed"),
+    (('seed: 1', 'seeed: 1'),
+     "unknown parameter 'elbow.plant.seeed'.*did you mean elbow.plant.seed"),
+    (('weight_du: 0.2', 'weight_du: -0.2'),
+     "parameter 'wrist.mpc.weight_du'.*-0.2 is not allowed"),
     (('[elbow, wrist]', '[elbow, wrist, model]'), "joint 'model' is the name of a parameter "
      'section'),
     (('[elbow, wrist]', '[elbow, elbow]'), "joint 'elbow' is repeated"),
