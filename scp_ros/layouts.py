@@ -133,6 +133,61 @@ class ControllerState(ArrayLayout):
 
 ARRAY_LAYOUTS = (DeviceSample, Duties, GroundTruth, ControllerState)
 
+# Several joints in one message: rows of one layout, one per joint (module doc of pack_rows).
+JOINTS_LABEL = 'joints:'
+FIELDS_LABEL = 'fields'
+
+
+def pack_rows(rows: Sequence[ArrayLayout], joints: Sequence[str]) -> tuple[list, list[float]]:
+    """
+    Return ``(dims, data)`` of one message carrying a row per joint.
+
+    With ``joints`` empty (a single joint, today's topics) the message is that joint's layout
+    alone: no dimensions, the fields as data. Otherwise ``dims`` is ``[('joints:elbow,wrist', N,
+    N k), ('fields', k, k)]`` and ``data`` the rows one after the other (row-major, k fields per
+    joint in the order of ``joints``); ``dims`` entries are ``(label, size, stride)``.
+    """
+    if not joints:
+        if len(rows) != 1:
+            raise LayoutError(f'a single-joint message carries one row, got {len(rows)}')
+        return [], rows[0].to_array()
+    if len(rows) != len(joints):
+        raise LayoutError(f'{len(rows)} rows for the {len(joints)} joints {list(joints)}')
+    k = len(rows[0].names())
+    data = [x for row in rows for x in row.to_array()]
+    return [(JOINTS_LABEL + ','.join(joints), len(joints), len(joints) * k),
+            (FIELDS_LABEL, k, k)], data
+
+
+def unpack_rows(layout: type, dims: Sequence[tuple[str, int, int]], data: Sequence[float],
+                joints: Sequence[str], topic: str = '') -> list:
+    """
+    Read a message of :func:`pack_rows`: one ``layout`` per joint, in the order of ``joints``.
+
+    The message's joint list must be ``joints`` exactly (a graph whose nodes serve other
+    joints is a configuration error, named); every size and stride is checked.
+    """
+    name = topic or layout.TOPIC
+    k = len(layout.names())
+    if not joints:
+        if dims:
+            raise LayoutError(f'{name}: a multi-joint message ({dims[0][0]}) on a single-joint '
+                              'graph; set joints in the params file')
+        return [layout.from_array(data, name)]
+    expected = JOINTS_LABEL + ','.join(joints)
+    if not dims:
+        raise LayoutError(f'{name}: a single-joint message on a graph of the joints '
+                          f'{list(joints)} ({expected!r} expected)')
+    if len(dims) != 2 or dims[0][0] != expected or dims[1][0] != FIELDS_LABEL:
+        raise LayoutError(f'{name}: dimensions {[d[0] for d in dims]}, expected '
+                          f'[{expected!r}, {FIELDS_LABEL!r}]')
+    n = len(joints)
+    if tuple(dims[0][1:]) != (n, n * k) or tuple(dims[1][1:]) != (k, k) or len(data) != n * k:
+        raise LayoutError(f'{name}: sizes {[d[1:] for d in dims]} with {len(data)} values, '
+                          f'expected {n} joints x {k} fields: {layout.describe()}')
+    return [layout.from_array(data[i * k:(i + 1) * k], name) for i in range(n)]
+
+
 # setpoint/schedule: the kinds of schedule and the label of their value column
 SCHEDULE_TOPIC = 'setpoint/schedule'
 SCHEDULE_ROWS_LABEL = 'samples'

@@ -141,3 +141,31 @@ def test_the_graph_docs_list_the_layouts_of_the_code():
             f"{topics.get(layout, f'`{layout.TOPIC}`')} (`{layout.__name__}`)", '',
             '| # | field | unit | meaning |', '|---|---|---|---|', *rows]) + '\n')
     assert documented == '\n'.join(blocks)
+
+
+def test_rows_of_several_joints_round_trip_and_a_single_joint_is_todays_message():
+    from scp_ros.layouts import pack_rows, unpack_rows
+    a, b = Duties(0.1, 0.2), Duties(0.3, 0.4)
+    dims, data = pack_rows([a, b], ('elbow', 'wrist'))
+    assert dims == [('joints:elbow,wrist', 2, 4), ('fields', 2, 2)]
+    assert data == [0.1, 0.2, 0.3, 0.4]
+    assert unpack_rows(Duties, dims, data, ('elbow', 'wrist')) == [a, b]
+    assert pack_rows([a], ()) == ([], [0.1, 0.2])
+    assert unpack_rows(Duties, [], [0.1, 0.2], ()) == [a]
+
+
+@pytest.mark.parametrize('dims, data, joints, named', [
+    ([('joints:elbow,wrist', 2, 4), ('fields', 2, 2)], [0.0] * 4, ('elbow', 'thumb'),
+     r"dimensions \['joints:elbow,wrist', 'fields'\], expected \['joints:elbow,thumb'"),
+    ([], [0.0, 0.0], ('elbow', 'wrist'), 'a single-joint message on a graph of the joints'),
+    ([('joints:elbow', 1, 2), ('fields', 2, 2)], [0.0, 0.0], (), 'multi-joint message'),
+    ([('joints:elbow,wrist', 2, 4), ('fields', 2, 2)], [0.0] * 3, ('elbow', 'wrist'),
+     'with 3 values, expected 2 joints x 2 fields'),
+    ([('joints:elbow,wrist', 2, 6), ('fields', 3, 3)], [0.0] * 6, ('elbow', 'wrist'),
+     'expected 2 joints x 2 fields'),
+])
+def test_rows_with_another_layout_or_other_joints_are_refused_by_name(dims, data, joints, named):
+    from scp_ros.layouts import unpack_rows
+    with pytest.raises(LayoutError, match=named) as info:
+        unpack_rows(Duties, dims, data, joints)
+    assert str(info.value).startswith('pwm_cmd')
