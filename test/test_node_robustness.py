@@ -388,18 +388,18 @@ def test_plant_sim_topic_device_watchdog_zeroes_heating_on_the_wall_clock(ros, m
     for _ in range(5):                                            # 0.2 s: duties held
         now[0] += 0.04
         node._tick_wall()
-    np.testing.assert_allclose(node.rig.applied_duty, [0.7, 0.2], atol=1e-3)
+    np.testing.assert_allclose(node.robot.members[0].rig.applied_duty, [0.7, 0.2], atol=1e-3)
     for _ in range(3):                                            # 0.32 s without device/pwm
         now[0] += 0.04
         node._tick_wall()
-    np.testing.assert_array_equal(node.rig.applied_duty, [0.0, 0.0])
+    np.testing.assert_array_equal(node.robot.members[0].rig.applied_duty, [0.0, 0.0])
     d = diagnostics_of(node)
     assert d['device_watchdog_trips'] == '1' and d['device_watchdog'].startswith('expired')
     assert d['level'] == WARN
     pwm_sub.callback(Float64MultiArray(data=[0.5, 0.5]))
     now[0] += 0.04
     node._tick_wall()
-    np.testing.assert_allclose(node.rig.applied_duty, [0.5, 0.5], atol=1e-3)
+    np.testing.assert_allclose(node.robot.members[0].rig.applied_duty, [0.5, 0.5], atol=1e-3)
     assert diagnostics_of(node)['device_watchdog'] == 'ok'
 
 
@@ -409,12 +409,13 @@ def test_plant_sim_callback_exception_applies_zero_reports_error_and_exits_1(ros
     Recorded(node.pub_sample), Recorded(node.pub_truth)
     pwm_sub = next(s for s in node.subscriptions if s.topic_name.endswith('device/pwm'))
     pwm_sub.callback(Float64MultiArray(data=[0.7, 0.2]))
-    monkeypatch.setattr(node.rig, 'frame', lambda: 1 / 0)
+    joint = node.robot.members[0]
+    monkeypatch.setattr(joint.rig, 'frame', lambda: 1 / 0)
     # the wall-clock timer starts once the graph is ready: its callback, guarded as
     # create_timer does
     node.guard(node._tick_wall, 'timer PlantSim._tick_wall')()
-    np.testing.assert_array_equal(node.duty, [0.0, 0.0])
-    np.testing.assert_array_equal(node.watchdog.duty(time.monotonic()), [0.0, 0.0])
+    np.testing.assert_array_equal(joint.duty, [0.0, 0.0])
+    np.testing.assert_array_equal(joint.watchdog.duty(time.monotonic()), [0.0, 0.0])
     assert runtime._stop_requested.is_set() and runtime._exit_code == 1
     d = diagnostics_of(node)
     assert (

@@ -3,7 +3,10 @@
 
 Publishes one ``device/sample`` frame and one ``sim/ground_truth`` per sample (layouts
 :class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`) and holds the
-duties last received on ``device/pwm`` for one sample.
+duties last received on ``device/pwm`` for one sample. With ``joints`` it integrates every joint's
+rig (:class:`scp_ros.sim.robot.SimulatedRobot`, each from that joint's own values) and each of
+these messages carries a row per joint (:func:`scp_ros.layouts.pack_rows`); a ``device/pwm`` row
+that is refused zeroes only its joint, a message that cannot be read zeroes every joint.
 
 - Wall clock (default): a timer at the sample rate; sample times are ROS time (the start's
   ROS time plus the sim time), as a device with a synchronised clock would stamp them.
@@ -18,9 +21,9 @@ subscription of its own streams is matched, then ``sim.start_delay``.
 
 Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 
-On the wall clock the topic device has the firmware's watchdog: no ``device/pwm`` for
-``sim.device_timeout`` s and it holds zero heating until the next one (counted, on
-/diagnostics). A callback that raises applies zero heating, reports ERROR and stops the node
+On the wall clock the topic device has the firmware's watchdog, one per joint: no
+``device/pwm`` for ``sim.device_timeout`` s and it holds zero heating until the next one (counted,
+on /diagnostics). A callback that raises applies zero heating, reports ERROR and stops the node
 with exit code 1 (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'): a simulation whose step
 failed no longer stands for the plant.
 
@@ -36,12 +39,12 @@ With ``sim.device: firmware`` the shipped firmware runs on an emulated ATmega328
 truth plant (:class:`scp_ros.sim.firmware_rig.FirmwareRig`, its UART on a pty at
 ``firmware.link``); in lockstep the emulator holds after each sample frame for the duty frame (at
 most ``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/clock`` and
-``sim/ground_truth`` carry the firmware's clock.
+``sim/ground_truth`` carry the firmware's clock. Both serial devices serve one joint: with
+``joints`` listing more than one they are refused by name (exit 2).
 """
 from __future__ import annotations
 
 from dataclasses import replace
-import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -50,7 +53,9 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
-from .diagnostics import diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics, WARN
+from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
+                          PacedDiagnostics, publish_diagnostics, WARN)
+from .messages import fill_rows, rows_of
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import GuardedNode, request_stop
@@ -59,8 +64,7 @@ from ..config.loader import JointConfig
 from ..config.spec import ParamError
 from ..experiments.profiles import paper_disturbance
 from ..layouts import DeviceSample, Duties, GroundTruth, LayoutError
-from ..sim.device_watchdog import DeviceWatchdog
-from ..sim.rig import SimulatedRig
+from ..sim.robot import SimulatedRobot
 
 
 # This package's nodes report readiness on /diagnostics; any other awaited node counts once
@@ -86,6 +90,11 @@ class PlantSim(GuardedNode):
         if v['sim.device'] != 'topic' and self.disturbance is not None:
             raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
                              f"sim.device '{v['sim.device']}'")
+        if v['sim.device'] != 'topic' and len(self.params.joint_names()) > 1:
+            raise ParamError(f"parameter 'sim.device': '{v['sim.device']}' is one joint's serial "
+                             f'device; joints lists {list(self.params.joint_names())} (use '
+                             "sim.device 'topic' for several joints)")
+        self.robot: SimulatedRobot | None = None   # the topic device; else the device's rig
         if v['sim.device'] == 'firmware':
             from ..sim.firmware_rig import FirmwareRig
             self.device = FirmwareRig(
@@ -102,11 +111,11 @@ class PlantSim(GuardedNode):
                 on_sample=self._on_device_sample, max_samples=self.n_samples)
             self.rig = self.device.rig
         else:
-            self.rig = SimulatedRig(JointConfig(dict(v), 'ros parameters'))
-        self.Ts = self.rig.Ts
-        self.duty = np.zeros(2)
-        self.watchdog = DeviceWatchdog(v['sim.device_timeout'])
-        self.bad_commands = 0
+            self.robot = SimulatedRobot(JointConfig(dict(v), 'ros parameters'),
+                                        v['sim.device_timeout'], self.disturbance)
+            self.rig = None
+        self.Ts = (self.robot or self.rig).Ts
+        self.duty = np.zeros(2)   # a serial device's newest duties (the robot holds its own)
         self.lockstep_timeouts = 0
         self.samples = 0
         self.last_error = ''
@@ -115,7 +124,8 @@ class PlantSim(GuardedNode):
         self.pub_truth = self.create_publisher(Float64MultiArray, GroundTruth.TOPIC,
                                                STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
+        if self.robot is not None:   # a serial device takes its duties on the pty
+            StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
@@ -140,18 +150,13 @@ class PlantSim(GuardedNode):
     # -- commands ---------------------------------------------------------------------------
     def _on_pwm(self, msg: Float64MultiArray) -> None:
         try:
-            data = Duties.from_array(msg.data, 'device/pwm').to_array()
-            if not all(math.isfinite(d) for d in data):
-                raise LayoutError(f'device/pwm must be 2 finite duties, got {data}')
+            rows, why = rows_of(msg, Duties, self.robot.joints, 'device/pwm'), ''
         except LayoutError as exc:
-            # The bridge's safety layer should never send this; hold zero heating and say so.
-            self.bad_commands += 1
-            self.last_error = str(exc)
-            self.get_logger().error(self.last_error + '; applying zero heating',
-                                    throttle_duration_sec=1.0)
-            data = [0.0, 0.0]
-        self.duty = np.asarray(data, dtype=float)
-        self.watchdog.command(self.duty, time.monotonic())
+            rows, why = None, str(exc)
+        # The bridge's safety layer should never send a refused row; zero heating and say so.
+        for error in self.robot.command(rows, time.monotonic(), why):
+            self.last_error = error
+            self.get_logger().error(error + '; applying zero heating', throttle_duration_sec=1.0)
         if self.lockstep and self.waiting:
             self.waiting = False
             self.lockstep_timer.cancel()
@@ -226,14 +231,14 @@ class PlantSim(GuardedNode):
 
     # -- wall clock ---------------------------------------------------------------------------
     def _tick_wall(self) -> None:
-        trips = self.watchdog.trips
-        self.duty = self.watchdog.duty(time.monotonic())
-        if self.watchdog.trips != trips:
-            self.last_error = ('device watchdog: no device/pwm for '
+        expired = self.robot.hold(time.monotonic())
+        if expired:
+            joints = f" ({', '.join(expired)})" if self.robot.joints else ''
+            self.last_error = (f'device watchdog{joints}: no device/pwm for '
                                f"{self.params['sim.device_timeout']} s: zero heating")
             self.get_logger().warn(self.last_error)
             self.diagnostics.now()
-        self._apply()
+        self.robot.step()
         self._publish_sample()
 
     # -- lockstep -----------------------------------------------------------------------------
@@ -243,9 +248,9 @@ class PlantSim(GuardedNode):
             self.lockstep_timeouts += 1
             self.last_error = ('lockstep: no device/pwm within '
                                f"{self.params['sim.lockstep_timeout']} s "
-                               f'of the sample at t = {self.rig.t:.3f} s')
+                               f'of the sample at t = {self.robot.t:.3f} s')
             self.get_logger().warn(self.last_error + '; advancing with zero heating')
-            self.duty = np.zeros(2)
+            self.robot.zero(time.monotonic())
             self.waiting = False
             self._advance()
 
@@ -275,15 +280,8 @@ class PlantSim(GuardedNode):
                 >= self.count_subscribers(GroundTruth.TOPIC))
 
     def _advance(self) -> None:
-        self._apply()
+        self.robot.step()
         self._publish_sample()
-
-    def _apply(self) -> None:
-        """Hold the duties for one sample, then add the disturbance (as the offline runner)."""
-        t = self.rig.t
-        self.rig.apply(self.duty)
-        if self.disturbance is not None:
-            self.rig.plant.x = self.rig.plant.x + self.disturbance(t)
 
     # -- output -------------------------------------------------------------------------------
     def _publish_sample(self) -> None:
@@ -291,21 +289,19 @@ class PlantSim(GuardedNode):
             if not self.done:
                 self.done = True
                 self.get_logger().info(f'simulation done: {self.samples} samples, '
-                                       f't = {self.rig.t:.3f} s, '
+                                       f't = {self.robot.t:.3f} s, '
                                        f'{self.lockstep_timeouts} lockstep timeouts')
                 self._diagnostics()
                 # Stay a moment, so reliable delivery of the last samples can complete.
                 self.create_timer(1.0, self._finish, clock=self.wall)
             return
         if self.lockstep:
-            self.msg_clock.clock = to_stamp(self.rig.t)
+            self.msg_clock.clock = to_stamp(self.robot.t)
             self.pub_clock.publish(self.msg_clock)
-        frame = DeviceSample.from_array(self.rig.frame())
-        truth = GroundTruth.from_array(self.rig.ground_truth())
-        self.msg_sample.data = replace(frame, t=frame.t + self.origin).to_array()
-        self.pub_sample.publish(self.msg_sample)
-        self.msg_truth.data = replace(truth, t=truth.t + self.origin).to_array()
-        self.pub_truth.publish(self.msg_truth)
+        joints = self.robot.joints
+        self.pub_sample.publish(fill_rows(self.msg_sample, self.robot.frames(self.origin), joints))
+        self.pub_truth.publish(fill_rows(self.msg_truth, self.robot.ground_truth(self.origin),
+                                         joints))
         self._count_sample()
         if self.lockstep:
             self.waiting = True
@@ -327,39 +323,60 @@ class PlantSim(GuardedNode):
     def _finish(self) -> None:
         request_stop()
 
+    def _joint_status(self, joint) -> tuple[int, str, dict]:
+        """Return one joint's level, message and values: duties, refusals, device watchdog."""
+        values = {'bad_commands': joint.bad_commands, 'duty_1': f'{joint.duty[0]:.4f}',
+                  'duty_2': f'{joint.duty[1]:.4f}'}
+        expired = False
+        if not self.lockstep:   # the watchdog runs on the wall clock only
+            expired = joint.watchdog.expired and joint.watchdog.trips > 0
+            values.update({'device_watchdog': 'expired: zero heating' if expired else 'ok',
+                           'device_watchdog_trips': joint.watchdog.trips})
+        level = ERROR if joint.bad_commands else WARN if expired else OK
+        message = ('device watchdog expired: zero heating' if expired
+                   else joint.last_error or 'ok')
+        return level, message, values
+
     def _diagnostics(self) -> None:
-        watchdog_on = not self.lockstep and self.device is None
-        expired = watchdog_on and self.watchdog.expired and self.watchdog.trips > 0
+        joints = ([(j, *self._joint_status(j)) for j in self.robot.members]
+                  if self.robot is not None else [])
         # the firmware emulator's lockstep holds that ran on after firmware.hold_timeout
         holds = self.device.counters.get('hold_timeouts', 0) if self.device is not None else 0
-        level = (ERROR if self.bad_commands else
-                 WARN if self.lockstep_timeouts or holds or expired else OK)
+        level = max([WARN if self.lockstep_timeouts or holds else OK]
+                    + [lv for _, lv, _, _ in joints])
         message = self.last_error or ('lockstep' if self.lockstep else 'wall clock')
         level, message = self.guard_status(level, message)
-        values = {
-            't_s': f'{self.rig.t:.3f}', 'samples': self.samples,
-            'lockstep_timeouts': self.lockstep_timeouts, 'bad_commands': self.bad_commands,
-            'duty_1': f'{self.duty[0]:.4f}', 'duty_2': f'{self.duty[1]:.4f}',
-            'realtime_factor': f'{self._realtime_factor():.3f}', **self.guard_values()}
-        if watchdog_on:
-            values.update({'device_watchdog': 'expired: zero heating' if expired else 'ok',
-                           'device_watchdog_trips': self.watchdog.trips})
+        values = {'t_s': f'{(self.robot or self.rig).t:.3f}', 'samples': self.samples,
+                  'lockstep_timeouts': self.lockstep_timeouts,
+                  'realtime_factor': f'{self._realtime_factor():.3f}', **self.guard_values()}
         hardware = 'simulated rig'
         if self.device is not None:
             hardware = f'simulated rig, {self.device_kind} {self.device.path}'
+            values.update({'bad_commands': 0, 'duty_1': f'{self.duty[0]:.4f}',
+                           'duty_2': f'{self.duty[1]:.4f}'})
             values.update({f'device.{k}': n for k, n in self.device.counters.items()})
             values.update({f'device.frames_{k}': n
                            for k, n in self.device.parser.counters.items()})
-        publish_diagnostics(self, self.pub_diag,
-                            [diagnostic_status(self, level, message, values, hardware)])
+        elif not self.robot.joints:   # one joint: its values are the node's, as always
+            values.update(joints[0][3])
+        else:
+            values['bad_commands'] = self.robot.bad_commands
+        statuses = [diagnostic_status(self, level, message, values, hardware)]
+        if self.robot is not None and self.robot.joints:
+            statuses += [joint_diagnostic_status(self, j.name, lv, msg, vals, hardware)
+                         for j, lv, msg, vals in joints]
+        publish_diagnostics(self, self.pub_diag, statuses)
 
     def fault_output(self) -> None:
-        """After an exception: zero heating from here on."""
+        """After an exception: zero heating from here on (the held commands are zero too)."""
         self.duty = np.zeros(2)
-        self.watchdog.command(self.duty, time.monotonic())   # the held command is zero now
+        if self.robot is not None:
+            self.robot.zero(time.monotonic())
 
     def safe_stop(self) -> None:
         self.duty = np.zeros(2)
+        if self.robot is not None:
+            self.robot.zero(time.monotonic())
         if self.device is not None:
             self.device.stop()
 
