@@ -318,16 +318,17 @@ def test_bridge_callback_exception_sends_zero_reports_error_and_recovers(ros, mo
         cmd_sub.callback(Float64MultiArray(data=[0.3, 0.3]))
     heating = pwm.data[-1]
     assert min(heating) > 0.0
-    real = bridge.safety.command
+    safety = bridge.channels.members[0].safety
+    real = safety.command
 
     def broken(*a):
         raise KeyError('corrupted safety state')
-    monkeypatch.setattr(bridge.safety, 'command', broken)
+    monkeypatch.setattr(safety, 'command', broken)
     cmd_sub.callback(Float64MultiArray(data=[0.3, 0.3]))
     assert pwm.data[-1] == [0.0, 0.0]
     d = diagnostics_of(bridge)
     assert d['level'] == ERROR and "KeyError: 'corrupted safety state'" in d['message']
-    monkeypatch.setattr(bridge.safety, 'command', real)
+    monkeypatch.setattr(safety, 'command', real)
     frame_sub.callback(Float64MultiArray(data=[0.48, 0.0, 30.2, 30.15]))
     cmd_sub.callback(Float64MultiArray(data=[0.3, 0.3]))
     assert pwm.data[-1] == pytest.approx(heating)                   # recovered
@@ -361,7 +362,7 @@ def test_bridge_resyncs_the_device_clock_after_a_reboot(ros, tmp_path):
                 time.sleep(0.005)
         poll(10.0, lambda: len(joints.messages) >= 40)              # 1.6 s of device uptime
         n = len(joints.messages)
-        filter_before = bridge.processor
+        filter_before = bridge.channels.members[0].processor
         device.reboot()
         poll(10.0, lambda: len(joints.messages) >= n + 10)
         stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in joints.messages]
@@ -371,7 +372,7 @@ def test_bridge_resyncs_the_device_clock_after_a_reboot(ros, tmp_path):
         assert max(np.diff(stamps)) < 0.5                           # re-synced to ROS time
         assert bridge.link.counters['reboots'] == 1
         assert any(w.startswith('device rebooted') and 're-synced' in w for w in warnings)
-        assert bridge.processor is not filter_before                  # velocity filter restarted
+        assert bridge.channels.members[0].processor is not filter_before   # filter restarted
         bridge.link.close()
 
 

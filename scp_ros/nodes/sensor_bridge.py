@@ -20,10 +20,20 @@ Services (std_srvs): ``~/reset`` (Trigger) clears the safety layer's latched tri
 sensor faults), refused with the reason while a cause persists; ``~/enable`` (SetBool) arms or
 disarms heating (``sensor_bridge.start_armed``, default true). Exactly one commander: while
 ``pwm_cmd`` has more than one publisher the output is zero and the diagnostics say ERROR.
+
+Several joints (``joints``, topic backend only; serial serves one joint): one
+:class:`~scp_ros.hardware.joint_channel.JointChannel` (calibration, safety layer, counters) per
+joint; ``device/sample``, ``pwm_cmd`` and ``device/pwm`` carry a row per joint, ``joint_states``
+every joint, temperatures on ``<joint>/bundle_i/temperature``. A fault, trip or refused row of one
+joint zeroes that joint's duties only; a message that cannot be read zeroes every joint; no
+``pwm_cmd`` at all (the one commander gone) zeroes every joint. ``~/reset`` and ``~/enable`` act
+on every joint, ``~/<joint>/reset`` and ``~/<joint>/enable`` on one; /diagnostics has one status
+per joint (``<node>: <joint>``) after the node's own.
 """
 from __future__ import annotations
 
 from dataclasses import replace
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -32,15 +42,16 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from .diagnostics import (diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics,
-                          ReadyReporter, WARN)
+from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
+                          PacedDiagnostics, publish_diagnostics, ReadyReporter, WARN)
+from .messages import fill_rows, rows_of
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import ManagedNode
 from .stamps import to_stamp
-from ..hardware.bridge import FrameError, SampleProcessor
-from ..layouts import DeviceSample, Duties
-from ..safety.layer import SafetyLayer
+from ..config.spec import ParamError
+from ..hardware.joint_channel import JointChannel, JointChannels
+from ..layouts import DeviceSample, Duties, LayoutError
 
 
 class SensorBridge(ManagedNode):
@@ -62,11 +73,13 @@ class SensorBridge(ManagedNode):
         v = self.params.values
         self.serial = v['sensor_bridge.backend'] == 'serial'
         self.sim_time = self.get_parameter('use_sim_time').value
-        self.processor: SampleProcessor | None = None   # configure builds these three
-        self.safety: SafetyLayer | None = None
+        self.joints = self.params.joints              # the array topics' label; () one joint
+        self.names = self.params.joint_names()
+        if self.serial and len(self.names) > 1:
+            raise ParamError("parameter 'sensor_bridge.backend': 'serial' is one joint's device; "
+                             f"joints lists {list(self.names)} (use backend 'topic')")
+        self.channels: JointChannels | None = None   # configure builds them and the link
         self.link = None
-        self.joint_name = v['joint_name']
-        self.variance = v['bridge.temperature_variance']
         self.frames = 0
         self.dropped_frames = 0
         self.dropped_commands = 0
@@ -79,19 +92,29 @@ class SensorBridge(ManagedNode):
         self.timed_out = False
         self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
         # outgoing messages, filled in place each sample (building one costs more than the work)
-        self.msg_joint = JointState(name=[self.joint_name])
-        self.msg_temp = [Temperature(variance=self.variance) for _ in (1, 2)]
-        for i, m in enumerate(self.msg_temp, start=1):
-            m.header.frame_id = f'{self.joint_name}/bundle_{i}'
+        self.msg_joint = JointState(name=list(self.names))
+        # two per joint, in joint order; single joint: today's bundle_i/temperature
+        self.msg_temp = [Temperature(variance=v['bridge.temperature_variance'])
+                         for _ in self.names for _ in (1, 2)]
+        self.pub_temp = []
+        for k, m in enumerate(self.msg_temp):
+            joint, i = self.names[k // 2], k % 2 + 1
+            m.header.frame_id = f'{joint}/bundle_{i}'
+            prefix = f'{joint}/' if self.joints else ''
+            self.pub_temp.append(self.create_publisher(
+                Temperature, f'{prefix}bundle_{i}/temperature', STREAM_PUB_QOS))
         self.msg_pwm = Float64MultiArray()
-        self.pub_temp = [self.create_publisher(Temperature, f'bundle_{i}/temperature',
-                                               STREAM_PUB_QOS) for i in (1, 2)]
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         # pwm_cmd's payload is checked by the safety layer (it counts each kind of drop)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.sub_cmd = StreamSubscription(self, Float64MultiArray, Duties.TOPIC, self._on_command)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
+        for k, joint in enumerate(self.joints):   # one joint's own, with several
+            self.create_service(Trigger, f'~/{joint}/reset',
+                                lambda req, res, k=k: self._on_reset(req, res, [k]))
+            self.create_service(SetBool, f'~/{joint}/enable',
+                                lambda req, res, k=k: self._on_enable(req, res, [k]))
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
@@ -108,10 +131,11 @@ class SensorBridge(ManagedNode):
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
     def configure(self) -> None:
-        """Calibration, safety layer and (serial) the link from the current parameters."""
+        """Each joint's calibration and safety layer and (serial) the link from the parameters."""
         v = self.params.values
-        self.processor = SampleProcessor.from_values(v)
-        self.safety = SafetyLayer(v, armed=v['sensor_bridge.start_armed'])
+        self.channels = JointChannels(self.joints, [
+            JointChannel(j, self.params.joint_values(j), armed=v['sensor_bridge.start_armed'])
+            for j in self.names])
         self.last_command = None
         self.timed_out = False
         if self.serial:
@@ -122,7 +146,7 @@ class SensorBridge(ManagedNode):
     def cleanup(self) -> None:
         if self.link is not None:
             self.link.close()
-        self.processor = self.safety = self.link = None
+        self.channels = self.link = None
 
     def _now(self) -> float:
         """
@@ -160,7 +184,8 @@ class SensorBridge(ManagedNode):
             self.device_clock_offset = None
             # in lockstep every duty frame answers a sample: send none unasked
             if not self.sim_time:
-                self._send([0.0, 0.0])
+                self._send(self._zero())
+        channel = self.channels.members[0]   # a serial device is one joint
         for frame in frames:
             if frame.flags & FLAG_WATCHDOG:
                 self.device_watchdog_samples += 1
@@ -171,21 +196,22 @@ class SensorBridge(ManagedNode):
                 self.diagnostics.now()
             self.device_flags = frame.flags
             if frame.flags & (FLAG_WATCHDOG | FLAG_TRIP_1 | FLAG_TRIP_2):
-                self.safety.device_held_off()   # the monitor's model: no heating assured then
+                channel.safety.device_held_off()   # the monitor's model: no heating assured then
             if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
-                self.safety.observe(frame.ir1, frame.ir2, self._now())  # nan: zero heating at once
+                # nan: zero heating at once
+                channel.safety.observe(frame.ir1, frame.ir2, self._now())
             sample = DeviceSample.from_array(frame.as_list())
-            self._process_frame(
-                replace(sample, t=sample.t + self._device_clock_offset(frame.t)).to_array())
+            self._process_frames(
+                [replace(sample, t=sample.t + self._device_clock_offset(frame.t)).to_array()])
         if rebooted:
             # the frames above came before the reboot (the link holds back later ones): from
             # the next frame on the device clock restarts, so does the velocity filter
             self.device_clock_offset = None
-            self.processor = SampleProcessor.from_values(self.params.values)
+            channel.restart_velocity()
         if frames and not self.sim_time:
             # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
             # device within one sample and the device watchdog only fires if this node dies.
-            self._send(self.safety.output(self._now()))
+            self._send(self.channels.outputs(self._now()))
             self._log_warnings()
 
     def _device_clock_offset(self, t_device: float) -> float:
@@ -202,61 +228,83 @@ class SensorBridge(ManagedNode):
         return self.device_clock_offset
 
     def _on_frame(self, msg: Float64MultiArray) -> None:
-        if self.processor is not None:     # unconfigured: nothing to calibrate with
-            self._process_frame(msg.data)
-
-    def _process_frame(self, data) -> None:
-        try:
-            s = self.processor.process(data)
-        except FrameError as exc:
-            self.dropped_frames += 1
-            self.last_error = f'dropped device frame: {exc}'
-            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+        if self.channels is None:          # unconfigured: nothing to calibrate with
             return
-        self.frames += 1
-        self.t_sample = s.t
-        stamp = to_stamp(s.t)
-        for pub, m, T in zip(self.pub_temp, self.msg_temp, (s.T1, s.T2)):
-            m.header.stamp = stamp
-            m.temperature = T
-            pub.publish(m)
-        js = self.msg_joint
-        js.header.stamp = stamp
-        js.position = [s.theta]
-        js.velocity = [s.thetadot]
-        self.pub_joint.publish(js)
-        self.safety.observe(s.T1, s.T2, self._now(), s.theta)
-        if self.last_command is None:
-            self.last_command = self._now()   # the watchdog counts from the first sample
+        try:
+            rows, why = [r.to_array() for r in rows_of(msg, DeviceSample, self.joints)], ''
+        except LayoutError as exc:
+            rows, why = None, str(exc)
+        self._process_frames(rows, why)
+
+    def _process_frames(self, rows, why: str = '') -> None:
+        """
+        Publish one sample of every joint and give each joint's safety layer its readings.
+
+        ``rows`` holds a frame row per joint (None: the message could not be read, ``why``). A
+        refused row: its joint's readings are untrusted (zero heating), its joint_states entries
+        nan, its temperatures not published; nothing is published when no row was good.
+        """
+        samples, errors = self.channels.process(rows, why)
+        if errors:
+            self.dropped_frames += 1
+            self.last_error = '; '.join(errors)
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+        good = [s for s in samples if s is not None]
+        if good:
+            self.frames += 1
+            self.t_sample = good[0].t
+            stamp = to_stamp(self.t_sample)
+            for k, (pub, m) in enumerate(zip(self.pub_temp, self.msg_temp)):
+                s = samples[k // 2]
+                if s is not None:
+                    m.header.stamp = stamp
+                    m.temperature = s.T2 if k % 2 else s.T1
+                    pub.publish(m)
+            js = self.msg_joint
+            js.header.stamp = stamp
+            js.position = [math.nan if s is None else s.theta for s in samples]
+            js.velocity = [math.nan if s is None else s.thetadot for s in samples]
+            self.pub_joint.publish(js)
+        now = self._now()
+        self.channels.observe(samples, now)
+        if good and self.last_command is None:
+            self.last_command = now   # the watchdog counts from the first sample
 
     def _on_command(self, msg: Float64MultiArray) -> None:
-        if self.safety is None:            # unconfigured: no output at all
+        if self.channels is None:          # unconfigured: no output at all
             return
         now = self._now()
-        self.safety.set_commanders(self.sub_cmd.get_publisher_count(), now)
-        error = self.safety.command(list(msg.data), now)
-        if error is not None:
+        publishers = self.sub_cmd.get_publisher_count()
+        try:
+            rows, why = rows_of(msg, Duties, self.joints), ''
+        except LayoutError as exc:
+            rows, why = None, f'pwm_cmd dropped: {exc}'
+        errors = self.channels.command(rows, publishers, now, why)
+        if errors:
             self.dropped_commands += 1
-            self.last_error = error
-            self.get_logger().error(error, throttle_duration_sec=1.0)
+            self.last_error = '; '.join(errors)
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
         self._log_warnings()
         self.last_command = self._now()
         self.timed_out = False
-        self._send(self.safety.output(now))
+        self._send(self.channels.outputs(now))
         self.diagnostics.after_sample()
 
-    def _on_reset(self, request, response):
+    def _zero(self) -> list[list[float]]:
+        return [[0.0, 0.0] for _ in self.names]
+
+    def _on_reset(self, request, response, which: list[int] | None = None):
         """
-        Serve ~/reset: clear the latched trips unless a cause persists.
+        Serve ~/reset (every joint) or ~/<joint>/reset: clear latched trips unless a cause stays.
 
         On the serial backend the device is asked to clear its own over-temperature trips too (it
         refuses while a bundle is still hot, and its sample flags show the result).
         """
-        if self.safety is None:
+        if self.channels is None:
             response.success = False
             response.message = f'not configured (lifecycle {self.lifecycle_state})'
             return response
-        ok, text = self.safety.reset(self._now())
+        ok, text = self.channels.reset(which, self._now())
         if ok and self.serial and self.link.send_reset(3):
             text += '; reset frame sent to the device (its trip flags tell whether it cleared)'
         (self.get_logger().info if ok else self.get_logger().warn)(text)
@@ -264,13 +312,13 @@ class SensorBridge(ManagedNode):
         response.success, response.message = ok, text
         return response
 
-    def _on_enable(self, request, response):
-        """~/enable: arm (true) or disarm (false) heating."""
-        if self.safety is None:
+    def _on_enable(self, request, response, which: list[int] | None = None):
+        """~/enable (every joint) or ~/<joint>/enable: arm (true) or disarm (false) heating."""
+        if self.channels is None:
             response.success = False
             response.message = f'not configured (lifecycle {self.lifecycle_state})'
             return response
-        text = self.safety.arm(bool(request.data), self._now())
+        text = self.channels.arm(which, bool(request.data), self._now())
         self.get_logger().info(text)
         self._after_service()
         response.success, response.message = True, text
@@ -284,30 +332,31 @@ class SensorBridge(ManagedNode):
         """
         self._log_warnings()
         if not self.sim_time and self.last_sent is not None:
-            self._send(self.safety.output(self._now()))
+            self._send(self.channels.outputs(self._now()))
         self.diagnostics.now()
 
-    def _send(self, duty) -> None:
-        """Duties to the device; zero unless the lifecycle node is active."""
-        duty = [float(d) for d in duty] if self.active else [0.0, 0.0]
-        self.last_sent = duty
-        self.active_at_send = self.safety.active if self.safety is not None else ()
+    def _send(self, duties) -> None:
+        """Every joint's duties to the device; zero unless the lifecycle node is active."""
+        duties = ([[float(d) for d in pair] for pair in duties] if self.active
+                  else self._zero())
+        self.last_sent = duties
+        self.active_at_send = self.channels.limits() if self.channels is not None else ()
         if self.serial:
             # False while disconnected: the device holds its outputs off
             if self.link is not None:
-                self.link.write_duty(*duty)
+                self.link.write_duty(*duties[0])
         else:
-            self.msg_pwm.data = Duties(*duty).to_array()
-            self.pub_pwm.publish(self.msg_pwm)
+            self.pub_pwm.publish(fill_rows(self.msg_pwm, [Duties(*d) for d in duties],
+                                           self.joints))
 
     def _log_warnings(self) -> None:
-        for text in self.safety.pop_warnings():
+        for text in self.channels.pop_warnings():
             self.get_logger().warn(text)
 
     def _watchdog(self) -> None:
-        if self.safety is None:
+        if self.channels is None:
             return
-        self.safety.set_commanders(self.sub_cmd.get_publisher_count(), self._now())
+        self.channels.set_commanders(self.sub_cmd.get_publisher_count(), self._now())
         if self.last_command is None:
             return
         timeout = self.params['sensor_bridge.command_timeout']
@@ -319,7 +368,7 @@ class SensorBridge(ManagedNode):
                 self.last_error = f'no pwm_cmd for {timeout} s: zero heating'
                 self.get_logger().error(self.last_error)
                 self.diagnostics.now()
-            self._send([0.0, 0.0])
+            self._send(self._zero())
             # Once per timeout period (wall clock) or per new sample (sim time) from here on.
             self.last_command = now - timeout if not self.sim_time else now - timeout + 1e-9
         elif not self.sim_time:
@@ -327,8 +376,8 @@ class SensorBridge(ManagedNode):
             # when what limits the output changed since the last send (re-evaluating the thermal
             # cap on the same reading is no news). In lockstep every output answers a sample, so
             # only commands and the timeout send.
-            out = self.safety.output(self._now())
-            if self.last_sent is not None and self.safety.active != self.active_at_send:
+            out = self.channels.outputs(self._now())
+            if self.last_sent is not None and self.channels.limits() != self.active_at_send:
                 self._send(out)
         self._log_warnings()
 
@@ -347,27 +396,33 @@ class SensorBridge(ManagedNode):
                 and self.pub_pwm.get_subscription_count() > 0)
 
     def _diagnostics(self) -> None:
-        if self.safety is None:
+        if self.channels is None:
             level, message = self.guard_status(*self.lifecycle_status(OK, ''))
             publish_diagnostics(self, self.pub_diag, [diagnostic_status(
                 self, level, message, {'lifecycle_state': self.lifecycle_state, 'ready': False,
                                        **self.guard_values()})])
             return
-        s_level, s_message, counters = self.safety.status()
-        level = max(int(s_level), ERROR if self.timed_out else OK,
+        sent = self.last_sent or [None] * len(self.names)
+        # one joint: its message falls back on the bridge's newest error, as the node's does
+        joints = [(ch, *ch.status('' if self.joints else self.last_error), d)
+                  for ch, d in zip(self.channels.members, sent)]
+        worst = max(joints, key=lambda j: j[1])   # the first joint at the highest level
+        level = max(worst[1], ERROR if self.timed_out else OK,
                     WARN if (self.dropped_frames or self.dropped_commands) else OK)
         guard_level, guard_message = self.guard_status(OK, '')
         values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
                   'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
-                  'command_timed_out': self.timed_out, 'safety': s_message,
-                  'armed': self.safety.armed,
+                  'command_timed_out': self.timed_out,
                   'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
-                  'latched': '; '.join(self.safety.latched()),
-                  'duty_sent': self.last_sent, 'ready': self.ready(),
-                  **{f'safety.{k}': c for k, c in counters.items()}, **self.guard_values()}
-        # what limits the output now comes first; a past error (e.g. a dropped frame) after it
-        message = ('command timeout: zero heating' if self.timed_out
-                   else s_message if s_level != OK else self.last_error or s_message)
+                  'duty_sent': self.last_sent, 'ready': self.ready(), **self.guard_values()}
+        if self.joints:
+            message = (self.channels.named(worst[0], worst[2]) if worst[1] > OK
+                       else self.last_error or 'ok')
+        else:   # one joint: its values are the node's, as always
+            message = worst[2]
+            values.update({**worst[3], 'duty_sent': worst[4]})
+        if self.timed_out:
+            message = 'command timeout: zero heating'
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
@@ -392,8 +447,12 @@ class SensorBridge(ManagedNode):
             level, message = guard_level, guard_message
         level, message = self.lifecycle_status(level, message)
         values['lifecycle_state'] = self.lifecycle_state
-        publish_diagnostics(self, self.pub_diag,
-                            [diagnostic_status(self, level, message, values, hardware)])
+        statuses = [diagnostic_status(self, level, message, values, hardware)]
+        if self.joints:
+            statuses += [joint_diagnostic_status(self, ch.name, *self.lifecycle_status(lv, msg),
+                                                 {**vals, 'duty_sent': d}, hardware)
+                         for ch, lv, msg, vals, d in joints]
+        publish_diagnostics(self, self.pub_diag, statuses)
 
     def fault_output(self) -> None:
         """
@@ -401,12 +460,12 @@ class SensorBridge(ManagedNode):
 
         The next command goes through the safety layer as usual.
         """
-        self._send([0.0, 0.0])
+        self._send(self._zero())
 
     def safe_stop(self) -> None:
         """Zero heating on the device before the node goes away."""
         try:
-            self._send([0.0, 0.0])
+            self._send(self._zero())
         except Exception:  # noqa: BLE001 - context may already be gone
             pass
         if self.link is not None:

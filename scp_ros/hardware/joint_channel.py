@@ -1,0 +1,181 @@
+"""
+One joint's path through ``sensor_bridge``: its calibration, its safety layer, its counts.
+
+The bridge serves a list of joints (one when ``joints`` is empty); each has a
+:class:`JointChannel` built from that joint's own values, so a fault, a trip or a refused row of
+one joint zeroes that joint's two duties and nothing else. A row that cannot be trusted gives
+its joint zero heating at once: a refused device frame row is observed as untrusted temperatures
+(the safety layer outputs zero until the next trusted reading), a refused command row is replaced
+by a zero command (held until the next accepted row; the safety layer counts both the drop and
+the zero it accepted).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .bridge import FrameError, SampleProcessor
+from ..control.joint_sample import JointSample
+from ..layouts import Duties
+from ..safety.layer import OK, SafetyLayer, WARN
+
+
+class JointChannel:
+    """Calibration + velocity estimate and the safety layer of one joint, with its counters."""
+
+    def __init__(self, name: str, values: Mapping[str, Any], armed: bool = True):
+        self.name = name
+        self.values = values
+        self.processor = SampleProcessor.from_values(values)
+        self.safety = SafetyLayer(values, armed=armed)
+        self.frames = 0
+        self.dropped_frames = 0
+        self.dropped_commands = 0
+        self.last_error = ''
+
+    def process(self, row: Sequence[float] | None, why: str = '') -> JointSample | None:
+        """
+        Calibrate one device frame row; None (counted, ``last_error`` says why) if refused.
+
+        ``row`` None: the message it came in could not be read (``why``).
+        """
+        try:
+            if row is None:
+                raise FrameError(why)
+            sample = self.processor.process(row)
+        except FrameError as exc:
+            self.dropped_frames += 1
+            self.last_error = f'dropped device frame: {exc}'
+            return None
+        self.frames += 1
+        return sample
+
+    def observe(self, sample: JointSample | None, now: float) -> None:
+        """Give the safety layer this sample's readings at ``now`` [s]; None: not trusted."""
+        if sample is None:
+            self.safety.observe(math.nan, math.nan, now)
+        else:
+            self.safety.observe(sample.T1, sample.T2, now, sample.theta)
+
+    def command(self, row: Duties | None, now: float, why: str = '') -> str | None:
+        """
+        Take this joint's ``pwm_cmd`` row at ``now`` [s]; return why it was refused, else None.
+
+        ``row`` None: the message could not be read (``why``). A refused row gives the joint
+        zero heating until its next accepted row.
+        """
+        error = why if row is None else self.safety.command(row.to_array(), now)
+        if error is not None:
+            self.dropped_commands += 1
+            self.last_error = error
+            self.safety.command((0.0, 0.0), now)
+        return error
+
+    def restart_velocity(self) -> None:
+        """Start the velocity filter anew (the device clock restarted)."""
+        self.processor = SampleProcessor.from_values(self.values)
+
+    def output(self, now: float) -> np.ndarray:
+        """Return the duties the safety layer lets through now."""
+        return self.safety.output(now)
+
+    def status(self, newest_error: str = '') -> tuple[int, str, dict[str, Any]]:
+        """
+        Return (level, message, values) of this joint for /diagnostics.
+
+        The message is what limits the output now, else the newest error (``newest_error`` if
+        given: the bridge's own, which includes this joint's), else 'ok'.
+        """
+        s_level, s_message, counters = self.safety.status()
+        level = max(int(s_level), WARN if (self.dropped_frames or self.dropped_commands) else OK)
+        message = s_message if s_level != OK else newest_error or self.last_error or s_message
+        values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
+                  'dropped_commands': self.dropped_commands, 'safety': s_message,
+                  'armed': self.safety.armed, 'latched': '; '.join(self.safety.latched()),
+                  **{f'safety.{k}': c for k, c in counters.items()}}
+        return level, message, values
+
+
+class JointChannels:
+    """
+    Every joint's :class:`JointChannel`, in the order of ``joints``, and what spans them.
+
+    ``joints`` is the params' ``joints`` (empty: one joint, the single-joint topics and texts);
+    texts about one joint carry its name in front when there are several.
+    """
+
+    def __init__(self, joints: Sequence[str], channels: Sequence[JointChannel]):
+        self.joints = tuple(joints)
+        self.members = list(channels)
+
+    def named(self, channel: JointChannel, text: str) -> str:
+        """Return ``text`` with its joint's name in front when there are several joints."""
+        return f'{channel.name}: {text}' if self.joints else text
+
+    def process(self, rows: Sequence[Sequence[float]] | None,
+                why: str = '') -> tuple[list[JointSample | None], list[str]]:
+        """
+        Calibrate a frame row per joint; return the samples (None: refused) and the errors.
+
+        ``rows`` None: the message could not be read (``why``), every joint's row is refused.
+        """
+        samples = [ch.process(row, why) for ch, row in
+                   zip(self.members, rows or [None] * len(self.members))]
+        errors = [self.named(ch, ch.last_error) for ch, s in zip(self.members, samples)
+                  if s is None]
+        return samples, errors
+
+    def observe(self, samples: Sequence[JointSample | None], now: float) -> None:
+        """Give each joint's safety layer its sample's readings (None: untrusted, zero)."""
+        for ch, sample in zip(self.members, samples):
+            ch.observe(sample, now)
+
+    def command(self, rows: Sequence[Duties] | None, commanders: int, now: float,
+                why: str = '') -> list[str]:
+        """
+        Take one ``pwm_cmd`` read as a row per joint, with ``commanders`` publishers; errors.
+
+        ``rows`` None: the message could not be read (``why``): every joint zero heating.
+        """
+        errors = []
+        for ch, row in zip(self.members, rows or [None] * len(self.members)):
+            ch.safety.set_commanders(commanders, now)
+            error = ch.command(row, now, why)
+            if error is not None and rows is not None:
+                errors.append(self.named(ch, error))
+        if rows is None:
+            errors.append(why + ': zero heating')
+        return errors
+
+    def set_commanders(self, count: int, now: float) -> None:
+        """Tell every joint's safety layer how many publishers ``pwm_cmd`` has now."""
+        for ch in self.members:
+            ch.safety.set_commanders(count, now)
+
+    def outputs(self, now: float) -> list[np.ndarray]:
+        """Return every joint's duties its safety layer lets through now."""
+        return [ch.output(now) for ch in self.members]
+
+    def limits(self) -> tuple[tuple[str, ...], ...]:
+        """Return what limits each joint's output after its last output."""
+        return tuple(ch.safety.active for ch in self.members)
+
+    def pop_warnings(self) -> list[str]:
+        """Return every joint's safety warnings since the last call, named."""
+        return [self.named(ch, text) for ch in self.members for text in ch.safety.pop_warnings()]
+
+    def select(self, which: Sequence[int] | None) -> list[JointChannel]:
+        """Return the channels at the indices ``which`` (None: every joint)."""
+        return [self.members[k] for k in which] if which else self.members
+
+    def reset(self, which: Sequence[int] | None, now: float) -> tuple[bool, str]:
+        """Clear the latched trips of some joints (None: all); ok only if every one cleared."""
+        results = [(ch, *ch.safety.reset(now)) for ch in self.select(which)]
+        return (all(ok for _, ok, _ in results),
+                '; '.join(self.named(ch, text) for ch, _, text in results))
+
+    def arm(self, which: Sequence[int] | None, enabled: bool, now: float) -> str:
+        """Arm (``enabled``) or disarm some joints (None: all); return what happened."""
+        return '; '.join(self.named(ch, ch.safety.arm(enabled, now)) for ch in self.select(which))
