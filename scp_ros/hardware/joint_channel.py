@@ -17,6 +17,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .bridge import FrameError, SampleProcessor
+from .protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_TRIP_1,
+                       FLAG_TRIP_2, FLAG_WATCHDOG)
 from ..control.joint_sample import JointSample
 from ..layouts import Duties
 from ..safety.layer import OK, SafetyLayer, WARN
@@ -34,6 +36,9 @@ class JointChannel:
         self.dropped_frames = 0
         self.dropped_commands = 0
         self.last_error = ''
+        self.device_flags = 0   # a serial device's flags of its newest sample frame
+        self.device_counts = dict.fromkeys(
+            ('device_watchdog_samples', 'device_trip_samples', 'device_clamp_samples'), 0)
 
     def process(self, row: Sequence[float] | None, why: str = '') -> JointSample | None:
         """
@@ -51,6 +56,26 @@ class JointChannel:
             return None
         self.frames += 1
         return sample
+
+    def device_report(self, flags: int, ir1: float, ir2: float, now: float) -> bool:
+        """
+        Take the flags of a serial device's sample frame (protocol v2); True if a trip began.
+
+        Outputs held off (its watchdog, a trip): the safety layer's monitor counts on no heating
+        over that sample; a sensor fault: the readings (nan) are observed at once, zero heating.
+        """
+        trips = FLAG_TRIP_1 | FLAG_TRIP_2
+        counts = self.device_counts
+        counts['device_watchdog_samples'] += bool(flags & FLAG_WATCHDOG)
+        counts['device_trip_samples'] += bool(flags & trips)
+        counts['device_clamp_samples'] += bool(flags & FLAG_CLAMPED)
+        began = bool(flags & trips and not self.device_flags & trips)
+        self.device_flags = flags
+        if flags & (FLAG_WATCHDOG | trips):
+            self.safety.device_held_off()
+        if flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
+            self.safety.observe(ir1, ir2, now)
+        return began
 
     def observe(self, sample: JointSample | None, now: float) -> None:
         """Give the safety layer this sample's readings at ``now`` [s]; None: not trusted."""
@@ -103,12 +128,17 @@ class JointChannels:
     Every joint's :class:`JointChannel`, in the order of ``joints``, and what spans them.
 
     ``joints`` is the params' ``joints`` (empty: one joint, the single-joint topics and texts);
-    texts about one joint carry its name in front when there are several.
+    texts about one joint carry its name in front when there are several. ``frames``,
+    ``dropped_frames`` and ``dropped_commands`` count messages (a message with any refused row is
+    dropped; each joint counts its own rows).
     """
 
     def __init__(self, joints: Sequence[str], channels: Sequence[JointChannel]):
         self.joints = tuple(joints)
         self.members = list(channels)
+        self.frames = 0
+        self.dropped_frames = 0
+        self.dropped_commands = 0
 
     def named(self, channel: JointChannel, text: str) -> str:
         """Return ``text`` with its joint's name in front when there are several joints."""
@@ -125,6 +155,8 @@ class JointChannels:
                    zip(self.members, rows or [None] * len(self.members))]
         errors = [self.named(ch, ch.last_error) for ch, s in zip(self.members, samples)
                   if s is None]
+        self.dropped_frames += bool(errors)
+        self.frames += len(errors) < len(samples)
         return samples, errors
 
     def observe(self, samples: Sequence[JointSample | None], now: float) -> None:
@@ -147,7 +179,16 @@ class JointChannels:
                 errors.append(self.named(ch, error))
         if rows is None:
             errors.append(why + ': zero heating')
+        self.dropped_commands += bool(errors)
         return errors
+
+    def statuses(self, newest_error: str = '') -> list[tuple[JointChannel, int, str, dict]]:
+        """
+        Return (channel, level, message, values) per joint, in joint order.
+
+        One joint: its message falls back on ``newest_error`` (the bridge's), as the node's does.
+        """
+        return [(ch, *ch.status('' if self.joints else newest_error)) for ch in self.members]
 
     def set_commanders(self, count: int, now: float) -> None:
         """Tell every joint's safety layer how many publishers ``pwm_cmd`` has now."""

@@ -80,9 +80,6 @@ class SensorBridge(ManagedNode):
                              f"joints lists {list(self.names)} (use backend 'topic')")
         self.channels: JointChannels | None = None   # configure builds them and the link
         self.link = None
-        self.frames = 0
-        self.dropped_frames = 0
-        self.dropped_commands = 0
         self.watchdog_trips = 0
         self.last_error = ''
         self.t_sample = None          # s, time of the newest frame
@@ -105,7 +102,7 @@ class SensorBridge(ManagedNode):
                 Temperature, f'{prefix}bundle_{i}/temperature', STREAM_PUB_QOS))
         self.msg_pwm = Float64MultiArray()
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
-        # pwm_cmd's payload is checked by the safety layer (it counts each kind of drop)
+        # pwm_cmd's rows are checked by their layout, then each joint's safety layer
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.sub_cmd = StreamSubscription(self, Float64MultiArray, Duties.TOPIC, self._on_command)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -118,10 +115,6 @@ class SensorBridge(ManagedNode):
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.serial:
-            self.device_watchdog_samples = 0
-            self.device_flags = 0  # of the newest sample frame
-            self.device_trip_samples = 0
-            self.device_clamp_samples = 0
             self.device_clock_offset: float | None = None
             self.create_timer(min(0.01, 0.25 / v['sample_rate']), self._poll_serial, clock=wall)
         else:
@@ -162,8 +155,6 @@ class SensorBridge(ManagedNode):
 
     def _poll_serial(self) -> None:
         """Frames from the serial device; connection changes logged; zero first after a connect."""
-        from ..hardware.protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT,
-                                         FLAG_TRIP_1, FLAG_TRIP_2, FLAG_WATCHDOG)
         if self.link is None:          # unconfigured: the port stays closed
             return
         was_connected = self.link.state == 'connected'
@@ -187,19 +178,8 @@ class SensorBridge(ManagedNode):
                 self._send(self._zero())
         channel = self.channels.members[0]   # a serial device is one joint
         for frame in frames:
-            if frame.flags & FLAG_WATCHDOG:
-                self.device_watchdog_samples += 1
-            self.device_trip_samples += bool(frame.flags & (FLAG_TRIP_1 | FLAG_TRIP_2))
-            self.device_clamp_samples += bool(frame.flags & FLAG_CLAMPED)
-            trips = FLAG_TRIP_1 | FLAG_TRIP_2
-            if frame.flags & trips and not self.device_flags & trips:
-                self.diagnostics.now()
-            self.device_flags = frame.flags
-            if frame.flags & (FLAG_WATCHDOG | FLAG_TRIP_1 | FLAG_TRIP_2):
-                channel.safety.device_held_off()   # the monitor's model: no heating assured then
-            if frame.flags & (FLAG_SENSOR_1_FAULT | FLAG_SENSOR_2_FAULT):
-                # nan: zero heating at once
-                channel.safety.observe(frame.ir1, frame.ir2, self._now())
+            if channel.device_report(frame.flags, frame.ir1, frame.ir2, self._now()):
+                self.diagnostics.now()   # a device trip began
             sample = DeviceSample.from_array(frame.as_list())
             self._process_frames(
                 [replace(sample, t=sample.t + self._device_clock_offset(frame.t)).to_array()])
@@ -245,13 +225,9 @@ class SensorBridge(ManagedNode):
         nan, its temperatures not published; nothing is published when no row was good.
         """
         samples, errors = self.channels.process(rows, why)
-        if errors:
-            self.dropped_frames += 1
-            self.last_error = '; '.join(errors)
-            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+        self._error(errors)
         good = [s for s in samples if s is not None]
         if good:
-            self.frames += 1
             self.t_sample = good[0].t
             stamp = to_stamp(self.t_sample)
             for k, (pub, m) in enumerate(zip(self.pub_temp, self.msg_temp)):
@@ -279,16 +255,18 @@ class SensorBridge(ManagedNode):
             rows, why = rows_of(msg, Duties, self.joints), ''
         except LayoutError as exc:
             rows, why = None, f'pwm_cmd dropped: {exc}'
-        errors = self.channels.command(rows, publishers, now, why)
-        if errors:
-            self.dropped_commands += 1
-            self.last_error = '; '.join(errors)
-            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
+        self._error(self.channels.command(rows, publishers, now, why))
         self._log_warnings()
         self.last_command = self._now()
         self.timed_out = False
         self._send(self.channels.outputs(now))
         self.diagnostics.after_sample()
+
+    def _error(self, errors: list[str]) -> None:
+        """Log refused rows or messages (throttled); the newest is the node's last error."""
+        if errors:
+            self.last_error = '; '.join(errors)
+            self.get_logger().error(self.last_error, throttle_duration_sec=1.0)
 
     def _zero(self) -> list[list[float]]:
         return [[0.0, 0.0] for _ in self.names]
@@ -402,41 +380,38 @@ class SensorBridge(ManagedNode):
                 self, level, message, {'lifecycle_state': self.lifecycle_state, 'ready': False,
                                        **self.guard_values()})])
             return
-        sent = self.last_sent or [None] * len(self.names)
-        # one joint: its message falls back on the bridge's newest error, as the node's does
-        joints = [(ch, *ch.status('' if self.joints else self.last_error), d)
-                  for ch, d in zip(self.channels.members, sent)]
+        chs = self.channels
+        sent = dict(zip(self.names, self.last_sent or [None] * len(self.names)))
+        joints = chs.statuses(self.last_error)
         worst = max(joints, key=lambda j: j[1])   # the first joint at the highest level
         level = max(worst[1], ERROR if self.timed_out else OK,
-                    WARN if (self.dropped_frames or self.dropped_commands) else OK)
+                    WARN if (chs.dropped_frames or chs.dropped_commands) else OK)
         guard_level, guard_message = self.guard_status(OK, '')
-        values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
-                  'dropped_commands': self.dropped_commands, 'watchdog_trips': self.watchdog_trips,
+        values = {'frames': chs.frames, 'dropped_frames': chs.dropped_frames,
+                  'dropped_commands': chs.dropped_commands, 'watchdog_trips': self.watchdog_trips,
                   'command_timed_out': self.timed_out,
                   'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
                   'duty_sent': self.last_sent, 'ready': self.ready(), **self.guard_values()}
         if self.joints:
-            message = (self.channels.named(worst[0], worst[2]) if worst[1] > OK
-                       else self.last_error or 'ok')
+            message = chs.named(worst[0], worst[2]) if worst[1] > OK else self.last_error or 'ok'
         else:   # one joint: its values are the node's, as always
             message = worst[2]
-            values.update({**worst[3], 'duty_sent': worst[4]})
+            values.update({**worst[3], 'duty_sent': sent[worst[0].name]})
         if self.timed_out:
             message = 'command timeout: zero heating'
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
             from ..hardware.serial_link import device_protection_status
+            channel = self.channels.members[0]
             values.update({'link_state': self.link.state,
-                           'device_watchdog_samples': self.device_watchdog_samples,
                            'device': self.link.device.name if self.link.device else '',
-                           'device_flags': self.device_flags,
-                           'device_trip_samples': self.device_trip_samples,
-                           'device_clamp_samples': self.device_clamp_samples,
+                           'device_flags': channel.device_flags, **channel.device_counts,
                            'device_trip_limit': self.link.device_trip_limit,
                            'device_ceiling': self.link.device_ceiling,
                            **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
-            d_level, d_message = device_protection_status(self.device_flags, self.link.device)
+            d_level, d_message = device_protection_status(channel.device_flags,
+                                                          self.link.device)
             if d_level > level or (d_level == level and d_level > OK):
                 level, message = max(level, d_level), d_message
             if self.link.state != 'connected':
@@ -450,8 +425,8 @@ class SensorBridge(ManagedNode):
         statuses = [diagnostic_status(self, level, message, values, hardware)]
         if self.joints:
             statuses += [joint_diagnostic_status(self, ch.name, *self.lifecycle_status(lv, msg),
-                                                 {**vals, 'duty_sent': d}, hardware)
-                         for ch, lv, msg, vals, d in joints]
+                                                 {**vals, 'duty_sent': sent[ch.name]}, hardware)
+                         for ch, lv, msg, vals in joints]
         publish_diagnostics(self, self.pub_diag, statuses)
 
     def fault_output(self) -> None:
