@@ -285,7 +285,11 @@ class SensorBridge(ManagedNode):
         ok, text = self.channels.reset(which, self._now())
         if ok and self.serial and self.link.send_reset(3):
             text += '; reset frame sent to the device (its trip flags tell whether it cleared)'
-        (self.get_logger().info if ok else self.get_logger().warn)(text)
+        # two call sites: rclpy refuses a log call site whose severity changes between calls
+        if ok:
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warn(text)
         self._after_service()
         response.success, response.message = ok, text
         return response
