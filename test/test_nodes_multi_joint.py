@@ -11,43 +11,22 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from scp_ros.config.spec import ParamError
 from scp_ros.layouts import DeviceSample, Duties, GroundTruth
-from scp_ros.nodes import plant_sim, runtime
+from scp_ros.nodes import plant_sim
 from scp_ros.nodes.diagnostics import ERROR, OK, WARN
 from scp_ros.nodes.messages import fill_rows, rows_of
 from scp_ros.nodes.sensor_bridge import SensorBridge
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
-from test_node_robustness import DOMAIN, Recorded
+import test_node_robustness as robustness
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+Recorded = robustness.Recorded
+ros = robustness.ros   # the in-process node fixture: rclpy in its ROS domain, params as overrides
 JOINTS = ('elbow', 'wrist')
 ROBOT = {'joints': '[elbow, wrist]', 'wrist.plant.seed': 7, 'wrist.plant.kappa': 5.0,
          'use_sim_time': 'true'}
-
-
-@pytest.fixture
-def nodes(monkeypatch):
-    """Yield a factory: rclpy with ``params`` as command-line overrides, then the node classes."""
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.setattr(runtime, '_exit_code', 0)
-    made = []
-
-    def make(params, *classes):
-        overrides = [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
-        rclpy.init(args=['node', '--ros-args', *overrides], domain_id=DOMAIN)
-        for cls in classes:
-            made.append(cls())
-            if isinstance(made[-1], runtime.ManagedNode):
-                made[-1].autostart()      # what run() does: configure + activate
-        return made[-len(classes):]
-    yield make
-    for node in made:
-        node.destroy_node()
-    rclpy.try_shutdown()
-    runtime._stop_requested.clear()
 
 
 def statuses_of(node):
@@ -101,9 +80,13 @@ class Loop:
 
 
 @pytest.fixture
-def robot(nodes, monkeypatch):
-    plant, bridge = nodes(ROBOT, plant_sim.PlantSim, SensorBridge)
-    return Loop(plant, bridge, monkeypatch)
+def robot(ros, monkeypatch):
+    """Yield the loop of a plant_sim and a sensor_bridge: one context, the same parameters."""
+    plant = ros(plant_sim.PlantSim, ROBOT)
+    bridge = SensorBridge()
+    bridge.autostart()      # what run() does: configure + activate
+    yield Loop(plant, bridge, monkeypatch)
+    bridge.destroy_node()
 
 
 def test_two_joints_round_trip_one_message_per_sample(robot):
@@ -235,9 +218,9 @@ def test_a_message_for_other_joints_is_refused_by_name_and_zeroes_all(robot):
     (plant_sim.PlantSim, {'sim.device': 'firmware'}, "parameter 'sim.device'"),
     (SensorBridge, {'sensor_bridge.backend': 'serial'}, "parameter 'sensor_bridge.backend'"),
 ])
-def test_a_serial_device_with_several_joints_is_refused_by_name(nodes, cls, params, name):
+def test_a_serial_device_with_several_joints_is_refused_by_name(ros, cls, params, name):
     with pytest.raises(ParamError, match=name) as refused:
-        nodes({**ROBOT, **params}, cls)
+        ros(cls, {**ROBOT, **params})
     assert "['elbow', 'wrist']" in str(refused.value)
 
 

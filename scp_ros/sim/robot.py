@@ -134,16 +134,13 @@ class SimulatedRobot:
 
     def frames(self, origin: float = 0.0) -> list[DeviceSample]:
         """Return each joint's DAQ frame now, its time shifted by ``origin`` [s]."""
-        out = []
-        for joint in self.members:
-            frame = DeviceSample.from_array(joint.rig.frame())
-            out.append(replace(frame, t=frame.t + origin))
-        return out
+        return self._rows(DeviceSample, 'frame', origin)
 
     def ground_truth(self, origin: float = 0.0) -> list[GroundTruth]:
         """Return each joint's true state now, its time shifted by ``origin`` [s]."""
-        out = []
-        for joint in self.members:
-            truth = GroundTruth.from_array(joint.rig.ground_truth())
-            out.append(replace(truth, t=truth.t + origin))
-        return out
+        return self._rows(GroundTruth, 'ground_truth', origin)
+
+    def _rows(self, layout: type, read: str, origin: float) -> list:
+        """Return ``layout`` of each rig's method ``read``, its ``t`` shifted by ``origin``."""
+        rows = (layout.from_array(getattr(joint.rig, read)()) for joint in self.members)
+        return [replace(row, t=row.t + origin) for row in rows]
