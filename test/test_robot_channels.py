@@ -121,9 +121,13 @@ def test_a_frozen_sensor_of_one_joint_zeroes_that_joint_only():
     elbow, wrist = channels.members
     assert min(out[0]) > 0.0 and np.all(out[1] == 0.0)
     assert elbow.safety.latched() == [] and wrist.safety.latched()
-    statuses = {ch.name: (level, message) for ch, level, message, _ in channels.statuses()}
+    level, message, values, joints = channels.summary(sent=out)
+    statuses = {ch.name: (lv, msg, vals) for ch, lv, msg, vals in joints}
+    assert list(statuses) == list(JOINTS)
     assert statuses['elbow'][0] == OK and statuses['wrist'][0] == ERROR
-    assert 'sensor' in statuses['wrist'][1]
+    assert statuses['wrist'][1].startswith('sensor ') and statuses['wrist'][2]['latched']
+    assert level == ERROR and message == 'wrist: ' + statuses['wrist'][1]
+    assert values['frames'] == int(round(6.0 / robot.Ts)) and 'latched' not in values
     ok, text = channels.reset([0], now=robot.t)         # the elbow alone: nothing latched
     assert ok and text == 'elbow: nothing to reset'
     assert wrist.safety.latched()

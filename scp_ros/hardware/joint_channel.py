@@ -182,13 +182,29 @@ class JointChannels:
         self.dropped_commands += bool(errors)
         return errors
 
-    def statuses(self, newest_error: str = '') -> list[tuple[JointChannel, int, str, dict]]:
+    def summary(self, newest_error: str = '', sent: Sequence | None = None
+                ) -> tuple[int, str, dict[str, Any], list[tuple[JointChannel, int, str, dict]]]:
         """
-        Return (channel, level, message, values) per joint, in joint order.
+        Return the bridge's level, message and values, and (channel, level, message, values).
 
-        One joint: its message falls back on ``newest_error`` (the bridge's), as the node's does.
+        ``sent``: the duties last sent, a pair per joint. One joint: its values and message are
+        the bridge's (as a single-joint bridge always reported) and no joint statuses. Several:
+        the message counts, the worst joint's message named (else ``newest_error``), a status per
+        joint in joint order.
         """
-        return [(ch, *ch.status('' if self.joints else newest_error)) for ch in self.members]
+        sent = sent or [None] * len(self.members)
+        joints = []
+        for ch, duty in zip(self.members, sent):
+            level, message, values = ch.status('' if self.joints else newest_error)
+            joints.append((ch, level, message, {**values, 'duty_sent': duty}))
+        worst = max(joints, key=lambda j: j[1])   # the first joint at the highest level
+        level = max(worst[1], WARN if (self.dropped_frames or self.dropped_commands) else OK)
+        values = {'frames': self.frames, 'dropped_frames': self.dropped_frames,
+                  'dropped_commands': self.dropped_commands, 'duty_sent': sent}
+        if not self.joints:
+            return level, worst[2], {**values, **worst[3]}, []
+        message = self.named(worst[0], worst[2]) if worst[1] > OK else newest_error or 'ok'
+        return level, message, values, joints
 
     def set_commanders(self, count: int, now: float) -> None:
         """Tell every joint's safety layer how many publishers ``pwm_cmd`` has now."""

@@ -21,14 +21,11 @@ sensor faults), refused with the reason while a cause persists; ``~/enable`` (Se
 disarms heating (``sensor_bridge.start_armed``, default true). Exactly one commander: while
 ``pwm_cmd`` has more than one publisher the output is zero and the diagnostics say ERROR.
 
-Several joints (``joints``, topic backend only; serial serves one joint): one
-:class:`~scp_ros.hardware.joint_channel.JointChannel` (calibration, safety layer, counters) per
-joint; ``device/sample``, ``pwm_cmd`` and ``device/pwm`` carry a row per joint, ``joint_states``
-every joint, temperatures on ``<joint>/bundle_i/temperature``. A fault, trip or refused row of one
-joint zeroes that joint's duties only; a message that cannot be read zeroes every joint; no
-``pwm_cmd`` at all (the one commander gone) zeroes every joint. ``~/reset`` and ``~/enable`` act
-on every joint, ``~/<joint>/reset`` and ``~/<joint>/enable`` on one; /diagnostics has one status
-per joint (``<node>: <joint>``) after the node's own.
+Several joints (``joints``; the serial backend is one joint's): a
+:class:`~scp_ros.hardware.joint_channel.JointChannel` per joint, a row per joint on the array
+topics; a fault, trip or refused row of one joint zeroes that joint only, an unreadable message or
+no ``pwm_cmd`` at all zeroes every joint; ``~/<joint>/reset`` and ``~/<joint>/enable`` act on one
+joint (docs/graph.md, "Several joints").
 """
 from __future__ import annotations
 
@@ -43,7 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
-                          PacedDiagnostics, publish_diagnostics, ReadyReporter, WARN)
+                          PacedDiagnostics, publish_diagnostics, ReadyReporter)
 from .messages import fill_rows, rows_of
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
@@ -279,9 +276,7 @@ class SensorBridge(ManagedNode):
         refuses while a bundle is still hot, and its sample flags show the result).
         """
         if self.channels is None:
-            response.success = False
-            response.message = f'not configured (lifecycle {self.lifecycle_state})'
-            return response
+            return self._unconfigured(response)
         ok, text = self.channels.reset(which, self._now())
         if ok and self.serial and self.link.send_reset(3):
             text += '; reset frame sent to the device (its trip flags tell whether it cleared)'
@@ -297,13 +292,16 @@ class SensorBridge(ManagedNode):
     def _on_enable(self, request, response, which: list[int] | None = None):
         """~/enable (every joint) or ~/<joint>/enable: arm (true) or disarm (false) heating."""
         if self.channels is None:
-            response.success = False
-            response.message = f'not configured (lifecycle {self.lifecycle_state})'
-            return response
+            return self._unconfigured(response)
         text = self.channels.arm(which, bool(request.data), self._now())
         self.get_logger().info(text)
         self._after_service()
         response.success, response.message = True, text
+        return response
+
+    def _unconfigured(self, response):
+        response.success = False
+        response.message = f'not configured (lifecycle {self.lifecycle_state})'
         return response
 
     def _after_service(self) -> None:
@@ -384,25 +382,13 @@ class SensorBridge(ManagedNode):
                 self, level, message, {'lifecycle_state': self.lifecycle_state, 'ready': False,
                                        **self.guard_values()})])
             return
-        chs = self.channels
-        sent = dict(zip(self.names, self.last_sent or [None] * len(self.names)))
-        joints = chs.statuses(self.last_error)
-        worst = max(joints, key=lambda j: j[1])   # the first joint at the highest level
-        level = max(worst[1], ERROR if self.timed_out else OK,
-                    WARN if (chs.dropped_frames or chs.dropped_commands) else OK)
+        level, message, values, joints = self.channels.summary(self.last_error, self.last_sent)
         guard_level, guard_message = self.guard_status(OK, '')
-        values = {'frames': chs.frames, 'dropped_frames': chs.dropped_frames,
-                  'dropped_commands': chs.dropped_commands, 'watchdog_trips': self.watchdog_trips,
-                  'command_timed_out': self.timed_out,
-                  'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
-                  'duty_sent': self.last_sent, 'ready': self.ready(), **self.guard_values()}
-        if self.joints:
-            message = chs.named(worst[0], worst[2]) if worst[1] > OK else self.last_error or 'ok'
-        else:   # one joint: its values are the node's, as always
-            message = worst[2]
-            values.update({**worst[3], 'duty_sent': sent[worst[0].name]})
+        values.update({'watchdog_trips': self.watchdog_trips, 'command_timed_out': self.timed_out,
+                       'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
+                       'ready': self.ready(), **self.guard_values()})
         if self.timed_out:
-            message = 'command timeout: zero heating'
+            level, message = ERROR, 'command timeout: zero heating'
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
@@ -427,10 +413,8 @@ class SensorBridge(ManagedNode):
         level, message = self.lifecycle_status(level, message)
         values['lifecycle_state'] = self.lifecycle_state
         statuses = [diagnostic_status(self, level, message, values, hardware)]
-        if self.joints:
-            statuses += [joint_diagnostic_status(self, ch.name, *self.lifecycle_status(lv, msg),
-                                                 {**vals, 'duty_sent': sent[ch.name]}, hardware)
-                         for ch, lv, msg, vals in joints]
+        statuses += [joint_diagnostic_status(self, ch.name, *self.lifecycle_status(lv, msg),
+                                             vals, hardware) for ch, lv, msg, vals in joints]
         publish_diagnostics(self, self.pub_diag, statuses)
 
     def fault_output(self) -> None:
