@@ -243,3 +243,22 @@ def test_an_over_temperature_trip_of_one_joint_cuts_off_that_joint_only(robot):
     answer = service(robot.bridge, '~/reset').callback(Trigger.Request(), Trigger.Response())
     assert not answer.success and answer.message.startswith('elbow: reset refused: bundle 2 ')
     assert answer.message.endswith('; wrist: nothing to reset')
+
+
+def test_in_lockstep_one_device_pwm_advances_every_joint_by_one_sample(ros, monkeypatch):
+    plant = ros(plant_sim.PlantSim, {**ROBOT, 'sim.lockstep': 'true', 'sim.start_delay': 0.0})
+    samples, clock = Recorded(plant.pub_sample), Recorded(plant.pub_clock)
+    Recorded(plant.pub_truth)
+    monkeypatch.setattr(plant, '_graph_ready', lambda: True)
+    plant._startup()                                              # the first sample goes out
+    pwm_sub = subscription(plant, 'device/pwm')
+    for k in range(1, 4):
+        assert len(samples.messages) == k and plant.waiting
+        pwm_sub.callback(duties([(0.2, 0.0), (0.0, 0.2)]))
+        assert [j.rig.t for j in plant.robot.members] == pytest.approx([k * plant.Ts] * 2)
+    frames = rows_of(samples.messages[-1], DeviceSample, JOINTS)
+    assert [f.t for f in frames] == pytest.approx([3 * plant.Ts] * 2)
+    stamp = clock.messages[-1].clock
+    assert stamp.sec + stamp.nanosec * 1e-9 == pytest.approx(3 * plant.Ts)
+    np.testing.assert_allclose([j.rig.applied_duty for j in plant.robot.members],
+                               [[0.2, 0.0], [0.0, 0.2]], atol=1e-3)
