@@ -1,24 +1,28 @@
 """
-``mpc_controller``: one :meth:`scp_ros.control.controller.JointController.step` per sample.
+``mpc_controller``: one :class:`~scp_ros.control.joint_loop.JointLoop` step per joint per sample.
 
-A sample is a ``joint_states`` message plus both temperatures with the same header stamp (any
-arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest ones are
-used. Each step publishes exactly one ``pwm_cmd`` and one ``controller/state``. Setpoints:
-``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64),
-``setpoint/trajectory`` (the angle's preview) and ``setpoint/schedule`` (a time-tagged stiffness or
-T_s schedule, :class:`scp_ros.layouts.Schedule`, so lockstep runs repeat). Stale sensor data
-gives zero heating and ERROR diagnostics until fresh data returns. Dynamic ``mpc.*`` parameters
-can be changed with ``ros2 param set``.
+A sample is a ``joint_states`` message plus both temperatures of every joint with the same header
+stamp (any arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest
+ones are used. Each sample publishes exactly one ``pwm_cmd`` and one ``controller/state`` with a
+row per joint (:func:`scp_ros.layouts.pack_rows`; a single joint: today's arrays). Setpoints per
+joint (``<joint>/`` before each name with ``joints``, none for a single joint):
+``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64)
+and ``setpoint/schedule`` (a time-tagged stiffness or T_s schedule,
+:class:`scp_ros.layouts.Schedule`, so lockstep runs repeat); ``setpoint/trajectory`` (the angles'
+preview) carries any subset of the joints. Stale sensor data or an invalid sample of a joint
+gives that joint zero heating and ERROR diagnostics until fresh data returns; the others keep
+stepping. Dynamic ``mpc.*`` parameters can be changed with ``ros2 param set``; ``J.mpc.*``
+reaches joint J's controller only. The per-joint bookkeeping is
+:class:`scp_ros.control.joint_loop.JointLoop`.
 
 A ``joint_states`` stamp that is not after the previous one or jumps more than
 ``mpc_controller.max_sample_gap`` periods ahead (a device reboot, lost samples, a second source)
-resets the pairing buffers and the controller's estimators, with a WARN; a temperature stream
+resets the pairing buffers and the controllers' estimators, with a WARN; a temperature stream
 going back restarts its buffer. An exception in any callback gives a zero ``pwm_cmd``, ERROR
 on /diagnostics and the node carries on (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'recover').
 """
 from __future__ import annotations
 
-import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -30,18 +34,17 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .diagnostics import (diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics,
                           ReadyReporter, WARN)
-from .messages import schedule_from_message
+from .messages import fill_rows, schedule_from_message
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import ManagedNode
 from .step_timing import StepTiming
-from ..control.controller import JointController
-from ..control.controller_state import step_state, zero_heating_state
+from ..config.schema import joint_of
 from ..control.controller_status import status_values
-from ..control.joint_sample import JointSample
+from ..control.joint_loop import JOINT_COUNTERS, JointLoop
 from ..control.sample_clock import SampleClock
-from ..control.sample_pairing import SamplePairing
-from ..layouts import ControllerState, Duties, SCHEDULE_QUANTITIES, SCHEDULE_TOPIC
+from ..control.trajectory_columns import joint_columns
+from ..layouts import ControllerState, Duties, SCHEDULE_TOPIC
 
 
 def _ns(stamp) -> int:
@@ -52,7 +55,7 @@ class MpcController(ManagedNode):
     """
     The MPC controller as a lifecycle node.
 
-    Configure builds the controller, only an active one steps and publishes commands,
+    Configure builds the controllers, only an active one steps and publishes commands,
     deactivating sends one zero command and stops stepping.
     """
 
@@ -64,43 +67,36 @@ class MpcController(ManagedNode):
         self.params = SchemaParameters(self, ['', 'model', 'mpc', 'mpc_controller'],
                                        on_change=self._on_params)
         v = self.params.values
-        self.controller: JointController | None = None   # built by configure
         self.Ts = 1.0 / v['sample_rate']
         self.sim_time = self.get_parameter('use_sim_time').value
-        self.joint_name = v['joint_name']
-        self.pairing = SamplePairing()     # holds the newest sample: (theta, thetadot, rx)
+        self.joints = self.params.joints            # () for a single joint: today's topics
+        single = not self.joints
+        logger = self.get_logger()
+        self.loops = [JointLoop(j, '' if single else f'{j}/',
+                                logger if single else logger.get_child(j), self._set_error)
+                      for j in self.params.joint_names()]
         self.last_joint_rx = None
+        self.pending_rx = None               # receive time of the sample waiting to be stepped
         self.newest_joint_ns: int | None = None    # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
-        self.estimator_resets = (0, 0)
         self.sample_clock = SampleClock(self.Ts, v['mpc_controller.max_sample_gap'])
-        self.have_setpoint = False
-        self.last_scalar: dict[str, float] = {}
-        self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
-                         'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
-                         'fallbacks': 0, 'time_jumps': 0, 'other_joint_messages': 0,
-                         'inactive_samples': 0}
-        self.last = {'status': 'waiting for samples'}
+        self.counters = {'steps': 0, 'deadline_misses': 0, 'rejected_setpoints': 0,
+                         'time_jumps': 0, 'other_joint_messages': 0, 'inactive_samples': 0}
         self.timing = StepTiming()
         self.error = ''
-        self.stale = False
         self.pub_cmd = self.create_publisher(Float64MultiArray, Duties.TOPIC, STREAM_PUB_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, ControllerState.TOPIC,
                                                STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint)
-        self.temp_subs = [StreamSubscription(self, Temperature, f'bundle_{i + 1}/temperature',
-                                             lambda m, i=i: self._on_temperature(i, m))
-                          for i in (0, 1)]
-        self.create_subscription(Float64, 'setpoint/angle', self._on_angle, COMMAND_QOS)
-        self.create_subscription(Float64, 'setpoint/stiffness',
-                                 lambda m: self._on_scalar('stiffness', m.data), COMMAND_QOS)
-        self.create_subscription(Float64, 'setpoint/temperature_offset',
-                                 lambda m: self._on_scalar('temperature_offset', m.data),
-                                 COMMAND_QOS)
+        self.temp_subs = [StreamSubscription(self, Temperature,
+                                             f'{loop.prefix}bundle_{i + 1}/temperature',
+                                             lambda m, loop=loop, i=i:
+                                             self._on_temperature(loop, i, m))
+                          for loop in self.loops for i in (0, 1)]
+        for loop in self.loops:
+            self._subscribe_setpoints(loop)
         self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory,
-                                 COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, SCHEDULE_TOPIC, self._on_schedule,
                                  COMMAND_QOS)
         self.subs_in = [self.joint_sub, *self.temp_subs]
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -116,37 +112,65 @@ class MpcController(ManagedNode):
         self.create_timer(0.05, self._check_stale, clock=wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
+    def _subscribe_setpoints(self, loop: JointLoop) -> None:
+        """Subscribe the joint's scalar setpoints and its schedule (``<joint>/setpoint/...``)."""
+        p = loop.prefix
+        self.create_subscription(Float64, f'{p}setpoint/angle',
+                                 lambda m: self._on_angle(loop, m), COMMAND_QOS)
+        for kind in ('stiffness', 'temperature_offset'):
+            self.create_subscription(Float64, f'{p}setpoint/{kind}',
+                                     lambda m, k=kind: self._on_scalar(loop, k, m.data),
+                                     COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, f'{p}{SCHEDULE_TOPIC}',
+                                 lambda m: self._on_schedule(loop, m), COMMAND_QOS)
+
+    @property
+    def controller(self):
+        """Return the controller of a single-joint graph (None before configure or with joints)."""
+        return self.loops[0].controller if len(self.loops) == 1 else None
+
+    @property
+    def pairing(self):
+        """Return the sample pairing of a single-joint graph's joint (the first with joints)."""
+        return self.loops[0].pairing
+
     def configure(self) -> None:
-        """Build the controller from the current parameters (and a warm-up step)."""
-        v = self.params.values
-        self.controller = JointController(v)
-        self._warm_up(v)
-        self.have_setpoint = False
+        """Build every joint's controller from its values (and a warm-up step each)."""
+        for loop in self.loops:
+            loop.configure(self.params.joint_values(loop.name))
 
     def cleanup(self) -> None:
-        self.controller = None
-
-    @staticmethod
-    def _warm_up(values) -> None:
-        """One step on a throw-away controller, so the first real step meets its deadline."""
-        scratch = JointController(values)
-        T = values['model.T_amb']
-        scratch.set_temperature_offset(10.0)
-        scratch.step(JointSample(0.0, 0.0, 0.0, T, T))
+        for loop in self.loops:
+            loop.cleanup()
 
     def _on_params(self, changed) -> None:
-        mpc = {k: v for k, v in changed.items() if k.startswith('mpc.')}
-        if mpc and self.controller is not None:
-            self.controller.update(mpc)
-            self.get_logger().info(f'parameters changed: {mpc}')
+        """Pass ``mpc.*`` changes on: a shared key to every joint, ``J.mpc.*`` to J only."""
+        by_joint: dict[str, dict] = {}
+        for name, value in changed.items():
+            joint, base = joint_of(name, self.joints)
+            if base.startswith('mpc.'):
+                for loop in self.loops:
+                    if joint in (None, loop.name):
+                        by_joint.setdefault(loop.name, {})[base] = value
+        for loop in self.loops:
+            if loop.name in by_joint and loop.controller is not None:
+                loop.controller.update(by_joint[loop.name])
+                self.get_logger().info(f'parameters changed: {by_joint[loop.name]}'
+                                       + (f' ({loop.name})' if self.joints else ''))
+
+    def _set_error(self, text: str) -> None:
+        self.error = text
 
     # -- setpoints -----------------------------------------------------------------------------
-    def _unconfigured(self, what: str) -> bool:
+    def _unconfigured(self, loop: JointLoop | None, what: str) -> bool:
         """Return True (and refuse the setpoint by name) while there is no controller to use."""
-        if self.controller is not None:
+        if all(lp.controller is not None for lp in self.loops):
             return False
-        self._reject(f'{what} ignored: mpc_controller is {self.lifecycle_state} '
-                     '(configure it first)')
+        text = f'{what} ignored: mpc_controller is {self.lifecycle_state} (configure it first)'
+        if loop is None:
+            self._reject(text)
+        else:
+            loop.reject(text)
         return True
 
     def _reject(self, text: str) -> None:
@@ -154,117 +178,87 @@ class MpcController(ManagedNode):
         self.error = text
         self.get_logger().error(text)
 
-    def _on_angle(self, msg: Float64) -> None:
-        if self._unconfigured('setpoint/angle'):
+    def _on_angle(self, loop: JointLoop, msg: Float64) -> None:
+        if self._unconfigured(loop, f'{loop.prefix}setpoint/angle'):
             return
-        theta = msg.data
         # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
         # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
         # (in lockstep the clock may not advance between two setpoints; samples do)
         t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns or 0) * 1e-9
-        try:
-            self.controller.set_angle(theta, t)
-        except ValueError as exc:
-            self._reject(f'setpoint/angle rejected: {exc}; previous setpoint kept')
-            return
-        self.have_setpoint = True
-        if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
-            self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
-        self.last_scalar['angle'] = theta
+        loop.set_angle(msg.data, t)
 
-    def _on_scalar(self, kind: str, value: float) -> None:
-        if self._unconfigured(f'setpoint/{kind}'):
-            return
-        try:   # a scalar replaces the trajectory's schedule
-            warning = (self.controller.set_stiffness(value) if kind == 'stiffness'
-                       else self.controller.set_temperature_offset(value))
-        except ValueError as exc:
-            self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
-            return
-        if warning:
-            self.get_logger().warn(warning, throttle_duration_sec=5.0)
-        if self.last_scalar.get(kind) != value:
-            self.get_logger().info(f'{kind} setpoint {value:g}'
-                                   + (f' ({warning})' if warning else ''))
-        self.last_scalar[kind] = value
+    def _on_scalar(self, loop: JointLoop, kind: str, value: float) -> None:
+        if not self._unconfigured(loop, f'{loop.prefix}setpoint/{kind}'):
+            loop.set_scalar(kind, value)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
-        if self._unconfigured('setpoint/trajectory'):
+        if self._unconfigured(None, 'setpoint/trajectory'):
             return
         try:
-            names = list(msg.joint_names)
-            if self.joint_name not in names:
-                raise ValueError(f"joint_names {names} do not contain '{self.joint_name}'")
-            if not msg.points:
-                raise ValueError('no points')
             t0 = _ns(msg.header.stamp)
             if t0 == 0:
                 t0 = self.get_clock().now().nanoseconds
             # Integer nanoseconds first: every message gives the same float for the same instant.
             times = np.array([(t0 + _ns(p.time_from_start)) * 1e-9 for p in msg.points])
-            cols = np.array([list(p.positions) for p in msg.points], dtype=float)
-            if cols.shape != (len(msg.points), len(names)):
-                raise ValueError(f'every point needs {len(names)} positions')
-            if not np.all(np.isfinite(times)):
-                raise ValueError('non-finite times')
-            schedules = [n for n in names
-                         if n in {f'{self.joint_name}/{k}' for k in SCHEDULE_QUANTITIES}]
-            if schedules:
-                raise ValueError(f'column {schedules[0]!r}: a stiffness or T_s schedule goes on '
-                                 f'{SCHEDULE_TOPIC}, not in the trajectory')
-            angles = cols[:, names.index(self.joint_name)]
-            if not np.all(np.isfinite(angles)):
-                raise ValueError(f"non-finite positions in column '{self.joint_name}'")
-            # checked (times increasing, angles within +-pi); each step takes its horizon's
-            # window of it, exactly as the offline runner does
-            self.controller.set_trajectory(times, angles)
+            angles = joint_columns(msg.joint_names, times, [p.positions for p in msg.points],
+                                   [loop.name for loop in self.loops])
+            mine = [loop for loop in self.loops if loop.name in angles]
+            # every column checked before any is taken: a trajectory is taken whole or not at
+            # all; each step takes its horizon's window of it, as the offline runner does
+            for loop in mine:
+                loop.check_trajectory(times, angles[loop.name])
         except ValueError as exc:
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
             return
-        self.have_setpoint = True
+        for loop in mine:
+            loop.set_trajectory(times, angles[loop.name])
 
-    def _on_schedule(self, msg: Float64MultiArray) -> None:
-        if self._unconfigured(SCHEDULE_TOPIC):
+    def _on_schedule(self, loop: JointLoop, msg: Float64MultiArray) -> None:
+        topic = f'{loop.prefix}{SCHEDULE_TOPIC}'
+        if self._unconfigured(loop, topic):
             return
         try:
-            self.controller.set_schedule(schedule_from_message(msg))
+            schedule = schedule_from_message(msg)
         except ValueError as exc:   # a LayoutError is one
-            self._reject(f'{exc}; schedule rejected, previous setpoint kept')
+            loop.reject(f'{exc}; schedule rejected, previous setpoint kept')
+            return
+        loop.set_schedule(schedule, topic)
 
     # -- samples -------------------------------------------------------------------------------
-    def _on_temperature(self, i: int, msg: Temperature) -> None:
-        self.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
-        if self.pairing.ready():
+    def _on_temperature(self, loop: JointLoop, i: int, msg: Temperature) -> None:
+        loop.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
+        if self._all_ready():
             self._step_pending()
+
+    def _all_ready(self) -> bool:
+        return all(loop.ready() for loop in self.loops)
 
     def _on_joint(self, msg: JointState) -> None:
         names = list(msg.name)
-        if self.joint_name not in names:   # a robot-wide joint_states carrying other joints only
-            self.counters['other_joint_messages'] += 1
+        if not any(loop.name in names for loop in self.loops):
+            self.counters['other_joint_messages'] += 1   # a robot-wide topic: others' joints
             return
         if not self.active:                # lifecycle: only an active controller steps
             self.counters['inactive_samples'] += 1
             return
         rx = time.monotonic()
         self.last_joint_rx = rx
-        if self.pairing.pending is not None:    # the previous one never got its temperatures
+        if self.pending_rx is not None:    # the previous one never got its temperatures
             self._step_pending()
-        try:
-            idx = names.index(self.joint_name)
-            theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
-        except IndexError:
-            self.counters['invalid_samples'] += 1
-            self.error = (f"joint_states without position/velocity of '{self.joint_name}': "
-                          f'{msg.name}')
-            self.get_logger().error(self.error, throttle_duration_sec=1.0)
-            return
         ns = _ns(msg.header.stamp)
         jump = self.sample_clock.check(ns * 1e-9)
         if jump is not None:
             self._time_jump(jump, ns)
-        self.pairing.hold(ns, (theta, thetadot, rx))
+        for loop in self.loops:
+            try:
+                idx = names.index(loop.name)
+                loop.hold(ns, float(msg.position[idx]), float(msg.velocity[idx]))
+            except (ValueError, IndexError):
+                loop.hold(ns, None, None, 'joint_states without position/velocity of '
+                                          f"'{loop.name}': {msg.name}: zero heating")
+        self.pending_rx = rx
         self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
-        if self.pairing.ready():
+        if self._all_ready():
             self._step_pending()
         else:
             self.pairing_timer.reset()
@@ -276,49 +270,29 @@ class MpcController(ManagedNode):
         Temperatures stamped after this sample (the old clock) are dropped, the estimators reset.
         """
         self.counters['time_jumps'] += 1
-        self.pairing.drop_after(ns)
-        self.controller.reset()
+        for loop in self.loops:
+            loop.time_jump(ns)
         self.error = f'joint_states {why}: pairing buffers and estimators reset'
         self.get_logger().warn(self.error, throttle_duration_sec=1.0)
 
     def _pairing_expired(self) -> None:
         self.pairing_timer.cancel()
-        if self.pairing.pending is not None:
+        if self.pending_rx is not None:
             self._step_pending()
 
     def _step_pending(self) -> None:
-        ns, (theta, thetadot, rx), T1, T2, paired, stale_temps = self.pairing.take(
-            self.params['mpc_controller.sensor_timeout'])
+        """Step every joint's held sample and publish the one command and state of them all."""
         self.pairing_timer.cancel()
-        t = ns * 1e-9
-        if not paired:
-            self.counters['unpaired_samples'] += 1
-        if stale_temps:
-            self.stale = True
-            self.error = ('temperatures missing or older than '
-                          f"{self.params['mpc_controller.sensor_timeout']} s: zero heating")
-            self.get_logger().error(self.error, throttle_duration_sec=1.0)
-            self._publish_zero(t)
-            self.counters['stale_zero_commands'] += 1
-        else:
-            if self.stale:
-                self.get_logger().info('fresh sensor data again: control resumed')
-            self.stale = False
-            res = self.controller.step(JointSample(t, theta, thetadot, T1, T2))
-            for w in res.warnings:
-                self.get_logger().warn(w, throttle_duration_sec=5.0)
-            resets = (self.controller.tde_resets, self.controller.observer_resets)
-            if resets != self.estimator_resets:
-                self.estimator_resets = resets
-                self.error = (f'estimate beyond what the physics allows at t = {t:.3f} s: TDE '
-                              f'reset {resets[0]}x, observer restarted {resets[1]}x so far (see '
-                              f'the log)')
-            self._publish(res.duty, res.status, step_state(t, res, self.controller))
-            self.timing.solved(res.solve_time_s)
-            if res.status == 'fallback':
-                self.counters['fallbacks'] += 1
-            if res.status == 'invalid_input':
-                self.counters['invalid_samples'] += 1
+        rx, self.pending_rx = self.pending_rx, None
+        timeout = self.params['mpc_controller.sensor_timeout']
+        duties, states, solve_s = [], [], 0.0
+        for loop in self.loops:
+            duty, state, solve = loop.step(timeout)
+            duties.append(duty)
+            states.append(state)
+            solve_s += solve
+        self._publish(duties, states)
+        self.timing.solved(solve_s)
         self.counters['steps'] += 1
         self.last_step_end = time.monotonic()
         if self.timing.stepped(self.last_step_end - rx,
@@ -326,18 +300,16 @@ class MpcController(ManagedNode):
             self.counters['deadline_misses'] += 1
         self.diagnostics.after_sample()
 
-    def _publish(self, duty, status: str, state: ControllerState) -> None:
-        """Publish ``pwm_cmd`` and then ``controller/state`` of one step (status its name)."""
-        self.last['status'] = status
+    def _publish(self, duties: list[Duties], states: list[ControllerState]) -> None:
+        """Publish ``pwm_cmd`` and then ``controller/state`` of one sample, a row per joint."""
         # the command first: it is what the loop waits for
-        self.msg_cmd.data = Duties(float(duty[0]), float(duty[1])).to_array()
-        self.pub_cmd.publish(self.msg_cmd)
-        self.msg_state.data = state.to_array()
-        self.pub_state.publish(self.msg_state)
+        self.pub_cmd.publish(fill_rows(self.msg_cmd, duties, self.joints))
+        self.pub_state.publish(fill_rows(self.msg_state, states, self.joints))
 
     def _publish_zero(self, t: float) -> None:
-        """Publish zero heating for time ``t`` [s] (nothing trusted to control with)."""
-        self._publish(np.zeros(2), 'invalid_input', zero_heating_state(t, self.controller))
+        """Publish zero heating of every joint for time ``t`` [s]."""
+        rows = [loop.zero(t) for loop in self.loops]
+        self._publish([d for d, _ in rows], [s for _, s in rows])
 
     def _check_stale(self) -> None:
         """
@@ -346,59 +318,99 @@ class MpcController(ManagedNode):
         Wall clock only: in sim time a lockstep plant holds still until answered (its own timeout
         covers a dead loop), and an extra command would answer the wrong sample.
         """
-        if (self.sim_time or self.last_joint_rx is None or self.pairing.pending is not None
+        if (self.sim_time or self.last_joint_rx is None or self.pending_rx is not None
                 or not self.active):
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
-        if time.monotonic() - since > self.params['mpc_controller.sensor_timeout']:
-            if not self.stale:
-                timeout = self.params['mpc_controller.sensor_timeout']
-                self.error = f'no joint_states for {timeout} s: zero heating'
-                self.get_logger().error(self.error)
-            self.stale = True
-            self.counters['stale_zero_commands'] += 1
-            t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish_zero(t)
+        timeout = self.params['mpc_controller.sensor_timeout']
+        if time.monotonic() - since > timeout:
+            for loop in self.loops:
+                if not loop.stale:
+                    loop.mark_stale(f'no joint_states for {timeout} s: zero heating')
+                else:
+                    loop.counters['stale_zero_commands'] += 1
+            self._publish_zero(self.get_clock().now().nanoseconds * 1e-9)
             self.last_step_end = time.monotonic()
 
     def ready(self) -> bool:
-        """Sensor inputs and the command output matched, and a setpoint (when waited for)."""
+        """Sensor inputs and the command output matched, and setpoints (when waited for)."""
         return (self.active and all(sub.get_publisher_count() > 0 for sub in self.subs_in)
                 and self.pub_cmd.get_subscription_count() > 0
-                and (self.have_setpoint or not self.params['mpc_controller.wait_for_setpoint']))
+                and (all(loop.have_setpoint for loop in self.loops)
+                     or not self.params['mpc_controller.wait_for_setpoint']))
+
+    # -- diagnostics ---------------------------------------------------------------------------
+    @staticmethod
+    def _level(loop: JointLoop, error: str, warned: bool, waiting: bool) -> tuple[int, str]:
+        """Return a joint's (level, message): ``error`` and ``warned`` add the node's own."""
+        if loop.controller is None:
+            return WARN, 'not configured'
+        if loop.stale:
+            return ERROR, loop.error
+        if waiting:
+            return WARN, 'waiting for joint_states'
+        if warned or loop.warned():
+            return WARN, error or f'last step: {loop.status}'
+        return OK, f'last step: {loop.status}'
 
     def _diagnostics(self) -> None:
+        """
+        Publish the node's status and, with ``joints``, one per joint (``<node>: <joint>``).
+
+        A single joint's figures are in the node's status, as before there were joints.
+        """
         c = self.counters
-        ctl = self.controller
-        if ctl is None:
-            level, message = WARN, 'not configured'
-        elif self.stale:
-            level, message = ERROR, self.error
-        elif self.last_joint_rx is None:
-            level, message = WARN, 'waiting for joint_states'
-        elif (c['deadline_misses'] or c['fallbacks'] or c['rejected_setpoints'] or c['time_jumps']
-              or ctl.tde_resets or ctl.observer_resets):
-            level, message = WARN, self.error or f"last step: {self.last['status']}"
+        totals = {k: sum(loop.counters[k] for loop in self.loops) for k in JOINT_COUNTERS}
+        totals['rejected_setpoints'] += c['rejected_setpoints']
+        stale = [loop for loop in self.loops if loop.stale]
+        warned = bool(c['deadline_misses'] or c['rejected_setpoints'] or c['time_jumps'])
+        waiting = self.last_joint_rx is None
+        levels = [self._level(loop, loop.error, False, waiting) for loop in self.loops]
+        if stale:
+            level, message = ERROR, self.error if len(self.loops) == 1 else \
+                '; '.join(f'{loop.name}: {loop.error}' for loop in stale)
         else:
-            level, message = OK, f"last step: {self.last['status']}"
+            level = max(lv for lv, _ in levels)
+            worst = next(loop for loop, (lv, _) in zip(self.loops, levels) if lv == level)
+            level, message = self._level(worst, self.error, warned, waiting)
+            if len(self.loops) > 1 and level < WARN:
+                message = 'last step: ' + ', '.join(f'{lp.name} {lp.status}' for lp in self.loops)
         level, message = self.guard_status(*self.lifecycle_status(level, message))
-        values = {'lifecycle_state': self.lifecycle_state, 'solver_status': self.last['status'],
-                  **self.timing.values(), 'sensor_watchdog': 'tripped' if self.stale else 'ok',
-                  'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
-                  **self.guard_values(), **status_values(ctl)}
-        publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
+        statuses = '/'.join(loop.status for loop in self.loops)
+        values = {'lifecycle_state': self.lifecycle_state, 'solver_status': statuses,
+                  **self.timing.values(), 'sensor_watchdog': 'tripped' if stale else 'ok',
+                  'have_setpoint': all(loop.have_setpoint for loop in self.loops),
+                  'ready': self.ready(), **c, **totals, **self.guard_values()}
+        if len(self.loops) == 1:
+            values.update(status_values(self.loops[0].controller))
+        out = [diagnostic_status(self, level, message, values)]
+        if self.joints:
+            out += [self._joint_status(loop) for loop in self.loops]
+        publish_diagnostics(self, self.pub_diag, out)
+
+    def _joint_status(self, loop: JointLoop):
+        """Return the /diagnostics status of one joint (``<node>: <joint>``)."""
+        waiting = loop.status == 'waiting for samples'
+        level, message = self.lifecycle_status(*self._level(loop, loop.error, False, waiting))
+        status = diagnostic_status(self, level, message, {
+            'joint': loop.name, 'solver_status': loop.status,
+            'sensor_watchdog': 'tripped' if loop.stale else 'ok',
+            'have_setpoint': loop.have_setpoint, **loop.counters,
+            **status_values(loop.controller)})
+        status.name = f'{status.name}: {loop.name}'
+        return status
 
     def fault_output(self) -> None:
         """
-        Drop the sample in hand, reset the estimators and send a zero pwm_cmd.
+        Drop the samples in hand, reset the estimators and send a zero pwm_cmd.
 
         Called after an exception or a lifecycle deactivate/cleanup; the estimators' last pair
         was never completed.
         """
-        self.pairing.pending = None
+        self.pending_rx = None
         self.pairing_timer.cancel()
-        if self.controller is not None:
-            self.controller.reset()
+        for loop in self.loops:
+            loop.reset()
         ns = self.newest_joint_ns
         self._publish_zero((self.get_clock().now().nanoseconds if ns is None else ns) * 1e-9)
 
