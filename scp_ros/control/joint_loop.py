@@ -34,7 +34,7 @@ ZERO = Duties(0.0, 0.0)
 def warm_up(values: Mapping[str, Any]) -> None:
     """One step on a throw-away controller, so the first real step meets its deadline."""
     scratch = JointController(values)
-    T = values['model.T_amb']
+    T = scratch.values['model.T_amb']
     scratch.set_temperature_offset(10.0)
     scratch.step(JointSample(0.0, 0.0, 0.0, T, T))
 
@@ -177,6 +177,7 @@ class JointLoop:
             self.counters['fallbacks'] += 1
         if res.status == 'invalid_input':
             self.counters['invalid_samples'] += 1
+            self._error('; '.join(res.warnings) or 'invalid sample: zero heating')
         self.status = res.status
         return (Duties(float(res.duty[0]), float(res.duty[1])), step_state(t, res, c),
                 res.solve_time_s)
@@ -190,8 +191,7 @@ class JointLoop:
         self.log.error(f'{self.prefix}{why}' if self.prefix else why, throttle_duration_sec=1.0)
 
     def zero(self, t: float) -> tuple[Duties, ControllerState]:
-        """Return a zero-heating row at ``t`` [s] (nothing trusted to control with)."""
-        self.status = 'invalid_input'
+        """Return a zero-heating row at ``t`` [s] (the node's stop or fault, not a step)."""
         return ZERO, zero_heating_state(t, self.controller)
 
     def reset(self) -> None:

@@ -37,7 +37,8 @@ def joint_columns(names: Sequence[str], times: Sequence[float],
     cols = np.array(positions, dtype=float).reshape(len(positions), len(names))
     if not np.all(np.isfinite(np.asarray(times, dtype=float))):
         raise ValueError('non-finite times')
-    schedules = [n for n in names if n in {f'{j}/{k}' for j in mine for k in SCHEDULE_QUANTITIES}]
+    columns = {f'{j}/{k}' for j in joints for k in SCHEDULE_QUANTITIES}
+    schedules = [n for n in names if n in columns]
     if schedules:
         raise ValueError(f'column {schedules[0]!r}: a stiffness or T_s schedule goes on '
                          f'{SCHEDULE_TOPIC}, not in the trajectory')

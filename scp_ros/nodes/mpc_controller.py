@@ -349,6 +349,8 @@ class MpcController(ManagedNode):
             return ERROR, loop.error
         if waiting:
             return WARN, 'waiting for joint_states'
+        if loop.status == 'invalid_input':      # until a good sample comes
+            return ERROR, loop.error
         if warned or loop.warned():
             return WARN, error or f'last step: {loop.status}'
         return OK, f'last step: {loop.status}'

@@ -1,0 +1,146 @@
+"""
+mpc_controller with several joints, in this process: one JointLoop per joint, one command for all.
+
+Two joints, ``elbow`` and ``wrist``: one joint_states message per sample with both, each joint's
+temperatures on its own topics; a joint whose data go stale or bad gets zero heating alone,
+``J.mpc.*`` reaches only J's controller, a trajectory may carry either joint.
+"""
+import math
+
+import pytest
+from rclpy.parameter import Parameter
+from scp_ros.layouts import ControllerState, Duties
+from scp_ros.nodes.diagnostics import ERROR, OK
+from scp_ros.nodes.messages import rows_of
+from scp_ros.nodes.stamps import to_stamp
+from sensor_msgs.msg import JointState, Temperature
+from std_msgs.msg import Float64
+# the in-process node factory and recorders of the single-joint tests
+from test_node_robustness import Recorded, ros, trajectory  # noqa: F401 - ros is a fixture
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+JOINTS = ('elbow', 'wrist')
+
+
+@pytest.fixture
+def robot(ros):  # noqa: F811 - the imported fixture, requested by name
+    from scp_ros.nodes.mpc_controller import MpcController
+    node = ros(MpcController, {'joints': '[elbow,wrist]', 'mpc_controller.pairing_wait': 5.0})
+    node.cmd = Recorded(node.pub_cmd)
+    node.state = Recorded(node.pub_state)
+    node.diag = Recorded(node.pub_diag)
+    node.subs = {s.topic_name.lstrip('/'): s for s in node.subscriptions}   # namespace /
+    for j in JOINTS:
+        node.subs[f'{j}/setpoint/temperature_offset'].callback(Float64(data=10.0))
+    return node
+
+
+def feed(node, t, theta=(0.0, 0.0), temps=('elbow', 'wrist'), T=30.0):
+    """One sample: joint_states with both joints, then the temperatures of the joints ``temps``."""
+    js = JointState(name=list(JOINTS), position=[float(x) for x in theta], velocity=[0.0, 0.0])
+    js.header.stamp = to_stamp(t)
+    node.joint_sub.callback(js)
+    for k, sub in enumerate(node.temp_subs):
+        if JOINTS[k // 2] in temps:
+            m = Temperature(temperature=T)
+            m.header.stamp = to_stamp(t)
+            sub.callback(m)
+
+
+def rows(node):
+    """Return the newest pwm_cmd and controller/state, one row per joint each."""
+    return (rows_of(node.cmd.messages[-1], Duties, JOINTS),
+            rows_of(node.state.messages[-1], ControllerState, JOINTS))
+
+
+def statuses(node):
+    """Return the newest /diagnostics statuses by name: the node's and one per joint."""
+    node.diagnostics.now()
+    return {s.name: s for s in node.diag.messages[-1].status}
+
+
+def test_topics_are_per_joint_and_one_command_carries_both(robot):
+    names = set(robot.subs)
+    for j in JOINTS:
+        assert {f'{j}/setpoint/angle', f'{j}/setpoint/stiffness', f'{j}/setpoint/schedule',
+                f'{j}/bundle_1/temperature', f'{j}/bundle_2/temperature'} <= names
+    assert 'setpoint/trajectory' in names and 'setpoint/angle' not in names
+    robot.subs['elbow/setpoint/angle'].callback(Float64(data=math.radians(3.0)))
+    robot.subs['wrist/setpoint/angle'].callback(Float64(data=math.radians(6.0)))
+    for k in range(5):
+        feed(robot, 100.0 + 0.04 * k)
+    assert len(robot.cmd.messages) == 5 and len(robot.state.messages) == 5
+    assert robot.cmd.messages[-1].layout.dim[0].label == 'joints:elbow,wrist'
+    duties, states = rows(robot)
+    assert [s.theta_ref for s in states] == pytest.approx([math.radians(3.0), math.radians(6.0)])
+    assert all(max(d.duty_1, d.duty_2) > 0.0 for d in duties)          # both heat
+    by_name = statuses(robot)
+    assert len(by_name) == 3                                          # the node + one per joint
+    assert by_name['/mpc_controller: wrist'].level[0] == OK
+
+
+def test_stale_temperatures_of_one_joint_zero_only_that_joint(robot):
+    for k in range(3):
+        feed(robot, 100.0 + 0.04 * k)
+    for k in range(3, 25):                     # wrist's temperatures stop (0.9 s > timeout)
+        feed(robot, 100.0 + 0.04 * k, temps=('elbow',))
+    duties, states = rows(robot)
+    assert duties[1] == Duties(0.0, 0.0) and states[1].status_code == 2.0
+    assert max(duties[0].duty_1, duties[0].duty_2) > 0.0 and states[0].status_code == 0.0
+    by_name = statuses(robot)
+    wrist, elbow = by_name['/mpc_controller: wrist'], by_name['/mpc_controller: elbow']
+    assert wrist.level[0] == ERROR and 'temperatures missing' in wrist.message
+    assert elbow.level[0] == OK
+    node = by_name['/mpc_controller']
+    assert node.level[0] == ERROR and node.message.startswith('wrist: ')
+    for k in range(25, 28):                    # they return: the wrist is controlled again
+        feed(robot, 100.0 + 0.04 * k)
+    assert rows(robot)[1][1].status_code == 0.0
+
+
+def test_invalid_sample_of_one_joint_zeroes_only_that_joint(robot):
+    for k in range(3):
+        feed(robot, 100.0 + 0.04 * k)
+    feed(robot, 100.12, theta=(0.0, math.nan))
+    duties, states = rows(robot)
+    assert duties[1] == Duties(0.0, 0.0) and states[1].status_code == 2.0
+    assert states[0].status_code == 0.0 and max(duties[0].duty_1, duties[0].duty_2) > 0.0
+    js = JointState(name=['elbow'], position=[0.0], velocity=[0.0])   # the wrist's row missing
+    js.header.stamp = to_stamp(100.16)
+    robot.joint_sub.callback(js)
+    for sub in robot.temp_subs:
+        m = Temperature(temperature=30.0)
+        m.header.stamp = to_stamp(100.16)
+        sub.callback(m)
+    duties, states = rows(robot)
+    assert duties[1] == Duties(0.0, 0.0) and states[0].status_code == 0.0
+    wrist = statuses(robot)['/mpc_controller: wrist']
+    assert "without position/velocity of 'wrist'" in wrist.message
+
+
+def test_a_joint_parameter_reaches_only_that_joint(robot):
+    elbow, wrist = (loop.controller for loop in robot.loops)
+    before = elbow.values['mpc.weight_du']
+    result = robot.set_parameters([Parameter('wrist.mpc.weight_du', value=0.2)])
+    assert result[0].successful
+    assert wrist.values['mpc.weight_du'] == 0.2 and elbow.values['mpc.weight_du'] == before
+    robot.set_parameters([Parameter('mpc.weight_du', value=0.3)])      # shared: every joint
+    assert wrist.values['mpc.weight_du'] == 0.3 == elbow.values['mpc.weight_du']
+    refused = robot.set_parameters([Parameter('wrist.mpc.N_p', value=5)])
+    assert not refused[0].successful and 'read-only' in refused[0].reason
+
+
+def test_a_trajectory_of_one_joint_leaves_the_other_alone(robot):
+    robot.subs['elbow/setpoint/angle'].callback(Float64(data=math.radians(2.0)))
+    msg = trajectory(99.0, [math.radians(7.0)] * 200)
+    msg.joint_names = ['wrist']
+    robot.subs['setpoint/trajectory'].callback(msg)
+    for k in range(3):
+        feed(robot, 100.0 + 0.04 * k)
+    states = rows(robot)[1]
+    assert [s.theta_ref for s in states] == pytest.approx([math.radians(2.0), math.radians(7.0)])
+    other = trajectory(99.0, [0.1] * 5)
+    other.joint_names = ['knee']
+    robot.subs['setpoint/trajectory'].callback(other)
+    node = statuses(robot)['/mpc_controller']
+    assert "do not contain any of ['elbow', 'wrist']" in node.message
