@@ -137,7 +137,7 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
             params={'setpoint.preview_s': 1.0},
             profile=_profile('--profile', 'composite_sine'),
             kind='temperature_offset',
-            joint_name='scp_joint',
+            served=['scp_joint'],
         )
         msg = SetpointNode.trajectory(fake, start)
         ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec

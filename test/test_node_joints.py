@@ -144,3 +144,44 @@ def test_a_trajectory_of_one_joint_leaves_the_other_alone(robot):
     robot.subs['setpoint/trajectory'].callback(other)
     node = statuses(robot)['/mpc_controller']
     assert "do not contain any of ['elbow', 'wrist']" in node.message
+
+
+def _setpoint(ros, *argv):  # noqa: F811 - the imported fixture, passed on
+    from scp_ros.nodes.setpoint import build_parser, SetpointNode
+    node = ros(SetpointNode, {'joints': '[elbow,wrist]'}, build_parser().parse_args(argv))
+    return node, {p.topic_name.lstrip('/'): p for p in node.publishers}
+
+
+def test_setpoint_serves_the_joints_asked_for(ros):  # noqa: F811 - the imported fixture
+    node, pubs = _setpoint(ros, '--profile', 'composite_sine', '--joints', 'wrist')
+    assert 'wrist/setpoint/schedule' in pubs and 'elbow/setpoint/schedule' not in pubs
+    traj = Recorded(pubs['setpoint/trajectory'])
+    schedule = Recorded(pubs['wrist/setpoint/schedule'])
+    node.origin = 0.0
+    node._maybe_publish()
+    msg = traj.messages[-1]
+    assert list(msg.joint_names) == ['wrist'] and len(msg.points[0].positions) == 1
+    assert schedule.messages[-1].layout.dim[1].label == 'time_s,temperature_offset_degC'
+
+
+def test_setpoint_default_is_every_joint_with_its_own_topics(ros):  # noqa: F811 - the fixture
+    node, pubs = _setpoint(ros, '--angle-deg', '4', '--stiffness', '0.4')
+    angles = {j: Recorded(pubs[f'{j}/setpoint/angle']) for j in JOINTS}
+    node._publish_constant()
+    assert all(r.messages[-1].data == pytest.approx(math.radians(4.0)) for r in angles.values())
+
+
+def test_setpoint_trajectory_has_a_column_per_joint(ros):  # noqa: F811 - the imported fixture
+    node, pubs = _setpoint(ros, '--profile', 'sine', '--joints', 'elbow,wrist')
+    traj = Recorded(pubs['setpoint/trajectory'])
+    node.origin = 0.0
+    node._maybe_publish()
+    point = traj.messages[-1].points[3]
+    assert list(traj.messages[-1].joint_names) == list(JOINTS)
+    assert point.positions[0] == point.positions[1]                  # the same profile
+
+
+def test_setpoint_refuses_a_joint_the_params_file_does_not_have(ros):  # noqa: F811 - fixture
+    from scp_ros.config.spec import ParamError
+    with pytest.raises(ParamError, match=r"--joints knee: \['knee'\] not among the joints"):
+        _setpoint(ros, '--angle-deg', '4', '--joints', 'knee')

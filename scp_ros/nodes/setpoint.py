@@ -1,8 +1,11 @@
 """
-``setpoint``: publishes the joint's setpoints (a constant or a profile) on the node's clock.
+``setpoint``: publishes the joints' setpoints (a constant or a profile) on the node's clock.
 
 Profiles come from :mod:`scp_ros.experiments.profiles`; the clock is sim time with
-``use_sim_time``.
+``use_sim_time``. ``--joints a,b`` serves those of the params file's ``joints`` (default: all,
+or the one ``joint_name``) with the same profile: the trajectory carries a column per joint, the
+scalar and schedule topics are each joint's (``<joint>/setpoint/...``; without ``joints``
+today's names).
 
 - Constant (``--angle-deg 5 --stiffness 0.45`` or ``--temperature-offset 10``): the scalar
   topics ``setpoint/angle`` and ``setpoint/stiffness`` / ``setpoint/temperature_offset``,
@@ -58,6 +61,21 @@ def _floats(text: str) -> list[float]:
             f'{text!r} is not a comma-separated list of numbers') from None
 
 
+def _names(text: str) -> list[str]:
+    return [x.strip() for x in text.split(',') if x.strip()]
+
+
+def served_joints(asked: list[str] | None, joints: tuple[str, ...]) -> list[str]:
+    """Return the joints to serve: ``asked`` (``--joints``), each one of ``joints``, or all."""
+    if asked is None:
+        return list(joints)
+    unknown = [j for j in asked if j not in joints]
+    if unknown or not asked:
+        raise ParamError(f'--joints {",".join(asked)}: {unknown or "none"} not among the '
+                         f'joints {list(joints)} of the params file')
+    return list(asked)
+
+
 def sample_grid(origin: float, Ts: float, preview_s: float, start: float) -> np.ndarray:
     """
     Return profile times [s] on the sample grid from ``start`` over ``preview_s``.
@@ -102,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--amplitude-deg', type=float, default=2.0, help='sine: amplitude [deg]')
     p.add_argument('--frequency', type=float, default=0.02, help='sine: frequency [Hz]')
     p.add_argument('--duration', type=float, default=None, help='profile duration [s]')
+    p.add_argument('--joints', type=_names, default=None,
+                   help='comma-separated joints to serve (default: all of the params file)')
     p.add_argument('--as-scalars', action='store_true',
                    help='profile: publish the angle (and T_s or '
                    'stiffness) as scalar setpoints, one per joint_states sample, instead of a '
@@ -134,14 +154,16 @@ class SetpointNode(GuardedNode):
         self.params = SchemaParameters(self, ['', 'setpoint'])
         v = self.params.values
         self.Ts = 1.0 / v['sample_rate']
-        self.joint_name = v['joint_name']
+        self.served = served_joints(options.joints, self.params.joint_names())
+        # topic prefix per joint: none on a single-joint graph (today's names)
+        self.prefix = {j: f'{j}/' if self.params.joints else '' for j in self.served}
         try:
             self.profile = profile_from_args(options)
         except ref.ProfileError as exc:
             raise ParamError(str(exc)) from None
         self.options = options
         self.published = 0
-        self.other_joints = 0     # joint_states messages without this joint (robot-wide topic)
+        self.other_joints = 0     # joint_states messages without these joints (robot-wide)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._diagnostics, clock=wall)
@@ -151,8 +173,7 @@ class SetpointNode(GuardedNode):
                 if value is not None and not math.isfinite(value):
                     raise ParamError(f'--{name.replace("_", "-")}: {value!r} is not a finite '
                                      'number')
-            self.pub = {k: self.create_publisher(Float64, f'setpoint/{k}', COMMAND_QOS)
-                        for k in ('angle', 'stiffness', 'temperature_offset')}
+            self.pub = self._scalar_publishers()
             self.create_timer(1.0, self._publish_constant, clock=wall)
             self._publish_constant()
         else:
@@ -166,8 +187,9 @@ class SetpointNode(GuardedNode):
                 return
             self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory',
                                                   COMMAND_QOS)
-            self.pub_schedule = self.create_publisher(Float64MultiArray, SCHEDULE_TOPIC,
-                                                      COMMAND_QOS)
+            self.pub_schedule = {j: self.create_publisher(Float64MultiArray,
+                                                          f'{p}{SCHEDULE_TOPIC}', COMMAND_QOS)
+                                 for j, p in self.prefix.items()}
             # Profile time 0 is sim time 0 (lockstep: the offline runner's clock), else the stamp
             # of the first joint_states sample.
             sim_time = self.get_parameter('use_sim_time').value
@@ -185,10 +207,22 @@ class SetpointNode(GuardedNode):
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
+    def _scalar_publishers(self) -> dict[str, dict[str, object]]:
+        """Return the scalar setpoint publishers by joint and kind."""
+        return {j: {k: self.create_publisher(Float64, f'{p}setpoint/{k}', COMMAND_QOS)
+                    for k in ('angle', 'stiffness', 'temperature_offset')}
+                for j, p in self.prefix.items()}
+
+    def _serves(self, msg: JointState) -> bool:
+        """Tell whether a joint_states message carries a served joint (else count it)."""
+        if any(j in msg.name for j in self.served):
+            return True
+        self.other_joints += 1           # a robot-wide joint_states: other joints only
+        return False
+
     def _start_scalars(self) -> None:
         """``--as-scalars``: the profile's value at each sample's stamp on the scalar topics."""
-        self.pub = {k: self.create_publisher(Float64, f'setpoint/{k}', COMMAND_QOS)
-                    for k in ('angle', 'stiffness', 'temperature_offset')}
+        self.pub = self._scalar_publishers()
         self.origin = 0.0 if self.get_parameter('use_sim_time').value else None
         self.last_kind_value = None
         self.joint_sub = StreamSubscription(self, JointState, 'joint_states',
@@ -198,27 +232,28 @@ class SetpointNode(GuardedNode):
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
     def _on_joint_scalars(self, msg: JointState) -> None:
-        if self.joint_name not in msg.name:     # a robot-wide joint_states: another joint's
-            self.other_joints += 1
+        if not self._serves(msg):
             return
         stamp = to_seconds(msg.header.stamp)
         if self.origin is None:
             self.origin = stamp
         t = stamp - self.origin
-        if self.kind is not None:
-            value = float(getattr(self.profile, self.kind)(t))
-            if value != self.last_kind_value:
-                self.pub[self.kind].publish(Float64(data=value))
-                self.last_kind_value = value
-        self.pub['angle'].publish(Float64(data=float(self.profile.angle(t))))
+        value = None if self.kind is None else float(getattr(self.profile, self.kind)(t))
+        angle = Float64(data=float(self.profile.angle(t)))
+        for pub in self.pub.values():
+            if value is not None and value != self.last_kind_value:
+                pub[self.kind].publish(Float64(data=value))
+            pub['angle'].publish(angle)
+        self.last_kind_value = value
         self.published += 1
 
     def ready(self) -> bool:
         """Tell whether the setpoint publisher is matched (the controller will hear it)."""
         if self.profile is None or self.options.as_scalars:
-            return self.pub['angle'].get_subscription_count() > 0
+            return all(p['angle'].get_subscription_count() > 0 for p in self.pub.values())
         return (self.pub_traj.get_subscription_count() > 0
-                and (self.kind is None or self.pub_schedule.get_subscription_count() > 0))
+                and (self.kind is None or all(p.get_subscription_count() > 0
+                                              for p in self.pub_schedule.values())))
 
     def _diagnostics(self) -> None:
         mode = 'constant' if self.profile is None else f"profile '{self.profile.name}'"
@@ -235,16 +270,16 @@ class SetpointNode(GuardedNode):
     def _publish_constant(self) -> None:
         self.published += 1
         o = self.options
-        self.pub['angle'].publish(Float64(data=o.angle_deg * DEG))
-        if o.stiffness is not None:
-            self.pub['stiffness'].publish(Float64(data=o.stiffness))
-        else:
-            self.pub['temperature_offset'].publish(
-                Float64(data=10.0 if o.temperature_offset is None else o.temperature_offset))
+        for pub in self.pub.values():
+            pub['angle'].publish(Float64(data=o.angle_deg * DEG))
+            if o.stiffness is not None:
+                pub['stiffness'].publish(Float64(data=o.stiffness))
+            else:
+                pub['temperature_offset'].publish(
+                    Float64(data=10.0 if o.temperature_offset is None else o.temperature_offset))
 
     def _on_joint(self, msg: JointState) -> None:
-        if self.joint_name not in msg.name:     # a robot-wide joint_states: another joint's
-            self.other_joints += 1
+        if not self._serves(msg):
             return
         if self.origin is None:
             self.origin = to_seconds(msg.header.stamp)
@@ -267,21 +302,27 @@ class SetpointNode(GuardedNode):
         self.last_wall = time.monotonic()
         # the schedule first: the trajectory may start the controller (wait_for_setpoint)
         if self.kind is not None:
-            self.pub_schedule.publish(schedule_message(self.schedule(start)))
+            schedule = schedule_message(self.schedule(start))
+            for pub in self.pub_schedule.values():
+                pub.publish(schedule)
         self.pub_traj.publish(self.trajectory(start))
         self.published += 1
 
     def trajectory(self, start: float) -> JointTrajectory:
-        """Return the angle [rad] on the sample grid from ``start`` over ``setpoint.preview_s``."""
+        """
+        Return the angle [rad] on the sample grid from ``start`` over ``setpoint.preview_s``.
+
+        The same profile for every served joint: a column each.
+        """
         times = sample_grid(self.origin, self.Ts, self.params['setpoint.preview_s'], start)
         angles = np.asarray(self.profile.angle(times), dtype=float)
-        msg = JointTrajectory(joint_names=[self.joint_name])
+        msg = JointTrajectory(joint_names=list(self.served))
         stamps = _absolute_ns(self.origin, times)
         msg.header.stamp = to_stamp(self.origin + times[0])
         for angle, ns in zip(angles, stamps):
             dt = ns - stamps[0]
             msg.points.append(JointTrajectoryPoint(
-                positions=[float(angle)],
+                positions=[float(angle)] * len(self.served),
                 time_from_start=Duration(sec=dt // 1_000_000_000, nanosec=dt % 1_000_000_000)))
         return msg
 
