@@ -185,3 +185,28 @@ def test_setpoint_refuses_a_joint_the_params_file_does_not_have(ros):  # noqa: F
     from scp_ros.config.spec import ParamError
     with pytest.raises(ParamError, match=r"--joints knee: \['knee'\] not among the joints"):
         _setpoint(ros, '--angle-deg', '4', '--joints', 'knee')
+
+
+def test_topics_of_a_single_joint_graph_are_todays():
+    from scp_ros.nodes.recorder import topics_of
+    assert list(topics_of(())) == [
+        'joint_states', 'bundle_1/temperature', 'bundle_2/temperature', 'setpoint/angle',
+        'setpoint/stiffness', 'setpoint/temperature_offset', 'setpoint/trajectory',
+        'setpoint/schedule', 'device/sample', 'pwm_cmd', 'sim/ground_truth', 'controller/state',
+        'device/pwm', '/clock', '/diagnostics']
+
+
+def test_recorder_records_each_joints_topics(ros, tmp_path):  # noqa: F811 - the fixture
+    from rclpy.serialization import serialize_message
+    from scp_ros.cli.plot import read_bag
+    from scp_ros.nodes.recorder import Recorder
+    node = ros(Recorder, {'joints': '[elbow,wrist]', 'recorder.path': str(tmp_path / 'bag')})
+    for j in JOINTS:
+        assert {f'{j}/bundle_1/temperature', f'{j}/setpoint/schedule'} <= set(node.topics)
+    assert 'bundle_1/temperature' not in node.topics
+    m = Temperature(temperature=31.5)
+    node._on('wrist/bundle_2/temperature', serialize_message(m))
+    node.safe_stop()
+    topics, values = read_bag(tmp_path / 'bag')
+    assert [t.temperature for t in topics['wrist/bundle_2/temperature']] == [31.5]
+    assert values['joints'] == list(JOINTS)

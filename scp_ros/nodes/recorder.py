@@ -1,7 +1,8 @@
 """
-``recorder``: every topic of one joint into a rosbag2 bag, in splits a crash cannot spoil.
+``recorder``: every topic of the graph into a rosbag2 bag, in splits a crash cannot spoil.
 
-The joint's topics, plus ``/clock`` and ``/diagnostics``, go into a bag with MCAP storage in splits
+The namespace's topics (each joint's ``<joint>/...`` ones too, with ``joints``), plus ``/clock``
+and ``/diagnostics``, go into a bag with MCAP storage in splits
 of ``recorder.max_bag_duration`` (:mod:`scp_ros.experiments.split_bag`), so a crash loses at most
 the split in
 progress (``bag_finish BAG`` completes such a bag; ``ros2 bag info``, Foxglove and PlotJuggler open
@@ -25,6 +26,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 import time
+from typing import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -44,22 +46,35 @@ from ..config.spec import ParamError
 from ..experiments.split_bag import SplitBagWriter
 from ..layouts import ARRAY_LAYOUTS, ControllerState, GroundTruth, SCHEDULE_TOPIC
 
-# Relative names resolve in the node's namespace.
-TOPICS = {
-    'joint_states': JointState,
+# Relative names resolve in the node's namespace. Each joint's own topics (``<joint>/`` before
+# them with ``joints``), then the robot's.
+JOINT_TOPICS = {
     'bundle_1/temperature': Temperature,
     'bundle_2/temperature': Temperature,
     'setpoint/angle': Float64,
     'setpoint/stiffness': Float64,
     'setpoint/temperature_offset': Float64,
-    'setpoint/trajectory': JointTrajectory,
-    SCHEDULE_TOPIC: Float64MultiArray,
+}
+JOINT_SCHEDULE_TOPICS = {SCHEDULE_TOPIC: Float64MultiArray}
+ROBOT_TOPICS = {
     # pwm_cmd, device/sample, sim/ground_truth, controller/state, and device/pwm (as pwm_cmd)
     **{layout.TOPIC: Float64MultiArray for layout in ARRAY_LAYOUTS},
     'device/pwm': Float64MultiArray,
     '/clock': ClockMsg,
     '/diagnostics': DiagnosticArray,
 }
+
+
+def topics_of(joints: Sequence[str]) -> dict[str, type]:
+    """Return the graph's topics and their types for ``joints`` (empty: one joint, no prefix)."""
+    def per_joint(table: dict[str, type]) -> dict[str, type]:
+        return ({f'{j}/{t}': cls for j in joints for t, cls in table.items()} if joints
+                else dict(table))
+    return {'joint_states': JointState, **per_joint(JOINT_TOPICS),
+            'setpoint/trajectory': JointTrajectory, **per_joint(JOINT_SCHEDULE_TOPICS),
+            **ROBOT_TOPICS}
+
+
 # The run's main streams: matched before the recorder reports ready.
 MAIN_STREAMS = (GroundTruth.TOPIC, 'joint_states', ControllerState.TOPIC)
 DISCOVERY_PERIOD = 0.1   # s (wall): how often unsubscribed topics look for a publisher
@@ -107,15 +122,16 @@ class Recorder(GuardedNode):
             'scp_ros.namespace': self.get_namespace(),
             'scp_ros.log_time_offset_ns': str(self.log_offset_ns)})
         self.error = ''
-        self.counts = dict.fromkeys(TOPICS, 0)
+        self.topics = topics_of(self.params.joints)
+        self.counts = dict.fromkeys(self.topics, 0)
         self.subs = {}
-        for topic, cls in TOPICS.items():
+        for topic, cls in self.topics.items():
             self.writer.add_topic(self.resolve_topic_name(topic), ros_type_name(cls))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=wall)
         self._discover()
-        self.get_logger().info(f'recording {len(TOPICS)} topics into {path}')
+        self.get_logger().info(f'recording {len(self.topics)} topics into {path}')
         self.create_timer(1.0, self._diagnostics, clock=wall)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
@@ -123,7 +139,7 @@ class Recorder(GuardedNode):
         """Subscribe each topic whose publishers have appeared, with QoS they all can serve."""
         if self.writer is None:
             return
-        for topic, cls in TOPICS.items():
+        for topic, cls in self.topics.items():
             if topic in self.subs:
                 continue
             offered = [i.qos_profile for i in self.get_publishers_info_by_topic(
