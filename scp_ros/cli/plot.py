@@ -10,6 +10,10 @@ target, stiffness command, powers, solve time, kappa), both read through their
 :mod:`scp_ros.layouts`, and built into the log by :meth:`RunLog.from_rows` as the offline runner
 does; duties are the controller's (``pwm_cmd``), recovered from its powers with the model
 (stamped, so no pairing by arrival order is needed).
+
+A bag of several joints (``joints`` in its recorded parameters) is split per joint
+(:func:`scp_ros.layouts.unpack_rows`): each joint's log, with its own parameter values, goes to
+``OUT/<joint>/`` (metrics.json and the figure ``<name>_<joint>.png``).
 """
 
 from __future__ import annotations
@@ -20,11 +24,11 @@ from pathlib import Path
 import sys
 
 
-from ..config.schema import defaults
+from ..config.schema import defaults, for_joint
 from ..experiments.metrics import compute_metrics, RunLog, tde_ablation_metrics
 from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
                                     ProfileError)
-from ..layouts import ControllerState, GroundTruth, LayoutError
+from ..layouts import ControllerState, GroundTruth, LayoutError, unpack_rows
 
 
 class BagError(ValueError):
@@ -54,16 +58,57 @@ def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
     return topics, values
 
 
-def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> RunLog:
+def joint_rows(messages: list, layout: type, joints: tuple[str, ...], path) -> list[list]:
     """
-    Read the :class:`RunLog` of a recorded run from its bag.
+    Return each joint's rows (message data) of one topic's ``messages``.
+
+    A single-joint bag (``joints`` empty) has one list, the messages' data as recorded (checked
+    later); otherwise each message is split by :func:`scp_ros.layouts.unpack_rows`.
+    """
+    if not joints:
+        return [[m.data for m in messages]]
+    try:
+        per_message = [unpack_rows(layout, [(d.label, int(d.size), int(d.stride))
+                                            for d in m.layout.dim], m.data, joints)
+                       for m in messages]
+    except LayoutError as exc:
+        raise BagError(f'{path}: {exc}') from None
+    return [[rows[i].to_array() for rows in per_message] for i in range(len(joints))]
+
+
+def runlogs_from_bag(path: str | Path, name: str | None = None,
+                     profile=None) -> dict[str, RunLog]:
+    """
+    Read the :class:`RunLog` of each joint of a recorded run from its bag, by joint name.
 
     ``profile`` gives the steady-state windows; by default the one named by the recorder's
-    ``recorder.profile``.
+    ``recorder.profile``. A joint's log is named ``<name>_<joint>`` when the bag has ``joints``.
     """
     topics, v = read_bag(path)
-    truth = [m.data for m in topics.get(GroundTruth.TOPIC, [])]
-    state = [m.data for m in topics.get(ControllerState.TOPIC, [])]
+    joints = tuple(v.get('joints') or ())
+    truth = joint_rows(topics.get(GroundTruth.TOPIC, []), GroundTruth, joints, path)
+    state = joint_rows(topics.get(ControllerState.TOPIC, []), ControllerState, joints, path)
+    label = v.get('recorder.profile') or ''
+    if profile is None and label in PAPER_EXPERIMENTS:
+        profile = named_profile(label)
+    name = name or label or Path(path).name
+    if not joints:
+        return {v['joint_name']: _runlog(path, truth[0], state[0], v, name, profile)}
+    return {j: _runlog(path, truth[i], state[i], for_joint(v, j), f'{name}_{j}', profile)
+            for i, j in enumerate(joints)}
+
+
+def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> RunLog:
+    """Read the :class:`RunLog` of a recorded single-joint run (:func:`runlogs_from_bag`)."""
+    logs = runlogs_from_bag(path, name, profile)
+    if len(logs) != 1:
+        raise BagError(f'{path}: a run of the joints {list(logs)}; read it per joint '
+                       '(runlogs_from_bag)')
+    return next(iter(logs.values()))
+
+
+def _runlog(path, truth: list, state: list, v: dict, name: str, profile) -> RunLog:
+    """Join one joint's ground truth and controller states on the sample time into its log."""
     if not truth or not state:
         raise BagError(f'{path}: needs {GroundTruth.TOPIC} and {ControllerState.TOPIC} messages')
     try:
@@ -80,11 +125,8 @@ def runlog_from_bag(path: str | Path, name: str | None = None, profile=None) -> 
             if int(round((t - t0) / Ts)) in by_sample]
     if not rows:
         raise BagError(f'{path}: no controller step matches a ground-truth sample time')
-    label = profile_name = v.get('recorder.profile') or ''
-    if profile is None and profile_name in PAPER_EXPERIMENTS:
-        profile = named_profile(profile_name)
     return RunLog.from_rows([truth[j] for j, _ in rows], [state[i] for _, i in rows], v,
-                            name=name or label or Path(path).name, profile=profile, t0=t0)
+                            name=name, profile=profile, t0=t0)
 
 
 def main(argv=None) -> int:
@@ -103,20 +145,27 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         profile = profile_from_yaml(args.profile_file) if args.profile_file else None
-        log = runlog_from_bag(args.bag, args.name, profile)
-        without = (runlog_from_bag(args.without_tde, f'{log.name}_without_tde', profile)
-                   if args.without_tde else None)
+        logs = runlogs_from_bag(args.bag, args.name, profile)
+        without = (runlogs_from_bag(args.without_tde, None, profile) if args.without_tde
+                   else None)
+        if without is not None and list(without) != list(logs):
+            raise BagError(f'{args.without_tde}: the joints {list(without)}, but {args.bag} '
+                           f'has {list(logs)}')
     except (BagError, ProfileError) as exc:
         print(f'plot: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path(args.bag).resolve().parent
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = _write_run(log, out)
-    if without is not None:
-        metrics = tde_ablation_metrics(metrics, _write_run(without, out))
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
-    print(json.dumps(metrics, indent=2))
-    print(f'plot: {out / "metrics.json"}, {out / (log.name + ".png")}', file=sys.stderr)
+    for joint, log in logs.items():
+        where = out if len(logs) == 1 else out / joint   # a multi-joint bag: a folder per joint
+        where.mkdir(parents=True, exist_ok=True)
+        metrics = _write_run(log, where)
+        if without is not None:
+            other = without[joint]
+            other.name = f'{log.name}_without_tde'
+            metrics = tde_ablation_metrics(metrics, _write_run(other, where))
+        (where / 'metrics.json').write_text(json.dumps(metrics, indent=2))
+        print(json.dumps(metrics, indent=2))
+        print(f'plot: {where / "metrics.json"}, {where / (log.name + ".png")}', file=sys.stderr)
     return 0
 
 
