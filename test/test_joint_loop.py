@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from scp_ros.control.joint_loop import JointLoop
+from scp_ros.control.joint_loop import ERROR, JointLoop, OK, WARN
 from scp_ros.control.trajectory_columns import joint_columns
 from scp_ros.layouts import Duties
 
@@ -115,3 +115,20 @@ def test_joint_columns_take_any_subset_of_the_joints():
         joint_columns(['elbow'], [math.inf], [[0.1]], ['elbow'])
     with pytest.raises(ValueError, match="column 'wrist/stiffness'"):
         joint_columns(['elbow', 'wrist/stiffness'], [1.0], [[0.1, 0.4]], ['elbow', 'wrist'])
+
+
+def test_health_says_what_the_joint_needs():
+    lp = JointLoop('elbow', '', Log())
+    assert lp.health() == (WARN, 'not configured')
+    lp.configure({})
+    assert lp.health() == (WARN, 'waiting for joint_states')
+    sample(lp, 0)
+    lp.step(0.5)
+    assert lp.health() == (OK, 'last step: ok')
+    lp.set_scalar('stiffness', math.nan)
+    level, message = lp.health()
+    assert level == WARN and message.startswith('setpoint/stiffness nan rejected')
+    lp.mark_stale('no joint_states for 0.5 s: zero heating', again=False)
+    lp.mark_stale('another reason', again=False)          # already stale: counted, not re-said
+    assert lp.health() == (ERROR, 'no joint_states for 0.5 s: zero heating')
+    assert lp.counters['stale_zero_commands'] == 2

@@ -29,6 +29,7 @@ from ..layouts import ControllerState, Duties, Schedule
 JOINT_COUNTERS = ('unpaired_samples', 'stale_zero_commands', 'rejected_setpoints',
                   'invalid_samples', 'fallbacks')
 ZERO = Duties(0.0, 0.0)
+OK, WARN, ERROR = 0, 1, 2      # the levels of diagnostic_msgs/DiagnosticStatus
 
 
 def warm_up(values: Mapping[str, Any]) -> None:
@@ -182,13 +183,18 @@ class JointLoop:
         return (Duties(float(res.duty[0]), float(res.duty[1])), step_state(t, res, c),
                 res.solve_time_s)
 
-    def mark_stale(self, why: str) -> None:
-        """Count a zero command for stale data (``why``), logged and shown as ERROR."""
+    def mark_stale(self, why: str, again: bool = True) -> None:
+        """
+        Count a zero command for stale data (``why``), shown as ERROR.
+
+        Logged (throttled) each time, or with ``again`` False only when the joint was not stale.
+        """
+        if again or not self.stale:
+            self._error(why)
+            self.log.error(f'{self.prefix}{why}', throttle_duration_sec=1.0)
         self.stale = True
         self.counters['stale_zero_commands'] += 1
         self.status = 'invalid_input'
-        self._error(why)
-        self.log.error(f'{self.prefix}{why}' if self.prefix else why, throttle_duration_sec=1.0)
 
     def zero(self, t: float) -> tuple[Duties, ControllerState]:
         """Return a zero-heating row at ``t`` [s] (the node's stop or fault, not a step)."""
@@ -206,8 +212,21 @@ class JointLoop:
         self.pairing.drop_after(ns)
         self.controller.reset()
 
-    def warned(self) -> bool:
-        """Tell whether something worth a WARN happened (fallbacks, refusals, resets)."""
+    def health(self) -> tuple[int, str]:
+        """
+        Return the joint's diagnostic level (0 OK, 1 WARN, 2 ERROR) and message.
+
+        ERROR while its data are stale or its newest sample was invalid; WARN for fallbacks,
+        refused setpoints and estimator resets (counted since the start).
+        """
         c = self.controller
-        return bool(self.counters['fallbacks'] or self.counters['rejected_setpoints']
-                    or (c is not None and (c.tde_resets or c.observer_resets)))
+        if c is None:
+            return WARN, 'not configured'
+        if self.stale or self.status == 'invalid_input':      # until a good sample comes
+            return ERROR, self.error
+        if self.status == 'waiting for samples':
+            return WARN, 'waiting for joint_states'
+        if (self.counters['fallbacks'] or self.counters['rejected_setpoints'] or c.tde_resets
+                or c.observer_resets):
+            return WARN, self.error or f'last step: {self.status}'
+        return OK, f'last step: {self.status}'

@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from .diagnostics import (diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics,
+from .diagnostics import (diagnostic_status, ERROR, PacedDiagnostics, publish_diagnostics,
                           ReadyReporter, WARN)
 from .messages import fill_rows, schedule_from_message
 from .node_parameters import SchemaParameters
@@ -115,9 +115,7 @@ class MpcController(ManagedNode):
     def _subscribe_setpoints(self, loop: JointLoop) -> None:
         """Subscribe the joint's scalar setpoints and its schedule (``<joint>/setpoint/...``)."""
         p = loop.prefix
-        self.create_subscription(Float64, f'{p}setpoint/angle',
-                                 lambda m: self._on_angle(loop, m), COMMAND_QOS)
-        for kind in ('stiffness', 'temperature_offset'):
+        for kind in ('angle', 'stiffness', 'temperature_offset'):
             self.create_subscription(Float64, f'{p}setpoint/{kind}',
                                      lambda m, k=kind: self._on_scalar(loop, k, m.data),
                                      COMMAND_QOS)
@@ -178,18 +176,17 @@ class MpcController(ManagedNode):
         self.error = text
         self.get_logger().error(text)
 
-    def _on_angle(self, loop: JointLoop, msg: Float64) -> None:
-        if self._unconfigured(loop, f'{loop.prefix}setpoint/angle'):
+    def _on_scalar(self, loop: JointLoop, kind: str, value: float) -> None:
+        if self._unconfigured(loop, f'{loop.prefix}setpoint/{kind}'):
             return
-        # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
+        if kind != 'angle':
+            loop.set_scalar(kind, value)
+            return
+        # an angle's time lets the controller extrapolate a stream (mpc.reference_prediction): the
         # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
         # (in lockstep the clock may not advance between two setpoints; samples do)
-        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns or 0) * 1e-9
-        loop.set_angle(msg.data, t)
-
-    def _on_scalar(self, loop: JointLoop, kind: str, value: float) -> None:
-        if not self._unconfigured(loop, f'{loop.prefix}setpoint/{kind}'):
-            loop.set_scalar(kind, value)
+        loop.set_angle(value, max(self.get_clock().now().nanoseconds,
+                                  self.newest_joint_ns or 0) * 1e-9)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self._unconfigured(None, 'setpoint/trajectory'):
@@ -325,10 +322,7 @@ class MpcController(ManagedNode):
         timeout = self.params['mpc_controller.sensor_timeout']
         if time.monotonic() - since > timeout:
             for loop in self.loops:
-                if not loop.stale:
-                    loop.mark_stale(f'no joint_states for {timeout} s: zero heating')
-                else:
-                    loop.counters['stale_zero_commands'] += 1
+                loop.mark_stale(f'no joint_states for {timeout} s: zero heating', again=False)
             self._publish_zero(self.get_clock().now().nanoseconds * 1e-9)
             self.last_step_end = time.monotonic()
 
@@ -340,20 +334,19 @@ class MpcController(ManagedNode):
                      or not self.params['mpc_controller.wait_for_setpoint']))
 
     # -- diagnostics ---------------------------------------------------------------------------
-    @staticmethod
-    def _level(loop: JointLoop, error: str, warned: bool, waiting: bool) -> tuple[int, str]:
-        """Return a joint's (level, message): ``error`` and ``warned`` add the node's own."""
-        if loop.controller is None:
-            return WARN, 'not configured'
-        if loop.stale:
-            return ERROR, loop.error
-        if waiting:
-            return WARN, 'waiting for joint_states'
-        if loop.status == 'invalid_input':      # until a good sample comes
-            return ERROR, loop.error
-        if warned or loop.warned():
-            return WARN, error or f'last step: {loop.status}'
-        return OK, f'last step: {loop.status}'
+    def _summary(self) -> tuple[int, str]:
+        """Return the node's level and message: its worst joint's, or its own warnings'."""
+        healths = [loop.health() for loop in self.loops]
+        level, message = max(healths, key=lambda h: h[0])
+        c = self.counters
+        if level < WARN and (c['deadline_misses'] or c['rejected_setpoints'] or c['time_jumps']):
+            level = WARN
+        if level == ERROR and self.joints:
+            return level, '; '.join(f'{loop.name}: {m}' for loop, (lv, m) in
+                                    zip(self.loops, healths) if lv == ERROR)
+        if level == ERROR or (level == WARN and message.startswith('last step')):
+            return level, self.error or message      # the newest error says what happened
+        return level, message
 
     def _diagnostics(self) -> None:
         """
@@ -361,46 +354,27 @@ class MpcController(ManagedNode):
 
         A single joint's figures are in the node's status, as before there were joints.
         """
-        c = self.counters
         totals = {k: sum(loop.counters[k] for loop in self.loops) for k in JOINT_COUNTERS}
-        totals['rejected_setpoints'] += c['rejected_setpoints']
-        stale = [loop for loop in self.loops if loop.stale]
-        warned = bool(c['deadline_misses'] or c['rejected_setpoints'] or c['time_jumps'])
-        waiting = self.last_joint_rx is None
-        levels = [self._level(loop, loop.error, False, waiting) for loop in self.loops]
-        if stale:
-            level, message = ERROR, self.error if len(self.loops) == 1 else \
-                '; '.join(f'{loop.name}: {loop.error}' for loop in stale)
-        else:
-            level = max(lv for lv, _ in levels)
-            worst = next(loop for loop, (lv, _) in zip(self.loops, levels) if lv == level)
-            level, message = self._level(worst, self.error, warned, waiting)
-            if len(self.loops) > 1 and level < WARN:
-                message = 'last step: ' + ', '.join(f'{lp.name} {lp.status}' for lp in self.loops)
-        level, message = self.guard_status(*self.lifecycle_status(level, message))
-        statuses = '/'.join(loop.status for loop in self.loops)
-        values = {'lifecycle_state': self.lifecycle_state, 'solver_status': statuses,
+        totals['rejected_setpoints'] += self.counters['rejected_setpoints']
+        level, message = self.guard_status(*self.lifecycle_status(*self._summary()))
+        stale = any(loop.stale for loop in self.loops)
+        values = {'lifecycle_state': self.lifecycle_state,
+                  'solver_status': '/'.join(loop.status for loop in self.loops),
                   **self.timing.values(), 'sensor_watchdog': 'tripped' if stale else 'ok',
                   'have_setpoint': all(loop.have_setpoint for loop in self.loops),
-                  'ready': self.ready(), **c, **totals, **self.guard_values()}
-        if len(self.loops) == 1:
+                  'ready': self.ready(), **self.counters, **totals, **self.guard_values()}
+        if not self.joints:
             values.update(status_values(self.loops[0].controller))
         out = [diagnostic_status(self, level, message, values)]
-        if self.joints:
-            out += [self._joint_status(loop) for loop in self.loops]
+        for loop in self.loops if self.joints else ():
+            status = diagnostic_status(self, *self.lifecycle_status(*loop.health()), {
+                'joint': loop.name, 'solver_status': loop.status,
+                'sensor_watchdog': 'tripped' if loop.stale else 'ok',
+                'have_setpoint': loop.have_setpoint, **loop.counters,
+                **status_values(loop.controller)})
+            status.name = f'{status.name}: {loop.name}'
+            out.append(status)
         publish_diagnostics(self, self.pub_diag, out)
-
-    def _joint_status(self, loop: JointLoop):
-        """Return the /diagnostics status of one joint (``<node>: <joint>``)."""
-        waiting = loop.status == 'waiting for samples'
-        level, message = self.lifecycle_status(*self._level(loop, loop.error, False, waiting))
-        status = diagnostic_status(self, level, message, {
-            'joint': loop.name, 'solver_status': loop.status,
-            'sensor_watchdog': 'tripped' if loop.stale else 'ok',
-            'have_setpoint': loop.have_setpoint, **loop.counters,
-            **status_values(loop.controller)})
-        status.name = f'{status.name}: {loop.name}'
-        return status
 
     def fault_output(self) -> None:
         """
