@@ -15,15 +15,16 @@ from scp_ros.nodes.messages import rows_of
 from scp_ros.nodes.stamps import to_stamp
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64
-# the in-process node factory and recorders of the single-joint tests
-from test_node_robustness import Recorded, ros, trajectory  # noqa: F401 - ros is a fixture
+import test_node_robustness as robustness
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+Recorded, trajectory = robustness.Recorded, robustness.trajectory
+ros = robustness.ros   # the in-process node fixture: rclpy in its ROS domain, params as overrides
 JOINTS = ('elbow', 'wrist')
 
 
 @pytest.fixture
-def robot(ros):  # noqa: F811 - the imported fixture, requested by name
+def robot(ros):
     from scp_ros.nodes.mpc_controller import MpcController
     node = ros(MpcController, {'joints': '[elbow,wrist]', 'mpc_controller.pairing_wait': 5.0})
     node.cmd = Recorded(node.pub_cmd)
@@ -146,13 +147,13 @@ def test_a_trajectory_of_one_joint_leaves_the_other_alone(robot):
     assert "do not contain any of ['elbow', 'wrist']" in node.message
 
 
-def _setpoint(ros, *argv):  # noqa: F811 - the imported fixture, passed on
+def _setpoint(ros, *argv):
     from scp_ros.nodes.setpoint import build_parser, SetpointNode
     node = ros(SetpointNode, {'joints': '[elbow,wrist]'}, build_parser().parse_args(argv))
     return node, {p.topic_name.lstrip('/'): p for p in node.publishers}
 
 
-def test_setpoint_serves_the_joints_asked_for(ros):  # noqa: F811 - the imported fixture
+def test_setpoint_serves_the_joints_asked_for(ros):
     node, pubs = _setpoint(ros, '--profile', 'composite_sine', '--joints', 'wrist')
     assert 'wrist/setpoint/schedule' in pubs and 'elbow/setpoint/schedule' not in pubs
     traj = Recorded(pubs['setpoint/trajectory'])
@@ -164,14 +165,14 @@ def test_setpoint_serves_the_joints_asked_for(ros):  # noqa: F811 - the imported
     assert schedule.messages[-1].layout.dim[1].label == 'time_s,temperature_offset_degC'
 
 
-def test_setpoint_default_is_every_joint_with_its_own_topics(ros):  # noqa: F811 - the fixture
+def test_setpoint_default_is_every_joint_with_its_own_topics(ros):
     node, pubs = _setpoint(ros, '--angle-deg', '4', '--stiffness', '0.4')
     angles = {j: Recorded(pubs[f'{j}/setpoint/angle']) for j in JOINTS}
     node._publish_constant()
     assert all(r.messages[-1].data == pytest.approx(math.radians(4.0)) for r in angles.values())
 
 
-def test_setpoint_trajectory_has_a_column_per_joint(ros):  # noqa: F811 - the imported fixture
+def test_setpoint_trajectory_has_a_column_per_joint(ros):
     node, pubs = _setpoint(ros, '--profile', 'sine', '--joints', 'elbow,wrist')
     traj = Recorded(pubs['setpoint/trajectory'])
     node.origin = 0.0
@@ -181,7 +182,7 @@ def test_setpoint_trajectory_has_a_column_per_joint(ros):  # noqa: F811 - the im
     assert point.positions[0] == point.positions[1]                  # the same profile
 
 
-def test_setpoint_refuses_a_joint_the_params_file_does_not_have(ros):  # noqa: F811 - fixture
+def test_setpoint_refuses_a_joint_the_params_file_does_not_have(ros):
     from scp_ros.config.spec import ParamError
     with pytest.raises(ParamError, match=r"--joints knee: \['knee'\] not among the joints"):
         _setpoint(ros, '--angle-deg', '4', '--joints', 'knee')
@@ -196,7 +197,7 @@ def test_topics_of_a_single_joint_graph_are_todays():
         'device/pwm', '/clock', '/diagnostics']
 
 
-def test_recorder_records_each_joints_topics(ros, tmp_path):  # noqa: F811 - the fixture
+def test_recorder_records_each_joints_topics(ros, tmp_path):
     from rclpy.serialization import serialize_message
     from scp_ros.cli.plot import read_bag
     from scp_ros.nodes.recorder import Recorder

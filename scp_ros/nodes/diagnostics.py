@@ -23,6 +23,14 @@ def diagnostic_status(node: Node, level: int, message: str, values: dict[str, An
                             values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
 
 
+def joint_diagnostic_status(node: Node, joint: str, level: int, message: str,
+                            values: dict[str, Any], hardware_id: str = '') -> DiagnosticStatus:
+    """One joint's DiagnosticStatus, named ``<node>: <joint>`` (one per joint served)."""
+    status = diagnostic_status(node, level, message, values, hardware_id)
+    status.name = f'{status.name}: {joint}'
+    return status
+
+
 def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus]) -> None:
     msg = DiagnosticArray()
     msg.header.stamp = node.get_clock().now().to_msg()

@@ -32,8 +32,8 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from .diagnostics import (diagnostic_status, ERROR, PacedDiagnostics, publish_diagnostics,
-                          ReadyReporter, WARN)
+from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, PacedDiagnostics,
+                          publish_diagnostics, ReadyReporter, WARN)
 from .messages import fill_rows, schedule_from_message
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
@@ -366,14 +366,11 @@ class MpcController(ManagedNode):
         if not self.joints:
             values.update(status_values(self.loops[0].controller))
         out = [diagnostic_status(self, level, message, values)]
-        for loop in self.loops if self.joints else ():
-            status = diagnostic_status(self, *self.lifecycle_status(*loop.health()), {
-                'joint': loop.name, 'solver_status': loop.status,
-                'sensor_watchdog': 'tripped' if loop.stale else 'ok',
-                'have_setpoint': loop.have_setpoint, **loop.counters,
-                **status_values(loop.controller)})
-            status.name = f'{status.name}: {loop.name}'
-            out.append(status)
+        out += [joint_diagnostic_status(self, loop.name, *self.lifecycle_status(*loop.health()), {
+            'joint': loop.name, 'solver_status': loop.status,
+            'sensor_watchdog': 'tripped' if loop.stale else 'ok',
+            'have_setpoint': loop.have_setpoint, **loop.counters,
+            **status_values(loop.controller)}) for loop in (self.loops if self.joints else ())]
         publish_diagnostics(self, self.pub_diag, out)
 
     def fault_output(self) -> None:
