@@ -211,3 +211,18 @@ def test_recorder_records_each_joints_topics(ros, tmp_path):
     topics, values = read_bag(tmp_path / 'bag')
     assert [t.temperature for t in topics['wrist/bundle_2/temperature']] == [31.5]
     assert values['joints'] == list(JOINTS)
+
+
+def test_no_joint_states_zeroes_every_joint(robot, monkeypatch):
+    from scp_ros.nodes import mpc_controller
+    for k in range(3):
+        feed(robot, 100.0 + 0.04 * k)
+    later = robot.last_step_end + 1.0                 # sensor_timeout 0.5 s of silence
+    monkeypatch.setattr(mpc_controller.time, 'monotonic', lambda: later)
+    robot._check_stale()
+    duties, states = rows(robot)
+    assert duties == [Duties(0.0, 0.0)] * 2 and [s.status_code for s in states] == [2.0, 2.0]
+    by_name = statuses(robot)
+    for j in JOINTS:
+        status = by_name[f'/mpc_controller: {j}']
+        assert status.level[0] == ERROR and 'no joint_states for 0.5 s' in status.message
