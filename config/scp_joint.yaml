@@ -145,6 +145,7 @@
     sim:
       lockstep: false            # true: /clock + wait for each sample's command (repeatable runs)
       lockstep_timeout: 2.0      # s wall; then the sample is held with zero heating (counted)
+      recorder_lag: 200          # samples the recorder may fall behind before lockstep holds (0: never)
       duration: 0.0              # s sim time; 0 = run forever
       device: topic              # topic | serial_pty | firmware
       wait_for_nodes: ''         # nodes that must report ready first, e.g. sensor_bridge,mpc_controller

@@ -188,6 +188,11 @@ def unpack_rows(layout: type, dims: Sequence[tuple[str, int, int]], data: Sequen
     return [layout.from_array(data[i * k:(i + 1) * k], name) for i in range(n)]
 
 
+# std_msgs/UInt64: how many sim/ground_truth messages the recorder has written (every 10th),
+# so a lockstep plant_sim can hold instead of outrunning the recording (sim.recorder_lag)
+RECORDER_PROGRESS_TOPIC = 'recorder/progress'
+
+
 # setpoint/schedule: the kinds of schedule and the label of their value column
 SCHEDULE_TOPIC = 'setpoint/schedule'
 SCHEDULE_ROWS_LABEL = 'samples'

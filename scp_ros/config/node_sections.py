@@ -12,6 +12,10 @@ from .spec import real, Spec
 SIM = [
     Spec('sim.lockstep', bool, False, 'advance one sample only after the command answering the '
          'previous one arrived; publish /clock (the other nodes then use use_sim_time)'),
+    Spec('sim.recorder_lag', int, 200, 'lockstep with a recorder in sim.wait_for_nodes: hold '
+         'the next sample while the recorder is this many samples behind (0: never hold), at '
+         'most sim.lockstep_timeout per sample; so a recording is complete on a loaded machine',
+         '', 0, 100000),
     real('sim.lockstep_timeout', 2.0, 's', 0.001, 3600.0, 'lockstep: wall time to wait for the '
          'command answering a sample; then the sample is held with zero heating and counted'),
     real('sim.duration', 0.0, 's', 0.0, 1e7, 'stop after this much sim time (0: run forever)'),

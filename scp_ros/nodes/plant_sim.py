@@ -51,7 +51,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, UInt64
 
 from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
                           PacedDiagnostics, publish_diagnostics, WARN)
@@ -63,7 +63,7 @@ from .stamps import to_stamp
 from ..config.loader import JointConfig
 from ..config.spec import ParamError
 from ..experiments.profiles import paper_disturbance
-from ..layouts import DeviceSample, Duties, GroundTruth, LayoutError
+from ..layouts import DeviceSample, Duties, GroundTruth, LayoutError, RECORDER_PROGRESS_TOPIC
 from ..sim.robot import SimulatedRobot
 
 
@@ -129,6 +129,17 @@ class PlantSim(GuardedNode):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
+        # lockstep with a recorder: it says how far it has written; hold rather than outrun it
+        self.recorder_waited = self.lockstep and 'recorder' in [
+            n.strip() for n in v['sim.wait_for_nodes'].split(',')]
+        self.recorded, self.held_since = 0, None
+        self.record_holds = self.record_hold_timeouts = 0
+        if self.recorder_waited:
+            self.create_subscription(UInt64, RECORDER_PROGRESS_TOPIC, self._on_progress,
+                                     COMMAND_QOS)
+            self.hold_timer = self.create_timer(0.01, self._advance_when_recorded,
+                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.hold_timer.cancel()
         self.waiting = False
         self.done = False
         self.wall_first_sample: float | None = None   # monotonic s
@@ -160,8 +171,33 @@ class PlantSim(GuardedNode):
         if self.lockstep and self.waiting:
             self.waiting = False
             self.lockstep_timer.cancel()
-            self._advance()
+            self._advance_when_recorded()
         self.diagnostics.after_sample()
+
+    def _on_progress(self, msg: UInt64) -> None:
+        self.recorded = int(msg.data)
+        if self.held_since is not None:
+            self._advance_when_recorded()
+
+    def _advance_when_recorded(self) -> None:
+        """Lockstep: the next sample, unless the recorder is sim.recorder_lag samples behind."""
+        lag = self.params['sim.recorder_lag']
+        behind = lag and self.recorder_waited and self.samples - self.recorded > lag
+        now = time.monotonic()
+        if behind and (self.held_since is None
+                       or now - self.held_since < self.params['sim.lockstep_timeout']):
+            if self.held_since is None:
+                self.held_since = now
+                self.record_holds += 1
+                self.hold_timer.reset()
+            return
+        if behind:
+            self.record_hold_timeouts += 1   # the recorder stopped taking in: go on, say so
+            self.last_error = f'recorder {self.samples - self.recorded} samples behind'
+        if self.held_since is not None:
+            self.held_since = None
+            self.hold_timer.cancel()
+        self._advance()
 
     # -- start --------------------------------------------------------------------------------
     def _startup(self) -> None:
@@ -348,6 +384,8 @@ class PlantSim(GuardedNode):
         level, message = self.guard_status(level, message)
         values = {'t_s': f'{(self.robot or self.rig).t:.3f}', 'samples': self.samples,
                   'lockstep_timeouts': self.lockstep_timeouts,
+                  'recorder_holds': self.record_holds,
+                  'recorder_hold_timeouts': self.record_hold_timeouts,
                   'realtime_factor': f'{self._realtime_factor():.3f}', **self.guard_values()}
         hardware = 'simulated rig'
         if self.device is not None:

@@ -35,7 +35,7 @@ from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, Q
                                 QosTime)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, UInt64
 from trajectory_msgs.msg import JointTrajectory
 
 from .diagnostics import diagnostic_status, ERROR, OK, publish_diagnostics, ReadyReporter
@@ -44,7 +44,8 @@ from .qos import COMMAND_QOS
 from .runtime import GuardedNode
 from ..config.spec import ParamError
 from ..experiments.split_bag import SplitBagWriter
-from ..layouts import ARRAY_LAYOUTS, ControllerState, GroundTruth, SCHEDULE_TOPIC
+from ..layouts import (ARRAY_LAYOUTS, ControllerState, GroundTruth, RECORDER_PROGRESS_TOPIC,
+                       SCHEDULE_TOPIC)
 
 # Relative names resolve in the node's namespace. Each joint's own topics (``<joint>/`` before
 # them with ``joints``), then the robot's.
@@ -77,6 +78,7 @@ def topics_of(joints: Sequence[str]) -> dict[str, type]:
 
 # The run's main streams: matched before the recorder reports ready.
 MAIN_STREAMS = (GroundTruth.TOPIC, 'joint_states', ControllerState.TOPIC)
+PROGRESS_EVERY = 10      # sim/ground_truth messages written between two recorder/progress
 DISCOVERY_PERIOD = 0.1   # s (wall): how often unsubscribed topics look for a publisher
 
 
@@ -128,6 +130,9 @@ class Recorder(GuardedNode):
         for topic, cls in self.topics.items():
             self.writer.add_topic(self.resolve_topic_name(topic), ros_type_name(cls))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        # samples written so far, for a lockstep plant_sim that must not outrun the recording
+        self.pub_progress = self.create_publisher(UInt64, RECORDER_PROGRESS_TOPIC, COMMAND_QOS)
+        self.msg_progress = UInt64()
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=wall)
         self._discover()
@@ -200,6 +205,9 @@ class Recorder(GuardedNode):
             self._stop_recording(exc)
             return
         self.counts[topic] += 1
+        if topic == GroundTruth.TOPIC and self.counts[topic] % PROGRESS_EVERY == 0:
+            self.msg_progress.data = self.counts[topic]
+            self.pub_progress.publish(self.msg_progress)
 
     def _stop_recording(self, exc: Exception) -> None:
         """After a write error: keep the finished splits, drop the rest, take nothing more in."""
