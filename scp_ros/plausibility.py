@@ -46,6 +46,8 @@ from dataclasses import dataclass
 import math
 from typing import Any, Mapping
 
+from .identified_envelope import IdentifiedEnvelope
+
 
 @dataclass(frozen=True)
 class MonitorConfig:
@@ -68,6 +70,7 @@ class MonitorConfig:
     stuck_band: float          # degC
     idle_band: float           # degC
     bound_samples: int
+    ceiling_window: float      # s, the identified ceiling holds from anchors this young
     # mechanical model for the angle check
     c: float
     k: float
@@ -93,6 +96,7 @@ class MonitorConfig:
             window=v['safety.envelope_window'], anchor_spacing=v['safety.anchor_spacing'],
             stuck_samples=v['safety.stuck_samples'], stuck_band=v['safety.stuck_band'],
             idle_band=v['safety.idle_band'], bound_samples=v['safety.bound_samples'],
+            ceiling_window=v['safety.ceiling_window'],
             c=v['model.c'], k=v['model.k'], r=v['model.r'], kappa=v['model.kappa'],
             mech_tau=v['model.b'] / v['model.k'], mech_tolerance=v['safety.angle_gain_tolerance'],
             bundle_mismatch=v['safety.bundle_mismatch'],
@@ -124,49 +128,33 @@ class ThermalBox:
         self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
         self.T_amb_tolerance = cfg.T_amb_tolerance
 
-    def _offset(self, P: float, gain: tuple[float, ...]) -> float:
-        """
-        Return what an ambient off by ``T_amb_tolerance`` changes in ``tau dT'`` [degC].
-
-        With an identified ``gain`` it is absorbed at the mean power of the spans it came from,
-        ``gain[4:6]``, and shows as ``offset (P / P_mean - 1)`` away from it.
-        """
-        return self.T_amb_tolerance * max(abs(P / gain[4] - 1.0), abs(P / gain[5] - 1.0))
-
-    def rate_hi(self, P: float, dT: float, gain: tuple[float, ...] | None = None) -> float:
+    def rate_hi(self, P: float, dT: float) -> float:
         """
         Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
 
-        ``P`` in model W; with an identified ``gain`` of :class:`GainIdentifier`, only the rigs
-        with that steady gain.
+        ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be colder by up to
+        ``T_amb_tolerance`` (the bundle's own rise is then smaller: it cools less).
         """
-        num = P * self.g_hi - (self.lam_lo * dT if dT >= 0.0 else self.lam_hi * dT)
-        rate = num / (self.C_lo if num > 0.0 else self.C_hi)
-        if gain is not None:
-            # tau dT' = K P - dT (1 + b dT), with K's interval linear in b: its ends b = 0, beta
-            n = max(gain[1] * P - dT, gain[3] * P - dT * (1.0 + self.beta * dT))
-            n += self._offset(P, gain)
-            rate = min(rate, n / (self.tau_lo if n > 0.0 else self.tau_hi))
-        return rate
+        x = dT - self.T_amb_tolerance
+        num = P * self.g_hi - (self.lam_lo * x if x >= 0.0 else self.lam_hi * x)
+        return num / (self.C_lo if num > 0.0 else self.C_hi)
 
-    def rate_lo(self, P: float, dT: float, gain: tuple[float, ...] | None = None) -> float:
-        """Lowest dT' [degC/s] (fastest cooling, slowest heating)."""
-        lam = self.lam_hi * (1.0 + self.beta * dT) if dT >= 0.0 else self.lam_lo
-        num = P * self.g_lo - lam * dT
-        rate = num / (self.C_hi if num > 0.0 else self.C_lo)
-        if gain is not None:
-            n = min(gain[0] * P - dT, gain[2] * P - dT * (1.0 + self.beta * dT))
-            n -= self._offset(P, gain)
-            rate = max(rate, n / (self.tau_hi if n > 0.0 else self.tau_lo))
-        return rate
+    def rate_lo(self, P: float, dT: float) -> float:
+        """Lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to warmer)."""
+        x = dT + self.T_amb_tolerance
+        lam = self.lam_hi * (1.0 + self.beta * x) if x >= 0.0 else self.lam_lo
+        num = P * self.g_lo - lam * x
+        return num / (self.C_hi if num > 0.0 else self.C_lo)
 
     def cap_power(self, dT_hi: float, dT_limit: float) -> float:
         """Largest model power after which the highest rise stays at or below ``dT_limit``."""
         headroom = (dT_limit - dT_hi) / self.Ts
+        x = dT_hi - self.T_amb_tolerance           # the room colder: the least cooling
+        cooling = self.lam_lo * x if x >= 0.0 else self.lam_hi * x
         if headroom <= 0.0:
             # the bound is at or above the limit: at most the power under which it cannot rise
-            return max(0.0, self.lam_lo * dT_hi / self.g_hi)
-        return (self.C_lo * headroom + self.lam_lo * dT_hi) / self.g_hi
+            return max(0.0, cooling / self.g_hi)
+        return max(0.0, (self.C_lo * headroom + cooling) / self.g_hi)
 
 
 class GainIdentifier:
@@ -309,6 +297,7 @@ class _Bundle:
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
         self.anchors: list[_Anchor] = []
         self.ident: GainIdentifier | None = None
+        self.env: IdentifiedEnvelope | None = None
         self.outside = 0
         self.fault: str | None = None
 
@@ -350,6 +339,7 @@ class PlausibilityMonitor:
         self.bundles = [_Bundle(), _Bundle()]
         for b in self.bundles:
             b.ident = GainIdentifier(self.cfg, self.box)
+            b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
         self.restart()
@@ -361,6 +351,7 @@ class PlausibilityMonitor:
             b.powers.clear()
             b.anchors.clear()
             b.ident.reset()
+            b.env.reset()
             b.outside = 0
         self.samples = 0
         self._theta_f = self._u_m = self._u_f = None
@@ -425,6 +416,7 @@ class PlausibilityMonitor:
                 continue
             if mean_powers is not None:
                 b.ident.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
+                b.env.set_gain(b.ident.gain)
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
                 self._new_anchor(b, t, P_lo, P_hi, shift)
         healthy = not any(self.faults)
@@ -488,24 +480,24 @@ class PlausibilityMonitor:
         # the true temperature is ahead of the reading by the sensor lag times its rate (and the
         # mean lags by half its length); a slower lag shows through the lagged bounds below
         lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        g = b.ident.gain
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT, g))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT, g)) + shift
+        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT))
+        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT)) + shift
         b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
         if len(b.anchors) > self.max_anchors:
             del b.anchors[0]
+        b.env.anchor(t, dT, P_hi, shift)
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
                         P_hi: float, shift: float) -> str | None:
-        box, Ts, a, g = self.box, self.cfg.Ts, self.alpha_lag, b.ident.gain
+        box, Ts, a = self.box, self.cfg.Ts, self.alpha_lag
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
         for an in b.anchors:
-            an.lo += Ts * box.rate_lo(P_lo, an.lo, g)
-            an.hi += Ts * box.rate_hi(P_hi, an.hi, g)
+            an.lo += Ts * box.rate_lo(P_lo, an.lo)
+            an.hi += Ts * box.rate_hi(P_hi, an.hi)
             an.ylo += a * (an.lo - an.ylo)
             an.yhi += a * (an.hi - an.yhi)
             an.energy += Ts * 0.5 * (P_lo + P_hi)
@@ -515,6 +507,13 @@ class PlausibilityMonitor:
                 worst = worst or (an, 'below the lowest', low)
             elif dT > high:
                 worst = worst or (an, 'above the highest', high)
+        bounds = b.env.step(P_lo, P_hi)
+        if worst is None and bounds is not None:
+            low, high, t0 = bounds
+            if dT < low - self.n_read - shift:
+                worst = (t0, 'below the lowest', low - self.n_read - shift)
+            elif dT > high + self.n_read:
+                worst = (t0, 'above the highest', high + self.n_read)
         if worst is None:
             b.outside = 0
             return None
@@ -522,6 +521,12 @@ class PlausibilityMonitor:
         if b.outside < 2:
             return None
         an, where, bound = worst
+        if isinstance(an, float):
+            K = b.env.gain
+            return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
+                    f'{bound + self.cfg.T_amb:.2f} degC the identified model (steady gain '
+                    f'{K[0]:.3f}-{K[3]:.3f} degC/W) allows from the reading {t - an:.2f} s ago '
+                    f'with {P_hi:.1f} W let through now')
         if an is None:
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC '
                     f'by more than {-bound:.2f} degC')
@@ -622,3 +627,14 @@ class PlausibilityMonitor:
         for _, P_hi in b.powers[end:]:
             hi += Ts * box.rate_hi(P_hi, hi)
         return box.cap_power(hi, T_limit - self.cfg.T_amb)
+
+    def power_ceiling(self, i: int, t: float, T_limit: float) -> float:
+        """
+        Return the largest model power [W] for the next sample under the identified ceiling.
+
+        It keeps the highest rise of every rig with the identified steady gain of bundle ``i``,
+        from every anchor younger than ``ceiling_window``, at or below ``T_limit`` [degC]; inf
+        while the gain is not identified.
+        """
+        return self.bundles[i].env.power_ceiling(t, self.cfg.ceiling_window,
+                                                 T_limit - self.cfg.T_amb)

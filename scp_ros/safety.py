@@ -123,6 +123,10 @@ SAFETY = [
          'the bound on the true temperature starts from the reading this many samples old (at '
          'least safety.stuck_samples - 2, so a frozen reading is caught before it is used)', '',
          1, 1000),
+    Spec('safety.ceiling_window', float, 2.5,
+         "once a bundle's steady gain is identified, the power is also limited so that every "
+         'rig with that gain, from each reading up to this old, stays at or below '
+         'safety.T_max + safety.bound_overshoot (0: off)', 's', 0.0, 600.0),
     Spec('safety.bound_overshoot', float, 0.5,
          'the highest temperature a rig in the tolerance box can reach is held at or below '
          'safety.T_max + this', 'degC', 0.0, 50.0),
@@ -151,7 +155,8 @@ OK, WARN, ERROR = 0, 1, 2
 
 COUNTER_NAMES = (
     'commands_accepted', 'dropped_nonfinite', 'dropped_wrong_size', 'clamped', 'bad_temperature',
-    'thermal_cap_1', 'thermal_cap_2', 'bound_cap_1', 'bound_cap_2',
+    'thermal_cap_1', 'thermal_cap_2', 'bound_cap_1', 'bound_cap_2', 'ceiling_cap_1',
+    'ceiling_cap_2',
     'trip_command_timeout', 'trip_sensor_timeout', 'trip_cutoff_1', 'trip_cutoff_2',
     'trip_sensor_1', 'trip_sensor_2', 'trip_commanders', 'resets', 'resets_refused',
 )
@@ -494,6 +499,11 @@ class SafetyLayer:
                     if duty[i] > bound:
                         self.counters[f'bound_cap_{i + 1}'] += 1
                         duty[i] = bound
+                if self.plausibility:
+                    ceiling = self.monitor.power_ceiling(i, now, self.T_bound)
+                    if duty[i] * self.power_per_duty > ceiling:
+                        self.counters[f'ceiling_cap_{i + 1}'] += 1
+                        duty[i] = ceiling / self.power_per_duty
         if not self.plausibility:
             active.append('plausibility monitor off (safety.plausibility_check): readings trusted '
                           'as they are')
