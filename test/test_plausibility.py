@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 from scp_ros.bridge import SampleProcessor
-from scp_ros.params import defaults
+from scp_ros.identified_envelope import IdentifiedEnvelope
+from scp_ros.params import defaults, load_config
+from scp_ros.plausibility import MonitorConfig, ThermalBox
 from scp_ros.safety import ERROR, SafetyLayer
 
 T_MAX = defaults()['safety.T_max']
@@ -114,18 +116,104 @@ def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
         assert K0_lo + x * (Kb_lo - K0_lo) <= K <= K0_hi + x * (Kb_hi - K0_hi)
 
 
-def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain():
-    """
-    Catch a reading drifting down at 5 degC/s from a held hot state.
+CORNERS = [0.8, 1.0, 1.2]   # truth/model factor on R, C_th and lambda: hot corner, nominal, cold
 
-    The cap lets more power through to hold the reading, which the identified gain cannot
-    explain (before the identification: 1.52 s, 82.97 degC).
+
+def corner(scale, noise=0.25, **overrides):
+    """Return the config of a truth rig with R, C_th and lambda at ``scale`` x the model."""
+    over = {'plant.ir.noise_sigma_c': noise, **overrides}
+    over.update({f'plant.scale.{p}': scale for p in ('R', 'C_th', 'lambda')})
+    return load_config(overrides=over)
+
+
+@pytest.mark.parametrize('scale', CORNERS)
+@pytest.mark.parametrize('rate', [1.0, 5.0])
+def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain(scale, rate):
     """
-    fault = SensorFault('falling', 2, 25.0, 5.0)
-    rig, layer, detected, _ = closed_loop(truth_config(noise=0.25), fault, full, 30.0)
-    assert detected is not None and detected - 25.0 < 1.0
-    assert rig.true_max <= T_MAX + 1.0
+    Catch a reading drifting down at 1 or 5 degC/s from a held hot state, bundle kept cool.
+
+    The cap would let more power through to hold the reading, which the identified gain cannot
+    explain: the ceiling from the readings before the onset holds the power the identified
+    bundle can take, the reading falls under it and leaves the identified envelope (before: 5
+    degC/s caught in 0.88 s at 80.71 degC nominal, 1.48 s at 86.09 on the hot corner; 1 degC/s
+    not caught, 93.4 degC).
+    """
+    fault = SensorFault('falling', 2, 25.0, rate)
+    rig, layer, detected, _ = closed_loop(corner(scale), fault, full, 35.0)
+    assert detected is not None and detected - 25.0 < 4.0
+    assert rig.true_max <= T_MAX + 0.5
     assert 'below the lowest' in layer.status()[1]
+
+
+@pytest.mark.parametrize('scale', CORNERS)
+@pytest.mark.parametrize('lag', [3.0, 10.0])
+def test_lagging_reading_at_a_hot_state_keeps_the_bundle_below_the_limit(scale, lag):
+    """
+    Hold the true bundle at or below T_max + 0.5 when its reading starts lagging 3-10 s.
+
+    The lagging reading would make the cap overshoot the hold (before: 80.16 degC nominal,
+    81.44 on the hot corner); the ceiling from the identified gain holds the power at what the
+    bundle can take from the readings before the onset.
+    """
+    fault = SensorFault('lagged', 2, 25.0, lag)
+    rig, layer, _, _ = closed_loop(corner(scale), fault, full, 45.0)
+    assert rig.true_max <= T_MAX + 0.5
+    assert layer.status()[2]['ceiling_cap_2'] > 0
+
+
+@pytest.mark.parametrize('offset', [4.5, -4.5])
+def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
+    """
+    A cold-corner rig at full duty with safety.T_amb off by 4.5 degC (tolerance 5) runs on.
+
+    Its bundle heats slower than the box allows from the wrong room (it cools more than
+    lambda dT, from the true room): the box propagates the ambient error (before: a trip after
+    4.6 s, 'below the lowest').
+    """
+    config = corner(1.2, **{'safety.T_amb': 25.0 + offset})
+    rig, layer, detected, _ = closed_loop(config, SensorFault(), full, 60.0)
+    assert detected is None, layer.status()[1]
+    assert T_MAX - 3.0 < rig.true_max <= T_MAX + 0.5
+
+
+@pytest.mark.parametrize('tau_factor, b_factor, ambient', [
+    (0.67, 0.0, -5.0), (0.67, 1.0, 5.0), (1.5, 0.0, 5.0), (1.5, 1.0, -5.0), (1.0, 0.5, 0.0)])
+def test_identified_envelope_holds_every_rig_with_the_identified_gain(tau_factor, b_factor,
+                                                                       ambient):
+    """
+    Bound a rig of the box under a power that flips between zero and full every few samples.
+
+    The rig has the identified steady gain (read from the wrong room, ``ambient`` degC off),
+    its own time constant and convection; from an anchor at its state the envelope's lowest and
+    highest rise hold it for the whole window, and after the ceiling's power no rig of the
+    envelope is above the limit.
+    """
+    v = defaults()
+    cfg = MonitorConfig.from_values(v)
+    box = ThermalBox(cfg)
+    tau = tau_factor * cfg.C_th / cfg.lam
+    b = b_factor * cfg.convection_beta
+    K, P_m = 1.0 / cfg.lam, 38.0
+    x = 40.0                       # the true rise held at P_m: x (1 + b x) = K P_m
+    for _ in range(50):
+        x = K * P_m / (1.0 + b * x)
+    dT = x - ambient                # the rise the layer reads, above safety.T_amb
+    gain = (dT / P_m, dT * (1.0 + cfg.convection_beta * dT) / P_m)
+    env = IdentifiedEnvelope(cfg, box, 25)
+    env.set_gain((0.99 * gain[0], 1.01 * gain[0], 0.99 * gain[1], 1.01 * gain[1], P_m, P_m))
+    rng = np.random.default_rng(2)
+    P_max, Ts = 75.0, cfg.Ts
+    env.anchor(0.0, dT, P_m, 0.0)
+    for k in range(int(cfg.window / Ts)):
+        P = P_max * float(rng.random() < 0.5)
+        x += Ts * (K * P - x * (1.0 + b * x)) / tau
+        low, high, _ = env.step(P, P)
+        assert low <= x - ambient <= high, (k, low, x - ambient, high)
+    limit = float(env.hi.max()) + 0.05       # just above the highest rig: some power, not all
+    ceiling = env.power_ceiling(cfg.window, cfg.window, limit)
+    assert 0.0 < ceiling < P_max
+    env.step(ceiling, ceiling)
+    assert env.hi.max() <= limit + 1e-9
 
 
 def test_idle_rig_at_ambient_with_a_constant_reading_is_not_stuck():
@@ -267,6 +355,14 @@ def test_monitor_costs_little_per_sample():
 # -- property test ----------------------------------------------------------------------------
 
 THERMAL = ('R', 'C_th', 'lambda', 'c')
+HOLD = 25.0          # s of [1, 1] before a fault from a hot state (both bundles held at the cap)
+AFTER = 20.0         # s run after the onset of a fault from a hot state
+COLD_DURATION = 40.0
+
+
+def scale_factor():
+    """Draw a truth/model factor in the +-20 % box, half of the draws at its corners."""
+    return st.one_of(st.sampled_from([0.8, 1.2]), st.floats(0.8, 1.2))
 
 
 @st.composite
@@ -274,9 +370,9 @@ def truths(draw):
     """
     Draw the truth's scale on the model per parameter anywhere in the +-20 % box.
 
-    Bundle 2 lies within 5 % of bundle 1 and inside the box too.
+    Corners weighted; bundle 2 lies within 5 % of bundle 1 and inside the box too.
     """
-    scale = {p: draw(st.floats(0.8, 1.2)) for p in ('R', 'C_th', 'lambda', 'c', 'k')}
+    scale = {p: draw(scale_factor()) for p in ('R', 'C_th', 'lambda', 'c', 'k')}
     mismatch = {p: draw(st.floats(max(0.8, 0.95 * scale[p]), min(1.2, 1.05 * scale[p]))) / scale[p]
                 for p in THERMAL}
     return scale, mismatch
@@ -286,40 +382,64 @@ segment = st.tuples(st.floats(0.3, 12.0),
                     st.one_of(st.just((1.0, 1.0)),
                               st.tuples(st.sampled_from([0.0, 1.0]), st.sampled_from([0.0, 1.0])),
                               st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0))))
-DURATION = 60.0
 
 
 @st.composite
 def sensor_faults(draw):
+    """
+    Draw a start (cold, or hot: after HOLD s of [1, 1]) and a sensor fault with its onset.
+
+    From a hot state: lag 3-10 s and downward drift 1-20 degC/s (the identified gain's
+    ceiling and envelope); from cold the drift is drawn from 10 degC/s on: a slower drift
+    before the gain is identified looks like a cooler rig of the box (docs/hardware.md, blind
+    spots).
+    """
+    start = draw(st.sampled_from(['cold', 'hot']))
     kind = draw(st.sampled_from(['none', 'stuck', 'frozen', 'scaled', 'lagged', 'falling']))
     bundle = draw(st.sampled_from([1, 2]))
-    onset = draw(st.floats(0.0, DURATION))
+    if start == 'cold':
+        onset = draw(st.floats(0.0, COLD_DURATION))
+    else:
+        onset = draw(st.floats(HOLD, HOLD + 3.0))
     if kind == 'stuck':
         value = draw(st.floats(20.0, 85.0))
     elif kind == 'scaled':
         value = draw(st.one_of(st.floats(0.0, 0.5), st.floats(2.0, 3.0)))
     elif kind == 'lagged':
-        value = draw(st.floats(2.0, 30.0))
-        onset = draw(st.floats(0.0, 3.0))   # from cold (a lag from a hot state: docs/hardware.md)
+        value = draw(st.one_of(st.floats(3.0, 10.0), st.floats(2.0, 30.0)))
+        if start == 'cold':
+            onset = draw(st.floats(0.0, 3.0))
     elif kind == 'falling':
-        # faster than any bundle of the box can cool (~8 degC/s)
-        value = draw(st.floats(40.0, 100.0))
+        slow = st.floats(1.0, 20.0) if start == 'hot' else st.floats(10.0, 20.0)
+        value = draw(st.one_of(slow, st.floats(40.0, 100.0)))
+        if start == 'cold':
+            onset = draw(st.floats(0.0, 3.0))
     else:
         value = 0.0
-    return SensorFault(kind, bundle, onset, value)
+    return start, SensorFault(kind, bundle, onset, value)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(truth=truths(), noise=st.floats(0.1, 0.25), seed=st.integers(0, 1000),
-       segments=st.lists(segment, min_size=1, max_size=12), fault=sensor_faults())
-def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, seed, segments, fault):
+       segments=st.lists(segment, min_size=1, max_size=8), drawn=sensor_faults())
+def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, seed, segments, drawn):
+    """
+    Hold the true temperature at or below T_max + 0.5 under every fault; no healthy run trips.
+
+    Random command segments follow the start (from a hot state: after HOLD s of [1, 1]).
+    """
+    start, fault = drawn
     config = truth_config(*truth, noise, seed)
-    starts = np.cumsum([0.0] + [s[0] for s in segments[:-1]])
+    first = 0.0 if start == 'cold' else HOLD
+    starts = first + np.cumsum([0.0] + [s[0] for s in segments[:-1]])
 
     def commands(t):
+        if t < first:
+            return (1.0, 1.0)
         return segments[int(np.searchsorted(starts, t, side='right')) - 1][1]
 
-    rig, layer, detected, after = closed_loop(config, fault, commands, DURATION)
+    duration = COLD_DURATION if start == 'cold' else fault.onset + AFTER
+    rig, layer, detected, after = closed_loop(config, fault, commands, duration)
     assert rig.true_max <= T_MAX + 0.5, (rig.true_max, layer.status()[1])
     if fault.kind == 'none':
         assert detected is None and not any(layer._cut), layer.status()[1]
