@@ -51,6 +51,10 @@ class IdentifiedEnvelope:
     def __init__(self, cfg, box, anchors: int):
         self.Ts = cfg.Ts
         self.n_anchor = cfg.noise_k * cfg.noise / 2.0     # the anchor is a mean of 4 readings
+        # the ceiling starts from two sigmas of that mean and the nominal lag, as the bound of
+        # the cap does: being wrong costs a fraction of a degC for a sample, not a false trip
+        self.n_ceiling = cfg.noise
+        self.ceiling_lag = cfg.sensor_lag + 1.5 * cfg.Ts
         self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.lag = cfg.lag_max
         self.size = anchors
@@ -72,6 +76,7 @@ class IdentifiedEnvelope:
         n, m = self.size, len(self.tau)
         self.t0 = np.full(n, -math.inf)
         self.hi = np.zeros((n, m))
+        self.top = np.zeros((n, m))       # the ceiling's highest rise
         self.lo = np.zeros((n, m))
         self.yhi = np.zeros((n, m))
         self.ylo = np.zeros((n, m))
@@ -111,6 +116,8 @@ class IdentifiedEnvelope:
         hi = np.full(len(self.tau), dT + self.n_anchor)
         lo = np.full(len(self.tau), dT - self.n_anchor)
         self.hi[k] = hi + self.lag * np.maximum(self._rate(self.K_hi, hi, P), 0.0) + shift
+        top = np.full(len(self.tau), dT + self.n_ceiling)
+        self.top[k] = top + self.ceiling_lag * np.maximum(self._rate(self.K_hi, top, P), 0.0)
         self.lo[k] = lo + self.lag * np.minimum(self._rate(self.K_lo, lo, P), 0.0)
         self.yhi[k] = hi
         self.ylo[k] = lo
@@ -128,6 +135,7 @@ class IdentifiedEnvelope:
             return None
         Ts, al = self.Ts, self.alpha
         self.hi += Ts * self._rate(self.K_hi, self.hi, P_hi)
+        self.top += Ts * self._rate(self.K_hi, self.top, P_hi)
         self.lo += Ts * self._rate(self.K_lo, self.lo, P_lo)
         self.yhi += al * (self.hi - self.yhi)
         self.ylo += al * (self.lo - self.ylo)
@@ -149,7 +157,7 @@ class IdentifiedEnvelope:
         young = self.used & (t - self.t0 <= window)
         if not young.any():
             return math.inf
-        x = self.hi[young]
+        x = self.top[young]
         a, b = self.a, self.b
         xa = x + a
         K_true = np.maximum(self.K_hi + a * (1.0 + b * (2.0 * x + a)) / self.P_m, 1e-9)
