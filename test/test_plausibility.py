@@ -10,11 +10,12 @@ from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
-from scp_ros.bridge import SampleProcessor
-from scp_ros.identified_envelope import IdentifiedEnvelope
-from scp_ros.params import defaults, load_config
-from scp_ros.plausibility import MonitorConfig, ThermalBox
-from scp_ros.safety import ERROR, SafetyLayer
+from scp_ros.config.loader import load_config
+from scp_ros.config.schema import defaults
+from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.safety.identified_envelope import IdentifiedEnvelope
+from scp_ros.safety.layer import ERROR, SafetyLayer
+from scp_ros.safety.plausibility import MonitorConfig, ThermalBox
 
 T_MAX = defaults()['safety.T_max']
 
@@ -209,11 +210,11 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(tau_factor
         x += Ts * (K * P - x * (1.0 + b * x)) / tau
         low, high, _ = env.step(P, P)
         assert low <= x - ambient <= high, (k, low, x - ambient, high)
-    limit = float(env.hi.max()) + 0.05       # just above the highest rig: some power, not all
+    limit = float(env.top.max()) + 0.05      # just above the highest rig: some power, not all
     ceiling = env.power_ceiling(cfg.window, cfg.window, limit)
     assert 0.0 < ceiling < P_max
     env.step(ceiling, ceiling)
-    assert env.hi.max() <= limit + 1e-9
+    assert env.top.max() <= limit + 1e-9
 
 
 def test_idle_rig_at_ambient_with_a_constant_reading_is_not_stuck():

@@ -1,7 +1,8 @@
 """
 ``setpoint``: publishes the joint's setpoints (a constant or a profile) on the node's clock.
 
-Profiles come from :mod:`scp_ros.references`; the clock is sim time with ``use_sim_time``.
+Profiles come from :mod:`scp_ros.experiments.profiles`; the clock is sim time with
+``use_sim_time``.
 
 - Constant (``--angle-deg 5 --stiffness 0.45`` or ``--temperature-offset 10``): the scalar
   topics ``setpoint/angle`` and ``setpoint/stiffness`` / ``setpoint/temperature_offset``,
@@ -16,7 +17,7 @@ Profiles come from :mod:`scp_ros.references`; the clock is sim time with ``use_s
   sim time a 20 ms wall timer checks.
 
 A callback that raises is reported (ERROR on /diagnostics) and stops the node with exit code 1
-(:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'); the controller keeps its last reference.
+(:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'); the controller keeps its last reference.
 """
 from __future__ import annotations
 
@@ -34,12 +35,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .common import (COMMAND_QOS, diagnostic_status, GuardedNode, OK, publish_diagnostics,
-                     ReadyReporter, SchemaParameters, StreamSubscription, to_seconds, to_stamp)
-from .. import references as ref
-from ..params import ParamError
+from .diagnostics import diagnostic_status, OK, publish_diagnostics, ReadyReporter
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS, StreamSubscription
+from .runtime import GuardedNode
+from .stamps import to_seconds, to_stamp
+from ..config.spec import ParamError
+from ..experiments import profiles as ref
+from ..units import DEG
 
-DEG = math.pi / 180.0
 PROFILES = (*ref.PAPER_EXPERIMENTS, 'step', 'multi_step', 'sine')
 
 
@@ -59,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--profile', choices=PROFILES, help='a named profile (the paper experiments, '
                    'or step / multi_step / sine with the flags below)')
     g.add_argument('--profile-file',
-                   help='a profile YAML (see scp_ros.references.profile_from_mapping)')
+                   help='a profile YAML (see scp_ros.experiments.profiles.profile_from_mapping)')
     s = p.add_mutually_exclusive_group()
     s.add_argument('--stiffness', type=float, help='joint stiffness [N m/rad]')
     s.add_argument('--temperature-offset', type=float, help="the paper's T_s [degC] (default 10)")
@@ -265,7 +269,7 @@ class SetpointNode(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     argv = sys.argv if args is None else args
     options = build_parser().parse_args(remove_ros_args(argv)[1:])
     return run(lambda: SetpointNode(options), argv)
