@@ -13,9 +13,11 @@ import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.config.schema import defaults
 from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.safety.gain_identifier import GainIdentifier
 from scp_ros.safety.identified_envelope import IdentifiedEnvelope
 from scp_ros.safety.layer import ERROR, SafetyLayer
-from scp_ros.safety.plausibility import MonitorConfig, ThermalBox
+from scp_ros.safety.monitor_config import MonitorConfig
+from scp_ros.safety.thermal_box import ThermalBox
 
 T_MAX = defaults()['safety.T_max']
 
@@ -101,8 +103,8 @@ def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
     Identify each bundle's steady gain from a rig held hot by [1, 1] at the cap.
 
     The energy balance over the held spans gives K = g / lambda to a few %, and the interval
-    holds the truth (the truth plant's loss is lambda dT (1 + b dT): K lies in the interval for
-    its b).
+    holds the truth (the truth plant's loss is lambda dT (1 + b dT) in the room the layer
+    assumes: K lies in the intervals of the vertices with no ambient error, for its b).
     """
     scale = {p: corner for p in ('R', 'C_th', 'lambda')}
     config = truth_config(scale, noise=0.25)
@@ -112,7 +114,7 @@ def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
     K = (1.0 / corner) / (cfg.lam * corner)    # true power / model power = 1 / scale R
     x = config.values['plant.convection_beta'] / cfg.convection_beta   # where the truth's b lies
     for b in layer.monitor.bundles:
-        K0_lo, K0_hi, Kb_lo, Kb_hi = b.ident.gain[:4]
+        (K0_lo, K0_hi), (Kb_lo, Kb_hi) = b.ident.gain[b.ident.a == 0.0]
         assert K0_hi / K0_lo < 1.05 and Kb_hi / Kb_lo < 1.05
         assert K0_lo + x * (Kb_lo - K0_lo) <= K <= K0_hi + x * (Kb_hi - K0_hi)
 
@@ -199,9 +201,12 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(tau_factor
     for _ in range(50):
         x = K * P_m / (1.0 + b * x)
     dT = x - ambient                # the rise the layer reads, above safety.T_amb
-    gain = (dT / P_m, dT * (1.0 + cfg.convection_beta * dT) / P_m)
-    env = IdentifiedEnvelope(cfg, box, 25)
-    env.set_gain((0.99 * gain[0], 1.01 * gain[0], 0.99 * gain[1], 1.01 * gain[1], P_m, P_m))
+    ident = GainIdentifier(cfg, box)
+    # what the identification holds: each vertex's K from x (1 + b x) = K P_m, to +-1 %
+    xa = dT + ident.a
+    K_v = xa * (1.0 + ident.b * xa) / P_m
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    env.set_gain(np.stack((0.99 * K_v, 1.01 * K_v), axis=1))
     rng = np.random.default_rng(2)
     P_max, Ts = 75.0, cfg.Ts
     env.anchor(0.0, dT, P_m, 0.0)

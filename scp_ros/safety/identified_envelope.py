@@ -1,23 +1,22 @@
 """
 Envelope of one bundle's true rise from the identified steady gain, per model of the box.
 
-Once :class:`~scp_ros.plausibility.GainIdentifier` has pinned a bundle's steady gain, every rig
-of the tolerance box that is still possible is described by a handful of *vertex models*
-``tau x' = K_true P - x (1 + b x)``, ``x = dT + a`` the rise above the true room (``dT`` above
-``safety.T_amb``, ``a`` the ambient error, ``|a| <= T_amb_tolerance``), with
+Once :class:`~scp_ros.safety.gain_identifier.GainIdentifier` has pinned a bundle's steady gain,
+every rig of the tolerance box that is still possible is described by a handful of *vertex
+models* ``tau x' = K P - x (1 + b x)``, ``x = dT + a`` the rise above the true room (``dT``
+above ``safety.T_amb``), with
 
-* ``K`` an end of the identified interval for ``b = 0`` or ``b = beta`` (upper ends for the
-  highest rise, lower ends for the lowest),
-* ``K_true = K + a (1 + b (2 dT + a)) / P_m``: the identification absorbed the ambient error at
-  the spans' mean power ``P_m`` (either end of their range),
+* ``(a, b)`` a vertex of the identification (an ambient error and a convection it has not ruled
+  out) and ``K`` an end of its interval (upper ends for the highest rise, lower ends for the
+  lowest),
 * ``tau`` at both ends of the box and between them.
 
 Each vertex is stepped with its own *consistent* parameters, from every anchor (a past reading),
 so the output of the thermal cap, which alternates between zero and full power from one sample
 to the next, costs nothing: the interval arithmetic per sample of
-:class:`~scp_ros.plausibility.ThermalBox` takes the fastest heating on the on-samples and the
-slowest cooling on the off-samples and drifts away from every real rig. The highest and lowest
-vertex (and the same through a sensor lag up to ``lag_max``) bound the reading.
+:class:`~scp_ros.safety.thermal_box.ThermalBox` takes the fastest heating on the on-samples and
+the slowest cooling on the off-samples and drifts away from every real rig. The highest and
+lowest vertex (and the same through a sensor lag up to ``lag_max``) bound the reading.
 
 Two uses:
 
@@ -44,11 +43,13 @@ class IdentifiedEnvelope:
     """
     Bounds of one bundle's true rise from every anchor, per vertex of the identified model.
 
-    ``cfg`` is the monitor's :class:`~scp_ros.plausibility.MonitorConfig`, ``box`` its
-    :class:`~scp_ros.plausibility.ThermalBox`; ``anchors`` is how many anchors are kept.
+    ``cfg`` is the monitor's :class:`~scp_ros.safety.monitor_config.MonitorConfig`, ``box`` its
+    :class:`~scp_ros.safety.thermal_box.ThermalBox`, ``anchors`` how many anchors are kept and
+    ``a``, ``b`` the ambient errors [degC] and convections [1/degC] of the identification's
+    vertices (:class:`~scp_ros.safety.gain_identifier.GainIdentifier`).
     """
 
-    def __init__(self, cfg, box, anchors: int):
+    def __init__(self, cfg, box, anchors: int, a: np.ndarray, b: np.ndarray):
         self.Ts = cfg.Ts
         self.n_anchor = cfg.noise_k * cfg.noise / 2.0     # the anchor is a mean of 4 readings
         # the ceiling starts from two sigmas of that mean and the nominal lag, as the bound of
@@ -58,21 +59,14 @@ class IdentifiedEnvelope:
         self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.lag = cfg.lag_max
         self.size = anchors
-        tol = cfg.T_amb_tolerance
         taus = np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS)
-        # vertex layout: (b end) x (ambient sign) x (P_m end) x tau
-        grid = np.array([(e, a, m, tau) for e in (0, 1) for a in (-tol, tol) for m in (0, 1)
-                         for tau in taus])
-        self.end = grid[:, 0].astype(int)
-        self.b = np.where(self.end == 1, box.beta, 0.0)
-        self.a = grid[:, 1]
-        self.m_end = grid[:, 2].astype(int)
-        self.tau = grid[:, 3]
-        self.gain: tuple[float, ...] | None = None
+        self.a, self.b = np.repeat(a, TAU_POINTS), np.repeat(b, TAU_POINTS)
+        self.tau = np.tile(taus, len(a))
+        self.gain: np.ndarray | None = None
         self.reset()
 
     def reset(self) -> None:
-        """Forget every anchor."""
+        """Forget every anchor and the gain."""
         n, m = self.size, len(self.tau)
         self.t0 = np.full(n, -math.inf)
         self.hi = np.zeros((n, m))
@@ -84,23 +78,29 @@ class IdentifiedEnvelope:
         self.next = 0
         self.gain = None
 
-    def set_gain(self, gain: tuple[float, ...] | None) -> None:
-        """Take the identified gain (None: forget the anchors, there is nothing to bound)."""
+    def set_gain(self, gain: np.ndarray | None) -> None:
+        """
+        Take the identified gain, ``gain[j] = (K_lo, K_hi)`` of vertex ``j``.
+
+        ``K_lo > K_hi``: that vertex is ruled out. None forgets the anchors.
+        """
         if gain is None:
             if self.gain is not None:
                 self.reset()
             return
         self.gain = gain
-        self.K_hi = np.where(self.end == 1, gain[3], gain[1])
-        self.K_lo = np.where(self.end == 1, gain[2], gain[0])
-        self.P_m = np.maximum(np.where(self.m_end == 1, gain[5], gain[4]), 1e-6)
+        self.K_lo = np.repeat(gain[:, 0], TAU_POINTS)
+        self.K_hi = np.repeat(gain[:, 1], TAU_POINTS)
+        self.live = self.K_lo <= self.K_hi
 
-    def _rate(self, K: np.ndarray, x: np.ndarray, P: float) -> np.ndarray:
-        """Return ``dT'`` per vertex at rise ``x`` (above ``safety.T_amb``) under power ``P``."""
-        a, b = self.a, self.b
-        xa = x + a
-        K_true = np.maximum(K + a * (1.0 + b * (2.0 * x + a)) / self.P_m, 0.0)
-        return (K_true * P - xa * (1.0 + b * xa)) / self.tau
+    def gain_range(self) -> tuple[float, float]:
+        """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
+        return float(self.K_lo[self.live].min()), float(self.K_hi[self.live].max())
+
+    def _rate(self, K: np.ndarray, dT: np.ndarray, P: float) -> np.ndarray:
+        """Return ``dT'`` per vertex at rise ``dT`` (above ``safety.T_amb``) under power ``P``."""
+        x = dT + self.a
+        return (K * P - x * (1.0 + self.b * x)) / self.tau
 
     def anchor(self, t: float, dT: float, P: float, shift: float) -> None:
         """
@@ -139,9 +139,9 @@ class IdentifiedEnvelope:
         self.lo += Ts * self._rate(self.K_lo, self.lo, P_lo)
         self.yhi += al * (self.hi - self.yhi)
         self.ylo += al * (self.lo - self.ylo)
-        u = self.used
-        low = np.minimum(self.lo[u], self.ylo[u]).min(axis=1)
-        high = np.maximum(self.hi[u], self.yhi[u]).max(axis=1)
+        u, v = self.used, self.live
+        low = np.minimum(self.lo[u][:, v], self.ylo[u][:, v]).min(axis=1)
+        high = np.maximum(self.hi[u][:, v], self.yhi[u][:, v]).max(axis=1)
         j = int(np.argmax(low))
         return float(low[j]), float(high.min()), float(self.t0[u][j])
 
@@ -157,10 +157,10 @@ class IdentifiedEnvelope:
         young = self.used & (t - self.t0 <= window)
         if not young.any():
             return math.inf
-        x = self.top[young]
-        a, b = self.a, self.b
+        x = self.top[young][:, self.live]
+        a, b = self.a[self.live], self.b[self.live]
+        K, tau = np.maximum(self.K_hi[self.live], 1e-9), self.tau[self.live]
         xa = x + a
-        K_true = np.maximum(self.K_hi + a * (1.0 + b * (2.0 * x + a)) / self.P_m, 1e-9)
-        # x + Ts (K_true P - xa (1 + b xa)) / tau <= limit
-        room = (dT_limit - x) * self.tau / self.Ts + xa * (1.0 + b * xa)
-        return max(0.0, float((room / K_true).min()))
+        # x + Ts (K P - xa (1 + b xa)) / tau <= limit
+        room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
+        return max(0.0, float((room / K).min()))

@@ -43,7 +43,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .plausibility import MonitorConfig, PlausibilityMonitor
+from .monitor_config import MonitorConfig
+from .plausibility import PlausibilityMonitor
 from ..config.spec import COMMON, defaults_of, ParamError, Spec
 
 SAFETY = [

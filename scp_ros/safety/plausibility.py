@@ -42,240 +42,17 @@ Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
-from typing import Any, Mapping
 
+from .gain_identifier import GainIdentifier
 from .identified_envelope import IdentifiedEnvelope
-
-
-@dataclass(frozen=True)
-class MonitorConfig:
-    """Everything the monitor assumes (the safety layer builds it from ``safety.*``)."""
-
-    Ts: float                  # s, sample period
-    C_th: float                # J/degC
-    lam: float                 # W/degC
-    T_amb: float               # degC
-    T_amb_tolerance: float     # degC, how well the ambient is known
-    tolerance: float           # relative, on C_th, lambda and R
-    convection_beta: float     # 1/degC, extra cooling allowed on top of lambda (1 + tol)
-    noise: float               # degC, IR noise sigma bound
-    noise_k: float             # allowance in sigmas
-    lag_max: float             # s, the slowest lag a healthy sensor has
-    sensor_lag: float          # s, the lag the bound corrects the anchor reading for
-    window: float              # s, oldest envelope anchor
-    anchor_spacing: float      # s between envelope anchors
-    stuck_samples: int
-    stuck_band: float          # degC
-    idle_band: float           # degC
-    bound_samples: int
-    ceiling_window: float      # s, the identified ceiling holds from anchors this young
-    # mechanical model for the angle check
-    c: float
-    k: float
-    r: float
-    kappa: float
-    mech_tau: float            # s, b/k: theta follows the temperature difference with this lag
-    mech_tolerance: float      # relative, on c, k and kappa
-    bundle_mismatch: float     # relative, c of one bundle against the other
-    angle_tolerance: float     # rad
-    angle_window: float        # s
-    twin_tolerance: float      # relative: two bundles under the same power rise alike
-    twin_min_rise: float       # degC: the twin check compares rises from this size on
-
-    @classmethod
-    def from_values(cls, v: Mapping[str, Any]) -> 'MonitorConfig':
-        return cls(
-            Ts=1.0 / v['sample_rate'], C_th=v['safety.C_th'], lam=v['safety.lambda'],
-            T_amb=v['safety.T_amb'], T_amb_tolerance=v['safety.T_amb_tolerance'],
-            tolerance=v['safety.model_tolerance'],
-            convection_beta=v['safety.convection_beta'], noise=v['safety.ir_noise'],
-            noise_k=v['safety.noise_k'], lag_max=v['safety.sensor_lag_max'],
-            sensor_lag=v['safety.sensor_lag'],
-            window=v['safety.envelope_window'], anchor_spacing=v['safety.anchor_spacing'],
-            stuck_samples=v['safety.stuck_samples'], stuck_band=v['safety.stuck_band'],
-            idle_band=v['safety.idle_band'], bound_samples=v['safety.bound_samples'],
-            ceiling_window=v['safety.ceiling_window'],
-            c=v['model.c'], k=v['model.k'], r=v['model.r'], kappa=v['model.kappa'],
-            mech_tau=v['model.b'] / v['model.k'], mech_tolerance=v['safety.angle_gain_tolerance'],
-            bundle_mismatch=v['safety.bundle_mismatch'],
-            angle_tolerance=math.radians(v['safety.angle_tolerance']),
-            angle_window=v['safety.angle_window'], twin_tolerance=v['safety.twin_tolerance'],
-            twin_min_rise=v['safety.twin_min_rise'])
+from .monitor_config import MonitorConfig
+from .thermal_box import ThermalBox
 
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
 ANGLE_SETTLE = 3.0    # s after a start or reset before the angle check takes its first anchor
-IDENT_STEP = 1.0      # s between the checkpoints of the steady-gain identification
-IDENT_MIN = 5.0       # s, shortest span it compares
-IDENT_SPAN = 60.0     # s, longest span it compares
-IDENT_END = 15        # readings averaged at each end of a span
-IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
 
-
-class ThermalBox:
-    """Fastest and slowest temperature rate over the tolerance box (interval arithmetic)."""
-
-    def __init__(self, cfg: MonitorConfig):
-        tol = cfg.tolerance
-        self.Ts = cfg.Ts
-        self.g_lo, self.g_hi = 1.0 / (1.0 + tol), 1.0 / (1.0 - tol)   # true/model power (R)
-        self.lam_lo, self.lam_hi = cfg.lam * (1.0 - tol), cfg.lam * (1.0 + tol)
-        self.C_lo, self.C_hi = cfg.C_th * (1.0 - tol), cfg.C_th * (1.0 + tol)
-        self.beta = cfg.convection_beta
-
-        self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
-        self.T_amb_tolerance = cfg.T_amb_tolerance
-
-    def rate_hi(self, P: float, dT: float) -> float:
-        """
-        Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
-
-        ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be colder by up to
-        ``T_amb_tolerance`` (the bundle's own rise is then smaller: it cools less).
-        """
-        x = dT - self.T_amb_tolerance
-        num = P * self.g_hi - (self.lam_lo * x if x >= 0.0 else self.lam_hi * x)
-        return num / (self.C_lo if num > 0.0 else self.C_hi)
-
-    def rate_lo(self, P: float, dT: float) -> float:
-        """Lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to warmer)."""
-        x = dT + self.T_amb_tolerance
-        lam = self.lam_hi * (1.0 + self.beta * x) if x >= 0.0 else self.lam_lo
-        num = P * self.g_lo - lam * x
-        return num / (self.C_hi if num > 0.0 else self.C_lo)
-
-    def cap_power(self, dT_hi: float, dT_limit: float) -> float:
-        """Largest model power after which the highest rise stays at or below ``dT_limit``."""
-        headroom = (dT_limit - dT_hi) / self.Ts
-        x = dT_hi - self.T_amb_tolerance           # the room colder: the least cooling
-        cooling = self.lam_lo * x if x >= 0.0 else self.lam_hi * x
-        if headroom <= 0.0:
-            # the bound is at or above the limit: at most the power under which it cannot rise
-            return max(0.0, cooling / self.g_hi)
-        return max(0.0, (self.C_lo * headroom + cooling) / self.g_hi)
-
-
-class GainIdentifier:
-    """
-    Identify one bundle's steady gain ``K = g / lambda`` [degC per model W] online.
-
-    From its trusted history, by the energy balance between two checkpoints (every
-    ``IDENT_STEP`` s, up to ``IDENT_SPAN`` s back, at least ``IDENT_MIN`` s apart):
-    ``tau (dT_1 - dT_0) = K E - integral of dT (1 + b dT) dt``, with ``E`` the model energy let
-    through, ``tau = C_th / lambda`` anywhere in the box and ``b`` in ``[0, convection_beta]``.
-    What happens between the checkpoints does not matter, only their ends: a rig held at a
-    temperature for a while gives ``K`` to a few %, a heating transient nothing (its interval
-    is wider than ``IDENT_WIDTH`` and not used). ``E`` is the time integral of the layer's own
-    output, known up to one sample at each end (the ``(P_lo, P_hi)`` interval of every sample
-    would be far too wide at the thermal cap, whose output changes every sample). The ends are
-    means of ``IDENT_END`` readings, allowed ``noise_k`` sigmas and the sensor lag (``lag_max``
-    times the rate seen at each end). ``gain`` is the intersection of every usable interval
-    ending in the last ``IDENT_SPAN`` s as ``(K_lo, K_hi)`` for ``b = 0`` then ``b = beta``, then
-    the range of the spans' mean powers [model W] (an ambient off by ``a`` is absorbed into
-    ``K`` there), or None. An empty intersection keeps the gain identified before it.
-    """
-
-    def __init__(self, cfg: MonitorConfig, box: ThermalBox):
-        self.cfg, self.box = cfg, box
-        self.step = max(1, int(round(IDENT_STEP / cfg.Ts)))
-        self.min_age = IDENT_MIN / cfg.Ts
-        self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
-        self.e_end = cfg.noise_k * cfg.noise / math.sqrt(IDENT_END)
-        self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / IDENT_END) / (IDENT_END * cfg.Ts)
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget everything (a restart or reset of the monitor)."""
-        self.gain: tuple[float, ...] | None = None
-        self.results: list[tuple[float, ...]] = []   # one per checkpoint
-        self.restart()
-
-    def restart(self) -> None:
-        """Forget the checkpoints (the output is not known for a sample), keep the results."""
-        self.k = 0
-        self.E = self.L0 = self.L2 = 0.0
-        self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
-        self.points: list[tuple[int, float, float, float, float, float, float]] = []
-
-    def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
-        """
-        Take one trusted sample.
-
-        ``dT`` [degC] is the rise read after the layer's output averaged ``P_mean`` [model W]
-        (at most ``P_hi``) since the previous reading; None (not known: a stall, the device held
-        off) starts the checkpoints anew.
-        """
-        if P_mean is None:
-            self.restart()
-            return
-        Ts = self.cfg.Ts
-        if self.recent:
-            self.E += Ts * P_mean
-            prev = self.recent[-1][0]
-            self.L0 += 0.5 * Ts * (prev + dT)
-            self.L2 += 0.5 * Ts * (prev * prev + dT * dT)
-        self.k += 1
-        self.recent.append((dT, P_hi, self.E, self.L0, self.L2))
-        m = IDENT_END
-        if len(self.recent) > 2 * m:
-            del self.recent[0]
-        if self.k % self.step or len(self.recent) < 2 * m:
-            return
-        r = self.recent
-        y = sum(q[0] for q in r[-m:]) / m
-        rate = (y - sum(q[0] for q in r[:m]) / m) / (m * Ts)
-        c = r[-1 - m // 2]                       # the centre of the end mean
-        P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
-        point = (self.k - m // 2, y, abs(rate), P_edge, c[2], c[3], c[4])
-        found = [self._interval(old, point) for old in self.points
-                 if point[0] - old[0] >= self.min_age]
-        found = [q for q in found if q is not None]
-        self.points.append(point)
-        if len(self.points) > self.keep:
-            del self.points[0]
-        if found:
-            self.results.append(_meet(found))
-            if len(self.results) > self.keep:
-                del self.results[0]
-            g = _meet(self.results)
-            if g[0] <= g[1] and g[2] <= g[3]:
-                self.gain = g
-
-    def _interval(self, p0, p1) -> tuple[float, ...] | None:
-        cfg, box = self.cfg, self.box
-        _, y0, r0, P0, E0, A0, B0 = p0
-        _, y1, r1, P1, E1, A1, B1 = p1
-        d = y1 - y0
-        slack = math.sqrt(2.0) * self.e_end + cfg.lag_max * (r0 + r1 + 2.0 * self.e_rate)
-        L0 = A1 - A0
-        L_slack = (cfg.lag_max * (abs(d) + slack)
-                   + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
-        E = E1 - E0
-        E_lo, E_hi = E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
-        tl, th = box.tau_lo, box.tau_hi
-        out = []
-        for L in (L0, L0 + box.beta * (B1 - B0)):
-            lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
-            hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
-            if lo <= 0.0 or E_lo <= 0.0 or hi / E_lo > IDENT_WIDTH * lo / E_hi:
-                return None
-            out += [lo / E_hi, hi / E_lo]
-        P_mean = E / (cfg.Ts * (p1[0] - p0[0]))
-        return (out[0], out[1], out[2], out[3], P_mean, P_mean)
-
-
-def _meet(intervals: list[tuple[float, ...]]) -> tuple[float, ...]:
-    """
-    Intersect gain intervals.
-
-    Intervals are ``(K_lo, K_hi)`` for ``b = 0`` then ``b = beta``, then the range of their
-    mean powers.
-    """
-    return (max(q[0] for q in intervals), min(q[1] for q in intervals),
-            max(q[2] for q in intervals), min(q[3] for q in intervals),
-            min(q[4] for q in intervals), max(q[5] for q in intervals))
 
 
 class _Anchor:
@@ -339,7 +116,8 @@ class PlausibilityMonitor:
         self.bundles = [_Bundle(), _Bundle()]
         for b in self.bundles:
             b.ident = GainIdentifier(self.cfg, self.box)
-            b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors)
+            b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
+                                       b.ident.b)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
         self.restart()
@@ -522,10 +300,10 @@ class PlausibilityMonitor:
             return None
         an, where, bound = worst
         if isinstance(an, float):
-            K = b.env.gain
+            K_lo, K_hi = b.env.gain_range()
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
                     f'{bound + self.cfg.T_amb:.2f} degC the identified model (steady gain '
-                    f'{K[0]:.3f}-{K[3]:.3f} degC/W) allows from the reading {t - an:.2f} s ago '
+                    f'{K_lo:.3f}-{K_hi:.3f} degC/W) allows from the reading {t - an:.2f} s ago '
                     f'with {P_hi:.1f} W let through now')
         if an is None:
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC '

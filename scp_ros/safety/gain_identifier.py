@@ -1,0 +1,145 @@
+"""
+Online identification of one bundle's steady gain from its own held history (no ROS).
+
+The bundle obeys ``tau x' = K P - x (1 + b x)`` with ``x = dT + a`` its rise above the true
+room (``dT`` above ``safety.T_amb``, ``a`` the ambient error, ``|a| <= T_amb_tolerance``),
+``tau = C_th / lambda`` anywhere in the box, ``b`` in ``[0, convection_beta]`` and ``K`` the
+steady gain [degC per model W]. Between two checkpoints the energy balance is
+``tau (dT_1 - dT_0) = K E - integral of x (1 + b x) dt``: what happens between them does not
+matter, only their ends. A rig held at a temperature for a while gives ``K`` to a few %, a
+heating transient nothing (its interval is too wide to be used).
+
+The ambient error and the convection are not known, so ``K`` is identified for each of a few
+values of both (:data:`AMBIENT_POINTS` x the two ends of ``b``): spans at different mean powers
+disagree about ``K`` unless ``a`` is right, so the intersection over spans also rules ambient
+errors out.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+IDENT_STEP = 1.0      # s between the checkpoints
+IDENT_MIN = 5.0       # s, shortest span compared
+IDENT_SPAN = 60.0     # s, longest span compared
+IDENT_END = 15        # readings averaged at each end of a span
+IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
+AMBIENT_POINTS = 5    # ambient errors identified, evenly over +-T_amb_tolerance
+
+
+class GainIdentifier:
+    """
+    Identify one bundle's steady gain ``K = g / lambda`` [degC per model W] online.
+
+    Checkpoints every ``IDENT_STEP`` s, spans between them from ``IDENT_MIN`` to ``IDENT_SPAN``
+    s. ``E`` is the time integral of the layer's own output, known up to one sample at each end
+    (the ``(P_lo, P_hi)`` interval of every sample would be far too wide at the thermal cap,
+    whose output changes every sample). The ends are means of ``IDENT_END`` readings, allowed
+    ``noise_k`` sigmas and the sensor lag (``lag_max`` times the rate seen at each end).
+
+    ``gain`` is None or an array ``(len(a), 2)``: the ``(K_lo, K_hi)`` interval for each vertex
+    ``(a[j], b[j])`` intersected over every usable span ending in the last ``IDENT_SPAN`` s
+    (``K_lo > K_hi``: that ambient error and convection are ruled out). An intersection empty
+    for every vertex keeps the gain identified before it.
+    """
+
+    def __init__(self, cfg, box):
+        self.cfg, self.box = cfg, box
+        self.step = max(1, int(round(IDENT_STEP / cfg.Ts)))
+        self.min_age = IDENT_MIN / cfg.Ts
+        self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
+        self.e_end = cfg.noise_k * cfg.noise / math.sqrt(IDENT_END)
+        self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / IDENT_END) / (IDENT_END * cfg.Ts)
+        ambient = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_POINTS)
+        self.a = np.repeat(ambient, 2)
+        self.b = np.tile([0.0, box.beta], AMBIENT_POINTS)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a restart or reset of the monitor)."""
+        self.gain: np.ndarray | None = None
+        self.results: list[np.ndarray] = []   # one per checkpoint
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the checkpoints (the output is not known for a sample), keep the results."""
+        self.k = 0
+        self.E = self.L0 = self.L2 = 0.0
+        self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
+        self.points: list[tuple[int, float, float, float, float, float, float]] = []
+
+    def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
+        """
+        Take one trusted sample.
+
+        ``dT`` [degC] is the rise read after the layer's output averaged ``P_mean`` [model W]
+        (at most ``P_hi``) since the previous reading; None (not known: a stall, the device held
+        off) starts the checkpoints anew.
+        """
+        if P_mean is None:
+            self.restart()
+            return
+        Ts = self.cfg.Ts
+        if self.recent:
+            self.E += Ts * P_mean
+            prev = self.recent[-1][0]
+            self.L0 += 0.5 * Ts * (prev + dT)
+            self.L2 += 0.5 * Ts * (prev * prev + dT * dT)
+        self.k += 1
+        self.recent.append((dT, P_hi, self.E, self.L0, self.L2))
+        m = IDENT_END
+        if len(self.recent) > 2 * m:
+            del self.recent[0]
+        if self.k % self.step or len(self.recent) < 2 * m:
+            return
+        r = self.recent
+        y = sum(q[0] for q in r[-m:]) / m
+        rate = (y - sum(q[0] for q in r[:m]) / m) / (m * Ts)
+        c = r[-1 - m // 2]                       # the centre of the end mean
+        P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
+        point = (self.k - m // 2, y, abs(rate), P_edge, c[2], c[3], c[4])
+        found = [self._interval(old, point) for old in self.points
+                 if point[0] - old[0] >= self.min_age]
+        found = [q for q in found if q is not None]
+        self.points.append(point)
+        if len(self.points) > self.keep:
+            del self.points[0]
+        if found:
+            self.results.append(_meet(found))
+            if len(self.results) > self.keep:
+                del self.results[0]
+            g = _meet(self.results)
+            if (g[:, 0] <= g[:, 1]).any():
+                self.gain = g
+
+    def _interval(self, p0, p1) -> np.ndarray | None:
+        """Return the ``(K_lo, K_hi)`` of every vertex from the span ``p0``-``p1`` (None: unused)."""
+        cfg, box = self.cfg, self.box
+        _, y0, r0, P0, E0, A0, B0 = p0
+        _, y1, r1, P1, E1, A1, B1 = p1
+        d = y1 - y0
+        T = cfg.Ts * (p1[0] - p0[0])
+        slack = math.sqrt(2.0) * self.e_end + cfg.lag_max * (r0 + r1 + 2.0 * self.e_rate)
+        L_slack = (cfg.lag_max * (abs(d) + slack)
+                   + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
+        E = E1 - E0
+        E_lo, E_hi = E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
+        if E_lo <= 0.0:
+            return None
+        a, b = self.a, self.b
+        L0, L2 = A1 - A0, B1 - B0
+        # integral of x (1 + b x) with x = dT + a
+        L = L0 + a * T + b * (L2 + 2.0 * a * L0 + a * a * T)
+        tl, th = box.tau_lo, box.tau_hi
+        lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
+        hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
+        if (lo <= 0.0).any() or (hi / E_lo > IDENT_WIDTH * lo / E_hi).any():
+            return None
+        return np.stack((lo / E_hi, hi / E_lo), axis=1)
+
+
+def _meet(intervals: list[np.ndarray]) -> np.ndarray:
+    """Intersect gain intervals vertex by vertex (``K_lo > K_hi``: empty)."""
+    stack = np.stack(intervals)
+    return np.stack((stack[:, :, 0].max(axis=0), stack[:, :, 1].min(axis=0)), axis=1)

@@ -1,0 +1,54 @@
+"""
+The tolerance box of the bundle model, by interval arithmetic (no ROS, plain floats).
+
+A healthy bundle obeys ``C dT' = g P - lambda dT (1 + beta dT)`` with ``C_th``, ``lambda`` and
+``R`` (``g = R_model / R``) each within ``+-tolerance`` of the layer's values, extra convective
+cooling up to ``convection_beta`` and the room within ``T_amb_tolerance`` of ``safety.T_amb``.
+:class:`ThermalBox` gives the fastest and slowest rate any such rig can have at a rise, and the
+largest power after which the hottest one stays below a limit.
+"""
+from __future__ import annotations
+
+from .monitor_config import MonitorConfig
+
+class ThermalBox:
+    """Fastest and slowest temperature rate over the tolerance box."""
+
+    def __init__(self, cfg: MonitorConfig):
+        tol = cfg.tolerance
+        self.Ts = cfg.Ts
+        self.g_lo, self.g_hi = 1.0 / (1.0 + tol), 1.0 / (1.0 - tol)   # true/model power (R)
+        self.lam_lo, self.lam_hi = cfg.lam * (1.0 - tol), cfg.lam * (1.0 + tol)
+        self.C_lo, self.C_hi = cfg.C_th * (1.0 - tol), cfg.C_th * (1.0 + tol)
+        self.beta = cfg.convection_beta
+
+        self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
+        self.T_amb_tolerance = cfg.T_amb_tolerance
+
+    def rate_hi(self, P: float, dT: float) -> float:
+        """
+        Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
+
+        ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be warmer by up to
+        ``T_amb_tolerance`` (the bundle's true rise is then smaller: it cools less).
+        """
+        x = dT - self.T_amb_tolerance
+        num = P * self.g_hi - (self.lam_lo * x if x >= 0.0 else self.lam_hi * x)
+        return num / (self.C_lo if num > 0.0 else self.C_hi)
+
+    def rate_lo(self, P: float, dT: float) -> float:
+        """Lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to colder)."""
+        x = dT + self.T_amb_tolerance
+        lam = self.lam_hi * (1.0 + self.beta * x) if x >= 0.0 else self.lam_lo
+        num = P * self.g_lo - lam * x
+        return num / (self.C_hi if num > 0.0 else self.C_lo)
+
+    def cap_power(self, dT_hi: float, dT_limit: float) -> float:
+        """Largest model power after which the highest rise stays at or below ``dT_limit``."""
+        headroom = (dT_limit - dT_hi) / self.Ts
+        x = dT_hi - self.T_amb_tolerance           # the room warmer: the least cooling
+        cooling = self.lam_lo * x if x >= 0.0 else self.lam_hi * x
+        if headroom <= 0.0:
+            # the bound is at or above the limit: at most the power under which it cannot rise
+            return max(0.0, cooling / self.g_hi)
+        return max(0.0, (self.C_lo * headroom + cooling) / self.g_hi)
