@@ -206,7 +206,7 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(tau_factor
     xa = dT + ident.a
     K_v = xa * (1.0 + ident.b * xa) / P_m
     env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
-    env.set_gain(np.stack((0.99 * K_v, 1.01 * K_v), axis=1))
+    env.set_gain(np.stack((0.99 * K_v, 1.01 * K_v), axis=1), ident.tau)
     rng = np.random.default_rng(2)
     P_max, Ts = 75.0, cfg.Ts
     env.anchor(0.0, dT, P_m, 0.0)

@@ -26,6 +26,7 @@ IDENT_SPAN = 60.0     # s, longest span compared
 IDENT_END = 15        # readings averaged at each end of a span
 IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
 AMBIENT_POINTS = 5    # ambient errors identified, evenly over +-T_amb_tolerance
+TAU_MIN_RISE = 3.0    # degC: a span with a rise (or fall) this large also tells tau
 
 
 class GainIdentifier:
@@ -42,6 +43,11 @@ class GainIdentifier:
     ``(a[j], b[j])`` intersected over every usable span ending in the last ``IDENT_SPAN`` s
     (``K_lo > K_hi``: that ambient error and convection are ruled out). An intersection empty
     for every vertex keeps the gain identified before it.
+
+    Once ``K`` is known, a span whose ends differ by ``TAU_MIN_RISE`` or more (a heating or
+    cooling transient) tells each vertex's time constant, ``tau = (K E - integral) / (dT_1 -
+    dT_0)``: ``tau[j] = (tau_lo, tau_hi)`` is the box's range intersected with every such span
+    since the last reset (empty: that vertex is ruled out too).
     """
 
     def __init__(self, cfg, box):
@@ -60,6 +66,7 @@ class GainIdentifier:
         """Forget everything (a restart or reset of the monitor)."""
         self.gain: np.ndarray | None = None
         self.results: list[np.ndarray] = []   # one per checkpoint
+        self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.a), 1))
         self.restart()
 
     def restart(self) -> None:
@@ -99,9 +106,12 @@ class GainIdentifier:
         c = r[-1 - m // 2]                       # the centre of the end mean
         P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
         point = (self.k - m // 2, y, abs(rate), P_edge, c[2], c[3], c[4])
-        found = [self._interval(old, point) for old in self.points
+        spans = [self._span(old, point) for old in self.points
                  if point[0] - old[0] >= self.min_age]
-        found = [q for q in found if q is not None]
+        found = [q for q in (self._interval(*x) for x in spans) if q is not None]
+        if self.gain is not None:
+            for x in spans:
+                self._time_constant(*x)
         self.points.append(point)
         if len(self.points) > self.keep:
             del self.points[0]
@@ -113,9 +123,14 @@ class GainIdentifier:
             if (g[:, 0] <= g[:, 1]).any():
                 self.gain = g
 
-    def _interval(self, p0, p1) -> np.ndarray | None:
-        """Return the ``(K_lo, K_hi)`` of every vertex from the span ``p0``-``p1`` (None: unused)."""
-        cfg, box = self.cfg, self.box
+    def _span(self, p0, p1) -> tuple[float, ...]:
+        """
+        Return the energy balance between two checkpoints, with its allowances.
+
+        ``(d, slack, L, L_slack, E_lo, E_hi)``: the change of the end means and what noise and
+        lag allow on it, the loss integral per vertex and its allowance, the energy let through.
+        """
+        cfg = self.cfg
         _, y0, r0, P0, E0, A0, B0 = p0
         _, y1, r1, P1, E1, A1, B1 = p1
         d = y1 - y0
@@ -124,19 +139,38 @@ class GainIdentifier:
         L_slack = (cfg.lag_max * (abs(d) + slack)
                    + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
         E = E1 - E0
-        E_lo, E_hi = E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
-        if E_lo <= 0.0:
-            return None
         a, b = self.a, self.b
         L0, L2 = A1 - A0, B1 - B0
         # integral of x (1 + b x) with x = dT + a
         L = L0 + a * T + b * (L2 + 2.0 * a * L0 + a * a * T)
-        tl, th = box.tau_lo, box.tau_hi
+        return d, slack, L, L_slack, E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
+
+    def _interval(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
+        """Return the ``(K_lo, K_hi)`` of every vertex from one span (None: not used)."""
+        if E_lo <= 0.0:
+            return None
+        tl, th = self.box.tau_lo, self.box.tau_hi
         lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
         hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
         if (lo <= 0.0).any() or (hi / E_lo > IDENT_WIDTH * lo / E_hi).any():
             return None
         return np.stack((lo / E_hi, hi / E_lo), axis=1)
+
+    def _time_constant(self, d, slack, L, L_slack, E_lo, E_hi) -> None:
+        """Narrow each vertex's ``tau`` by one span with a large change (a transient)."""
+        if abs(d) < TAU_MIN_RISE or abs(d) <= slack or E_lo < 0.0:
+            return
+        K_lo, K_hi = self.gain[:, 0], self.gain[:, 1]
+        # tau (dT_1 - dT_0) = K E - L, every term known within its allowance
+        N_lo = K_lo * E_lo - L - L_slack
+        N_hi = K_hi * E_hi - L + L_slack
+        d_lo, d_hi = d - slack, d + slack
+        ratios = np.stack((N_lo / d_lo, N_lo / d_hi, N_hi / d_lo, N_hi / d_hi))
+        lo, hi = ratios.min(axis=0), ratios.max(axis=0)
+        new_lo, new_hi = np.maximum(self.tau[:, 0], lo), np.minimum(self.tau[:, 1], hi)
+        if not ((new_lo <= new_hi) & (K_lo <= K_hi)).any():
+            return    # no vertex would be left: this span is not taken (the envelope decides)
+        self.tau[:, 0], self.tau[:, 1] = new_lo, new_hi
 
 
 def _meet(intervals: list[np.ndarray]) -> np.ndarray:

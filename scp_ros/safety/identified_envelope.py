@@ -9,7 +9,8 @@ above ``safety.T_amb``), with
 * ``(a, b)`` a vertex of the identification (an ambient error and a convection it has not ruled
   out) and ``K`` an end of its interval (upper ends for the highest rise, lower ends for the
   lowest),
-* ``tau`` at both ends of the box and between them.
+* ``tau`` at both ends of that vertex's identified range (the box's until a transient narrows
+  it) and between them.
 
 Each vertex is stepped with its own *consistent* parameters, from every anchor (a past reading),
 so the output of the thermal cap, which alternates between zero and full power from one sample
@@ -59,9 +60,9 @@ class IdentifiedEnvelope:
         self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.lag = cfg.lag_max
         self.size = anchors
-        taus = np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS)
         self.a, self.b = np.repeat(a, TAU_POINTS), np.repeat(b, TAU_POINTS)
-        self.tau = np.tile(taus, len(a))
+        self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(a))
+        self._steps = np.linspace(0.0, 1.0, TAU_POINTS)
         self.gain: np.ndarray | None = None
         self.reset()
 
@@ -78,11 +79,11 @@ class IdentifiedEnvelope:
         self.next = 0
         self.gain = None
 
-    def set_gain(self, gain: np.ndarray | None) -> None:
+    def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
-        Take the identified gain, ``gain[j] = (K_lo, K_hi)`` of vertex ``j``.
+        Take the identification: ``gain[j] = (K_lo, K_hi)``, ``tau[j] = (tau_lo, tau_hi)`` [s].
 
-        ``K_lo > K_hi``: that vertex is ruled out. None forgets the anchors.
+        An empty interval rules vertex ``j`` out. A gain of None forgets the anchors.
         """
         if gain is None:
             if self.gain is not None:
@@ -91,7 +92,12 @@ class IdentifiedEnvelope:
         self.gain = gain
         self.K_lo = np.repeat(gain[:, 0], TAU_POINTS)
         self.K_hi = np.repeat(gain[:, 1], TAU_POINTS)
-        self.live = self.K_lo <= self.K_hi
+        t_lo, t_hi = np.repeat(tau[:, 0], TAU_POINTS), np.repeat(tau[:, 1], TAU_POINTS)
+        live = (self.K_lo <= self.K_hi) & (t_lo <= t_hi)
+        f = np.tile(self._steps, len(gain))
+        # geometric steps between the ends (both ends included)
+        self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
+        self.live = live
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""

@@ -194,7 +194,7 @@ class PlausibilityMonitor:
                 continue
             if mean_powers is not None:
                 b.ident.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
-                b.env.set_gain(b.ident.gain)
+                b.env.set_gain(b.ident.gain, b.ident.tau)
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
                 self._new_anchor(b, t, P_lo, P_hi, shift)
         healthy = not any(self.faults)
