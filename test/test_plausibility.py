@@ -181,8 +181,8 @@ def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
 
 @pytest.mark.parametrize('tau_factor, b_factor, ambient', [
     (0.67, 0.0, -5.0), (0.67, 1.0, 5.0), (1.5, 0.0, 5.0), (1.5, 1.0, -5.0), (1.0, 0.5, 0.0)])
-def test_identified_envelope_holds_every_rig_with_the_identified_gain(tau_factor, b_factor,
-                                                                       ambient):
+def test_identified_envelope_holds_every_rig_with_the_identified_gain(
+        tau_factor, b_factor, ambient):
     """
     Bound a rig of the box under a power that flips between zero and full every few samples.
 

@@ -18,7 +18,7 @@ from ..control.reference_predictor import PREDICTION
 from ..hardware.bridge import BRIDGE
 from ..hardware.serial_link import SERIAL
 from ..identification.bench import BENCH
-from ..safety.layer import check_values, SAFETY
+from ..safety.parameters import check_values, SAFETY
 from ..sim.firmware_rig import FIRMWARE
 from ..sim.plant_params import PLANT
 from ..sim.virtual_device import VIRTUAL_DEVICE

@@ -2,9 +2,9 @@
 What a parameter is: name, type, range, unit and description, and the check of a value.
 
 Every section of the params file is a list of :class:`Spec` defined next to the code that uses
-it (``MODEL`` in :mod:`scp_ros.control.model`, ``SAFETY`` in :mod:`scp_ros.safety.layer`, ...);
-:mod:`scp_ros.config.schema` lists them all. This module is the bottom layer: it imports nothing
-of the package.
+it (``MODEL`` in :mod:`scp_ros.control.model`, ``SAFETY`` in
+:mod:`scp_ros.safety.parameters`, ...); :mod:`scp_ros.config.schema` lists them all. This
+module is the bottom layer: it imports nothing of the package.
 """
 from __future__ import annotations
 

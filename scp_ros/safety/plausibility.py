@@ -27,8 +27,8 @@ run on every sample, each on plain floats:
   the encoder angle must match the change the readings predict through the mechanical model,
   ``theta = c (dT2 - dT1) r / K`` with ``K = r^2 (2 k + kappa (dT1 + dT2))``, within the gain
   tolerance, a bundle mismatch bound and ``angle_tolerance``. Differences cancel a constant load
-  torque; this is the evidence independent of the thermal parameters (it starts
-  ``ANGLE_SETTLE`` s after a start or reset, once the arm has settled under its load).
+  torque; this is the evidence independent of the thermal parameters
+  (:class:`~scp_ros.safety.angle_check.AngleCheck`).
 * **steady gain** (narrows the envelope): :class:`GainIdentifier` finds each bundle's
   ``g / lambda`` from the energy balance of its trusted history (a rig held hot for a while:
   to ~1 %); the envelope's rates then also obey it.
@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 
+from .angle_check import AngleCheck
 from .gain_identifier import GainIdentifier
 from .identified_envelope import IdentifiedEnvelope
 from .monitor_config import MonitorConfig
@@ -51,8 +52,6 @@ from .thermal_box import ThermalBox
 
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
-ANGLE_SETTLE = 3.0    # s after a start or reset before the angle check takes its first anchor
-
 
 
 class _Anchor:
@@ -101,14 +100,7 @@ class PlausibilityMonitor:
         self.anchor_every = max(1, int(round(cfg.anchor_spacing / cfg.Ts)))
         self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
         self.history = max(cfg.stuck_samples, cfg.bound_samples + ANCHOR_READINGS) + 1
-        # mechanical model
-        tol = cfg.mech_tolerance
-        self.gain_lo = cfg.c * (1.0 - tol) * cfg.r / ((1.0 + tol) * cfg.r * cfg.r)
-        self.gain_hi = cfg.c * (1.0 + tol) * cfg.r / ((1.0 - tol) * cfg.r * cfg.r)
-        self.alpha_mech = 1.0 - math.exp(-cfg.Ts / cfg.mech_tau) if cfg.mech_tau > 0.0 else 1.0
-        self.alpha_filter = 1.0 - math.exp(-cfg.Ts / 0.5)
-        self.angle_every = self.anchor_every
-        self.angle_slots = max(1, int(round(cfg.angle_window / (self.angle_every * cfg.Ts))))
+        self.angle = AngleCheck(cfg, self.anchor_every)
         self.reset()
 
     def reset(self) -> None:
@@ -132,8 +124,7 @@ class PlausibilityMonitor:
             b.env.reset()
             b.outside = 0
         self.samples = 0
-        self._theta_f = self._u_m = self._u_f = None
-        self._angle_ring: list[tuple[float, float, float, float, float]] = []
+        self.angle.restart()
         self._twins: list[tuple[float, float, float]] = []   # (t, mean reading 1, mean reading 2)
         self._twin_outside = 0
 
@@ -204,7 +195,7 @@ class PlausibilityMonitor:
                 self.twin_fault = text
                 new.append(((0, 1), text))
         if theta is not None and not any(self.faults):
-            text = self._check_angle(t, readings, theta)
+            text = self.angle.check(t, self.samples, readings, theta)
             if text is not None:
                 self.angle_fault = text
                 new.append(((0, 1), text))
@@ -328,40 +319,6 @@ class PlausibilityMonitor:
         return (f'sensor {i + 1}: reading stuck at {window[-1]:.2f} degC '
                 f'(spread {spread:.3f} degC over {n} samples) with up to {powered:.1f} W let '
                 'through')
-
-    def _check_angle(self, t: float, readings: tuple[float, float], theta: float) -> str | None:
-        cfg = self.cfg
-        dT1, dT2 = readings[0] - cfg.T_amb, readings[1] - cfg.T_amb
-        S = dT1 + dT2
-        K = 2.0 * cfg.k + cfg.kappa * S        # stiffness / r^2
-        u = (dT2 - dT1) / K                    # theta = c r u / r^2 ... gains below
-        if self._theta_f is None:
-            self._theta_f, self._u_m, self._u_f = theta, u, u
-        self._u_m += self.alpha_mech * (u - self._u_m)
-        self._u_f += self.alpha_filter * (self._u_m - self._u_f)
-        self._theta_f += self.alpha_filter * (theta - self._theta_f)
-        if self.samples % self.angle_every or self.samples * cfg.Ts < ANGLE_SETTLE:
-            return None
-        ring = self._angle_ring
-        ring.append((t, self._theta_f, self._u_f, dT1, dT2))
-        if len(ring) <= self.angle_slots:
-            return None
-        t0, th0, u0, dT1_0, dT2_0 = ring.pop(0)
-        d_theta = self._theta_f - th0
-        du = self._u_f - u0
-        lo, hi = sorted((self.gain_lo * du, self.gain_hi * du))
-        # one bundle's c may differ from the other's by the mismatch (times the larger change of
-        # a rise); the mechanical lag is known to within the tolerance (times the transient)
-        slack = (cfg.bundle_mismatch * self.gain_hi * max(abs(dT1 - dT1_0), abs(dT2 - dT2_0)) / K
-                 + cfg.angle_tolerance
-                 + 2.0 * cfg.mech_tolerance * self.gain_hi * abs(u - self._u_m))
-        if lo - slack <= d_theta <= hi + slack:
-            return None
-        deg = math.degrees
-        return (f'sensors 1 and 2 disagree with the encoder: over {t - t0:.1f} s the angle moved '
-                f'{deg(d_theta):+.2f} deg, the readings ({readings[0]:.2f}, '
-                f'{readings[1]:.2f} degC) predict {deg(lo):+.2f} to {deg(hi):+.2f} deg '
-                f'(+-{deg(slack):.2f} deg); one of them is wrong, which is not known: both off')
 
     # -- the bound the cap uses -----------------------------------------------------------------
     def suspect(self, i: int) -> bool:

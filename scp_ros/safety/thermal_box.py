@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from .monitor_config import MonitorConfig
 
+
 class ThermalBox:
     """Fastest and slowest temperature rate over the tolerance box."""
 
