@@ -156,9 +156,10 @@ class IdentifiedEnvelope:
         Return the largest power [model W] for the next sample under the ceiling (inf: none).
 
         After it, the highest vertex of every anchor younger than ``window`` s stays at or below
-        ``dT_limit`` [degC above ``safety.T_amb``]; none of them is trusted more than another.
+        ``dT_limit`` [degC above ``safety.T_amb``]; none of them is trusted more than another
+        (``window`` 0: off).
         """
-        if self.gain is None:
+        if self.gain is None or window <= 0.0:
             return math.inf
         young = self.used & (t - self.t0 <= window)
         if not young.any():

@@ -22,7 +22,12 @@ Per output, in this order, each bundle's duty is
    measured temperature corrected for the sensor lag, at or below
    ``safety.T_max - safety.thermal_margin`` after one sample;
 5. while the newest reading looks like the first sample of a freeze or a fall, at most the
-   bound from older readings (:meth:`SafetyLayer.bound_cap`).
+   bound from older readings (:meth:`SafetyLayer.bound_cap`);
+6. once the monitor has identified that bundle's steady gain, at most the ceiling: the largest
+   duty after which every rig with that gain, from each reading up to
+   ``safety.ceiling_window`` old, stays at or below ``safety.T_max + safety.bound_overshoot``
+   (:mod:`scp_ros.safety.identified_envelope`). A reading that starts to lag or drift cannot
+   open more power than the evidence from before its onset allows.
 
 The thermal cap uses the layer's own copy of the bundle model ``C_th dT' = P - lambda dT`` with
 the power held over the sample, stepped *exactly*:

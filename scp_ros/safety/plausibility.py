@@ -6,10 +6,11 @@ It is the safety layer's own evidence that each IR reading still follows its bun
 The monitor keeps an independent thermal model of each bundle, ``C dT' = g P - lambda dT``,
 driven by the power the safety layer actually let through, with every parameter known only to
 within a tolerance box (``C_th``, ``lambda`` and ``R`` each ``+-tol``; extra convective cooling
-``lambda beta dT`` on top). Interval arithmetic over that box gives, from any past reading (an
-*anchor*), the lowest and the highest temperature the bundle can have now, and through the
-sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. These checks
-run on every sample, each on plain floats:
+``lambda beta dT`` on top; the room within ``T_amb_tolerance``). Interval arithmetic over that box
+(:class:`~scp_ros.safety.thermal_box.ThermalBox`) gives, from any past reading (an *anchor*), the
+lowest and the highest temperature the bundle can have now, and through the sensor's lag
+(anything from 0 to ``lag_max``) the range a healthy reading can take. These checks run on every
+sample:
 
 * **envelope**: from a sliding set of anchors up to ``window`` s old, the reading must stay
   inside the propagated range widened by the IR noise, on two consecutive samples. It catches a
@@ -29,9 +30,14 @@ run on every sample, each on plain floats:
   tolerance, a bundle mismatch bound and ``angle_tolerance``. Differences cancel a constant load
   torque; this is the evidence independent of the thermal parameters
   (:class:`~scp_ros.safety.angle_check.AngleCheck`).
-* **steady gain** (narrows the envelope): :class:`GainIdentifier` finds each bundle's
-  ``g / lambda`` from the energy balance of its trusted history (a rig held hot for a while:
-  to ~1 %); the envelope's rates then also obey it.
+* **identified envelope**: :class:`~scp_ros.safety.gain_identifier.GainIdentifier` finds each
+  bundle's steady gain ``g / lambda`` (per ambient error and convection it has not ruled out)
+  from the energy balance of its trusted history (a rig held hot for a while: to a few %), then
+  its time constant from its own transients;
+  :class:`~scp_ros.safety.identified_envelope.IdentifiedEnvelope` steps those models with
+  consistent parameters from the same anchors, so a reading that does not move as the
+  identified bundle must (a lag, a slow drift down at high power) leaves it within seconds, and
+  its :meth:`power_ceiling` holds the power meanwhile.
 * the **bound** used by the safety layer's cap while a reading is :meth:`suspect` (it repeats
   the one before, or drops by more than two sigmas): the highest temperature the bundle can
   reach after the next sample, propagated from a reading ``bound_samples`` samples old (older
