@@ -164,6 +164,41 @@ def test_lagging_reading_at_a_hot_state_keeps_the_bundle_below_the_limit(scale, 
     assert layer.status()[2]['ceiling_cap_2'] > 0
 
 
+@pytest.mark.parametrize('scale', CORNERS)
+def test_heating_coefficient_is_identified_from_the_first_seconds(scale):
+    """
+    Identify h = g / C_th from a cold start: the interval holds the truth, far inside the box.
+
+    The box allows 0.69-1.56 x the model's h; two seconds of full duty from cold narrow it (the
+    end the ambient error allows least: the fast rigs' lower end).
+    """
+    config = corner(scale)
+    _, layer, detected, _ = closed_loop(config, SensorFault(), lambda t: (0.0, 1.0), 2.5)
+    assert detected is None
+    cfg, box = layer.monitor.cfg, layer.monitor.box
+    h = (1.0 / scale) / (cfg.C_th * scale)    # true power / model power = 1 / scale R
+    h_lo, h_hi = layer.monitor.bundles[1].heat.heat
+    print(f'h {h:.4f} in [{h_lo:.4f}, {h_hi:.4f}], box [{box.g_lo / box.C_hi:.4f}, '
+          f'{box.g_hi / box.C_lo:.4f}]')
+    assert h_lo <= h <= h_hi
+    assert 1.2 * h_hi / h_lo < (box.g_hi / box.C_lo) / (box.g_lo / box.C_hi)
+
+
+@pytest.mark.parametrize('lag', [3.0, 10.0])
+def test_lagging_reading_from_cold_on_one_bundle_is_caught_on_the_hot_corner(lag):
+    """
+    Catch a reading that starts lagging 2 s into full duty on one bundle of a hot-corner rig.
+
+    The fastest rig of the box with a lagging reading looks like a slow one; the heating
+    coefficient from the first two seconds rules the slow ones out (before: a 3 s lag caught
+    after 5.2 s with the true bundle at 101.3 degC).
+    """
+    fault = SensorFault('lagged', 2, 2.0, lag)
+    rig, layer, detected, _ = closed_loop(corner(0.8), fault, lambda t: (0.0, 1.0), 12.0)
+    assert detected is not None and rig.true_max <= T_MAX + 0.5
+    assert 'sensor 2' in layer.status()[1]
+
+
 @pytest.mark.parametrize('offset', [4.5, -4.5])
 def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
     """

@@ -16,9 +16,9 @@ errors out.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from .energy_ledger import EnergyLedger, span
 
 IDENT_STEP = 1.0      # s between the checkpoints
 IDENT_MIN = 5.0       # s, shortest span compared
@@ -52,11 +52,10 @@ class GainIdentifier:
 
     def __init__(self, cfg, box):
         self.cfg, self.box = cfg, box
-        self.step = max(1, int(round(IDENT_STEP / cfg.Ts)))
         self.min_age = IDENT_MIN / cfg.Ts
         self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
-        self.e_end = cfg.noise_k * cfg.noise / math.sqrt(IDENT_END)
-        self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / IDENT_END) / (IDENT_END * cfg.Ts)
+        self.ledger = EnergyLedger(cfg, max(1, int(round(IDENT_STEP / cfg.Ts))), IDENT_END,
+                                   self.keep)
         ambient = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_POINTS)
         self.a = np.repeat(ambient, 2)
         self.b = np.tile([0.0, box.beta], AMBIENT_POINTS)
@@ -67,14 +66,7 @@ class GainIdentifier:
         self.gain: np.ndarray | None = None
         self.results: list[np.ndarray] = []   # one per checkpoint
         self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.a), 1))
-        self.restart()
-
-    def restart(self) -> None:
-        """Forget the checkpoints (the output is not known for a sample), keep the results."""
-        self.k = 0
-        self.E = self.L0 = self.L2 = 0.0
-        self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
-        self.points: list[tuple[int, float, float, float, float, float, float]] = []
+        self.ledger.restart()
 
     def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
         """
@@ -82,39 +74,21 @@ class GainIdentifier:
 
         ``dT`` [degC] is the rise read after the layer's output averaged ``P_mean`` [model W]
         (at most ``P_hi``) since the previous reading; None (not known: a stall, the device held
-        off) starts the checkpoints anew.
+        off) starts the checkpoints anew, the results are kept.
         """
         if P_mean is None:
-            self.restart()
+            self.ledger.restart()
             return
-        Ts = self.cfg.Ts
-        if self.recent:
-            self.E += Ts * P_mean
-            prev = self.recent[-1][0]
-            self.L0 += 0.5 * Ts * (prev + dT)
-            self.L2 += 0.5 * Ts * (prev * prev + dT * dT)
-        self.k += 1
-        self.recent.append((dT, P_hi, self.E, self.L0, self.L2))
-        m = IDENT_END
-        if len(self.recent) > 2 * m:
-            del self.recent[0]
-        if self.k % self.step or len(self.recent) < 2 * m:
+        point = self.ledger.add(dT, P_hi, P_mean)
+        if point is None:
             return
-        r = self.recent
-        y = sum(q[0] for q in r[-m:]) / m
-        rate = (y - sum(q[0] for q in r[:m]) / m) / (m * Ts)
-        c = r[-1 - m // 2]                       # the centre of the end mean
-        P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
-        point = (self.k - m // 2, y, abs(rate), P_edge, c[2], c[3], c[4])
-        spans = [self._span(old, point) for old in self.points
-                 if point[0] - old[0] >= self.min_age]
+        spans = [span(self.cfg, self.ledger, self.a, self.b, old, point)[:6]
+                 for old in self.ledger.points if point[0] - old[0] >= self.min_age]
         found = [q for q in (self._interval(*x) for x in spans) if q is not None]
         if self.gain is not None:
             for x in spans:
                 self._time_constant(*x)
-        self.points.append(point)
-        if len(self.points) > self.keep:
-            del self.points[0]
+        self.ledger.keep_point(point)
         if found:
             self.results.append(_meet(found))
             if len(self.results) > self.keep:
@@ -122,28 +96,6 @@ class GainIdentifier:
             g = _meet(self.results)
             if (g[:, 0] <= g[:, 1]).any():
                 self.gain = g
-
-    def _span(self, p0, p1) -> tuple[float, ...]:
-        """
-        Return the energy balance between two checkpoints, with its allowances.
-
-        ``(d, slack, L, L_slack, E_lo, E_hi)``: the change of the end means and what noise and
-        lag allow on it, the loss integral per vertex and its allowance, the energy let through.
-        """
-        cfg = self.cfg
-        _, y0, r0, P0, E0, A0, B0 = p0
-        _, y1, r1, P1, E1, A1, B1 = p1
-        d = y1 - y0
-        T = cfg.Ts * (p1[0] - p0[0])
-        slack = math.sqrt(2.0) * self.e_end + cfg.lag_max * (r0 + r1 + 2.0 * self.e_rate)
-        L_slack = (cfg.lag_max * (abs(d) + slack)
-                   + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
-        E = E1 - E0
-        a, b = self.a, self.b
-        L0, L2 = A1 - A0, B1 - B0
-        # integral of x (1 + b x) with x = dT + a
-        L = L0 + a * T + b * (L2 + 2.0 * a * L0 + a * a * T)
-        return d, slack, L, L_slack, E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
 
     def _interval(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
         """Return the ``(K_lo, K_hi)`` of every vertex from one span (None: not used)."""

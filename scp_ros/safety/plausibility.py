@@ -52,6 +52,7 @@ import math
 
 from .angle_check import AngleCheck
 from .gain_identifier import GainIdentifier
+from .heat_identifier import HeatIdentifier
 from .identified_envelope import IdentifiedEnvelope
 from .monitor_config import MonitorConfig
 from .thermal_box import ThermalBox
@@ -79,6 +80,7 @@ class _Bundle:
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
         self.anchors: list[_Anchor] = []
         self.ident: GainIdentifier | None = None
+        self.heat: HeatIdentifier | None = None
         self.env: IdentifiedEnvelope | None = None
         self.outside = 0
         self.fault: str | None = None
@@ -114,6 +116,7 @@ class PlausibilityMonitor:
         self.bundles = [_Bundle(), _Bundle()]
         for b in self.bundles:
             b.ident = GainIdentifier(self.cfg, self.box)
+            b.heat = HeatIdentifier(self.cfg, self.box)
             b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
                                        b.ident.b)
         self.angle_fault: str | None = None
@@ -127,6 +130,7 @@ class PlausibilityMonitor:
             b.powers.clear()
             b.anchors.clear()
             b.ident.reset()
+            b.heat.reset()
             b.env.reset()
             b.outside = 0
         self.samples = 0
@@ -191,6 +195,7 @@ class PlausibilityMonitor:
                 continue
             if mean_powers is not None:
                 b.ident.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
+                b.heat.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
                 b.env.set_gain(b.ident.gain, b.ident.tau)
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
                 self._new_anchor(b, t, P_lo, P_hi, shift)
@@ -255,8 +260,9 @@ class PlausibilityMonitor:
         # the true temperature is ahead of the reading by the sensor lag times its rate (and the
         # mean lags by half its length); a slower lag shows through the lagged bounds below
         lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT)) + shift
+        h = b.heat.heat
+        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT, h))
+        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT, h)) + shift
         b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
         if len(b.anchors) > self.max_anchors:
             del b.anchors[0]
@@ -264,15 +270,15 @@ class PlausibilityMonitor:
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
                         P_hi: float, shift: float) -> str | None:
-        box, Ts, a = self.box, self.cfg.Ts, self.alpha_lag
+        box, Ts, a, h = self.box, self.cfg.Ts, self.alpha_lag, b.heat.heat
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
         for an in b.anchors:
-            an.lo += Ts * box.rate_lo(P_lo, an.lo)
-            an.hi += Ts * box.rate_hi(P_hi, an.hi)
+            an.lo += Ts * box.rate_lo(P_lo, an.lo, h)
+            an.hi += Ts * box.rate_hi(P_hi, an.hi, h)
             an.ylo += a * (an.lo - an.ylo)
             an.yhi += a * (an.hi - an.yhi)
             an.energy += Ts * 0.5 * (P_lo + P_hi)

@@ -26,23 +26,31 @@ class ThermalBox:
         self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
         self.T_amb_tolerance = cfg.T_amb_tolerance
 
-    def rate_hi(self, P: float, dT: float) -> float:
+    def rate_hi(self, P: float, dT: float, heat: tuple[float, float] | None = None) -> float:
         """
         Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
 
         ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be warmer by up to
-        ``T_amb_tolerance`` (the bundle's true rise is then smaller: it cools less).
+        ``T_amb_tolerance`` (the bundle's true rise is then smaller: it cools less). With an
+        identified heating coefficient ``heat = (h_lo, h_hi)`` [degC/J], only the rigs in it.
         """
         x = dT - self.T_amb_tolerance
         num = P * self.g_hi - (self.lam_lo * x if x >= 0.0 else self.lam_hi * x)
-        return num / (self.C_lo if num > 0.0 else self.C_hi)
+        rate = num / (self.C_lo if num > 0.0 else self.C_hi)
+        if heat is not None:
+            rate = min(rate, P * heat[1] - (x / self.tau_hi if x >= 0.0 else x / self.tau_lo))
+        return rate
 
-    def rate_lo(self, P: float, dT: float) -> float:
+    def rate_lo(self, P: float, dT: float, heat: tuple[float, float] | None = None) -> float:
         """Lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to colder)."""
         x = dT + self.T_amb_tolerance
         lam = self.lam_hi * (1.0 + self.beta * x) if x >= 0.0 else self.lam_lo
         num = P * self.g_lo - lam * x
-        return num / (self.C_hi if num > 0.0 else self.C_lo)
+        rate = num / (self.C_hi if num > 0.0 else self.C_lo)
+        if heat is not None:
+            loss = x * (1.0 + self.beta * x) / self.tau_lo if x >= 0.0 else x / self.tau_hi
+            rate = max(rate, P * heat[0] - loss)
+        return rate
 
     def cap_power(self, dT_hi: float, dT_limit: float) -> float:
         """Largest model power after which the highest rise stays at or below ``dT_limit``."""

@@ -1,0 +1,90 @@
+"""
+Checkpoints of one bundle's energy balance, for the online identifications (no ROS).
+
+Per trusted sample the ledger integrates the model energy the layer let through (``E``) and
+the integrals of the rise and its square (``L0``, ``L2``); every ``step`` samples it takes a
+checkpoint at the centre of the mean of the last ``end`` readings. Between two checkpoints the
+balance of a bundle ``tau x' = K P - x (1 + b x)`` (``x = dT + a``) then needs only their ends:
+:func:`span` returns it with what the noise, the sensor lag and the power's timing allow on it.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class EnergyLedger:
+    """Checkpoints ``(k, mean rise, rate, P_edge, E, L0, L2)`` every ``step`` samples."""
+
+    def __init__(self, cfg, step: int, end: int, keep: int):
+        self.Ts = cfg.Ts
+        self.step, self.end, self.keep = step, end, keep
+        self.e_end = cfg.noise_k * cfg.noise / math.sqrt(end)
+        self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / end) / (end * cfg.Ts)
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget every checkpoint (the output is not known for a sample)."""
+        self.k = 0
+        self.E = self.L0 = self.L2 = 0.0
+        self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
+        self.points: list[tuple[int, float, float, float, float, float, float]] = []
+
+    def add(self, dT: float, P_hi: float, P_mean: float) -> tuple | None:
+        """
+        Take one trusted sample; return the new checkpoint, if this sample makes one.
+
+        ``dT`` [degC] is the rise read after the layer's output averaged ``P_mean`` [model W]
+        (at most ``P_hi``) since the previous reading. The new checkpoint is appended to
+        ``points`` after the caller has compared it with the older ones.
+        """
+        Ts = self.Ts
+        if self.recent:
+            self.E += Ts * P_mean
+            prev = self.recent[-1][0]
+            self.L0 += 0.5 * Ts * (prev + dT)
+            self.L2 += 0.5 * Ts * (prev * prev + dT * dT)
+        self.k += 1
+        self.recent.append((dT, P_hi, self.E, self.L0, self.L2))
+        m = self.end
+        if len(self.recent) > 2 * m:
+            del self.recent[0]
+        if self.k % self.step or len(self.recent) < 2 * m:
+            return None
+        r = self.recent
+        y = sum(q[0] for q in r[-m:]) / m
+        rate = (y - sum(q[0] for q in r[:m]) / m) / (m * Ts)
+        c = r[-1 - m // 2]                       # the centre of the end mean
+        P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
+        return (self.k - m // 2, y, rate, P_edge, c[2], c[3], c[4])
+
+    def keep_point(self, point: tuple) -> None:
+        """Append ``point`` to the checkpoints, dropping the oldest beyond ``keep``."""
+        self.points.append(point)
+        if len(self.points) > self.keep:
+            del self.points[0]
+
+
+def span(cfg, ledger: EnergyLedger, a: np.ndarray, b: np.ndarray, p0, p1) -> tuple:
+    """
+    Return the energy balance between checkpoints ``p0`` and ``p1`` with its allowances.
+
+    ``(d, slack, L, L_slack, E_lo, E_hi, d_lag)``: the change of the end means and what noise
+    and lag allow on it, the loss integral ``integral of x (1 + b x)`` per vertex ``(a, b)`` and
+    its allowance, the energy let through (known to one sample at each end), and the lag's
+    allowance on the change when the same lag shifts both ends.
+    """
+    _, y0, r0, P0, E0, A0, B0 = p0
+    _, y1, r1, P1, E1, A1, B1 = p1
+    d = y1 - y0
+    T = cfg.Ts * (p1[0] - p0[0])
+    noise = math.sqrt(2.0) * ledger.e_end
+    slack = noise + cfg.lag_max * (abs(r0) + abs(r1) + 2.0 * ledger.e_rate)
+    d_lag = noise + cfg.lag_max * (abs(r1 - r0) + 2.0 * ledger.e_rate)
+    L_slack = (cfg.lag_max * (abs(d) + slack)
+               + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
+    E = E1 - E0
+    L0, L2 = A1 - A0, B1 - B0
+    L = L0 + a * T + b * (L2 + 2.0 * a * L0 + a * a * T)
+    return d, slack, L, L_slack, E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1), d_lag
