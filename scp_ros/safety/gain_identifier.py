@@ -66,6 +66,7 @@ class GainIdentifier:
         self.gain: np.ndarray | None = None
         self.results: list[np.ndarray] = []   # one per checkpoint
         self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.a), 1))
+        self.version = 0     # counts the changes of gain and tau
         self.ledger.restart()
 
     def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
@@ -82,6 +83,7 @@ class GainIdentifier:
         point = self.ledger.add(dT, P_hi, P_mean)
         if point is None:
             return
+        self.version += 1
         spans = [span(self.cfg, self.ledger, self.a, self.b, old, point)[:6]
                  for old in self.ledger.points if point[0] - old[0] >= self.min_age]
         found = [q for q in (self._interval(*x) for x in spans) if q is not None]

@@ -146,10 +146,11 @@ class IdentifiedEnvelope:
         self.yhi += al * (self.hi - self.yhi)
         self.ylo += al * (self.lo - self.ylo)
         u, v = self.used, self.live
-        low = np.minimum(self.lo[u][:, v], self.ylo[u][:, v]).min(axis=1)
-        high = np.maximum(self.hi[u][:, v], self.yhi[u][:, v]).max(axis=1)
+        low = np.minimum(self.lo, self.ylo)[:, v].min(axis=1)
+        high = np.maximum(self.hi, self.yhi)[:, v].max(axis=1)
+        low[~u], high[~u] = -math.inf, math.inf
         j = int(np.argmax(low))
-        return float(low[j]), float(high.min()), float(self.t0[u][j])
+        return float(low[j]), float(high.min()), float(self.t0[j])
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
         """

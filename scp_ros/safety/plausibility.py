@@ -82,6 +82,7 @@ class _Bundle:
         self.ident: GainIdentifier | None = None
         self.heat: HeatIdentifier | None = None
         self.env: IdentifiedEnvelope | None = None
+        self.env_version = -1     # the identification the envelope has taken
         self.outside = 0
         self.fault: str | None = None
 
@@ -132,6 +133,7 @@ class PlausibilityMonitor:
             b.ident.reset()
             b.heat.reset()
             b.env.reset()
+            b.env_version = -1
             b.outside = 0
         self.samples = 0
         self.angle.restart()
@@ -196,7 +198,9 @@ class PlausibilityMonitor:
             if mean_powers is not None:
                 b.ident.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
                 b.heat.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
-                b.env.set_gain(b.ident.gain, b.ident.tau)
+                if b.ident.version != b.env_version:
+                    b.env.set_gain(b.ident.gain, b.ident.tau)
+                    b.env_version = b.ident.version
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
                 self._new_anchor(b, t, P_lo, P_hi, shift)
         healthy = not any(self.faults)
