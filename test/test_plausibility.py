@@ -156,12 +156,13 @@ def test_lagging_reading_at_a_hot_state_keeps_the_bundle_below_the_limit(scale, 
 
     The lagging reading would make the cap overshoot the hold (before: 80.16 degC nominal,
     81.44 on the hot corner); the ceiling from the identified gain holds the power at what the
-    bundle can take from the readings before the onset.
+    bundle can take from the readings before the onset, or the identified envelope catches it.
     """
     fault = SensorFault('lagged', 2, 25.0, lag)
-    rig, layer, _, _ = closed_loop(corner(scale), fault, full, 45.0)
+    rig, layer, detected, _ = closed_loop(corner(scale), fault, full, 45.0)
     assert rig.true_max <= T_MAX + 0.5
-    assert layer.status()[2]['ceiling_cap_2'] > 0
+    if scale <= 1.0:   # where the cap overshot before: caught, or held by the ceiling
+        assert detected is not None or layer.status()[2]['ceiling_cap_2'] > 0
 
 
 @pytest.mark.parametrize('scale', CORNERS)
@@ -244,7 +245,7 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(
     env.set_gain(np.stack((0.99 * K_v, 1.01 * K_v), axis=1), ident.tau)
     rng = np.random.default_rng(2)
     P_max, Ts = 75.0, cfg.Ts
-    env.anchor(0.0, dT, P_m, 0.0)
+    env.anchor(0.0, dT, P_m, P_m, 0.0)
     for k in range(int(cfg.window / Ts)):
         P = P_max * float(rng.random() < 0.5)
         x += Ts * (K * P - x * (1.0 + b * x)) / tau

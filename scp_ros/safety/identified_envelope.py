@@ -108,12 +108,13 @@ class IdentifiedEnvelope:
         x = dT + self.a
         return (K * P - x * (1.0 + self.b * x)) / self.tau
 
-    def anchor(self, t: float, dT: float, P: float, shift: float) -> None:
+    def anchor(self, t: float, dT: float, P_hi: float, P_lo: float, shift: float) -> None:
         """
-        Start an anchor at ``t`` [s] from the mean rise ``dT`` [degC] read under power ``P``.
+        Start an anchor at ``t`` [s] from the mean rise ``dT`` [degC].
 
-        The true rise is ahead of the reading by up to the slowest lag times its rate; ``shift``
-        [degC] allows the power's timing (one sample) at the upper end.
+        The true rise is ahead of the reading by up to the slowest lag times its rate, at most
+        the rate under ``P_hi`` and at least under ``P_lo`` [model W] (the extremes of the last
+        samples); ``shift`` [degC] allows the power's timing (one sample) at the upper end.
         """
         if self.gain is None:
             return
@@ -121,10 +122,10 @@ class IdentifiedEnvelope:
         self.next = (k + 1) % self.size
         hi = np.full(len(self.tau), dT + self.n_anchor)
         lo = np.full(len(self.tau), dT - self.n_anchor)
-        self.hi[k] = hi + self.lag * np.maximum(self._rate(self.K_hi, hi, P), 0.0) + shift
+        self.hi[k] = hi + self.lag * np.maximum(self._rate(self.K_hi, hi, P_hi), 0.0) + shift
         top = np.full(len(self.tau), dT + self.n_ceiling)
-        self.top[k] = top + self.ceiling_lag * np.maximum(self._rate(self.K_hi, top, P), 0.0)
-        self.lo[k] = lo + self.lag * np.minimum(self._rate(self.K_lo, lo, P), 0.0)
+        self.top[k] = top + self.ceiling_lag * np.maximum(self._rate(self.K_hi, top, P_hi), 0.0)
+        self.lo[k] = lo + self.lag * np.minimum(self._rate(self.K_lo, lo, P_lo), 0.0)
         self.yhi[k] = hi
         self.ylo[k] = lo
         self.t0[k] = t

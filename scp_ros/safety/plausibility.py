@@ -78,6 +78,7 @@ class _Bundle:
     def __init__(self):
         self.readings: list[float] = []     # newest last, at most max(stuck, bound + anchor) long
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
+        self.lead: list[float] | None = None   # powers averaged over the slowest lag [W]
         self.anchors: list[_Anchor] = []
         self.ident: GainIdentifier | None = None
         self.heat: HeatIdentifier | None = None
@@ -129,6 +130,7 @@ class PlausibilityMonitor:
         for b in self.bundles:
             b.readings.clear()
             b.powers.clear()
+            b.lead = None
             b.anchors.clear()
             b.ident.reset()
             b.heat.reset()
@@ -190,6 +192,12 @@ class PlausibilityMonitor:
             if mean is not None and P_lo - eps <= mean <= P_hi + eps:
                 P_lo = P_hi = min(max(mean, P_lo), P_hi)
                 shift = self.cfg.Ts * self.box.g_hi * P_hi / self.box.C_lo
+            # the truth leads a reading lagging by lag_max by the lag times the rate averaged
+            # with the lag's own exponential weights: the rate under these averaged powers
+            if b.lead is None:
+                b.lead = [P_lo, P_hi]
+            b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
+            b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
             text = self._check_envelope(i, b, t, y, P_lo, P_hi, shift) or self._check_stuck(i, b)
             if text is not None:
                 b.fault = text
@@ -202,7 +210,7 @@ class PlausibilityMonitor:
                     b.env.set_gain(b.ident.gain, b.ident.tau)
                     b.env_version = b.ident.version
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
-                self._new_anchor(b, t, P_lo, P_hi, shift)
+                self._new_anchor(b, t, shift)
         healthy = not any(self.faults)
         if healthy and len(self.bundles[0].readings) >= ANCHOR_READINGS:
             text = self._check_twins(t, powers)
@@ -257,20 +265,22 @@ class PlausibilityMonitor:
                 f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: '
                 'both off')
 
-    def _new_anchor(self, b: _Bundle, t: float, P_lo: float, P_hi: float, shift: float) -> None:
+    def _new_anchor(self, b: _Bundle, t: float, shift: float) -> None:
         box = self.box
         y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
         dT = y - self.cfg.T_amb
-        # the true temperature is ahead of the reading by the sensor lag times its rate (and the
-        # mean lags by half its length); a slower lag shows through the lagged bounds below
-        lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
+        # the truth leads a reading lagging up to lag_max by the lag times the rate of the last
+        # samples, which the powers held then bound (not only this sample's: the power may just
+        # have changed), and the mean lags by half its length
+        lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
         h = b.heat.heat
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT, h))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT, h)) + shift
+        P_bottom, P_top = b.lead
+        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_bottom, dT, h))
+        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_top, dT, h)) + shift
         b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
         if len(b.anchors) > self.max_anchors:
             del b.anchors[0]
-        b.env.anchor(t, dT, P_hi, shift)
+        b.env.anchor(t, dT, P_top, P_bottom, shift)
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
                         P_hi: float, shift: float) -> str | None:
