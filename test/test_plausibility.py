@@ -200,6 +200,22 @@ def test_lagging_reading_from_cold_on_one_bundle_is_caught_on_the_hot_corner(lag
     assert 'sensor 2' in layer.status()[1]
 
 
+@pytest.mark.parametrize('scale', CORNERS)
+def test_healthy_sensor_at_the_slowest_lag_does_not_trip_when_the_power_switches(scale):
+    """
+    Run a rig with a 0.3 s IR lag (safety.sensor_lag_max) switched between [1, 1] and off.
+
+    Right after the power is cut the truth still leads the lagging reading by the lag times the
+    rate it had: the anchor's lead is taken at the powers averaged over the lag, not at the
+    sample's own (before: every such run tripped within 2.3 s, 'above the highest').
+    """
+    config = corner(scale, **{'plant.ir.lag_s': 0.3})
+    _, layer, detected, _ = closed_loop(
+        config, SensorFault(), lambda t: (1.0, 1.0) if int(t / 1.5) % 2 == 0 else (0.0, 0.0),
+        40.0)
+    assert detected is None, layer.status()[1]
+
+
 @pytest.mark.parametrize('offset', [4.5, -4.5])
 def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
     """
