@@ -103,7 +103,7 @@
       idle_band: 2.0             # degC around T_amb where a constant reading at zero power is fine
       bound_samples: 6           # the true-temperature bound starts from a reading this old
       bound_overshoot: 0.5       # degC: that bound is held at or below T_max + this
-      ceiling_window: 2.5        # s: identified gain: rigs from readings this young <= T_max + overshoot
+      ceiling_window: 5.0        # s: identified gain: rigs from readings this young <= T_max + overshoot
       angle_check: true          # encoder angle against the readings (mechanical model.*)
       angle_gain_tolerance: 0.2  # c, k, kappa within +-20 %
       bundle_mismatch: 0.1       # c of one bundle against the other

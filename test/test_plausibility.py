@@ -448,7 +448,7 @@ def sensor_faults(draw):
     Draw a start (cold, or hot: after HOLD s of [1, 1]) and a sensor fault with its onset.
 
     From a hot state: lag 3-10 s and downward drift 1-20 degC/s (the identified gain's
-    ceiling and envelope); from cold the drift is drawn from 10 degC/s on: a slower drift
+    ceiling and envelope); from cold lag 2-30 s and drift from 10 degC/s on: a slower drift
     before the gain is identified looks like a cooler rig of the box (docs/hardware.md, blind
     spots).
     """
@@ -464,8 +464,9 @@ def sensor_faults(draw):
     elif kind == 'scaled':
         value = draw(st.one_of(st.floats(0.0, 0.5), st.floats(2.0, 3.0)))
     elif kind == 'lagged':
-        value = draw(st.one_of(st.floats(3.0, 10.0), st.floats(2.0, 30.0)))
+        value = draw(st.floats(3.0, 10.0))
         if start == 'cold':
+            value = draw(st.one_of(st.just(value), st.floats(2.0, 30.0)))
             onset = draw(st.floats(0.0, 3.0))
     elif kind == 'falling':
         slow = st.floats(1.0, 20.0) if start == 'hot' else st.floats(10.0, 20.0)

@@ -53,9 +53,9 @@ class IdentifiedEnvelope:
     def __init__(self, cfg, box, anchors: int, a: np.ndarray, b: np.ndarray):
         self.Ts = cfg.Ts
         self.n_anchor = cfg.noise_k * cfg.noise / 2.0     # the anchor is a mean of 4 readings
-        # the ceiling starts from two sigmas of that mean and the nominal lag, as the bound of
-        # the cap does: being wrong costs a fraction of a degC for a sample, not a false trip
-        self.n_ceiling = cfg.noise
+        # the ceiling starts from the same noise allowance and the nominal lag (a lag up to
+        # lag_max would hold every heating transient back; it shows in the envelope check)
+        self.n_ceiling = self.n_anchor
         self.ceiling_lag = cfg.sensor_lag + 1.5 * cfg.Ts
         self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.lag = cfg.lag_max

@@ -89,7 +89,7 @@ SAFETY = [
          'the bound on the true temperature starts from the reading this many samples old (at '
          'least safety.stuck_samples - 2, so a frozen reading is caught before it is used)', '',
          1, 1000),
-    Spec('safety.ceiling_window', float, 2.5,
+    Spec('safety.ceiling_window', float, 5.0,
          "once a bundle's steady gain is identified, the power is also limited so that every "
          'rig with that gain, from each reading up to this old, stays at or below '
          'safety.T_max + safety.bound_overshoot (0: off)', 's', 0.0, 600.0),
