@@ -13,11 +13,14 @@ import math
 import random
 
 import pytest
-from scp_ros import protocol as p
-from scp_ros.firmware_rig import build, FirmwareRig
-from scp_ros.params import load_config, ParamError
+from scp_ros.config.loader import load_config
+from scp_ros.config.spec import ParamError
+from scp_ros.hardware import protocol as p
+from scp_ros.layouts import GroundTruth
+from scp_ros.sim.firmware_rig import build, FirmwareRig
 import serial
 
+pytestmark = pytest.mark.firmware
 HOLD = 0.1          # s wall the lockstep rig waits for the host's answer to a sample
 Ts = 0.04           # the firmware's sample period
 WATCHDOG = 0.25     # the firmware's host watchdog
@@ -290,7 +293,7 @@ def test_the_firmware_counts_the_encoder_edges_of_the_true_angle(firmware, tmp_p
     pairs = []
 
     def on_sample(frame, truth, duty):
-        pairs.append((frame.counts, truth[1] * 2048 / (2 * math.pi)))
+        pairs.append((frame.counts, GroundTruth.from_array(truth).theta * 2048 / (2 * math.pi)))
 
     with FirmwareRig(load_config(None), link=str(tmp_path / 'pty'), mode='lockstep', elf=str(elf),
                      emulator=str(emulator), hold_timeout=HOLD, on_sample=on_sample) as rig:

@@ -8,8 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
-from scp_ros import model as mdl
-from scp_ros.params import load_config
+from scp_ros.config.loader import load_config
+from scp_ros.control import model as mdl
 
 
 @pytest.fixture
@@ -69,6 +69,15 @@ def test_maps_invert(theta, s):
     assert mdl.duty_from_power(m, mdl.power_from_duty(m, 0.3)) == pytest.approx(0.3)
 
 
+def test_max_duty_is_the_power_limit_or_full_duty(m):
+    assert mdl.max_duty(m) == pytest.approx(m.P_max * m.R / m.V_supply**2)  # 75 W of 265 W
+    assert mdl.max_duty(m) < 1.0
+    weak_supply = m.replace(V_supply=10.0)  # 29 W at full duty
+    assert mdl.max_duty(weak_supply) == pytest.approx(1.0)
+    assert mdl.power_from_duty(weak_supply, mdl.max_duty(weak_supply)) == pytest.approx(
+        mdl.max_power(weak_supply))
+
+
 def test_stiffness_formula_and_paper_K(m):
     assert mdl.joint_stiffness(m, 0.0) == pytest.approx(0.39875)
     assert mdl.joint_stiffness(m, 10.0) - mdl.joint_stiffness(m, 0.0) == pytest.approx(0.01875)
@@ -85,5 +94,5 @@ def test_feasible_range(m):
     assert r5.stiffness_min == pytest.approx(mdl.joint_stiffness(m, r5.sum_min))
     assert math.isnan(mdl.feasible_range(m, math.radians(20)).sum_min)
     # Table I's printed c cannot reach the paper's 10 deg
-    t1 = load_config(mdl.__file__.replace('scp_ros/model.py', 'config/table_i.yaml')).model
+    t1 = load_config(mdl.__file__.replace('scp_ros/control/model.py', 'config/table_i.yaml')).model
     assert math.degrees(mdl.feasible_range(t1).theta_max) == pytest.approx(5.9, abs=0.05)

@@ -16,7 +16,7 @@ from graph_util import node_command, ros_env
 import pytest
 from rosbags.rosbag2 import Reader
 
-from scp_ros.split_bag import finish_bag, PARTIAL, SplitBagWriter
+from scp_ros.experiments.split_bag import finish_bag, PARTIAL, SplitBagWriter
 
 DOMAIN = 90 + 2 * (os.getpid() % 5)
 
@@ -79,6 +79,7 @@ def test_split_writer_keeps_every_finished_split_readable(tmp_path):
         SplitBagWriter(tmp_path / 'bag', 1.0)
 
 
+@pytest.mark.ros
 def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(tmp_path):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
@@ -120,11 +121,12 @@ def test_sigkill_after_20_s_of_a_volatile_best_effort_stream_leaves_most_of_it(t
     assert qos and qos[0] and qos[0][0].reliability.name == 'BEST_EFFORT'
 
 
+@pytest.mark.ros
 def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray
 
-    from scp_ros.nodes.common import COMMAND_QOS
+    from scp_ros.nodes.qos import COMMAND_QOS
     bag = tmp_path / 'run'
     domain = DOMAIN + 1
     rec = _start_recorder(tmp_path, domain, bag, **{'recorder.max_bag_duration': 0.5})
@@ -156,7 +158,10 @@ def test_write_error_stops_recording_with_an_error_and_the_node_lives(tmp_path):
         assert status is not None, (tmp_path / 'recorder.log').read_text()
         assert status.level == b'\x02'
         assert rec.poll() is None, 'the recorder must stay up and report'
-        assert pub.get_subscription_count() == 0   # it stopped taking messages in
+        end = time.monotonic() + 10.0          # it stopped taking messages in (the graph
+        while time.monotonic() < end and pub.get_subscription_count():  # learns it late when busy)
+            _spin(executor, 0.05)
+        assert pub.get_subscription_count() == 0
     finally:
         _stop(rec)
         node.destroy_node()
@@ -172,7 +177,7 @@ def test_a_rollover_reads_only_the_new_split(tmp_path, monkeypatch):
     """
     from rosbags.typesys import Stores, get_typestore
 
-    from scp_ros import split_bag
+    from scp_ros.experiments import split_bag
     ts = get_typestore(Stores.ROS2_JAZZY)
     raw = ts.serialize_cdr(ts.types['std_msgs/msg/Float64'](data=1.0), 'std_msgs/msg/Float64')
     reads = []

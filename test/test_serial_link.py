@@ -5,10 +5,10 @@ import time
 import numpy as np
 import pytest
 
-from scp_ros import protocol
-from scp_ros.params import load_config
-from scp_ros.serial_link import CONNECTED, DISCONNECTED, SerialLink
-from scp_ros.virtual_device import VirtualDevice
+from scp_ros.config.loader import load_config
+from scp_ros.hardware import protocol
+from scp_ros.hardware.serial_link import CONNECTED, DISCONNECTED, SerialLink
+from scp_ros.sim.virtual_device import VirtualDevice
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -55,6 +55,7 @@ def test_connects_streams_and_applies_duty(config, link_path):
         link.close()
 
 
+@pytest.mark.slow
 def test_unplug_replug_is_survived_with_outputs_off_meanwhile(config, link_path):
     with VirtualDevice(config, link=link_path) as device:
         link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
@@ -311,7 +312,7 @@ def test_virtual_device_sensor_fault_turns_that_output_off(config, link_path):
 
 
 def test_device_protection_status_names_the_tripped_bundle():
-    from scp_ros.serial_link import device_protection_status
+    from scp_ros.hardware.serial_link import device_protection_status
     dev = protocol.VersionFrame(2, 'dev', 40000, 250, 10, 82.0, 0.2, 0.2833)
     level, text = device_protection_status(protocol.FLAG_TRIP_2 | protocol.FLAG_CLAMPED, dev)
     assert level == 2 and 'trip of bundle 2 at its 82.00 degC limit' in text
@@ -324,6 +325,7 @@ def test_device_protection_status_names_the_tripped_bundle():
     ) == (0, '')
 
 
+@pytest.mark.slow
 def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connection(
     config, link_path
 ):

@@ -14,8 +14,12 @@ import argparse
 from pathlib import Path
 import sys
 
-from ..identify import IdentificationError, IDENTIFIERS, identify, params_yaml, plot
-from ..params import default_config_path, load_config, ParamError, read_params_file, validate
+from ..config.loader import default_config_path, load_config, read_params_file
+from ..config.schema import validate
+from ..config.spec import ParamError
+from ..identification.dataset import IdentificationError
+from ..identification.identify import IDENTIFIERS, identify
+from ..identification.output import params_yaml, plot
 
 
 def known_values(paths: list[str]) -> dict:

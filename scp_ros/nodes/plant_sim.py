@@ -1,8 +1,9 @@
 """
 ``plant_sim``: the simulated rig (truth plant + emulated DAQ) as a device on ``device/*``.
 
-Publishes one ``device/sample`` frame ``[t_s, counts, ir_1, ir_2]`` and ``sim/ground_truth`` per
-sample and holds the duties last received on ``device/pwm`` for one sample.
+Publishes one ``device/sample`` frame and one ``sim/ground_truth`` per sample (layouts
+:class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`) and holds the
+duties last received on ``device/pwm`` for one sample.
 
 - Wall clock (default): a timer at the sample rate; sample times are ROS time (the start's
   ROS time plus the sim time), as a device with a synchronised clock would stamp them.
@@ -20,11 +21,11 @@ Stops (exit 0) after ``sim.duration`` s of sim time when that is not 0.
 On the wall clock the topic device has the firmware's watchdog: no ``device/pwm`` for
 ``sim.device_timeout`` s and it holds zero heating until the next one (counted, on
 /diagnostics). A callback that raises applies zero heating, reports ERROR and stops the node
-with exit code 1 (:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a simulation whose step
+with exit code 1 (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'): a simulation whose step
 failed no longer stands for the plant.
 
 With ``sim.device: serial_pty`` the rig is offered as a serial device instead of ``device/*``
-(:class:`scp_ros.virtual_device.VirtualDevice`, protocol v2 on a pty at
+(:class:`scp_ros.sim.virtual_device.VirtualDevice`, protocol v2 on a pty at
 ``virtual_device.link``), for ``sensor_bridge`` with ``backend: serial``; ``/clock`` (lockstep)
 and ``sim/ground_truth`` are still published here, and in lockstep the device waits
 ``sim.lockstep_timeout`` for each duty frame. Its frames carry the device clock (sim time);
@@ -32,13 +33,14 @@ on the wall clock ``sim/ground_truth`` is in ROS time from the start, as the bri
 samples (the two agree to the serial latency, not exactly).
 
 With ``sim.device: firmware`` the shipped firmware runs on an emulated ATmega328P wired to the
-truth plant (:class:`scp_ros.firmware_rig.FirmwareRig`, its UART on a pty at ``firmware.link``);
-in lockstep the emulator holds after each sample frame for the duty frame (at most
-``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/clock`` and
+truth plant (:class:`scp_ros.sim.firmware_rig.FirmwareRig`, its UART on a pty at
+``firmware.link``); in lockstep the emulator holds after each sample frame for the duty frame (at
+most ``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/clock`` and
 ``sim/ground_truth`` carry the firmware's clock.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 import time
 
@@ -48,13 +50,17 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
-from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, PacedDiagnostics,
-                     publish_diagnostics, request_stop, SchemaParameters, STREAM_PUB_QOS,
-                     StreamSubscription, to_stamp, WARN)
-from ..device_watchdog import DeviceWatchdog
-from ..params import JointConfig, ParamError
-from ..references import paper_disturbance
-from ..simulator import SimulatedRig
+from .diagnostics import diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics, WARN
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
+from .runtime import GuardedNode, request_stop
+from .stamps import to_stamp
+from ..config.loader import JointConfig
+from ..config.spec import ParamError
+from ..experiments.profiles import paper_disturbance
+from ..layouts import DeviceSample, Duties, GroundTruth, LayoutError
+from ..sim.device_watchdog import DeviceWatchdog
+from ..sim.rig import SimulatedRig
 
 
 # This package's nodes report readiness on /diagnostics; any other awaited node counts once
@@ -81,14 +87,14 @@ class PlantSim(GuardedNode):
             raise ParamError("parameter 'sim.disturbance': 'paper' is not available with "
                              f"sim.device '{v['sim.device']}'")
         if v['sim.device'] == 'firmware':
-            from ..firmware_rig import FirmwareRig
+            from ..sim.firmware_rig import FirmwareRig
             self.device = FirmwareRig(
                 JointConfig(dict(v), 'ros parameters'),
                 mode='lockstep' if self.lockstep else 'realtime',
                 on_sample=self._on_device_sample, max_samples=self.n_samples, record=False)
             self.rig = self.device
         elif v['sim.device'] == 'serial_pty':
-            from ..virtual_device import VirtualDevice
+            from ..sim.virtual_device import VirtualDevice
             self.device = VirtualDevice(
                 JointConfig(dict(v), 'ros parameters'), lockstep=self.lockstep,
                 timeout=(v['sim.lockstep_timeout'] if self.lockstep
@@ -104,8 +110,9 @@ class PlantSim(GuardedNode):
         self.lockstep_timeouts = 0
         self.samples = 0
         self.last_error = ''
-        self.pub_sample = self.create_publisher(Float64MultiArray, 'device/sample', STREAM_PUB_QOS)
-        self.pub_truth = self.create_publisher(Float64MultiArray, 'sim/ground_truth',
+        self.pub_sample = self.create_publisher(Float64MultiArray, DeviceSample.TOPIC,
+                                                STREAM_PUB_QOS)
+        self.pub_truth = self.create_publisher(Float64MultiArray, GroundTruth.TOPIC,
                                                STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         StreamSubscription(self, Float64MultiArray, 'device/pwm', self._on_pwm)
@@ -132,11 +139,14 @@ class PlantSim(GuardedNode):
 
     # -- commands ---------------------------------------------------------------------------
     def _on_pwm(self, msg: Float64MultiArray) -> None:
-        data = list(msg.data)
-        if len(data) != 2 or not (math.isfinite(data[0]) and math.isfinite(data[1])):
+        try:
+            data = Duties.from_array(msg.data, 'device/pwm').to_array()
+            if not all(math.isfinite(d) for d in data):
+                raise LayoutError(f'device/pwm must be 2 finite duties, got {data}')
+        except LayoutError as exc:
             # The bridge's safety layer should never send this; hold zero heating and say so.
             self.bad_commands += 1
-            self.last_error = f'device/pwm must be 2 finite duties, got {data}'
+            self.last_error = str(exc)
             self.get_logger().error(self.last_error + '; applying zero heating',
                                     throttle_duration_sec=1.0)
             data = [0.0, 0.0]
@@ -208,8 +218,9 @@ class PlantSim(GuardedNode):
         """From the device thread, just before the frame goes out on the pty."""
         if self.lockstep:
             self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
-        truth[0] += self.origin
-        self.pub_truth.publish(Float64MultiArray(data=[float(x) for x in truth]))
+        truth = GroundTruth.from_array(truth)
+        self.pub_truth.publish(Float64MultiArray(
+            data=replace(truth, t=truth.t + self.origin).to_array()))
         self._count_sample()
         self.duty = duty
 
@@ -257,11 +268,11 @@ class PlantSim(GuardedNode):
             return False
         if self.device is not None:  # samples go out on the pty: only the truth stream here
             return (self.pub_truth.get_subscription_count()
-                    >= self.count_subscribers('sim/ground_truth'))
+                    >= self.count_subscribers(GroundTruth.TOPIC))
         return (self.pub_sample.get_subscription_count()
-                >= max(1, self.count_subscribers('device/sample'))
+                >= max(1, self.count_subscribers(DeviceSample.TOPIC))
                 and self.pub_truth.get_subscription_count()
-                >= self.count_subscribers('sim/ground_truth'))
+                >= self.count_subscribers(GroundTruth.TOPIC))
 
     def _advance(self) -> None:
         self._apply()
@@ -289,13 +300,11 @@ class PlantSim(GuardedNode):
         if self.lockstep:
             self.msg_clock.clock = to_stamp(self.rig.t)
             self.pub_clock.publish(self.msg_clock)
-        frame = self.rig.frame()
-        truth = self.rig.ground_truth()
-        frame[0] += self.origin
-        truth[0] += self.origin
-        self.msg_sample.data = [float(x) for x in frame]
+        frame = DeviceSample.from_array(self.rig.frame())
+        truth = GroundTruth.from_array(self.rig.ground_truth())
+        self.msg_sample.data = replace(frame, t=frame.t + self.origin).to_array()
         self.pub_sample.publish(self.msg_sample)
-        self.msg_truth.data = [float(x) for x in truth]
+        self.msg_truth.data = replace(truth, t=truth.t + self.origin).to_array()
         self.pub_truth.publish(self.msg_truth)
         self._count_sample()
         if self.lockstep:
@@ -356,7 +365,7 @@ class PlantSim(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     return run(PlantSim, args)
 
 

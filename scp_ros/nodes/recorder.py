@@ -2,7 +2,8 @@
 ``recorder``: every topic of one joint into a rosbag2 bag, in splits a crash cannot spoil.
 
 The joint's topics, plus ``/clock`` and ``/diagnostics``, go into a bag with MCAP storage in splits
-of ``recorder.max_bag_duration`` (:mod:`scp_ros.split_bag`), so a crash loses at most the split in
+of ``recorder.max_bag_duration`` (:mod:`scp_ros.experiments.split_bag`), so a crash loses at most
+the split in
 progress (``bag_finish BAG`` completes such a bag; ``ros2 bag info``, Foxglove and PlotJuggler open
 it). Messages are stored as received (serialized CDR).
 
@@ -17,7 +18,7 @@ offset is kept as custom data ``scp_ros.log_time_offset_ns``). A write error (fu
 removed) stops the recording: the finished splits stay, the subscriptions go (nothing piles up
 in memory) and the diagnostics say ERROR with the error; the node stays up and reports. Any other
 exception in a callback stops the node with exit code 1, closing the bag
-(:class:`~scp_ros.nodes.common.GuardedNode`, 'exit'): a bag with holes must not look whole.
+(:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'): a bag with holes must not look whole.
 """
 from __future__ import annotations
 
@@ -35,10 +36,13 @@ from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from .common import (COMMAND_QOS, diagnostic_status, ERROR, GuardedNode, OK, publish_diagnostics,
-                     ReadyReporter, SchemaParameters)
-from ..params import ParamError
-from ..split_bag import SplitBagWriter
+from .diagnostics import diagnostic_status, ERROR, OK, publish_diagnostics, ReadyReporter
+from .node_parameters import SchemaParameters
+from .qos import COMMAND_QOS
+from .runtime import GuardedNode
+from ..config.spec import ParamError
+from ..experiments.split_bag import SplitBagWriter
+from ..layouts import ARRAY_LAYOUTS, ControllerState, GroundTruth, SCHEDULE_TOPIC
 
 # Relative names resolve in the node's namespace.
 TOPICS = {
@@ -49,16 +53,15 @@ TOPICS = {
     'setpoint/stiffness': Float64,
     'setpoint/temperature_offset': Float64,
     'setpoint/trajectory': JointTrajectory,
-    'pwm_cmd': Float64MultiArray,
+    SCHEDULE_TOPIC: Float64MultiArray,
+    # pwm_cmd, device/sample, sim/ground_truth, controller/state, and device/pwm (as pwm_cmd)
+    **{layout.TOPIC: Float64MultiArray for layout in ARRAY_LAYOUTS},
     'device/pwm': Float64MultiArray,
-    'device/sample': Float64MultiArray,
-    'sim/ground_truth': Float64MultiArray,
-    'controller/state': Float64MultiArray,
     '/clock': ClockMsg,
     '/diagnostics': DiagnosticArray,
 }
 # The run's main streams: matched before the recorder reports ready.
-MAIN_STREAMS = ('sim/ground_truth', 'joint_states', 'controller/state')
+MAIN_STREAMS = (GroundTruth.TOPIC, 'joint_states', ControllerState.TOPIC)
 DISCOVERY_PERIOD = 0.1   # s (wall): how often unsubscribed topics look for a publisher
 
 
@@ -211,7 +214,7 @@ class Recorder(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .common import run
+    from .runtime import run
     return run(Recorder, args)
 
 

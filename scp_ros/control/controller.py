@@ -1,0 +1,392 @@
+"""
+One control step of the joint: sample + setpoints -> duties.
+
+The step is MPC + TDE + thermal limits + fallback. Plain Python; the ``mpc_controller`` node
+and the offline runner both call it.
+
+Per sample: the measured temperatures pass a model-based observer (gain 1: unchanged), the state
+``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the reference gives the angles over the
+horizon at the sample's time and the schedule's T_s / stiffness (:mod:`scp_ros.control.reference`;
+setpoints are checked by :mod:`scp_ros.control.setpoints`), the sum target is clipped to what the
+bundles can hold (:mod:`scp_ros.control.feasibility`), the first move is bounded by eq. 10 on the
+observed temperatures (never below the reading minus ``mpc.observer_reading_tolerance``; a raw
+reading above T_max cuts that bundle's heating at once) and every move by ``[0, max_power]``, the
+QP of :mod:`scp_ros.control.mpc` is solved, and the first power is converted to duty. The TDE and
+observer estimates are bounded by what the physics allows
+(:mod:`scp_ros.control.estimator_bounds`): beyond it that estimator resets and the step says so
+in its warnings (``tde_resets`` / ``observer_resets`` count). A failed or inaccurate solve falls
+back to the previous plan shifted by one sample and clipped to the current bounds (zero heating if
+there is none); bad numbers in the sample give zero heating. Nothing here raises during
+:meth:`JointController.step`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import model as mdl, setpoints
+from .estimator_bounds import observer_bound, tde_bounds
+from .feasibility import first_move_bounds, kappa_headroom, MarginLimits, SumLimits
+from .joint_sample import JointSample
+from .kappa_estimator import KAPPA, KappaEstimator, KappaSettings
+from .model import MODEL, ModelParams
+from .mpc import CondensedMPC, MPC, Weights
+from .reference import Reference
+from .reference_predictor import PREDICTION, ReferencePredictor
+from .setpoints import Trajectory
+from .sum_target import SumTarget
+from .tde import TimeDelayEstimator
+from .temperature_observer import TemperatureObserver
+from .warning_throttle import WarningThrottle
+from ..config.spec import check_against, COMMON, defaults_of
+from ..layouts import Schedule
+
+# the sections the controller reads: the top level, model.* and mpc.* (with kappa and prediction)
+CONTROLLER_SPECS = {s.name: s for s in (*COMMON, *MODEL, *MPC, *KAPPA, *PREDICTION)}
+
+STATUS_CODES = {'ok': 0, 'fallback': 1, 'invalid_input': 2}
+
+
+@dataclass
+class StepResult:
+    """
+    What one step decided (mpc_controller publishes it as ``pwm_cmd`` and ``controller/state``).
+
+    Duty in [0, 1], power [W], status 'ok' / 'fallback' / 'invalid_input', solve time [s], sum
+    target [degC above ambient], stiffness command [N m/rad], angle setpoint [rad], warnings to
+    log.
+    """
+
+    duty: np.ndarray
+    power: np.ndarray
+    status: str
+    solve_time_s: float
+    temperature_sum_target: float
+    stiffness_command: float
+    theta_reference: float
+    warnings: list[str] = field(default_factory=list)
+    kappa: float = float('nan')          # N/(m degC) the stiffness map used (model.kappa when off)
+    kappa_std: float = float('nan')      # its standard deviation (inf: no fit yet)
+
+
+class JointController:
+    """MPC + TDE position-stiffness controller (see the module docstring)."""
+
+    def __init__(self, values: Mapping[str, Any]):
+        v = {**defaults_of(CONTROLLER_SPECS.values()), **dict(values)}
+        self.values = v
+        self.model = ModelParams.from_values(v)
+        self.Ts = 1.0 / float(v['sample_rate'])
+        self.dm = mdl.DiscreteModel.from_params(self.model, self.Ts)
+        self.N = int(v['mpc.N_p'])
+        self.p_max = mdl.max_power(self.model)
+        self.K = mdl.paper_K(self.model)
+        self.mpc = CondensedMPC(self.dm, self.N, self._weights(v), v['mpc.solver'],
+                                v['mpc.horizon_temperature_limit'], v['mpc.solver_tolerance'])
+        self.solver = self.mpc.backend.name
+        self.sum_limits = SumLimits(self.dm, self.K)
+        self._no_disturbance = np.zeros(4)
+        self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
+        self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
+                                            v['mpc.temperature_observer_gain'])
+        self._set_estimator_bounds()
+        self.kappa_estimator = KappaEstimator(self.model, self.Ts, KappaSettings.from_values(v))
+        self.predictor = ReferencePredictor.from_values(v)
+        self.reference = Reference(self.Ts * np.arange(self.N + 1), self.predictor)
+        self.target = SumTarget(self.model, self.K)
+        self.limits = MarginLimits(self.model)
+        self._lb0 = np.zeros(2 * self.N)
+        self._ub0 = np.full(2 * self.N, self.p_max)
+        self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
+                           'sum': WarningThrottle(10.0)}
+        self.fallback_count = 0
+        self.step_count = 0
+        self.invalid_count = 0
+        self.reset()
+
+    # --- parameters ---------------------------------------------------------------------------
+    @staticmethod
+    def _weights(v: Mapping[str, Any]) -> Weights:
+        return Weights(v['mpc.weight_theta'], v['mpc.weight_sum'], v['mpc.weight_u'],
+                       v['mpc.weight_du'])
+
+    @staticmethod
+    def _alphas(v: Mapping[str, Any]) -> np.ndarray:
+        a, a_T = v['mpc.tde_filter_alpha'], v['mpc.tde_filter_alpha_thermal']
+        return np.array([a, a, a_T, a_T])
+
+    def update(self, changed: Mapping[str, Any]) -> None:
+        """
+        Apply changed dynamic ``mpc.*`` values from the next step on.
+
+        Unknown, out-of-range or structural (read-only) names raise ParamError/ValueError before
+        anything changes.
+        """
+        checked = check_against(CONTROLLER_SPECS, changed, 'JointController.update')
+        fixed = sorted(n for n in checked if not CONTROLLER_SPECS[n].dynamic)
+        if fixed:
+            raise ValueError(f"parameter '{fixed[0]}' is read-only at run time")
+        self.values.update(checked)
+        v = self.values
+        self.mpc.set_weights(self._weights(v))
+        self.mpc.set_horizon_temperature_limit(v['mpc.horizon_temperature_limit'])
+        self.mpc.tolerance = v['mpc.solver_tolerance']
+        self.tde.set_alpha(self._alphas(v))
+        self.observer.set_gain(v['mpc.temperature_observer_gain'])
+        self.kappa_estimator.set_settings(KappaSettings.from_values(v))
+        self.predictor.configure(v['mpc.reference_history'], v['mpc.reference_max_acceleration'],
+                                 v['mpc.reference_step'], v['mpc.reference_stale'])
+        if not v['mpc.reference_prediction']:
+            self.reference.stop_predicting()
+        self._set_estimator_bounds()
+
+    def _set_estimator_bounds(self) -> None:
+        tol = self.values['mpc.observer_reading_tolerance']
+        self.tde.set_bound(tde_bounds(self.dm, tol))
+        self.observer.bound = observer_bound(self.dm, self.observer.gain, tol)
+
+    @property
+    def tde_resets(self) -> int:
+        """Out-of-bounds TDE estimates so far (each reset the estimator)."""
+        return self.tde.resets
+
+    @property
+    def observer_resets(self) -> int:
+        """Out-of-bounds observer estimates so far (each restarted it from the readings)."""
+        return self.observer.resets
+
+    @property
+    def margin(self) -> float:
+        return float(self.values['mpc.temperature_margin'])
+
+    @property
+    def _limited_model(self) -> ModelParams:
+        """Return the model with ``T_max - margin``."""
+        return self.limits.at(self.margin)[0]
+
+    @property
+    def _dT_max(self) -> float:
+        """Largest temperature rise [degC] a bundle may have below ``T_max - margin``."""
+        return self.limits.at(self.margin)[1]
+
+    # --- setpoints ----------------------------------------------------------------------------
+    def set_angle(self, theta: float, t: float | None = None) -> None:
+        """
+        Set a scalar angle setpoint [rad]; it replaces a trajectory.
+
+        With its arrival time ``t`` [s] and ``mpc.reference_prediction`` the preview is
+        extrapolated from the recent setpoints (:mod:`scp_ros.control.reference_predictor`);
+        otherwise it is held flat.
+        """
+        theta = setpoints.angle(theta)
+        if t is not None and self.values['mpc.reference_prediction']:
+            self.reference.set_angle(theta, setpoints.finite(t, 'angle setpoint time [s]'))
+        else:
+            self.reference.set_angle(theta)
+
+    @property
+    def predicting(self) -> bool:
+        """Tell whether the preview is extrapolated from scalar setpoints now."""
+        return self.reference.predicting
+
+    def set_trajectory(self, times: Sequence[float], positions: Sequence[float],
+                       schedule: Schedule | None = None) -> None:
+        """
+        Follow the angles ``positions`` [rad] at absolute ``times`` [s], and ``schedule``.
+
+        Each step takes the window of its sample time over the horizon
+        (:class:`~scp_ros.control.reference.Reference`). A bad trajectory or schedule raises
+        ValueError and nothing changes; without ``schedule`` the current T_s / stiffness stays.
+        """
+        trajectory = Trajectory(times, positions)
+        if schedule is not None:
+            self.target.check(schedule.kind)
+        self.reference.set_trajectory(trajectory)
+        if schedule is not None:
+            self.reference.schedule = schedule
+
+    def set_schedule(self, schedule: Schedule) -> None:
+        """Follow ``schedule`` (T_s or stiffness at absolute times) from the next step on."""
+        self.target.check(schedule.kind)
+        self.reference.schedule = schedule
+
+    def set_stiffness(self, stiffness: float) -> str | None:
+        """
+        Set a joint stiffness setpoint [N m/rad]; it replaces a schedule.
+
+        The model maps it to the temperature-sum target. Beyond the reachable range it is
+        clamped; the warning saying so is returned.
+        """
+        k = setpoints.stiffness(stiffness)
+        self.target.check('stiffness')
+        self.reference.schedule = None
+        return self.target.take('stiffness', k, self._limited_model, self.reference.largest_angle)
+
+    def set_temperature_offset(self, T_s: float) -> str | None:
+        """Set the paper's ``T_s`` [degC] (sum target ``K |theta_d| + T_s``); as set_stiffness."""
+        T_s = setpoints.finite(T_s, 'temperature offset T_s [degC]')
+        self.reference.schedule = None
+        return self.target.take('temperature_offset', T_s, self._limited_model,
+                                self.reference.largest_angle)
+
+    @property
+    def kappa(self) -> float:
+        """
+        Return the stiffening [N/(m degC)] the stiffness map uses.
+
+        It is the online estimate when ``mpc.kappa_estimation`` and ``model.kappa`` > 0 (the
+        estimator's physical range is positive), else ``model.kappa``.
+        """
+        if self.values['mpc.kappa_estimation'] and self.model.kappa > 0.0:
+            return self.kappa_estimator.value
+        return self.model.kappa
+
+    def sum_target(self, theta_ref: np.ndarray, kappa: float | None = None) -> np.ndarray:
+        """Return the sum target [degC] at each angle; stiffening ``kappa`` (default kappa)."""
+        return self.target.at(theta_ref, self.kappa if kappa is None else kappa)
+
+    # --- running ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.tde.reset()
+        self.observer.reset()
+        self._observer_input = None
+        self.u_prev = np.zeros(2)
+        self.plan: np.ndarray | None = None
+        self._sum_clamped = False
+        for throttle in self._throttles.values():
+            throttle.reset()
+
+    def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
+        theta_ref = self.reference.setpoint_at(t) if math.isfinite(t) else float('nan')
+        self.u_prev = np.zeros(2)
+        self.plan = None
+        self.tde.invalidate()
+        self._observer_input = None
+        return StepResult(np.zeros(2), np.zeros(2), status, 0.0, float('nan'), float('nan'),
+                          theta_ref, warnings)
+
+    def step(self, sample: JointSample) -> StepResult:
+        """One control step for ``sample``; never raises for bad numbers."""
+        self.step_count += 1
+        try:
+            vals = [float(sample.t), float(sample.theta), float(sample.thetadot),
+                    float(sample.T1), float(sample.T2)]
+        except (TypeError, ValueError, AttributeError) as exc:
+            self.invalid_count += 1
+            return self._zero('invalid_input', float('nan'), [f'sample is not usable: {exc}'])
+        isfinite = math.isfinite
+        if not (isfinite(vals[0]) and isfinite(vals[1]) and isfinite(vals[2]) and isfinite(vals[3])
+                and isfinite(vals[4])):
+            self.invalid_count += 1
+            return self._zero('invalid_input', vals[0] if math.isfinite(vals[0]) else float('nan'),
+                              [f'sample has non-finite values {vals}: zero heating'])
+        try:
+            return self._step(*vals)
+        except Exception as exc:  # noqa: BLE001 - a control loop must get an answer every sample
+            self.fallback_count += 1
+            return self._zero('fallback', vals[0], [f'control step failed ({type(exc).__name__}: '
+                                                    f'{exc}); zero heating'])
+
+    def _step(self, t: float, theta: float, thetadot: float, T1: float, T2: float) -> StepResult:
+        m = self.model
+        v = self.values
+        use_tde = v['mpc.tde']
+        refs = self.reference.window(t)    # before the schedule: its clamp looks at this window
+        warnings: list[str] = []
+        schedule = self.reference.schedule
+        if schedule is not None and self.target.taken != (schedule.kind, schedule.at(t)):
+            warning = self.target.take(schedule.kind, schedule.at(t), self._limited_model,
+                                       self.reference.largest_angle)
+            warnings += [warning] if warning else []
+        d_T = self.tde.estimate[2:] if use_tde else None
+        observer_resets, tde_resets = self.observer.resets, self.tde.resets
+        dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
+        dT1, dT2 = float(dT[0]), float(dT[1])
+        x = np.array([theta, thetadot, dT1, dT2])
+        self.kappa_estimator.update(theta, T1 - m.T_amb, T2 - m.T_amb)
+
+        estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
+        if self.observer.resets != observer_resets:
+            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
+        if self.tde.resets != tde_resets:
+            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
+        d = estimate if use_tde else self._no_disturbance
+
+        theta_now, theta_ref = float(refs[0]), refs[1:]
+        sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
+
+        margin = self.margin
+        readings = (T1, T2)
+        lower, upper, over = first_move_bounds(m, self.Ts, (m.T_amb + dT1, m.T_amb + dT2),
+                                               readings, v['mpc.observer_reading_tolerance'],
+                                               margin)
+        if (over[0] or over[1]) and self._throttles['hot'].due(t):
+            hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
+                            f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
+            warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
+                            'heating cut back to hold (repeats at most every 5 s)')
+        lb = self._lb0.copy()
+        ub = self._ub0.copy()
+        lb[0], lb[1] = lower
+        ub[0], ub[1] = upper
+        dT_ceiling = m.T_max - margin - m.T_amb
+
+        sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
+        if sol.ok:
+            plan = np.minimum(np.maximum(sol.u, lb), ub)
+            status = 'ok'
+        else:
+            self.fallback_count += 1
+            warnings.append(f'QP failed ({sol.message}); safe fallback input')
+            if self.plan is not None:
+                plan = np.concatenate([self.plan[2:], self.plan[-2:]])
+            else:
+                plan = np.zeros(2 * self.N)
+            plan = np.minimum(np.maximum(plan, lb), ub)
+            status = 'fallback'
+        # power -> duty in [0, 1] -> the power that duty really gives
+        duty = np.minimum(np.maximum(mdl.duty_from_power(m, plan[:2]), 0.0), 1.0)
+        power = mdl.power_from_duty(m, duty)
+        self.plan = plan
+        self.u_prev = power
+        self.tde.applied(power)
+        self._observer_input = power
+        return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
+                          float(self.target.stiffness_command(theta_now)), theta_now, warnings,
+                          self.kappa, self.kappa_estimator.std)
+
+    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
+                     warnings: list[str]) -> np.ndarray:
+        """
+        Sum target clipped to what the bundles can hold at each preview angle.
+
+        It is at least the temperature difference the angle needs (with the estimated load when
+        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
+        kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. Warns when the next
+        sample's target starts being clamped (at most every 10 s).
+        """
+        v = self.values
+        s = self.sum_target(theta_ref)
+        dT_max = self._dT_max
+        load = d if v['mpc.load_aware_sum'] and v['mpc.tde'] else None
+        lo, hi = self.sum_limits.bounds(theta_ref, load, dT_max)
+        if lo[0] > dT_max and self._throttles['angle'].due(t):
+            warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a '
+                            f'temperature difference of {lo[0]:.1f} degC (with the estimated '
+                            f'load), more than the {dT_max:.1f} degC a bundle may rise below '
+                            'T_max - margin: not reachable, the joint is held as close as the '
+                            'limits allow')
+        if self.kappa != self.model.kappa:
+            s = kappa_headroom(s, self.sum_target(theta_ref, self.model.kappa), hi,
+                               float(v['mpc.kappa_sum_headroom']))
+        clipped = np.minimum(np.maximum(s, lo), hi)
+        is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
+        if is_clamped and not self._sum_clamped and self._throttles['sum'].due(t):
+            warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles '
+                            f'can hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, '
+                            f'with the estimated load); clamped to {clipped[0]:.2f} degC')
+        self._sum_clamped = is_clamped
+        return clipped

@@ -1,0 +1,340 @@
+"""
+The node boundary: guarded callbacks, the lifecycle and ``main``.
+
+An exception in a callback gives zero heating and ERROR on /diagnostics; ``run`` does init, spin
+and a clean shutdown with a safe last action.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from typing import Any, Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from .diagnostics import ERROR, PacedDiagnostics, WARN
+from ..config.spec import ParamError
+
+_stop_requested = threading.Event()
+_exit_code = 0
+
+
+def request_stop(exit_code: int = 0) -> None:
+    """
+    End the node's spin loop after the current callback (then ``safe_stop`` runs).
+
+    ``run`` returns the largest ``exit_code`` asked for. Callbacks use this instead of raising:
+    the executor logs and swallows exceptions from callbacks.
+    """
+    global _exit_code
+    _exit_code = max(_exit_code, int(exit_code))
+    _stop_requested.set()
+
+
+class GuardedNode(Node):
+    """
+    A node whose every callback is guarded at the node boundary.
+
+    Every callback registered through ``create_subscription``, ``create_timer`` or
+    ``create_service`` is guarded: rclpy's executors log and swallow a callback's exception,
+    which would leave the node alive but doing nothing. Here an exception calls the node's
+    :meth:`fault_output` (its own zero heating) at once, is logged with its traceback, is
+    counted and shown as ERROR on /diagnostics (see :meth:`guard_status`, for
+    ``GUARD_ERROR_HOLD`` s after the newest one, WARN with the count afterwards), and then,
+    by the class's ``ON_CALLBACK_ERROR``:
+
+    - ``'recover'``: the node keeps running; the next callback runs normally.
+    - ``'exit'``: the spin loop ends after this callback, ``safe_stop`` runs and the process
+      exits with code 1.
+    """
+
+    ON_CALLBACK_ERROR = 'recover'
+    GUARD_ERROR_HOLD = 5.0   # s (monotonic): ERROR shown this long after the newest exception
+
+    def __init__(self, node_name: str, **kwargs):
+        if self.ON_CALLBACK_ERROR not in ('recover', 'exit'):
+            raise ValueError("ON_CALLBACK_ERROR must be 'recover' or 'exit', "
+                             f'got {self.ON_CALLBACK_ERROR!r}')
+        self.callback_errors = 0
+        self.callback_error = ''
+        self._callback_error_at = -math.inf
+        # overrides arrive declared, so SchemaParameters reads them through the public API
+        kwargs.setdefault('automatically_declare_parameters_from_overrides', True)
+        super().__init__(node_name, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
+        return super().create_subscription(msg_type, topic,
+                                           self.guard(callback, f"subscription '{topic}'"),
+                                           *args, **kwargs)
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        name = getattr(callback, '__qualname__', repr(callback))
+        return super().create_timer(timer_period_sec, self.guard(callback, f'timer {name}'),
+                                    *args, **kwargs)
+
+    def create_service(self, srv_type, srv_name, callback, *args, **kwargs):
+        return super().create_service(srv_type, srv_name,
+                                      self.guard(callback, f"service '{srv_name}'"),
+                                      *args, **kwargs)
+
+    def guard(self, callback: Callable, where: str) -> Callable:
+        """
+        Wrap ``callback`` so that an exception goes to :meth:`callback_failed`.
+
+        The exception does not reach the executor (a service answers with its response as it
+        stands).
+        """
+        def guarded(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:  # noqa: BLE001 - the node boundary: nothing passes silently
+                self.callback_failed(where, exc)
+                return args[-1] if len(args) >= 2 else None
+        guarded.__wrapped__ = callback
+        return guarded
+
+    def callback_failed(self, where: str, exc: BaseException) -> None:
+        """Zero heating, log, count, ERROR on /diagnostics, then recover or stop (exit 1)."""
+        self.callback_errors += 1
+        self.callback_error = f'{where} raised {type(exc).__name__}: {exc}'
+        self._callback_error_at = time.monotonic()
+        action = 'recovering' if self.ON_CALLBACK_ERROR == 'recover' else 'stopping (exit 1)'
+        logger = self.get_logger()
+        try:
+            self.fault_output()
+        except Exception as inner:  # noqa: BLE001 - report both; the process must stay answerable
+            logger.error(f'fault_output failed too: {type(inner).__name__}: {inner}')
+        logger.error(f'{self.callback_error}; zero heating, {action}\n'
+                     + ''.join(traceback.format_exception(exc)))
+        if self.ON_CALLBACK_ERROR == 'exit':
+            request_stop(1)
+        diagnostics = getattr(self, 'diagnostics', None)
+        try:
+            if isinstance(diagnostics, PacedDiagnostics):
+                diagnostics.now()
+            else:
+                self.publish_guard_diagnostics()
+        except Exception as inner:  # noqa: BLE001 - the error is logged above in any case
+            logger.error('diagnostics after the exception failed: '
+                         f'{type(inner).__name__}: {inner}')
+
+    def fault_output(self) -> None:
+        """Send the node's safe output after an exception (zero heating); nothing by default."""
+
+    def publish_guard_diagnostics(self) -> None:
+        """For nodes without :class:`PacedDiagnostics`: publish their status now."""
+
+    def guard_status(self, level: int, message: str) -> tuple[int, str]:
+        """
+        Return the node's (level, message) with callback exceptions folded in.
+
+        ERROR with the exception text for ``GUARD_ERROR_HOLD`` s after the newest one, at least
+        WARN after.
+        """
+        if not self.callback_errors:
+            return level, message
+        if time.monotonic() - self._callback_error_at <= self.GUARD_ERROR_HOLD:
+            return ERROR, self.callback_error
+        if level < WARN:
+            return WARN, (f'{self.callback_errors} callback exception(s), '
+                          f'last: {self.callback_error}')
+        return level, message
+
+    def guard_values(self) -> dict[str, Any]:
+        return {'callback_errors': self.callback_errors,
+                'last_callback_error': self.callback_error,
+                'on_callback_error': self.ON_CALLBACK_ERROR}
+
+
+class ManagedNode(LifecycleNodeMixin, GuardedNode):
+    """
+    A guarded lifecycle node whose heating output is allowed only while active.
+
+    It is an ``rclpy.lifecycle`` node: ``ros2 lifecycle get/set`` and the ``lifecycle_msgs``
+    services work on it.
+
+    Parameters are declared and validated when the node is built, so a typo in a params file
+    still stops it at start-up (exit 2). The transitions, as ros2_control and nav2 users expect:
+
+    - configure: :meth:`configure` builds the node's core from its parameters (e.g. opens the
+      port); a refusal (ParamError, ValueError, OSError) leaves it unconfigured, named on
+      /diagnostics;
+    - activate: heating allowed (:attr:`active`), :meth:`activate`;
+    - deactivate: zero heating (:meth:`fault_output`);
+    - cleanup, shutdown, error: zero heating, then :meth:`cleanup` (e.g. the port closed).
+
+    ``<SECTION>.autostart`` (default true, as nav2's lifecycle manager does) makes :func:`run`
+    configure and activate the node at once, so ``ros2 run`` and the scripts work as before;
+    a failed configure then ends the process with code 2.
+    """
+
+    SECTION = ''   # the node's parameter section, which holds ``autostart``
+
+    def __init__(self, node_name: str, **kwargs):
+        GuardedNode.__init__(self, node_name, **kwargs)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        self.configured = False
+        self.transition_error = ''
+
+    # -- what a managed node provides ----------------------------------------------------------
+    def configure(self) -> None:
+        """Build the core from the parameters; raise ParamError/ValueError/OSError to refuse."""
+
+    def activate(self) -> None:
+        """React to heating becoming allowed (a hook for subclasses; nothing by default)."""
+
+    def cleanup(self) -> None:
+        """Release what :meth:`configure` built (called with zero heating already sent)."""
+
+    # -- state ---------------------------------------------------------------------------------
+    @property
+    def lifecycle_state(self) -> str:
+        """'unconfigured', 'inactive', 'active' or 'finalized' (or a transition's label)."""
+        return self._state_machine.current_state[1]
+
+    @property
+    def active(self) -> bool:
+        return self.lifecycle_state == 'active'
+
+    def lifecycle_status(self, level: int, message: str) -> tuple[int, str]:
+        """(level, message) for /diagnostics: WARN with the reason while not active."""
+        state = self.lifecycle_state
+        if state == 'active':
+            return level, message
+        why = (f': {self.transition_error}'
+               if self.transition_error and state == 'unconfigured' else '')
+        return max(level, WARN), f'lifecycle {state}{why}: zero heating'
+
+    def autostart(self) -> None:
+        """Configure and activate when ``<SECTION>.autostart``; ParamError if configure fails."""
+        if not self.get_parameter(f'{self.SECTION}.autostart').value:
+            self.get_logger().info('autostart off: waiting in unconfigured '
+                                   '(ros2 lifecycle set ... configure)')
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise ParamError(self.transition_error or f'{self.get_name()}: configure failed')
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise ParamError(self.transition_error or f'{self.get_name()}: activate failed')
+
+    # -- rclpy's transition callbacks ----------------------------------------------------------
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        try:
+            self.configure()
+        except (ParamError, ValueError, OSError) as exc:
+            self.transition_error = f'configure refused: {exc}'
+            self.get_logger().error(self.transition_error)
+            return TransitionCallbackReturn.FAILURE
+        except Exception as exc:  # noqa: BLE001 - rclpy would turn it into a silent ERROR
+            self.transition_error = f'configure raised {type(exc).__name__}: {exc}'
+            self.get_logger().error(self.transition_error + '\n'
+                                    + ''.join(traceback.format_exception(exc)))
+            return TransitionCallbackReturn.ERROR
+        self.configured = True
+        self.transition_error = ''
+        self.get_logger().info('configured')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.activate()
+        self.get_logger().info('active: heating allowed')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.fault_output()
+        self.get_logger().info('inactive: zero heating')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        self.fault_output()
+        if self.configured:
+            self.configured = False
+            self.cleanup()
+
+
+def _interrupt(signum, frame):
+    # Only a flag: an exception raised from a signal handler can land anywhere (even in a
+    # __del__, where Python swallows it) and the node would keep running.
+    _stop_requested.set()
+
+
+def run(node_factory: Callable[[], Node], args=None) -> int:
+    """
+    Run a node: init, spin, then its safe stop; return the exit code.
+
+    ``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
+    ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
+    configuration error (message printed, no traceback), 1 for a crash or a guarded callback's
+    exception in a node that exits on one (:class:`GuardedNode`), else what ``request_stop``
+    asked for (0).
+    """
+    # rclpy's own handlers would shut the context down on SIGINT before the node could send its
+    # last safe command; instead SIGINT and SIGTERM end the spin loop below.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    code = 0
+    # rclpy's C++ events executor: the Python SingleThreadedExecutor rebuilds its wait set in
+    # Python on every spin and cost most of each lockstep cycle (profiled, commit 7c9d498: the
+    # lockstep graph 4.6x -> 11.2x real time; compare with SCP_ROS_EXECUTOR=single).
+    executor = EventsExecutor() if os.environ.get('SCP_ROS_EXECUTOR', 'events') == 'events' \
+        else SingleThreadedExecutor()
+    try:
+        node = node_factory()
+        executor.add_node(node)
+        if isinstance(node, ManagedNode):
+            node.autostart()
+        # Start-up objects (rclpy, numpy, the schema) never die: keep them out of the collector's
+        # full passes, which otherwise stall a callback for milliseconds now and then.
+        gc.collect()
+        gc.freeze()
+        # rclpy's first log call in a process indexes every loaded module for its caller lookup
+        # (~20-40 ms with numpy and scipy loaded): pay that here, not at the first warning of a
+        # run.
+        node.get_logger().info(f'spinning ({type(executor).__name__})')
+        while not _stop_requested.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParamError as exc:
+        print(f'[scp_ros] configuration error: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except Exception:  # noqa: BLE001 - report, then make the output safe below
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            safe_stop = getattr(node, 'safe_stop', None)
+            if safe_stop is not None:
+                try:
+                    safe_stop()
+                    time.sleep(0.1)   # let the last (zero) command leave before the node goes
+                except Exception:  # noqa: BLE001 - shutting down: best effort
+                    traceback.print_exc()
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return max(code, _exit_code)
