@@ -133,6 +133,28 @@ class ControllerState(ArrayLayout):
 
 ARRAY_LAYOUTS = (DeviceSample, Duties, GroundTruth, ControllerState)
 
+
+def time_series(times, values, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``times`` [s] and ``values`` as arrays, checked as a setpoint series must be.
+
+    Non-empty, one value per time, everything finite, times strictly increasing; otherwise a
+    :class:`LayoutError` (a ValueError) naming ``what``. Trajectories and schedules use it.
+    """
+    t = np.asarray(times, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if t.ndim != 1 or v.shape != t.shape or t.size == 0:
+        raise LayoutError(f'{what}: times ({t.shape}) and values ({v.shape}) must be non-empty '
+                          '1-D sequences of equal length (at least one point)')
+    if not np.all(np.isfinite(t)):
+        raise LayoutError(f'{what}: non-finite times (times must be finite)')
+    if np.any(np.diff(t) <= 0.0):
+        raise LayoutError(f'{what}: times must be strictly increasing')
+    if not np.all(np.isfinite(v)):
+        raise LayoutError(f'{what}: non-finite values')
+    return t, v
+
+
 # setpoint/schedule: the kinds of schedule and the label of their value column
 SCHEDULE_TOPIC = 'setpoint/schedule'
 SCHEDULE_ROWS_LABEL = 'samples'
@@ -162,20 +184,10 @@ class Schedule:
         if self.kind not in SCHEDULE_QUANTITIES:
             raise LayoutError(f"{SCHEDULE_TOPIC}: unknown kind '{self.kind}' (one of "
                               f"{', '.join(SCHEDULE_QUANTITIES)})")
-        times = np.asarray(self.times, dtype=float)
-        values = np.asarray(self.values, dtype=float)
+        label = _label(self.kind)
+        times, values = time_series(self.times, self.values, f'{SCHEDULE_TOPIC} ({label})')
         object.__setattr__(self, 'times', times)
         object.__setattr__(self, 'values', values)
-        label = _label(self.kind)
-        if times.ndim != 1 or times.shape != values.shape or times.size == 0:
-            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): needs equally many times and values, '
-                              f'at least one, got {times.shape} and {values.shape}')
-        if not np.all(np.isfinite(times)):
-            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): non-finite times')
-        if np.any(np.diff(times) <= 0.0):
-            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): times must be strictly increasing')
-        if not np.all(np.isfinite(values)):
-            raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): non-finite values')
         if self.kind == 'stiffness' and not np.all(values > 0.0):
             raise LayoutError(f'{SCHEDULE_TOPIC} ({label}): stiffness must be positive '
                               f'[N m/rad], got {float(np.min(values))!r}')

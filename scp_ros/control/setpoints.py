@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 
+from ..layouts import time_series
+
 MAX_ANGLE = math.pi
 
 
@@ -46,21 +48,6 @@ def stiffness(k: float) -> float:
     return v
 
 
-def _times(times, values, what: str) -> tuple[np.ndarray, np.ndarray]:
-    t = np.asarray(times, dtype=float)
-    v = np.asarray(values, dtype=float)
-    if t.ndim != 1 or v.shape != t.shape or t.size == 0:
-        raise ValueError(f'{what}: times ({t.shape}) and values ({v.shape}) must be non-empty '
-                         '1-D sequences of equal length')
-    if not np.all(np.isfinite(t)):
-        raise ValueError(f'{what}: times must be finite')
-    if np.any(np.diff(t) <= 0.0):
-        raise ValueError(f'{what}: times must be strictly increasing')
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f'{what}: non-finite values')
-    return t, v
-
-
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """Joint angles [rad] at absolute times [s], checked (module docstring)."""
@@ -69,7 +56,7 @@ class Trajectory:
     angles: np.ndarray
 
     def __post_init__(self):
-        t, a = _times(self.times, self.angles, 'trajectory')
+        t, a = time_series(self.times, self.angles, 'trajectory')
         if np.any(np.abs(a) > MAX_ANGLE):
             raise ValueError('trajectory: angles beyond +-pi rad')
         object.__setattr__(self, 'times', t)
