@@ -25,7 +25,7 @@ import numpy as np
 
 from .bridge import SampleProcessor
 from .controller import JointController
-from .metrics import compute_metrics, RunLog
+from .metrics import compute_metrics, nearest_reachable_stiffness, RunLog
 from .params import JointConfig
 from .references import named_profile, paper_disturbance, Profile
 from .simulator import SimulatedRig
@@ -135,13 +135,17 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
                   flush=True)
     windows = [(a, b) for a, b in profile.steady_windows() if a < length]
     windows = [(a, min(b, length)) for a, b in windows]
+    # what the truth can hold nearest each command, within the controller's own ceiling
+    reachable = nearest_reachable_stiffness(config.plant, rows[:, 2], rows[:, 7],
+                                            m.T_max - controller.margin - m.T_amb)
     log = RunLog(t=rows[:, 0], theta=rows[:, 1], theta_ref=rows[:, 2], T1=rows[:, 3],
                  T2=rows[:, 4],
                  T_sum_target=rows[:, 5], stiffness=rows[:, 6], stiffness_cmd=rows[:, 7],
                  duty=duty_log, power=power_log, solve_time_s=rows[:, 8], name=name,
                  T_max=m.T_max, T_amb=m.T_amb, steady_windows=windows, solver=controller.solver,
                  tde=bool(config.values['mpc.tde']), seed=int(config.values['plant.seed']),
-                 fallback_count=controller.fallback_count, kappa=kappa_log)
+                 fallback_count=controller.fallback_count, kappa=kappa_log,
+                 stiffness_reachable=reachable)
     return RunResult(log, compute_metrics(log), warnings)
 
 

@@ -4,6 +4,15 @@ One run's samples (:class:`RunLog`) and the numbers judged on it (issue 3's metr
 Angle errors use the TRUE angle over the profile's steady-state windows; temperatures are the
 TRUE bundle temperatures over the whole run; the stiffness error compares the TRUE joint
 stiffness with the commanded one where a stiffness (or T_s) is commanded, inside the windows.
+
+A command may ask for a stiffness the truth plant cannot have at the commanded angle (the
+angle against the load fixes the temperature difference, and with it the least temperature sum).
+When the run logs the nearest stiffness the truth can hold (:func:`nearest_reachable_stiffness`),
+the error is split per sample into ``(reachable - command) / command``, the part no controller
+within the same temperature ceiling can remove (``stiffness_infeasible_pct``), and ``(true -
+reachable) / command``, the controller's own (``stiffness_tracking_error_pct``); the two add up
+to the total per sample (their RMS values bound the total's from above by their sum).
+``stiffness_error_pct`` itself is unchanged.
 """
 from __future__ import annotations
 
@@ -13,8 +22,11 @@ import json
 
 import numpy as np
 
+from .params import PlantParams
+
 _ARRAYS = ('t', 'theta', 'theta_ref', 'T1', 'T2', 'T_sum_target', 'stiffness', 'stiffness_cmd',
            'duty', 'power', 'solve_time_s')
+_OPTIONAL = ('kappa', 'stiffness_reachable')    # per-sample arrays a run may leave out
 
 
 @dataclass
@@ -41,6 +53,8 @@ class RunLog:
     seed: int = 0
     fallback_count: int = 0
     kappa: np.ndarray | None = None   # N/(m degC) the stiffness map used per sample (optional)
+    # N m/rad: stiffness the truth can hold nearest the command at theta_ref (optional)
+    stiffness_reachable: np.ndarray | None = None
 
     def __post_init__(self):
         for name in _ARRAYS:
@@ -51,16 +65,18 @@ class RunLog:
                 rows = getattr(self, name).shape[0]
                 raise ValueError(f'RunLog.{name} has {rows} rows, t has {n}')
         self.steady_windows = [(float(a), float(b)) for a, b in self.steady_windows]
-        if self.kappa is not None:
-            self.kappa = np.asarray(self.kappa, dtype=float)
-            if self.kappa.shape != self.t.shape:
-                raise ValueError(f'RunLog.kappa has shape {self.kappa.shape}, '
+        for name in _OPTIONAL:
+            if getattr(self, name) is None:
+                continue
+            setattr(self, name, np.asarray(getattr(self, name), dtype=float))
+            if getattr(self, name).shape != self.t.shape:
+                raise ValueError(f'RunLog.{name} has shape {getattr(self, name).shape}, '
                                  f't has {self.t.shape}')
 
     def save_npz(self, path) -> None:
         meta = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-                if f.name not in _ARRAYS and f.name != 'kappa'}
-        extra = {} if self.kappa is None else {'kappa': self.kappa}
+                if f.name not in _ARRAYS and f.name not in _OPTIONAL}
+        extra = {n: getattr(self, n) for n in _OPTIONAL if getattr(self, n) is not None}
         np.savez_compressed(path, **{n: getattr(self, n) for n in _ARRAYS}, **extra,
                             meta=json.dumps(meta))
 
@@ -69,8 +85,7 @@ class RunLog:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z['meta']))
             arrays = {n: z[n] for n in _ARRAYS}
-            if 'kappa' in z.files:
-                arrays['kappa'] = z['kappa']
+            arrays.update({n: z[n] for n in _OPTIONAL if n in z.files})
         meta['steady_windows'] = [tuple(w) for w in meta.get('steady_windows', [])]
         return cls(**arrays, **meta)
 
@@ -84,18 +99,75 @@ class RunLog:
         return mask
 
 
+def reachable_stiffness(plant: PlantParams, theta, dT_ceiling: float
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Least and largest TRUE joint stiffness [N m/rad] the plant can hold at steady state.
+
+    At each angle ``theta`` [rad], with both bundles' rises in ``[0, dT_ceiling]`` [degC]. The
+    truth's torque balance at rest, ``(c2 - kappa r theta) dT2 - (c1 + kappa r theta) dT1 =
+    r (k01 + k02) theta - (k02 - k01) x0 - tau_g cos(theta) / r``, is a line in ``(dT1, dT2)``;
+    the stiffness ``r^2 (k01 + k02 + kappa S)`` is affine in the sum ``S`` along it, so the range
+    is at the ends of the line's segment inside the box. NaN where no rise in the box holds the
+    angle. The heating power is taken to reach the ceiling (it does by far with the default
+    supply). Both force coefficients must stay positive (``|kappa r theta| < c_i``).
+    """
+    th = np.asarray(theta, dtype=float)
+    b1, b2 = plant.bundles
+    r, kap = plant.r, plant.kappa
+    a2 = b2.c - kap * r * th
+    a1 = b1.c + kap * r * th
+    if np.any(a1 <= 0.0) or np.any(a2 <= 0.0):
+        raise ValueError('reachable_stiffness: the stiffening reverses the pull of a bundle at '
+                         'these angles (c_i -+ kappa r theta <= 0)')
+    rhs = (r * (b1.k0 + b2.k0) * th - (b2.k0 - b1.k0) * plant.x0
+           - plant.gravity_torque * np.cos(th) / r)
+    lo1 = np.maximum(0.0, -rhs / a1)                      # dT2 >= 0
+    hi1 = np.minimum(dT_ceiling, (a2 * dT_ceiling - rhs) / a1)   # dT2 <= ceiling
+    ok = lo1 <= hi1
+    s_lo = lo1 * (1.0 + a1 / a2) + rhs / a2               # S = dT1 + dT2 along the line
+    s_hi = hi1 * (1.0 + a1 / a2) + rhs / a2
+    k_a = r * r * (b1.k0 + b2.k0 + kap * s_lo)
+    k_b = r * r * (b1.k0 + b2.k0 + kap * s_hi)
+    nan = np.full(th.shape, np.nan)
+    return np.where(ok, np.minimum(k_a, k_b), nan), np.where(ok, np.maximum(k_a, k_b), nan)
+
+
+def nearest_reachable_stiffness(plant: PlantParams, theta, command, dT_ceiling: float
+                                ) -> np.ndarray:
+    """Return the stiffness the truth can hold [N m/rad] nearest ``command`` at ``theta``."""
+    lo, hi = reachable_stiffness(plant, theta, dT_ceiling)
+    return np.minimum(np.maximum(np.asarray(command, dtype=float), lo), hi)
+
+
+def _rms_pct(rel: np.ndarray) -> float:
+    return float(100.0 * np.sqrt(np.mean(rel**2)))
+
+
+def _stiffness_metrics(log: RunLog, mask: np.ndarray) -> dict:
+    """Stiffness error and, when the run logged it, its infeasible and tracking parts."""
+    cmd = log.stiffness_cmd
+    has_cmd = mask & np.isfinite(cmd) & (cmd > 0)
+    if not np.any(has_cmd):
+        return {'stiffness_error_pct': None}
+    out = {'stiffness_error_pct': _rms_pct((log.stiffness[has_cmd] - cmd[has_cmd])
+                                           / cmd[has_cmd])}
+    if log.stiffness_reachable is not None:
+        sel = has_cmd & np.isfinite(log.stiffness_reachable)
+        near, c = log.stiffness_reachable[sel], cmd[sel]
+        out['stiffness_infeasible_pct'] = _rms_pct((near - c) / c) if c.size else None
+        out['stiffness_tracking_error_pct'] = (_rms_pct((log.stiffness[sel] - near) / c)
+                                               if c.size else None)
+        # samples whose angle no rise within the ceiling holds (left out of both parts)
+        out['stiffness_unholdable_samples'] = int(np.sum(has_cmd & ~sel))
+    return out
+
+
 def compute_metrics(log: RunLog) -> dict:
     """Compute the keys of issue 3's metrics.json for one run."""
     mask = log.window_mask()
     err = np.degrees(log.theta - log.theta_ref)[mask]
     temps = np.concatenate([log.T1, log.T2])
-    cmd = log.stiffness_cmd
-    has_cmd = mask & np.isfinite(cmd) & (cmd > 0)
-    if np.any(has_cmd):
-        rel = (log.stiffness[has_cmd] - cmd[has_cmd]) / cmd[has_cmd]
-        stiffness_error = float(100.0 * np.sqrt(np.mean(rel**2)))
-    else:
-        stiffness_error = None
     st = log.solve_time_s[np.isfinite(log.solve_time_s)] * 1e3
     dt = float(np.median(np.diff(log.t))) if log.t.size > 1 else 0.0
     return {
@@ -103,7 +175,7 @@ def compute_metrics(log: RunLog) -> dict:
         'rms_error_deg': float(np.sqrt(np.mean(err**2))) if err.size else float('nan'),
         'max_temperature_c': float(np.max(temps)) if temps.size else float('nan'),
         'temperature_limit_violations': int(np.sum(np.maximum(log.T1, log.T2) > log.T_max)),
-        'stiffness_error_pct': stiffness_error,
+        **_stiffness_metrics(log, mask),
         'solve_time_ms': {
             'median': float(np.median(st)) if st.size else float('nan'),
             'p99': float(np.percentile(st, 99)) if st.size else float('nan'),

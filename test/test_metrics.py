@@ -86,3 +86,58 @@ def test_unequal_lengths_are_refused():
             power=log.power,
             solve_time_s=log.solve_time_s,
         )
+
+
+def _truth_acceleration(plant, theta, dT1, dT2):
+    """Angular acceleration [rad/s^2] of the truth plant at rest at an angle and two rises."""
+    from scp_ros.plant import TruthPlant
+    tp = TruthPlant(plant, 0.04)
+    x = np.array([theta, 0.0, dT1, dT2])
+    return float(tp.A[1] @ x + tp._remainder(theta, dT1, dT2)[0])
+
+
+@pytest.mark.parametrize('kappa', [1.5, 3.0, 5.0])
+def test_reachable_stiffness_ends_are_rests_of_the_truth_at_the_ceiling(kappa):
+    """
+    The range's ends are rests of the truth plant: bundle 1 cold, or bundle 2 at the ceiling.
+
+    Checked against the plant's own equations of motion; at 5 deg the tip weight needs about
+    30 degC of difference at kappa 5, so the joint is at least 0.49 N m/rad there.
+    """
+    from scp_ros.metrics import reachable_stiffness
+    from scp_ros.params import load_config
+    plant = load_config(overrides={'plant.kappa': kappa}).plant
+    theta, ceiling = math.radians(5.0), 54.0
+    lo, hi = reachable_stiffness(plant, theta, ceiling)
+    k0 = plant.bundles[0].k0 + plant.bundles[1].k0
+    S_lo, S_hi = ((float(K) / plant.r ** 2 - k0) / kappa for K in (lo, hi))
+    per_degc = plant.bundles[0].c * plant.r / plant.J     # rad/s^2 of one degC of difference
+    assert abs(_truth_acceleration(plant, theta, 0.0, S_lo)) < 1e-9 * per_degc
+    assert abs(_truth_acceleration(plant, theta, S_hi - ceiling, ceiling)) < 1e-9 * per_degc
+    assert 0.0 < S_hi - ceiling < ceiling and S_lo < ceiling
+    if kappa == 5.0:
+        assert float(lo) == pytest.approx(0.4916, abs=5e-4)
+
+
+def test_stiffness_error_splits_into_infeasible_and_tracking_parts():
+    """Per sample the infeasible and tracking parts add up to the total; RMS reported for each."""
+    log = synthetic_log()
+    log.stiffness_reachable = np.full(log.t.shape, 0.53)   # 6 % above the 0.5 command
+    m = compute_metrics(log)
+    assert m['stiffness_error_pct'] == pytest.approx(10.0)
+    assert m['stiffness_infeasible_pct'] == pytest.approx(6.0)
+    assert m['stiffness_tracking_error_pct'] == pytest.approx(4.0)
+    assert m['stiffness_unholdable_samples'] == 0
+    assert 'stiffness_infeasible_pct' not in compute_metrics(synthetic_log())
+
+
+def test_nearest_reachable_is_the_command_inside_the_range_and_nan_beyond_the_angle():
+    from scp_ros.metrics import nearest_reachable_stiffness, reachable_stiffness
+    from scp_ros.params import load_config
+    plant = load_config().plant
+    theta = math.radians(5.0)
+    lo, hi = reachable_stiffness(plant, theta, 54.0)
+    mid = 0.5 * (float(lo) + float(hi))
+    near = nearest_reachable_stiffness(plant, [theta] * 3, [mid, 0.1, 10.0], 54.0)
+    np.testing.assert_allclose(near, [mid, float(lo), float(hi)])
+    assert np.isnan(reachable_stiffness(plant, math.radians(40.0), 54.0)[0])
