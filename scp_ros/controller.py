@@ -354,6 +354,7 @@ class JointController:
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
         self._sum_warned_at = -math.inf
+        self._sum_warned_held = (math.nan, math.nan)   # command, kappa the last warning had
         self._hot_warned_at = -math.inf
         self._angle_warned_at = -math.inf
 
@@ -494,10 +495,23 @@ class JointController:
         s = self._kappa_headroom(theta_ref, s, hi)
         clipped = np.minimum(np.maximum(s, lo), hi)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
-        if is_clamped and not self._sum_clamped and t - self._sum_warned_at >= 10.0:
-            warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles '
-                            f'can hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, '
-                            f'with the estimated load); clamped to {clipped[0]:.2f} degC')
-            self._sum_warned_at = t
+        if is_clamped and t - self._sum_warned_at >= 10.0:
+            k_lo, k_hi, k_held = (mdl.joint_stiffness(self.model.replace(kappa=self.kappa), x)
+                                  for x in (lo[0], hi[0], clipped[0]))
+            k_cmd = self.stiffness_command(theta_ref[0])
+            last_cmd, last_kappa = self._sum_warned_held
+            # again on a new command, or once the kappa estimate moved by 5 %
+            if not (self._sum_clamped and k_cmd == last_cmd
+                    and abs(self.kappa - last_kappa) <= 0.05 * abs(last_kappa)):
+                warnings.append(
+                    f'temperature-sum target {s[0]:.2f} degC is outside what the bundles can '
+                    f'hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, with the '
+                    f'estimated load); clamped to {clipped[0]:.2f} degC: the stiffness command '
+                    f'{k_cmd:.4g} N m/rad is not reachable (with '
+                    f'kappa {self.kappa:.3g} N/(m degC) the joint holds [{k_lo:.4g}, '
+                    f'{k_hi:.4g}] N m/rad here); holding the nearest, {k_held:.4g} N m/rad '
+                    '(repeats on a new command or kappa, at most every 10 s)')
+                self._sum_warned_at = t
+                self._sum_warned_held = (k_cmd, self.kappa)
         self._sum_clamped = is_clamped
         return clipped

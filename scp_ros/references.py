@@ -118,10 +118,24 @@ class Profile:
 DEG = math.pi / 180.0
 
 
+#: stiffness_hold's joint stiffness commands [N m/rad]: the paper's T_s 5, 10, 15 degC at 5 deg
+#: converted with the default model, ``r^2 (2 k + kappa (K |theta_d| + T_s))`` (r 0.025 m, k 319
+#: N/m, kappa 3 N/(m degC), K 200 degC/rad), to 0.1 mN m/rad.
+STIFFNESS_HOLD_COMMANDS = (0.4408, 0.4502, 0.4596)
+
+
 def stiffness_hold() -> Profile:
-    """Fig. 8: hold 5 deg while T_s steps 5 -> 10 -> 15 degC every 60 s (180 s)."""
+    """
+    Fig. 8: hold 5 deg while the joint stiffness steps every 60 s (180 s).
+
+    The commands are :data:`STIFFNESS_HOLD_COMMANDS` (the paper's T_s steps 5 -> 10 -> 15 degC
+    as the default model's stiffness). With the 10 g tip weight at 5 deg the truth can hold
+    0.424-0.471 N m/rad at ``plant.kappa`` 1.5, 0.451-0.539 at 3 and 0.492-0.621 at 5 (bundles
+    within 79 degC, :func:`scp_ros.metrics.reachable_stiffness`): no command is reachable on both
+    the softest and the stiffest of these, and the metrics report the unreachable part.
+    """
     return Profile('stiffness_hold', 180.0, Constant(5 * DEG),
-                   temperature_offset=Steps((0.0, 60.0, 120.0), (5.0, 10.0, 15.0)), settle_s=20.0)
+                   stiffness=Steps((0.0, 60.0, 120.0), STIFFNESS_HOLD_COMMANDS), settle_s=20.0)
 
 
 def angle_steps() -> Profile:

@@ -1,7 +1,9 @@
 """Offline experiments: shortened runs through the same data path as the graph, and the CLI."""
 import json
+import math
 
 import numpy as np
+import pytest
 
 from scp_ros.cli.experiment import main
 from scp_ros.experiments import run_experiment, run_profile
@@ -76,3 +78,43 @@ def test_cli_tde_ablation_writes_metrics_and_figures(tmp_path, capsys):
 def test_cli_refuses_bad_solver(capsys):
     assert main(['angle_steps', '--solver', 'nope']) == 2
     assert 'mpc.solver' in capsys.readouterr().err
+
+
+def test_stiffness_hold_commands_are_the_paper_offsets_as_the_model_stiffness():
+    """stiffness_hold commands N m/rad: the paper's T_s 5/10/15 degC at 5 deg as the model's."""
+    from scp_ros import model as mdl
+    from scp_ros.references import STIFFNESS_HOLD_COMMANDS
+
+    m = load_config().model
+    p = named_profile('stiffness_hold')
+    assert p.temperature_offset is None
+    assert [p.stiffness(t) for t in (10.0, 70.0, 130.0)] == list(STIFFNESS_HOLD_COMMANDS)
+    for T_s, K in zip((5.0, 10.0, 15.0), STIFFNESS_HOLD_COMMANDS):
+        S = mdl.paper_K(m) * math.radians(5.0) + T_s
+        assert K == pytest.approx(mdl.joint_stiffness(m, S), abs=5e-5)
+
+
+def test_stiffness_hold_on_a_stiffer_truth_reports_what_cannot_be_reached():
+    """
+    plant.kappa 5: the metrics split the error, the controller names the bound it holds.
+
+    Most of the error is the commands' distance from what the truth can hold at 5 deg
+    (about 0.49 N m/rad and up), the controller says so with the bound, and holds within 3 %
+    of it.
+    """
+    import re
+
+    from scp_ros.metrics import reachable_stiffness
+
+    cfg = load_config(overrides={'plant.kappa': 5.0})
+    r = run_experiment('stiffness_hold', cfg, duration=80.0)
+    m = r['metrics']
+    assert m['stiffness_infeasible_pct'] > 5.0
+    assert m['stiffness_tracking_error_pct'] < 3.0
+    assert m['stiffness_error_pct'] <= (m['stiffness_infeasible_pct']
+                                        + m['stiffness_tracking_error_pct'] + 1e-9)
+    lo = float(reachable_stiffness(cfg.plant, math.radians(5.0), 54.0)[0])
+    held = [float(x) for w in r['runs']['stiffness_hold'].warnings
+            for x in re.findall(r'not reachable .* holding the nearest, ([0-9.]+) N m/rad', w)]
+    assert len(held) >= 2          # at the start, and once the kappa estimate moved
+    assert held[-1] == pytest.approx(lo, rel=0.03)
