@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from scp_ros.cli.experiment import main
-from scp_ros.experiments import run_experiment, run_profile
-from scp_ros.params import load_config
-from scp_ros.references import named_profile
+from scp_ros.config.loader import load_config
+from scp_ros.experiments.profiles import named_profile
+from scp_ros.experiments.runner import run_experiment, run_profile
 
 
 def test_short_stiffness_hold_tracks_and_stays_below_T_max():
@@ -82,8 +82,8 @@ def test_cli_refuses_bad_solver(capsys):
 
 def test_stiffness_hold_commands_are_the_paper_offsets_as_the_model_stiffness():
     """stiffness_hold commands N m/rad: the paper's T_s 5/10/15 degC at 5 deg as the model's."""
-    from scp_ros import model as mdl
-    from scp_ros.references import STIFFNESS_HOLD_COMMANDS
+    from scp_ros.control import model as mdl
+    from scp_ros.experiments.profiles import STIFFNESS_HOLD_COMMANDS
 
     m = load_config().model
     p = named_profile('stiffness_hold')
@@ -104,7 +104,7 @@ def test_stiffness_hold_on_a_stiffer_truth_reports_what_cannot_be_reached():
     """
     import re
 
-    from scp_ros.metrics import reachable_stiffness
+    from scp_ros.experiments.metrics import reachable_stiffness
 
     cfg = load_config(overrides={'plant.kappa': 5.0})
     r = run_experiment('stiffness_hold', cfg, duration=80.0)

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from scp_ros.metrics import compute_metrics, RunLog
-from scp_ros.plotting import plot_run
+from scp_ros.experiments.metrics import compute_metrics, RunLog
+from scp_ros.experiments.plotting import plot_run
 
 
 def synthetic_log(n=500):
@@ -90,7 +90,7 @@ def test_unequal_lengths_are_refused():
 
 def _truth_acceleration(plant, theta, dT1, dT2):
     """Angular acceleration [rad/s^2] of the truth plant at rest at an angle and two rises."""
-    from scp_ros.plant import TruthPlant
+    from scp_ros.sim.plant import TruthPlant
     tp = TruthPlant(plant, 0.04)
     x = np.array([theta, 0.0, dT1, dT2])
     return float(tp.A[1] @ x + tp._remainder(theta, dT1, dT2)[0])
@@ -104,8 +104,8 @@ def test_reachable_stiffness_ends_are_rests_of_the_truth_at_the_ceiling(kappa):
     Checked against the plant's own equations of motion; at 5 deg the tip weight needs about
     30 degC of difference at kappa 5, so the joint is at least 0.49 N m/rad there.
     """
-    from scp_ros.metrics import reachable_stiffness
-    from scp_ros.params import load_config
+    from scp_ros.experiments.metrics import reachable_stiffness
+    from scp_ros.config.loader import load_config
     plant = load_config(overrides={'plant.kappa': kappa}).plant
     theta, ceiling = math.radians(5.0), 54.0
     lo, hi = reachable_stiffness(plant, theta, ceiling)
@@ -132,8 +132,8 @@ def test_stiffness_error_splits_into_infeasible_and_tracking_parts():
 
 
 def test_nearest_reachable_is_the_command_inside_the_range_and_nan_beyond_the_angle():
-    from scp_ros.metrics import nearest_reachable_stiffness, reachable_stiffness
-    from scp_ros.params import load_config
+    from scp_ros.experiments.metrics import nearest_reachable_stiffness, reachable_stiffness
+    from scp_ros.config.loader import load_config
     plant = load_config().plant
     theta = math.radians(5.0)
     lo, hi = reachable_stiffness(plant, theta, 54.0)
