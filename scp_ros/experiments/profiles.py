@@ -130,8 +130,9 @@ def stiffness_hold() -> Profile:
     The commands are :data:`STIFFNESS_HOLD_COMMANDS` (the paper's T_s steps 5 -> 10 -> 15 degC
     as the default model's stiffness). With the 10 g tip weight at 5 deg the truth can hold
     0.424-0.471 N m/rad at ``plant.kappa`` 1.5, 0.451-0.539 at 3 and 0.492-0.621 at 5 (bundles
-    within 79 degC, :func:`scp_ros.experiments.metrics.reachable_stiffness`): no command is reachable on both
-    the softest and the stiffest of these, and the metrics report the unreachable part.
+    within 79 degC, :func:`scp_ros.experiments.metrics.reachable_stiffness`): no command is
+    reachable on both the softest and the stiffest of these, and the metrics report the
+    unreachable part.
     """
     return Profile('stiffness_hold', 180.0, Constant(5 * DEG),
                    stiffness=Steps((0.0, 60.0, 120.0), STIFFNESS_HOLD_COMMANDS), settle_s=20.0)
