@@ -41,7 +41,7 @@ def _truth_D(m, kappa, theta, S, tau, c1, c2):
 
 
 def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1, seed=0,
-          thermal_s=12.0):
+          thermal_s=12.0, b_ratio=1.0):
     """
     Feed segments (seconds, theta, S) of a simulated joint to ``est``.
 
@@ -49,7 +49,7 @@ def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1,
     constant (12 s without power limits; heating at full power is faster) towards what holds
     theta at sum S, the joint follows its torque balance
     (overdamped: ``2 b r^2 thetadot = torque``), the temperatures are read through a first-order
-    lag ``lag`` with white noise.
+    lag ``lag`` with white noise. The truth's damping is ``b_ratio`` times the model's.
     """
     rng = np.random.default_rng(seed)
     c1, c2 = m.c, m.c * c_ratio
@@ -66,7 +66,7 @@ def _feed(est, m, kappa, schedule, tau=-0.012, c_ratio=0.93, noise=0.1, lag=0.1,
             for _ in range(20):
                 torque = (m.r * (c2 * dT2 - c1 * dT1)
                           - m.r**2 * (2 * m.k + kappa * (dT1 + dT2)) * theta + tau)
-                theta += h * torque / (2 * m.b * m.r**2)
+                theta += h * torque / (2 * b_ratio * m.b * m.r**2)
             r1 += a_ir * (dT1 - r1)
             r2 += a_ir * (dT2 - r2)
             n1, n2 = noise * rng.standard_normal(2)
@@ -114,6 +114,27 @@ def test_sensor_lag_is_undone():
     for e in (est, raw):
         _feed(e, m, 5.0, fast, lag=0.3, noise=0.0, thermal_s=1.0)
     assert abs(est.fit - 5.0) < 0.5 * abs(raw.fit - 5.0)
+
+
+@pytest.mark.parametrize('b_ratio', [0.7, 1.0, 1.3])
+def test_a_wrong_model_damping_is_not_taken_for_stiffening(b_ratio):
+    """
+    Fast moves on a truth with another damping: fitted, the damping error does not bias kappa.
+
+    With ``model.b`` taken as exact the moving torque the damping leaves unexplained reads as
+    stiffening (2.0 or 8.1 for a true 5 at 1.3 or 0.7 times the damping); fitted with its prior
+    the estimate stays near the truth whatever the damping.
+    """
+    m = _model()
+    fast = [(4, 0.09, 25.0), (4, 0.17, 60.0), (4, 0.05, 20.0)] * 8
+    fitted = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0, kappa_damping_std=0.3))
+    exact = KappaEstimator(m, TS, _settings(kappa_rate_limit=5.0, kappa_damping_std=0.0))
+    for e in (fitted, exact):
+        _feed(e, m, 5.0, fast, thermal_s=1.0, b_ratio=b_ratio)
+    assert fitted.fit == pytest.approx(5.0, abs=0.7)
+    assert fitted.params[4] / (2 * m.b) == pytest.approx(b_ratio - 1.0, abs=0.1)
+    if b_ratio != 1.0:
+        assert abs(exact.fit - 5.0) > 2.0 * abs(fitted.fit - 5.0)
 
 
 def test_frozen_when_not_excited():

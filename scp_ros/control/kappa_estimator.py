@@ -11,15 +11,21 @@ pretension). The mechanical poles are fast (0.5 s) next to the thermal ones (12 
     y = c D / r - 2 k theta - 2 b thetadot                      (model's c, k, b)
       = kappa (S theta) + beta S + gamma D + tau_0               (truth)
 
+      + 2 (b_true - b) thetadot                                  (a damping off the model's)
+
 is linear in four unknowns: ``kappa``, ``beta = -(c2 - c1) / (2 r)`` (bundles that differ in
 ``c`` push with ``(c2 - c1) S / 2``), ``gamma = (c - (c1 + c2) / 2) / r`` (a common ``c`` off the
-model's) and the load ``tau_0 = -tau / r^2``. The estimator is the regularised least-squares fit of
-``y`` on ``[S theta, S, D, 1]`` with exponential forgetting (``mpc.kappa_memory``): weighted sums
-of the regressor products plus a Gaussian prior that does not fade (``kappa`` around
-``model.kappa`` with ``mpc.kappa_prior_std``, ``beta`` and ``gamma`` around 0 with
-``mpc.kappa_mismatch_std`` times ``c / r``, the load free). ``y`` and the regressors are low-pass
-filtered alike (IR and encoder noise; the velocity is the filtered angle's exact derivative, so
-the filter commutes with the linear relation).
+model's) and the load ``tau_0 = -tau / r^2``, and a fifth, the damping error ``2 (b_true - b)``.
+The estimator is the regularised least-squares fit of ``y`` on ``[S theta, S, D, 1, thetadot]``
+with exponential forgetting (``mpc.kappa_memory``): weighted sums of the regressor products plus
+a Gaussian prior that does not fade (``kappa`` around ``model.kappa`` with
+``mpc.kappa_prior_std``, ``beta`` and ``gamma`` around 0 with ``mpc.kappa_mismatch_std`` times
+``c / r``, the damping error around 0 with ``mpc.kappa_damping_std`` times ``2 b``, the load
+free). ``y`` and the regressors are low-pass filtered alike (IR and encoder noise; the velocity
+is the filtered angle's exact derivative, so the filter commutes with the linear relation). The
+velocity regressor is 0 while the joint is at rest (filtered speed below 0.005 rad/s): there the
+filtered velocity is encoder noise that ``y`` carries as well, and fitting it would pull the
+damping error towards ``-b`` (errors in the regressor).
 
 What the data can tell: at one constant angle ``S theta``, ``S`` and ``D`` all move together
 with the temperature sum, so only the torque ``(kappa theta + beta) S`` is seen: ``kappa`` and
@@ -27,6 +33,12 @@ the bundle mismatch cannot be told apart, and the prior splits it (with the defa
 ``theta^2 sigma_kappa^2 / (theta^2 sigma_kappa^2 + sigma_beta^2)`` goes to ``kappa``). Once the
 angle changes as well (a start-up ramp, angle steps, a sine), the four terms separate and the fit
 is the truth's. The posterior standard deviation of ``kappa`` says which case holds.
+
+The damping matters where the angle moves fast, and at one held angle (``stiffness_hold``) the
+start-up ramp is the only such data: with ``b`` taken as exact (``mpc.kappa_damping_std`` 0) a
+truth with 30 % more damping read as kappa 0.44 for a true 3 (12 % stiffness error); fitted, the
+ramp's kappa is as uncertain as ``b`` makes it (posterior standard deviation about 1.4 there)
+and lands at 2.2 for 3, 3.7 for 5.
 
 Safety of use: the estimate moves only while the data excite it: its posterior standard
 deviation is at most ``mpc.kappa_max_std`` (the prior alone is wider, so without data it is
@@ -36,7 +48,12 @@ second. It enters only the stiffness -> sum map, never the MPC's prediction mode
 target stays clamped to what the bundles can hold, so it cannot destabilise the angle loop.
 
 A ``c`` common to both bundles but off by a factor, or a ``k`` off the model's, are not in the
-stiffness map; the fit measures torque in the model's units of ``c``.
+stiffness map; the fit measures torque in the model's units of ``c``. Angles and temperatures
+alone fix forces only up to one common factor (``c``, ``k``, ``b``, ``kappa`` and the load may
+all be scaled together), so the absolute stiffness rests on the model's ``c``. A spring error
+fitted as a sixth term (regressor ``theta``, prior 10 % of ``k``) was tried: at one angle it is
+the load's twin, and over the spread of truth plants it made the stiffness error no better and
+the angle error up to 3x worse (docs/experiments.md), so it is not in.
 """
 from __future__ import annotations
 
@@ -70,7 +87,11 @@ KAPPA = [
     Spec('mpc.kappa_mismatch_std', float, 0.05, "prior standard deviation of the bundles' "
          'force-per-degC c, relative to model.c (both their difference and their mean)', '',
          POSITIVE, 10.0),
-    Spec('mpc.kappa_max_std', float, 1.0, 'posterior standard deviation above which the data do '
+    Spec('mpc.kappa_damping_std', float, 0.3, 'prior standard deviation of the damping b '
+         'relative to model.b: its error is fitted with kappa from the samples where the joint '
+         'moves, so a wrong model.b is not taken for stiffening (0: model.b taken as exact)', '',
+         0.0, 10.0),
+    Spec('mpc.kappa_max_std', float, 1.5, 'posterior standard deviation above which the data do '
          'not excite the estimate: it is frozen', 'N/(m degC)', POSITIVE, 1e4),
     Spec('mpc.kappa_rate_limit', float, 0.5, 'fastest change of the kappa the map uses',
          'N/(m degC s)', POSITIVE, 1e4),
@@ -80,6 +101,9 @@ KAPPA = [
          0.0, 1e3, dynamic=True),
 ]
 
+# filtered angular velocity [rad/s] above which the joint moves (an encoder count, 0.003 rad,
+# through the 2 s filter gives 0.0015 rad/s at rest; the start-up ramp about 0.017 rad/s)
+_MOVING = 0.005
 _LOAD_PRIOR_STD = 1e4     # N/m (load torque per r^2): effectively free
 # residuals are never taken as smaller than this temperature's torque
 _NOISE_FLOOR = 0.01       # degC
@@ -97,6 +121,7 @@ class KappaSettings:
     sensor_lag: float
     prior_std: float
     mismatch_std: float
+    damping_std: float
     max_std: float
     rate_limit: float
 
@@ -106,7 +131,7 @@ class KappaSettings:
                 float(v['mpc.kappa_max']),
                 float(v['mpc.kappa_memory']), float(v['mpc.kappa_filter']),
                 float(v['mpc.kappa_sensor_lag']), float(v['mpc.kappa_prior_std']),
-                float(v['mpc.kappa_mismatch_std']),
+                float(v['mpc.kappa_mismatch_std']), float(v['mpc.kappa_damping_std']),
                 float(v['mpc.kappa_max_std']), float(v['mpc.kappa_rate_limit']))
         if not s.kappa_min < s.kappa_max:
             raise ValueError(f'mpc.kappa_min ({s.kappa_min:g}) must be below mpc.kappa_max '
@@ -127,13 +152,21 @@ class KappaEstimator:
         self.settings = settings
         self.reset()
 
+    @property
+    def _n_params(self) -> int:
+        """Return the number of fitted terms: the four of the module docstring, the damping."""
+        return 4 + (self.settings.damping_std > 0.0)
+
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """Prior mean and information (inverse variance, diagonal) of ``p``."""
         m, s = self.model, self.settings
         mis = s.mismatch_std * m.c / m.r
-        mean = np.array([m.kappa, 0.0, 0.0, 0.0])
-        info = 1.0 / np.array([s.prior_std, mis, mis, _LOAD_PRIOR_STD]) ** 2
-        return mean, info
+        mean = np.zeros(self._n_params)
+        mean[0] = m.kappa
+        std = [s.prior_std, mis, mis, _LOAD_PRIOR_STD]
+        if s.damping_std > 0.0:
+            std.append(2.0 * m.b * s.damping_std)
+        return mean, 1.0 / np.array(std) ** 2
 
     def reset(self) -> None:
         """Back to the model's kappa with no data (also after a gap in the samples)."""
@@ -141,13 +174,14 @@ class KappaEstimator:
         self.value = min(max(m.kappa, self.settings.kappa_min), self.settings.kappa_max)
         self.fit = float('nan')          # latest posterior mean of kappa (unbounded)
         self.std = float('inf')          # its posterior standard deviation
-        self.params = np.full(4, np.nan)  # [kappa, beta, gamma, tau_0] of the latest fit
+        n = self._n_params
+        self.params = np.full(n, np.nan)  # [kappa, beta, gamma, tau_0, ...] of the latest fit
         self.excited = False
         self.at_bound = False
         self._filt: tuple[float, ...] | None = None   # theta - theta_0, S theta, S, D, 1 filtered
         self._theta0 = 0.0
-        self._H = np.zeros((4, 4))       # forgetting sums of phi phi^T
-        self._g = np.zeros(4)            # ... of phi y
+        self._H = np.zeros((n, n))       # forgetting sums of phi phi^T
+        self._g = np.zeros(n)            # ... of phi y
         self._yy = 0.0                   # ... of y^2
         self._n = 0.0                    # ... of 1
         self._last_reading: tuple[float, float] | None = None
@@ -184,7 +218,12 @@ class KappaEstimator:
         one_f += a * (1.0 - one_f)
         self._filt = (rel_f, sth_f, S_f, D_f, one_f)
         th_f = rel_f + self._theta0 * one_f
-        phi = np.array([sth_f, S_f, D_f, one_f])
+        phi = [sth_f, S_f, D_f, one_f]
+        if s.damping_std > 0.0:
+            # the damping error's regressor; at rest the filtered velocity is encoder noise that
+            # y carries too (it would pull the fit towards -model.b), so it counts as 0 there
+            phi.append(thetadot_f if abs(thetadot_f) > _MOVING else 0.0)
+        phi = np.array(phi)
         y = m.c * D_f / m.r - 2.0 * m.k * th_f - 2.0 * m.b * thetadot_f
         w = math.exp(-self.Ts / s.memory_s)
         self._H = w * self._H + np.outer(phi, phi)
@@ -213,7 +252,7 @@ class KappaEstimator:
         p_ls = np.linalg.solve(H_reg, self._g)
         ss = max(self._yy - 2.0 * p_ls @ self._g + p_ls @ self._H @ p_ls, 0.0)
         n_eff = max(self._n * self.Ts / (2.0 * s.filter_s), 1.0)
-        var = max(ss / max(self._n - 4.0, 1.0), (_NOISE_FLOOR * m.c / m.r) ** 2)
+        var = max(ss / max(self._n - len(p_ls), 1.0), (_NOISE_FLOOR * m.c / m.r) ** 2)
         scale = n_eff / (self._n * var)              # weight of one (filtered) sample
         info = scale * self._H + np.diag(info0)
         cov = np.linalg.inv(info)
