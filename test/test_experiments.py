@@ -118,3 +118,22 @@ def test_stiffness_hold_on_a_stiffer_truth_reports_what_cannot_be_reached():
             for x in re.findall(r'not reachable .* holding the nearest, ([0-9.]+) N m/rad', w)]
     assert len(held) >= 2          # at the start, and once the kappa estimate moved
     assert held[-1] == pytest.approx(lo, rel=0.03)
+
+
+def test_composite_sine_from_a_stalling_publisher_as_well_as_with_a_trajectory():
+    """
+    Scalars from a publisher that stalls into bursts of 5-8: followed as well as a trajectory.
+
+    Offline, 70 s of composite_sine: within 1.3x of the trajectory preview's max error (issue 15's
+    target for scalars), far below the same stream held flat.
+    """
+    from scp_ros.experiments.profiles import StallingScalars
+
+    p = named_profile('composite_sine')
+    trajectory = run_profile(load_config(), p, duration=70.0).metrics
+    stalls = run_profile(load_config(), p, scalars=StallingScalars(0), duration=70.0).metrics
+    held = run_profile(load_config(overrides={'mpc.reference_prediction': False}), p,
+                       scalars=StallingScalars(0), duration=70.0).metrics
+    assert stalls['max_abs_error_deg'] <= 1.3 * trajectory['max_abs_error_deg']
+    assert held['max_abs_error_deg'] > 2.0 * stalls['max_abs_error_deg']
+    assert stalls['temperature_limit_violations'] == 0

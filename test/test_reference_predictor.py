@@ -78,8 +78,9 @@ def test_late_setpoints_are_retimed_or_dropped():
 
     Through the graph a setpoint may arrive a sample or a few late (a stalled publisher
     sends a burst). One whose value lies on the recent curve since the newest setpoint is put in
-    at that earlier time and the extrapolation carries on; one that is off it is held flat for a
-    sample and dropped when the next is back on the curve.
+    at that earlier time and the extrapolation carries on, the rest of a burst for the same time
+    one period apart after it; one that is off the curve is held flat for a sample and dropped
+    when the next is back on the curve.
     """
     p = _pred()
     rate = 0.02                               # rad/s: 0.8 mrad per sample, above the step
@@ -87,7 +88,8 @@ def test_late_setpoints_are_retimed_or_dropped():
         p.add(k * TS, rate * k * TS)
     for k in (30, 31, 32):                    # a burst: three samples' values, all timed at 33
         p.add(33 * TS, rate * k * TS)
-    assert p.retimed == 3 and p.steps == 0
+    assert p.retimed == 1 and p.bursts == 1 and p.steps == 0   # the first late, then a burst
+    assert list(p.times)[-3:] == pytest.approx([30 * TS, 31 * TS, 32 * TS])
     assert np.allclose(p.predict(33 * TS + HORIZON), rate * (33 * TS + HORIZON))
     p.add(33 * TS, rate * 33 * TS)
     p.add(34 * TS, rate * 34 * TS)
@@ -154,3 +156,83 @@ def test_without_time_setpoints_are_held():
     assert not c.predicting
     with pytest.raises(ValueError, match='time'):
         c.set_angle(0.1, float('nan'))
+
+
+def _composite(t):
+    """composite_sine's angle [rad]."""
+    return (math.radians(7.5) + math.radians(1.5) * np.sin(2 * math.pi * 0.02 * t)
+            + math.radians(1.0) * np.sin(2 * math.pi * 0.1 * t))
+
+
+def _preview_errors(stream, seconds=120.0):
+    """
+    Feed composite_sine through ``stream`` (None: one exactly timed scalar per sample).
+
+    Return the worst 0.8-s preview error [deg] at each sample after 20 s, the samples where
+    nothing arrived, and the predictor.
+    """
+    from scp_ros.experiments.profiles import StallingScalars
+    p = _pred()
+    stream = stream or StallingScalars(burst=(1, 1), between=(10**9, 10**9))
+    errors, quiet = [], []
+    for k in range(int(seconds / TS)):
+        t = k * TS
+        sent = stream.deliver(t, float(_composite(t)))
+        for tag, value in sent:
+            p.add(tag, value)
+        if t >= 20.0:
+            ahead = t + HORIZON[1:]
+            errors.append(math.degrees(np.max(np.abs(p.predict(ahead) - _composite(ahead)))))
+            quiet.append(not sent)
+    return np.array(errors), np.array(quiet), p
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_bursts_from_a_stalling_publisher_are_timed_not_taken_for_steps(seed):
+    """
+    A publisher that stalls and sends bursts of 5-8: each burst is timed as consecutive samples.
+
+    No burst is taken for a step (the earlier code took 1-6 of them for steps in these streams
+    and its preview missed by up to 0.87 deg); once a burst is in, the preview is as good as
+    with exact times, and through the stalls it keeps extrapolating (the bursts lengthen the
+    stale limit) within about twice that.
+    """
+    from scp_ros.experiments.profiles import StallingScalars
+    exact, _, _ = _preview_errors(None)
+    burst, quiet, p = _preview_errors(StallingScalars(seed))
+    assert p.bursts > 100 and p.steps == 0
+    assert np.max(burst[~quiet]) <= 1.05 * np.max(exact)
+    assert np.max(burst[quiet]) <= 2.5 * np.max(exact)
+    assert np.max(exact) < 0.05
+
+
+def test_a_step_inside_a_burst_is_never_overshot():
+    """A step among a burst's setpoints leaves a history the parabola misses: held flat."""
+    p = _pred()
+    for k in range(30):
+        p.add(k * TS, 0.02 * k * TS)
+    for value in (0.02 * 30 * TS, 0.02 * 31 * TS, 0.2, 0.2, 0.2):   # the step in a burst of 5
+        p.add(34 * TS, value)
+    assert p.bursts == 1
+    for k in range(35, 60):
+        ahead = p.predict(k * TS + HORIZON)
+        assert np.all(ahead <= 0.2 + 1e-12)
+        p.add(k * TS, 0.2)
+    assert np.allclose(p.predict(60 * TS + HORIZON), 0.2)
+
+
+def test_a_stream_that_stops_after_bursts_is_held_after_its_longest_stall():
+    """After bursts the stale limit is 1.25 times their longest gap, at most the history."""
+    from scp_ros.experiments.profiles import StallingScalars
+    p = _pred()
+    s = StallingScalars(0)
+    for k in range(200):
+        for tag, value in s.deliver(k * TS, 0.002 * k):
+            p.add(tag, value)
+    t_last = p.times[-1]
+    longest = max(gap for _, gap in p._stalls)
+    assert 5 * TS <= longest <= 8 * TS + 1e-9
+    assert p.stale_after(t_last) == pytest.approx(1.25 * longest)
+    assert p.predict(t_last + 1.25 * longest - 0.01) > p.values[-1]
+    assert p.predict(t_last + 1.25 * longest + 0.01) == p.values[-1]
+    assert p.stale_after(t_last + 10.0) == 0.2      # bursts forgotten after a quiet spell

@@ -19,6 +19,7 @@ import yaml
 from ..config.loader import load_config
 from ..config.spec import ParamError
 from ..experiments.plotting import plot_run
+from ..experiments.profiles import StallingScalars
 from ..experiments.runner import EXPERIMENTS, run_experiment
 
 PAPER_MAX_ERROR_DEG = {'stiffness_hold': 0.3, 'angle_steps': 0.5, 'composite_sine': 0.6}
@@ -58,12 +59,19 @@ def main(argv=None) -> int:
                     'between controller and rig')
     ap.add_argument('--as-scalars', action='store_true', help='angle setpoints as one scalar per '
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
+    ap.add_argument('--stalls', type=int, metavar='SEED',
+                    help='with --as-scalars: the scalars come from a publisher that stalls '
+                    '(bursts of 5-8 every 3-8 samples, timed at arrival; SEED picks the stalls)')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='override one parameter (YAML value), e.g. --set plant.kappa=5.0')
     ap.add_argument('--save-kappa', metavar='FILE',
                     help="write the last run's kappa estimate as a "
                     'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
+    if args.stalls is not None and not args.as_scalars:
+        print('experiment: --stalls needs --as-scalars (it models a scalar stream)',
+              file=sys.stderr)
+        return 2
     try:
         overrides = {}
         if args.no_tde:
@@ -99,7 +107,9 @@ def main(argv=None) -> int:
         print(f'running {name} ...', file=sys.stderr, flush=True)
         result = run_experiment(name, cfg, safety=args.safety, duration=args.duration,
                                 progress=True,
-                                scalars=args.as_scalars)
+                                scalars=(StallingScalars(args.stalls)
+                                         if args.as_scalars and args.stalls is not None
+                                         else args.as_scalars))
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         (folder / 'metrics.json').write_text(json.dumps(result['metrics'], indent=2))

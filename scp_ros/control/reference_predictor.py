@@ -12,7 +12,10 @@ extrapolation starts again from a flat hold whenever
 - a setpoint departs from what the history predicted by more than ``mpc.reference_step`` and
   the next one does too (a step: the jump itself is never extrapolated, so a step is never
   overshot by the preview; the first departing setpoint is already held flat),
-- the newest setpoint is older than ``mpc.reference_stale`` (the stream stopped: hold it),
+- the newest setpoint is older than ``mpc.reference_stale`` (the stream stopped: hold it), or,
+  for a stream whose bursts in the last ``_STALL_MEMORY_S`` filled longer gaps, older than
+  1.25 times the longest such gap (at most ``mpc.reference_history``): a publisher that stalls
+  and catches up is previewed through its stalls, not held flat in each,
 - the parabola misses a setpoint of its history by more than a quarter of that, or by more than
   5 % of the history's spread (a small step or a jerky, noisy stream inside the history),
 - or fewer than three setpoints are known.
@@ -20,7 +23,10 @@ extrapolation starts again from a flat hold whenever
 Setpoints that cross a graph may arrive late (a stalled publisher sends a burst; in lockstep
 the clock then says the wrong sample): one that lies on the recent parabola at an earlier time
 since the newest setpoint is put in at that time, and a single one off the curve is dropped
-when the next is back on it.
+when the next is back on it. Several for the same time are a burst, the backlog of a publisher
+that stalled: they are put in as consecutive samples one stream period apart, right after the
+setpoint before them or ending at their time, whichever the parabola fits better (no longer
+one value replacing the others, which a curve through the gap took for steps).
 
 With three or more points on a constant reference every coefficient is zero, so a held or
 stepped setpoint is previewed flat, exactly as without prediction.
@@ -47,6 +53,9 @@ PREDICTION = [
     Spec('mpc.reference_stale', float, 0.2, 'age of the newest setpoint beyond which the preview '
          'holds it flat', 's', POSITIVE, 60.0, dynamic=True),
 ]
+
+
+_STALL_MEMORY_S = 5.0    # s: how long a burst lengthens the stale limit
 
 
 class ReferencePredictor:
@@ -78,13 +87,20 @@ class ReferencePredictor:
         self.steps = 0
         self.outliers = 0
         self.retimed = 0
+        self.bursts = 0              # times for which more than one setpoint came
+        self._burst: list[float] = []    # the setpoints given for the newest time, oldest first
+        self._burst_tag = -math.inf      # that time [s]
+        self._burst_start = -math.inf    # time of the history's newest setpoint before them [s]
+        self._periods: deque[float] = deque(maxlen=25)   # recent gaps between times [s]
+        self._stalls: deque[tuple[float, float]] = deque()   # (time, gap [s]) of recent bursts
 
     def add(self, t: float, theta: float) -> None:
         """
         Add a setpoint ``theta`` [rad] for time ``t`` [s].
 
-        A second one for the newest time replaces it; a time before the newest restarts the history
-        (a clock jump).
+        A time before the newest restarts the history (a clock jump). More setpoints for the
+        newest time are a burst (:meth:`_add_to_burst`): a stalled publisher delivering its
+        backlog at once, oldest first.
 
         A setpoint off the parabola (by more than the fit tolerance ``step / 4``) that lies on it
         at an earlier time since the newest setpoint (at most ``history_s`` or ``stale_s`` back)
@@ -94,11 +110,11 @@ class ReferencePredictor:
         late through the graph) and is dropped.
         """
         t, theta = float(t), float(theta)
-        if self._departed is not None and t == self._departed[0]:
-            self._departed = None                     # replaced by a newer value for its time
-        elif self.times and t == self.times[-1] and self._departed is None:
-            self.times.pop()
-            self.values.pop()
+        if self._burst and t == self._burst_tag:
+            self._add_to_burst(theta)
+            return
+        if t > self._burst_tag:
+            self._periods.append(t - self._burst_tag)
         newest = self._departed[0] if self._departed is not None else (
             self.times[-1] if self.times else -np.inf)
         if t < newest:
@@ -107,11 +123,12 @@ class ReferencePredictor:
               and abs(theta - float(self._parabola(t))) > 0.25 * self.step
               and self._time_on_parabola(theta, t) is not None):
             self.retimed += 1                         # arrived late: its own time goes in
-            self._append(self._time_on_parabola(theta, t), theta)
+            self._append(self._time_on_parabola(theta, t), theta, tag=t)
             return
         elif self._fitted and abs(theta - float(self._parabola(t))) > self.step:
             if self._departed is None:
                 self._departed = (t, theta)
+                self._start_burst(t, theta)
                 return
             self.steps += 1                           # two in a row off the parabola: a step
             first = self._departed
@@ -123,7 +140,56 @@ class ReferencePredictor:
             self._departed = None
         self._append(t, theta)
 
-    def _append(self, t: float, theta: float) -> None:
+    def _start_burst(self, tag: float, theta: float) -> None:
+        """Note the first setpoint for a new time ``tag`` (and the history's newest before it)."""
+        self._burst_start = self.times[-1] if self.times else -math.inf
+        self._burst_tag = tag
+        self._burst = [theta]
+
+    def _add_to_burst(self, theta: float) -> None:
+        """
+        Add one more setpoint for the newest time: its burst is timed again as a whole.
+
+        The ``n`` setpoints given for one time ``t`` after the history's newest at ``t_0`` are
+        the values of ``n`` consecutive samples that a stalled publisher sent at once, one
+        stream period ``P`` apart (the shortest recent gap between times; at most ``(t - t_0) /
+        n``, so they fit in the gap). They go in either right after ``t_0`` (the publisher
+        catching up in order) or ending at ``t`` (its backlog was cut, or it is up to date),
+        whichever the parabola through the history fits better. So the parabola is fitted to
+        where the reference was, never to ``n`` values at one instant; a step among them leaves
+        a history the parabola misses, held flat. Without a setpoint before the burst the newest
+        replaces the others.
+        """
+        self._burst.append(theta)
+        self._departed = None
+        while self.times and self.times[-1] > self._burst_start:
+            self.times.pop()
+            self.values.pop()
+        if len(self._burst) == 2:
+            self.bursts += 1
+            self._stalls.append((self._burst_tag, self._burst_tag - self._burst_start))
+        if not self.times:
+            self._burst = self._burst[-1:]
+            self._append(self._burst_tag, theta, keep_burst=True)
+            return
+        t, t0, n = self._burst_tag, self._burst_start, len(self._burst)
+        period = min(self._periods) if self._periods else math.inf
+        spacing = min(period, (t - t0) / n)
+        ahead = [t0 + (i + 1) * spacing for i in range(n)]
+        back = [t - (n - 1 - i) * spacing for i in range(n)]
+        hist_t, hist_v = list(self.times), list(self.values)
+        times = min((ahead, back), key=lambda c: _parabola_fit(hist_t + c, hist_v + self._burst,
+                                                               self.history_s)[2])
+        for tt, v in zip(times[:-1], self._burst[:-1]):
+            self.times.append(tt)
+            self.values.append(v)
+        self._append(times[-1], self._burst[-1], keep_burst=True)
+
+    def _append(self, t: float, theta: float, keep_burst: bool = False,
+                tag: float | None = None) -> None:
+        """Put ``theta`` in at ``t`` (given for the time ``tag``, default ``t``) and refit."""
+        if not keep_burst:
+            self._start_burst(t if tag is None else tag, theta)
         self.times.append(t)
         self.values.append(theta)
         while self.times[-1] - self.times[0] > self.history_s:
@@ -164,19 +230,15 @@ class ReferencePredictor:
         self._coef = (0.0, 0.0)
         self._fitted = False
         self._departed = None
+        self._burst = []
 
     def _fit(self) -> None:
         self._coef = (0.0, 0.0)
         self._fitted = False
         if len(self.times) < 3:
             return
-        tau = np.asarray(self.times) - self.times[-1]
-        y = np.asarray(self.values) - self.values[-1]
-        # parabola through the newest point: y = v tau + h tau^2 (least squares on the rest)
-        A = np.column_stack([tau, tau * tau])
-        (v, h), *_ = np.linalg.lstsq(A, y, rcond=None)
-        miss = float(np.max(np.abs(A @ np.array([v, h]) - y)))
-        if miss > 0.25 * self.step or miss > 0.05 * float(np.ptp(y)):
+        v, h, miss = _parabola_fit(self.times, self.values, self.history_s)
+        if miss > 0.25 * self.step or miss > 0.05 * float(np.ptp(self.values)):
             return                      # not a smooth stream (a small step inside): hold flat
         self._fitted = True
         h_max = 0.5 * self.max_acceleration
@@ -187,6 +249,19 @@ class ReferencePredictor:
         v, h = self._coef
         tau = np.maximum(np.asarray(t, dtype=float) - self.times[-1], 0.0)
         return self.values[-1] + v * tau + h * tau * tau
+
+    def stale_after(self, t_last: float) -> float:
+        """
+        Return the age [s] of the newest setpoint beyond which the preview holds it.
+
+        ``stale_s``, or 1.25 times the longest gap a burst filled in the ``_STALL_MEMORY_S``
+        before ``t_last`` (at most ``history_s``): a stream that stalled and caught up lately is
+        expected to catch up again.
+        """
+        while self._stalls and self._stalls[0][0] < t_last - _STALL_MEMORY_S:
+            self._stalls.popleft()
+        longest = max((gap for _, gap in self._stalls), default=0.0)
+        return max(self.stale_s, min(1.25 * longest, self.history_s))
 
     def predict(self, times) -> np.ndarray | float:
         """
@@ -202,11 +277,30 @@ class ReferencePredictor:
         else:
             t_last, y_last = self.times[-1], self.values[-1]
         tau = np.maximum(np.asarray(times, dtype=float) - t_last, 0.0)
+        stale_s = self.stale_after(t_last)
         if np.ndim(times) == 0:
-            stale = float(tau) > self.stale_s
+            stale = float(tau) > stale_s
         else:
-            stale = tau.size > 0 and float(tau[0]) > self.stale_s
+            stale = tau.size > 0 and float(tau[0]) > stale_s
         if stale or self._departed is not None:
             return np.full(np.shape(times), y_last) if np.ndim(times) else y_last
         out = self._parabola(times)
         return out if np.ndim(times) else float(out)
+
+
+def _parabola_fit(times, values, history_s: float) -> tuple[float, float, float]:
+    """
+    Least-squares parabola through the newest of the last ``history_s`` s of setpoints.
+
+    Return ``(v, h, miss)``: ``y = y_newest + v tau + h tau^2`` with ``tau`` the time since the
+    newest [s], and the largest miss [rad] of a setpoint (0 with fewer than three).
+    """
+    tau = np.asarray(times, dtype=float) - times[-1]
+    keep = tau >= -history_s
+    tau = tau[keep]
+    y = np.asarray(values, dtype=float)[keep] - values[-1]
+    if tau.size < 3:
+        return 0.0, 0.0, 0.0
+    A = np.column_stack([tau, tau * tau])
+    (v, h), *_ = np.linalg.lstsq(A, y, rcond=None)
+    return float(v), float(h), float(np.max(np.abs(A @ np.array([v, h]) - y)))

@@ -202,6 +202,41 @@ def constant(angle: float, stiffness: float | None = None, temperature_offset: f
     )
 
 
+class StallingScalars:
+    """
+    Scalar setpoints from a publisher that stalls and then sends its backlog at once.
+
+    Each sample's value is queued; the publisher delivers its queue every sample for a random
+    ``between`` samples, then stalls for ``burst - 1`` samples and delivers the ``burst``
+    queued values together, all timed at the sample they arrive in (as a stalled ``setpoint``
+    process under load looks to the controller). Seeded: the same seed gives the same stalls.
+    """
+
+    def __init__(self, seed: int = 0, burst: tuple[int, int] = (5, 8),
+                 between: tuple[int, int] = (3, 8)):
+        self.burst, self.between = burst, between
+        self._rng = np.random.default_rng(seed)
+        self._queue: list[float] = []
+        self._regular_left = int(self._rng.integers(between[0], between[1] + 1))
+        self._stall_left = 0
+
+    def deliver(self, t: float, value: float) -> list[tuple[float, float]]:
+        """Queue this sample's ``value``; return the ``(time [s], value)`` pairs sent at ``t``."""
+        self._queue.append(float(value))
+        if self._stall_left > 0:
+            self._stall_left -= 1
+            if self._stall_left > 0:
+                return []
+        elif self._regular_left > 0:
+            self._regular_left -= 1
+        else:
+            self._stall_left = int(self._rng.integers(self.burst[0], self.burst[1] + 1)) - 1
+            self._regular_left = int(self._rng.integers(self.between[0], self.between[1] + 1))
+            return []
+        sent, self._queue = [(t, v) for v in self._queue], []
+        return sent
+
+
 def _signal(spec: Any, what: str, scale: float = 1.0):
     """
     Build a signal from a YAML value.

@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .metrics import compute_metrics, nearest_reachable_stiffness, RunLog
-from .profiles import named_profile, paper_disturbance, Profile
+from .profiles import named_profile, paper_disturbance, Profile, StallingScalars
 from ..config.loader import JointConfig
 from ..control.controller import JointController
 from ..hardware.bridge import SampleProcessor
@@ -44,9 +44,10 @@ class _ProfileSetpoints:
     """What the ``setpoint`` node would publish for a profile, applied to a controller."""
 
     def __init__(self, profile: Profile, controller: JointController, Ts: float,
-                 scalars: bool = False):
+                 scalars: bool | StallingScalars = False):
         self.profile = profile
-        self.scalars = scalars   # the angle as one scalar per sample (setpoint --as-scalars)
+        # the angle as one scalar per sample (setpoint --as-scalars), or from a stalling stream
+        self.scalars = scalars
         self.controller = controller
         self.Ts = Ts
         self.n_preview = controller.N + 1
@@ -54,7 +55,10 @@ class _ProfileSetpoints:
 
     def apply(self, t: float) -> str | None:
         p, c = self.profile, self.controller
-        if self.scalars:
+        if isinstance(self.scalars, StallingScalars):
+            for tag, value in self.scalars.deliver(t, float(p.angle(t))):
+                c.set_angle(value, tag)
+        elif self.scalars:
             c.set_angle(float(p.angle(t)), t)
         else:
             times = t + self.Ts * np.arange(self.n_preview)
@@ -84,11 +88,13 @@ def make_safety(config: JointConfig):
 
 def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable | None = None,
                 safety: Any = None, duration: float | None = None, progress: bool = False,
-                label: str | None = None, scalars: bool = False) -> RunResult:
+                label: str | None = None, scalars: bool | StallingScalars = False
+                ) -> RunResult:
     """
     Run ``profile`` in closed loop on the simulated rig (the graph's data path, see module doc).
 
-    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview.
+    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview (a
+    :class:`StallingScalars`: as that stream delivers them).
     """
     rig = SimulatedRig(config)
     processor = SampleProcessor.from_values(config.values)
@@ -151,7 +157,7 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
 
 def run_experiment(name: str, config: JointConfig, *, safety: bool = False,
                    duration: float | None = None, progress: bool = False,
-                   scalars: bool = False) -> dict:
+                   scalars: bool | StallingScalars = False) -> dict:
     """
     Run one named experiment; return ``{'metrics': ..., 'runs': {label: RunResult}}``.
 
