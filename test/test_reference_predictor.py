@@ -206,6 +206,21 @@ def test_bursts_from_a_stalling_publisher_are_timed_not_taken_for_steps(seed):
     assert np.max(exact) < 0.05
 
 
+def test_a_later_sample_timed_by_a_clock_that_had_not_advanced_is_left_out():
+    """Two setpoints for one time, the second a sample ahead of the curve: the first is kept."""
+    p = _pred()
+    rate = 0.02
+    for k in range(30):
+        p.add(k * TS, rate * k * TS)
+    p.add(30 * TS, rate * 30 * TS)
+    p.add(30 * TS, rate * 31 * TS)            # sample 31's value, timed 30
+    assert p.bursts == 1 and list(p.values)[-1] == rate * 30 * TS
+    assert np.allclose(p.predict(30 * TS + HORIZON), rate * (30 * TS + HORIZON))
+    p.add(32 * TS, rate * 32 * TS)
+    assert p.steps == 0
+    assert np.allclose(p.predict(32 * TS + HORIZON), rate * (32 * TS + HORIZON))
+
+
 def test_a_step_inside_a_burst_is_never_overshot():
     """A step among a burst's setpoints leaves a history the parabola misses: held flat."""
     p = _pred()

@@ -153,12 +153,14 @@ class ReferencePredictor:
         The ``n`` setpoints given for one time ``t`` after the history's newest at ``t_0`` are
         the values of ``n`` consecutive samples that a stalled publisher sent at once, one
         stream period ``P`` apart (the shortest recent gap between times; at most ``(t - t_0) /
-        n``, so they fit in the gap). They go in either right after ``t_0`` (the publisher
-        catching up in order) or ending at ``t`` (its backlog was cut, or it is up to date),
-        whichever the parabola through the history fits better. So the parabola is fitted to
-        where the reference was, never to ``n`` values at one instant; a step among them leaves
-        a history the parabola misses, held flat. Without a setpoint before the burst the newest
-        replaces the others.
+        n``, so they fit in the gap). They go in right after ``t_0`` (the publisher catching up
+        in order) or ending at ``t`` (its backlog was cut, or it is up to date), or only the
+        first goes in, at ``t`` (the others are of later samples, timed by a clock that had not
+        advanced yet): the first of these the parabola through the history fits within its
+        tolerance, else the one it fits best. So the parabola is fitted to where the reference
+        was, never to ``n`` values at one instant; a step among them leaves a history the
+        parabola misses, held flat. Without a setpoint before the burst the newest replaces the
+        others.
         """
         self._burst.append(theta)
         self._departed = None
@@ -175,15 +177,18 @@ class ReferencePredictor:
         t, t0, n = self._burst_tag, self._burst_start, len(self._burst)
         period = min(self._periods) if self._periods else math.inf
         spacing = min(period, (t - t0) / n)
-        ahead = [t0 + (i + 1) * spacing for i in range(n)]
-        back = [t - (n - 1 - i) * spacing for i in range(n)]
+        candidates = ((tuple(t0 + (i + 1) * spacing for i in range(n)), tuple(self._burst)),
+                      (tuple(t - (n - 1 - i) * spacing for i in range(n)), tuple(self._burst)),
+                      ((t,), (self._burst[0],)))
         hist_t, hist_v = list(self.times), list(self.values)
-        times = min((ahead, back), key=lambda c: _parabola_fit(hist_t + c, hist_v + self._burst,
-                                                               self.history_s)[2])
-        for tt, v in zip(times[:-1], self._burst[:-1]):
+        misses = [_parabola_fit(hist_t + list(c[0]), hist_v + list(c[1]), self.history_s)[2]
+                  for c in candidates]
+        fits = [i for i, miss in enumerate(misses) if miss <= 0.25 * self.step]
+        times, values = candidates[fits[0] if fits else int(np.argmin(misses))]
+        for tt, v in zip(times[:-1], values[:-1]):
             self.times.append(tt)
             self.values.append(v)
-        self._append(times[-1], self._burst[-1], keep_burst=True)
+        self._append(times[-1], values[-1], keep_burst=True)
 
     def _append(self, t: float, theta: float, keep_burst: bool = False,
                 tag: float | None = None) -> None:
