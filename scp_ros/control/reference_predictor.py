@@ -25,8 +25,9 @@ the clock then says the wrong sample): one that lies on the recent parabola at a
 since the newest setpoint is put in at that time, and a single one off the curve is dropped
 when the next is back on it. Several for the same time are a burst, the backlog of a publisher
 that stalled: they are put in as consecutive samples one stream period apart, right after the
-setpoint before them or ending at their time, whichever the parabola fits better (no longer
-one value replacing the others, which a curve through the gap took for steps).
+setpoint before them or ending at their time, or only the first of them (later samples timed
+by a lockstep clock that had not advanced), whichever the parabola fits (no longer one value
+replacing the others, which a curve through the gap took for steps).
 
 With three or more points on a constant reference every coefficient is zero, so a held or
 stepped setpoint is previewed flat, exactly as without prediction.
@@ -113,7 +114,7 @@ class ReferencePredictor:
         if self._burst and t == self._burst_tag:
             self._add_to_burst(theta)
             return
-        if t > self._burst_tag:
+        if math.isfinite(self._burst_tag) and t > self._burst_tag:
             self._periods.append(t - self._burst_tag)
         newest = self._departed[0] if self._departed is not None else (
             self.times[-1] if self.times else -np.inf)
