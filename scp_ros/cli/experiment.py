@@ -29,17 +29,20 @@ def _row(name: str, m: dict) -> str:
     st = m['solve_time_ms']
     stiff = m['stiffness_error_pct']
     stiff_s = f'{stiff:6.2f}' if stiff is not None else '   n/a'
+    unreach = m.get('stiffness_infeasible_pct')
+    unreach_s = f'{unreach:7.2f}' if unreach is not None else '    n/a'
     paper = PAPER_MAX_ERROR_DEG.get(name)
     paper_s = f'{paper:5.2f}' if paper is not None else '    -'
     return (f'{name:26s} {m["max_abs_error_deg"]:8.3f} {paper_s} {m["rms_error_deg"]:8.3f} '
             f'{m["max_temperature_c"]:7.2f} {m["temperature_limit_violations"]:5d} {stiff_s} '
+            f'{unreach_s} '
             f'{st["median"]:7.3f} {st["p99"]:7.3f} {st["max"]:7.3f} '
             f'{m.get("fallback_count", 0):4d}')
 
 
 HEADER = (f'{"run":26s} {"max[deg]":>8s} {"paper":>5s} {"rms[deg]":>8s} {"Tmax[C]":>7s} '
-          f'{"viol":>5s} {"K_err%":>6s} {"med[ms]":>7s} {"p99[ms]":>7s} {"max[ms]":>7s} '
-          f'{"fb":>4s}')
+          f'{"viol":>5s} {"K_err%":>6s} {"unreach":>7s} {"med[ms]":>7s} {"p99[ms]":>7s} '
+          f'{"max[ms]":>7s} {"fb":>4s}')
 
 
 def main(argv=None) -> int:
