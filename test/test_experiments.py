@@ -80,6 +80,11 @@ def test_cli_refuses_bad_solver(capsys):
     assert 'mpc.solver' in capsys.readouterr().err
 
 
+def test_cli_refuses_stalls_without_scalars(capsys):
+    assert main(['composite_sine', '--stalls', '0']) == 2
+    assert '--as-scalars' in capsys.readouterr().err
+
+
 def test_stiffness_hold_commands_are_the_paper_offsets_as_the_model_stiffness():
     """stiffness_hold commands N m/rad: the paper's T_s 5/10/15 degC at 5 deg as the model's."""
     from scp_ros.control import model as mdl
