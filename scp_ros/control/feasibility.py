@@ -78,6 +78,25 @@ def clamp_temperature_offset(limited: ModelParams, theta: float,
                  f'{limited.T_max:.1f} degC; clamped to {T_c:.3g} degC')
 
 
+def sum_clamp_warning(model: ModelParams, kappa: float, s: float, bounds: tuple[float, float],
+                      held: float, command: float) -> str:
+    """
+    Say that the sum target ``s`` [degC] was clamped to ``held`` within ``bounds`` [degC].
+
+    In the setpoint's units too: the stiffness ``command`` [N m/rad] is not reachable; the
+    range the joint holds here and the stiffness held, with stiffening ``kappa`` [N/(m degC)].
+    """
+    lo, hi = bounds
+    m = model.replace(kappa=kappa)
+    k_lo, k_hi, k_held = (mdl.joint_stiffness(m, x) for x in (lo, hi, held))
+    return (f'temperature-sum target {s:.2f} degC is outside what the bundles can hold at the '
+            f'previewed angle ([{lo:.2f}, {hi:.2f}] degC, with the estimated load); clamped to '
+            f'{held:.2f} degC: the stiffness command {command:.4g} N m/rad is not reachable (with '
+            f'kappa {kappa:.3g} N/(m degC) the joint holds [{k_lo:.4g}, {k_hi:.4g}] N m/rad '
+            f'here); holding the nearest, {k_held:.4g} N m/rad (repeats on a new command or '
+            'kappa, at most every 10 s)')
+
+
 class SumLimits:
     """The temperature sums [degC] the bundles can hold at previewed angles, with the load."""
 

@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from .metrics import compute_metrics, RunLog, tde_ablation_metrics
-from .profiles import named_profile, paper_disturbance, Profile
+from .profiles import named_profile, paper_disturbance, Profile, StallingScalars
 from ..config.loader import JointConfig
 from ..control.controller import JointController
 from ..control.controller_state import step_state
@@ -49,11 +49,12 @@ class ProfileSetpoints:
     The profile on the sample grid over ``length`` s and one horizon more, as the node's
     ``setpoint/trajectory`` carries it: the angle as a trajectory and T_s / stiffness as a
     schedule. With ``scalars`` (``setpoint --as-scalars``) the angle goes in as one scalar setpoint
-    per sample instead (:meth:`apply`); the schedule stays.
+    per sample instead (:meth:`apply`), or as a :class:`StallingScalars` stream delivers them;
+    the schedule stays.
     """
 
     def __init__(self, profile: Profile, controller: JointController, Ts: float, length: float,
-                 scalars: bool = False):
+                 scalars: bool | StallingScalars = False):
         self.profile = profile
         self.controller = controller
         self.scalars = scalars
@@ -69,17 +70,21 @@ class ProfileSetpoints:
 
     def apply(self, t: float) -> None:
         """Give the controller the setpoints of the sample at ``t`` [s] (scalars only)."""
-        if self.scalars:
+        if isinstance(self.scalars, StallingScalars):
+            for tag, value in self.scalars.deliver(t, float(self.profile.angle(t))):
+                self.controller.set_angle(value, tag)
+        elif self.scalars:
             self.controller.set_angle(float(self.profile.angle(t)), t)
 
 
 def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable | None = None,
                 duration: float | None = None, progress: bool = False, label: str | None = None,
-                scalars: bool = False) -> RunResult:
+                scalars: bool | StallingScalars = False) -> RunResult:
     """
     Run ``profile`` in closed loop on the simulated rig (the graph's data path, see module doc).
 
-    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview.
+    ``scalars``: the angle goes in as one scalar setpoint per sample instead of a preview (a
+    :class:`StallingScalars`: as that stream delivers them).
     """
     rig = SimulatedRig(config)
     processor = SampleProcessor.from_values(config.values)
@@ -115,12 +120,12 @@ def run_profile(config: JointConfig, profile: Profile, *, disturbance: Callable 
             print(f'  {name}: {100 * (k + 1) // n:3d}% (t = {t:.0f} s)', file=sys.stderr,
                   flush=True)
     log = RunLog.from_rows(truth_rows, state_rows, config.values, name=name, profile=profile,
-                           duty=duty_log)
+                           duty=duty_log, plant=config.plant)
     return RunResult(log, compute_metrics(log), warnings)
 
 
 def run_experiment(name: str, config: JointConfig, *, duration: float | None = None,
-                   progress: bool = False, scalars: bool = False) -> dict:
+                   progress: bool = False, scalars: bool | StallingScalars = False) -> dict:
     """
     Run one named experiment; return ``{'metrics': ..., 'runs': {label: RunResult}}``.
 
