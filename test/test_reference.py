@@ -125,8 +125,8 @@ def test_runner_hands_the_profile_over_as_the_setpoint_node_publishes_it():
     ProfileSetpoints(profile, c, TS, 30.0)
     times = 12.0 + OFFSETS
     np.testing.assert_allclose(c.reference.window(12.0), profile.angle(times), atol=1e-12)
-    assert c.reference.schedule.kind == 'temperature_offset'
-    assert c.reference.schedule.at(12.0) == pytest.approx(float(profile.temperature_offset(12.0)))
+    assert c.reference.schedule.kind == 'stiffness'
+    assert c.reference.schedule.at(12.0) == pytest.approx(float(profile.stiffness(12.0)))
     s = _controller()
     scalars = ProfileSetpoints(profile, s, TS, 30.0, scalars=True)
     scalars.apply(12.0)

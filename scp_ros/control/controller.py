@@ -29,7 +29,8 @@ import numpy as np
 
 from . import model as mdl, setpoints
 from .estimator_bounds import observer_bound, tde_bounds
-from .feasibility import first_move_bounds, kappa_headroom, MarginLimits, SumLimits
+from .feasibility import (first_move_bounds, kappa_headroom, MarginLimits, sum_clamp_warning,
+                          SumLimits)
 from .joint_sample import JointSample
 from .kappa_estimator import KAPPA, KappaEstimator, KappaSettings
 from .model import MODEL, ModelParams
@@ -40,7 +41,7 @@ from .setpoints import Trajectory
 from .sum_target import SumTarget
 from .tde import TimeDelayEstimator
 from .temperature_observer import TemperatureObserver
-from .warning_throttle import WarningThrottle
+from .warning_throttle import ClampWarningThrottle, WarningThrottle
 from ..config.spec import check_against, COMMON, defaults_of
 from ..layouts import Schedule
 
@@ -101,7 +102,7 @@ class JointController:
         self._lb0 = np.zeros(2 * self.N)
         self._ub0 = np.full(2 * self.N, self.p_max)
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
-                           'sum': WarningThrottle(10.0)}
+                           'sum': ClampWarningThrottle(10.0, 0.05)}
         self.fallback_count = 0
         self.step_count = 0
         self.invalid_count = 0
@@ -366,7 +367,8 @@ class JointController:
         It is at least the temperature difference the angle needs (with the estimated load when
         ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
         kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. Warns when the next
-        sample's target starts being clamped (at most every 10 s).
+        sample's target starts being clamped, in N m/rad too, and again while it stays clamped
+        on a new stiffness command or a 5 % kappa change (at most every 10 s).
         """
         v = self.values
         s = self.sum_target(theta_ref)
@@ -384,9 +386,11 @@ class JointController:
                                float(v['mpc.kappa_sum_headroom']))
         clipped = np.minimum(np.maximum(s, lo), hi)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
-        if is_clamped and not self._sum_clamped and self._throttles['sum'].due(t):
-            warnings.append(f'temperature-sum target {s[0]:.2f} degC is outside what the bundles '
-                            f'can hold at the previewed angle ([{lo[0]:.2f}, {hi[0]:.2f}] degC, '
-                            f'with the estimated load); clamped to {clipped[0]:.2f} degC')
+        if is_clamped:
+            k_cmd = self.target.stiffness_command(theta_ref[0])
+            if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, self.kappa):
+                warnings.append(sum_clamp_warning(self.model, self.kappa, float(s[0]),
+                                                  (float(lo[0]), float(hi[0])),
+                                                  float(clipped[0]), k_cmd))
         self._sum_clamped = is_clamped
         return clipped

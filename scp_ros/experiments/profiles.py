@@ -109,10 +109,25 @@ class Profile:
                 if b - margin_s > a + self.settle_s]
 
 
+#: stiffness_hold's joint stiffness commands [N m/rad]: the paper's T_s 5, 10, 15 degC at 5 deg
+#: converted with the default model, ``r^2 (2 k + kappa (K |theta_d| + T_s))`` (r 0.025 m, k 319
+#: N/m, kappa 3 N/(m degC), K 200 degC/rad), to 0.1 mN m/rad.
+STIFFNESS_HOLD_COMMANDS = (0.4408, 0.4502, 0.4596)
+
+
 def stiffness_hold() -> Profile:
-    """Fig. 8: hold 5 deg while T_s steps 5 -> 10 -> 15 degC every 60 s (180 s)."""
+    """
+    Fig. 8: hold 5 deg while the joint stiffness steps every 60 s (180 s).
+
+    The commands are :data:`STIFFNESS_HOLD_COMMANDS` (the paper's T_s steps 5 -> 10 -> 15 degC
+    as the default model's stiffness). With the 10 g tip weight at 5 deg the truth can hold
+    0.424-0.471 N m/rad at ``plant.kappa`` 1.5, 0.451-0.539 at 3 and 0.492-0.621 at 5 (bundles
+    within 79 degC, :func:`scp_ros.experiments.metrics.reachable_stiffness`): no command is
+    reachable on both the softest and the stiffest of these, and the metrics report the
+    unreachable part.
+    """
     return Profile('stiffness_hold', 180.0, Constant(5 * DEG),
-                   temperature_offset=Steps((0.0, 60.0, 120.0), (5.0, 10.0, 15.0)), settle_s=20.0)
+                   stiffness=Steps((0.0, 60.0, 120.0), STIFFNESS_HOLD_COMMANDS), settle_s=20.0)
 
 
 def angle_steps() -> Profile:
@@ -177,6 +192,41 @@ def constant(angle: float, stiffness: float | None = None, temperature_offset: f
         stiffness=None if stiffness is None else Constant(stiffness),
         temperature_offset=None if temperature_offset is None else Constant(temperature_offset),
     )
+
+
+class StallingScalars:
+    """
+    Scalar setpoints from a publisher that stalls and then sends its backlog at once.
+
+    Each sample's value is queued; the publisher delivers its queue every sample for a random
+    ``between`` samples, then stalls for ``burst - 1`` samples and delivers the ``burst``
+    queued values together, all timed at the sample they arrive in (as a stalled ``setpoint``
+    process under load looks to the controller). Seeded: the same seed gives the same stalls.
+    """
+
+    def __init__(self, seed: int = 0, burst: tuple[int, int] = (5, 8),
+                 between: tuple[int, int] = (3, 8)):
+        self.burst, self.between = burst, between
+        self._rng = np.random.default_rng(seed)
+        self._queue: list[float] = []
+        self._regular_left = int(self._rng.integers(between[0], between[1] + 1))
+        self._stall_left = 0
+
+    def deliver(self, t: float, value: float) -> list[tuple[float, float]]:
+        """Queue this sample's ``value``; return the ``(time [s], value)`` pairs sent at ``t``."""
+        self._queue.append(float(value))
+        if self._stall_left > 0:
+            self._stall_left -= 1
+            if self._stall_left > 0:
+                return []
+        elif self._regular_left > 0:
+            self._regular_left -= 1
+        else:
+            self._stall_left = int(self._rng.integers(self.burst[0], self.burst[1] + 1)) - 1
+            self._regular_left = int(self._rng.integers(self.between[0], self.between[1] + 1))
+            return []
+        sent, self._queue = [(t, v) for v in self._queue], []
+        return sent
 
 
 def _signal(spec: Any, what: str, scale: float = 1.0):
