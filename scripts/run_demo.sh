@@ -22,6 +22,11 @@ print(f"{'hottest bundle [degC]':26s}{m['max_temperature_c']:10.2f}{80.0:9.1f}{'
 print(f"{'samples above T_max':26s}{m['temperature_limit_violations']:10d}{0:9d}")
 print(f"{'stiffness error [%]':26s}{m['stiffness_error_pct']:10.2f}")
 print(f"{'solve time median [ms]':26s}{m['solve_time_ms']['median']:10.3f}")
+print(f"{'samples recorded':26s}{m['samples']:10d}{m['samples'] + m['samples_missing']:9d}")
+if m['samples_missing']:
+    print(f"INCOMPLETE: the bag misses {m['samples_missing']} samples (the recorder fell behind); "
+          'the figures above cover only the recorded ones', file=sys.stderr)
+    sys.exit(1)
 PY
 echo "Figure:  $SCP_ROS_ROOT/results/composite_sine/composite_sine.png"
 echo "Bag:     $SCP_ROS_ROOT/results/composite_sine/run (split run_N.mcap files + metadata.yaml; ros2 bag info, Foxglove, PlotJuggler)"

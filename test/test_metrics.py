@@ -141,3 +141,11 @@ def test_nearest_reachable_is_the_command_inside_the_range_and_nan_beyond_the_an
     near = nearest_reachable_stiffness(plant, [theta] * 3, [mid, 0.1, 10.0], 54.0)
     np.testing.assert_allclose(near, [mid, float(lo), float(hi)])
     assert np.isnan(reachable_stiffness(plant, math.radians(40.0), 54.0)[0])
+
+
+def test_missing_samples_counts_the_gaps_of_a_recording_that_fell_behind():
+    from scp_ros.experiments.metrics import missing_samples
+    t = 0.04 * np.arange(100)
+    assert missing_samples(t) == 0
+    assert missing_samples(np.delete(t, [5, 6, 7, 50])) == 4
+    assert missing_samples(t[:1]) == 0

@@ -21,7 +21,7 @@ import sys
 
 
 from ..config.schema import defaults
-from ..experiments.metrics import compute_metrics, RunLog, tde_ablation_metrics
+from ..experiments.metrics import compute_metrics, missing_samples, RunLog, tde_ablation_metrics
 from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
                                     ProfileError)
 from ..layouts import ControllerState, GroundTruth, LayoutError
@@ -116,6 +116,12 @@ def main(argv=None) -> int:
         metrics = tde_ablation_metrics(metrics, _write_run(without, out))
     (out / 'metrics.json').write_text(json.dumps(metrics, indent=2))
     print(json.dumps(metrics, indent=2))
+    for run in (log, without):
+        gap = None if run is None else missing_samples(run.t)
+        if gap:
+            print(f'plot: WARNING: {run.name}: the bag misses {gap} of {gap + run.t.size} samples '
+                  '(the recorder fell behind?); the metrics cover only the recorded ones',
+                  file=sys.stderr)
     print(f'plot: {out / "metrics.json"}, {out / (log.name + ".png")}', file=sys.stderr)
     return 0
 

@@ -217,6 +217,20 @@ def _stiffness_metrics(log: RunLog, mask: np.ndarray) -> dict:
     return out
 
 
+def missing_samples(t: np.ndarray) -> int:
+    """
+    Return how many sample times are missing between the first and the last of ``t`` [s].
+
+    The period is the shortest step between two samples; a recording that fell behind (a bag
+    whose recorder could not keep up) has gaps of several periods.
+    """
+    steps = np.diff(np.asarray(t, dtype=float))
+    steps = steps[steps > 0.0]
+    if not steps.size:
+        return 0
+    return int(round((t[-1] - t[0]) / float(np.min(steps)))) + 1 - int(len(t))
+
+
 def compute_metrics(log: RunLog) -> dict:
     """Compute the keys of issue 3's metrics.json for one run."""
     mask = log.window_mask()
@@ -240,6 +254,8 @@ def compute_metrics(log: RunLog) -> dict:
         'seed': int(log.seed),
         'duration_s': float(log.t[-1] - log.t[0] + dt) if log.t.size else 0.0,
         'fallback_count': int(log.fallback_count),
+        'samples': int(log.t.size),
+        'samples_missing': missing_samples(log.t),
         **({'kappa_final': float(log.kappa[-1])}
            if log.kappa is not None and log.kappa.size else {}),
     }
