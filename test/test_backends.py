@@ -26,6 +26,7 @@ import pytest
 
 from scp_ros.cli.plot import read_bag
 from scp_ros.experiments.metrics import RunLog
+from scp_ros.layouts import GroundTruth
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAINS = range(1, 10)
@@ -60,7 +61,7 @@ def assert_own_graph_only(folder: Path) -> None:
     (``firmware.hold_timeout``) before the host's answer.
     """
     topics, values = read_bag(folder / 'run')
-    t = np.array([m.data[0] for m in topics['sim/ground_truth']])
+    t = GroundTruth.columns([m.data for m in topics['sim/ground_truth']])['t']
     steps = np.round(np.diff(t) * values['sample_rate']).astype(int)
     assert np.all(steps == 1), \
         f'sim/ground_truth stamps out of sequence: {t[1:][steps != 1][:5]} ...'
@@ -91,6 +92,8 @@ def run(tmp_path: Path, backend: str, domain: int, name: str = 'composite_sine',
             RunLog.load_npz(folder / f'{name}.npz'))
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_serial_backend_matches_topic_backend(tmp_path, domain):
     m_topic, log_topic = run(tmp_path, 'topic', domain)
     m_serial, log_serial = run(tmp_path, 'serial', domain)
@@ -100,6 +103,9 @@ def test_serial_backend_matches_topic_backend(tmp_path, domain):
     assert m_serial['temperature_limit_violations'] == 0
 
 
+@pytest.mark.ros
+@pytest.mark.firmware
+@pytest.mark.slow
 def test_firmware_backend_matches_topic_backend_on_angle_steps(tmp_path, domain):
     """
     Run 40 s of angle_steps (the first settle window and a T_s step) on both backends.

@@ -1,8 +1,8 @@
 """
 ``experiment NAME``: run the paper's experiments offline on the simulated rig.
 
-The rig is the truth plant, DAQ, bridge core and controller; each experiment writes
-metrics.json and a paper-style figure and prints a table.
+The rig is the truth plant, DAQ, bridge core, controller and the bridge's safety layer (as in
+the graph); each experiment writes metrics.json and a paper-style figure and prints a table.
 
     experiment all --out results            # the four experiments, default config, seed 0
     experiment composite_sine --seed 3 --solver osqp_direct
@@ -19,6 +19,7 @@ import yaml
 from ..config.loader import load_config
 from ..config.spec import ParamError
 from ..experiments.plotting import plot_run
+from ..experiments.profiles import StallingScalars
 from ..experiments.runner import EXPERIMENTS, run_experiment
 
 PAPER_MAX_ERROR_DEG = {'stiffness_hold': 0.3, 'angle_steps': 0.5, 'composite_sine': 0.6}
@@ -28,17 +29,20 @@ def _row(name: str, m: dict) -> str:
     st = m['solve_time_ms']
     stiff = m['stiffness_error_pct']
     stiff_s = f'{stiff:6.2f}' if stiff is not None else '   n/a'
+    unreach = m.get('stiffness_infeasible_pct')
+    unreach_s = f'{unreach:7.2f}' if unreach is not None else '    n/a'
     paper = PAPER_MAX_ERROR_DEG.get(name)
     paper_s = f'{paper:5.2f}' if paper is not None else '    -'
     return (f'{name:26s} {m["max_abs_error_deg"]:8.3f} {paper_s} {m["rms_error_deg"]:8.3f} '
             f'{m["max_temperature_c"]:7.2f} {m["temperature_limit_violations"]:5d} {stiff_s} '
+            f'{unreach_s} '
             f'{st["median"]:7.3f} {st["p99"]:7.3f} {st["max"]:7.3f} '
             f'{m.get("fallback_count", 0):4d}')
 
 
 HEADER = (f'{"run":26s} {"max[deg]":>8s} {"paper":>5s} {"rms[deg]":>8s} {"Tmax[C]":>7s} '
-          f'{"viol":>5s} {"K_err%":>6s} {"med[ms]":>7s} {"p99[ms]":>7s} {"max[ms]":>7s} '
-          f'{"fb":>4s}')
+          f'{"viol":>5s} {"K_err%":>6s} {"unreach":>7s} {"med[ms]":>7s} {"p99[ms]":>7s} '
+          f'{"max[ms]":>7s} {"fb":>4s}')
 
 
 def main(argv=None) -> int:
@@ -53,17 +57,21 @@ def main(argv=None) -> int:
     ap.add_argument('--out', default='results', help='output directory (DIR/NAME/...)')
     ap.add_argument('--duration', type=float,
                     help='cut each run to this many seconds (quick checks)')
-    ap.add_argument('--safety', action='store_true',
-                    help='put the bridge safety layer (scp_ros.safety) '
-                    'between controller and rig')
     ap.add_argument('--as-scalars', action='store_true', help='angle setpoints as one scalar per '
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
+    ap.add_argument('--stalls', type=int, metavar='SEED',
+                    help='with --as-scalars: the scalars come from a publisher that stalls '
+                    '(bursts of 5-8 every 3-8 samples, timed at arrival; SEED picks the stalls)')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                     help='override one parameter (YAML value), e.g. --set plant.kappa=5.0')
     ap.add_argument('--save-kappa', metavar='FILE',
                     help="write the last run's kappa estimate as a "
                     'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
+    if args.stalls is not None and not args.as_scalars:
+        print('experiment: --stalls needs --as-scalars (it models a scalar stream)',
+              file=sys.stderr)
+        return 2
     try:
         overrides = {}
         if args.no_tde:
@@ -81,13 +89,6 @@ def main(argv=None) -> int:
     except ParamError as exc:
         print(f'experiment: {exc}', file=sys.stderr)
         return 2
-    if args.safety:
-        try:
-            import scp_ros.safety  # noqa: F401
-        except ImportError:
-            print('experiment: --safety needs scp_ros.safety, which this tree does not have',
-                  file=sys.stderr)
-            return 2
     names = EXPERIMENTS if args.name == 'all' else (args.name,)
     if args.no_tde and 'tde_ablation' in names:
         print('experiment: note: tde_ablation runs with and without TDE regardless of --no-tde',
@@ -97,9 +98,10 @@ def main(argv=None) -> int:
     last_kappa = None
     for name in names:
         print(f'running {name} ...', file=sys.stderr, flush=True)
-        result = run_experiment(name, cfg, safety=args.safety, duration=args.duration,
-                                progress=True,
-                                scalars=args.as_scalars)
+        result = run_experiment(name, cfg, duration=args.duration, progress=True,
+                                scalars=(StallingScalars(args.stalls)
+                                         if args.as_scalars and args.stalls is not None
+                                         else args.as_scalars))
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         (folder / 'metrics.json').write_text(json.dumps(result['metrics'], indent=2))

@@ -16,8 +16,9 @@ import numpy as np
 
 from ..config.loader import load_config
 from ..config.spec import ParamError
-from ..control.model import angle_from_temperature_difference
+from ..control.model import angle_from_temperature_difference, max_duty
 from ..hardware.bridge import SampleProcessor
+from ..layouts import GroundTruth
 from ..sim.rig import SimulatedRig
 
 
@@ -34,13 +35,13 @@ def run(config_path: str | None, duration: float, out: Path) -> dict:
     m = cfg.model
     rig = SimulatedRig(cfg)
     proc = SampleProcessor.from_values(cfg.values)
-    duty_max = min(1.0, m.P_max * m.R / m.V_supply**2)
+    duty_max = max_duty(m)
     rows = []
     for _ in range(int(round(duration / rig.Ts))):
         s = proc.process(rig.frame())
-        truth = rig.ground_truth()
+        truth = GroundTruth.from_array(rig.ground_truth())
         duty = duty_profile(s.t, duty_max)
-        rows.append([s.t, s.theta, s.thetadot, s.T1, s.T2, truth[1], truth[3], truth[4], *duty])
+        rows.append([s.t, s.theta, s.thetadot, s.T1, s.T2, truth.theta, truth.T1, truth.T2, *duty])
         rig.apply(duty)
     data = np.array(rows)
     out.mkdir(parents=True, exist_ok=True)

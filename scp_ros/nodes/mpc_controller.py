@@ -4,9 +4,9 @@
 A sample is a ``joint_states`` message plus both temperatures with the same header stamp (any
 arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest ones are
 used. Each step publishes exactly one ``pwm_cmd`` and one ``controller/state``. Setpoints:
-``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64)
-and ``setpoint/trajectory`` (preview; an extra column ``<joint>/temperature_offset`` or
-``<joint>/stiffness`` carries a time-tagged schedule so lockstep runs repeat). Stale sensor data
+``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64),
+``setpoint/trajectory`` (the angle's preview) and ``setpoint/schedule`` (a time-tagged stiffness or
+T_s schedule, :class:`scp_ros.layouts.Schedule`, so lockstep runs repeat). Stale sensor data
 gives zero heating and ERROR diagnostics until fresh data returns. Dynamic ``mpc.*`` parameters
 can be changed with ``ros2 param set``.
 
@@ -30,15 +30,18 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .diagnostics import (diagnostic_status, ERROR, OK, PacedDiagnostics, publish_diagnostics,
                           ReadyReporter, WARN)
+from .messages import schedule_from_message
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import ManagedNode
-from ..control.controller import JointController, STATUS_CODES
+from .step_timing import StepTiming
+from ..control.controller import JointController
+from ..control.controller_state import step_state, zero_heating_state
+from ..control.controller_status import status_values
 from ..control.joint_sample import JointSample
 from ..control.sample_clock import SampleClock
-
-MAX_ANGLE = math.pi  # rad: a setpoint beyond half a turn is a mistake, not a target
-SCHEDULE_KINDS = ('temperature_offset', 'stiffness')
+from ..control.sample_pairing import SamplePairing
+from ..layouts import ControllerState, Duties, SCHEDULE_QUANTITIES, SCHEDULE_TOPIC
 
 
 def _ns(stamp) -> int:
@@ -65,34 +68,24 @@ class MpcController(ManagedNode):
         self.Ts = 1.0 / v['sample_rate']
         self.sim_time = self.get_parameter('use_sim_time').value
         self.joint_name = v['joint_name']
-        self.temps: list[dict[int, float]] = [{}, {}]   # stamp ns -> degC, newest few
-        self.newest_temp: list[tuple[int, float] | None] = [None, None]
-        # stamp ns, theta, thetadot, rx
-        self.pending: tuple[int, float, float, float] | None = None
+        self.pairing = SamplePairing()     # holds the newest sample: (theta, thetadot, rx)
         self.last_joint_rx = None
-        self.newest_joint_ns = 0       # stamp of the newest joint_states sample [ns]
+        self.newest_joint_ns: int | None = None    # stamp of the newest joint_states sample [ns]
         self.last_step_end = None
-        self.last_t: float | None = None   # s, stamp of the newest joint_states sample
         self.estimator_resets = (0, 0)
         self.sample_clock = SampleClock(self.Ts, v['mpc_controller.max_sample_gap'])
-        # The newest trajectory (absolute times [s], angles [rad]); each step hands the controller
-        # its horizon window of it, exactly as the offline runner does.
-        self.trajectory: tuple[np.ndarray, np.ndarray] | None = None
-        self.preview_steps = np.zeros(1)
-        self.schedule: tuple[str, np.ndarray, np.ndarray] | None = None
-        self.schedule_value = None
         self.have_setpoint = False
         self.last_scalar: dict[str, float] = {}
         self.counters = {'steps': 0, 'deadline_misses': 0, 'unpaired_samples': 0,
                          'stale_zero_commands': 0, 'rejected_setpoints': 0, 'invalid_samples': 0,
                          'fallbacks': 0, 'time_jumps': 0, 'other_joint_messages': 0,
                          'inactive_samples': 0}
-        self.last = {'status': 'waiting for samples', 'solve_time_s': 0.0, 'max_solve_time_s': 0.0,
-                     'step_time_s': 0.0, 'max_step_time_s': 0.0}
+        self.last = {'status': 'waiting for samples'}
+        self.timing = StepTiming()
         self.error = ''
         self.stale = False
-        self.pub_cmd = self.create_publisher(Float64MultiArray, 'pwm_cmd', STREAM_PUB_QOS)
-        self.pub_state = self.create_publisher(Float64MultiArray, 'controller/state',
+        self.pub_cmd = self.create_publisher(Float64MultiArray, Duties.TOPIC, STREAM_PUB_QOS)
+        self.pub_state = self.create_publisher(Float64MultiArray, ControllerState.TOPIC,
                                                STREAM_PUB_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.joint_sub = StreamSubscription(self, JointState, 'joint_states', self._on_joint)
@@ -106,6 +99,8 @@ class MpcController(ManagedNode):
                                  lambda m: self._on_scalar('temperature_offset', m.data),
                                  COMMAND_QOS)
         self.create_subscription(JointTrajectory, 'setpoint/trajectory', self._on_trajectory,
+                                 COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, SCHEDULE_TOPIC, self._on_schedule,
                                  COMMAND_QOS)
         self.subs_in = [self.joint_sub, *self.temp_subs]
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -126,8 +121,6 @@ class MpcController(ManagedNode):
         v = self.params.values
         self.controller = JointController(v)
         self._warm_up(v)
-        self.preview_steps = self.Ts * np.arange(self.controller.N + 1)
-        self.trajectory = self.schedule = self.schedule_value = None
         self.have_setpoint = False
 
     def cleanup(self) -> None:
@@ -165,16 +158,15 @@ class MpcController(ManagedNode):
         if self._unconfigured('setpoint/angle'):
             return
         theta = msg.data
-        if not math.isfinite(theta) or abs(theta) > MAX_ANGLE:
-            self._reject(f'setpoint/angle {theta!r} rad rejected (must be finite, |angle| <= pi); '
-                         'previous setpoint kept')
-            return
         # its time lets the controller extrapolate a stream (mpc.reference_prediction): the
         # sample it belongs to, i.e. the newest joint_states stamp, or the clock if that is later
         # (in lockstep the clock may not advance between two setpoints; samples do)
-        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns) * 1e-9
-        self.controller.set_angle(theta, t)
-        self.trajectory = None
+        t = max(self.get_clock().now().nanoseconds, self.newest_joint_ns or 0) * 1e-9
+        try:
+            self.controller.set_angle(theta, t)
+        except ValueError as exc:
+            self._reject(f'setpoint/angle rejected: {exc}; previous setpoint kept')
+            return
         self.have_setpoint = True
         if self.last_scalar.get('angle') != theta:      # repeated setpoints are not news
             self.get_logger().info(f'angle setpoint {math.degrees(theta):.3f} deg')
@@ -183,28 +175,18 @@ class MpcController(ManagedNode):
     def _on_scalar(self, kind: str, value: float) -> None:
         if self._unconfigured(f'setpoint/{kind}'):
             return
-        try:
-            warning = self._apply_schedule_value(kind, value)
+        try:   # a scalar replaces the trajectory's schedule
+            warning = (self.controller.set_stiffness(value) if kind == 'stiffness'
+                       else self.controller.set_temperature_offset(value))
         except ValueError as exc:
             self._reject(f'setpoint/{kind} {value!r} rejected: {exc}; previous setpoint kept')
             return
-        self.schedule = None   # a scalar replaces the trajectory's schedule
+        if warning:
+            self.get_logger().warn(warning, throttle_duration_sec=5.0)
         if self.last_scalar.get(kind) != value:
             self.get_logger().info(f'{kind} setpoint {value:g}'
                                    + (f' ({warning})' if warning else ''))
         self.last_scalar[kind] = value
-
-    def _apply_schedule_value(self, kind: str, value: float) -> str | None:
-        if kind == 'stiffness':
-            warning = self.controller.set_stiffness(value)
-        else:
-            if not math.isfinite(value):
-                raise ValueError('not a finite number')
-            warning = self.controller.set_temperature_offset(value)
-        self.schedule_value = (kind, value)
-        if warning:
-            self.get_logger().warn(warning, throttle_duration_sec=5.0)
-        return warning
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if self._unconfigured('setpoint/trajectory'):
@@ -225,52 +207,34 @@ class MpcController(ManagedNode):
                 raise ValueError(f'every point needs {len(names)} positions')
             if not np.all(np.isfinite(times)):
                 raise ValueError('non-finite times')
-            if np.any(np.diff(times) <= 0.0):
-                raise ValueError('time_from_start must be strictly increasing')
-            schedule = None
-            for kind in SCHEDULE_KINDS:
-                name = f'{self.joint_name}/{kind}'
-                if name in names:
-                    values = cols[:, names.index(name)]
-                    if not np.all(np.isfinite(values)):
-                        raise ValueError(f"non-finite values in column '{name}'")
-                    if kind == 'stiffness':
-                        if not np.all(values > 0.0):
-                            raise ValueError(f"column '{name}' must be positive [N m/rad], got "
-                                             f'{float(np.min(values))!r}')
-                        if self.controller.model.kappa == 0.0:
-                            raise ValueError(f"column '{name}': model.kappa is 0, stiffness is "
-                                             'not set by the temperature sum')
-                    schedule = (kind, times, values)
+            schedules = [n for n in names
+                         if n in {f'{self.joint_name}/{k}' for k in SCHEDULE_QUANTITIES}]
+            if schedules:
+                raise ValueError(f'column {schedules[0]!r}: a stiffness or T_s schedule goes on '
+                                 f'{SCHEDULE_TOPIC}, not in the trajectory')
             angles = cols[:, names.index(self.joint_name)]
             if not np.all(np.isfinite(angles)):
                 raise ValueError(f"non-finite positions in column '{self.joint_name}'")
-            if np.any(np.abs(angles) > MAX_ANGLE):
-                raise ValueError('positions beyond +-pi rad')
+            # checked (times increasing, angles within +-pi); each step takes its horizon's
+            # window of it, exactly as the offline runner does
+            self.controller.set_trajectory(times, angles)
         except ValueError as exc:
             self._reject(f'setpoint/trajectory rejected: {exc}; previous setpoint kept')
             return
-        self.trajectory = (times, angles)
-        if schedule is not None:
-            self.schedule = schedule
         self.have_setpoint = True
+
+    def _on_schedule(self, msg: Float64MultiArray) -> None:
+        if self._unconfigured(SCHEDULE_TOPIC):
+            return
+        try:
+            self.controller.set_schedule(schedule_from_message(msg))
+        except ValueError as exc:   # a LayoutError is one
+            self._reject(f'{exc}; schedule rejected, previous setpoint kept')
 
     # -- samples -------------------------------------------------------------------------------
     def _on_temperature(self, i: int, msg: Temperature) -> None:
-        ns = _ns(msg.header.stamp)
-        buf = self.temps[i]
-        newest = self.newest_temp[i]
-        if newest is not None and ns <= newest[0]:
-            # one stream from one publisher arrives in order: its clock restarted (a device
-            # reboot) or a second source publishes; what the buffer holds is of another clock
-            buf.clear()
-            self.newest_temp[i] = None
-        buf[ns] = msg.temperature
-        if len(buf) > 20:
-            del buf[min(buf)]
-        if self.newest_temp[i] is None or ns >= self.newest_temp[i][0]:
-            self.newest_temp[i] = (ns, msg.temperature)
-        if self.pending is not None and all(self.pending[0] in b for b in self.temps):
+        self.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
+        if self.pairing.ready():
             self._step_pending()
 
     def _on_joint(self, msg: JointState) -> None:
@@ -283,8 +247,8 @@ class MpcController(ManagedNode):
             return
         rx = time.monotonic()
         self.last_joint_rx = rx
-        if self.pending is not None:          # the previous sample never got its temperatures
-            self._step_pending(paired=False)
+        if self.pairing.pending is not None:    # the previous one never got its temperatures
+            self._step_pending()
         try:
             idx = names.index(self.joint_name)
             theta, thetadot = float(msg.position[idx]), float(msg.velocity[idx])
@@ -298,10 +262,9 @@ class MpcController(ManagedNode):
         jump = self.sample_clock.check(ns * 1e-9)
         if jump is not None:
             self._time_jump(jump, ns)
-        self.last_t = ns * 1e-9
-        self.pending = (ns, theta, thetadot, rx)
+        self.pairing.hold(ns, (theta, thetadot, rx))
         self.newest_joint_ns = ns   # after a time jump too: the stamp the next setpoints belong to
-        if all(self.pending[0] in b for b in self.temps):
+        if self.pairing.ready():
             self._step_pending()
         else:
             self.pairing_timer.reset()
@@ -313,59 +276,29 @@ class MpcController(ManagedNode):
         Temperatures stamped after this sample (the old clock) are dropped, the estimators reset.
         """
         self.counters['time_jumps'] += 1
-        for i, buf in enumerate(self.temps):
-            for stamp in [s for s in buf if s > ns]:
-                del buf[stamp]
-            if self.newest_temp[i] is not None and self.newest_temp[i][0] > ns:
-                self.newest_temp[i] = None
+        self.pairing.drop_after(ns)
         self.controller.reset()
         self.error = f'joint_states {why}: pairing buffers and estimators reset'
         self.get_logger().warn(self.error, throttle_duration_sec=1.0)
 
     def _pairing_expired(self) -> None:
         self.pairing_timer.cancel()
-        if self.pending is not None:
-            self._step_pending(paired=False)
+        if self.pairing.pending is not None:
+            self._step_pending()
 
-    def _step_pending(self, paired: bool = True) -> None:
-        ns, theta, thetadot, rx = self.pending
-        self.pending = None
+    def _step_pending(self) -> None:
+        ns, (theta, thetadot, rx), T1, T2, paired, stale_temps = self.pairing.take(
+            self.params['mpc_controller.sensor_timeout'])
         self.pairing_timer.cancel()
         t = ns * 1e-9
-        if paired:
-            T1, T2 = self.temps[0][ns], self.temps[1][ns]
-            stale_temps = False
-        else:
+        if not paired:
             self.counters['unpaired_samples'] += 1
-            newest = self.newest_temp
-            if newest[0] is None or newest[1] is None:
-                T1 = T2 = float('nan')
-                stale_temps = True
-            else:
-                T1, T2 = newest[0][1], newest[1][1]
-                age = t - min(newest[0][0], newest[1][0]) * 1e-9
-                stale_temps = age > self.params['mpc_controller.sensor_timeout']
-        if self.trajectory is not None:
-            times = t + self.preview_steps
-            self.controller.set_trajectory(times, np.interp(times, *self.trajectory),
-                                           validate=False)
-        if self.schedule is not None:
-            kind, times, values = self.schedule
-            value = float(np.interp(t, times, values))
-            if self.schedule_value != (kind, value):
-                try:
-                    self._apply_schedule_value(kind, value)
-                except ValueError as exc:
-                    self.schedule = None
-                    self._reject(f'setpoint/trajectory {kind} {value!r} at t = {t:.3f} s '
-                                 f'rejected: {exc}; schedule dropped, previous setpoint kept')
         if stale_temps:
             self.stale = True
             self.error = ('temperatures missing or older than '
                           f"{self.params['mpc_controller.sensor_timeout']} s: zero heating")
             self.get_logger().error(self.error, throttle_duration_sec=1.0)
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
             self.counters['stale_zero_commands'] += 1
         else:
             if self.stale:
@@ -380,37 +313,31 @@ class MpcController(ManagedNode):
                 self.error = (f'estimate beyond what the physics allows at t = {t:.3f} s: TDE '
                               f'reset {resets[0]}x, observer restarted {resets[1]}x so far (see '
                               f'the log)')
-            self._publish(t, res.duty, res.power, res.theta_reference, res.temperature_sum_target,
-                          res.stiffness_command, res.solve_time_s, res.status)
-            self.last['solve_time_s'] = res.solve_time_s
-            self.last['max_solve_time_s'] = max(self.last['max_solve_time_s'], res.solve_time_s)
+            self._publish(res.duty, res.status, step_state(t, res, self.controller))
+            self.timing.solved(res.solve_time_s)
             if res.status == 'fallback':
                 self.counters['fallbacks'] += 1
             if res.status == 'invalid_input':
                 self.counters['invalid_samples'] += 1
         self.counters['steps'] += 1
-        end = time.monotonic()
-        self.last_step_end = end
-        step_time = end - rx
-        self.last['step_time_s'] = step_time
-        self.last['max_step_time_s'] = max(self.last['max_step_time_s'], step_time)
-        if step_time > self.params['mpc_controller.deadline_fraction'] * self.Ts:
+        self.last_step_end = time.monotonic()
+        if self.timing.stepped(self.last_step_end - rx,
+                               self.params['mpc_controller.deadline_fraction'] * self.Ts):
             self.counters['deadline_misses'] += 1
         self.diagnostics.after_sample()
 
-    def _publish(self, t, duty, power, theta_ref, sum_target, stiffness_cmd, solve_time,
-                 status) -> None:
+    def _publish(self, duty, status: str, state: ControllerState) -> None:
+        """Publish ``pwm_cmd`` and then ``controller/state`` of one step (status its name)."""
         self.last['status'] = status
         # the command first: it is what the loop waits for
-        self.msg_cmd.data = [float(duty[0]), float(duty[1])]
+        self.msg_cmd.data = Duties(float(duty[0]), float(duty[1])).to_array()
         self.pub_cmd.publish(self.msg_cmd)
-        c = self.controller
-        self.msg_state.data = [float(t), float(theta_ref), float(sum_target), float(stiffness_cmd),
-                               float(power[0]), float(power[1]), float(solve_time),
-                               float(STATUS_CODES[status]), float(c.kappa),
-                               float(c.kappa_estimator.std), float(c.kappa_estimator.excited),
-                               float(c.predicting)]
+        self.msg_state.data = state.to_array()
         self.pub_state.publish(self.msg_state)
+
+    def _publish_zero(self, t: float) -> None:
+        """Publish zero heating for time ``t`` [s] (nothing trusted to control with)."""
+        self._publish(np.zeros(2), 'invalid_input', zero_heating_state(t, self.controller))
 
     def _check_stale(self) -> None:
         """
@@ -419,7 +346,7 @@ class MpcController(ManagedNode):
         Wall clock only: in sim time a lockstep plant holds still until answered (its own timeout
         covers a dead loop), and an extra command would answer the wrong sample.
         """
-        if (self.sim_time or self.last_joint_rx is None or self.pending is not None
+        if (self.sim_time or self.last_joint_rx is None or self.pairing.pending is not None
                 or not self.active):
             return
         since = max(self.last_joint_rx, self.last_step_end or 0.0)
@@ -431,8 +358,7 @@ class MpcController(ManagedNode):
             self.stale = True
             self.counters['stale_zero_commands'] += 1
             t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
             self.last_step_end = time.monotonic()
 
     def ready(self) -> bool:
@@ -456,18 +382,10 @@ class MpcController(ManagedNode):
         else:
             level, message = OK, f"last step: {self.last['status']}"
         level, message = self.guard_status(*self.lifecycle_status(level, message))
-        values = {'lifecycle_state': self.lifecycle_state,
-                  'solver': ctl.solver if ctl else '', 'solver_status': self.last['status'],
-                  'solve_time_s': f"{self.last['solve_time_s']:.6f}",
-                  'max_solve_time_s': f"{self.last['max_solve_time_s']:.6f}",
-                  'step_time_s': f"{self.last['step_time_s']:.6f}",
-                  'max_step_time_s': f"{self.last['max_step_time_s']:.6f}",
-                  'sensor_watchdog': 'tripped' if self.stale else 'ok',
-                  'fallback_count': ctl.fallback_count if ctl else 0,
-                  'tde_resets': ctl.tde_resets if ctl else 0,
-                  'observer_resets': ctl.observer_resets if ctl else 0,
+        values = {'lifecycle_state': self.lifecycle_state, 'solver_status': self.last['status'],
+                  **self.timing.values(), 'sensor_watchdog': 'tripped' if self.stale else 'ok',
                   'have_setpoint': self.have_setpoint, 'ready': self.ready(), **c,
-                  **self.guard_values(), **self._estimate_diagnostics()}
+                  **self.guard_values(), **status_values(ctl)}
         publish_diagnostics(self, self.pub_diag, [diagnostic_status(self, level, message, values)])
 
     def fault_output(self) -> None:
@@ -477,35 +395,18 @@ class MpcController(ManagedNode):
         Called after an exception or a lifecycle deactivate/cleanup; the estimators' last pair
         was never completed.
         """
-        self.pending = None
+        self.pairing.pending = None
         self.pairing_timer.cancel()
         if self.controller is not None:
             self.controller.reset()
-        t = self.last_t if self.last_t is not None else self.get_clock().now().nanoseconds * 1e-9
-        self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                      0.0, 'invalid_input')
-
-    def _estimate_diagnostics(self) -> dict:
-        """
-        Return the kappa estimate and scalar-setpoint prediction.
-
-        With them goes the line that keeps the estimate.
-        """
-        c = self.controller
-        e = c.kappa_estimator
-        return {'kappa_estimation': bool(self.params['mpc.kappa_estimation']),
-                'kappa': f'{c.kappa:.4f}', 'kappa_fit': f'{e.fit:.4f}',
-                'kappa_std': f'{e.std:.4f}',
-                'kappa_excited': e.excited, 'kappa_at_bound': e.at_bound,
-                'kappa_keep': f'model.kappa: {c.kappa:.4f}  (in the params file for the next run)',
-                'reference_prediction': c.predicting, 'reference_steps': c.predictor.steps}
+        ns = self.newest_joint_ns
+        self._publish_zero((self.get_clock().now().nanoseconds if ns is None else ns) * 1e-9)
 
     def safe_stop(self) -> None:
         """Zero heating as the last command."""
         try:
             t = self.get_clock().now().nanoseconds * 1e-9
-            self._publish(t, np.zeros(2), np.zeros(2), float('nan'), float('nan'), float('nan'),
-                          0.0, 'invalid_input')
+            self._publish_zero(t)
         except Exception:  # noqa: BLE001 - context may already be gone
             pass
 
