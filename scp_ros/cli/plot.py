@@ -25,7 +25,7 @@ import sys
 
 
 from ..config.schema import defaults, for_joint
-from ..experiments.metrics import compute_metrics, RunLog, tde_ablation_metrics
+from ..experiments.metrics import compute_metrics, missing_samples, RunLog, tde_ablation_metrics
 from ..experiments.profiles import (named_profile, PAPER_EXPERIMENTS, profile_from_yaml,
                                     ProfileError)
 from ..layouts import ControllerState, GroundTruth, LayoutError, unpack_rows
@@ -159,12 +159,19 @@ def main(argv=None) -> int:
         where = out if len(logs) == 1 else out / joint   # a multi-joint bag: a folder per joint
         where.mkdir(parents=True, exist_ok=True)
         metrics = _write_run(log, where)
+        other = None
         if without is not None:
             other = without[joint]
             other.name = f'{log.name}_without_tde'
             metrics = tde_ablation_metrics(metrics, _write_run(other, where))
         (where / 'metrics.json').write_text(json.dumps(metrics, indent=2))
         print(json.dumps(metrics, indent=2))
+        for run in (log, other):
+            gap = None if run is None else missing_samples(run.t)
+            if gap:
+                print(f'plot: WARNING: {run.name}: the bag misses {gap} of {gap + run.t.size} '
+                      'samples (the recorder fell behind?); the metrics cover only the recorded '
+                      'ones', file=sys.stderr)
         print(f'plot: {where / "metrics.json"}, {where / (log.name + ".png")}', file=sys.stderr)
     return 0
 

@@ -6,10 +6,11 @@ It is the safety layer's own evidence that each IR reading still follows its bun
 The monitor keeps an independent thermal model of each bundle, ``C dT' = g P - lambda dT``,
 driven by the power the safety layer actually let through, with every parameter known only to
 within a tolerance box (``C_th``, ``lambda`` and ``R`` each ``+-tol``; extra convective cooling
-``lambda beta dT`` on top). Interval arithmetic over that box gives, from any past reading (an
-*anchor*), the lowest and the highest temperature the bundle can have now, and through the
-sensor's lag (anything from 0 to ``lag_max``) the range a healthy reading can take. These checks
-run on every sample, each on plain floats:
+``lambda beta dT`` on top; the room within ``T_amb_tolerance``). Interval arithmetic over that box
+(:class:`~scp_ros.safety.thermal_box.ThermalBox`) gives, from any past reading (an *anchor*), the
+lowest and the highest temperature the bundle can have now, and through the sensor's lag
+(anything from 0 to ``lag_max``) the range a healthy reading can take. These checks run on every
+sample:
 
 * **envelope**: from a sliding set of anchors up to ``window`` s old, the reading must stay
   inside the propagated range widened by the IR noise, on two consecutive samples. It catches a
@@ -27,11 +28,16 @@ run on every sample, each on plain floats:
   the encoder angle must match the change the readings predict through the mechanical model,
   ``theta = c (dT2 - dT1) r / K`` with ``K = r^2 (2 k + kappa (dT1 + dT2))``, within the gain
   tolerance, a bundle mismatch bound and ``angle_tolerance``. Differences cancel a constant load
-  torque; this is the evidence independent of the thermal parameters (it starts
-  ``ANGLE_SETTLE`` s after a start or reset, once the arm has settled under its load).
-* **steady gain** (narrows the envelope): :class:`GainIdentifier` finds each bundle's
-  ``g / lambda`` from the energy balance of its trusted history (a rig held hot for a while:
-  to ~1 %); the envelope's rates then also obey it.
+  torque; this is the evidence independent of the thermal parameters
+  (:class:`~scp_ros.safety.angle_check.AngleCheck`).
+* **identified envelope**: :class:`~scp_ros.safety.gain_identifier.GainIdentifier` finds each
+  bundle's steady gain ``g / lambda`` (per ambient error and convection it has not ruled out)
+  from the energy balance of its trusted history (a rig held hot for a while: to a few %), then
+  its time constant from its own transients;
+  :class:`~scp_ros.safety.identified_envelope.IdentifiedEnvelope` steps those models with
+  consistent parameters from the same anchors, so a reading that does not move as the
+  identified bundle must (a lag, a slow drift down at high power) leaves it within seconds, and
+  its :meth:`power_ceiling` holds the power meanwhile.
 * the **bound** used by the safety layer's cap while a reading is :meth:`suspect` (it repeats
   the one before, or drops by more than two sigmas): the highest temperature the bundle can
   reach after the next sample, propagated from a reading ``bound_samples`` samples old (older
@@ -42,252 +48,17 @@ Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
-from typing import Any, Mapping
 
-
-@dataclass(frozen=True)
-class MonitorConfig:
-    """Everything the monitor assumes (the safety layer builds it from ``safety.*``)."""
-
-    Ts: float                  # s, sample period
-    C_th: float                # J/degC
-    lam: float                 # W/degC
-    T_amb: float               # degC
-    T_amb_tolerance: float     # degC, how well the ambient is known
-    tolerance: float           # relative, on C_th, lambda and R
-    convection_beta: float     # 1/degC, extra cooling allowed on top of lambda (1 + tol)
-    noise: float               # degC, IR noise sigma bound
-    noise_k: float             # allowance in sigmas
-    lag_max: float             # s, the slowest lag a healthy sensor has
-    sensor_lag: float          # s, the lag the bound corrects the anchor reading for
-    window: float              # s, oldest envelope anchor
-    anchor_spacing: float      # s between envelope anchors
-    stuck_samples: int
-    stuck_band: float          # degC
-    idle_band: float           # degC
-    bound_samples: int
-    # mechanical model for the angle check
-    c: float
-    k: float
-    r: float
-    kappa: float
-    mech_tau: float            # s, b/k: theta follows the temperature difference with this lag
-    mech_tolerance: float      # relative, on c, k and kappa
-    bundle_mismatch: float     # relative, c of one bundle against the other
-    angle_tolerance: float     # rad
-    angle_window: float        # s
-    twin_tolerance: float      # relative: two bundles under the same power rise alike
-    twin_min_rise: float       # degC: the twin check compares rises from this size on
-
-    @classmethod
-    def from_values(cls, v: Mapping[str, Any]) -> 'MonitorConfig':
-        return cls(
-            Ts=1.0 / v['sample_rate'], C_th=v['safety.C_th'], lam=v['safety.lambda'],
-            T_amb=v['safety.T_amb'], T_amb_tolerance=v['safety.T_amb_tolerance'],
-            tolerance=v['safety.model_tolerance'],
-            convection_beta=v['safety.convection_beta'], noise=v['safety.ir_noise'],
-            noise_k=v['safety.noise_k'], lag_max=v['safety.sensor_lag_max'],
-            sensor_lag=v['safety.sensor_lag'],
-            window=v['safety.envelope_window'], anchor_spacing=v['safety.anchor_spacing'],
-            stuck_samples=v['safety.stuck_samples'], stuck_band=v['safety.stuck_band'],
-            idle_band=v['safety.idle_band'], bound_samples=v['safety.bound_samples'],
-            c=v['model.c'], k=v['model.k'], r=v['model.r'], kappa=v['model.kappa'],
-            mech_tau=v['model.b'] / v['model.k'], mech_tolerance=v['safety.angle_gain_tolerance'],
-            bundle_mismatch=v['safety.bundle_mismatch'],
-            angle_tolerance=math.radians(v['safety.angle_tolerance']),
-            angle_window=v['safety.angle_window'], twin_tolerance=v['safety.twin_tolerance'],
-            twin_min_rise=v['safety.twin_min_rise'])
+from .angle_check import AngleCheck
+from .gain_identifier import GainIdentifier
+from .heat_identifier import HeatIdentifier
+from .identified_envelope import IdentifiedEnvelope
+from .monitor_config import MonitorConfig
+from .thermal_box import ThermalBox
 
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
-ANGLE_SETTLE = 3.0    # s after a start or reset before the angle check takes its first anchor
-IDENT_STEP = 1.0      # s between the checkpoints of the steady-gain identification
-IDENT_MIN = 5.0       # s, shortest span it compares
-IDENT_SPAN = 60.0     # s, longest span it compares
-IDENT_END = 15        # readings averaged at each end of a span
-IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
-
-
-class ThermalBox:
-    """Fastest and slowest temperature rate over the tolerance box (interval arithmetic)."""
-
-    def __init__(self, cfg: MonitorConfig):
-        tol = cfg.tolerance
-        self.Ts = cfg.Ts
-        self.g_lo, self.g_hi = 1.0 / (1.0 + tol), 1.0 / (1.0 - tol)   # true/model power (R)
-        self.lam_lo, self.lam_hi = cfg.lam * (1.0 - tol), cfg.lam * (1.0 + tol)
-        self.C_lo, self.C_hi = cfg.C_th * (1.0 - tol), cfg.C_th * (1.0 + tol)
-        self.beta = cfg.convection_beta
-
-        self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
-        self.T_amb_tolerance = cfg.T_amb_tolerance
-
-    def _offset(self, P: float, gain: tuple[float, ...]) -> float:
-        """
-        Return what an ambient off by ``T_amb_tolerance`` changes in ``tau dT'`` [degC].
-
-        With an identified ``gain`` it is absorbed at the mean power of the spans it came from,
-        ``gain[4:6]``, and shows as ``offset (P / P_mean - 1)`` away from it.
-        """
-        return self.T_amb_tolerance * max(abs(P / gain[4] - 1.0), abs(P / gain[5] - 1.0))
-
-    def rate_hi(self, P: float, dT: float, gain: tuple[float, ...] | None = None) -> float:
-        """
-        Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
-
-        ``P`` in model W; with an identified ``gain`` of :class:`GainIdentifier`, only the rigs
-        with that steady gain.
-        """
-        num = P * self.g_hi - (self.lam_lo * dT if dT >= 0.0 else self.lam_hi * dT)
-        rate = num / (self.C_lo if num > 0.0 else self.C_hi)
-        if gain is not None:
-            # tau dT' = K P - dT (1 + b dT), with K's interval linear in b: its ends b = 0, beta
-            n = max(gain[1] * P - dT, gain[3] * P - dT * (1.0 + self.beta * dT))
-            n += self._offset(P, gain)
-            rate = min(rate, n / (self.tau_lo if n > 0.0 else self.tau_hi))
-        return rate
-
-    def rate_lo(self, P: float, dT: float, gain: tuple[float, ...] | None = None) -> float:
-        """Lowest dT' [degC/s] (fastest cooling, slowest heating)."""
-        lam = self.lam_hi * (1.0 + self.beta * dT) if dT >= 0.0 else self.lam_lo
-        num = P * self.g_lo - lam * dT
-        rate = num / (self.C_hi if num > 0.0 else self.C_lo)
-        if gain is not None:
-            n = min(gain[0] * P - dT, gain[2] * P - dT * (1.0 + self.beta * dT))
-            n -= self._offset(P, gain)
-            rate = max(rate, n / (self.tau_hi if n > 0.0 else self.tau_lo))
-        return rate
-
-    def cap_power(self, dT_hi: float, dT_limit: float) -> float:
-        """Largest model power after which the highest rise stays at or below ``dT_limit``."""
-        headroom = (dT_limit - dT_hi) / self.Ts
-        if headroom <= 0.0:
-            # the bound is at or above the limit: at most the power under which it cannot rise
-            return max(0.0, self.lam_lo * dT_hi / self.g_hi)
-        return (self.C_lo * headroom + self.lam_lo * dT_hi) / self.g_hi
-
-
-class GainIdentifier:
-    """
-    Identify one bundle's steady gain ``K = g / lambda`` [degC per model W] online.
-
-    From its trusted history, by the energy balance between two checkpoints (every
-    ``IDENT_STEP`` s, up to ``IDENT_SPAN`` s back, at least ``IDENT_MIN`` s apart):
-    ``tau (dT_1 - dT_0) = K E - integral of dT (1 + b dT) dt``, with ``E`` the model energy let
-    through, ``tau = C_th / lambda`` anywhere in the box and ``b`` in ``[0, convection_beta]``.
-    What happens between the checkpoints does not matter, only their ends: a rig held at a
-    temperature for a while gives ``K`` to a few %, a heating transient nothing (its interval
-    is wider than ``IDENT_WIDTH`` and not used). ``E`` is the time integral of the layer's own
-    output, known up to one sample at each end (the ``(P_lo, P_hi)`` interval of every sample
-    would be far too wide at the thermal cap, whose output changes every sample). The ends are
-    means of ``IDENT_END`` readings, allowed ``noise_k`` sigmas and the sensor lag (``lag_max``
-    times the rate seen at each end). ``gain`` is the intersection of every usable interval
-    ending in the last ``IDENT_SPAN`` s as ``(K_lo, K_hi)`` for ``b = 0`` then ``b = beta``, then
-    the range of the spans' mean powers [model W] (an ambient off by ``a`` is absorbed into
-    ``K`` there), or None. An empty intersection keeps the gain identified before it.
-    """
-
-    def __init__(self, cfg: MonitorConfig, box: ThermalBox):
-        self.cfg, self.box = cfg, box
-        self.step = max(1, int(round(IDENT_STEP / cfg.Ts)))
-        self.min_age = IDENT_MIN / cfg.Ts
-        self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
-        self.e_end = cfg.noise_k * cfg.noise / math.sqrt(IDENT_END)
-        self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / IDENT_END) / (IDENT_END * cfg.Ts)
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget everything (a restart or reset of the monitor)."""
-        self.gain: tuple[float, ...] | None = None
-        self.results: list[tuple[float, ...]] = []   # one per checkpoint
-        self.restart()
-
-    def restart(self) -> None:
-        """Forget the checkpoints (the output is not known for a sample), keep the results."""
-        self.k = 0
-        self.E = self.L0 = self.L2 = 0.0
-        self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
-        self.points: list[tuple[int, float, float, float, float, float, float]] = []
-
-    def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
-        """
-        Take one trusted sample.
-
-        ``dT`` [degC] is the rise read after the layer's output averaged ``P_mean`` [model W]
-        (at most ``P_hi``) since the previous reading; None (not known: a stall, the device held
-        off) starts the checkpoints anew.
-        """
-        if P_mean is None:
-            self.restart()
-            return
-        Ts = self.cfg.Ts
-        if self.recent:
-            self.E += Ts * P_mean
-            prev = self.recent[-1][0]
-            self.L0 += 0.5 * Ts * (prev + dT)
-            self.L2 += 0.5 * Ts * (prev * prev + dT * dT)
-        self.k += 1
-        self.recent.append((dT, P_hi, self.E, self.L0, self.L2))
-        m = IDENT_END
-        if len(self.recent) > 2 * m:
-            del self.recent[0]
-        if self.k % self.step or len(self.recent) < 2 * m:
-            return
-        r = self.recent
-        y = sum(q[0] for q in r[-m:]) / m
-        rate = (y - sum(q[0] for q in r[:m]) / m) / (m * Ts)
-        c = r[-1 - m // 2]                       # the centre of the end mean
-        P_edge = max(q[1] for q in r[-m // 2 - 2:-m // 2 + 1])
-        point = (self.k - m // 2, y, abs(rate), P_edge, c[2], c[3], c[4])
-        found = [self._interval(old, point) for old in self.points
-                 if point[0] - old[0] >= self.min_age]
-        found = [q for q in found if q is not None]
-        self.points.append(point)
-        if len(self.points) > self.keep:
-            del self.points[0]
-        if found:
-            self.results.append(_meet(found))
-            if len(self.results) > self.keep:
-                del self.results[0]
-            g = _meet(self.results)
-            if g[0] <= g[1] and g[2] <= g[3]:
-                self.gain = g
-
-    def _interval(self, p0, p1) -> tuple[float, ...] | None:
-        cfg, box = self.cfg, self.box
-        _, y0, r0, P0, E0, A0, B0 = p0
-        _, y1, r1, P1, E1, A1, B1 = p1
-        d = y1 - y0
-        slack = math.sqrt(2.0) * self.e_end + cfg.lag_max * (r0 + r1 + 2.0 * self.e_rate)
-        L0 = A1 - A0
-        L_slack = (cfg.lag_max * (abs(d) + slack)
-                   + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
-        E = E1 - E0
-        E_lo, E_hi = E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1)
-        tl, th = box.tau_lo, box.tau_hi
-        out = []
-        for L in (L0, L0 + box.beta * (B1 - B0)):
-            lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
-            hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
-            if lo <= 0.0 or E_lo <= 0.0 or hi / E_lo > IDENT_WIDTH * lo / E_hi:
-                return None
-            out += [lo / E_hi, hi / E_lo]
-        P_mean = E / (cfg.Ts * (p1[0] - p0[0]))
-        return (out[0], out[1], out[2], out[3], P_mean, P_mean)
-
-
-def _meet(intervals: list[tuple[float, ...]]) -> tuple[float, ...]:
-    """
-    Intersect gain intervals.
-
-    Intervals are ``(K_lo, K_hi)`` for ``b = 0`` then ``b = beta``, then the range of their
-    mean powers.
-    """
-    return (max(q[0] for q in intervals), min(q[1] for q in intervals),
-            max(q[2] for q in intervals), min(q[3] for q in intervals),
-            min(q[4] for q in intervals), max(q[5] for q in intervals))
 
 
 class _Anchor:
@@ -307,8 +78,12 @@ class _Bundle:
     def __init__(self):
         self.readings: list[float] = []     # newest last, at most max(stuck, bound + anchor) long
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
+        self.lead: list[float] | None = None   # powers averaged over the slowest lag [W]
         self.anchors: list[_Anchor] = []
         self.ident: GainIdentifier | None = None
+        self.heat: HeatIdentifier | None = None
+        self.env: IdentifiedEnvelope | None = None
+        self.env_version = -1     # the identification the envelope has taken
         self.outside = 0
         self.fault: str | None = None
 
@@ -335,14 +110,7 @@ class PlausibilityMonitor:
         self.anchor_every = max(1, int(round(cfg.anchor_spacing / cfg.Ts)))
         self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
         self.history = max(cfg.stuck_samples, cfg.bound_samples + ANCHOR_READINGS) + 1
-        # mechanical model
-        tol = cfg.mech_tolerance
-        self.gain_lo = cfg.c * (1.0 - tol) * cfg.r / ((1.0 + tol) * cfg.r * cfg.r)
-        self.gain_hi = cfg.c * (1.0 + tol) * cfg.r / ((1.0 - tol) * cfg.r * cfg.r)
-        self.alpha_mech = 1.0 - math.exp(-cfg.Ts / cfg.mech_tau) if cfg.mech_tau > 0.0 else 1.0
-        self.alpha_filter = 1.0 - math.exp(-cfg.Ts / 0.5)
-        self.angle_every = self.anchor_every
-        self.angle_slots = max(1, int(round(cfg.angle_window / (self.angle_every * cfg.Ts))))
+        self.angle = AngleCheck(cfg, self.anchor_every)
         self.reset()
 
     def reset(self) -> None:
@@ -350,6 +118,9 @@ class PlausibilityMonitor:
         self.bundles = [_Bundle(), _Bundle()]
         for b in self.bundles:
             b.ident = GainIdentifier(self.cfg, self.box)
+            b.heat = HeatIdentifier(self.cfg, self.box)
+            b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
+                                       b.ident.b)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
         self.restart()
@@ -359,12 +130,15 @@ class PlausibilityMonitor:
         for b in self.bundles:
             b.readings.clear()
             b.powers.clear()
+            b.lead = None
             b.anchors.clear()
             b.ident.reset()
+            b.heat.reset()
+            b.env.reset()
+            b.env_version = -1
             b.outside = 0
         self.samples = 0
-        self._theta_f = self._u_m = self._u_f = None
-        self._angle_ring: list[tuple[float, float, float, float, float]] = []
+        self.angle.restart()
         self._twins: list[tuple[float, float, float]] = []   # (t, mean reading 1, mean reading 2)
         self._twin_outside = 0
 
@@ -418,6 +192,12 @@ class PlausibilityMonitor:
             if mean is not None and P_lo - eps <= mean <= P_hi + eps:
                 P_lo = P_hi = min(max(mean, P_lo), P_hi)
                 shift = self.cfg.Ts * self.box.g_hi * P_hi / self.box.C_lo
+            # the truth leads a reading lagging by lag_max by the lag times the rate averaged
+            # with the lag's own exponential weights: the rate under these averaged powers
+            if b.lead is None:
+                b.lead = [P_lo, P_hi]
+            b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
+            b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
             text = self._check_envelope(i, b, t, y, P_lo, P_hi, shift) or self._check_stuck(i, b)
             if text is not None:
                 b.fault = text
@@ -425,8 +205,12 @@ class PlausibilityMonitor:
                 continue
             if mean_powers is not None:
                 b.ident.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
+                b.heat.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
+                if b.ident.version != b.env_version:
+                    b.env.set_gain(b.ident.gain, b.ident.tau)
+                    b.env_version = b.ident.version
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
-                self._new_anchor(b, t, P_lo, P_hi, shift)
+                self._new_anchor(b, t, shift)
         healthy = not any(self.faults)
         if healthy and len(self.bundles[0].readings) >= ANCHOR_READINGS:
             text = self._check_twins(t, powers)
@@ -434,7 +218,7 @@ class PlausibilityMonitor:
                 self.twin_fault = text
                 new.append(((0, 1), text))
         if theta is not None and not any(self.faults):
-            text = self._check_angle(t, readings, theta)
+            text = self.angle.check(t, self.samples, readings, theta)
             if text is not None:
                 self.angle_fault = text
                 new.append(((0, 1), text))
@@ -481,31 +265,34 @@ class PlausibilityMonitor:
                 f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: '
                 'both off')
 
-    def _new_anchor(self, b: _Bundle, t: float, P_lo: float, P_hi: float, shift: float) -> None:
+    def _new_anchor(self, b: _Bundle, t: float, shift: float) -> None:
         box = self.box
         y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
         dT = y - self.cfg.T_amb
-        # the true temperature is ahead of the reading by the sensor lag times its rate (and the
-        # mean lags by half its length); a slower lag shows through the lagged bounds below
-        lag = self.cfg.sensor_lag + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        g = b.ident.gain
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_lo, dT, g))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_hi, dT, g)) + shift
+        # the truth leads a reading lagging up to lag_max by the lag times the rate of the last
+        # samples, which the powers held then bound (not only this sample's: the power may just
+        # have changed), and the mean lags by half its length
+        lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
+        h = b.heat.heat
+        P_bottom, P_top = b.lead
+        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_bottom, dT, h))
+        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_top, dT, h)) + shift
         b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
         if len(b.anchors) > self.max_anchors:
             del b.anchors[0]
+        b.env.anchor(t, dT, P_top, P_bottom, shift)
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
                         P_hi: float, shift: float) -> str | None:
-        box, Ts, a, g = self.box, self.cfg.Ts, self.alpha_lag, b.ident.gain
+        box, Ts, a, h = self.box, self.cfg.Ts, self.alpha_lag, b.heat.heat
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
         for an in b.anchors:
-            an.lo += Ts * box.rate_lo(P_lo, an.lo, g)
-            an.hi += Ts * box.rate_hi(P_hi, an.hi, g)
+            an.lo += Ts * box.rate_lo(P_lo, an.lo, h)
+            an.hi += Ts * box.rate_hi(P_hi, an.hi, h)
             an.ylo += a * (an.lo - an.ylo)
             an.yhi += a * (an.hi - an.yhi)
             an.energy += Ts * 0.5 * (P_lo + P_hi)
@@ -515,6 +302,13 @@ class PlausibilityMonitor:
                 worst = worst or (an, 'below the lowest', low)
             elif dT > high:
                 worst = worst or (an, 'above the highest', high)
+        bounds = b.env.step(P_lo, P_hi)
+        if worst is None and bounds is not None:
+            low, high, t0 = bounds
+            if dT < low - self.n_read - shift:
+                worst = (t0, 'below the lowest', low - self.n_read - shift)
+            elif dT > high + self.n_read:
+                worst = (t0, 'above the highest', high + self.n_read)
         if worst is None:
             b.outside = 0
             return None
@@ -522,6 +316,12 @@ class PlausibilityMonitor:
         if b.outside < 2:
             return None
         an, where, bound = worst
+        if isinstance(an, float):
+            K_lo, K_hi = b.env.gain_range()
+            return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
+                    f'{bound + self.cfg.T_amb:.2f} degC the identified model (steady gain '
+                    f'{K_lo:.3f}-{K_hi:.3f} degC/W) allows from the reading {t - an:.2f} s ago '
+                    f'with {P_hi:.1f} W let through now')
         if an is None:
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC '
                     f'by more than {-bound:.2f} degC')
@@ -545,40 +345,6 @@ class PlausibilityMonitor:
         return (f'sensor {i + 1}: reading stuck at {window[-1]:.2f} degC '
                 f'(spread {spread:.3f} degC over {n} samples) with up to {powered:.1f} W let '
                 'through')
-
-    def _check_angle(self, t: float, readings: tuple[float, float], theta: float) -> str | None:
-        cfg = self.cfg
-        dT1, dT2 = readings[0] - cfg.T_amb, readings[1] - cfg.T_amb
-        S = dT1 + dT2
-        K = 2.0 * cfg.k + cfg.kappa * S        # stiffness / r^2
-        u = (dT2 - dT1) / K                    # theta = c r u / r^2 ... gains below
-        if self._theta_f is None:
-            self._theta_f, self._u_m, self._u_f = theta, u, u
-        self._u_m += self.alpha_mech * (u - self._u_m)
-        self._u_f += self.alpha_filter * (self._u_m - self._u_f)
-        self._theta_f += self.alpha_filter * (theta - self._theta_f)
-        if self.samples % self.angle_every or self.samples * cfg.Ts < ANGLE_SETTLE:
-            return None
-        ring = self._angle_ring
-        ring.append((t, self._theta_f, self._u_f, dT1, dT2))
-        if len(ring) <= self.angle_slots:
-            return None
-        t0, th0, u0, dT1_0, dT2_0 = ring.pop(0)
-        d_theta = self._theta_f - th0
-        du = self._u_f - u0
-        lo, hi = sorted((self.gain_lo * du, self.gain_hi * du))
-        # one bundle's c may differ from the other's by the mismatch (times the larger change of
-        # a rise); the mechanical lag is known to within the tolerance (times the transient)
-        slack = (cfg.bundle_mismatch * self.gain_hi * max(abs(dT1 - dT1_0), abs(dT2 - dT2_0)) / K
-                 + cfg.angle_tolerance
-                 + 2.0 * cfg.mech_tolerance * self.gain_hi * abs(u - self._u_m))
-        if lo - slack <= d_theta <= hi + slack:
-            return None
-        deg = math.degrees
-        return (f'sensors 1 and 2 disagree with the encoder: over {t - t0:.1f} s the angle moved '
-                f'{deg(d_theta):+.2f} deg, the readings ({readings[0]:.2f}, '
-                f'{readings[1]:.2f} degC) predict {deg(lo):+.2f} to {deg(hi):+.2f} deg '
-                f'(+-{deg(slack):.2f} deg); one of them is wrong, which is not known: both off')
 
     # -- the bound the cap uses -----------------------------------------------------------------
     def suspect(self, i: int) -> bool:
@@ -622,3 +388,14 @@ class PlausibilityMonitor:
         for _, P_hi in b.powers[end:]:
             hi += Ts * box.rate_hi(P_hi, hi)
         return box.cap_power(hi, T_limit - self.cfg.T_amb)
+
+    def power_ceiling(self, i: int, t: float, T_limit: float) -> float:
+        """
+        Return the largest model power [W] for the next sample under the identified ceiling.
+
+        It keeps the highest rise of every rig with the identified steady gain of bundle ``i``,
+        from every anchor younger than ``ceiling_window``, at or below ``T_limit`` [degC]; inf
+        while the gain is not identified.
+        """
+        return self.bundles[i].env.power_ceiling(t, self.cfg.ceiling_window,
+                                                 T_limit - self.cfg.T_amb)

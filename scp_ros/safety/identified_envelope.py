@@ -1,0 +1,175 @@
+"""
+Envelope of one bundle's true rise from the identified steady gain, per model of the box.
+
+Once :class:`~scp_ros.safety.gain_identifier.GainIdentifier` has pinned a bundle's steady gain,
+every rig of the tolerance box that is still possible is described by a handful of *vertex
+models* ``tau x' = K P - x (1 + b x)``, ``x = dT + a`` the rise above the true room (``dT``
+above ``safety.T_amb``), with
+
+* ``(a, b)`` a vertex of the identification (an ambient error and a convection it has not ruled
+  out) and ``K`` an end of its interval (upper ends for the highest rise, lower ends for the
+  lowest),
+* ``tau`` at both ends of that vertex's identified range (the box's until a transient narrows
+  it) and between them.
+
+Each vertex is stepped with its own *consistent* parameters, from every anchor (a past reading),
+so the output of the thermal cap, which alternates between zero and full power from one sample
+to the next, costs nothing: the interval arithmetic per sample of
+:class:`~scp_ros.safety.thermal_box.ThermalBox` takes the fastest heating on the on-samples and
+the slowest cooling on the off-samples and drifts away from every real rig. The highest and
+lowest vertex (and the same through a sensor lag up to ``lag_max``) bound the reading.
+
+Two uses:
+
+* **envelope check**: a reading outside ``[lowest, highest]`` widened by the noise on two
+  consecutive samples is a fault (a reading that lags, drifts down or is held still while the
+  power let through says the bundle must move);
+* **ceiling** (:meth:`IdentifiedEnvelope.power_ceiling`): the largest power for the next sample
+  after which the highest vertex from every anchor younger than ``ceiling_window`` stays at or
+  below a limit. An anchor older than a fault's onset keeps the true bundle below the limit
+  while the envelope check collects its evidence, whatever the reading does meanwhile.
+
+Vectorised over anchors x vertices with numpy; temperatures degC (rises), powers model W, s.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+TAU_POINTS = 3   # time constants per model: both ends of the box and the geometric mean
+
+
+class IdentifiedEnvelope:
+    """
+    Bounds of one bundle's true rise from every anchor, per vertex of the identified model.
+
+    ``cfg`` is the monitor's :class:`~scp_ros.safety.monitor_config.MonitorConfig`, ``box`` its
+    :class:`~scp_ros.safety.thermal_box.ThermalBox`, ``anchors`` how many anchors are kept and
+    ``a``, ``b`` the ambient errors [degC] and convections [1/degC] of the identification's
+    vertices (:class:`~scp_ros.safety.gain_identifier.GainIdentifier`).
+    """
+
+    def __init__(self, cfg, box, anchors: int, a: np.ndarray, b: np.ndarray):
+        self.Ts = cfg.Ts
+        self.n_anchor = cfg.noise_k * cfg.noise / 2.0     # the anchor is a mean of 4 readings
+        # the ceiling starts from the same noise allowance and the nominal lag (a lag up to
+        # lag_max would hold every heating transient back; it shows in the envelope check)
+        self.n_ceiling = self.n_anchor
+        self.ceiling_lag = cfg.sensor_lag + 1.5 * cfg.Ts
+        self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
+        self.lag = cfg.lag_max
+        self.size = anchors
+        self.a, self.b = np.repeat(a, TAU_POINTS), np.repeat(b, TAU_POINTS)
+        self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(a))
+        self._steps = np.linspace(0.0, 1.0, TAU_POINTS)
+        self.gain: np.ndarray | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every anchor and the gain."""
+        n, m = self.size, len(self.tau)
+        self.t0 = np.full(n, -math.inf)
+        self.hi = np.zeros((n, m))
+        self.top = np.zeros((n, m))       # the ceiling's highest rise
+        self.lo = np.zeros((n, m))
+        self.yhi = np.zeros((n, m))
+        self.ylo = np.zeros((n, m))
+        self.used = np.zeros(n, dtype=bool)
+        self.next = 0
+        self.gain = None
+
+    def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
+        """
+        Take the identification: ``gain[j] = (K_lo, K_hi)``, ``tau[j] = (tau_lo, tau_hi)`` [s].
+
+        An empty interval rules vertex ``j`` out. A gain of None forgets the anchors.
+        """
+        if gain is None:
+            if self.gain is not None:
+                self.reset()
+            return
+        self.gain = gain
+        self.K_lo = np.repeat(gain[:, 0], TAU_POINTS)
+        self.K_hi = np.repeat(gain[:, 1], TAU_POINTS)
+        t_lo, t_hi = np.repeat(tau[:, 0], TAU_POINTS), np.repeat(tau[:, 1], TAU_POINTS)
+        live = (self.K_lo <= self.K_hi) & (t_lo <= t_hi)
+        f = np.tile(self._steps, len(gain))
+        # geometric steps between the ends (both ends included)
+        self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
+        self.live = live
+
+    def gain_range(self) -> tuple[float, float]:
+        """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
+        return float(self.K_lo[self.live].min()), float(self.K_hi[self.live].max())
+
+    def _rate(self, K: np.ndarray, dT: np.ndarray, P: float) -> np.ndarray:
+        """Return ``dT'`` per vertex at rise ``dT`` (above ``safety.T_amb``) under power ``P``."""
+        x = dT + self.a
+        return (K * P - x * (1.0 + self.b * x)) / self.tau
+
+    def anchor(self, t: float, dT: float, P_hi: float, P_lo: float, shift: float) -> None:
+        """
+        Start an anchor at ``t`` [s] from the mean rise ``dT`` [degC].
+
+        The true rise is ahead of the reading by up to the slowest lag times its rate, at most
+        the rate under ``P_hi`` and at least under ``P_lo`` [model W] (the extremes of the last
+        samples); ``shift`` [degC] allows the power's timing (one sample) at the upper end.
+        """
+        if self.gain is None:
+            return
+        k = self.next
+        self.next = (k + 1) % self.size
+        hi = np.full(len(self.tau), dT + self.n_anchor)
+        lo = np.full(len(self.tau), dT - self.n_anchor)
+        self.hi[k] = hi + self.lag * np.maximum(self._rate(self.K_hi, hi, P_hi), 0.0) + shift
+        top = np.full(len(self.tau), dT + self.n_ceiling)
+        self.top[k] = top + self.ceiling_lag * np.maximum(self._rate(self.K_hi, top, P_hi), 0.0)
+        self.lo[k] = lo + self.lag * np.minimum(self._rate(self.K_lo, lo, P_lo), 0.0)
+        self.yhi[k] = hi
+        self.ylo[k] = lo
+        self.t0[k] = t
+        self.used[k] = True
+
+    def step(self, P_lo: float, P_hi: float) -> tuple[float, float, float] | None:
+        """
+        Advance every anchor by one sample under a power in ``[P_lo, P_hi]`` [model W].
+
+        Return the lowest and highest reading (rise) a healthy sensor can show now and the time
+        of the anchor that gives the lower one, or None without anchors.
+        """
+        if self.gain is None or not self.used.any():
+            return None
+        Ts, al = self.Ts, self.alpha
+        self.hi += Ts * self._rate(self.K_hi, self.hi, P_hi)
+        self.top += Ts * self._rate(self.K_hi, self.top, P_hi)
+        self.lo += Ts * self._rate(self.K_lo, self.lo, P_lo)
+        self.yhi += al * (self.hi - self.yhi)
+        self.ylo += al * (self.lo - self.ylo)
+        u, v = self.used, self.live
+        low = np.minimum(self.lo, self.ylo)[:, v].min(axis=1)
+        high = np.maximum(self.hi, self.yhi)[:, v].max(axis=1)
+        low[~u], high[~u] = -math.inf, math.inf
+        j = int(np.argmax(low))
+        return float(low[j]), float(high.min()), float(self.t0[j])
+
+    def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
+        """
+        Return the largest power [model W] for the next sample under the ceiling (inf: none).
+
+        After it, the highest vertex of every anchor younger than ``window`` s stays at or below
+        ``dT_limit`` [degC above ``safety.T_amb``]; none of them is trusted more than another
+        (``window`` 0: off).
+        """
+        if self.gain is None or window <= 0.0:
+            return math.inf
+        young = self.used & (t - self.t0 <= window)
+        if not young.any():
+            return math.inf
+        x = self.top[young][:, self.live]
+        a, b = self.a[self.live], self.b[self.live]
+        K, tau = np.maximum(self.K_hi[self.live], 1e-9), self.tau[self.live]
+        xa = x + a
+        # x + Ts (K P - xa (1 + b xa)) / tau <= limit
+        room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
+        return max(0.0, float((room / K).min()))
