@@ -104,9 +104,9 @@ def test_running_controller_rejects_bad_trajectories_and_survives_a_time_jump(gr
             msg.data = [x for t, v in zip(msg.data[::2], values) for x in (t, float(v))]
             return msg
 
-        spin(30.0, until=lambda: len(state) > 10 and pub.get_subscription_count() > 0
-             and pub_schedule.get_subscription_count() > 0)
-        assert len(state) > 10, graph.log('plant')
+        spin(30.0, until=lambda: len(state) > 10 and len(stamps) > 0
+             and pub.get_subscription_count() > 0 and pub_schedule.get_subscription_count() > 0)
+        assert len(state) > 10 and stamps, graph.log('plant')
         good = math.radians(4.0)
         pub_schedule.publish(stiffness_schedule(np.full(100, 0.45)))
         pub.publish(trajectory(np.full(100, good)))
