@@ -312,7 +312,7 @@ def test_virtual_device_sensor_fault_turns_that_output_off(config, link_path):
 
 
 def test_device_protection_status_names_the_tripped_bundle():
-    from scp_ros.hardware.serial_link import device_protection_status
+    from scp_ros.hardware.serial_status import device_protection_status
     dev = protocol.VersionFrame(2, 'dev', 40000, 250, 10, 82.0, 0.2, 0.2833)
     level, text = device_protection_status(protocol.FLAG_TRIP_2 | protocol.FLAG_CLAMPED, dev)
     assert level == 2 and 'trip of bundle 2 at its 82.00 degC limit' in text

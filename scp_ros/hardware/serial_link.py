@@ -50,28 +50,6 @@ SERIAL = [
 DISCONNECTED, HANDSHAKE, CONNECTED = 'disconnected', 'handshake', 'connected'
 
 
-def device_protection_status(flags: int, device: protocol.VersionFrame | None) -> tuple[int, str]:
-    """
-    Summarise what a sample's flags say about the device's own protections.
-
-    Return a diagnostic level (0 OK, 1 WARN, 2 ERROR) and a message ('' when none acted).
-    """
-    tripped = [
-        i for i, bit in ((1, protocol.FLAG_TRIP_1), (2, protocol.FLAG_TRIP_2)) if flags & bit
-    ]
-    if tripped:
-        limit = f' at its {device.trip_c:.2f} degC limit' if device else ''
-        return 2, (
-            f'device over-temperature trip of bundle {" and ".join(map(str, tripped))}{limit}: '
-            'both outputs off on the device, latched until a reset frame '
-            '(refused while still hot) or a power cycle'
-        )
-    if flags & protocol.FLAG_CLAMPED:
-        ceiling = f' {device.ceiling:g}' if device else ''
-        return 1, f'device clamped a duty to its ceiling{ceiling}'
-    return 0, ''
-
-
 class SerialLink:
     """One device on one serial port; call :meth:`read_frames` at least once per sample."""
 

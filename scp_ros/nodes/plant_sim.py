@@ -64,6 +64,7 @@ from ..config.loader import JointConfig
 from ..config.spec import ParamError
 from ..experiments.profiles import paper_disturbance
 from ..layouts import DeviceSample, Duties, GroundTruth, LayoutError, RECORDER_PROGRESS_TOPIC
+from ..sim.recording_gate import RecordingGate
 from ..sim.robot import SimulatedRobot
 
 
@@ -130,11 +131,9 @@ class PlantSim(GuardedNode):
         if self.lockstep:
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', STREAM_PUB_QOS)
         # lockstep with a recorder: it says how far it has written; hold rather than outrun it
-        self.recorder_waited = self.lockstep and 'recorder' in [
-            n.strip() for n in v['sim.wait_for_nodes'].split(',')]
-        self.recorded, self.held_since = 0, None
-        self.record_holds = self.record_hold_timeouts = 0
-        if self.recorder_waited:
+        self.gate = None
+        if self.lockstep and 'recorder' in [n.strip() for n in v['sim.wait_for_nodes'].split(',')]:
+            self.gate = RecordingGate(v['sim.recorder_lag'], v['sim.lockstep_timeout'])
             self.create_subscription(UInt64, RECORDER_PROGRESS_TOPIC, self._on_progress,
                                      COMMAND_QOS)
             self.hold_timer = self.create_timer(0.01, self._advance_when_recorded,
@@ -175,28 +174,20 @@ class PlantSim(GuardedNode):
         self.diagnostics.after_sample()
 
     def _on_progress(self, msg: UInt64) -> None:
-        self.recorded = int(msg.data)
-        if self.held_since is not None:
+        self.gate.recorded = int(msg.data)
+        if self.gate.held_since is not None:
             self._advance_when_recorded()
 
     def _advance_when_recorded(self) -> None:
         """Lockstep: the next sample, unless the recorder is sim.recorder_lag samples behind."""
-        lag = self.params['sim.recorder_lag']
-        behind = lag and self.recorder_waited and self.samples - self.recorded > lag
-        now = time.monotonic()
-        if behind and (self.held_since is None
-                       or now - self.held_since < self.params['sim.lockstep_timeout']):
-            if self.held_since is None:
-                self.held_since = now
-                self.record_holds += 1
-                self.hold_timer.reset()
+        verdict = 'go' if self.gate is None else self.gate.check(self.samples, time.monotonic())
+        if verdict == 'hold':
+            self.hold_timer.reset()   # look again in 10 ms, or when the recorder reports
             return
-        if behind:
-            self.record_hold_timeouts += 1   # the recorder stopped taking in: go on, say so
-            self.last_error = f'recorder {self.samples - self.recorded} samples behind'
-        if self.held_since is not None:
-            self.held_since = None
+        if self.gate is not None:
             self.hold_timer.cancel()
+        if verdict == 'late':         # the recorder stopped taking in: go on, say so
+            self.last_error = f'recorder {self.samples - self.gate.recorded} samples behind'
         self._advance()
 
     # -- start --------------------------------------------------------------------------------
@@ -384,8 +375,8 @@ class PlantSim(GuardedNode):
         level, message = self.guard_status(level, message)
         values = {'t_s': f'{(self.robot or self.rig).t:.3f}', 'samples': self.samples,
                   'lockstep_timeouts': self.lockstep_timeouts,
-                  'recorder_holds': self.record_holds,
-                  'recorder_hold_timeouts': self.record_hold_timeouts,
+                  'recorder_holds': self.gate.holds if self.gate else 0,
+                  'recorder_hold_timeouts': self.gate.timeouts if self.gate else 0,
                   'realtime_factor': f'{self._realtime_factor():.3f}', **self.guard_values()}
         hardware = 'simulated rig'
         if self.device is not None:

@@ -48,6 +48,7 @@ from .runtime import ManagedNode
 from .stamps import to_stamp
 from ..config.spec import ParamError
 from ..hardware.joint_channel import JointChannel, JointChannels
+from ..hardware.serial_status import serial_status
 from ..layouts import DeviceSample, Duties, LayoutError
 
 
@@ -392,22 +393,11 @@ class SensorBridge(ManagedNode):
         hardware = 'backend topic'
         if self.serial:
             hardware = f'backend serial {self.link.port_name}'
-            from ..hardware.serial_link import device_protection_status
             channel = self.channels.members[0]
-            values.update({'link_state': self.link.state,
-                           'device': self.link.device.name if self.link.device else '',
-                           'device_flags': channel.device_flags, **channel.device_counts,
-                           'device_trip_limit': self.link.device_trip_limit,
-                           'device_ceiling': self.link.device_ceiling,
-                           **{f'link.{k}': c for k, c in self.link.all_counters().items()}})
-            d_level, d_message = device_protection_status(channel.device_flags,
-                                                          self.link.device)
-            if d_level > level or (d_level == level and d_level > OK):
-                level, message = max(level, d_level), d_message
-            if self.link.state != 'connected':
-                level = ERROR
-                message = (f'device disconnected ({self.link.state}): zero heating; '
-                           f'{self.last_error}')
+            level, message, serial_values = serial_status(
+                self.link, channel.device_flags, channel.device_counts, level, message,
+                self.last_error)
+            values.update(serial_values)
         if guard_level > level:
             level, message = guard_level, guard_message
         level, message = self.lifecycle_status(level, message)
