@@ -16,6 +16,7 @@ EXECUTABLES = {
     'mpc_controller': 'scp_ros.nodes.mpc_controller:main',
     'setpoint': 'scp_ros.nodes.setpoint:main',
     'recorder': 'scp_ros.nodes.recorder:main',
+    'compose': 'scp_ros.cli.compose:main',
     'plot': 'scp_ros.cli.plot:main',
     'bag_finish': 'scp_ros.cli.bag_finish:main',
     'virtual_device': 'scp_ros.cli.virtual_device:main',

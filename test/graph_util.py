@@ -33,13 +33,23 @@ class Graph(description.Graph):
 
 
 def lockstep_run(g: Graph, bag: Path, profile: str, duration: float, ns: str = '/scp',
-                 params: dict | None = None, timeout: float = 90.0) -> dict[str, int]:
-    """Run the whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``."""
-    g.start_all(description.joint_nodes(
+                 params: dict | None = None, timeout: float = 90.0,
+                 composed: bool = False) -> dict[str, int]:
+    """
+    Run the whole graph in lockstep for ``duration`` s of ``profile``, recorded into ``bag``.
+
+    ``composed``: every node in one ``compose`` process (labelled ``compose``).
+    """
+    nodes = description.joint_nodes(
         ns, lockstep=True, duration=duration, params=params, setpoint=('--profile', profile),
         record=bag, profile=profile,
-        controller={'mpc_controller.pairing_wait': 1.0, 'mpc_controller.wait_for_setpoint': True}))
-    rc = g.wait('plant_sim', timeout)
-    assert rc == 0, g.log('plant_sim')
+        controller={'mpc_controller.pairing_wait': 1.0, 'mpc_controller.wait_for_setpoint': True})
+    if composed:
+        g.start_composed(nodes)
+    else:
+        g.start_all(nodes)
+    main = 'compose' if composed else 'plant_sim'
+    rc = g.wait(main, timeout)
+    assert rc == 0, g.log(main)
     time.sleep(1.0)
     return g.stop()

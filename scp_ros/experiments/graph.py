@@ -7,7 +7,10 @@ namespace, parameters, and plant_sim's readiness list (``sim.wait_for_nodes``: i
 once every other node is up). :class:`Graph` starts them as processes with the params file, in
 a ROS domain of their own when given one (discovery on localhost only), logs each to
 ``<label>.log``, and stops every process by its own pid: SIGINT stage by stage in
-:data:`STOP_ORDER`, SIGKILL to its process group after a grace period. No ROS import here.
+:data:`STOP_ORDER`, SIGKILL to its process group after a grace period. Composed
+(:meth:`Graph.start_composed`): the same nodes, of one joint or several, in one ``compose``
+process (:mod:`scp_ros.cli.compose`), each node's own parameters in a params file keyed by its
+full name. No ROS import here.
 """
 from __future__ import annotations
 
@@ -21,6 +24,8 @@ import sys
 import time
 from typing import Callable, Iterable, Mapping, Sequence
 
+import yaml
+
 from ..config.loader import default_config_path
 
 PACKAGE = 'scp_ros'
@@ -31,6 +36,8 @@ STOP_ORDER = ('mpc_controller', 'sensor_bridge', 'plant_sim', 'setpoint', 'recor
 OTHER_STAGE = STOP_ORDER.index('plant_sim')
 
 Launcher = Callable[[str], list[str]]
+# executables that are not a node module (scp_ros.nodes.<name>): their module under scp_ros
+MODULES = {'compose': 'cli.compose'}
 
 
 @dataclass(frozen=True)
@@ -58,9 +65,33 @@ def ros_arguments(ns: str, config: Path, params: Mapping[str, object]) -> list[s
     return out
 
 
+def node_params_yaml(nodes: Iterable[Node]) -> str:
+    """
+    Write each node's own parameters as a params file keyed by its full name (``/ns/name``).
+
+    Values given as text (``NAME:=VALUE`` on a command line) are read as YAML, as ``-p`` reads
+    them; dotted names become nested mappings.
+    """
+    out: dict[str, dict] = {}
+    for node in nodes:
+        tree: dict = {}
+        for name, value in node.params.items():
+            if isinstance(value, str):
+                value = yaml.safe_load(value) if value.strip() else value
+            elif isinstance(value, Path):
+                value = str(value)
+            *sections, leaf = name.split('.')
+            level = tree
+            for section in sections:
+                level = level.setdefault(section, {})
+            level[leaf] = value
+        out[f"{node.ns.rstrip('/')}/{node.executable}"] = {'ros__parameters': tree}
+    return yaml.safe_dump(out, sort_keys=False)
+
+
 def module_launcher(executable: str) -> list[str]:
     """Run a node's module with this interpreter (the package this module belongs to)."""
-    return [sys.executable, '-m', f'{PACKAGE}.nodes.{executable}']
+    return [sys.executable, '-m', f"{PACKAGE}.{MODULES.get(executable, 'nodes.' + executable)}"]
 
 
 def installed_launcher(prefix: Path) -> Launcher:
@@ -172,14 +203,20 @@ class Graph:
         ``node.priority``: a higher scheduling priority where allowed, as a control loop is
         deployed.
         """
-        if node.label in self.procs:
-            raise ValueError(f"a process labelled '{node.label}' was started already")
-        with open(self.dir / f'{node.label}.log', 'w') as log:
-            p = subprocess.Popen(self.command(node, config), env=self.env, stdout=log,
-                                 stderr=subprocess.STDOUT, start_new_session=True,
-                                 preexec_fn=_raise_priority if node.priority else None)
-        self.procs[node.label] = p
-        self.kinds[node.label] = node.executable
+        self._check_label(node.label)
+        return self._spawn(node.label, node.executable, self.command(node, config), node.priority)
+
+    def _check_label(self, label: str) -> None:
+        if label in self.procs:
+            raise ValueError(f"a process labelled '{label}' was started already")
+
+    def _spawn(self, label: str, kind: str, command: list[str], priority: bool):
+        with open(self.dir / f'{label}.log', 'w') as log:
+            p = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                 start_new_session=True,
+                                 preexec_fn=_raise_priority if priority else None)
+        self.procs[label] = p
+        self.kinds[label] = kind
         return p
 
     def start(self, label: str, executable: str, *args: str, ns: str = '/scp',
@@ -193,6 +230,40 @@ class Graph:
         """Start ``nodes`` in their order."""
         for node in nodes:
             self.start_node(node)
+
+    def start_composed(self, nodes: Sequence[Node], label: str = 'compose') -> subprocess.Popen:
+        """
+        Start ``nodes`` in one ``compose`` process labelled ``label``; return it.
+
+        The nodes are those of one namespace or the same set in each of several (e.g. the
+        :func:`joint_nodes` of several joints); their parameters go to ``<label>_params.yaml``,
+        keyed by node. It stops, its nodes in the graph's stop order, when plant_sim's
+        ``sim.duration`` has passed, or on :meth:`stop`.
+        """
+        self._check_label(label)
+        namespaces = list(dict.fromkeys(n.ns for n in nodes))
+        kinds = list(dict.fromkeys(n.executable for n in nodes))
+        for ns in namespaces:
+            here = sorted(n.executable for n in nodes if n.ns == ns)
+            if here != sorted(kinds):
+                raise ValueError(f'composed nodes: namespace {ns} has {here}, not one of each of '
+                                 f'{sorted(kinds)}')
+        setpoint_args = {n.args for n in nodes if n.executable == 'setpoint'}
+        if len(setpoint_args) > 1 or any(n.args for n in nodes if n.executable != 'setpoint'):
+            raise ValueError('composed nodes: only the setpoint node takes arguments, the same '
+                             f'in every namespace (got {sorted(setpoint_args)})')
+        params = self.dir / f'{label}_params.yaml'
+        params.write_text(node_params_yaml(nodes))
+        args = ['--nodes', ','.join(kinds)]
+        ns_remap = ['-r', f'__ns:={namespaces[0]}']
+        if len(namespaces) > 1:
+            args += ['--namespaces', ','.join(namespaces)]
+            ns_remap = []
+        if setpoint_args and next(iter(setpoint_args)):
+            args += ['--', *next(iter(setpoint_args))]
+        command = [*self.launcher('compose'), *args, '--ros-args', '--params-file',
+                   str(self.config), '--params-file', str(params), *ns_remap]
+        return self._spawn(label, 'compose', command, any(n.priority for n in nodes))
 
     def log(self, label: str) -> str:
         return (self.dir / f'{label}.log').read_text()

@@ -2,10 +2,12 @@
 The node boundary: guarded callbacks, the lifecycle and ``main``.
 
 An exception in a callback gives zero heating and ERROR on /diagnostics; ``run`` does init, spin
-and a clean shutdown with a safe last action.
+and a clean shutdown with a safe last action, for one node or several in one process
+(:mod:`scp_ros.cli.compose`).
 """
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import os
@@ -14,7 +16,7 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any, Callable
+from typing import Any, Callable, Iterator, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -28,6 +30,25 @@ from ..config.spec import ParamError
 
 _stop_requested = threading.Event()
 _exit_code = 0
+# Keyword arguments for rclpy's Node of the nodes built inside :func:`node_options`.
+_node_options: dict[str, Any] = {}
+
+
+@contextlib.contextmanager
+def node_options(**options: Any) -> Iterator[None]:
+    """
+    Give every :class:`GuardedNode` built inside this block these rclpy ``Node`` arguments.
+
+    E.g. ``namespace`` and node-local ``cli_args``, so that the node classes, which take no
+    arguments of their own, can be built several times in one process, once per namespace.
+    """
+    global _node_options
+    saved = _node_options
+    _node_options = {**saved, **options}
+    try:
+        yield
+    finally:
+        _node_options = saved
 
 
 def request_stop(exit_code: int = 0) -> None:
@@ -71,7 +92,7 @@ class GuardedNode(Node):
         self._callback_error_at = -math.inf
         # overrides arrive declared, so SchemaParameters reads them through the public API
         kwargs.setdefault('automatically_declare_parameters_from_overrides', True)
-        super().__init__(node_name, **kwargs)
+        super().__init__(node_name, **{**_node_options, **kwargs})
 
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
         return super().create_subscription(msg_type, topic,
@@ -280,22 +301,28 @@ def _interrupt(signum, frame):
     _stop_requested.set()
 
 
-def run(node_factory: Callable[[], Node], args=None) -> int:
+def run(node_factory: Callable[[], Node] | Sequence[Callable[[], Node]], args=None,
+        stop_rank: Callable[[Node], int] | None = None) -> int:
     """
-    Run a node: init, spin, then its safe stop; return the exit code.
+    Run one node, or several in one process: init, spin, then their safe stop; return the code.
 
-    ``rclpy.init``, build the node, spin until Ctrl-C / SIGTERM or shutdown, then the node's
-    ``safe_stop()`` (e.g. zero heating) before it is destroyed. Returns an exit code: 2 for a
-    configuration error (message printed, no traceback), 1 for a crash or a guarded callback's
-    exception in a node that exits on one (:class:`GuardedNode`), else what ``request_stop``
-    asked for (0).
+    ``rclpy.init``, build each node (``node_factory``: one factory or a sequence of them, built
+    and, when managed, started in that order), spin them all on one executor until Ctrl-C /
+    SIGTERM, shutdown or a node's ``request_stop``, then stop them stage by stage: nodes of
+    equal ``stop_rank(node)``, lowest first (default: the build order), each node's
+    ``safe_stop()`` (e.g. zero heating); the nodes still running then spin 0.1 s, so they take
+    those last messages (the bridge the controller's zero command, the recorder everything)
+    before their own stop. Returns an exit code: 2 for a configuration error (message printed,
+    no traceback), 1 for a crash or a guarded callback's exception in a node that exits on one
+    (:class:`GuardedNode`), else what ``request_stop`` asked for (0).
     """
+    factories = [node_factory] if callable(node_factory) else list(node_factory)
     # rclpy's own handlers would shut the context down on SIGINT before the node could send its
     # last safe command; instead SIGINT and SIGTERM end the spin loop below.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
-    node = None
+    nodes: list[Node] = []
     code = 0
     # rclpy's C++ events executor: the Python SingleThreadedExecutor rebuilds its wait set in
     # Python on every spin and cost most of each lockstep cycle (profiled, commit 7c9d498: the
@@ -303,10 +330,12 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
     executor = EventsExecutor() if os.environ.get('SCP_ROS_EXECUTOR', 'events') == 'events' \
         else SingleThreadedExecutor()
     try:
-        node = node_factory()
-        executor.add_node(node)
-        if isinstance(node, ManagedNode):
-            node.autostart()
+        for factory in factories:
+            node = factory()
+            nodes.append(node)
+            executor.add_node(node)
+            if isinstance(node, ManagedNode):
+                node.autostart()
         # Start-up objects (rclpy, numpy, the schema) never die: keep them out of the collector's
         # full passes, which otherwise stall a callback for milliseconds now and then.
         gc.collect()
@@ -314,7 +343,8 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
         # rclpy's first log call in a process indexes every loaded module for its caller lookup
         # (~20-40 ms with numpy and scipy loaded): pay that here, not at the first warning of a
         # run.
-        node.get_logger().info(f'spinning ({type(executor).__name__})')
+        nodes[0].get_logger().info(f'spinning ({type(executor).__name__}'
+                                   + (f', {len(nodes)} nodes)' if len(nodes) > 1 else ')'))
         while not _stop_requested.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -326,15 +356,44 @@ def run(node_factory: Callable[[], Node], args=None) -> int:
         traceback.print_exc()
         code = 1
     finally:
-        if node is not None:
+        rank = stop_rank or nodes.index
+        stages: dict[int, list[Node]] = {}
+        for node in nodes:
+            stages.setdefault(rank(node), []).append(node)
+        _stop_nodes(executor, [stages[r] for r in sorted(stages)])
+        rclpy.try_shutdown()
+    return max(code, _exit_code)
+
+
+def _stop_nodes(executor, stages: list[list[Node]], drain: float = 0.1) -> None:
+    """
+    Stop the nodes stage by stage: each one's ``safe_stop()``, then ``drain`` s for the rest.
+
+    A stopped node leaves the executor first, so it never acts on a message after its last
+    safe command; the nodes still in it spin meanwhile (after the last stage the process just
+    waits, so the last commands can leave before the nodes go).
+    """
+    remaining = sum(len(stage) for stage in stages)
+    for stage in stages:
+        for node in stage:
             safe_stop = getattr(node, 'safe_stop', None)
             if safe_stop is not None:
                 try:
                     safe_stop()
-                    time.sleep(0.1)   # let the last (zero) command leave before the node goes
                 except Exception:  # noqa: BLE001 - shutting down: best effort
                     traceback.print_exc()
-            executor.shutdown(timeout_sec=1.0)
+            executor.remove_node(node)
+        remaining -= len(stage)
+        if not remaining:
+            time.sleep(drain)
+            break
+        end = time.monotonic() + drain
+        try:
+            while time.monotonic() < end and rclpy.ok():
+                executor.spin_once(timeout_sec=max(end - time.monotonic(), 1e-3))
+        except Exception:  # noqa: BLE001 - shutting down: best effort
+            traceback.print_exc()
+    executor.shutdown(timeout_sec=1.0)
+    for stage in stages:
+        for node in stage:
             node.destroy_node()
-        rclpy.try_shutdown()
-    return max(code, _exit_code)
