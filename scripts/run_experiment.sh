@@ -3,13 +3,14 @@
 # lockstep by default) and writes results/NAME/{run/ (bag: run_N.mcap splits + metadata.yaml),
 # metrics.json, NAME.png, NAME.npz}: the same metrics and figure as the offline `experiment`.
 #
-#   scripts/run_experiment.sh NAME [--realtime] [--seed N] [--config F] [--out results]
-#                                  [--duration S] [--ns /scp] [-p NAME:=VALUE ...]
+#   scripts/run_experiment.sh NAME [--realtime] [--composed] [--seed N] [--config F]
+#                                  [--out results] [--duration S] [--ns /scp] [-p NAME:=VALUE ...]
 #
 #   NAME         stiffness_hold | angle_steps | composite_sine | tde_ablation
 #                (tde_ablation runs twice, with and without TDE, under the paper's disturbance:
 #                 results/tde_ablation/{run, run_without_tde, metrics.json with both})
 #   --realtime   wall clock instead of lockstep (takes the experiment's real duration)
+#   --composed   every node in one process (ros2 run scp_ros compose), one executor
 #   --backend B  topic (default); serial: plant_sim offers the rig as a serial device on a
 #                pseudo-terminal (protocol v2) and sensor_bridge talks to it, the rig's path;
 #                firmware: as serial, but the device is the shipped firmware on an emulated
@@ -20,7 +21,7 @@
 set -euo pipefail
 . "$(dirname "$0")/graph_lib.sh"
 
-usage() { sed -n '2,17p' "$0"; }
+usage() { sed -n '2,20p' "$0"; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 name="$1"; shift
 case "$name" in
@@ -29,6 +30,7 @@ case "$name" in
   *) echo "run_experiment.sh: unknown experiment '$name' (stiffness_hold, angle_steps, composite_sine, tde_ablation)" >&2; exit 2 ;;
 esac
 realtime=false
+composed=false
 backend=topic
 seed=''
 config="$SCP_ROS_ROOT/config/scp_joint.yaml"
@@ -40,6 +42,7 @@ setpoint_extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --realtime) realtime=true; shift ;;
+    --composed) composed=true; shift ;;
     --backend) backend="$2"; shift 2 ;;
     --seed) seed="$2"; shift 2 ;;
     --config) config="$2"; shift 2 ;;
@@ -78,6 +81,7 @@ run_graph() {
                --record "$bag" --profile "$name" "${params[@]}" -p "mpc.tde:=$tde"
                --plant "sim.disturbance:=$disturbance")
   [ "$realtime" = true ] || graph+=(--lockstep)
+  [ "$composed" = false ] || graph+=(--composed)
   echo "[scp_ros] $name ($label): ${duration} s, $([ "$realtime" = true ] && echo 'wall clock' || echo lockstep); logs in $logs" >&2
   # Lockstep: wait up to 1 s for the temperatures of a stamp, so pairing never depends on load,
   # and start only with the setpoint in hand. Wall clock: the profile starts at the first sample
@@ -94,13 +98,14 @@ run_graph() {
     graph+=(--plant sim.device:=firmware --plant "firmware.link:=$logs/pty"
             --bridge sensor_bridge.backend:=serial --bridge "serial.port:=$logs/pty" --bridge serial.reconnect_period:=0.1)
   fi
-  local rc=0
+  local rc=0 main_log=plant_sim.log
+  [ "$composed" = false ] || main_log=compose.log
   scp_graph "${graph[@]}" -- --profile "$name" "${setpoint_extra[@]}" || rc=$?
   if [ "$rc" -ne 0 ]; then
-    echo "run_experiment.sh: the graph exited with code $rc; see $logs/plant_sim.log" >&2
+    echo "run_experiment.sh: the graph exited with code $rc; see $logs/$main_log" >&2
     exit "$rc"
   fi
-  tail -n 1 "$logs/plant_sim.log" >&2
+  grep 'plant_sim' "$logs/$main_log" | tail -n 1 >&2
 }
 
 if [ "$name" != tde_ablation ]; then

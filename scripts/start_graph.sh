@@ -3,10 +3,11 @@
 # setpoint and recorder) in the background in one namespace, prints how to send setpoints, and
 # stops every process it started on exit (Ctrl-C; each node commands zero heating first).
 #
-#   scripts/start_graph.sh [--ns /scp] [--lockstep] [--config F] [--duration S] [--record DIR]
-#                          [-p NAME:=VALUE ...] [-- SETPOINT ARGS]
+#   scripts/start_graph.sh [--ns /scp] [--lockstep] [--composed] [--config F] [--duration S]
+#                          [--record DIR] [-p NAME:=VALUE ...] [-- SETPOINT ARGS]
 #
 #   --lockstep      plant_sim publishes /clock and waits for each command; nodes use sim time
+#   --composed      every node in one process (ros2 run scp_ros compose), one executor
 #   --duration S    plant_sim stops after S s of sim time (then the script ends); default: forever
 #   --record DIR    also run the recorder into the bag directory DIR (must not exist)
 #   -p NAME:=VALUE  a parameter for every node (e.g. -p plant.seed:=3 -p mpc.weight_du:=0.1)
@@ -17,6 +18,7 @@ set -euo pipefail
 
 ns=/scp
 lockstep=false
+composed=false
 config="$SCP_ROS_ROOT/config/scp_joint.yaml"
 duration=0
 record=''
@@ -26,12 +28,13 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --ns) ns="$2"; shift 2 ;;
     --lockstep) lockstep=true; shift ;;
+    --composed) composed=true; shift ;;
     --config) config="$2"; shift 2 ;;
     --duration) duration="$2"; shift 2 ;;
     --record) record="$2"; shift 2 ;;
     -p) params+=(-p "$2"); shift 2 ;;
     --) shift; setpoint_args=("$@"); break ;;
-    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
     *) echo "start_graph.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -44,6 +47,7 @@ mkdir -p "$logs"
 
 graph=(--logs "$logs" --ns "$ns" --config "$config" --duration "$duration" "${params[@]}")
 [ "$lockstep" = false ] || graph+=(--lockstep)
+[ "$composed" = false ] || graph+=(--composed)
 [ -z "$record" ] || graph+=(--record "$record")
 # With a setpoint node in lockstep, the controller reports ready only once it has a setpoint.
 graph+=(--controller "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ] && echo true || echo false)")

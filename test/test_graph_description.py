@@ -29,7 +29,7 @@ def stop(*_):
     sys.exit(0)
 signal.signal(signal.SIGINT, stop if label != os.environ.get('STAND_IN_DEAF') else signal.SIG_IGN)
 record('started')
-if label == 'plant_sim':
+if label in ('plant_sim', 'compose'):
     time.sleep(float(os.environ.get('STAND_IN_PLANT_S', '0.5')))
     record('ended')
     sys.exit(int(os.environ.get('STAND_IN_PLANT_RC', '0')))
@@ -43,7 +43,7 @@ def prefix(tmp_path) -> Path:
     """Make an install prefix whose lib/scp_ros holds a stand-in for every node."""
     lib = tmp_path / 'install' / 'lib' / 'scp_ros'
     lib.mkdir(parents=True)
-    for name in STOP_ORDER:
+    for name in (*STOP_ORDER, 'compose'):
         exe = lib / name
         exe.write_text(f'#!{sys.executable}\n{STAND_IN}')
         exe.chmod(0o755)
@@ -147,6 +147,38 @@ def test_sigterm_to_the_graph_command_stops_every_node(tmp_path, prefix, config_
     rows = records(tmp_path / 'record.txt')
     assert [r[1] for r in rows if r[0] == 'stopped'] == ['mpc_controller', 'sensor_bridge',
                                                          'plant_sim']
+
+
+def test_composed_graph_command_runs_one_compose_process_with_each_nodes_params(
+        tmp_path, prefix, config_path):
+    import yaml
+    p = graph_cli(tmp_path, prefix, config_path, '--ns', '/j', '--lockstep', '--composed',
+                  '--duration', '3', '--controller', 'mpc_controller.pairing_wait:=1.0', '--',
+                  '--profile', 'angle_steps', STAND_IN_PLANT_S='0.2', STAND_IN_PLANT_RC='3')
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 3 and 'compose exited with code 3' in err, err
+    rows = records(tmp_path / 'record.txt')
+    assert [r[1] for r in rows if r[0] == 'started'] == ['compose']
+    args = next(r[2:] for r in rows if r[0] == 'started')
+    ros = args.index('--ros-args')
+    assert args[:ros] == ['--nodes', 'setpoint,mpc_controller,sensor_bridge,plant_sim', '--',
+                          '--profile', 'angle_steps']
+    assert args[ros:] == ['--ros-args', '--params-file', str(config_path), '--params-file',
+                          str(tmp_path / 'logs' / 'compose_params.yaml'), '-r', '__ns:=/j']
+    tree = yaml.safe_load((tmp_path / 'logs' / 'compose_params.yaml').read_text())
+    assert tree['/j/mpc_controller']['ros__parameters']['mpc_controller'] == {
+        'pairing_wait': 1.0}
+    assert tree['/j/plant_sim']['ros__parameters']['sim'] == {
+        'lockstep': True, 'duration': 3.0,
+        'wait_for_nodes': 'sensor_bridge,mpc_controller,setpoint'}
+
+
+def test_composed_nodes_of_several_namespaces_must_be_the_same_set(tmp_path, config_path):
+    g = Graph(tmp_path, config=config_path)
+    nodes = [*joint_nodes('/a', lockstep=True), *joint_nodes('/b', lockstep=True)[1:]]
+    with pytest.raises(ValueError, match='namespace /b has'):
+        g.start_composed(nodes)
+    assert g.procs == {}
 
 
 def test_graph_command_refuses_a_parameter_without_a_value(tmp_path, prefix, config_path):

@@ -5,11 +5,13 @@ The graph of scp_ros.experiments.graph (recorder with --record, setpoint with th
 ``--``, mpc_controller, sensor_bridge, plant_sim last, waiting for the others), in the foreground:
 SIGINT or SIGTERM, or the end of plant_sim (its --duration), stops every process it started by
 its pid, the controller first (zero heating), the recorder last. Exit code: plant_sim's, 130 when
-interrupted. What scripts/start_graph.sh and scripts/run_experiment.sh run.
+interrupted. With ``--composed`` every node runs in one ``compose`` process (same topics and
+parameters). What scripts/start_graph.sh and scripts/run_experiment.sh run.
 
     python -m scp_ros.cli.graph --logs DIR [--prefix install/scp_ros] [--ns /scp] [--config F]
-        [--lockstep] [--duration S] [--record BAG] [--profile NAME] [-p NAME:=VALUE ...]
-        [--controller NAME:=VALUE ...] [--bridge ...] [--plant ...] [-- SETPOINT ARGS]
+        [--lockstep] [--composed] [--duration S] [--record BAG] [--profile NAME]
+        [-p NAME:=VALUE ...] [--controller NAME:=VALUE ...] [--bridge ...] [--plant ...]
+        [-- SETPOINT ARGS]
 """
 from __future__ import annotations
 
@@ -48,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--config', type=Path, help='params file (default: the shipped one)')
     ap.add_argument('--lockstep', action='store_true',
                     help='plant_sim publishes /clock and waits for each command; sim time')
+    ap.add_argument('--composed', action='store_true',
+                    help='all nodes in one process (compose), on one executor')
     ap.add_argument('--duration', type=float, default=0.0,
                     help='s of sim time plant_sim runs (0: until interrupted)')
     ap.add_argument('--record', type=Path, help='also run the recorder into this bag directory')
@@ -86,9 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     graph = Graph(args.logs, config=args.config,
                   launcher=installed_launcher(args.prefix) if args.prefix else module_launcher)
     rc = 130
+    main_label = 'compose' if args.composed else 'plant_sim'
     try:
-        graph.start_all(nodes)
-        rc = graph.wait('plant_sim')
+        if args.composed:
+            graph.start_composed(nodes, main_label)
+        else:
+            graph.start_all(nodes)
+        rc = graph.wait(main_label)
         if rc == 0:
             time.sleep(1.0)     # the last samples reach the recorder
     except Interrupted:
@@ -98,10 +106,10 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         codes = graph.stop(args.grace)
     if rc not in (0, 130):
-        print(f'[scp_ros] plant_sim exited with code {rc}; see {args.logs / "plant_sim.log"}',
-              file=sys.stderr)
+        print(f'[scp_ros] {main_label} exited with code {rc}; see '
+              f'{args.logs / main_label}.log', file=sys.stderr)
     for label, code in codes.items():
-        if label != 'plant_sim' and code not in (0, None):
+        if label != main_label and code not in (0, None):
             print(f'[scp_ros] {label} exited with code {code}; see {args.logs / label}.log',
                   file=sys.stderr)
     return rc
