@@ -14,6 +14,8 @@ mpc_controller, setpoint):
   on ``/diagnostics``.
 
 Each run uses its own ROS domain (discovery on localhost only) and stops every process it started.
+Composed (``composed=True``): every joint's nodes in one ``compose`` process (one namespace per
+joint, one ROS domain), the joints' figures taken the same way.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ from scp_ros.layouts import DeviceSample
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
 MONITOR_NAME = 'bench_monitor'
+WATCH_NAME = 'bench_watch'     # a gated monitor's subscriptions, before its gate opens
 COUNTER_WORDS = ('drop', 'fail', 'fallback', 'trip', 'timeout', 'miss', 'bad', 'reject', 'invalid',
                  'unpaired', 'error')
 
@@ -46,17 +49,17 @@ def rss_mb(pid: int) -> float:
     return float('nan')
 
 
-def start_joint(graph: Graph, ns: str, lockstep: bool, duration: float,
-                sample_rate: float = 25.0, profile: str = 'composite_sine') -> None:
-    """Start the nodes of one joint (no recorder); plant_sim also waits for the monitor."""
+def bench_nodes(ns: str, lockstep: bool, duration: float, sample_rate: float = 25.0,
+                profile: str = 'composite_sine') -> list:
+    """List the nodes of one joint (no recorder); plant_sim also waits for the monitor."""
     # the same trajectory per sample at every rate: 76 points every 25 samples (the 25 Hz
     # defaults, 3 s every 1 s); one point per sample at 3 s would be 1201 points at 400 Hz
-    graph.start_all(joint_nodes(
+    return joint_nodes(
         ns, lockstep=lockstep, duration=duration, params={'sample_rate': sample_rate},
         setpoint=('--profile', profile),
         setpoint_params={'setpoint.preview_s': 75.0 / sample_rate,
                          'setpoint.period_s': 25.0 / sample_rate},
-        also_wait_for=(MONITOR_NAME,), tag=ns.strip('/').replace('/', '_')))
+        also_wait_for=(MONITOR_NAME,), tag=ns.strip('/').replace('/', '_'))
 
 
 def rss(graph: Graph) -> dict[str, float]:
@@ -72,9 +75,15 @@ class JointTrace:
 
 
 class Monitor:
-    """A node in this process that timestamps every sample and command of the given joints."""
+    """
+    A node in this process that timestamps every sample and command of the given joints.
 
-    def __init__(self, domain: int, namespaces: list[str], watch_streams: bool = True):
+    plant_sim waits for the node :data:`MONITOR_NAME`; ``gated``: that node appears only at
+    :meth:`open_gate` (the subscriptions, matched before, are on :data:`WATCH_NAME`).
+    """
+
+    def __init__(self, domain: int, namespaces: list[str], watch_streams: bool = True,
+                 gated: bool = False):
         os.environ['ROS_DOMAIN_ID'] = str(domain)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
@@ -94,9 +103,10 @@ class Monitor:
         rclpy.init(context=self.context)
         # in the joint's namespace, so plant_sim can wait for it (sim.wait_for_nodes) and no
         # sample goes out before this monitor's subscriptions are matched
-        self.node = rclpy.create_node(MONITOR_NAME,
-                                      namespace=namespaces[0] if len(namespaces) == 1 else '/',
+        self.ns = namespaces[0] if len(namespaces) == 1 else '/'
+        self.node = rclpy.create_node(WATCH_NAME if gated else MONITOR_NAME, namespace=self.ns,
                                       context=self.context)
+        self.gate = None
         self.traces = {ns: JointTrace() for ns in namespaces}
         self.diagnostics: dict[str, dict[str, str]] = {}
         for ns in namespaces if watch_streams else []:
@@ -126,9 +136,20 @@ class Monitor:
         while not self._stop and self.context.ok():
             self.executor.spin_once(timeout_sec=0.05)
 
+    def joint_ready(self, ns: str) -> bool:
+        """Tell whether the nodes plant_sim waits for in ``ns`` have said ready on /diagnostics."""
+        return all(self.diagnostics.get(f'{ns}/{name}', {}).get('ready') == 'True'
+                   for name in ('sensor_bridge', 'mpc_controller', 'setpoint'))
+
+    def open_gate(self) -> None:
+        """Make the node plant_sim waits for (``sim.wait_for_nodes``): the joint may start."""
+        self.gate = self.rclpy.create_node(MONITOR_NAME, namespace=self.ns, context=self.context)
+
     def close(self) -> None:
         self._stop = True
         self.thread.join(timeout=2.0)
+        if self.gate is not None:
+            self.gate.destroy_node()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
 
@@ -196,25 +217,34 @@ def latencies(tr: JointTrace, Ts: float) -> dict:
 
 def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logdir: Path,
                sample_rate: float = 25.0, rss_every: float = 0.0,
-               timeout: float | None = None) -> dict:
+               timeout: float | None = None, composed: bool = False) -> dict:
     """
     Run ``n_joints`` independent joints (namespaces /bench/j0 ...) for ``duration`` s of sim time.
 
-    Each joint gets its own ROS domain (``domain + i``): lockstep joints each publish their own
-    ``/clock``, which must not reach the other joints' nodes.
+    Separate processes: each joint gets its own ROS domain (``domain + i``), since lockstep
+    joints each publish their own ``/clock``, which must not reach the other joints' nodes.
+    ``composed``: all joints in one ``compose`` process in ``domain`` (it gives each namespace
+    its own ``<ns>/clock``), one monitor per joint; it ends with the first plant that ends.
     """
     namespaces = [f'/bench/j{i}' for i in range(n_joints)]
-    groups = [(Graph(logdir, domain + i, CONFIG),
-               Monitor(domain + i, [ns], watch_streams=not lockstep))
-              for i, ns in enumerate(namespaces)]
+    if composed:
+        graph = Graph(logdir, domain, CONFIG)
+        groups = [(graph, Monitor(domain, [ns], watch_streams=not lockstep, gated=True))
+                  for ns in namespaces]
+        graphs = [graph]
+    else:
+        groups = [(Graph(logdir, domain + i, CONFIG),
+                   Monitor(domain + i, [ns], watch_streams=not lockstep))
+                  for i, ns in enumerate(namespaces)]
+        graphs = [g for g, _ in groups]
     rss_log: list[dict[str, float]] = []
 
     def rss_all() -> dict[str, float]:
-        return {k: v for graph, _ in groups for k, v in rss(graph).items()}
+        return {k: v for graph in graphs for k, v in rss(graph).items()}
 
     def plants_done() -> bool:
-        return all(not graph.alive(label) for graph, _ in groups
-                   for label in graph.labels('plant_sim'))
+        return all(not graph.alive(label) for graph in graphs
+                   for label in graph.labels('compose') or graph.labels('plant_sim'))
     # This process only timestamps arrivals: keep the collector's full passes (tens of ms with
     # rclpy and numpy loaded) from delaying a timestamp, which would read as a late command.
     gc.collect()
@@ -225,8 +255,24 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     switch = sys.getswitchinterval()
     sys.setswitchinterval(2e-4)
     try:
-        for (graph, _), ns in zip(groups, namespaces):
-            start_joint(graph, ns, lockstep, duration, sample_rate)
+        if composed:
+            graph = graphs[0]
+            graph.start_composed([node for ns in namespaces for node in
+                                  bench_nodes(ns, lockstep, duration, sample_rate)])
+            # every plant waits for the monitor of its namespace: its gate opens only once every
+            # other node of every joint has said ready, so the joints start within a moment of
+            # each other, not in turn
+            up = time.monotonic() + 60.0 + 5.0 * n_joints
+            while (not all(mon.joint_ready(ns) for (_, mon), ns in zip(groups, namespaces))
+                   and graph.alive('compose') and time.monotonic() < up):
+                time.sleep(0.1)
+            # the nodes repeat their status every second: by then every plant has seen it too
+            time.sleep(1.5)
+            for _, mon in groups:
+                mon.open_gate()
+        else:
+            for (graph, _), ns in zip(groups, namespaces):
+                graph.start_all(bench_nodes(ns, lockstep, duration, sample_rate))
         budget = (timeout if timeout is not None
                   else 60.0 + (duration / 2.0 if lockstep else duration * 1.5))
         end = time.monotonic() + budget
@@ -245,8 +291,9 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
             rss_log.append(alive)
         finished = plants_done()
     finally:
-        for graph, mon in groups:
+        for graph in graphs:
             graph.stop()
+        for _, mon in groups:
             mon.close()
         sys.setswitchinterval(switch)
         gc.unfreeze()

@@ -4,7 +4,12 @@
 The same figures go to ``results/bench/bench.json``. Figures only: nothing here asserts a time.
 
     python -m benchmarks.run [--quick] [--soak-seconds 3600] [--out results/bench]
-        [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,soak,firmware]
+        [--only mpc,horizon,offline,floor,lockstep,wallclock,rate,multi,scale,soak,firmware]
+
+``scale``: joints composed into one process (``compose``, one namespace per joint): 1, 4, 8 and
+16 joints on the wall clock at 25 Hz for 60 s (missed deadlines per joint), 1 and 8 in lockstep
+(real-time factor), each against the middleware floor of the same run, and the resident memory
+per joint.
 """
 from __future__ import annotations
 
@@ -18,8 +23,8 @@ import time
 
 import numpy as np
 
-SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi', 'soak',
-            'firmware')
+SECTIONS = ('mpc', 'horizon', 'offline', 'floor', 'lockstep', 'wallclock', 'rate', 'multi',
+            'scale', 'soak', 'firmware')
 
 
 def machine() -> dict:
@@ -134,6 +139,13 @@ def main(argv=None) -> int:
                 entry['wallclock_device_period_max_ms'] = [j['period_ms']['max'] for j in joints]
                 entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in joints]
             report['multi'][str(n)] = entry
+    if 'scale' in only:
+        if 'floor' not in report:
+            log("middleware floor (the scale section's baseline)")
+            report['floor'] = floor.measure(domain, cycles=1000 if q else 3000)
+            domain += 1
+        report['scale'] = scale_section(gb, q, domain, logs)
+        domain += 1
     if 'soak' in only:
         seconds = 120.0 if q else args.soak_seconds
         log(f'soak: {seconds:.0f} s of simulated time in lockstep')
@@ -155,6 +167,50 @@ def main(argv=None) -> int:
     print(table(report))
     log(f'wrote {out / "bench.json"}')
     return 0
+
+
+def scale_section(gb, quick: bool, domain: int, logs: Path) -> dict:
+    """
+    Joints composed into one process: wall clock 25 Hz and lockstep, per joint.
+
+    Every run uses the ROS domain ``domain`` in turn (one process, one domain).
+    """
+    out: dict = {}
+    wall_s, lock_s = (10.0, 10.0) if quick else (60.0, 60.0)
+    for n in ((1, 2) if quick else (1, 4, 8, 16)):
+        log(f'{n} joint(s) composed, wall clock 25 Hz, {wall_s:.0f} s')
+        r = gb.run_graphs(n, False, wall_s, domain, logs / f'scale_wall_{n}', composed=True)
+        joints = list(r['joints'].values())
+        out[f'wallclock_{n}'] = {
+            'seconds': wall_s, 'finished': r['finished'],
+            'samples': [j['samples'] for j in joints],
+            'missed_deadlines': [j['missed_deadlines'] for j in joints],
+            'missed_next_to_a_device_stall': [j['missed_next_to_a_device_stall'] for j in joints],
+            'latency_ms': [j['latency_ms'] for j in joints],
+            'device_period_max_ms': [j['period_ms']['max'] for j in joints],
+            'deadline_misses_counted': deadline_misses_per_joint(r['counters']),
+            'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
+    for n in ((1, 2) if quick else (1, 8)):
+        log(f'{n} joint(s) composed, lockstep, {lock_s:.0f} s')
+        r = gb.run_graphs(n, True, lock_s, domain, logs / f'scale_lock_{n}', composed=True)
+        out[f'lockstep_{n}'] = {
+            'seconds': lock_s, 'finished': r['finished'],
+            'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
+            'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
+    out['load_average_at_end'] = os.getloadavg()
+    return out
+
+
+def rss_per_joint(rss_log: list[dict[str, float]], n: int) -> float:
+    """Largest resident memory [MB] of the run's processes over its samples, per joint."""
+    totals = [sum(v for v in sample.values() if np.isfinite(v)) for sample in rss_log]
+    return max(totals) / n if totals else float('nan')
+
+
+def deadline_misses_per_joint(counters: dict[str, dict[str, float]]) -> list[float]:
+    """Return each controller's ``deadline_misses`` from the nodes' counters, by name."""
+    return [c['deadline_misses'] for name, c in sorted(counters.items())
+            if name.endswith('/mpc_controller') and 'deadline_misses' in c]
 
 
 def _f(x, nd=3):
@@ -246,6 +302,8 @@ def table(r: dict) -> str:
                 rows.append((f'{n} joints wall clock missed deadlines (at a device stall)',
                              f"{v['wallclock_missed_deadlines']} ({at_stall})",
                              '0 (4 joints, 60 s)' if n == '4' else ''))
+    if 'scale' in r:
+        rows += scale_rows(r['scale'], fl)
     if 'soak' in r:
         s = r['soak']
         growth = max(s['rss_growth_mb'].values()) if s['rss_growth_mb'] else float('nan')
@@ -268,6 +326,37 @@ def table(r: dict) -> str:
                              'max < 40000 (one sample), << 250000 (AVR watchdog)'))
     w = [max(len(str(row[i])) for row in rows) for i in range(3)]
     return '\n'.join(f'{a:<{w[0]}}  {b:<{w[1]}}  {c}' for a, b, c in rows)
+
+
+def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
+    """Rows of the scale section: per joint, and against the middleware floor."""
+    rows = []
+    walls = sorted((int(k.split('_')[1]), v) for k, v in sc.items() if k.startswith('wallclock_'))
+    locks = sorted((int(k.split('_')[1]), v) for k, v in sc.items() if k.startswith('lockstep_'))
+    for n, v in walls:
+        rows.append((f'composed {n} joint(s), wall clock 25 Hz {v["seconds"]:.0f} s: missed '
+                     'deadlines per joint (at a device stall)',
+                     ' '.join(f'{m}({a})' for m, a in zip(v['missed_deadlines'],
+                                                          v['missed_next_to_a_device_stall'])),
+                     '0 each' if n in (4, 8) else 'reported'))
+        p99 = [lat['p99'] for lat in v['latency_ms']]
+        rows.append(('  latency p99 worst joint [ms]; RSS per joint [MB]',
+                     f'{_f(max(p99))}; {_f(v["rss_mb_per_joint"], 1)}', ''))
+    floor_rtf = fl.get('lockstep_realtime_factor_at_25Hz', float('nan'))
+    floor_p99 = fl.get('paced_25Hz_latency_ms', {}).get('p99', float('nan'))
+    one = dict(walls).get(1)
+    if one:
+        p99 = one['latency_ms'][0]['p99']
+        rows.append(('composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]',
+                     f'{_f(p99)} / {_f(floor_p99)} = {_f(p99 / floor_p99, 2)}x', ''))
+    for n, v in locks:
+        rtf = min(v['realtime_factor'])
+        rows.append((f'composed {n} joint(s) lockstep real-time factor (min); RSS per joint [MB]',
+                     f'{_f(rtf, 1)}x; {_f(v["rss_mb_per_joint"], 1)}', ''))
+        if n == 1:
+            rows.append(('  composed 1 joint lockstep / middleware floor',
+                         _f(rtf / floor_rtf, 2), ''))
+    return rows
 
 
 if __name__ == '__main__':

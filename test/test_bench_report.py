@@ -1,7 +1,10 @@
 """The benchmark report's table (figures only; nothing here measures a time)."""
+import math
+import os
 import re
 
 from benchmarks.run import table
+import pytest
 
 
 def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
@@ -94,3 +97,51 @@ def test_table_shows_the_firmware_emulation_speed_and_loop_time():
     assert '2.50 / 1.80' in rows[speed]
     loop_time = 'firmware loop time (answering host) min / median / max [us]'
     assert '85.6 / 89.2 / 1957.0' in rows[loop_time]
+
+
+def test_scale_section_rows_per_joint_and_against_the_floor():
+    lat = {'median': 2.0, 'p99': 4.0, 'max': 6.0}
+    wall = {'seconds': 60.0, 'finished': True, 'samples': [1500] * 4,
+            'missed_deadlines': [0, 1, 0, 2], 'missed_next_to_a_device_stall': [0, 1, 0, 0],
+            'latency_ms': [lat, lat, {**lat, 'p99': 7.5}, lat], 'device_period_max_ms': [45.0] * 4,
+            'deadline_misses_counted': [0.0] * 4, 'rss_mb_per_joint': 60.0}
+    one = {**wall, 'samples': [1500], 'missed_deadlines': [0],
+           'missed_next_to_a_device_stall': [0], 'latency_ms': [lat], 'rss_mb_per_joint': 105.0}
+    report = {
+        'floor': {'lockstep_realtime_factor_at_25Hz': 40.0, 'back_to_back_cycle_ms': lat,
+                  'paced_25Hz_latency_ms': {'median': 1.5, 'p99': 2.0, 'max': 4.0}},
+        'scale': {'wallclock_1': one, 'wallclock_4': wall,
+                  'lockstep_1': {'seconds': 60.0, 'finished': True, 'realtime_factor': [30.0],
+                                 'rss_mb_per_joint': 105.0},
+                  'lockstep_8': {'seconds': 60.0, 'finished': True,
+                                 'realtime_factor': [9.0, 8.0] + [10.0] * 6,
+                                 'rss_mb_per_joint': 40.0}}}
+    rows = {re.split(r'\s{2,}', line.strip())[0]: re.split(r'\s{2,}', line.strip())[1:]
+            for line in table(report).splitlines()}
+    four = ('composed 4 joint(s), wall clock 25 Hz 60 s: missed deadlines per joint '
+            '(at a device stall)')
+    assert rows[four] == ['0(0) 1(1) 0(0) 2(0)', '0 each']
+    assert rows['composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]'] == [
+        '4.000 / 2.000 = 2.00x']
+    assert rows['composed 8 joint(s) lockstep real-time factor (min); RSS per joint [MB]'] == [
+        '8.0x; 40.0']
+    assert rows['composed 1 joint lockstep / middleware floor'] == ['0.75']   # 30x of 40x
+    worst = [v for k, v in rows.items() if k.startswith('latency p99 worst joint')]
+    assert ['7.500; 60.0'] in worst
+
+
+def test_composed_joints_memory_is_the_largest_total_per_joint():
+    from benchmarks.run import rss_per_joint
+    assert rss_per_joint([{'compose': 200.0}, {'compose': 240.0, 'gone': float('nan')}], 4) == 60.0
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+def test_composed_joints_bench_runs_every_joint_at_once(tmp_path):
+    """The scale section's run: two joints in one compose process, each with its figures."""
+    from benchmarks.graph_bench import run_graphs
+    r = run_graphs(2, True, 2.0, 78 + os.getpid() % 2, tmp_path, composed=True)
+    assert r['finished'] and sorted(r['joints']) == ['/bench/j0', '/bench/j1']
+    for j in r['joints'].values():
+        assert j['samples'] == 50 and math.isfinite(j['realtime_factor']), j
+    assert r['rss_mb'] and all('compose' in sample for sample in r['rss_mb'][:1])
