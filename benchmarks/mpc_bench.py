@@ -6,7 +6,10 @@ in the same run, horizon scaling, and the offline closed loop's real-time factor
 
 Every solver replays the same recorded sequence of samples and setpoints (taken from a closed
 loop of the default controller on the truth plant), so the figures compare like with like; the
-first moves are compared against the default solver's to show equal accuracy.
+first moves are compared against the default solver's to show equal accuracy. Next to the default
+(DAQP) step, :func:`bare_daqp` solves the very QPs that replay handed to DAQP again, with nothing
+but DAQP's own ``update`` + ``solve`` on one workspace (and cold, ``daqp.solve`` from scratch):
+the step's cost beyond the solve is the package's own.
 """
 from __future__ import annotations
 
@@ -72,29 +75,79 @@ class NaiveController(JointController):
 
 
 def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls=JointController,
-           **overrides) -> dict:
-    """Time ``controller.step`` (vector update + TDE + solve) over the recorded samples."""
+           keep_qps: bool = False, **overrides) -> dict:
+    """
+    Time ``controller.step`` (vector update + TDE + solve) over the recorded samples.
+
+    ``keep_qps``: also return each QP the backend got (``qps``: copies of f, lb, ub, h) and the
+    backend (``backend``), for :func:`bare_daqp`.
+    """
     cfg = config.with_values(**overrides) if overrides else config
     ctrl = controller_cls(cfg.values)
     sp = ProfileSetpoints(profile, ctrl, cfg.sample_time, rec.samples[-1].t + cfg.sample_time)
+    qps: list[tuple[np.ndarray, ...]] = []
+    if keep_qps:
+        backend_solve = ctrl.mpc.backend.solve
+
+        def solve_and_keep(f, lb, ub, h):
+            qps.append((f.copy(), lb.copy(), ub.copy(), h.copy()))
+            return backend_solve(f, lb, ub, h)
+        ctrl.mpc.backend.solve = solve_and_keep
     step_s, solve_s, duties = [], [], []
     for s in rec.samples:
         sp.apply(s.t)
-        t0 = time.perf_counter()
+        t0 = time.perf_counter_ns()
         res = ctrl.step(s)
-        step_s.append(time.perf_counter() - t0)
+        step_s.append((time.perf_counter_ns() - t0) * 1e-9)
         solve_s.append(res.solve_time_s)
         duties.append(res.duty)
-    return {'solver': ctrl.solver, 'step_ms': stats_ms(step_s), 'solve_ms': stats_ms(solve_s),
-            'fallbacks': ctrl.fallback_count, 'duties': np.array(duties)}
+    out = {'solver': ctrl.solver, 'step_ms': stats_ms(step_s), 'solve_ms': stats_ms(solve_s),
+           'fallbacks': ctrl.fallback_count, 'duties': np.array(duties)}
+    if keep_qps:
+        out.update(qps=qps, backend=ctrl.mpc.backend)
+    return out
+
+
+def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
+    """
+    Solve ``qps`` (f, lb, ub, h as the controller gave them) with DAQP alone; time each solve.
+
+    Warm: one workspace set up with the controller's H and G, then per QP only DAQP's
+    ``update`` + ``solve`` are timed (the least a step can spend on its QP). Cold:
+    ``daqp.solve`` with every matrix, a workspace built per call.
+    """
+    import daqp
+    H, G = np.ascontiguousarray(backend.H), np.ascontiguousarray(backend.G)
+    n, m = H.shape[0], G.shape[0]
+    bu, bl = np.empty(n + m), np.full(n + m, -1e30)
+    sense = np.zeros(n + m, dtype=np.int32)
+    model = None
+    warm, cold = [], []
+    for f, lb, ub, h in qps:
+        bu[:n], bu[n:], bl[:n] = ub, h, lb
+        if model is None:
+            model = daqp.Model()
+            model.setup(H, f, G, bu, bl)
+        t0 = time.perf_counter_ns()
+        model.update(f=f, bupper=bu, blower=bl)
+        model.solve()
+        warm.append((time.perf_counter_ns() - t0) * 1e-9)
+        t0 = time.perf_counter_ns()
+        daqp.solve(H, f, G, bu, bl, sense)
+        cold.append((time.perf_counter_ns() - t0) * 1e-9)
+    return {'warm_ms': stats_ms(warm), 'cold_ms': stats_ms(cold)}
 
 
 def solver_table(config: JointConfig, profile: Profile, rec: Recording) -> dict:
     """Each solver and the naive baseline on the same replay; accuracy against the default."""
     default = config.values['mpc.solver']
     out = {}
-    ref = replay(config, profile, rec)
+    ref = replay(config, profile, rec, keep_qps=default == 'daqp')
     ref_duties = ref['duties']
+    if default == 'daqp':
+        bare = bare_daqp(ref.pop('backend'), ref.pop('qps'))
+        ref['bare_daqp_ms'] = bare
+        ref['step_over_bare_solve'] = ref['step_ms']['median'] / bare['warm_ms']['median']
     for solver in SOLVERS:
         r = ref if solver == default else replay(config, profile, rec, mpc__solver=solver)
         out[solver] = r

@@ -237,6 +237,13 @@ def table(r: dict) -> str:
                          f"{_f(v['speedup_vs_naive_median'], 1)}x; "
                          f"{v['max_first_move_diff_duty']:.1e}; {v['fallbacks']}",
                          '>= 10x' if name == default else ''))
+            if 'bare_daqp_ms' in v:
+                bare = v['bare_daqp_ms']
+                rows.append(('  the same QPs in DAQP alone, warm workspace / cold: median [ms]; '
+                             'step median / warm solve',
+                             f"{_f(bare['warm_ms']['median'], 4)} / "
+                             f"{_f(bare['cold_ms']['median'], 4)}; "
+                             f"{_f(v['step_over_bare_solve'], 1)}x", '<= 2x'))
     if 'horizon' in r:
         for n, s in r['horizon'].items():
             rows.append((f'N_p = {n} median / p99 [ms]', f"{_f(s['median'])} / {_f(s['p99'])}",
