@@ -224,3 +224,16 @@ def test_stiffness_hold_with_a_softer_truth_meets_the_stiffness_target():
     assert 1.2 <= on['kappa_final'] <= 2.4
     assert on['max_abs_error_deg'] <= 0.1
     assert on['temperature_limit_violations'] == 0
+
+
+def test_the_estimators_lapack_solve_gives_numpys_answers_and_refuses_a_singular_matrix():
+    """The 4 x 4 solves go to LAPACK's dgesv directly: the same numbers, the same error."""
+    from scp_ros.control.kappa_estimator import _solve
+    rng = np.random.default_rng(4)
+    M = rng.normal(size=(4, 4))
+    A = M @ M.T + np.eye(4)
+    b = rng.normal(size=4)
+    np.testing.assert_allclose(_solve(A, b), np.linalg.solve(A, b), rtol=1e-12)
+    np.testing.assert_allclose(_solve(A, np.eye(4)), np.linalg.inv(A), rtol=1e-12)
+    with pytest.raises(np.linalg.LinAlgError, match='singular'):
+        _solve(np.zeros((4, 4)), b)

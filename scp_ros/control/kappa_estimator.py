@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .model import ModelParams
 from ..config.spec import POSITIVE, Spec
@@ -125,7 +126,21 @@ class KappaEstimator:
         self.model = model
         self.Ts = float(Ts)
         self.settings = settings
+        self._constants()
         self.reset()
+
+    def _constants(self) -> None:
+        """Per-sample factors of the settings, computed once (the same floats every sample)."""
+        m, s = self.model, self.settings
+        # a first-order lag read every Ts: f_k = f_{k-1} + g (T_k - f_{k-1}), g = 1 - e^{-Ts/lag}
+        self._lag = 1.0 / -math.expm1(-self.Ts / s.sensor_lag) - 1.0 if s.sensor_lag > 0.0 else 0.0
+        self._a = min(self.Ts / s.filter_s, 1.0)
+        self._w = math.exp(-self.Ts / s.memory_s)
+        self._mean0, self._info0 = self._prior()
+        self._info0_tiny = self._info0 * 1e-9
+        self._prior_term = self._info0 * self._mean0
+        self._var_floor = (_NOISE_FLOOR * m.c / m.r) ** 2
+        self._eye = np.eye(4)
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """Prior mean and information (inverse variance, diagonal) of ``p``."""
@@ -154,6 +169,7 @@ class KappaEstimator:
 
     def set_settings(self, settings: KappaSettings) -> None:
         self.settings = settings
+        self._constants()
         self.value = min(max(self.value, settings.kappa_min), settings.kappa_max)
 
     def update(self, theta: float, dT1: float, dT2: float) -> float:
@@ -165,8 +181,7 @@ class KappaEstimator:
         m, s = self.model, self.settings
         if self._last_reading is None:
             self._last_reading = (dT1, dT2)
-        # a first-order lag read every Ts: f_k = f_{k-1} + g (T_k - f_{k-1}), g = 1 - e^{-Ts/lag}
-        lag = 1.0 / -math.expm1(-self.Ts / s.sensor_lag) - 1.0 if s.sensor_lag > 0.0 else 0.0
+        lag = self._lag
         dT1, dT2, self._last_reading = (dT1 + lag * (dT1 - self._last_reading[0]),
                                         dT2 + lag * (dT2 - self._last_reading[1]), (dT1, dT2))
         S, D = dT1 + dT2, dT2 - dT1
@@ -174,7 +189,7 @@ class KappaEstimator:
             self._filt = (0.0, 0.0, 0.0, 0.0, 0.0)
             self._theta0 = theta  # ... but the angle as its first value: no step, no velocity
         rel_f, sth_f, S_f, D_f, one_f = self._filt
-        a = min(self.Ts / s.filter_s, 1.0)
+        a = self._a
         rel = theta - self._theta0
         thetadot_f = (rel - rel_f) / s.filter_s   # derivative of the filtered angle
         rel_f += a * (rel - rel_f)
@@ -186,9 +201,12 @@ class KappaEstimator:
         th_f = rel_f + self._theta0 * one_f
         phi = np.array([sth_f, S_f, D_f, one_f])
         y = m.c * D_f / m.r - 2.0 * m.k * th_f - 2.0 * m.b * thetadot_f
-        w = math.exp(-self.Ts / s.memory_s)
-        self._H = w * self._H + np.outer(phi, phi)
-        self._g = w * self._g + phi * y
+        w = self._w
+        # the forgetting sums in place: the same products as w * H + phi phi^T, no new arrays
+        self._H *= w
+        self._H += np.multiply.outer(phi, phi)
+        self._g *= w
+        self._g += phi * y
         self._yy = w * self._yy + y * y
         self._n = w * self._n + 1.0
         self._solve()
@@ -206,19 +224,35 @@ class KappaEstimator:
         The residual variance per sample sets the data's weight; a filtered sample counts as
         ``Ts / (2 filter_s)`` of an independent one.
         """
-        m, s = self.model, self.settings
-        mean0, info0 = self._prior()
+        s = self.settings
         # residual variance of the data-only least-squares fit (the prior barely moves it)
-        H_reg = self._H + np.diag(info0 * 1e-9 * max(self._n, 1.0))
-        p_ls = np.linalg.solve(H_reg, self._g)
+        # (H + diag(v) without building diag(v): the same sums on the diagonal, H elsewhere)
+        H_reg = self._H.copy()
+        H_reg.flat[::5] += self._info0_tiny * max(self._n, 1.0)
+        p_ls = _solve(H_reg, self._g)
         ss = max(self._yy - 2.0 * p_ls @ self._g + p_ls @ self._H @ p_ls, 0.0)
         n_eff = max(self._n * self.Ts / (2.0 * s.filter_s), 1.0)
-        var = max(ss / max(self._n - 4.0, 1.0), (_NOISE_FLOOR * m.c / m.r) ** 2)
+        var = max(ss / max(self._n - 4.0, 1.0), self._var_floor)
         scale = n_eff / (self._n * var)              # weight of one (filtered) sample
-        info = scale * self._H + np.diag(info0)
-        cov = np.linalg.inv(info)
-        p = cov @ (scale * self._g + info0 * mean0)
+        info = scale * self._H
+        info.flat[::5] += self._info0
+        cov = _solve(info, self._eye)
+        p = cov @ (scale * self._g + self._prior_term)
         self.params = p
         self.fit = float(p[0])
         self.std = float(math.sqrt(max(cov[0, 0], 0.0)))
         self.excited = self.std <= s.max_std
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """
+    Solve ``A x = b`` with LAPACK's dgesv (``b = I``: the inverse).
+
+    The routine numpy.linalg.solve / inv use, without their wrappers' cost (~10 us a call on
+    a 4 x 4 system, most of this estimator's time); a singular ``A`` raises LinAlgError as
+    they do.
+    """
+    _, _, x, info = lapack.dgesv(A, b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'singular matrix (dgesv info {info})')
+    return x

@@ -72,7 +72,8 @@ class TimeDelayEstimator:
         x = np.asarray(x, dtype=float)
         if self.x_prev is not None and self.u_prev is not None:
             raw = self.raw_estimate(x, self.x_prev, self.u_prev)
-            if self.bound is not None and not np.all(np.abs(raw) <= self.bound):  # nan fails too
+            # nan fails too; the array's own all(): np.all's dispatch costs more than the test
+            if self.bound is not None and not (np.abs(raw) <= self.bound).all():
                 self.resets += 1
                 self.reset_reason = (
                     f'TDE one-step estimate {np.array2string(raw, precision=4)} is '
