@@ -62,12 +62,14 @@ def test_composed_lockstep_run_equals_separate_processes_sample_for_sample(graph
         codes = lockstep_run(graph(domain), bag, 'composite_sine', duration,
                              params={'plant.seed': 3}, composed=kind == 'composed')
         assert all(c == 0 for c in codes.values()), codes
-    (a, _), (b, _) = read_bag(bags['separate']), read_bag(bags['composed'])
+
+    def streams(bag) -> dict[str, list]:
+        topics, _ = read_bag(bag)
+        return {t: [_payload(t, m) for m in topics.get(t, [])[:n]] for t in DETERMINISTIC}
+    separate, composed = streams(bags['separate']), streams(bags['composed'])
+    assert {t: len(v) for t, v in separate.items()} == dict.fromkeys(DETERMINISTIC, n)
     for topic in DETERMINISTIC:
-        assert len(a[topic]) >= n and len(b[topic]) >= n, topic
-        pa = [_payload(topic, m) for m in a[topic][:n]]
-        pb = [_payload(topic, m) for m in b[topic][:n]]
-        assert pa == pb, f'{topic} differs between separate and composed processes'
+        assert composed[topic] == separate[topic], f'{topic} differs when composed'
 
 
 def test_composed_process_stops_cleanly_on_sigint_with_zero_heating_last(graph, tmp_path):
@@ -115,3 +117,27 @@ def test_two_namespaces_composed_in_one_process_run_in_lockstep_apart(graph, tmp
         assert len(stamps) >= 50 and stamps == sorted(stamps), stamps[:10]
     assert [list(m.data) for m in a['device/sample'][:50]] == [
         list(m.data) for m in b['device/sample'][:50]], 'the same run in both namespaces'
+
+
+def test_a_configuration_error_in_one_composed_node_ends_the_process_with_code_2():
+    import subprocess
+    from graph_util import CONFIG, ros_env
+    cmd = [*description.module_launcher('compose'), '--nodes', 'mpc_controller,sensor_bridge',
+           '--ros-args', '--params-file', str(CONFIG), '-r', '__ns:=/scp',
+           '-p', 'mpc.weigth_du:=0.1']
+    out = subprocess.run(cmd, env=ros_env(DOMAIN + 2), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert "unknown parameter 'mpc.weigth_du'" in out.stderr, out.stderr[-2000:]
+    assert 'Traceback' not in out.stderr, out.stderr[-2000:]
+
+
+def test_namespaces_and_a_namespace_remapping_are_refused_together():
+    import subprocess
+    from graph_util import CONFIG, ros_env
+    cmd = [*description.module_launcher('compose'), '--nodes', 'plant_sim',
+           '--namespaces', '/a,/b', '--ros-args', '--params-file', str(CONFIG),
+           '-r', '__ns:=/scp']
+    out = subprocess.run(cmd, env=ros_env(DOMAIN + 2), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode != 0 and 'exclude each other' in out.stderr, out.stderr[-2000:]
