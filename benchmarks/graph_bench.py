@@ -262,10 +262,15 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
             # every plant waits for the monitor of its namespace: its gate opens only once every
             # other node of every joint has said ready, so the joints start within a moment of
             # each other, not in turn
-            up = time.monotonic() + 60.0 + 5.0 * n_joints
+            t_start = time.monotonic()
+            up = t_start + 60.0 + 5.0 * n_joints
             while (not all(mon.joint_ready(ns) for (_, mon), ns in zip(groups, namespaces))
                    and graph.alive('compose') and time.monotonic() < up):
                 time.sleep(0.1)
+            waiting = [ns for (_, mon), ns in zip(groups, namespaces) if not mon.joint_ready(ns)]
+            if waiting:
+                print(f'[bench] not ready after {up - t_start:.0f} s: {", ".join(waiting)}; '
+                      'opening every gate anyway', file=sys.stderr, flush=True)
             # the nodes repeat their status every second: by then every plant has seen it too
             time.sleep(1.5)
             for _, mon in groups:

@@ -357,9 +357,14 @@ def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
         rows.append(('composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]',
                      f'{_f(p99)} / {_f(floor_p99)} = {_f(p99 / floor_p99, 2)}x', ''))
     for n, v in locks:
-        rtf = min(v['realtime_factor'])
+        # a joint that never started (no figure) is named, not left out of the minimum
+        rates = np.asarray(v['realtime_factor'], dtype=float)
+        ran = int(np.isfinite(rates).sum())
+        rtf = float(np.min(rates)) if ran == rates.size else float('nan')
         rows.append((f'composed {n} joint(s) lockstep real-time factor (min); RSS per joint [MB]',
-                     f'{_f(rtf, 1)}x; {_f(v["rss_mb_per_joint"], 1)}', ''))
+                     f'{_f(rtf, 1)}x; {_f(v["rss_mb_per_joint"], 1)}'
+                     + ('' if ran == rates.size else f' (only {ran} of {rates.size} joints ran)'),
+                     ''))
         if n == 1:
             rows.append(('  composed 1 joint lockstep / middleware floor',
                          _f(rtf / floor_rtf, 2), ''))

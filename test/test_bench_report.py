@@ -126,6 +126,9 @@ def test_scale_section_rows_per_joint_and_against_the_floor():
     assert rows['composed 8 joint(s) lockstep real-time factor (min); RSS per joint [MB]'] == [
         '8.0x; 40.0']
     assert rows['composed 1 joint lockstep / middleware floor'] == ['0.75']   # 30x of 40x
+    report['scale']['lockstep_8']['realtime_factor'][3] = float('nan')    # one never started
+    rows8 = [line for line in table(report).splitlines() if 'composed 8 joint(s) lockstep' in line]
+    assert 'n/ax; 40.0 (only 7 of 8 joints ran)' in rows8[0]
     worst = [v for k, v in rows.items() if k.startswith('latency p99 worst joint')]
     assert ['7.500; 60.0'] in worst
 
