@@ -1,7 +1,8 @@
 """
-``recorder``: every topic of one joint into a rosbag2 bag, in splits a crash cannot spoil.
+``recorder``: every topic of the graph into a rosbag2 bag, in splits a crash cannot spoil.
 
-The joint's topics, plus ``/clock`` and ``/diagnostics``, go into a bag with MCAP storage in splits
+The namespace's topics (each joint's ``<joint>/...`` ones too, with ``joints``), plus ``/clock``
+and ``/diagnostics``, go into a bag with MCAP storage in splits
 of ``recorder.max_bag_duration`` (:mod:`scp_ros.experiments.split_bag`), so a crash loses at most
 the split in
 progress (``bag_finish BAG`` completes such a bag; ``ros2 bag info``, Foxglove and PlotJuggler open
@@ -25,6 +26,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 import time
+from typing import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -33,7 +35,7 @@ from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, Q
                                 QosTime)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray, UInt64
 from trajectory_msgs.msg import JointTrajectory
 
 from .diagnostics import diagnostic_status, ERROR, OK, publish_diagnostics, ReadyReporter
@@ -42,26 +44,41 @@ from .qos import COMMAND_QOS
 from .runtime import GuardedNode
 from ..config.spec import ParamError
 from ..experiments.split_bag import SplitBagWriter
-from ..layouts import ARRAY_LAYOUTS, ControllerState, GroundTruth, SCHEDULE_TOPIC
+from ..layouts import (ARRAY_LAYOUTS, ControllerState, GroundTruth, RECORDER_PROGRESS_TOPIC,
+                       SCHEDULE_TOPIC)
 
-# Relative names resolve in the node's namespace.
-TOPICS = {
-    'joint_states': JointState,
+# Relative names resolve in the node's namespace. Each joint's own topics (``<joint>/`` before
+# them with ``joints``), then the robot's.
+JOINT_TOPICS = {
     'bundle_1/temperature': Temperature,
     'bundle_2/temperature': Temperature,
     'setpoint/angle': Float64,
     'setpoint/stiffness': Float64,
     'setpoint/temperature_offset': Float64,
-    'setpoint/trajectory': JointTrajectory,
-    SCHEDULE_TOPIC: Float64MultiArray,
+}
+JOINT_SCHEDULE_TOPICS = {SCHEDULE_TOPIC: Float64MultiArray}
+ROBOT_TOPICS = {
     # pwm_cmd, device/sample, sim/ground_truth, controller/state, and device/pwm (as pwm_cmd)
     **{layout.TOPIC: Float64MultiArray for layout in ARRAY_LAYOUTS},
     'device/pwm': Float64MultiArray,
     '/clock': ClockMsg,
     '/diagnostics': DiagnosticArray,
 }
+
+
+def topics_of(joints: Sequence[str]) -> dict[str, type]:
+    """Return the graph's topics and their types for ``joints`` (empty: one joint, no prefix)."""
+    def per_joint(table: dict[str, type]) -> dict[str, type]:
+        return ({f'{j}/{t}': cls for j in joints for t, cls in table.items()} if joints
+                else dict(table))
+    return {'joint_states': JointState, **per_joint(JOINT_TOPICS),
+            'setpoint/trajectory': JointTrajectory, **per_joint(JOINT_SCHEDULE_TOPICS),
+            **ROBOT_TOPICS}
+
+
 # The run's main streams: matched before the recorder reports ready.
 MAIN_STREAMS = (GroundTruth.TOPIC, 'joint_states', ControllerState.TOPIC)
+PROGRESS_EVERY = 10      # sim/ground_truth messages written between two recorder/progress
 DISCOVERY_PERIOD = 0.1   # s (wall): how often unsubscribed topics look for a publisher
 
 
@@ -107,15 +124,19 @@ class Recorder(GuardedNode):
             'scp_ros.namespace': self.get_namespace(),
             'scp_ros.log_time_offset_ns': str(self.log_offset_ns)})
         self.error = ''
-        self.counts = dict.fromkeys(TOPICS, 0)
+        self.topics = topics_of(self.params.joints)
+        self.counts = dict.fromkeys(self.topics, 0)
         self.subs = {}
-        for topic, cls in TOPICS.items():
+        for topic, cls in self.topics.items():
             self.writer.add_topic(self.resolve_topic_name(topic), ros_type_name(cls))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        # samples written so far, for a lockstep plant_sim that must not outrun the recording
+        self.pub_progress = self.create_publisher(UInt64, RECORDER_PROGRESS_TOPIC, COMMAND_QOS)
+        self.msg_progress = UInt64()
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.discovery = self.create_timer(DISCOVERY_PERIOD, self._discover, clock=wall)
         self._discover()
-        self.get_logger().info(f'recording {len(TOPICS)} topics into {path}')
+        self.get_logger().info(f'recording {len(self.topics)} topics into {path}')
         self.create_timer(1.0, self._diagnostics, clock=wall)
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
 
@@ -123,7 +144,7 @@ class Recorder(GuardedNode):
         """Subscribe each topic whose publishers have appeared, with QoS they all can serve."""
         if self.writer is None:
             return
-        for topic, cls in TOPICS.items():
+        for topic, cls in self.topics.items():
             if topic in self.subs:
                 continue
             offered = [i.qos_profile for i in self.get_publishers_info_by_topic(
@@ -184,6 +205,9 @@ class Recorder(GuardedNode):
             self._stop_recording(exc)
             return
         self.counts[topic] += 1
+        if topic == GroundTruth.TOPIC and self.counts[topic] % PROGRESS_EVERY == 0:
+            self.msg_progress.data = self.counts[topic]
+            self.pub_progress.publish(self.msg_progress)
 
     def _stop_recording(self, exc: Exception) -> None:
         """After a write error: keep the finished splits, drop the rest, take nothing more in."""

@@ -1,0 +1,133 @@
+"""
+Online identification of one bundle's steady gain from its own held history (no ROS).
+
+The bundle obeys ``tau x' = K P - x (1 + b x)`` with ``x = dT + a`` its rise above the true
+room (``dT`` above ``safety.T_amb``, ``a`` the ambient error, ``|a| <= T_amb_tolerance``),
+``tau = C_th / lambda`` anywhere in the box, ``b`` in ``[0, convection_beta]`` and ``K`` the
+steady gain [degC per model W]. Between two checkpoints the energy balance is
+``tau (dT_1 - dT_0) = K E - integral of x (1 + b x) dt``: what happens between them does not
+matter, only their ends. A rig held at a temperature for a while gives ``K`` to a few %, a
+heating transient nothing (its interval is too wide to be used).
+
+The ambient error and the convection are not known, so ``K`` is identified for each of a few
+values of both (:data:`AMBIENT_POINTS` x the two ends of ``b``): spans at different mean powers
+disagree about ``K`` unless ``a`` is right, so the intersection over spans also rules ambient
+errors out.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .energy_ledger import EnergyLedger, span
+
+IDENT_STEP = 1.0      # s between the checkpoints
+IDENT_MIN = 5.0       # s, shortest span compared
+IDENT_SPAN = 60.0     # s, longest span compared
+IDENT_END = 15        # readings averaged at each end of a span
+IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
+AMBIENT_POINTS = 5    # ambient errors identified, evenly over +-T_amb_tolerance
+TAU_MIN_RISE = 3.0    # degC: a span with a rise (or fall) this large also tells tau
+
+
+class GainIdentifier:
+    """
+    Identify one bundle's steady gain ``K = g / lambda`` [degC per model W] online.
+
+    Checkpoints every ``IDENT_STEP`` s, spans between them from ``IDENT_MIN`` to ``IDENT_SPAN``
+    s. ``E`` is the time integral of the layer's own output, known up to one sample at each end
+    (the ``(P_lo, P_hi)`` interval of every sample would be far too wide at the thermal cap,
+    whose output changes every sample). The ends are means of ``IDENT_END`` readings, allowed
+    ``noise_k`` sigmas and the sensor lag (``lag_max`` times the rate seen at each end).
+
+    ``gain`` is None or an array ``(len(a), 2)``: the ``(K_lo, K_hi)`` interval for each vertex
+    ``(a[j], b[j])`` intersected over every usable span ending in the last ``IDENT_SPAN`` s
+    (``K_lo > K_hi``: that ambient error and convection are ruled out). An intersection empty
+    for every vertex keeps the gain identified before it.
+
+    Once ``K`` is known, a span whose ends differ by ``TAU_MIN_RISE`` or more (a heating or
+    cooling transient) tells each vertex's time constant, ``tau = (K E - integral) / (dT_1 -
+    dT_0)``: ``tau[j] = (tau_lo, tau_hi)`` is the box's range intersected with every such span
+    since the last reset (empty: that vertex is ruled out too).
+    """
+
+    def __init__(self, cfg, box):
+        self.cfg, self.box = cfg, box
+        self.min_age = IDENT_MIN / cfg.Ts
+        self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
+        self.ledger = EnergyLedger(cfg, max(1, int(round(IDENT_STEP / cfg.Ts))), IDENT_END,
+                                   self.keep)
+        ambient = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_POINTS)
+        self.a = np.repeat(ambient, 2)
+        self.b = np.tile([0.0, box.beta], AMBIENT_POINTS)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a restart or reset of the monitor)."""
+        self.gain: np.ndarray | None = None
+        self.results: list[np.ndarray] = []   # one per checkpoint
+        self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.a), 1))
+        self.version = 0     # counts the changes of gain and tau
+        self.ledger.restart()
+
+    def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
+        """
+        Take one trusted sample.
+
+        ``dT`` [degC] is the rise read after the layer's output averaged ``P_mean`` [model W]
+        (at most ``P_hi``) since the previous reading; None (not known: a stall, the device held
+        off) starts the checkpoints anew, the results are kept.
+        """
+        if P_mean is None:
+            self.ledger.restart()
+            return
+        point = self.ledger.add(dT, P_hi, P_mean)
+        if point is None:
+            return
+        self.version += 1
+        spans = [span(self.cfg, self.ledger, self.a, self.b, old, point)[:6]
+                 for old in self.ledger.points if point[0] - old[0] >= self.min_age]
+        found = [q for q in (self._interval(*x) for x in spans) if q is not None]
+        if self.gain is not None:
+            for x in spans:
+                self._time_constant(*x)
+        self.ledger.keep_point(point)
+        if found:
+            self.results.append(_meet(found))
+            if len(self.results) > self.keep:
+                del self.results[0]
+            g = _meet(self.results)
+            if (g[:, 0] <= g[:, 1]).any():
+                self.gain = g
+
+    def _interval(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
+        """Return the ``(K_lo, K_hi)`` of every vertex from one span (None: not used)."""
+        if E_lo <= 0.0:
+            return None
+        tl, th = self.box.tau_lo, self.box.tau_hi
+        lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
+        hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
+        if (lo <= 0.0).any() or (hi / E_lo > IDENT_WIDTH * lo / E_hi).any():
+            return None
+        return np.stack((lo / E_hi, hi / E_lo), axis=1)
+
+    def _time_constant(self, d, slack, L, L_slack, E_lo, E_hi) -> None:
+        """Narrow each vertex's ``tau`` by one span with a large change (a transient)."""
+        if abs(d) < TAU_MIN_RISE or abs(d) <= slack or E_lo < 0.0:
+            return
+        K_lo, K_hi = self.gain[:, 0], self.gain[:, 1]
+        # tau (dT_1 - dT_0) = K E - L, every term known within its allowance
+        N_lo = K_lo * E_lo - L - L_slack
+        N_hi = K_hi * E_hi - L + L_slack
+        d_lo, d_hi = d - slack, d + slack
+        ratios = np.stack((N_lo / d_lo, N_lo / d_hi, N_hi / d_lo, N_hi / d_hi))
+        lo, hi = ratios.min(axis=0), ratios.max(axis=0)
+        new_lo, new_hi = np.maximum(self.tau[:, 0], lo), np.minimum(self.tau[:, 1], hi)
+        if not ((new_lo <= new_hi) & (K_lo <= K_hi)).any():
+            return    # no vertex would be left: this span is not taken (the envelope decides)
+        self.tau[:, 0], self.tau[:, 1] = new_lo, new_hi
+
+
+def _meet(intervals: list[np.ndarray]) -> np.ndarray:
+    """Intersect gain intervals vertex by vertex (``K_lo > K_hi``: empty)."""
+    stack = np.stack(intervals)
+    return np.stack((stack[:, :, 0].max(axis=0), stack[:, :, 1].min(axis=0)), axis=1)
