@@ -8,8 +8,8 @@ The same figures go to ``results/bench/bench.json``. Figures only: nothing here 
 
 ``scale``: joints composed into one process (``compose``, one namespace per joint): 1, 4, 8 and
 16 joints on the wall clock at 25 Hz for 60 s (missed deadlines per joint), 1 and 8 in lockstep
-(real-time factor), each against the middleware floor of the same run, and the resident memory
-per joint.
+(real-time factor), each against the middleware floor of the same run, the resident memory
+per joint, and one joint in lockstep as separate processes (what composing saves).
 """
 from __future__ import annotations
 
@@ -197,6 +197,13 @@ def scale_section(gb, quick: bool, domain: int, logs: Path) -> dict:
             'seconds': lock_s, 'finished': r['finished'],
             'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
             'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
+    # what composing saves: the same single-joint lockstep run as separate processes
+    log(f'1 joint as separate processes, lockstep, {lock_s:.0f} s (what composing saves)')
+    r = gb.run_graphs(1, True, lock_s, domain, logs / 'scale_lock_separate_1')
+    out['separate_lockstep_1'] = {
+        'seconds': lock_s, 'finished': r['finished'],
+        'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
+        'rss_mb_per_joint': rss_per_joint(r['rss_mb'], 1)}
     out['load_average_at_end'] = os.getloadavg()
     return out
 
@@ -355,7 +362,7 @@ def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
     if one:
         p99 = one['latency_ms'][0]['p99']
         rows.append(('composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]',
-                     f'{_f(p99)} / {_f(floor_p99)} = {_f(p99 / floor_p99, 2)}x', ''))
+                     f'{_f(p99)} / {_f(floor_p99)} = {_f(p99 / floor_p99, 2)}x', '<= 1.5x'))
     for n, v in locks:
         # a joint that never started (no figure) is named, not left out of the minimum
         rates = np.asarray(v['realtime_factor'], dtype=float)
@@ -364,10 +371,15 @@ def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
         rows.append((f'composed {n} joint(s) lockstep real-time factor (min); RSS per joint [MB]',
                      f'{_f(rtf, 1)}x; {_f(v["rss_mb_per_joint"], 1)}'
                      + ('' if ran == rates.size else f' (only {ran} of {rates.size} joints ran)'),
-                     ''))
+                     '>= 10x; <= 60 MB' if n == 8 else ''))
         if n == 1:
             rows.append(('  composed 1 joint lockstep / middleware floor',
-                         _f(rtf / floor_rtf, 2), ''))
+                         _f(rtf / floor_rtf, 2), '>= 0.6'))
+    sep = sc.get('separate_lockstep_1')
+    if sep:
+        rows.append(('separate processes, 1 joint lockstep real-time factor; RSS per joint [MB]',
+                     f"{_f(min(sep['realtime_factor']), 1)}x; {_f(sep['rss_mb_per_joint'], 1)}",
+                     'the composed figures above against these'))
     return rows
 
 

@@ -122,10 +122,14 @@ def test_scale_section_rows_per_joint_and_against_the_floor():
             '(at a device stall)')
     assert rows[four] == ['0(0) 1(1) 0(0) 2(0)', '0 each']
     assert rows['composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]'] == [
-        '4.000 / 2.000 = 2.00x']
+        '4.000 / 2.000 = 2.00x', '<= 1.5x']
     assert rows['composed 8 joint(s) lockstep real-time factor (min); RSS per joint [MB]'] == [
-        '8.0x; 40.0']
-    assert rows['composed 1 joint lockstep / middleware floor'] == ['0.75']   # 30x of 40x
+        '8.0x; 40.0', '>= 10x; <= 60 MB']
+    assert rows['composed 1 joint lockstep / middleware floor'] == ['0.75', '>= 0.6']  # 30 of 40
+    report['scale']['separate_lockstep_1'] = {'seconds': 60.0, 'finished': True,
+                                              'realtime_factor': [20.0], 'rss_mb_per_joint': 370.0}
+    sep = [line for line in table(report).splitlines() if line.startswith('separate processes')]
+    assert '20.0x; 370.0' in sep[0]
     report['scale']['lockstep_8']['realtime_factor'][3] = float('nan')    # one never started
     rows8 = [line for line in table(report).splitlines() if 'composed 8 joint(s) lockstep' in line]
     assert 'n/ax; 40.0 (only 7 of 8 joints ran)' in rows8[0]
