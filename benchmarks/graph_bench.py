@@ -148,6 +148,7 @@ class Monitor:
     def close(self) -> None:
         self._stop = True
         self.thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=1.0)
         if self.gate is not None:
             self.gate.destroy_node()
         self.node.destroy_node()

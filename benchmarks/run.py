@@ -14,12 +14,14 @@ per joint, and one joint in lockstep as separate processes (what composing saves
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 from pathlib import Path
 import platform
 import sys
 import time
+from typing import Iterator
 
 import numpy as np
 
@@ -144,8 +146,9 @@ def main(argv=None) -> int:
             log("middleware floor (the scale section's baseline)")
             report['floor'] = floor.measure(domain, cycles=1000 if q else 3000)
             domain += 1
-        report['scale'] = scale_section(gb, q, domain, logs)
-        domain += 1
+        domains = itertools.count(domain)
+        report['scale'] = scale_section(gb, q, domains, logs)
+        domain = next(domains)
     if 'soak' in only:
         seconds = 120.0 if q else args.soak_seconds
         log(f'soak: {seconds:.0f} s of simulated time in lockstep')
@@ -169,17 +172,19 @@ def main(argv=None) -> int:
     return 0
 
 
-def scale_section(gb, quick: bool, domain: int, logs: Path) -> dict:
+def scale_section(gb, quick: bool, domains: Iterator[int], logs: Path) -> dict:
     """
     Joints composed into one process: wall clock 25 Hz and lockstep, per joint.
 
-    Every run uses the ROS domain ``domain`` in turn (one process, one domain).
+    Each run takes the next ROS domain of ``domains`` (a composed run needs one), so no run
+    meets what the one before left in the middleware's discovery.
     """
     out: dict = {}
     wall_s, lock_s = (10.0, 10.0) if quick else (60.0, 60.0)
     for n in ((1, 2) if quick else (1, 4, 8, 16)):
         log(f'{n} joint(s) composed, wall clock 25 Hz, {wall_s:.0f} s')
-        r = gb.run_graphs(n, False, wall_s, domain, logs / f'scale_wall_{n}', composed=True)
+        r = gb.run_graphs(n, False, wall_s, next(domains), logs / f'scale_wall_{n}',
+                          composed=True)
         joints = list(r['joints'].values())
         out[f'wallclock_{n}'] = {
             'seconds': wall_s, 'finished': r['finished'],
@@ -192,14 +197,15 @@ def scale_section(gb, quick: bool, domain: int, logs: Path) -> dict:
             'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
     for n in ((1, 2) if quick else (1, 8)):
         log(f'{n} joint(s) composed, lockstep, {lock_s:.0f} s')
-        r = gb.run_graphs(n, True, lock_s, domain, logs / f'scale_lock_{n}', composed=True)
+        r = gb.run_graphs(n, True, lock_s, next(domains), logs / f'scale_lock_{n}',
+                          composed=True)
         out[f'lockstep_{n}'] = {
             'seconds': lock_s, 'finished': r['finished'],
             'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
             'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
     # what composing saves: the same single-joint lockstep run as separate processes
     log(f'1 joint as separate processes, lockstep, {lock_s:.0f} s (what composing saves)')
-    r = gb.run_graphs(1, True, lock_s, domain, logs / 'scale_lock_separate_1')
+    r = gb.run_graphs(1, True, lock_s, next(domains), logs / 'scale_lock_separate_1')
     out['separate_lockstep_1'] = {
         'seconds': lock_s, 'finished': r['finished'],
         'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],

@@ -67,7 +67,7 @@ def remaps_namespace(ros_args: list[str]) -> bool:
 
 def factories(names: list[str], namespaces: list[str] | None,
               setpoint_args: list[str]) -> list[Callable]:
-    """Return one factory per node and namespace, in build order (every namespace in turn)."""
+    """Return one factory per node and namespace: each kind in START_ORDER, in every namespace."""
     from ..nodes.runtime import node_options
     classes: dict[str, Callable] = {}
     if 'setpoint' in names:
