@@ -126,7 +126,9 @@ class Monitor:
     @staticmethod
     def _sample(tr: JointTrace, msg) -> None:
         tr.sample_wall.append(time.monotonic())
-        tr.sample_t.append(DeviceSample.from_array(msg.data).t)
+        # a robot's message has a row per joint, all of one sample time: the first row's
+        k = len(DeviceSample.names())
+        tr.sample_t.append(DeviceSample.from_array(msg.data[:k]).t)
 
     def _diag(self, msg) -> None:
         for s in msg.status:
@@ -216,9 +218,22 @@ def latencies(tr: JointTrace, Ts: float) -> dict:
                           'max': float(np.max(period) * 1e3)}}
 
 
+def robot_config(n_joints: int, path: Path) -> Path:
+    """Write the shipped params file with ``joints: [j0, ...]``, a noise seed per joint."""
+    import yaml
+    doc = yaml.safe_load(CONFIG.read_text())
+    shared = doc['/**']['ros__parameters']
+    shared['joints'] = [f'j{i}' for i in range(n_joints)]
+    for i in range(n_joints):
+        shared[f'j{i}'] = {'plant': {'seed': i}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
 def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logdir: Path,
                sample_rate: float = 25.0, rss_every: float = 0.0,
-               timeout: float | None = None, composed: bool = False) -> dict:
+               timeout: float | None = None, composed: bool = False, robot: int = 0) -> dict:
     """
     Run ``n_joints`` independent joints (namespaces /bench/j0 ...) for ``duration`` s of sim time.
 
@@ -226,15 +241,18 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     joints each publish their own ``/clock``, which must not reach the other joints' nodes.
     ``composed``: all joints in one ``compose`` process in ``domain`` (it gives each namespace
     its own ``<ns>/clock``), one monitor per joint; it ends with the first plant that ends.
+    ``robot``: instead, one graph of multi-joint nodes serving ``robot`` joints in the namespace
+    /bench/robot (``n_joints`` must be 1): the robot-wide messages carry every joint.
     """
-    namespaces = [f'/bench/j{i}' for i in range(n_joints)]
+    namespaces = ['/bench/robot'] if robot else [f'/bench/j{i}' for i in range(n_joints)]
+    config = robot_config(robot, logdir / 'robot.yaml') if robot else CONFIG
     if composed:
-        graph = Graph(logdir, domain, CONFIG)
+        graph = Graph(logdir, domain, config)
         groups = [(graph, Monitor(domain, [ns], watch_streams=not lockstep, gated=True))
                   for ns in namespaces]
         graphs = [graph]
     else:
-        groups = [(Graph(logdir, domain + i, CONFIG),
+        groups = [(Graph(logdir, domain + i, config),
                    Monitor(domain + i, [ns], watch_streams=not lockstep))
                   for i, ns in enumerate(namespaces)]
         graphs = [g for g, _ in groups]

@@ -203,6 +203,24 @@ def scale_section(gb, quick: bool, domains: Iterator[int], logs: Path) -> dict:
             'seconds': lock_s, 'finished': r['finished'],
             'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
             'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
+    # the same robots as multi-joint nodes: one process per role composed into one, a robot-wide
+    # message per topic and sample instead of one graph per joint
+    for n in ((2,) if quick else (8,)):
+        for lockstep, seconds in ((True, lock_s), (False, wall_s)):
+            mode = 'lockstep' if lockstep else 'wall clock 25 Hz'
+            log(f'{n} joints as multi-joint nodes composed, {mode}, {seconds:.0f} s')
+            r = gb.run_graphs(1, lockstep, seconds, next(domains),
+                              logs / f'scale_robot_{n}_{"lock" if lockstep else "wall"}',
+                              composed=True, robot=n)
+            j = next(iter(r['joints'].values()))
+            key = f'robot_{"lockstep" if lockstep else "wallclock"}_{n}'
+            out[key] = {'seconds': seconds, 'finished': r['finished'],
+                        'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n),
+                        **({'realtime_factor': j['realtime_factor']} if lockstep else
+                           {'missed_deadlines': j['missed_deadlines'],
+                            'latency_ms': j['latency_ms'],
+                            'deadline_misses_counted': deadline_misses_per_joint(
+                                r['counters'])})}
     # what composing saves: the same single-joint lockstep run as separate processes
     log(f'1 joint as separate processes, lockstep, {lock_s:.0f} s (what composing saves)')
     r = gb.run_graphs(1, True, lock_s, next(domains), logs / 'scale_lock_separate_1')
@@ -381,6 +399,21 @@ def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
         if n == 1:
             rows.append(('  composed 1 joint lockstep / middleware floor',
                          _f(rtf / floor_rtf, 2), '>= 0.6'))
+    for key, v in sorted(sc.items()):
+        if not key.startswith('robot_'):
+            continue
+        n = int(key.rsplit('_', 1)[1])
+        if 'realtime_factor' in v:
+            rows.append((f'{n} joints, multi-joint nodes composed, lockstep real-time factor; '
+                         'RSS per joint [MB]',
+                         f"{_f(v['realtime_factor'], 1)}x; {_f(v['rss_mb_per_joint'], 1)}",
+                         '>= 10x; <= 60 MB' if n == 8 else ''))
+        else:
+            p99 = v['latency_ms']['p99'] if isinstance(v['latency_ms'], dict) else float('nan')
+            rows.append((f'{n} joints, multi-joint nodes composed, wall clock 25 Hz '
+                         f"{v['seconds']:.0f} s: missed deadlines (controller-counted); p99 [ms]",
+                         f"{v['missed_deadlines']} ({v['deadline_misses_counted']}); {_f(p99)}",
+                         '0' if n == 8 else ''))
     sep = sc.get('separate_lockstep_1')
     if sep:
         rows.append(('separate processes, 1 joint lockstep real-time factor; RSS per joint [MB]',
