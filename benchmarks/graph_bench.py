@@ -14,6 +14,8 @@ mpc_controller, setpoint):
   on ``/diagnostics``.
 
 Each run uses its own ROS domain (discovery on localhost only) and stops every process it started.
+Composed (``composed=True``): every joint's nodes in one ``compose`` process (one namespace per
+joint, one ROS domain), the joints' figures taken the same way.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ from scp_ros.layouts import DeviceSample
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'scp_joint.yaml'
 MONITOR_NAME = 'bench_monitor'
+WATCH_NAME = 'bench_watch'     # a gated monitor's subscriptions, before its gate opens
 COUNTER_WORDS = ('drop', 'fail', 'fallback', 'trip', 'timeout', 'miss', 'bad', 'reject', 'invalid',
                  'unpaired', 'error')
 
@@ -46,17 +49,17 @@ def rss_mb(pid: int) -> float:
     return float('nan')
 
 
-def start_joint(graph: Graph, ns: str, lockstep: bool, duration: float,
-                sample_rate: float = 25.0, profile: str = 'composite_sine') -> None:
-    """Start the nodes of one joint (no recorder); plant_sim also waits for the monitor."""
+def bench_nodes(ns: str, lockstep: bool, duration: float, sample_rate: float = 25.0,
+                profile: str = 'composite_sine') -> list:
+    """List the nodes of one joint (no recorder); plant_sim also waits for the monitor."""
     # the same trajectory per sample at every rate: 76 points every 25 samples (the 25 Hz
     # defaults, 3 s every 1 s); one point per sample at 3 s would be 1201 points at 400 Hz
-    graph.start_all(joint_nodes(
+    return joint_nodes(
         ns, lockstep=lockstep, duration=duration, params={'sample_rate': sample_rate},
         setpoint=('--profile', profile),
         setpoint_params={'setpoint.preview_s': 75.0 / sample_rate,
                          'setpoint.period_s': 25.0 / sample_rate},
-        also_wait_for=(MONITOR_NAME,), tag=ns.strip('/').replace('/', '_')))
+        also_wait_for=(MONITOR_NAME,), tag=ns.strip('/').replace('/', '_'))
 
 
 def rss(graph: Graph) -> dict[str, float]:
@@ -72,9 +75,15 @@ class JointTrace:
 
 
 class Monitor:
-    """A node in this process that timestamps every sample and command of the given joints."""
+    """
+    A node in this process that timestamps every sample and command of the given joints.
 
-    def __init__(self, domain: int, namespaces: list[str], watch_streams: bool = True):
+    plant_sim waits for the node :data:`MONITOR_NAME`; ``gated``: that node appears only at
+    :meth:`open_gate` (the subscriptions, matched before, are on :data:`WATCH_NAME`).
+    """
+
+    def __init__(self, domain: int, namespaces: list[str], watch_streams: bool = True,
+                 gated: bool = False):
         os.environ['ROS_DOMAIN_ID'] = str(domain)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         import rclpy
@@ -94,9 +103,10 @@ class Monitor:
         rclpy.init(context=self.context)
         # in the joint's namespace, so plant_sim can wait for it (sim.wait_for_nodes) and no
         # sample goes out before this monitor's subscriptions are matched
-        self.node = rclpy.create_node(MONITOR_NAME,
-                                      namespace=namespaces[0] if len(namespaces) == 1 else '/',
+        self.ns = namespaces[0] if len(namespaces) == 1 else '/'
+        self.node = rclpy.create_node(WATCH_NAME if gated else MONITOR_NAME, namespace=self.ns,
                                       context=self.context)
+        self.gate = None
         self.traces = {ns: JointTrace() for ns in namespaces}
         self.diagnostics: dict[str, dict[str, str]] = {}
         for ns in namespaces if watch_streams else []:
@@ -116,7 +126,9 @@ class Monitor:
     @staticmethod
     def _sample(tr: JointTrace, msg) -> None:
         tr.sample_wall.append(time.monotonic())
-        tr.sample_t.append(DeviceSample.from_array(msg.data).t)
+        # a robot's message has a row per joint, all of one sample time: the first row's
+        k = len(DeviceSample.names())
+        tr.sample_t.append(DeviceSample.from_array(msg.data[:k]).t)
 
     def _diag(self, msg) -> None:
         for s in msg.status:
@@ -126,9 +138,21 @@ class Monitor:
         while not self._stop and self.context.ok():
             self.executor.spin_once(timeout_sec=0.05)
 
+    def joint_ready(self, ns: str) -> bool:
+        """Tell whether the nodes plant_sim waits for in ``ns`` have said ready on /diagnostics."""
+        return all(self.diagnostics.get(f'{ns}/{name}', {}).get('ready') == 'True'
+                   for name in ('sensor_bridge', 'mpc_controller', 'setpoint'))
+
+    def open_gate(self) -> None:
+        """Make the node plant_sim waits for (``sim.wait_for_nodes``): the joint may start."""
+        self.gate = self.rclpy.create_node(MONITOR_NAME, namespace=self.ns, context=self.context)
+
     def close(self) -> None:
         self._stop = True
         self.thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        if self.gate is not None:
+            self.gate.destroy_node()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
 
@@ -194,27 +218,52 @@ def latencies(tr: JointTrace, Ts: float) -> dict:
                           'max': float(np.max(period) * 1e3)}}
 
 
+def robot_config(n_joints: int, path: Path) -> Path:
+    """Write the shipped params file with ``joints: [j0, ...]``, a noise seed per joint."""
+    import yaml
+    doc = yaml.safe_load(CONFIG.read_text())
+    shared = doc['/**']['ros__parameters']
+    shared['joints'] = [f'j{i}' for i in range(n_joints)]
+    for i in range(n_joints):
+        shared[f'j{i}'] = {'plant': {'seed': i}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
 def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logdir: Path,
                sample_rate: float = 25.0, rss_every: float = 0.0,
-               timeout: float | None = None) -> dict:
+               timeout: float | None = None, composed: bool = False, robot: int = 0) -> dict:
     """
     Run ``n_joints`` independent joints (namespaces /bench/j0 ...) for ``duration`` s of sim time.
 
-    Each joint gets its own ROS domain (``domain + i``): lockstep joints each publish their own
-    ``/clock``, which must not reach the other joints' nodes.
+    Separate processes: each joint gets its own ROS domain (``domain + i``), since lockstep
+    joints each publish their own ``/clock``, which must not reach the other joints' nodes.
+    ``composed``: all joints in one ``compose`` process in ``domain`` (it gives each namespace
+    its own ``<ns>/clock``), one monitor per joint; it ends with the first plant that ends.
+    ``robot``: instead, one graph of multi-joint nodes serving ``robot`` joints in the namespace
+    /bench/robot (``n_joints`` must be 1): the robot-wide messages carry every joint.
     """
-    namespaces = [f'/bench/j{i}' for i in range(n_joints)]
-    groups = [(Graph(logdir, domain + i, CONFIG),
-               Monitor(domain + i, [ns], watch_streams=not lockstep))
-              for i, ns in enumerate(namespaces)]
+    namespaces = ['/bench/robot'] if robot else [f'/bench/j{i}' for i in range(n_joints)]
+    config = robot_config(robot, logdir / 'robot.yaml') if robot else CONFIG
+    if composed:
+        graph = Graph(logdir, domain, config)
+        groups = [(graph, Monitor(domain, [ns], watch_streams=not lockstep, gated=True))
+                  for ns in namespaces]
+        graphs = [graph]
+    else:
+        groups = [(Graph(logdir, domain + i, config),
+                   Monitor(domain + i, [ns], watch_streams=not lockstep))
+                  for i, ns in enumerate(namespaces)]
+        graphs = [g for g, _ in groups]
     rss_log: list[dict[str, float]] = []
 
     def rss_all() -> dict[str, float]:
-        return {k: v for graph, _ in groups for k, v in rss(graph).items()}
+        return {k: v for graph in graphs for k, v in rss(graph).items()}
 
     def plants_done() -> bool:
-        return all(not graph.alive(label) for graph, _ in groups
-                   for label in graph.labels('plant_sim'))
+        return all(not graph.alive(label) for graph in graphs
+                   for label in graph.labels('compose') or graph.labels('plant_sim'))
     # This process only timestamps arrivals: keep the collector's full passes (tens of ms with
     # rclpy and numpy loaded) from delaying a timestamp, which would read as a late command.
     gc.collect()
@@ -225,8 +274,29 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
     switch = sys.getswitchinterval()
     sys.setswitchinterval(2e-4)
     try:
-        for (graph, _), ns in zip(groups, namespaces):
-            start_joint(graph, ns, lockstep, duration, sample_rate)
+        if composed:
+            graph = graphs[0]
+            graph.start_composed([node for ns in namespaces for node in
+                                  bench_nodes(ns, lockstep, duration, sample_rate)])
+            # every plant waits for the monitor of its namespace: its gate opens only once every
+            # other node of every joint has said ready, so the joints start within a moment of
+            # each other, not in turn
+            t_start = time.monotonic()
+            up = t_start + 60.0 + 5.0 * n_joints
+            while (not all(mon.joint_ready(ns) for (_, mon), ns in zip(groups, namespaces))
+                   and graph.alive('compose') and time.monotonic() < up):
+                time.sleep(0.1)
+            waiting = [ns for (_, mon), ns in zip(groups, namespaces) if not mon.joint_ready(ns)]
+            if waiting:
+                print(f'[bench] not ready after {up - t_start:.0f} s: {", ".join(waiting)}; '
+                      'opening every gate anyway', file=sys.stderr, flush=True)
+            # the nodes repeat their status every second: by then every plant has seen it too
+            time.sleep(1.5)
+            for _, mon in groups:
+                mon.open_gate()
+        else:
+            for (graph, _), ns in zip(groups, namespaces):
+                graph.start_all(bench_nodes(ns, lockstep, duration, sample_rate))
         budget = (timeout if timeout is not None
                   else 60.0 + (duration / 2.0 if lockstep else duration * 1.5))
         end = time.monotonic() + budget
@@ -245,8 +315,9 @@ def run_graphs(n_joints: int, lockstep: bool, duration: float, domain: int, logd
             rss_log.append(alive)
         finished = plants_done()
     finally:
-        for graph, mon in groups:
+        for graph in graphs:
             graph.stop()
+        for _, mon in groups:
             mon.close()
         sys.setswitchinterval(switch)
         gc.unfreeze()
