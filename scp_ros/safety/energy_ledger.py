@@ -31,6 +31,13 @@ class EnergyLedger:
         self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
         self.points: list[tuple[int, float, float, float, float, float, float]] = []
 
+    def take(self, dT: float, P_hi: float, P_mean: float | None) -> tuple | None:
+        """As :meth:`add`; ``P_mean`` None (unknown: a stall, the device held off) starts anew."""
+        if P_mean is None:
+            self.restart()
+            return None
+        return self.add(dT, P_hi, P_mean)
+
     def add(self, dT: float, P_hi: float, P_mean: float) -> tuple | None:
         """
         Take one trusted sample; return the new checkpoint, if this sample makes one.

@@ -77,10 +77,7 @@ class GainIdentifier:
         (at most ``P_hi``) since the previous reading; None (not known: a stall, the device held
         off) starts the checkpoints anew, the results are kept.
         """
-        if P_mean is None:
-            self.ledger.restart()
-            return
-        point = self.ledger.add(dT, P_hi, P_mean)
+        point = self.ledger.take(dT, P_hi, P_mean)
         if point is None:
             return
         self.version += 1

@@ -48,10 +48,7 @@ class HeatIdentifier:
 
     def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
         """Take one trusted sample (as :meth:`EnergyLedger.add`; None: not known, start anew)."""
-        if P_mean is None:
-            self.ledger.restart()
-            return
-        point = self.ledger.add(dT, P_hi, P_mean)
+        point = self.ledger.take(dT, P_hi, P_mean)
         if point is None:
             return
         for old in self.ledger.points:
