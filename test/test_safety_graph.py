@@ -158,7 +158,9 @@ def test_frozen_reading_under_full_duty_trips_that_bundle_until_reset(graph, tes
 def test_half_gain_reading_trips_and_reset_rearms_the_check(graph, tester, tmp_path):
     g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 1, '--fault', 'scaled', '--bundle', '2',
                                  '--value', '0.5')
-    t.run(10.0, until=lambda: t.status.get('level') == 2)
+    # (a stall of this test's own commander can show a command timeout first: not the fault)
+    t.run(10.0, until=lambda: t.status.get('level') == 2 and any(
+        w in t.status.get('message', '') for w in ('disagree', 'sensor 2')))
     message = t.status['message']
     # the twin check (same power, different rise: both off) or the envelope (sensor 2 off)
     assert t.status['level'] == 2 and ('disagree' in message or 'sensor 2' in message), t.status
