@@ -79,6 +79,7 @@ def test_stiffness_hold_commands_are_the_paper_offsets_as_the_model_stiffness():
         assert K == pytest.approx(mdl.joint_stiffness(m, S), abs=5e-5)
 
 
+@pytest.mark.slow
 def test_stiffness_hold_on_a_stiffer_truth_reports_what_cannot_be_reached():
     """
     plant.kappa 5: the metrics split the error, the controller names the bound it holds.
@@ -105,6 +106,7 @@ def test_stiffness_hold_on_a_stiffer_truth_reports_what_cannot_be_reached():
     assert held[-1] == pytest.approx(lo, rel=0.03)
 
 
+@pytest.mark.slow
 def test_composite_sine_from_a_stalling_publisher_as_well_as_with_a_trajectory():
     """
     Scalars from a publisher that stalls into bursts of 5-8: followed as well as a trajectory.

@@ -82,6 +82,7 @@ def test_a_joint_is_its_nodes_with_plant_sim_last_waiting_for_the_others(tmp_pat
     assert bare[-1].params['sim.wait_for_nodes'] == 'sensor_bridge,mpc_controller'
 
 
+@pytest.mark.slow
 def test_graph_stops_controller_first_recorder_last_and_kills_a_deaf_node(
         tmp_path, prefix, config_path):
     g = Graph(tmp_path / 'logs', config=config_path, launcher=installed_launcher(prefix),
@@ -136,6 +137,7 @@ def test_graph_command_runs_until_plant_sim_ends_and_passes_its_code_on(tmp_path
                                                          'setpoint']
 
 
+@pytest.mark.slow
 def test_sigterm_to_the_graph_command_stops_every_node(tmp_path, prefix, config_path):
     p = graph_cli(tmp_path, prefix, config_path, STAND_IN_PLANT_S='60')
     end = time.monotonic() + 30.0

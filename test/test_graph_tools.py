@@ -157,6 +157,7 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
             schedule.values, fake.profile.temperature_offset(np.array(absolute) - origin))
 
 
+@pytest.mark.slow
 def test_plot_combines_the_two_tde_ablation_bags_as_the_offline_experiment(tmp_path):
     """run_experiment.sh tde_ablation: one Python call writes both figures and one metrics.json."""
     from scp_ros.cli.plot import main

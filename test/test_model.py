@@ -56,6 +56,7 @@ def test_steady_state_angle_formula(m):
     assert x[0] == pytest.approx(mdl.angle_from_temperature_difference(m, dT2 - dT1), rel=1e-6)
 
 
+@pytest.mark.slow
 @given(theta=st.floats(-0.25, 0.25), s=st.floats(0.0, 100.0))
 @settings(max_examples=50, deadline=None)
 def test_maps_invert(theta, s):

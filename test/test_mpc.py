@@ -264,6 +264,7 @@ def test_unexpected_error_inside_a_step_gives_zero_heating():
 @given(x=st.lists(st.floats(-50.0, 50.0), min_size=4, max_size=4),
        d=st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4),
        ceiling=st.floats(0.0, 80.0), horizon_rows=st.booleans())
+@pytest.mark.slow
 def test_fused_step_data_equal_the_textbook_terms(x, d, ceiling, horizon_rows):
     """The one-product linear term and horizon right side equal eq. 7's terms written out."""
     c = JointController(values(mpc__horizon_temperature_limit=horizon_rows))

@@ -148,6 +148,7 @@ def riccati_iteration_gain(Ts, resolution, accel_sigma, iterations):
 
 @pytest.mark.parametrize('Ts, counts, accel_sigma', [
     (0.04, 2048, 0.2), (0.01, 2048, 0.2), (0.04, 4096, 2.0), (0.1, 512, 0.05)])
+@pytest.mark.slow
 def test_velocity_gain_from_the_riccati_equation_matches_the_iterated_recursion(
         Ts, counts, accel_sigma):
     res = 2 * math.pi / counts

@@ -97,6 +97,7 @@ def test_reading_falling_faster_than_a_bundle_cools_is_caught():
     assert rig.true_max <= T_MAX + 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('corner', [0.8, 1.0, 1.2])
 def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
     """
@@ -129,6 +130,7 @@ def corner(scale, noise=0.25, **overrides):
     return load_config(overrides=over)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('scale', CORNERS)
 @pytest.mark.parametrize('rate', [1.0, 5.0])
 def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain(scale, rate):
@@ -148,6 +150,7 @@ def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain(scale
     assert 'below the lowest' in layer.status()[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('scale', CORNERS)
 @pytest.mark.parametrize('lag', [3.0, 10.0])
 def test_lagging_reading_at_a_hot_state_keeps_the_bundle_below_the_limit(scale, lag):
@@ -200,6 +203,7 @@ def test_lagging_reading_from_cold_on_one_bundle_is_caught_on_the_hot_corner(lag
     assert 'sensor 2' in layer.status()[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('scale', CORNERS)
 def test_healthy_sensor_at_the_slowest_lag_does_not_trip_when_the_power_switches(scale):
     """
@@ -216,6 +220,7 @@ def test_healthy_sensor_at_the_slowest_lag_does_not_trip_when_the_power_switches
     assert detected is None, layer.status()[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('offset', [4.5, -4.5])
 def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
     """

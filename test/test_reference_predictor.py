@@ -187,6 +187,7 @@ def _preview_errors(stream, seconds=120.0):
     return np.array(errors), np.array(quiet), p
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('seed', [0, 1])
 def test_bursts_from_a_stalling_publisher_are_timed_not_taken_for_steps(seed):
     """

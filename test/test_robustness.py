@@ -122,6 +122,7 @@ def test_two_rigs_on_one_controller_keep_every_estimate_within_the_physics(confi
 @settings(max_examples=30, deadline=None)
 @given(st.lists(st.tuples(st.floats(-0.5, 0.5), st.floats(-50, 50), st.floats(-100, 200),
                           st.floats(-100, 200)), min_size=2, max_size=40))
+@pytest.mark.slow
 def test_any_sample_stream_keeps_the_estimates_bounded(samples):
     config = load_config()
     c = JointController(config.values)

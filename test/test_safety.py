@@ -50,6 +50,7 @@ def rogue_run(config, seconds=120.0, duty=(1.0, 1.0)):
     # a supply strong enough that duty 1 is allowed: 265 W, 34 degC/s, IR lag worth 3 degC
     {'plant.seed': 3, 'model.P_max': 265.0, 'safety.P_max': 265.0},
 ])
+@pytest.mark.slow
 def test_rogue_full_duty_never_overheats_true_bundle(overrides):
     config = load_config(overrides=overrides)
     T_max = config.values['model.T_max']

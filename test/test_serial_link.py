@@ -38,6 +38,7 @@ def pump(link, seconds, until=None, duty=None):
     return frames
 
 
+@pytest.mark.slow
 def test_connects_streams_and_applies_duty(config, link_path):
     with VirtualDevice(config, link=link_path) as device:
         link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
@@ -83,6 +84,7 @@ def test_unplug_replug_is_survived_with_outputs_off_meanwhile(config, link_path)
         link.close()
 
 
+@pytest.mark.slow
 def test_device_watchdog_flags_and_zeroes_without_duty_frames(config, link_path):
     with VirtualDevice(config, link=link_path, timeout=0.1) as device:
         link = SerialLink({'serial.port': link_path})
@@ -361,6 +363,7 @@ def test_virtual_device_answers_other_versions_and_takes_one_ceiling_per_connect
         port.close()
 
 
+@pytest.mark.slow
 def test_device_reboot_is_an_event_and_splits_the_frames_at_it(config, link_path):
     with VirtualDevice(config, link=link_path) as device:
         link = SerialLink({'serial.port': link_path, 'serial.reconnect_period': 0.05})
