@@ -87,7 +87,7 @@
       command_timeout: 0.25      # s without pwm_cmd -> zero heating
       sensor_timeout: 0.25       # s without temperatures -> zero heating
       thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
-      sensor_lag: 0.1            # s, IR lag the thermal cap corrects readings for
+      sensor_lag: 0.1            # s, typical IR lag (the bound and the ceiling)
       warning_period: 2.0        # s, throttle of repeated warnings
       # plausibility monitor: a healthy rig lies in this box; a reading outside it is a fault
       plausibility_check: true   # false: readings trusted as they are (WARN; bench tests only)
@@ -95,7 +95,7 @@
       convection_beta: 0.003     # 1/degC extra convective cooling allowed
       ir_noise: 0.25             # degC, largest healthy IR noise sigma (0: stuck check off)
       noise_k: 4.0               # sigmas
-      sensor_lag_max: 0.3        # s, slowest healthy IR lag
+      sensor_lag_max: 0.3        # s, slowest healthy IR lag (the thermal cap leads by it)
       envelope_window: 5.0       # s, oldest anchor of the envelope check
       anchor_spacing: 0.2        # s
       stuck_samples: 8           # unchanged readings while heating -> stuck

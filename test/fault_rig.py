@@ -69,9 +69,15 @@ class FaultySensor:
 
 
 def truth_config(scale: dict[str, float] | None = None, mismatch: dict[str, float] | None = None,
-                 noise: float = 0.15, seed: int = 0):
-    """Return the default config with the truth plant's factors replaced (model.* untouched)."""
+                 noise: float = 0.15, seed: int = 0, lag: float | None = None):
+    """
+    Return the default config with the truth plant's factors replaced (model.* untouched).
+
+    ``lag`` [s]: the healthy IR sensors' first-order lag (None: the params file's).
+    """
     over = {'plant.seed': seed, 'plant.ir.noise_sigma_c': noise}
+    if lag is not None:
+        over['plant.ir.lag_s'] = lag
     for p, x in (scale or {}).items():
         over[f'plant.scale.{p}'] = x
     for p in ('C_th', 'lambda', 'R', 'c'):

@@ -205,19 +205,25 @@ def test_lagging_reading_from_cold_on_one_bundle_is_caught_on_the_hot_corner(lag
 
 @pytest.mark.slow
 @pytest.mark.parametrize('scale', CORNERS)
-def test_healthy_sensor_at_the_slowest_lag_does_not_trip_when_the_power_switches(scale):
+@pytest.mark.parametrize('pattern', ['switched', 'full'])
+def test_healthy_sensor_at_the_slowest_lag_is_capped_and_does_not_trip(scale, pattern):
     """
-    Run a rig with a 0.3 s IR lag (safety.sensor_lag_max) switched between [1, 1] and off.
+    Run a rig with a 0.3 s IR lag (safety.sensor_lag_max) under [1, 1], steady or switched off.
 
     Right after the power is cut the truth still leads the lagging reading by the lag times the
     rate it had: the anchor's lead is taken at the powers averaged over the lag, not at the
-    sample's own (before: every such run tripped within 2.3 s, 'above the highest').
+    sample's own (before: every such run tripped within 2.3 s, 'above the highest'). The thermal
+    cap adds that lead for the slowest healthy lag at the highest rate the rig can have (before:
+    the nominal lag at the nominal rate: 81.5-81.6 degC on the hot corner).
     """
     config = corner(scale, **{'plant.ir.lag_s': 0.3})
-    _, layer, detected, _ = closed_loop(
-        config, SensorFault(), lambda t: (1.0, 1.0) if int(t / 1.5) % 2 == 0 else (0.0, 0.0),
-        40.0)
+    commands = full if pattern == 'full' else (
+        lambda t: (1.0, 1.0) if int(t / 1.5) % 2 == 0 else (0.0, 0.0))
+    rig, layer, detected, _ = closed_loop(config, SensorFault(), commands, 40.0)
     assert detected is None, layer.status()[1]
+    assert rig.true_max <= T_MAX + 0.5
+    if pattern == 'full':
+        assert rig.true_max > T_MAX - 3.0    # capped, not shut down
 
 
 @pytest.mark.slow
@@ -337,7 +343,7 @@ def test_suspect_reading_is_held_by_the_older_bound():
     """
     A reading that repeats is held by the bound from older readings.
 
-    Bundle 2 heats at full power (readings from the model), then its reading repeats: until
+    Bundle 2 heats under [0, 1] (readings from the model), then its reading repeats: until
     the stuck check decides, the cap comes from the bound on the true temperature, from readings
     older than the repeat.
     """
@@ -352,13 +358,13 @@ def test_suspect_reading_is_held_by_the_older_bound():
         layer.command([0.0, 1.0], 0.04 * k)
         duty = list(layer.output(0.04 * k))
         k += 1
-    assert not layer.monitor.suspect(1) and duty[1] == layer.duty_max
+    assert not layer.monitor.suspect(1) and duty[1] > 0.0
     layer.observe(T_amb + 0.1 * (k % 2), y, 0.04 * k)   # the same reading again
     layer.command([0.0, 1.0], 0.04 * k)
     duty = list(layer.output(0.04 * k))
     assert layer.monitor.suspect(1) and not layer.monitor.suspect(0)
     assert layer.monitor.faults == (None, None)
-    assert 0.0 < duty[1] == layer.bound_cap(1) < layer.thermal_cap(y, layer.duty_max)
+    assert 0.0 < duty[1] == layer.bound_cap(1) < layer.thermal_cap(1, y)
     assert layer.status()[2]['bound_cap_2'] == 1
 
 
@@ -485,16 +491,19 @@ def sensor_faults(draw):
 
 @pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(truth=truths(), noise=st.floats(0.1, 0.25), seed=st.integers(0, 1000),
-       segments=st.lists(segment, min_size=1, max_size=8), drawn=sensor_faults())
-def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, seed, segments, drawn):
+@given(truth=truths(), noise=st.floats(0.1, 0.25), lag=st.floats(0.0, 0.3),
+       seed=st.integers(0, 1000), segments=st.lists(segment, min_size=1, max_size=8),
+       drawn=sensor_faults())
+def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, lag, seed,
+                                                              segments, drawn):
     """
     Hold the true temperature at or below T_max + 0.5 under every fault; no healthy run trips.
 
-    Random command segments follow the start (from a hot state: after HOLD s of [1, 1]).
+    Random command segments follow the start (from a hot state: after HOLD s of [1, 1]); the
+    healthy sensors lag anything up to safety.sensor_lag_max.
     """
     start, fault = drawn
-    config = truth_config(*truth, noise, seed)
+    config = truth_config(*truth, noise, seed, lag)
     first = 0.0 if start == 'cold' else HOLD
     starts = first + np.cumsum([0.0] + [s[0] for s in segments[:-1]])
 

@@ -253,21 +253,21 @@ def test_duty_max_parameter_tightens_the_model_bound():
 
 
 def test_thermal_cap_is_exact_for_the_model_and_eq10_is_more_conservative():
-    v = values(safety__sensor_lag=0.0)
+    v = values(safety__sensor_lag_max=0.0, safety__sensor_lag=0.0)
     layer = SafetyLayer(v)
     Ts = 1.0 / v['sample_rate']
     C, lam, T_amb = v['model.C_th'], v['model.lambda'], v['model.T_amb']
     T_lim = v['model.T_max'] - v['safety.thermal_margin']
     a = math.exp(-lam * Ts / C)
     for T in (T_lim - 0.1, T_lim - 0.02):
-        d = layer.thermal_cap(T)
+        d = layer.thermal_cap(0, T)
         assert 0.0 < d < layer.duty_max
         P = d * layer.power_per_duty
         dT_next = a * (T - T_amb) + (1.0 - a) * P / lam
         assert dT_next + T_amb == pytest.approx(T_lim, abs=1e-9)
         P_eq10 = C * (T_lim - T) / Ts + lam * (T - T_amb)
         assert P_eq10 <= P
-    assert layer.thermal_cap(T_lim + 0.5) == 0.0  # above the limit: no heating, never negative
+    assert layer.thermal_cap(0, T_lim + 0.5) == 0.0  # above the limit: no heating, never negative
 
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -273.15, 4.9])
@@ -305,6 +305,7 @@ def test_params_file_carries_the_safety_section():
     ({'model.T_max': 150.0}, "'model.T_max'"),
     ({'model.T_amb': 40.0}, "'model.T_amb'"),
     ({'safety.T_cutoff': 85.0}, "'safety.T_cutoff'"),
+    ({'safety.sensor_lag': 0.5}, "'safety.sensor_lag'"),
 ])
 def test_model_and_safety_sections_are_cross_checked(write_params, changes, named):
     with pytest.raises(ParamError, match=named):

@@ -173,3 +173,15 @@ class IdentifiedEnvelope:
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
         room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
         return max(0.0, float((room / K).min()))
+
+    def rate_hi(self, P: float, dT: float) -> float | None:
+        """
+        Return the highest ``dT'`` [degC/s] of the identified rigs at rise ``dT`` under ``P``.
+
+        ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified.
+        """
+        if self.gain is None:
+            return None
+        live = self.live
+        x = dT + self.a[live]
+        return float(((self.K_hi[live] * P - x * (1.0 + self.b[live] * x)) / self.tau[live]).max())

@@ -34,11 +34,15 @@ the power held over the sample, stepped *exactly*:
 ``dT_{k+1} = a dT_k + (1 - a) P / lambda`` with ``a = exp(-lambda Ts / C_th)``, so
 ``P_cap = lambda (dT_lim - a dT_k) / (1 - a)``. The paper's eq. 10 is the forward-Euler version
 ``P_cap = C_th (T_lim - T_k) / Ts + lambda (T_k - T_amb)``; for the model it is slightly
-conservative, the exact step reaches the limit and no further. A lagging sensor (IR, first-order
-lag ``safety.sensor_lag``) reads low while a bundle heats, by about lag x heating rate; the cap
-starts from ``T_meas + lag max(0, (P_last - lambda dT_meas) / C_th)`` with ``P_last`` the power
-it let through for the last sample (deterministic: no derivative of a noisy reading). The
-margin covers the rest (noise, bundle mismatch).
+conservative, the exact step reaches the limit and no further. A lagging sensor reads low while a
+bundle heats: behind a first-order lag ``tau`` the truth leads the reading by ``tau`` times its
+rate low-passed with that lag. The cap starts from the reading plus that lead for the slowest
+healthy sensor (``safety.sensor_lag_max``; a slower one is the monitor's to catch), with the
+rate the highest a rig can have (:meth:`PlausibilityMonitor.rate_bound
+<scp_ros.safety.plausibility.PlausibilityMonitor.rate_bound>`: the tolerance box, narrowed by the
+identified heating coefficient and steady gain) under the power it let through, low-passed the
+same way (deterministic: no derivative of a noisy reading). The margin covers the rest (noise,
+one sample's model error).
 
 Times ``now`` are seconds on whatever clock the caller uses (sim time in lockstep).
 """
@@ -87,7 +91,11 @@ class SafetyLayer:
         self.warning_period = v['safety.warning_period']
         self.lam = lam
         self.C_th = C
-        self.sensor_lag = v['safety.sensor_lag']
+        lag_max = v['safety.sensor_lag_max']
+        self.lag_max = lag_max
+        # the powers let through, low-passed with the slowest healthy lag (the cap's lead)
+        self._alpha_lead = 1.0 - math.exp(-self.Ts / lag_max) if lag_max > 0.0 else 1.0
+        self._lead_power = [0.0, 0.0]
         self.use_angle = v['safety.angle_check']
         self.monitor = PlausibilityMonitor(MonitorConfig.from_values(v))
         self.plausibility = v['safety.plausibility_check']
@@ -283,16 +291,19 @@ class SafetyLayer:
         return True, text
 
     # -- output -----------------------------------------------------------------------------
-    def thermal_cap(self, T_measured: float, last_duty: float = 0.0) -> float:
+    def thermal_cap(self, i: int, T_measured: float) -> float:
         """
-        Return the largest duty that keeps the model bundle at or below the limit after one sample.
+        Return the largest duty that keeps bundle ``i`` at or below the limit after one sample.
 
-        The bundle starts from a reading ``T_measured`` [degC] taken while ``last_duty`` was
-        applied.
+        The bundle starts from its reading ``T_measured`` [degC] plus the lead of the truth over a
+        reading that lags by up to ``safety.sensor_lag_max`` (see the module doc).
         """
         dT = T_measured - self.T_amb
-        heating_rate = (last_duty * self.power_per_duty - self.lam * dT) / self.C_th
-        dT += self.sensor_lag * max(heating_rate, 0.0)
+        if self.lag_max > 0.0:
+            P = self._lead_power[i]
+            rate = (self.monitor.rate_bound(i, P, dT) if self.plausibility
+                    else self.monitor.box.rate_hi(P, dT))
+            dT += self.lag_max * max(rate, 0.0)
         p_cap = self.lam * ((self.T_limit - self.T_amb) - self.a * dT) / (1.0 - self.a)
         return min(max(p_cap / self.power_per_duty, 0.0), self.duty_max)
 
@@ -349,7 +360,7 @@ class SafetyLayer:
                     active.append(faults[i])
                 level = ERROR
             elif not blocked:
-                cap = self.thermal_cap(T[i], self._last_output[i])
+                cap = self.thermal_cap(i, T[i])
                 if self._command[i] > cap:
                     self.counters[f'thermal_cap_{i + 1}'] += 1
                 duty[i] = min(self._command[i], cap)
@@ -375,6 +386,8 @@ class SafetyLayer:
         self._t_output = now
         self._last_output = duty
         for i in range(2):
+            self._lead_power[i] += self._alpha_lead * (duty[i] * self.power_per_duty
+                                                       - self._lead_power[i])
             r = self._duty_range[i]
             r[0] = min(r[0], duty[i])
             r[1] = max(r[1], duty[i])

@@ -53,9 +53,9 @@ SAFETY = [
          'the thermal cap holds the modelled next-sample temperature this far below safety.T_max',
          'degC', 0.0, 100.0),
     Spec('safety.sensor_lag', float, 0.1,
-         'first-order lag of the temperature sensors; the thermal cap adds this times the '
-         'modelled heating rate to each reading (0: readings taken as the true temperature)',
-         's', 0.0, 100.0),
+         'typical first-order lag of the temperature sensors: the bound on a suspect reading and '
+         'the identified ceiling correct their anchor reading for it (the thermal cap takes '
+         'safety.sensor_lag_max)', 's', 0.0, 100.0),
     Spec('safety.warning_period', float, 2.0,
          'the same kind of warning is reported at most once per this period', 's', 0.0, 3600.0),
     # plausibility monitor (scp_ros/safety/plausibility.py)
@@ -74,7 +74,9 @@ SAFETY = [
     Spec('safety.noise_k', float, 4.0, 'noise allowance of the envelope check, in sigmas', '',
          1.0, 20.0),
     Spec('safety.sensor_lag_max', float, 0.3,
-         'slowest lag of a healthy IR sensor; a reading lagging more is a fault', 's', 0.0, 100.0),
+         'slowest lag of a healthy IR sensor: the thermal cap adds the lead of the truth over a '
+         'reading lagging this much, a reading lagging more is a fault (at least '
+         'safety.sensor_lag)', 's', 0.0, 100.0),
     Spec('safety.envelope_window', float, 5.0, 'age of the oldest envelope anchor', 's',
          0.04, 600.0),
     Spec('safety.anchor_spacing', float, 0.2, 'time between envelope anchors', 's', 0.001, 60.0),
@@ -144,6 +146,9 @@ def check_values(values: Mapping[str, Any], where: str = '') -> None:
         raise ParamError(f"parameter 'safety.bound_samples'{at}: {v['safety.bound_samples']} "
                          'must be at least safety.stuck_samples - 2 = '
                          f"{v['safety.stuck_samples'] - 2}")
+    if v['safety.sensor_lag'] > v['safety.sensor_lag_max']:
+        raise ParamError(f"parameter 'safety.sensor_lag'{at}: {v['safety.sensor_lag']} must be at "
+                         f"most safety.sensor_lag_max = {v['safety.sensor_lag_max']}")
     tol = v['safety.cross_check_tolerance']
     for mine, theirs in CROSS_CHECKED:
         if theirs in v and abs(v[theirs] - v[mine]) > tol * abs(v[mine]):

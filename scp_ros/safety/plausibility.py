@@ -399,3 +399,17 @@ class PlausibilityMonitor:
         """
         return self.bundles[i].env.power_ceiling(t, self.cfg.ceiling_window,
                                                  T_limit - self.cfg.T_amb)
+
+    def rate_bound(self, i: int, P: float, dT: float) -> float:
+        """
+        Return the highest heating rate [degC/s] bundle ``i`` can have at rise ``dT`` under ``P``.
+
+        ``P`` in model W held, ``dT`` [degC] above ``safety.T_amb``: over the tolerance box, over
+        the rigs with the heating coefficient identified so far, and once the steady gain is
+        identified over the rigs with that gain (a bundle held in equilibrium then has a rate
+        near zero, however loose the box).
+        """
+        b = self.bundles[i]
+        rate = self.box.rate_hi(P, dT, b.heat.heat)
+        identified = b.env.rate_hi(P, dT)
+        return rate if identified is None else min(rate, identified)
