@@ -99,8 +99,9 @@ class JointController:
         self.reference = Reference(self.Ts * np.arange(self.N + 1), self.predictor)
         self.target = SumTarget(self.model, self.K)
         self.limits = MarginLimits(self.model)
-        self._lb0 = np.zeros(2 * self.N)
-        self._ub0 = np.full(2 * self.N, self.p_max)
+        # the QP's bounds, reused: only the first move's change per sample
+        self._lb = np.zeros(2 * self.N)
+        self._ub = np.full(2 * self.N, self.p_max)
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
                            'sum': ClampWarningThrottle(10.0, 0.05)}
         self.fallback_count = 0
@@ -298,16 +299,19 @@ class JointController:
         refs = self.reference.window(t)    # before the schedule: its clamp looks at this window
         warnings: list[str] = []
         schedule = self.reference.schedule
-        if schedule is not None and self.target.taken != (schedule.kind, schedule.at(t)):
-            warning = self.target.take(schedule.kind, schedule.at(t), self._limited_model,
-                                       self.reference.largest_angle)
-            warnings += [warning] if warning else []
+        if schedule is not None:
+            scheduled = schedule.at(t)
+            if self.target.taken != (schedule.kind, scheduled):
+                warning = self.target.take(schedule.kind, scheduled, self._limited_model,
+                                           self.reference.largest_angle)
+                warnings += [warning] if warning else []
         d_T = self.tde.estimate[2:] if use_tde else None
         observer_resets, tde_resets = self.observer.resets, self.tde.resets
         dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
-        dT1, dT2 = float(dT[0]), float(dT[1])
+        dT1, dT2 = dT.tolist()
         x = np.array([theta, thetadot, dT1, dT2])
         self.kappa_estimator.update(theta, T1 - m.T_amb, T2 - m.T_amb)
+        kappa = self.kappa
 
         estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
         if self.observer.resets != observer_resets:
@@ -317,7 +321,7 @@ class JointController:
         d = estimate if use_tde else self._no_disturbance
 
         theta_now, theta_ref = float(refs[0]), refs[1:]
-        sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
+        sum_ref = self._clamped_sum(t, theta_ref, d, warnings, kappa)
 
         margin = self.margin
         readings = (T1, T2)
@@ -329,15 +333,14 @@ class JointController:
                             f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
             warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
                             'heating cut back to hold (repeats at most every 5 s)')
-        lb = self._lb0.copy()
-        ub = self._ub0.copy()
+        lb, ub = self._lb, self._ub
         lb[0], lb[1] = lower
         ub[0], ub[1] = upper
         dT_ceiling = m.T_max - margin - m.T_amb
 
         sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
         if sol.ok:
-            plan = np.minimum(np.maximum(sol.u, lb), ub)
+            plan = np.minimum(np.maximum(sol.u, lb, out=sol.u), ub, out=sol.u)
             status = 'ok'
         else:
             self.fallback_count += 1
@@ -349,7 +352,8 @@ class JointController:
             plan = np.minimum(np.maximum(plan, lb), ub)
             status = 'fallback'
         # power -> duty in [0, 1] -> the power that duty really gives
-        duty = np.minimum(np.maximum(mdl.duty_from_power(m, plan[:2]), 0.0), 1.0)
+        duty = mdl.duty_from_power(m, plan[:2])
+        np.minimum(np.maximum(duty, 0.0, out=duty), 1.0, out=duty)
         power = mdl.power_from_duty(m, duty)
         self.plan = plan
         self.u_prev = power
@@ -357,10 +361,10 @@ class JointController:
         self._observer_input = power
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.target.stiffness_command(theta_now)), theta_now, warnings,
-                          self.kappa, self.kappa_estimator.std)
+                          kappa, self.kappa_estimator.std)
 
-    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
-                     warnings: list[str]) -> np.ndarray:
+    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray, warnings: list[str],
+                     kappa: float | None = None) -> np.ndarray:
         """
         Sum target clipped to what the bundles can hold at each preview angle.
 
@@ -368,10 +372,16 @@ class JointController:
         ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
         kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. Warns when the next
         sample's target starts being clamped, in N m/rad too, and again while it stays clamped
-        on a new stiffness command or a 5 % kappa change (at most every 10 s).
+        on a new stiffness command or a 5 % kappa change (at most every 10 s). ``kappa``: the
+        stiffening this step maps with (default :attr:`kappa`).
         """
         v = self.values
-        s = self.sum_target(theta_ref)
+        kappa = self.kappa if kappa is None else kappa
+        kappa_raised = kappa != self.model.kappa
+        if kappa_raised:
+            s, s_model = self.target.at_and_model(theta_ref, kappa)
+        else:
+            s = self.target.at(theta_ref, kappa)
         dT_max = self._dT_max
         load = d if v['mpc.load_aware_sum'] and v['mpc.tde'] else None
         lo, hi = self.sum_limits.bounds(theta_ref, load, dT_max)
@@ -381,15 +391,15 @@ class JointController:
                             f'load), more than the {dT_max:.1f} degC a bundle may rise below '
                             'T_max - margin: not reachable, the joint is held as close as the '
                             'limits allow')
-        if self.kappa != self.model.kappa:
-            s = kappa_headroom(s, self.sum_target(theta_ref, self.model.kappa), hi,
-                               float(v['mpc.kappa_sum_headroom']))
-        clipped = np.minimum(np.maximum(s, lo), hi)
+        if kappa_raised:
+            s = kappa_headroom(s, s_model, hi, float(v['mpc.kappa_sum_headroom']))
+        clipped = np.maximum(s, lo)
+        np.minimum(clipped, hi, out=clipped)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
         if is_clamped:
             k_cmd = self.target.stiffness_command(theta_ref[0])
-            if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, self.kappa):
-                warnings.append(sum_clamp_warning(self.model, self.kappa, float(s[0]),
+            if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, kappa):
+                warnings.append(sum_clamp_warning(self.model, kappa, float(s[0]),
                                                   (float(lo[0]), float(hi[0])),
                                                   float(clipped[0]), k_cmd))
         self._sum_clamped = is_clamped

@@ -68,8 +68,8 @@ def clamp_stiffness(limited: ModelParams, theta: float, k: float) -> tuple[float
 def clamp_temperature_offset(limited: ModelParams, theta: float,
                              T_s: float) -> tuple[float, str | None]:
     """Return the offset ``T_s`` [degC] reachable at ``|theta|`` [rad] nearest ``T_s``, warning."""
-    fr = mdl.feasible_range(limited, theta)
-    hi = fr.sum_max - fr.sum_min if math.isfinite(fr.sum_max) else 0.0
+    s_min, s_max = mdl.sum_range(limited, theta)
+    hi = s_max - s_min if math.isfinite(s_max) else 0.0
     if 0.0 <= T_s <= hi:
         return T_s, None
     T_c = min(max(T_s, 0.0), max(hi, 0.0))

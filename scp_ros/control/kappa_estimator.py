@@ -171,7 +171,12 @@ class KappaEstimator:
         self._prior_term = self._info0 * self._mean0
         self._var_floor = (_NOISE_FLOOR * m.c / m.r) ** 2
         self._eye = np.eye(self._n_params)
-        self._diagonal = self._n_params + 1     # flat stride of a matrix's diagonal
+        # the solves' matrices, refilled per sample, and views of their diagonals
+        self._H_reg = np.empty((self._n_params, self._n_params))
+        self._info = np.empty((self._n_params, self._n_params))
+        self._H_reg_diagonal = self._H_reg.reshape(-1)[::self._n_params + 1]
+        self._info_diagonal = self._info.reshape(-1)[::self._n_params + 1]
+        self._phi_y = np.empty(self._n_params)
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """Prior mean and information (inverse variance, diagonal) of ``p``."""
@@ -244,9 +249,9 @@ class KappaEstimator:
         w = self._w
         # the forgetting sums in place: the same products as w * H + phi phi^T, no new arrays
         self._H *= w
-        self._H += np.multiply.outer(phi, phi)
+        self._H += np.multiply.outer(phi, phi, out=self._H_reg)
         self._g *= w
-        self._g += phi * y
+        self._g += np.multiply(phi, y, out=self._phi_y)
         self._yy = w * self._yy + y * y
         self._n = w * self._n + 1.0
         self._solve()
@@ -267,15 +272,16 @@ class KappaEstimator:
         s = self.settings
         # residual variance of the data-only least-squares fit (the prior barely moves it)
         # (H + diag(v) without building diag(v): the same sums on the diagonal, H elsewhere)
-        H_reg = self._H.copy()
-        H_reg.flat[::self._diagonal] += self._info0_tiny * max(self._n, 1.0)
+        H_reg = self._H_reg
+        np.copyto(H_reg, self._H)
+        self._H_reg_diagonal += self._info0_tiny * max(self._n, 1.0)
         p_ls = _solve(H_reg, self._g)
         ss = max(self._yy - 2.0 * p_ls @ self._g + p_ls @ self._H @ p_ls, 0.0)
         n_eff = max(self._n * self.Ts / (2.0 * s.filter_s), 1.0)
-        var = max(ss / max(self._n - len(p_ls), 1.0), self._var_floor)
+        var = max(ss / max(self._n - p_ls.shape[0], 1.0), self._var_floor)
         scale = n_eff / (self._n * var)              # weight of one (filtered) sample
-        info = scale * self._H
-        info.flat[::self._diagonal] += self._info0
+        info = np.multiply(self._H, scale, out=self._info)
+        self._info_diagonal += self._info0
         cov = _solve(info, self._eye)
         p = cov @ (scale * self._g + self._prior_term)
         self.params = p

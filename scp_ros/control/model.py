@@ -210,10 +210,20 @@ def feasible_range(m: ModelParams, theta: float = 0.0) -> FeasibleRange:
     """
     dT_max = max_temperature_rise(m)
     theta_max = angle_from_temperature_difference(m, dT_max)
-    D = abs(temperature_difference_for_angle(m, theta))
-    if D > dT_max:
-        s_min = s_max = float('nan')
-    else:
-        s_min, s_max = D, 2.0 * dT_max - D
+    s_min, s_max = sum_range(m, theta)
     k_a, k_b = joint_stiffness(m, s_min), joint_stiffness(m, s_max)
     return FeasibleRange(theta_max, s_min, s_max, min(k_a, k_b), max(k_a, k_b))
+
+
+def sum_range(m: ModelParams, theta: float) -> tuple[float, float]:
+    """
+    Return the least and largest temperature sum [degC] that hold ``theta`` [rad].
+
+    Both ``dT`` in ``[0, dT_max]``: ``|D| <= S <= 2 dT_max - |D|`` (nan, nan where ``|D|`` is
+    beyond ``dT_max``).
+    """
+    dT_max = max_temperature_rise(m)
+    D = abs(temperature_difference_for_angle(m, theta))
+    if D > dT_max:
+        return float('nan'), float('nan')
+    return D, 2.0 * dT_max - D

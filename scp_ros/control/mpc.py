@@ -267,6 +267,8 @@ class CondensedMPC:
         self.weights = weights
         self.H = self._hessian(weights)
         self._M = self._data_map(weights)
+        self._fh = np.empty(self._M.shape[0])     # M z, written in place per step
+        self._h = np.empty(self._M.shape[0] - N * nu)
         self.backend = make_backend(solver, self.H, self._G())
 
     def _G(self) -> np.ndarray:
@@ -348,10 +350,10 @@ class CondensedMPC:
         z[self._sl_sum] = sum_ref
         z[self._sl_u] = u_prev
         z[-1] = dT_ceiling
-        fh = self._M @ z
+        fh = np.matmul(self._M, z, out=self._fh)
         n = lb.shape[0]
         f = fh[:n]
-        h = np.maximum(fh[n:], 0.0) if self.horizon_temperature_limit else fh[:0]
+        h = np.maximum(fh[n:], 0.0, out=self._h) if self.horizon_temperature_limit else fh[:0]
         start = time.perf_counter()
         try:
             u, message = self.backend.solve(f, lb, ub, h)
@@ -380,17 +382,17 @@ class CondensedMPC:
         """
         Largest constraint violation of ``u``.
 
-        As one product: ``[-I; I; G] u - [-lb; ub; h]``.
+        As one product: ``[-I; I; G] u - [-lb; ub; h]``, into arrays kept for it.
         """
         n = lb.shape[0]
         if self._check is None or self._check[0].shape[0] != 2 * n + h.shape[0]:
             C = np.vstack([-np.eye(n), np.eye(n), self._G()])
-            self._check = (C, np.empty(C.shape[0]))
-        C, b = self._check
+            self._check = (C, np.empty(C.shape[0]), np.empty(C.shape[0]))
+        C, b, Cu = self._check
         np.negative(lb, out=b[:n])
         b[n:2 * n] = ub
         b[2 * n:] = h
-        return float((C @ u - b).max())
+        return float(np.subtract(np.matmul(C, u, out=Cu), b, out=Cu).max())
 
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""

@@ -57,7 +57,23 @@ class SumTarget:
         if self.stiffness is not None:
             return np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
                 self.model.replace(kappa=kappa), self.stiffness))
-        return (self.K * np.abs(theta_ref) + self.T_s) * (self.model.kappa / kappa)
+        return self._offset_sum(theta_ref) * (self.model.kappa / kappa)
+
+    def at_and_model(self, theta_ref: np.ndarray, kappa: float) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return :meth:`at` with ``kappa`` and with ``model.kappa`` (non-zero).
+
+        For a ``T_s`` both come from one ``K |theta| + T_s`` (times ``model.kappa / model.kappa``,
+        exactly 1, for the model's own).
+        """
+        if self.stiffness is not None:
+            return self.at(theta_ref, kappa), self.at(theta_ref, self.model.kappa)
+        s_model = self._offset_sum(theta_ref)
+        return s_model * (self.model.kappa / kappa), s_model
+
+    def _offset_sum(self, theta_ref: np.ndarray) -> np.ndarray:
+        """Return the paper's ``K |theta| + T_s`` [degC] at each angle [rad]."""
+        return self.K * np.abs(theta_ref) + self.T_s
 
     def stiffness_command(self, theta_ref: float) -> float:
         """Return the joint stiffness [N m/rad] the setpoint stands for at ``theta_ref`` [rad]."""

@@ -21,6 +21,7 @@ class TimeDelayEstimator:
         self.A = np.asarray(A, dtype=float)
         self.B = np.asarray(B, dtype=float)
         self._AB = np.hstack([self.A, self.B])
+        self._xu = np.empty(self._AB.shape[1])      # [x_{k-1}; u_{k-1}], refilled per sample
         self.set_alpha(alpha)
         self.set_bound(bound)
         self.resets = 0
@@ -36,6 +37,7 @@ class TimeDelayEstimator:
         if not np.all(b > 0.0):
             raise ValueError(f'TDE bound must be positive, got {bound!r}')
         self.bound = b
+        self._bound = b.tolist()
 
     def set_alpha(self, alpha) -> None:
         """
@@ -47,6 +49,7 @@ class TimeDelayEstimator:
         if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError(f'TDE filter alpha must be in (0, 1], got {alpha!r}')
         self.alpha = a
+        self._alpha = a.tolist()     # the same gains as floats for the per-sample update
 
     def reset(self) -> None:
         self.x_prev: np.ndarray | None = None
@@ -60,7 +63,10 @@ class TimeDelayEstimator:
 
         ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}``, as one product with ``[A_d B_d]``.
         """
-        return x - self._AB @ np.concatenate((x_prev, u_prev))
+        xu = self._xu
+        xu[:x_prev.shape[0]] = x_prev
+        xu[x_prev.shape[0]:] = u_prev
+        return x - self._AB @ xu
 
     def update(self, x: np.ndarray) -> np.ndarray:
         """
@@ -72,8 +78,7 @@ class TimeDelayEstimator:
         x = np.asarray(x, dtype=float)
         if self.x_prev is not None and self.u_prev is not None:
             raw = self.raw_estimate(x, self.x_prev, self.u_prev)
-            # nan fails too; the array's own all(): np.all's dispatch costs more than the test
-            if self.bound is not None and not (np.abs(raw) <= self.bound).all():
+            if self.bound is not None and not self._within_bound(raw):
                 self.resets += 1
                 self.reset_reason = (
                     f'TDE one-step estimate {np.array2string(raw, precision=4)} is '
@@ -84,10 +89,15 @@ class TimeDelayEstimator:
                 self.x_prev = x.copy()
                 return self.estimate
             self.raw = raw
-            self.estimate = self.estimate + self.alpha * (self.raw - self.estimate)
+            self.estimate = np.array([e + a * (r - e) for e, a, r in
+                                      zip(self.estimate.tolist(), self._alpha, raw.tolist())])
         self.x_prev = x.copy()
         self.u_prev = None
         return self.estimate
+
+    def _within_bound(self, raw: np.ndarray) -> bool:
+        """Tell whether every entry of ``raw`` is within the bound (nan is not)."""
+        return all(abs(r) <= b for r, b in zip(raw.tolist(), self._bound))
 
     def applied(self, u: np.ndarray) -> None:
         """Record the input ``u_k`` that is held until the next sample."""

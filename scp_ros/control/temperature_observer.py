@@ -39,28 +39,27 @@ class TemperatureObserver:
         Temperatures above ambient [degC] for this sample.
 
         ``power_prev`` [W] is the input held since the last sample (None: restart from the
-        reading). Plain floats per bundle: with two bundles numpy's per-call cost would be most of
-        the work.
+        reading). Plain floats for the two bundles: numpy's per-call cost would be most of the
+        work.
         """
-        y = [float(v) for v in measured]
+        y1, y2 = (float(v) for v in measured)
         if self.estimate is None or power_prev is None:
-            self.estimate = np.array(y)
+            self.estimate = np.array((y1, y2))
             return self.estimate.copy()
-        d = [0.0] * len(y) if d_T is None else d_T
-        g = self.gain
-        est = []
-        for a, b, e, p, di, yi in zip(self._a, self._b, self.estimate.tolist(), power_prev, d, y):
-            pred = a * e + b * float(p) + float(di)
-            est.append(pred + g * (yi - pred))
-        if self.bound is not None:
-            off = [abs(e - yi) for e, yi in zip(est, y)]
-            if not all(o <= self.bound for o in off):   # nan fails too
-                self.resets += 1
-                self.reset_reason = (
-                    f'temperature observer estimate {est} is {max(off):.4g} degC off '
-                    f'the readings {y}, more than a healthy observer can be '
-                    f'({self.bound:.4g} degC): restarted from the readings'
-                )
-                est = y
-        self.estimate = np.array(est)
+        d1, d2 = (0.0, 0.0) if d_T is None else d_T
+        (a1, a2), (b1, b2), g = self._a, self._b, self.gain
+        e1, e2 = self.estimate.tolist()
+        pred1 = a1 * e1 + b1 * float(power_prev[0]) + float(d1)
+        pred2 = a2 * e2 + b2 * float(power_prev[1]) + float(d2)
+        e1, e2 = pred1 + g * (y1 - pred1), pred2 + g * (y2 - pred2)
+        off1, off2 = abs(e1 - y1), abs(e2 - y2)
+        if self.bound is not None and not (off1 <= self.bound and off2 <= self.bound):
+            self.resets += 1                                    # nan fails too
+            self.reset_reason = (
+                f'temperature observer estimate {[e1, e2]} is {max(off1, off2):.4g} degC off '
+                f'the readings {[y1, y2]}, more than a healthy observer can be '
+                f'({self.bound:.4g} degC): restarted from the readings'
+            )
+            e1, e2 = y1, y2
+        self.estimate = np.array((e1, e2))
         return self.estimate.copy()
