@@ -305,19 +305,9 @@ class JointController:
                 warning = self.target.take(schedule.kind, scheduled, self._limited_model,
                                            self.reference.largest_angle)
                 warnings += [warning] if warning else []
-        d_T = self.tde.estimate[2:] if use_tde else None
-        observer_resets, tde_resets = self.observer.resets, self.tde.resets
-        dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
-        dT1, dT2 = dT.tolist()
-        x = np.array([theta, thetadot, dT1, dT2])
-        self.kappa_estimator.update(theta, T1 - m.T_amb, T2 - m.T_amb)
+        x, (dT1, dT2), estimate = self._estimate_state(t, theta, thetadot, T1, T2, use_tde,
+                                                       warnings)
         kappa = self.kappa
-
-        estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
-        if self.observer.resets != observer_resets:
-            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
-        if self.tde.resets != tde_resets:
-            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
         d = estimate if use_tde else self._no_disturbance
 
         theta_now, theta_ref = float(refs[0]), refs[1:]
@@ -330,7 +320,7 @@ class JointController:
                                                margin)
         if (over[0] or over[1]) and self._throttles['hot'].due(t):
             hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
-                            f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
+                            f'{m.T_amb + (dT1, dT2)[i]:.2f} degC)' for i in range(2) if over[i])
             warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
                             'heating cut back to hold (repeats at most every 5 s)')
         lb, ub = self._lb, self._ub
@@ -362,6 +352,31 @@ class JointController:
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.target.stiffness_command(theta_now)), theta_now, warnings,
                           kappa, self.kappa_estimator.std)
+
+    def _estimate_state(self, t: float, theta: float, thetadot: float, T1: float, T2: float,
+                        use_tde: bool, warnings: list[str]
+                        ) -> tuple[np.ndarray, tuple[float, float], np.ndarray]:
+        """
+        Update the sample's estimates in one pass; return the state, observed rises, TDE estimate.
+
+        The observer (with the TDE's thermal estimate when ``use_tde``) gives the temperatures
+        [degC above ambient] of the state ``x``, the kappa fit takes the readings, the TDE
+        (kept up to date even when off, so it can be switched on) takes ``x``; an estimate
+        beyond its physical bound resets that estimator and says so in ``warnings``.
+        """
+        T_amb = self.model.T_amb
+        d_T = self.tde.estimate[2:] if use_tde else None
+        observer_resets, tde_resets = self.observer.resets, self.tde.resets
+        dT1, dT2 = self.observer.update((T1 - T_amb, T2 - T_amb), self._observer_input,
+                                        d_T).tolist()
+        x = np.array([theta, thetadot, dT1, dT2])
+        self.kappa_estimator.update(theta, T1 - T_amb, T2 - T_amb)
+        estimate = self.tde.update(x)
+        if self.observer.resets != observer_resets:
+            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
+        if self.tde.resets != tde_resets:
+            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
+        return x, (dT1, dT2), estimate
 
     def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray, warnings: list[str],
                      kappa: float | None = None) -> np.ndarray:

@@ -102,7 +102,7 @@ class SumLimits:
 
     def __init__(self, dm: mdl.DiscreteModel, K: float):
         M = np.linalg.inv(np.eye(4) - dm.A)
-        self._m_mech = M[0, :2].copy()
+        self._m_mech = M[0, :2].tolist()
         self._g_ss = float(M[0, 3] / M[3, 3])
         self.K = K                 # degC/rad, the paper's difference per angle (no load)
 
@@ -114,7 +114,8 @@ class SumLimits:
         ``M = (I - A_d)^-1``.
         """
         m0, m1 = self._m_mech
-        return (theta_ref - (m0 * float(d[0]) + m1 * float(d[1]))) / self._g_ss
+        D = np.subtract(theta_ref, m0 * float(d[0]) + m1 * float(d[1]))
+        return np.divide(D, self._g_ss, out=D)
 
     def bounds(self, theta_ref: np.ndarray, d: np.ndarray | None,
                dT_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,10 +126,12 @@ class SumLimits:
         ``K |theta|``; the sum lies in ``[|D|, max(2 dT_max - |D|, |D|)]``.
         """
         if d is not None:
-            D = np.abs(self.difference_needed(theta_ref, d))
+            D = self.difference_needed(theta_ref, d)
+            np.abs(D, out=D)
         else:
             D = np.abs(theta_ref) * self.K
-        return D, np.maximum(2.0 * dT_max - D, D)
+        hi = np.subtract(2.0 * dT_max, D)
+        return D, np.maximum(hi, D, out=hi)
 
 
 def kappa_headroom(s: np.ndarray, s_model: np.ndarray, hi: np.ndarray,

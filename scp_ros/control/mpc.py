@@ -392,7 +392,7 @@ class CondensedMPC:
         np.negative(lb, out=b[:n])
         b[n:2 * n] = ub
         b[2 * n:] = h
-        return float(np.subtract(np.matmul(C, u, out=Cu), b, out=Cu).max())
+        return float(np.maximum.reduce(np.subtract(np.matmul(C, u, out=Cu), b, out=Cu)))
 
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""

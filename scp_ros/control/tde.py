@@ -11,6 +11,8 @@ the filtered estimate is a mix of one-step ones, so it stays inside the bound to
 """
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 
 
@@ -97,7 +99,7 @@ class TimeDelayEstimator:
 
     def _within_bound(self, raw: np.ndarray) -> bool:
         """Tell whether every entry of ``raw`` is within the bound (nan is not)."""
-        return all(abs(r) <= b for r, b in zip(raw.tolist(), self._bound))
+        return all(map(operator.le, map(abs, raw.tolist()), self._bound))
 
     def applied(self, u: np.ndarray) -> None:
         """Record the input ``u_k`` that is held until the next sample."""
