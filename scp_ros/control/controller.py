@@ -341,10 +341,11 @@ class JointController:
                 plan = np.zeros(2 * self.N)
             plan = np.minimum(np.maximum(plan, lb), ub)
             status = 'fallback'
-        # power -> duty in [0, 1] -> the power that duty really gives
-        duty = mdl.duty_from_power(m, plan[:2])
-        np.minimum(np.maximum(duty, 0.0, out=duty), 1.0, out=duty)
-        power = mdl.power_from_duty(m, duty)
+        # power -> duty in [0, 1] -> the power that duty really gives; floats for the two
+        # bundles, max / min with the bound first (a tie gives the bound, as numpy's does)
+        duties = [min(1.0, max(0.0, float(mdl.duty_from_power(m, p)))) for p in plan[:2].tolist()]
+        duty = np.array(duties)
+        power = np.array([float(mdl.power_from_duty(m, x)) for x in duties])
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)

@@ -369,7 +369,8 @@ class CondensedMPC:
                 None, False, f'{self.backend.name} returned a non-finite solution', elapsed
             )
         viol = self._violation(u, lb, ub, h)
-        if viol > max(self.tolerance, 1e-9) * (1.0 + abs(ub.max())):
+        tolerance = max(self.tolerance, 1e-9)   # per W of the largest bound, at least 1 W
+        if viol > tolerance and viol > tolerance * (1.0 + abs(ub.max())):
             return QPSolution(
                 None,
                 False,
