@@ -9,7 +9,7 @@ loop of the default controller on the truth plant), so the figures compare like 
 first moves are compared against the default solver's to show equal accuracy. Next to the default
 (DAQP) step, :func:`bare_daqp` solves the very QPs that replay handed to DAQP again, with nothing
 but DAQP's own ``update`` + ``solve`` on one workspace (and cold, ``daqp.solve`` from scratch):
-the step's cost beyond the solve is the package's own.
+the step's cost beyond the solve is the package's own; :func:`step_parts` says where it goes.
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from scp_ros.config.loader import JointConfig
+from scp_ros.control import controller as controller_module
 from scp_ros.control.controller import JointController
 from scp_ros.control.joint_sample import JointSample
 from scp_ros.control.mpc import CondensedMPC, SOLVERS
@@ -138,6 +139,69 @@ def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
     return {'warm_ms': stats_ms(warm), 'cold_ms': stats_ms(cold)}
 
 
+# the parts of JointController.step timed by step_parts: label -> attribute path from the
+# controller (None: the function the step calls from its module); a label starting with two
+# spaces is inside the one above it
+STEP_PARTS = {
+    'kappa estimate': 'kappa_estimator.update',
+    'QP call (data product, solve, check)': 'mpc.solve',
+    '  of which the backend (DAQP)': 'mpc.backend.solve',
+    'temperature-sum clamp': '_clamped_sum',
+    'TDE': 'tde.update',
+    'observer': 'observer.update',
+    'eq. 10 bounds': None,
+    'reference window': 'reference.window',
+}
+
+
+def _timed(f, acc: list[int]):
+    """Return ``f`` that appends the ns of each call to ``acc``."""
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter_ns()
+        out = f(*args, **kwargs)
+        acc.append(time.perf_counter_ns() - t0)
+        return out
+    return wrapper
+
+
+def step_parts(config: JointConfig, profile: Profile, rec: Recording, passes: int = 3) -> dict:
+    """
+    Median time [us] of each part of the step (:data:`STEP_PARTS`) on the replay.
+
+    ``time.perf_counter_ns`` around each part; the step's own bookkeeping is the step's median
+    (timed with the parts wrapped) minus the parts' medians, so the wrappers' cost counts there.
+    """
+    times: dict[str, list[int]] = {label: [] for label in STEP_PARTS}
+    steps: list[int] = []
+    first_move_bounds = controller_module.first_move_bounds
+    controller_module.first_move_bounds = _timed(first_move_bounds, times['eq. 10 bounds'])
+    try:
+        for _ in range(passes):
+            ctrl = JointController(config.values)
+            sp = ProfileSetpoints(profile, ctrl, config.sample_time,
+                                  rec.samples[-1].t + config.sample_time)
+            for label, path in STEP_PARTS.items():
+                if path is not None:
+                    *owners, name = path.split('.')
+                    obj = ctrl
+                    for owner in owners:
+                        obj = getattr(obj, owner)
+                    setattr(obj, name, _timed(getattr(obj, name), times[label]))
+            for s in rec.samples:
+                sp.apply(s.t)
+                t0 = time.perf_counter_ns()
+                ctrl.step(s)
+                steps.append(time.perf_counter_ns() - t0)
+    finally:
+        controller_module.first_move_bounds = first_move_bounds
+    out = {label: float(np.median(v)) * 1e-3 for label, v in times.items()}
+    step = float(np.median(steps)) * 1e-3
+    out['bookkeeping (the rest)'] = step - sum(v for label, v in out.items()
+                                               if not label.startswith('  '))
+    out['step (parts timed)'] = step
+    return out
+
+
 def solver_table(config: JointConfig, profile: Profile, rec: Recording) -> dict:
     """Each solver and the naive baseline on the same replay; accuracy against the default."""
     default = config.values['mpc.solver']
@@ -148,6 +212,7 @@ def solver_table(config: JointConfig, profile: Profile, rec: Recording) -> dict:
         bare = bare_daqp(ref.pop('backend'), ref.pop('qps'))
         ref['bare_daqp_ms'] = bare
         ref['step_over_bare_solve'] = ref['step_ms']['median'] / bare['warm_ms']['median']
+        ref['step_parts_us'] = step_parts(config, profile, rec)
     for solver in SOLVERS:
         r = ref if solver == default else replay(config, profile, rec, mpc__solver=solver)
         out[solver] = r
