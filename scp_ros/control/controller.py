@@ -330,7 +330,8 @@ class JointController:
 
         sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
         if sol.ok:
-            plan = np.minimum(np.maximum(sol.u, lb, out=sol.u), ub, out=sol.u)
+            plan = np.maximum(sol.u, lb)     # a new array: a backend may keep its solution
+            np.minimum(plan, ub, out=plan)
             status = 'ok'
         else:
             self.fallback_count += 1
