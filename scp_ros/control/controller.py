@@ -99,8 +99,9 @@ class JointController:
         self.reference = Reference(self.Ts * np.arange(self.N + 1), self.predictor)
         self.target = SumTarget(self.model, self.K)
         self.limits = MarginLimits(self.model)
-        self._lb0 = np.zeros(2 * self.N)
-        self._ub0 = np.full(2 * self.N, self.p_max)
+        # the QP's bounds, reused: only the first move's change per sample
+        self._lb = np.zeros(2 * self.N)
+        self._ub = np.full(2 * self.N, self.p_max)
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
                            'sum': ClampWarningThrottle(10.0, 0.05)}
         self.fallback_count = 0
@@ -298,26 +299,19 @@ class JointController:
         refs = self.reference.window(t)    # before the schedule: its clamp looks at this window
         warnings: list[str] = []
         schedule = self.reference.schedule
-        if schedule is not None and self.target.taken != (schedule.kind, schedule.at(t)):
-            warning = self.target.take(schedule.kind, schedule.at(t), self._limited_model,
-                                       self.reference.largest_angle)
-            warnings += [warning] if warning else []
-        d_T = self.tde.estimate[2:] if use_tde else None
-        observer_resets, tde_resets = self.observer.resets, self.tde.resets
-        dT = self.observer.update((T1 - m.T_amb, T2 - m.T_amb), self._observer_input, d_T)
-        dT1, dT2 = float(dT[0]), float(dT[1])
-        x = np.array([theta, thetadot, dT1, dT2])
-        self.kappa_estimator.update(theta, T1 - m.T_amb, T2 - m.T_amb)
-
-        estimate = self.tde.update(x)  # kept up to date even when off, so it can be switched on
-        if self.observer.resets != observer_resets:
-            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
-        if self.tde.resets != tde_resets:
-            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
+        if schedule is not None:
+            scheduled = schedule.at(t)
+            if self.target.taken != (schedule.kind, scheduled):
+                warning = self.target.take(schedule.kind, scheduled, self._limited_model,
+                                           self.reference.largest_angle)
+                warnings += [warning] if warning else []
+        x, (dT1, dT2), estimate = self._estimate_state(t, theta, thetadot, T1, T2, use_tde,
+                                                       warnings)
+        kappa = self.kappa
         d = estimate if use_tde else self._no_disturbance
 
         theta_now, theta_ref = float(refs[0]), refs[1:]
-        sum_ref = self._clamped_sum(t, theta_ref, d, warnings)
+        sum_ref = self._clamped_sum(t, theta_ref, d, warnings, kappa)
 
         margin = self.margin
         readings = (T1, T2)
@@ -326,18 +320,18 @@ class JointController:
                                                margin)
         if (over[0] or over[1]) and self._throttles['hot'].due(t):
             hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
-                            f'{m.T_amb + dT[i]:.2f} degC)' for i in range(2) if over[i])
+                            f'{m.T_amb + (dT1, dT2)[i]:.2f} degC)' for i in range(2) if over[i])
             warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
                             'heating cut back to hold (repeats at most every 5 s)')
-        lb = self._lb0.copy()
-        ub = self._ub0.copy()
+        lb, ub = self._lb, self._ub
         lb[0], lb[1] = lower
         ub[0], ub[1] = upper
         dT_ceiling = m.T_max - margin - m.T_amb
 
         sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
         if sol.ok:
-            plan = np.minimum(np.maximum(sol.u, lb), ub)
+            plan = np.maximum(sol.u, lb)     # a new array: a backend may keep its solution
+            np.minimum(plan, ub, out=plan)
             status = 'ok'
         else:
             self.fallback_count += 1
@@ -348,19 +342,46 @@ class JointController:
                 plan = np.zeros(2 * self.N)
             plan = np.minimum(np.maximum(plan, lb), ub)
             status = 'fallback'
-        # power -> duty in [0, 1] -> the power that duty really gives
-        duty = np.minimum(np.maximum(mdl.duty_from_power(m, plan[:2]), 0.0), 1.0)
-        power = mdl.power_from_duty(m, duty)
+        # power -> duty in [0, 1] -> the power that duty really gives; floats for the two
+        # bundles, max / min with the bound first (a tie gives the bound, as numpy's does)
+        duties = [min(1.0, max(0.0, float(mdl.duty_from_power(m, p)))) for p in plan[:2].tolist()]
+        duty = np.array(duties)
+        power = np.array([float(mdl.power_from_duty(m, x)) for x in duties])
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)
         self._observer_input = power
         return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
                           float(self.target.stiffness_command(theta_now)), theta_now, warnings,
-                          self.kappa, self.kappa_estimator.std)
+                          kappa, self.kappa_estimator.std)
 
-    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray,
-                     warnings: list[str]) -> np.ndarray:
+    def _estimate_state(self, t: float, theta: float, thetadot: float, T1: float, T2: float,
+                        use_tde: bool, warnings: list[str]
+                        ) -> tuple[np.ndarray, tuple[float, float], np.ndarray]:
+        """
+        Update the sample's estimates in one pass; return the state, observed rises, TDE estimate.
+
+        The observer (with the TDE's thermal estimate when ``use_tde``) gives the temperatures
+        [degC above ambient] of the state ``x``, the kappa fit takes the readings, the TDE
+        (kept up to date even when off, so it can be switched on) takes ``x``; an estimate
+        beyond its physical bound resets that estimator and says so in ``warnings``.
+        """
+        T_amb = self.model.T_amb
+        d_T = self.tde.estimate[2:] if use_tde else None
+        observer_resets, tde_resets = self.observer.resets, self.tde.resets
+        dT1, dT2 = self.observer.update((T1 - T_amb, T2 - T_amb), self._observer_input,
+                                        d_T).tolist()
+        x = np.array([theta, thetadot, dT1, dT2])
+        self.kappa_estimator.update(theta, T1 - T_amb, T2 - T_amb)
+        estimate = self.tde.update(x)
+        if self.observer.resets != observer_resets:
+            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
+        if self.tde.resets != tde_resets:
+            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
+        return x, (dT1, dT2), estimate
+
+    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray, warnings: list[str],
+                     kappa: float | None = None) -> np.ndarray:
         """
         Sum target clipped to what the bundles can hold at each preview angle.
 
@@ -368,10 +389,16 @@ class JointController:
         ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
         kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. Warns when the next
         sample's target starts being clamped, in N m/rad too, and again while it stays clamped
-        on a new stiffness command or a 5 % kappa change (at most every 10 s).
+        on a new stiffness command or a 5 % kappa change (at most every 10 s). ``kappa``: the
+        stiffening this step maps with (default :attr:`kappa`).
         """
         v = self.values
-        s = self.sum_target(theta_ref)
+        kappa = self.kappa if kappa is None else kappa
+        kappa_raised = kappa != self.model.kappa
+        if kappa_raised:
+            s, s_model = self.target.at_and_model(theta_ref, kappa)
+        else:
+            s = self.target.at(theta_ref, kappa)
         dT_max = self._dT_max
         load = d if v['mpc.load_aware_sum'] and v['mpc.tde'] else None
         lo, hi = self.sum_limits.bounds(theta_ref, load, dT_max)
@@ -381,15 +408,15 @@ class JointController:
                             f'load), more than the {dT_max:.1f} degC a bundle may rise below '
                             'T_max - margin: not reachable, the joint is held as close as the '
                             'limits allow')
-        if self.kappa != self.model.kappa:
-            s = kappa_headroom(s, self.sum_target(theta_ref, self.model.kappa), hi,
-                               float(v['mpc.kappa_sum_headroom']))
-        clipped = np.minimum(np.maximum(s, lo), hi)
+        if kappa_raised:
+            s = kappa_headroom(s, s_model, hi, float(v['mpc.kappa_sum_headroom']))
+        clipped = np.maximum(s, lo)
+        np.minimum(clipped, hi, out=clipped)
         is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
         if is_clamped:
             k_cmd = self.target.stiffness_command(theta_ref[0])
-            if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, self.kappa):
-                warnings.append(sum_clamp_warning(self.model, self.kappa, float(s[0]),
+            if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, kappa):
+                warnings.append(sum_clamp_warning(self.model, kappa, float(s[0]),
                                                   (float(lo[0]), float(hi[0])),
                                                   float(clipped[0]), k_cmd))
         self._sum_clamped = is_clamped
