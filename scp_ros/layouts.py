@@ -5,8 +5,11 @@ One frozen dataclass per topic (:class:`DeviceSample`, :class:`Duties`, :class:`
 :class:`ControllerState`): its fields in wire order are the array's elements, so a field has one
 name, one unit and one index for every producer and consumer. ``to_array()`` gives the message
 data, ``from_array()`` reads it back (its length checked, the error naming the topic and the
-fields), ``columns()`` splits a table of recorded rows into named columns and ``field_table()``
-lists the fields for the docs.
+fields), ``values_of()`` checks the same and returns the floats alone (the hot path builds no
+object per sample), ``columns()`` splits a table of recorded rows into named columns and
+``field_table()`` lists the fields for the docs. Several joints in one message:
+:func:`pack_rows` / :func:`unpack_rows`, or :func:`pack_values` / :func:`unpack_values` with rows
+of field values.
 
 :class:`Schedule` is the ``setpoint/schedule`` layout: a time-tagged stiffness or
 temperature-offset schedule as a two-dimensional array, ``dim[0]`` the rows (label
@@ -59,11 +62,16 @@ class ArrayLayout:
         ``topic`` names the topic in the error when the layout has more than one
         (``device/pwm``).
         """
-        values = [float(x) for x in data]
+        return cls(*cls.values_of(data, topic))
+
+    @classmethod
+    def values_of(cls, data: Sequence[float], topic: str = '') -> list[float]:
+        """Return one message's data as floats in wire order, its length checked (from_array)."""
+        values = list(map(float, data))
         if len(values) != len(cls.names()):
             raise LayoutError(f'{topic or cls.TOPIC} has {len(values)} values, expected '
                               f'{len(cls.names())}: {cls.describe()}')
-        return cls(*values)
+        return values
 
     @classmethod
     def columns(cls, rows) -> dict[str, np.ndarray]:
@@ -139,33 +147,49 @@ FIELDS_LABEL = 'fields'
 
 
 def pack_rows(rows: Sequence[ArrayLayout], joints: Sequence[str]) -> tuple[list, list[float]]:
+    """Return ``(dims, data)`` of one message carrying a row per joint (:func:`pack_values`)."""
+    return pack_values([row.to_array() for row in rows], joints)
+
+
+def pack_values(rows: Sequence[Sequence[float]], joints: Sequence[str]
+                ) -> tuple[list, list[float]]:
     """
-    Return ``(dims, data)`` of one message carrying a row per joint.
+    Return ``(dims, data)`` of one message carrying a row of field values per joint.
 
     With ``joints`` empty (a single joint, today's topics) the message is that joint's layout
     alone: no dimensions, the fields as data. Otherwise ``dims`` is ``[('joints:elbow,wrist', N,
     N k), ('fields', k, k)]`` and ``data`` the rows one after the other (row-major, k fields per
-    joint in the order of ``joints``); ``dims`` entries are ``(label, size, stride)``.
+    joint in the order of ``joints``); ``dims`` entries are ``(label, size, stride)``. A row is
+    its layout's fields in wire order (``to_array()``); every row must have the same length.
     """
     if not joints:
         if len(rows) != 1:
             raise LayoutError(f'a single-joint message carries one row, got {len(rows)}')
-        return [], rows[0].to_array()
+        return [], list(map(float, rows[0]))
     if len(rows) != len(joints):
         raise LayoutError(f'{len(rows)} rows for the {len(joints)} joints {list(joints)}')
-    k = len(rows[0].names())
-    data = [x for row in rows for x in row.to_array()]
+    k = len(rows[0])
+    if any(len(row) != k for row in rows):
+        raise LayoutError(f'rows of {[len(row) for row in rows]} values: one layout per message')
+    data = [float(x) for row in rows for x in row]
     return [(JOINTS_LABEL + ','.join(joints), len(joints), len(joints) * k),
             (FIELDS_LABEL, k, k)], data
 
 
 def unpack_rows(layout: type, dims: Sequence[tuple[str, int, int]], data: Sequence[float],
                 joints: Sequence[str], topic: str = '') -> list:
-    """
-    Read a message of :func:`pack_rows`: one ``layout`` per joint, in the order of ``joints``.
+    """Read a message of :func:`pack_rows`: one ``layout`` per joint (:func:`unpack_values`)."""
+    return [layout(*row) for row in unpack_values(layout, dims, data, joints, topic)]
 
-    The message's joint list must be ``joints`` exactly (a graph whose nodes serve other
-    joints is a configuration error, named); every size and stride is checked.
+
+def unpack_values(layout: type, dims: Sequence[tuple[str, int, int]], data: Sequence[float],
+                  joints: Sequence[str], topic: str = '') -> list[list[float]]:
+    """
+    Read a message of :func:`pack_rows`: one row of ``layout``'s field values per joint.
+
+    The rows are in the order of ``joints``, each its fields in wire order as floats. The
+    message's joint list must be ``joints`` exactly (a graph whose nodes serve other joints is a
+    configuration error, named); every size and stride is checked.
     """
     name = topic or layout.TOPIC
     k = len(layout.names())
@@ -173,7 +197,7 @@ def unpack_rows(layout: type, dims: Sequence[tuple[str, int, int]], data: Sequen
         if dims:
             raise LayoutError(f'{name}: a multi-joint message ({dims[0][0]}) on a single-joint '
                               'graph; set joints in the params file')
-        return [layout.from_array(data, name)]
+        return [layout.values_of(data, name)]
     expected = JOINTS_LABEL + ','.join(joints)
     if not dims:
         raise LayoutError(f'{name}: a single-joint message on a graph of the joints '
@@ -185,7 +209,8 @@ def unpack_rows(layout: type, dims: Sequence[tuple[str, int, int]], data: Sequen
     if tuple(dims[0][1:]) != (n, n * k) or tuple(dims[1][1:]) != (k, k) or len(data) != n * k:
         raise LayoutError(f'{name}: sizes {[d[1:] for d in dims]} with {len(data)} values, '
                           f'expected {n} joints x {k} fields: {layout.describe()}')
-    return [layout.from_array(data[i * k:(i + 1) * k], name) for i in range(n)]
+    values = list(map(float, data))
+    return [values[i * k:(i + 1) * k] for i in range(n)]
 
 
 # std_msgs/UInt64: how many sim/ground_truth messages the recorder has written (every 10th),

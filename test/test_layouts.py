@@ -154,6 +154,30 @@ def test_rows_of_several_joints_round_trip_and_a_single_joint_is_todays_message(
     assert unpack_rows(Duties, [], [0.1, 0.2], ()) == [a]
 
 
+def test_rows_of_field_values_are_the_same_messages_without_the_objects():
+    from array import array
+
+    from scp_ros.layouts import pack_rows, pack_values, unpack_rows, unpack_values
+    rows = [ControllerState(*[k + 0.5 * i for i in range(12)]) for k in range(3)]
+    joints = ('a', 'b', 'c')
+    dims, data = pack_rows(rows, joints)
+    assert pack_values([r.to_array() for r in rows], joints) == (dims, data)
+    assert pack_values([rows[0].to_array()], ()) == pack_rows(rows[:1], ())
+    wire = array('d', data)   # what a received message's data is
+    values = unpack_values(ControllerState, dims, wire, joints)
+    assert values == [r.to_array() for r in rows]
+    assert all(type(x) is float for row in values for x in row)
+    assert [ControllerState(*v) for v in values] == unpack_rows(ControllerState, dims, wire,
+                                                                joints)
+    assert unpack_values(Duties, [], array('d', [0.1, 0.2]), ()) == [[0.1, 0.2]]
+    with pytest.raises(LayoutError, match='one layout per message'):
+        pack_values([[0.1, 0.2], [0.1, 0.2, 0.3]], ('a', 'b'))
+    with pytest.raises(LayoutError, match='device/sample has 3 values, expected 4'):
+        DeviceSample.values_of([0.0, 1.0, 2.0])
+    # the simulated robot shifts a row's time as its first field
+    assert DeviceSample.names()[0] == GroundTruth.names()[0] == 't'
+
+
 @pytest.mark.parametrize('dims, data, joints, named', [
     ([('joints:elbow,wrist', 2, 4), ('fields', 2, 2)], [0.0] * 4, ('elbow', 'thumb'),
      r"dimensions \['joints:elbow,wrist', 'fields'\], expected \['joints:elbow,thumb'"),

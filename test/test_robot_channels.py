@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.hardware.joint_channel import JointChannel, JointChannels
-from scp_ros.layouts import DeviceSample, Duties
+from scp_ros.layouts import DeviceSample, GroundTruth
 from scp_ros.safety.layer import ERROR, OK
 from scp_ros.sim.rig import SimulatedRig
 from scp_ros.sim.robot import SimulatedRobot
@@ -40,9 +40,9 @@ def test_a_robot_of_one_joint_is_the_single_rig():
     rig = SimulatedRig(cfg)
     assert robot.joints == () and [j.name for j in robot.members] == [cfg.values['joint_name']]
     for k in range(30):
-        assert [f.to_array() for f in robot.frames()] == [rig.frame()]
-        assert [g.to_array() for g in robot.ground_truth()] == [rig.ground_truth()]
-        assert robot.command([Duties(0.4, 0.1)], float(k)) == []
+        assert robot.frames() == [rig.frame()]
+        assert robot.ground_truth() == [rig.ground_truth()]
+        assert robot.command([[0.4, 0.1]], float(k)) == []
         robot.step()
         rig.apply([0.4, 0.1])
     assert robot.t == pytest.approx(rig.t)
@@ -54,19 +54,19 @@ def test_each_joint_integrates_its_own_rig_from_its_own_values():
     assert robot.joints == JOINTS
     assert (elbow.rig.config.values['plant.kappa'], wrist.rig.config.values['plant.kappa']) == (
         3.0, 5.0)
-    robot.command([Duties(0.6, 0.0), Duties(0.0, 0.0)], 0.0)
+    robot.command([[0.6, 0.0], [0.0, 0.0]], 0.0)
     for _ in range(50):
         robot.step()
-    truth = robot.ground_truth(origin=100.0)
+    truth = [GroundTruth(*row) for row in robot.ground_truth(origin=100.0)]
     assert [g.t for g in truth] == pytest.approx([100.0 + robot.t] * 2)
     assert truth[0].T1 > truth[1].T1 + 1.0           # only the elbow's bundle 1 was heated
-    frames = robot.frames()
+    frames = [DeviceSample(*row) for row in robot.frames()]
     assert len(frames) == 2 and frames[0].ir_1 != frames[1].ir_1
 
 
 def test_a_refused_row_zeroes_only_its_joint_and_an_unreadable_message_all():
     robot = SimulatedRobot(robot_config(), device_timeout=0.3)
-    errors = robot.command([Duties(0.5, 0.2), Duties(math.nan, 0.3)], 0.0)
+    errors = robot.command([[0.5, 0.2], [math.nan, 0.3]], 0.0)
     assert errors == ['wrist: device/pwm must be 2 finite duties, got [nan, 0.3]']
     np.testing.assert_array_equal(robot.members[0].duty, [0.5, 0.2])
     np.testing.assert_array_equal(robot.members[1].duty, [0.0, 0.0])
@@ -78,9 +78,9 @@ def test_a_refused_row_zeroes_only_its_joint_and_an_unreadable_message_all():
 
 def test_each_joint_has_its_own_device_watchdog():
     robot = SimulatedRobot(robot_config(), device_timeout=0.3)
-    robot.command([Duties(0.5, 0.5), Duties(0.4, 0.4)], 0.0)
+    robot.command([[0.5, 0.5], [0.4, 0.4]], 0.0)
     assert robot.hold(0.2) == []
-    robot.members[0].command(Duties(0.5, 0.5), 0.25)   # only the elbow's command is fresh
+    robot.members[0].command([0.5, 0.5], 0.25)   # only the elbow's command is fresh
     assert robot.hold(0.4) == ['wrist']
     np.testing.assert_array_equal(robot.members[0].duty, [0.5, 0.5])
     np.testing.assert_array_equal(robot.members[1].duty, [0.0, 0.0])
@@ -101,15 +101,14 @@ def closed_loop(robot, channels, seconds, duty=(0.3, 0.3), freeze=None):
         frames = robot.frames()
         if freeze is not None:
             frozen = frozen or frames[freeze]
-            frames[freeze] = DeviceSample(frames[freeze].t, frames[freeze].encoder_counts,
-                                          frozen.ir_1, frozen.ir_2)
-        samples, errors = channels.process([f.to_array() for f in frames])
+            frames[freeze] = frames[freeze][:2] + frozen[2:]   # t, counts; the first IR readings
+        samples, errors = channels.process(frames)
         assert errors == []
         now = samples[0].t
         channels.observe(samples, now)
-        assert channels.command([Duties(*duty)] * len(robot.members), 1, now) == []
+        assert channels.command([list(duty)] * len(robot.members), 1, now) == []
         out = channels.outputs(now)
-        robot.command([Duties(*d) for d in out], now)
+        robot.command([d.tolist() for d in out], now)
         robot.step()
     return out
 
@@ -138,14 +137,14 @@ def test_a_refused_row_gives_its_joint_zero_heating_at_once():
     robot, channels = SimulatedRobot(cfg, 0.3), channels_for(cfg)
     closed_loop(robot, channels, 1.0)
     now = robot.t
-    frames = [f.to_array() for f in robot.frames()]
+    frames = robot.frames()
     frames[0][2] = math.inf                                # the elbow's IR 1 reading
     samples, errors = channels.process(frames)
     assert samples[0] is None and samples[1] is not None
     assert errors == ['elbow: dropped device frame: device frame has non-finite values: '
                       f'{frames[0]}']
     channels.observe(samples, now)
-    errors = channels.command([Duties(0.3, 0.3), Duties(0.3, math.nan)], 1, now)
+    errors = channels.command([[0.3, 0.3], [0.3, math.nan]], 1, now)
     assert errors == ['wrist: pwm_cmd dropped: non-finite duty [0.3, nan]']
     out = channels.outputs(now)
     assert np.all(out[0] == 0.0) and np.all(out[1] == 0.0)  # untrusted frame; refused command
@@ -154,9 +153,9 @@ def test_a_refused_row_gives_its_joint_zero_heating_at_once():
     assert counts == [(1, 0), (0, 1)]
     # the next good row heats again, each joint on its own
     now += robot.Ts
-    samples, _ = channels.process([f.to_array() for f in robot.frames()])
+    samples, _ = channels.process(robot.frames())
     channels.observe(samples, now)
-    channels.command([Duties(0.3, 0.3), Duties(0.3, 0.3)], 1, now)
+    channels.command([[0.3, 0.3], [0.3, 0.3]], 1, now)
     assert all(min(d) > 0.0 for d in channels.outputs(now))
 
 

@@ -53,12 +53,13 @@ class SampleProcessor:
     def process(self, frame: Sequence[float]) -> JointSample:
         """Calibrate one ``device/sample`` frame (:class:`~scp_ros.layouts.DeviceSample`)."""
         try:
-            f = DeviceSample.from_array(frame)
+            values = DeviceSample.values_of(frame)
         except LayoutError as exc:
             raise FrameError(f'device frame: {exc}') from None
-        if not all(math.isfinite(x) for x in f.to_array()):
+        if not all(math.isfinite(x) for x in values):
             raise FrameError(f'device frame has non-finite values: {list(frame)}')
+        t, counts, ir_1, ir_2 = values   # DeviceSample's fields, in wire order
         cal = self.calibration
-        theta = cal.angle(f.encoder_counts)
-        return JointSample(f.t, theta, self.velocity.update(f.t, theta),
-                           cal.temperature(0, f.ir_1), cal.temperature(1, f.ir_2))
+        theta = cal.angle(counts)
+        return JointSample(t, theta, self.velocity.update(t, theta),
+                           cal.temperature(0, ir_1), cal.temperature(1, ir_2))

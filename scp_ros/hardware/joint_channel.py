@@ -20,7 +20,6 @@ from .bridge import FrameError, SampleProcessor
 from .protocol import (FLAG_CLAMPED, FLAG_SENSOR_1_FAULT, FLAG_SENSOR_2_FAULT, FLAG_TRIP_1,
                        FLAG_TRIP_2, FLAG_WATCHDOG)
 from ..control.joint_sample import JointSample
-from ..layouts import Duties
 from ..safety.layer import OK, SafetyLayer, WARN
 
 
@@ -84,14 +83,16 @@ class JointChannel:
         else:
             self.safety.observe(sample.T1, sample.T2, now, sample.theta)
 
-    def command(self, row: Duties | None, now: float, why: str = '') -> str | None:
+    def command(self, row: Sequence[float] | None, now: float, why: str = '') -> str | None:
         """
         Take this joint's ``pwm_cmd`` row at ``now`` [s]; return why it was refused, else None.
+
+        ``row``: the :class:`~scp_ros.layouts.Duties` values in wire order (``to_array()``).
 
         ``row`` None: the message could not be read (``why``). A refused row gives the joint
         zero heating until its next accepted row.
         """
-        error = why if row is None else self.safety.command(row.to_array(), now)
+        error = why if row is None else self.safety.command(row, now)
         if error is not None:
             self.dropped_commands += 1
             self.last_error = error
@@ -164,7 +165,7 @@ class JointChannels:
         for ch, sample in zip(self.members, samples):
             ch.observe(sample, now)
 
-    def command(self, rows: Sequence[Duties] | None, commanders: int, now: float,
+    def command(self, rows: Sequence[Sequence[float]] | None, commanders: int, now: float,
                 why: str = '') -> list[str]:
         """
         Take one ``pwm_cmd`` read as a row per joint, with ``commanders`` publishers; errors.

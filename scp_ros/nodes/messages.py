@@ -3,12 +3,21 @@ from __future__ import annotations
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from ..layouts import ArrayLayout, pack_rows, Schedule, unpack_rows
+from ..layouts import (ArrayLayout, pack_rows, pack_values, Schedule, unpack_rows,
+                       unpack_values)
 
 
 def fill_rows(msg: Float64MultiArray, rows, joints) -> Float64MultiArray:
     """Fill ``msg`` in place with a row per joint (:func:`scp_ros.layouts.pack_rows`)."""
-    dims, data = pack_rows(rows, joints)
+    return _fill(msg, *pack_rows(rows, joints))
+
+
+def fill_values(msg: Float64MultiArray, rows, joints) -> Float64MultiArray:
+    """Fill ``msg`` in place with a row of field values per joint (:func:`~.pack_values`)."""
+    return _fill(msg, *pack_values(rows, joints))
+
+
+def _fill(msg: Float64MultiArray, dims, data) -> Float64MultiArray:
     if len(msg.layout.dim) != len(dims):
         msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
     msg.data = data
@@ -17,8 +26,17 @@ def fill_rows(msg: Float64MultiArray, rows, joints) -> Float64MultiArray:
 
 def rows_of(msg: Float64MultiArray, layout: type[ArrayLayout], joints, topic: str = '') -> list:
     """Read one ``layout`` per joint from ``msg``; a wrong layout raises LayoutError naming it."""
-    dims = [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
-    return unpack_rows(layout, dims, msg.data, joints, topic)
+    return unpack_rows(layout, _dims(msg), msg.data, joints, topic)
+
+
+def values_of(msg: Float64MultiArray, layout: type[ArrayLayout], joints,
+              topic: str = '') -> list[list[float]]:
+    """Read a row of ``layout``'s field values per joint from ``msg`` (checked as rows_of)."""
+    return unpack_values(layout, _dims(msg), msg.data, joints, topic)
+
+
+def _dims(msg: Float64MultiArray) -> list[tuple[str, int, int]]:
+    return [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
 
 
 def schedule_message(schedule: Schedule) -> Float64MultiArray:
@@ -31,5 +49,4 @@ def schedule_message(schedule: Schedule) -> Float64MultiArray:
 
 def schedule_from_message(msg: Float64MultiArray) -> Schedule:
     """Read a ``setpoint/schedule`` message; a bad layout raises LayoutError naming it."""
-    dims = [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
-    return Schedule.from_array(dims, msg.data, int(msg.layout.data_offset))
+    return Schedule.from_array(_dims(msg), msg.data, int(msg.layout.data_offset))

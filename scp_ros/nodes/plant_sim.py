@@ -55,7 +55,7 @@ from std_msgs.msg import Float64MultiArray, UInt64
 
 from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
                           PacedDiagnostics, publish_diagnostics, WARN)
-from .messages import fill_rows, rows_of
+from .messages import fill_values, values_of
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import GuardedNode, request_stop
@@ -160,7 +160,7 @@ class PlantSim(GuardedNode):
     # -- commands ---------------------------------------------------------------------------
     def _on_pwm(self, msg: Float64MultiArray) -> None:
         try:
-            rows, why = rows_of(msg, Duties, self.robot.joints, 'device/pwm'), ''
+            rows, why = values_of(msg, Duties, self.robot.joints, 'device/pwm'), ''
         except LayoutError as exc:
             rows, why = None, str(exc)
         # The bridge's safety layer should never send a refused row; zero heating and say so.
@@ -326,9 +326,10 @@ class PlantSim(GuardedNode):
             self.msg_clock.clock = to_stamp(self.robot.t)
             self.pub_clock.publish(self.msg_clock)
         joints = self.robot.joints
-        self.pub_sample.publish(fill_rows(self.msg_sample, self.robot.frames(self.origin), joints))
-        self.pub_truth.publish(fill_rows(self.msg_truth, self.robot.ground_truth(self.origin),
-                                         joints))
+        self.pub_sample.publish(fill_values(self.msg_sample, self.robot.frames(self.origin),
+                                            joints))
+        self.pub_truth.publish(fill_values(self.msg_truth, self.robot.ground_truth(self.origin),
+                                           joints))
         self._count_sample()
         if self.lockstep:
             self.waiting = True

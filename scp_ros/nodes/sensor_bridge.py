@@ -41,7 +41,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
                           PacedDiagnostics, publish_diagnostics, ReadyReporter)
-from .messages import fill_rows, rows_of
+from .messages import fill_values, values_of
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
 from .runtime import ManagedNode
@@ -209,7 +209,7 @@ class SensorBridge(ManagedNode):
         if self.channels is None:          # unconfigured: nothing to calibrate with
             return
         try:
-            rows, why = [r.to_array() for r in rows_of(msg, DeviceSample, self.joints)], ''
+            rows, why = values_of(msg, DeviceSample, self.joints), ''
         except LayoutError as exc:
             rows, why = None, str(exc)
         self._process_frames(rows, why)
@@ -250,7 +250,7 @@ class SensorBridge(ManagedNode):
         now = self._now()
         publishers = self.sub_cmd.get_publisher_count()
         try:
-            rows, why = rows_of(msg, Duties, self.joints), ''
+            rows, why = values_of(msg, Duties, self.joints), ''
         except LayoutError as exc:
             rows, why = None, f'pwm_cmd dropped: {exc}'
         self._error(self.channels.command(rows, publishers, now, why))
@@ -327,8 +327,7 @@ class SensorBridge(ManagedNode):
             if self.link is not None:
                 self.link.write_duty(*duties[0])
         else:
-            self.pub_pwm.publish(fill_rows(self.msg_pwm, [Duties(*d) for d in duties],
-                                           self.joints))
+            self.pub_pwm.publish(fill_values(self.msg_pwm, duties, self.joints))
 
     def _log_warnings(self) -> None:
         for text in self.channels.pop_warnings():

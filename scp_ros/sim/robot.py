@@ -7,13 +7,13 @@ output watchdog and the counts of refused duty rows. A single joint (``joints`` 
 of one joint; every method then deals in one row, exactly the single-joint topics.
 
 Per sample: :meth:`SimulatedRobot.frames` and :meth:`SimulatedRobot.ground_truth` give a row per
-joint (:class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`),
-:meth:`SimulatedRobot.command` takes one ``device/pwm`` message read per joint, and
-:meth:`SimulatedRobot.step` holds every joint's duties for one sample.
+joint (the fields of :class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`
+in wire order), :meth:`SimulatedRobot.command` takes one ``device/pwm`` message read as a row of
+:class:`~scp_ros.layouts.Duties` values per joint, and :meth:`SimulatedRobot.step` holds every
+joint's duties for one sample.
 """
 from __future__ import annotations
 
-from dataclasses import replace
 import math
 from typing import Callable, Sequence, TYPE_CHECKING
 
@@ -21,7 +21,6 @@ import numpy as np
 
 from .device_watchdog import DeviceWatchdog
 from .rig import SimulatedRig
-from ..layouts import DeviceSample, Duties, GroundTruth
 
 if TYPE_CHECKING:  # the config is built above this layer; only its type is used here
     from ..config.loader import JointConfig
@@ -38,9 +37,11 @@ class SimulatedJoint:
         self.bad_commands = 0   # device/pwm messages that gave this joint zero heating
         self.last_error = ''
 
-    def command(self, row: Duties | None, now: float, why: str = '') -> str | None:
+    def command(self, row: Sequence[float] | None, now: float, why: str = '') -> str | None:
         """
         Hold ``row``'s duties from ``now`` [s] (monotonic); return why refused, else None.
+
+        ``row``: the :class:`~scp_ros.layouts.Duties` values in wire order.
 
         ``None`` (the message could not be read, ``why``) or a non-finite duty: zero heating for
         this joint, counted.
@@ -48,10 +49,10 @@ class SimulatedJoint:
         error = None
         if row is None:
             error = why
-        elif not all(math.isfinite(d) for d in row.to_array()):
-            error = f'device/pwm must be 2 finite duties, got {row.to_array()}'
+        elif not all(math.isfinite(d) for d in row):
+            error = f'device/pwm must be 2 finite duties, got {list(row)}'
         if error is None:
-            self.duty = np.asarray(row.to_array(), dtype=float)
+            self.duty = np.asarray(row, dtype=float)
         else:
             self.bad_commands += 1
             self.last_error = error
@@ -87,7 +88,8 @@ class SimulatedRobot:
         """Return the sim time [s] (every joint's rig keeps the same)."""
         return self.members[0].rig.t
 
-    def command(self, rows: Sequence[Duties] | None, now: float, why: str = '') -> list[str]:
+    def command(self, rows: Sequence[Sequence[float]] | None, now: float,
+                why: str = '') -> list[str]:
         """
         Take one ``device/pwm`` message, read as a row per joint, at ``now`` [s]; return errors.
 
@@ -132,15 +134,16 @@ class SimulatedRobot:
             if self.disturbance is not None:
                 rig.plant.x = rig.plant.x + self.disturbance(t)
 
-    def frames(self, origin: float = 0.0) -> list[DeviceSample]:
-        """Return each joint's DAQ frame now, its time shifted by ``origin`` [s]."""
-        return self._rows(DeviceSample, 'frame', origin)
+    def frames(self, origin: float = 0.0) -> list[list[float]]:
+        """Return each joint's DAQ frame now (DeviceSample values), its t shifted by ``origin``."""
+        return [_shifted(joint.rig.frame(), origin) for joint in self.members]
 
-    def ground_truth(self, origin: float = 0.0) -> list[GroundTruth]:
-        """Return each joint's true state now, its time shifted by ``origin`` [s]."""
-        return self._rows(GroundTruth, 'ground_truth', origin)
+    def ground_truth(self, origin: float = 0.0) -> list[list[float]]:
+        """Return each joint's true state now (GroundTruth values), its t shifted by ``origin``."""
+        return [_shifted(joint.rig.ground_truth(), origin) for joint in self.members]
 
-    def _rows(self, layout: type, read: str, origin: float) -> list:
-        """Return ``layout`` of each rig's method ``read``, its ``t`` shifted by ``origin``."""
-        rows = (layout.from_array(getattr(joint.rig, read)()) for joint in self.members)
-        return [replace(row, t=row.t + origin) for row in rows]
+
+def _shifted(row: list[float], origin: float) -> list[float]:
+    """Return ``row`` (a fresh list of DeviceSample or GroundTruth values) with t += ``origin``."""
+    row[0] += origin   # t [s] is the first field of both layouts
+    return row
