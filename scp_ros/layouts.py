@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 import functools
+import operator
 from typing import ClassVar, Sequence
 
 import numpy as np
@@ -43,6 +44,14 @@ class ArrayLayout:
     def names(cls) -> tuple[str, ...]:
         """Return the field names in wire order."""
         return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    @functools.cache
+    def _getter(cls) -> operator.attrgetter:
+        """Return a getter of every field at once as a tuple, in wire order (for to_array)."""
+        if len(cls.names()) < 2:   # attrgetter of one name returns the value, not a tuple
+            raise TypeError(f'{cls.__name__}: a layout has two fields or more')
+        return operator.attrgetter(*cls.names())
 
     @classmethod
     def field_table(cls) -> list[tuple[str, str, str]]:
@@ -84,7 +93,7 @@ class ArrayLayout:
 
     def to_array(self) -> list[float]:
         """Return the message data, fields in wire order."""
-        return [float(getattr(self, name)) for name in self.names()]
+        return list(map(float, self._getter()(self)))
 
 
 @dataclass(frozen=True)

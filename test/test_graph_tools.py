@@ -127,6 +127,7 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
     from types import SimpleNamespace
 
     from rclpy.time import Time
+    from trajectory_msgs.msg import JointTrajectory
 
     from scp_ros.nodes.messages import schedule_from_message, schedule_message
     from scp_ros.nodes.setpoint import SetpointNode
@@ -138,6 +139,7 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
             profile=_profile('--profile', 'composite_sine'),
             kind='temperature_offset',
             served=['scp_joint'],
+            msg_traj=JointTrajectory(),
         )
         msg = SetpointNode.trajectory(fake, start)
         ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
@@ -155,6 +157,30 @@ def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():
         assert schedule.kind == 'temperature_offset' and schedule.times.tolist() == absolute
         np.testing.assert_allclose(
             schedule.values, fake.profile.temperature_offset(np.array(absolute) - origin))
+
+
+def test_a_trajectory_filled_in_place_is_the_message_built_anew():
+    """The setpoint node reuses one JointTrajectory: after any fill, equal to a fresh one."""
+    from types import SimpleNamespace
+
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory
+
+    from scp_ros.nodes.setpoint import SetpointNode
+
+    def node(preview_s):
+        return SimpleNamespace(origin=3.0, Ts=0.04, params={'setpoint.preview_s': preview_s},
+                               profile=_profile('--profile', 'composite_sine'),
+                               served=['elbow', 'wrist'], msg_traj=JointTrajectory())
+    reused = node(2.0)
+    for preview_s, start in ((2.0, 1.0), (0.5, 7.32), (3.0, 12.0), (2.0, 1.0)):
+        reused.params['setpoint.preview_s'] = preview_s   # fewer points, then more
+        filled = SetpointNode.trajectory(reused, start)
+        fresh = SetpointNode.trajectory(node(preview_s), start)
+        assert len(fresh.points) == int(np.ceil(preview_s / 0.04)) + 1
+        assert filled == fresh, (preview_s, start)
+        # what goes on the wire (padding bytes aside, which CDR leaves unset)
+        assert deserialize_message(serialize_message(filled), JointTrajectory) == fresh
 
 
 @pytest.mark.slow

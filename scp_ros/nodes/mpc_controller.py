@@ -224,7 +224,7 @@ class MpcController(ManagedNode):
     # -- samples -------------------------------------------------------------------------------
     def _on_temperature(self, loop: JointLoop, i: int, msg: Temperature) -> None:
         loop.pairing.add(i, _ns(msg.header.stamp), msg.temperature)
-        if self._all_ready():
+        if loop.ready() and self._all_ready():   # the other joints only once this one is
             self._step_pending()
 
     def _all_ready(self) -> bool:

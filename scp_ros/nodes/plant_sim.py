@@ -44,7 +44,6 @@ most ``firmware.hold_timeout`` s), otherwise it is paced to the wall clock. ``/c
 """
 from __future__ import annotations
 
-from dataclasses import replace
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -247,12 +246,13 @@ class PlantSim(GuardedNode):
             request_stop()
 
     def _on_device_sample(self, frame, truth, duty) -> None:
-        """From the device thread, just before the frame goes out on the pty."""
+        """From the device thread (the only one publishing then), before the frame goes out."""
         if self.lockstep:
-            self.pub_clock.publish(ClockMsg(clock=to_stamp(frame.t)))
-        truth = GroundTruth.from_array(truth)
-        self.pub_truth.publish(Float64MultiArray(
-            data=replace(truth, t=truth.t + self.origin).to_array()))
+            self.msg_clock.clock = to_stamp(frame.t)
+            self.pub_clock.publish(self.msg_clock)
+        row = GroundTruth.values_of(truth)
+        row[0] += self.origin   # t, the layout's first field
+        self.pub_truth.publish(fill_values(self.msg_truth, [row], ()))
         self._count_sample()
         self.duty = duty
 

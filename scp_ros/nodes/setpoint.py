@@ -30,7 +30,6 @@ import math
 import sys
 import time
 
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -187,6 +186,7 @@ class SetpointNode(GuardedNode):
                 return
             self.pub_traj = self.create_publisher(JointTrajectory, 'setpoint/trajectory',
                                                   COMMAND_QOS)
+            self.msg_traj = JointTrajectory()   # filled in place by trajectory()
             self.pub_schedule = {j: self.create_publisher(Float64MultiArray,
                                                           f'{p}{SCHEDULE_TOPIC}', COMMAND_QOS)
                                  for j, p in self.prefix.items()}
@@ -312,18 +312,24 @@ class SetpointNode(GuardedNode):
         """
         Return the angle [rad] on the sample grid from ``start`` over ``setpoint.preview_s``.
 
-        The same profile for every served joint: a column each.
+        The same profile for every served joint: a column each. The message is ``msg_traj``
+        filled anew in place (every field and point; rclpy serializes it at publish), as building
+        a point costs several times filling one.
         """
         times = sample_grid(self.origin, self.Ts, self.params['setpoint.preview_s'], start)
-        angles = np.asarray(self.profile.angle(times), dtype=float)
-        msg = JointTrajectory(joint_names=list(self.served))
+        angles = np.asarray(self.profile.angle(times), dtype=float).tolist()
         stamps = _absolute_ns(self.origin, times)
+        msg = self.msg_traj
+        msg.joint_names = list(self.served)
         msg.header.stamp = to_stamp(self.origin + times[0])
-        for angle, ns in zip(angles, stamps):
+        points = msg.points
+        del points[len(stamps):]
+        points.extend(JointTrajectoryPoint() for _ in range(len(stamps) - len(points)))
+        for point, angle, ns in zip(points, angles, stamps):
             dt = ns - stamps[0]
-            msg.points.append(JointTrajectoryPoint(
-                positions=[float(angle)] * len(self.served),
-                time_from_start=Duration(sec=dt // 1_000_000_000, nanosec=dt % 1_000_000_000)))
+            point.positions = [angle] * len(self.served)
+            point.time_from_start.sec = dt // 1_000_000_000
+            point.time_from_start.nanosec = dt % 1_000_000_000
         return msg
 
     def schedule(self, start: float) -> Schedule:
