@@ -5,7 +5,8 @@ Per trusted sample the ledger integrates the model energy the layer let through 
 the integrals of the rise and its square (``L0``, ``L2``); every ``step`` samples it takes a
 checkpoint at the centre of the mean of the last ``end`` readings. Between two checkpoints the
 balance of a bundle ``tau x' = K P - x (1 + b x)`` (``x = dT + a``) then needs only their ends:
-:func:`span` returns it with what the noise, the sensor lag and the power's timing allow on it.
+:func:`span` returns it with what the noise, the sensor lag and the power's timing allow on it,
+from every older checkpoint to a new one at once.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ class EnergyLedger:
         self.step, self.end, self.keep = step, end, keep
         self.e_end = cfg.noise_k * cfg.noise / math.sqrt(end)
         self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / end) / (end * cfg.Ts)
+        self._points = np.zeros((keep, 7))
         self.restart()
 
     def restart(self) -> None:
@@ -29,7 +31,12 @@ class EnergyLedger:
         self.k = 0
         self.E = self.L0 = self.L2 = 0.0
         self.recent: list[tuple[float, float, float, float, float]] = []  # (dT, P_hi, E, L0, L2)
-        self.points: list[tuple[int, float, float, float, float, float, float]] = []
+        self.count = 0
+
+    @property
+    def points(self) -> np.ndarray:
+        """Return the kept checkpoints, oldest first, one per row."""
+        return self._points[:self.count]
 
     def take(self, dT: float, P_hi: float, P_mean: float | None) -> tuple | None:
         """As :meth:`add`; ``P_mean`` None (unknown: a stall, the device held off) starts anew."""
@@ -68,30 +75,53 @@ class EnergyLedger:
 
     def keep_point(self, point: tuple) -> None:
         """Append ``point`` to the checkpoints, dropping the oldest beyond ``keep``."""
-        self.points.append(point)
-        if len(self.points) > self.keep:
-            del self.points[0]
+        if self.count == self.keep:
+            self._points[:-1] = self._points[1:]
+            self.count -= 1
+        self._points[self.count] = point
+        self.count += 1
 
 
-def span(cfg, ledger: EnergyLedger, a: np.ndarray, b: np.ndarray, p0, p1) -> tuple:
+def span(cfg, ledger: EnergyLedger, a: np.ndarray, b: np.ndarray, p0: np.ndarray,
+         p1: tuple) -> tuple:
     """
-    Return the energy balance between checkpoints ``p0`` and ``p1`` with its allowances.
+    Return the energy balance from each checkpoint (row) of ``p0`` to checkpoint ``p1``.
 
-    ``(d, slack, L, L_slack, E_lo, E_hi, d_lag)``: the change of the end means and what noise
-    and lag allow on it, the loss integral ``integral of x (1 + b x)`` per vertex ``(a, b)`` and
-    its allowance, the energy let through (known to one sample at each end), and the lag's
-    allowance on the change when the same lag shifts both ends.
+    ``(d, slack, L, L_slack, E_lo, E_hi, d_lag)``, one entry per row: the change of the end
+    means and what noise and lag allow on it, the loss integral ``integral of x (1 + b x)`` per
+    vertex ``(a, b)`` (a row each) and its allowance, the energy let through (known to one
+    sample at each end), and the lag's allowance on the change when the same lag shifts both
+    ends.
     """
-    _, y0, r0, P0, E0, A0, B0 = p0
-    _, y1, r1, P1, E1, A1, B1 = p1
+    k0, y0, r0, P0, E0, A0, B0 = p0.T
+    k1, y1, r1, P1, E1, A1, B1 = p1
     d = y1 - y0
-    T = cfg.Ts * (p1[0] - p0[0])
+    T = (cfg.Ts * (k1 - k0))[:, None]
     noise = math.sqrt(2.0) * ledger.e_end
     slack = noise + cfg.lag_max * (abs(r0) + abs(r1) + 2.0 * ledger.e_rate)
     d_lag = noise + cfg.lag_max * (abs(r1 - r0) + 2.0 * ledger.e_rate)
     L_slack = (cfg.lag_max * (abs(d) + slack)
-               + cfg.noise_k * cfg.noise * cfg.Ts * math.sqrt(p1[0] - p0[0]))
+               + cfg.noise_k * cfg.noise * cfg.Ts * np.sqrt(k1 - k0))
     E = E1 - E0
-    L0, L2 = A1 - A0, B1 - B0
+    L0, L2 = (A1 - A0)[:, None], (B1 - B0)[:, None]
     L = L0 + a * T + b * (L2 + 2.0 * a * L0 + a * a * T)
     return d, slack, L, L_slack, E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1), d_lag
+
+
+def intersect_in_turn(lo: np.ndarray, hi: np.ndarray, los: np.ndarray, his: np.ndarray,
+                      allowed: np.ndarray | bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Intersect the intervals ``[lo, hi]`` with each row of ``[los, his]`` in turn.
+
+    A row after which no ``allowed`` interval would be left (``lo <= hi``) is not taken; the
+    rows after it are. Return the intersection.
+    """
+    while len(los):
+        cum_lo = np.maximum(lo, np.maximum.accumulate(los, axis=0))
+        cum_hi = np.minimum(hi, np.minimum.accumulate(his, axis=0))
+        left = ((cum_lo <= cum_hi) & allowed).any(axis=1)
+        taken = len(los) if left.all() else int(left.argmin())   # up to the first left out
+        if taken:
+            lo, hi = cum_lo[taken - 1], cum_hi[taken - 1]
+        los, his = los[taken + 1:], his[taken + 1:]
+    return lo, hi

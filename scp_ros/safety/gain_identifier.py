@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .energy_ledger import EnergyLedger, span
+from .energy_ledger import EnergyLedger, intersect_in_turn, span
 
 IDENT_STEP = 1.0      # s between the checkpoints
 IDENT_MIN = 5.0       # s, shortest span compared
@@ -81,50 +81,60 @@ class GainIdentifier:
         if point is None:
             return
         self.version += 1
-        spans = [span(self.cfg, self.ledger, self.a, self.b, old, point)[:6]
-                 for old in self.ledger.points if point[0] - old[0] >= self.min_age]
-        found = [q for q in (self._interval(*x) for x in spans) if q is not None]
+        old = self.ledger.points
+        old = old[point[0] - old[:, 0] >= self.min_age]
+        d, slack, L, L_slack, E_lo, E_hi, _ = span(self.cfg, self.ledger, self.a, self.b, old,
+                                                   point)
+        found = self._intervals(d, slack, L, L_slack, E_lo, E_hi)
         if self.gain is not None:
-            for x in spans:
-                self._time_constant(*x)
+            self._time_constant(d, slack, L, L_slack, E_lo, E_hi)
         self.ledger.keep_point(point)
-        if found:
-            self.results.append(_meet(found))
+        if found is not None:
+            self.results.append(found)
             if len(self.results) > self.keep:
                 del self.results[0]
             g = _meet(self.results)
             if (g[:, 0] <= g[:, 1]).any():
                 self.gain = g
 
-    def _interval(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
-        """Return the ``(K_lo, K_hi)`` of every vertex from one span (None: not used)."""
-        if E_lo <= 0.0:
-            return None
+    def _intervals(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
+        """
+        Return the ``(K_lo, K_hi)`` of every vertex, intersected over the usable spans (rows).
+
+        None: no span is used (a span's interval is used when all its vertices' are narrow).
+        """
+        ok = E_lo > 0.0
+        d, slack, L, L_slack, E_lo, E_hi = (x[ok] for x in (d, slack, L, L_slack, E_lo, E_hi))
         tl, th = self.box.tau_lo, self.box.tau_hi
-        lo = L - L_slack + min(tl * (d - slack), th * (d - slack))
-        hi = L + L_slack + max(tl * (d + slack), th * (d + slack))
-        if (lo <= 0.0).any() or (hi / E_lo > IDENT_WIDTH * lo / E_hi).any():
+        lo = L - L_slack[:, None] + np.minimum(tl * (d - slack), th * (d - slack))[:, None]
+        hi = L + L_slack[:, None] + np.maximum(tl * (d + slack), th * (d + slack))[:, None]
+        E_lo, E_hi = E_lo[:, None], E_hi[:, None]
+        used = ~((lo <= 0.0) | (hi / E_lo > IDENT_WIDTH * lo / E_hi)).any(axis=1)
+        if not used.any():
             return None
-        return np.stack((lo / E_hi, hi / E_lo), axis=1)
+        return _meet(np.stack(((lo / E_hi)[used], (hi / E_lo)[used]), axis=2))
 
     def _time_constant(self, d, slack, L, L_slack, E_lo, E_hi) -> None:
-        """Narrow each vertex's ``tau`` by one span with a large change (a transient)."""
-        if abs(d) < TAU_MIN_RISE or abs(d) <= slack or E_lo < 0.0:
+        """
+        Narrow each vertex's ``tau`` by the spans (rows) with a large change (a transient).
+
+        A span after which no vertex would be left is not taken (the envelope decides).
+        """
+        ok = (abs(d) >= TAU_MIN_RISE) & (abs(d) > slack) & (E_lo >= 0.0)
+        if not ok.any():
             return
+        d, slack, L, L_slack, E_lo, E_hi = (x[ok] for x in (d, slack, L, L_slack, E_lo, E_hi))
         K_lo, K_hi = self.gain[:, 0], self.gain[:, 1]
         # tau (dT_1 - dT_0) = K E - L, every term known within its allowance
-        N_lo = K_lo * E_lo - L - L_slack
-        N_hi = K_hi * E_hi - L + L_slack
-        d_lo, d_hi = d - slack, d + slack
+        N_lo = K_lo * E_lo[:, None] - L - L_slack[:, None]
+        N_hi = K_hi * E_hi[:, None] - L + L_slack[:, None]
+        d_lo, d_hi = (d - slack)[:, None], (d + slack)[:, None]
         ratios = np.stack((N_lo / d_lo, N_lo / d_hi, N_hi / d_lo, N_hi / d_hi))
-        lo, hi = ratios.min(axis=0), ratios.max(axis=0)
-        new_lo, new_hi = np.maximum(self.tau[:, 0], lo), np.minimum(self.tau[:, 1], hi)
-        if not ((new_lo <= new_hi) & (K_lo <= K_hi)).any():
-            return    # no vertex would be left: this span is not taken (the envelope decides)
-        self.tau[:, 0], self.tau[:, 1] = new_lo, new_hi
+        self.tau[:, 0], self.tau[:, 1] = intersect_in_turn(
+            self.tau[:, 0], self.tau[:, 1], ratios.min(axis=0), ratios.max(axis=0), K_lo <= K_hi)
 
 
-def _meet(intervals: list[np.ndarray]) -> np.ndarray:
-    """Intersect gain intervals vertex by vertex (``K_lo > K_hi``: empty)."""
-    stack = np.stack(intervals)
+def _meet(intervals) -> np.ndarray:
+    """Intersect gain intervals ``(interval, vertex, lo/hi)`` vertex by vertex (empty: lo > hi)."""
+    stack = np.asarray(intervals)
     return np.stack((stack[:, :, 0].max(axis=0), stack[:, :, 1].min(axis=0)), axis=1)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .energy_ledger import EnergyLedger, span
+from .energy_ledger import EnergyLedger, intersect_in_turn, span
 
 HEAT_STEP = 0.2       # s between checkpoints
 HEAT_END = 8          # readings averaged at each end
@@ -51,21 +51,24 @@ class HeatIdentifier:
         point = self.ledger.take(dT, P_hi, P_mean)
         if point is None:
             return
-        for old in self.ledger.points:
-            if self.ages[0] <= point[0] - old[0] <= self.ages[1]:
-                self._narrow(old, point)
+        old = self.ledger.points
+        age = point[0] - old[:, 0]
+        self._narrow(old[(self.ages[0] <= age) & (age <= self.ages[1])], point)
         self.ledger.keep_point(point)
 
-    def _narrow(self, p0, p1) -> None:
+    def _narrow(self, p0: np.ndarray, p1: tuple) -> None:
+        """Narrow ``heat`` by the spans from each checkpoint (row) of ``p0`` to ``p1``, in turn."""
         d, _, L, L_slack, E_lo, E_hi, d_lag = span(self.cfg, self.ledger, self.a, self.b, p0, p1)
-        if E_lo <= 0.0:
+        ok = E_lo > 0.0
+        if not ok.any():
             return
+        d, L, L_slack, E_lo, E_hi, d_lag = (x[ok] for x in (d, L, L_slack, E_lo, E_hi, d_lag))
         tl, th = self.box.tau_lo, self.box.tau_hi
-        L_lo, L_hi = float(L.min()) - L_slack, float(L.max()) + L_slack
-        N_lo = d - d_lag + min(L_lo / tl, L_lo / th)
-        N_hi = d + d_lag + max(L_hi / tl, L_hi / th)
-        h_lo = N_lo / E_hi if N_lo > 0.0 else N_lo / E_lo
-        h_hi = N_hi / E_lo if N_hi > 0.0 else N_hi / E_hi
-        lo, hi = max(self.heat[0], h_lo), min(self.heat[1], h_hi)
-        if lo <= hi:
-            self.heat = (lo, hi)
+        L_lo, L_hi = L.min(axis=1) - L_slack, L.max(axis=1) + L_slack
+        N_lo = d - d_lag + np.minimum(L_lo / tl, L_lo / th)
+        N_hi = d + d_lag + np.maximum(L_hi / tl, L_hi / th)
+        h_lo = np.where(N_lo > 0.0, N_lo / E_hi, N_lo / E_lo)
+        h_hi = np.where(N_hi > 0.0, N_hi / E_lo, N_hi / E_hi)
+        lo, hi = intersect_in_turn(np.array(self.heat[:1]), np.array(self.heat[1:]),
+                                   h_lo[:, None], h_hi[:, None])
+        self.heat = (float(lo[0]), float(hi[0]))

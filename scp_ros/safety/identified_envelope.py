@@ -29,7 +29,9 @@ Two uses:
   below a limit. An anchor older than a fault's onset keeps the true bundle below the limit
   while the envelope check collects its evidence, whatever the reading does meanwhile.
 
-Vectorised over anchors x vertices with numpy; temperatures degC (rises), powers model W, s.
+Vectorised over bounds x anchors x vertices with numpy (the highest rise, the lowest and the
+ceiling's highest, ``(3, anchor, vertex)``, stepped at once); temperatures degC (rises), powers
+model W, s.
 """
 from __future__ import annotations
 
@@ -70,11 +72,12 @@ class IdentifiedEnvelope:
         """Forget every anchor and the gain."""
         n, m = self.size, len(self.tau)
         self.t0 = np.full(n, -math.inf)
-        self.hi = np.zeros((n, m))
-        self.top = np.zeros((n, m))       # the ceiling's highest rise
-        self.lo = np.zeros((n, m))
-        self.yhi = np.zeros((n, m))
-        self.ylo = np.zeros((n, m))
+        # the true rise's highest and lowest bound and the ceiling's highest rise, then the
+        # lagged reading's highest and lowest bound
+        self.x = np.zeros((3, n, m))
+        self.hi, self.lo, self.top = self.x
+        self.y = np.zeros((2, n, m))
+        self.yhi, self.ylo = self.y
         self.used = np.zeros(n, dtype=bool)
         self.next = 0
         self.gain = None
@@ -98,12 +101,16 @@ class IdentifiedEnvelope:
         # geometric steps between the ends (both ends included)
         self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
         self.live = live
+        self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
+        # the ceiling's vertices: those not ruled out
+        self.ceiling = (self.a[live], self.b[live], np.maximum(self.K_hi[live], 1e-9),
+                        self.tau[live])
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
         return float(self.K_lo[self.live].min()), float(self.K_hi[self.live].max())
 
-    def _rate(self, K: np.ndarray, dT: np.ndarray, P: float) -> np.ndarray:
+    def _rate(self, K: np.ndarray, dT: np.ndarray, P) -> np.ndarray:
         """Return ``dT'`` per vertex at rise ``dT`` (above ``safety.T_amb``) under power ``P``."""
         x = dT + self.a
         return (K * P - x * (1.0 + self.b * x)) / self.tau
@@ -120,12 +127,13 @@ class IdentifiedEnvelope:
             return
         k = self.next
         self.next = (k + 1) % self.size
-        hi = np.full(len(self.tau), dT + self.n_anchor)
-        lo = np.full(len(self.tau), dT - self.n_anchor)
-        self.hi[k] = hi + self.lag * np.maximum(self._rate(self.K_hi, hi, P_hi), 0.0) + shift
-        top = np.full(len(self.tau), dT + self.n_ceiling)
-        self.top[k] = top + self.ceiling_lag * np.maximum(self._rate(self.K_hi, top, P_hi), 0.0)
-        self.lo[k] = lo + self.lag * np.minimum(self._rate(self.K_lo, lo, P_lo), 0.0)
+        start = np.repeat([[dT + self.n_anchor], [dT - self.n_anchor], [dT + self.n_ceiling]],
+                          len(self.tau), axis=1)
+        hi, lo, top = start
+        rate = self._rate(self.K[:, 0], start, np.array([[P_hi], [P_lo], [P_hi]]))
+        self.hi[k] = hi + self.lag * np.maximum(rate[0], 0.0) + shift
+        self.top[k] = top + self.ceiling_lag * np.maximum(rate[2], 0.0)
+        self.lo[k] = lo + self.lag * np.minimum(rate[1], 0.0)
         self.yhi[k] = hi
         self.ylo[k] = lo
         self.t0[k] = t
@@ -140,12 +148,8 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or not self.used.any():
             return None
-        Ts, al = self.Ts, self.alpha
-        self.hi += Ts * self._rate(self.K_hi, self.hi, P_hi)
-        self.top += Ts * self._rate(self.K_hi, self.top, P_hi)
-        self.lo += Ts * self._rate(self.K_lo, self.lo, P_lo)
-        self.yhi += al * (self.hi - self.yhi)
-        self.ylo += al * (self.lo - self.ylo)
+        self.x += self.Ts * self._rate(self.K, self.x, np.array([P_hi, P_lo, P_hi])[:, None, None])
+        self.y += self.alpha * (self.x[:2] - self.y)
         u, v = self.used, self.live
         low = np.minimum(self.lo, self.ylo)[:, v].min(axis=1)
         high = np.maximum(self.hi, self.yhi)[:, v].max(axis=1)
@@ -166,9 +170,8 @@ class IdentifiedEnvelope:
         young = self.used & (t - self.t0 <= window)
         if not young.any():
             return math.inf
-        x = self.top[young][:, self.live]
-        a, b = self.a[self.live], self.b[self.live]
-        K, tau = np.maximum(self.K_hi[self.live], 1e-9), self.tau[self.live]
+        x = self.top[np.ix_(young, self.live)]
+        a, b, K, tau = self.ceiling
         xa = x + a
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
         room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)

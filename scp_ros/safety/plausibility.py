@@ -1,5 +1,5 @@
 """
-Plausibility monitor (no ROS, plain floats) for the IR readings of the safety layer.
+Plausibility monitor (no ROS) for the IR readings of the safety layer.
 
 It is the safety layer's own evidence that each IR reading still follows its bundle.
 
@@ -45,10 +45,13 @@ sample:
   bundle is held below ``T_max + bound_overshoot`` even if the newest readings are already wrong.
 
 Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2 / R``), times s.
+The anchors of both bundles are stepped at once, as numpy arrays.
 """
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from .angle_check import AngleCheck
 from .gain_identifier import GainIdentifier
@@ -61,15 +64,43 @@ from .thermal_box import ThermalBox
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
 
 
-class _Anchor:
-    """Bounds of the true rise and of the lagged reading, propagated from one past reading."""
+class _Anchors:
+    """
+    One bundle's anchors, oldest first: its row of the monitor's arrays ``(field, bundle, k)``.
 
-    __slots__ = ('t0', 'y0', 'lo', 'hi', 'ylo', 'yhi', 'energy')
+    Per anchor ``k``: the time ``t0`` [s] and mean reading ``y0`` [degC] it starts from, the
+    bounds of the true rise (``lo``, ``hi``) and of the lagged reading (``ylo``, ``yhi``)
+    propagated from it [degC above ``safety.T_amb``], and the energy let through since (J, for
+    the evidence text). ``valid[k]``: slot ``k`` holds an anchor.
+    """
 
-    def __init__(self, t0: float, y0: float, lo: float, hi: float, ylo: float, yhi: float):
-        self.t0, self.y0 = t0, y0
-        self.lo, self.hi, self.ylo, self.yhi = lo, hi, ylo, yhi
-        self.energy = 0.0   # J let through since the anchor (for the evidence text)
+    FIELDS = ('t0', 'y0', 'lo', 'hi', 'ylo', 'yhi', 'energy')
+
+    def __init__(self, data: np.ndarray, valid: np.ndarray):
+        self.data, self.valid = data, valid
+        self.count = 0
+
+    def __len__(self) -> int:
+        return self.count
+
+    def clear(self) -> None:
+        """Forget every anchor."""
+        self.count = 0
+        self.valid[:] = False
+
+    def add(self, t0: float, y0: float, lo: float, hi: float, ylo: float, yhi: float) -> None:
+        """Append an anchor; the oldest goes when every slot is taken."""
+        k = self.count
+        if k == len(self.valid):
+            self.data[:, :-1] = self.data[:, 1:]
+            k -= 1
+        self.data[:, k] = (t0, y0, lo, hi, ylo, yhi, 0.0)
+        self.valid[k] = True
+        self.count = k + 1
+
+    def field(self, name: str, k: int) -> float:
+        """Return field ``name`` of anchor ``k``."""
+        return float(self.data[self.FIELDS.index(name), k])
 
 
 class _Bundle:
@@ -79,7 +110,7 @@ class _Bundle:
         self.readings: list[float] = []     # newest last, at most max(stuck, bound + anchor) long
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
         self.lead: list[float] | None = None   # powers averaged over the slowest lag [W]
-        self.anchors: list[_Anchor] = []
+        self.anchors: _Anchors | None = None
         self.ident: GainIdentifier | None = None
         self.heat: HeatIdentifier | None = None
         self.env: IdentifiedEnvelope | None = None
@@ -111,12 +142,16 @@ class PlausibilityMonitor:
         self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
         self.history = max(cfg.stuck_samples, cfg.bound_samples + ANCHOR_READINGS) + 1
         self.angle = AngleCheck(cfg, self.anchor_every)
+        # every anchor of both bundles: (field, bundle, anchor) as in _Anchors.FIELDS
+        self._anchors = np.zeros((len(_Anchors.FIELDS), 2, self.max_anchors))
+        self._valid = np.zeros((2, self.max_anchors), dtype=bool)
         self.reset()
 
     def reset(self) -> None:
         """Forget every history and fault (a reset of the safety layer): the checks start anew."""
         self.bundles = [_Bundle(), _Bundle()]
-        for b in self.bundles:
+        for i, b in enumerate(self.bundles):
+            b.anchors = _Anchors(self._anchors[:, i], self._valid[i])
             b.ident = GainIdentifier(self.cfg, self.box)
             b.heat = HeatIdentifier(self.cfg, self.box)
             b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
@@ -174,10 +209,11 @@ class PlausibilityMonitor:
         """
         new: list[tuple[tuple[int, ...], str]] = []
         self.samples += 1
+        held = [list(p) for p in powers]      # what each bundle's checks take as held [W]
+        shifts = [0.0, 0.0]
         for i, b in enumerate(self.bundles):
-            y = readings[i]
             P_lo, P_hi = powers[i]
-            b.readings.append(y)
+            b.readings.append(readings[i])
             b.powers.append((P_lo, P_hi))
             if len(b.readings) > self.history:
                 del b.readings[0]
@@ -198,7 +234,14 @@ class PlausibilityMonitor:
                 b.lead = [P_lo, P_hi]
             b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
             b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
-            text = self._check_envelope(i, b, t, y, P_lo, P_hi, shift) or self._check_stuck(i, b)
+            held[i], shifts[i] = [P_lo, P_hi], shift
+        low, high = self._step_anchors(held, shifts)
+        for i, b in enumerate(self.bundles):
+            if b.fault is not None:
+                continue
+            y, (P_lo, P_hi), shift = readings[i], held[i], shifts[i]
+            text = (self._check_envelope(i, b, t, y, P_lo, P_hi, shift, low[i], high[i])
+                    or self._check_stuck(i, b))
             if text is not None:
                 b.fault = text
                 new.append(((i,), text))
@@ -277,31 +320,43 @@ class PlausibilityMonitor:
         P_bottom, P_top = b.lead
         lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_bottom, dT, h))
         hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_top, dT, h)) + shift
-        b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
-        if len(b.anchors) > self.max_anchors:
-            del b.anchors[0]
+        b.anchors.add(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor)
         b.env.anchor(t, dT, P_top, P_bottom, shift)
 
+    def _step_anchors(self, held: list[list[float]], shifts: list[float],
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Advance every anchor of both bundles by one sample under the powers ``held`` [W].
+
+        Return the lowest and highest reading (rise) each anchor allows now, ``(bundle, k)``
+        (a faulted bundle's rows are stepped too and never read).
+        """
+        box, Ts, a = self.box, self.cfg.Ts, self.alpha_lag
+        P = np.array(held)
+        P_lo, P_hi = P[:, :1], P[:, 1:]
+        heat = np.array([b.heat.heat for b in self.bundles]).T[:, :, None]
+        _, _, lo, hi, ylo, yhi, energy = self._anchors
+        lo += Ts * box.rate_lo(P_lo, lo, heat)
+        hi += Ts * box.rate_hi(P_hi, hi, heat)
+        ylo += a * (lo - ylo)
+        yhi += a * (hi - yhi)
+        energy += Ts * 0.5 * (P_lo + P_hi)
+        low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
+        return low, np.maximum(hi, yhi) + self.n_read
+
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
-                        P_hi: float, shift: float) -> str | None:
-        box, Ts, a, h = self.box, self.cfg.Ts, self.alpha_lag, b.heat.heat
+                        P_hi: float, shift: float, low: np.ndarray, high: np.ndarray,
+                        ) -> str | None:
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
-        for an in b.anchors:
-            an.lo += Ts * box.rate_lo(P_lo, an.lo, h)
-            an.hi += Ts * box.rate_hi(P_hi, an.hi, h)
-            an.ylo += a * (an.lo - an.ylo)
-            an.yhi += a * (an.hi - an.yhi)
-            an.energy += Ts * 0.5 * (P_lo + P_hi)
-            low = min(an.lo, an.ylo) - self.n_read - shift
-            high = max(an.hi, an.yhi) + self.n_read
-            if dT < low:
-                worst = worst or (an, 'below the lowest', low)
-            elif dT > high:
-                worst = worst or (an, 'above the highest', high)
+        out = ((dT < low) | (dT > high)) & b.anchors.valid
+        if worst is None and out.any():
+            k = int(out.argmax())      # the oldest anchor the reading is outside of
+            worst = ((k, 'below the lowest', float(low[k])) if dT < low[k] else
+                     (k, 'above the highest', float(high[k])))
         bounds = b.env.step(P_lo, P_hi)
         if worst is None and bounds is not None:
             low, high, t0 = bounds
@@ -325,11 +380,12 @@ class PlausibilityMonitor:
         if an is None:
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC '
                     f'by more than {-bound:.2f} degC')
-        age = t - an.t0
+        age = t - b.anchors.field('t0', an)
+        energy = b.anchors.field('energy', an)
         return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
                 f'{bound + self.cfg.T_amb:.2f} degC the thermal model allows from '
-                f'{an.y0:.2f} degC {age:.2f} s ago with {an.energy / max(age, Ts):.1f} W let '
-                'through on average')
+                f"{b.anchors.field('y0', an):.2f} degC {age:.2f} s ago with "
+                f'{energy / max(age, self.cfg.Ts):.1f} W let through on average')
 
     def _check_stuck(self, i: int, b: _Bundle) -> str | None:
         n = self.cfg.stuck_samples

@@ -1,5 +1,5 @@
 """
-The tolerance box of the bundle model, by interval arithmetic (no ROS, plain floats).
+The tolerance box of the bundle model, by interval arithmetic (no ROS; floats or arrays).
 
 A healthy bundle obeys ``C dT' = g P - lambda dT (1 + beta dT)`` with ``C_th``, ``lambda`` and
 ``R`` (``g = R_model / R``) each within ``+-tolerance`` of the layer's values, extra convective
@@ -8,6 +8,8 @@ cooling up to ``convection_beta`` and the room within ``T_amb_tolerance`` of ``s
 largest power after which the hottest one stays below a limit.
 """
 from __future__ import annotations
+
+import numpy as np
 
 from .monitor_config import MonitorConfig
 
@@ -26,30 +28,33 @@ class ThermalBox:
         self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
         self.T_amb_tolerance = cfg.T_amb_tolerance
 
-    def rate_hi(self, P: float, dT: float, heat: tuple[float, float] | None = None) -> float:
+    def rate_hi(self, P, dT, heat=None):
         """
         Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
 
         ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be warmer by up to
         ``T_amb_tolerance`` (the bundle's true rise is then smaller: it cools less). With an
         identified heating coefficient ``heat = (h_lo, h_hi)`` [degC/J], only the rigs in it.
+        Floats or arrays that broadcast (every anchor of both bundles at once).
         """
-        x = dT - self.T_amb_tolerance
-        num = P * self.g_hi - (self.lam_lo * x if x >= 0.0 else self.lam_hi * x)
-        rate = num / (self.C_lo if num > 0.0 else self.C_hi)
+        x = np.subtract(dT, self.T_amb_tolerance)
+        warm = x >= 0.0
+        num = P * self.g_hi - np.where(warm, self.lam_lo, self.lam_hi) * x
+        rate = num / np.where(num > 0.0, self.C_lo, self.C_hi)
         if heat is not None:
-            rate = min(rate, P * heat[1] - (x / self.tau_hi if x >= 0.0 else x / self.tau_lo))
+            rate = np.minimum(rate, P * heat[1] - x / np.where(warm, self.tau_hi, self.tau_lo))
         return rate
 
-    def rate_lo(self, P: float, dT: float, heat: tuple[float, float] | None = None) -> float:
+    def rate_lo(self, P, dT, heat=None):
         """Lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to colder)."""
-        x = dT + self.T_amb_tolerance
-        lam = self.lam_hi * (1.0 + self.beta * x) if x >= 0.0 else self.lam_lo
-        num = P * self.g_lo - lam * x
-        rate = num / (self.C_hi if num > 0.0 else self.C_lo)
+        x = np.add(dT, self.T_amb_tolerance)
+        warm = x >= 0.0
+        convection = 1.0 + self.beta * x
+        num = P * self.g_lo - np.where(warm, self.lam_hi * convection, self.lam_lo) * x
+        rate = num / np.where(num > 0.0, self.C_hi, self.C_lo)
         if heat is not None:
-            loss = x * (1.0 + self.beta * x) / self.tau_lo if x >= 0.0 else x / self.tau_hi
-            rate = max(rate, P * heat[0] - loss)
+            loss = np.where(warm, x * convection / self.tau_lo, x / self.tau_hi)
+            rate = np.maximum(rate, P * heat[0] - loss)
         return rate
 
     def cap_power(self, dT_hi: float, dT_limit: float) -> float:
