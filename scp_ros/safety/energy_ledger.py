@@ -93,19 +93,17 @@ def span(cfg, ledger: EnergyLedger, a: np.ndarray, b: np.ndarray, p0: np.ndarray
     sample at each end), and the lag's allowance on the change when the same lag shifts both
     ends.
     """
-    k0, y0, r0, P0, E0, A0, B0 = p0.T
-    k1, y1, r1, P1, E1, A1, B1 = p1
-    d = y1 - y0
-    T = (cfg.Ts * (k1 - k0))[:, None]
+    dk, d, dr, _, E, L0, L2 = np.subtract(p1, p0).T     # p1 minus each row of p0
+    r0, P0, (_, _, r1, P1, _, _, _) = p0[:, 2], p0[:, 3], p1
+    T = (cfg.Ts * dk)[:, None]
     noise = math.sqrt(2.0) * ledger.e_end
     slack = noise + cfg.lag_max * (abs(r0) + abs(r1) + 2.0 * ledger.e_rate)
-    d_lag = noise + cfg.lag_max * (abs(r1 - r0) + 2.0 * ledger.e_rate)
-    L_slack = (cfg.lag_max * (abs(d) + slack)
-               + cfg.noise_k * cfg.noise * cfg.Ts * np.sqrt(k1 - k0))
-    E = E1 - E0
-    L0, L2 = (A1 - A0)[:, None], (B1 - B0)[:, None]
+    d_lag = noise + cfg.lag_max * (abs(dr) + 2.0 * ledger.e_rate)
+    L_slack = cfg.lag_max * (abs(d) + slack) + cfg.noise_k * cfg.noise * cfg.Ts * np.sqrt(dk)
+    L0, L2 = L0[:, None], L2[:, None]
     L = L0 + a * T + b * (L2 + 2.0 * a * L0 + a * a * T)
-    return d, slack, L, L_slack, E - cfg.Ts * (P0 + P1), E + cfg.Ts * (P0 + P1), d_lag
+    P = cfg.Ts * (P0 + P1)
+    return d, slack, L, L_slack, E - P, E + P, d_lag
 
 
 def intersect_in_turn(lo: np.ndarray, hi: np.ndarray, los: np.ndarray, his: np.ndarray,

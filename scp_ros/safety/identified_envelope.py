@@ -170,7 +170,7 @@ class IdentifiedEnvelope:
         young = self.used & (t - self.t0 <= window)
         if not young.any():
             return math.inf
-        x = self.top[np.ix_(young, self.live)]
+        x = self.top[young][:, self.live]
         a, b, K, tau = self.ceiling
         xa = x + a
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit

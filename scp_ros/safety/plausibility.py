@@ -236,6 +236,7 @@ class PlausibilityMonitor:
             b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
             held[i], shifts[i] = [P_lo, P_hi], shift
         low, high = self._step_anchors(held, shifts)
+        due = []     # the bundles that take a new anchor
         for i, b in enumerate(self.bundles):
             if b.fault is not None:
                 continue
@@ -253,7 +254,9 @@ class PlausibilityMonitor:
                     b.env.set_gain(b.ident.gain, b.ident.tau)
                     b.env_version = b.ident.version
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
-                self._new_anchor(b, t, shift)
+                due.append(i)
+        if due:
+            self._new_anchors(due, t, shifts)
         healthy = not any(self.faults)
         if healthy and len(self.bundles[0].readings) >= ANCHOR_READINGS:
             text = self._check_twins(t, powers)
@@ -308,20 +311,24 @@ class PlausibilityMonitor:
                 f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: '
                 'both off')
 
-    def _new_anchor(self, b: _Bundle, t: float, shift: float) -> None:
-        box = self.box
-        y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
-        dT = y - self.cfg.T_amb
+    def _new_anchors(self, due: list[int], t: float, shifts: list[float]) -> None:
+        """Start an anchor at ``t`` on each bundle in ``due`` from its last readings' mean."""
+        box, bundles = self.box, [self.bundles[i] for i in due]
+        y = [sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS for b in bundles]
+        dT = np.array(y) - self.cfg.T_amb
         # the truth leads a reading lagging up to lag_max by the lag times the rate of the last
         # samples, which the powers held then bound (not only this sample's: the power may just
         # have changed), and the mean lags by half its length
         lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        h = b.heat.heat
-        P_bottom, P_top = b.lead
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_bottom, dT, h))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_top, dT, h)) + shift
-        b.anchors.add(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor)
-        b.env.anchor(t, dT, P_top, P_bottom, shift)
+        h = np.array([b.heat.heat for b in bundles]).T
+        P_bottom, P_top = np.array([b.lead for b in bundles]).T
+        shift = np.array([shifts[i] for i in due])
+        lo = dT - self.n_anchor - lag * np.maximum(0.0, -box.rate_lo(P_bottom, dT, h))
+        hi = dT + self.n_anchor + lag * np.maximum(0.0, box.rate_hi(P_top, dT, h)) + shift
+        for j, b in enumerate(bundles):
+            x = float(dT[j])
+            b.anchors.add(t, y[j], lo[j], hi[j], x - self.n_anchor, x + self.n_anchor)
+            b.env.anchor(t, x, float(P_top[j]), float(P_bottom[j]), float(shift[j]))
 
     def _step_anchors(self, held: list[list[float]], shifts: list[float],
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -370,7 +377,7 @@ class PlausibilityMonitor:
         b.outside += 1
         if b.outside < 2:
             return None
-        an, where, bound = worst
+        an, where, bound = worst     # an: None (the room), an anchor's index (int) or a time
         if isinstance(an, float):
             K_lo, K_hi = b.env.gain_range()
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
