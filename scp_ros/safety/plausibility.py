@@ -235,13 +235,13 @@ class PlausibilityMonitor:
             b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
             b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
             held[i], shifts[i] = [P_lo, P_hi], shift
-        low, high = self._step_anchors(held, shifts)
+        low, high, first = self._step_anchors(readings, held, shifts)
         due = []     # the bundles that take a new anchor
         for i, b in enumerate(self.bundles):
             if b.fault is not None:
                 continue
             y, (P_lo, P_hi), shift = readings[i], held[i], shifts[i]
-            text = (self._check_envelope(i, b, t, y, P_lo, P_hi, shift, low[i], high[i])
+            text = (self._check_envelope(i, b, t, y, P_lo, P_hi, shift, first[i], low[i], high[i])
                     or self._check_stuck(i, b))
             if text is not None:
                 b.fault = text
@@ -323,45 +323,48 @@ class PlausibilityMonitor:
         h = np.array([b.heat.heat for b in bundles]).T
         P_bottom, P_top = np.array([b.lead for b in bundles]).T
         shift = np.array([shifts[i] for i in due])
-        lo = dT - self.n_anchor - lag * np.maximum(0.0, -box.rate_lo(P_bottom, dT, h))
-        hi = dT + self.n_anchor + lag * np.maximum(0.0, box.rate_hi(P_top, dT, h)) + shift
+        lo = dT - self.n_anchor - lag * np.maximum(-box.rate_lo(P_bottom, dT, h), 0.0)
+        hi = dT + self.n_anchor + lag * np.maximum(box.rate_hi(P_top, dT, h), 0.0) + shift
         for j, b in enumerate(bundles):
             x = float(dT[j])
             b.anchors.add(t, y[j], lo[j], hi[j], x - self.n_anchor, x + self.n_anchor)
             b.env.anchor(t, x, float(P_top[j]), float(P_bottom[j]), float(shift[j]))
 
-    def _step_anchors(self, held: list[list[float]], shifts: list[float],
-                      ) -> tuple[np.ndarray, np.ndarray]:
+    def _step_anchors(self, readings: tuple[float, float], held: list[list[float]],
+                      shifts: list[float]) -> tuple[np.ndarray, np.ndarray, list[int]]:
         """
         Advance every anchor of both bundles by one sample under the powers ``held`` [W].
 
-        Return the lowest and highest reading (rise) each anchor allows now, ``(bundle, k)``
-        (a faulted bundle's rows are stepped too and never read).
+        Return the lowest and highest reading (rise) each anchor allows now, ``(bundle, k)``,
+        and per bundle the oldest anchor its reading [degC] is outside of (-1: none). A faulted
+        bundle's rows are stepped too and never read.
         """
-        box, Ts, a = self.box, self.cfg.Ts, self.alpha_lag
+        box, Ts = self.box, self.cfg.Ts
         P = np.array(held)
         P_lo, P_hi = P[:, :1], P[:, 1:]
         heat = np.array([b.heat.heat for b in self.bundles]).T[:, :, None]
         _, _, lo, hi, ylo, yhi, energy = self._anchors
         lo += Ts * box.rate_lo(P_lo, lo, heat)
         hi += Ts * box.rate_hi(P_hi, hi, heat)
-        ylo += a * (lo - ylo)
-        yhi += a * (hi - yhi)
+        bounds, lagged = self._anchors[2:4], self._anchors[4:6]    # (lo, hi), (ylo, yhi)
+        lagged += self.alpha_lag * (bounds - lagged)
         energy += Ts * 0.5 * (P_lo + P_hi)
         low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
-        return low, np.maximum(hi, yhi) + self.n_read
+        high = np.maximum(hi, yhi) + self.n_read
+        dT = np.array(readings)[:, None] - self.cfg.T_amb
+        out = ((dT < low) | (dT > high)) & self._valid
+        return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
-                        P_hi: float, shift: float, low: np.ndarray, high: np.ndarray,
+                        P_hi: float, shift: float, k: int, low: np.ndarray, high: np.ndarray,
                         ) -> str | None:
+        """Check the reading against the anchors (the oldest it is outside of: ``k``, -1: none)."""
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
-        out = ((dT < low) | (dT > high)) & b.anchors.valid
-        if worst is None and out.any():
-            k = int(out.argmax())      # the oldest anchor the reading is outside of
+        elif k >= 0:
             worst = ((k, 'below the lowest', float(low[k])) if dT < low[k] else
                      (k, 'above the highest', float(high[k])))
         bounds = b.env.step(P_lo, P_hi)

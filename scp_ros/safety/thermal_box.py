@@ -35,26 +35,32 @@ class ThermalBox:
         ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be warmer by up to
         ``T_amb_tolerance`` (the bundle's true rise is then smaller: it cools less). With an
         identified heating coefficient ``heat = (h_lo, h_hi)`` [degC/J], only the rigs in it.
-        Floats or arrays that broadcast (every anchor of both bundles at once).
+        Floats or arrays that broadcast (every anchor of both bundles at once). Each term takes
+        its extreme over the box's ends: the least loss (``lambda_lo`` above the room,
+        ``lambda_hi`` below it), then the smallest ``C`` while heating, the largest while cooling.
         """
-        x = np.subtract(dT, self.T_amb_tolerance)
-        warm = x >= 0.0
-        num = P * self.g_hi - np.where(warm, self.lam_lo, self.lam_hi) * x
-        rate = num / np.where(num > 0.0, self.C_lo, self.C_hi)
+        x = dT - self.T_amb_tolerance
+        num = P * self.g_hi - np.minimum(self.lam_lo * x, self.lam_hi * x)
+        rate = np.maximum(num / self.C_lo, num / self.C_hi)
         if heat is not None:
-            rate = np.minimum(rate, P * heat[1] - x / np.where(warm, self.tau_hi, self.tau_lo))
+            loss = np.minimum(x / self.tau_hi, x / self.tau_lo)
+            rate = np.minimum(P * heat[1] - loss, rate)
         return rate
 
     def rate_lo(self, P, dT, heat=None):
-        """Lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to colder)."""
-        x = np.add(dT, self.T_amb_tolerance)
-        warm = x >= 0.0
-        convection = 1.0 + self.beta * x
-        num = P * self.g_lo - np.where(warm, self.lam_hi * convection, self.lam_lo) * x
-        rate = num / np.where(num > 0.0, self.C_hi, self.C_lo)
+        """
+        Return the lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to colder).
+
+        As :meth:`rate_hi` with the other extremes: the largest loss (``lambda_hi`` with the
+        convection above the room, ``lambda_lo`` below it), the largest ``C`` while heating.
+        """
+        x = dT + self.T_amb_tolerance
+        convection = 1.0 + self.beta * np.maximum(x, 0.0)   # only above the room
+        num = P * self.g_lo - np.maximum(self.lam_hi * convection * x, self.lam_lo * x)
+        rate = np.minimum(num / self.C_hi, num / self.C_lo)
         if heat is not None:
-            loss = np.where(warm, x * convection / self.tau_lo, x / self.tau_hi)
-            rate = np.maximum(rate, P * heat[0] - loss)
+            loss = np.maximum(x * convection / self.tau_lo, x / self.tau_hi)
+            rate = np.maximum(P * heat[0] - loss, rate)
         return rate
 
     def cap_power(self, dT_hi: float, dT_limit: float) -> float:
