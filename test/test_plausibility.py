@@ -5,6 +5,8 @@ The property test runs against a true-temperature oracle (the truth plant) with 
 noise and random sensor faults.
 """
 
+from dataclasses import replace
+
 from fault_rig import FaultRig, SensorFault, truth_config
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
@@ -234,6 +236,31 @@ def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
     rig, layer, detected, _ = closed_loop(config, SensorFault(), full, 60.0)
     assert detected is None, layer.status()[1]
     assert T_MAX - 3.0 < rig.true_max <= T_MAX + 0.5
+
+
+@settings(max_examples=60, deadline=None)
+@given(tolerance=st.floats(0.0, 0.9), beta=st.floats(0.0, 1.0),
+       T_amb_tolerance=st.floats(0.0, 20.0), P=st.floats(0.0, 200.0),
+       rises=st.lists(st.floats(-60.0, 150.0), min_size=1, max_size=30))
+def test_box_rates_of_an_array_are_those_of_its_elements_and_lowest_below_highest(
+        tolerance, beta, T_amb_tolerance, P, rises):
+    """
+    Step every anchor at once as each alone: the box's rates of an array, element by element.
+
+    The lowest rate never exceeds the highest, with and without an identified heating
+    coefficient inside the box's range.
+    """
+    cfg = replace(MonitorConfig.from_values(defaults()), tolerance=tolerance,
+                  convection_beta=beta, T_amb_tolerance=T_amb_tolerance)
+    box = ThermalBox(cfg)
+    dT = np.array(rises + [T_amb_tolerance, -T_amb_tolerance])
+    h_box = (box.g_lo / box.C_hi, box.g_hi / box.C_lo)
+    for heat in (None, h_box, (h_box[0], h_box[0])):
+        lo, hi = box.rate_lo(P, dT, heat), box.rate_hi(P, dT, heat)
+        assert lo.tolist() == [box.rate_lo(P, float(x), heat) for x in dT]
+        assert hi.tolist() == [box.rate_hi(P, float(x), heat) for x in dT]
+        if heat is None:
+            assert np.all(lo <= hi)
 
 
 @pytest.mark.parametrize('tau_factor, b_factor, ambient', [

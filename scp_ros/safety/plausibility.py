@@ -453,7 +453,7 @@ class PlausibilityMonitor:
         Ts = self.cfg.Ts
         for _, P_hi in b.powers[end:]:
             hi += Ts * box.rate_hi(P_hi, hi)
-        return box.cap_power(hi, T_limit - self.cfg.T_amb)
+        return float(box.cap_power(hi, T_limit - self.cfg.T_amb))
 
     def power_ceiling(self, i: int, t: float, T_limit: float) -> float:
         """
