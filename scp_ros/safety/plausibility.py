@@ -1,5 +1,5 @@
 """
-Plausibility monitor (no ROS, plain floats) for the IR readings of the safety layer.
+Plausibility monitor (no ROS) for the IR readings of the safety layer.
 
 It is the safety layer's own evidence that each IR reading still follows its bundle.
 
@@ -45,10 +45,13 @@ sample:
   bundle is held below ``T_max + bound_overshoot`` even if the newest readings are already wrong.
 
 Temperatures are degC absolute, powers W in the safety layer's units (``duty V^2 / R``), times s.
+The anchors of both bundles are stepped at once, as numpy arrays.
 """
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from .angle_check import AngleCheck
 from .gain_identifier import GainIdentifier
@@ -61,15 +64,43 @@ from .thermal_box import ThermalBox
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
 
 
-class _Anchor:
-    """Bounds of the true rise and of the lagged reading, propagated from one past reading."""
+class _Anchors:
+    """
+    One bundle's anchors, oldest first: its row of the monitor's arrays ``(field, bundle, k)``.
 
-    __slots__ = ('t0', 'y0', 'lo', 'hi', 'ylo', 'yhi', 'energy')
+    Per anchor ``k``: the time ``t0`` [s] and mean reading ``y0`` [degC] it starts from, the
+    bounds of the true rise (``lo``, ``hi``) and of the lagged reading (``ylo``, ``yhi``)
+    propagated from it [degC above ``safety.T_amb``], and the energy let through since (J, for
+    the evidence text). ``valid[k]``: slot ``k`` holds an anchor.
+    """
 
-    def __init__(self, t0: float, y0: float, lo: float, hi: float, ylo: float, yhi: float):
-        self.t0, self.y0 = t0, y0
-        self.lo, self.hi, self.ylo, self.yhi = lo, hi, ylo, yhi
-        self.energy = 0.0   # J let through since the anchor (for the evidence text)
+    FIELDS = ('t0', 'y0', 'lo', 'hi', 'ylo', 'yhi', 'energy')
+
+    def __init__(self, data: np.ndarray, valid: np.ndarray):
+        self.data, self.valid = data, valid
+        self.count = 0
+
+    def __len__(self) -> int:
+        return self.count
+
+    def clear(self) -> None:
+        """Forget every anchor."""
+        self.count = 0
+        self.valid[:] = False
+
+    def add(self, t0: float, y0: float, lo: float, hi: float, ylo: float, yhi: float) -> None:
+        """Append an anchor; the oldest goes when every slot is taken."""
+        k = self.count
+        if k == len(self.valid):
+            self.data[:, :-1] = self.data[:, 1:]
+            k -= 1
+        self.data[:, k] = (t0, y0, lo, hi, ylo, yhi, 0.0)
+        self.valid[k] = True
+        self.count = k + 1
+
+    def field(self, name: str, k: int) -> float:
+        """Return field ``name`` of anchor ``k``."""
+        return float(self.data[self.FIELDS.index(name), k])
 
 
 class _Bundle:
@@ -79,7 +110,7 @@ class _Bundle:
         self.readings: list[float] = []     # newest last, at most max(stuck, bound + anchor) long
         self.powers: list[tuple[float, float]] = []   # (P_lo, P_hi) held before each reading
         self.lead: list[float] | None = None   # powers averaged over the slowest lag [W]
-        self.anchors: list[_Anchor] = []
+        self.anchors: _Anchors | None = None
         self.ident: GainIdentifier | None = None
         self.heat: HeatIdentifier | None = None
         self.env: IdentifiedEnvelope | None = None
@@ -111,12 +142,16 @@ class PlausibilityMonitor:
         self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
         self.history = max(cfg.stuck_samples, cfg.bound_samples + ANCHOR_READINGS) + 1
         self.angle = AngleCheck(cfg, self.anchor_every)
+        # every anchor of both bundles: (field, bundle, anchor) as in _Anchors.FIELDS
+        self._anchors = np.zeros((len(_Anchors.FIELDS), 2, self.max_anchors))
+        self._valid = np.zeros((2, self.max_anchors), dtype=bool)
         self.reset()
 
     def reset(self) -> None:
         """Forget every history and fault (a reset of the safety layer): the checks start anew."""
         self.bundles = [_Bundle(), _Bundle()]
-        for b in self.bundles:
+        for i, b in enumerate(self.bundles):
+            b.anchors = _Anchors(self._anchors[:, i], self._valid[i])
             b.ident = GainIdentifier(self.cfg, self.box)
             b.heat = HeatIdentifier(self.cfg, self.box)
             b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
@@ -174,10 +209,11 @@ class PlausibilityMonitor:
         """
         new: list[tuple[tuple[int, ...], str]] = []
         self.samples += 1
+        held = [list(p) for p in powers]      # what each bundle's checks take as held [W]
+        shifts = [0.0, 0.0]
         for i, b in enumerate(self.bundles):
-            y = readings[i]
             P_lo, P_hi = powers[i]
-            b.readings.append(y)
+            b.readings.append(readings[i])
             b.powers.append((P_lo, P_hi))
             if len(b.readings) > self.history:
                 del b.readings[0]
@@ -198,7 +234,15 @@ class PlausibilityMonitor:
                 b.lead = [P_lo, P_hi]
             b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
             b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
-            text = self._check_envelope(i, b, t, y, P_lo, P_hi, shift) or self._check_stuck(i, b)
+            held[i], shifts[i] = [P_lo, P_hi], shift
+        low, high, first = self._step_anchors(readings, held, shifts)
+        due = []     # the bundles that take a new anchor
+        for i, b in enumerate(self.bundles):
+            if b.fault is not None:
+                continue
+            y, (P_lo, P_hi), shift = readings[i], held[i], shifts[i]
+            text = (self._check_envelope(i, b, t, y, P_lo, P_hi, shift, first[i], low[i], high[i])
+                    or self._check_stuck(i, b))
             if text is not None:
                 b.fault = text
                 new.append(((i,), text))
@@ -210,7 +254,9 @@ class PlausibilityMonitor:
                     b.env.set_gain(b.ident.gain, b.ident.tau)
                     b.env_version = b.ident.version
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
-                self._new_anchor(b, t, shift)
+                due.append(i)
+        if due:
+            self._new_anchors(due, t, shifts)
         healthy = not any(self.faults)
         if healthy and len(self.bundles[0].readings) >= ANCHOR_READINGS:
             text = self._check_twins(t, powers)
@@ -265,43 +311,64 @@ class PlausibilityMonitor:
                 f'{100 * cfg.twin_tolerance:.0f} % apart); which one is wrong is not known: '
                 'both off')
 
-    def _new_anchor(self, b: _Bundle, t: float, shift: float) -> None:
-        box = self.box
-        y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
-        dT = y - self.cfg.T_amb
+    def _new_anchors(self, due: list[int], t: float, shifts: list[float]) -> None:
+        """Start an anchor at ``t`` on each bundle in ``due`` from its last readings' mean."""
+        box, bundles = self.box, [self.bundles[i] for i in due]
+        y = [sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS for b in bundles]
+        dT = np.array(y) - self.cfg.T_amb
         # the truth leads a reading lagging up to lag_max by the lag times the rate of the last
         # samples, which the powers held then bound (not only this sample's: the power may just
         # have changed), and the mean lags by half its length
         lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        h = b.heat.heat
-        P_bottom, P_top = b.lead
-        lo = dT - self.n_anchor - lag * max(0.0, -box.rate_lo(P_bottom, dT, h))
-        hi = dT + self.n_anchor + lag * max(0.0, box.rate_hi(P_top, dT, h)) + shift
-        b.anchors.append(_Anchor(t, y, lo, hi, dT - self.n_anchor, dT + self.n_anchor))
-        if len(b.anchors) > self.max_anchors:
-            del b.anchors[0]
-        b.env.anchor(t, dT, P_top, P_bottom, shift)
+        h = np.array([b.heat.heat for b in bundles]).T
+        P_bottom, P_top = np.array([b.lead for b in bundles]).T
+        shift = np.array([shifts[i] for i in due])
+        lo = dT - self.n_anchor - lag * np.maximum(-box.rate_lo(P_bottom, dT, h), 0.0)
+        hi = dT + self.n_anchor + lag * np.maximum(box.rate_hi(P_top, dT, h), 0.0) + shift
+        for j, b in enumerate(bundles):
+            x = float(dT[j])
+            b.anchors.add(t, y[j], lo[j], hi[j], x - self.n_anchor, x + self.n_anchor)
+            b.env.anchor(t, x, float(P_top[j]), float(P_bottom[j]), float(shift[j]))
+
+    def _step_anchors(self, readings: tuple[float, float], held: list[list[float]],
+                      shifts: list[float]) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """
+        Advance every anchor of both bundles by one sample under the powers ``held`` [W].
+
+        Return the lowest and highest reading (rise) each anchor allows now, ``(bundle, k)``,
+        and per bundle the oldest anchor its reading [degC] is outside of (-1: none). A faulted
+        bundle's rows are stepped too and never read.
+        """
+        box, Ts = self.box, self.cfg.Ts
+        P = np.array(held)
+        P_lo, P_hi = P[:, :1], P[:, 1:]
+        heat = np.array([b.heat.heat for b in self.bundles]).T[:, :, None]
+        _, _, lo, hi, ylo, yhi, energy = self._anchors
+        lo += Ts * box.rate_lo(P_lo, lo, heat)
+        hi += Ts * box.rate_hi(P_hi, hi, heat)
+        bounds, lagged = self._anchors[2:4], self._anchors[4:6]    # (lo, hi), (ylo, yhi)
+        lagged += self.alpha_lag * (bounds - lagged)
+        energy += Ts * 0.5 * (P_lo + P_hi)
+        low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
+        high = np.maximum(hi, yhi) + self.n_read
+        dT = np.array(readings)[:, None] - self.cfg.T_amb
+        out = ((dT < low) | (dT > high)) & self._valid
+        if not out.any():     # the usual case: every reading inside every anchor's range
+            return low, high, [-1, -1]
+        return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
-                        P_hi: float, shift: float) -> str | None:
-        box, Ts, a, h = self.box, self.cfg.Ts, self.alpha_lag, b.heat.heat
+                        P_hi: float, shift: float, k: int, low: np.ndarray, high: np.ndarray,
+                        ) -> str | None:
+        """Check the reading against the anchors (the oldest it is outside of: ``k``, -1: none)."""
         dT = y - self.cfg.T_amb
         worst = None
         if dT < -self.cfg.T_amb_tolerance - self.n_read:
             # a bundle is never colder than the room (a gain typo on the absolute reading)
             worst = (None, 'below the ambient', -self.cfg.T_amb_tolerance - self.n_read)
-        for an in b.anchors:
-            an.lo += Ts * box.rate_lo(P_lo, an.lo, h)
-            an.hi += Ts * box.rate_hi(P_hi, an.hi, h)
-            an.ylo += a * (an.lo - an.ylo)
-            an.yhi += a * (an.hi - an.yhi)
-            an.energy += Ts * 0.5 * (P_lo + P_hi)
-            low = min(an.lo, an.ylo) - self.n_read - shift
-            high = max(an.hi, an.yhi) + self.n_read
-            if dT < low:
-                worst = worst or (an, 'below the lowest', low)
-            elif dT > high:
-                worst = worst or (an, 'above the highest', high)
+        elif k >= 0:
+            worst = ((k, 'below the lowest', float(low[k])) if dT < low[k] else
+                     (k, 'above the highest', float(high[k])))
         bounds = b.env.step(P_lo, P_hi)
         if worst is None and bounds is not None:
             low, high, t0 = bounds
@@ -315,7 +382,7 @@ class PlausibilityMonitor:
         b.outside += 1
         if b.outside < 2:
             return None
-        an, where, bound = worst
+        an, where, bound = worst     # an: None (the room), an anchor's index (int) or a time
         if isinstance(an, float):
             K_lo, K_hi = b.env.gain_range()
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
@@ -325,11 +392,12 @@ class PlausibilityMonitor:
         if an is None:
             return (f'sensor {i + 1}: reading {y:.2f} degC is {where} {self.cfg.T_amb:g} degC '
                     f'by more than {-bound:.2f} degC')
-        age = t - an.t0
+        age = t - b.anchors.field('t0', an)
+        energy = b.anchors.field('energy', an)
         return (f'sensor {i + 1}: reading {y:.2f} degC is {where} '
                 f'{bound + self.cfg.T_amb:.2f} degC the thermal model allows from '
-                f'{an.y0:.2f} degC {age:.2f} s ago with {an.energy / max(age, Ts):.1f} W let '
-                'through on average')
+                f"{b.anchors.field('y0', an):.2f} degC {age:.2f} s ago with "
+                f'{energy / max(age, self.cfg.Ts):.1f} W let through on average')
 
     def _check_stuck(self, i: int, b: _Bundle) -> str | None:
         n = self.cfg.stuck_samples
@@ -387,7 +455,7 @@ class PlausibilityMonitor:
         Ts = self.cfg.Ts
         for _, P_hi in b.powers[end:]:
             hi += Ts * box.rate_hi(P_hi, hi)
-        return box.cap_power(hi, T_limit - self.cfg.T_amb)
+        return float(box.cap_power(hi, T_limit - self.cfg.T_amb))
 
     def power_ceiling(self, i: int, t: float, T_limit: float) -> float:
         """
