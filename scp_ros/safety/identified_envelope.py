@@ -181,9 +181,10 @@ class IdentifiedEnvelope:
         """
         Return the highest ``dT'`` [degC/s] of the identified rigs at rise ``dT`` under ``P``.
 
-        ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified.
+        ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified or
+        the identification has ruled every vertex out (then only the box holds).
         """
-        if self.gain is None:
+        if self.gain is None or not self.live.any():
             return None
         live = self.live
         x = dT + self.a[live]
