@@ -228,6 +228,61 @@ def test_healthy_sensor_at_the_slowest_lag_is_capped_and_does_not_trip(scale, pa
         assert rig.true_max > T_MAX - 3.0    # capped, not shut down
 
 
+def test_the_caps_lead_follows_time_not_the_number_of_outputs():
+    """
+    Compute the output three times per sample, as the bridge does on the wall clock.
+
+    The node computes an output per device frame, per pwm_cmd and per watchdog tick; the lead of
+    the truth over a lagging reading is the power low-passed over time, so the duties sent stay
+    those of one output per sample (before: the filter stepped per call, ran ~2.4x too fast and
+    a hot-corner rig with a 0.3 s lag reached 80.2-80.3 degC under [1, 1]).
+    """
+    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
+    sent = []
+    for extra in (0, 2):
+        rig, layer = FaultRig(config), SafetyLayer(config.values)
+        proc = SampleProcessor.from_values(config.values)
+        duties = []
+        for _ in range(500):
+            s = proc.process(rig.frame())
+            layer.observe(s.T1, s.T2, s.t, s.theta)
+            for _ in range(extra):
+                layer.output(s.t)
+            layer.command([1.0, 1.0], s.t)
+            duty = layer.output(s.t)
+            duties.append(duty)
+            rig.apply(duty)
+        sent.append((np.array(duties), rig.true_max))
+    assert np.array_equal(sent[0][0], sent[1][0])
+    assert sent[1][1] <= T_MAX
+
+
+def test_a_look_at_the_output_changes_nothing_the_layer_counts_on():
+    """
+    Look at the output between samples (the bridge's watchdog, which sends only on a change).
+
+    The device holds what was last sent, so the layer must go on counting on that: the
+    committed outputs are the same with or without the looks in between.
+    """
+    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
+    sent = []
+    for look in (False, True):
+        rig, layer = FaultRig(config), SafetyLayer(config.values)
+        proc = SampleProcessor.from_values(config.values)
+        duties = []
+        for _ in range(500):
+            s = proc.process(rig.frame())
+            layer.observe(s.T1, s.T2, s.t, s.theta)
+            layer.command([1.0, 1.0], s.t)
+            duty = layer.output(s.t)
+            if look:
+                layer.output(s.t + 0.02, commit=False)
+            duties.append(duty)
+            rig.apply(duty)
+        sent.append(np.array(duties))
+    assert np.array_equal(sent[0], sent[1])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('offset', [4.5, -4.5])
 def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):

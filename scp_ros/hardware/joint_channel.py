@@ -103,9 +103,9 @@ class JointChannel:
         """Start the velocity filter anew (the device clock restarted)."""
         self.processor = SampleProcessor.from_values(self.values)
 
-    def output(self, now: float) -> np.ndarray:
-        """Return the duties the safety layer lets through now."""
-        return self.safety.output(now)
+    def output(self, now: float, commit: bool = True) -> np.ndarray:
+        """Return the duties the safety layer lets through now (``commit`` False: only look)."""
+        return self.safety.output(now, commit)
 
     def status(self, newest_error: str = '') -> tuple[int, str, dict[str, Any]]:
         """
@@ -212,9 +212,9 @@ class JointChannels:
         for ch in self.members:
             ch.safety.set_commanders(count, now)
 
-    def outputs(self, now: float) -> list[np.ndarray]:
-        """Return every joint's duties its safety layer lets through now."""
-        return [ch.output(now) for ch in self.members]
+    def outputs(self, now: float, commit: bool = True) -> list[np.ndarray]:
+        """Return every joint's duties its safety layer lets through now (False: only look)."""
+        return [ch.output(now, commit) for ch in self.members]
 
     def limits(self) -> tuple[tuple[str, ...], ...]:
         """Return what limits each joint's output after its last output."""

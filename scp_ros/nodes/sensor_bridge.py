@@ -354,11 +354,12 @@ class SensorBridge(ManagedNode):
         elif not self.sim_time:
             # Wall clock: safety trips (sensor timeout, cut-off) act between commands too: send
             # when what limits the output changed since the last send (re-evaluating the thermal
-            # cap on the same reading is no news). In lockstep every output answers a sample, so
+            # cap on the same reading is no news, and a look that is not sent leaves the layer
+            # counting on what the device holds). In lockstep every output answers a sample, so
             # only commands and the timeout send.
-            out = self.channels.outputs(self._now())
+            self.channels.outputs(now, commit=False)
             if self.last_sent is not None and self.channels.limits() != self.active_at_send:
-                self._send(out)
+                self._send(self.channels.outputs(now))
         self._log_warnings()
 
     def ready(self) -> bool:

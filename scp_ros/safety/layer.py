@@ -93,9 +93,10 @@ class SafetyLayer:
         self.C_th = C
         lag_max = v['safety.sensor_lag_max']
         self.lag_max = lag_max
-        # the powers let through, low-passed with the slowest healthy lag (the cap's lead)
-        self._alpha_lead = 1.0 - math.exp(-self.Ts / lag_max) if lag_max > 0.0 else 1.0
+        # the powers let through, low-passed with the slowest healthy lag (the cap's lead), on
+        # the time between outputs (the bridge may compute several per sample, or stall)
         self._lead_power = [0.0, 0.0]
+        self._t_lead: float | None = None
         self.use_angle = v['safety.angle_check']
         self.monitor = PlausibilityMonitor(MonitorConfig.from_values(v))
         self.plausibility = v['safety.plausibility_check']
@@ -291,16 +292,18 @@ class SafetyLayer:
         return True, text
 
     # -- output -----------------------------------------------------------------------------
-    def thermal_cap(self, i: int, T_measured: float) -> float:
+    def thermal_cap(self, i: int, T_measured: float, lead_power: float | None = None) -> float:
         """
         Return the largest duty that keeps bundle ``i`` at or below the limit after one sample.
 
         The bundle starts from its reading ``T_measured`` [degC] plus the lead of the truth over a
-        reading that lags by up to ``safety.sensor_lag_max`` (see the module doc).
+        reading that lags by up to ``safety.sensor_lag_max`` (see the module doc), from
+        ``lead_power``: the power let through, low-passed with that lag [model W] (default: as
+        of the last output).
         """
         dT = T_measured - self.T_amb
         if self.lag_max > 0.0:
-            P = self._lead_power[i]
+            P = self._lead_power[i] if lead_power is None else lead_power
             rate = (self.monitor.rate_bound(i, P, dT) if self.plausibility
                     else self.monitor.box.rate_hi(P, dT))
             dT += self.lag_max * max(rate, 0.0)
@@ -319,8 +322,14 @@ class SafetyLayer:
         p = self.monitor.power_bound(i, self.T_bound)
         return min(max(p / self.power_per_duty, 0.0), self.duty_max)
 
-    def output(self, now: float) -> np.ndarray:
-        """Duties [0, duty_max] to send to the device now."""
+    def output(self, now: float, commit: bool = True) -> np.ndarray:
+        """
+        Return the duties [0, duty_max] to send to the device now.
+
+        ``commit`` False: only look (what limits the output now, the timeouts): the layer keeps
+        counting on the duties it last committed, as the device holds them when nothing is sent.
+        """
+        lead = self._lead_at(now)
         active: list[str] = []
         level = OK
         command_stale = self._stale(self._t_command, self.command_timeout, now)
@@ -360,7 +369,7 @@ class SafetyLayer:
                     active.append(faults[i])
                 level = ERROR
             elif not blocked:
-                cap = self.thermal_cap(i, T[i])
+                cap = self.thermal_cap(i, T[i], lead[i])
                 if self._command[i] > cap:
                     self.counters[f'thermal_cap_{i + 1}'] += 1
                 duty[i] = min(self._command[i], cap)
@@ -380,14 +389,15 @@ class SafetyLayer:
             level = max(level, WARN)
         self._active = active
         self._level = level
+        if not commit:
+            return np.array(duty)
+        self._lead_power, self._t_lead = lead, now
         if self._t_output is not None and now >= self._t_output:
             for i in range(2):
                 self._duty_time[i] += self._last_output[i] * (now - self._t_output)
         self._t_output = now
         self._last_output = duty
         for i in range(2):
-            self._lead_power[i] += self._alpha_lead * (duty[i] * self.power_per_duty
-                                                       - self._lead_power[i])
             r = self._duty_range[i]
             r[0] = min(r[0], duty[i])
             r[1] = max(r[1], duty[i])
@@ -413,6 +423,19 @@ class SafetyLayer:
         return out
 
     # -- helpers ----------------------------------------------------------------------------
+    def _lead_at(self, now: float) -> list[float]:
+        """
+        Return the power let through [model W] low-passed with lag_max up to ``now`` [s].
+
+        The last committed output's duties were held since it; outputs at the same time change
+        nothing, and a clock that went back starts the interval anew.
+        """
+        lead, t_prev = self._lead_power, self._t_lead
+        if t_prev is None or now <= t_prev or self.lag_max <= 0.0:
+            return list(lead)
+        alpha = -math.expm1(-(now - t_prev) / self.lag_max)
+        return [p + alpha * (d * self.power_per_duty - p) for p, d in zip(lead, self._last_output)]
+
     @staticmethod
     def _stale(t_last: float | None, timeout: float, now: float) -> bool:
         """
