@@ -228,6 +228,29 @@ def test_healthy_sensor_at_the_slowest_lag_is_capped_and_does_not_trip(scale, pa
         assert rig.true_max > T_MAX - 3.0    # capped, not shut down
 
 
+def sent_under_full_duty(config, before=None, after=None, samples=500):
+    """
+    Return the duties sent and the hottest true bundle under [1, 1], one output per sample.
+
+    ``before(layer, t)`` runs after the reading and before the command, ``after(layer, t)``
+    after the output (the bridge's other outputs on the wall clock).
+    """
+    rig, layer = FaultRig(config), SafetyLayer(config.values)
+    proc = SampleProcessor.from_values(config.values)
+    duties = []
+    for _ in range(samples):
+        s = proc.process(rig.frame())
+        layer.observe(s.T1, s.T2, s.t, s.theta)
+        if before is not None:
+            before(layer, s.t)
+        layer.command([1.0, 1.0], s.t)
+        duties.append(layer.output(s.t))
+        if after is not None:
+            after(layer, s.t)
+        rig.apply(duties[-1])
+    return np.array(duties), rig.true_max
+
+
 def test_the_caps_lead_follows_time_not_the_number_of_outputs():
     """
     Compute the output three times per sample, as the bridge does on the wall clock.
@@ -238,23 +261,11 @@ def test_the_caps_lead_follows_time_not_the_number_of_outputs():
     a hot-corner rig with a 0.3 s lag reached 80.2-80.3 degC under [1, 1]).
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    sent = []
-    for extra in (0, 2):
-        rig, layer = FaultRig(config), SafetyLayer(config.values)
-        proc = SampleProcessor.from_values(config.values)
-        duties = []
-        for _ in range(500):
-            s = proc.process(rig.frame())
-            layer.observe(s.T1, s.T2, s.t, s.theta)
-            for _ in range(extra):
-                layer.output(s.t)
-            layer.command([1.0, 1.0], s.t)
-            duty = layer.output(s.t)
-            duties.append(duty)
-            rig.apply(duty)
-        sent.append((np.array(duties), rig.true_max))
-    assert np.array_equal(sent[0][0], sent[1][0])
-    assert sent[1][1] <= T_MAX
+    once, _ = sent_under_full_duty(config)
+    thrice, hottest = sent_under_full_duty(
+        config, before=lambda layer, t: (layer.output(t), layer.output(t)))
+    assert np.array_equal(once, thrice)
+    assert hottest <= T_MAX
 
 
 def test_a_look_at_the_output_changes_nothing_the_layer_counts_on():
@@ -265,22 +276,10 @@ def test_a_look_at_the_output_changes_nothing_the_layer_counts_on():
     committed outputs are the same with or without the looks in between.
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    sent = []
-    for look in (False, True):
-        rig, layer = FaultRig(config), SafetyLayer(config.values)
-        proc = SampleProcessor.from_values(config.values)
-        duties = []
-        for _ in range(500):
-            s = proc.process(rig.frame())
-            layer.observe(s.T1, s.T2, s.t, s.theta)
-            layer.command([1.0, 1.0], s.t)
-            duty = layer.output(s.t)
-            if look:
-                layer.output(s.t + 0.02, commit=False)
-            duties.append(duty)
-            rig.apply(duty)
-        sent.append(np.array(duties))
-    assert np.array_equal(sent[0], sent[1])
+    plain, _ = sent_under_full_duty(config)
+    looked, _ = sent_under_full_duty(
+        config, after=lambda layer, t: layer.output(t + 0.02, commit=False))
+    assert np.array_equal(plain, looked)
 
 
 @pytest.mark.slow
