@@ -228,6 +228,22 @@ def test_good_sensors_full_duty_is_capped_below_T_max_and_arming_works(graph, te
     assert np.all(read_truth(truth)[-15:, 4:6] == 0.0)
 
 
+def test_good_slow_sensors_on_a_hot_rig_under_full_duty_are_capped_below_T_max(graph, tester):
+    """
+    Run [1, 1] on the wall clock on the hot corner with a 0.3 s IR lag (safety.sensor_lag_max).
+
+    The bridge computes several outputs per sample here (frame, command, watchdog); the cap's
+    lead over the lagging reading holds the true bundle below the limit, without a trip
+    (before: 81.5-81.6 degC offline with the nominal lag at the nominal rate).
+    """
+    hot = [x for p in ('R', 'C_th', 'lambda') for x in ('--set', f'plant.scale.{p}=0.8')]
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 7, *hot, '--set', 'plant.ir.lag_s=0.3')
+    t.run(20.0)
+    data = read_truth(truth)
+    assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5, data[:, 2:4].max()
+    assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
+
+
 def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(graph, tester):
     domain = DOMAIN + 5
     g = graph(domain)
