@@ -186,6 +186,4 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or not self.live.any():
             return None
-        live = self.live
-        x = dT + self.a[live]
-        return float(((self.K_hi[live] * P - x * (1.0 + self.b[live] * x)) / self.tau[live]).max())
+        return float(self._rate(self.K_hi, dT, P)[self.live].max())
