@@ -148,7 +148,7 @@ STEP_PARTS = {
     '  of which the backend (DAQP)': 'mpc.backend.solve',
     'temperature-sum clamp': '_clamped_sum',
     'TDE': 'tde.update',
-    'observer': 'observer.update',
+    'observer': 'observer.update_pair',
     'eq. 10 bounds': None,
     'reference window': 'reference.window',
 }

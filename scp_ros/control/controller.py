@@ -104,6 +104,7 @@ class JointController:
         self._ub = np.full(2 * self.N, self.p_max)
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
                            'sum': ClampWarningThrottle(10.0, 0.05)}
+        self._read_values()
         self.fallback_count = 0
         self.step_count = 0
         self.invalid_count = 0
@@ -144,6 +145,24 @@ class JointController:
         if not v['mpc.reference_prediction']:
             self.reference.stop_predicting()
         self._set_estimator_bounds()
+        self._read_values()
+
+    def _read_values(self) -> None:
+        """
+        Take the figures the step uses from ``values`` (on construction and every update).
+
+        Read once here, not per step: margin [degC], the limited model and its ``dT_max``
+        [degC], the horizon ceiling [degC above ambient] and the switches.
+        """
+        v, m = self.values, self.model
+        self.margin = float(v['mpc.temperature_margin'])
+        self._limited_model, self._dT_max = self.limits.at(self.margin)
+        self._dT_ceiling = m.T_max - self.margin - m.T_amb
+        self._use_tde = v['mpc.tde']
+        self._load_aware = v['mpc.load_aware_sum'] and v['mpc.tde']
+        self._kappa_on = v['mpc.kappa_estimation'] and m.kappa > 0.0
+        self._kappa_headroom = float(v['mpc.kappa_sum_headroom'])
+        self._reading_tolerance = v['mpc.observer_reading_tolerance']
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']
@@ -159,20 +178,6 @@ class JointController:
     def observer_resets(self) -> int:
         """Out-of-bounds observer estimates so far (each restarted it from the readings)."""
         return self.observer.resets
-
-    @property
-    def margin(self) -> float:
-        return float(self.values['mpc.temperature_margin'])
-
-    @property
-    def _limited_model(self) -> ModelParams:
-        """Return the model with ``T_max - margin``."""
-        return self.limits.at(self.margin)[0]
-
-    @property
-    def _dT_max(self) -> float:
-        """Largest temperature rise [degC] a bundle may have below ``T_max - margin``."""
-        return self.limits.at(self.margin)[1]
 
     # --- setpoints ----------------------------------------------------------------------------
     def set_angle(self, theta: float, t: float | None = None) -> None:
@@ -242,9 +247,7 @@ class JointController:
         It is the online estimate when ``mpc.kappa_estimation`` and ``model.kappa`` > 0 (the
         estimator's physical range is positive), else ``model.kappa``.
         """
-        if self.values['mpc.kappa_estimation'] and self.model.kappa > 0.0:
-            return self.kappa_estimator.value
-        return self.model.kappa
+        return self.kappa_estimator.value if self._kappa_on else self.model.kappa
 
     def sum_target(self, theta_ref: np.ndarray, kappa: float | None = None) -> np.ndarray:
         """Return the sum target [degC] at each angle; stiffening ``kappa`` (default kappa)."""
@@ -274,90 +277,100 @@ class JointController:
         """One control step for ``sample``; never raises for bad numbers."""
         self.step_count += 1
         try:
-            vals = [float(sample.t), float(sample.theta), float(sample.thetadot),
-                    float(sample.T1), float(sample.T2)]
+            t, theta, thetadot = float(sample.t), float(sample.theta), float(sample.thetadot)
+            T1, T2 = float(sample.T1), float(sample.T2)
         except (TypeError, ValueError, AttributeError) as exc:
             self.invalid_count += 1
             return self._zero('invalid_input', float('nan'), [f'sample is not usable: {exc}'])
         isfinite = math.isfinite
-        if not (isfinite(vals[0]) and isfinite(vals[1]) and isfinite(vals[2]) and isfinite(vals[3])
-                and isfinite(vals[4])):
+        if not (isfinite(t) and isfinite(theta) and isfinite(thetadot) and isfinite(T1)
+                and isfinite(T2)):
             self.invalid_count += 1
-            return self._zero('invalid_input', vals[0] if math.isfinite(vals[0]) else float('nan'),
-                              [f'sample has non-finite values {vals}: zero heating'])
+            return self._zero('invalid_input', t if isfinite(t) else float('nan'),
+                              [f'sample has non-finite values {[t, theta, thetadot, T1, T2]}: '
+                               'zero heating'])
         try:
-            return self._step(*vals)
+            return self._step(t, theta, thetadot, T1, T2)
         except Exception as exc:  # noqa: BLE001 - a control loop must get an answer every sample
             self.fallback_count += 1
-            return self._zero('fallback', vals[0], [f'control step failed ({type(exc).__name__}: '
-                                                    f'{exc}); zero heating'])
+            return self._zero('fallback', t, [f'control step failed ({type(exc).__name__}: '
+                                              f'{exc}); zero heating'])
 
     def _step(self, t: float, theta: float, thetadot: float, T1: float, T2: float) -> StepResult:
         m = self.model
-        v = self.values
-        use_tde = v['mpc.tde']
-        refs = self.reference.window(t)    # before the schedule: its clamp looks at this window
+        reference = self.reference
+        refs = reference.window(t)    # before the schedule: its clamp looks at this window
         warnings: list[str] = []
-        schedule = self.reference.schedule
+        schedule = reference.schedule
         if schedule is not None:
             scheduled = schedule.at(t)
             if self.target.taken != (schedule.kind, scheduled):
                 warning = self.target.take(schedule.kind, scheduled, self._limited_model,
-                                           self.reference.largest_angle)
-                warnings += [warning] if warning else []
-        x, (dT1, dT2), estimate = self._estimate_state(t, theta, thetadot, T1, T2, use_tde,
-                                                       warnings)
-        kappa = self.kappa
+                                           reference.largest_angle)
+                if warning:
+                    warnings.append(warning)
+        use_tde = self._use_tde
+        x, dT1, dT2, estimate = self._estimate_state(t, theta, thetadot, T1, T2, use_tde,
+                                                     warnings)
+        kappa = self.kappa_estimator.value if self._kappa_on else m.kappa
         d = estimate if use_tde else self._no_disturbance
 
         theta_now, theta_ref = float(refs[0]), refs[1:]
         sum_ref = self._clamped_sum(t, theta_ref, d, warnings, kappa)
 
-        margin = self.margin
-        readings = (T1, T2)
         lower, upper, over = first_move_bounds(m, self.Ts, (m.T_amb + dT1, m.T_amb + dT2),
-                                               readings, v['mpc.observer_reading_tolerance'],
-                                               margin)
+                                               (T1, T2), self._reading_tolerance, self.margin)
         if (over[0] or over[1]) and self._throttles['hot'].due(t):
-            hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
-                            f'{m.T_amb + (dT1, dT2)[i]:.2f} degC)' for i in range(2) if over[i])
-            warnings.append(f'{hot} at or above T_max - margin ({m.T_max - margin:.1f} degC): '
-                            'heating cut back to hold (repeats at most every 5 s)')
+            self._warn_hot(over, (T1, T2), (dT1, dT2), warnings)
         lb, ub = self._lb, self._ub
         lb[0], lb[1] = lower
         ub[0], ub[1] = upper
-        dT_ceiling = m.T_max - margin - m.T_amb
 
-        sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, dT_ceiling)
+        sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, self._dT_ceiling)
         if sol.ok:
             plan = np.maximum(sol.u, lb)     # a new array: a backend may keep its solution
             np.minimum(plan, ub, out=plan)
             status = 'ok'
         else:
-            self.fallback_count += 1
-            warnings.append(f'QP failed ({sol.message}); safe fallback input')
-            if self.plan is not None:
-                plan = np.concatenate([self.plan[2:], self.plan[-2:]])
-            else:
-                plan = np.zeros(2 * self.N)
-            plan = np.minimum(np.maximum(plan, lb), ub)
+            plan = self._fallback_plan(sol.message, warnings)
             status = 'fallback'
         # power -> duty in [0, 1] -> the power that duty really gives; floats for the two
         # bundles, max / min with the bound first (a tie gives the bound, as numpy's does)
-        duties = [min(1.0, max(0.0, float(mdl.duty_from_power(m, p)))) for p in plan[:2].tolist()]
-        duty = np.array(duties)
-        power = np.array([float(mdl.power_from_duty(m, x)) for x in duties])
+        p1, p2 = plan[:2].tolist()
+        duty1 = min(1.0, max(0.0, mdl.duty_from_power(m, p1)))
+        duty2 = min(1.0, max(0.0, mdl.duty_from_power(m, p2)))
+        power1, power2 = mdl.power_from_duty(m, duty1), mdl.power_from_duty(m, duty2)
+        power = np.array((power1, power2))
         self.plan = plan
         self.u_prev = power
         self.tde.applied(power)
-        self._observer_input = power
-        return StepResult(duty, power, status, sol.solve_time_s, float(sum_ref[0]),
-                          float(self.target.stiffness_command(theta_now)), theta_now, warnings,
-                          kappa, self.kappa_estimator.std)
+        self._observer_input = (power1, power2)
+        return StepResult(np.array((duty1, duty2)), power, status, sol.solve_time_s,
+                          float(sum_ref[0]), float(self.target.stiffness_command(theta_now)),
+                          theta_now, warnings, kappa, self.kappa_estimator.std)
+
+    def _warn_hot(self, over: list[bool], readings: tuple[float, float],
+                  observed: tuple[float, float], warnings: list[str]) -> None:
+        """Say which bundle's reading [degC] (observed rise [degC]) is at ``T_max - margin``."""
+        m = self.model
+        hot = ', '.join(f'bundle {i + 1} reading {readings[i]:.2f} degC (observed '
+                        f'{m.T_amb + observed[i]:.2f} degC)' for i in range(2) if over[i])
+        warnings.append(f'{hot} at or above T_max - margin ({m.T_max - self.margin:.1f} degC): '
+                        'heating cut back to hold (repeats at most every 5 s)')
+
+    def _fallback_plan(self, message: str, warnings: list[str]) -> np.ndarray:
+        """Return the previous plan shifted by one sample in the bounds (none: zero heating)."""
+        self.fallback_count += 1
+        warnings.append(f'QP failed ({message}); safe fallback input')
+        if self.plan is not None:
+            plan = np.concatenate([self.plan[2:], self.plan[-2:]])
+        else:
+            plan = np.zeros(2 * self.N)
+        return np.minimum(np.maximum(plan, self._lb), self._ub)
 
     def _estimate_state(self, t: float, theta: float, thetadot: float, T1: float, T2: float,
                         use_tde: bool, warnings: list[str]
-                        ) -> tuple[np.ndarray, tuple[float, float], np.ndarray]:
+                        ) -> tuple[np.ndarray, float, float, np.ndarray]:
         """
         Update the sample's estimates in one pass; return the state, observed rises, TDE estimate.
 
@@ -367,18 +380,19 @@ class JointController:
         beyond its physical bound resets that estimator and says so in ``warnings``.
         """
         T_amb = self.model.T_amb
-        d_T = self.tde.estimate[2:] if use_tde else None
-        observer_resets, tde_resets = self.observer.resets, self.tde.resets
-        dT1, dT2 = self.observer.update((T1 - T_amb, T2 - T_amb), self._observer_input,
-                                        d_T).tolist()
-        x = np.array([theta, thetadot, dT1, dT2])
-        self.kappa_estimator.update(theta, T1 - T_amb, T2 - T_amb)
-        estimate = self.tde.update(x)
-        if self.observer.resets != observer_resets:
-            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
-        if self.tde.resets != tde_resets:
-            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
-        return x, (dT1, dT2), estimate
+        rise1, rise2 = T1 - T_amb, T2 - T_amb
+        observer, tde = self.observer, self.tde
+        observer_resets, tde_resets = observer.resets, tde.resets
+        dT1, dT2 = observer.update_pair(rise1, rise2, self._observer_input,
+                                        tde.thermal_estimate if use_tde else None)
+        x = np.array((theta, thetadot, dT1, dT2))
+        self.kappa_estimator.update(theta, rise1, rise2)
+        estimate = tde.update(x)
+        if observer.resets != observer_resets:
+            warnings.append(f't={t:.3f} s: {observer.reset_reason}')
+        if tde.resets != tde_resets:
+            warnings.append(f't={t:.3f} s: {tde.reset_reason}')
+        return x, dT1, dT2, estimate
 
     def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray, warnings: list[str],
                      kappa: float | None = None) -> np.ndarray:
@@ -392,7 +406,6 @@ class JointController:
         on a new stiffness command or a 5 % kappa change (at most every 10 s). ``kappa``: the
         stiffening this step maps with (default :attr:`kappa`).
         """
-        v = self.values
         kappa = self.kappa if kappa is None else kappa
         kappa_raised = kappa != self.model.kappa
         if kappa_raised:
@@ -400,24 +413,24 @@ class JointController:
         else:
             s = self.target.at(theta_ref, kappa)
         dT_max = self._dT_max
-        load = d if v['mpc.load_aware_sum'] and v['mpc.tde'] else None
-        lo, hi = self.sum_limits.bounds(theta_ref, load, dT_max)
-        if lo[0] > dT_max and self._throttles['angle'].due(t):
+        lo, hi = self.sum_limits.bounds(theta_ref, d if self._load_aware else None, dT_max)
+        lo0 = float(lo[0])
+        if lo0 > dT_max and self._throttles['angle'].due(t):
             warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a '
-                            f'temperature difference of {lo[0]:.1f} degC (with the estimated '
+                            f'temperature difference of {lo0:.1f} degC (with the estimated '
                             f'load), more than the {dT_max:.1f} degC a bundle may rise below '
                             'T_max - margin: not reachable, the joint is held as close as the '
                             'limits allow')
         if kappa_raised:
-            s = kappa_headroom(s, s_model, hi, float(v['mpc.kappa_sum_headroom']))
+            s = kappa_headroom(s, s_model, hi, self._kappa_headroom)
         clipped = np.maximum(s, lo)
         np.minimum(clipped, hi, out=clipped)
-        is_clamped = abs(float(clipped[0]) - float(s[0])) > 1e-9
+        held, wanted = float(clipped[0]), float(s[0])
+        is_clamped = abs(held - wanted) > 1e-9
         if is_clamped:
             k_cmd = self.target.stiffness_command(theta_ref[0])
             if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, kappa):
-                warnings.append(sum_clamp_warning(self.model, kappa, float(s[0]),
-                                                  (float(lo[0]), float(hi[0])),
-                                                  float(clipped[0]), k_cmd))
+                warnings.append(sum_clamp_warning(self.model, kappa, wanted, (lo0, float(hi[0])),
+                                                  held, k_cmd))
         self._sum_clamped = is_clamped
         return clipped

@@ -154,12 +154,16 @@ def temperature_sum_for_stiffness(m: ModelParams, stiffness: float) -> float:
 
 
 def power_from_duty(m: ModelParams, duty):
-    """Average heating power ``P = duty V_s^2 / R`` [W]."""
+    """Average heating power ``P = duty V_s^2 / R`` [W] (a float for a float)."""
+    if type(duty) is float:
+        return duty * m.V_supply**2 / m.R
     return np.asarray(duty, dtype=float) * m.V_supply**2 / m.R
 
 
 def duty_from_power(m: ModelParams, power):
-    """Duty in [0, 1] (not clamped) that gives the average power ``power`` [W]."""
+    """Duty in [0, 1] (not clamped) that gives the average power ``power`` [W] (float: float)."""
+    if type(power) is float:
+        return power * m.R / m.V_supply**2
     return np.asarray(power, dtype=float) * m.R / m.V_supply**2
 
 

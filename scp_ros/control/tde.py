@@ -58,6 +58,12 @@ class TimeDelayEstimator:
         self.u_prev: np.ndarray | None = None
         self.raw = np.zeros(self.A.shape[0])
         self.estimate = np.zeros(self.A.shape[0])
+        self._estimate = self.estimate.tolist()
+
+    @property
+    def thermal_estimate(self) -> tuple[float, float]:
+        """Return the estimate's two temperature entries [degC per sample] as floats."""
+        return self._estimate[2], self._estimate[3]
 
     def raw_estimate(self, x: np.ndarray, x_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """
@@ -91,8 +97,9 @@ class TimeDelayEstimator:
                 self.x_prev = x.copy()
                 return self.estimate
             self.raw = raw
-            self.estimate = np.array([e + a * (r - e) for e, a, r in
-                                      zip(self.estimate.tolist(), self._alpha, raw.tolist())])
+            self._estimate = [e + a * (r - e) for e, a, r in
+                              zip(self._estimate, self._alpha, raw.tolist())]
+            self.estimate = np.array(self._estimate)
         self.x_prev = x.copy()
         self.u_prev = None
         return self.estimate

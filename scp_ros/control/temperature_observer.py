@@ -32,23 +32,37 @@ class TemperatureObserver:
         self.gain = float(gain)
 
     def reset(self) -> None:
-        self.estimate: np.ndarray | None = None
+        self._estimate: tuple[float, float] | None = None
+
+    @property
+    def estimate(self) -> np.ndarray | None:
+        """Return the latest estimate [degC above ambient] (None: restarts from the readings)."""
+        return None if self._estimate is None else np.array(self._estimate)
 
     def update(self, measured, power_prev, d_T=None) -> np.ndarray:
         """
         Temperatures above ambient [degC] for this sample.
 
         ``power_prev`` [W] is the input held since the last sample (None: restart from the
-        reading). Plain floats for the two bundles: numpy's per-call cost would be most of the
-        work.
+        reading); as :meth:`update_pair`, as an array.
         """
-        y1, y2 = (float(v) for v in measured)
-        if self.estimate is None or power_prev is None:
-            self.estimate = np.array((y1, y2))
-            return self.estimate.copy()
+        y1, y2 = measured
+        return np.array(self.update_pair(float(y1), float(y2), power_prev, d_T))
+
+    def update_pair(self, y1: float, y2: float, power_prev, d_T=None) -> tuple[float, float]:
+        """
+        Return the temperatures above ambient [degC] for the readings ``y1``, ``y2`` [degC].
+
+        ``power_prev``: the two powers [W] held since the last sample (None: restart from the
+        readings), ``d_T`` the TDE's thermal estimate (None: 0). Plain floats for the two
+        bundles: numpy's per-call cost would be most of the work.
+        """
+        if self._estimate is None or power_prev is None:
+            self._estimate = (y1, y2)
+            return self._estimate
         d1, d2 = (0.0, 0.0) if d_T is None else d_T
         (a1, a2), (b1, b2), g = self._a, self._b, self.gain
-        e1, e2 = self.estimate.tolist()
+        e1, e2 = self._estimate
         pred1 = a1 * e1 + b1 * float(power_prev[0]) + float(d1)
         pred2 = a2 * e2 + b2 * float(power_prev[1]) + float(d2)
         e1, e2 = pred1 + g * (y1 - pred1), pred2 + g * (y2 - pred2)
@@ -61,5 +75,5 @@ class TemperatureObserver:
                 f'({self.bound:.4g} degC): restarted from the readings'
             )
             e1, e2 = y1, y2
-        self.estimate = np.array((e1, e2))
-        return self.estimate.copy()
+        self._estimate = (e1, e2)
+        return self._estimate
