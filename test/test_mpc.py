@@ -219,6 +219,33 @@ def test_update_changes_weights_and_refuses_structural():
     assert c.values['mpc.tde_filter_alpha'] == load_config().values['mpc.tde_filter_alpha']
 
 
+def _step_figures(c, steps=60):
+    """Step ``c`` through a hot, moving sample sequence; return each step's numbers."""
+    c.set_angle(0.1)
+    c.set_temperature_offset(10.0)
+    c.kappa_estimator.value = 1.0      # an estimate off the model's: the kappa switch shows
+    out = []
+    for k in range(steps):
+        sample = JointSample(k * c.Ts, 0.1 * math.sin(k / 5), 0.02 * math.cos(k / 5),
+                             60.0 + 15.0 * math.sin(k / 7), 72.0 + 7.5 * math.cos(k / 9))
+        r = c.step(sample)
+        out.append([*r.duty, *r.power, r.temperature_sum_target, r.kappa])
+    return np.array(out)
+
+
+@pytest.mark.parametrize('name, value', [
+    ('mpc.temperature_margin', 4.0), ('mpc.tde', False), ('mpc.load_aware_sum', False),
+    ('mpc.kappa_estimation', False), ('mpc.observer_reading_tolerance', 0.05),
+])
+def test_an_update_takes_effect_on_the_next_step(name, value):
+    """The step reads these values once per update: an updated one is used from then on."""
+    built_with = _step_figures(JointController(values(**{name.replace('.', '__'): value})))
+    updated = JointController(values())
+    updated.update({name: value})
+    np.testing.assert_array_equal(_step_figures(updated), built_with)
+    assert not np.array_equal(_step_figures(JointController(values())), built_with)
+
+
 def test_angle_converges_without_offset_on_the_nominal_plant():
     from scp_ros.experiments.runner import run_profile
     from scp_ros.experiments.profiles import constant
