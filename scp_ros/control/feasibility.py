@@ -140,7 +140,6 @@ def kappa_headroom(s: np.ndarray, s_model: np.ndarray, hi: np.ndarray,
     Keep a sum ``s`` a kappa estimate raised above the model's ``s_model`` below ``hi - headroom``.
 
     So the angle loop keeps room to heat one bundle while the other cools; never below the
-    model's target itself.
+    model's target itself (the cap is at least ``s_model``, so a sum not raised is kept).
     """
-    cap = np.maximum(s_model, hi - headroom)
-    return np.where(s > s_model, np.minimum(s, cap), s)
+    return np.minimum(s, np.maximum(s_model, np.subtract(hi, headroom)))

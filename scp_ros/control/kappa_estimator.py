@@ -170,13 +170,15 @@ class KappaEstimator:
         self._info0_tiny = self._info0 * 1e-9
         self._prior_term = self._info0 * self._mean0
         self._var_floor = (_NOISE_FLOOR * m.c / m.r) ** 2
+        self._two_k, self._two_b = 2.0 * m.k, 2.0 * m.b      # exact: powers of two
+        self._rate_step = s.rate_limit * self.Ts
         self._eye = np.eye(self._n_params)
         # the solves' matrices, refilled per sample, and views of their diagonals
         self._H_reg = np.empty((self._n_params, self._n_params))
         self._info = np.empty((self._n_params, self._n_params))
         self._H_reg_diagonal = self._H_reg.reshape(-1)[::self._n_params + 1]
         self._info_diagonal = self._info.reshape(-1)[::self._n_params + 1]
-        self._phi_y = np.empty(self._n_params)
+        self._outer = np.empty((self._n_params + 1, self._n_params + 1))
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """Prior mean and information (inverse variance, diagonal) of ``p``."""
@@ -201,9 +203,10 @@ class KappaEstimator:
         self.at_bound = False
         self._filt: tuple[float, ...] | None = None   # theta - theta_0, S theta, S, D, 1 filtered
         self._theta0 = 0.0
-        self._H = np.zeros((n, n))       # forgetting sums of phi phi^T
-        self._g = np.zeros(n)            # ... of phi y
-        self._yy = 0.0                   # ... of y^2
+        # forgetting sums of [phi; y] [phi; y]^T: of phi phi^T (H), phi y (g, its last row) and
+        # y^2, updated as one matrix
+        self._sums = np.zeros((n + 1, n + 1))
+        self._H, self._g = self._sums[:n, :n], self._sums[n, :n]
         self._n = 0.0                    # ... of 1
         self._last_reading: tuple[float, float] | None = None
 
@@ -219,11 +222,12 @@ class KappaEstimator:
         Return the kappa the stiffness map should use now.
         """
         m, s = self.model, self.settings
-        if self._last_reading is None:
-            self._last_reading = (dT1, dT2)
+        last = self._last_reading
+        if last is None:
+            last = (dT1, dT2)
         lag = self._lag
-        dT1, dT2, self._last_reading = (dT1 + lag * (dT1 - self._last_reading[0]),
-                                        dT2 + lag * (dT2 - self._last_reading[1]), (dT1, dT2))
+        self._last_reading = (dT1, dT2)
+        dT1, dT2 = dT1 + lag * (dT1 - last[0]), dT2 + lag * (dT2 - last[1])
         S, D = dT1 + dT2, dT2 - dT1
         if self._filt is None:    # every signal, the constant too, is taken as 0 before the start
             self._filt = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -239,26 +243,27 @@ class KappaEstimator:
         one_f += a * (1.0 - one_f)
         self._filt = (rel_f, sth_f, S_f, D_f, one_f)
         th_f = rel_f + self._theta0 * one_f
-        phi = [sth_f, S_f, D_f, one_f]
+        y = m.c * D_f / m.r - self._two_k * th_f - self._two_b * thetadot_f
         if s.damping_std > 0.0:
             # the damping error's regressor; at rest the filtered velocity is encoder noise that
             # y carries too (it would pull the fit towards -model.b), so it counts as 0 there
-            phi.append(thetadot_f if abs(thetadot_f) > _MOVING else 0.0)
-        phi = np.array(phi)
-        y = m.c * D_f / m.r - 2.0 * m.k * th_f - 2.0 * m.b * thetadot_f
+            phi_y = np.array((sth_f, S_f, D_f, one_f,
+                              thetadot_f if abs(thetadot_f) > _MOVING else 0.0, y))
+        else:
+            phi_y = np.array((sth_f, S_f, D_f, one_f, y))
         w = self._w
-        # the forgetting sums in place: the same products as w * H + phi phi^T, no new arrays
-        self._H *= w
-        self._H += np.multiply.outer(phi, phi, out=self._H_reg)
-        self._g *= w
-        self._g += np.multiply(phi, y, out=self._phi_y)
-        self._yy = w * self._yy + y * y
+        # the forgetting sums in place: the same products as w * H + phi phi^T, w g + phi y and
+        # w yy + y^2, no new arrays
+        sums = self._sums
+        sums *= w
+        sums += np.multiply.outer(phi_y, phi_y, out=self._outer)
         self._n = w * self._n + 1.0
         self._solve()
         if self.excited:
-            target = min(max(self.fit, s.kappa_min), s.kappa_max)
-            self.at_bound = target != self.fit
-            step = s.rate_limit * self.Ts
+            fit = self.fit
+            target = min(max(fit, s.kappa_min), s.kappa_max)
+            self.at_bound = target != fit
+            step = self._rate_step
             self.value += min(max(target - self.value, -step), step)
         return self.value
 
@@ -269,25 +274,25 @@ class KappaEstimator:
         The residual variance per sample sets the data's weight; a filtered sample counts as
         ``Ts / (2 filter_s)`` of an independent one.
         """
-        s = self.settings
+        H, g, n = self._H, self._g, self._n
         # residual variance of the data-only least-squares fit (the prior barely moves it)
         # (H + diag(v) without building diag(v): the same sums on the diagonal, H elsewhere)
-        H_reg = self._H_reg
-        np.copyto(H_reg, self._H)
-        self._H_reg_diagonal += self._info0_tiny * max(self._n, 1.0)
-        p_ls = _solve(H_reg, self._g)
-        ss = max(self._yy - 2.0 * p_ls @ self._g + p_ls @ self._H @ p_ls, 0.0)
-        n_eff = max(self._n * self.Ts / (2.0 * s.filter_s), 1.0)
-        var = max(ss / max(self._n - p_ls.shape[0], 1.0), self._var_floor)
-        scale = n_eff / (self._n * var)              # weight of one (filtered) sample
-        info = np.multiply(self._H, scale, out=self._info)
+        np.copyto(self._H_reg, H)
+        self._H_reg_diagonal += self._info0_tiny * max(n, 1.0)
+        p_ls = _solve(self._H_reg, g)
+        yy = float(self._sums[-1, -1])
+        ss = max(yy - 2.0 * p_ls.dot(g) + p_ls.dot(H).dot(p_ls), 0.0)
+        n_eff = max(n * self.Ts / (2.0 * self.settings.filter_s), 1.0)
+        var = max(ss / max(n - p_ls.shape[0], 1.0), self._var_floor)
+        scale = n_eff / (n * var)              # weight of one (filtered) sample
+        info = np.multiply(H, scale, out=self._info)
         self._info_diagonal += self._info0
         cov = _solve(info, self._eye)
-        p = cov @ (scale * self._g + self._prior_term)
+        p = cov.dot(scale * g + self._prior_term)
         self.params = p
         self.fit = float(p[0])
-        self.std = float(math.sqrt(max(cov[0, 0], 0.0)))
-        self.excited = self.std <= s.max_std
+        self.std = math.sqrt(max(float(cov[0, 0]), 0.0))
+        self.excited = self.std <= self.settings.max_std
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:

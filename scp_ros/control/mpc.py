@@ -263,7 +263,7 @@ class CondensedMPC:
         self._sl_theta = slice(2 * nx, 2 * nx + N)
         self._sl_sum = slice(2 * nx + N, 2 * nx + 2 * N)
         self._sl_u = slice(2 * nx + 2 * N, 2 * nx + 2 * N + nu)
-        self._check: tuple[np.ndarray, np.ndarray] | None = None
+        self._check: np.ndarray | None = None
         self.weights = weights
         self.H = self._hessian(weights)
         self._M = self._data_map(weights)
@@ -350,7 +350,7 @@ class CondensedMPC:
         z[self._sl_sum] = sum_ref
         z[self._sl_u] = u_prev
         z[-1] = dT_ceiling
-        fh = np.matmul(self._M, z, out=self._fh)
+        fh = self._M.dot(z, out=self._fh)
         n = lb.shape[0]
         f = fh[:n]
         h = np.maximum(fh[n:], 0.0, out=self._h) if self.horizon_temperature_limit else fh[:0]
@@ -362,13 +362,12 @@ class CondensedMPC:
         elapsed = time.perf_counter() - start
         if u is None:
             return QPSolution(None, False, message, elapsed)
-        if u.shape != lb.shape or not math.isfinite(
-            u.sum()
-        ):  # a sum is finite only if every entry is
+        # a non-finite entry makes the violation nan or inf
+        viol = self._violation(u, lb, ub, h) if u.shape == lb.shape else math.nan
+        if not math.isfinite(viol):
             return QPSolution(
                 None, False, f'{self.backend.name} returned a non-finite solution', elapsed
             )
-        viol = self._violation(u, lb, ub, h)
         tolerance = max(self.tolerance, 1e-9)   # per W of the largest bound, at least 1 W
         if viol > tolerance and viol > tolerance * (1.0 + abs(ub.max())):
             return QPSolution(
@@ -383,17 +382,14 @@ class CondensedMPC:
         """
         Largest constraint violation of ``u``.
 
-        As one product: ``[-I; I; G] u - [-lb; ub; h]``, into arrays kept for it.
+        As one product: ``[-I; I; G] u - [-lb; ub; h]`` (nan or inf if ``u`` is not finite).
         """
         n = lb.shape[0]
-        if self._check is None or self._check[0].shape[0] != 2 * n + h.shape[0]:
-            C = np.vstack([-np.eye(n), np.eye(n), self._G()])
-            self._check = (C, np.empty(C.shape[0]), np.empty(C.shape[0]))
-        C, b, Cu = self._check
-        np.negative(lb, out=b[:n])
-        b[n:2 * n] = ub
-        b[2 * n:] = h
-        return float(np.maximum.reduce(np.subtract(np.matmul(C, u, out=Cu), b, out=Cu)))
+        if self._check is None or self._check.shape[0] != 2 * n + h.shape[0]:
+            self._check = np.vstack([-np.eye(n), np.eye(n), self._G()])
+        Cu = self._check.dot(u)
+        return float(np.maximum.reduce(np.subtract(Cu, np.concatenate((np.negative(lb), ub, h)),
+                                                   out=Cu)))
 
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""

@@ -85,4 +85,4 @@ class Reference:
     @property
     def largest_angle(self) -> float:
         """Largest ``|angle|`` [rad] of the newest window (or the scalar setpoint)."""
-        return float(np.abs(self._window).max())
+        return max(map(abs, self._window.tolist()))

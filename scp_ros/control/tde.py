@@ -23,7 +23,9 @@ class TimeDelayEstimator:
         self.A = np.asarray(A, dtype=float)
         self.B = np.asarray(B, dtype=float)
         self._AB = np.hstack([self.A, self.B])
-        self._xu = np.empty(self._AB.shape[1])      # [x_{k-1}; u_{k-1}], refilled per sample
+        # [x_{k-1}; u_{k-1}]: x_prev and u_prev are views of it once given
+        self._xu = np.empty(self._AB.shape[1])
+        self._x_view, self._u_view = self._xu[:self.A.shape[0]], self._xu[self.A.shape[0]:]
         self.set_alpha(alpha)
         self.set_bound(bound)
         self.resets = 0
@@ -65,27 +67,17 @@ class TimeDelayEstimator:
         """Return the estimate's two temperature entries [degC per sample] as floats."""
         return self._estimate[2], self._estimate[3]
 
-    def raw_estimate(self, x: np.ndarray, x_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """
-        Return the raw one-step TDE estimate ``d_{k-1}`` (eq. 11).
-
-        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}``, as one product with ``[A_d B_d]``.
-        """
-        xu = self._xu
-        xu[:x_prev.shape[0]] = x_prev
-        xu[x_prev.shape[0]:] = u_prev
-        return x - self._AB @ xu
-
     def update(self, x: np.ndarray) -> np.ndarray:
         """
         Feed the measured state ``x_k``; returns the filtered estimate held over the horizon.
 
         The input of the previous sample must have been given with :meth:`applied`; without a
-        previous (state, input) pair the estimate is kept as it is.
+        previous (state, input) pair the estimate is kept as it is. The raw estimate is
+        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}``, one product with ``[A_d B_d]``.
         """
         x = np.asarray(x, dtype=float)
         if self.x_prev is not None and self.u_prev is not None:
-            raw = self.raw_estimate(x, self.x_prev, self.u_prev)
+            raw = x - self._AB.dot(self._xu)
             if self.bound is not None and not self._within_bound(raw):
                 self.resets += 1
                 self.reset_reason = (
@@ -94,15 +86,20 @@ class TimeDelayEstimator:
                     f'({np.array2string(self.bound, precision=4)}): estimator reset'
                 )
                 self.reset()
-                self.x_prev = x.copy()
+                self._keep_state(x)
                 return self.estimate
             self.raw = raw
             self._estimate = [e + a * (r - e) for e, a, r in
                               zip(self._estimate, self._alpha, raw.tolist())]
             self.estimate = np.array(self._estimate)
-        self.x_prev = x.copy()
+        self._keep_state(x)
         self.u_prev = None
         return self.estimate
+
+    def _keep_state(self, x: np.ndarray) -> None:
+        """Keep a copy of ``x`` as ``x_prev`` (in the product's vector)."""
+        self._x_view[:] = x
+        self.x_prev = self._x_view
 
     def _within_bound(self, raw: np.ndarray) -> bool:
         """Tell whether every entry of ``raw`` is within the bound (nan is not)."""
@@ -110,7 +107,8 @@ class TimeDelayEstimator:
 
     def applied(self, u: np.ndarray) -> None:
         """Record the input ``u_k`` that is held until the next sample."""
-        self.u_prev = np.array(u, dtype=float)
+        self._u_view[:] = u
+        self.u_prev = self._u_view
 
     def invalidate(self) -> None:
         """Forget the last (state, input) pair (a sample could not be used); keep the estimate."""
