@@ -44,12 +44,15 @@ def first_move_bounds(m: ModelParams, Ts: float, observed: tuple[float, float],
     Eq. 10 on the observed temperatures [degC], never below the readings minus ``tolerance``;
     a raw reading above T_max itself cuts that bundle's heating at once.
     """
-    lower, upper, over = power_bounds_pair(m, Ts, max(observed[0], readings[0] - tolerance),
-                                           max(observed[1], readings[1] - tolerance), margin)
-    for i in (0, 1):
-        if readings[i] > m.T_max:
-            lower[i] = upper[i] = 0.0
-            over[i] = True
+    (T1, T2), (observed1, observed2), T_max = readings, observed, m.T_max
+    lower, upper, over = power_bounds_pair(m, Ts, max(observed1, T1 - tolerance),
+                                           max(observed2, T2 - tolerance), margin)
+    if T1 > T_max:
+        lower[0] = upper[0] = 0.0
+        over[0] = True
+    if T2 > T_max:
+        lower[1] = upper[1] = 0.0
+        over[1] = True
     return lower, upper, over
 
 

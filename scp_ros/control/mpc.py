@@ -263,7 +263,7 @@ class CondensedMPC:
         self._sl_theta = slice(2 * nx, 2 * nx + N)
         self._sl_sum = slice(2 * nx + N, 2 * nx + 2 * N)
         self._sl_u = slice(2 * nx + 2 * N, 2 * nx + 2 * N + nu)
-        self._check: np.ndarray | None = None
+        self._check: tuple[np.ndarray, ...] | None = None
         self.weights = weights
         self.H = self._hessian(weights)
         self._M = self._data_map(weights)
@@ -380,16 +380,20 @@ class CondensedMPC:
 
     def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:
         """
-        Largest constraint violation of ``u``.
+        Largest constraint violation of ``u`` (nan or inf if ``u`` is not finite).
 
-        As one product: ``[-I; I; G] u - [-lb; ub; h]`` (nan or inf if ``u`` is not finite).
+        The largest of ``lb - u``, ``u - ub`` and ``G u - h``, written into one array kept for it.
         """
         n = lb.shape[0]
-        if self._check is None or self._check.shape[0] != 2 * n + h.shape[0]:
-            self._check = np.vstack([-np.eye(n), np.eye(n), self._G()])
-        Cu = self._check.dot(u)
-        return float(np.maximum.reduce(np.subtract(Cu, np.concatenate((np.negative(lb), ub, h)),
-                                                   out=Cu)))
+        if self._check is None or self._check[0].shape[0] != h.shape[0]:
+            G = self._G()
+            out = np.empty(2 * n + G.shape[0])
+            self._check = (G, out, out[:n], out[n:2 * n], out[2 * n:])
+        G, out, below, above, rows = self._check
+        np.subtract(lb, u, out=below)
+        np.subtract(u, ub, out=above)
+        np.subtract(G.dot(u), h, out=rows)
+        return float(np.maximum.reduce(out))
 
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""

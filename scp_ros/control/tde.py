@@ -78,7 +78,8 @@ class TimeDelayEstimator:
         x = np.asarray(x, dtype=float)
         if self.x_prev is not None and self.u_prev is not None:
             raw = x - self._AB.dot(self._xu)
-            if self.bound is not None and not self._within_bound(raw):
+            raw_values = raw.tolist()
+            if self.bound is not None and not self._within_bound(raw_values):
                 self.resets += 1
                 self.reset_reason = (
                     f'TDE one-step estimate {np.array2string(raw, precision=4)} is '
@@ -90,7 +91,7 @@ class TimeDelayEstimator:
                 return self.estimate
             self.raw = raw
             self._estimate = [e + a * (r - e) for e, a, r in
-                              zip(self._estimate, self._alpha, raw.tolist())]
+                              zip(self._estimate, self._alpha, raw_values)]
             self.estimate = np.array(self._estimate)
         self._keep_state(x)
         self.u_prev = None
@@ -101,9 +102,9 @@ class TimeDelayEstimator:
         self._x_view[:] = x
         self.x_prev = self._x_view
 
-    def _within_bound(self, raw: np.ndarray) -> bool:
+    def _within_bound(self, raw: list[float]) -> bool:
         """Tell whether every entry of ``raw`` is within the bound (nan is not)."""
-        return all(map(operator.le, map(abs, raw.tolist()), self._bound))
+        return all(map(operator.le, map(abs, raw), self._bound))
 
     def applied(self, u: np.ndarray) -> None:
         """Record the input ``u_k`` that is held until the next sample."""

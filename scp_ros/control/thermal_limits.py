@@ -48,13 +48,13 @@ def power_bounds_pair(m: ModelParams, Ts: float, T1: float, T2: float,
     """
     p_hw = max_power(m)
     T_ceiling = m.T_max - margin
-    lower, upper, over = [0.0, 0.0], [0.0, 0.0], [False, False]
-    for i, T in enumerate((float(T1), float(T2))):
-        p_min, p_max = eq10_limits(m.C_th, m.lam, Ts, m.T_amb, m.T_amb, T_ceiling, T)
-        upper[i] = min(max(p_max, 0.0), p_hw)
-        lower[i] = min(max(p_min, 0.0), upper[i])
-        over[i] = T >= T_ceiling
-    return lower, upper, over
+    C_th, lam, T_amb = m.C_th, m.lam, m.T_amb
+    T1, T2 = float(T1), float(T2)
+    p_min1, p_max1 = eq10_limits(C_th, lam, Ts, T_amb, T_amb, T_ceiling, T1)
+    p_min2, p_max2 = eq10_limits(C_th, lam, Ts, T_amb, T_amb, T_ceiling, T2)
+    upper1, upper2 = min(max(p_max1, 0.0), p_hw), min(max(p_max2, 0.0), p_hw)
+    return ([min(max(p_min1, 0.0), upper1), min(max(p_min2, 0.0), upper2)], [upper1, upper2],
+            [T1 >= T_ceiling, T2 >= T_ceiling])
 
 
 def power_bounds(m: ModelParams, Ts: float, temperatures, margin: float) -> PowerBounds:
