@@ -178,6 +178,10 @@ class KappaEstimator:
         self._info = np.empty((self._n_params, self._n_params))
         self._H_reg_diagonal = self._H_reg.reshape(-1)[::self._n_params + 1]
         self._info_diagonal = self._info.reshape(-1)[::self._n_params + 1]
+        # [phi; y] of the sample and its outer product, refilled per sample (as a column and a
+        # row: the product is one broadcast multiply)
+        self._phi_y = np.empty(self._n_params + 1)
+        self._phi_column, self._phi_row = self._phi_y[:, None], self._phi_y[None, :]
         self._outer = np.empty((self._n_params + 1, self._n_params + 1))
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
@@ -247,16 +251,16 @@ class KappaEstimator:
         if s.damping_std > 0.0:
             # the damping error's regressor; at rest the filtered velocity is encoder noise that
             # y carries too (it would pull the fit towards -model.b), so it counts as 0 there
-            phi_y = np.array((sth_f, S_f, D_f, one_f,
-                              thetadot_f if abs(thetadot_f) > _MOVING else 0.0, y))
+            self._phi_y[:] = (sth_f, S_f, D_f, one_f,
+                              thetadot_f if abs(thetadot_f) > _MOVING else 0.0, y)
         else:
-            phi_y = np.array((sth_f, S_f, D_f, one_f, y))
+            self._phi_y[:] = (sth_f, S_f, D_f, one_f, y)
         w = self._w
         # the forgetting sums in place: the same products as w * H + phi phi^T, w g + phi y and
         # w yy + y^2, no new arrays
         sums = self._sums
         sums *= w
-        sums += np.multiply.outer(phi_y, phi_y, out=self._outer)
+        sums += np.multiply(self._phi_column, self._phi_row, out=self._outer)
         self._n = w * self._n + 1.0
         self._solve()
         if self.excited:
