@@ -81,6 +81,8 @@ class IdentifiedEnvelope:
         self.used = np.zeros(n, dtype=bool)
         self.next = 0
         self.gain = None
+        # scratch for step (no allocation per sample)
+        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
 
     def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
@@ -101,10 +103,12 @@ class IdentifiedEnvelope:
         # geometric steps between the ends (both ends included)
         self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
         self.live = live
+        self.all_live = bool(live.all())
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
-        # the ceiling's vertices: those not ruled out
+        # the vertices not ruled out: the ceiling's (K at least 1e-9) and the identified rate's
         self.ceiling = (self.a[live], self.b[live], np.maximum(self.K_hi[live], 1e-9),
                         self.tau[live])
+        self._rate_hi_live = (self.K_hi[live], self.a[live], self.b[live], self.tau[live])
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
@@ -146,14 +150,31 @@ class IdentifiedEnvelope:
         Return the lowest and highest reading (rise) a healthy sensor can show now and the time
         of the anchor that gives the lower one, or None without anchors.
         """
-        if self.gain is None or not self.used.any():
+        u = self.used
+        if self.gain is None or not u.any():
             return None
-        self.x += self.Ts * self._rate(self.K, self.x, np.array([P_hi, P_lo, P_hi])[:, None, None])
-        self.y += self.alpha * (self.x[:2] - self.y)
-        u, v = self.used, self.live
-        low = np.minimum(self.lo, self.ylo)[:, v].min(axis=1)
-        high = np.maximum(self.hi, self.yhi)[:, v].max(axis=1)
-        low[~u], high[~u] = -math.inf, math.inf
+        # x += Ts (K P - xa (1 + b xa)) / tau, xa = x + a: the operations of _rate, in place
+        x, (xa, r, dy) = self.x, self._scratch
+        np.add(x, self.a, out=xa)
+        np.multiply(self.b, xa, out=r)
+        r += 1.0
+        r *= xa
+        np.subtract(self.K * np.array([P_hi, P_lo, P_hi])[:, None, None], r, out=r)
+        r /= self.tau
+        r *= self.Ts
+        x += r
+        np.subtract(x[:2], self.y, out=dy)
+        dy *= self.alpha
+        self.y += dy
+        low, high = np.minimum(self.lo, self.ylo, out=dy[0]), np.maximum(self.hi, self.yhi,
+                                                                          out=dy[1])
+        if self.all_live:
+            low, high = low.min(axis=1), high.max(axis=1)
+        else:
+            v = self.live
+            low, high = low[:, v].min(axis=1), high[:, v].max(axis=1)
+        if not u.all():
+            low[~u], high[~u] = -math.inf, math.inf
         j = int(np.argmax(low))
         return float(low[j]), float(high.min()), float(self.t0[j])
 
@@ -170,7 +191,9 @@ class IdentifiedEnvelope:
         young = self.used & (t - self.t0 <= window)
         if not young.any():
             return math.inf
-        x = self.top[young][:, self.live]
+        x = self.top if young.all() else self.top[young]
+        if not self.all_live:
+            x = x[:, self.live]
         a, b, K, tau = self.ceiling
         xa = x + a
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
@@ -186,4 +209,6 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or not self.live.any():
             return None
-        return float(self._rate(self.K_hi, dT, P)[self.live].max())
+        K, a, b, tau = self._rate_hi_live
+        x = dT + a
+        return float(((K * P - x * (1.0 + b * x)) / tau).max())

@@ -38,8 +38,17 @@ class ThermalBox:
         Floats or arrays that broadcast (every anchor of both bundles at once). Each term takes
         its extreme over the box's ends: the least loss (``lambda_lo`` above the room,
         ``lambda_hi`` below it), then the smallest ``C`` while heating, the largest while cooling.
+        Plain floats are worked out with Python's own operations (the same IEEE results, a
+        fraction of numpy's cost per call: the cap asks this on every output).
         """
         x = dT - self.T_amb_tolerance
+        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)):
+            num = P * self.g_hi - min(self.lam_lo * x, self.lam_hi * x)
+            rate = max(num / self.C_lo, num / self.C_hi)
+            if heat is not None:
+                loss = min(x / self.tau_hi, x / self.tau_lo)
+                rate = min(P * heat[1] - loss, rate)
+            return rate
         num = P * self.g_hi - np.minimum(self.lam_lo * x, self.lam_hi * x)
         rate = np.maximum(num / self.C_lo, num / self.C_hi)
         if heat is not None:
