@@ -79,10 +79,14 @@ class IdentifiedEnvelope:
         self.y = np.zeros((2, n, m))
         self.yhi, self.ylo = self.y
         self.used = np.zeros(n, dtype=bool)
+        self.count = 0     # slots used: they fill in turn from 0
         self.next = 0
         self.gain = None
-        # scratch for step (no allocation per sample)
-        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
+        # step's per-vertex constants as whole arrays (numpy broadcasts a short last axis
+        # slowly) and its scratch (no allocation per sample)
+        self._a3, self._b3 = (np.broadcast_to(c, (3, n, m)).copy() for c in (self.a, self.b))
+        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((3, n, m)),
+                         np.empty((2, n, m)))
 
     def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
@@ -109,6 +113,11 @@ class IdentifiedEnvelope:
         self.ceiling = (self.a[live], self.b[live], np.maximum(self.K_hi[live], 1e-9),
                         self.tau[live])
         self._rate_hi_live = (self.K_hi[live], self.a[live], self.b[live], self.tau[live])
+        n, m = self.size, len(self.tau)
+        self._K3 = np.broadcast_to(self.K, (3, n, m)).copy()
+        self._tau3 = np.broadcast_to(self.tau, (3, n, m)).copy()
+        self._ceiling_all = (tuple(np.broadcast_to(c, (n, m)).copy() for c in self.ceiling)
+                             if self.all_live else None)
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
@@ -131,6 +140,7 @@ class IdentifiedEnvelope:
             return
         k = self.next
         self.next = (k + 1) % self.size
+        self.count = min(self.count + 1, self.size)
         start = np.repeat([[dT + self.n_anchor], [dT - self.n_anchor], [dT + self.n_ceiling]],
                           len(self.tau), axis=1)
         hi, lo, top = start
@@ -150,17 +160,18 @@ class IdentifiedEnvelope:
         Return the lowest and highest reading (rise) a healthy sensor can show now and the time
         of the anchor that gives the lower one, or None without anchors.
         """
-        u = self.used
-        if self.gain is None or not u.any():
+        if self.gain is None or not self.count:
             return None
         # x += Ts (K P - xa (1 + b xa)) / tau, xa = x + a: the operations of _rate, in place
-        x, (xa, r, dy) = self.x, self._scratch
-        np.add(x, self.a, out=xa)
-        np.multiply(self.b, xa, out=r)
+        x, (xa, r, kp, dy) = self.x, self._scratch
+        np.add(x, self._a3, out=xa)
+        np.multiply(self._b3, xa, out=r)
         r += 1.0
         r *= xa
-        np.subtract(self.K * np.array([P_hi, P_lo, P_hi])[:, None, None], r, out=r)
-        r /= self.tau
+        for row, P in enumerate((P_hi, P_lo, P_hi)):
+            np.multiply(self._K3[row], P, out=kp[row])
+        np.subtract(kp, r, out=r)
+        r /= self._tau3
         r *= self.Ts
         x += r
         np.subtract(x[:2], self.y, out=dy)
@@ -173,9 +184,10 @@ class IdentifiedEnvelope:
         else:
             v = self.live
             low, high = low[:, v].min(axis=1), high[:, v].max(axis=1)
-        if not u.all():
+        if self.count < self.size:
+            u = self.used
             low[~u], high[~u] = -math.inf, math.inf
-        j = int(np.argmax(low))
+        j = int(low.argmax())
         return float(low[j]), float(high.min()), float(self.t0[j])
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
@@ -188,13 +200,13 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or window <= 0.0:
             return math.inf
-        young = self.used & (t - self.t0 <= window)
-        if not young.any():
-            return math.inf
-        x = self.top if young.all() else self.top[young]
-        if not self.all_live:
-            x = x[:, self.live]
-        a, b, K, tau = self.ceiling
+        young = t - self.t0 <= window    # an unused slot starts at -inf: never young
+        if self.all_live and young.all():
+            x, (a, b, K, tau) = self.top, self._ceiling_all
+        else:
+            if not young.any():
+                return math.inf
+            x, (a, b, K, tau) = self.top[young][:, self.live], self.ceiling
         xa = x + a
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
         room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
