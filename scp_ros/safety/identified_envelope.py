@@ -177,8 +177,8 @@ class IdentifiedEnvelope:
         np.subtract(x[:2], self.y, out=dy)
         dy *= self.alpha
         self.y += dy
-        low, high = np.minimum(self.lo, self.ylo, out=dy[0]), np.maximum(self.hi, self.yhi,
-                                                                          out=dy[1])
+        low = np.minimum(self.lo, self.ylo, out=dy[0])
+        high = np.maximum(self.hi, self.yhi, out=dy[1])
         if self.all_live:
             low, high = low.min(axis=1), high.max(axis=1)
         else:

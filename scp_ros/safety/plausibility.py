@@ -144,6 +144,7 @@ class PlausibilityMonitor:
         self.angle = AngleCheck(cfg, self.anchor_every)
         # every anchor of both bundles: (field, bundle, anchor) as in _Anchors.FIELDS
         self._anchors = np.zeros((len(_Anchors.FIELDS), 2, self.max_anchors))
+        self._heat_key: tuple | None = None    # the heating coefficients _heat holds
         self._valid = np.zeros((2, self.max_anchors), dtype=bool)
         self.reset()
 
@@ -339,15 +340,15 @@ class PlausibilityMonitor:
         and per bundle the oldest anchor its reading [degC] is outside of (-1: none). A faulted
         bundle's rows are stepped too and never read.
         """
-        box, Ts = self.box, self.cfg.Ts
+        box, Ts, data = self.box, self.cfg.Ts, self._anchors
         P = np.array(held)
         P_lo, P_hi = P[:, :1], P[:, 1:]
-        heat = np.array([b.heat.heat for b in self.bundles]).T[:, :, None]
-        _, _, lo, hi, ylo, yhi, energy = self._anchors
+        heat = self._heat_rows()
+        lo, hi, ylo, yhi, energy = data[2], data[3], data[4], data[5], data[6]
         lo += Ts * box.rate_lo(P_lo, lo, heat)
         hi += Ts * box.rate_hi(P_hi, hi, heat)
-        bounds, lagged = self._anchors[2:4], self._anchors[4:6]    # (lo, hi), (ylo, yhi)
-        lagged += self.alpha_lag * (bounds - lagged)
+        lagged = data[4:6]    # (ylo, yhi) follow (lo, hi) through the slowest lag
+        lagged += self.alpha_lag * (data[2:4] - lagged)
         energy += Ts * 0.5 * (P_lo + P_hi)
         low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
         high = np.maximum(hi, yhi) + self.n_read
@@ -356,6 +357,17 @@ class PlausibilityMonitor:
         if not out.any():     # the usual case: every reading inside every anchor's range
             return low, high, [-1, -1]
         return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
+
+    def _heat_rows(self) -> np.ndarray:
+        """
+        Return the heating coefficients of both bundles as ``(h_lo/h_hi, bundle, 1)`` [degC/J].
+
+        Rebuilt only when an identification has narrowed one (every few samples at most).
+        """
+        key = (self.bundles[0].heat.heat, self.bundles[1].heat.heat)
+        if key != self._heat_key:
+            self._heat_key, self._heat = key, np.array(key).T[:, :, None]
+        return self._heat
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
                         P_hi: float, shift: float, k: int, low: np.ndarray, high: np.ndarray,
