@@ -15,6 +15,7 @@ import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.config.schema import defaults
 from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.safety.energy_ledger import EnergyLedger, span, span_rows
 from scp_ros.safety.gain_identifier import GainIdentifier
 from scp_ros.safety.identified_envelope import IdentifiedEnvelope
 from scp_ros.safety.layer import ERROR, SafetyLayer
@@ -321,6 +322,34 @@ def test_box_rates_of_an_array_are_those_of_its_elements_and_lowest_below_highes
         assert hi.tolist() == [box.rate_hi(P, float(x), heat) for x in dT]
         if heat is None:
             assert np.all(lo <= hi)
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_energy_balance_in_plain_floats_is_that_of_the_arrays(seed):
+    """
+    The heat identifier's spans, row by row in plain floats, equal the vectorised spans exactly.
+
+    A random held history (heating, cooling, powers anywhere between off and full) through one
+    ledger; every checkpoint is compared with every older one.
+    """
+    cfg = MonitorConfig.from_values(defaults())
+    rng = np.random.default_rng(seed)
+    ledger = EnergyLedger(cfg, 5, 8, 40)
+    dT = 0.0
+    for _ in range(400):
+        P = float(rng.uniform(0.0, 75.0))
+        dT += cfg.Ts * (P / cfg.C_th - dT / 12.0) + float(rng.normal(0.0, 0.2))
+        point = ledger.add(dT, P, float(rng.uniform(0.0, P)))
+        if point is not None:
+            ledger.keep_point(point)
+    a, b = (-5.0, -5.0, 5.0, 5.0), (0.0, 0.003, 0.0, 0.003)
+    points = ledger.points
+    for n in range(1, len(points)):
+        rows = list(span_rows(cfg, ledger, a, b, points[:n].tolist(), tuple(points[n])))
+        arrays = span(cfg, ledger, np.array(a), np.array(b), points[:n], tuple(points[n]))
+        for field, values in enumerate(arrays):
+            assert [r[field] for r in rows] == [
+                tuple(v) if field == 2 else v for v in values.tolist()]
 
 
 @pytest.mark.parametrize('tau_factor, b_factor, ambient', [

@@ -106,6 +106,32 @@ def span(cfg, ledger: EnergyLedger, a: np.ndarray, b: np.ndarray, p0: np.ndarray
     return d, slack, L, L_slack, E - P, E + P, d_lag
 
 
+def span_rows(cfg, ledger: EnergyLedger, a: tuple, b: tuple, p0: list, p1: tuple):
+    """
+    Yield :func:`span` row by row in plain floats: the same operations, so the same results.
+
+    ``p0`` is a list of checkpoints (tuples), ``a``, ``b`` the vertices as tuples of floats;
+    each item is ``(d, slack, L, L_slack, E_lo, E_hi, d_lag)`` with ``L`` a tuple per vertex.
+    For a handful of rows and vertices this costs a fraction of numpy's calls.
+    """
+    Ts, lag = cfg.Ts, cfg.lag_max
+    noise = math.sqrt(2.0) * ledger.e_end
+    e_rate2 = 2.0 * ledger.e_rate
+    n_L = cfg.noise_k * cfg.noise * Ts
+    vertices = tuple(zip(a, b, [2.0 * x for x in a], [x * x for x in a]))
+    r1, P1 = p1[2], p1[3]
+    for q in p0:
+        dk, d, dr = p1[0] - q[0], p1[1] - q[1], p1[2] - q[2]
+        E, L0, L2 = p1[4] - q[4], p1[5] - q[5], p1[6] - q[6]
+        T = Ts * dk
+        slack = noise + lag * (abs(q[2]) + abs(r1) + e_rate2)
+        d_lag = noise + lag * (abs(dr) + e_rate2)
+        L_slack = lag * (abs(d) + slack) + n_L * math.sqrt(dk)
+        L = tuple(L0 + x * T + y * (L2 + x2 * L0 + xx * T) for x, y, x2, xx in vertices)
+        P = Ts * (q[3] + P1)
+        yield d, slack, L, L_slack, E - P, E + P, d_lag
+
+
 def intersect_in_turn(lo: np.ndarray, hi: np.ndarray, los: np.ndarray, his: np.ndarray,
                       allowed: np.ndarray | bool = True) -> tuple[np.ndarray, np.ndarray]:
     """

@@ -12,9 +12,7 @@ bundle heats from cold can no longer pass for a slow bundle.
 """
 from __future__ import annotations
 
-import numpy as np
-
-from .energy_ledger import EnergyLedger, intersect_in_turn, span
+from .energy_ledger import EnergyLedger, span_rows
 
 HEAT_STEP = 0.2       # s between checkpoints
 HEAT_END = 8          # readings averaged at each end
@@ -37,8 +35,8 @@ class HeatIdentifier:
         self.ledger = EnergyLedger(cfg, step, HEAT_END, int(HEAT_MAX / HEAT_STEP) + 1)
         tol = cfg.T_amb_tolerance
         # the corners of ambient error and convection: the loss integral lies between them
-        self.a = np.array([-tol, -tol, tol, tol])
-        self.b = np.array([0.0, box.beta, 0.0, box.beta])
+        self.a = (-tol, -tol, tol, tol)
+        self.b = (0.0, box.beta, 0.0, box.beta)
         self.reset()
 
     def reset(self) -> None:
@@ -51,24 +49,30 @@ class HeatIdentifier:
         point = self.ledger.take(dT, P_hi, P_mean)
         if point is None:
             return
-        old = self.ledger.points
-        age = point[0] - old[:, 0]
-        self._narrow(old[(self.ages[0] <= age) & (age <= self.ages[1])], point)
+        t_min, t_max = self.ages
+        self._narrow([q for q in self.ledger.points.tolist()
+                      if t_min <= point[0] - q[0] <= t_max], point)
         self.ledger.keep_point(point)
 
-    def _narrow(self, p0: np.ndarray, p1: tuple) -> None:
-        """Narrow ``heat`` by the spans from each checkpoint (row) of ``p0`` to ``p1``, in turn."""
-        d, _, L, L_slack, E_lo, E_hi, d_lag = span(self.cfg, self.ledger, self.a, self.b, p0, p1)
-        ok = E_lo > 0.0
-        if not ok.any():
-            return
-        d, L, L_slack, E_lo, E_hi, d_lag = (x[ok] for x in (d, L, L_slack, E_lo, E_hi, d_lag))
+    def _narrow(self, p0: list, p1: tuple) -> None:
+        """
+        Narrow ``heat`` by the spans from each checkpoint of ``p0`` to ``p1``, in turn.
+
+        As :func:`~scp_ros.safety.energy_ledger.intersect_in_turn` (a span that would leave
+        nothing is not taken), in plain floats: a handful of spans of four vertices each.
+        """
+        lo, hi = self.heat
         tl, th = self.box.tau_lo, self.box.tau_hi
-        L_lo, L_hi = L.min(axis=1) - L_slack, L.max(axis=1) + L_slack
-        N_lo = d - d_lag + np.minimum(L_lo / tl, L_lo / th)
-        N_hi = d + d_lag + np.maximum(L_hi / tl, L_hi / th)
-        h_lo = np.where(N_lo > 0.0, N_lo / E_hi, N_lo / E_lo)
-        h_hi = np.where(N_hi > 0.0, N_hi / E_lo, N_hi / E_hi)
-        lo, hi = intersect_in_turn(np.array(self.heat[:1]), np.array(self.heat[1:]),
-                                   h_lo[:, None], h_hi[:, None])
-        self.heat = (float(lo[0]), float(hi[0]))
+        for d, _, L, L_slack, E_lo, E_hi, d_lag in span_rows(self.cfg, self.ledger, self.a,
+                                                             self.b, p0, p1):
+            if not E_lo > 0.0:
+                continue
+            L_lo, L_hi = min(L) - L_slack, max(L) + L_slack
+            N_lo = d - d_lag + min(L_lo / tl, L_lo / th)
+            N_hi = d + d_lag + max(L_hi / tl, L_hi / th)
+            h_lo = N_lo / E_hi if N_lo > 0.0 else N_lo / E_lo
+            h_hi = N_hi / E_lo if N_hi > 0.0 else N_hi / E_hi
+            new_lo, new_hi = max(lo, h_lo), min(hi, h_hi)
+            if h_lo <= h_hi and new_lo <= new_hi:    # (False for a NaN, as in numpy)
+                lo, hi = new_lo, new_hi
+        self.heat = (lo, hi)
