@@ -314,22 +314,20 @@ class PlausibilityMonitor:
 
     def _new_anchors(self, due: list[int], t: float, shifts: list[float]) -> None:
         """Start an anchor at ``t`` on each bundle in ``due`` from its last readings' mean."""
-        box, bundles = self.box, [self.bundles[i] for i in due]
-        y = [sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS for b in bundles]
-        dT = np.array(y) - self.cfg.T_amb
+        box, n = self.box, self.n_anchor
         # the truth leads a reading lagging up to lag_max by the lag times the rate of the last
         # samples, which the powers held then bound (not only this sample's: the power may just
         # have changed), and the mean lags by half its length
         lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        h = np.array([b.heat.heat for b in bundles]).T
-        P_bottom, P_top = np.array([b.lead for b in bundles]).T
-        shift = np.array([shifts[i] for i in due])
-        lo = dT - self.n_anchor - lag * np.maximum(-box.rate_lo(P_bottom, dT, h), 0.0)
-        hi = dT + self.n_anchor + lag * np.maximum(box.rate_hi(P_top, dT, h), 0.0) + shift
-        for j, b in enumerate(bundles):
-            x = float(dT[j])
-            b.anchors.add(t, y[j], lo[j], hi[j], x - self.n_anchor, x + self.n_anchor)
-            b.env.anchor(t, x, float(P_top[j]), float(P_bottom[j]), float(shift[j]))
+        for i in due:
+            b, shift = self.bundles[i], shifts[i]
+            y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
+            x = y - self.cfg.T_amb
+            P_bottom, P_top = b.lead
+            lo = x - n - lag * max(-box.rate_lo(P_bottom, x, b.heat.heat), 0.0)
+            hi = x + n + lag * max(box.rate_hi(P_top, x, b.heat.heat), 0.0) + shift
+            b.anchors.add(t, y, lo, hi, x - n, x + n)
+            b.env.anchor(t, x, P_top, P_bottom, shift)
 
     def _step_anchors(self, readings: tuple[float, float], held: list[list[float]],
                       shifts: list[float]) -> tuple[np.ndarray, np.ndarray, list[int]]:

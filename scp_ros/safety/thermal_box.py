@@ -64,6 +64,14 @@ class ThermalBox:
         convection above the room, ``lambda_lo`` below it), the largest ``C`` while heating.
         """
         x = dT + self.T_amb_tolerance
+        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)):
+            convection = 1.0 + self.beta * max(x, 0.0)
+            num = P * self.g_lo - max(self.lam_hi * convection * x, self.lam_lo * x)
+            rate = min(num / self.C_hi, num / self.C_lo)
+            if heat is not None:
+                loss = max(x * convection / self.tau_lo, x / self.tau_hi)
+                rate = max(P * heat[0] - loss, rate)
+            return rate
         convection = 1.0 + self.beta * np.maximum(x, 0.0)   # only above the room
         num = P * self.g_lo - np.maximum(self.lam_hi * convection * x, self.lam_lo * x)
         rate = np.minimum(num / self.C_hi, num / self.C_lo)
