@@ -41,6 +41,9 @@ import numpy as np
 
 TAU_POINTS = 3   # time constants per model: both ends of the box and the geometric mean
 
+# the ufuncs' reductions called directly: ndarray.min and max add a wrapper of ~2 us per call
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
+
 
 class IdentifiedEnvelope:
     """
@@ -72,6 +75,7 @@ class IdentifiedEnvelope:
         """Forget every anchor and the gain."""
         n, m = self.size, len(self.tau)
         self.t0 = np.full(n, -math.inf)
+        self.t0_min = -math.inf    # the oldest anchor's time (-inf while a slot is unused)
         # the true rise's highest and lowest bound and the ceiling's highest rise, then the
         # lagged reading's highest and lowest bound
         self.x = np.zeros((3, n, m))
@@ -151,6 +155,7 @@ class IdentifiedEnvelope:
         self.yhi[k] = hi
         self.ylo[k] = lo
         self.t0[k] = t
+        self.t0_min = float(_MIN(self.t0))
         self.used[k] = True
 
     def step(self, P_lo: float, P_hi: float) -> tuple[float, float, float] | None:
@@ -179,16 +184,15 @@ class IdentifiedEnvelope:
         self.y += dy
         low = np.minimum(self.lo, self.ylo, out=dy[0])
         high = np.maximum(self.hi, self.yhi, out=dy[1])
-        if self.all_live:
-            low, high = low.min(axis=1), high.max(axis=1)
-        else:
+        if not self.all_live:
             v = self.live
-            low, high = low[:, v].min(axis=1), high[:, v].max(axis=1)
+            low, high = low[:, v], high[:, v]
+        low, high = _MIN(low, 1), _MAX(high, 1)
         if self.count < self.size:
             u = self.used
             low[~u], high[~u] = -math.inf, math.inf
         j = int(low.argmax())
-        return float(low[j]), float(high.min()), float(self.t0[j])
+        return float(low[j]), float(_MIN(high)), float(self.t0[j])
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
         """
@@ -200,17 +204,17 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or window <= 0.0:
             return math.inf
-        young = t - self.t0 <= window    # an unused slot starts at -inf: never young
-        if self.all_live and young.all():
+        if self.all_live and t - self.t0_min <= window:    # every anchor young
             x, (a, b, K, tau) = self.top, self._ceiling_all
         else:
+            young = t - self.t0 <= window    # an unused slot starts at -inf: never young
             if not young.any():
                 return math.inf
             x, (a, b, K, tau) = self.top[young][:, self.live], self.ceiling
         xa = x + a
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
         room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
-        return max(0.0, float((room / K).min()))
+        return max(0.0, float(_MIN(room / K, None)))
 
     def rate_hi(self, P: float, dT: float) -> float | None:
         """
@@ -219,8 +223,10 @@ class IdentifiedEnvelope:
         ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified or
         the identification has ruled every vertex out (then only the box holds).
         """
-        if self.gain is None or not self.live.any():
+        if self.gain is None:
             return None
         K, a, b, tau = self._rate_hi_live
+        if not len(K):
+            return None
         x = dT + a
-        return float(((K * P - x * (1.0 + b * x)) / tau).max())
+        return float(_MAX((K * P - x * (1.0 + b * x)) / tau))

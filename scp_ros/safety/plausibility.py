@@ -352,7 +352,7 @@ class PlausibilityMonitor:
         high = np.maximum(hi, yhi) + self.n_read
         dT = np.array(readings)[:, None] - self.cfg.T_amb
         out = ((dT < low) | (dT > high)) & self._valid
-        if not out.any():     # the usual case: every reading inside every anchor's range
+        if not np.logical_or.reduce(out, None):    # the usual case: inside every range
             return low, high, [-1, -1]
         return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
 
