@@ -335,9 +335,9 @@ class SafetyLayer:
         command_stale = self._stale(self._t_command, self.command_timeout, now)
         sensor_stale = self._stale(self._t_temperatures, self.sensor_timeout, now)
         self._edge('command', command_stale and self._t_command is not None, now,
-                   f'no valid pwm_cmd for more than {self.command_timeout:g} s: zero heating')
+                   'valid pwm_cmd', self.command_timeout)
         self._edge('sensor', sensor_stale and self._t_temperatures is not None, now,
-                   f'no temperatures for more than {self.sensor_timeout:g} s: zero heating')
+                   'temperatures', self.sensor_timeout)
         duty = [0.0, 0.0]
         if not self._armed:
             active.append('disarmed (~/enable): zero heating')
@@ -446,11 +446,12 @@ class SafetyLayer:
         """
         return t_last is None or abs(now - t_last) > timeout
 
-    def _edge(self, name: str, stale: bool, now: float, text: str) -> None:
-        """Count a timeout trip once, when it begins."""
+    def _edge(self, name: str, stale: bool, now: float, what: str, timeout: float) -> None:
+        """Count a timeout trip once, when it begins (no ``what`` for ``timeout`` s)."""
         if stale and not self._timed_out[name]:
             self.counters[f'trip_{name}_timeout'] += 1
-            self._warn(f'{name}_timeout', text, now)
+            self._warn(f'{name}_timeout', f'no {what} for more than {timeout:g} s: zero heating',
+                       now)
         self._timed_out[name] = stale
 
     def _warn(self, key: str, text: str, now: float) -> None:
