@@ -395,6 +395,36 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(
     assert env.top.max() <= limit + 1e-9
 
 
+def test_ceiling_takes_the_loss_at_the_bounds_of_now():
+    """
+    After a step or a new anchor, the ceiling is the one computed afresh from the bounds of now.
+
+    It shares the loss of its bounds with the step; a loss kept from before would be off.
+    """
+    cfg = MonitorConfig.from_values(defaults())
+    box = ThermalBox(cfg)
+    ident = GainIdentifier(cfg, box)
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    K_v = np.full(len(ident.a), 1.0 / cfg.lam)
+    env.set_gain(np.stack((0.95 * K_v, 1.05 * K_v), axis=1), ident.tau)
+
+    def afresh(t, limit):
+        x, a, b = env.top[t - env.t0 <= cfg.window], env.a, env.b
+        room = (limit - x) * env.tau / cfg.Ts + (x + a) * (1.0 + b * (x + a))
+        return max(0.0, float((room / np.maximum(env.K_hi, 1e-9)).min()))
+
+    rng = np.random.default_rng(1)
+    t, dT = 0.0, 20.0
+    for k in range(60):
+        if k % 5 == 0:
+            env.anchor(t, dT + float(rng.normal()), 75.0, 0.0, 0.0)
+        assert env.power_ceiling(t, cfg.window, 54.5) == afresh(t, 54.5), k
+        P = 75.0 * float(rng.random() < 0.5)
+        env.step(P, P)
+        t, dT = t + cfg.Ts, dT + 0.2
+        assert env.power_ceiling(t, cfg.window, 54.5) == afresh(t, 54.5), k
+
+
 def test_idle_rig_at_ambient_with_a_constant_reading_is_not_stuck():
     layer = SafetyLayer(defaults())
     for k in range(200):

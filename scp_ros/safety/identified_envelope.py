@@ -89,8 +89,11 @@ class IdentifiedEnvelope:
         # step's per-vertex constants as whole arrays (numpy broadcasts a short last axis
         # slowly) and its scratch (no allocation per sample)
         self._a3, self._b3 = (np.broadcast_to(c, (3, n, m)).copy() for c in (self.a, self.b))
-        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((3, n, m)),
-                         np.empty((2, n, m)))
+        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
+        # the loss xa (1 + b xa), xa = x + a, of every bound at x: the step and the ceiling
+        # both need it at the same x (None: x has changed since it was taken)
+        self._loss_x: np.ndarray | None = None
+        self._loss_buf = (np.empty((3, n, m)), np.empty((3, n, m)))
 
     def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
@@ -114,8 +117,7 @@ class IdentifiedEnvelope:
         self.all_live = bool(live.all())
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
         # the vertices not ruled out: the ceiling's (K at least 1e-9) and the identified rate's
-        self.ceiling = (self.a[live], self.b[live], np.maximum(self.K_hi[live], 1e-9),
-                        self.tau[live])
+        self.ceiling = (np.maximum(self.K_hi[live], 1e-9), self.tau[live])
         self._rate_hi_live = (self.K_hi[live], self.a[live], self.b[live], self.tau[live])
         n, m = self.size, len(self.tau)
         self._K3 = np.broadcast_to(self.K, (3, n, m)).copy()
@@ -156,6 +158,7 @@ class IdentifiedEnvelope:
         self.ylo[k] = lo
         self.t0[k] = t
         self.t0_min = float(_MIN(self.t0))
+        self._loss_x = None
         self.used[k] = True
 
     def step(self, P_lo: float, P_hi: float) -> tuple[float, float, float] | None:
@@ -168,17 +171,15 @@ class IdentifiedEnvelope:
         if self.gain is None or not self.count:
             return None
         # x += Ts (K P - xa (1 + b xa)) / tau, xa = x + a: the operations of _rate, in place
-        x, (xa, r, kp, dy) = self.x, self._scratch
-        np.add(x, self._a3, out=xa)
-        np.multiply(self._b3, xa, out=r)
-        r += 1.0
-        r *= xa
+        x, (r, kp, dy) = self.x, self._scratch
+        loss = self._loss()
         for row, P in enumerate((P_hi, P_lo, P_hi)):
             np.multiply(self._K3[row], P, out=kp[row])
-        np.subtract(kp, r, out=r)
+        np.subtract(kp, loss, out=r)
         r /= self._tau3
         r *= self.Ts
         x += r
+        self._loss_x = None
         np.subtract(x[:2], self.y, out=dy)
         dy *= self.alpha
         self.y += dy
@@ -204,17 +205,29 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or window <= 0.0:
             return math.inf
+        loss = self._loss()[2]     # of the top bound, at x
         if self.all_live and t - self.t0_min <= window:    # every anchor young
-            x, (a, b, K, tau) = self.top, self._ceiling_all
+            x, (K, tau) = self.top, self._ceiling_all
         else:
             young = t - self.t0 <= window    # an unused slot starts at -inf: never young
             if not young.any():
                 return math.inf
-            x, (a, b, K, tau) = self.top[young][:, self.live], self.ceiling
-        xa = x + a
+            x, (K, tau) = self.top[young][:, self.live], self.ceiling
+            loss = loss[young][:, self.live]
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
-        room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
+        room = (dT_limit - x) * tau / self.Ts + loss
         return max(0.0, float(_MIN(room / K, None)))
+
+    def _loss(self) -> np.ndarray:
+        """Return the loss ``xa (1 + b xa)``, ``xa = x + a``, of every bound at ``x`` now."""
+        if self._loss_x is None:
+            xa, loss = self._loss_buf
+            np.add(self.x, self._a3, out=xa)
+            np.multiply(self._b3, xa, out=loss)
+            loss += 1.0
+            loss *= xa
+            self._loss_x = loss
+        return self._loss_x
 
     def rate_hi(self, P: float, dT: float) -> float | None:
         """
