@@ -368,17 +368,19 @@ class SafetyLayer:
                 if faults[i] not in active:
                     active.append(faults[i])
                 level = ERROR
+            elif not blocked and self._command[i] == 0.0:
+                duty[i] = self._command[i]   # every limit below is at least zero: none to ask
             elif not blocked:
                 cap = self.thermal_cap(i, T[i], lead[i])
                 if self._command[i] > cap:
                     self.counters[f'thermal_cap_{i + 1}'] += 1
                 duty[i] = min(self._command[i], cap)
-                if self.plausibility and self.monitor.suspect(i):
+                if self.plausibility and duty[i] > 0.0 and self.monitor.suspect(i):
                     bound = self.bound_cap(i)
                     if duty[i] > bound:
                         self.counters[f'bound_cap_{i + 1}'] += 1
                         duty[i] = bound
-                if self.plausibility:
+                if self.plausibility and duty[i] > 0.0:
                     ceiling = self.monitor.power_ceiling(i, now, self.T_bound)
                     if duty[i] * self.power_per_duty > ceiling:
                         self.counters[f'ceiling_cap_{i + 1}'] += 1
