@@ -145,8 +145,8 @@ class SafetyLayer:
         clamped = [min(max(x, 0.0), self.duty_max) for x in values]
         if clamped != values:
             self.counters['clamped'] += 1
-            self._warn('clamped', f'pwm_cmd {values} clamped to [0, {self.duty_max:.4g}] '
-                                  f'-> {clamped}', now)
+            self._warn('clamped', 'pwm_cmd {} clamped to [0, {:.4g}] -> {}', now,
+                       values, self.duty_max, clamped)
         self._command = clamped
         self._t_command = now
         return None
@@ -456,11 +456,13 @@ class SafetyLayer:
                        now)
         self._timed_out[name] = stale
 
-    def _warn(self, key: str, text: str, now: float) -> None:
+    def _warn(self, key: str, text: str, now: float, *args) -> None:
+        """Report ``text`` (formatted with ``args``, if any, only then), throttled per ``key``."""
         last = self._last_warned.get(key)
         if last is not None and 0.0 <= now - last < self.warning_period:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return
         n = self._suppressed.pop(key, 0)
+        text = text.format(*args) if args else text
         self._warnings.append(text + (f' ({n} similar suppressed)' if n else ''))
         self._last_warned[key] = now
