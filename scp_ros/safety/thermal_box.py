@@ -42,7 +42,8 @@ class ThermalBox:
         fraction of numpy's cost per call: the cap asks this on every output).
         """
         x = dT - self.T_amb_tolerance
-        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)):
+        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)
+                or isinstance(heat, np.ndarray)):
             num = P * self.g_hi - min(self.lam_lo * x, self.lam_hi * x)
             rate = max(num / self.C_lo, num / self.C_hi)
             if heat is not None:
@@ -64,7 +65,8 @@ class ThermalBox:
         convection above the room, ``lambda_lo`` below it), the largest ``C`` while heating.
         """
         x = dT + self.T_amb_tolerance
-        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)):
+        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)
+                or isinstance(heat, np.ndarray)):
             convection = 1.0 + self.beta * max(x, 0.0)
             num = P * self.g_lo - max(self.lam_hi * convection * x, self.lam_lo * x)
             rate = min(num / self.C_hi, num / self.C_lo)
