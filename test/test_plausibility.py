@@ -15,6 +15,7 @@ import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.config.schema import defaults
 from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.safety.energy_ledger import EnergyLedger, span, span_rows
 from scp_ros.safety.gain_identifier import GainIdentifier
 from scp_ros.safety.identified_envelope import IdentifiedEnvelope
 from scp_ros.safety.layer import ERROR, SafetyLayer
@@ -323,6 +324,34 @@ def test_box_rates_of_an_array_are_those_of_its_elements_and_lowest_below_highes
             assert np.all(lo <= hi)
 
 
+@pytest.mark.parametrize('seed', range(5))
+def test_energy_balance_in_plain_floats_is_that_of_the_arrays(seed):
+    """
+    The heat identifier's spans, row by row in plain floats, equal the vectorised spans exactly.
+
+    A random held history (heating, cooling, powers anywhere between off and full) through one
+    ledger; every checkpoint is compared with every older one.
+    """
+    cfg = MonitorConfig.from_values(defaults())
+    rng = np.random.default_rng(seed)
+    ledger = EnergyLedger(cfg, 5, 8, 40)
+    dT = 0.0
+    for _ in range(400):
+        P = float(rng.uniform(0.0, 75.0))
+        dT += cfg.Ts * (P / cfg.C_th - dT / 12.0) + float(rng.normal(0.0, 0.2))
+        point = ledger.add(dT, P, float(rng.uniform(0.0, P)))
+        if point is not None:
+            ledger.keep_point(point)
+    a, b = (-5.0, -5.0, 5.0, 5.0), (0.0, 0.003, 0.0, 0.003)
+    points = ledger.points
+    for n in range(1, len(points)):
+        rows = list(span_rows(cfg, ledger, a, b, points[:n].tolist(), tuple(points[n])))
+        arrays = span(cfg, ledger, np.array(a), np.array(b), points[:n], tuple(points[n]))
+        for field, values in enumerate(arrays):
+            assert [r[field] for r in rows] == [
+                tuple(v) if field == 2 else v for v in values.tolist()]
+
+
 @pytest.mark.parametrize('tau_factor, b_factor, ambient', [
     (0.67, 0.0, -5.0), (0.67, 1.0, 5.0), (1.5, 0.0, 5.0), (1.5, 1.0, -5.0), (1.0, 0.5, 0.0)])
 def test_identified_envelope_holds_every_rig_with_the_identified_gain(
@@ -364,6 +393,36 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(
     assert 0.0 < ceiling < P_max
     env.step(ceiling, ceiling)
     assert env.top.max() <= limit + 1e-9
+
+
+def test_ceiling_takes_the_loss_at_the_bounds_of_now():
+    """
+    After a step or a new anchor, the ceiling is the one computed afresh from the bounds of now.
+
+    It shares the loss of its bounds with the step; a loss kept from before would be off.
+    """
+    cfg = MonitorConfig.from_values(defaults())
+    box = ThermalBox(cfg)
+    ident = GainIdentifier(cfg, box)
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    K_v = np.full(len(ident.a), 1.0 / cfg.lam)
+    env.set_gain(np.stack((0.95 * K_v, 1.05 * K_v), axis=1), ident.tau)
+
+    def afresh(t, limit):
+        x, a, b = env.top[t - env.t0 <= cfg.window], env.a, env.b
+        room = (limit - x) * env.tau / cfg.Ts + (x + a) * (1.0 + b * (x + a))
+        return max(0.0, float((room / np.maximum(env.K_hi, 1e-9)).min()))
+
+    rng = np.random.default_rng(1)
+    t, dT = 0.0, 20.0
+    for k in range(60):
+        if k % 5 == 0:
+            env.anchor(t, dT + float(rng.normal()), 75.0, 0.0, 0.0)
+        assert env.power_ceiling(t, cfg.window, 54.5) == afresh(t, 54.5), k
+        P = 75.0 * float(rng.random() < 0.5)
+        env.step(P, P)
+        t, dT = t + cfg.Ts, dT + 0.2
+        assert env.power_ceiling(t, cfg.window, 54.5) == afresh(t, 54.5), k
 
 
 def test_idle_rig_at_ambient_with_a_constant_reading_is_not_stuck():

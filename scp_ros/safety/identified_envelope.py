@@ -41,6 +41,9 @@ import numpy as np
 
 TAU_POINTS = 3   # time constants per model: both ends of the box and the geometric mean
 
+# the ufuncs' reductions called directly: ndarray.min and max add a wrapper of ~2 us per call
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
+
 
 class IdentifiedEnvelope:
     """
@@ -72,6 +75,7 @@ class IdentifiedEnvelope:
         """Forget every anchor and the gain."""
         n, m = self.size, len(self.tau)
         self.t0 = np.full(n, -math.inf)
+        self.t0_min = -math.inf    # the oldest anchor's time (-inf while a slot is unused)
         # the true rise's highest and lowest bound and the ceiling's highest rise, then the
         # lagged reading's highest and lowest bound
         self.x = np.zeros((3, n, m))
@@ -79,8 +83,17 @@ class IdentifiedEnvelope:
         self.y = np.zeros((2, n, m))
         self.yhi, self.ylo = self.y
         self.used = np.zeros(n, dtype=bool)
+        self.count = 0     # slots used: they fill in turn from 0
         self.next = 0
         self.gain = None
+        # step's per-vertex constants as whole arrays (numpy broadcasts a short last axis
+        # slowly) and its scratch (no allocation per sample)
+        self._a3, self._b3 = (np.broadcast_to(c, (3, n, m)).copy() for c in (self.a, self.b))
+        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
+        # the loss xa (1 + b xa), xa = x + a, of every bound at x: the step and the ceiling
+        # both need it at the same x (None: x has changed since it was taken)
+        self._loss_x: np.ndarray | None = None
+        self._loss_buf = (np.empty((3, n, m)), np.empty((3, n, m)))
 
     def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
@@ -101,10 +114,16 @@ class IdentifiedEnvelope:
         # geometric steps between the ends (both ends included)
         self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
         self.live = live
+        self.all_live = bool(live.all())
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
-        # the ceiling's vertices: those not ruled out
-        self.ceiling = (self.a[live], self.b[live], np.maximum(self.K_hi[live], 1e-9),
-                        self.tau[live])
+        # the vertices not ruled out: the ceiling's (K at least 1e-9) and the identified rate's
+        self.ceiling = (np.maximum(self.K_hi[live], 1e-9), self.tau[live])
+        self._rate_hi_live = (self.K_hi[live], self.a[live], self.b[live], self.tau[live])
+        n, m = self.size, len(self.tau)
+        self._K3 = np.broadcast_to(self.K, (3, n, m)).copy()
+        self._tau3 = np.broadcast_to(self.tau, (3, n, m)).copy()
+        self._ceiling_all = (tuple(np.broadcast_to(c, (n, m)).copy() for c in self.ceiling)
+                             if self.all_live else None)
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
@@ -127,6 +146,7 @@ class IdentifiedEnvelope:
             return
         k = self.next
         self.next = (k + 1) % self.size
+        self.count = min(self.count + 1, self.size)
         start = np.repeat([[dT + self.n_anchor], [dT - self.n_anchor], [dT + self.n_ceiling]],
                           len(self.tau), axis=1)
         hi, lo, top = start
@@ -137,6 +157,8 @@ class IdentifiedEnvelope:
         self.yhi[k] = hi
         self.ylo[k] = lo
         self.t0[k] = t
+        self.t0_min = float(_MIN(self.t0))
+        self._loss_x = None
         self.used[k] = True
 
     def step(self, P_lo: float, P_hi: float) -> tuple[float, float, float] | None:
@@ -146,16 +168,32 @@ class IdentifiedEnvelope:
         Return the lowest and highest reading (rise) a healthy sensor can show now and the time
         of the anchor that gives the lower one, or None without anchors.
         """
-        if self.gain is None or not self.used.any():
+        if self.gain is None or not self.count:
             return None
-        self.x += self.Ts * self._rate(self.K, self.x, np.array([P_hi, P_lo, P_hi])[:, None, None])
-        self.y += self.alpha * (self.x[:2] - self.y)
-        u, v = self.used, self.live
-        low = np.minimum(self.lo, self.ylo)[:, v].min(axis=1)
-        high = np.maximum(self.hi, self.yhi)[:, v].max(axis=1)
-        low[~u], high[~u] = -math.inf, math.inf
-        j = int(np.argmax(low))
-        return float(low[j]), float(high.min()), float(self.t0[j])
+        # x += Ts (K P - xa (1 + b xa)) / tau, xa = x + a: the operations of _rate, in place
+        x, (r, kp, dy) = self.x, self._scratch
+        loss = self._loss()
+        for row, P in enumerate((P_hi, P_lo, P_hi)):
+            np.multiply(self._K3[row], P, out=kp[row])
+        np.subtract(kp, loss, out=r)
+        r /= self._tau3
+        r *= self.Ts
+        x += r
+        self._loss_x = None
+        np.subtract(x[:2], self.y, out=dy)
+        dy *= self.alpha
+        self.y += dy
+        low = np.minimum(self.lo, self.ylo, out=dy[0])
+        high = np.maximum(self.hi, self.yhi, out=dy[1])
+        if not self.all_live:
+            v = self.live
+            low, high = low[:, v], high[:, v]
+        low, high = _MIN(low, 1), _MAX(high, 1)
+        if self.count < self.size:
+            u = self.used
+            low[~u], high[~u] = -math.inf, math.inf
+        j = int(low.argmax())
+        return float(low[j]), float(_MIN(high)), float(self.t0[j])
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
         """
@@ -167,15 +205,29 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or window <= 0.0:
             return math.inf
-        young = self.used & (t - self.t0 <= window)
-        if not young.any():
-            return math.inf
-        x = self.top[young][:, self.live]
-        a, b, K, tau = self.ceiling
-        xa = x + a
+        loss = self._loss()[2]     # of the top bound, at x
+        if self.all_live and t - self.t0_min <= window:    # every anchor young
+            x, (K, tau) = self.top, self._ceiling_all
+        else:
+            young = t - self.t0 <= window    # an unused slot starts at -inf: never young
+            if not young.any():
+                return math.inf
+            x, (K, tau) = self.top[young][:, self.live], self.ceiling
+            loss = loss[young][:, self.live]
         # x + Ts (K P - xa (1 + b xa)) / tau <= limit
-        room = (dT_limit - x) * tau / self.Ts + xa * (1.0 + b * xa)
-        return max(0.0, float((room / K).min()))
+        room = (dT_limit - x) * tau / self.Ts + loss
+        return max(0.0, float(_MIN(room / K, None)))
+
+    def _loss(self) -> np.ndarray:
+        """Return the loss ``xa (1 + b xa)``, ``xa = x + a``, of every bound at ``x`` now."""
+        if self._loss_x is None:
+            xa, loss = self._loss_buf
+            np.add(self.x, self._a3, out=xa)
+            np.multiply(self._b3, xa, out=loss)
+            loss += 1.0
+            loss *= xa
+            self._loss_x = loss
+        return self._loss_x
 
     def rate_hi(self, P: float, dT: float) -> float | None:
         """
@@ -184,6 +236,10 @@ class IdentifiedEnvelope:
         ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified or
         the identification has ruled every vertex out (then only the box holds).
         """
-        if self.gain is None or not self.live.any():
+        if self.gain is None:
             return None
-        return float(self._rate(self.K_hi, dT, P)[self.live].max())
+        K, a, b, tau = self._rate_hi_live
+        if not len(K):
+            return None
+        x = dT + a
+        return float(_MAX((K * P - x * (1.0 + b * x)) / tau))

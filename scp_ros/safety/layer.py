@@ -145,8 +145,8 @@ class SafetyLayer:
         clamped = [min(max(x, 0.0), self.duty_max) for x in values]
         if clamped != values:
             self.counters['clamped'] += 1
-            self._warn('clamped', f'pwm_cmd {values} clamped to [0, {self.duty_max:.4g}] '
-                                  f'-> {clamped}', now)
+            self._warn('clamped', 'pwm_cmd {} clamped to [0, {:.4g}] -> {}', now,
+                       values, self.duty_max, clamped)
         self._command = clamped
         self._t_command = now
         return None
@@ -335,9 +335,9 @@ class SafetyLayer:
         command_stale = self._stale(self._t_command, self.command_timeout, now)
         sensor_stale = self._stale(self._t_temperatures, self.sensor_timeout, now)
         self._edge('command', command_stale and self._t_command is not None, now,
-                   f'no valid pwm_cmd for more than {self.command_timeout:g} s: zero heating')
+                   'valid pwm_cmd', self.command_timeout)
         self._edge('sensor', sensor_stale and self._t_temperatures is not None, now,
-                   f'no temperatures for more than {self.sensor_timeout:g} s: zero heating')
+                   'temperatures', self.sensor_timeout)
         duty = [0.0, 0.0]
         if not self._armed:
             active.append('disarmed (~/enable): zero heating')
@@ -368,17 +368,19 @@ class SafetyLayer:
                 if faults[i] not in active:
                     active.append(faults[i])
                 level = ERROR
+            elif not blocked and self._command[i] == 0.0:
+                duty[i] = self._command[i]   # every limit below is at least zero: none to ask
             elif not blocked:
                 cap = self.thermal_cap(i, T[i], lead[i])
                 if self._command[i] > cap:
                     self.counters[f'thermal_cap_{i + 1}'] += 1
                 duty[i] = min(self._command[i], cap)
-                if self.plausibility and self.monitor.suspect(i):
+                if self.plausibility and duty[i] > 0.0 and self.monitor.suspect(i):
                     bound = self.bound_cap(i)
                     if duty[i] > bound:
                         self.counters[f'bound_cap_{i + 1}'] += 1
                         duty[i] = bound
-                if self.plausibility:
+                if self.plausibility and duty[i] > 0.0:
                     ceiling = self.monitor.power_ceiling(i, now, self.T_bound)
                     if duty[i] * self.power_per_duty > ceiling:
                         self.counters[f'ceiling_cap_{i + 1}'] += 1
@@ -446,18 +448,21 @@ class SafetyLayer:
         """
         return t_last is None or abs(now - t_last) > timeout
 
-    def _edge(self, name: str, stale: bool, now: float, text: str) -> None:
-        """Count a timeout trip once, when it begins."""
+    def _edge(self, name: str, stale: bool, now: float, what: str, timeout: float) -> None:
+        """Count a timeout trip once, when it begins (no ``what`` for ``timeout`` s)."""
         if stale and not self._timed_out[name]:
             self.counters[f'trip_{name}_timeout'] += 1
-            self._warn(f'{name}_timeout', text, now)
+            self._warn(f'{name}_timeout', f'no {what} for more than {timeout:g} s: zero heating',
+                       now)
         self._timed_out[name] = stale
 
-    def _warn(self, key: str, text: str, now: float) -> None:
+    def _warn(self, key: str, text: str, now: float, *args) -> None:
+        """Report ``text`` (formatted with ``args``, if any, only then), throttled per ``key``."""
         last = self._last_warned.get(key)
         if last is not None and 0.0 <= now - last < self.warning_period:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return
         n = self._suppressed.pop(key, 0)
+        text = text.format(*args) if args else text
         self._warnings.append(text + (f' ({n} similar suppressed)' if n else ''))
         self._last_warned[key] = now

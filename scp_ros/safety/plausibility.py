@@ -144,6 +144,7 @@ class PlausibilityMonitor:
         self.angle = AngleCheck(cfg, self.anchor_every)
         # every anchor of both bundles: (field, bundle, anchor) as in _Anchors.FIELDS
         self._anchors = np.zeros((len(_Anchors.FIELDS), 2, self.max_anchors))
+        self._heat_key: tuple | None = None    # the heating coefficients _heat holds
         self._valid = np.zeros((2, self.max_anchors), dtype=bool)
         self.reset()
 
@@ -313,22 +314,20 @@ class PlausibilityMonitor:
 
     def _new_anchors(self, due: list[int], t: float, shifts: list[float]) -> None:
         """Start an anchor at ``t`` on each bundle in ``due`` from its last readings' mean."""
-        box, bundles = self.box, [self.bundles[i] for i in due]
-        y = [sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS for b in bundles]
-        dT = np.array(y) - self.cfg.T_amb
+        box, n = self.box, self.n_anchor
         # the truth leads a reading lagging up to lag_max by the lag times the rate of the last
         # samples, which the powers held then bound (not only this sample's: the power may just
         # have changed), and the mean lags by half its length
         lag = self.cfg.lag_max + 0.5 * (ANCHOR_READINGS - 1) * self.cfg.Ts
-        h = np.array([b.heat.heat for b in bundles]).T
-        P_bottom, P_top = np.array([b.lead for b in bundles]).T
-        shift = np.array([shifts[i] for i in due])
-        lo = dT - self.n_anchor - lag * np.maximum(-box.rate_lo(P_bottom, dT, h), 0.0)
-        hi = dT + self.n_anchor + lag * np.maximum(box.rate_hi(P_top, dT, h), 0.0) + shift
-        for j, b in enumerate(bundles):
-            x = float(dT[j])
-            b.anchors.add(t, y[j], lo[j], hi[j], x - self.n_anchor, x + self.n_anchor)
-            b.env.anchor(t, x, float(P_top[j]), float(P_bottom[j]), float(shift[j]))
+        for i in due:
+            b, shift = self.bundles[i], shifts[i]
+            y = sum(b.readings[-ANCHOR_READINGS:]) / ANCHOR_READINGS
+            x = y - self.cfg.T_amb
+            P_bottom, P_top = b.lead
+            lo = x - n - lag * max(-box.rate_lo(P_bottom, x, b.heat.heat), 0.0)
+            hi = x + n + lag * max(box.rate_hi(P_top, x, b.heat.heat), 0.0) + shift
+            b.anchors.add(t, y, lo, hi, x - n, x + n)
+            b.env.anchor(t, x, P_top, P_bottom, shift)
 
     def _step_anchors(self, readings: tuple[float, float], held: list[list[float]],
                       shifts: list[float]) -> tuple[np.ndarray, np.ndarray, list[int]]:
@@ -339,23 +338,34 @@ class PlausibilityMonitor:
         and per bundle the oldest anchor its reading [degC] is outside of (-1: none). A faulted
         bundle's rows are stepped too and never read.
         """
-        box, Ts = self.box, self.cfg.Ts
+        box, Ts, data = self.box, self.cfg.Ts, self._anchors
         P = np.array(held)
         P_lo, P_hi = P[:, :1], P[:, 1:]
-        heat = np.array([b.heat.heat for b in self.bundles]).T[:, :, None]
-        _, _, lo, hi, ylo, yhi, energy = self._anchors
+        heat = self._heat_rows()
+        lo, hi, ylo, yhi, energy = data[2], data[3], data[4], data[5], data[6]
         lo += Ts * box.rate_lo(P_lo, lo, heat)
         hi += Ts * box.rate_hi(P_hi, hi, heat)
-        bounds, lagged = self._anchors[2:4], self._anchors[4:6]    # (lo, hi), (ylo, yhi)
-        lagged += self.alpha_lag * (bounds - lagged)
+        lagged = data[4:6]    # (ylo, yhi) follow (lo, hi) through the slowest lag
+        lagged += self.alpha_lag * (data[2:4] - lagged)
         energy += Ts * 0.5 * (P_lo + P_hi)
         low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
         high = np.maximum(hi, yhi) + self.n_read
         dT = np.array(readings)[:, None] - self.cfg.T_amb
         out = ((dT < low) | (dT > high)) & self._valid
-        if not out.any():     # the usual case: every reading inside every anchor's range
+        if not np.logical_or.reduce(out, None):    # the usual case: inside every range
             return low, high, [-1, -1]
         return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
+
+    def _heat_rows(self) -> np.ndarray:
+        """
+        Return the heating coefficients of both bundles as ``(h_lo/h_hi, bundle, 1)`` [degC/J].
+
+        Rebuilt only when an identification has narrowed one (every few samples at most).
+        """
+        key = (self.bundles[0].heat.heat, self.bundles[1].heat.heat)
+        if key != self._heat_key:
+            self._heat_key, self._heat = key, np.array(key).T[:, :, None]
+        return self._heat
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
                         P_hi: float, shift: float, k: int, low: np.ndarray, high: np.ndarray,

@@ -38,8 +38,18 @@ class ThermalBox:
         Floats or arrays that broadcast (every anchor of both bundles at once). Each term takes
         its extreme over the box's ends: the least loss (``lambda_lo`` above the room,
         ``lambda_hi`` below it), then the smallest ``C`` while heating, the largest while cooling.
+        Plain floats are worked out with Python's own operations (the same IEEE results, a
+        fraction of numpy's cost per call: the cap asks this on every output).
         """
         x = dT - self.T_amb_tolerance
+        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)
+                or isinstance(heat, np.ndarray)):
+            num = P * self.g_hi - min(self.lam_lo * x, self.lam_hi * x)
+            rate = max(num / self.C_lo, num / self.C_hi)
+            if heat is not None:
+                loss = min(x / self.tau_hi, x / self.tau_lo)
+                rate = min(P * heat[1] - loss, rate)
+            return rate
         num = P * self.g_hi - np.minimum(self.lam_lo * x, self.lam_hi * x)
         rate = np.maximum(num / self.C_lo, num / self.C_hi)
         if heat is not None:
@@ -55,6 +65,15 @@ class ThermalBox:
         convection above the room, ``lambda_lo`` below it), the largest ``C`` while heating.
         """
         x = dT + self.T_amb_tolerance
+        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)
+                or isinstance(heat, np.ndarray)):
+            convection = 1.0 + self.beta * max(x, 0.0)
+            num = P * self.g_lo - max(self.lam_hi * convection * x, self.lam_lo * x)
+            rate = min(num / self.C_hi, num / self.C_lo)
+            if heat is not None:
+                loss = max(x * convection / self.tau_lo, x / self.tau_hi)
+                rate = max(P * heat[0] - loss, rate)
+            return rate
         convection = 1.0 + self.beta * np.maximum(x, 0.0)   # only above the room
         num = P * self.g_lo - np.maximum(self.lam_hi * convection * x, self.lam_lo * x)
         rate = np.minimum(num / self.C_hi, num / self.C_lo)
