@@ -65,7 +65,7 @@ def test_frozen_reading_while_heating_is_caught_and_that_bundle_stops():
     assert rig.true_max <= T_MAX + 0.5
     assert np.all(after[1:, 1] == 0.0) and np.any(after[:, 0] > 0.0)   # the other one works on
     level, message, counters = layer.status()
-    assert level == ERROR and 'sensor 2' in message and 'stuck' in message
+    assert level == ERROR and 'sensor 2' in message and ('stuck' in message or 'froze' in message)
     assert counters['trip_sensor_2'] == 1 and counters['trip_sensor_1'] == 0
 
 
@@ -539,10 +539,10 @@ def sensor_faults(draw):
     """
     Draw a start (cold, or hot: after HOLD s of [1, 1]) and a sensor fault with its onset.
 
-    From a hot state: lag 3-10 s and downward drift 1-20 degC/s (the identified gain's
-    ceiling and envelope); from cold lag 2-30 s and drift from 10 degC/s on: a slower drift
-    before the gain is identified looks like a cooler rig of the box (docs/hardware.md, blind
-    spots).
+    From a hot state: lag 0.5-10 s and downward drift 1-20 degC/s (the identified gain's
+    ceiling and envelope, the lag check); from cold lag 0.5-30 s and drift from 10 degC/s on:
+    a slower drift before the gain is identified looks like a cooler rig of the box
+    (docs/hardware.md, blind spots).
     """
     start = draw(st.sampled_from(['cold', 'hot']))
     kind = draw(st.sampled_from(['none', 'stuck', 'frozen', 'scaled', 'lagged', 'falling']))
@@ -556,7 +556,7 @@ def sensor_faults(draw):
     elif kind == 'scaled':
         value = draw(st.one_of(st.floats(0.0, 0.5), st.floats(2.0, 3.0)))
     elif kind == 'lagged':
-        value = draw(st.floats(3.0, 10.0))
+        value = draw(st.one_of(st.floats(0.5, 3.0), st.floats(3.0, 10.0)))
         if start == 'cold':
             value = draw(st.one_of(st.just(value), st.floats(2.0, 30.0)))
             onset = draw(st.floats(0.0, 3.0))

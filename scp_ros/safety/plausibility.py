@@ -57,6 +57,7 @@ from .angle_check import AngleCheck
 from .gain_identifier import GainIdentifier
 from .heat_identifier import HeatIdentifier
 from .identified_envelope import IdentifiedEnvelope
+from .lag_check import LagCheck
 from .monitor_config import MonitorConfig
 from .thermal_box import ThermalBox
 
@@ -115,6 +116,7 @@ class _Bundle:
         self.heat: HeatIdentifier | None = None
         self.env: IdentifiedEnvelope | None = None
         self.env_version = -1     # the identification the envelope has taken
+        self.lag: LagCheck | None = None
         self.outside = 0
         self.fault: str | None = None
 
@@ -156,6 +158,7 @@ class PlausibilityMonitor:
             b.heat = HeatIdentifier(self.cfg, self.box)
             b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
                                        b.ident.b)
+            b.lag = LagCheck(self.cfg, self.box)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
         self.restart()
@@ -171,6 +174,7 @@ class PlausibilityMonitor:
             b.heat.reset()
             b.env.reset()
             b.env_version = -1
+            b.lag.reset()
             b.outside = 0
         self.samples = 0
         self.angle.restart()
@@ -242,7 +246,9 @@ class PlausibilityMonitor:
                 continue
             y, (P_lo, P_hi), shift = readings[i], held[i], shifts[i]
             text = (self._check_envelope(i, b, t, y, P_lo, P_hi, shift, first[i], low[i], high[i])
-                    or self._check_stuck(i, b))
+                    or self._check_stuck(i, b)
+                    or self._check_lag(i, b, t, y, powers[i],
+                                       None if mean_powers is None else mean_powers[i]))
             if text is not None:
                 b.fault = text
                 new.append(((i,), text))
@@ -398,6 +404,11 @@ class PlausibilityMonitor:
                 f'{bound + self.cfg.T_amb:.2f} degC the thermal model allows from '
                 f"{b.anchors.field('y0', an):.2f} degC {age:.2f} s ago with "
                 f'{energy / max(age, self.cfg.Ts):.1f} W let through on average')
+
+    @staticmethod
+    def _check_lag(i: int, b: _Bundle, t: float, y: float, power, mean) -> str | None:
+        text = b.lag.add(t, y, power[0], power[1], mean)
+        return None if text is None else f'sensor {i + 1}: {text}'
 
     def _check_stuck(self, i: int, b: _Bundle) -> str | None:
         n = self.cfg.stuck_samples
