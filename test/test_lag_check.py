@@ -126,3 +126,17 @@ def test_one_bundle_heated_alone_from_cold_with_a_lagging_reading_stays_below_th
     assert detected is not None and detected <= 2.1
     assert rig.true_max <= T_MAX + 0.5
     assert 'sensor 2' in layer.status()[1] and np.all(after[1:, 1] == 0.0)
+
+
+@pytest.mark.parametrize('rate', [3.0, 5.0])
+def test_a_slow_downward_drift_under_full_power_from_cold_is_caught_by_the_slope(rate):
+    """
+    Catch a 3-5 degC/s drift down from 1 s into full duty, one bundle of a hot-corner rig.
+
+    Before the slope check such a reading looked like a slower rig of the box until the bundle
+    settled: 106.9 and 115.1 degC true, caught after 10-11 s.
+    """
+    fault = SensorFault('falling', 2, 1.0, rate)
+    rig, layer, detected, _ = closed_loop(corner(0.8), fault, lambda t: (0.0, 1.0), 15.0)
+    assert detected is not None and detected <= 1.0 + 0.6
+    assert rig.true_max <= T_MAX + 0.5 and 'slowed' in layer.status()[1]
