@@ -17,7 +17,9 @@ Per output, in this order, each bundle's duty is
    ``duty_max = min(safety.duty_max, safety.P_max safety.R / safety.V_supply^2)``;
 3. zero while that bundle's cut-off (the mean of its last 3 readings above ``safety.T_cutoff``)
    or a sensor fault of the plausibility monitor (:mod:`scp_ros.safety.plausibility`) is latched,
-   until :meth:`SafetyLayer.reset` (refused while the cause persists);
+   until :meth:`SafetyLayer.reset` (refused while the cause persists, and for a sensor fault
+   while the bundle could still be at ``safety.T_reset`` by the power let through alone:
+   :mod:`scp_ros.safety.power_bound`);
 4. at most the thermal cap: the largest duty that keeps the bundle, started from the newest
    measured temperature corrected for the sensor lag, at or below
    ``safety.T_max - safety.thermal_margin`` after one sample;
@@ -27,7 +29,11 @@ Per output, in this order, each bundle's duty is
    duty after which every rig with that gain, from each reading up to
    ``safety.ceiling_window`` old, stays at or below ``safety.T_max + safety.bound_overshoot``
    (:mod:`scp_ros.safety.identified_envelope`). A reading that starts to lag or drift cannot
-   open more power than the evidence from before its onset allows.
+   open more power than the evidence from before its onset allows;
+7. on probation after a reset of a sensor fault (until ``safety.probation`` s of heating without
+   a new one), at most the duty that keeps the power-only bound at or below
+   ``safety.T_max - safety.thermal_margin``: a fault that persists is found again under power
+   that cannot overheat the bundle.
 
 The thermal cap uses the layer's own copy of the bundle model ``C_th dT' = P - lambda dT`` with
 the power held over the sample, stepped *exactly*:
@@ -56,6 +62,7 @@ import numpy as np
 from .monitor_config import MonitorConfig
 from .parameters import check_values, SAFETY
 from .plausibility import PlausibilityMonitor
+from .power_bound import PowerBound
 from ..config.spec import COMMON, defaults_of
 
 OK, WARN, ERROR = 0, 1, 2
@@ -66,6 +73,7 @@ COUNTER_NAMES = (
     'ceiling_cap_2',
     'trip_command_timeout', 'trip_sensor_timeout', 'trip_cutoff_1', 'trip_cutoff_2',
     'trip_sensor_1', 'trip_sensor_2', 'trip_commanders', 'resets', 'resets_refused',
+    'probation_cap_1', 'probation_cap_2',
 )
 
 
@@ -100,6 +108,9 @@ class SafetyLayer:
         self.use_angle = v['safety.angle_check']
         self.monitor = PlausibilityMonitor(MonitorConfig.from_values(v))
         self.plausibility = v['safety.plausibility_check']
+        self.power_bound = PowerBound(self.monitor.box)
+        self.probation_time = v['safety.probation']
+        self.probation = [0.0, 0.0]    # s of heating left on probation, per bundle
         self._last_output = [0.0, 0.0]
         self.a = math.exp(-lam * self.Ts / C)  # one-sample decay of dT
         self.counters = dict.fromkeys(COUNTER_NAMES, 0)
@@ -175,6 +186,7 @@ class SafetyLayer:
             self._unsure_samples = int(dt / self.Ts) + 1
         ranges = self._duty_range
         mean = self._mean_powers(now, dt)
+        self._step_power_bound(T, trusted, ranges, dt)
         if trusted[0] and trusted[1] and self.plausibility:
             if dt > self.sensor_timeout and dt < math.inf:
                 self.monitor.restart()   # the history no longer describes the bundles
@@ -207,6 +219,23 @@ class SafetyLayer:
                                               f'last {len(recent)} readings) is above the '
                                               f'cut-off {self.T_cutoff:g} degC: off until ~/reset',
                            now)
+
+    def _step_power_bound(self, T: list[float], trusted: list[bool], ranges, dt: float) -> None:
+        """
+        Advance the power-only bound over the ``dt`` s before this reading.
+
+        The most the device can have held is the largest duty output meanwhile; a bundle's
+        bound starts at its first trusted reading (plus the noise allowance). Heating counts
+        down a bundle's probation.
+        """
+        for i in range(2):
+            P_hi = ranges[i][1] * self.power_per_duty
+            if dt < math.inf:
+                self.power_bound.step(i, dt, P_hi)
+                if self.probation[i] > 0.0 and P_hi > 0.0:
+                    self.probation[i] = max(0.0, self.probation[i] - dt)
+            if trusted[i]:
+                self.power_bound.start(i, T[i] - self.T_amb + self.monitor.n_read)
 
     def _mean_powers(self, now: float, dt: float) -> tuple[float, float] | None:
         """Time average of the output [model W] since the previous reading (None: not known)."""
@@ -264,8 +293,12 @@ class SafetyLayer:
         Clear the latched trips (cut-off, sensor faults), unless a cause persists.
 
         Refused, with the reason, while a cause persists on a tripped bundle: its reading not
-        trusted, at or above ``safety.T_reset``, or not changing at all. The monitor then starts
-        anew.
+        trusted, at or above ``safety.T_reset``, or not changing at all; after a sensor fault,
+        also while the power let through alone allows the bundle to be at or above
+        ``safety.T_reset``, and after a twin fault until both read within ``safety.idle_band`` of
+        the room (from there the twin check holds them against each other again). The monitor
+        then starts anew, and a bundle whose sensor tripped is on probation (see the module doc,
+        7.).
         """
         latched = self.latched()
         if not latched:
@@ -281,9 +314,23 @@ class SafetyLayer:
                                f'{self.T_reset:g} degC')
             if self.monitor.still_stuck(i):
                 reasons.append(f'sensor {i + 1} still reads {T[i]:.2f} degC unchanged')
+            rise = self.power_bound.rise[i]
+            if faults[i] and rise is not None and rise >= self.T_reset - self.T_amb:
+                wait = self.power_bound.cooling_time(i, self.T_reset - self.T_amb)
+                reasons.append(f'bundle {i + 1} could still be at {rise + self.T_amb:.1f} degC by '
+                               'the power let through (after a sensor fault its reading is no '
+                               f'evidence): off for another {wait:.0f} s at most')
+        idle = self.monitor.cfg.idle_band
+        if self.monitor.twin_fault and not all(abs(x - self.T_amb) <= idle for x in T):
+            reasons.append(f'sensors 1 and 2 disagreed and read {T[0]:.2f} and {T[1]:.2f} degC: '
+                           f'not before both are within {idle:g} degC of the room, where the twin '
+                           'check holds them against each other from the start again')
         if reasons:
             self.counters['resets_refused'] += 1
             return False, 'reset refused: ' + '; '.join(reasons)
+        for i in range(2):
+            if faults[i]:
+                self.probation[i] = self.probation_time
         self._cut = [False, False]
         self.monitor.reset()
         self.counters['resets'] += 1
@@ -309,6 +356,18 @@ class SafetyLayer:
             dT += self.lag_max * max(rate, 0.0)
         p_cap = self.lam * ((self.T_limit - self.T_amb) - self.a * dT) / (1.0 - self.a)
         return min(max(p_cap / self.power_per_duty, 0.0), self.duty_max)
+
+    def probation_cap(self, i: int) -> float:
+        """
+        Return the largest duty after which bundle ``i``'s power-only bound stays at the limit.
+
+        The limit is ``safety.T_max - safety.thermal_margin``; without a bound yet, zero.
+        """
+        rise = self.power_bound.rise[i]
+        if rise is None:
+            return 0.0
+        p = self.monitor.box.cap_power(rise, self.T_limit - self.T_amb)
+        return min(max(p / self.power_per_duty, 0.0), self.duty_max)
 
     def bound_cap(self, i: int) -> float:
         """
@@ -385,6 +444,19 @@ class SafetyLayer:
                     if duty[i] * self.power_per_duty > ceiling:
                         self.counters[f'ceiling_cap_{i + 1}'] += 1
                         duty[i] = ceiling / self.power_per_duty
+                if self.probation[i] > 0.0:
+                    active.append(f'bundle {i + 1} on probation after a sensor fault: heated only '
+                                  'as far as the power let through proves safe (another '
+                                  f'{self.probation[i]:.1f} s of heating)')
+                    level = max(level, WARN)
+                    cap = self.probation_cap(i)
+                    if self.probation[1 - i] > 0.0:
+                        # both on probation (after a twin or angle fault, or both sensors): one
+                        # cap for both, so that equal commands stay equal for the twin check
+                        cap = min(cap, self.probation_cap(1 - i))
+                    if duty[i] > cap:
+                        self.counters[f'probation_cap_{i + 1}'] += 1
+                        duty[i] = cap
         if not self.plausibility:
             active.append('plausibility monitor off (safety.plausibility_check): readings trusted '
                           'as they are')

@@ -42,6 +42,10 @@ SAFETY = [
          'latched until ~/reset (at most safety.T_max)', 'degC', -50.0, 400.0),
     Spec('safety.T_reset', float, 70.0,
          'a reset is refused while a bundle reads at or above this', 'degC', -50.0, 400.0),
+    Spec('safety.probation', float, 30.0,
+         'after a reset of a sensor fault, the bundle is heated only as far as the power let '
+         'through alone proves safe (the tolerance box from the first trusted reading on) until '
+         'it has been heated this long without a new fault', 's', 0.0, 3600.0),
     Spec('safety.T_min_plausible', float, 5.0,
          'a reading below this is a sensor fault (zero heating), not a cold bundle', 'degC',
          -50.0, 100.0),
