@@ -83,6 +83,7 @@
       duty_max: 1.0              # effective bound: min(this, P_max R / V_supply^2) = 0.283
       T_cutoff: 80.0             # degC, mean of the last 3 readings: that bundle off, latched
       T_reset: 70.0              # degC, ~/reset refused while a bundle reads at or above this
+      probation: 30.0            # s of heating after a sensor fault's reset, held by the power alone
       T_min_plausible: 5.0       # degC, a reading below is a sensor fault: zero heating
       command_timeout: 0.25      # s without pwm_cmd -> zero heating
       sensor_timeout: 0.25       # s without temperatures -> zero heating

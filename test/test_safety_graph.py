@@ -171,8 +171,14 @@ def test_half_gain_reading_trips_and_reset_rearms_the_check(graph, tester, tmp_p
     if 'disagree' in message:
         assert np.all(data[-25:, 4] == 0.0)
     from std_srvs.srv import Trigger
-    t.run(4.0)   # cool below safety.T_reset
-    answer = t.call('reset', Trigger, Trigger.Request())
+    # refused, with the reason, until the power alone allows the bundles below safety.T_reset
+    # and (a twin fault) both read the room again: then the check sees them from the start
+    for _ in range(40):
+        answer = t.call('reset', Trigger, Trigger.Request())
+        if answer.success:
+            break
+        assert 'room' in answer.message or 'could still be at' in answer.message, answer.message
+        t.run(1.0)
     assert answer.success and 'cleared' in answer.message, answer.message
     t.history.clear()
     t.run(10.0, until=lambda: any(h['level'] == 2 for h in t.history))
