@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .diagnostics import ERROR, PacedDiagnostics, WARN
+from .shared_clock import share_clocks
 from ..config.spec import ParamError
 
 _stop_requested = threading.Event()
@@ -312,9 +313,11 @@ def run(node_factory: Callable[[], Node] | Sequence[Callable[[], Node]], args=No
     equal ``stop_rank(node)``, lowest first (default: the build order), each node's
     ``safe_stop()`` (e.g. zero heating); the nodes still running then spin 0.1 s, so they take
     those last messages (the bridge the controller's zero command, the recorder everything)
-    before their own stop. Returns an exit code: 2 for a configuration error (message printed,
-    no traceback), 1 for a crash or a guarded callback's exception in a node that exits on one
-    (:class:`GuardedNode`), else what ``request_stop`` asked for (0).
+    before their own stop. Several nodes share one ``/clock`` subscription per clock topic
+    (:func:`scp_ros.nodes.shared_clock.share_clocks`). Returns an exit code: 2 for a
+    configuration error (message printed, no traceback), 1 for a crash or a guarded callback's
+    exception in a node that exits on one (:class:`GuardedNode`), else what ``request_stop``
+    asked for (0).
     """
     factories = [node_factory] if callable(node_factory) else list(node_factory)
     # rclpy's own handlers would shut the context down on SIGINT before the node could send its
@@ -329,6 +332,7 @@ def run(node_factory: Callable[[], Node] | Sequence[Callable[[], Node]], args=No
     # lockstep graph 4.6x -> 11.2x real time; compare with SCP_ROS_EXECUTOR=single).
     executor = EventsExecutor() if os.environ.get('SCP_ROS_EXECUTOR', 'events') == 'events' \
         else SingleThreadedExecutor()
+    rank = stop_rank or nodes.index
     try:
         for factory in factories:
             node = factory()
@@ -336,6 +340,8 @@ def run(node_factory: Callable[[], Node] | Sequence[Callable[[], Node]], args=No
             executor.add_node(node)
             if isinstance(node, ManagedNode):
                 node.autostart()
+        if len(nodes) > 1:
+            share_clocks(nodes, rank)
         # Start-up objects (rclpy, numpy, the schema) never die: keep them out of the collector's
         # full passes, which otherwise stall a callback for milliseconds now and then.
         gc.collect()
@@ -356,7 +362,6 @@ def run(node_factory: Callable[[], Node] | Sequence[Callable[[], Node]], args=No
         traceback.print_exc()
         code = 1
     finally:
-        rank = stop_rank or nodes.index
         stages: dict[int, list[Node]] = {}
         for node in nodes:
             stages.setdefault(rank(node), []).append(node)
