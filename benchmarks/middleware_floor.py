@@ -117,7 +117,9 @@ def _role(args) -> None:
                         'max': float(a.max()), 'n': int(a.size)}
             print(json.dumps({'back_to_back_cycle_ms': stats(back_to_back),
                               'back_to_back_cycles_per_s': len(back_to_back) / wall,
-                              f'paced_{args.rate:g}Hz_latency_ms': stats(paced)}), flush=True)
+                              f'paced_{args.rate:g}Hz_latency_ms': stats(paced),
+                              'paced_latencies_ms': [round(x, 4) for x in paced.tolist()]}),
+                  flush=True)
     finally:
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
@@ -125,7 +127,12 @@ def _role(args) -> None:
 
 
 def measure(domain: int, cycles: int = 3000, rate: float = 25.0) -> dict:
-    """Run the three roles in ROS domain ``domain``; every process is stopped on return."""
+    """
+    Run the three roles in ROS domain ``domain``; every process is stopped on return.
+
+    ``paced_latencies_ms`` holds every paced cycle's latency, so that several floors' can be
+    pooled into one percentile (:mod:`benchmarks.run`).
+    """
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
     base = [sys.executable, '-m', 'benchmarks.middleware_floor']

@@ -8,8 +8,9 @@ The same figures go to ``results/bench/bench.json``. Figures only: nothing here 
 
 ``scale``: joints composed into one process (``compose``, one namespace per joint): 1, 4, 8 and
 16 joints on the wall clock at 25 Hz for 60 s (missed deadlines per joint), 1 and 8 in lockstep
-(real-time factor), each against the middleware floor of the same run, the resident memory
-per joint, and one joint in lockstep as separate processes (what composing saves).
+(real-time factor), the resident memory per joint, and one joint in lockstep as separate
+processes (what composing saves). The single joint is measured against middleware floors of its
+own (:func:`scale_section`): the floor moves by up to 2x between runs minutes apart.
 """
 from __future__ import annotations
 
@@ -142,12 +143,8 @@ def main(argv=None) -> int:
                 entry['wallclock_latency_p99_ms'] = [j['latency_ms']['p99'] for j in joints]
             report['multi'][str(n)] = entry
     if 'scale' in only:
-        if 'floor' not in report:
-            log("middleware floor (the scale section's baseline)")
-            report['floor'] = floor.measure(domain, cycles=1000 if q else 3000)
-            domain += 1
         domains = itertools.count(domain)
-        report['scale'] = scale_section(gb, q, domains, logs)
+        report['scale'] = scale_section(gb, floor, q, domains, logs)
         domain = next(domains)
     if 'soak' in only:
         seconds = 120.0 if q else args.soak_seconds
@@ -172,16 +169,25 @@ def main(argv=None) -> int:
     return 0
 
 
-def scale_section(gb, quick: bool, domains: Iterator[int], logs: Path) -> dict:
+def scale_section(gb, floor, quick: bool, domains: Iterator[int], logs: Path) -> dict:
     """
     Joints composed into one process: wall clock 25 Hz and lockstep, per joint.
 
     Each run takes the next ROS domain of ``domains`` (a composed run needs one), so no run
-    meets what the one before left in the middleware's discovery.
+    meets what the one before left in the middleware's discovery. The single joint comes
+    first, between middleware floors: floor, wall clock, floor, then ``SINGLE_LOCKSTEP_RUNS``
+    (1 with ``quick``) lockstep runs each followed by a floor; :func:`single_joint_vs_floor`
+    gives the ratios.
     """
     out: dict = {}
     wall_s, lock_s = (10.0, 10.0) if quick else (60.0, 60.0)
-    for n in ((1, 2) if quick else (1, 4, 8, 16)):
+    floors: list[dict] = []
+
+    def measure_floor() -> None:
+        log(f"middleware floor {len(floors) + 1} (next to the single joint's runs)")
+        floors.append(floor.measure(next(domains), cycles=1000 if quick else 3000))
+
+    def wallclock(n: int) -> None:
         log(f'{n} joint(s) composed, wall clock 25 Hz, {wall_s:.0f} s')
         r = gb.run_graphs(n, False, wall_s, next(domains), logs / f'scale_wall_{n}',
                           composed=True)
@@ -195,14 +201,29 @@ def scale_section(gb, quick: bool, domains: Iterator[int], logs: Path) -> dict:
             'device_period_max_ms': [j['period_ms']['max'] for j in joints],
             'deadline_misses_counted': deadline_misses_per_joint(r['counters']),
             'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
-    for n in ((1, 2) if quick else (1, 8)):
+
+    def lockstep(n: int, tag: str = '') -> dict:
         log(f'{n} joint(s) composed, lockstep, {lock_s:.0f} s')
-        r = gb.run_graphs(n, True, lock_s, next(domains), logs / f'scale_lock_{n}',
+        r = gb.run_graphs(n, True, lock_s, next(domains), logs / f'scale_lock_{n}{tag}',
                           composed=True)
-        out[f'lockstep_{n}'] = {
-            'seconds': lock_s, 'finished': r['finished'],
-            'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
-            'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
+        return {'seconds': lock_s, 'finished': r['finished'],
+                'realtime_factor': [j['realtime_factor'] for j in r['joints'].values()],
+                'rss_mb_per_joint': rss_per_joint(r['rss_mb'], n)}
+
+    measure_floor()
+    wallclock(1)
+    measure_floor()
+    runs = []
+    for k in range(1 if quick else SINGLE_LOCKSTEP_RUNS):
+        runs.append(lockstep(1, f'_run{k + 1}'))
+        measure_floor()
+    out['floors'] = floors
+    out['lockstep_1_runs'] = runs
+    out['single_joint_vs_floor'] = single_joint_vs_floor(out)
+    for n in ((2,) if quick else (4, 8, 16)):
+        wallclock(n)
+    for n in ((2,) if quick else (8,)):
+        out[f'lockstep_{n}'] = lockstep(n)
     # the same robots as multi-joint nodes: one process per role composed into one, a robot-wide
     # message per topic and sample instead of one graph per joint
     for n in ((2,) if quick else (8,)):
@@ -230,6 +251,42 @@ def scale_section(gb, quick: bool, domains: Iterator[int], logs: Path) -> dict:
         'rss_mb_per_joint': rss_per_joint(r['rss_mb'], 1)}
     out['load_average_at_end'] = os.getloadavg()
     return out
+
+
+# lockstep runs of the single composed joint, each between two middleware floors
+SINGLE_LOCKSTEP_RUNS = 3
+
+
+def single_joint_vs_floor(sc: dict) -> dict:
+    """
+    Compare the single composed joint with the middleware floors measured next to its runs.
+
+    The statistic (docs/bench/README.md): lockstep, each run's real-time factor over the mean of
+    the floors measured just before and just after it (the one that worked if the other
+    failed), then the median over the runs; latency, the wall-clock run's p99
+    over the p99 of every floor's paced latencies pooled (about as many samples as the
+    joint's 60 s).
+    """
+    floors = [f for f in sc['floors'] if 'back_to_back_cycle_ms' in f]
+    floor_rtf = [f.get('lockstep_realtime_factor_at_25Hz', float('nan')) for f in sc['floors']]
+    # the first floor is before the wall clock run, so lockstep run k sits between k+1 and k+2
+    # (a floor that failed leaves the other one; none: no ratio)
+    ratios = []
+    for k, run in enumerate(sc['lockstep_1_runs']):
+        around = [x for x in floor_rtf[k + 1:k + 3] if np.isfinite(x)]
+        ratios.append(run['realtime_factor'][0] / np.mean(around) if around else float('nan'))
+    pooled = [x for f in floors for x in f['paced_latencies_ms']]
+    pooled_p99 = float(np.percentile(pooled, 99)) if pooled else float('nan')
+    one = sc.get('wallclock_1')
+    p99 = one['latency_ms'][0]['p99'] if one else float('nan')
+    return {'floor_lockstep_realtime_factor': floor_rtf,
+            'floor_paced_p99_ms': [f['paced_25Hz_latency_ms']['p99'] for f in floors],
+            'floor_paced_pooled_p99_ms': pooled_p99, 'floor_paced_pooled_n': len(pooled),
+            'lockstep_realtime_factor': [run['realtime_factor'][0]
+                                         for run in sc['lockstep_1_runs']],
+            'lockstep_ratio_per_run': [float(r) for r in ratios],
+            'lockstep_ratio_median': float(np.median(ratios)) if ratios else float('nan'),
+            'wallclock_p99_ms': p99, 'wallclock_p99_ratio': p99 / pooled_p99}
 
 
 def rss_per_joint(rss_log: list[dict[str, float]], n: int) -> float:
@@ -341,7 +398,7 @@ def table(r: dict) -> str:
                              f"{v['wallclock_missed_deadlines']} ({at_stall})",
                              '0 (4 joints, 60 s)' if n == '4' else ''))
     if 'scale' in r:
-        rows += scale_rows(r['scale'], fl)
+        rows += scale_rows(r['scale'])
     if 'soak' in r:
         s = r['soak']
         growth = max(s['rss_growth_mb'].values()) if s['rss_growth_mb'] else float('nan')
@@ -366,11 +423,13 @@ def table(r: dict) -> str:
     return '\n'.join(f'{a:<{w[0]}}  {b:<{w[1]}}  {c}' for a, b, c in rows)
 
 
-def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
-    """Rows of the scale section: per joint, and against the middleware floor."""
+def scale_rows(sc: dict) -> list[tuple[str, str, str]]:
+    """Rows of the scale section: per joint, and the single joint against its floors."""
     rows = []
-    walls = sorted((int(k.split('_')[1]), v) for k, v in sc.items() if k.startswith('wallclock_'))
-    locks = sorted((int(k.split('_')[1]), v) for k, v in sc.items() if k.startswith('lockstep_'))
+    walls = sorted((int(k.split('_')[1]), v) for k, v in sc.items()
+                   if k.startswith('wallclock_'))
+    locks = sorted((int(k.split('_')[1]), v) for k, v in sc.items()
+                   if k.startswith('lockstep_') and k != 'lockstep_1_runs')
     for n, v in walls:
         rows.append((f'composed {n} joint(s), wall clock 25 Hz {v["seconds"]:.0f} s: missed '
                      'deadlines per joint (at a device stall)',
@@ -380,13 +439,27 @@ def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
         p99 = [lat['p99'] for lat in v['latency_ms']]
         rows.append(('  latency p99 worst joint [ms]; RSS per joint [MB]',
                      f'{_f(max(p99))}; {_f(v["rss_mb_per_joint"], 1)}', ''))
-    floor_rtf = fl.get('lockstep_realtime_factor_at_25Hz', float('nan'))
-    floor_p99 = fl.get('paced_25Hz_latency_ms', {}).get('p99', float('nan'))
-    one = dict(walls).get(1)
-    if one:
-        p99 = one['latency_ms'][0]['p99']
-        rows.append(('composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]',
-                     f'{_f(p99)} / {_f(floor_p99)} = {_f(p99 / floor_p99, 2)}x', '<= 1.5x'))
+    vs = sc.get('single_joint_vs_floor')
+    if vs:
+        rtf = vs['floor_lockstep_realtime_factor']
+        rows.append((f'middleware floors next to the single joint ({len(rtf)}): lockstep '
+                     'real-time factor each',
+                     ' '.join(_f(x, 1) + 'x' for x in rtf), 'baseline'))
+        rows.append((f'  paced 25 Hz latency p99 each; of all {vs["floor_paced_pooled_n"]} '
+                     'pooled [ms]',
+                     ' '.join(_f(x) for x in vs['floor_paced_p99_ms'])
+                     + f'; {_f(vs["floor_paced_pooled_p99_ms"])}', 'baseline'))
+        rows.append(("composed 1 joint 25 Hz latency p99 / the floors' pooled p99 [ms]",
+                     f'{_f(vs["wallclock_p99_ms"])} / {_f(vs["floor_paced_pooled_p99_ms"])} = '
+                     f'{_f(vs["wallclock_p99_ratio"], 2)}x', '<= 1.5x'))
+        rss = max(run['rss_mb_per_joint'] for run in sc['lockstep_1_runs'])
+        rows.append(('composed 1 joint lockstep real-time factor each run; RSS [MB]',
+                     ' '.join(_f(x, 1) + 'x' for x in vs['lockstep_realtime_factor'])
+                     + f'; {_f(rss, 1)}', ''))
+        rows.append(('  / mean of the floors before and after it: median (each run)',
+                     f'{_f(vs["lockstep_ratio_median"], 2)} ('
+                     + ' '.join(_f(x, 2) for x in vs['lockstep_ratio_per_run']) + ')',
+                     '>= 0.6'))
     for n, v in locks:
         # a joint that never started (no figure) is named, not left out of the minimum
         rates = np.asarray(v['realtime_factor'], dtype=float)
@@ -396,9 +469,6 @@ def scale_rows(sc: dict, fl: dict) -> list[tuple[str, str, str]]:
                      f'{_f(rtf, 1)}x; {_f(v["rss_mb_per_joint"], 1)}'
                      + ('' if ran == rates.size else f' (only {ran} of {rates.size} joints ran)'),
                      '>= 10x; <= 60 MB' if n == 8 else ''))
-        if n == 1:
-            rows.append(('  composed 1 joint lockstep / middleware floor',
-                         _f(rtf / floor_rtf, 2), '>= 0.6'))
     for key, v in sorted(sc.items()):
         if not key.startswith('robot_'):
             continue

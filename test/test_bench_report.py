@@ -3,7 +3,7 @@ import math
 import os
 import re
 
-from benchmarks.run import table
+from benchmarks.run import single_joint_vs_floor, table
 import pytest
 
 
@@ -107,25 +107,39 @@ def test_scale_section_rows_per_joint_and_against_the_floor():
             'deadline_misses_counted': [0.0] * 4, 'rss_mb_per_joint': 60.0}
     one = {**wall, 'samples': [1500], 'missed_deadlines': [0],
            'missed_next_to_a_device_stall': [0], 'latency_ms': [lat], 'rss_mb_per_joint': 105.0}
-    report = {
-        'floor': {'lockstep_realtime_factor_at_25Hz': 40.0, 'back_to_back_cycle_ms': lat,
-                  'paced_25Hz_latency_ms': {'median': 1.5, 'p99': 2.0, 'max': 4.0}},
-        'scale': {'wallclock_1': one, 'wallclock_4': wall,
-                  'lockstep_1': {'seconds': 60.0, 'finished': True, 'realtime_factor': [30.0],
-                                 'rss_mb_per_joint': 105.0},
-                  'lockstep_8': {'seconds': 60.0, 'finished': True,
-                                 'realtime_factor': [9.0, 8.0] + [10.0] * 6,
-                                 'rss_mb_per_joint': 40.0}}}
+
+    def floor(rtf, latencies):
+        return {'lockstep_realtime_factor_at_25Hz': rtf, 'back_to_back_cycle_ms': lat,
+                'paced_25Hz_latency_ms': {'median': 1.5, 'p99': max(latencies), 'max': 4.0},
+                'paced_latencies_ms': latencies}
+    sc = {'wallclock_1': one, 'wallclock_4': wall,
+          # floors around the runs: 30x between 20 and 40, 45x between 40 and 50 (the middle
+          # run's floors), 20x between 50 and a floor that failed
+          'floors': [floor(60.0, [1.0] * 99), floor(20.0, [1.0] * 99), floor(40.0, [1.0] * 99),
+                     floor(50.0, [1.0] * 99 + [2.0] * 5), {'error': 'no result'}],
+          'lockstep_1_runs': [{'seconds': 60.0, 'finished': True, 'realtime_factor': [r],
+                               'rss_mb_per_joint': 105.0} for r in (30.0, 45.0, 20.0)],
+          'lockstep_8': {'seconds': 60.0, 'finished': True,
+                         'realtime_factor': [9.0, 8.0] + [10.0] * 6, 'rss_mb_per_joint': 40.0}}
+    sc['single_joint_vs_floor'] = single_joint_vs_floor(sc)
+    report = {'scale': sc}
     rows = {re.split(r'\s{2,}', line.strip())[0]: re.split(r'\s{2,}', line.strip())[1:]
             for line in table(report).splitlines()}
     four = ('composed 4 joint(s), wall clock 25 Hz 60 s: missed deadlines per joint '
             '(at a device stall)')
     assert rows[four] == ['0(0) 1(1) 0(0) 2(0)', '0 each']
-    assert rows['composed 1 joint 25 Hz latency p99 / middleware floor p99 [ms]'] == [
+    # 401 pooled latencies, the top 5 at 2 ms: the 99th percentile is 2 ms (the top 4: 1 ms)
+    assert rows["composed 1 joint 25 Hz latency p99 / the floors' pooled p99 [ms]"] == [
         '4.000 / 2.000 = 2.00x', '<= 1.5x']
     assert rows['composed 8 joint(s) lockstep real-time factor (min); RSS per joint [MB]'] == [
         '8.0x; 40.0', '>= 10x; <= 60 MB']
-    assert rows['composed 1 joint lockstep / middleware floor'] == ['0.75', '>= 0.6']  # 30 of 40
+    # each run over the mean of its floors: 30/30, 45/45, 20/50 (the floor after it failed)
+    assert rows['/ mean of the floors before and after it: median (each run)'] == [
+        '1.00 (1.00 1.00 0.40)', '>= 0.6']
+    sc['floors'][-1] = floor(10.0, [1.0])
+    sc['single_joint_vs_floor'] = single_joint_vs_floor(sc)
+    assert sc['single_joint_vs_floor']['lockstep_ratio_per_run'] == [1.0, 1.0, 20.0 / 30.0]
+    assert sc['single_joint_vs_floor']['lockstep_ratio_median'] == 1.0
     report['scale']['separate_lockstep_1'] = {'seconds': 60.0, 'finished': True,
                                               'realtime_factor': [20.0], 'rss_mb_per_joint': 370.0}
     sep = [line for line in table(report).splitlines() if line.startswith('separate processes')]
