@@ -3,9 +3,10 @@
 
 A sample is a ``joint_states`` message plus both temperatures of every joint with the same header
 stamp (any arrival order); if they do not come within ``mpc_controller.pairing_wait`` the newest
-ones are used. Each sample publishes exactly one ``pwm_cmd`` and one ``controller/state`` with a
-row per joint (:func:`scp_ros.layouts.pack_rows`; a single joint: today's arrays). Setpoints per
-joint (``<joint>/`` before each name with ``joints``, none for a single joint):
+ones are used. Each sample publishes exactly one ``pwm_cmd`` and one ``controller/state`` (while
+something subscribes to it) with a row per joint (:func:`scp_ros.layouts.pack_rows`; a single
+joint: today's arrays). Setpoints per joint (``<joint>/`` before each name with ``joints``, none
+for a single joint):
 ``setpoint/angle``, ``setpoint/stiffness``, ``setpoint/temperature_offset`` (std_msgs/Float64)
 and ``setpoint/schedule`` (a time-tagged stiffness or T_s schedule,
 :class:`scp_ros.layouts.Schedule`, so lockstep runs repeat); ``setpoint/trajectory`` (the angles'
@@ -299,9 +300,11 @@ class MpcController(ManagedNode):
 
     def _publish(self, duties: list[Duties], states: list[ControllerState]) -> None:
         """Publish ``pwm_cmd`` and then ``controller/state`` of one sample, a row per joint."""
-        # the command first: it is what the loop waits for
+        # the command first: it is what the loop waits for; the state is for recorders and
+        # plots only: not built and sent without a subscriber
         self.pub_cmd.publish(fill_rows(self.msg_cmd, duties, self.joints))
-        self.pub_state.publish(fill_rows(self.msg_state, states, self.joints))
+        if self.pub_state.get_subscription_count():
+            self.pub_state.publish(fill_rows(self.msg_state, states, self.joints))
 
     def _publish_zero(self, t: float) -> None:
         """Publish zero heating of every joint for time ``t`` [s]."""

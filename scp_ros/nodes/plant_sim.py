@@ -2,8 +2,9 @@
 ``plant_sim``: the simulated rig (truth plant + emulated DAQ) as a device on ``device/*``.
 
 Publishes one ``device/sample`` frame and one ``sim/ground_truth`` per sample (layouts
-:class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`) and holds the
-duties last received on ``device/pwm`` for one sample. With ``joints`` it integrates every joint's
+:class:`~scp_ros.layouts.DeviceSample`, :class:`~scp_ros.layouts.GroundTruth`; the simulated
+truth only while something subscribes to it) and holds the duties last received on
+``device/pwm`` for one sample. With ``joints`` it integrates every joint's
 rig (:class:`scp_ros.sim.robot.SimulatedRobot`, each from that joint's own values) and each of
 these messages carries a row per joint (:func:`scp_ros.layouts.pack_rows`); a ``device/pwm`` row
 that is refused zeroes only its joint, a message that cannot be read zeroes every joint.
@@ -328,8 +329,10 @@ class PlantSim(GuardedNode):
         joints = self.robot.joints
         self.pub_sample.publish(fill_values(self.msg_sample, self.robot.frames(self.origin),
                                             joints))
-        self.pub_truth.publish(fill_values(self.msg_truth, self.robot.ground_truth(self.origin),
-                                           joints))
+        # the truth is for recorders and plots only: not built and sent without a subscriber
+        if self.pub_truth.get_subscription_count():
+            self.pub_truth.publish(fill_values(self.msg_truth,
+                                               self.robot.ground_truth(self.origin), joints))
         self._count_sample()
         if self.lockstep:
             self.waiting = True
