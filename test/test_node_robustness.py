@@ -32,15 +32,19 @@ JOINT = 'scp_joint'
 
 class Recorded:
     """
-    Stands in for a publisher's ``publish``.
+    Stands in for a publisher's ``publish`` and, unless ``subscribed`` is false, a subscriber.
 
-    Keeps copies of the messages (the nodes fill one message in place per sample).
+    Keeps copies of the messages (the nodes fill one message in place per sample). The nodes
+    send what only a subscriber needs (truth, controller/state) only while there is one.
     """
 
-    def __init__(self, publisher):
+    def __init__(self, publisher, subscribed: bool = True):
         self.messages = []
         self.publisher = publisher
         publisher.publish = lambda msg: self.messages.append(copy.deepcopy(msg))
+        if subscribed:
+            matched = publisher.get_subscription_count
+            publisher.get_subscription_count = lambda: max(1, matched())
 
     @property
     def data(self):
@@ -119,6 +123,29 @@ def controller(ros):
         s for s in node.subscriptions if s.topic_name.endswith('setpoint/schedule')
     )
     return node
+
+
+def test_controller_state_goes_out_only_with_a_subscriber(ros):
+    from scp_ros.nodes.mpc_controller import MpcController
+    node = ros(MpcController, {'mpc_controller.pairing_wait': 5.0})
+    cmd, state = Recorded(node.pub_cmd), Recorded(node.pub_state, subscribed=False)
+    feed(node, 100.0)
+    assert len(cmd.messages) == 1 and not state.messages     # nobody subscribes to the state
+    Recorded.__init__(state, node.pub_state)                  # now one does
+    feed(node, 100.04)
+    assert len(cmd.messages) == 2 and len(state.messages) == 1
+    assert state.last_state().t == pytest.approx(100.04)
+
+
+def test_plant_truth_goes_out_only_with_a_subscriber(ros):
+    from scp_ros.nodes.plant_sim import PlantSim
+    plant = ros(PlantSim)
+    frames, truth = Recorded(plant.pub_sample), Recorded(plant.pub_truth, subscribed=False)
+    plant._advance()
+    assert len(frames.messages) == 1 and not truth.messages
+    Recorded.__init__(truth, plant.pub_truth)
+    plant._advance()
+    assert len(frames.messages) == 2 and len(truth.messages) == 1
 
 
 def trajectory(t0, angles, column=None):
