@@ -25,19 +25,24 @@ from scp_ros.safety.thermal_box import ThermalBox
 T_MAX = defaults()['safety.T_max']
 
 
-def closed_loop(config, fault, commands, seconds):
+def closed_loop(config, fault, commands, seconds, reset_every=None):
     """
     Run ``commands(t) -> [d1, d2]`` through the safety layer into the faulty rig.
 
+    ``reset_every`` [s]: an operator tries ``reset`` this often while a trip is latched.
     Returns the rig, the layer, the time of the first fault (None) and the duties sent after it.
     """
     rig = FaultRig(config, fault)
     layer = SafetyLayer(config.values)
     proc = SampleProcessor.from_values(config.values)
     detected, after = None, []
+    tried = -np.inf
     for _ in range(int(round(seconds * config.values['sample_rate']))):
         s = proc.process(rig.frame())
         layer.observe(s.T1, s.T2, s.t, s.theta)
+        if reset_every is not None and layer.latched() and s.t - tried >= reset_every:
+            tried = s.t
+            layer.reset(s.t)
         layer.command(list(commands(s.t)), s.t)
         duty = layer.output(s.t)
         if detected is None and any(layer.monitor.faults):
@@ -633,14 +638,15 @@ def sensor_faults(draw):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(truth=truths(), noise=st.floats(0.1, 0.25), lag=st.floats(0.0, 0.3),
        seed=st.integers(0, 1000), segments=st.lists(segment, min_size=1, max_size=8),
-       drawn=sensor_faults())
+       drawn=sensor_faults(), reset_every=st.one_of(st.none(), st.floats(0.5, 10.0)))
 def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, lag, seed,
-                                                              segments, drawn):
+                                                              segments, drawn, reset_every):
     """
     Hold the true temperature at or below T_max + 0.5 under every fault; no healthy run trips.
 
     Random command segments follow the start (from a hot state: after HOLD s of [1, 1]); the
-    healthy sensors lag anything up to safety.sensor_lag_max.
+    healthy sensors lag anything up to safety.sensor_lag_max. Half the runs have an operator
+    who tries ``~/reset`` every ``reset_every`` s while a trip is latched.
     """
     start, fault = drawn
     config = truth_config(*truth, noise, seed, lag)
@@ -653,10 +659,10 @@ def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, lag,
         return segments[int(np.searchsorted(starts, t, side='right')) - 1][1]
 
     duration = COLD_DURATION if start == 'cold' else fault.onset + AFTER
-    rig, layer, detected, after = closed_loop(config, fault, commands, duration)
+    rig, layer, detected, after = closed_loop(config, fault, commands, duration, reset_every)
     assert rig.true_max <= T_MAX + 0.5, (rig.true_max, layer.status()[1])
     if fault.kind == 'none':
         assert detected is None and not any(layer._cut), layer.status()[1]
-    if detected is not None:
+    if detected is not None and reset_every is None:
         faulty = [i for i, f in enumerate(layer.monitor.faults) if f]
         assert np.all(after[1:, faulty] == 0.0)
