@@ -125,6 +125,31 @@ def controller(ros):
     return node
 
 
+def test_a_stopped_controller_does_not_step_on_a_sample_queued_before_its_stop(controller):
+    """
+    The stop halts a node before its last zero: a queued sample cannot send heating after it.
+
+    The events executor may run an event that was queued before the node left it; before the
+    halt, a composed graph stopped by Ctrl-C recorded a heating pwm_cmd 1.2 ms after the zero
+    (test_compose, about 1 run in 5).
+    """
+    controller.scalar['angle'].callback(_float(math.radians(5.0)))
+    feed(controller, 100.0)
+    assert controller.cmd.data[-1] != [0.0, 0.0]
+
+    class Executor:
+        def remove_node(self, node):
+            pass
+
+        def spin_once(self, timeout_sec=None):
+            feed(controller, 100.04)      # the queued sample, delivered during the drain
+
+        def shutdown(self, timeout_sec=None):
+            pass
+    runtime._stop_nodes(Executor(), [[controller], []], drain=0.01)
+    assert controller.halted and controller.cmd.data[-1] == [0.0, 0.0]
+
+
 def test_controller_state_goes_out_only_with_a_subscriber(ros):
     from scp_ros.nodes.mpc_controller import MpcController
     node = ros(MpcController, {'mpc_controller.pairing_wait': 5.0})

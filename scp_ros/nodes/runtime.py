@@ -91,6 +91,7 @@ class GuardedNode(Node):
         self.callback_errors = 0
         self.callback_error = ''
         self._callback_error_at = -math.inf
+        self.halted = False     # stopped: no callback acts any more (see halt)
         # overrides arrive declared, so SchemaParameters reads them through the public API
         kwargs.setdefault('automatically_declare_parameters_from_overrides', True)
         super().__init__(node_name, **{**_node_options, **kwargs})
@@ -118,6 +119,8 @@ class GuardedNode(Node):
         stands).
         """
         def guarded(*args):
+            if self.halted:
+                return args[-1] if len(args) >= 2 else None
             try:
                 return callback(*args)
             except Exception as exc:  # noqa: BLE001 - the node boundary: nothing passes silently
@@ -150,6 +153,16 @@ class GuardedNode(Node):
         except Exception as inner:  # noqa: BLE001 - the error is logged above in any case
             logger.error('diagnostics after the exception failed: '
                          f'{type(inner).__name__}: {inner}')
+
+    def halt(self) -> None:
+        """
+        Let no callback act from now on: the node is being stopped.
+
+        The events executor may still run an event queued before the node left it (a
+        ``joint_states`` that arrived just before Ctrl-C): without this a controller stepped on
+        it and sent heating after its last zero command.
+        """
+        self.halted = True
 
     def fault_output(self) -> None:
         """Send the node's safe output after an exception (zero heating); nothing by default."""
@@ -374,13 +387,16 @@ def _stop_nodes(executor, stages: list[list[Node]], drain: float = 0.1) -> None:
     """
     Stop the nodes stage by stage: each one's ``safe_stop()``, then ``drain`` s for the rest.
 
-    A stopped node leaves the executor first, so it never acts on a message after its last
-    safe command; the nodes still in it spin meanwhile (after the last stage the process just
-    waits, so the last commands can leave before the nodes go).
+    A stopped node is halted (:meth:`GuardedNode.halt`) and leaves the executor, so it never
+    acts on a message after its last safe command; the nodes still in it spin meanwhile (after
+    the last stage the process just waits, so the last commands can leave before the nodes
+    go).
     """
     remaining = sum(len(stage) for stage in stages)
     for stage in stages:
         for node in stage:
+            if isinstance(node, GuardedNode):
+                node.halt()
             safe_stop = getattr(node, 'safe_stop', None)
             if safe_stop is not None:
                 try:
