@@ -108,6 +108,11 @@ def test_a_sensor_fault_is_reset_only_once_the_power_alone_allows_the_bundle_bel
     # bundle 2 is off meanwhile; the slowest rig of the box needs this long from ~80 degC
     assert 3.0 < waited < 30.0 and layer.power_bound.rise[1] < layer.T_reset - T_AMB
     assert layer.probation[1] == layer.probation_time and layer.probation[0] == 0.0
+    # reported whatever is commanded, not only while it heats
+    layer.command([0.0, 0.0], t + waited)
+    layer.output(t + waited)
+    level, message, _ = layer.status()
+    assert level == 1 and 'bundle 2 on probation' in message and 'bundle 1 on' not in message
 
 
 def test_on_probation_a_bundle_is_heated_only_as_far_as_the_power_proves_safe():

@@ -445,10 +445,6 @@ class SafetyLayer:
                         self.counters[f'ceiling_cap_{i + 1}'] += 1
                         duty[i] = ceiling / self.power_per_duty
                 if self.probation[i] > 0.0:
-                    active.append(f'bundle {i + 1} on probation after a sensor fault: heated only '
-                                  'as far as the power let through proves safe (another '
-                                  f'{self.probation[i]:.1f} s of heating)')
-                    level = max(level, WARN)
                     cap = self.probation_cap(i)
                     if self.probation[1 - i] > 0.0:
                         # both on probation (after a twin or angle fault, or both sensors): one
@@ -457,6 +453,12 @@ class SafetyLayer:
                     if duty[i] > cap:
                         self.counters[f'probation_cap_{i + 1}'] += 1
                         duty[i] = cap
+        for i in range(2):
+            if self.probation[i] > 0.0 and not (self._cut[i] or faults[i]):
+                active.append(f'bundle {i + 1} on probation after a sensor fault: heated only as '
+                              'far as the power let through proves safe (another '
+                              f'{self.probation[i]:.1f} s of heating)')
+                level = max(level, WARN)
         if not self.plausibility:
             active.append('plausibility monitor off (safety.plausibility_check): readings trusted '
                           'as they are')
