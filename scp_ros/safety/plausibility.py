@@ -38,6 +38,10 @@ sample:
   consistent parameters from the same anchors, so a reading that does not move as the
   identified bundle must (a lag, a slow drift down at high power) leaves it within seconds, and
   its :meth:`power_ceiling` holds the power meanwhile.
+* **lag** (:class:`~scp_ros.safety.lag_check.LagCheck`, per bundle): the reading's response to a
+  step of power fitted with a lag, and its slope under a held power, against what a sensor
+  lagging at most ``lag_max`` shows; no gain needed, so a 0.5-3 s lag on a fast rig of the box
+  (which looks like a slower one to the envelope) is caught too.
 * the **bound** used by the safety layer's cap while a reading is :meth:`suspect` (it repeats
   the one before, or drops by more than two sigmas): the highest temperature the bundle can
   reach after the next sample, propagated from a reading ``bound_samples`` samples old (older
