@@ -400,6 +400,37 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(
     assert env.top.max() <= limit + 1e-9
 
 
+def test_a_gain_is_taken_only_where_a_vertex_keeps_a_time_constant():
+    """
+    A checkpoint that would leave only vertices without a time constant keeps the old gain.
+
+    A result leaving the window can bring back a vertex whose ``tau`` a transient emptied
+    meanwhile; taken, that gain would leave the envelope no rig at all.
+    """
+    cfg = MonitorConfig.from_values(defaults())
+    box = ThermalBox(cfg)
+    ident = GainIdentifier(cfg, box)
+    n, K = len(ident.a), 1.0 / cfg.lam
+    ident._take(np.tile([0.9 * K, 1.1 * K], (n, 1)))
+    first = ident.gain.copy()
+    ident.tau[1:] = (box.tau_hi, box.tau_lo)      # ruled out by a transient: empty
+    only_dead = np.tile([0.9 * K, 1.1 * K], (n, 1))
+    only_dead[0] = (2.0 * K, 3.0 * K)              # vertex 0 (with a tau) out of the gain
+    ident._take(only_dead)
+    np.testing.assert_array_equal(ident.gain, first)
+
+
+def test_an_envelope_given_no_vertex_says_so_at_once():
+    """A gain with no vertex left is refused when given, not at the next step's reduction."""
+    cfg = MonitorConfig.from_values(defaults())
+    box = ThermalBox(cfg)
+    ident = GainIdentifier(cfg, box)
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    K = np.full(len(ident.a), 1.0 / cfg.lam)
+    with pytest.raises(ValueError, match='no vertex'):
+        env.set_gain(np.stack((1.1 * K, 0.9 * K), axis=1), ident.tau)
+
+
 def test_ceiling_takes_the_loss_at_the_bounds_of_now():
     """
     After a step or a new anchor, the ceiling is the one computed afresh from the bounds of now.

@@ -41,8 +41,8 @@ class GainIdentifier:
 
     ``gain`` is None or an array ``(len(a), 2)``: the ``(K_lo, K_hi)`` interval for each vertex
     ``(a[j], b[j])`` intersected over every usable span ending in the last ``IDENT_SPAN`` s
-    (``K_lo > K_hi``: that ambient error and convection are ruled out). An intersection empty
-    for every vertex keeps the gain identified before it.
+    (``K_lo > K_hi``: that ambient error and convection are ruled out). An intersection that
+    leaves no vertex with both a gain and a time constant keeps the gain identified before it.
 
     Once ``K`` is known, a span whose ends differ by ``TAU_MIN_RISE`` or more (a heating or
     cooling transient) tells each vertex's time constant, ``tau = (K E - integral) / (dT_1 -
@@ -90,12 +90,22 @@ class GainIdentifier:
             self._time_constant(d, slack, L, L_slack, E_lo, E_hi)
         self.ledger.keep_point(point)
         if found is not None:
-            self.results.append(found)
-            if len(self.results) > self.keep:
-                del self.results[0]
-            g = _meet(self.results)
-            if (g[:, 0] <= g[:, 1]).any():
-                self.gain = g
+            self._take(found)
+
+    def _take(self, found: np.ndarray) -> None:
+        """
+        Add a checkpoint's intervals to the last ``keep`` and intersect them into ``gain``.
+
+        The intersection is taken only where a vertex keeps both a gain and a time constant
+        (a result leaving the window can bring back a vertex whose ``tau`` a transient ruled
+        out meanwhile); otherwise the gain identified before stays.
+        """
+        self.results.append(found)
+        if len(self.results) > self.keep:
+            del self.results[0]
+        g = _meet(self.results)
+        if ((g[:, 0] <= g[:, 1]) & (self.tau[:, 0] <= self.tau[:, 1])).any():
+            self.gain = g
 
     def _intervals(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
         """

@@ -99,7 +99,8 @@ class IdentifiedEnvelope:
         """
         Take the identification: ``gain[j] = (K_lo, K_hi)``, ``tau[j] = (tau_lo, tau_hi)`` [s].
 
-        An empty interval rules vertex ``j`` out. A gain of None forgets the anchors.
+        An empty interval rules vertex ``j`` out; one vertex at least must be left
+        (ValueError). A gain of None forgets the anchors.
         """
         if gain is None:
             if self.gain is not None:
@@ -110,6 +111,9 @@ class IdentifiedEnvelope:
         self.K_hi = np.repeat(gain[:, 1], TAU_POINTS)
         t_lo, t_hi = np.repeat(tau[:, 0], TAU_POINTS), np.repeat(tau[:, 1], TAU_POINTS)
         live = (self.K_lo <= self.K_hi) & (t_lo <= t_hi)
+        if not live.any():
+            raise ValueError('identified envelope: the identification leaves no vertex with '
+                             'both a gain and a time constant (it must keep one)')
         f = np.tile(self._steps, len(gain))
         # geometric steps between the ends (both ends included)
         self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
@@ -233,13 +237,11 @@ class IdentifiedEnvelope:
         """
         Return the highest ``dT'`` [degC/s] of the identified rigs at rise ``dT`` under ``P``.
 
-        ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified or
-        the identification has ruled every vertex out (then only the box holds).
+        ``dT`` above ``safety.T_amb``, ``P`` model W; None while the gain is not identified
+        (then only the box holds).
         """
         if self.gain is None:
             return None
         K, a, b, tau = self._rate_hi_live
-        if not len(K):
-            return None
         x = dT + a
         return float(_MAX((K * P - x * (1.0 + b * x)) / tau))
