@@ -238,6 +238,9 @@ class FirmwareRig:
         if self._thread is not None:
             self._thread.join(timeout=self.hold_timeout + 5.0)
         if self._sock is not None:
+            # the reader made by makefile holds the socket open too: both, or the emulator never
+            # sees the end of its control channel (it waits for it after its loop figures)
+            self._io.close()
             self._sock.close()
             self._sock = None
         if self._proc is not None:
