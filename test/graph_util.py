@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 import time
 
+import ros_domains
 from scp_ros.experiments import graph as description
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,8 +28,8 @@ class Graph(description.Graph):
     """Node processes of one test in its own ROS domain; ``stop()`` always ends all of them."""
 
     def __init__(self, tmp_path: Path, domain: int):
-        assert 10 <= domain <= 159, ('graph tests use ROS domains 10-49 (test_graph), '
-                                     '120-159 (test_safety_graph)')
+        assert ros_domains.FIRST <= domain <= ros_domains.LAST, (
+            f'graph tests take their ROS domains from ros_domains.claim, not {domain}')
         super().__init__(tmp_path, domain, CONFIG)
 
 

@@ -5,8 +5,8 @@ run_experiment.sh with the serial backend (plant_sim as a virtual serial device 
 sensor_bridge speaking protocol v2 to it), or the firmware backend, gives the topic backend's
 result within 0.05 deg.
 
-Each test's runs share one ROS domain in 1-9, a range no other test file uses (graph tests
-10-49, serial 50-88, node, QoS, lifecycle and recorder tests 90-99, safety graph 120-159): the
+Each test's runs share one ROS domain in 1-9, a range no other test file uses (the others
+claim theirs in 10-232 with :mod:`ros_domains`' lock files): the
 first free one from the process id on, held with a lock file while the test runs, so a
 concurrent pytest session on this machine takes another. A neighbour's graph in the run's
 domain and namespace feeds its messages into the run (its ``sim/ground_truth`` rows into the

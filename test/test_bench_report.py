@@ -1,10 +1,10 @@
 """The benchmark report's table (figures only; nothing here measures a time)."""
 import math
-import os
 import re
 
 from benchmarks.run import single_joint_vs_floor, table
 import pytest
+import ros_domains
 
 
 def test_table_puts_each_figure_next_to_its_target_and_the_floor_ratios():
@@ -161,7 +161,7 @@ def test_composed_joints_memory_is_the_largest_total_per_joint():
 def test_composed_joints_bench_runs_every_joint_at_once(tmp_path):
     """The scale section's run: two joints in one compose process, each with its figures."""
     from benchmarks.graph_bench import run_graphs
-    r = run_graphs(2, True, 2.0, 78 + os.getpid() % 2, tmp_path, composed=True)
+    r = run_graphs(2, True, 2.0, ros_domains.claim(), tmp_path, composed=True)
     assert r['finished'] and sorted(r['joints']) == ['/bench/j0', '/bench/j1']
     for j in r['joints'].values():
         assert j['samples'] == 50 and math.isfinite(j['realtime_factor']), j

@@ -3,23 +3,23 @@ The graph's nodes composed into one process (``compose``, scp_ros.cli.compose).
 
 A composed lockstep run gives the same messages as separate processes, sample for sample, several
 namespaces in one process stay apart, and SIGINT stops the process cleanly with every node's
-last safe action (zero heating, recorded). Each test has its own ROS domains (60-77), localhost
-only.
+last safe action (zero heating, recorded). Each test has its own ROS domains (test/ros_domains.py),
+localhost only.
 """
 from __future__ import annotations
 
-import os
 import signal
 import time
 
 from graph_util import lockstep_run
 import pytest
+import ros_domains
 from scp_ros.cli.compose import factories, namespace_list, node_list, remaps_namespace
 from scp_ros.experiments import graph as description
 from test_graph import _payload, DETERMINISTIC
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
-DOMAIN = 60 + 3 * (os.getpid() % 6)
+DOMAIN = ros_domains.claim(3)
 
 
 def test_compose_parses_its_node_and_namespace_lists():

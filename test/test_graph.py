@@ -4,27 +4,25 @@ The ROS 2 graph as separate node processes.
 Lockstep runs reproduce the offline runner and each other, namespaces keep joints apart, bad inputs
 give clear errors and safe heating, and a wall-clock run closes the loop and reports its deadline
 counters (how many it misses depends on the machine's load: scripts/bench.sh measures that).
-Each test has its own ROS domain (10-49), localhost only.
+Each test has its own ROS domain (test/ros_domains.py), localhost only.
 """
 from __future__ import annotations
 
 from dataclasses import replace
 import math
-import os
 import subprocess
 import time
 
 from graph_util import CONFIG, lockstep_run, node_command, ros_env
 import numpy as np
 import pytest
+import ros_domains
 from scp_ros.layouts import ControllerState, DeviceSample, Duties, GroundTruth
 from scp_ros.units import DEG
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
-# Five ROS domains per session, a block of 10-49 chosen by the process id, so two sessions of
-# this suite (e.g. two worktrees) rarely share one.
-DOMAIN = 10 + 5 * (os.getpid() % 8)
+DOMAIN = ros_domains.claim(5)   # this module's own five (test/ros_domains.py)
 
 # Topics whose content is a pure function of the run (wall-clock quantities excluded).
 DETERMINISTIC = ('device/sample', 'sim/ground_truth', 'joint_states', 'bundle_1/temperature',

@@ -7,15 +7,14 @@ name, keeps one pwm_cmd per sample, reports WARN and never an exception.
 from __future__ import annotations
 
 import math
-import os
 
 from graph_util import Graph
 import numpy as np
 import pytest
+import ros_domains
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
-# The scheme of test_graph.py (a block of five in 10-49 by process id); offset 2 here.
-DOMAIN = 10 + 5 * (os.getpid() % 8) + 2
+DOMAIN = ros_domains.claim()
 JOINT = 'scp_joint'
 
 

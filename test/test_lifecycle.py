@@ -14,9 +14,10 @@ import time
 
 from graph_util import node_command, ros_env
 import pytest
+import ros_domains
 
 pytestmark = pytest.mark.ros
-DOMAIN = 96 + os.getpid() % 3     # 96-98, and 99 for the second test
+DOMAIN = ros_domains.claim(2)   # and DOMAIN + 1 for the second test
 
 
 def _start(tmp_path, label, module, domain, **params):
@@ -139,7 +140,7 @@ def test_plain_start_is_active_and_deactivate_means_zero_heating(tmp_path):
 
 def test_autostart_off_waits_unconfigured_until_told(tmp_path):
     from lifecycle_msgs.msg import Transition
-    domain = 99
+    domain = DOMAIN + 1
     proc = _start(tmp_path, 'controller', 'mpc_controller', domain,
                   **{'mpc_controller.autostart': False})
     t = LifecycleClient(domain)

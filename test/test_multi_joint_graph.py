@@ -6,12 +6,12 @@ IR calibration is halved (``c.bridge.temperature_gain_1: 0.5``, a typo its safet
 catch). Joint ``c``'s bundle 1 is latched off with ERROR naming the sensor; ``a`` and ``b`` keep
 tracking their setpoints, and nothing of theirs is zeroed.
 """
-import os
 import time
 
 from graph_util import CONFIG
 import numpy as np
 import pytest
+import ros_domains
 from scp_ros.cli.plot import joint_rows, read_bag, runlogs_from_bag
 from scp_ros.experiments import graph as description
 from scp_ros.layouts import Duties
@@ -20,7 +20,7 @@ import yaml
 
 pytestmark = pytest.mark.ros
 
-DOMAIN = 49 - os.getpid() % 2   # 48-49: after test_graph's 10-47
+DOMAIN = ros_domains.claim()
 JOINTS = ['a', 'b', 'c']
 ERROR = 2   # diagnostic_msgs/DiagnosticStatus.ERROR as a bag stores it
 ANGLE_DEG, T_S, DURATION = 5.0, 10.0, 40.0

@@ -7,13 +7,13 @@ device reboots, plant_sim's device watchdog.
 """
 import copy
 import math
-import os
 import time
 
 from builtin_interfaces.msg import Duration
 import numpy as np
 import pytest
 import rclpy
+import ros_domains
 from scp_ros.layouts import ControllerState, Schedule
 from scp_ros.nodes import runtime
 from scp_ros.nodes.diagnostics import ERROR, WARN
@@ -24,9 +24,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
-# This file's ROS domain: one in 90-99 by process id (graph tests use 10-49, serial 50-89). The
-# nodes here publish, but no test listens over DDS: every output is recorded in-process.
-DOMAIN = 90 + os.getpid() % 10
+# This file's own ROS domain (test/ros_domains.py). The nodes here publish, but no test listens
+# over DDS: every output is recorded in-process.
+DOMAIN = ros_domains.claim()
 JOINT = 'scp_joint'
 
 

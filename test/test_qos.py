@@ -15,9 +15,10 @@ import time
 
 from graph_util import node_command, ros_env
 import pytest
+import ros_domains
 
 pytestmark = pytest.mark.ros
-DOMAIN = 91 + 2 * (os.getpid() % 4)
+DOMAIN = ros_domains.claim()
 
 
 def test_best_effort_driver_drives_the_controller_and_streams_are_volatile(tmp_path):

@@ -14,11 +14,12 @@ import time
 
 from graph_util import node_command, ros_env
 import pytest
+import ros_domains
 from rosbags.rosbag2 import Reader
 
 from scp_ros.experiments.split_bag import finish_bag, PARTIAL, SplitBagWriter
 
-DOMAIN = 90 + 2 * (os.getpid() % 5)
+DOMAIN = ros_domains.claim(2)
 
 
 def _tester(domain: int):

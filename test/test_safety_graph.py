@@ -3,12 +3,11 @@ The safety layer through the real nodes on the wall clock.
 
 sensor_bridge on the topic backend with a test rig process (test/fault_rig_node.py: the truth
 plant, an injectable IR fault, the firmware's watchdog) on device/sample and device/pwm. In every
-run the true bundles stay at or below T_max + 0.5 degC. Each test has its own ROS domain (120-159),
-localhost only.
+run the true bundles stay at or below T_max + 0.5 degC. Each test has its own ROS domain
+(test/ros_domains.py), localhost only.
 """
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
@@ -16,10 +15,11 @@ import time
 from graph_util import CONFIG, Graph, node_command, ROOT, ros_env
 import numpy as np
 import pytest
+import ros_domains
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
-DOMAIN = 120 + 8 * (os.getpid() % 5)
+DOMAIN = ros_domains.claim(8)
 T_MAX = 80.0
 RATE = 25.0
 

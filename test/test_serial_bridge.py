@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+import ros_domains
 from scp_ros.config.loader import load_config
 from scp_ros.layouts import GroundTruth
 from scp_ros.nodes.qos import COMMAND_QOS, SENSOR_QOS
@@ -28,9 +29,8 @@ from std_msgs.msg import Float64MultiArray
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
 DELIVERY = 0.05  # s, pwm_cmd from this process to the bridge process, and their scheduling
-# This file's ROS domains: three in 50-89, picked by process id so that two runs of it at the
-# same time (parallel sessions on one machine) rarely share one.
-DOMAIN_BASE = 50 + 3 * (os.getpid() % 13)
+# This file's own three ROS domains (test/ros_domains.py).
+DOMAIN_BASE = ros_domains.claim(3)
 
 
 def ros_env(domain_id: int) -> dict:

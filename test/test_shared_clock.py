@@ -3,7 +3,7 @@ The nodes of one process share one subscription per clock topic (scp_ros.nodes.s
 
 Every node's clock follows its clock topic, a namespace remapped to ``<ns>/clock`` its own,
 and each node's ``use_sim_time`` still decides, also when set while running. In-process nodes
-in their own ROS domain (100-103), localhost only.
+in their own ROS domain (test/ros_domains.py), localhost only.
 """
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ import os
 import time
 
 import pytest
+import ros_domains
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(60)]
-DOMAIN = 100 + os.getpid() % 4
+DOMAIN = ros_domains.claim()
 
 
 def check_shared_clocks(domain: int) -> None:
