@@ -74,7 +74,8 @@ scp_ensure_firmware_toolchain() {
               /usr/share/arduino/hardware/arduino/avr/libraries/Wire/src/Wire.h /usr/include/simavr/sim_avr.h; do
     [ -e "$tool" ] || missing=1
   done
-  ldconfig -p 2>/dev/null | grep -q 'libsimavr\.so' || missing=1
+  # grep reads to the end (not -q): under pipefail an ldconfig cut off by SIGPIPE reads as missing
+  ldconfig -p 2>/dev/null | grep 'libsimavr\.so' >/dev/null || missing=1
   [ "$missing" -eq 0 ] && return 0
   local sudo=()
   if [ "$(id -u)" -ne 0 ]; then

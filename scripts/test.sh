@@ -27,6 +27,8 @@ scp_ensure_firmware_toolchain
 # at the same time: the colcon install tree (in a subshell: the tests' environment stays as it
 # was), the firmware and its emulator
 (scp_ensure_build)
-make -s -C firmware >/dev/null
-make -s -C firmware/emulator >/dev/null
+log="${TMPDIR:-/tmp}/scp_ros_make.$$.log"
+make -C firmware >"$log" 2>&1 && make -C firmware/emulator >>"$log" 2>&1 \
+  || { tail -40 "$log" >&2; echo "[scp_ros] building the firmware failed (log: $log)" >&2; exit 1; }
+rm -f "$log"
 exec python -m pytest "${parallel[@]}" "$@"
