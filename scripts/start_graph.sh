@@ -52,12 +52,27 @@ graph=(--logs "$logs" --ns "$ns" --config "$config" --duration "$duration" "${pa
 # With a setpoint node in lockstep, the controller reports ready only once it has a setpoint.
 graph+=(--controller "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ] && echo true || echo false)")
 
+# a robot (joints: [...] in the params file) takes its setpoints per joint, under <joint>/
+joints="$(python - "$config" <<'PY'
+import sys
+from scp_ros.config.loader import load_config
+try:
+    print(' '.join(load_config(sys.argv[1]).values['joints']))
+except (ValueError, OSError) as exc:       # ParamError is a ValueError
+    sys.exit(f'start_graph.sh: {exc}')
+PY
+)"
+sp="$ns"
+[ -z "$joints" ] || sp="$ns/${joints%% *}"
 cat <<EOF
 [scp_ros] graph running in namespace $ns ($([ "$lockstep" = true ] && echo lockstep || echo wall clock)); logs in $logs
+EOF
+[ -z "$joints" ] || echo "Joints: $joints (each has its own setpoints under $ns/<joint>/setpoint/; shown for the first)"
+cat <<EOF
 Send setpoints (angle in rad, stiffness in N m/rad, T_s in degC):
-  ros2 topic pub --once $ns/setpoint/angle std_msgs/msg/Float64 "{data: 0.0873}"
-  ros2 topic pub --once $ns/setpoint/stiffness std_msgs/msg/Float64 "{data: 0.45}"
-  ros2 topic pub --once $ns/setpoint/temperature_offset std_msgs/msg/Float64 "{data: 10.0}"
+  ros2 topic pub --once $sp/setpoint/angle std_msgs/msg/Float64 "{data: 0.0873}"
+  ros2 topic pub --once $sp/setpoint/stiffness std_msgs/msg/Float64 "{data: 0.45}"
+  ros2 topic pub --once $sp/setpoint/temperature_offset std_msgs/msg/Float64 "{data: 10.0}"
 Watch and tune:
   ros2 topic echo $ns/joint_states
   ros2 topic echo /diagnostics
@@ -65,8 +80,9 @@ Watch and tune:
 Safety (sensor_bridge): disarm / arm heating, clear a latched trip (refused while its cause persists):
   ros2 service call $ns/sensor_bridge/enable std_srvs/srv/SetBool "{data: false}"
   ros2 service call $ns/sensor_bridge/reset std_srvs/srv/Trigger
-Ctrl-C stops every node of this graph (zero heating first).
 EOF
+[ -z "$joints" ] || echo "  (one joint alone: $ns/sensor_bridge/<joint>/enable and .../<joint>/reset)"
+echo 'Ctrl-C stops every node of this graph (zero heating first).'
 
 # Until Ctrl-C, or until plant_sim ends (its --duration).
 [ ${#setpoint_args[@]} -eq 0 ] || graph+=(-- "${setpoint_args[@]}")

@@ -6,6 +6,8 @@ IR calibration is halved (``c.bridge.temperature_gain_1: 0.5``, a typo its safet
 catch). Joint ``c``'s bundle 1 is latched off with ERROR naming the sensor; ``a`` and ``b`` keep
 tracking their setpoints, and nothing of theirs is zeroed.
 """
+from pathlib import Path
+import subprocess
 import time
 
 from graph_util import CONFIG
@@ -19,6 +21,8 @@ from scp_ros.units import DEG
 import yaml
 
 pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parents[1]
 
 DOMAIN = ros_domains.claim()
 JOINTS = ['a', 'b', 'c']
@@ -78,3 +82,33 @@ def test_a_sensor_fault_on_one_joint_stops_that_joint_only(tmp_path):
     assert 'sensor' in statuses[-1].message, statuses[-1].message
     assert not any(s.level == ERROR for arr in topics['diagnostics'] for s in arr.status
                    if s.name in ('/scp/sensor_bridge: a', '/scp/sensor_bridge: b'))
+
+
+def test_the_shipped_robot_file_runs_from_start_graph(tmp_path):
+    """
+    ``start_graph.sh --config config/scp_robot.yaml``: both joints reach the angle asked.
+
+    The script prints each joint's setpoint topics; the recorded bag holds a row per joint.
+    """
+    bag = tmp_path / 'bag'
+    env = dict(description.ros_env(DOMAIN), SCP_ROS_LOGS=str(tmp_path / 'logs'))
+    proc = subprocess.Popen([str(ROOT / 'scripts' / 'start_graph.sh'), '--config',
+                             str(ROOT / 'config' / 'scp_robot.yaml'), '--ns', '/arm',
+                             '--lockstep', '--duration', '15', '--record', str(bag), '--',
+                             '--angle-deg', str(ANGLE_DEG), '--stiffness', '0.45'],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:    # the script's trap stops every node it started
+            proc.terminate()
+            out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-2000:] + err[-3000:]
+    assert '/arm/elbow/setpoint/angle' in out, out
+    logs = runlogs_from_bag(bag)
+    assert sorted(logs) == ['elbow', 'wrist']
+    for joint, log in logs.items():
+        late = log.t > log.t[-1] - 5.0
+        assert np.max(np.abs(log.theta[late] - ANGLE_DEG * DEG)) < 0.3 * DEG, joint
+        assert max(np.max(log.T1), np.max(log.T2)) <= 80.5, joint

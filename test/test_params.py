@@ -149,3 +149,17 @@ def test_a_single_joint_file_is_its_own_only_joint():
 def test_robot_params_errors_name_the_joint_and_the_parameter(tmp_path, edit, named):
     with pytest.raises(ParamError, match=named):
         load_config(_robot(tmp_path, ROBOT.replace(*edit)), ['mpc_controller'])
+
+
+def test_the_shipped_robot_file_serves_an_elbow_and_a_lighter_wrist(config_path):
+    """config/scp_robot.yaml: two joints, the shared keys of scp_joint.yaml, the wrist's own."""
+    robot = load_config(config_path.parent / 'scp_robot.yaml', ['plant_sim'])
+    joint = load_config(config_path, ['plant_sim']).values
+    assert robot.joint_names() == ('elbow', 'wrist')
+    elbow, wrist = (robot.for_joint(j).values for j in robot.joint_names())
+    assert (elbow['plant.seed'], wrist['plant.seed']) == (1, 2)
+    assert elbow['model.J'] == joint['model.J'] and wrist['model.J'] < elbow['model.J']
+    assert wrist['plant.gravity.tip_mass'] < elbow['plant.gravity.tip_mass']
+    shared = [k for k in joint if k not in ('joint_name', 'model.J', 'plant.seed')
+              and not k.startswith('plant.gravity.')]
+    assert all(elbow[k] == wrist[k] == joint[k] for k in shared)
