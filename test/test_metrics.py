@@ -149,3 +149,9 @@ def test_missing_samples_counts_the_gaps_of_a_recording_that_fell_behind():
     assert missing_samples(t) == 0
     assert missing_samples(np.delete(t, [5, 6, 7, 50])) == 4
     assert missing_samples(t[:1]) == 0
+    # a device's millisecond stamps at 25 Hz: 39-41 ms apart, none missing (the firmware run's
+    # bag read as missing 26 of 1026 with the shortest step as the period)
+    jitter = np.round(np.arange(1000) * 0.03996 + 0.0004 * np.sin(np.arange(1000)), 3)
+    assert np.diff(jitter).min() < 0.04 < np.diff(jitter).max()
+    assert missing_samples(jitter) == 0
+    assert missing_samples(np.delete(jitter, [10, 11, 400])) == 3

@@ -221,14 +221,17 @@ def missing_samples(t: np.ndarray) -> int:
     """
     Return how many sample times are missing between the first and the last of ``t`` [s].
 
-    The period is the shortest step between two samples; a recording that fell behind (a bag
-    whose recorder could not keep up) has gaps of several periods.
+    The period is the median step between two samples; a recording that fell behind (a bag
+    whose recorder could not keep up) has gaps of several periods, each counted as the periods
+    it spans less one. Stamps that jitter about the period (a device's millisecond clock: 39,
+    40 and 41 ms at 25 Hz) miss nothing.
     """
     steps = np.diff(np.asarray(t, dtype=float))
     steps = steps[steps > 0.0]
     if not steps.size:
         return 0
-    return int(round((t[-1] - t[0]) / float(np.min(steps)))) + 1 - int(len(t))
+    periods = np.round(steps / float(np.median(steps)))
+    return int(np.sum(np.maximum(periods - 1.0, 0.0)))
 
 
 def compute_metrics(log: RunLog) -> dict:
