@@ -27,8 +27,12 @@ scp_ensure_firmware_toolchain
 # at the same time: the colcon install tree (in a subshell: the tests' environment stays as it
 # was), the firmware and its emulator
 (scp_ensure_build)
-log="${TMPDIR:-/tmp}/scp_ros_make.$$.log"
-make -C firmware >"$log" 2>&1 && make -C firmware/emulator >>"$log" 2>&1 \
-  || { tail -40 "$log" >&2; echo "[scp_ros] building the firmware failed (log: $log)" >&2; exit 1; }
-rm -f "$log"
+python - <<'PY'
+import sys
+from scp_ros.sim.firmware_rig import build
+try:
+    build()
+except RuntimeError as exc:     # make's output
+    sys.exit(f'[scp_ros] {exc}')
+PY
 exec python -m pytest "${parallel[@]}" "$@"
