@@ -488,9 +488,30 @@ def test_setpoint_callback_exception_reports_error_and_exits_1(ros, monkeypatch)
     js_sub = next(s for s in node.subscriptions if s.topic_name.endswith('joint_states'))
     js = JointState(name=[JOINT], position=[0.0], velocity=[0.0])
     js_sub.callback(js)
+    # the sample arms the publish a quarter period later, off the loop's sample -> command path
+    assert not node.after_sample.is_canceled()
+    node.after_sample.callback()
     status = diag.messages[-1].status[0]
     assert status.level[0] == ERROR and 'ZeroDivisionError' in status.message
     assert runtime._stop_requested.is_set() and runtime._exit_code == 1
+
+
+def test_setpoint_sends_its_trajectory_a_quarter_period_after_the_sample(ros):
+    """
+    On the wall clock a due trajectory goes out after the loop has answered the sample.
+
+    Sent from the sample's own callback, it ran, composed in one process, between the
+    controller's command and the bridge's taking it (1.5-2 ms of each such sample's latency).
+    """
+    from scp_ros.nodes.setpoint import build_parser, SetpointNode
+    node = ros(SetpointNode, None, build_parser().parse_args(['--profile', 'composite_sine']))
+    trajectories = Recorded(node.pub_traj)
+    js_sub = next(s for s in node.subscriptions if s.topic_name.endswith('joint_states'))
+    js_sub.callback(JointState(name=[JOINT], position=[0.0], velocity=[0.0]))
+    assert trajectories.messages == []
+    assert node.after_sample.timer_period_ns == round(0.25 * node.Ts * 1e9)
+    node.after_sample.callback()
+    assert len(trajectories.messages) == 1 and node.after_sample.is_canceled()
 
 
 def test_run_returns_the_exit_code_a_guarded_node_asked_for(monkeypatch):

@@ -16,9 +16,10 @@ today's names).
   T_s [degC] or stiffness [N m/rad], ``setpoint/schedule`` with the same sample times
   (:class:`scp_ros.layouts.Schedule`; scalar messages would reach the controller at a racy step).
   No scalar angle is published then: it would replace the preview.
-  On the wall clock a due trajectory goes out right after a ``joint_states`` sample (the controller
-  has just stepped, so taking it never delays a step; a 0.1 s timer covers a stalled stream); in
-  sim time a 20 ms wall timer checks.
+  On the wall clock a due trajectory goes out a quarter sample period after a ``joint_states``
+  sample (the loop has answered the sample by then, so taking it never delays a command, also
+  with the nodes composed in one process; a 0.1 s timer covers a stalled stream); in sim time a
+  20 ms wall timer checks.
 
 A callback that raises is reported (ERROR on /diagnostics) and stops the node with exit code 1
 (:class:`~scp_ros.nodes.runtime.GuardedNode`, 'exit'); the controller keeps its last reference.
@@ -203,6 +204,12 @@ class SetpointNode(GuardedNode):
             else:
                 StreamSubscription(self, JointState, 'joint_states', self._on_joint)
                 self.create_timer(0.1, self._maybe_publish, clock=wall)   # when samples stall
+                # a quarter period after each sample: the loop's sample -> command is done by
+                # then, in this process too when composed with it (a publish from the sample's
+                # callback ran between the controller's command and the bridge's taking it)
+                self.after_sample = self.create_timer(0.25 * self.Ts, self._after_sample,
+                                                      clock=wall)
+                self.after_sample.cancel()
             self._maybe_publish()
             self.get_logger().info(f"profile '{self.profile.name}' ({self.profile.duration:g} s)")
         self.ready_reporter = ReadyReporter(self, self.ready, self._diagnostics)
@@ -284,8 +291,10 @@ class SetpointNode(GuardedNode):
         if self.origin is None:
             self.origin = to_seconds(msg.header.stamp)
             self.get_logger().info(f'profile starts at the first sample, t = {self.origin:.3f} s')
-        # right after a sample: the controller has just stepped, so a trajectory built and sent
-        # now lands in its idle time instead of next to a sample
+        self.after_sample.reset()
+
+    def _after_sample(self) -> None:
+        self.after_sample.cancel()
         self._maybe_publish()
 
     def _maybe_publish(self) -> None:
