@@ -28,6 +28,10 @@ IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wi
 AMBIENT_POINTS = 5    # ambient errors identified, evenly over +-T_amb_tolerance
 TAU_MIN_RISE = 3.0    # degC: a span with a rise (or fall) this large also tells tau
 
+# the ufuncs' reductions called directly (ndarray.min and max add a wrapper); on intervals
+# ``(span, vertex)`` along axis 0 they intersect them vertex by vertex (empty: lo > hi)
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
+
 
 class GainIdentifier:
     """
@@ -59,12 +63,13 @@ class GainIdentifier:
         ambient = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_POINTS)
         self.a = np.repeat(ambient, 2)
         self.b = np.tile([0.0, box.beta], AMBIENT_POINTS)
+        self._results = np.empty((self.keep, len(self.a), 2))   # (checkpoint, vertex, lo/hi)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (a restart or reset of the monitor)."""
         self.gain: np.ndarray | None = None
-        self.results: list[np.ndarray] = []   # one per checkpoint
+        self.count = 0       # checkpoints' intervals kept in _results, oldest first
         self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.a), 1))
         self.version = 0     # counts the changes of gain and tau
         self.ledger.restart()
@@ -100,10 +105,13 @@ class GainIdentifier:
         (a result leaving the window can bring back a vertex whose ``tau`` a transient ruled
         out meanwhile); otherwise the gain identified before stays.
         """
-        self.results.append(found)
-        if len(self.results) > self.keep:
-            del self.results[0]
-        g = _meet(self.results)
+        if self.count == self.keep:
+            self._results[:-1] = self._results[1:]
+            self.count -= 1
+        self._results[self.count] = found
+        self.count += 1
+        kept = self._results[:self.count]
+        g = np.stack((_MAX(kept[:, :, 0], 0), _MIN(kept[:, :, 1], 0)), axis=1)
         if ((g[:, 0] <= g[:, 1]) & (self.tau[:, 0] <= self.tau[:, 1])).any():
             self.gain = g
 
@@ -122,7 +130,7 @@ class GainIdentifier:
         used = ~((lo <= 0.0) | (hi / E_lo > IDENT_WIDTH * lo / E_hi)).any(axis=1)
         if not used.any():
             return None
-        return _meet(np.stack(((lo / E_hi)[used], (hi / E_lo)[used]), axis=2))
+        return np.stack((_MAX((lo / E_hi)[used], 0), _MIN((hi / E_lo)[used], 0)), axis=1)
 
     def _time_constant(self, d, slack, L, L_slack, E_lo, E_hi) -> None:
         """
@@ -139,12 +147,8 @@ class GainIdentifier:
         N_lo = K_lo * E_lo[:, None] - L - L_slack[:, None]
         N_hi = K_hi * E_hi[:, None] - L + L_slack[:, None]
         d_lo, d_hi = (d - slack)[:, None], (d + slack)[:, None]
-        ratios = np.stack((N_lo / d_lo, N_lo / d_hi, N_hi / d_lo, N_hi / d_hi))
+        r = (N_lo / d_lo, N_lo / d_hi, N_hi / d_lo, N_hi / d_hi)
+        lowest = np.minimum(np.minimum(r[0], r[1]), np.minimum(r[2], r[3]))
+        highest = np.maximum(np.maximum(r[0], r[1]), np.maximum(r[2], r[3]))
         self.tau[:, 0], self.tau[:, 1] = intersect_in_turn(
-            self.tau[:, 0], self.tau[:, 1], ratios.min(axis=0), ratios.max(axis=0), K_lo <= K_hi)
-
-
-def _meet(intervals) -> np.ndarray:
-    """Intersect gain intervals ``(interval, vertex, lo/hi)`` vertex by vertex (empty: lo > hi)."""
-    stack = np.asarray(intervals)
-    return np.stack((stack[:, :, 0].max(axis=0), stack[:, :, 1].min(axis=0)), axis=1)
+            self.tau[:, 0], self.tau[:, 1], lowest, highest, K_lo <= K_hi)

@@ -67,7 +67,8 @@ class IdentifiedEnvelope:
         self.size = anchors
         self.a, self.b = np.repeat(a, TAU_POINTS), np.repeat(b, TAU_POINTS)
         self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(a))
-        self._steps = np.linspace(0.0, 1.0, TAU_POINTS)
+        # where each vertex's time constants lie between its range's ends (0: the lower end)
+        self._f = np.tile(np.linspace(0.0, 1.0, TAU_POINTS), len(a))
         self.gain: np.ndarray | None = None
         self.reset()
 
@@ -89,6 +90,8 @@ class IdentifiedEnvelope:
         # step's per-vertex constants as whole arrays (numpy broadcasts a short last axis
         # slowly) and its scratch (no allocation per sample)
         self._a3, self._b3 = (np.broadcast_to(c, (3, n, m)).copy() for c in (self.a, self.b))
+        self._K3, self._tau3 = np.empty((3, n, m)), np.empty((3, n, m))
+        self._ceiling_all = (np.empty((n, m)), np.empty((n, m)))    # (K, tau), all vertices live
         self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
         # the loss xa (1 + b xa), xa = x + a, of every bound at x: the step and the ceiling
         # both need it at the same x (None: x has changed since it was taken)
@@ -114,20 +117,19 @@ class IdentifiedEnvelope:
         if not live.any():
             raise ValueError('identified envelope: the identification leaves no vertex with '
                              'both a gain and a time constant (it must keep one)')
-        f = np.tile(self._steps, len(gain))
         # geometric steps between the ends (both ends included)
-        self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** f, self.tau)
+        self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** self._f, self.tau)
         self.live = live
         self.all_live = bool(live.all())
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
         # the vertices not ruled out: the ceiling's (K at least 1e-9) and the identified rate's
         self.ceiling = (np.maximum(self.K_hi[live], 1e-9), self.tau[live])
         self._rate_hi_live = (self.K_hi[live], self.a[live], self.b[live], self.tau[live])
-        n, m = self.size, len(self.tau)
-        self._K3 = np.broadcast_to(self.K, (3, n, m)).copy()
-        self._tau3 = np.broadcast_to(self.tau, (3, n, m)).copy()
-        self._ceiling_all = (tuple(np.broadcast_to(c, (n, m)).copy() for c in self.ceiling)
-                             if self.all_live else None)
+        # step's and the ceiling's per-vertex constants as whole arrays, refilled in place
+        self._K3[...] = self.K
+        self._tau3[...] = self.tau
+        if self.all_live:
+            self._ceiling_all[0][...], self._ceiling_all[1][...] = self.ceiling
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
