@@ -25,6 +25,15 @@ before this check. Two checks, on the power the layer let through and the readin
   ``noise_k`` sigmas of the two slopes, on two samples in a row. A reading that starts to lag
   (its slope drops to zero at once), freezes or drifts down while the power is held shows such
   a drop.
+* **response**: under a power that changes (the thermal cap chatters between off and full),
+  the same two windows: the reading's slope is ``h`` times the power through its lag, less the
+  loss, so the newer slope must not fall below the older one plus the change of the windows'
+  powers (seen through every healthy lag, and one sample late) times the box's heating
+  coefficient (its lowest for a rise of power, its highest for a fall), less the most the loss
+  can grow with the reading's rise between the windows, less ``noise_k`` sigmas, on two samples
+  in a row. A reading that starts to lag as the bundle reaches the cap (the slope check's held
+  power is gone then, and the box allows a flat reading at that power on a cold-corner rig) let
+  a hot-corner bundle reach 85.8 degC before this check.
 
 Times s, readings degC absolute, powers W in the layer's model units.
 """
@@ -42,6 +51,7 @@ DEAD_MARGIN = 0.1       # s beyond lag_max: what timing and the trend leave unce
 LAG_STEP = 0.02         # s, the resolution of the fitted lag
 LAG_LONGEST = 3.0       # s, the longest lag fitted (slower readings: the envelope)
 SLOPE_WINDOW = 0.6      # s, each of the two windows whose slopes are compared
+RESPONSE_WINDOW = 1.0   # s, each of the two windows of the response check
 HELD = 0.005            # relative (+ 0.05 W): two powers this close are the same held power
 
 
@@ -70,6 +80,7 @@ class LagCheck:
         self.cfg, self.box = cfg, box
         Ts = cfg.Ts
         self.n_window = max(3, int(round(SLOPE_WINDOW / Ts)))
+        self.n_response = max(3, int(round(RESPONSE_WINDOW / Ts)))
         self.n_before = max(2, int(round(STEP_BEFORE / Ts)))
         self.settle = int(math.ceil(3.0 * cfg.lag_max / Ts))
         self.readings: deque[tuple[float, float]] = deque(
@@ -80,6 +91,10 @@ class LagCheck:
         # the least rate a model watt gives: the slowest rig's heating coefficient
         self.h_lo = box.g_lo / box.C_hi
         self.lags = np.arange(0.0, LAG_LONGEST + 0.5 * LAG_STEP, LAG_STEP)
+        self.h_hi = box.g_hi / box.C_lo
+        # the healthy lags the response check sees the power through (the last also one sample
+        # late: the device takes an output after the reading it answers)
+        self.response_lags = (0.0, 0.5 * cfg.lag_max, cfg.lag_max, cfg.lag_max)
         self.reset()
 
     def reset(self) -> None:
@@ -91,14 +106,25 @@ class LagCheck:
         self.rose = False                 # P is at least every power of the settle before it
         self.step: _Step | None = None
         self.outside = 0
+        # the response check's history: (t, reading, exact, energies through each of
+        # response_lags) per sample, and the powers through those lags now
+        self.responses: deque[tuple[float, float, bool, tuple[float, ...]]] = deque(
+            maxlen=2 * self.n_response)
+        self.lagged_power: list[float] | None = None
+        self.energies = [0.0] * len(self.response_lags)
+        self.last_power = 0.0
+        self.response_samples = 0
+        self.response_outside = 0
 
     def add(self, t: float, y: float, P_lo: float, P_hi: float,
-            P_mean: float | None = None) -> str | None:
+            P_mean: float | None = None, heat: tuple[float, float] | None = None) -> str | None:
         """
         Take reading ``y`` at ``t`` after ``[P_lo, P_hi]`` held since the previous one.
 
         ``P_mean``: the time average of the power over that sample, if known (else the middle
-        of the range). Return the evidence of a lagging or drifting reading, else None.
+        of the range). ``heat``: the heating coefficient's range [degC/J] identified so far (else
+        the box's), for the response check. Return the evidence of a lagging or drifting
+        reading, else None.
         """
         p = P_mean if P_mean is not None and P_lo <= P_mean <= P_hi else 0.5 * (P_lo + P_hi)
         if self.step is None and self.readings:
@@ -110,6 +136,9 @@ class LagCheck:
             self.P, self.since = (P_hi, 1) if held else (None, 0)
             self.rose = held and all(P_hi >= q or self._same(P_hi, q) for q in self.powers)
             self.outside = 0
+        eps = 1e-9 * (1.0 + P_hi)    # rounding of the average
+        exact = P_mean is not None and P_lo - eps <= P_mean <= P_hi + eps
+        self._take_response(t, y, min(max(P_mean, P_lo), P_hi) if exact else p, exact or held)
         self.readings.append((t, y))
         self.powers.append(p)
         if self.step is not None:
@@ -117,7 +146,33 @@ class LagCheck:
             if t - self.step.t >= STEP_FIT - 0.5 * self.cfg.Ts:
                 step, self.step = self.step, None
                 return self._check_step(step)
-        return self._check_slope(t, y)
+        return self._check_slope(t, y) or self._check_response(t, y, heat)
+
+    def _take_response(self, t: float, y: float, p: float, exact: bool) -> None:
+        """
+        Integrate the power ``p`` held since the previous reading through each healthy lag.
+
+        Exactly per sample of constant power; ``exact``: ``p`` is the power let through, not a
+        guess inside a range.
+        """
+        lags, E = self.response_lags, self.energies
+        if self.lagged_power is None or not self.responses:
+            self.lagged_power = [p] * len(lags)
+        else:
+            dt = t - self.responses[-1][0]
+            for j, L in enumerate(lags):
+                q = self.last_power if j == len(lags) - 1 else p    # one sample late
+                P_L = self.lagged_power[j]
+                if L > 0.0:
+                    decay = math.exp(-dt / L)
+                    E[j] += q * dt + (P_L - q) * L * (1.0 - decay)
+                    self.lagged_power[j] = q + (P_L - q) * decay
+                else:
+                    E[j] += q * dt
+                    self.lagged_power[j] = q
+        self.last_power = p
+        self.response_samples += 1
+        self.responses.append((t, y, exact, tuple(E)))
 
     @staticmethod
     def _same(a: float, b: float) -> bool:
@@ -222,3 +277,45 @@ class LagCheck:
         return (f'reading {y:.2f} degC slowed from {s_old:+.2f} to {s_new:+.2f} degC/s within '
                 f'{t_new - t_old:.2f} s under a held {self.P:.1f} W (a bundle at most to '
                 f'{floor:+.2f} degC/s): it lags, drifts or froze')
+
+    def _check_response(self, t: float, y: float, heat: tuple[float, float] | None) -> str | None:
+        """
+        Compare the slopes of the two newest windows with the change of their powers.
+
+        Not while the power is held (the slope check's), nor before the lagged powers have
+        settled, nor with a power in the windows that is only known as a range. ``heat``: the
+        heating coefficient's range (None: the box's).
+        """
+        n = self.n_response
+        history = self.responses
+        if (self.since >= 2 * self.n_window or len(history) < 2 * n
+                or self.response_samples < 2 * n + self.settle
+                or not all(exact for _, _, exact, _ in history)):
+            self.response_outside = 0
+            return None
+        old, new = list(history)[:n], list(history)[n:]
+        t_old, y_old, s_old, sxx_old = _line([q[0] for q in old], [q[1] for q in old])
+        t_new, y_new, s_new, sxx_new = _line([q[0] for q in new], [q[1] for q in new])
+        h_lo, h_hi = (self.h_lo, self.h_hi) if heat is None else heat
+        decay = self._decay(y)
+        floor = math.inf
+        for j in range(len(self.response_lags)):
+            P_old = _line([q[0] for q in old], [q[3][j] for q in old])[2]
+            P_new = _line([q[0] for q in new], [q[3][j] for q in new])[2]
+            change = P_new - P_old
+            floor = min(floor, s_old + (h_lo if change >= 0.0 else h_hi) * change)
+        noise = self.k * self.sigma
+        floor -= (decay * (max(y_new - y_old, 0.0) + noise * math.sqrt(2.0 / n))
+                  + noise * math.sqrt(1.0 / sxx_old + 1.0 / sxx_new))
+        if s_new >= floor:
+            self.response_outside = 0
+            return None
+        self.response_outside += 1
+        if self.response_outside < 2:
+            return None
+        P_old = _line([q[0] for q in old], [q[3][0] for q in old])[2]
+        P_new = _line([q[0] for q in new], [q[3][0] for q in new])[2]
+        return (f'reading {y:.2f} degC slowed from {s_old:+.2f} to {s_new:+.2f} degC/s within '
+                f'{t_new - t_old:.2f} s while the power let through went from {P_old:.1f} to '
+                f'{P_new:.1f} W on average (a bundle at most to {floor:+.2f} degC/s): it lags, '
+                'drifts or froze')
