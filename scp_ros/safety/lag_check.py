@@ -55,6 +55,15 @@ RESPONSE_WINDOW = 1.0   # s, each of the two windows of the response check
 HELD = 0.005            # relative (+ 0.05 W): two powers this close are the same held power
 
 
+# the ufuncs' reductions called directly (ndarray.mean and sum add a wrapper per call)
+_SUM = np.add.reduce
+
+
+def _MEAN(a: np.ndarray, axis: int) -> np.ndarray:
+    """Return the mean of ``a`` along ``axis``."""
+    return _SUM(a, axis) / a.shape[axis]
+
+
 def _line(ts, ys) -> tuple[float, float, float, float]:
     """Least-squares line through (ts, ys): mean time, mean value, slope and sum (t - mean)^2."""
     n = len(ts)
@@ -106,13 +115,16 @@ class LagCheck:
         self.rose = False                 # P is at least every power of the settle before it
         self.step: _Step | None = None
         self.outside = 0
-        # the response check's history: (t, reading, exact, energies through each of
-        # response_lags) per sample, and the powers through those lags now
-        self.responses: deque[tuple[float, float, bool, tuple[float, ...]]] = deque(
-            maxlen=2 * self.n_response)
+        # the response check's history, one row per sample, oldest first: (t, reading, the
+        # energy through each of response_lags); the rows filled, the powers through those lags
+        # now, and how many samples in a row had their power known exactly
+        self.responses = np.zeros((2 * self.n_response, 2 + len(self.response_lags)))
+        self.response_rows = 0
         self.lagged_power: list[float] | None = None
         self.energies = [0.0] * len(self.response_lags)
         self.last_power = 0.0
+        self.exact_run = 0
+        self._decays: tuple[float, list[float]] = (math.nan, [])   # (dt, exp(-dt / L) per lag)
         self.response_samples = 0
         self.response_outside = 0
 
@@ -155,16 +167,17 @@ class LagCheck:
         Exactly per sample of constant power; ``exact``: ``p`` is the power let through, not a
         guess inside a range.
         """
-        lags, E = self.response_lags, self.energies
-        if self.lagged_power is None or not self.responses:
+        lags, E, rows = self.response_lags, self.energies, self.responses
+        if self.lagged_power is None or not self.response_rows:
             self.lagged_power = [p] * len(lags)
         else:
-            dt = t - self.responses[-1][0]
-            for j, L in enumerate(lags):
+            dt = t - float(rows[-1, 0])
+            if dt != self._decays[0]:     # a new sample period: its factors, once
+                self._decays = (dt, [math.exp(-dt / L) if L > 0.0 else 0.0 for L in lags])
+            for j, (L, decay) in enumerate(zip(lags, self._decays[1])):
                 q = self.last_power if j == len(lags) - 1 else p    # one sample late
                 P_L = self.lagged_power[j]
                 if L > 0.0:
-                    decay = math.exp(-dt / L)
                     E[j] += q * dt + (P_L - q) * L * (1.0 - decay)
                     self.lagged_power[j] = q + (P_L - q) * decay
                 else:
@@ -172,7 +185,11 @@ class LagCheck:
                     self.lagged_power[j] = q
         self.last_power = p
         self.response_samples += 1
-        self.responses.append((t, y, exact, tuple(E)))
+        self.exact_run = self.exact_run + 1 if exact else 0
+        rows[:-1] = rows[1:]
+        rows[-1, 0], rows[-1, 1] = t, y
+        rows[-1, 2:] = E
+        self.response_rows = min(self.response_rows + 1, len(rows))
 
     @staticmethod
     def _same(a: float, b: float) -> bool:
@@ -287,25 +304,27 @@ class LagCheck:
         heating coefficient's range (None: the box's).
         """
         n = self.n_response
-        history = self.responses
-        if (self.since >= 2 * self.n_window or len(history) < 2 * n
-                or self.response_samples < 2 * n + self.settle
-                or not all(exact for _, _, exact, _ in history)):
+        if (self.since >= 2 * self.n_window or self.response_rows < 2 * n
+                or self.response_samples < 2 * n + self.settle or self.exact_run < 2 * n):
             self.response_outside = 0
             return None
-        old, new = list(history)[:n], list(history)[n:]
-        t_old, y_old, s_old, sxx_old = _line([q[0] for q in old], [q[1] for q in old])
-        t_new, y_new, s_new, sxx_new = _line([q[0] for q in new], [q[1] for q in new])
+        # least-squares slopes of the reading and of each lagged energy (its power) over both
+        # windows at once: (window, sample, column)
+        rows = self.responses.reshape(2, n, -1)
+        t_mean = _MEAN(rows[:, :, 0], 1)
+        centred = rows[:, :, 0] - t_mean[:, None]
+        sxx = _SUM(centred * centred, 1)
+        slopes = np.matmul(centred[:, None, :], rows[:, :, 1:])[:, 0, :] / sxx[:, None]
+        (s_old, *P_old), (s_new, *P_new) = slopes.tolist()
+        y_old, y_new = _MEAN(rows[:, :, 1], 1).tolist()
         h_lo, h_hi = (self.h_lo, self.h_hi) if heat is None else heat
-        decay = self._decay(y)
         floor = math.inf
-        for j in range(len(self.response_lags)):
-            P_old = _line([q[0] for q in old], [q[3][j] for q in old])[2]
-            P_new = _line([q[0] for q in new], [q[3][j] for q in new])[2]
-            change = P_new - P_old
+        for old, new in zip(P_old, P_new):
+            change = new - old
             floor = min(floor, s_old + (h_lo if change >= 0.0 else h_hi) * change)
         noise = self.k * self.sigma
-        floor -= (decay * (max(y_new - y_old, 0.0) + noise * math.sqrt(2.0 / n))
+        sxx_old, sxx_new = sxx.tolist()
+        floor -= (self._decay(y) * (max(y_new - y_old, 0.0) + noise * math.sqrt(2.0 / n))
                   + noise * math.sqrt(1.0 / sxx_old + 1.0 / sxx_new))
         if s_new >= floor:
             self.response_outside = 0
@@ -313,9 +332,8 @@ class LagCheck:
         self.response_outside += 1
         if self.response_outside < 2:
             return None
-        P_old = _line([q[0] for q in old], [q[3][0] for q in old])[2]
-        P_new = _line([q[0] for q in new], [q[3][0] for q in new])[2]
+        t_old, t_new = t_mean.tolist()
         return (f'reading {y:.2f} degC slowed from {s_old:+.2f} to {s_new:+.2f} degC/s within '
-                f'{t_new - t_old:.2f} s while the power let through went from {P_old:.1f} to '
-                f'{P_new:.1f} W on average (a bundle at most to {floor:+.2f} degC/s): it lags, '
+                f'{t_new - t_old:.2f} s while the power let through went from {P_old[0]:.1f} to '
+                f'{P_new[0]:.1f} W on average (a bundle at most to {floor:+.2f} degC/s): it lags, '
                 'drifts or froze')
