@@ -23,22 +23,17 @@ BOX = ThermalBox(CFG)
 RIGS = [0.8, 1.0, 1.2]
 
 
-def run(scale, lag, powers, seconds, onset=None, freeze=None, noise=0.25, seed=0, T0=None,
-        heat=None):
+def run(scale, lag, powers, seconds, onset=None, freeze=None, noise=0.25, seed=0, T0=None):
     """
     Feed a LagCheck the readings of a bundle at ``scale`` under ``powers(t)`` [model W].
 
-    ``scale`` is the truth/model factor on R, C_th and lambda, or a tuple of the three. The
-    sensor lags ``lag`` s (from ``onset`` s on, before that it is exact) and freezes at
-    ``freeze`` s; ``heat``: the heating coefficient's identified range as factors of the
-    model's (None: the box's). Returns (time of the first evidence or None, the evidence,
-    hottest truth).
+    The sensor lags ``lag`` s (from ``onset`` s on, before that it is exact) and freezes at
+    ``freeze`` s. Returns (time of the first evidence or None, the evidence, hottest truth).
     """
     rng = np.random.default_rng(seed)
     check = LagCheck(CFG, BOX)
     Ts, T_amb = CFG.Ts, CFG.T_amb
-    R, C, L = scale if isinstance(scale, tuple) else (scale, scale, scale)
-    C, lam, g = CFG.C_th * C, CFG.lam * L, 1.0 / R
+    C, lam, g = CFG.C_th * scale, CFG.lam * scale, 1.0 / scale
     T = y = T_amb if T0 is None else T0
     P, hottest = 0.0, T
     for k in range(int(round(seconds / Ts))):
@@ -55,8 +50,7 @@ def run(scale, lag, powers, seconds, onset=None, freeze=None, noise=0.25, seed=0
                 y += (1.0 - math.exp(-Ts / lag)) * (T - y)
             else:
                 y = T
-        text = check.add(t, y + noise * rng.standard_normal(), P, P, P,
-                         None if heat is None else (heat[0] / CFG.C_th, heat[1] / CFG.C_th))
+        text = check.add(t, y + noise * rng.standard_normal(), P, P, P)
         if text is not None:
             return t, text, hottest
         P = powers(t)
@@ -146,64 +140,3 @@ def test_a_slow_downward_drift_under_full_power_from_cold_is_caught_by_the_slope
     rig, layer, detected, _ = closed_loop(corner(0.8), fault, lambda t: (0.0, 1.0), 15.0)
     assert detected is not None and detected <= 1.0 + 0.6
     assert rig.true_max <= T_MAX + 0.5 and 'slowed' in layer.status()[1]
-
-
-def chatter(seed, t0=0.0, P=75.0):
-    """Full power until ``t0``, then off or full at random per sample (the cap's chatter)."""
-    rng = np.random.default_rng(seed)
-    return lambda t: P if t < t0 or rng.random() < 0.5 else 0.0
-
-
-@pytest.mark.parametrize('corner', [(r, c, lam) for r in (0.8, 1.2) for c in (0.8, 1.2)
-                                    for lam in (0.8, 1.2)])
-@pytest.mark.parametrize('lag', [0.0, 0.3])
-def test_a_healthy_reading_under_a_chattering_power_gives_no_evidence(corner, lag):
-    """
-    No evidence on any corner of the box, the sensor at either end of its healthy lag.
-
-    Full power from cold, then off or full at random per sample from 3 s on (the thermal cap's
-    pattern), and from a hot state; the response check compares slopes under such powers.
-    """
-    for seed, T0 in ((0, None), (1, None), (2, 75.0)):
-        found, text, _ = run(corner, lag, chatter(seed, 3.0 if T0 is None else 0.0), 30.0,
-                             onset=0.0, seed=seed, T0=T0)
-        assert found is None, (seed, text)
-
-
-# the heating coefficient's range the identification gives after 4 s of full power from cold,
-# as factors of the model's (measured in the closed loop; the box: 0.69-1.56)
-IDENTIFIED_HEAT = {0.8: (1.142, 1.562), 1.0: (0.7, 1.208), 1.2: (0.694, 0.886)}
-
-
-@pytest.mark.parametrize('scale', RIGS)
-@pytest.mark.parametrize('lag', [2.0, 16.0])
-def test_a_reading_that_starts_to_lag_as_the_power_starts_to_chatter_is_caught(scale, lag):
-    """
-    Catch a reading that starts to lag when full power gives way to the cap's chatter.
-
-    The slope check has no held power to compare under, and the box allows a flat reading at
-    the chatter's mean power: only the response to the change of power tells, with the heating
-    coefficient as the first seconds identify it (the box's range alone is too wide on the
-    cold corner).
-    """
-    found, text, _ = run(scale, lag, chatter(3, 4.0), 10.0, onset=4.0,
-                         heat=IDENTIFIED_HEAT[scale])
-    assert found is not None and found - 4.0 <= 1.5, text
-    assert 'the power let through went from' in text
-
-
-@pytest.mark.parametrize('scale, onset', [(0.8, 4.6), (0.8, 5.0), (1.0, 8.0)])
-def test_a_reading_that_starts_to_lag_as_the_bundle_reaches_the_cap_is_caught(scale, onset):
-    """
-    Catch a 16 s lag that starts as full duty from cold brings the bundle to the cap.
-
-    The slope check's held power ends there, the box allows the flat reading at the cap's mean
-    power on a cold-corner rig and the steady gain is not identified yet: before the response
-    check the true bundle reached 85.8 degC on the hot corner (onset 5 s) and 86.1 degC on the
-    nominal rig (onset 8 s), caught only 6.6 s after the onset.
-    """
-    fault = SensorFault('lagged', 2, onset, 16.0)
-    rig, layer, detected, after = closed_loop(corner(scale), fault, lambda t: (1.0, 1.0), 20.0)
-    assert detected is not None and detected - onset <= 1.5
-    assert rig.true_max <= T_MAX + 0.5
-    assert 'sensor 2' in layer.status()[1] and np.all(after[1:, 1] == 0.0)

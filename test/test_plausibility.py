@@ -149,15 +149,13 @@ def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain(scale
     explain: the ceiling from the readings before the onset holds the power the identified
     bundle can take, the reading falls under it and leaves the identified envelope (before: 5
     degC/s caught in 0.88 s at 80.71 degC nominal, 1.48 s at 86.09 on the hot corner; 1 degC/s
-    not caught, 93.4 degC). At 5 degC/s the lag check's response check (a slope lost under an
-    unchanged power) may be first.
+    not caught, 93.4 degC).
     """
     fault = SensorFault('falling', 2, 25.0, rate)
     rig, layer, detected, _ = closed_loop(corner(scale), fault, full, 35.0)
     assert detected is not None and detected - 25.0 < 4.0
     assert rig.true_max <= T_MAX + 0.5
-    evidence = layer.status()[1]
-    assert 'below the lowest' in evidence or (rate > 1.0 and 'power let through went' in evidence)
+    assert 'below the lowest' in layer.status()[1]
 
 
 @pytest.mark.slow

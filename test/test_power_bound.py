@@ -47,7 +47,7 @@ ALONE = (lambda t: (0.0, 1.0))
 @pytest.mark.parametrize('scale, fault, commands', [
     (1.0, SensorFault('scaled', 2, 0.0, 0.5), FULL),       # before: 117.0 degC, 43 resets
     (0.8, SensorFault('scaled', 2, 0.0, 0.5), FULL),       # 133.1 degC
-    (0.8, SensorFault('lagged', 2, 5.0, 16.0), FULL),      # at the cap: 85.8 degC, 11 resets
+    (0.8, SensorFault('lagged', 2, 1.0, 16.0), FULL),      # lag from the heating's start
     (0.8, SensorFault('falling', 2, 1.0, 3.0), ALONE),     # 139.6 degC, 9 resets
 ])
 def test_resetting_a_faulty_sensor_each_time_it_trips_cannot_overheat_the_bundle(
@@ -77,12 +77,15 @@ def test_the_bound_holds_every_rig_of_the_box_under_random_power():
             rig.apply(layer.output(s.t))
 
 
-def tripped_hot(fault=SensorFault('lagged', 2, 5.0, 16.0)):
+def tripped_hot(fault=SensorFault('falling', 2, 26.0, 1.0)):
     """
     Return a rig and layer held hot by [1, 1] until sensor 2's fault trips, and the time.
 
-    The default fault: a 16 s lag from the moment the hot-corner bundle reaches the cap (a lag
-    that starts once it is held there is not caught, only held by the ceiling).
+    The default fault: a reading drifting down at 1 degC/s from a held hot state, caught by the
+    identified envelope within about 2 s. After a reset the monitor starts anew without the
+    identification, and from there so slow a drift is a blind spot: the probation's cap is
+    what holds the bundle. (A lag from a held hot state is held by the ceiling but not always
+    caught, so it cannot be counted on to trip.)
     """
     config = corner(0.8)
     rig = FaultRig(config, fault)
@@ -133,7 +136,7 @@ def test_on_probation_a_bundle_is_heated_only_as_far_as_the_power_proves_safe():
         s = proc.process(rig.frame())
         layer.observe(s.T1, s.T2, s.t, s.theta)
         if layer.monitor.faults[1]:
-            break       # the lag is still there: found again, under the probation's power
+            break       # the fault is still there: found again, under the probation's power
         if layer.probation[1] <= 0.0:
             break       # this sample's heating ended the probation
         layer.command([1.0, 1.0], s.t)

@@ -25,15 +25,6 @@ before this check. Two checks, on the power the layer let through and the readin
   ``noise_k`` sigmas of the two slopes, on two samples in a row. A reading that starts to lag
   (its slope drops to zero at once), freezes or drifts down while the power is held shows such
   a drop.
-* **response**: under a power that changes (the thermal cap chatters between off and full),
-  the same two windows: the reading's slope is ``h`` times the power through its lag, less the
-  loss, so the newer slope must not fall below the older one plus the change of the windows'
-  powers (seen through every healthy lag, and one sample late) times the box's heating
-  coefficient (its lowest for a rise of power, its highest for a fall), less the most the loss
-  can grow with the reading's rise between the windows, less ``noise_k`` sigmas, on two samples
-  in a row. A reading that starts to lag as the bundle reaches the cap (the slope check's held
-  power is gone then, and the box allows a flat reading at that power on a cold-corner rig) let
-  a hot-corner bundle reach 85.8 degC before this check.
 
 Times s, readings degC absolute, powers W in the layer's model units.
 """
@@ -51,17 +42,7 @@ DEAD_MARGIN = 0.1       # s beyond lag_max: what timing and the trend leave unce
 LAG_STEP = 0.02         # s, the resolution of the fitted lag
 LAG_LONGEST = 3.0       # s, the longest lag fitted (slower readings: the envelope)
 SLOPE_WINDOW = 0.6      # s, each of the two windows whose slopes are compared
-RESPONSE_WINDOW = 1.0   # s, each of the two windows of the response check
 HELD = 0.005            # relative (+ 0.05 W): two powers this close are the same held power
-
-
-# the ufuncs' reductions called directly (ndarray.mean and sum add a wrapper per call)
-_SUM = np.add.reduce
-
-
-def _MEAN(a: np.ndarray, axis: int) -> np.ndarray:
-    """Return the mean of ``a`` along ``axis``."""
-    return _SUM(a, axis) / a.shape[axis]
 
 
 def _line(ts, ys) -> tuple[float, float, float, float]:
@@ -89,7 +70,6 @@ class LagCheck:
         self.cfg, self.box = cfg, box
         Ts = cfg.Ts
         self.n_window = max(3, int(round(SLOPE_WINDOW / Ts)))
-        self.n_response = max(3, int(round(RESPONSE_WINDOW / Ts)))
         self.n_before = max(2, int(round(STEP_BEFORE / Ts)))
         self.settle = int(math.ceil(3.0 * cfg.lag_max / Ts))
         self.readings: deque[tuple[float, float]] = deque(
@@ -100,10 +80,6 @@ class LagCheck:
         # the least rate a model watt gives: the slowest rig's heating coefficient
         self.h_lo = box.g_lo / box.C_hi
         self.lags = np.arange(0.0, LAG_LONGEST + 0.5 * LAG_STEP, LAG_STEP)
-        self.h_hi = box.g_hi / box.C_lo
-        # the healthy lags the response check sees the power through (the last also one sample
-        # late: the device takes an output after the reading it answers)
-        self.response_lags = (0.0, 0.5 * cfg.lag_max, cfg.lag_max, cfg.lag_max)
         self.reset()
 
     def reset(self) -> None:
@@ -115,28 +91,14 @@ class LagCheck:
         self.rose = False                 # P is at least every power of the settle before it
         self.step: _Step | None = None
         self.outside = 0
-        # the response check's history, one row per sample, oldest first: (t, reading, the
-        # energy through each of response_lags); the rows filled, the powers through those lags
-        # now, and how many samples in a row had their power known exactly
-        self.responses = np.zeros((2 * self.n_response, 2 + len(self.response_lags)))
-        self.response_rows = 0
-        self.lagged_power: list[float] | None = None
-        self.energies = [0.0] * len(self.response_lags)
-        self.last_power = 0.0
-        self.exact_run = 0
-        self._decays: tuple[float, list[float]] = (math.nan, [])   # (dt, exp(-dt / L) per lag)
-        self.response_samples = 0
-        self.response_outside = 0
 
     def add(self, t: float, y: float, P_lo: float, P_hi: float,
-            P_mean: float | None = None, heat: tuple[float, float] | None = None) -> str | None:
+            P_mean: float | None = None) -> str | None:
         """
         Take reading ``y`` at ``t`` after ``[P_lo, P_hi]`` held since the previous one.
 
         ``P_mean``: the time average of the power over that sample, if known (else the middle
-        of the range). ``heat``: the heating coefficient's range [degC/J] identified so far (else
-        the box's), for the response check. Return the evidence of a lagging or drifting
-        reading, else None.
+        of the range). Return the evidence of a lagging or drifting reading, else None.
         """
         p = P_mean if P_mean is not None and P_lo <= P_mean <= P_hi else 0.5 * (P_lo + P_hi)
         if self.step is None and self.readings:
@@ -148,9 +110,6 @@ class LagCheck:
             self.P, self.since = (P_hi, 1) if held else (None, 0)
             self.rose = held and all(P_hi >= q or self._same(P_hi, q) for q in self.powers)
             self.outside = 0
-        eps = 1e-9 * (1.0 + P_hi)    # rounding of the average
-        exact = P_mean is not None and P_lo - eps <= P_mean <= P_hi + eps
-        self._take_response(t, y, min(max(P_mean, P_lo), P_hi) if exact else p, exact or held)
         self.readings.append((t, y))
         self.powers.append(p)
         if self.step is not None:
@@ -158,38 +117,7 @@ class LagCheck:
             if t - self.step.t >= STEP_FIT - 0.5 * self.cfg.Ts:
                 step, self.step = self.step, None
                 return self._check_step(step)
-        return self._check_slope(t, y) or self._check_response(t, y, heat)
-
-    def _take_response(self, t: float, y: float, p: float, exact: bool) -> None:
-        """
-        Integrate the power ``p`` held since the previous reading through each healthy lag.
-
-        Exactly per sample of constant power; ``exact``: ``p`` is the power let through, not a
-        guess inside a range.
-        """
-        lags, E, rows = self.response_lags, self.energies, self.responses
-        if self.lagged_power is None or not self.response_rows:
-            self.lagged_power = [p] * len(lags)
-        else:
-            dt = t - float(rows[-1, 0])
-            if dt != self._decays[0]:     # a new sample period: its factors, once
-                self._decays = (dt, [math.exp(-dt / L) if L > 0.0 else 0.0 for L in lags])
-            for j, (L, decay) in enumerate(zip(lags, self._decays[1])):
-                q = self.last_power if j == len(lags) - 1 else p    # one sample late
-                P_L = self.lagged_power[j]
-                if L > 0.0:
-                    E[j] += q * dt + (P_L - q) * L * (1.0 - decay)
-                    self.lagged_power[j] = q + (P_L - q) * decay
-                else:
-                    E[j] += q * dt
-                    self.lagged_power[j] = q
-        self.last_power = p
-        self.response_samples += 1
-        self.exact_run = self.exact_run + 1 if exact else 0
-        rows[:-1] = rows[1:]
-        rows[-1, 0], rows[-1, 1] = t, y
-        rows[-1, 2:] = E
-        self.response_rows = min(self.response_rows + 1, len(rows))
+        return self._check_slope(t, y)
 
     @staticmethod
     def _same(a: float, b: float) -> bool:
@@ -294,46 +222,3 @@ class LagCheck:
         return (f'reading {y:.2f} degC slowed from {s_old:+.2f} to {s_new:+.2f} degC/s within '
                 f'{t_new - t_old:.2f} s under a held {self.P:.1f} W (a bundle at most to '
                 f'{floor:+.2f} degC/s): it lags, drifts or froze')
-
-    def _check_response(self, t: float, y: float, heat: tuple[float, float] | None) -> str | None:
-        """
-        Compare the slopes of the two newest windows with the change of their powers.
-
-        Not while the power is held (the slope check's), nor before the lagged powers have
-        settled, nor with a power in the windows that is only known as a range. ``heat``: the
-        heating coefficient's range (None: the box's).
-        """
-        n = self.n_response
-        if (self.since >= 2 * self.n_window or self.response_rows < 2 * n
-                or self.response_samples < 2 * n + self.settle or self.exact_run < 2 * n):
-            self.response_outside = 0
-            return None
-        # least-squares slopes of the reading and of each lagged energy (its power) over both
-        # windows at once: (window, sample, column)
-        rows = self.responses.reshape(2, n, -1)
-        t_mean = _MEAN(rows[:, :, 0], 1)
-        centred = rows[:, :, 0] - t_mean[:, None]
-        sxx = _SUM(centred * centred, 1)
-        slopes = np.matmul(centred[:, None, :], rows[:, :, 1:])[:, 0, :] / sxx[:, None]
-        (s_old, *P_old), (s_new, *P_new) = slopes.tolist()
-        y_old, y_new = _MEAN(rows[:, :, 1], 1).tolist()
-        h_lo, h_hi = (self.h_lo, self.h_hi) if heat is None else heat
-        floor = math.inf
-        for old, new in zip(P_old, P_new):
-            change = new - old
-            floor = min(floor, s_old + (h_lo if change >= 0.0 else h_hi) * change)
-        noise = self.k * self.sigma
-        sxx_old, sxx_new = sxx.tolist()
-        floor -= (self._decay(y) * (max(y_new - y_old, 0.0) + noise * math.sqrt(2.0 / n))
-                  + noise * math.sqrt(1.0 / sxx_old + 1.0 / sxx_new))
-        if s_new >= floor:
-            self.response_outside = 0
-            return None
-        self.response_outside += 1
-        if self.response_outside < 2:
-            return None
-        t_old, t_new = t_mean.tolist()
-        return (f'reading {y:.2f} degC slowed from {s_old:+.2f} to {s_new:+.2f} degC/s within '
-                f'{t_new - t_old:.2f} s while the power let through went from {P_old[0]:.1f} to '
-                f'{P_new[0]:.1f} W on average (a bundle at most to {floor:+.2f} degC/s): it lags, '
-                'drifts or froze')

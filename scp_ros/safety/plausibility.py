@@ -426,7 +426,7 @@ class PlausibilityMonitor:
 
     @staticmethod
     def _check_lag(i: int, b: _Bundle, t: float, y: float, power, mean) -> str | None:
-        text = b.lag.add(t, y, power[0], power[1], mean, b.heat.heat)
+        text = b.lag.add(t, y, power[0], power[1], mean)
         return None if text is None else f'sensor {i + 1}: {text}'
 
     def _check_stuck(self, i: int, b: _Bundle) -> str | None:
