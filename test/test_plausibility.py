@@ -431,48 +431,6 @@ def test_an_envelope_given_no_vertex_says_so_at_once():
         env.set_gain(np.stack((1.1 * K, 0.9 * K), axis=1), ident.tau)
 
 
-def test_the_identifications_take_their_checkpoints_on_samples_of_their_own():
-    """
-    No sample pays for two identification checkpoints; each still comes once a step.
-
-    A healthy rig under full duty (both bundles identify their heating and steady gain): the
-    samples on which each of the four ledgers took a checkpoint are counted. A ledger refuses a
-    phase outside its step.
-    """
-    config = truth_config()
-    rig = FaultRig(config)
-    layer = SafetyLayer(config.values)
-    proc = SampleProcessor.from_values(config.values)
-    ledgers = [(b.ident.ledger, b.heat.ledger) for b in layer.monitor.bundles]
-    ledgers = [ledger for pair in ledgers for ledger in pair]
-    taken = [[] for _ in ledgers]
-    sample = [0]
-
-    def recorded(keep_point, checkpoints):
-        def keep(point):
-            checkpoints.append(sample[0])
-            keep_point(point)
-        return keep
-    for ledger, checkpoints in zip(ledgers, taken):
-        ledger.keep_point = recorded(ledger.keep_point, checkpoints)
-    for sample[0] in range(1500):
-        s = proc.process(rig.frame())
-        layer.observe(s.T1, s.T2, s.t, s.theta)
-        layer.command([1.0, 1.0], s.t)
-        rig.apply(layer.output(s.t))
-    assert layer.monitor.faults == (None, None)
-    assert all(b.ident.gain is not None for b in layer.monitor.bundles)
-    for j, ledger in enumerate(ledgers):
-        assert len(taken[j]) >= 1500 // ledger.step - 4, (j, len(taken[j]))
-        assert set(np.diff(taken[j]).tolist()) == {ledger.step}
-    for i in range(len(taken)):
-        for j in range(i):
-            assert not set(taken[i]) & set(taken[j]), (i, j)
-    cfg = MonitorConfig.from_values(defaults())
-    with pytest.raises(ValueError, match='phase 5 must be in'):
-        EnergyLedger(cfg, 5, 8, 40, phase=5)
-
-
 def test_ceiling_takes_the_loss_at_the_bounds_of_now():
     """
     After a step or a new anchor, the ceiling is the one computed afresh from the bounds of now.

@@ -16,18 +16,11 @@ import numpy as np
 
 
 class EnergyLedger:
-    """
-    Checkpoints ``(k, mean rise, rate, P_edge, E, L0, L2)`` every ``step`` samples.
+    """Checkpoints ``(k, mean rise, rate, P_edge, E, L0, L2)`` every ``step`` samples."""
 
-    They fall on the samples ``k`` (counted from the restart) with ``k % step == phase``: ledgers
-    given different phases take their checkpoints, and their callers' work, on different samples.
-    """
-
-    def __init__(self, cfg, step: int, end: int, keep: int, phase: int = 0):
-        if not 0 <= phase < step:
-            raise ValueError(f'energy ledger: phase {phase} must be in [0, {step})')
+    def __init__(self, cfg, step: int, end: int, keep: int):
         self.Ts = cfg.Ts
-        self.step, self.end, self.keep, self.phase = step, end, keep, phase
+        self.step, self.end, self.keep = step, end, keep
         self.e_end = cfg.noise_k * cfg.noise / math.sqrt(end)
         self.e_rate = cfg.noise_k * cfg.noise * math.sqrt(2.0 / end) / (end * cfg.Ts)
         self._points = np.zeros((keep, 7))
@@ -71,7 +64,7 @@ class EnergyLedger:
         m = self.end
         if len(self.recent) > 2 * m:
             del self.recent[0]
-        if self.k % self.step != self.phase or len(self.recent) < 2 * m:
+        if self.k % self.step or len(self.recent) < 2 * m:
             return None
         r = self.recent
         y = sum(q[0] for q in r[-m:]) / m

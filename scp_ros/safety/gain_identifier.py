@@ -54,13 +54,12 @@ class GainIdentifier:
     since the last reset (empty: that vertex is ruled out too).
     """
 
-    def __init__(self, cfg, box, phase: float = 0.0):
-        """``phase``: where in each ``IDENT_STEP`` the checkpoints fall, a fraction in [0, 1)."""
+    def __init__(self, cfg, box):
         self.cfg, self.box = cfg, box
         self.min_age = IDENT_MIN / cfg.Ts
         self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
-        step = max(1, int(round(IDENT_STEP / cfg.Ts)))
-        self.ledger = EnergyLedger(cfg, step, IDENT_END, self.keep, int(phase * step) % step)
+        self.ledger = EnergyLedger(cfg, max(1, int(round(IDENT_STEP / cfg.Ts))), IDENT_END,
+                                   self.keep)
         ambient = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_POINTS)
         self.a = np.repeat(ambient, 2)
         self.b = np.tile([0.0, box.beta], AMBIENT_POINTS)

@@ -28,13 +28,11 @@ class HeatIdentifier:
     last reset (a span that would leave nothing is not taken: the envelope decides).
     """
 
-    def __init__(self, cfg, box, phase: float = 0.0):
-        """``phase``: where in each ``HEAT_STEP`` the checkpoints fall, a fraction in [0, 1)."""
+    def __init__(self, cfg, box):
         self.cfg, self.box = cfg, box
         step = max(1, int(round(HEAT_STEP / cfg.Ts)))
         self.ages = (HEAT_MIN / cfg.Ts, HEAT_MAX / cfg.Ts)
-        self.ledger = EnergyLedger(cfg, step, HEAT_END, int(HEAT_MAX / HEAT_STEP) + 1,
-                                   int(phase * step) % step)
+        self.ledger = EnergyLedger(cfg, step, HEAT_END, int(HEAT_MAX / HEAT_STEP) + 1)
         tol = cfg.T_amb_tolerance
         # the corners of ambient error and convection: the loss integral lies between them
         self.a = (-tol, -tol, tol, tol)

@@ -67,11 +67,6 @@ from .thermal_box import ThermalBox
 
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
-# where in its step each bundle's identification takes its checkpoints (a fraction of the step):
-# the two bundles' gain checkpoints half a step apart, the heating ones between them, so that at
-# 25 Hz no sample pays for two of them (an identified bundle's gain checkpoint costs about 0.3 ms)
-GAIN_PHASES = (0.1, 0.6)
-HEAT_PHASES = (0.2, 0.6)
 
 
 class _Anchors:
@@ -164,8 +159,8 @@ class PlausibilityMonitor:
         self.bundles = [_Bundle(), _Bundle()]
         for i, b in enumerate(self.bundles):
             b.anchors = _Anchors(self._anchors[:, i], self._valid[i])
-            b.ident = GainIdentifier(self.cfg, self.box, GAIN_PHASES[i])
-            b.heat = HeatIdentifier(self.cfg, self.box, HEAT_PHASES[i])
+            b.ident = GainIdentifier(self.cfg, self.box)
+            b.heat = HeatIdentifier(self.cfg, self.box)
             b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
                                        b.ident.b)
             b.lag = LagCheck(self.cfg, self.box)
