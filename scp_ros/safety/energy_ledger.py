@@ -75,11 +75,21 @@ class EnergyLedger:
 
     def keep_point(self, point: tuple) -> None:
         """Append ``point`` to the checkpoints, dropping the oldest beyond ``keep``."""
-        if self.count == self.keep:
-            self._points[:-1] = self._points[1:]
-            self.count -= 1
-        self._points[self.count] = point
-        self.count += 1
+        self.count = keep_last(self._points, self.count, point)
+
+
+def keep_last(rows: np.ndarray, count: int, row) -> int:
+    """
+    Append ``row`` after the first ``count`` rows of ``rows``; return the new count.
+
+    When all rows are in use the oldest (the first) is dropped: ``rows`` keeps the newest, oldest
+    first.
+    """
+    if count == len(rows):
+        rows[:-1] = rows[1:]
+        count -= 1
+    rows[count] = row
+    return count + 1
 
 
 def span(cfg, ledger: EnergyLedger, a: np.ndarray, b: np.ndarray, p0: np.ndarray,

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .energy_ledger import EnergyLedger, intersect_in_turn, span
+from .energy_ledger import EnergyLedger, intersect_in_turn, keep_last, span
 
 IDENT_STEP = 1.0      # s between the checkpoints
 IDENT_MIN = 5.0       # s, shortest span compared
@@ -28,8 +28,7 @@ IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wi
 AMBIENT_POINTS = 5    # ambient errors identified, evenly over +-T_amb_tolerance
 TAU_MIN_RISE = 3.0    # degC: a span with a rise (or fall) this large also tells tau
 
-# the ufuncs' reductions called directly (ndarray.min and max add a wrapper); on intervals
-# ``(span, vertex)`` along axis 0 they intersect them vertex by vertex (empty: lo > hi)
+# the ufuncs' reductions called directly (ndarray.min and max add a wrapper)
 _MIN, _MAX = np.minimum.reduce, np.maximum.reduce
 
 
@@ -105,13 +104,9 @@ class GainIdentifier:
         (a result leaving the window can bring back a vertex whose ``tau`` a transient ruled
         out meanwhile); otherwise the gain identified before stays.
         """
-        if self.count == self.keep:
-            self._results[:-1] = self._results[1:]
-            self.count -= 1
-        self._results[self.count] = found
-        self.count += 1
+        self.count = keep_last(self._results, self.count, found)
         kept = self._results[:self.count]
-        g = np.stack((_MAX(kept[:, :, 0], 0), _MIN(kept[:, :, 1], 0)), axis=1)
+        g = _meet(kept[:, :, 0], kept[:, :, 1])
         if ((g[:, 0] <= g[:, 1]) & (self.tau[:, 0] <= self.tau[:, 1])).any():
             self.gain = g
 
@@ -130,7 +125,7 @@ class GainIdentifier:
         used = ~((lo <= 0.0) | (hi / E_lo > IDENT_WIDTH * lo / E_hi)).any(axis=1)
         if not used.any():
             return None
-        return np.stack((_MAX((lo / E_hi)[used], 0), _MIN((hi / E_lo)[used], 0)), axis=1)
+        return _meet((lo / E_hi)[used], (hi / E_lo)[used])
 
     def _time_constant(self, d, slack, L, L_slack, E_lo, E_hi) -> None:
         """
@@ -152,3 +147,8 @@ class GainIdentifier:
         highest = np.maximum(np.maximum(r[0], r[1]), np.maximum(r[2], r[3]))
         self.tau[:, 0], self.tau[:, 1] = intersect_in_turn(
             self.tau[:, 0], self.tau[:, 1], lowest, highest, K_lo <= K_hi)
+
+
+def _meet(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Intersect gain intervals ``(interval, vertex)`` vertex by vertex (empty: lo > hi)."""
+    return np.stack((_MAX(lo, 0), _MIN(hi, 0)), axis=1)
