@@ -21,6 +21,7 @@ from scp_ros.safety.identified_envelope import IdentifiedEnvelope
 from scp_ros.safety.layer import ERROR, SafetyLayer
 from scp_ros.safety.monitor_config import MonitorConfig
 from scp_ros.safety.thermal_box import ThermalBox
+from tick_rig import run_ticks
 
 T_MAX = defaults()['safety.T_max']
 
@@ -286,6 +287,55 @@ def test_a_look_at_the_output_changes_nothing_the_layer_counts_on():
     looked, _ = sent_under_full_duty(
         config, after=lambda layer, t: layer.output(t + 0.02, commit=False))
     assert np.array_equal(plain, looked)
+
+
+@pytest.mark.parametrize('seed', [1, 4, 5])
+def test_commands_at_the_edge_of_a_ticking_rigs_sample_do_not_trip_a_healthy_rig(seed):
+    """
+    Command [1, 1] at 0.93 Ts after each tick of a hot-corner rig that takes duties at its tick.
+
+    Each output then reaches the device before or after its next tick at random, so the time
+    average of the output was up to ~1 % off the energy the rig took over 15 s: the identified
+    gain came out wrong and the healthy bundle tripped the identified envelope (before: in 13 of
+    16 such runs of 30 s, these seeds among them; on the wall clock about 1 graph test in 20).
+    The layer does not count on the energy of a sample whose output changed at its edge: no
+    trip, and with no gain identified the box and the cap hold the bundle.
+    """
+    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
+    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=seed, hold_at_edge=False)
+    assert trips == []
+    assert rig.true_max <= T_MAX + 0.5
+    assert all(b.env.gain is None for b in layer.monitor.bundles)
+
+
+def test_a_command_held_to_the_next_sample_keeps_the_identification():
+    """
+    Hold the output of a command at a sample's edge until the next frame, as the bridge does.
+
+    The device then takes every output at a known sample, on any rig: the gain is identified,
+    nothing trips and the cap holds the readings below T_max.
+    """
+    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
+    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=1, hold_at_edge=True)
+    assert trips == []
+    assert rig.true_max <= T_MAX
+    assert all(b.env.gain is not None for b in layer.monitor.bundles)
+
+
+def test_the_sample_edge_is_the_last_and_first_part_of_a_sample_period():
+    """The edge spans safety.output_edge of Ts on each side of the next expected reading."""
+    layer = SafetyLayer(defaults())
+    Ts = layer.Ts
+    assert layer.edge == pytest.approx(0.2 * Ts)
+    assert not layer.at_sample_edge(0.0)        # no reading yet: nothing expected
+    layer.observe(30.0, 30.0, 1.0)
+    inside = [1.0 + Ts - layer.edge, 1.0 + Ts, 1.0 + Ts + 0.99 * layer.edge]
+    outside = [1.0, 1.0 + 0.5 * Ts, 1.0 + Ts - 1.01 * layer.edge, 1.0 + Ts + layer.edge]
+    assert [layer.at_sample_edge(t) for t in inside] == [True] * 3
+    assert [layer.at_sample_edge(t) for t in outside] == [False] * 4
+    off = SafetyLayer({**defaults(), 'safety.output_edge': 0.0})
+    off.observe(30.0, 30.0, 1.0)
+    assert not off.at_sample_edge(1.0 + Ts)
 
 
 @pytest.mark.slow

@@ -97,6 +97,29 @@ class RosTester:
             if until is not None and until():
                 return
 
+    def run_before_samples(self, seconds: float, lead: float, duty=(1.0, 1.0)) -> int:
+        """
+        Publish ``duty`` once per sample, ``lead`` s before the next sample is due.
+
+        The samples are the bridge's ``joint_states``; return how many were heard.
+        """
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        heard = []
+        sub = self.node.create_subscription(JointState, f'{self.ns}/joint_states',
+                                            lambda _: heard.append(time.monotonic()), 10)
+        msg = Float64MultiArray(data=[float(d) for d in duty])
+        end = time.monotonic() + seconds
+        answered = 0
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.0005)
+            if len(heard) > answered and time.monotonic() >= heard[-1] + 1.0 / RATE - lead:
+                answered = len(heard)
+                for pub in self.commanders:
+                    pub.publish(msg)
+        self.node.destroy_subscription(sub)
+        return len(heard)
+
     def call(self, service: str, srv_type, request, seconds: float = 10.0, duty=(1.0, 1.0)):
         """Call ``~/service`` of the bridge while the commanders go on publishing ``duty``."""
         client = self.node.create_client(srv_type, f'{self.ns}/sensor_bridge/{service}')
@@ -248,6 +271,26 @@ def test_good_slow_sensors_on_a_hot_rig_under_full_duty_are_capped_below_T_max(g
     data = read_truth(truth)
     assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5, data[:, 2:4].max()
     assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
+
+
+def test_commands_just_before_each_sample_are_held_to_it_and_trip_no_healthy_rig(graph, tester):
+    """
+    Command [1, 1] 4 ms before each sample is due, on the hot corner with 0.3 s sensors.
+
+    The commands reach the bridge at 0.90-0.95 of the sample period. The test rig takes the
+    newest duty at its tick, so an output sent then lands on either side of it; the identified
+    gain came out wrong and a healthy bundle could trip (about 1 run in 20 of the test above,
+    whose commander happened to run at that phase; test_plausibility.py holds that trip
+    offline). The bridge holds such an output until the sample and counts it.
+    """
+    hot = [x for p in ('R', 'C_th', 'lambda') for x in ('--set', f'plant.scale.{p}=0.8')]
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 6, *hot, '--set', 'plant.ir.lag_s=0.3')
+    heard = t.run_before_samples(20.0, lead=0.004)
+    data = read_truth(truth)
+    assert heard > 0.9 * 20.0 * RATE, heard
+    assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5, data[:, 2:4].max()
+    assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
+    assert int(t.status['outputs_held']) > 0.5 * heard, t.status
 
 
 def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(graph, tester):

@@ -216,6 +216,10 @@ class JointChannels:
         """Return every joint's duties its safety layer lets through now (False: only look)."""
         return [ch.output(now, commit) for ch in self.members]
 
+    def at_sample_edge(self, now: float) -> bool:
+        """Tell whether an output now would land at the edge of any joint's next sample."""
+        return any(ch.safety.at_sample_edge(now) for ch in self.members)
+
     def limits(self) -> tuple[tuple[str, ...], ...]:
         """Return what limits each joint's output after its last output."""
         return tuple(ch.safety.active for ch in self.members)

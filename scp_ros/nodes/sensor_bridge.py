@@ -119,6 +119,12 @@ class SensorBridge(ManagedNode):
             self.sub_frame = StreamSubscription(self, Float64MultiArray, DeviceSample.TOPIC,
                                                 self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
+        # wall clock: a command's output held back to the next sample (_on_command), sent with
+        # that sample or, when it is late, by this one-shot timer (period set by configure)
+        self.held = False
+        self.outputs_held = 0
+        self.edge_timer = self.create_timer(1.0, self._send_held, clock=wall)
+        self.edge_timer.cancel()
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
     def configure(self) -> None:
@@ -129,6 +135,9 @@ class SensorBridge(ManagedNode):
             for j in self.names])
         self.last_command = None
         self.timed_out = False
+        self.held = False
+        edge = max(ch.safety.edge for ch in self.channels.members)
+        self.edge_timer.timer_period_ns = max(int(2e9 * edge), 1_000_000)
         if self.serial:
             from ..hardware.serial_link import SerialLink
             self.link = SerialLink(v)
@@ -189,6 +198,7 @@ class SensorBridge(ManagedNode):
         if frames and not self.sim_time:
             # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
             # device within one sample and the device watchdog only fires if this node dies.
+            self.held = False
             self._send(self.channels.outputs(self._now()))
             self._log_warnings()
 
@@ -213,6 +223,8 @@ class SensorBridge(ManagedNode):
         except LayoutError as exc:
             rows, why = None, str(exc)
         self._process_frames(rows, why)
+        if self.held:
+            self._send_held()
 
     def _process_frames(self, rows, why: str = '') -> None:
         """
@@ -257,8 +269,25 @@ class SensorBridge(ManagedNode):
         self._log_warnings()
         self.last_command = self._now()
         self.timed_out = False
-        self._send(self.channels.outputs(now))
+        if not self.sim_time and self.channels.at_sample_edge(now):
+            # this close before the next sample the device could take the duty at that sample
+            # or the one after (a simulator takes the newest at its tick): the layer's energy
+            # balance would not know which, so the output goes with the next sample
+            if not self.held:
+                self.held = True
+                self.outputs_held += 1
+                self.edge_timer.reset()
+        else:
+            self.held = False
+            self._send(self.channels.outputs(now))
         self.diagnostics.after_sample()
+
+    def _send_held(self) -> None:
+        """Send the output of a command held back at the sample's edge (once)."""
+        self.edge_timer.cancel()
+        if self.held and self.channels is not None:
+            self.held = False
+            self._send(self.channels.outputs(self._now()))
 
     def _error(self, errors: list[str]) -> None:
         """Log refused rows or messages (throttled); the newest is the node's last error."""
@@ -385,7 +414,8 @@ class SensorBridge(ManagedNode):
             return
         level, message, values, joints = self.channels.summary(self.last_error, self.last_sent)
         guard_level, guard_message = self.guard_status(OK, '')
-        values.update({'watchdog_trips': self.watchdog_trips, 'command_timed_out': self.timed_out,
+        values.update({'watchdog_trips': self.watchdog_trips, 'outputs_held': self.outputs_held,
+                       'command_timed_out': self.timed_out,
                        'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
                        'ready': self.ready(), **self.guard_values()})
         if self.timed_out:
