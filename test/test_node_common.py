@@ -35,3 +35,42 @@ def test_paced_diagnostics_follow_samples_fall_back_to_the_timer_and_report_at_o
     now[0] = 103.2
     d.now()                                # a trip is reported without waiting
     assert published[-1] == pytest.approx(103.2)
+
+
+def test_readiness_is_reported_at_once_each_time_it_turns_true():
+    """A node that falls back before the start (a subscriber found, not matched) says so again."""
+    state = [False]
+    published = []
+    node = StubNode()
+    diagnostics.ReadyReporter(node, lambda: state[0], lambda: published.append(state[0]))
+    (_, check), = node.timers
+    check()
+    assert published == []
+    state[0] = True
+    check()
+    check()
+    assert published == [True]            # once per turn, not per check
+    state[0] = False
+    check()
+    state[0] = True
+    check()
+    assert published == [True, True]
+
+
+def test_a_start_waits_for_every_awaited_node_ready_in_its_newest_status():
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    def msg(name, ready):
+        return DiagnosticArray(status=[DiagnosticStatus(
+            name=name, values=[KeyValue(key='ready', value=str(ready))])])
+
+    awaited = diagnostics.AwaitedNodes(['/a/sensor_bridge', '/a/recorder'])
+    awaited.take(msg('/a/sensor_bridge', True))
+    awaited.take(msg('/b/recorder', True))        # another namespace's: not awaited
+    assert not awaited.all_ready()
+    awaited.take(msg('/a/recorder', True))
+    assert awaited.all_ready()
+    awaited.take(msg('/a/sensor_bridge', False))  # fell back (a subscriber not yet matched)
+    assert not awaited.all_ready()
+    awaited.take(msg('/a/sensor_bridge', True))
+    assert awaited.all_ready()

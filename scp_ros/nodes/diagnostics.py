@@ -40,10 +40,11 @@ def publish_diagnostics(node: Node, publisher, statuses: list[DiagnosticStatus])
 
 class ReadyReporter:
     """
-    Reports a node's readiness on /diagnostics (value ``ready``), at once when it turns true.
+    Reports a node's readiness on /diagnostics (value ``ready``), at once each time it turns true.
 
-    ``plant_sim`` starts only when every node it waits for said so. ``ready()`` checks the node's
-    own endpoints are matched (discovery under load can take seconds).
+    ``plant_sim`` starts only when every node it waits for says so in its newest status.
+    ``ready()`` checks the node's own endpoints are matched (discovery under load can take
+    seconds); it can turn false again before the start (a subscriber discovered, not yet matched).
     """
 
     def __init__(self, node: Node, ready: Callable[[], bool], publish: Callable[[], None]):
@@ -53,9 +54,34 @@ class ReadyReporter:
         node.create_timer(0.1, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _check(self) -> None:
-        if not self.reported and self.ready():
-            self.reported = True
+        ready = self.ready()
+        if ready and not self.reported:
             self.publish()
+        self.reported = ready
+
+
+class AwaitedNodes:
+    """The nodes a start waits for, by fully qualified name, and which say ``ready`` now."""
+
+    def __init__(self, names):
+        self.names = set(names)
+        self.ready: set[str] = set()
+
+    def take(self, msg: DiagnosticArray) -> None:
+        """Take each awaited node's newest ``ready`` value from one /diagnostics message."""
+        for status in msg.status:
+            if status.name not in self.names:
+                continue
+            for kv in status.values:
+                if kv.key == 'ready':
+                    if kv.value == 'True':
+                        self.ready.add(status.name)
+                    else:
+                        self.ready.discard(status.name)
+
+    def all_ready(self) -> bool:
+        """Tell whether every awaited node's newest status said ready."""
+        return self.ready == self.names
 
 
 class PacedDiagnostics:

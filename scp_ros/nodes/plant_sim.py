@@ -53,7 +53,7 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, UInt64
 
-from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
+from .diagnostics import (AwaitedNodes, diagnostic_status, ERROR, joint_diagnostic_status, OK,
                           PacedDiagnostics, publish_diagnostics, WARN)
 from .messages import fill_values, values_of
 from .node_parameters import SchemaParameters
@@ -149,11 +149,10 @@ class PlantSim(GuardedNode):
         self.origin = 0.0  # s added to sample times: 0 in lockstep, else ROS time of the start
         self.wait_for = [n.strip() for n in v['sim.wait_for_nodes'].split(',') if n.strip()]
         self.ready_since = None
-        self.ready_nodes: set[str] = set()
         prefix = self.get_namespace().rstrip('/')
-        self.awaited = {f'{prefix}/{n}' for n in self.wait_for if n in REPORTS_READY}
+        self.awaited = AwaitedNodes(f'{prefix}/{n}' for n in self.wait_for if n in REPORTS_READY)
         self.diagnostics_sub = self.create_subscription(DiagnosticArray, '/diagnostics',
-                                                        self._on_diagnostics, COMMAND_QOS)
+                                                        self.awaited.take, COMMAND_QOS)
         self.startup = self.create_timer(0.005, self._startup, clock=self.wall)
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
 
@@ -282,12 +281,6 @@ class PlantSim(GuardedNode):
             self.waiting = False
             self._advance()
 
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name in self.awaited and any(kv.key == 'ready' and kv.value == 'True'
-                                                   for kv in status.values):
-                self.ready_nodes.add(status.name)
-
     def _graph_ready(self) -> bool:
         """
         Tell whether the graph is ready for the first sample.
@@ -297,7 +290,7 @@ class PlantSim(GuardedNode):
         """
         ns = self.get_namespace()
         present = {name for name, node_ns in self.get_node_names_and_namespaces() if node_ns == ns}
-        if not all(n in present for n in self.wait_for) or self.ready_nodes != self.awaited:
+        if not all(n in present for n in self.wait_for) or not self.awaited.all_ready():
             return False
         if self.device is not None:  # samples go out on the pty: only the truth stream here
             return (self.pub_truth.get_subscription_count()

@@ -92,12 +92,14 @@ class SensorBridge(ManagedNode):
         self.msg_temp = [Temperature(variance=v['bridge.temperature_variance'])
                          for _ in self.names for _ in (1, 2)]
         self.pub_temp = []
+        self.temp_topics = []
         for k, m in enumerate(self.msg_temp):
             joint, i = self.names[k // 2], k % 2 + 1
             m.header.frame_id = f'{joint}/bundle_{i}'
             prefix = f'{joint}/' if self.joints else ''
+            self.temp_topics.append(f'{prefix}bundle_{i}/temperature')
             self.pub_temp.append(self.create_publisher(
-                Temperature, f'{prefix}bundle_{i}/temperature', STREAM_PUB_QOS))
+                Temperature, self.temp_topics[-1], STREAM_PUB_QOS))
         self.msg_pwm = Float64MultiArray()
         self.pub_pwm = self.create_publisher(Float64MultiArray, 'device/pwm', STREAM_PUB_QOS)
         # pwm_cmd's rows are checked by their layout, then each joint's safety layer
@@ -396,9 +398,15 @@ class SensorBridge(ManagedNode):
         Tell whether the bridge is ready for the graph to start.
 
         Topic backend: the device's frames and command input are matched. Serial: always (a
-        virtual device only opens its port once the graph is ready; the link reconnects).
+        virtual device only opens its port once the graph is ready; the link reconnects). Both:
+        every subscription the graph knows of for the joint states and temperatures is matched,
+        so a recorder started before the first sample gets it.
         """
         if not self.active:
+            return False
+        streams = [(self.pub_joint, 'joint_states'), *zip(self.pub_temp, self.temp_topics)]
+        if not all(pub.get_subscription_count() >= self.count_subscribers(topic)
+                   for pub, topic in streams):
             return False
         if self.serial:
             return True
