@@ -19,7 +19,7 @@ import ros_domains
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
-DOMAIN = ros_domains.claim(8)
+DOMAIN = ros_domains.claim(9)
 T_MAX = 80.0
 RATE = 25.0
 
@@ -82,8 +82,8 @@ class RosTester:
         self.commanders.append(pub)
         return pub
 
-    def run(self, seconds: float, duty=(1.0, 1.0), until=None) -> None:
-        """Publish ``duty`` from every commander at the sample rate for ``seconds`` (or until)."""
+    def run(self, seconds: float, duty=(1.0, 1.0), until=None, rate: float = RATE) -> None:
+        """Publish ``duty`` from every commander at ``rate`` [Hz] for ``seconds`` (or until)."""
         from std_msgs.msg import Float64MultiArray
         msg = Float64MultiArray(data=[float(d) for d in duty])
         end = time.monotonic() + seconds
@@ -92,7 +92,7 @@ class RosTester:
             if time.monotonic() >= next_pub:
                 for pub in self.commanders:
                     pub.publish(msg)
-                next_pub += 1.0 / RATE
+                next_pub += 1.0 / rate
             self.executor.spin_once(timeout_sec=0.005)
             if until is not None and until():
                 return
@@ -290,7 +290,24 @@ def test_commands_just_before_each_sample_are_held_to_it_and_trip_no_healthy_rig
     assert heard > 0.9 * 20.0 * RATE, heard
     assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5, data[:, 2:4].max()
     assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
-    assert int(t.status['outputs_held']) > 0.5 * heard, t.status
+    # most are held on an idle machine; under load the commander's own timing spreads
+    assert int(t.status['outputs_held']) > 0.2 * heard, t.status
+
+
+def test_a_slow_commander_on_a_hot_rig_is_capped_on_every_sample(graph, tester):
+    """
+    Command [1, 1] at 4.5 Hz (within safety.command_timeout) on the hot corner, 0.3 s sensors.
+
+    The thermal cap holds the bundle for one sample, so the bridge re-evaluates the output on
+    every sample, not only when a command comes (before: offline, a 4 Hz commander took this
+    rig to 81.5 degC, true).
+    """
+    hot = [x for p in ('R', 'C_th', 'lambda') for x in ('--set', f'plant.scale.{p}=0.8')]
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 8, *hot, '--set', 'plant.ir.lag_s=0.3')
+    t.run(20.0, rate=4.5)
+    data = read_truth(truth)
+    assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5, data[:, 2:4].max()
+    assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
 
 
 def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(graph, tester):

@@ -225,8 +225,8 @@ class SensorBridge(ManagedNode):
         except LayoutError as exc:
             rows, why = None, str(exc)
         self._process_frames(rows, why)
-        if self.held:
-            self._send_held()
+        if not self.sim_time:
+            self._answer_frame()
 
     def _process_frames(self, rows, why: str = '') -> None:
         """
@@ -283,6 +283,22 @@ class SensorBridge(ManagedNode):
             self.held = False
             self._send(self.channels.outputs(now))
         self.diagnostics.after_sample()
+
+    def _answer_frame(self) -> None:
+        """
+        Wall clock, topic backend: let every joint's safety layer see the new sample's output.
+
+        The thermal cap holds the bundle for one sample: a command may come seldom (up to
+        ``safety.command_timeout`` apart), so the output is re-evaluated on every sample and
+        sent when it differs from what the device holds, or when a command's output was held
+        back to this sample (before: a 4 Hz commander of [1, 1] took a hot-corner rig to
+        81.5 degC). An unchanged output is not sent again (the controller's command follows).
+        """
+        self.edge_timer.cancel()
+        duties = [[float(d) for d in pair] for pair in self.channels.outputs(self._now())]
+        if self.held or duties != self.last_sent:
+            self.held = False
+            self._send(duties)
 
     def _send_held(self) -> None:
         """Send the output of a command held back at the sample's edge (once)."""
