@@ -302,7 +302,7 @@ def test_commands_at_the_edge_of_a_ticking_rigs_sample_do_not_trip_a_healthy_rig
     trip, and with no gain identified the box and the cap hold the bundle.
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=seed, hold_at_edge=False)
+    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=seed, bridge=False)
     assert trips == []
     assert rig.true_max <= T_MAX + 0.5
     assert all(b.env.gain is None for b in layer.monitor.bundles)
@@ -316,10 +316,41 @@ def test_a_command_held_to_the_next_sample_keeps_the_identification():
     nothing trips and the cap holds the readings below T_max.
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=1, hold_at_edge=True)
+    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=1, bridge=True)
     assert trips == []
     assert rig.true_max <= T_MAX
     assert all(b.env.gain is not None for b in layer.monitor.bundles)
+
+
+@pytest.mark.parametrize('phase', [0.3, 0.68, 0.93])
+def test_the_bridges_timing_trips_no_healthy_rig_at_any_phase_of_the_commander(phase):
+    """
+    Command [1, 1] at the sample rate on the hot corner, sent as the bridge sends (OutputTiming).
+
+    Answering every frame as well would put two different outputs into each sample at the
+    thermal cap, of which a ticking rig takes only the later: at a phase of 0.68 that tripped
+    the healthy rig in 4 of 4 runs of 30 s (tried on 2026-12-24, not kept).
+    """
+    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
+    rig, layer, trips = run_ticks(config, phase, 30.0, seed=2, bridge=True)
+    assert trips == []
+    assert rig.true_max <= T_MAX
+    assert all(b.env.gain is not None for b in layer.monitor.bundles)
+
+
+@pytest.mark.parametrize('period', [0.1, 0.24])
+def test_a_slow_commander_is_capped_on_every_sample(period):
+    """
+    Command [1, 1] every ``period`` s (within safety.command_timeout) on the hot corner.
+
+    The cap holds a bundle for one sample: the bridge answers each frame that brought no
+    command (before: the capped duty was held until the next command; at 0.24 s the true bundle
+    reached 81.5 degC, limit 80.5).
+    """
+    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
+    rig, layer, trips = run_ticks(config, 0.5, 30.0, seed=0, bridge=True, period=period)
+    assert trips == []
+    assert rig.true_max <= T_MAX
 
 
 def test_the_sample_edge_is_the_last_and_first_part_of_a_sample_period():

@@ -48,6 +48,7 @@ from .runtime import ManagedNode
 from .stamps import to_stamp
 from ..config.spec import ParamError
 from ..hardware.joint_channel import JointChannel, JointChannels
+from ..hardware.output_timing import OutputTiming
 from ..hardware.serial_status import serial_status
 from ..layouts import DeviceSample, Duties, LayoutError
 
@@ -121,10 +122,10 @@ class SensorBridge(ManagedNode):
             self.sub_frame = StreamSubscription(self, Float64MultiArray, DeviceSample.TOPIC,
                                                 self._on_frame)
         self.create_timer(1.0 / v['sensor_bridge.watchdog_rate'], self._watchdog, clock=wall)
-        # wall clock: a command's output held back to the next sample (_on_command), sent with
-        # that sample or, when it is late, by this one-shot timer (period set by configure)
-        self.held = False
-        self.outputs_held = 0
+        # wall clock: when outputs go out (OutputTiming); a command's output held back to the
+        # next sample goes with it or, when it is late, with this one-shot timer (period set by
+        # configure)
+        self.timing = OutputTiming()
         self.edge_timer = self.create_timer(1.0, self._send_held, clock=wall)
         self.edge_timer.cancel()
         self.diagnostics = PacedDiagnostics(self, self._diagnostics)
@@ -137,7 +138,7 @@ class SensorBridge(ManagedNode):
             for j in self.names])
         self.last_command = None
         self.timed_out = False
-        self.held = False
+        self.timing = OutputTiming()
         edge = max(ch.safety.edge for ch in self.channels.members)
         self.edge_timer.timer_period_ns = max(int(2e9 * edge), 1_000_000)
         if self.serial:
@@ -200,8 +201,9 @@ class SensorBridge(ManagedNode):
         if frames and not self.sim_time:
             # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
             # device within one sample and the device watchdog only fires if this node dies.
-            self.held = False
+            self.timing.frame()
             self._send(self.channels.outputs(self._now()))
+            self.timing.sent()
             self._log_warnings()
 
     def _device_clock_offset(self, t_device: float) -> float:
@@ -225,7 +227,7 @@ class SensorBridge(ManagedNode):
         except LayoutError as exc:
             rows, why = None, str(exc)
         self._process_frames(rows, why)
-        if not self.sim_time:
+        if not self.sim_time and self.timing.frame():
             self._answer_frame()
 
     def _process_frames(self, rows, why: str = '') -> None:
@@ -271,41 +273,34 @@ class SensorBridge(ManagedNode):
         self._log_warnings()
         self.last_command = self._now()
         self.timed_out = False
-        if not self.sim_time and self.channels.at_sample_edge(now):
-            # this close before the next sample the device could take the duty at that sample
-            # or the one after (a simulator takes the newest at its tick): the layer's energy
-            # balance would not know which, so the output goes with the next sample
-            if not self.held:
-                self.held = True
-                self.outputs_held += 1
-                self.edge_timer.reset()
-        else:
-            self.held = False
+        if self.sim_time or self.timing.command(self.channels.at_sample_edge(now)):
             self._send(self.channels.outputs(now))
+        elif self.edge_timer.is_canceled():
+            # held to the next sample (OutputTiming): at most twice the edge, should it be late
+            self.edge_timer.reset()
         self.diagnostics.after_sample()
 
     def _answer_frame(self) -> None:
         """
-        Wall clock, topic backend: let every joint's safety layer see the new sample's output.
+        Compute every joint's output on this frame; send it if it changed or a command waits.
 
-        The thermal cap holds the bundle for one sample: a command may come seldom (up to
-        ``safety.command_timeout`` apart), so the output is re-evaluated on every sample and
-        sent when it differs from what the device holds, or when a command's output was held
-        back to this sample (before: a 4 Hz commander of [1, 1] took a hot-corner rig to
-        81.5 degC). An unchanged output is not sent again (the controller's command follows).
+        On the wall clock a frame without a command since the previous one is answered
+        (OutputTiming): the thermal cap holds a bundle for one sample, and a commander slower
+        than the sample rate would otherwise have its capped duty held for several (before: a
+        4.5 Hz commander of [1, 1] took a hot-corner rig to 80.7-80.8 degC, 81.5 offline).
         """
         self.edge_timer.cancel()
         duties = [[float(d) for d in pair] for pair in self.channels.outputs(self._now())]
-        if self.held or duties != self.last_sent:
-            self.held = False
+        if self.timing.must_send() or duties != self.last_sent:
             self._send(duties)
+        self.timing.sent()
 
     def _send_held(self) -> None:
-        """Send the output of a command held back at the sample's edge (once)."""
+        """Send the output of a command held back at the sample's edge, its frame being late."""
         self.edge_timer.cancel()
-        if self.held and self.channels is not None:
-            self.held = False
+        if self.timing.must_send() and self.channels is not None:
             self._send(self.channels.outputs(self._now()))
+            self.timing.sent()
 
     def _error(self, errors: list[str]) -> None:
         """Log refused rows or messages (throttled); the newest is the node's last error."""
@@ -438,7 +433,7 @@ class SensorBridge(ManagedNode):
             return
         level, message, values, joints = self.channels.summary(self.last_error, self.last_sent)
         guard_level, guard_message = self.guard_status(OK, '')
-        values.update({'watchdog_trips': self.watchdog_trips, 'outputs_held': self.outputs_held,
+        values.update({'watchdog_trips': self.watchdog_trips, 'outputs_held': self.timing.held,
                        'command_timed_out': self.timed_out,
                        'pwm_cmd_publishers': self.sub_cmd.get_publisher_count(),
                        'ready': self.ready(), **self.guard_values()})
