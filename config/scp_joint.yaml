@@ -90,7 +90,7 @@
       thermal_margin: 1.0        # degC below T_max for the one-sample thermal cap
       sensor_lag: 0.1            # s, typical IR lag (the bound and the ceiling)
       warning_period: 2.0        # s, throttle of repeated warnings
-      output_edge: 0.2           # of Ts: an output changed this close before a reading: energy not counted on
+      output_edge: 0.2           # of Ts: a command this close to the next sample waits for it (wall clock)
       # plausibility monitor: a healthy rig lies in this box; a reading outside it is a fault
       plausibility_check: true   # false: readings trusted as they are (WARN; bench tests only)
       model_tolerance: 0.2       # C_th, lambda, R within +-20 %

@@ -1,5 +1,5 @@
 """When the bridge sends the safety output on the wall clock (OutputTiming, no ROS)."""
-from scp_ros.hardware.output_timing import OutputTiming
+from scp_ros.hardware.output_timing import HOLDING_LEAD, OutputTiming
 
 
 def test_a_commander_at_the_sample_rate_sends_on_its_commands_only():
@@ -31,3 +31,19 @@ def test_a_command_at_the_edge_waits_for_the_frame_once():
     assert not timing.must_send()
     assert timing.command(at_edge=False)        # the next command goes at once
     assert not timing.frame()
+
+
+def test_once_holding_the_edge_reaches_further_back_until_a_command_goes_at_once():
+    """A commander jittering around the edge's start is held every time, not every other."""
+    timing = OutputTiming()
+    assert timing.lead == 1.0
+    timing.command(at_edge=True)
+    assert timing.lead == HOLDING_LEAD > 1.0
+    timing.frame()
+    timing.sent()
+    timing.command(at_edge=True)       # judged with the wider edge by the caller
+    assert timing.lead == HOLDING_LEAD
+    timing.frame()
+    timing.sent()
+    assert timing.command(at_edge=False)
+    assert timing.lead == 1.0

@@ -290,49 +290,37 @@ def test_a_look_at_the_output_changes_nothing_the_layer_counts_on():
 
 
 @pytest.mark.parametrize('seed', [1, 4, 5])
-def test_commands_at_the_edge_of_a_ticking_rigs_sample_do_not_trip_a_healthy_rig(seed):
+def test_commands_at_the_edge_of_a_ticking_rigs_sample_are_held_and_trip_no_healthy_rig(seed):
     """
     Command [1, 1] at 0.93 Ts after each tick of a hot-corner rig that takes duties at its tick.
 
-    Each output then reaches the device before or after its next tick at random, so the time
-    average of the output was up to ~1 % off the energy the rig took over 15 s: the identified
-    gain came out wrong and the healthy bundle tripped the identified envelope (before: in 13 of
-    16 such runs of 30 s, these seeds among them; on the wall clock about 1 graph test in 20).
-    The layer does not count on the energy of a sample whose output changed at its edge: no
-    trip, and with no gain identified the box and the cap hold the bundle.
+    Sent at once, each output reached the device before or after its next tick at random, so
+    the time average of the output the layer counts was up to ~1 % off the energy the rig took
+    over 15 s: the identified gain came out wrong and the healthy bundle tripped the identified
+    envelope (before 2026-12-24: in 13 of 16 such runs of 30 s, these seeds among them; on the
+    wall clock about 1 graph test in 20). The bridge holds such an output until the next frame:
+    the gain is identified, nothing trips and the cap holds the readings below T_max.
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=seed, bridge=False)
-    assert trips == []
-    assert rig.true_max <= T_MAX + 0.5
-    assert all(b.env.gain is None for b in layer.monitor.bundles)
-
-
-def test_a_command_held_to_the_next_sample_keeps_the_identification():
-    """
-    Hold the output of a command at a sample's edge until the next frame, as the bridge does.
-
-    The device then takes every output at a known sample, on any rig: the gain is identified,
-    nothing trips and the cap holds the readings below T_max.
-    """
-    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=1, bridge=True)
+    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=seed, bridge=True)
     assert trips == []
     assert rig.true_max <= T_MAX
     assert all(b.env.gain is not None for b in layer.monitor.bundles)
 
 
-@pytest.mark.parametrize('phase', [0.3, 0.68, 0.93])
+@pytest.mark.parametrize('phase', [0.3, 0.68, 0.78, 0.93])
 def test_the_bridges_timing_trips_no_healthy_rig_at_any_phase_of_the_commander(phase):
     """
     Command [1, 1] at the sample rate on the hot corner, sent as the bridge sends (OutputTiming).
 
-    Answering every frame as well would put two different outputs into each sample at the
-    thermal cap, of which a ticking rig takes only the later: at a phase of 0.68 that tripped
-    the healthy rig in 4 of 4 runs of 30 s (tried on 2026-12-24, not kept).
+    Tried on 2026-12-24 and not kept, each tripping this healthy rig: answering every frame as
+    well (two different outputs in each sample at the thermal cap, of which a ticking rig takes
+    only the later: at 0.68 in 4 of 4 runs of 30 s), and holding at the edge without the
+    hysteresis (a commander jittering around the edge's start, 0.74-0.8, held every other
+    time: 5 of 16 runs).
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, phase, 30.0, seed=2, bridge=True)
+    rig, layer, trips = run_ticks(config, phase, 30.0, seed=3, bridge=True)
     assert trips == []
     assert rig.true_max <= T_MAX
     assert all(b.env.gain is not None for b in layer.monitor.bundles)
@@ -364,6 +352,8 @@ def test_the_sample_edge_is_the_last_and_first_part_of_a_sample_period():
     outside = [1.0, 1.0 + 0.5 * Ts, 1.0 + Ts - 1.01 * layer.edge, 1.0 + Ts + layer.edge]
     assert [layer.at_sample_edge(t) for t in inside] == [True] * 3
     assert [layer.at_sample_edge(t) for t in outside] == [False] * 4
+    assert layer.at_sample_edge(1.0 + Ts - 1.5 * layer.edge, lead=2.0)   # holding: further back
+    assert not layer.at_sample_edge(1.0 + Ts - 2.01 * layer.edge, lead=2.0)
     off = SafetyLayer({**defaults(), 'safety.output_edge': 0.0})
     off.observe(30.0, 30.0, 1.0)
     assert not off.at_sample_edge(1.0 + Ts)

@@ -70,7 +70,7 @@ def run_ticks(config, phase: float, seconds: float, *, seed: int = 0, bridge: bo
                 timing.sent()
         elif kind == 'command':
             layer.command(list(duty), t)
-            if timing is None or timing.command(layer.at_sample_edge(t)):
+            if timing is None or timing.command(layer.at_sample_edge(t, timing.lead)):
                 send(t, layer.output(t).tolist())
         else:
             applied = data

@@ -216,9 +216,9 @@ class JointChannels:
         """Return every joint's duties its safety layer lets through now (False: only look)."""
         return [ch.output(now, commit) for ch in self.members]
 
-    def at_sample_edge(self, now: float) -> bool:
+    def at_sample_edge(self, now: float, lead: float = 1.0) -> bool:
         """Tell whether an output now would land at the edge of any joint's next sample."""
-        return any(ch.safety.at_sample_edge(now) for ch in self.members)
+        return any(ch.safety.at_sample_edge(now, lead) for ch in self.members)
 
     def limits(self) -> tuple[tuple[str, ...], ...]:
         """Return what limits each joint's output after its last output."""

@@ -48,7 +48,7 @@ from .runtime import ManagedNode
 from .stamps import to_stamp
 from ..config.spec import ParamError
 from ..hardware.joint_channel import JointChannel, JointChannels
-from ..hardware.output_timing import OutputTiming
+from ..hardware.output_timing import HOLDING_LEAD, OutputTiming
 from ..hardware.serial_status import serial_status
 from ..layouts import DeviceSample, Duties, LayoutError
 
@@ -140,7 +140,7 @@ class SensorBridge(ManagedNode):
         self.timed_out = False
         self.timing = OutputTiming()
         edge = max(ch.safety.edge for ch in self.channels.members)
-        self.edge_timer.timer_period_ns = max(int(2e9 * edge), 1_000_000)
+        self.edge_timer.timer_period_ns = max(int(1e9 * (1.0 + HOLDING_LEAD) * edge), 1_000_000)
         if self.serial:
             from ..hardware.serial_link import SerialLink
             self.link = SerialLink(v)
@@ -273,10 +273,11 @@ class SensorBridge(ManagedNode):
         self._log_warnings()
         self.last_command = self._now()
         self.timed_out = False
-        if self.sim_time or self.timing.command(self.channels.at_sample_edge(now)):
+        timing = self.timing
+        if self.sim_time or timing.command(self.channels.at_sample_edge(now, timing.lead)):
             self._send(self.channels.outputs(now))
         elif self.edge_timer.is_canceled():
-            # held to the next sample (OutputTiming): at most twice the edge, should it be late
+            # held to the next sample (OutputTiming): at most three edges, should it be late
             self.edge_timer.reset()
         self.diagnostics.after_sample()
 

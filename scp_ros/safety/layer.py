@@ -123,9 +123,8 @@ class SafetyLayer:
         self._duty_range = [[0.0, 0.0], [0.0, 0.0]]  # min/max duty output since the last reading
         self._duty_time = [0.0, 0.0]                  # duty x s output since the last reading
         self._t_output: float | None = None           # when the last output was made
-        # when each bundle's output last changed, and how close before a reading that makes its
-        # sample's energy device-dependent (the device may have taken it before or after its tick)
-        self._t_change: list[float | None] = [None, None]
+        # how close to the next reading an output could reach the device on either side of its
+        # sample (at_sample_edge: the bridge holds a command's output to the sample then)
         self.edge = v['safety.output_edge'] * self.Ts
         self._unsure_samples = 0                      # samples whose least power is not known
         self._cut = [False, False]
@@ -189,7 +188,7 @@ class SafetyLayer:
             # for the samples that covered the stall the least power is not known (zero)
             self._unsure_samples = int(dt / self.Ts) + 1
         ranges = self._duty_range
-        mean = self._counted_powers(now, dt)
+        mean = self._mean_powers(now, dt)
         self._step_power_bound(T, trusted, ranges, dt)
         if trusted[0] and trusted[1] and self.plausibility:
             if dt > self.sensor_timeout and dt < math.inf:
@@ -200,7 +199,7 @@ class SafetyLayer:
                       (0.0 if unsure else ranges[1][0] * ppd, ranges[1][1] * ppd))
             if theta is not None and not (self.use_angle and math.isfinite(theta)):
                 theta = None
-            if unsure or not any(m is not None for m in mean):
+            if unsure:
                 mean = None
             for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta, mean):
                 for i in stopped:
@@ -241,50 +240,34 @@ class SafetyLayer:
             if trusted[i]:
                 self.power_bound.start(i, T[i] - self.T_amb + self.monitor.n_read)
 
-    def _counted_powers(self, now: float, dt: float) -> list[float | None]:
-        """
-        Return per bundle the time average of the output [model W] since the previous reading.
-
-        None where the device's energy over its sample is not known from the outputs: a reading
-        not one sample period (within ``edge``) after the previous one, or an output that changed
-        within ``edge`` before this reading. Hardware applies a duty at once, so the time average
-        is its energy; a simulator takes the newest duty at its tick, so an output changed right
-        before the tick counts for this sample or the next, and a late or early frame does not
-        say which samples' duties the device took. Either error, repeated, would walk the energy
-        balance of the identification away from the truth.
-        """
+    def _mean_powers(self, now: float, dt: float) -> tuple[float, float] | None:
+        """Time average of the output [model W] since the previous reading (None: not known)."""
         ok = self._t_output is not None and self._t_output <= now and 0.0 < dt < 2.0 * self.Ts
         if ok:
             for i in range(2):
                 self._duty_time[i] += self._last_output[i] * (now - self._t_output)
             self._t_output = now
-        regular = ok and abs(dt - self.Ts) <= self.edge
-        mean = [self._duty_time[i] * self.power_per_duty / dt
-                if regular and not self._changed_within(i, now - self.edge, now) else None
-                for i in range(2)]
+        mean = (self._duty_time[0] * self.power_per_duty / dt,
+                self._duty_time[1] * self.power_per_duty / dt) if ok else None
         self._duty_time = [0.0, 0.0]
         if self._t_output is not None:
             self._t_output = now    # the next average starts at this reading
         return mean
 
-    def _changed_within(self, i: int, start: float, end: float) -> bool:
-        """Tell whether bundle ``i``'s output changed in ``(start, end]`` [s]."""
-        t = self._t_change[i]
-        return t is not None and start < t <= end
-
-    def at_sample_edge(self, now: float) -> bool:
+    def at_sample_edge(self, now: float, lead: float = 1.0) -> bool:
         """
-        Tell whether an output sent at ``now`` [s] would land within ``edge`` of the next reading.
+        Tell whether an output sent at ``now`` [s] would land near the next reading.
 
-        The next reading is expected one sample period after the last; on the wall clock the
-        bridge holds a command's output then until that reading (or ``2 edge`` at most), so that
-        the device takes it at a known sample whether it applies it at once or at its tick.
+        Near: from ``lead`` times ``edge`` before the reading expected one sample period after
+        the last, to ``edge`` after it. On the wall clock the bridge holds a command's output
+        then until that reading (:class:`~scp_ros.hardware.output_timing.OutputTiming`), so
+        that the device takes it at a known sample whether it applies it at once or at its tick.
         """
         t = self._t_temperatures
         if t is None or self.edge <= 0.0:
             return False
         due = t + self.Ts
-        return due - self.edge <= now < due + self.edge
+        return due - lead * self.edge <= now < due + self.edge
 
     def device_held_off(self) -> None:
         """
@@ -507,9 +490,6 @@ class SafetyLayer:
             for i in range(2):
                 self._duty_time[i] += self._last_output[i] * (now - self._t_output)
         self._t_output = now
-        for i in range(2):
-            if duty[i] != self._last_output[i]:
-                self._t_change[i] = now
         self._last_output = duty
         for i in range(2):
             r = self._duty_range[i]

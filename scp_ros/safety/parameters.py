@@ -61,11 +61,11 @@ SAFETY = [
          'the identified ceiling correct their anchor reading for it (the thermal cap takes '
          'safety.sensor_lag_max)', 's', 0.0, 100.0),
     Spec('safety.output_edge', float, 0.2,
-         'an output changed within this fraction of the sample period before a reading may have '
-         'reached the device on either side of its sample (hardware applies a duty at once, a '
-         'simulator at its next tick): that sample is not counted on for the energy let through; '
-         'on the wall clock the bridge holds a command arriving this close before the next '
-         'expected sample until that sample (at most twice this later)', '', 0.0, 0.4),
+         'on the wall clock the bridge holds the output of a command arriving within this '
+         'fraction of the sample period of the next expected sample until that sample (at most '
+         'twice this later): sent then, it could reach a device that takes the newest duty at '
+         'its tick on either side of it, and the energy the layer counts would not be what the '
+         'device took (0: never held)', '', 0.0, 0.4),
     Spec('safety.warning_period', float, 2.0,
          'the same kind of warning is reported at most once per this period', 's', 0.0, 3600.0),
     # plausibility monitor (scp_ros/safety/plausibility.py)
