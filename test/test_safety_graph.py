@@ -19,7 +19,7 @@ import ros_domains
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
-DOMAIN = ros_domains.claim(9)
+DOMAIN = ros_domains.claim(10)
 T_MAX = 80.0
 RATE = 25.0
 
@@ -308,6 +308,29 @@ def test_a_slow_commander_on_a_hot_rig_is_capped_on_every_sample(graph, tester):
     data = read_truth(truth)
     assert T_MAX - 3.0 < data[:, 2:4].max() <= T_MAX + 0.5, data[:, 2:4].max()
     assert t.status['level'] != 2 and 'sensor' not in t.status['message'], t.status
+
+
+def test_the_bridges_command_timeout_holds_zero_though_frames_come(graph, tester):
+    """
+    Stop commanding with sensor_bridge.command_timeout (0.5 s) below safety.command_timeout (2 s).
+
+    The bridge's watchdog zeroes the device; the frames that follow are not answered with the
+    layer's output, still valid for another 1.5 s, and the layers count on no heating (before:
+    a frame's answer heated again, and the layers, not knowing of the zero, took the cooling
+    for lagging sensors: both tripped).
+    """
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 9, params={
+        'sensor_bridge.command_timeout': 0.5, 'safety.command_timeout': 2.0})
+    t.run(3.0)
+    assert heating(read_truth(truth)[-25:, 4])
+    end = time.monotonic() + 2.5
+    while time.monotonic() < end:                   # no commands: spin only
+        t.executor.spin_once(timeout_sec=0.005)
+    data = read_truth(truth)
+    assert np.all(data[-int(1.5 * RATE):, 4:6] == 0.0), data[-int(1.5 * RATE):, 4:6].max()
+    assert t.status['command_timed_out'] == 'True', t.status
+    # the layers know the device is held at zero: its cooling is no sensor fault
+    assert int(t.status['safety.trip_sensor_1']) == int(t.status['safety.trip_sensor_2']) == 0
 
 
 def test_controller_in_the_loop_on_a_rig_off_the_model_reaches_its_setpoint(graph, tester):

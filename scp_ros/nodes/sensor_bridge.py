@@ -202,7 +202,7 @@ class SensorBridge(ManagedNode):
             # Wall clock: answer every sample, so a trip (command timeout, cut-off) reaches the
             # device within one sample and the device watchdog only fires if this node dies.
             self.timing.frame()
-            self._send(self.channels.outputs(self._now()))
+            self._send(self._zero() if self.timed_out else self.channels.outputs(self._now()))
             self.timing.sent()
             self._log_warnings()
 
@@ -227,7 +227,8 @@ class SensorBridge(ManagedNode):
         except LayoutError as exc:
             rows, why = None, str(exc)
         self._process_frames(rows, why)
-        if not self.sim_time and self.timing.frame():
+        # not while the watchdog holds the device at zero: commands stopped, heating waits for one
+        if not self.sim_time and self.timing.frame() and not self.timed_out:
             self._answer_frame()
 
     def _process_frames(self, rows, why: str = '') -> None:
@@ -256,6 +257,10 @@ class SensorBridge(ManagedNode):
             js.velocity = [math.nan if s is None else s.thetadot for s in samples]
             self.pub_joint.publish(js)
         now = self._now()
+        if self.timed_out:
+            # the watchdog holds the device at zero, which no safety layer sent: not counted on
+            for channel in self.channels.members:
+                channel.safety.device_held_off()
         self.channels.observe(samples, now)
         if good and self.last_command is None:
             self.last_command = now   # the watchdog counts from the first sample
