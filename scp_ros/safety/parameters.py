@@ -62,10 +62,11 @@ SAFETY = [
          'safety.sensor_lag_max)', 's', 0.0, 100.0),
     Spec('safety.output_edge', float, 0.2,
          'on the wall clock the bridge holds the output of a command arriving within this '
-         'fraction of the sample period of the next expected sample until that sample (at most '
-         'twice this later): sent then, it could reach a device that takes the newest duty at '
-         'its tick on either side of it, and the energy the layer counts would not be what the '
-         'device took (0: never held)', '', 0.0, 0.4),
+         'fraction of the sample period of the next expected sample until that sample (once one '
+         'is held, from twice this before it; sent at most three times this later if the sample '
+         'is late): sent then, it could reach a device that takes the newest duty at its tick on '
+         'either side of it, and the energy the layer counts would not be what the device took '
+         '(0: never held)', '', 0.0, 0.4),
     Spec('safety.warning_period', float, 2.0,
          'the same kind of warning is reported at most once per this period', 's', 0.0, 3600.0),
     # plausibility monitor (scp_ros/safety/plausibility.py)
