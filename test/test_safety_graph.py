@@ -19,7 +19,7 @@ import ros_domains
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
-DOMAIN = ros_domains.claim(10)
+DOMAIN = ros_domains.claim(11)
 T_MAX = 80.0
 RATE = 25.0
 
@@ -330,6 +330,31 @@ def test_the_bridges_command_timeout_holds_zero_though_frames_come(graph, tester
     assert np.all(data[-int(1.5 * RATE):, 4:6] == 0.0), data[-int(1.5 * RATE):, 4:6].max()
     assert t.status['command_timed_out'] == 'True', t.status
     # the layers know the device is held at zero: its cooling is no sensor fault
+    assert int(t.status['safety.trip_sensor_1']) == int(t.status['safety.trip_sensor_2']) == 0
+
+
+def test_an_inactive_bridge_sends_zero_and_its_layers_know_it(graph, tester):
+    """
+    Deactivate the bridge for 3 s of [1, 1] from a warm rig, then activate it again.
+
+    Inactive, it sends zero while its layers take the commands: they count on no heating over
+    those samples, so the cooling is no sensor fault and heating resumes on activation (before:
+    both sensors tripped within a second, and nothing heated until ~/reset).
+    """
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    g, t, truth = bridge_and_rig(graph, tester, DOMAIN + 10)
+    t.run(3.0)
+    assert heating(read_truth(truth)[-25:, 4])
+    for transition, seconds in ((Transition.TRANSITION_DEACTIVATE, 3.0),
+                                (Transition.TRANSITION_ACTIVATE, 3.0)):
+        answer = t.call('change_state', ChangeState,
+                        ChangeState.Request(transition=Transition(id=transition)))
+        assert answer.success, transition
+        t.run(seconds)
+        if transition == Transition.TRANSITION_DEACTIVATE:
+            assert np.all(read_truth(truth)[-50:, 4:6] == 0.0)
+    assert heating(read_truth(truth)[-25:, 4]) and heating(read_truth(truth)[-25:, 5])
     assert int(t.status['safety.trip_sensor_1']) == int(t.status['safety.trip_sensor_2']) == 0
 
 

@@ -257,8 +257,9 @@ class SensorBridge(ManagedNode):
             js.velocity = [math.nan if s is None else s.thetadot for s in samples]
             self.pub_joint.publish(js)
         now = self._now()
-        if self.timed_out:
-            # the watchdog holds the device at zero, which no safety layer sent: not counted on
+        if self.timed_out or not self.active:
+            # the watchdog holds the device at zero, or an inactive node sends zero, which no
+            # safety layer sent: the layers do not count on heating over this sample
             for channel in self.channels.members:
                 channel.safety.device_held_off()
         self.channels.observe(samples, now)
