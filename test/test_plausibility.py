@@ -289,38 +289,25 @@ def test_a_look_at_the_output_changes_nothing_the_layer_counts_on():
     assert np.array_equal(plain, looked)
 
 
-@pytest.mark.parametrize('seed', [1, 4, 5])
-def test_commands_at_the_edge_of_a_ticking_rigs_sample_are_held_and_trip_no_healthy_rig(seed):
-    """
-    Command [1, 1] at 0.93 Ts after each tick of a hot-corner rig that takes duties at its tick.
-
-    Sent at once, each output reached the device before or after its next tick at random, so
-    the time average of the output the layer counts was up to ~1 % off the energy the rig took
-    over 15 s: the identified gain came out wrong and the healthy bundle tripped the identified
-    envelope (before 2026-12-24: in 13 of 16 such runs of 30 s, these seeds among them; on the
-    wall clock about 1 graph test in 20). The bridge holds such an output until the next frame:
-    the gain is identified, nothing trips and the cap holds the readings below T_max.
-    """
-    config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, 0.93, 30.0, seed=seed, bridge=True)
-    assert trips == []
-    assert rig.true_max <= T_MAX
-    assert all(b.env.gain is not None for b in layer.monitor.bundles)
-
-
-@pytest.mark.parametrize('phase', [0.3, 0.68, 0.78, 0.93])
-def test_the_bridges_timing_trips_no_healthy_rig_at_any_phase_of_the_commander(phase):
+@pytest.mark.parametrize('phase, seed', [(0.93, 1), (0.93, 4), (0.93, 5), (0.93, 3),
+                                         (0.3, 3), (0.68, 3), (0.78, 3)])
+def test_the_bridges_timing_trips_no_healthy_rig_at_any_phase_of_the_commander(phase, seed):
     """
     Command [1, 1] at the sample rate on the hot corner, sent as the bridge sends (OutputTiming).
 
-    Tried on 2026-12-24 and not kept, each tripping this healthy rig: answering every frame as
-    well (two different outputs in each sample at the thermal cap, of which a ticking rig takes
-    only the later: at 0.68 in 4 of 4 runs of 30 s), and holding at the edge without the
-    hysteresis (a commander jittering around the edge's start, 0.74-0.8, held every other
-    time: 5 of 16 runs).
+    At 0.93 Ts after each tick of a rig that takes duties at its tick, an output sent at once
+    reached the device before or after its next tick at random, so the time average the layer
+    counts was up to ~1 % off the energy the rig took over 15 s: the identified gain came out
+    wrong and the healthy bundle tripped the identified envelope (before 2026-12-24: in 13 of 16
+    such runs of 30 s, seeds 1, 4 and 5 among them; on the wall clock about 1 graph test in 20).
+    The bridge holds such an output until the next frame. Tried and not kept, each tripping this
+    healthy rig: answering every frame as well (two different outputs in each sample at the
+    thermal cap, of which a ticking rig takes only the later: at 0.68 in 4 of 4 runs), and
+    holding at the edge without the hysteresis (a commander jittering around the edge's start,
+    0.74-0.8, held every other time: 5 of 16 runs).
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
-    rig, layer, trips = run_ticks(config, phase, 30.0, seed=3, bridge=True)
+    rig, layer, trips = run_ticks(config, phase, 30.0, seed=seed, bridge=True)
     assert trips == []
     assert rig.true_max <= T_MAX
     assert all(b.env.gain is not None for b in layer.monitor.bundles)
@@ -333,7 +320,7 @@ def test_a_slow_commander_is_capped_on_every_sample(period):
 
     The cap holds a bundle for one sample: the bridge answers each frame that brought no
     command (before: the capped duty was held until the next command; at 0.24 s the true bundle
-    reached 81.5 degC, limit 80.5).
+    reached 81.2 degC in this loop, limit 80.5).
     """
     config = corner(0.8, **{'plant.ir.lag_s': 0.3})
     rig, layer, trips = run_ticks(config, 0.5, 30.0, seed=0, bridge=True, period=period)
