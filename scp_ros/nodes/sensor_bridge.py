@@ -53,6 +53,9 @@ from ..hardware.serial_status import serial_status
 from ..layouts import DeviceSample, Duties, LayoutError
 
 
+KEEPALIVE = 0.1   # s: the longest an unchanged output goes unsent while frames come (wall clock)
+
+
 class SensorBridge(ManagedNode):
     """
     The bridge between the device and the graph, with the safety layer in between.
@@ -84,6 +87,7 @@ class SensorBridge(ManagedNode):
         self.t_sample = None          # s, time of the newest frame
         self.last_command = None      # monotonic s of the newest pwm_cmd
         self.last_sent = None
+        self.t_sent = -math.inf       # monotonic s of the newest send
         self.active_at_send: tuple[str, ...] = ()
         self.timed_out = False
         self.pub_joint = self.create_publisher(JointState, 'joint_states', STREAM_PUB_QOS)
@@ -298,7 +302,10 @@ class SensorBridge(ManagedNode):
         """
         self.edge_timer.cancel()
         duties = [[float(d) for d in pair] for pair in self.channels.outputs(self._now())]
-        if self.timing.must_send() or duties != self.last_sent:
+        # an unchanged output is sent again after KEEPALIVE, so that a device's watchdog (0.25 s
+        # in the firmware and plant_sim) does not zero what the safety layers count on
+        if (self.timing.must_send() or duties != self.last_sent
+                or time.monotonic() - self.t_sent >= KEEPALIVE):
             self._send(duties)
         self.timing.sent()
 
@@ -370,6 +377,7 @@ class SensorBridge(ManagedNode):
         duties = ([[float(d) for d in pair] for pair in duties] if self.active
                   else self._zero())
         self.last_sent = duties
+        self.t_sent = time.monotonic()
         self.active_at_send = self.channels.limits() if self.channels is not None else ()
         if self.serial:
             # False while disconnected: the device holds its outputs off
