@@ -10,7 +10,10 @@ The same figures go to ``results/bench/bench.json``. Figures only: nothing here 
 16 joints on the wall clock at 25 Hz for 60 s (missed deadlines per joint), 1 and 8 in lockstep
 (real-time factor), the resident memory per joint, and one joint in lockstep as separate
 processes (what composing saves). The single joint is measured against middleware floors of its
-own (:func:`scale_section`): the floor moves by up to 2x between runs minutes apart.
+own (:func:`scale_section`): the floor moves by up to 2x between runs minutes apart. The
+composed single joint and the 8-joint robot are also held against a floor composed as they are
+(the three roles in one process, the robot's topics): what they run slower than it is the
+package's own work per sample.
 """
 from __future__ import annotations
 
@@ -220,6 +223,9 @@ def scale_section(gb, floor, quick: bool, domains: Iterator[int], logs: Path) ->
     out['floors'] = floors
     out['lockstep_1_runs'] = runs
     out['single_joint_vs_floor'] = single_joint_vs_floor(out)
+    cycles = 1000 if quick else 3000
+    log("middleware floor composed: the single joint's messages, the three roles in one process")
+    out['composed_floor_1'] = floor.measure_composed(next(domains), 0, cycles)
     for n in ((2,) if quick else (4, 8, 16)):
         wallclock(n)
     for n in ((2,) if quick else (8,)):
@@ -242,6 +248,8 @@ def scale_section(gb, floor, quick: bool, domains: Iterator[int], logs: Path) ->
                             'latency_ms': j['latency_ms'],
                             'deadline_misses_counted': deadline_misses_per_joint(
                                 r['counters'])})}
+        log(f"middleware floor composed: the {n}-joint robot's messages, one process")
+        out[f'composed_floor_robot_{n}'] = floor.measure_composed(next(domains), n, cycles)
     # what composing saves: the same single-joint lockstep run as separate processes
     log(f'1 joint as separate processes, lockstep, {lock_s:.0f} s (what composing saves)')
     r = gb.run_graphs(1, True, lock_s, next(domains), logs / 'scale_lock_separate_1')
@@ -423,6 +431,24 @@ def table(r: dict) -> str:
     return '\n'.join(f'{a:<{w[0]}}  {b:<{w[1]}}  {c}' for a, b, c in rows)
 
 
+def composed_floor_rows(what: str, cf: dict, rtf: float, whose: str
+                        ) -> list[tuple[str, str, str]]:
+    """
+    Rows of a composed floor: ``what``'s messages between the roles as nodes of one process.
+
+    The like-for-like baseline of a composed graph's lockstep figure ``rtf`` (``whose``): what
+    the graph runs slower than it is the package's own work per sample.
+    """
+    if 'back_to_back_cycle_ms' not in cf:
+        return [(f"middleware floor composed, {what}'s messages", cf.get('error', 'n/a'), '')]
+    floor_rtf = cf['lockstep_realtime_factor_at_25Hz']
+    rtf = float('nan') if rtf is None else rtf
+    lat = cf['paced_25Hz_latency_ms']
+    return [(f"middleware floor composed, {what}'s messages: lockstep; 25 Hz p99 [ms]",
+             f"{_f(floor_rtf, 1)}x; {_f(lat['p99'])}", 'baseline (like for like)'),
+            (f'  {whose} / it', f'{_f(rtf / floor_rtf, 2)}', 'reported')]
+
+
 def scale_rows(sc: dict) -> list[tuple[str, str, str]]:
     """Rows of the scale section: per joint, and the single joint against its floors."""
     rows = []
@@ -460,6 +486,10 @@ def scale_rows(sc: dict) -> list[tuple[str, str, str]]:
                      f'{_f(vs["lockstep_ratio_median"], 2)} ('
                      + ' '.join(_f(x, 2) for x in vs['lockstep_ratio_per_run']) + ')',
                      '>= 0.6'))
+    cf = sc.get('composed_floor_1')
+    if cf and vs:
+        rows += composed_floor_rows('the single joint', cf, float(np.median(
+            vs['lockstep_realtime_factor'])), 'composed 1 joint lockstep (median of the runs)')
     for n, v in locks:
         # a joint that never started (no figure) is named, not left out of the minimum
         rates = np.asarray(v['realtime_factor'], dtype=float)
@@ -484,6 +514,11 @@ def scale_rows(sc: dict) -> list[tuple[str, str, str]]:
                          f"{v['seconds']:.0f} s: missed deadlines (controller-counted); p99 [ms]",
                          f"{v['missed_deadlines']} ({v['deadline_misses_counted']}); {_f(p99)}",
                          '0' if n == 8 else ''))
+            continue
+        cf = sc.get(f'composed_floor_robot_{n}')
+        if cf:
+            rows += composed_floor_rows(f'the {n}-joint robot', cf, v['realtime_factor'],
+                                        f'{n} joints, multi-joint nodes composed, lockstep')
     sep = sc.get('separate_lockstep_1')
     if sep:
         rows.append(('separate processes, 1 joint lockstep real-time factor; RSS per joint [MB]',

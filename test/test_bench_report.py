@@ -149,6 +149,26 @@ def test_scale_section_rows_per_joint_and_against_the_floor():
     assert 'n/ax; 40.0 (only 7 of 8 joints ran)' in rows8[0]
     worst = [v for k, v in rows.items() if k.startswith('latency p99 worst joint')]
     assert ['7.500; 60.0'] in worst
+    # the like-for-like floors: the roles in one process, the single joint's and the robot's
+    sc['composed_floor_1'] = {**floor(120.0, [0.5]), 'paced_25Hz_latency_ms': {
+        'median': 0.4, 'p99': 0.9, 'max': 1.0}}
+    sc['robot_lockstep_8'] = {'seconds': 60.0, 'finished': True, 'realtime_factor': 5.0,
+                              'rss_mb_per_joint': 20.0}
+    sc['composed_floor_robot_8'] = {'error': 'no result (exit 1): ...'}
+    lines = table(report).splitlines()
+    at = next(k for k, line in enumerate(lines) if "the single joint's messages" in line)
+    assert re.split(r'\s{2,}', lines[at].strip())[1:] == ['120.0x; 0.900',
+                                                          'baseline (like for like)']
+    # the runs' median, 30x, over the composed floor's 120x
+    assert re.split(r'\s{2,}', lines[at + 1].strip()) == [
+        'composed 1 joint lockstep (median of the runs) / it', '0.25', 'reported']
+    failed = [line for line in lines if "the 8-joint robot's messages" in line]
+    assert 'no result (exit 1)' in failed[0]
+    sc['composed_floor_robot_8'] = floor(80.0, [0.5])
+    lines = table(report).splitlines()
+    at = next(k for k, line in enumerate(lines) if "the 8-joint robot's messages" in line)
+    assert lines[at + 1].split()[-2:] == ['0.06', 'reported']
+    assert 'multi-joint nodes composed, lockstep real-time factor' in lines[at - 1]
 
 
 def test_composed_joints_memory_is_the_largest_total_per_joint():
@@ -166,3 +186,19 @@ def test_composed_joints_bench_runs_every_joint_at_once(tmp_path):
     for j in r['joints'].values():
         assert j['samples'] == 50 and math.isfinite(j['realtime_factor']), j
     assert r['rss_mb'] and all('compose' in sample for sample in r['rss_mb'][:1])
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize('joints', [None, 0, 3])
+def test_middleware_floor_runs_every_layout(joints):
+    """The floors: three processes (None), one process with the joint's or a robot's topics."""
+    from benchmarks import middleware_floor as floor
+    r = (floor.measure(ros_domains.claim(), cycles=200, paced_s=1.0) if joints is None else
+         floor.measure_composed(ros_domains.claim(), joints, cycles=200, paced_s=1.0))
+    assert 'error' not in r, r
+    # every sample was answered, back to back and paced
+    assert r['back_to_back_cycle_ms']['n'] == 200
+    assert r['paced_25Hz_latency_ms']['n'] >= 15
+    assert 0.0 < r['back_to_back_cycle_ms']['median'] <= r['back_to_back_cycle_ms']['max']
+    assert r['lockstep_realtime_factor_at_25Hz'] == r['back_to_back_cycles_per_s'] / 25.0
