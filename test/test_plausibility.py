@@ -631,6 +631,40 @@ def test_a_stalled_bridge_is_not_taken_for_a_sensor_fault():
     assert layer.monitor.samples == 400   # no restart: the history was kept
 
 
+@pytest.mark.parametrize('gap_s, which',
+                         [(10.0, (0, 1)), (10.0, (1,)), (0.2, (0, 1)), (0.6, (0,))])
+def test_a_gap_of_untrusted_readings_is_not_taken_for_a_sensor_fault(gap_s, which):
+    """
+    Readings that were not trusted for a while are a gap in the history, not evidence.
+
+    Both bundles heat; then for ``gap_s`` the readings of the bundles ``which`` are not
+    trusted (a dropped device row gives nan): zero heating, the bundles cool. The readings that
+    come back show the cooling; no sensor fault is latched and heating resumes.
+    """
+    config = truth_config()
+    rig = FaultRig(config)
+    layer = SafetyLayer(config.values)
+    proc = SampleProcessor.from_values(config.values)
+    start, heated = 15.0, []
+    for _ in range(int(round((start + gap_s + 15.0) * config.values['sample_rate']))):
+        s = proc.process(rig.frame())
+        T = [s.T1, s.T2]
+        if start <= s.t < start + gap_s:
+            for i in which:
+                T[i] = float('nan')
+        layer.observe(T[0], T[1], s.t, s.theta)
+        layer.command([0.3, 0.3], s.t)
+        duty = layer.output(s.t)
+        if start <= s.t < start + gap_s:
+            assert all(duty[i] == 0.0 for i in which)
+        elif s.t > start + gap_s + 5.0:
+            heated.append(duty)
+        rig.apply(duty)
+    assert layer.monitor.faults == (None, None), layer.monitor.faults
+    # held at the thermal cap again (at 0.3 the bundles would go past it)
+    assert not layer.latched() and np.all(np.mean(heated, axis=0) > 0.05)
+
+
 def test_monitor_costs_little_per_sample():
     """
     Print the layer's cost per sample on a healthy rig under full duty (plain floats).

@@ -119,6 +119,7 @@ class SafetyLayer:
         self._t_command: float | None = None
         self._temperatures = [math.nan, math.nan]
         self._t_temperatures: float | None = None
+        self._t_monitor: float | None = None     # the last reading the monitor took
         self._recent: list[list[float]] = [[], []]   # last 3 trusted readings, for the cut-off
         self._duty_range = [[0.0, 0.0], [0.0, 0.0]]  # min/max duty output since the last reading
         self._duty_time = [0.0, 0.0]                  # duty x s output since the last reading
@@ -191,8 +192,13 @@ class SafetyLayer:
         mean = self._mean_powers(now, dt)
         self._step_power_bound(T, trusted, ranges, dt)
         if trusted[0] and trusted[1] and self.plausibility:
-            if dt > self.sensor_timeout and dt < math.inf:
-                self.monitor.restart()   # the history no longer describes the bundles
+            # the monitor takes one sample per reading: a gap in its trusted readings longer
+            # than the sensor timeout (this node stalled, or the readings were not trusted
+            # meanwhile) leaves a history that no longer describes the bundles
+            gap = math.inf if self._t_monitor is None else now - self._t_monitor
+            if self.sensor_timeout < gap < math.inf:
+                self.monitor.restart()
+            self._t_monitor = now
             unsure = self._unsure_samples > 0
             ppd = self.power_per_duty
             powers = ((0.0 if unsure else ranges[0][0] * ppd, ranges[0][1] * ppd),
