@@ -132,6 +132,24 @@ def test_a_configuration_error_in_one_composed_node_ends_the_process_with_code_2
     assert 'Traceback' not in out.stderr, out.stderr[-2000:]
 
 
+def test_an_empty_joints_list_is_the_single_joint(tmp_path):
+    """``joints: []`` (the default, written out) runs the single joint; it stopped every node."""
+    import yaml
+    from graph_util import CONFIG
+    doc = yaml.safe_load(CONFIG.read_text())
+    doc['/**']['ros__parameters']['joints'] = []
+    config = tmp_path / 'empty_joints.yaml'
+    config.write_text(yaml.safe_dump(doc))
+    assert 'joints: []' in config.read_text()
+    g = description.Graph(tmp_path, ros_domains.claim(), config)
+    try:
+        g.start_composed(description.joint_nodes('/scp', lockstep=True, duration=1.0))
+        assert g.wait('compose', 90) == 0, g.log('compose')
+    finally:
+        g.stop()
+    assert 'simulation done: 25 samples' in g.log('compose'), g.log('compose')[-2000:]
+
+
 def test_namespaces_and_a_namespace_remapping_are_refused_together():
     import subprocess
     from graph_util import CONFIG, ros_env

@@ -7,6 +7,7 @@ from typing import Any, Callable, Iterable
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from ..config.schema import cross_check, for_joint, joint_of, SPECS, validate
 from ..config.spec import ParamError, Spec, unknown_message
@@ -57,7 +58,9 @@ class SchemaParameters:
             if name in ROS_BUILTIN_PARAMETERS:
                 continue
             if not name.startswith('qos_overrides.'):
-                overrides[name] = parameter.value
+                # an empty list in a params file comes untyped: the parser cannot type it
+                overrides[name] = ([] if parameter.type_ == Parameter.Type.NOT_SET
+                                   else parameter.value)
             node.undeclare_parameter(name)
         checked = validate(overrides, where)
         self.joints: tuple[str, ...] = tuple(checked.get('joints', ()))

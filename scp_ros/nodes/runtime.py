@@ -18,11 +18,13 @@ import time
 import traceback
 from typing import Any, Callable, Iterator, Sequence
 
+from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from .diagnostics import ERROR, PacedDiagnostics, WARN
@@ -93,8 +95,26 @@ class GuardedNode(Node):
         self._callback_error_at = -math.inf
         self.halted = False     # stopped: no callback acts any more (see halt)
         # overrides arrive declared, so SchemaParameters reads them through the public API
-        kwargs.setdefault('automatically_declare_parameters_from_overrides', True)
-        super().__init__(node_name, **{**_node_options, **kwargs})
+        declare = kwargs.pop('automatically_declare_parameters_from_overrides', True)
+        super().__init__(node_name, **{**_node_options, **kwargs,
+                                       'automatically_declare_parameters_from_overrides': False})
+        if declare:
+            self._declare_overrides()
+
+    def _declare_overrides(self) -> None:
+        """
+        Declare every parameter override (params file, ``-p``) with the value it came with.
+
+        As rclpy's ``automatically_declare_parameters_from_overrides``, but an empty list, which
+        the params file parser leaves without a type, is declared untyped: rclpy refuses to
+        declare it, and ``joints: []`` stopped every node with a traceback naming nothing.
+        """
+        for name, override in self._parameter_overrides.items():
+            if not self.has_parameter(name):   # use_sim_time: declared by the time source
+                untyped = override.type_ == Parameter.Type.NOT_SET
+                self.declare_parameter(name, override.value,
+                                       ParameterDescriptor(dynamic_typing=untyped),
+                                       ignore_override=True)
 
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
         return super().create_subscription(msg_type, topic,
