@@ -8,6 +8,7 @@ temperatures on its own topics; a joint whose data go stale or bad gets zero hea
 import math
 
 import pytest
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 from scp_ros.layouts import ControllerState, Duties
 from scp_ros.nodes.diagnostics import ERROR, OK
@@ -129,6 +130,11 @@ def test_a_joint_parameter_reaches_only_that_joint(robot):
     assert wrist.values['mpc.weight_du'] == 0.3 == elbow.values['mpc.weight_du']
     refused = robot.set_parameters([Parameter('wrist.mpc.N_p', value=5)])
     assert not refused[0].successful and 'read-only' in refused[0].reason
+    # the node's own settings are the robot's: no joint has its own (it was taken, never read)
+    assert robot.has_parameter('mpc_controller.deadline_fraction')
+    assert not robot.has_parameter('wrist.mpc_controller.deadline_fraction')
+    with pytest.raises(ParameterNotDeclaredException):
+        robot.set_parameters([Parameter('wrist.mpc_controller.deadline_fraction', value=0.5)])
 
 
 def test_a_trajectory_of_one_joint_leaves_the_other_alone(robot):

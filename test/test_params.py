@@ -99,7 +99,7 @@ ROBOT = """
     wrist: {plant: {kappa: 5.0}, mpc: {weight_du: 0.2}}
 mpc_controller:
   ros__parameters:
-    wrist: {mpc_controller: {pairing_wait: 0.05}}
+    wrist: {mpc: {N_p: 30}}
 """
 
 
@@ -116,7 +116,8 @@ def test_a_robot_params_file_gives_each_joint_its_own_values(tmp_path):
     assert (elbow.values['plant.seed'], wrist.values['plant.seed']) == (1, 0)
     assert (elbow.values['plant.kappa'], wrist.values['plant.kappa']) == (3.0, 5.0)
     assert wrist.values['mpc.weight_du'] == 0.2 and elbow.values['mpc.weight_du'] == 1.0
-    assert wrist.values['mpc_controller.pairing_wait'] == 0.05
+    # a joint's own key in a node's section
+    assert wrist.values['mpc.N_p'] == 30 and elbow.values['mpc.N_p'] == schema()['mpc.N_p'].default
     # each joint's config is a single joint: no joints, its own name, no other joint's keys
     assert wrist.values['joints'] == () and wrist.values['joint_name'] == 'wrist'
     assert not any(k.startswith(('elbow.', 'wrist.')) for k in wrist.values)
@@ -143,6 +144,13 @@ def test_a_single_joint_file_is_its_own_only_joint():
     (('[elbow, wrist]', '[elbow]'), "unknown parameter 'wrist.plant.kappa'"),
     (('elbow: {plant: {seed: 1}}', 'elbow: {sample_rate: 50.0}'),
      "unknown parameter 'elbow.sample_rate'"),
+    # the nodes' own settings are the robot's: a joint's own was taken, then never read
+    (('elbow: {plant: {seed: 1}}', 'elbow: {sensor_bridge: {start_armed: false}}'),
+     "parameter 'elbow.sensor_bridge.start_armed'.*one for the whole robot"),
+    (('elbow: {plant: {seed: 1}}', 'elbow: {mpc_controller: {sensor_timeout: 3.0}}'),
+     "parameter 'elbow.mpc_controller.sensor_timeout'.*shared section"),
+    (('elbow: {plant: {seed: 1}}', 'elbow: {sim: {device_timeout: 1.0}}'),
+     "parameter 'elbow.sim.device_timeout'.*not for joint 'elbow'"),
     (('elbow: {plant: {seed: 1}}', 'elbow: {model: {R: 34.0}}'),
      r"parameter 'model.R' in .* \[joint elbow\]: 34 disagrees with the safety layer"),
 ])

@@ -41,6 +41,9 @@ def _collect(sections: Iterable[list[Spec]]) -> dict[str, Spec]:
 
 
 SPECS = _collect(SECTIONS)
+# the nodes' own settings (timeouts, start-up, backend, paths): one per node, so one for the
+# whole robot, never a joint's own
+ROBOT_WIDE = frozenset(spec.name for spec in NODE_SECTIONS)
 JOINT_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 
 
@@ -76,7 +79,8 @@ def validate(values: Mapping[str, Any], where: str = '',
 
     ``J.name`` with ``J`` one of the joints (``values['joints']`` if given, else ``joints``) is
     checked as ``name``: a joint's own value of a shared key. The top-level keys (``joints``,
-    ``joint_name``, ``sample_rate``) are the robot's, never a joint's.
+    ``joint_name``, ``sample_rate``) and the nodes' own sections (:data:`ROBOT_WIDE`) are the
+    robot's, never a joint's.
     """
     specs = SPECS if allowed is None else {n: SPECS[n] for n in allowed if n in SPECS}
     joints = tuple(SPECS['joints'].check(values['joints'], where)) if 'joints' in values \
@@ -89,8 +93,13 @@ def validate(values: Mapping[str, Any], where: str = '',
         if joint is None:
             continue
         spec = specs.get(base)
+        if base in ROBOT_WIDE:
+            at = f' in {where}' if where else ''
+            raise ParamError(f"parameter '{name}'{at}: {base} is a setting of the node, one for "
+                             'the whole robot: set it in the shared section, not for joint '
+                             f"'{joint}'")
         if spec is None or not spec.section:
-            own = [f'{joint}.{n}' for n in specs if SPECS[n].section]
+            own = [f'{joint}.{n}' for n in specs if SPECS[n].section and n not in ROBOT_WIDE]
             raise ParamError(unknown_message(name, where, own))
         out[name] = dataclasses.replace(spec, name=name).check(value, where)
     return out

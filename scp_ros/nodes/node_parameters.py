@@ -9,7 +9,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config.schema import cross_check, for_joint, joint_of, SPECS, validate
+from ..config.schema import cross_check, for_joint, joint_of, ROBOT_WIDE, SPECS, validate
 from ..config.spec import ParamError, Spec, unknown_message
 
 # Parameters rclpy itself owns; never reported as unknown.
@@ -69,9 +69,10 @@ class SchemaParameters:
         for name, spec in self.specs.items():
             self._declare(name, spec, checked.get(name, spec.default))
         # each joint's own value of every sectioned key of this node (``elbow.mpc.weight_du``)
+        # but the node's own settings, which are the robot's
         for joint in self.joints:
             for name, spec in self.specs.items():
-                if spec.section:
+                if spec.section and name not in ROBOT_WIDE:
                     self._declare(f'{joint}.{name}', spec,
                                   checked.get(f'{joint}.{name}', self.values[name]))
         cross_check({**self.values, 'joints': self.joints}, where)
@@ -96,7 +97,7 @@ class SchemaParameters:
     def _spec_of(self, name: str) -> Spec | None:
         joint, base = joint_of(name, self.joints)
         spec = self.specs.get(base)
-        if spec is None or (joint is not None and not spec.section):
+        if spec is None or (joint is not None and (not spec.section or base in ROBOT_WIDE)):
             return None
         return spec
 
