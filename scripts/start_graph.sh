@@ -49,8 +49,16 @@ graph=(--logs "$logs" --ns "$ns" --config "$config" --duration "$duration" "${pa
 [ "$lockstep" = false ] || graph+=(--lockstep)
 [ "$composed" = false ] || graph+=(--composed)
 [ -z "$record" ] || graph+=(--record "$record")
-# With a setpoint node in lockstep, the controller reports ready only once it has a setpoint.
-graph+=(--controller "mpc_controller.wait_for_setpoint:=$([ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ] && echo true || echo false)")
+# With a setpoint node in lockstep, the controller reports ready only once it has a setpoint,
+# unless the node serves only some joints (--joints): the others would never have one.
+wait_for_setpoint=false
+if [ ${#setpoint_args[@]} -gt 0 ] && [ "$lockstep" = true ]; then
+  wait_for_setpoint=true
+  for a in "${setpoint_args[@]}"; do
+    case "$a" in --joints|--joints=*) wait_for_setpoint=false ;; esac
+  done
+fi
+graph+=(--controller "mpc_controller.wait_for_setpoint:=$wait_for_setpoint")
 
 # a robot (joints: [...] in the params file) takes its setpoints per joint, under <joint>/
 joints="$(python - "$config" <<'PY'

@@ -112,3 +112,28 @@ def test_the_shipped_robot_file_runs_from_start_graph(tmp_path):
         late = log.t > log.t[-1] - 5.0
         assert np.max(np.abs(log.theta[late] - ANGLE_DEG * DEG)) < 0.3 * DEG, joint
         assert max(np.max(log.T1), np.max(log.T2)) <= 80.5, joint
+
+
+def test_a_setpoint_node_for_some_joints_does_not_hold_the_lockstep_graph(tmp_path):
+    """
+    ``start_graph.sh --lockstep -- --joints elbow``: the run starts and ends.
+
+    The controller waited for a setpoint of every joint before it said ready, and the wrist
+    never had one: plant_sim waited for ever.
+    """
+    env = dict(description.ros_env(DOMAIN), SCP_ROS_LOGS=str(tmp_path / 'logs'))
+    proc = subprocess.Popen([str(ROOT / 'scripts' / 'start_graph.sh'), '--config',
+                             str(ROOT / 'config' / 'scp_robot.yaml'), '--ns', '/arm',
+                             '--lockstep', '--duration', '3', '--', '--joints', 'elbow',
+                             '--angle-deg', str(ANGLE_DEG)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:    # the script's trap stops every node it started
+            proc.terminate()
+            out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-2000:] + err[-3000:]
+    plant = (tmp_path / 'logs' / 'plant_sim.log').read_text()
+    assert 'simulation done: 75 samples' in plant, plant[-2000:]

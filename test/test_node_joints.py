@@ -232,3 +232,19 @@ def test_no_joint_states_zeroes_every_joint(robot, monkeypatch):
     for j in JOINTS:
         status = by_name[f'/mpc_controller: {j}']
         assert status.level[0] == ERROR and 'no joint_states for 0.5 s' in status.message
+
+
+def test_waiting_for_setpoints_names_the_joints_without_one(ros):
+    """With mpc_controller.wait_for_setpoint the node says which joints keep it from ready."""
+    from scp_ros.nodes.mpc_controller import MpcController
+    node = ros(MpcController, {'joints': '[elbow,wrist]',
+                               'mpc_controller.wait_for_setpoint': True})
+    node.diag = Recorded(node.pub_diag)
+    subs = {s.topic_name.lstrip('/'): s for s in node.subscriptions}
+    subs['elbow/setpoint/angle'].callback(Float64(data=0.05))
+    status = statuses(node)['/mpc_controller']
+    assert status.level[0] == 1 and not node.ready()
+    assert status.message == ('waiting for a setpoint of wrist '
+                              '(mpc_controller.wait_for_setpoint): not ready'), status.message
+    subs['wrist/setpoint/angle'].callback(Float64(data=0.05))
+    assert 'waiting for a setpoint' not in statuses(node)['/mpc_controller'].message

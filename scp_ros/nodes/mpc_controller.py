@@ -341,6 +341,12 @@ class MpcController(ManagedNode):
         """Return the node's level and message: its worst joint's, or its own warnings'."""
         healths = [loop.health() for loop in self.loops]
         level, message = max(healths, key=lambda h: h[0])
+        waiting = [loop.name for loop in self.loops if not loop.have_setpoint]
+        if level < ERROR and waiting and self.params['mpc_controller.wait_for_setpoint']:
+            # not ready (plant_sim waits for it in lockstep) until every joint has a setpoint
+            of = f" of {', '.join(waiting)}" if self.joints else ''
+            return WARN, (f'waiting for a setpoint{of} (mpc_controller.wait_for_setpoint): '
+                          'not ready')
         c = self.counters
         if level < WARN and (c['deadline_misses'] or c['rejected_setpoints'] or c['time_jumps']):
             level = WARN
