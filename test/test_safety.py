@@ -247,6 +247,24 @@ def test_clamp_warns_throttled():
     assert layer.pop_warnings() == []
 
 
+def test_each_message_has_its_level_a_trip_is_an_error():
+    """A clamped command warns, what gives zero heating is an error, the operator's acts not."""
+    layer = SafetyLayer(values())
+    layer.observe(30.0, 30.0, 0.0)
+    layer.command([0.0, 2.0], 0.0)
+    layer.observe(30.0, math.nan, 0.04)
+    layer.arm(False, 0.08)
+    levels = {text.split(' ')[0]: level for level, text in layer.pop_messages()}
+    assert levels == {'pwm_cmd': WARN, 'temperature': ERROR, 'disarmed:': OK}, levels
+    layer = SafetyLayer(values(safety__plausibility_check=True))
+    for k in range(200):                   # a frozen reading while heating: a latched trip
+        layer.observe(40.0, 30.0 + 0.1 * (k % 2), 0.04 * k)
+        layer.command([0.2, 0.0], 0.04 * k)
+        layer.output(0.04 * k)
+    trips = [(level, text) for level, text in layer.pop_messages() if 'until ~/reset' in text]
+    assert trips and all(level == ERROR for level, _ in trips), trips
+
+
 def test_duty_max_parameter_tightens_the_model_bound():
     layer = SafetyLayer(values(safety__duty_max=0.1))
     assert layer.duty_max == 0.1

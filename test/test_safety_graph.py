@@ -170,6 +170,9 @@ def test_frozen_reading_under_full_duty_trips_that_bundle_until_reset(graph, tes
     data = read_truth(truth)
     assert data[:, 2:4].max() <= T_MAX + 0.5
     assert np.all(data[-25:, 5] == 0.0) and heating(data[-25:, 4])   # bundle 2 off, 1 heats
+    # the latched trip is logged as the error it is (it was a warning)
+    trip = [line for line in g.log('sensor_bridge').splitlines() if 'until ~/reset' in line]
+    assert trip and all(line.startswith('[ERROR]') for line in trip), trip
     from std_srvs.srv import Trigger
     answer = t.call('reset', Trigger, Trigger.Request())
     assert not answer.success and 'sensor 2 still reads' in answer.message

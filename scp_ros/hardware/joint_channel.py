@@ -224,9 +224,10 @@ class JointChannels:
         """Return what limits each joint's output after its last output."""
         return tuple(ch.safety.active for ch in self.members)
 
-    def pop_warnings(self) -> list[str]:
-        """Return every joint's safety warnings since the last call, named."""
-        return [self.named(ch, text) for ch in self.members for text in ch.safety.pop_warnings()]
+    def pop_messages(self) -> list[tuple[int, str]]:
+        """Return every joint's safety messages since the last call, named, with levels."""
+        return [(level, self.named(ch, text)) for ch in self.members
+                for level, text in ch.safety.pop_messages()]
 
     def select(self, which: Sequence[int] | None) -> list[JointChannel]:
         """Return the channels at the indices ``which`` (None: every joint)."""

@@ -40,7 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from .diagnostics import (diagnostic_status, ERROR, joint_diagnostic_status, OK,
-                          PacedDiagnostics, publish_diagnostics, ReadyReporter)
+                          PacedDiagnostics, publish_diagnostics, ReadyReporter, WARN)
 from .messages import fill_values, values_of
 from .node_parameters import SchemaParameters
 from .qos import COMMAND_QOS, STREAM_PUB_QOS, StreamSubscription
@@ -387,8 +387,16 @@ class SensorBridge(ManagedNode):
             self.pub_pwm.publish(fill_values(self.msg_pwm, duties, self.joints))
 
     def _log_warnings(self) -> None:
-        for text in self.channels.pop_warnings():
-            self.get_logger().warn(text)
+        """Log the safety layers' messages, each at its level (a trip is an error)."""
+        logger = self.get_logger()
+        for level, text in self.channels.pop_messages():
+            # one call per level: rclpy refuses a call site whose severity changes
+            if level == ERROR:
+                logger.error(text)
+            elif level == WARN:
+                logger.warn(text)
+            else:
+                logger.info(text)
 
     def _watchdog(self) -> None:
         if self.channels is None:

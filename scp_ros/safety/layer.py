@@ -66,6 +66,8 @@ from .power_bound import PowerBound
 from ..config.spec import COMMON, defaults_of
 
 OK, WARN, ERROR = 0, 1, 2
+# the level of each kind of message that is not an ERROR (see SafetyLayer.pop_messages)
+MESSAGE_LEVELS = {'clamped': WARN, 'arm': OK, 'reset': OK}
 
 COUNTER_NAMES = (
     'commands_accepted', 'dropped_nonfinite', 'dropped_wrong_size', 'clamped', 'bad_temperature',
@@ -134,7 +136,7 @@ class SafetyLayer:
         self._timed_out = {'command': False, 'sensor': False}
         self._active: list[str] = ['waiting for the first command and temperatures']
         self._level = WARN
-        self._warnings: list[str] = []
+        self._warnings: list[tuple[int, str]] = []   # (level, text) since the last pop
         self._last_warned: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
 
@@ -210,7 +212,7 @@ class SafetyLayer:
             for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta, mean):
                 for i in stopped:
                     self.counters[f'trip_sensor_{i + 1}'] += 1
-                self._warnings.append(text + ': zero heating until ~/reset')   # latched: once
+                self._warnings.append((ERROR, text + ': zero heating until ~/reset'))  # once
         self._duty_range = [[d, d] for d in self._last_output]
         self._unsure_samples = max(0, self._unsure_samples - 1)
         for i in range(2):
@@ -517,10 +519,19 @@ class SafetyLayer:
         message = '; '.join(self._active) if self._active else 'ok'
         return self._level, message, dict(self.counters)
 
-    def pop_warnings(self) -> list[str]:
-        """Warning texts (throttled) since the last call."""
+    def pop_messages(self) -> list[tuple[int, str]]:
+        """
+        Return the messages (throttled) since the last call as ``(level, text)``.
+
+        ERROR for what gives zero heating (a trip, a refused command or reading), WARN for a
+        clamped command, OK for what the operator asked (arm, reset).
+        """
         out, self._warnings = self._warnings, []
         return out
+
+    def pop_warnings(self) -> list[str]:
+        """Return the texts of :meth:`pop_messages`."""
+        return [text for _, text in self.pop_messages()]
 
     # -- helpers ----------------------------------------------------------------------------
     def _lead_at(self, now: float) -> list[float]:
@@ -562,5 +573,6 @@ class SafetyLayer:
             return
         n = self._suppressed.pop(key, 0)
         text = text.format(*args) if args else text
-        self._warnings.append(text + (f' ({n} similar suppressed)' if n else ''))
+        self._warnings.append((MESSAGE_LEVELS.get(key, ERROR),
+                               text + (f' ({n} similar suppressed)' if n else '')))
         self._last_warned[key] = now
