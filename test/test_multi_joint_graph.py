@@ -84,6 +84,28 @@ def test_a_sensor_fault_on_one_joint_stops_that_joint_only(tmp_path):
                    if s.name in ('/scp/sensor_bridge: a', '/scp/sensor_bridge: b'))
 
 
+def start_graph_robot(tmp_path, *args: str, timeout: float) -> tuple[str, str]:
+    """
+    Run ``start_graph.sh --config config/scp_robot.yaml --ns /arm --lockstep ARGS`` to its end.
+
+    Return its output and error text; its exit code must be 0. Logs go to ``tmp_path/logs``.
+    """
+    env = dict(description.ros_env(DOMAIN), SCP_ROS_LOGS=str(tmp_path / 'logs'))
+    proc = subprocess.Popen([str(ROOT / 'scripts' / 'start_graph.sh'), '--config',
+                             str(ROOT / 'config' / 'scp_robot.yaml'), '--ns', '/arm',
+                             '--lockstep', *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:    # the script's trap stops every node it started
+            proc.terminate()
+            out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-2000:] + err[-3000:]
+    return out, err
+
+
 def test_the_shipped_robot_file_runs_from_start_graph(tmp_path):
     """
     ``start_graph.sh --config config/scp_robot.yaml``: both joints reach the angle asked.
@@ -91,20 +113,9 @@ def test_the_shipped_robot_file_runs_from_start_graph(tmp_path):
     The script prints each joint's setpoint topics; the recorded bag holds a row per joint.
     """
     bag = tmp_path / 'bag'
-    env = dict(description.ros_env(DOMAIN), SCP_ROS_LOGS=str(tmp_path / 'logs'))
-    proc = subprocess.Popen([str(ROOT / 'scripts' / 'start_graph.sh'), '--config',
-                             str(ROOT / 'config' / 'scp_robot.yaml'), '--ns', '/arm',
-                             '--lockstep', '--duration', '15', '--record', str(bag), '--',
-                             '--angle-deg', str(ANGLE_DEG), '--stiffness', '0.45'],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=180)
-    finally:
-        if proc.poll() is None:    # the script's trap stops every node it started
-            proc.terminate()
-            out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, out[-2000:] + err[-3000:]
+    out, _ = start_graph_robot(tmp_path, '--duration', '15', '--record', str(bag), '--',
+                               '--angle-deg', str(ANGLE_DEG), '--stiffness', '0.45',
+                               timeout=180)
     assert '/arm/elbow/setpoint/angle' in out, out
     logs = runlogs_from_bag(bag)
     assert sorted(logs) == ['elbow', 'wrist']
@@ -121,19 +132,7 @@ def test_a_setpoint_node_for_some_joints_does_not_hold_the_lockstep_graph(tmp_pa
     The controller waited for a setpoint of every joint before it said ready, and the wrist
     never had one: plant_sim waited for ever.
     """
-    env = dict(description.ros_env(DOMAIN), SCP_ROS_LOGS=str(tmp_path / 'logs'))
-    proc = subprocess.Popen([str(ROOT / 'scripts' / 'start_graph.sh'), '--config',
-                             str(ROOT / 'config' / 'scp_robot.yaml'), '--ns', '/arm',
-                             '--lockstep', '--duration', '3', '--', '--joints', 'elbow',
-                             '--angle-deg', str(ANGLE_DEG)],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:    # the script's trap stops every node it started
-            proc.terminate()
-            out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, out[-2000:] + err[-3000:]
+    start_graph_robot(tmp_path, '--duration', '3', '--', '--joints', 'elbow', '--angle-deg',
+                      str(ANGLE_DEG), timeout=120)
     plant = (tmp_path / 'logs' / 'plant_sim.log').read_text()
     assert 'simulation done: 75 samples' in plant, plant[-2000:]
