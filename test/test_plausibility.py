@@ -6,6 +6,7 @@ noise and random sensor faults.
 """
 
 from dataclasses import replace
+import math
 
 from fault_rig import FaultRig, SensorFault, truth_config
 from hypothesis import given, HealthCheck, settings
@@ -631,38 +632,82 @@ def test_a_stalled_bridge_is_not_taken_for_a_sensor_fault():
     assert layer.monitor.samples == 400   # no restart: the history was kept
 
 
+def through_the_layer(seconds: float, commands, readings, seed: int = 0):
+    """
+    Run the healthy rig through the layer, each sample's readings as ``readings(t, [T1, T2])``.
+
+    Return the layer, the duties it output as ``(t, duty)`` and the rig (``true_max``).
+    """
+    config = truth_config(seed=seed)
+    rig = FaultRig(config)
+    layer = SafetyLayer(config.values)
+    proc = SampleProcessor.from_values(config.values)
+    out = []
+    for _ in range(int(round(seconds * config.values['sample_rate']))):
+        s = proc.process(rig.frame())
+        T1, T2 = readings(s.t, [s.T1, s.T2])
+        layer.observe(T1, T2, s.t, s.theta)
+        layer.command(list(commands(s.t)), s.t)
+        duty = layer.output(s.t)
+        out.append((s.t, duty))
+        rig.apply(duty)
+    return layer, out, rig
+
+
 @pytest.mark.parametrize('gap_s, which',
                          [(10.0, (0, 1)), (10.0, (1,)), (0.2, (0, 1)), (0.6, (0,))])
 def test_a_gap_of_untrusted_readings_is_not_taken_for_a_sensor_fault(gap_s, which):
     """
-    Readings that were not trusted for a while are a gap in the history, not evidence.
+    Readings that were not trusted for a while are a gap in the readings, not evidence.
 
     Both bundles heat; then for ``gap_s`` the readings of the bundles ``which`` are not
     trusted (a dropped device row gives nan): zero heating, the bundles cool. The readings that
-    come back show the cooling; no sensor fault is latched and heating resumes.
+    come back show the cooling (the bounds went on across the gap); no sensor fault is latched
+    and heating resumes.
     """
-    config = truth_config()
-    rig = FaultRig(config)
-    layer = SafetyLayer(config.values)
-    proc = SampleProcessor.from_values(config.values)
-    start, heated = 15.0, []
-    for _ in range(int(round((start + gap_s + 15.0) * config.values['sample_rate']))):
-        s = proc.process(rig.frame())
-        T = [s.T1, s.T2]
-        if start <= s.t < start + gap_s:
-            for i in which:
-                T[i] = float('nan')
-        layer.observe(T[0], T[1], s.t, s.theta)
-        layer.command([0.3, 0.3], s.t)
-        duty = layer.output(s.t)
-        if start <= s.t < start + gap_s:
-            assert all(duty[i] == 0.0 for i in which)
-        elif s.t > start + gap_s + 5.0:
-            heated.append(duty)
-        rig.apply(duty)
+    start = 15.0
+
+    def readings(t, T):
+        return [math.nan if start <= t < start + gap_s and i in which else x
+                for i, x in enumerate(T)]
+    layer, out, _ = through_the_layer(start + gap_s + 15.0, lambda t: (0.3, 0.3), readings)
+    assert all(d[i] == 0.0 for t, d in out if start <= t < start + gap_s for i in which)
     assert layer.monitor.faults == (None, None), layer.monitor.faults
     # held at the thermal cap again (at 0.3 the bundles would go past it)
+    heated = [d for t, d in out if t > start + gap_s + 5.0]
     assert not layer.latched() and np.all(np.mean(heated, axis=0) > 0.05)
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_short_gaps_again_and_again_do_not_trip_a_healthy_rig(seed):
+    """Sensor 2 gives nan for 5 samples every 2 s, both bundles at the cap: no trip in 40 s."""
+    def readings(t, T):
+        return [T[0], math.nan if t >= 10.0 and (t - 10.0) % 2.0 < 0.2 - 1e-9 else T[1]]
+    layer, _, rig = through_the_layer(40.0, full, readings, seed)
+    assert layer.monitor.faults == (None, None) and not layer.latched(), layer.latched()
+    assert rig.true_max <= T_MAX + 0.5
+
+
+@pytest.mark.parametrize('gap_samples, offset', [(1, 20.0), (6, 20.0), (7, 10.0), (7, 20.0),
+                                                 (25, 20.0)])
+def test_a_reading_back_low_after_a_gap_is_caught(gap_samples, offset):
+    """
+    A sensor that gives nan at the cap, then reads ``offset`` degC low, is caught at once.
+
+    The reading that comes back is held against where the bundle can be after the gap (it
+    cannot cool that fast); the monitor started afresh after a gap of more than
+    safety.sensor_timeout (7 samples), and the cap then heated the bundle to T_max + offset.
+    """
+    start, back = 25.0, 25.0 + 0.04 * gap_samples - 1e-9
+
+    def readings(t, T):
+        if start <= t < back:
+            return [T[0], math.nan]
+        return [T[0], T[1] - (offset if t >= back else 0.0)]
+    layer, _, rig = through_the_layer(40.0, full, readings)
+    faults = layer.monitor.faults
+    assert faults[1] and 'sensor 2' in faults[1] and not faults[0], faults
+    assert rig.true_max <= T_MAX + 0.5
 
 
 def test_monitor_costs_little_per_sample():

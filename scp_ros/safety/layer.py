@@ -121,7 +121,6 @@ class SafetyLayer:
         self._t_command: float | None = None
         self._temperatures = [math.nan, math.nan]
         self._t_temperatures: float | None = None
-        self._t_monitor: float | None = None     # the last reading the monitor took
         self._recent: list[list[float]] = [[], []]   # last 3 trusted readings, for the cut-off
         self._duty_range = [[0.0, 0.0], [0.0, 0.0]]  # min/max duty output since the last reading
         self._duty_time = [0.0, 0.0]                  # duty x s output since the last reading
@@ -193,14 +192,9 @@ class SafetyLayer:
         ranges = self._duty_range
         mean = self._mean_powers(now, dt)
         self._step_power_bound(T, trusted, ranges, dt)
-        if trusted[0] and trusted[1] and self.plausibility:
-            # the monitor takes one sample per reading: a gap in its trusted readings longer
-            # than the sensor timeout (this node stalled, or the readings were not trusted
-            # meanwhile) leaves a history that no longer describes the bundles
-            gap = math.inf if self._t_monitor is None else now - self._t_monitor
-            if self.sensor_timeout < gap < math.inf:
-                self.monitor.restart()
-            self._t_monitor = now
+        if self.plausibility:
+            if self.sensor_timeout < dt < math.inf:
+                self.monitor.restart()   # this node stalled: the history no longer describes
             unsure = self._unsure_samples > 0
             ppd = self.power_per_duty
             powers = ((0.0 if unsure else ranges[0][0] * ppd, ranges[0][1] * ppd),
@@ -209,10 +203,15 @@ class SafetyLayer:
                 theta = None
             if unsure:
                 mean = None
-            for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta, mean):
-                for i in stopped:
-                    self.counters[f'trip_sensor_{i + 1}'] += 1
-                self._warnings.append((ERROR, text + ': zero heating until ~/reset'))  # once
+            if not (trusted[0] and trusted[1]):
+                if dt < math.inf:
+                    self.monitor.skip(powers)   # its bounds go on without the reading
+            else:
+                for stopped, text in self.monitor.update(now, (T[0], T[1]), powers, theta,
+                                                         mean):
+                    for i in stopped:
+                        self.counters[f'trip_sensor_{i + 1}'] += 1
+                    self._warnings.append((ERROR, text + ': zero heating until ~/reset'))
         self._duty_range = [[d, d] for d in self._last_output]
         self._unsure_samples = max(0, self._unsure_samples - 1)
         for i in range(2):

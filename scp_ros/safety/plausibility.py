@@ -186,6 +186,37 @@ class PlausibilityMonitor:
         self._twins: list[tuple[float, float, float]] = []   # (t, mean reading 1, mean reading 2)
         self._twin_outside = 0
 
+    def skip(self, powers: tuple[tuple[float, float], ...]) -> None:
+        """
+        Carry the bounds across a sample without a trusted pair of readings.
+
+        ``powers[i] = (P_lo, P_hi)`` [model W] held on bundle ``i`` over that sample. The anchors
+        and the identified envelopes advance under them, so the reading that comes back is held
+        against where the bundles can be by then, not where they were (restarting lost that: a
+        reading back 20 degC low after 0.3 s of nan went unchecked; not advancing took the
+        cooling meanwhile for a fault). What needs consecutive readings starts anew: the reading
+        history, the identifications (whose envelope then stays as it is for one more sample),
+        the lag, twin and angle checks.
+        """
+        held = [list(p) for p in powers]
+        for b, (P_lo, P_hi) in zip(self.bundles, held):
+            if b.fault is not None:
+                continue
+            if b.lead is not None:
+                b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
+                b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
+            b.env.step(P_lo, P_hi)
+            b.readings.clear()
+            b.powers.clear()
+            b.ident.reset()
+            b.heat.reset()
+            b.lag.reset()
+            b.outside = 0
+        self._advance_anchors(held)
+        self._twins.clear()
+        self._twin_outside = 0
+        self.angle.restart()
+
     def still_stuck(self, i: int) -> bool:
         """
         Tell whether the last ``stuck_samples`` readings of sensor ``i`` are unchanged.
@@ -348,6 +379,17 @@ class PlausibilityMonitor:
         and per bundle the oldest anchor its reading [degC] is outside of (-1: none). A faulted
         bundle's rows are stepped too and never read.
         """
+        lo, hi, ylo, yhi = self._advance_anchors(held)
+        low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
+        high = np.maximum(hi, yhi) + self.n_read
+        dT = np.array(readings)[:, None] - self.cfg.T_amb
+        out = ((dT < low) | (dT > high)) & self._valid
+        if not np.logical_or.reduce(out, None):    # the usual case: inside every range
+            return low, high, [-1, -1]
+        return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
+
+    def _advance_anchors(self, held: list[list[float]]) -> tuple[np.ndarray, ...]:
+        """Advance every anchor one sample under ``held[i] = [P_lo, P_hi]`` [W]; its bounds."""
         box, Ts, data = self.box, self.cfg.Ts, self._anchors
         P = np.array(held)
         P_lo, P_hi = P[:, :1], P[:, 1:]
@@ -358,13 +400,7 @@ class PlausibilityMonitor:
         lagged = data[4:6]    # (ylo, yhi) follow (lo, hi) through the slowest lag
         lagged += self.alpha_lag * (data[2:4] - lagged)
         energy += Ts * 0.5 * (P_lo + P_hi)
-        low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
-        high = np.maximum(hi, yhi) + self.n_read
-        dT = np.array(readings)[:, None] - self.cfg.T_amb
-        out = ((dT < low) | (dT > high)) & self._valid
-        if not np.logical_or.reduce(out, None):    # the usual case: inside every range
-            return low, high, [-1, -1]
-        return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
+        return lo, hi, ylo, yhi
 
     def _heat_rows(self) -> np.ndarray:
         """
