@@ -234,7 +234,7 @@ def test_an_over_temperature_trip_of_one_joint_cuts_off_that_joint_only(robot):
     for _ in range(4):
         robot.step([(0.2, 0.2), (0.2, 0.2)], hot_elbow_bundle_2)
     elbow, wrist = robot.sent()
-    assert elbow[1] == 0.0 and min(wrist) > 0.0
+    assert list(elbow) == [0.0, 0.0] and min(wrist) > 0.0   # both elbow bundles, as the device
     fqn = robot.bridge.get_fully_qualified_name()
     statuses = statuses_of(robot.bridge)
     assert 'bundle 2 cut off' in statuses[f'{fqn}: elbow']['latched']

@@ -123,6 +123,12 @@ def test_sensor_timeout_zero_and_counted():
 
 
 def test_cutoff_latches_per_bundle_until_reset_below_T_reset():
+    """
+    A bundle's readings above the cut-off latch its trip, and both bundles go off.
+
+    Both, as the device's own trip does: the hot reading may be the other bundle's (sensors
+    swapped at bring-up, where only the hotter bundle's cap took the cooler one's reading).
+    """
     layer = SafetyLayer(values())
     t = 0.0
 
@@ -137,13 +143,13 @@ def test_cutoff_latches_per_bundle_until_reset_below_T_reset():
     step(80.6, 60.0)   # one hot reading: the mean of the last three is still below the cut-off
     step(80.6, 60.0)
     d = step(80.6, 60.0)
-    assert d[0] == 0.0 and d[1] == pytest.approx(0.01)
-    assert layer.status()[0] == ERROR and 'bundle 1 cut off' in layer.status()[1]
+    assert d[0] == 0.0 and d[1] == 0.0
+    assert layer.status()[0] == ERROR and 'bundle 1 cut off: both off' in layer.status()[1]
     for T in (75.0, 69.0, 40.0):  # latched: cooling alone does not release it
-        assert step(T, 60.0)[0] == 0.0
+        assert np.all(step(T, 60.0) == 0.0)
     ok, text = layer.reset(t)
     assert ok and 'bundle 1 cut off' in text
-    assert step(40.0, 60.0)[0] == pytest.approx(0.01)
+    assert np.allclose(step(40.0, 60.0), [0.01, 0.01])
     assert layer.status()[2]['trip_cutoff_1'] == 1 and layer.status()[2]['trip_cutoff_2'] == 0
     assert any('cut-off' in w for w in layer.pop_warnings())
 

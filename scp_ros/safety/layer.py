@@ -442,11 +442,13 @@ class SafetyLayer:
         if not (math.isfinite(T[0]) and math.isfinite(T[1])) and self._t_temperatures is not None:
             active.append('temperature reading not trusted')
             level = ERROR
-        blocked = bool(active)  # both bundles off
+        # both bundles off; a cut-off too, as the device's trip does: the hot reading may be the
+        # other bundle's (sensors swapped), and one antagonist alone drives the joint to its stop
+        blocked = bool(active) or any(self._cut)
         faults = self.monitor.faults
         for i in range(2):
             if self._cut[i]:
-                active.append(f'bundle {i + 1} cut off')
+                active.append(f'bundle {i + 1} cut off: both off')
                 level = ERROR
             elif faults[i]:
                 if faults[i] not in active:
