@@ -153,8 +153,15 @@ def test_on_probation_a_bundle_is_heated_only_as_far_as_the_power_proves_safe():
     assert rig.true_max <= T_MAX + 0.5
 
 
-def test_a_twin_fault_is_reset_only_once_both_bundles_are_back_at_the_room():
-    config = corner(1.0)
+@pytest.mark.parametrize('room', [T_AMB, T_AMB + 3.5, T_AMB - 3.5])
+def test_a_twin_fault_is_reset_only_once_both_bundles_are_back_at_the_room(room):
+    """
+    A twin fault is reset once both read alike at the room, the room as the readings show it.
+
+    The room may be ``safety.T_amb_tolerance`` off ``safety.T_amb``: 3.5 degC off, the reset was
+    refused for ever (it waited for both within ``idle_band`` of ``safety.T_amb``).
+    """
+    config = corner(1.0).with_values(model__T_amb=room)    # the truth plant's room
     rig = FaultRig(config, SensorFault('scaled', 2, 0.0, 0.5))
     layer = SafetyLayer(config.values)
     proc = SampleProcessor.from_values(config.values)
@@ -164,8 +171,9 @@ def test_a_twin_fault_is_reset_only_once_both_bundles_are_back_at_the_room():
         layer.observe(s.T1, s.T2, s.t, s.theta)
         if layer.monitor.twin_fault:
             ok, text = layer.reset(s.t)
-            near = abs(s.T1 - T_AMB) <= 2.0 and abs(s.T2 - T_AMB) <= 2.0
-            if not ok and 'within 2 degC of the room' in text:
+            # alike (half the rise apart: the true rise at most 4 degC), at the room
+            near = abs(s.T1 - s.T2) <= 2.0 and max(abs(s.T1 - room), abs(s.T2 - room)) <= 4.5
+            if not ok and 'within 2 degC of each other at the room' in text:
                 refused = s.t
             if ok:
                 assert near and refused is not None

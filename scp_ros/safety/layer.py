@@ -321,7 +321,9 @@ class SafetyLayer:
         trusted, at or above ``safety.T_reset``, or not changing at all; after a sensor fault,
         also while the power let through alone allows the bundle to be at or above
         ``safety.T_reset``, and after a twin fault until both read within ``safety.idle_band`` of
-        the room (from there the twin check holds them against each other again). The monitor
+        each other at the room and the power-only bound allows both no higher (within
+        ``T_amb_tolerance + idle_band`` of ``safety.T_amb``; from there the twin check holds them
+        against each other again). The monitor
         then starts anew, and a bundle whose sensor tripped is on probation (see the module doc,
         7.).
         """
@@ -345,11 +347,21 @@ class SafetyLayer:
                 reasons.append(f'bundle {i + 1} could still be at {rise + self.T_amb:.1f} degC by '
                                'the power let through (after a sensor fault its reading is no '
                                f'evidence): off for another {wait:.0f} s at most')
-        idle = self.monitor.cfg.idle_band
-        if self.monitor.twin_fault and not all(abs(x - self.T_amb) <= idle for x in T):
+        # at the room both read alike whatever a gain error. The room is within T_amb_tolerance
+        # of safety.T_amb (before, within idle_band of it: refused for ever in a room 3 degC off),
+        # and that both are there the power let through alone must show, not the readings
+        # (either may be the wrong one): its bound then allows no more than the room's error
+        idle, room = self.monitor.cfg.idle_band, self.monitor.cfg.T_amb_tolerance
+        rises = self.power_bound.rise
+        at_room = (abs(T[0] - T[1]) <= idle
+                   and all(abs(x - self.T_amb) <= room + idle for x in T)
+                   and all(r is not None and r <= room + idle for r in rises))
+        if self.monitor.twin_fault and not at_room:
             reasons.append(f'sensors 1 and 2 disagreed and read {T[0]:.2f} and {T[1]:.2f} degC: '
-                           f'not before both are within {idle:g} degC of the room, where the twin '
-                           'check holds them against each other from the start again')
+                           f'not before both read within {idle:g} degC of each other at the '
+                           f'room and the power let through alone allows both there (within '
+                           f'{room + idle:g} degC of safety.T_amb), where the twin check holds '
+                           'them against each other from the start again')
         if reasons:
             self.counters['resets_refused'] += 1
             return False, 'reset refused: ' + '; '.join(reasons)
