@@ -106,6 +106,20 @@ def test_plot_rebuilds_the_run_log_from_a_bag(tmp_path):
     assert log.fallback_count == 1 and compute_metrics(log)['kappa_final'] == 2.9
 
 
+def test_plot_leaves_out_a_step_without_a_reference(tmp_path):
+    """The stop's zero command (theta_ref nan, a sample of its own) made plot fail on nan."""
+    def row(t):
+        state = ControllerState(
+            t=t, theta_ref=np.nan if t > 1.1 else 0.0873, T_sum_target=11.0, stiffness_cmd=0.41,
+            power_1=0.0, power_2=0.0, solve_time=0.0, status_code=2.0 if t > 1.1 else 0.0,
+            kappa=2.9, kappa_std=0.1, kappa_excited=1.0, predicting=0.0)
+        return state.to_array()
+    _write_bag(tmp_path / 'bag', 30, state_row=row)
+    log = runlog_from_bag(tmp_path / 'bag')
+    assert log.t.size == 28 and np.all(np.isfinite(log.theta_ref))
+    assert np.isfinite(compute_metrics(log)['max_abs_error_deg'])
+
+
 def test_plot_names_a_bag_of_another_layout(tmp_path):
     """A controller/state of the wrong length: the error names the topic and its fields."""
     _write_bag(tmp_path / 'bag', 5, state_row=lambda t: [t, 0.0873, 11.0, 0.41, 1.0, 2.0, 1e-4, 0])

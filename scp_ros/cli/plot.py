@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 import sys
 
@@ -113,14 +114,18 @@ def _runlog(path, truth: list, state: list, v: dict, name: str, profile) -> RunL
         raise BagError(f'{path}: needs {GroundTruth.TOPIC} and {ControllerState.TOPIC} messages')
     try:
         truth_t = GroundTruth.columns(truth)['t']
-        state_t = ControllerState.columns(state)['t']
+        columns = ControllerState.columns(state)
     except LayoutError as exc:
         raise BagError(f'{path}: {exc}') from None
+    state_t, reference = columns['t'], columns['theta_ref']
     Ts = 1.0 / v['sample_rate']
     t0 = truth_t[0]            # 0 in lockstep; the start's ROS time in wall-clock runs
     by_sample: dict[int, int] = {}
     for i, t in enumerate(state_t):
-        by_sample.setdefault(int(round((t - t0) / Ts)), i)   # the step, not a later zero command
+        # the step, not a later zero command; a row without a reference (the stop's zero command,
+        # a sample refused) has no tracking error to show
+        if math.isfinite(reference[i]):
+            by_sample.setdefault(int(round((t - t0) / Ts)), i)
     rows = [(j, by_sample[int(round((t - t0) / Ts))]) for j, t in enumerate(truth_t)
             if int(round((t - t0) / Ts)) in by_sample]
     if not rows:
