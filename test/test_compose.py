@@ -132,6 +132,21 @@ def test_a_configuration_error_in_one_composed_node_ends_the_process_with_code_2
     assert 'Traceback' not in out.stderr, out.stderr[-2000:]
 
 
+@pytest.mark.parametrize('item', ['mpc.N_p:=abc', 'plant.seed:=3.0'])
+def test_a_parameter_of_the_wrong_type_on_the_command_line_is_refused(item):
+    """The params file sets the key: rcl kept the file's value and the node ran on it silently."""
+    import subprocess
+    from graph_util import CONFIG, ros_env
+    cmd = [*description.module_launcher('mpc_controller'), '--ros-args', '--params-file',
+           str(CONFIG), '-p', item]
+    out = subprocess.run(cmd, env=ros_env(DOMAIN + 2), capture_output=True, text=True,
+                         timeout=60)
+    name = item.split(':=')[0]
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert f"parameter '{name}' in node 'mpc_controller' (-p {item})" in out.stderr, out.stderr
+    assert 'Traceback' not in out.stderr
+
+
 def test_an_empty_joints_list_is_the_single_joint(tmp_path):
     """``joints: []`` (the default, written out) runs the single joint; it stopped every node."""
     import yaml

@@ -29,6 +29,9 @@ def stop(*_):
     sys.exit(0)
 signal.signal(signal.SIGINT, stop if label != os.environ.get('STAND_IN_DEAF') else signal.SIG_IGN)
 record('started')
+if label == os.environ.get('STAND_IN_FAIL'):      # refuses its arguments at start-up
+    print(f'{label}: error: argument --angle-deg: invalid float value', flush=True)
+    sys.exit(2)
 if label in ('plant_sim', 'compose'):
     time.sleep(float(os.environ.get('STAND_IN_PLANT_S', '0.5')))
     record('ended')
@@ -188,3 +191,48 @@ def test_graph_command_refuses_a_parameter_without_a_value(tmp_path, prefix, con
     _, err = p.communicate(timeout=60)
     assert p.returncode != 0 and "-p wants NAME:=VALUE, not 'plant.seed'" in err, err
     assert records(tmp_path / 'record.txt') == []
+
+
+@pytest.mark.parametrize('fails', ['setpoint', 'recorder'])
+def test_a_node_that_fails_at_start_up_ends_the_graph_with_its_code(tmp_path, prefix, config_path,
+                                                                    fails):
+    """plant_sim waited for ever for a node that had refused its arguments: the graph hung."""
+    p = graph_cli(tmp_path, prefix, config_path, '--record', str(tmp_path / 'bag'), '--',
+                  '--angle-deg', 'abc', STAND_IN_PLANT_S='60', STAND_IN_FAIL=fails)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 2, err
+    assert (f'{fails} exited with code 2 before plant_sim ended: {fails}: error: argument '
+            '--angle-deg: invalid float value; stopping the graph') in err, err
+    stopped = [r[1] for r in records(tmp_path / 'record.txt') if r[0] == 'stopped']
+    assert 'plant_sim' in stopped and fails not in stopped
+
+
+@pytest.mark.parametrize('item, named', [
+    ('plant.seed:=abc', "parameter 'plant.seed' in -p plant.seed:=abc: 'abc' is not allowed"),
+    ('mpc.N_p:=3.5', "parameter 'mpc.N_p' in -p mpc.N_p:=3.5: 3.5 is not allowed"),
+    ('mpc.weigth_du:=0.1', "unknown parameter 'mpc.weigth_du'"),
+])
+def test_graph_command_checks_each_parameter_value_before_starting(tmp_path, prefix, config_path,
+                                                                   item, named):
+    """A -p of the wrong type for a key the params file sets was dropped by rcl for the file's."""
+    p = graph_cli(tmp_path, prefix, config_path, '-p', item)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 2 and named in err, err
+    assert records(tmp_path / 'record.txt') == []
+
+
+@pytest.mark.parametrize('script, args, says', [
+    ('run_experiment.sh', ['angle_steps', '--duration', '0'],
+     "--duration must be a positive number of seconds, not '0'"),     # was: run for ever
+    ('run_experiment.sh', ['angle_steps', '--seed'], 'option --seed needs a value'),
+    ('run_experiment.sh', ['angle_steps', '--ns', '/scp/'], "--ns '/scp/' is not a ROS namespace"),
+    ('start_graph.sh', ['--ns', 'bad ns'], "--ns 'bad ns' is not a ROS namespace"),
+    ('start_graph.sh', ['--duration', '-1'], 'a positive number of seconds'),
+    ('start_graph.sh', ['--ns'], 'option --ns needs a value'),
+])
+def test_the_scripts_refuse_a_bad_option_by_name_before_starting(script, args, says):
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([str(root / 'scripts' / script), *args], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2 and says in out.stderr, out.stderr[-2000:]
+    assert 'graph running' not in out.stdout

@@ -171,3 +171,13 @@ def test_the_shipped_robot_file_serves_an_elbow_and_a_lighter_wrist(config_path)
     shared = [k for k in joint if k not in ('joint_name', 'model.J', 'plant.seed')
               and not k.startswith('plant.gravity.')]
     assert all(elbow[k] == wrist[k] == joint[k] for k in shared)
+
+
+def test_command_line_parameters_are_read_as_the_ros_arguments_read_them():
+    from scp_ros.config.spec import cli_parameters, cli_value
+    argv = ['node', '--angle-deg', '5', '--ros-args', '--params-file', 'f.yaml', '-p',
+            'mpc.N_p:=abc', '--param', 'mpc_controller:plant.seed:=3', '-r', '__ns:=/a', '--',
+            '-p', 'not.ros:=1']
+    assert cli_parameters(argv) == {'mpc.N_p': 'abc', 'plant.seed': '3'}
+    assert [cli_value(x) for x in ('3', '3.0', 'abc', '[a, b]', 'true', '[1')] == [
+        3, 3.0, 'abc', ['a', 'b'], True, '[1']

@@ -21,6 +21,8 @@ import signal
 import sys
 import time
 
+from ..config.schema import validate
+from ..config.spec import cli_value, ParamError
 from ..experiments.graph import Graph, installed_launcher, joint_nodes, module_launcher
 
 
@@ -29,14 +31,41 @@ class Interrupted(Exception):
 
 
 def assignments(items: list[str], flag: str) -> dict[str, str]:
-    """Parse ``NAME:=VALUE`` items (values stay text: the node's schema checks them)."""
+    """
+    Parse ``NAME:=VALUE`` items; each value, read as the ROS arguments read it, is checked here.
+
+    The values stay text for the nodes' command lines. Checked here as well as in the nodes: a
+    value of the wrong type for a key the params file sets was dropped by rcl for the file's.
+    """
     out = {}
     for item in items:
         name, sep, value = item.partition(':=')
-        if not sep or not name:
-            raise SystemExit(f"graph: {flag} wants NAME:=VALUE, not '{item}'")
+        try:
+            if not sep or not name:
+                raise ParamError(f"{flag} wants NAME:=VALUE, not '{item}'")
+            validate({name: cli_value(value)}, f'{flag} {item}')
+        except ParamError as exc:
+            print(f'graph: {exc}', file=sys.stderr)
+            raise SystemExit(2) from None
         out[name] = value
     return out
+
+
+def wait_for(graph: Graph, main_label: str, poll_s: float = 0.2) -> tuple[int, str]:
+    """
+    Wait for ``main_label`` to end; return its exit code and label.
+
+    A process that ends with an error first (a node refusing its arguments or parameters at
+    start-up) ends the wait with its code and label: plant_sim would wait for it for ever.
+    """
+    while True:
+        code = graph.procs[main_label].poll()
+        if code is not None:
+            return code, main_label
+        for label, proc in graph.procs.items():
+            if label != main_label and proc.poll() not in (None, 0):
+                return proc.returncode, label
+        time.sleep(poll_s)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,6 +96,15 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def last_line(log: Path) -> str:
+    """Return the last non-empty line of ``log`` (what a node said last), or where it is."""
+    try:
+        lines = [ln for ln in log.read_text(errors='replace').splitlines() if ln.strip()]
+    except OSError:
+        lines = []
+    return lines[-1].strip() if lines else f'see {log}'
+
+
 def _interrupt(signum, frame) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -91,13 +129,18 @@ def main(argv: list[str] | None = None) -> int:
                   launcher=installed_launcher(args.prefix) if args.prefix else module_launcher)
     rc = 130
     main_label = 'compose' if args.composed else 'plant_sim'
+    ended = main_label
     try:
         if args.composed:
             graph.start_composed(nodes, main_label)
         else:
             graph.start_all(nodes)
-        rc = graph.wait(main_label)
-        if rc == 0:
+        rc, ended = wait_for(graph, main_label)
+        if ended != main_label:
+            print(f'[scp_ros] {ended} exited with code {rc} before {main_label} ended: '
+                  f'{last_line(args.logs / f"{ended}.log")}; stopping the graph',
+                  file=sys.stderr, flush=True)
+        elif rc == 0:
             time.sleep(1.0)     # the last samples reach the recorder
     except Interrupted:
         print('[scp_ros] stopping the graph ...', file=sys.stderr, flush=True)
@@ -105,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         codes = graph.stop(args.grace)
-    if rc not in (0, 130):
+    if rc not in (0, 130) and ended == main_label:
         print(f'[scp_ros] {main_label} exited with code {rc}; see '
               f'{args.logs / main_label}.log', file=sys.stderr)
     for label, code in codes.items():

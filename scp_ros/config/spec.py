@@ -13,6 +13,8 @@ import difflib
 import math
 from typing import Any, Iterable, Mapping
 
+import yaml
+
 POSITIVE = 1e-12  # smallest value accepted where a quantity must be strictly positive
 
 
@@ -149,3 +151,40 @@ COMMON = [
     real('sample_rate', 25.0, 'Hz', 0.1, 2000.0,
          'DAQ sample rate; the controller steps once per sample'),
 ]
+
+
+def cli_value(text: str) -> Any:
+    """
+    Read a ``-p NAME:=VALUE`` value as the ROS arguments read it (YAML).
+
+    ``3`` is an int, ``3.0`` a float, ``[a, b]`` a list, ``abc`` text; what YAML cannot read
+    stays the text it is.
+    """
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def cli_parameters(argv: Iterable[str]) -> dict[str, str]:
+    """
+    Return the ``-p`` / ``--param`` ``NAME:=VALUE`` items of the ROS arguments in ``argv``.
+
+    By name, a ``node:`` prefix dropped, the values as text; only inside ``--ros-args`` (up to
+    ``--`` or the next ``--ros-args``).
+    """
+    out: dict[str, str] = {}
+    inside, take = False, False
+    for arg in argv:
+        if arg == '--ros-args':
+            inside, take = True, False
+        elif inside and arg == '--':
+            inside = False
+        elif inside and arg in ('-p', '--param'):
+            take = True
+        elif take:
+            take = False
+            name, sep, value = arg.partition(':=')
+            if sep:
+                out[name.rsplit(':', 1)[-1]] = value
+    return out

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from typing import Any, Callable, Iterable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -10,7 +11,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..config.schema import cross_check, for_joint, joint_of, ROBOT_WIDE, SPECS, validate
-from ..config.spec import ParamError, Spec, unknown_message
+from ..config.spec import cli_parameters, cli_value, ParamError, Spec, unknown_message
 
 # Parameters rclpy itself owns; never reported as unknown.
 ROS_BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
@@ -62,6 +63,11 @@ class SchemaParameters:
                 overrides[name] = ([] if parameter.type_ == Parameter.Type.NOT_SET
                                    else parameter.value)
             node.undeclare_parameter(name)
+        # a -p value of the wrong type for a key a params file sets is dropped by rcl for the
+        # file's (the node ran on it silently): each is checked as given
+        for name, text in cli_parameters(sys.argv).items():
+            if name not in ROS_BUILTIN_PARAMETERS and not name.startswith('qos_overrides.'):
+                validate({**overrides, name: cli_value(text)}, f'{where} (-p {name}:={text})')
         checked = validate(overrides, where)
         self.joints: tuple[str, ...] = tuple(checked.get('joints', ()))
         self.specs = {n: s for n, s in SPECS.items() if s.section in wanted}
