@@ -20,3 +20,25 @@ scp_graph() {
   trap - INT TERM
   return "$rc"
 }
+
+# scp_option_value SCRIPT ARGS...: a usage error (exit 2) when the option $2 has no value after
+# it (set -u would stop the script with a bash error instead).
+scp_option_value() {
+  [ $# -ge 3 ] || { echo "$1: option $2 needs a value (see --help)" >&2; exit 2; }
+}
+
+# scp_check_ns SCRIPT NS: a usage error (exit 2) unless NS is an absolute ROS namespace.
+scp_check_ns() {
+  [[ "$2" =~ ^(/[A-Za-z_][A-Za-z0-9_]*)+$ ]] || {
+    echo "$1: --ns '$2' is not a ROS namespace (/name[/name...], each name [A-Za-z_][A-Za-z0-9_]*, no trailing /)" >&2
+    exit 2
+  }
+}
+
+# scp_check_duration SCRIPT S: a usage error (exit 2) unless S is a positive number of seconds.
+scp_check_duration() {
+  [[ "$2" =~ ^[0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?$ ]] && awk -v d="$2" 'BEGIN { exit !(d + 0 > 0) }' || {
+    echo "$1: --duration must be a positive number of seconds, not '$2'" >&2
+    exit 2
+  }
+}

@@ -40,6 +40,7 @@ ns=/scp
 params=()
 setpoint_extra=()
 while [ $# -gt 0 ]; do
+  case "$1" in --backend|--seed|--config|--out|--duration|--ns|-p) scp_option_value run_experiment.sh "$@" ;; esac
   case "$1" in
     --realtime) realtime=true; shift ;;
     --composed) composed=true; shift ;;
@@ -58,6 +59,8 @@ done
 case "$backend" in topic|serial|firmware) ;; *) echo "run_experiment.sh: --backend must be topic, serial or firmware, not '$backend'" >&2; exit 2 ;; esac
 [ -f "$config" ] || { echo "run_experiment.sh: config file $config does not exist" >&2; exit 2; }
 [ -z "$seed" ] || params+=(-p "plant.seed:=$seed")
+[ -z "$duration" ] || scp_check_duration run_experiment.sh "$duration"
+scp_check_ns run_experiment.sh "$ns"
 
 scp_ensure_build
 if [ "$backend" = firmware ]; then

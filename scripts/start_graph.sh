@@ -25,6 +25,7 @@ record=''
 params=()
 setpoint_args=()
 while [ $# -gt 0 ]; do
+  case "$1" in --ns|--config|--duration|--record|-p) scp_option_value start_graph.sh "$@" ;; esac
   case "$1" in
     --ns) ns="$2"; shift 2 ;;
     --lockstep) lockstep=true; shift ;;
@@ -34,11 +35,13 @@ while [ $# -gt 0 ]; do
     --record) record="$2"; shift 2 ;;
     -p) params+=(-p "$2"); shift 2 ;;
     --) shift; setpoint_args=("$@"); break ;;
-    -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
     *) echo "start_graph.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
 [ -f "$config" ] || { echo "start_graph.sh: config file $config does not exist" >&2; exit 2; }
+scp_check_ns start_graph.sh "$ns"
+[ "$duration" = 0 ] || scp_check_duration start_graph.sh "$duration"
 [ -z "$record" ] || [ ! -e "$record" ] || { echo "start_graph.sh: $record exists already" >&2; exit 2; }
 
 scp_ensure_build
