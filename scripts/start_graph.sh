@@ -39,7 +39,7 @@ while [ $# -gt 0 ]; do
     *) echo "start_graph.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
-[ -f "$config" ] || { echo "start_graph.sh: config file $config does not exist" >&2; exit 2; }
+[ -f "$config" ] || { echo "start_graph.sh: config file $config does not exist or is not a file" >&2; exit 2; }
 scp_check_ns start_graph.sh "$ns"
 [ "$duration" = 0 ] || scp_check_duration start_graph.sh "$duration"
 [ -z "$record" ] || [ ! -e "$record" ] || { echo "start_graph.sh: $record exists already" >&2; exit 2; }
@@ -70,7 +70,8 @@ from scp_ros.config.loader import load_config
 try:
     print(' '.join(load_config(sys.argv[1]).values['joints']))
 except (ValueError, OSError) as exc:       # ParamError is a ValueError
-    sys.exit(f'start_graph.sh: {exc}')
+    print(f'start_graph.sh: {exc}', file=sys.stderr)
+    sys.exit(2)
 PY
 )"
 sp="$ns"

@@ -124,3 +124,11 @@ def test_composite_sine_from_a_stalling_publisher_as_well_as_with_a_trajectory()
     assert stalls['max_abs_error_deg'] <= 1.3 * trajectory['max_abs_error_deg']
     assert held['max_abs_error_deg'] > 2.0 * stalls['max_abs_error_deg']
     assert stalls['temperature_limit_violations'] == 0
+
+
+@pytest.mark.parametrize('duration', ['0', '-1', 'nan'])
+def test_cli_refuses_a_duration_that_is_not_positive(duration, capsys):
+    with pytest.raises(SystemExit) as refused:
+        main(['angle_steps', '--duration', duration])
+    assert refused.value.code == 2
+    assert '--duration must be a positive number of seconds' in capsys.readouterr().err

@@ -229,10 +229,15 @@ def test_graph_command_checks_each_parameter_value_before_starting(tmp_path, pre
     ('start_graph.sh', ['--ns', 'bad ns'], "--ns 'bad ns' is not a ROS namespace"),
     ('start_graph.sh', ['--duration', '-1'], 'a positive number of seconds'),
     ('start_graph.sh', ['--ns'], 'option --ns needs a value'),
+    ('start_graph.sh', ['--config', str(Path(__file__).resolve().parent)], 'is not a file'),
+    ('start_graph.sh', ['--config', 'TYPO'], "unknown parameter 'mpc.weigth_du'"),  # was rc 1
 ])
-def test_the_scripts_refuse_a_bad_option_by_name_before_starting(script, args, says):
+def test_the_scripts_refuse_a_bad_option_by_name_before_starting(script, args, says, tmp_path):
     root = Path(__file__).resolve().parents[1]
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('/**:\n  ros__parameters:\n    mpc: {weigth_du: 1.0}\n')
+    args = [str(typo) if a == 'TYPO' else a for a in args]
     out = subprocess.run([str(root / 'scripts' / script), *args], capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=300)
     assert out.returncode == 2 and says in out.stderr, out.stderr[-2000:]
     assert 'graph running' not in out.stdout

@@ -134,6 +134,11 @@ def test_plot_names_what_a_bag_lacks(tmp_path):
         runlog_from_bag(tmp_path / 'bag')
     with pytest.raises(BagError, match='does not exist'):
         runlog_from_bag(tmp_path / 'nothing')
+    (tmp_path / 'not_a_bag').mkdir()
+    (tmp_path / 'file.yaml').write_text('a: 1\n')
+    for path in (tmp_path / 'not_a_bag', tmp_path / 'file.yaml'):
+        with pytest.raises(BagError, match='is not a readable bag'):
+            runlog_from_bag(path)
 
 
 def test_first_trajectory_of_a_sim_time_run_has_a_positive_stamp():

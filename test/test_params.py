@@ -181,3 +181,8 @@ def test_command_line_parameters_are_read_as_the_ros_arguments_read_them():
     assert cli_parameters(argv) == {'mpc.N_p': 'abc', 'plant.seed': '3'}
     assert [cli_value(x) for x in ('3', '3.0', 'abc', '[a, b]', 'true', '[1')] == [
         3, 3.0, 'abc', ['a', 'b'], True, '[1']
+
+
+def test_a_params_file_that_is_a_directory_is_named(tmp_path):
+    with pytest.raises(ParamError, match=f'params file {tmp_path} cannot be read'):
+        load_config(tmp_path)

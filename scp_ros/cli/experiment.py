@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 import sys
 
@@ -68,6 +69,8 @@ def main(argv=None) -> int:
                     help="write the last run's kappa estimate as a "
                     'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        ap.error('--duration must be a positive number of seconds')
     if args.stalls is not None and not args.as_scalars:
         print('experiment: --stalls needs --as-scalars (it models a scalar stream)',
               file=sys.stderr)

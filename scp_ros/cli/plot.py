@@ -44,6 +44,14 @@ def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path} does not exist')
+    from rosbags.rosbag2 import ReaderError
+    try:
+        return _read(Reader, path, typestore)
+    except (ReaderError, OSError) as exc:    # not a bag (no metadata.yaml, a file, broken)
+        raise BagError(f'{path} is not a readable bag: {exc}') from None
+
+
+def _read(Reader, path: Path, typestore) -> tuple[dict[str, list], dict]:
     with Reader(path) as reader:
         custom = getattr(reader.storage.metadata, 'custom', None) or {}
         values = {**defaults(), **json.loads(custom.get('scp_ros.values', '{}'))}

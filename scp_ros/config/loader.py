@@ -38,6 +38,8 @@ def _read_document(path: Path) -> Mapping[str, Any]:
         doc = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise ParamError(f'params file {path} does not exist') from None
+    except (OSError, UnicodeDecodeError) as exc:     # a directory, unreadable, not text
+        raise ParamError(f'params file {path} cannot be read: {exc}') from None
     except yaml.YAMLError as exc:
         raise ParamError(f'params file {path} is not valid YAML: {exc}') from None
     if not isinstance(doc, Mapping):
