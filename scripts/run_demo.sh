@@ -4,6 +4,15 @@
 # simulated joint, then print the figure's path and the errors against the paper's.
 # Extra arguments go to run_experiment.sh (e.g. --seed 3, --realtime, --config my.yaml).
 set -euo pipefail
+for a in "$@"; do
+  case "$a" in
+    -h|--help)
+      sed -n '2,5p' "$0"
+      echo "#"
+      "$(dirname "$0")/run_experiment.sh" --help
+      exit 0 ;;
+  esac
+done
 . "$(dirname "$0")/env.sh"
 scp_ensure_build
 cd "$SCP_ROS_ROOT"

@@ -241,3 +241,12 @@ def test_the_scripts_refuse_a_bad_option_by_name_before_starting(script, args, s
                          text=True, timeout=300)
     assert out.returncode == 2 and says in out.stderr, out.stderr[-2000:]
     assert 'graph running' not in out.stdout
+
+
+def test_the_demo_script_shows_its_help_and_run_experiments():
+    """--help went to run_experiment.sh, then the demo read results it had not made."""
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([str(root / 'scripts' / 'run_demo.sh'), '--help'], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and 'The main job' in out.stdout, out.stderr[-2000:]
+    assert 'run_experiment.sh NAME' in out.stdout and 'Traceback' not in out.stderr

@@ -49,6 +49,13 @@ def test_setpoint_flags_give_the_profiles_of_references():
     assert p.angle(1.0) == pytest.approx(6 * DEG)
 
 
+@pytest.mark.parametrize('bad', ['-1', '0', 'nan', 'abc'])
+def test_setpoint_refuses_a_stiffness_that_is_not_positive(bad, capsys):
+    with pytest.raises(SystemExit) as refused:
+        build_parser().parse_args(['--angle-deg', '5', '--stiffness', bad])
+    assert refused.value.code == 2 and 'argument --stiffness' in capsys.readouterr().err
+
+
 def test_setpoint_flags_refuse_two_kinds_at_once():
     with pytest.raises(SystemExit):
         build_parser().parse_args(['--angle-deg', '5', '--profile', 'angle_steps'])

@@ -61,6 +61,17 @@ def _floats(text: str) -> list[float]:
             f'{text!r} is not a comma-separated list of numbers') from None
 
 
+def _positive(text: str) -> float:
+    """Read a finite number above zero (a stiffness); else argparse's usage error."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f'{text} is not a positive number')
+    return value
+
+
 def _names(text: str) -> list[str]:
     return [x.strip() for x in text.split(',') if x.strip()]
 
@@ -107,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--profile-file',
                    help='a profile YAML (see scp_ros.experiments.profiles.profile_from_mapping)')
     s = p.add_mutually_exclusive_group()
-    s.add_argument('--stiffness', type=float, help='joint stiffness [N m/rad]')
+    s.add_argument('--stiffness', type=_positive, help='joint stiffness [N m/rad], above 0')
     s.add_argument('--temperature-offset', type=float, help="the paper's T_s [degC] (default 10)")
     p.add_argument('--start-deg', type=float, default=5.0,
                    help='step: angle before the step [deg]')
