@@ -250,3 +250,15 @@ def test_the_demo_script_shows_its_help_and_run_experiments():
                          text=True, timeout=60)
     assert out.returncode == 0 and 'The main job' in out.stdout, out.stderr[-2000:]
     assert 'run_experiment.sh NAME' in out.stdout and 'Traceback' not in out.stderr
+
+
+@pytest.mark.parametrize('node', ['plant_sim', 'sensor_bridge', 'mpc_controller', 'recorder'])
+def test_a_node_answers_help_and_refuses_arguments_it_does_not_take(node):
+    """Both started the node, which then ignored them."""
+    cmd = [sys.executable, '-m', f'scp_ros.nodes.{node}']
+    helped = subprocess.run([*cmd, '--help'], capture_output=True, text=True, timeout=60)
+    assert helped.returncode == 0 and helped.stdout.startswith(f'usage: {node} [--ros-args')
+    refused = subprocess.run([*cmd, '--bogus', '--ros-args', '-p', 'plant.seed:=1'],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2, refused.stderr[-2000:]
+    assert f'{node}: unexpected arguments --bogus:' in refused.stderr

@@ -406,7 +406,8 @@ class MpcController(ManagedNode):
 
 
 def main(args=None) -> int:
-    from .runtime import run
+    from .runtime import refuse_arguments, run
+    refuse_arguments('mpc_controller', __doc__, args)
     return run(MpcController, args)
 
 

@@ -408,7 +408,8 @@ class PlantSim(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .runtime import run
+    from .runtime import refuse_arguments, run
+    refuse_arguments('plant_sim', __doc__, args)
     return run(PlantSim, args)
 
 

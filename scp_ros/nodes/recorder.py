@@ -238,7 +238,8 @@ class Recorder(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .runtime import run
+    from .runtime import refuse_arguments, run
+    refuse_arguments('recorder', __doc__, args)
     return run(Recorder, args)
 
 

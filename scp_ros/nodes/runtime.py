@@ -335,6 +335,25 @@ def _interrupt(signum, frame):
     _stop_requested.set()
 
 
+def refuse_arguments(name: str, doc: str, args=None) -> None:
+    """
+    Exit for a node that takes no arguments of its own but ROS's: its help, or a usage error.
+
+    ``-h``/``--help``: ``doc`` and exit 0; anything else outside ``--ros-args``: exit 2 naming
+    it (the node started and ignored it before).
+    """
+    from rclpy.utilities import remove_ros_args
+    rest = remove_ros_args(sys.argv if args is None else args)[1:]
+    if not rest:
+        return
+    if rest[0] in ('-h', '--help'):
+        print(f'usage: {name} [--ros-args [--params-file FILE] [-p NAME:=VALUE] ...]\n\n{doc}')
+        raise SystemExit(0)
+    print(f"{name}: unexpected arguments {' '.join(rest)}: a node's parameters go after "
+          '--ros-args (--params-file FILE, -p NAME:=VALUE); --help for more', file=sys.stderr)
+    raise SystemExit(2)
+
+
 def run(node_factory: Callable[[], Node] | Sequence[Callable[[], Node]], args=None,
         stop_rank: Callable[[Node], int] | None = None) -> int:
     """

@@ -498,7 +498,8 @@ class SensorBridge(ManagedNode):
 
 
 def main(args=None) -> int:
-    from .runtime import run
+    from .runtime import refuse_arguments, run
+    refuse_arguments('sensor_bridge', __doc__, args)
     return run(SensorBridge, args)
 
 
