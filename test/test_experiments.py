@@ -132,3 +132,20 @@ def test_cli_refuses_a_duration_that_is_not_positive(duration, capsys):
         main(['angle_steps', '--duration', duration])
     assert refused.value.code == 2
     assert '--duration must be a positive number of seconds' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('args, says', [
+    (['--set', 'model.C_th=[1'], "--set 'model.C_th=[1': the value is not YAML"),
+    (['--save-kappa', '/nonexistent/folder/k.yaml'], 'its folder does not exist'),
+    (['--out', __file__], 'is not a directory'),
+])
+def test_cli_refuses_bad_paths_and_values_before_running(args, says, capsys):
+    assert main(['angle_steps', '--duration', '1', *args]) == 2
+    assert says in capsys.readouterr().err
+
+
+def test_simulate_refuses_an_output_that_is_a_file(tmp_path, capsys):
+    from scp_ros.cli.simulate import main as simulate
+    (tmp_path / 'file').write_text('')
+    assert simulate(['--duration', '1', '--out', str(tmp_path / 'file')]) == 2
+    assert 'is not a directory' in capsys.readouterr().err

@@ -87,8 +87,17 @@ def main(argv=None) -> int:
             name, sep, text = item.partition('=')
             if not sep:
                 raise ParamError(f'--set {item!r}: expected NAME=VALUE')
-            overrides[name.strip()] = yaml.safe_load(text)
+            try:
+                overrides[name.strip()] = yaml.safe_load(text)
+            except yaml.YAMLError as exc:
+                raise ParamError(f'--set {item!r}: the value is not YAML ({exc.problem})') \
+                    from None
         cfg = load_config(args.config, overrides=overrides)
+        # where the results go is checked before the runs, not after them
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise ParamError(f'--out {args.out} is not a directory')
+        if args.save_kappa and not Path(args.save_kappa).resolve().parent.is_dir():
+            raise ParamError(f'--save-kappa {args.save_kappa}: its folder does not exist')
     except ParamError as exc:
         print(f'experiment: {exc}', file=sys.stderr)
         return 2

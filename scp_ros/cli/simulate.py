@@ -102,9 +102,14 @@ def main(argv=None) -> int:
     if not (math.isfinite(args.duration) and args.duration > 0):
         ap.error('--duration must be a positive number of seconds')
     try:
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise ParamError(f'--out {args.out} is not a directory')
         summary = run(args.config, args.duration, Path(args.out))
     except ParamError as exc:
         print(f'simulate: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:       # the output folder cannot be made or written
+        print(f'simulate: cannot write the results to {args.out}: {exc}', file=sys.stderr)
         return 2
     print(json.dumps(summary, indent=2))
     return 0
