@@ -360,3 +360,10 @@ def test_plot_is_written(tmp_path, capsys):
     figure = tmp_path / 'fig' / 'identify_thermal.png'
     assert figure.stat().st_size > 10_000
     assert str(figure) in capsys.readouterr().out
+
+
+def test_a_file_that_is_not_text_is_named(tmp_path):
+    path = tmp_path / 'bin.csv'
+    path.write_bytes(b'time_s,power_w\n\xff\xfe\x00\x81\n')
+    with pytest.raises(IdentificationError, match=f'{path}: not a text'):
+        identify('thermal', [path], load_config().values)

@@ -70,6 +70,8 @@ def read_csv(path: str | Path, test: str) -> Dataset:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise IdentificationError(f'{path}: cannot read the file ({exc.strerror})') from None
+    except UnicodeDecodeError:
+        raise IdentificationError(f'{path}: not a text (CSV) file') from None
     if not rows:
         raise IdentificationError(f'{path}: empty file; expected a header row naming the columns')
     header = [h.strip() for h in rows[0]]
