@@ -326,3 +326,13 @@ def test_plant_sim_serial_pty_lockstep_with_bridge_serial(tmp_path, probe_factor
     assert [row.t for row in truth] == pytest.approx([0.04 * k for k in range(50)])
     assert truth[-1].T1 > 30.0  # the rogue command heated, capped by the bridge's safety layer
     assert not os.path.exists(link)  # the device closed its pty on shutdown
+
+
+def test_the_virtual_device_tool_names_a_bad_config_and_link(tmp_path, capsys):
+    from scp_ros.cli.virtual_device import main
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('/**:\n  ros__parameters:\n    mpc: {weigth_du: 1.0}\n')
+    assert main(['--config', str(typo)]) == 2
+    assert "unknown parameter 'mpc.weigth_du'" in capsys.readouterr().err
+    assert main(['--link', str(tmp_path / 'missing' / 'pty')]) == 2
+    assert capsys.readouterr().err.startswith('virtual_device: ')
