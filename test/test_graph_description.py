@@ -262,3 +262,8 @@ def test_a_node_answers_help_and_refuses_arguments_it_does_not_take(node):
                              capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2, refused.stderr[-2000:]
     assert f'{node}: unexpected arguments --bogus:' in refused.stderr
+    missing = subprocess.run([*cmd, '--ros-args', '--params-file', '/nonexistent.yaml'],
+                             capture_output=True, text=True, timeout=60)    # was rcl's traceback
+    assert missing.returncode == 2 and 'Traceback' not in missing.stderr, missing.stderr[-2000:]
+    assert "configuration error: Failed to parse ROS arguments: Couldn't parse params file: " \
+        "'--params-file /nonexistent.yaml'" in missing.stderr

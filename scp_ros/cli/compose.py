@@ -106,12 +106,10 @@ def factories(names: list[str], namespaces: list[str] | None,
 
 
 def main(args: list[str] | None = None) -> int:
-    from rclpy.utilities import remove_ros_args
-
     from ..nodes import runtime
     argv = sys.argv if args is None else list(args)
     ros_args = argv[argv.index('--ros-args') + 1:] if '--ros-args' in argv else []
-    own = remove_ros_args(argv)[1:]
+    own = runtime.own_arguments(argv)
     split = own.index('--') if '--' in own else len(own)
     options = build_parser().parse_args(own[:split])
     if options.namespaces and remaps_namespace(ros_args):

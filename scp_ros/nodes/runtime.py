@@ -335,6 +335,21 @@ def _interrupt(signum, frame):
     _stop_requested.set()
 
 
+def own_arguments(args=None) -> list[str]:
+    """
+    Return the arguments outside ``--ros-args`` (without the program's name).
+
+    What rcl cannot read in the ROS arguments (a params file that does not open, a bad remap)
+    is a configuration error: exit 2 with rcl's message, not its traceback.
+    """
+    from rclpy.utilities import remove_ros_args
+    try:
+        return remove_ros_args(sys.argv if args is None else args)[1:]
+    except RuntimeError as exc:     # rclpy's RCLInvalidROSArgsError
+        print(f'[scp_ros] configuration error: {str(exc).split(", at /")[0]}', file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def refuse_arguments(name: str, doc: str, args=None) -> None:
     """
     Exit for a node that takes no arguments of its own but ROS's: its help, or a usage error.
@@ -342,8 +357,7 @@ def refuse_arguments(name: str, doc: str, args=None) -> None:
     ``-h``/``--help``: ``doc`` and exit 0; anything else outside ``--ros-args``: exit 2 naming
     it (the node started and ignored it before).
     """
-    from rclpy.utilities import remove_ros_args
-    rest = remove_ros_args(sys.argv if args is None else args)[1:]
+    rest = own_arguments(args)
     if not rest:
         return
     if rest[0] in ('-h', '--help'):

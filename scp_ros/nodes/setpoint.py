@@ -34,7 +34,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -361,9 +360,9 @@ class SetpointNode(GuardedNode):
 
 
 def main(args=None) -> int:
-    from .runtime import run
+    from .runtime import own_arguments, run
     argv = sys.argv if args is None else args
-    options = build_parser().parse_args(remove_ros_args(argv)[1:])
+    options = build_parser().parse_args(own_arguments(argv))
     return run(lambda: SetpointNode(options), argv)
 
 
