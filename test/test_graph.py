@@ -223,7 +223,10 @@ def test_bad_inputs_give_clear_errors_and_safe_heating(graph, tmp_path, monkeypa
             rclpy,
             node,
             30.0,
-            until=lambda: len(state) > 10 and pub['angle'].get_subscription_count(),
+            # the bad commands below are best effort: sent before the bridge's subscription is
+            # matched they are lost, and nothing is counted (seen once in CI)
+            until=lambda: (len(state) > 10 and pub['angle'].get_subscription_count()
+                           and pub_cmd.get_subscription_count()),
         )
         assert len(state) > 10, g.log('plant')
         pub['angle'].publish(Float64(data=5 * DEG))
