@@ -124,6 +124,11 @@ class _Bundle:
         self.outside = 0
         self.fault: str | None = None
 
+    def follow_lead(self, P_lo: float, P_hi: float, alpha: float) -> None:
+        """Move the lead one sample towards the powers held [W] (``alpha``: the lag's weight)."""
+        self.lead[0] += alpha * (P_lo - self.lead[0])
+        self.lead[1] += alpha * (P_hi - self.lead[1])
+
 
 class PlausibilityMonitor:
     """
@@ -170,21 +175,32 @@ class PlausibilityMonitor:
 
     def restart(self) -> None:
         """Forget the histories but keep the faults (after a gap in the readings)."""
+        self._twins: list[tuple[float, float, float]] = []   # (t, mean reading 1, mean reading 2)
         for b in self.bundles:
-            b.readings.clear()
-            b.powers.clear()
             b.lead = None
             b.anchors.clear()
-            b.ident.reset()
-            b.heat.reset()
             b.env.reset()
             b.env_version = -1
+        self.samples = 0
+        self._forget_sequences(self.bundles)
+
+    def _forget_sequences(self, bundles: list[_Bundle]) -> None:
+        """
+        Forget what needs consecutive readings.
+
+        The reading histories, identifications and lag checks of ``bundles``, and the twin and
+        angle checks.
+        """
+        for b in bundles:
+            b.readings.clear()
+            b.powers.clear()
+            b.ident.reset()
+            b.heat.reset()
             b.lag.reset()
             b.outside = 0
-        self.samples = 0
-        self.angle.restart()
-        self._twins: list[tuple[float, float, float]] = []   # (t, mean reading 1, mean reading 2)
+        self._twins.clear()
         self._twin_outside = 0
+        self.angle.restart()
 
     def skip(self, powers: tuple[tuple[float, float], ...]) -> None:
         """
@@ -199,23 +215,14 @@ class PlausibilityMonitor:
         the lag, twin and angle checks.
         """
         held = [list(p) for p in powers]
+        healthy = [b for b in self.bundles if b.fault is None]
         for b, (P_lo, P_hi) in zip(self.bundles, held):
-            if b.fault is not None:
-                continue
-            if b.lead is not None:
-                b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
-                b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
-            b.env.step(P_lo, P_hi)
-            b.readings.clear()
-            b.powers.clear()
-            b.ident.reset()
-            b.heat.reset()
-            b.lag.reset()
-            b.outside = 0
+            if b.fault is None:
+                if b.lead is not None:
+                    b.follow_lead(P_lo, P_hi, self.alpha_lag)
+                b.env.step(P_lo, P_hi)
+        self._forget_sequences(healthy)   # first: the anchors step with the box's heating
         self._advance_anchors(held)
-        self._twins.clear()
-        self._twin_outside = 0
-        self.angle.restart()
 
     def still_stuck(self, i: int) -> bool:
         """
@@ -272,8 +279,7 @@ class PlausibilityMonitor:
             # with the lag's own exponential weights: the rate under these averaged powers
             if b.lead is None:
                 b.lead = [P_lo, P_hi]
-            b.lead[0] += self.alpha_lag * (P_lo - b.lead[0])
-            b.lead[1] += self.alpha_lag * (P_hi - b.lead[1])
+            b.follow_lead(P_lo, P_hi, self.alpha_lag)
             held[i], shifts[i] = [P_lo, P_hi], shift
         low, high, first = self._step_anchors(readings, held, shifts)
         due = []     # the bundles that take a new anchor
