@@ -267,3 +267,13 @@ def test_a_node_answers_help_and_refuses_arguments_it_does_not_take(node):
     assert missing.returncode == 2 and 'Traceback' not in missing.stderr, missing.stderr[-2000:]
     assert "configuration error: Failed to parse ROS arguments: Couldn't parse params file: " \
         "'--params-file /nonexistent.yaml'" in missing.stderr
+
+
+def test_graph_command_takes_a_joints_own_parameter_of_a_robot(tmp_path, prefix, config_path):
+    """``wrist.mpc.weight_du`` names a key of the robot's wrist: checked as such, passed on."""
+    p = graph_cli(tmp_path, prefix, config_path.parent / 'scp_robot.yaml', '--lockstep',
+                  '--duration', '3', '-p', 'wrist.mpc.weight_du:=0.2', STAND_IN_PLANT_S='0.2')
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err
+    started = {r[1]: r[2:] for r in records(tmp_path / 'record.txt') if r[0] == 'started'}
+    assert 'wrist.mpc.weight_du:=0.2' in started['mpc_controller']

@@ -21,6 +21,7 @@ import signal
 import sys
 import time
 
+from ..config.loader import load_config
 from ..config.schema import validate
 from ..config.spec import cli_value, ParamError
 from ..experiments.graph import Graph, installed_launcher, joint_nodes, module_launcher
@@ -30,12 +31,13 @@ class Interrupted(Exception):
     """SIGINT or SIGTERM arrived while the graph ran."""
 
 
-def assignments(items: list[str], flag: str) -> dict[str, str]:
+def assignments(items: list[str], flag: str, joints: tuple[str, ...] = ()) -> dict[str, str]:
     """
     Parse ``NAME:=VALUE`` items; each value, read as the ROS arguments read it, is checked here.
 
     The values stay text for the nodes' command lines. Checked here as well as in the nodes: a
     value of the wrong type for a key the params file sets was dropped by rcl for the file's.
+    ``joints``: the robot's, whose own keys (``elbow.mpc.weight_du``) are names too.
     """
     out = {}
     for item in items:
@@ -43,7 +45,7 @@ def assignments(items: list[str], flag: str) -> dict[str, str]:
         try:
             if not sep or not name:
                 raise ParamError(f"{flag} wants NAME:=VALUE, not '{item}'")
-            validate({name: cli_value(value)}, f'{flag} {item}')
+            validate({name: cli_value(value)}, f'{flag} {item}', joints=joints)
         except ParamError as exc:
             print(f'graph: {exc}', file=sys.stderr)
             raise SystemExit(2) from None
@@ -119,12 +121,17 @@ def main(argv: list[str] | None = None) -> int:
     # dispositions even when this process was started with SIGINT ignored (a script's `&`).
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        joints = tuple(load_config(args.config).values.get('joints') or ())
+    except ParamError as exc:
+        print(f'graph: {exc}', file=sys.stderr)
+        return 2
     nodes = joint_nodes(args.ns, lockstep=args.lockstep, duration=args.duration,
-                        params=assignments(args.params, '-p'), setpoint=setpoint or None,
-                        record=args.record, profile=args.profile,
-                        controller=assignments(args.controller, '--controller'),
-                        bridge=assignments(args.bridge, '--bridge'),
-                        plant=assignments(args.plant, '--plant'))
+                        params=assignments(args.params, '-p', joints),
+                        setpoint=setpoint or None, record=args.record, profile=args.profile,
+                        controller=assignments(args.controller, '--controller', joints),
+                        bridge=assignments(args.bridge, '--bridge', joints),
+                        plant=assignments(args.plant, '--plant', joints))
     graph = Graph(args.logs, config=args.config,
                   launcher=installed_launcher(args.prefix) if args.prefix else module_launcher)
     rc = 130
