@@ -65,9 +65,10 @@ class SchemaParameters:
             node.undeclare_parameter(name)
         # a -p value of the wrong type for a key a params file sets is dropped by rcl for the
         # file's (the node ran on it silently): each is checked as given
+        joints = tuple(overrides.get('joints') or ())
         for name, text in cli_parameters(sys.argv).items():
             if name not in ROS_BUILTIN_PARAMETERS and not name.startswith('qos_overrides.'):
-                validate({**overrides, name: cli_value(text)}, f'{where} (-p {name}:={text})')
+                validate({name: cli_value(text)}, f'{where} (-p {name}:={text})', joints=joints)
         checked = validate(overrides, where)
         self.joints: tuple[str, ...] = tuple(checked.get('joints', ()))
         self.specs = {n: s for n, s in SPECS.items() if s.section in wanted}
