@@ -38,32 +38,24 @@ class BagError(ValueError):
 
 def read_bag(path: str | Path) -> tuple[dict[str, list], dict]:
     """``{relative topic: [message, ...]}`` in bag order, and the run's parameter values."""
-    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2 import Reader, ReaderError
     from rosbags.typesys import get_typestore, Stores
     typestore = get_typestore(Stores.ROS2_JAZZY)
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path} does not exist')
-    from rosbags.rosbag2 import ReaderError
+    topics: dict[str, list] = {}
     try:
-        return _read(Reader, path, typestore)
+        with Reader(path) as reader:
+            custom = getattr(reader.storage.metadata, 'custom', None) or {}
+            values = {**defaults(), **json.loads(custom.get('scp_ros.values', '{}'))}
+            ns = custom.get('scp_ros.namespace', '/').rstrip('/')
+            for conn, _, raw in reader.messages():
+                name = (conn.topic[len(ns) + 1:] if ns and conn.topic.startswith(ns + '/')
+                        else conn.topic.lstrip('/'))
+                topics.setdefault(name, []).append(typestore.deserialize_cdr(raw, conn.msgtype))
     except (ReaderError, OSError) as exc:    # not a bag (no metadata.yaml, a file, broken)
         raise BagError(f'{path} is not a readable bag: {exc}') from None
-
-
-def _read(Reader, path: Path, typestore) -> tuple[dict[str, list], dict]:
-    with Reader(path) as reader:
-        custom = getattr(reader.storage.metadata, 'custom', None) or {}
-        values = {**defaults(), **json.loads(custom.get('scp_ros.values', '{}'))}
-        ns = custom.get('scp_ros.namespace', '/').rstrip('/')
-        topics: dict[str, list] = {}
-        for conn, _, raw in reader.messages():
-            name = (
-                conn.topic[len(ns) + 1:]
-                if ns and conn.topic.startswith(ns + '/')
-                else conn.topic.lstrip('/')
-            )
-            topics.setdefault(name, []).append(typestore.deserialize_cdr(raw, conn.msgtype))
     return topics, values
 
 
