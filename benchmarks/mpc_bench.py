@@ -72,6 +72,7 @@ class NaiveController(JointController):
         self.mpc = CondensedMPC(self.dm, self.N, self._weights(self.values), 'qpsolvers_osqp',
                                 self.values['mpc.horizon_temperature_limit'],
                                 self.values['mpc.solver_tolerance'])
+        self.mpc.lb[:], self.mpc.ub[:] = 0.0, self.p_max
         return super().step(sample)
 
 
@@ -80,20 +81,20 @@ def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls
     """
     Time ``controller.step`` (vector update + TDE + solve) over the recorded samples.
 
-    ``keep_qps``: also return each QP the backend got (``qps``: copies of f, lb, ub, h) and the
-    backend (``backend``), for :func:`bare_daqp`.
+    ``keep_qps``: also return each QP the backend got (``qps``: copies of f and of the stacked
+    bounds bu, bl) and the backend (``backend``), for :func:`bare_daqp`.
     """
     cfg = config.with_values(**overrides) if overrides else config
     ctrl = controller_cls(cfg.values)
     sp = ProfileSetpoints(profile, ctrl, cfg.sample_time, rec.samples[-1].t + cfg.sample_time)
     qps: list[tuple[np.ndarray, ...]] = []
     if keep_qps:
-        backend_solve = ctrl.mpc.backend.solve
+        backend_solve = ctrl.mpc.backend.solve_stacked
 
-        def solve_and_keep(f, lb, ub, h):
-            qps.append((f.copy(), lb.copy(), ub.copy(), h.copy()))
-            return backend_solve(f, lb, ub, h)
-        ctrl.mpc.backend.solve = solve_and_keep
+        def solve_and_keep(f, bu, bl, lb, ub, h):
+            qps.append((f.copy(), bu.copy(), bl.copy()))
+            return backend_solve(f, bu, bl, lb, ub, h)
+        ctrl.mpc.backend.solve_stacked = solve_and_keep
     step_s, solve_s, duties = [], [], []
     for s in rec.samples:
         sp.apply(s.t)
@@ -111,7 +112,7 @@ def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls
 
 def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
     """
-    Solve ``qps`` (f, lb, ub, h as the controller gave them) with DAQP alone; time each solve.
+    Solve ``qps`` (f, bu, bl as the controller gave them) with DAQP alone; time each solve.
 
     Warm: one workspace set up with the controller's H and G, then per QP only DAQP's
     ``update`` + ``solve`` are timed (the least a step can spend on its QP). Cold:
@@ -119,13 +120,10 @@ def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
     """
     import daqp
     H, G = np.ascontiguousarray(backend.H), np.ascontiguousarray(backend.G)
-    n, m = H.shape[0], G.shape[0]
-    bu, bl = np.empty(n + m), np.full(n + m, -1e30)
-    sense = np.zeros(n + m, dtype=np.int32)
+    sense = np.zeros(H.shape[0] + G.shape[0], dtype=np.int32)
     model = None
     warm, cold = [], []
-    for f, lb, ub, h in qps:
-        bu[:n], bu[n:], bl[:n] = ub, h, lb
+    for f, bu, bl in qps:
         if model is None:
             model = daqp.Model()
             model.setup(H, f, G, bu, bl)
@@ -140,17 +138,13 @@ def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
 
 
 # the parts of JointController.step timed by step_parts: label -> attribute path from the
-# controller (None: the function the step calls from its module); a label starting with two
-# spaces is inside the one above it
+# controller; a label starting with two spaces is inside the one above it
 STEP_PARTS = {
-    'kappa estimate': 'kappa_estimator.update',
-    'QP call (data product, solve, check)': 'mpc.solve',
-    '  of which the backend (DAQP)': 'mpc.backend.solve',
-    'temperature-sum clamp': '_clamped_sum',
-    'TDE': 'tde.update',
-    'observer': 'observer.update_pair',
-    'eq. 10 bounds': None,
     'reference window': 'reference.window',
+    'before the QP (one compiled call: observer, kappa, TDE, sum target, eq. 10, QP data)':
+        'core.before_qp',
+    'QP solve and check': 'mpc.solve_prepared',
+    '  of which the backend (DAQP)': 'mpc.backend.solve_stacked',
 }
 
 
@@ -173,15 +167,16 @@ def step_parts(config: JointConfig, profile: Profile, rec: Recording, passes: in
     """
     times: dict[str, list[int]] = {label: [] for label in STEP_PARTS}
     steps: list[int] = []
-    first_move_bounds = controller_module.first_move_bounds
-    controller_module.first_move_bounds = _timed(first_move_bounds, times['eq. 10 bounds'])
+    before_qp = controller_module.core.before_qp
+    controller_module.core.before_qp = _timed(before_qp, times[next(
+        label for label, path in STEP_PARTS.items() if path == 'core.before_qp')])
     try:
         for _ in range(passes):
             ctrl = JointController(config.values)
             sp = ProfileSetpoints(profile, ctrl, config.sample_time,
                                   rec.samples[-1].t + config.sample_time)
             for label, path in STEP_PARTS.items():
-                if path is not None:
+                if path != 'core.before_qp':
                     *owners, name = path.split('.')
                     obj = ctrl
                     for owner in owners:
@@ -193,7 +188,7 @@ def step_parts(config: JointConfig, profile: Profile, rec: Recording, passes: in
                 ctrl.step(s)
                 steps.append(time.perf_counter_ns() - t0)
     finally:
-        controller_module.first_move_bounds = first_move_bounds
+        controller_module.core.before_qp = before_qp
     out = {label: float(np.median(v)) * 1e-3 for label, v in times.items()}
     step = float(np.median(steps)) * 1e-3
     out['bookkeeping (the rest)'] = step - sum(v for label, v in out.items()

@@ -49,6 +49,14 @@ scp_ensure_build() {
   # shellcheck disable=SC1091
   . "$SCP_ROS_WS/install/setup.bash"
   set -u 2>/dev/null || true
+  scp_ensure_compiled
+}
+
+# Compiles the package's per-sample arithmetic (scp_ros/compiled.py: numba, cached next to each
+# module) once, before nodes or test workers import it side by side; quick once compiled.
+scp_ensure_compiled() {
+  (cd "$SCP_ROS_ROOT" && python -c 'import scp_ros.control.controller') || {
+    echo "[scp_ros] compiling the per-sample arithmetic failed" >&2; return 1; }
 }
 
 # Runs an executable of the package: `ros2 run` where ros2cli exists, else the installed file.

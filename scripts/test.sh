@@ -16,6 +16,7 @@ if [ "${1:-}" = --fast ]; then
   shift
 fi
 scp_ensure_venv
+scp_ensure_compiled
 cd "$SCP_ROS_ROOT"
 workers="${SCP_ROS_TEST_WORKERS:-$(( $(nproc) >= 2 ? 2 : 0 ))}"
 parallel=(-n "$workers" --dist loadfile)

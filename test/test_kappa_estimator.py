@@ -215,7 +215,7 @@ def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
     s_model = c._clamped_sum(0.0, theta, d, [])
     c.kappa_estimator.value = 1.0
     s = c._clamped_sum(0.0, theta, d, [])
-    D = np.abs(c.sum_limits.difference_needed(theta, d))
+    D = c.sum_limits.bounds(theta, d, c._dT_max)[0]     # |the difference the angle needs|
     hi = 2.0 * c._dT_max - D
     headroom = c.values['mpc.kappa_sum_headroom']
     assert np.all(s > s_model)
@@ -247,14 +247,27 @@ def test_stiffness_hold_with_a_softer_truth_meets_the_stiffness_target():
     assert on['temperature_limit_violations'] == 0
 
 
-def test_the_estimators_lapack_solve_gives_numpys_answers_and_refuses_a_singular_matrix():
-    """The 4 x 4 solves go to LAPACK's dgesv directly: the same numbers, the same error."""
-    from scp_ros.control.kappa_estimator import _solve
-    rng = np.random.default_rng(4)
-    M = rng.normal(size=(4, 4))
-    A = M @ M.T + np.eye(4)
-    b = rng.normal(size=4)
-    np.testing.assert_allclose(_solve(A, b), np.linalg.solve(A, b), rtol=1e-12)
-    np.testing.assert_allclose(_solve(A, np.eye(4)), np.linalg.inv(A), rtol=1e-12)
-    with pytest.raises(np.linalg.LinAlgError, match='singular'):
-        _solve(np.zeros((4, 4)), b)
+@pytest.mark.parametrize('damping_std', [0.3, 0.0])
+def test_the_compiled_update_gives_what_python_running_it_gives(monkeypatch, damping_std):
+    """The per-sample kernel, compiled, follows its own source run by Python over a sweep."""
+    from scp_ros.control import kappa_estimator as ke
+    m = _model()
+    settings = _settings(kappa_rate_limit=5.0, kappa_damping_std=damping_std)
+    compiled = KappaEstimator(m, TS, settings)
+    _feed(compiled, m, 3.0, SWEEP[:3])
+    monkeypatch.setattr(ke, '_fit_sample', ke._fit_sample.py_func)
+    monkeypatch.setattr(ke, '_posterior', ke._posterior.py_func)
+    by_python = KappaEstimator(m, TS, settings)
+    _feed(by_python, m, 3.0, SWEEP[:3])
+    assert compiled.excited and by_python.excited
+    np.testing.assert_allclose(compiled.params, by_python.params, rtol=1e-9)
+    assert compiled.value == pytest.approx(by_python.value, rel=1e-12)
+    assert compiled.std == pytest.approx(by_python.std, rel=1e-9)
+
+
+def test_a_sample_the_fit_cannot_use_raises_for_the_controllers_fallback():
+    """A non-finite sample makes the solve raise (the controller answers with zero heating)."""
+    est = KappaEstimator(_model(), TS, _settings())
+    est.update(0.1, 1.0, 2.0)
+    with pytest.raises(np.linalg.LinAlgError):
+        est.update(math.nan, 1.0, 2.0)

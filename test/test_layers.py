@@ -1,9 +1,9 @@
 """
 The package's layers: no module imports from a layer above its own.
 
-Bottom to top: ``units``/``config.spec``/``layouts`` (what everything shares), then the ROS-free
-core (``control``, ``safety``, ``hardware``, ``sim``, ``identification``), then the schema and
-the loader that gather every section, the offline experiments, the ROS nodes and the
+Bottom to top: ``units``/``config.spec``/``layouts``/``compiled`` (what everything shares), then
+the ROS-free core (``control``, ``safety``, ``hardware``, ``sim``, ``identification``), then the
+schema and the loader that gather every section, the offline experiments, the ROS nodes and the
 executables. The safety layer must stand on its own: it imports nothing of the controller, the
 simulator or the hardware path it guards. Imports under ``if TYPE_CHECKING:`` are type hints,
 not dependencies, and are not counted.
@@ -15,7 +15,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / 'scp_ros'
 
-RANK = {'units': 0, 'layouts': 0, 'config.spec': 0, 'control': 1, 'safety': 1, 'hardware': 2,
+RANK = {'units': 0, 'layouts': 0, 'config.spec': 0, 'compiled': 0, 'control': 1, 'safety': 1,
+        'hardware': 2,
         'sim': 3, 'identification': 4, 'config': 5, 'experiments': 6, 'nodes': 7, 'cli': 8}
 # layers that may use only the bottom layer and themselves
 SELF_CONTAINED = {'control', 'safety'}

@@ -10,6 +10,7 @@ from scp_ros.config.loader import load_config
 from scp_ros.control import model as mdl
 from scp_ros.control.controller import JointController
 from scp_ros.control.joint_sample import JointSample
+from scp_ros.control.mpc import Backend
 from scp_ros.control.thermal_limits import eq10_limits, power_bounds
 from scp_ros.units import DEG
 
@@ -303,14 +304,14 @@ def test_fused_step_data_equal_the_textbook_terms(x, d, ceiling, horizon_rows):
     u_prev = np.array([1.0, 2.0])
     seen = {}
 
-    class Spy:
+    class Spy(Backend):
         name = 'spy'
 
         def solve(self, f, lb, ub, h):
             seen.update(f=f.copy(), h=h.copy())
             return None, 'spy'
 
-    mpc.backend = Spy()
+    mpc.backend = Spy(mpc.H, mpc.G)
     mpc.solve(x0, dd, theta_ref, sum_ref, u_prev, np.zeros(2 * N), np.full(2 * N, 5.0), ceiling)
     free = mpc.free_response(x0, dd)
     np.testing.assert_allclose(seen['f'], mpc.linear_term(free, theta_ref, sum_ref, u_prev),
@@ -347,3 +348,47 @@ def test_sum_clamp_warns_once_when_it_starts_then_again_after_release():
     assert not any('temperature-sum target' in w for w in late)   # still clamped since 0.24 s
     again = c.step(JointSample(23.0, 5 * DEG, 0.0, 40.0, 50.0)).warnings
     assert any('temperature-sum target' in w for w in again)
+
+
+@pytest.mark.parametrize('overrides', [{}, {'mpc.tde': False, 'mpc.kappa_estimation': False},
+                                       {'mpc.horizon_temperature_limit': False}])
+def test_the_compiled_step_is_its_python_source(monkeypatch, overrides):
+    """
+    The step's compiled call gives what its source run by Python gives, sample for sample.
+
+    Every compiled piece is swapped for its Python function (``py_func``) and a closed loop with
+    a stiffness schedule, the TDE and the kappa fit on (and off) is run both ways.
+    """
+    from scp_ros.control import feasibility, kappa_estimator, mpc, step_core, thermal_limits
+    from scp_ros.experiments.profiles import stiffness_hold
+    from scp_ros.experiments.runner import run_profile
+    config = load_config(overrides=overrides)
+    compiled = run_profile(config, stiffness_hold(), duration=20.0)
+    for module, name in [(step_core, 'before_qp'), (step_core, 'observe_pair'),
+                         (step_core, '_fit_sample'), (step_core, 'tde_step'),
+                         (step_core, 'sum_target_into'), (step_core, 'sum_bounds'),
+                         (step_core, 'keep_headroom'), (step_core, 'first_move_pair'),
+                         (step_core, 'qp_data'), (kappa_estimator, '_posterior'),
+                         (feasibility, 'bounds_pair'), (thermal_limits, 'eq10_limits'),
+                         (mpc, 'violation')]:
+        monkeypatch.setattr(module, name, getattr(module, name).py_func)
+    assert not hasattr(step_core.before_qp, 'py_func')
+    by_python = run_profile(config, stiffness_hold(), duration=20.0)
+    np.testing.assert_allclose(compiled.log.duty, by_python.log.duty, rtol=1e-9, atol=1e-12)
+    assert compiled.metrics['stiffness_error_pct'] == pytest.approx(
+        by_python.metrics['stiffness_error_pct'], rel=1e-9)
+
+
+def test_a_model_without_stiffening_follows_its_temperature_offset():
+    """
+    model.kappa 0 (the sum sets no stiffness): no step fails, the angle is held as well.
+
+    Before, the T_s target's kappa ratio divided 0 by 0 in every step: zero heating throughout.
+    """
+    from scp_ros.experiments.profiles import composite_sine
+    from scp_ros.experiments.runner import run_profile
+    config = load_config(overrides={'model.kappa': 0.0, 'plant.kappa': 0.0})
+    result = run_profile(config, composite_sine(), duration=20.0)
+    assert not [w for w in result.warnings if 'failed' in w], result.warnings[:3]
+    stiffening = run_profile(load_config(), composite_sine(), duration=20.0)
+    assert result.metrics['rms_error_deg'] <= 1.1 * stiffening.metrics['rms_error_deg']

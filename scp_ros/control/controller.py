@@ -27,10 +27,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import model as mdl, setpoints
+from . import model as mdl, setpoints, step_core as core
 from .estimator_bounds import observer_bound, tde_bounds
-from .feasibility import (first_move_bounds, kappa_headroom, MarginLimits, sum_clamp_warning,
-                          SumLimits)
+from .feasibility import kappa_headroom, MarginLimits, sum_clamp_warning, SumLimits
 from .joint_sample import JointSample
 from .kappa_estimator import KAPPA, KappaEstimator, KappaSettings
 from .model import MODEL, ModelParams
@@ -89,7 +88,6 @@ class JointController:
                                 v['mpc.horizon_temperature_limit'], v['mpc.solver_tolerance'])
         self.solver = self.mpc.backend.name
         self.sum_limits = SumLimits(self.dm, self.K)
-        self._no_disturbance = np.zeros(4)
         self.tde = TimeDelayEstimator(self.dm.A, self.dm.B, self._alphas(v))
         self.observer = TemperatureObserver(np.diag(self.dm.A)[2:], np.diag(self.dm.B[2:]),
                                             v['mpc.temperature_observer_gain'])
@@ -99,9 +97,12 @@ class JointController:
         self.reference = Reference(self.Ts * np.arange(self.N + 1), self.predictor)
         self.target = SumTarget(self.model, self.K)
         self.limits = MarginLimits(self.model)
-        # the QP's bounds, reused: only the first move's change per sample
-        self._lb = np.zeros(2 * self.N)
-        self._ub = np.full(2 * self.N, self.p_max)
+        # the QP's bounds (the MPC's arrays): only the first move's change per sample
+        self.mpc.lb[:], self.mpc.ub[:] = 0.0, self.p_max
+        # the compiled step's settings and its per-sample arrays over the horizon (the sum
+        # target, at the model's kappa, its bounds, the clipped target)
+        self._core = np.zeros(core.N_SETTINGS)
+        self._sums = np.zeros((5, self.N))
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
                            'sum': ClampWarningThrottle(10.0, 0.05)}
         self._read_values()
@@ -163,6 +164,17 @@ class JointController:
         self._kappa_on = v['mpc.kappa_estimation'] and m.kappa > 0.0
         self._kappa_headroom = float(v['mpc.kappa_sum_headroom'])
         self._reading_tolerance = v['mpc.observer_reading_tolerance']
+        c = self._core
+        c[core.T_AMB], c[core.KAPPA_MODEL], c[core.K_PAPER] = m.T_amb, m.kappa, self.K
+        c[core.USE_TDE], c[core.KAPPA_ON] = self._use_tde, self._kappa_on
+        c[core.LOAD_AWARE] = self._load_aware
+        c[core.M0], c[core.M1] = self.sum_limits.m_mech
+        c[core.G_SS], c[core.DT_MAX], c[core.HEADROOM] = (self.sum_limits.g_ss, self._dT_max,
+                                                          self._kappa_headroom)
+        c[core.C_TH], c[core.LAM], c[core.TS], c[core.T_MAX] = m.C_th, m.lam, self.Ts, m.T_max
+        c[core.MARGIN], c[core.P_HW] = self.margin, mdl.max_power(m)
+        c[core.TOLERANCE], c[core.DT_CEILING] = self._reading_tolerance, self._dT_ceiling
+        c[core.ROWS] = v['mpc.horizon_temperature_limit']
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']
@@ -309,27 +321,29 @@ class JointController:
                                            reference.largest_angle)
                 if warning:
                     warnings.append(warning)
-        use_tde = self._use_tde
-        x, dT1, dT2, estimate = self._estimate_state(t, theta, thetadot, T1, T2, use_tde,
-                                                     warnings)
-        kappa = self.kappa_estimator.value if self._kappa_on else m.kappa
-        d = estimate if use_tde else self._no_disturbance
-
         theta_now, theta_ref = float(refs[0]), refs[1:]
-        sum_ref = self._clamped_sum(t, theta_ref, d, warnings, kappa)
+        observer, tde, est, mpc, target = (self.observer, self.tde, self.kappa_estimator,
+                                           self.mpc, self.target)
+        restart = self._observer_input is None
+        p1, p2 = (0.0, 0.0) if restart else self._observer_input
+        flags, dT1, dT2, kappa, lo0, hi0, wanted, held, over1, over2 = core.before_qp(
+            self._core, theta, thetadot, T1, T2,
+            observer.state, observer.constants, restart, p1, p2,
+            tde.AB, tde.xu, tde.has, tde.alpha, tde._bound, tde.one_step, tde.raw, tde.estimate,
+            est._s, est._k, est._sums, est._info0, est._info0_tiny, est._prior_term, est.params,
+            target.stiffness is not None, target.stiffness_term, target.T_s, theta_ref,
+            self._sums, mpc.bu, mpc.bl, self.u_prev, mpc._M, mpc._z, mpc._fh)
+        if flags:
+            self._estimator_warnings(int(flags), t, T1 - m.T_amb, T2 - m.T_amb, warnings)
+        if lo0 > self._dT_max or self._sum_clamped or abs(held - wanted) > 1e-9:
+            self._sum_warnings(t, theta_ref, kappa, lo0, hi0, wanted, held, warnings)
+        if (over1 or over2) and self._throttles['hot'].due(t):
+            self._warn_hot([over1 != 0.0, over2 != 0.0], (T1, T2), (dT1, dT2), warnings)
 
-        lower, upper, over = first_move_bounds(m, self.Ts, (m.T_amb + dT1, m.T_amb + dT2),
-                                               (T1, T2), self._reading_tolerance, self.margin)
-        if (over[0] or over[1]) and self._throttles['hot'].due(t):
-            self._warn_hot(over, (T1, T2), (dT1, dT2), warnings)
-        lb, ub = self._lb, self._ub
-        lb[0], lb[1] = lower
-        ub[0], ub[1] = upper
-
-        sol = self.mpc.solve(x, d, theta_ref, sum_ref, self.u_prev, lb, ub, self._dT_ceiling)
+        sol = mpc.solve_prepared()
         if sol.ok:
-            plan = np.maximum(sol.u, lb)     # a new array: a backend may keep its solution
-            np.minimum(plan, ub, out=plan)
+            plan = np.maximum(sol.u, mpc.lb)     # a new array: a backend may keep its solution
+            np.minimum(plan, mpc.ub, out=plan)
             status = 'ok'
         else:
             plan = self._fallback_plan(sol.message, warnings)
@@ -343,11 +357,21 @@ class JointController:
         power = np.array((power1, power2))
         self.plan = plan
         self.u_prev = power
-        self.tde.applied(power)
+        tde.applied(power)
         self._observer_input = (power1, power2)
         return StepResult(np.array((duty1, duty2)), power, status, sol.solve_time_s,
-                          float(sum_ref[0]), float(self.target.stiffness_command(theta_now)),
-                          theta_now, warnings, kappa, self.kappa_estimator.std)
+                          held, float(target.stiffness_command(theta_now)),
+                          theta_now, warnings, kappa, est.std)
+
+    def _estimator_warnings(self, flags: int, t: float, rise1: float, rise2: float,
+                            warnings: list[str]) -> None:
+        """Count and say the restarts :func:`step_core.before_qp` made (its ``flags``)."""
+        if flags & core.OBSERVER_RESTARTED:
+            self.observer.restarted(rise1, rise2)
+            warnings.append(f't={t:.3f} s: {self.observer.reset_reason}')
+        if flags & core.TDE_RESET:
+            self.tde.beyond_bound()
+            warnings.append(f't={t:.3f} s: {self.tde.reset_reason}')
 
     def _warn_hot(self, over: list[bool], readings: tuple[float, float],
                   observed: tuple[float, float], warnings: list[str]) -> None:
@@ -366,33 +390,7 @@ class JointController:
             plan = np.concatenate([self.plan[2:], self.plan[-2:]])
         else:
             plan = np.zeros(2 * self.N)
-        return np.minimum(np.maximum(plan, self._lb), self._ub)
-
-    def _estimate_state(self, t: float, theta: float, thetadot: float, T1: float, T2: float,
-                        use_tde: bool, warnings: list[str]
-                        ) -> tuple[np.ndarray, float, float, np.ndarray]:
-        """
-        Update the sample's estimates in one pass; return the state, observed rises, TDE estimate.
-
-        The observer (with the TDE's thermal estimate when ``use_tde``) gives the temperatures
-        [degC above ambient] of the state ``x``, the kappa fit takes the readings, the TDE
-        (kept up to date even when off, so it can be switched on) takes ``x``; an estimate
-        beyond its physical bound resets that estimator and says so in ``warnings``.
-        """
-        T_amb = self.model.T_amb
-        rise1, rise2 = T1 - T_amb, T2 - T_amb
-        observer, tde = self.observer, self.tde
-        observer_resets, tde_resets = observer.resets, tde.resets
-        dT1, dT2 = observer.update_pair(rise1, rise2, self._observer_input,
-                                        tde.thermal_estimate if use_tde else None)
-        x = np.array((theta, thetadot, dT1, dT2))
-        self.kappa_estimator.update(theta, rise1, rise2)
-        estimate = tde.update(x)
-        if observer.resets != observer_resets:
-            warnings.append(f't={t:.3f} s: {observer.reset_reason}')
-        if tde.resets != tde_resets:
-            warnings.append(f't={t:.3f} s: {tde.reset_reason}')
-        return x, dT1, dT2, estimate
+        return np.minimum(np.maximum(plan, self.mpc.lb), self.mpc.ub)
 
     def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray, warnings: list[str],
                      kappa: float | None = None) -> np.ndarray:
@@ -401,36 +399,42 @@ class JointController:
 
         It is at least the temperature difference the angle needs (with the estimated load when
         ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
-        kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. Warns when the next
-        sample's target starts being clamped, in N m/rad too, and again while it stays clamped
-        on a new stiffness command or a 5 % kappa change (at most every 10 s). ``kappa``: the
-        stiffening this step maps with (default :attr:`kappa`).
+        kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. ``kappa``: the
+        stiffening to map with (default :attr:`kappa`). The step does the same in its compiled
+        call (:func:`step_core.before_qp`); the warnings are :meth:`_sum_warnings`.
         """
         kappa = self.kappa if kappa is None else kappa
-        kappa_raised = kappa != self.model.kappa
-        if kappa_raised:
-            s, s_model = self.target.at_and_model(theta_ref, kappa)
-        else:
-            s = self.target.at(theta_ref, kappa)
+        s, s_model = self.target.at_and_model(theta_ref, kappa)
+        lo, hi = self.sum_limits.bounds(theta_ref, d if self._load_aware else None, self._dT_max)
+        if kappa != self.model.kappa:
+            s = kappa_headroom(s, s_model, hi, self._kappa_headroom)
+        clipped = np.minimum(np.maximum(s, lo), hi)
+        self._sum_warnings(t, theta_ref, kappa, float(lo[0]), float(hi[0]), float(s[0]),
+                           float(clipped[0]), warnings)
+        return clipped
+
+    def _sum_warnings(self, t: float, theta_ref: np.ndarray, kappa: float, lo0: float,
+                      hi0: float, wanted: float, held: float, warnings: list[str]) -> None:
+        """
+        Say when the next sample's angle or sum target is out of what the bundles can hold.
+
+        ``lo0``, ``hi0`` [degC]: the sums the bundles can hold at the next previewed angle,
+        ``wanted`` the target there and ``held`` what it was clipped to. Warns when the target
+        starts being clamped, in N m/rad too, and again while it stays clamped on a new stiffness
+        command or a 5 % kappa change (at most every 10 s); an angle that needs more than a
+        bundle may rise, at most every 10 s.
+        """
         dT_max = self._dT_max
-        lo, hi = self.sum_limits.bounds(theta_ref, d if self._load_aware else None, dT_max)
-        lo0 = float(lo[0])
         if lo0 > dT_max and self._throttles['angle'].due(t):
             warnings.append(f'angle setpoint {math.degrees(theta_ref[0]):.2f} deg needs a '
                             f'temperature difference of {lo0:.1f} degC (with the estimated '
                             f'load), more than the {dT_max:.1f} degC a bundle may rise below '
                             'T_max - margin: not reachable, the joint is held as close as the '
                             'limits allow')
-        if kappa_raised:
-            s = kappa_headroom(s, s_model, hi, self._kappa_headroom)
-        clipped = np.maximum(s, lo)
-        np.minimum(clipped, hi, out=clipped)
-        held, wanted = float(clipped[0]), float(s[0])
         is_clamped = abs(held - wanted) > 1e-9
         if is_clamped:
             k_cmd = self.target.stiffness_command(theta_ref[0])
             if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, kappa):
-                warnings.append(sum_clamp_warning(self.model, kappa, wanted, (lo0, float(hi[0])),
-                                                  held, k_cmd))
+                warnings.append(sum_clamp_warning(self.model, kappa, wanted, (lo0, hi0), held,
+                                                  k_cmd))
         self._sum_clamped = is_clamped
-        return clipped

@@ -15,7 +15,8 @@ import numpy as np
 
 from . import model as mdl
 from .model import ModelParams
-from .thermal_limits import power_bounds_pair
+from .thermal_limits import bounds_pair
+from ..compiled import compiled
 
 
 class MarginLimits:
@@ -42,18 +43,35 @@ def first_move_bounds(m: ModelParams, Ts: float, observed: tuple[float, float],
     Return the first move's power bounds [W] and which bundle is at ``T_max - margin``.
 
     Eq. 10 on the observed temperatures [degC], never below the readings minus ``tolerance``;
-    a raw reading above T_max itself cuts that bundle's heating at once.
+    a raw reading above T_max itself cuts that bundle's heating at once (:func:`first_move_pair`).
     """
-    (T1, T2), (observed1, observed2), T_max = readings, observed, m.T_max
-    lower, upper, over = power_bounds_pair(m, Ts, max(observed1, T1 - tolerance),
-                                           max(observed2, T2 - tolerance), margin)
+    lower1, lower2, upper1, upper2, over1, over2 = first_move_pair(
+        m.C_th, m.lam, Ts, m.T_amb, m.T_max, margin, mdl.max_power(m), tolerance,
+        float(observed[0]), float(observed[1]), float(readings[0]), float(readings[1]))
+    return [lower1, lower2], [upper1, upper2], [over1 != 0.0, over2 != 0.0]
+
+
+@compiled('UniTuple(float64, 6)(float64, float64, float64, float64, float64, float64, float64, '
+          'float64, float64, float64, float64, float64)')
+def first_move_pair(C_th, lam, Ts, T_amb, T_max, margin, p_hw, tolerance, observed1, observed2,
+                    T1, T2):
+    """
+    :func:`first_move_bounds` on floats: ``(lower1, lower2, upper1, upper2, over1, over2)``.
+
+    Powers [W]; ``over`` 1.0 where the bundle is at ``T_max - margin`` (0.0 where not).
+    """
+    T_ceiling = T_max - margin
+    at1, at2 = max(observed1, T1 - tolerance), max(observed2, T2 - tolerance)
+    lower1, lower2, upper1, upper2 = bounds_pair(C_th, lam, Ts, T_amb, T_ceiling, p_hw, at1, at2)
+    over1 = 1.0 if at1 >= T_ceiling else 0.0
+    over2 = 1.0 if at2 >= T_ceiling else 0.0
     if T1 > T_max:
-        lower[0] = upper[0] = 0.0
-        over[0] = True
+        lower1 = upper1 = 0.0
+        over1 = 1.0
     if T2 > T_max:
-        lower[1] = upper[1] = 0.0
-        over[1] = True
-    return lower, upper, over
+        lower2 = upper2 = 0.0
+        over2 = 1.0
+    return lower1, lower2, upper1, upper2, over1, over2
 
 
 def clamp_stiffness(limited: ModelParams, theta: float, k: float) -> tuple[float, str | None]:
@@ -105,20 +123,9 @@ class SumLimits:
 
     def __init__(self, dm: mdl.DiscreteModel, K: float):
         M = np.linalg.inv(np.eye(4) - dm.A)
-        self._m_mech = M[0, :2].tolist()
-        self._g_ss = float(M[0, 3] / M[3, 3])
+        self.m_mech = M[0, :2].tolist()
+        self.g_ss = float(M[0, 3] / M[3, 3])
         self.K = K                 # degC/rad, the paper's difference per angle (no load)
-
-    def difference_needed(self, theta_ref: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """
-        Return ``dT2 - dT1`` [degC] that holds each previewed angle at the model's steady state.
-
-        The disturbance ``d`` is held: ``theta = M[0,:2] d[:2] + g (dT2 - dT1)``,
-        ``M = (I - A_d)^-1``.
-        """
-        m0, m1 = self._m_mech
-        D = np.subtract(theta_ref, m0 * float(d[0]) + m1 * float(d[1]))
-        return np.divide(D, self._g_ss, out=D)
 
     def bounds(self, theta_ref: np.ndarray, d: np.ndarray | None,
                dT_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,15 +133,30 @@ class SumLimits:
         Return the least and largest sum at each angle, each bundle within ``[0, dT_max]``.
 
         The difference ``D`` the angle needs is against the load ``d`` when given, else
-        ``K |theta|``; the sum lies in ``[|D|, max(2 dT_max - |D|, |D|)]``.
+        ``K |theta|``; the sum lies in ``[|D|, max(2 dT_max - |D|, |D|)]`` (:func:`sum_bounds`).
         """
-        if d is not None:
-            D = self.difference_needed(theta_ref, d)
-            np.abs(D, out=D)
-        else:
-            D = np.abs(theta_ref) * self.K
-        hi = np.subtract(2.0 * dT_max, D)
-        return D, np.maximum(hi, D, out=hi)
+        theta_ref = np.ascontiguousarray(theta_ref, dtype=float)
+        lo, hi = np.empty_like(theta_ref), np.empty_like(theta_ref)
+        d0, d1 = (0.0, 0.0) if d is None else (float(d[0]), float(d[1]))
+        sum_bounds(theta_ref, d is not None, d0, d1, self.m_mech[0], self.m_mech[1],
+                   self.g_ss, self.K, dT_max, lo, hi)
+        return lo, hi
+
+
+@compiled('void(float64[::1], boolean, float64, float64, float64, float64, float64, float64, '
+          'float64, float64[::1], float64[::1])')
+def sum_bounds(theta_ref, load_aware, d0, d1, m0, m1, g_ss, K, dT_max, lo, hi):
+    """
+    :meth:`SumLimits.bounds` into ``lo``, ``hi`` [degC] at the angles ``theta_ref`` [rad].
+
+    With ``load_aware`` the difference held is ``(theta - M[0,0] d0 - M[0,1] d1) / g`` (the load
+    ``d`` held, ``M = (I - A_d)^-1``), else ``K |theta|``.
+    """
+    held = m0 * d0 + m1 * d1
+    for i in range(theta_ref.shape[0]):
+        D = abs((theta_ref[i] - held) / g_ss) if load_aware else abs(theta_ref[i]) * K
+        lo[i] = D
+        hi[i] = max(2.0 * dT_max - D, D)
 
 
 def kappa_headroom(s: np.ndarray, s_model: np.ndarray, hi: np.ndarray,
@@ -145,4 +167,14 @@ def kappa_headroom(s: np.ndarray, s_model: np.ndarray, hi: np.ndarray,
     So the angle loop keeps room to heat one bundle while the other cools; never below the
     model's target itself (the cap is at least ``s_model``, so a sum not raised is kept).
     """
-    return np.minimum(s, np.maximum(s_model, np.subtract(hi, headroom)))
+    out = np.array(s, dtype=float)
+    keep_headroom(out, np.ascontiguousarray(s_model, dtype=float),
+                  np.ascontiguousarray(hi, dtype=float), headroom)
+    return out
+
+
+@compiled('void(float64[::1], float64[::1], float64[::1], float64)')
+def keep_headroom(s, s_model, hi, headroom):
+    """:func:`kappa_headroom` in place on ``s`` [degC]."""
+    for i in range(s.shape[0]):
+        s[i] = min(s[i], max(s_model[i], hi[i] - headroom))

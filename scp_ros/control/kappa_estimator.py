@@ -61,9 +61,9 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.linalg import lapack
 
 from .model import ModelParams
+from ..compiled import compiled
 from ..config.spec import POSITIVE, Spec
 
 KAPPA = [
@@ -140,11 +140,20 @@ class KappaSettings:
         return s
 
 
+# the estimator's state, one float array the compiled update works in
+(_VALUE, _FIT, _STD, _EXCITED, _AT_BOUND, _STARTED, _THETA0, _REL_F, _STH_F, _S_F, _D_F, _ONE_F,
+ _N, _HAS_LAST, _LAST1, _LAST2) = range(16)
+# the per-sample constants of the settings, in the order :func:`_fit_sample` reads them
+(_LAG, _A, _W, _FILTER_S, _C, _R, _TWO_K, _TWO_B, _DAMPING, _TS, _VAR_FLOOR, _MAX_STD, _K_MIN,
+ _K_MAX, _RATE_STEP) = range(15)
+
+
 class KappaEstimator:
     """
     Regularised forgetting least-squares fit of ``y = [S theta, S, D, 1] p`` per sample.
 
-    See the module docstring; ``p = [kappa, beta, gamma, tau_0]``.
+    See the module docstring; ``p = [kappa, beta, gamma, tau_0]``. The per-sample work is one
+    compiled call (:func:`_fit_sample`) on the state arrays kept here.
     """
 
     def __init__(self, model: ModelParams, Ts: float, settings: KappaSettings):
@@ -163,26 +172,15 @@ class KappaEstimator:
         """Per-sample factors of the settings, computed once (the same floats every sample)."""
         m, s = self.model, self.settings
         # a first-order lag read every Ts: f_k = f_{k-1} + g (T_k - f_{k-1}), g = 1 - e^{-Ts/lag}
-        self._lag = 1.0 / -math.expm1(-self.Ts / s.sensor_lag) - 1.0 if s.sensor_lag > 0.0 else 0.0
-        self._a = min(self.Ts / s.filter_s, 1.0)
-        self._w = math.exp(-self.Ts / s.memory_s)
-        self._mean0, self._info0 = self._prior()
+        lag = 1.0 / -math.expm1(-self.Ts / s.sensor_lag) - 1.0 if s.sensor_lag > 0.0 else 0.0
+        self._k = np.array([
+            lag, min(self.Ts / s.filter_s, 1.0), math.exp(-self.Ts / s.memory_s), s.filter_s,
+            m.c, m.r, 2.0 * m.k, 2.0 * m.b, float(s.damping_std > 0.0), self.Ts,
+            (_NOISE_FLOOR * m.c / m.r) ** 2, s.max_std, s.kappa_min, s.kappa_max,
+            s.rate_limit * self.Ts])
+        mean0, self._info0 = self._prior()
         self._info0_tiny = self._info0 * 1e-9
-        self._prior_term = self._info0 * self._mean0
-        self._var_floor = (_NOISE_FLOOR * m.c / m.r) ** 2
-        self._two_k, self._two_b = 2.0 * m.k, 2.0 * m.b      # exact: powers of two
-        self._rate_step = s.rate_limit * self.Ts
-        self._eye = np.eye(self._n_params)
-        # the solves' matrices, refilled per sample, and views of their diagonals
-        self._H_reg = np.empty((self._n_params, self._n_params))
-        self._info = np.empty((self._n_params, self._n_params))
-        self._H_reg_diagonal = self._H_reg.reshape(-1)[::self._n_params + 1]
-        self._info_diagonal = self._info.reshape(-1)[::self._n_params + 1]
-        # [phi; y] of the sample and its outer product, refilled per sample (as a column and a
-        # row: the product is one broadcast multiply)
-        self._phi_y = np.empty(self._n_params + 1)
-        self._phi_column, self._phi_row = self._phi_y[:, None], self._phi_y[None, :]
-        self._outer = np.empty((self._n_params + 1, self._n_params + 1))
+        self._prior_term = self._info0 * mean0
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """Prior mean and information (inverse variance, diagonal) of ``p``."""
@@ -198,21 +196,26 @@ class KappaEstimator:
     def reset(self) -> None:
         """Back to the model's kappa with no data (also after a gap in the samples)."""
         m = self.model
-        self.value = min(max(m.kappa, self.settings.kappa_min), self.settings.kappa_max)
-        self.fit = float('nan')          # latest posterior mean of kappa (unbounded)
-        self.std = float('inf')          # its posterior standard deviation
         n = self._n_params
+        self._s = np.zeros(16)
+        self._s[_VALUE] = min(max(m.kappa, self.settings.kappa_min), self.settings.kappa_max)
+        self._s[_FIT] = math.nan          # latest posterior mean of kappa (unbounded)
+        self._s[_STD] = math.inf          # its posterior standard deviation
         self.params = np.full(n, np.nan)  # [kappa, beta, gamma, tau_0, ...] of the latest fit
-        self.excited = False
-        self.at_bound = False
-        self._filt: tuple[float, ...] | None = None   # theta - theta_0, S theta, S, D, 1 filtered
-        self._theta0 = 0.0
-        # forgetting sums of [phi; y] [phi; y]^T: of phi phi^T (H), phi y (g, its last row) and
-        # y^2, updated as one matrix
+        # forgetting sums of [phi; y] [phi; y]^T: of phi phi^T, phi y (its last row) and y^2
         self._sums = np.zeros((n + 1, n + 1))
-        self._H, self._g = self._sums[:n, :n], self._sums[n, :n]
-        self._n = 0.0                    # ... of 1
-        self._last_reading: tuple[float, float] | None = None
+
+    value = property(lambda self: float(self._s[_VALUE]),
+                     lambda self, v: self._s.__setitem__(_VALUE, v),
+                     doc='the kappa [N/(m degC)] the stiffness map uses now')
+    fit = property(lambda self: float(self._s[_FIT]),
+                   doc='the latest posterior mean of kappa (unbounded; nan before a fit)')
+    std = property(lambda self: float(self._s[_STD]),
+                   doc='its posterior standard deviation (inf before a fit)')
+    excited = property(lambda self: bool(self._s[_EXCITED]),
+                       doc='the data excite the estimate: std at most mpc.kappa_max_std')
+    at_bound = property(lambda self: bool(self._s[_AT_BOUND]),
+                        doc='the fit is outside [mpc.kappa_min, mpc.kappa_max]')
 
     def set_settings(self, settings: KappaSettings) -> None:
         self.settings = settings
@@ -225,89 +228,90 @@ class KappaEstimator:
 
         Return the kappa the stiffness map should use now.
         """
-        m, s = self.model, self.settings
-        last = self._last_reading
-        if last is None:
-            last = (dT1, dT2)
-        lag = self._lag
-        self._last_reading = (dT1, dT2)
-        dT1, dT2 = dT1 + lag * (dT1 - last[0]), dT2 + lag * (dT2 - last[1])
-        S, D = dT1 + dT2, dT2 - dT1
-        if self._filt is None:    # every signal, the constant too, is taken as 0 before the start
-            self._filt = (0.0, 0.0, 0.0, 0.0, 0.0)
-            self._theta0 = theta  # ... but the angle as its first value: no step, no velocity
-        rel_f, sth_f, S_f, D_f, one_f = self._filt
-        a = self._a
-        rel = theta - self._theta0
-        thetadot_f = (rel - rel_f) / s.filter_s   # derivative of the filtered angle
-        rel_f += a * (rel - rel_f)
-        sth_f += a * (S * theta - sth_f)
-        S_f += a * (S - S_f)
-        D_f += a * (D - D_f)
-        one_f += a * (1.0 - one_f)
-        self._filt = (rel_f, sth_f, S_f, D_f, one_f)
-        th_f = rel_f + self._theta0 * one_f
-        y = m.c * D_f / m.r - self._two_k * th_f - self._two_b * thetadot_f
-        if s.damping_std > 0.0:
-            # the damping error's regressor; at rest the filtered velocity is encoder noise that
-            # y carries too (it would pull the fit towards -model.b), so it counts as 0 there
-            self._phi_y[:] = (sth_f, S_f, D_f, one_f,
-                              thetadot_f if abs(thetadot_f) > _MOVING else 0.0, y)
-        else:
-            self._phi_y[:] = (sth_f, S_f, D_f, one_f, y)
-        w = self._w
-        # the forgetting sums in place: the same products as w * H + phi phi^T, w g + phi y and
-        # w yy + y^2, no new arrays
-        sums = self._sums
-        sums *= w
-        sums += np.multiply(self._phi_column, self._phi_row, out=self._outer)
-        self._n = w * self._n + 1.0
-        self._solve()
-        if self.excited:
-            fit = self.fit
-            target = min(max(fit, s.kappa_min), s.kappa_max)
-            self.at_bound = target != fit
-            step = self._rate_step
-            self.value += min(max(target - self.value, -step), step)
-        return self.value
-
-    def _solve(self) -> None:
-        """
-        Solve for the posterior of ``p`` from the sums and the prior.
-
-        The residual variance per sample sets the data's weight; a filtered sample counts as
-        ``Ts / (2 filter_s)`` of an independent one.
-        """
-        H, g, n = self._H, self._g, self._n
-        # residual variance of the data-only least-squares fit (the prior barely moves it)
-        # (H + diag(v) without building diag(v): the same sums on the diagonal, H elsewhere)
-        np.copyto(self._H_reg, H)
-        self._H_reg_diagonal += self._info0_tiny * max(n, 1.0)
-        p_ls = _solve(self._H_reg, g)
-        yy = float(self._sums[-1, -1])
-        ss = max(yy - 2.0 * p_ls.dot(g) + p_ls.dot(H).dot(p_ls), 0.0)
-        n_eff = max(n * self.Ts / (2.0 * self.settings.filter_s), 1.0)
-        var = max(ss / max(n - p_ls.shape[0], 1.0), self._var_floor)
-        scale = n_eff / (n * var)              # weight of one (filtered) sample
-        info = np.multiply(H, scale, out=self._info)
-        self._info_diagonal += self._info0
-        cov = _solve(info, self._eye)
-        p = cov.dot(scale * g + self._prior_term)
-        self.params = p
-        self.fit = float(p[0])
-        self.std = math.sqrt(max(float(cov[0, 0]), 0.0))
-        self.excited = self.std <= self.settings.max_std
+        return _fit_sample(self._s, self._k, self._sums, self._info0, self._info0_tiny,
+                           self._prior_term, self.params, theta, dT1, dT2)
 
 
-def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+@compiled('void(float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], '
+          'float64[::1], float64[::1])')
+def _posterior(s, k, sums, info0, info0_tiny, prior_term, params):
     """
-    Solve ``A x = b`` with LAPACK's dgesv (``b = I``: the inverse).
+    Solve for the posterior of ``p`` from the sums and the prior, into ``params`` and ``s``.
 
-    The routine numpy.linalg.solve / inv use, without their wrappers' cost (~10 us a call on
-    a 4 x 4 system, most of this estimator's time); a singular ``A`` raises LinAlgError as
-    they do.
+    The residual variance per sample sets the data's weight; a filtered sample counts as
+    ``Ts / (2 filter_s)`` of an independent one. A singular system raises LinAlgError.
     """
-    _, _, x, info = lapack.dgesv(A, b)
-    if info != 0:
-        raise np.linalg.LinAlgError(f'singular matrix (dgesv info {info})')
-    return x
+    n, count = params.shape[0], s[_N]
+    H = np.ascontiguousarray(sums[:n, :n])
+    g = np.ascontiguousarray(sums[n, :n])
+    # residual variance of the data-only least-squares fit (the prior barely moves it)
+    H_reg = H.copy()
+    for i in range(n):
+        H_reg[i, i] += info0_tiny[i] * max(count, 1.0)
+    p_ls = np.linalg.solve(H_reg, g)
+    ss = max(sums[n, n] - 2.0 * p_ls.dot(g) + p_ls.dot(H).dot(p_ls), 0.0)
+    n_eff = max(count * k[_TS] / (2.0 * k[_FILTER_S]), 1.0)
+    var = max(ss / max(count - n, 1.0), k[_VAR_FLOOR])
+    scale = n_eff / (count * var)              # weight of one (filtered) sample
+    info = H * scale
+    for i in range(n):
+        info[i, i] += info0[i]
+    cov = np.linalg.solve(info, np.eye(n))
+    params[:] = cov.dot(scale * g + prior_term)
+    s[_FIT] = params[0]
+    s[_STD] = math.sqrt(max(cov[0, 0], 0.0))
+    s[_EXCITED] = 1.0 if s[_STD] <= k[_MAX_STD] else 0.0
+
+
+@compiled('float64(float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], '
+          'float64[::1], float64[::1], float64, float64, float64)')
+def _fit_sample(s, k, sums, info0, info0_tiny, prior_term, params, theta, dT1, dT2):
+    """
+    One sample of :class:`KappaEstimator` on its state ``s`` and sums; the kappa to use.
+
+    The reading lag undone, the data low-pass filtered, the forgetting sums updated, then the
+    posterior solved (:func:`_posterior`) and the value moved towards it when excited.
+    """
+    if s[_HAS_LAST] == 0.0:
+        s[_LAST1], s[_LAST2], s[_HAS_LAST] = dT1, dT2, 1.0
+    lag = k[_LAG]
+    last1, last2 = s[_LAST1], s[_LAST2]
+    s[_LAST1], s[_LAST2] = dT1, dT2
+    dT1, dT2 = dT1 + lag * (dT1 - last1), dT2 + lag * (dT2 - last2)
+    S, D = dT1 + dT2, dT2 - dT1
+    if s[_STARTED] == 0.0:   # every signal, the constant too, is taken as 0 before the start
+        s[_STARTED] = 1.0
+        s[_THETA0] = theta   # ... but the angle as its first value: no step, no velocity
+    a, filter_s, theta0 = k[_A], k[_FILTER_S], s[_THETA0]
+    rel = theta - theta0
+    rel_f = s[_REL_F]
+    thetadot_f = (rel - rel_f) / filter_s      # derivative of the filtered angle
+    rel_f += a * (rel - rel_f)
+    sth_f = s[_STH_F] + a * (S * theta - s[_STH_F])
+    S_f = s[_S_F] + a * (S - s[_S_F])
+    D_f = s[_D_F] + a * (D - s[_D_F])
+    one_f = s[_ONE_F] + a * (1.0 - s[_ONE_F])
+    s[_REL_F], s[_STH_F], s[_S_F], s[_D_F], s[_ONE_F] = rel_f, sth_f, S_f, D_f, one_f
+    th_f = rel_f + theta0 * one_f
+    y = k[_C] * D_f / k[_R] - k[_TWO_K] * th_f - k[_TWO_B] * thetadot_f
+    n = params.shape[0]
+    phi_y = np.empty(n + 1)
+    phi_y[0], phi_y[1], phi_y[2], phi_y[3] = sth_f, S_f, D_f, one_f
+    if k[_DAMPING] != 0.0:
+        # the damping error's regressor; at rest the filtered velocity is encoder noise that
+        # y carries too (it would pull the fit towards -model.b), so it counts as 0 there
+        phi_y[4] = thetadot_f if abs(thetadot_f) > _MOVING else 0.0
+    phi_y[n] = y
+    w = k[_W]
+    for i in range(n + 1):
+        for j in range(n + 1):
+            sums[i, j] = sums[i, j] * w + phi_y[i] * phi_y[j]
+    s[_N] = w * s[_N] + 1.0
+    _posterior(s, k, sums, info0, info0_tiny, prior_term, params)
+    if s[_EXCITED] != 0.0:
+        fit = s[_FIT]
+        target = min(max(fit, k[_K_MIN]), k[_K_MAX])
+        s[_AT_BOUND] = 1.0 if target != fit else 0.0
+        step = k[_RATE_STEP]
+        s[_VALUE] += min(max(target - s[_VALUE], -step), step)
+    return s[_VALUE]

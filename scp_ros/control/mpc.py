@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .model import DiscreteModel
+from ..compiled import compiled
 from ..config.spec import Spec
 
 SOLVERS = ('daqp', 'osqp_direct', 'qpsolvers_daqp', 'qpsolvers_osqp', 'quadprog', 'proxqp')
@@ -94,6 +95,14 @@ class Backend:
     def solve(self, f, lb, ub, h) -> tuple[np.ndarray | None, str]:
         raise NotImplementedError
 
+    def solve_stacked(self, f, bu, bl, lb, ub, h) -> tuple[np.ndarray | None, str]:
+        """
+        :meth:`solve` with the bounds also given stacked as DAQP takes them.
+
+        ``bu = [ub; h]``, ``bl = [lb; -1e30...]`` (``lb``, ``ub``, ``h`` are views of them).
+        """
+        return self.solve(f, lb, ub, h)
+
 
 class DaqpBackend(Backend):
     """DAQP through its Python API: one persistent workspace, bounds as simple bounds."""
@@ -112,15 +121,12 @@ class DaqpBackend(Backend):
 
     def solve(self, f, lb, ub, h):
         n = lb.shape[0]
-        if self.model is None:
-            # general rows after the simple bounds (DAQP's convention); the general rows have
-            # no lower bound
-            self._bu = np.empty(n + h.shape[0])
-            self._bl = np.full(n + h.shape[0], -1e30)
-        bu, bl = self._bu, self._bl
-        bu[:n] = ub
-        bu[n:] = h
-        bl[:n] = lb
+        # general rows after the simple bounds (DAQP's convention); they have no lower bound
+        bu, bl = np.empty(n + h.shape[0]), np.full(n + h.shape[0], -1e30)
+        bu[:n], bu[n:], bl[:n] = ub, h, lb
+        return self.solve_stacked(f, bu, bl, lb, ub, h)
+
+    def solve_stacked(self, f, bu, bl, lb, ub, h):
         if self.model is None:
             self.model = self._daqp.Model()
             self.model.setup(np.ascontiguousarray(self.H), f, np.ascontiguousarray(self.G), bu, bl)
@@ -263,13 +269,28 @@ class CondensedMPC:
         self._sl_theta = slice(2 * nx, 2 * nx + N)
         self._sl_sum = slice(2 * nx + N, 2 * nx + 2 * N)
         self._sl_u = slice(2 * nx + 2 * N, 2 * nx + 2 * N + nu)
-        self._check: tuple[np.ndarray, ...] | None = None
         self.weights = weights
         self.H = self._hessian(weights)
         self._M = self._data_map(weights)
         self._fh = np.empty(self._M.shape[0])     # M z, written in place per step
-        self._h = np.empty(self._M.shape[0] - N * nu)
-        self.backend = make_backend(solver, self.H, self._G())
+        self.f = self._fh[:N * nu]                # the QP's linear term, a view of it
+        self._set_rows()
+        self.backend = make_backend(solver, self.H, self.G)
+
+    def _set_rows(self) -> None:
+        """
+        Set the horizon rows in use: ``G`` and the bounds stacked as DAQP takes them.
+
+        ``bu = [ub; h]``, ``bl = [lb; -1e30...]`` with views ``ub``, ``lb`` (the bounds on every
+        move [W]: the caller's, kept across a change of the rows) and ``h`` (the rows' right side
+        :func:`qp_data` writes).
+        """
+        n = self.N * self.nu
+        self.G = np.ascontiguousarray(self._G())
+        bu, bl = np.empty(n + self.G.shape[0]), np.full(n + self.G.shape[0], -1e30)
+        bu[:n], bl[:n] = (self.ub, self.lb) if hasattr(self, 'ub') else (np.inf, -np.inf)
+        self.bu, self.bl = bu, bl
+        self.ub, self.lb, self.h = bu[:n], bl[:n], bu[n:]
 
     def _G(self) -> np.ndarray:
         return self.GT if self.horizon_temperature_limit else np.zeros((0, self.N * self.nu))
@@ -319,7 +340,8 @@ class CondensedMPC:
     def set_horizon_temperature_limit(self, on: bool) -> None:
         if on != self.horizon_temperature_limit:
             self.horizon_temperature_limit = on
-            self.backend = make_backend(self.solver_name, self.H, self._G())
+            self._set_rows()
+            self.backend = make_backend(self.solver_name, self.H, self.G)
 
     def free_response(self, x0: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Predicted ``X`` with ``U = 0`` (stacked ``x_1..x_N``)."""
@@ -342,28 +364,32 @@ class CondensedMPC:
         ``theta_ref``, ``sum_ref`` of length ``N`` (at ``x_1..x_N``), bounds of length ``2N`` [W],
         ``dT_ceiling`` the horizon temperature limit [degC above ambient].
         """
-        z = self._z
-        nx = self.nx
-        z[:nx] = x0
-        z[nx:2 * nx] = d
-        z[self._sl_theta] = theta_ref
-        z[self._sl_sum] = sum_ref
-        z[self._sl_u] = u_prev
-        z[-1] = dT_ceiling
-        fh = self._M.dot(z, out=self._fh)
-        n = lb.shape[0]
-        f = fh[:n]
-        h = np.maximum(fh[n:], 0.0, out=self._h) if self.horizon_temperature_limit else fh[:0]
+        c = np.ascontiguousarray
+        self.lb[:], self.ub[:] = lb, ub
+        qp_data(self._M, self._z, c(x0, dtype=float), c(d, dtype=float),
+                c(theta_ref, dtype=float), c(sum_ref, dtype=float), c(u_prev, dtype=float),
+                float(dT_ceiling), self._fh, self.h)
+        return self.solve_prepared()
+
+    def solve_prepared(self) -> QPSolution:
+        """
+        Solve the QP whose ``f``, ``h`` :func:`qp_data` wrote last, with the bounds ``lb``, ``ub``.
+
+        A solution that is not finite or violates the constraints by more than the tolerance
+        (:func:`violation`) is refused.
+        """
+        f, lb, ub, h = self.f, self.lb, self.ub, self.h
         start = time.perf_counter()
         try:
-            u, message = self.backend.solve(f, lb, ub, h)
+            u, message = self.backend.solve_stacked(f, self.bu, self.bl, lb, ub, h)
         except Exception as exc:  # noqa: BLE001 - a solver error must never stop the loop
             u, message = None, f'{self.backend.name} raised {type(exc).__name__}: {exc}'
         elapsed = time.perf_counter() - start
         if u is None:
             return QPSolution(None, False, message, elapsed)
-        # a non-finite entry makes the violation nan or inf
-        viol = self._violation(u, lb, ub, h) if u.shape == lb.shape else math.nan
+        # a non-finite entry makes the violation nan
+        viol = (violation(np.ascontiguousarray(u, dtype=float), lb, ub, self.G, h)
+                if u.shape == lb.shape else math.nan)
         if not math.isfinite(viol):
             return QPSolution(
                 None, False, f'{self.backend.name} returned a non-finite solution', elapsed
@@ -378,24 +404,48 @@ class CondensedMPC:
             )
         return QPSolution(u, True, 'ok', elapsed)
 
-    def _violation(self, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> float:
-        """
-        Largest constraint violation of ``u`` (nan or inf if ``u`` is not finite).
-
-        The largest of ``lb - u``, ``u - ub`` and ``G u - h``, written into one array kept for it.
-        """
-        n = lb.shape[0]
-        if self._check is None or self._check[0].shape[0] != h.shape[0]:
-            G = self._G()
-            out = np.empty(2 * n + G.shape[0])
-            self._check = (G, out, out[:n], out[n:2 * n], out[2 * n:])
-        G, out, below, above, rows = self._check
-        np.subtract(lb, u, out=below)
-        np.subtract(u, ub, out=above)
-        np.subtract(G.dot(u), h, out=rows)
-        return float(np.maximum.reduce(out))
-
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""
         f = self.linear_term(self.free_response(x0, d), theta_ref, sum_ref, u_prev)
         return float(0.5 * U @ self.H @ U + f @ U)
+
+
+@compiled('void(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1], '
+          'float64[::1], float64[::1], float64, float64[::1], float64[::1])')
+def qp_data(M, z, x0, d, theta_ref, sum_ref, u_prev, dT_ceiling, fh, h):
+    """
+    Write ``fh = M z`` (the linear term, then the horizon rows' right side) and ``h``.
+
+    ``z = [x0, d, theta_ref, sum_ref, u_prev, dT_ceiling]`` (see ``CondensedMPC._z``); ``h`` the
+    rows' right side clipped at 0 (``U = 0`` stays feasible), length 0 without the rows.
+    """
+    nx, N, nu = x0.shape[0], theta_ref.shape[0], u_prev.shape[0]
+    z[:nx] = x0
+    z[nx:2 * nx] = d
+    z[2 * nx:2 * nx + N] = theta_ref
+    z[2 * nx + N:2 * nx + 2 * N] = sum_ref
+    z[2 * nx + 2 * N:2 * nx + 2 * N + nu] = u_prev
+    z[-1] = dT_ceiling
+    fh[:] = np.dot(M, z)          # BLAS's product, as numpy's
+    n = N * nu
+    for i in range(h.shape[0]):
+        h[i] = max(fh[n + i], 0.0)
+
+
+@compiled('float64(float64[::1], float64[::1], float64[::1], float64[:, ::1], float64[::1])')
+def violation(u, lb, ub, G, h):
+    """
+    Return the largest constraint violation of ``u`` (nan if ``u`` is not finite).
+
+    The largest of ``lb - u``, ``u - ub`` and ``G u - h``.
+    """
+    worst = -math.inf
+    for i in range(u.shape[0]):
+        if not math.isfinite(u[i]):
+            return math.nan
+        worst = max(worst, lb[i] - u[i], u[i] - ub[i])
+    if G.shape[0]:
+        rows = np.dot(G, u)
+        for i in range(rows.shape[0]):
+            worst = max(worst, rows[i] - h[i])
+    return worst

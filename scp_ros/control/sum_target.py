@@ -14,6 +14,7 @@ import numpy as np
 from . import model as mdl
 from .feasibility import clamp_stiffness, clamp_temperature_offset
 from .model import ModelParams
+from ..compiled import compiled
 
 
 class SumTarget:
@@ -25,6 +26,8 @@ class SumTarget:
         self.stiffness: float | None = None         # N m/rad, clamped; None: T_s is in force
         self.T_s = 0.0                              # degC, clamped
         self.taken: tuple[str, float] | None = None   # the newest (kind, value) as given
+        # stiffness / r^2 - 2 k [N/m]: the stiffness setpoint's sum is this over kappa (0: none)
+        self.stiffness_term = 0.0
 
     def check(self, kind: str) -> None:
         """Raise ValueError if setpoints of ``kind`` cannot set the sum (stiffness, kappa 0)."""
@@ -42,9 +45,13 @@ class SumTarget:
         self.taken = (kind, value)
         if kind == 'stiffness':
             self.stiffness, warning = clamp_stiffness(limited, theta, value)
+            # temperature_sum_for_stiffness's numerator: the same floats, over kappa 1 exactly
+            self.stiffness_term = mdl.temperature_sum_for_stiffness(
+                self.model.replace(kappa=1.0), self.stiffness)
         else:
             self.T_s, warning = clamp_temperature_offset(limited, theta, value)
             self.stiffness = None
+            self.stiffness_term = 0.0
         return warning
 
     def at(self, theta_ref: np.ndarray, kappa: float) -> np.ndarray:
@@ -54,29 +61,39 @@ class SumTarget:
         A ``T_s`` stands for the stiffness the model gives its sum; with a kappa estimate the sum
         is rescaled so that stiffness is reached: ``S' = S model.kappa / kappa``.
         """
-        if self.stiffness is not None:
-            return np.full(np.shape(theta_ref), mdl.temperature_sum_for_stiffness(
-                self.model.replace(kappa=kappa), self.stiffness))
-        return self._offset_sum(theta_ref) * (self.model.kappa / kappa)
+        return self.at_and_model(theta_ref, kappa)[0]
 
     def at_and_model(self, theta_ref: np.ndarray, kappa: float) -> tuple[np.ndarray, np.ndarray]:
-        """
-        Return :meth:`at` with ``kappa`` and with ``model.kappa`` (non-zero).
-
-        For a ``T_s`` both come from one ``K |theta| + T_s`` (times ``model.kappa / model.kappa``,
-        exactly 1, for the model's own).
-        """
-        if self.stiffness is not None:
-            return self.at(theta_ref, kappa), self.at(theta_ref, self.model.kappa)
-        s_model = self._offset_sum(theta_ref)
-        return s_model * (self.model.kappa / kappa), s_model
-
-    def _offset_sum(self, theta_ref: np.ndarray) -> np.ndarray:
-        """Return the paper's ``K |theta| + T_s`` [degC] at each angle [rad]."""
-        return self.K * np.abs(theta_ref) + self.T_s
+        """Return :meth:`at` with ``kappa`` and with ``model.kappa`` (:func:`sum_target_into`)."""
+        theta_ref = np.ascontiguousarray(theta_ref, dtype=float)
+        s, s_model = np.empty_like(theta_ref), np.empty_like(theta_ref)
+        sum_target_into(theta_ref, self.stiffness is not None, self.stiffness_term, self.K,
+                        self.T_s, kappa, self.model.kappa, s, s_model)
+        return s, s_model
 
     def stiffness_command(self, theta_ref: float) -> float:
         """Return the joint stiffness [N m/rad] the setpoint stands for at ``theta_ref`` [rad]."""
         if self.stiffness is not None:
             return self.stiffness
         return mdl.joint_stiffness(self.model, self.K * abs(theta_ref) + self.T_s)
+
+
+@compiled('void(float64[::1], boolean, float64, float64, float64, float64, float64, float64[::1], '
+          'float64[::1])')
+def sum_target_into(theta_ref, by_stiffness, stiffness_term, K, T_s, kappa, kappa_model, s,
+                    s_model):
+    """
+    Write the sum target [degC] at each angle with ``kappa`` into ``s``, ``kappa_model``'s too.
+
+    ``by_stiffness``: ``stiffness_term / kappa`` (:attr:`SumTarget.stiffness_term`); else
+    the paper's ``K |theta| + T_s``, times ``kappa_model / kappa`` for ``s`` (exactly the same
+    sum when the two are equal, a model kappa of 0 too).
+    """
+    ratio = 1.0 if kappa == kappa_model else kappa_model / kappa
+    for i in range(theta_ref.shape[0]):
+        if by_stiffness:
+            s[i] = stiffness_term / kappa
+            s_model[i] = stiffness_term / kappa_model
+        else:
+            s_model[i] = K * abs(theta_ref[i]) + T_s
+            s[i] = s_model[i] * ratio

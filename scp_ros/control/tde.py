@@ -7,13 +7,52 @@ its horizon (``d_hat_{k+i-1} = d_{k-1}``). On measured states the raw estimate c
 and IR noise, so it is smoothed by ``d_f <- d_f + alpha (d - d_f)`` (alpha = 1: raw). With a
 ``bound`` (:mod:`scp_ros.control.estimator_bounds`) a one-step estimate beyond what the physics
 allows, or not finite, resets the estimator (counted in ``resets``, reason in ``reset_reason``):
-the filtered estimate is a mix of one-step ones, so it stays inside the bound too.
+the filtered estimate is a mix of one-step ones, so it stays inside the bound too. The per-sample
+update is compiled (:func:`tde_step`) on the arrays the class keeps, so the controller's compiled
+step runs the same code.
 """
 from __future__ import annotations
 
-import operator
-
 import numpy as np
+
+from ..compiled import compiled
+
+# tde_step's answers
+NO_PAIR, UPDATED, BEYOND_BOUND = 0, 1, 2
+
+
+@compiled('int64(float64[:, ::1], float64[::1], boolean[::1], float64[::1], float64[::1], '
+          'float64[::1], float64[::1], float64[::1], float64[::1])')
+def tde_step(AB, xu, has, x, alpha, bound, one_step, raw, estimate):
+    """
+    Eq. 11 for the measured state ``x``; return NO_PAIR, UPDATED or BEYOND_BOUND.
+
+    ``xu = [x_{k-1}; u_{k-1}]`` with ``has`` saying which halves are given; with both the
+    one-step estimate ``x - [A_d B_d] xu`` goes to ``one_step``; within ``bound`` (length 0:
+    unbounded; nan is not within) it becomes ``raw`` and the filter moves ``estimate`` by
+    ``alpha``; beyond it both are zeroed (the estimator reset). ``x`` is kept as ``x_{k-1}`` and
+    the input is forgotten either way.
+    """
+    nx = x.shape[0]
+    code = NO_PAIR
+    if has[0] and has[1]:
+        one_step[:] = x - np.dot(AB, xu)     # BLAS's product, as numpy's
+        within = True
+        for i in range(bound.shape[0]):
+            if not abs(one_step[i]) <= bound[i]:
+                within = False
+        if within:
+            for i in range(nx):
+                raw[i] = one_step[i]
+                estimate[i] += alpha[i] * (one_step[i] - estimate[i])
+            code = UPDATED
+        else:
+            raw[:] = 0.0
+            estimate[:] = 0.0
+            code = BEYOND_BOUND
+    xu[:nx] = x
+    has[0], has[1] = True, False
+    return code
 
 
 class TimeDelayEstimator:
@@ -22,26 +61,29 @@ class TimeDelayEstimator:
     def __init__(self, A: np.ndarray, B: np.ndarray, alpha=1.0, bound=None):
         self.A = np.asarray(A, dtype=float)
         self.B = np.asarray(B, dtype=float)
-        self._AB = np.hstack([self.A, self.B])
-        # [x_{k-1}; u_{k-1}]: x_prev and u_prev are views of it once given
-        self._xu = np.empty(self._AB.shape[1])
-        self._x_view, self._u_view = self._xu[:self.A.shape[0]], self._xu[self.A.shape[0]:]
+        nx = self.A.shape[0]
+        self.AB = np.ascontiguousarray(np.hstack([self.A, self.B]))
+        self.xu = np.zeros(self.AB.shape[1])    # [x_{k-1}; u_{k-1}]
+        self.has = np.zeros(2, dtype=bool)      # which of the two is given
+        self.one_step = np.zeros(nx)            # the latest one-step estimate, bounded or not
+        self.raw = np.zeros(nx)
+        self.estimate = np.zeros(nx)
         self.set_alpha(alpha)
         self.set_bound(bound)
         self.resets = 0
         self.reset_reason = ''
-        self.reset()
 
     def set_bound(self, bound) -> None:
         """Largest |one-step estimate| per state (None: unbounded)."""
         if bound is None:
             self.bound = None
+            self._bound = np.zeros(0)
             return
         b = np.broadcast_to(np.asarray(bound, dtype=float), (self.A.shape[0],)).copy()
         if not np.all(b > 0.0):
             raise ValueError(f'TDE bound must be positive, got {bound!r}')
         self.bound = b
-        self._bound = b.tolist()
+        self._bound = b
 
     def set_alpha(self, alpha) -> None:
         """
@@ -53,19 +95,26 @@ class TimeDelayEstimator:
         if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError(f'TDE filter alpha must be in (0, 1], got {alpha!r}')
         self.alpha = a
-        self._alpha = a.tolist()     # the same gains as floats for the per-sample update
 
     def reset(self) -> None:
-        self.x_prev: np.ndarray | None = None
-        self.u_prev: np.ndarray | None = None
-        self.raw = np.zeros(self.A.shape[0])
-        self.estimate = np.zeros(self.A.shape[0])
-        self._estimate = self.estimate.tolist()
+        self.has[:] = False
+        self.raw[:] = 0.0
+        self.estimate[:] = 0.0
+
+    @property
+    def x_prev(self) -> np.ndarray | None:
+        """Return the previous measured state (None: not given since a reset)."""
+        return self.xu[:self.A.shape[0]] if self.has[0] else None
+
+    @property
+    def u_prev(self) -> np.ndarray | None:
+        """Return the input applied since it (None: not given)."""
+        return self.xu[self.A.shape[0]:] if self.has[1] else None
 
     @property
     def thermal_estimate(self) -> tuple[float, float]:
         """Return the estimate's two temperature entries [degC per sample] as floats."""
-        return self._estimate[2], self._estimate[3]
+        return float(self.estimate[2]), float(self.estimate[3])
 
     def update(self, x: np.ndarray) -> np.ndarray:
         """
@@ -73,45 +122,29 @@ class TimeDelayEstimator:
 
         The input of the previous sample must have been given with :meth:`applied`; without a
         previous (state, input) pair the estimate is kept as it is. The raw estimate is
-        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}``, one product with ``[A_d B_d]``.
+        ``d_{k-1} = x_k - A_d x_{k-1} - B_d u_{k-1}``, one product with ``[A_d B_d]``. The
+        estimate is one array, updated in place.
         """
-        x = np.asarray(x, dtype=float)
-        if self.x_prev is not None and self.u_prev is not None:
-            raw = x - self._AB.dot(self._xu)
-            raw_values = raw.tolist()
-            if self.bound is not None and not self._within_bound(raw_values):
-                self.resets += 1
-                self.reset_reason = (
-                    f'TDE one-step estimate {np.array2string(raw, precision=4)} is '
-                    f'beyond what the physics allows '
-                    f'({np.array2string(self.bound, precision=4)}): estimator reset'
-                )
-                self.reset()
-                self._keep_state(x)
-                return self.estimate
-            self.raw = raw
-            self._estimate = [e + a * (r - e) for e, a, r in
-                              zip(self._estimate, self._alpha, raw_values)]
-            self.estimate = np.array(self._estimate)
-        self._keep_state(x)
-        self.u_prev = None
+        x = np.ascontiguousarray(x, dtype=float)
+        if tde_step(self.AB, self.xu, self.has, x, self.alpha, self._bound, self.one_step,
+                    self.raw, self.estimate) == BEYOND_BOUND:
+            self.beyond_bound()
         return self.estimate
 
-    def _keep_state(self, x: np.ndarray) -> None:
-        """Keep a copy of ``x`` as ``x_prev`` (in the product's vector)."""
-        self._x_view[:] = x
-        self.x_prev = self._x_view
-
-    def _within_bound(self, raw: list[float]) -> bool:
-        """Tell whether every entry of ``raw`` is within the bound (nan is not)."""
-        return all(map(operator.le, map(abs, raw), self._bound))
+    def beyond_bound(self) -> None:
+        """Count a reset :func:`tde_step` made for its one-step estimate and say why."""
+        self.resets += 1
+        self.reset_reason = (
+            f'TDE one-step estimate {np.array2string(self.one_step, precision=4)} is '
+            f'beyond what the physics allows '
+            f'({np.array2string(self.bound, precision=4)}): estimator reset'
+        )
 
     def applied(self, u: np.ndarray) -> None:
         """Record the input ``u_k`` that is held until the next sample."""
-        self._u_view[:] = u
-        self.u_prev = self._u_view
+        self.xu[self.A.shape[0]:] = u
+        self.has[1] = True
 
     def invalidate(self) -> None:
         """Forget the last (state, input) pair (a sample could not be used); keep the estimate."""
-        self.x_prev = None
-        self.u_prev = None
+        self.has[:] = False

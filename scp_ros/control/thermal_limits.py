@@ -16,18 +16,29 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import max_power, ModelParams
+from ..compiled import compiled
 
 
-def eq10_limits(C_th: float, lam: float, Ts: float, T_amb: float, T_min: float, T_max: float,
-                T_k: float) -> tuple[float, float]:
-    """
-    Return eq. 10 as printed: ``(P_min, P_max)`` [W] for a bundle temperature ``T_k`` [degC].
-
-    Takes floats; numpy arrays work too.
-    """
+@compiled('UniTuple(float64, 2)(float64, float64, float64, float64, float64, float64, float64)')
+def eq10_limits(C_th, lam, Ts, T_amb, T_min, T_max, T_k):
+    """Return eq. 10 as printed: ``(P_min, P_max)`` [W] for a bundle temperature ``T_k`` [degC]."""
     p_min = C_th * (T_min - T_k) / Ts + lam * (T_k - T_amb)
     p_max = C_th * (T_max - T_k) / Ts + lam * (T_k - T_amb)
     return p_min, p_max
+
+
+@compiled('UniTuple(float64, 4)(float64, float64, float64, float64, float64, float64, float64, '
+          'float64)')
+def bounds_pair(C_th, lam, Ts, T_amb, T_ceiling, p_hw, T1, T2):
+    """
+    Eq. 10 on both bundles at ``T1``, ``T2`` [degC]: ``(lower1, lower2, upper1, upper2)`` [W].
+
+    ``T_min = T_amb``, ``T_max = T_ceiling``, intersected with ``[0, p_hw]``.
+    """
+    p_min1, p_max1 = eq10_limits(C_th, lam, Ts, T_amb, T_amb, T_ceiling, T1)
+    p_min2, p_max2 = eq10_limits(C_th, lam, Ts, T_amb, T_amb, T_ceiling, T2)
+    upper1, upper2 = min(max(p_max1, 0.0), p_hw), min(max(p_max2, 0.0), p_hw)
+    return min(max(p_min1, 0.0), upper1), min(max(p_min2, 0.0), upper2), upper1, upper2
 
 
 @dataclass(frozen=True)
@@ -43,18 +54,13 @@ def power_bounds_pair(m: ModelParams, Ts: float, T1: float, T2: float,
     Bounds for the next input of both bundles given their absolute temperatures [degC].
 
     Eq. 10 with ``T_max - margin`` and ``T_min = T_amb``, intersected with ``[0, max_power]``, as
-    ``([lower1, lower2], [upper1, upper2], [over1, over2])``. Plain floats: the controller calls
-    this every sample and numpy's per-call cost would be most of the work.
+    ``([lower1, lower2], [upper1, upper2], [over1, over2])`` (:func:`bounds_pair`).
     """
-    p_hw = max_power(m)
     T_ceiling = m.T_max - margin
-    C_th, lam, T_amb = m.C_th, m.lam, m.T_amb
     T1, T2 = float(T1), float(T2)
-    p_min1, p_max1 = eq10_limits(C_th, lam, Ts, T_amb, T_amb, T_ceiling, T1)
-    p_min2, p_max2 = eq10_limits(C_th, lam, Ts, T_amb, T_amb, T_ceiling, T2)
-    upper1, upper2 = min(max(p_max1, 0.0), p_hw), min(max(p_max2, 0.0), p_hw)
-    return ([min(max(p_min1, 0.0), upper1), min(max(p_min2, 0.0), upper2)], [upper1, upper2],
-            [T1 >= T_ceiling, T2 >= T_ceiling])
+    lower1, lower2, upper1, upper2 = bounds_pair(m.C_th, m.lam, Ts, m.T_amb, T_ceiling,
+                                                 max_power(m), T1, T2)
+    return [lower1, lower2], [upper1, upper2], [T1 >= T_ceiling, T2 >= T_ceiling]
 
 
 def power_bounds(m: ModelParams, Ts: float, temperatures, margin: float) -> PowerBounds:
