@@ -23,7 +23,8 @@ BOX = ThermalBox(CFG)
 RIGS = [0.8, 1.0, 1.2]
 
 
-def run(scale, lag, powers, seconds, onset=None, freeze=None, noise=0.25, seed=0, T0=None):
+def run(scale, lag, powers, seconds, onset=None, freeze=None, noise=0.25, seed=0, T0=None,
+        cfg=CFG):
     """
     Feed a LagCheck the readings of a bundle at ``scale`` under ``powers(t)`` [model W].
 
@@ -31,9 +32,9 @@ def run(scale, lag, powers, seconds, onset=None, freeze=None, noise=0.25, seed=0
     ``freeze`` s. Returns (time of the first evidence or None, the evidence, hottest truth).
     """
     rng = np.random.default_rng(seed)
-    check = LagCheck(CFG, BOX)
-    Ts, T_amb = CFG.Ts, CFG.T_amb
-    C, lam, g = CFG.C_th * scale, CFG.lam * scale, 1.0 / scale
+    check = LagCheck(cfg, ThermalBox(cfg))
+    Ts, T_amb = cfg.Ts, cfg.T_amb
+    C, lam, g = cfg.C_th * scale, cfg.lam * scale, 1.0 / scale
     T = y = T_amb if T0 is None else T0
     P, hottest = 0.0, T
     for k in range(int(round(seconds / Ts))):
@@ -93,6 +94,29 @@ def test_a_reading_that_starts_to_lag_under_held_power_is_caught_by_its_slope(sc
 def test_a_reading_that_freezes_under_held_power_is_caught_by_its_slope():
     found, text, _ = run(1.0, 0.1, full_from(0.0), 12.0, onset=0.0, freeze=3.0)
     assert found is not None and 3.0 < found <= 3.8 and 'froze' in text
+
+
+@pytest.mark.parametrize('seed', [0, 5])
+def test_an_idle_reading_at_100_hz_gives_no_evidence(seed):
+    """
+    Hold a bundle at the room at zero power for 100 s at 100 Hz, noise at safety.ir_noise.
+
+    The slope test ran on every sample: at 100 Hz its windows shift by a hundredth of their
+    evidence per test, which multiplied its false alarms (2 per hour here, 0.05 at 10 Hz; these
+    seeds at 68.76 and 95.26 s); every SLOPE_EVERY s it is about 0.1 per hour at either rate.
+    """
+    cfg = MonitorConfig.from_values({**defaults(), 'sample_rate': 100.0})
+    found, text, _ = run(1.0, 0.0, lambda t: 0.0, 100.0, seed=seed, cfg=cfg)
+    assert found is None, text
+
+
+@pytest.mark.parametrize('rate', [10.0, 100.0])
+def test_a_freeze_and_a_lag_under_held_power_are_caught_by_the_slope_at_any_rate(rate):
+    cfg = MonitorConfig.from_values({**defaults(), 'sample_rate': rate})
+    found, text, _ = run(1.0, 0.1, full_from(0.0), 12.0, onset=0.0, freeze=3.0, cfg=cfg)
+    assert found is not None and 3.0 < found <= 3.8 and 'froze' in text
+    found, text, _ = run(1.0, 1.0, full_from(0.0), 12.0, onset=4.0, cfg=cfg)
+    assert found is not None and 4.0 < found <= 4.0 + 1.3, (found, text)
 
 
 def test_a_step_cut_short_by_a_zero_sample_is_still_fitted():

@@ -6,9 +6,10 @@ every rig of the tolerance box that is still possible is described by a handful 
 models* ``tau x' = K P - x (1 + b x)``, ``x = dT + a`` the rise above the true room (``dT``
 above ``safety.T_amb``), with
 
-* ``(a, b)`` a vertex of the identification (an ambient error and a convection it has not ruled
-  out) and ``K`` an end of its interval (upper ends for the highest rise, lower ends for the
-  lowest),
+* ``(a, b)`` a corner of a cell of the identification (ambient errors and convections it has
+  not ruled out) and ``K`` an end of its interval: the upper end with the least loss (the
+  cell's lowest ``a`` and ``b``) for the highest rise, the lower end with the most loss for the
+  lowest,
 * ``tau`` at both ends of that vertex's identified range (the box's until a transient narrows
   it) and between them.
 
@@ -51,11 +52,12 @@ class IdentifiedEnvelope:
 
     ``cfg`` is the monitor's :class:`~scp_ros.safety.monitor_config.MonitorConfig`, ``box`` its
     :class:`~scp_ros.safety.thermal_box.ThermalBox`, ``anchors`` how many anchors are kept and
-    ``a``, ``b`` the ambient errors [degC] and convections [1/degC] of the identification's
-    vertices (:class:`~scp_ros.safety.gain_identifier.GainIdentifier`).
+    ``cells = (a_lo, a_hi, b_lo, b_hi)`` the ambient errors [degC] and convections [1/degC] of
+    the identification's vertices
+    (:attr:`GainIdentifier.cells <scp_ros.safety.gain_identifier.GainIdentifier>`).
     """
 
-    def __init__(self, cfg, box, anchors: int, a: np.ndarray, b: np.ndarray):
+    def __init__(self, cfg, box, anchors: int, cells: tuple[np.ndarray, ...]):
         self.Ts = cfg.Ts
         self.n_anchor = cfg.noise_k * cfg.noise / 2.0     # the anchor is a mean of 4 readings
         # the ceiling starts from the same noise allowance and the nominal lag (a lag up to
@@ -65,10 +67,13 @@ class IdentifiedEnvelope:
         self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.lag = cfg.lag_max
         self.size = anchors
-        self.a, self.b = np.repeat(a, TAU_POINTS), np.repeat(b, TAU_POINTS)
-        self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(a))
+        a_lo, a_hi, b_lo, b_hi = (np.repeat(c, TAU_POINTS) for c in cells)
+        # per bound (highest, lowest, the ceiling's highest): the cell's corner of least loss for
+        # the highest rises, of most loss for the lowest
+        self.a, self.b = np.stack((a_lo, a_hi, a_lo)), np.stack((b_lo, b_hi, b_lo))
+        self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(cells[0]))
         # where each vertex's time constants lie between its range's ends (0: the lower end)
-        self._f = np.tile(np.linspace(0.0, 1.0, TAU_POINTS), len(a))
+        self._f = np.tile(np.linspace(0.0, 1.0, TAU_POINTS), len(cells[0]))
         self.gain: np.ndarray | None = None
         self.reset()
 
@@ -89,7 +94,8 @@ class IdentifiedEnvelope:
         self.gain = None
         # step's per-vertex constants as whole arrays (numpy broadcasts a short last axis
         # slowly) and its scratch (no allocation per sample)
-        self._a3, self._b3 = (np.broadcast_to(c, (3, n, m)).copy() for c in (self.a, self.b))
+        self._a3, self._b3 = (np.broadcast_to(c[:, None], (3, n, m)).copy()
+                              for c in (self.a, self.b))
         self._K3, self._tau3 = np.empty((3, n, m)), np.empty((3, n, m))
         self._ceiling_all = (np.empty((n, m)), np.empty((n, m)))    # (K, tau), all vertices live
         self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
@@ -124,7 +130,8 @@ class IdentifiedEnvelope:
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
         # the vertices not ruled out: the ceiling's (K at least 1e-9) and the identified rate's
         self.ceiling = (np.maximum(self.K_hi[live], 1e-9), self.tau[live])
-        self._rate_hi_live = (self.K_hi[live], self.a[live], self.b[live], self.tau[live])
+        self._rate_hi_live = (self.K_hi[live], self.a[0, live], self.b[0, live],
+                              self.tau[live])
         # step's and the ceiling's per-vertex constants as whole arrays, refilled in place
         self._K3[...] = self.K
         self._tau3[...] = self.tau
@@ -136,7 +143,7 @@ class IdentifiedEnvelope:
         return float(self.K_lo[self.live].min()), float(self.K_hi[self.live].max())
 
     def _rate(self, K: np.ndarray, dT: np.ndarray, P) -> np.ndarray:
-        """Return ``dT'`` per vertex at rise ``dT`` (above ``safety.T_amb``) under power ``P``."""
+        """Return ``dT'`` per bound and vertex at rise ``dT`` [degC above ``safety.T_amb``]."""
         x = dT + self.a
         return (K * P - x * (1.0 + self.b * x)) / self.tau
 

@@ -22,9 +22,12 @@ before this check. Two checks, on the power the layer let through and the readin
 * **slope**: under a power held over two adjacent windows of ``SLOPE_WINDOW`` s (and
   ``3 lag_max`` before them when the power fell to it), the newer window's slope must not fall
   below the older one's decayed at the box's fastest rate (with its convection), less
-  ``noise_k`` sigmas of the two slopes, on two samples in a row. A reading that starts to lag
-  (its slope drops to zero at once), freezes or drifts down while the power is held shows such
-  a drop.
+  ``noise_k`` sigmas of the two slopes, on two tests in a row, one every ``SLOPE_EVERY`` s. A
+  reading that starts to lag (its slope drops to zero at once), freezes or drifts down while
+  the power is held shows such a drop. Tested on every sample, the windows shifted by a
+  fraction of their evidence per test and the false alarms grew with the sample rate (an idle
+  reading at noise 0.25 degC: 0.05 per hour at 10 Hz, 2 at 100 Hz); every ``SLOPE_EVERY`` s
+  they are about the same at any rate (0.05-0.12 per hour).
 
 Times s, readings degC absolute, powers W in the layer's model units.
 """
@@ -42,6 +45,7 @@ DEAD_MARGIN = 0.1       # s beyond lag_max: what timing and the trend leave unce
 LAG_STEP = 0.02         # s, the resolution of the fitted lag
 LAG_LONGEST = 3.0       # s, the longest lag fitted (slower readings: the envelope)
 SLOPE_WINDOW = 0.6      # s, each of the two windows whose slopes are compared
+SLOPE_EVERY = 0.1       # s between the slope tests (every sample up to 10 Hz)
 HELD = 0.005            # relative (+ 0.05 W): two powers this close are the same held power
 
 
@@ -70,6 +74,7 @@ class LagCheck:
         self.cfg, self.box = cfg, box
         Ts = cfg.Ts
         self.n_window = max(3, int(round(SLOPE_WINDOW / Ts)))
+        self.slope_every = max(1, int(round(SLOPE_EVERY / Ts)))
         self.n_before = max(2, int(round(STEP_BEFORE / Ts)))
         self.settle = int(math.ceil(3.0 * cfg.lag_max / Ts))
         self.readings: deque[tuple[float, float]] = deque(
@@ -205,8 +210,11 @@ class LagCheck:
         fell, the reading flattens for up to ``3 lag_max``, which the windows wait out.
         """
         n = self.n_window
-        if self.since < 2 * n + (0 if self.rose else self.settle):
+        first = 2 * n + (0 if self.rose else self.settle)
+        if self.since < first:
             self.outside = 0
+            return None
+        if (self.since - first) % self.slope_every:
             return None
         recent = list(self.readings)[-2 * n:]
         t_old, _, s_old, sxx_old = _line(*zip(*recent[:n]))
