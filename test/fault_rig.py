@@ -23,9 +23,10 @@ class SensorFault:
     """
     A fault ``kind`` on sensor ``bundle`` (1 or 2) from ``onset`` s on, with ``value``.
 
-    stuck: the reading [degC]; scaled: gain on the rise above ambient; lagged: first-order lag
-    [s] of the reading behind the true temperature (the sensor's own noise stays); falling: rate
-    [degC/s] subtracted from the reading; frozen, none: unused.
+    stuck: the reading [degC]; frozen: the noise sigma [degC] the held reading keeps (0: none);
+    scaled: gain on the rise above ambient; lagged: first-order lag [s] of the reading behind
+    the true temperature (the sensor's own noise stays); falling: rate [degC/s] subtracted from
+    the reading; none: unused.
     """
 
     kind: str = 'none'
@@ -57,7 +58,7 @@ class FaultySensor:
         if f.kind == 'frozen':
             if self.held is None:
                 self.held = y
-            return self.held
+            return self.held + (f.value * self.rng.gauss(0.0, 1.0) if f.value else 0.0)
         if f.kind == 'scaled':
             return self.T_amb + f.value * (y - self.T_amb)
         if f.kind == 'lagged':

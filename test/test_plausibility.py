@@ -87,6 +87,36 @@ def test_frozen_at_a_hot_state_is_caught_before_the_bundle_overheats():
     assert 'sensor 1' in layer.status()[1]
 
 
+def test_noisy_freeze_at_a_hot_state_is_caught_before_the_bundle_overheats():
+    """
+    A reading frozen at the cap that keeps its noise is caught, the true bundle held near T_max.
+
+    It passes the envelope (a held bundle) and the stuck check; before, the ceiling renewed
+    from the frozen readings let the true bundle reach 82.2 degC in 95 s (83.4 in 125 s),
+    uncaught. Now the identification finds no rig that fits the energy let through.
+    """
+    rig, layer, detected, after = closed_loop(truth_config(noise=0.25),
+                                              SensorFault('frozen', 2, 30.0, 0.25), full, 70.0)
+    assert detected is not None and rig.true_max <= T_MAX + 0.5, (detected, rig.true_max)
+    assert 'sensor 2' in layer.status()[1] and 'fits no rig' in layer.status()[1]
+    assert np.all(after[1:, 1] == 0.0)
+
+
+def test_an_identification_that_no_vertex_fits_any_more_is_refuted():
+    """A checkpoint that leaves no vertex keeps the old gain and refutes the identification."""
+    cfg = MonitorConfig.from_values(defaults())
+    ident = GainIdentifier(cfg, ThermalBox(cfg))
+    n, K = len(ident.cells[0]), 1.0 / cfg.lam
+    ident._take(np.tile([0.95 * K, 1.05 * K], (n, 1)))
+    first = ident.gain.copy()
+    assert not ident.refuted
+    ident._take(np.tile([0.8 * K, 0.9 * K], (n, 1)))      # a held reading under more power
+    np.testing.assert_array_equal(ident.gain, first)
+    assert ident.refuted
+    ident.reset()
+    assert not ident.refuted
+
+
 def test_half_gain_reading_from_cold_is_caught():
     rig, layer, detected, after = closed_loop(truth_config(), SensorFault('scaled', 2, 0.0, 0.5),
                                               full, 20.0)
@@ -160,7 +190,9 @@ def test_falling_reading_at_a_hot_state_is_caught_with_the_identified_gain(scale
     rig, layer, detected, _ = closed_loop(corner(scale), fault, full, 35.0)
     assert detected is not None and detected - 25.0 < 4.0
     assert rig.true_max <= T_MAX + 0.5
-    assert 'below the lowest' in layer.status()[1]
+    # under the held ceiling's power the lag check's slope may see it first (5 degC/s, nominal)
+    message = layer.status()[1]
+    assert 'below the lowest' in message or 'drifts or froze' in message, message
 
 
 @pytest.mark.slow

@@ -52,7 +52,10 @@ class GainIdentifier:
     of each vertex (a cell). ``gain`` is None or an array ``(vertices, 2)``: the ``(K_lo,
     K_hi)`` interval for each vertex intersected over every usable span ending in the last
     ``IDENT_SPAN`` s (``K_lo > K_hi``: that cell is ruled out). An intersection that
-    leaves no vertex with both a gain and a time constant keeps the gain identified before it.
+    leaves no vertex with both a gain and a time constant keeps the gain identified before it,
+    and sets ``refuted``: no rig of the box fits the energy balance of the trusted history (a
+    reading held still while the energy let through must have moved the bundle), which the
+    monitor takes as a sensor fault.
 
     Once ``K`` is known, a span whose ends differ by ``TAU_MIN_RISE`` or more (a heating or
     cooling transient) tells each vertex's time constant, ``tau = (K E - integral) / (dT_1 -
@@ -82,6 +85,7 @@ class GainIdentifier:
         self.count = 0       # checkpoints' intervals kept in _results, oldest first
         self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.cells[0]), 1))
         self.version = 0     # counts the changes of gain and tau
+        self.refuted = False
         self.ledger.restart()
 
     def add(self, dT: float, P_hi: float, P_mean: float | None) -> None:
@@ -114,13 +118,15 @@ class GainIdentifier:
 
         The intersection is taken only where a vertex keeps both a gain and a time constant
         (a result leaving the window can bring back a vertex whose ``tau`` a transient ruled
-        out meanwhile); otherwise the gain identified before stays.
+        out meanwhile); otherwise the gain identified before stays and ``refuted`` is set.
         """
         self.count = keep_last(self._results, self.count, found)
         kept = self._results[:self.count]
         g = _meet(kept[:, :, 0], kept[:, :, 1])
         if ((g[:, 0] <= g[:, 1]) & (self.tau[:, 0] <= self.tau[:, 1])).any():
             self.gain = g
+        else:
+            self.refuted = True
 
     def _intervals(self, d, slack, L_lo, L_hi, L_slack, E_lo, E_hi) -> np.ndarray | None:
         """
