@@ -55,7 +55,7 @@ scp_ensure_build() {
 # Compiles the package's per-sample arithmetic (scp_ros/compiled.py: numba, cached next to each
 # module) once, before nodes or test workers import it side by side; quick once compiled.
 scp_ensure_compiled() {
-  (cd "$SCP_ROS_ROOT" && python -c 'import scp_ros.control.controller') || {
+  (cd "$SCP_ROS_ROOT" && python -c 'import scp_ros.control.controller, scp_ros.safety.layer') || {
     echo "[scp_ros] compiling the per-sample arithmetic failed" >&2; return 1; }
 }
 

@@ -902,3 +902,38 @@ def test_no_fault_overheats_a_bundle_and_no_healthy_run_trips(truth, noise, lag,
     if detected is not None and reset_every is None:
         faulty = [i for i, f in enumerate(layer.monitor.faults) if f]
         assert np.all(after[1:, faulty] == 0.0)
+
+
+def test_the_envelopes_compiled_passes_give_what_their_source_gives(monkeypatch):
+    """
+    The compiled step and ceiling follow their own source run by Python, some vertices ruled out.
+
+    Every bound, the reading's bounds and the anchor they come from, and the ceiling, over 20 s
+    of random powers with anchors coming and going (8 slots, one every 0.4 s).
+    """
+    from scp_ros.safety import identified_envelope as ie
+    cfg = MonitorConfig.from_values(defaults())
+    box = ThermalBox(cfg)
+    ident = GainIdentifier(cfg, box)
+    K = np.full(len(ident.cells[0]), 1.0 / cfg.lam)
+    gain = np.stack((0.95 * K, 1.05 * K), axis=1)
+    gain[::3] = (1.1, 0.9)                     # a third of the cells ruled out
+    envs = []
+    for passes in ('compiled', 'python'):
+        if passes == 'python':
+            for name in ('step_bounds', 'ceiling_power', '_low', '_high'):
+                monkeypatch.setattr(ie, name, getattr(ie, name).py_func)
+        env = IdentifiedEnvelope(cfg, box, 8, ident.cells)
+        env.set_gain(gain, ident.tau)
+        rng, seen = np.random.default_rng(3), []
+        for k in range(int(20.0 / cfg.Ts)):
+            t = k * cfg.Ts
+            if k % 10 == 0:
+                env.anchor(t, 20.0 + float(rng.normal()), 75.0, 0.0, 0.1)
+            P = 75.0 * float(rng.random() < 0.5)
+            seen.append((*env.step(P, P), env.power_ceiling(t, cfg.ceiling_window, 55.0)))
+        envs.append((np.array(seen), env.x.copy(), env.y.copy()))
+    (a, xa, ya), (b, xb, yb) = envs
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(xa, xb, rtol=1e-12)
+    np.testing.assert_allclose(ya, yb, rtol=1e-12)

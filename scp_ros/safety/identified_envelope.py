@@ -30,15 +30,17 @@ Two uses:
   below a limit. An anchor older than a fault's onset keeps the true bundle below the limit
   while the envelope check collects its evidence, whatever the reading does meanwhile.
 
-Vectorised over bounds x anchors x vertices with numpy (the highest rise, the lowest and the
-ceiling's highest, ``(3, anchor, vertex)``, stepped at once); temperatures degC (rises), powers
-model W, s.
+The per-sample work runs over bounds x anchors x vertices (the highest rise, the lowest and the
+ceiling's highest, ``(3, anchor, vertex)``) in one compiled pass each (:func:`step_bounds`,
+:func:`ceiling_power`); temperatures degC (rises), powers model W, s.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from ..compiled import compiled
 
 TAU_POINTS = 3   # time constants per model: both ends of the box and the geometric mean
 
@@ -92,17 +94,10 @@ class IdentifiedEnvelope:
         self.count = 0     # slots used: they fill in turn from 0
         self.next = 0
         self.gain = None
-        # step's per-vertex constants as whole arrays (numpy broadcasts a short last axis
-        # slowly) and its scratch (no allocation per sample)
+        # the per-vertex constants of every bound and anchor, as the compiled passes read them
         self._a3, self._b3 = (np.broadcast_to(c[:, None], (3, n, m)).copy()
                               for c in (self.a, self.b))
         self._K3, self._tau3 = np.empty((3, n, m)), np.empty((3, n, m))
-        self._ceiling_all = (np.empty((n, m)), np.empty((n, m)))    # (K, tau), all vertices live
-        self._scratch = (np.empty((3, n, m)), np.empty((3, n, m)), np.empty((2, n, m)))
-        # the loss xa (1 + b xa), xa = x + a, of every bound at x: the step and the ceiling
-        # both need it at the same x (None: x has changed since it was taken)
-        self._loss_x: np.ndarray | None = None
-        self._loss_buf = (np.empty((3, n, m)), np.empty((3, n, m)))
 
     def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
@@ -128,15 +123,13 @@ class IdentifiedEnvelope:
         self.live = live
         self.all_live = bool(live.all())
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
-        # the vertices not ruled out: the ceiling's (K at least 1e-9) and the identified rate's
-        self.ceiling = (np.maximum(self.K_hi[live], 1e-9), self.tau[live])
+        # the ceiling's gain per vertex (at least 1e-9) and the identified rate's live vertices
+        self._K_ceiling = np.maximum(self.K_hi, 1e-9)
         self._rate_hi_live = (self.K_hi[live], self.a[0, live], self.b[0, live],
                               self.tau[live])
-        # step's and the ceiling's per-vertex constants as whole arrays, refilled in place
+        # the compiled passes' per-vertex constants, refilled in place
         self._K3[...] = self.K
         self._tau3[...] = self.tau
-        if self.all_live:
-            self._ceiling_all[0][...], self._ceiling_all[1][...] = self.ceiling
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
@@ -171,7 +164,6 @@ class IdentifiedEnvelope:
         self.ylo[k] = lo
         self.t0[k] = t
         self.t0_min = float(_MIN(self.t0))
-        self._loss_x = None
         self.used[k] = True
 
     def step(self, P_lo: float, P_hi: float) -> tuple[float, float, float] | None:
@@ -179,34 +171,12 @@ class IdentifiedEnvelope:
         Advance every anchor by one sample under a power in ``[P_lo, P_hi]`` [model W].
 
         Return the lowest and highest reading (rise) a healthy sensor can show now and the time
-        of the anchor that gives the lower one, or None without anchors.
+        of the anchor that gives the lower one, or None without anchors (:func:`step_bounds`).
         """
         if self.gain is None or not self.count:
             return None
-        # x += Ts (K P - xa (1 + b xa)) / tau, xa = x + a: the operations of _rate, in place
-        x, (r, kp, dy) = self.x, self._scratch
-        loss = self._loss()
-        for row, P in enumerate((P_hi, P_lo, P_hi)):
-            np.multiply(self._K3[row], P, out=kp[row])
-        np.subtract(kp, loss, out=r)
-        r /= self._tau3
-        r *= self.Ts
-        x += r
-        self._loss_x = None
-        np.subtract(x[:2], self.y, out=dy)
-        dy *= self.alpha
-        self.y += dy
-        low = np.minimum(self.lo, self.ylo, out=dy[0])
-        high = np.maximum(self.hi, self.yhi, out=dy[1])
-        if not self.all_live:
-            v = self.live
-            low, high = low[:, v], high[:, v]
-        low, high = _MIN(low, 1), _MAX(high, 1)
-        if self.count < self.size:
-            u = self.used
-            low[~u], high[~u] = -math.inf, math.inf
-        j = int(low.argmax())
-        return float(low[j]), float(_MIN(high)), float(self.t0[j])
+        return step_bounds(self.x, self.y, self._a3, self._b3, self._K3, self._tau3, self.live,
+                           self.used, self.t0, P_lo, P_hi, self.Ts, self.alpha)
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
         """
@@ -214,33 +184,12 @@ class IdentifiedEnvelope:
 
         After it, the highest vertex of every anchor younger than ``window`` s stays at or below
         ``dT_limit`` [degC above ``safety.T_amb``]; none of them is trusted more than another
-        (``window`` 0: off).
+        (``window`` 0: off; :func:`ceiling_power`).
         """
         if self.gain is None or window <= 0.0:
             return math.inf
-        loss = self._loss()[2]     # of the top bound, at x
-        if self.all_live and t - self.t0_min <= window:    # every anchor young
-            x, (K, tau) = self.top, self._ceiling_all
-        else:
-            young = t - self.t0 <= window    # an unused slot starts at -inf: never young
-            if not young.any():
-                return math.inf
-            x, (K, tau) = self.top[young][:, self.live], self.ceiling
-            loss = loss[young][:, self.live]
-        # x + Ts (K P - xa (1 + b xa)) / tau <= limit
-        room = (dT_limit - x) * tau / self.Ts + loss
-        return max(0.0, float(_MIN(room / K, None)))
-
-    def _loss(self) -> np.ndarray:
-        """Return the loss ``xa (1 + b xa)``, ``xa = x + a``, of every bound at ``x`` now."""
-        if self._loss_x is None:
-            xa, loss = self._loss_buf
-            np.add(self.x, self._a3, out=xa)
-            np.multiply(self._b3, xa, out=loss)
-            loss += 1.0
-            loss *= xa
-            self._loss_x = loss
-        return self._loss_x
+        return ceiling_power(self.top, self._a3[2], self._b3[2], self._K_ceiling, self.tau,
+                             self.live, self.t0, t, window, dT_limit, self.Ts)
 
     def rate_hi(self, P: float, dT: float) -> float | None:
         """
@@ -254,3 +203,76 @@ class IdentifiedEnvelope:
         K, a, b, tau = self._rate_hi_live
         x = dT + a
         return float(_MAX((K * P - x * (1.0 + b * x)) / tau))
+
+
+@compiled('float64(float64, float64)')
+def _low(a, b):
+    """Return the smaller of ``a``, ``b``, nan if either is (as numpy's minimum)."""
+    return a if a != a or a < b else b
+
+
+@compiled('float64(float64, float64)')
+def _high(a, b):
+    """Return the larger of ``a``, ``b``, nan if either is (as numpy's maximum)."""
+    return a if a != a or a > b else b
+
+
+@compiled('UniTuple(float64, 3)(float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], '
+          'float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], boolean[::1], '
+          'boolean[::1], float64[::1], float64, float64, float64, float64)')
+def step_bounds(x, y, a, b, K, tau, live, used, t0, P_lo, P_hi, Ts, alpha):
+    """
+    Step every bound of every anchor one sample; the reading's bounds now and the lower's anchor.
+
+    ``x += Ts (K P - xa (1 + b xa)) / tau``, ``xa = x + a`` (``P_hi`` for the highest rise and
+    the ceiling's, ``P_lo`` for the lowest), the lagged readings ``y += alpha (x - y)``. Returns
+    the largest over used anchors of the lowest reading over live vertices, the smallest of the
+    highest, and the time ``t0`` of the anchor of the former (-inf / inf for an unused slot).
+    """
+    n, m = x.shape[1], x.shape[2]
+    for row in range(3):
+        P = P_lo if row == 1 else P_hi
+        for k in range(n):
+            for v in range(m):
+                xa = x[row, k, v] + a[row, k, v]
+                loss = (b[row, k, v] * xa + 1.0) * xa
+                x[row, k, v] += (K[row, k, v] * P - loss) / tau[row, k, v] * Ts
+    best_low, best_k, high_min = -math.inf, -1, math.inf
+    for k in range(n):
+        low, high = math.inf, -math.inf
+        for v in range(m):
+            y[0, k, v] += (x[0, k, v] - y[0, k, v]) * alpha
+            y[1, k, v] += (x[1, k, v] - y[1, k, v]) * alpha
+            if live[v]:
+                low = _low(low, _low(x[1, k, v], y[1, k, v]))
+                high = _high(high, _high(x[0, k, v], y[0, k, v]))
+        if not used[k]:
+            low, high = -math.inf, math.inf
+        if best_k < 0 or low > best_low or (low != low and best_low == best_low):
+            best_low, best_k = low, k
+        high_min = _low(high_min, high)
+    return best_low, high_min, t0[best_k]
+
+
+@compiled('float64(float64[:, ::1], float64[:, ::1], float64[:, ::1], float64[::1], float64[::1], '
+          'boolean[::1], float64[::1], float64, float64, float64, float64)')
+def ceiling_power(top, a, b, K, tau, live, t0, t, window, dT_limit, Ts):
+    """
+    Return the largest power after which each live vertex of each young anchor stays in the limit.
+
+    That is ``min (((dT_limit - x) tau / Ts + xa (1 + b xa)) / K)`` over the ceiling's rises
+    ``top`` [degC], at least 0 (inf: no anchor younger than ``window`` s).
+    """
+    best, young = math.inf, False
+    for k in range(top.shape[0]):
+        if not t - t0[k] <= window:     # an unused slot starts at -inf: never young
+            continue
+        young = True
+        for v in range(top.shape[1]):
+            if live[v]:
+                xa = top[k, v] + a[k, v]
+                room = (dT_limit - top[k, v]) * tau[v] / Ts + (b[k, v] * xa + 1.0) * xa
+                best = _low(best, room / K[v])
+    if not young:
+        return math.inf
+    return best if best > 0.0 else 0.0     # nan: 0, as Python's max(0.0, nan)
