@@ -18,6 +18,7 @@ from scp_ros.config.schema import defaults
 from scp_ros.experiments.profiles import angle_steps
 from scp_ros.experiments.runner import run_profile
 from scp_ros.hardware.bridge import SampleProcessor
+from scp_ros.safety import plausibility, thermal_box
 from scp_ros.safety.energy_ledger import EnergyLedger, span, span_rows
 from scp_ros.safety.gain_identifier import GainIdentifier
 from scp_ros.safety.identified_envelope import IdentifiedEnvelope
@@ -433,10 +434,10 @@ def test_an_idle_bundle_at_the_room_does_not_trip_the_slope_test_at_100_hz():
 @given(tolerance=st.floats(0.0, 0.9), beta=st.floats(0.0, 1.0),
        T_amb_tolerance=st.floats(0.0, 20.0), P=st.floats(0.0, 200.0),
        rises=st.lists(st.floats(-60.0, 150.0), min_size=1, max_size=30))
-def test_box_rates_of_an_array_are_those_of_its_elements_and_lowest_below_highest(
+def test_box_rates_compiled_are_their_source_and_lowest_below_highest(
         tolerance, beta, T_amb_tolerance, P, rises):
     """
-    Step every anchor at once as each alone: the box's rates of an array, element by element.
+    The box's compiled rates give what their source run by Python gives, to the bit.
 
     The lowest rate never exceeds the highest, with and without an identified heating
     coefficient inside the box's range.
@@ -447,9 +448,14 @@ def test_box_rates_of_an_array_are_those_of_its_elements_and_lowest_below_highes
     dT = np.array(rises + [T_amb_tolerance, -T_amb_tolerance])
     h_box = (box.g_lo / box.C_hi, box.g_hi / box.C_lo)
     for heat in (None, h_box, (h_box[0], h_box[0])):
-        lo, hi = box.rate_lo(P, dT, heat), box.rate_hi(P, dT, heat)
-        assert lo.tolist() == [box.rate_lo(P, float(x), heat) for x in dT]
-        assert hi.tolist() == [box.rate_hi(P, float(x), heat) for x in dT]
+        lo = np.array([box.rate_lo(P, float(x), heat) for x in dT])
+        hi = np.array([box.rate_hi(P, float(x), heat) for x in dT])
+        by_python = (thermal_box.rate_lo_of.py_func, thermal_box.rate_hi_of.py_func)
+        h = (0.0, 0.0) if heat is None else heat
+        assert lo.tolist() == [by_python[0](box.c, P, float(x), h[0], heat is not None)
+                               for x in dT]
+        assert hi.tolist() == [by_python[1](box.c, P, float(x), h[1], heat is not None)
+                               for x in dT]
         if heat is None:
             assert np.all(lo <= hi)
 
@@ -937,3 +943,30 @@ def test_the_envelopes_compiled_passes_give_what_their_source_gives(monkeypatch)
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(xa, xb, rtol=1e-12)
     np.testing.assert_allclose(ya, yb, rtol=1e-12)
+
+
+def test_the_anchors_compiled_step_gives_what_its_source_gives(monkeypatch):
+    """
+    The monitor's compiled anchor step follows its source run by Python over a healthy minute.
+
+    Every anchor's bounds and the readings' bounds of each sample (heating and cooling, the
+    identified heating coefficient narrowing on the way).
+    """
+    seen = {}
+    for passes in ('compiled', 'python'):
+        if passes == 'python':
+            monkeypatch.setattr(plausibility, 'step_anchors', plausibility.step_anchors.py_func)
+        config = truth_config(noise=0.25)
+        rig = FaultRig(config, SensorFault())
+        layer = SafetyLayer(config.values)
+        proc = SampleProcessor.from_values(config.values)
+        bounds = []
+        for k in range(int(round(30.0 * config.values['sample_rate']))):
+            s = proc.process(rig.frame())
+            layer.observe(s.T1, s.T2, s.t, s.theta)
+            layer.command([1.0 if (k // 200) % 2 == 0 else 0.0, 0.5], s.t)
+            rig.apply(layer.output(s.t))
+            bounds.append(np.concatenate([b.ravel() for b in layer.monitor._bounds]))
+        seen[passes] = (np.array(bounds), layer.monitor._anchors.copy())
+    np.testing.assert_allclose(seen['compiled'][0], seen['python'][0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(seen['compiled'][1], seen['python'][1], rtol=1e-12, atol=1e-12)

@@ -71,7 +71,8 @@ from .heat_identifier import HeatIdentifier
 from .identified_envelope import IdentifiedEnvelope
 from .lag_check import LagCheck
 from .monitor_config import MonitorConfig
-from .thermal_box import ThermalBox
+from .thermal_box import rate_hi_of, rate_lo_of, ThermalBox
+from ..compiled import compiled
 
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
@@ -172,6 +173,8 @@ class PlausibilityMonitor:
         self._anchors = np.zeros((len(_Anchors.FIELDS), 2, self.max_anchors))
         self._heat_key: tuple | None = None    # the heating coefficients _heat holds
         self._valid = np.zeros((2, self.max_anchors), dtype=bool)
+        # the lowest and highest reading each anchor allows, rewritten every sample
+        self._bounds = (np.zeros((2, self.max_anchors)), np.zeros((2, self.max_anchors)))
         self.reset()
 
     def reset(self) -> None:
@@ -407,40 +410,31 @@ class PlausibilityMonitor:
 
         Return the lowest and highest reading (rise) each anchor allows now, ``(bundle, k)``,
         and per bundle the oldest anchor its reading [degC] is outside of (-1: none). A faulted
-        bundle's rows are stepped too and never read.
+        bundle's rows are stepped too and never read (:func:`step_anchors`).
         """
-        lo, hi, ylo, yhi = self._advance_anchors(held)
-        low = np.minimum(lo, ylo) - self.n_read - np.array(shifts)[:, None]
-        high = np.maximum(hi, yhi) + self.n_read
-        dT = np.array(readings)[:, None] - self.cfg.T_amb
-        out = ((dT < low) | (dT > high)) & self._valid
-        if not np.logical_or.reduce(out, None):    # the usual case: inside every range
-            return low, high, [-1, -1]
-        return low, high, np.where(out.any(axis=1), out.argmax(axis=1), -1).tolist()
+        low, high = self._bounds
+        first1, first2 = step_anchors(self._anchors, self._valid, self.box.c, np.array(held),
+                                      self._heat_rows(), self.cfg.Ts, self.alpha_lag, True,
+                                      float(readings[0]) - self.cfg.T_amb,
+                                      float(readings[1]) - self.cfg.T_amb, self.n_read,
+                                      float(shifts[0]), float(shifts[1]), low, high)
+        return low, high, [first1, first2]
 
-    def _advance_anchors(self, held: list[list[float]]) -> tuple[np.ndarray, ...]:
-        """Advance every anchor one sample under ``held[i] = [P_lo, P_hi]`` [W]; its bounds."""
-        box, Ts, data = self.box, self.cfg.Ts, self._anchors
-        P = np.array(held)
-        P_lo, P_hi = P[:, :1], P[:, 1:]
-        heat = self._heat_rows()
-        lo, hi, ylo, yhi, energy = data[2], data[3], data[4], data[5], data[6]
-        lo += Ts * box.rate_lo(P_lo, lo, heat)
-        hi += Ts * box.rate_hi(P_hi, hi, heat)
-        lagged = data[4:6]    # (ylo, yhi) follow (lo, hi) through the slowest lag
-        lagged += self.alpha_lag * (data[2:4] - lagged)
-        energy += Ts * 0.5 * (P_lo + P_hi)
-        return lo, hi, ylo, yhi
+    def _advance_anchors(self, held: list[list[float]]) -> None:
+        """Advance every anchor one sample under ``held[i] = [P_lo, P_hi]`` [W], no check."""
+        low, high = self._bounds
+        step_anchors(self._anchors, self._valid, self.box.c, np.array(held), self._heat_rows(),
+                     self.cfg.Ts, self.alpha_lag, False, 0.0, 0.0, 0.0, 0.0, 0.0, low, high)
 
     def _heat_rows(self) -> np.ndarray:
         """
-        Return the heating coefficients of both bundles as ``(h_lo/h_hi, bundle, 1)`` [degC/J].
+        Return the heating coefficients of both bundles as ``(bundle, h_lo/h_hi)`` [degC/J].
 
         Rebuilt only when an identification has narrowed one (every few samples at most).
         """
         key = (self.bundles[0].heat.heat, self.bundles[1].heat.heat)
         if key != self._heat_key:
-            self._heat_key, self._heat = key, np.array(key).T[:, :, None]
+            self._heat_key, self._heat = key, np.array(key, dtype=float)
         return self._heat
 
     def _check_envelope(self, i: int, b: _Bundle, t: float, y: float, P_lo: float,
@@ -585,3 +579,44 @@ class PlausibilityMonitor:
         rate = self.box.rate_hi(P, dT, b.heat.heat)
         identified = b.env.rate_hi(P, dT)
         return rate if identified is None else min(rate, identified)
+
+
+@compiled('UniTuple(int64, 2)(float64[:, :, ::1], boolean[:, ::1], float64[::1], '
+          'float64[:, ::1], float64[:, ::1], float64, float64, boolean, float64, float64, '
+          'float64, float64, float64, float64[:, ::1], float64[:, ::1])')
+def step_anchors(data, valid, box, held, heat, Ts, alpha_lag, check, dT1, dT2, n_read, shift1,
+                 shift2, low, high):
+    """
+    Advance every anchor ``data[:, bundle, k]`` one sample; with ``check``, the readings' test.
+
+    Per bundle ``i`` under ``held[i] = (P_lo, P_hi)`` [W]: the true rise's bounds ``lo`` and
+    ``hi`` move at the box's lowest and highest rate (:func:`rate_lo_of`, :func:`rate_hi_of` with
+    the identified heating ``heat[i]``), the lagged ones follow them by ``alpha_lag``, the energy
+    adds up. With ``check``: the lowest and highest reading each anchor allows into ``low``,
+    ``high`` (the noise ``n_read`` and, at the low end, the timing ``shift``), and per bundle the
+    oldest valid anchor the rise ``dT`` [degC above safety.T_amb] is outside of (-1: none).
+    """
+    lo, hi, ylo, yhi, energy = data[2], data[3], data[4], data[5], data[6]
+    for i in range(2):
+        P_lo, P_hi = held[i, 0], held[i, 1]
+        for k in range(data.shape[2]):
+            lo[i, k] += Ts * rate_lo_of(box, P_lo, lo[i, k], heat[i, 0], True)
+            hi[i, k] += Ts * rate_hi_of(box, P_hi, hi[i, k], heat[i, 1], True)
+            ylo[i, k] += alpha_lag * (lo[i, k] - ylo[i, k])
+            yhi[i, k] += alpha_lag * (hi[i, k] - yhi[i, k])
+            energy[i, k] += Ts * 0.5 * (P_lo + P_hi)
+    first1, first2 = -1, -1
+    if check:
+        for i in range(2):
+            dT, shift = (dT1, shift1) if i == 0 else (dT2, shift2)
+            for k in range(data.shape[2]):
+                a, b = lo[i, k], ylo[i, k]
+                low[i, k] = (a if a != a or a < b else b) - n_read - shift
+                a, b = hi[i, k], yhi[i, k]
+                high[i, k] = (a if a != a or a > b else b) + n_read
+                if valid[i, k] and (dT < low[i, k] or dT > high[i, k]):
+                    if i == 0 and first1 < 0:
+                        first1 = k
+                    elif i == 1 and first2 < 0:
+                        first2 = k
+    return first1, first2

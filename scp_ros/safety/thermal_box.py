@@ -5,13 +5,60 @@ A healthy bundle obeys ``C dT' = g P - lambda dT (1 + beta dT)`` with ``C_th``, 
 ``R`` (``g = R_model / R``) each within ``+-tolerance`` of the layer's values, extra convective
 cooling up to ``convection_beta`` and the room within ``T_amb_tolerance`` of ``safety.T_amb``.
 :class:`ThermalBox` gives the fastest and slowest rate any such rig can have at a rise, and the
-largest power after which the hottest one stays below a limit.
+largest power after which the hottest one stays below a limit. The rates are compiled
+(:func:`rate_hi_of`, :func:`rate_lo_of`) so the monitor's compiled passes use the same code.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .monitor_config import MonitorConfig
+from ..compiled import compiled
+
+# the box as one float array for the compiled rates
+G_LO, G_HI, LAM_LO, LAM_HI, C_LO, C_HI, BETA, TAU_LO, TAU_HI, T_AMB_TOL = range(10)
+
+
+@compiled('float64(float64[::1], float64, float64, float64, boolean)')
+def rate_hi_of(c, P, dT, h_hi, with_heat):
+    """
+    :meth:`ThermalBox.rate_hi` on the box's array ``c``: the highest dT' [degC/s] at ``dT``.
+
+    ``h_hi`` [degC/J] the identified heating coefficient's upper end, used ``with_heat``.
+    Python's min and max (the first argument kept on a tie or nan).
+    """
+    x = dT - c[T_AMB_TOL]
+    a, b = c[LAM_LO] * x, c[LAM_HI] * x
+    num = P * c[G_HI] - (b if b < a else a)
+    a, b = num / c[C_LO], num / c[C_HI]
+    rate = b if b > a else a
+    if with_heat:
+        a, b = x / c[TAU_HI], x / c[TAU_LO]
+        loss = b if b < a else a
+        a = P * h_hi - loss
+        rate = rate if rate < a else a
+    return rate
+
+
+@compiled('float64(float64[::1], float64, float64, float64, boolean)')
+def rate_lo_of(c, P, dT, h_lo, with_heat):
+    """
+    :meth:`ThermalBox.rate_lo` on the box's array ``c``: the lowest dT' [degC/s] at ``dT``.
+
+    ``h_lo`` [degC/J] the identified heating coefficient's lower end, used ``with_heat``.
+    """
+    x = dT + c[T_AMB_TOL]
+    convection = 1.0 + c[BETA] * (0.0 if 0.0 > x else x)     # only above the room
+    a, b = c[LAM_HI] * convection * x, c[LAM_LO] * x
+    num = P * c[G_LO] - (b if b > a else a)
+    a, b = num / c[C_HI], num / c[C_LO]
+    rate = b if b < a else a
+    if with_heat:
+        a, b = x * convection / c[TAU_LO], x / c[TAU_HI]
+        loss = b if b > a else a
+        a = P * h_lo - loss
+        rate = rate if rate > a else a
+    return rate
 
 
 class ThermalBox:
@@ -27,60 +74,31 @@ class ThermalBox:
 
         self.tau_lo, self.tau_hi = self.C_lo / self.lam_hi, self.C_hi / self.lam_lo
         self.T_amb_tolerance = cfg.T_amb_tolerance
+        self.c = np.array([self.g_lo, self.g_hi, self.lam_lo, self.lam_hi, self.C_lo, self.C_hi,
+                           self.beta, self.tau_lo, self.tau_hi, self.T_amb_tolerance])
 
-    def rate_hi(self, P, dT, heat=None):
+    def rate_hi(self, P: float, dT: float, heat: tuple[float, float] | None = None) -> float:
         """
         Return the highest dT' [degC/s] any rig in the box has at rise ``dT`` under power ``P``.
 
         ``P`` in model W, ``dT`` above ``safety.T_amb``; the room may be warmer by up to
         ``T_amb_tolerance`` (the bundle's true rise is then smaller: it cools less). With an
         identified heating coefficient ``heat = (h_lo, h_hi)`` [degC/J], only the rigs in it.
-        Floats or arrays that broadcast (every anchor of both bundles at once). Each term takes
-        its extreme over the box's ends: the least loss (``lambda_lo`` above the room,
-        ``lambda_hi`` below it), then the smallest ``C`` while heating, the largest while cooling.
-        Plain floats are worked out with Python's own operations (the same IEEE results, a
-        fraction of numpy's cost per call: the cap asks this on every output).
+        Each term takes its extreme over the box's ends: the least loss (``lambda_lo`` above the
+        room, ``lambda_hi`` below it), then the smallest ``C`` while heating, the largest while
+        cooling (:func:`rate_hi_of`).
         """
-        x = dT - self.T_amb_tolerance
-        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)
-                or isinstance(heat, np.ndarray)):
-            num = P * self.g_hi - min(self.lam_lo * x, self.lam_hi * x)
-            rate = max(num / self.C_lo, num / self.C_hi)
-            if heat is not None:
-                loss = min(x / self.tau_hi, x / self.tau_lo)
-                rate = min(P * heat[1] - loss, rate)
-            return rate
-        num = P * self.g_hi - np.minimum(self.lam_lo * x, self.lam_hi * x)
-        rate = np.maximum(num / self.C_lo, num / self.C_hi)
-        if heat is not None:
-            loss = np.minimum(x / self.tau_hi, x / self.tau_lo)
-            rate = np.minimum(P * heat[1] - loss, rate)
-        return rate
+        return rate_hi_of(self.c, P, dT, 0.0 if heat is None else heat[1], heat is not None)
 
-    def rate_lo(self, P, dT, heat=None):
+    def rate_lo(self, P: float, dT: float, heat: tuple[float, float] | None = None) -> float:
         """
         Return the lowest dT' [degC/s] (fastest cooling, slowest heating; the room up to colder).
 
         As :meth:`rate_hi` with the other extremes: the largest loss (``lambda_hi`` with the
-        convection above the room, ``lambda_lo`` below it), the largest ``C`` while heating.
+        convection above the room, ``lambda_lo`` below it), the largest ``C`` while heating
+        (:func:`rate_lo_of`).
         """
-        x = dT + self.T_amb_tolerance
-        if not (isinstance(x, np.ndarray) or isinstance(P, np.ndarray)
-                or isinstance(heat, np.ndarray)):
-            convection = 1.0 + self.beta * max(x, 0.0)
-            num = P * self.g_lo - max(self.lam_hi * convection * x, self.lam_lo * x)
-            rate = min(num / self.C_hi, num / self.C_lo)
-            if heat is not None:
-                loss = max(x * convection / self.tau_lo, x / self.tau_hi)
-                rate = max(P * heat[0] - loss, rate)
-            return rate
-        convection = 1.0 + self.beta * np.maximum(x, 0.0)   # only above the room
-        num = P * self.g_lo - np.maximum(self.lam_hi * convection * x, self.lam_lo * x)
-        rate = np.minimum(num / self.C_hi, num / self.C_lo)
-        if heat is not None:
-            loss = np.maximum(x * convection / self.tau_lo, x / self.tau_hi)
-            rate = np.maximum(P * heat[0] - loss, rate)
-        return rate
+        return rate_lo_of(self.c, P, dT, 0.0 if heat is None else heat[0], heat is not None)
 
     def cap_power(self, dT_hi: float, dT_limit: float) -> float:
         """Largest model power after which the highest rise stays at or below ``dT_limit``."""
