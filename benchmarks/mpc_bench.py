@@ -22,7 +22,8 @@ from scp_ros.config.loader import JointConfig
 from scp_ros.control import controller as controller_module
 from scp_ros.control.controller import JointController
 from scp_ros.control.joint_sample import JointSample
-from scp_ros.control.mpc import CondensedMPC, SOLVERS
+from scp_ros.control.mpc import CondensedMPC
+from scp_ros.control.mpc_settings import SOLVERS
 from scp_ros.experiments.profiles import Profile
 from scp_ros.experiments.runner import ProfileSetpoints, run_profile
 from scp_ros.hardware.bridge import SampleProcessor

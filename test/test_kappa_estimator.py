@@ -11,7 +11,8 @@ import pytest
 
 from scp_ros.config.schema import defaults
 from scp_ros.control.controller import JointController
-from scp_ros.control.kappa_estimator import KappaEstimator, KappaSettings
+from scp_ros.control.kappa_estimator import KappaEstimator
+from scp_ros.control.kappa_settings import KappaSettings
 from scp_ros.control.model import ModelParams
 
 TS = 0.04

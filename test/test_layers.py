@@ -93,3 +93,17 @@ def test_the_rule_catches_an_upward_import(tmp_path, monkeypatch):
     monkeypatch.setattr(__import__(__name__), 'PACKAGE', tmp_path / 'scp_ros')
     with pytest.raises(AssertionError, match='above it'):
         test_no_import_from_a_layer_above('scp_ros.control.leak', bad / 'leak.py')
+
+
+@pytest.mark.parametrize('module', ['scp_ros.config.loader', 'scp_ros.nodes.setpoint',
+                                    'scp_ros.nodes.recorder', 'scp_ros.nodes.plant_sim'])
+def test_what_runs_no_compiled_arithmetic_does_not_load_the_compiler(module):
+    """
+    Reading params and the nodes without a compiled step leave numba out (~150 MB a process).
+
+    Only the controller's and the safety layer's modules compile (scp_ros/compiled.py).
+    """
+    import subprocess
+    import sys
+    code = f'import sys, {module}; sys.exit("numba" in sys.modules)'
+    assert subprocess.run([sys.executable, '-c', code], cwd=PACKAGE.parent).returncode == 0

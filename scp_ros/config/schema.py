@@ -13,9 +13,9 @@ from typing import Any, Iterable, Mapping
 
 from .node_sections import NODE_SECTIONS
 from .spec import check_against, COMMON, ParamError, Spec, unknown_message
-from ..control.kappa_estimator import KAPPA
+from ..control.kappa_settings import KAPPA
 from ..control.model import MODEL
-from ..control.mpc import MPC
+from ..control.mpc_settings import MPC
 from ..control.reference_predictor import PREDICTION
 from ..hardware.bridge import BRIDGE
 from ..hardware.serial_link import SERIAL

@@ -31,9 +31,11 @@ from . import model as mdl, setpoints, step_core as core
 from .estimator_bounds import observer_bound, tde_bounds
 from .feasibility import kappa_headroom, MarginLimits, sum_clamp_warning, SumLimits
 from .joint_sample import JointSample
-from .kappa_estimator import KAPPA, KappaEstimator, KappaSettings
+from .kappa_estimator import KappaEstimator
+from .kappa_settings import KAPPA, KappaSettings
 from .model import MODEL, ModelParams
-from .mpc import CondensedMPC, MPC, Weights
+from .mpc import CondensedMPC, Weights
+from .mpc_settings import MPC
 from .reference import Reference
 from .reference_predictor import PREDICTION, ReferencePredictor
 from .setpoints import Trajectory
