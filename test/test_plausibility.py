@@ -568,7 +568,8 @@ def test_ceiling_takes_the_loss_at_the_bounds_of_now():
     """
     After a step or a new anchor, the ceiling is the one computed afresh from the bounds of now.
 
-    It shares the loss of its bounds with the step; a loss kept from before would be off.
+    A loss kept from before would be off; the compiled pass multiplies by 1 / K and tau / Ts
+    where this divides, so they agree to rounding.
     """
     cfg = MonitorConfig.from_values(defaults())
     box = ThermalBox(cfg)
@@ -587,11 +588,11 @@ def test_ceiling_takes_the_loss_at_the_bounds_of_now():
     for k in range(60):
         if k % 5 == 0:
             env.anchor(t, dT + float(rng.normal()), 75.0, 0.0, 0.0)
-        assert env.power_ceiling(t, cfg.window, 54.5) == afresh(t, 54.5), k
+        assert env.power_ceiling(t, cfg.window, 54.5) == pytest.approx(afresh(t, 54.5), rel=1e-12)
         P = 75.0 * float(rng.random() < 0.5)
         env.step(P, P)
         t, dT = t + cfg.Ts, dT + 0.2
-        assert env.power_ceiling(t, cfg.window, 54.5) == afresh(t, 54.5), k
+        assert env.power_ceiling(t, cfg.window, 54.5) == pytest.approx(afresh(t, 54.5), rel=1e-12)
 
 
 def test_idle_rig_at_ambient_with_a_constant_reading_is_not_stuck():
@@ -927,7 +928,7 @@ def test_the_envelopes_compiled_passes_give_what_their_source_gives(monkeypatch)
     envs = []
     for passes in ('compiled', 'python'):
         if passes == 'python':
-            for name in ('step_bounds', 'ceiling_power', '_low', '_high'):
+            for name in ('step_bounds', 'ceiling_power', '_low'):
                 monkeypatch.setattr(ie, name, getattr(ie, name).py_func)
         env = IdentifiedEnvelope(cfg, box, 8, ident.cells)
         env.set_gain(gain, ident.tau)

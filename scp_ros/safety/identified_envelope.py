@@ -94,10 +94,6 @@ class IdentifiedEnvelope:
         self.count = 0     # slots used: they fill in turn from 0
         self.next = 0
         self.gain = None
-        # the per-vertex constants of every bound and anchor, as the compiled passes read them
-        self._a3, self._b3 = (np.broadcast_to(c[:, None], (3, n, m)).copy()
-                              for c in (self.a, self.b))
-        self._K3, self._tau3 = np.empty((3, n, m)), np.empty((3, n, m))
 
     def set_gain(self, gain: np.ndarray | None, tau: np.ndarray) -> None:
         """
@@ -123,13 +119,15 @@ class IdentifiedEnvelope:
         self.live = live
         self.all_live = bool(live.all())
         self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
-        # the ceiling's gain per vertex (at least 1e-9) and the identified rate's live vertices
-        self._K_ceiling = np.maximum(self.K_hi, 1e-9)
+        # the compiled passes' per-vertex constants: the gain per bound, Ts / tau (multiplied,
+        # not divided), the ceiling's 1 / K (K at least 1e-9) and tau / Ts
+        self._K_rows = np.ascontiguousarray(self.K[:, 0, :])
+        self._Ts_tau = self.Ts / self.tau
+        self._inv_K_ceiling = 1.0 / np.maximum(self.K_hi, 1e-9)
+        self._tau_Ts = self.tau / self.Ts
+        # the identified rate's live vertices
         self._rate_hi_live = (self.K_hi[live], self.a[0, live], self.b[0, live],
                               self.tau[live])
-        # the compiled passes' per-vertex constants, refilled in place
-        self._K3[...] = self.K
-        self._tau3[...] = self.tau
 
     def gain_range(self) -> tuple[float, float]:
         """Return the lowest and highest steady gain [degC/W] not ruled out (for evidence)."""
@@ -175,8 +173,8 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or not self.count:
             return None
-        return step_bounds(self.x, self.y, self._a3, self._b3, self._K3, self._tau3, self.live,
-                           self.used, self.t0, P_lo, P_hi, self.Ts, self.alpha)
+        return step_bounds(self.x, self.y, self.a, self.b, self._K_rows, self._Ts_tau, self.live,
+                           self.used, self.t0, P_lo, P_hi, self.alpha)
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
         """
@@ -188,8 +186,8 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or window <= 0.0:
             return math.inf
-        return ceiling_power(self.top, self._a3[2], self._b3[2], self._K_ceiling, self.tau,
-                             self.live, self.t0, t, window, dT_limit, self.Ts)
+        return ceiling_power(self.top, self.a[2], self.b[2], self._inv_K_ceiling, self._tau_Ts,
+                             self.live, self.t0, t, window, dT_limit)
 
     def rate_hi(self, P: float, dT: float) -> float | None:
         """
@@ -211,21 +209,16 @@ def _low(a, b):
     return a if a != a or a < b else b
 
 
-@compiled('float64(float64, float64)')
-def _high(a, b):
-    """Return the larger of ``a``, ``b``, nan if either is (as numpy's maximum)."""
-    return a if a != a or a > b else b
-
-
-@compiled('UniTuple(float64, 3)(float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], '
-          'float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], boolean[::1], '
-          'boolean[::1], float64[::1], float64, float64, float64, float64)')
-def step_bounds(x, y, a, b, K, tau, live, used, t0, P_lo, P_hi, Ts, alpha):
+@compiled('UniTuple(float64, 3)(float64[:, :, ::1], float64[:, :, ::1], float64[:, ::1], '
+          'float64[:, ::1], float64[:, ::1], float64[::1], boolean[::1], boolean[::1], '
+          'float64[::1], float64, float64, float64)')
+def step_bounds(x, y, a, b, K, Ts_tau, live, used, t0, P_lo, P_hi, alpha):
     """
     Step every bound of every anchor one sample; the reading's bounds now and the lower's anchor.
 
-    ``x += Ts (K P - xa (1 + b xa)) / tau``, ``xa = x + a`` (``P_hi`` for the highest rise and
-    the ceiling's, ``P_lo`` for the lowest), the lagged readings ``y += alpha (x - y)``. Returns
+    ``x += (K P - xa (1 + b xa)) Ts / tau``, ``xa = x + a`` (``P_hi`` for the highest rise and
+    the ceiling's, ``P_lo`` for the lowest; ``a``, ``b``, ``K`` per bound and vertex, ``Ts_tau``
+    per vertex), the lagged readings ``y += alpha (x - y)``. Returns
     the largest over used anchors of the lowest reading over live vertices, the smallest of the
     highest, and the time ``t0`` of the anchor of the former (-inf / inf for an unused slot).
     """
@@ -234,18 +227,28 @@ def step_bounds(x, y, a, b, K, tau, live, used, t0, P_lo, P_hi, Ts, alpha):
         P = P_lo if row == 1 else P_hi
         for k in range(n):
             for v in range(m):
-                xa = x[row, k, v] + a[row, k, v]
-                loss = (b[row, k, v] * xa + 1.0) * xa
-                x[row, k, v] += (K[row, k, v] * P - loss) / tau[row, k, v] * Ts
+                xa = x[row, k, v] + a[row, v]
+                loss = (b[row, v] * xa + 1.0) * xa
+                x[row, k, v] += (K[row, v] * P - loss) * Ts_tau[v]
     best_low, best_k, high_min = -math.inf, -1, math.inf
     for k in range(n):
-        low, high = math.inf, -math.inf
+        # branch-free over the vertices (so it vectorises); a nan among the live ones is counted
+        # and makes both bounds nan, as numpy's minimum and maximum would
+        low, high, nans = math.inf, -math.inf, 0
         for v in range(m):
-            y[0, k, v] += (x[0, k, v] - y[0, k, v]) * alpha
-            y[1, k, v] += (x[1, k, v] - y[1, k, v]) * alpha
-            if live[v]:
-                low = _low(low, _low(x[1, k, v], y[1, k, v]))
-                high = _high(high, _high(x[0, k, v], y[0, k, v]))
+            x0, x1 = x[0, k, v], x[1, k, v]
+            y0 = y[0, k, v] + (x0 - y[0, k, v]) * alpha
+            y1 = y[1, k, v] + (x1 - y[1, k, v]) * alpha
+            y[0, k, v], y[1, k, v] = y0, y1
+            lo_v = x1 if x1 < y1 else y1
+            hi_v = x0 if x0 > y0 else y0
+            lo_v = lo_v if live[v] else math.inf
+            hi_v = hi_v if live[v] else -math.inf
+            low = lo_v if lo_v < low else low
+            high = hi_v if hi_v > high else high
+            nans += live[v] * ((x0 != x0) + (x1 != x1) + (y0 != y0) + (y1 != y1))
+        if nans:
+            low, high = math.nan, math.nan
         if not used[k]:
             low, high = -math.inf, math.inf
         if best_k < 0 or low > best_low or (low != low and best_low == best_low):
@@ -254,25 +257,28 @@ def step_bounds(x, y, a, b, K, tau, live, used, t0, P_lo, P_hi, Ts, alpha):
     return best_low, high_min, t0[best_k]
 
 
-@compiled('float64(float64[:, ::1], float64[:, ::1], float64[:, ::1], float64[::1], float64[::1], '
-          'boolean[::1], float64[::1], float64, float64, float64, float64)')
-def ceiling_power(top, a, b, K, tau, live, t0, t, window, dT_limit, Ts):
+@compiled('float64(float64[:, ::1], float64[::1], float64[::1], float64[::1], float64[::1], '
+          'boolean[::1], float64[::1], float64, float64, float64)')
+def ceiling_power(top, a, b, inv_K, tau_Ts, live, t0, t, window, dT_limit):
     """
     Return the largest power after which each live vertex of each young anchor stays in the limit.
 
     That is ``min (((dT_limit - x) tau / Ts + xa (1 + b xa)) / K)`` over the ceiling's rises
     ``top`` [degC], at least 0 (inf: no anchor younger than ``window`` s).
     """
-    best, young = math.inf, False
+    best, young, nans = math.inf, False, 0
     for k in range(top.shape[0]):
         if not t - t0[k] <= window:     # an unused slot starts at -inf: never young
             continue
         young = True
-        for v in range(top.shape[1]):
-            if live[v]:
-                xa = top[k, v] + a[k, v]
-                room = (dT_limit - top[k, v]) * tau[v] / Ts + (b[k, v] * xa + 1.0) * xa
-                best = _low(best, room / K[v])
+        for v in range(top.shape[1]):    # branch-free, so it vectorises
+            xa = top[k, v] + a[v]
+            room = (dT_limit - top[k, v]) * tau_Ts[v] + (b[v] * xa + 1.0) * xa
+            power = room * inv_K[v] if live[v] else math.inf
+            best = power if power < best else best
+            nans += power != power
     if not young:
         return math.inf
-    return best if best > 0.0 else 0.0     # nan: 0, as Python's max(0.0, nan)
+    if nans or not best > 0.0:   # nan: 0, as Python's max(0.0, nan)
+        return 0.0
+    return best
