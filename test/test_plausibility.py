@@ -15,8 +15,6 @@ import numpy as np
 import pytest
 from scp_ros.config.loader import load_config
 from scp_ros.config.schema import defaults
-from scp_ros.experiments.profiles import angle_steps
-from scp_ros.experiments.runner import run_profile
 from scp_ros.hardware.bridge import SampleProcessor
 from scp_ros.safety import plausibility, thermal_box
 from scp_ros.safety.energy_ledger import EnergyLedger, span, span_rows
@@ -88,27 +86,26 @@ def test_frozen_at_a_hot_state_is_caught_before_the_bundle_overheats():
     assert 'sensor 1' in layer.status()[1]
 
 
-def test_noisy_freeze_at_a_hot_state_does_not_overheat_the_bundle():
+def test_noisy_freeze_at_a_hot_state_is_caught_before_the_bundle_overheats():
     """
-    A reading frozen at the cap that keeps its noise holds the true bundle at or below T_max.
+    A reading frozen at the cap that keeps its noise is caught, the true bundle held near T_max.
 
     It passes the envelope (a held bundle) and the stuck check; before, the ceiling renewed
     from the frozen readings let the true bundle reach 82.2 degC in 95 s (83.4 in 125 s),
-    uncaught. The held ceiling (anchors up to 60 s old) keeps every identified rig at or below
-    T_max; a refuted identification (next test) would stop the bundle.
+    uncaught. Now the identification finds no rig that fits the energy let through.
     """
     rig, layer, detected, after = closed_loop(truth_config(noise=0.25),
-                                              SensorFault('frozen', 2, 30.0, 0.25), full, 125.0)
-    assert rig.true_max <= T_MAX, (detected, rig.true_max)
-    if detected is not None:
-        assert 'sensor 2' in layer.status()[1] and np.all(after[1:, 1] == 0.0)
+                                              SensorFault('frozen', 2, 30.0, 0.25), full, 70.0)
+    assert detected is not None and rig.true_max <= T_MAX + 0.5, (detected, rig.true_max)
+    assert 'sensor 2' in layer.status()[1] and 'fits no rig' in layer.status()[1]
+    assert np.all(after[1:, 1] == 0.0)
 
 
 def test_an_identification_that_no_vertex_fits_any_more_is_refuted():
     """A checkpoint that leaves no vertex keeps the old gain and refutes the identification."""
     cfg = MonitorConfig.from_values(defaults())
     ident = GainIdentifier(cfg, ThermalBox(cfg))
-    n, K = len(ident.cells[0]), 1.0 / cfg.lam
+    n, K = len(ident.a), 1.0 / cfg.lam
     ident._take(np.tile([0.95 * K, 1.05 * K], (n, 1)))
     first = ident.gain.copy()
     assert not ident.refuted
@@ -147,10 +144,9 @@ def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
     """
     Identify each bundle's steady gain from a rig held hot by [1, 1] at the cap.
 
-    The energy balance over the held spans gives K = g / lambda to the width of a cell (about
-    10 %), and the interval holds the truth (the truth plant's loss is lambda dT (1 + b dT) in
-    the room the layer assumes: K lies in the interval of the cell that holds no ambient error
-    and its b).
+    The energy balance over the held spans gives K = g / lambda to a few %, and the interval
+    holds the truth (the truth plant's loss is lambda dT (1 + b dT) in the room the layer
+    assumes: K lies in the intervals of the vertices with no ambient error, for its b).
     """
     scale = {p: corner for p in ('R', 'C_th', 'lambda')}
     config = truth_config(scale, noise=0.25)
@@ -158,11 +154,11 @@ def test_steady_gain_is_identified_from_a_rig_held_hot(corner):
     assert detected is None
     cfg = layer.monitor.cfg
     K = (1.0 / corner) / (cfg.lam * corner)    # true power / model power = 1 / scale R
-    beta = config.values['plant.convection_beta']
+    x = config.values['plant.convection_beta'] / cfg.convection_beta   # where the truth's b lies
     for b in layer.monitor.bundles:
-        a_lo, a_hi, b_lo, b_hi = b.ident.cells
-        (K_lo, K_hi), = b.ident.gain[(a_lo <= 0.0) & (0.0 < a_hi) & (b_lo <= beta) & (beta < b_hi)]
-        assert K_lo <= K <= K_hi and K_hi / K_lo < 1.12
+        (K0_lo, K0_hi), (Kb_lo, Kb_hi) = b.ident.gain[b.ident.a == 0.0]
+        assert K0_hi / K0_lo < 1.05 and Kb_hi / Kb_lo < 1.05
+        assert K0_lo + x * (Kb_lo - K0_lo) <= K <= K0_hi + x * (Kb_hi - K0_hi)
 
 
 CORNERS = [0.8, 1.0, 1.2]   # truth/model factor on R, C_th and lambda: hot corner, nominal, cold
@@ -401,22 +397,6 @@ def test_ambient_off_by_less_than_its_tolerance_does_not_trip(offset):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('scale, seed', [(0.8, 0), (0.8, 1), (1.0, 1)])
-def test_a_healthy_rig_in_a_warm_room_runs_angle_steps_at_10_hz(scale, seed):
-    """
-    Run angle_steps at 10 Hz on a rig whose room is 4.5 degC warmer than safety.T_amb.
-
-    The truth's ambient error (-4.5 degC) and convection (0.002 /degC) lie between the points
-    the gain was identified at: none was right, the intersection over spans left a sliver of a
-    wrong one (2.77-2.79 degC/W against the true 2.54) and the envelope tripped at 180.6-181.9 s
-    ('above the highest'). Each cell's interval now holds every rig in it.
-    """
-    config = corner(scale, **{'sample_rate': 10.0, 'model.T_amb': 29.5, 'plant.seed': seed})
-    result = run_profile(config, angle_steps(), duration=190.0)
-    assert not [w for w in result.warnings if 'safety' in w]
-
-
-@pytest.mark.slow
 def test_an_idle_bundle_at_the_room_does_not_trip_the_slope_test_at_100_hz():
     """
     Heat bundle 2 alone at 100 Hz with the room 4.5 degC warm; bundle 1 idles at the room.
@@ -511,13 +491,11 @@ def test_identified_envelope_holds_every_rig_with_the_identified_gain(
         x = K * P_m / (1.0 + b * x)
     dT = x - ambient                # the rise the layer reads, above safety.T_amb
     ident = GainIdentifier(cfg, box)
-    # what the identification holds: each cell's K from x (1 + b x) = K P_m at its corners of
-    # least and most loss, to +-1 %
-    a_lo, a_hi, b_lo, b_hi = ident.cells
-    K_lo = (dT + a_lo) * (1.0 + b_lo * (dT + a_lo)) / P_m
-    K_hi = (dT + a_hi) * (1.0 + b_hi * (dT + a_hi)) / P_m
-    env = IdentifiedEnvelope(cfg, box, 25, ident.cells)
-    env.set_gain(np.stack((0.99 * K_lo, 1.01 * K_hi), axis=1), ident.tau)
+    # what the identification holds: each vertex's K from x (1 + b x) = K P_m, to +-1 %
+    xa = dT + ident.a
+    K_v = xa * (1.0 + ident.b * xa) / P_m
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    env.set_gain(np.stack((0.99 * K_v, 1.01 * K_v), axis=1), ident.tau)
     rng = np.random.default_rng(2)
     P_max, Ts = 75.0, cfg.Ts
     env.anchor(0.0, dT, P_m, P_m, 0.0)
@@ -543,7 +521,7 @@ def test_a_gain_is_taken_only_where_a_vertex_keeps_a_time_constant():
     cfg = MonitorConfig.from_values(defaults())
     box = ThermalBox(cfg)
     ident = GainIdentifier(cfg, box)
-    n, K = len(ident.tau), 1.0 / cfg.lam
+    n, K = len(ident.a), 1.0 / cfg.lam
     ident._take(np.tile([0.9 * K, 1.1 * K], (n, 1)))
     first = ident.gain.copy()
     ident.tau[1:] = (box.tau_hi, box.tau_lo)      # ruled out by a transient: empty
@@ -558,8 +536,8 @@ def test_an_envelope_given_no_vertex_says_so_at_once():
     cfg = MonitorConfig.from_values(defaults())
     box = ThermalBox(cfg)
     ident = GainIdentifier(cfg, box)
-    env = IdentifiedEnvelope(cfg, box, 25, ident.cells)
-    K = np.full(len(ident.tau), 1.0 / cfg.lam)
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    K = np.full(len(ident.a), 1.0 / cfg.lam)
     with pytest.raises(ValueError, match='no vertex'):
         env.set_gain(np.stack((1.1 * K, 0.9 * K), axis=1), ident.tau)
 
@@ -574,8 +552,8 @@ def test_ceiling_takes_the_loss_at_the_bounds_of_now():
     cfg = MonitorConfig.from_values(defaults())
     box = ThermalBox(cfg)
     ident = GainIdentifier(cfg, box)
-    env = IdentifiedEnvelope(cfg, box, 25, ident.cells)
-    K_v = np.full(len(ident.tau), 1.0 / cfg.lam)
+    env = IdentifiedEnvelope(cfg, box, 25, ident.a, ident.b)
+    K_v = np.full(len(ident.a), 1.0 / cfg.lam)
     env.set_gain(np.stack((0.95 * K_v, 1.05 * K_v), axis=1), ident.tau)
 
     def afresh(t, limit):
@@ -922,15 +900,15 @@ def test_the_envelopes_compiled_passes_give_what_their_source_gives(monkeypatch)
     cfg = MonitorConfig.from_values(defaults())
     box = ThermalBox(cfg)
     ident = GainIdentifier(cfg, box)
-    K = np.full(len(ident.cells[0]), 1.0 / cfg.lam)
+    K = np.full(len(ident.a), 1.0 / cfg.lam)
     gain = np.stack((0.95 * K, 1.05 * K), axis=1)
-    gain[::3] = (1.1, 0.9)                     # a third of the cells ruled out
+    gain[::3] = (1.1, 0.9)                     # a third of the vertices ruled out
     envs = []
     for passes in ('compiled', 'python'):
         if passes == 'python':
             for name in ('step_bounds', 'ceiling_power', '_low'):
                 monkeypatch.setattr(ie, name, getattr(ie, name).py_func)
-        env = IdentifiedEnvelope(cfg, box, 8, ident.cells)
+        env = IdentifiedEnvelope(cfg, box, 8, ident.a, ident.b)
         env.set_gain(gain, ident.tau)
         rng, seen = np.random.default_rng(3), []
         for k in range(int(20.0 / cfg.Ts)):

@@ -9,15 +9,10 @@ steady gain [degC per model W]. Between two checkpoints the energy balance is
 matter, only their ends. A rig held at a temperature for a while gives ``K`` to a few %, a
 heating transient nothing (its interval is too wide to be used).
 
-The ambient error and the convection are not known, so ``K`` is identified for each *cell* of
-them (:data:`AMBIENT_CELLS` x :data:`CONVECTION_CELLS`, evenly over ``+-T_amb_tolerance`` and
-``[0, convection_beta]``): the loss ``x (1 + b x)`` grows with ``a`` and ``b`` (while ``x >
--1 / (2 b)``), so a span's interval for a cell takes the loss at the cell's lowest corner at its
-lower end and at its highest corner at its upper end, and holds the ``K`` of every rig in the
-cell. Spans at different mean powers disagree about ``K`` unless the cell holds the true ``a``
-and ``b``, so the intersection over spans rules cells out, never the one the rig is in (points
-of ``a`` and ``b`` did: with the room 4.5 degC off and the truth's ``b`` between the ends, none
-was right and the intersection left a sliver of a wrong one).
+The ambient error and the convection are not known, so ``K`` is identified for each of a few
+values of both (:data:`AMBIENT_POINTS` x the two ends of ``b``): spans at different mean powers
+disagree about ``K`` unless ``a`` is right, so the intersection over spans also rules ambient
+errors out.
 """
 from __future__ import annotations
 
@@ -30,8 +25,7 @@ IDENT_MIN = 5.0       # s, shortest span compared
 IDENT_SPAN = 60.0     # s, longest span compared
 IDENT_END = 15        # readings averaged at each end of a span
 IDENT_WIDTH = 1.25    # a span is used when its gain interval is at most this wide (hi / lo)
-AMBIENT_CELLS = 9     # cells of the ambient error, evenly over +-T_amb_tolerance
-CONVECTION_CELLS = 4  # cells of the convection, evenly over [0, convection_beta]
+AMBIENT_POINTS = 5    # ambient errors identified, evenly over +-T_amb_tolerance
 TAU_MIN_RISE = 3.0    # degC: a span with a rise (or fall) this large also tells tau
 
 # the ufuncs' reductions called directly (ndarray.min and max add a wrapper)
@@ -48,10 +42,9 @@ class GainIdentifier:
     whose output changes every sample). The ends are means of ``IDENT_END`` readings, allowed
     ``noise_k`` sigmas and the sensor lag (``lag_max`` times the rate seen at each end).
 
-    ``cells = (a_lo, a_hi, b_lo, b_hi)``: the ambient errors [degC] and convections [1/degC]
-    of each vertex (a cell). ``gain`` is None or an array ``(vertices, 2)``: the ``(K_lo,
-    K_hi)`` interval for each vertex intersected over every usable span ending in the last
-    ``IDENT_SPAN`` s (``K_lo > K_hi``: that cell is ruled out). An intersection that
+    ``gain`` is None or an array ``(len(a), 2)``: the ``(K_lo, K_hi)`` interval for each vertex
+    ``(a[j], b[j])`` intersected over every usable span ending in the last ``IDENT_SPAN`` s
+    (``K_lo > K_hi``: that ambient error and convection are ruled out). An intersection that
     leaves no vertex with both a gain and a time constant keeps the gain identified before it,
     and sets ``refuted``: no rig of the box fits the energy balance of the trusted history (a
     reading held still while the energy let through must have moved the bundle), which the
@@ -69,21 +62,17 @@ class GainIdentifier:
         self.keep = max(1, int(round(IDENT_SPAN / IDENT_STEP)))
         self.ledger = EnergyLedger(cfg, max(1, int(round(IDENT_STEP / cfg.Ts))), IDENT_END,
                                    self.keep)
-        a = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_CELLS + 1)
-        b = np.linspace(0.0, box.beta, CONVECTION_CELLS + 1)
-        a_lo, a_hi = (np.repeat(e, CONVECTION_CELLS) for e in (a[:-1], a[1:]))
-        b_lo, b_hi = (np.tile(e, AMBIENT_CELLS) for e in (b[:-1], b[1:]))
-        self.cells = (a_lo, a_hi, b_lo, b_hi)
-        # the corners span takes: every lowest, then every highest
-        self._a, self._b = np.concatenate((a_lo, a_hi)), np.concatenate((b_lo, b_hi))
-        self._results = np.empty((self.keep, len(a_lo), 2))   # (checkpoint, vertex, lo/hi)
+        ambient = np.linspace(-cfg.T_amb_tolerance, cfg.T_amb_tolerance, AMBIENT_POINTS)
+        self.a = np.repeat(ambient, 2)
+        self.b = np.tile([0.0, box.beta], AMBIENT_POINTS)
+        self._results = np.empty((self.keep, len(self.a), 2))   # (checkpoint, vertex, lo/hi)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (a restart or reset of the monitor)."""
         self.gain: np.ndarray | None = None
         self.count = 0       # checkpoints' intervals kept in _results, oldest first
-        self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.cells[0]), 1))
+        self.tau = np.tile([self.box.tau_lo, self.box.tau_hi], (len(self.a), 1))
         self.version = 0     # counts the changes of gain and tau
         self.refuted = False
         self.ledger.restart()
@@ -102,12 +91,11 @@ class GainIdentifier:
         self.version += 1
         old = self.ledger.points
         old = old[point[0] - old[:, 0] >= self.min_age]
-        d, slack, L, L_slack, E_lo, E_hi, _ = span(self.cfg, self.ledger, self._a, self._b, old,
+        d, slack, L, L_slack, E_lo, E_hi, _ = span(self.cfg, self.ledger, self.a, self.b, old,
                                                    point)
-        L_lo, L_hi = np.split(L, 2, axis=1)     # the loss at each cell's lowest, highest corner
-        found = self._intervals(d, slack, L_lo, L_hi, L_slack, E_lo, E_hi)
+        found = self._intervals(d, slack, L, L_slack, E_lo, E_hi)
         if self.gain is not None:
-            self._time_constant(d, slack, L_lo, L_hi, L_slack, E_lo, E_hi)
+            self._time_constant(d, slack, L, L_slack, E_lo, E_hi)
         self.ledger.keep_point(point)
         if found is not None:
             self._take(found)
@@ -128,26 +116,24 @@ class GainIdentifier:
         else:
             self.refuted = True
 
-    def _intervals(self, d, slack, L_lo, L_hi, L_slack, E_lo, E_hi) -> np.ndarray | None:
+    def _intervals(self, d, slack, L, L_slack, E_lo, E_hi) -> np.ndarray | None:
         """
         Return the ``(K_lo, K_hi)`` of every vertex, intersected over the usable spans (rows).
 
-        ``L_lo``, ``L_hi``: the loss integrals at each cell's lowest and highest corner. None: no
-        span is used (a span's interval is used when all its vertices' are narrow).
+        None: no span is used (a span's interval is used when all its vertices' are narrow).
         """
         ok = E_lo > 0.0
-        d, slack, L_lo, L_hi, L_slack, E_lo, E_hi = (
-            x[ok] for x in (d, slack, L_lo, L_hi, L_slack, E_lo, E_hi))
+        d, slack, L, L_slack, E_lo, E_hi = (x[ok] for x in (d, slack, L, L_slack, E_lo, E_hi))
         tl, th = self.box.tau_lo, self.box.tau_hi
-        lo = L_lo - L_slack[:, None] + np.minimum(tl * (d - slack), th * (d - slack))[:, None]
-        hi = L_hi + L_slack[:, None] + np.maximum(tl * (d + slack), th * (d + slack))[:, None]
+        lo = L - L_slack[:, None] + np.minimum(tl * (d - slack), th * (d - slack))[:, None]
+        hi = L + L_slack[:, None] + np.maximum(tl * (d + slack), th * (d + slack))[:, None]
         E_lo, E_hi = E_lo[:, None], E_hi[:, None]
         used = ~((lo <= 0.0) | (hi / E_lo > IDENT_WIDTH * lo / E_hi)).any(axis=1)
         if not used.any():
             return None
         return _meet((lo / E_hi)[used], (hi / E_lo)[used])
 
-    def _time_constant(self, d, slack, L_lo, L_hi, L_slack, E_lo, E_hi) -> None:
+    def _time_constant(self, d, slack, L, L_slack, E_lo, E_hi) -> None:
         """
         Narrow each vertex's ``tau`` by the spans (rows) with a large change (a transient).
 
@@ -156,12 +142,11 @@ class GainIdentifier:
         ok = (abs(d) >= TAU_MIN_RISE) & (abs(d) > slack) & (E_lo >= 0.0)
         if not ok.any():
             return
-        d, slack, L_lo, L_hi, L_slack, E_lo, E_hi = (
-            x[ok] for x in (d, slack, L_lo, L_hi, L_slack, E_lo, E_hi))
+        d, slack, L, L_slack, E_lo, E_hi = (x[ok] for x in (d, slack, L, L_slack, E_lo, E_hi))
         K_lo, K_hi = self.gain[:, 0], self.gain[:, 1]
-        # tau (dT_1 - dT_0) = K E - L, every term known within its allowance (L over the cell)
-        N_lo = K_lo * E_lo[:, None] - L_hi - L_slack[:, None]
-        N_hi = K_hi * E_hi[:, None] - L_lo + L_slack[:, None]
+        # tau (dT_1 - dT_0) = K E - L, every term known within its allowance
+        N_lo = K_lo * E_lo[:, None] - L - L_slack[:, None]
+        N_hi = K_hi * E_hi[:, None] - L + L_slack[:, None]
         d_lo, d_hi = (d - slack)[:, None], (d + slack)[:, None]
         r = (N_lo / d_lo, N_lo / d_hi, N_hi / d_lo, N_hi / d_hi)
         lowest = np.minimum(np.minimum(r[0], r[1]), np.minimum(r[2], r[3]))

@@ -6,10 +6,9 @@ every rig of the tolerance box that is still possible is described by a handful 
 models* ``tau x' = K P - x (1 + b x)``, ``x = dT + a`` the rise above the true room (``dT``
 above ``safety.T_amb``), with
 
-* ``(a, b)`` a corner of a cell of the identification (ambient errors and convections it has
-  not ruled out) and ``K`` an end of its interval: the upper end with the least loss (the
-  cell's lowest ``a`` and ``b``) for the highest rise, the lower end with the most loss for the
-  lowest,
+* ``(a, b)`` a vertex of the identification (an ambient error and a convection it has not ruled
+  out) and ``K`` an end of its interval (upper ends for the highest rise, lower ends for the
+  lowest),
 * ``tau`` at both ends of that vertex's identified range (the box's until a transient narrows
   it) and between them.
 
@@ -54,12 +53,11 @@ class IdentifiedEnvelope:
 
     ``cfg`` is the monitor's :class:`~scp_ros.safety.monitor_config.MonitorConfig`, ``box`` its
     :class:`~scp_ros.safety.thermal_box.ThermalBox`, ``anchors`` how many anchors are kept and
-    ``cells = (a_lo, a_hi, b_lo, b_hi)`` the ambient errors [degC] and convections [1/degC] of
-    the identification's vertices
-    (:attr:`GainIdentifier.cells <scp_ros.safety.gain_identifier.GainIdentifier>`).
+    ``a``, ``b`` the ambient errors [degC] and convections [1/degC] of the identification's
+    vertices (:class:`~scp_ros.safety.gain_identifier.GainIdentifier`).
     """
 
-    def __init__(self, cfg, box, anchors: int, cells: tuple[np.ndarray, ...]):
+    def __init__(self, cfg, box, anchors: int, a: np.ndarray, b: np.ndarray):
         self.Ts = cfg.Ts
         self.n_anchor = cfg.noise_k * cfg.noise / 2.0     # the anchor is a mean of 4 readings
         # the ceiling starts from the same noise allowance and the nominal lag (a lag up to
@@ -69,13 +67,11 @@ class IdentifiedEnvelope:
         self.alpha = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.lag = cfg.lag_max
         self.size = anchors
-        a_lo, a_hi, b_lo, b_hi = (np.repeat(c, TAU_POINTS) for c in cells)
-        # per bound (highest, lowest, the ceiling's highest): the cell's corner of least loss for
-        # the highest rises, of most loss for the lowest
-        self.a, self.b = np.stack((a_lo, a_hi, a_lo)), np.stack((b_lo, b_hi, b_lo))
-        self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(cells[0]))
+        # per bound (highest, lowest, the ceiling's highest) and vertex, as the passes read them
+        self.a, self.b = (np.tile(np.repeat(c, TAU_POINTS), (3, 1)) for c in (a, b))
+        self.tau = np.tile(np.geomspace(box.tau_lo, box.tau_hi, TAU_POINTS), len(a))
         # where each vertex's time constants lie between its range's ends (0: the lower end)
-        self._f = np.tile(np.linspace(0.0, 1.0, TAU_POINTS), len(cells[0]))
+        self._f = np.tile(np.linspace(0.0, 1.0, TAU_POINTS), len(a))
         self.gain: np.ndarray | None = None
         self.reset()
 

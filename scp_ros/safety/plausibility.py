@@ -31,7 +31,7 @@ sample:
   torque; this is the evidence independent of the thermal parameters
   (:class:`~scp_ros.safety.angle_check.AngleCheck`).
 * **identified envelope**: :class:`~scp_ros.safety.gain_identifier.GainIdentifier` finds each
-  bundle's steady gain ``g / lambda`` (per cell of ambient error and convection not ruled out)
+  bundle's steady gain ``g / lambda`` (per ambient error and convection it has not ruled out)
   from the energy balance of its trusted history (a rig held hot for a while: to a few %), then
   its time constant from its own transients;
   :class:`~scp_ros.safety.identified_envelope.IdentifiedEnvelope` steps those models with
@@ -184,8 +184,9 @@ class PlausibilityMonitor:
             b.anchors = _Anchors(self._anchors[:, i], self._valid[i])
             b.ident = GainIdentifier(self.cfg, self.box)
             b.heat = HeatIdentifier(self.cfg, self.box)
-            b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.cells)
-            b.held = IdentifiedEnvelope(self.cfg, self.box, HELD_ANCHORS, b.ident.cells)
+            b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
+                                       b.ident.b)
+            b.held = IdentifiedEnvelope(self.cfg, self.box, HELD_ANCHORS, b.ident.a, b.ident.b)
             b.lag = LagCheck(self.cfg, self.box)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
