@@ -174,3 +174,16 @@ def test_namespaces_and_a_namespace_remapping_are_refused_together():
     out = subprocess.run(cmd, env=ros_env(DOMAIN + 2), capture_output=True, text=True,
                          timeout=60)
     assert out.returncode != 0 and 'exclude each other' in out.stderr, out.stderr[-2000:]
+
+
+@pytest.mark.parametrize('namespaces', ['/1a', '/a,/b c', '/a,/a'])
+def test_a_namespace_ros_refuses_is_refused_by_name(namespaces):
+    """``--namespaces 1a`` (a token starting with a digit) is exit 2 naming it, no traceback."""
+    import subprocess
+    from graph_util import CONFIG, ros_env
+    cmd = [*description.module_launcher('compose'), '--nodes', 'plant_sim',
+           '--namespaces', namespaces, '--ros-args', '--params-file', str(CONFIG)]
+    out = subprocess.run(cmd, env=ros_env(DOMAIN + 2), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2 and 'Traceback' not in out.stderr, out.stderr[-2000:]
+    assert '--namespaces' in out.stderr, out.stderr[-2000:]

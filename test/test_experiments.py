@@ -131,7 +131,8 @@ def test_cli_refuses_a_duration_that_is_not_positive(duration, capsys):
     with pytest.raises(SystemExit) as refused:
         main(['angle_steps', '--duration', duration])
     assert refused.value.code == 2
-    assert '--duration must be a positive number of seconds' in capsys.readouterr().err
+    assert f"--duration: must be a positive number of seconds, not '{duration}'" in (
+        capsys.readouterr().err)
 
 
 @pytest.mark.parametrize('args, says', [
@@ -149,3 +150,13 @@ def test_simulate_refuses_an_output_that_is_a_file(tmp_path, capsys):
     (tmp_path / 'file').write_text('')
     assert simulate(['--duration', '1', '--out', str(tmp_path / 'file')]) == 2
     assert 'is not a directory' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('duration', ['0', '-2', 'inf', 'abc'])
+def test_simulate_refuses_a_duration_that_is_not_positive(duration, capsys):
+    from scp_ros.cli.simulate import main as simulate
+    with pytest.raises(SystemExit) as refused:
+        simulate(['--duration', duration])
+    assert refused.value.code == 2
+    assert f"--duration: must be a positive number of seconds, not '{duration}'" in (
+        capsys.readouterr().err)

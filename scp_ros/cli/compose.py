@@ -43,10 +43,22 @@ def node_list(text: str) -> list[str]:
 
 
 def namespace_list(text: str) -> list[str]:
-    """Parse ``--namespaces``: absolute namespaces, each once (a missing leading / is added)."""
+    """
+    Parse ``--namespaces``: absolute namespaces, each once (a missing leading / is added).
+
+    Each must be a valid ROS namespace (rclpy's rules: e.g. no token starting with a digit).
+    """
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
     names = ['/' + n.strip().strip('/') for n in text.split(',') if n.strip().strip('/')]
     if not names or len(set(names)) != len(names):
         raise argparse.ArgumentTypeError(f'want each namespace once, not {text!r}')
+    for name in names:
+        try:
+            validate_namespace(name)
+        except InvalidNamespaceException as exc:
+            raise argparse.ArgumentTypeError(
+                f'{name!r} is not a ROS namespace ({str(exc).splitlines()[0]})') from None
     return names
 
 

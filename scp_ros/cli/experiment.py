@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 import sys
 
 import yaml
 
+from .arguments import positive_seconds
 from ..config.loader import load_config
 from ..config.spec import ParamError
 from ..experiments.plotting import plot_run
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument('--solver',
                     help='mpc.solver (daqp, osqp_direct, qpsolvers_osqp, quadprog, proxqp, ...)')
     ap.add_argument('--out', default='results', help='output directory (DIR/NAME/...)')
-    ap.add_argument('--duration', type=float,
+    ap.add_argument('--duration', type=positive_seconds,
                     help='cut each run to this many seconds (quick checks)')
     ap.add_argument('--as-scalars', action='store_true', help='angle setpoints as one scalar per '
                     'sample (as `ros2 topic pub setpoint/angle` would), no trajectory preview')
@@ -69,8 +69,6 @@ def main(argv=None) -> int:
                     help="write the last run's kappa estimate as a "
                     'params file (model.kappa) to load with --config / --params-file next time')
     args = ap.parse_args(argv)
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        ap.error('--duration must be a positive number of seconds')
     if args.stalls is not None and not args.as_scalars:
         print('experiment: --stalls needs --as-scalars (it models a scalar stream)',
               file=sys.stderr)

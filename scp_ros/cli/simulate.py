@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 import sys
 
 import numpy as np
 
+from .arguments import positive_seconds
 from ..config.loader import load_config
 from ..config.spec import ParamError
 from ..control.model import angle_from_temperature_difference, max_duty
@@ -96,11 +96,9 @@ def _plot(data: np.ndarray, T_max: float, path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='simulate', description=__doc__)
     ap.add_argument('--config', help='params file (default: the shipped config/scp_joint.yaml)')
-    ap.add_argument('--duration', type=float, default=120.0, help='simulated seconds')
+    ap.add_argument('--duration', type=positive_seconds, default=120.0, help='simulated seconds')
     ap.add_argument('--out', default='results/simulate', help='output folder')
     args = ap.parse_args(argv)
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        ap.error('--duration must be a positive number of seconds')
     try:
         if Path(args.out).exists() and not Path(args.out).is_dir():
             raise ParamError(f'--out {args.out} is not a directory')
