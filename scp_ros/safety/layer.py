@@ -28,9 +28,8 @@ Per output, in this order, each bundle's duty is
 6. once the monitor has identified that bundle's steady gain, at most the ceiling: the largest
    duty after which every rig with that gain, from each reading up to
    ``safety.ceiling_window`` old, stays at or below ``safety.T_max + safety.bound_overshoot``
-   (:mod:`scp_ros.safety.identified_envelope`), and from a reading every 2 s up to a minute
-   old at or below ``safety.T_max``. A reading that starts to lag, drift or freeze cannot open
-   more power than the evidence from before its onset allows;
+   (:mod:`scp_ros.safety.identified_envelope`). A reading that starts to lag or drift cannot
+   open more power than the evidence from before its onset allows;
 7. on probation after a reset of a sensor fault (until ``safety.probation`` s of heating without
    a new one), at most the duty that keeps the power-only bound at or below
    ``safety.T_max - safety.thermal_margin``: a fault that persists is found again under power
@@ -480,7 +479,7 @@ class SafetyLayer:
                         self.counters[f'bound_cap_{i + 1}'] += 1
                         duty[i] = bound
                 if self.plausibility and duty[i] > 0.0:
-                    ceiling = self.monitor.power_ceiling(i, now, self.T_bound, self.T_max)
+                    ceiling = self.monitor.power_ceiling(i, now, self.T_bound)
                     if duty[i] * self.power_per_duty > ceiling:
                         self.counters[f'ceiling_cap_{i + 1}'] += 1
                         duty[i] = ceiling / self.power_per_duty

@@ -105,8 +105,7 @@ SAFETY = [
     Spec('safety.ceiling_window', float, 5.0,
          "once a bundle's steady gain is identified, the power is also limited so that every "
          'rig with that gain, from each reading up to this old, stays at or below '
-         'safety.T_max + safety.bound_overshoot, and from a reading every 2 s up to a minute '
-         'old at or below safety.T_max (0: both off)', 's', 0.0, 600.0),
+         'safety.T_max + safety.bound_overshoot (0: off)', 's', 0.0, 600.0),
     Spec('safety.bound_overshoot', float, 0.5,
          'the highest temperature a rig in the tolerance box can reach is held at or below '
          'safety.T_max + this', 'degC', 0.0, 50.0),

@@ -42,10 +42,8 @@ sample:
   (the energy balance of the last ``IDENT_SPAN`` s fits no rig of the box) is a fault. A reading
   frozen at a hot state that keeps its noise passes the envelope (it looks like a held bundle)
   while the power let through heats the true bundle by a few degC a minute; the identification
-  rules that out within a minute, and until then the ceiling also holds the rigs with the
-  identified gain at ``T_held`` from anchors up to ``IDENT_SPAN`` old (older than the freeze:
-  held by the ceiling's 5 s anchors alone, which the frozen reading renews, the true bundle
-  reached 82-83.5 degC).
+  rules that out within about a minute (before, kept silently, the true bundle reached
+  82-83.5 degC).
 * **lag** (:class:`~scp_ros.safety.lag_check.LagCheck`, per bundle): the reading's response to a
   step of power fitted with a lag, and its slope under a held power, against what a sensor
   lagging at most ``lag_max`` shows; no gain needed, so a 0.5-3 s lag on a fast rig of the box
@@ -76,9 +74,6 @@ from ..compiled import compiled
 
 
 ANCHOR_READINGS = 4   # an anchor is the mean of this many readings (noise sigma / 2)
-# the held ceiling: anchors this far apart [s], as old as the identification's longest span
-HELD_SPACING = 2.0
-HELD_ANCHORS = int(round(IDENT_SPAN / HELD_SPACING))
 
 
 class _Anchors:
@@ -131,7 +126,6 @@ class _Bundle:
         self.ident: GainIdentifier | None = None
         self.heat: HeatIdentifier | None = None
         self.env: IdentifiedEnvelope | None = None
-        self.held: IdentifiedEnvelope | None = None   # the held ceiling's anchors
         self.env_version = -1     # the identification the envelope has taken
         self.lag: LagCheck | None = None
         self.outside = 0
@@ -163,9 +157,6 @@ class PlausibilityMonitor:
         self.n_drop = 2.0 * cfg.noise * math.sqrt(1.0 + 1.0 / ANCHOR_READINGS)
         self.alpha_lag = 1.0 - math.exp(-cfg.Ts / cfg.lag_max) if cfg.lag_max > 0.0 else 1.0
         self.anchor_every = max(1, int(round(cfg.anchor_spacing / cfg.Ts)))
-        # every how many samples an anchor is also a held one (on an anchor's sample)
-        self.held_every = self.anchor_every * max(1, int(round(HELD_SPACING
-                                                               / cfg.anchor_spacing)))
         self.max_anchors = max(1, int(round(cfg.window / cfg.anchor_spacing)))
         self.history = max(cfg.stuck_samples, cfg.bound_samples + ANCHOR_READINGS) + 1
         self.angle = AngleCheck(cfg, self.anchor_every)
@@ -186,7 +177,6 @@ class PlausibilityMonitor:
             b.heat = HeatIdentifier(self.cfg, self.box)
             b.env = IdentifiedEnvelope(self.cfg, self.box, self.max_anchors, b.ident.a,
                                        b.ident.b)
-            b.held = IdentifiedEnvelope(self.cfg, self.box, HELD_ANCHORS, b.ident.a, b.ident.b)
             b.lag = LagCheck(self.cfg, self.box)
         self.angle_fault: str | None = None
         self.twin_fault: str | None = None
@@ -199,7 +189,6 @@ class PlausibilityMonitor:
             b.lead = None
             b.anchors.clear()
             b.env.reset()
-            b.held.reset()
             b.env_version = -1
         self.samples = 0
         self._forget_sequences(self.bundles)
@@ -241,7 +230,6 @@ class PlausibilityMonitor:
                 if b.lead is not None:
                     b.follow_lead(P_lo, P_hi, self.alpha_lag)
                 b.env.step(P_lo, P_hi)
-                b.held.step(P_lo, P_hi)
         self._forget_sequences(healthy)   # first: the anchors step with the box's heating
         self._advance_anchors(held)
 
@@ -325,7 +313,6 @@ class PlausibilityMonitor:
                 b.heat.add(y - self.cfg.T_amb, P_hi, mean_powers[i])
                 if b.ident.version != b.env_version:
                     b.env.set_gain(b.ident.gain, b.ident.tau)
-                    b.held.set_gain(b.ident.gain, b.ident.tau)
                     b.env_version = b.ident.version
             if self.samples % self.anchor_every == 0 and len(b.readings) >= ANCHOR_READINGS:
                 due.append(i)
@@ -401,8 +388,6 @@ class PlausibilityMonitor:
             hi = x + n + lag * max(box.rate_hi(P_top, x, b.heat.heat), 0.0) + shift
             b.anchors.add(t, y, lo, hi, x - n, x + n)
             b.env.anchor(t, x, P_top, P_bottom, shift)
-            if self.samples % self.held_every == 0:
-                b.held.anchor(t, x, P_top, P_bottom, shift)
 
     def _step_anchors(self, readings: tuple[float, float], held: list[list[float]],
                       shifts: list[float]) -> tuple[np.ndarray, np.ndarray, list[int]]:
@@ -451,7 +436,6 @@ class PlausibilityMonitor:
             worst = ((k, 'below the lowest', float(low[k])) if dT < low[k] else
                      (k, 'above the highest', float(high[k])))
         bounds = b.env.step(P_lo, P_hi)
-        b.held.step(P_lo, P_hi)
         if worst is None and bounds is not None:
             low, high, t0 = bounds
             if dT < low - self.n_read - shift:
@@ -553,19 +537,16 @@ class PlausibilityMonitor:
             hi += Ts * box.rate_hi(P_hi, hi)
         return float(box.cap_power(hi, T_limit - self.cfg.T_amb))
 
-    def power_ceiling(self, i: int, t: float, T_limit: float, T_held: float) -> float:
+    def power_ceiling(self, i: int, t: float, T_limit: float) -> float:
         """
         Return the largest model power [W] for the next sample under the identified ceiling.
 
-        It keeps the highest rise of every rig with the identified steady gain of bundle ``i``
-        at or below ``T_limit`` [degC] from every anchor younger than ``ceiling_window``, and at
-        or below ``T_held`` [degC] from an anchor every ``HELD_SPACING`` s up to ``IDENT_SPAN``
-        s old; inf while the gain is not identified (both off with ``ceiling_window`` 0).
+        It keeps the highest rise of every rig with the identified steady gain of bundle ``i``,
+        from every anchor younger than ``ceiling_window``, at or below ``T_limit`` [degC]; inf
+        while the gain is not identified.
         """
-        b, T_amb = self.bundles[i], self.cfg.T_amb
-        return min(b.env.power_ceiling(t, self.cfg.ceiling_window, T_limit - T_amb),
-                   b.held.power_ceiling(t, IDENT_SPAN if self.cfg.ceiling_window > 0.0 else 0.0,
-                                        T_held - T_amb))
+        return self.bundles[i].env.power_ceiling(t, self.cfg.ceiling_window,
+                                                 T_limit - self.cfg.T_amb)
 
     def rate_bound(self, i: int, P: float, dT: float) -> float:
         """
