@@ -266,9 +266,10 @@ def test_the_compiled_update_gives_what_python_running_it_gives(monkeypatch, dam
     assert compiled.std == pytest.approx(by_python.std, rel=1e-9)
 
 
-def test_a_sample_the_fit_cannot_use_raises_for_the_controllers_fallback():
-    """A non-finite sample makes the solve raise (the controller answers with zero heating)."""
+def test_a_sample_the_fit_cannot_use_freezes_it_without_an_exception():
+    """A non-finite sample leaves the fit unexcited and the value where it was (no fit from it)."""
     est = KappaEstimator(_model(), TS, _settings())
     est.update(0.1, 1.0, 2.0)
-    with pytest.raises(np.linalg.LinAlgError):
-        est.update(math.nan, 1.0, 2.0)
+    value = est.value
+    assert est.update(math.nan, 1.0, 2.0) == value
+    assert not est.excited and math.isnan(est.fit)

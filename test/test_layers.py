@@ -107,3 +107,23 @@ def test_what_runs_no_compiled_arithmetic_does_not_load_the_compiler(module):
     import sys
     code = f'import sys, {module}; sys.exit("numba" in sys.modules)'
     assert subprocess.run([sys.executable, '-c', code], cwd=PACKAGE.parent).returncode == 0
+
+
+def test_a_package_with_nowhere_to_cache_compiles_and_says_so(monkeypatch, capsys):
+    """Installed read-only with no writable cache, numba refuses cache=True: compile anyway."""
+    import numba
+    from scp_ros import compiled as compiled_module
+    real = numba.njit
+
+    def no_cache(signature, cache=False, **options):
+        if cache:
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'x.py'")
+        return real(signature, cache=False, **options)
+    monkeypatch.setattr(compiled_module, 'njit', no_cache)
+    monkeypatch.setattr(compiled_module, '_warned', [])
+
+    @compiled_module.compiled('float64(float64)')
+    def twice(x):
+        return 2.0 * x
+    assert twice(1.5) == 3.0
+    assert 'NUMBA_CACHE_DIR' in capsys.readouterr().err

@@ -392,3 +392,47 @@ def test_a_model_without_stiffening_follows_its_temperature_offset():
     assert not [w for w in result.warnings if 'failed' in w], result.warnings[:3]
     stiffening = run_profile(load_config(), composite_sine(), duration=20.0)
     assert result.metrics['rms_error_deg'] <= 1.1 * stiffening.metrics['rms_error_deg']
+
+
+def test_an_overflowing_reading_costs_its_own_sample_not_the_loop():
+    """A reading of 1e200 degC (finite) poisoned the kappa fit's sums; the loop goes on after."""
+    c = JointController(values())
+    c.set_temperature_offset(10.0)
+    for k in range(10):
+        c.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 30.0))
+    c.step(JointSample(0.4, 0.0, 0.0, 1e200, 30.0))
+    later = [c.step(JointSample(0.44 + 0.04 * k, 0.0, 0.0, 30.0, 30.0)) for k in range(20)]
+    assert later[-1].status == 'ok' and later[-1].duty.max() > 0.0, later[-1].warnings
+    assert not c.kappa_estimator.excited
+
+
+def test_a_solution_against_a_bound_that_is_not_finite_is_refused():
+    """The check refuses what it cannot check: a nan bound gives a nan violation."""
+    from scp_ros.control.mpc import violation
+    u, G = np.ones(4), np.ones((1, 4))
+    lb, ub, h = np.zeros(4), np.full(4, 2.0), np.array([5.0])
+    assert violation(u, lb, ub, G, h) == -1.0
+    for bad in (lb, ub, h):
+        bad[0] = math.nan
+        assert math.isnan(violation(u, lb, ub, G, h))
+        bad[0] = 0.0 if bad is lb else (2.0 if bad is ub else 5.0)
+
+
+def test_horizon_rows_switched_on_the_mpc_itself_are_written_every_step():
+    """The rows' right side follows the MPC's own rows, not a copy of the setting."""
+    c = JointController(values(mpc__horizon_temperature_limit=False))
+    c.mpc.set_horizon_temperature_limit(True)
+    c.set_temperature_offset(10.0)
+    c.step(JointSample(0.0, 0.0, 0.0, 30.0, 30.0))
+    n = 2 * c.N
+    np.testing.assert_array_equal(c.mpc.h, np.maximum(c.mpc._fh[n:], 0.0))
+
+
+def test_an_observer_without_a_bound_restarts_on_a_non_finite_estimate():
+    """Without a bound a nan estimate restarts from the readings and says so (no format error)."""
+    from scp_ros.control.temperature_observer import TemperatureObserver
+    obs = TemperatureObserver([0.99, 0.99], [0.01, 0.01], gain=0.5)
+    obs.update((10.0, 10.0), None)
+    np.testing.assert_array_equal(obs.update((10.0, 10.0), (1.0, 1.0), (math.nan, 0.0)),
+                                  [10.0, 10.0])
+    assert obs.resets == 1 and 'no bound' in obs.reset_reason

@@ -952,3 +952,11 @@ def test_the_anchors_compiled_step_gives_what_its_source_gives(monkeypatch):
         seen[passes] = (np.array(bounds), layer.monitor._anchors.copy())
     np.testing.assert_allclose(seen['compiled'][0], seen['python'][0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(seen['compiled'][1], seen['python'][1], rtol=1e-12, atol=1e-12)
+
+
+def test_a_refuted_identification_without_a_gain_yet_is_a_fault_with_its_evidence():
+    """The first checkpoint can leave no vertex before any gain: the evidence says so, no error."""
+    layer = SafetyLayer(defaults())
+    monitor = layer.monitor
+    text = monitor._refuted(0, monitor.bundles[0], 70.0)
+    assert 'sensor 1' in text and 'fits no rig' in text and 'identified before' not in text

@@ -176,7 +176,6 @@ class JointController:
         c[core.C_TH], c[core.LAM], c[core.TS], c[core.T_MAX] = m.C_th, m.lam, self.Ts, m.T_max
         c[core.MARGIN], c[core.P_HW] = self.margin, mdl.max_power(m)
         c[core.TOLERANCE], c[core.DT_CEILING] = self._reading_tolerance, self._dT_ceiling
-        c[core.ROWS] = v['mpc.horizon_temperature_limit']
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']

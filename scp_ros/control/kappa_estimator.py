@@ -175,6 +175,12 @@ def _posterior(s, k, sums, info0, info0_tiny, prior_term, params):
     ``Ts / (2 filter_s)`` of an independent one. A singular system raises LinAlgError.
     """
     n, count = params.shape[0], s[_N]
+    if not np.isfinite(sums).all():
+        # an overflowing reading (|T| ~ 1e154 and up) poisons the sums: no fit from then on,
+        # the value frozen (LAPACK's answer was nan too), the step goes on
+        params[:] = math.nan
+        s[_FIT], s[_STD], s[_EXCITED] = math.nan, math.nan, 0.0
+        return
     H = np.ascontiguousarray(sums[:n, :n])
     g = np.ascontiguousarray(sums[n, :n])
     # residual variance of the data-only least-squares fit (the prior barely moves it)

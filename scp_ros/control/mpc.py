@@ -399,17 +399,19 @@ def qp_data(M, z, x0, d, theta_ref, sum_ref, u_prev, dT_ceiling, fh, h):
 @compiled('float64(float64[::1], float64[::1], float64[::1], float64[:, ::1], float64[::1])')
 def violation(u, lb, ub, G, h):
     """
-    Return the largest constraint violation of ``u`` (nan if ``u`` is not finite).
+    Return the largest constraint violation of ``u`` (nan if ``u`` or a bound is not finite).
 
     The largest of ``lb - u``, ``u - ub`` and ``G u - h``.
     """
     worst = -math.inf
     for i in range(u.shape[0]):
-        if not math.isfinite(u[i]):
+        if not (math.isfinite(u[i]) and math.isfinite(lb[i]) and math.isfinite(ub[i])):
             return math.nan
         worst = max(worst, lb[i] - u[i], u[i] - ub[i])
     if G.shape[0]:
         rows = np.dot(G, u)
         for i in range(rows.shape[0]):
+            if not math.isfinite(h[i]):
+                return math.nan
             worst = max(worst, rows[i] - h[i])
     return worst

@@ -28,8 +28,8 @@ from ..compiled import compiled
 
 # the step's settings, one float array (JointController._read_values fills it)
 (T_AMB, KAPPA_MODEL, USE_TDE, KAPPA_ON, LOAD_AWARE, K_PAPER, M0, M1, G_SS, DT_MAX, HEADROOM, C_TH,
- LAM, TS, T_MAX, MARGIN, P_HW, TOLERANCE, DT_CEILING, ROWS) = range(20)
-N_SETTINGS = 20
+ LAM, TS, T_MAX, MARGIN, P_HW, TOLERANCE, DT_CEILING) = range(19)
+N_SETTINGS = 19
 # the flags of the answer's first entry
 OBSERVER_RESTARTED, TDE_RESET = 1, 2
 
@@ -93,5 +93,5 @@ def before_qp(c, theta, thetadot, T1, T2,
         T_amb + dT1, T_amb + dT2, T1, T2)
     bl[0], bl[1], bu[0], bu[1] = lower1, lower2, upper1, upper2
     qp_data(M, z, x, held_d, theta_ref, sum_ref, u_prev, c[DT_CEILING], fh,
-            bu[2 * theta_ref.shape[0]:] if c[ROWS] != 0.0 else bu[:0])
+            bu[2 * theta_ref.shape[0]:])     # the rows' right side: empty without the rows
     return flags, dT1, dT2, kappa, lo[0], hi[0], s[0], sum_ref[0], over1, over2

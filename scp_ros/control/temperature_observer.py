@@ -72,7 +72,7 @@ class TemperatureObserver:
 
     @property
     def bound(self) -> float | None:
-        """Largest healthy |estimate - reading| [degC] (None: never restarted for it)."""
+        """Largest healthy |estimate - reading| [degC] (None: restarted only when not finite)."""
         b = float(self.constants[_BOUND])
         return None if b == math.inf else b
 
@@ -116,8 +116,9 @@ class TemperatureObserver:
         """Count a restart :func:`observe_pair` made at the readings ``y`` and say why."""
         e1, e2 = float(self.state[_OFF1]), float(self.state[_OFF2])
         self.resets += 1
+        bound = 'no bound: not finite' if self.bound is None else f'{self.bound:.4g} degC'
         self.reset_reason = (
             f'temperature observer estimate {[e1, e2]} is {max(abs(e1 - y1), abs(e2 - y2)):.4g} '
             f'degC off the readings {[y1, y2]}, more than a healthy observer can be '
-            f'({self.bound:.4g} degC): restarted from the readings'
+            f'({bound}): restarted from the readings'
         )

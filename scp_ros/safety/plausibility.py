@@ -468,11 +468,14 @@ class PlausibilityMonitor:
     @staticmethod
     def _refuted(i: int, b: _Bundle, y: float) -> str:
         """Return the evidence of an identification that no rig of the box fits any more."""
-        K_lo, K_hi = b.env.gain_range()
+        before = ''
+        if b.env.gain is not None:
+            K_lo, K_hi = b.env.gain_range()
+            before = (f' (the steady gain {K_lo:.3f}-{K_hi:.3f} degC/W identified before is '
+                      'ruled out too)')
         return (f'sensor {i + 1}: reading {y:.2f} degC: the energy let through over the last '
-                f'{IDENT_SPAN:g} s fits no rig of the box with these readings (the steady gain '
-                f'{K_lo:.3f}-{K_hi:.3f} degC/W identified before is ruled out too): it froze, '
-                'lags or drifts')
+                f'{IDENT_SPAN:g} s fits no rig of the box with these readings{before}: it '
+                'froze, lags or drifts')
 
     @staticmethod
     def _check_lag(i: int, b: _Bundle, t: float, y: float, power, mean) -> str | None:
