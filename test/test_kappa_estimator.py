@@ -11,6 +11,7 @@ import pytest
 
 from scp_ros.config.schema import defaults
 from scp_ros.control.controller import JointController
+from scp_ros.control.joint_sample import JointSample
 from scp_ros.control.kappa_estimator import KappaEstimator
 from scp_ros.control.kappa_settings import KappaSettings
 from scp_ros.control.model import ModelParams
@@ -207,24 +208,30 @@ def test_a_raised_sum_keeps_headroom_for_the_angle_loop():
     An estimate below model.kappa raises the sum, but not into the last headroom.
 
     The headroom is the last mpc.kappa_sum_headroom degC the bundles can hold; the model's own
-    target stays as it was.
+    target stays as it was. Read from a step at 0.17 rad (the TDE without a pair: no load).
     """
     c = JointController({})
     c.set_temperature_offset(15.0)
-    theta = np.full(c.N, 0.17)
-    d = np.zeros(4)
-    s_model = c._clamped_sum(0.0, theta, d, [])
+    c.set_angle(0.17)
+    theta, d = np.full(c.N, 0.17), np.zeros(4)
+
+    def held_sum():
+        """Return the sum target [degC] over the horizon a fresh step clips to."""
+        c.reset()
+        c.step(JointSample(0.0, 0.17, 0.0, 30.0, 30.0))
+        return c._sums[4].copy()
+    s_model = held_sum()
     c.kappa_estimator.value = 1.0
-    s = c._clamped_sum(0.0, theta, d, [])
+    s = held_sum()
     D = c.sum_limits.bounds(theta, d, c._dT_max)[0]     # |the difference the angle needs|
     hi = 2.0 * c._dT_max - D
     headroom = c.values['mpc.kappa_sum_headroom']
     assert np.all(s > s_model)
     assert np.all(s <= hi - headroom + 1e-9)
     c.update({'mpc.kappa_sum_headroom': 0.0})
-    assert np.all(c._clamped_sum(0.0, theta, d, []) == pytest.approx(hi))
+    assert np.all(held_sum() == pytest.approx(hi))
     c.kappa_estimator.value = 6.0       # a lower sum is never held back
-    assert np.all(c._clamped_sum(0.0, theta, d, []) < s_model)
+    assert np.all(held_sum() < s_model)
 
 
 @pytest.mark.slow

@@ -29,7 +29,7 @@ import numpy as np
 
 from . import model as mdl, setpoints, step_core as core
 from .estimator_bounds import observer_bound, tde_bounds
-from .feasibility import kappa_headroom, MarginLimits, sum_clamp_warning, SumLimits
+from .feasibility import MarginLimits, sum_clamp_warning, SumLimits
 from .joint_sample import JointSample
 from .kappa_estimator import KappaEstimator
 from .kappa_settings import KAPPA, KappaSettings
@@ -392,27 +392,6 @@ class JointController:
         else:
             plan = np.zeros(2 * self.N)
         return np.minimum(np.maximum(plan, self.mpc.lb), self.mpc.ub)
-
-    def _clamped_sum(self, t: float, theta_ref: np.ndarray, d: np.ndarray, warnings: list[str],
-                     kappa: float | None = None) -> np.ndarray:
-        """
-        Sum target clipped to what the bundles can hold at each preview angle.
-
-        It is at least the temperature difference the angle needs (with the estimated load when
-        ``mpc.load_aware_sum``), at most ``2 dT_max`` minus it (:class:`SumLimits`); a sum the
-        kappa estimate raised keeps ``mpc.kappa_sum_headroom`` below that. ``kappa``: the
-        stiffening to map with (default :attr:`kappa`). The step does the same in its compiled
-        call (:func:`step_core.before_qp`); the warnings are :meth:`_sum_warnings`.
-        """
-        kappa = self.kappa if kappa is None else kappa
-        s, s_model = self.target.at_and_model(theta_ref, kappa)
-        lo, hi = self.sum_limits.bounds(theta_ref, d if self._load_aware else None, self._dT_max)
-        if kappa != self.model.kappa:
-            s = kappa_headroom(s, s_model, hi, self._kappa_headroom)
-        clipped = np.minimum(np.maximum(s, lo), hi)
-        self._sum_warnings(t, theta_ref, kappa, float(lo[0]), float(hi[0]), float(s[0]),
-                           float(clipped[0]), warnings)
-        return clipped
 
     def _sum_warnings(self, t: float, theta_ref: np.ndarray, kappa: float, lo0: float,
                       hi0: float, wanted: float, held: float, warnings: list[str]) -> None:

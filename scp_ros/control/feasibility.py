@@ -36,29 +36,16 @@ class MarginLimits:
         return self._limited, self._dT_max
 
 
-def first_move_bounds(m: ModelParams, Ts: float, observed: tuple[float, float],
-                      readings: tuple[float, float], tolerance: float,
-                      margin: float) -> tuple[list[float], list[float], list[bool]]:
-    """
-    Return the first move's power bounds [W] and which bundle is at ``T_max - margin``.
-
-    Eq. 10 on the observed temperatures [degC], never below the readings minus ``tolerance``;
-    a raw reading above T_max itself cuts that bundle's heating at once (:func:`first_move_pair`).
-    """
-    lower1, lower2, upper1, upper2, over1, over2 = first_move_pair(
-        m.C_th, m.lam, Ts, m.T_amb, m.T_max, margin, mdl.max_power(m), tolerance,
-        float(observed[0]), float(observed[1]), float(readings[0]), float(readings[1]))
-    return [lower1, lower2], [upper1, upper2], [over1 != 0.0, over2 != 0.0]
-
-
 @compiled('UniTuple(float64, 6)(float64, float64, float64, float64, float64, float64, float64, '
           'float64, float64, float64, float64, float64)')
 def first_move_pair(C_th, lam, Ts, T_amb, T_max, margin, p_hw, tolerance, observed1, observed2,
                     T1, T2):
     """
-    :func:`first_move_bounds` on floats: ``(lower1, lower2, upper1, upper2, over1, over2)``.
+    Return the first move's power bounds [W] and which bundle is at ``T_max - margin``.
 
-    Powers [W]; ``over`` 1.0 where the bundle is at ``T_max - margin`` (0.0 where not).
+    Eq. 10 on the observed temperatures [degC], never below the readings minus ``tolerance``;
+    a raw reading above T_max itself cuts that bundle's heating at once. As ``(lower1, lower2,
+    upper1, upper2, over1, over2)``, ``over`` 1.0 where the bundle is at ``T_max - margin``.
     """
     T_ceiling = T_max - margin
     at1, at2 = max(observed1, T1 - tolerance), max(observed2, T2 - tolerance)
@@ -159,22 +146,14 @@ def sum_bounds(theta_ref, load_aware, d0, d1, m0, m1, g_ss, K, dT_max, lo, hi):
         hi[i] = max(2.0 * dT_max - D, D)
 
 
-def kappa_headroom(s: np.ndarray, s_model: np.ndarray, hi: np.ndarray,
-                   headroom: float) -> np.ndarray:
+@compiled('void(float64[::1], float64[::1], float64[::1], float64)')
+def keep_headroom(s, s_model, hi, headroom):
     """
     Keep a sum ``s`` a kappa estimate raised above the model's ``s_model`` below ``hi - headroom``.
 
     So the angle loop keeps room to heat one bundle while the other cools; never below the
-    model's target itself (the cap is at least ``s_model``, so a sum not raised is kept).
+    model's target itself (the cap is at least ``s_model``, so a sum not raised is kept). In place
+    on ``s`` [degC].
     """
-    out = np.array(s, dtype=float)
-    keep_headroom(out, np.ascontiguousarray(s_model, dtype=float),
-                  np.ascontiguousarray(hi, dtype=float), headroom)
-    return out
-
-
-@compiled('void(float64[::1], float64[::1], float64[::1], float64)')
-def keep_headroom(s, s_model, hi, headroom):
-    """:func:`kappa_headroom` in place on ``s`` [degC]."""
     for i in range(s.shape[0]):
         s[i] = min(s[i], max(s_model[i], hi[i] - headroom))
