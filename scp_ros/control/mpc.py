@@ -230,9 +230,6 @@ class CondensedMPC:
         # per-step data as one matrix-vector product on one stacked vector
         # z = [x0 (nx), d (nx), theta_ref (N), sum_ref (N), u_prev (nu), dT_ceiling (1)]
         self._z = np.zeros(2 * nx + 2 * N + nu + 1)
-        self._sl_theta = slice(2 * nx, 2 * nx + N)
-        self._sl_sum = slice(2 * nx + N, 2 * nx + 2 * N)
-        self._sl_u = slice(2 * nx + 2 * N, 2 * nx + 2 * N + nu)
         self.weights = weights
         self.H = self._hessian(weights)
         self._M = self._data_map(weights)

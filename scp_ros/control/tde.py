@@ -111,11 +111,6 @@ class TimeDelayEstimator:
         """Return the input applied since it (None: not given)."""
         return self.xu[self.A.shape[0]:] if self.has[1] else None
 
-    @property
-    def thermal_estimate(self) -> tuple[float, float]:
-        """Return the estimate's two temperature entries [degC per sample] as floats."""
-        return float(self.estimate[2]), float(self.estimate[3])
-
     def update(self, x: np.ndarray) -> np.ndarray:
         """
         Feed the measured state ``x_k``; returns the filtered estimate held over the horizon.

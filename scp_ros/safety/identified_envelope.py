@@ -43,8 +43,8 @@ from ..compiled import compiled
 
 TAU_POINTS = 3   # time constants per model: both ends of the box and the geometric mean
 
-# the ufuncs' reductions called directly: ndarray.min and max add a wrapper of ~2 us per call
-_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
+# the ufunc's reduction called directly: ndarray.max adds a wrapper of ~2 us per call
+_MAX = np.maximum.reduce
 
 
 class IdentifiedEnvelope:
@@ -79,7 +79,6 @@ class IdentifiedEnvelope:
         """Forget every anchor and the gain."""
         n, m = self.size, len(self.tau)
         self.t0 = np.full(n, -math.inf)
-        self.t0_min = -math.inf    # the oldest anchor's time (-inf while a slot is unused)
         # the true rise's highest and lowest bound and the ceiling's highest rise, then the
         # lagged reading's highest and lowest bound
         self.x = np.zeros((3, n, m))
@@ -113,11 +112,9 @@ class IdentifiedEnvelope:
         # geometric steps between the ends (both ends included)
         self.tau = np.where(live, t_lo * (np.maximum(t_hi, t_lo) / t_lo) ** self._f, self.tau)
         self.live = live
-        self.all_live = bool(live.all())
-        self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))[:, None, :]   # per bound of x
-        # the compiled passes' per-vertex constants: the gain per bound, Ts / tau (multiplied,
-        # not divided), the ceiling's 1 / K (K at least 1e-9) and tau / Ts
-        self._K_rows = np.ascontiguousarray(self.K[:, 0, :])
+        self.K = np.stack((self.K_hi, self.K_lo, self.K_hi))   # per bound of x and vertex
+        # the compiled passes' per-vertex constants: Ts / tau (multiplied, not divided), the
+        # ceiling's 1 / K (K at least 1e-9) and tau / Ts
         self._Ts_tau = self.Ts / self.tau
         self._inv_K_ceiling = 1.0 / np.maximum(self.K_hi, 1e-9)
         self._tau_Ts = self.tau / self.Ts
@@ -150,14 +147,13 @@ class IdentifiedEnvelope:
         start = np.repeat([[dT + self.n_anchor], [dT - self.n_anchor], [dT + self.n_ceiling]],
                           len(self.tau), axis=1)
         hi, lo, top = start
-        rate = self._rate(self.K[:, 0], start, np.array([[P_hi], [P_lo], [P_hi]]))
+        rate = self._rate(self.K, start, np.array([[P_hi], [P_lo], [P_hi]]))
         self.hi[k] = hi + self.lag * np.maximum(rate[0], 0.0) + shift
         self.top[k] = top + self.ceiling_lag * np.maximum(rate[2], 0.0)
         self.lo[k] = lo + self.lag * np.minimum(rate[1], 0.0)
         self.yhi[k] = hi
         self.ylo[k] = lo
         self.t0[k] = t
-        self.t0_min = float(_MIN(self.t0))
         self.used[k] = True
 
     def step(self, P_lo: float, P_hi: float) -> tuple[float, float, float] | None:
@@ -169,7 +165,7 @@ class IdentifiedEnvelope:
         """
         if self.gain is None or not self.count:
             return None
-        return step_bounds(self.x, self.y, self.a, self.b, self._K_rows, self._Ts_tau, self.live,
+        return step_bounds(self.x, self.y, self.a, self.b, self.K, self._Ts_tau, self.live,
                            self.used, self.t0, P_lo, P_hi, self.alpha)
 
     def power_ceiling(self, t: float, window: float, dT_limit: float) -> float:
