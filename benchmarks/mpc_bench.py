@@ -89,13 +89,7 @@ def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls
     ctrl = controller_cls(cfg.values)
     sp = ProfileSetpoints(profile, ctrl, cfg.sample_time, rec.samples[-1].t + cfg.sample_time)
     qps: list[tuple[np.ndarray, ...]] = []
-    if keep_qps:
-        backend_solve = ctrl.mpc.backend.solve_stacked
-
-        def solve_and_keep(f, bu, bl, lb, ub, h):
-            qps.append((f.copy(), bu.copy(), bl.copy()))
-            return backend_solve(f, bu, bl, lb, ub, h)
-        ctrl.mpc.backend.solve_stacked = solve_and_keep
+    mpc = ctrl.mpc
     step_s, solve_s, duties = [], [], []
     for s in rec.samples:
         sp.apply(s.t)
@@ -104,6 +98,8 @@ def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls
         step_s.append((time.perf_counter_ns() - t0) * 1e-9)
         solve_s.append(res.solve_time_s)
         duties.append(res.duty)
+        if keep_qps:    # the QP the step solved: nothing changes its data after the solve
+            qps.append((mpc.f.copy(), mpc.bu.copy(), mpc.bl.copy()))
     out = {'solver': ctrl.solver, 'step_ms': stats_ms(step_s), 'solve_ms': stats_ms(solve_s),
            'fallbacks': ctrl.fallback_count, 'duties': np.array(duties)}
     if keep_qps:
@@ -116,36 +112,44 @@ def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
     Solve ``qps`` (f, bu, bl as the controller gave them) with DAQP alone; time each solve.
 
     Warm: one workspace set up with the controller's H and G, then per QP only DAQP's
-    ``update`` + ``solve`` are timed (the least a step can spend on its QP). Cold:
-    ``daqp.solve`` with every matrix, a workspace built per call.
+    ``update`` + ``solve`` are timed (the least a step can spend on its QP through DAQP's Python
+    API: the baseline). C: the same two calls through DAQP's C functions
+    (:class:`~scp_ros.control.daqp_direct.DaqpDirect`, as the compiled step calls them), timed
+    around one compiled call from Python. Cold: ``daqp.solve`` with every matrix, a workspace
+    built per call.
     """
     import daqp
+    from scp_ros.control.daqp_direct import DaqpDirect
     H, G = np.ascontiguousarray(backend.H), np.ascontiguousarray(backend.G)
     sense = np.zeros(H.shape[0] + G.shape[0], dtype=np.int32)
+    f, bu, bl = (np.array(a) for a in qps[0])
+    direct = DaqpDirect(H, G, f, bu, bl)
     model = None
-    warm, cold = [], []
-    for f, bu, bl in qps:
+    warm, c_api, cold = [], [], []
+    for fq, buq, blq in qps:
         if model is None:
             model = daqp.Model()
-            model.setup(H, f, G, bu, bl)
+            model.setup(H, fq, G, buq, blq)
         t0 = time.perf_counter_ns()
-        model.update(f=f, bupper=bu, blower=bl)
+        model.update(f=fq, bupper=buq, blower=blq)
         model.solve()
         warm.append((time.perf_counter_ns() - t0) * 1e-9)
+        f[:], bu[:], bl[:] = fq, buq, blq
         t0 = time.perf_counter_ns()
-        daqp.solve(H, f, G, bu, bl, sense)
+        direct.solve()
+        c_api.append((time.perf_counter_ns() - t0) * 1e-9)
+        t0 = time.perf_counter_ns()
+        daqp.solve(H, fq, G, buq, blq, sense)
         cold.append((time.perf_counter_ns() - t0) * 1e-9)
-    return {'warm_ms': stats_ms(warm), 'cold_ms': stats_ms(cold)}
+    return {'warm_ms': stats_ms(warm), 'c_api_ms': stats_ms(c_api), 'cold_ms': stats_ms(cold)}
 
 
 # the parts of JointController.step timed by step_parts: label -> attribute path from the
-# controller; a label starting with two spaces is inside the one above it
+# controller ('core.' a function of step_core)
 STEP_PARTS = {
     'reference window': 'reference.window',
-    'before the QP (one compiled call: observer, kappa, TDE, sum target, eq. 10, QP data)':
-        'core.before_qp',
-    'QP solve and check': 'mpc.solve_prepared',
-    '  of which the backend (DAQP)': 'mpc.backend.solve_stacked',
+    'the compiled call (before the QP, DAQP through its C functions, the check, the first move)':
+        'core.step_direct',
 }
 
 
@@ -168,16 +172,19 @@ def step_parts(config: JointConfig, profile: Profile, rec: Recording, passes: in
     """
     times: dict[str, list[int]] = {label: [] for label in STEP_PARTS}
     steps: list[int] = []
-    before_qp = controller_module.core.before_qp
-    controller_module.core.before_qp = _timed(before_qp, times[next(
-        label for label, path in STEP_PARTS.items() if path == 'core.before_qp')])
+    core = controller_module.core
+    module_parts = {path.split('.')[1]: label for label, path in STEP_PARTS.items()
+                    if path.startswith('core.')}
+    originals = {name: getattr(core, name) for name in module_parts}
+    for name, label in module_parts.items():
+        setattr(core, name, _timed(originals[name], times[label]))
     try:
         for _ in range(passes):
             ctrl = JointController(config.values)
             sp = ProfileSetpoints(profile, ctrl, config.sample_time,
                                   rec.samples[-1].t + config.sample_time)
             for label, path in STEP_PARTS.items():
-                if path != 'core.before_qp':
+                if not path.startswith('core.'):
                     *owners, name = path.split('.')
                     obj = ctrl
                     for owner in owners:
@@ -189,11 +196,11 @@ def step_parts(config: JointConfig, profile: Profile, rec: Recording, passes: in
                 ctrl.step(s)
                 steps.append(time.perf_counter_ns() - t0)
     finally:
-        controller_module.core.before_qp = before_qp
+        for name, f in originals.items():
+            setattr(core, name, f)
     out = {label: float(np.median(v)) * 1e-3 for label, v in times.items()}
     step = float(np.median(steps)) * 1e-3
-    out['bookkeeping (the rest)'] = step - sum(v for label, v in out.items()
-                                               if not label.startswith('  '))
+    out['bookkeeping (the rest)'] = step - sum(out.values())
     out['step (parts timed)'] = step
     return out
 

@@ -283,7 +283,7 @@ def test_reading_jump_above_T_max_cuts_heating_at_once_despite_the_observer():
 
 def test_unexpected_error_inside_a_step_gives_zero_heating():
     c = JointController(values())
-    c.observer = None   # anything that breaks inside the step
+    c.target = None   # anything that breaks inside the step
     res = c.step(JointSample(0.0, 0.0, 0.0, 30.0, 30.0))
     assert res.status == 'fallback' and np.all(res.duty == 0.0) and c.fallback_count == 1
 
@@ -356,23 +356,30 @@ def test_the_compiled_step_is_its_python_source(monkeypatch, overrides):
     """
     The step's compiled call gives what its source run by Python gives, sample for sample.
 
-    Every compiled piece is swapped for its Python function (``py_func``) and a closed loop with
-    a stiffness schedule, the TDE and the kappa fit on (and off) is run both ways.
+    The compiled run is one call per step with DAQP's C route (:func:`step_core.step_direct`).
+    Then every compiled piece is swapped for its Python function (``py_func``) and DAQP is
+    called through its Python ``Model`` (the C calls cannot run in Python); a closed loop with a
+    stiffness schedule, the TDE and the kappa fit on (and off) is run both ways.
     """
-    from scp_ros.control import feasibility, kappa_estimator, mpc, step_core, thermal_limits
+    from scp_ros.control import (daqp_direct, feasibility, kappa_estimator, mpc, step_core,
+                                 tde, thermal_limits)
     from scp_ros.experiments.profiles import stiffness_hold
     from scp_ros.experiments.runner import run_profile
     config = load_config(overrides=overrides)
+    assert JointController(config.values).mpc.backend.direct is not None
     compiled = run_profile(config, stiffness_hold(), duration=20.0)
     for module, name in [(step_core, 'before_qp'), (step_core, 'observe_pair'),
                          (step_core, '_fit_sample'), (step_core, 'tde_step'),
                          (step_core, 'sum_target_into'), (step_core, 'sum_bounds'),
                          (step_core, 'keep_headroom'), (step_core, 'first_move_pair'),
-                         (step_core, 'qp_data'), (kappa_estimator, '_posterior'),
+                         (step_core, 'qp_data'), (step_core, 'take_plan'),
+                         (step_core, 'record_input'), (step_core, '_power_of_duty'),
+                         (step_core, '_duty_of_power'), (kappa_estimator, '_posterior'),
                          (feasibility, 'bounds_pair'), (thermal_limits, 'eq10_limits'),
-                         (mpc, 'violation')]:
+                         (mpc, 'violation'), (mpc, 'refusal'), (tde, 'record_input')]:
         monkeypatch.setattr(module, name, getattr(module, name).py_func)
-    assert not hasattr(step_core.before_qp, 'py_func')
+    monkeypatch.setattr(daqp_direct, 'unavailable', lambda: 'the Python route, for this test')
+    assert JointController(config.values).mpc.backend.direct is None
     by_python = run_profile(config, stiffness_hold(), duration=20.0)
     np.testing.assert_allclose(compiled.log.duty, by_python.log.duty, rtol=1e-9, atol=1e-12)
     assert compiled.metrics['stiffness_error_pct'] == pytest.approx(

@@ -54,6 +54,7 @@ MODULE_SOURCE = {
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',
     'numba': 'python3-numba',
+    'llvmlite': 'python3-numba',   # numba's own code generator, installed with it
     'yaml': 'python3-yaml',
     'matplotlib': 'python3-matplotlib',
     'serial': 'python3-serial',

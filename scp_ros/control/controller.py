@@ -1,8 +1,10 @@
 """
 One control step of the joint: sample + setpoints -> duties.
 
-The step is MPC + TDE + thermal limits + fallback. Plain Python; the ``mpc_controller`` node
-and the offline runner both call it.
+The step is MPC + TDE + thermal limits + fallback; the ``mpc_controller`` node and the offline
+runner both call it. Its per-sample arithmetic is compiled (:mod:`scp_ros.control.step_core`):
+with DAQP's C route the whole step after the reference window is one compiled call; this class
+keeps the setpoints, the warnings and the fallback.
 
 Per sample: the measured temperatures pass a model-based observer (gain 1: unchanged), the state
 ``[theta, thetadot, dT1, dT2]`` updates the TDE (eq. 11), the reference gives the angles over the
@@ -105,6 +107,11 @@ class JointController:
         # target, at the model's kappa, its bounds, the clipped target)
         self._core = np.zeros(core.N_SETTINGS)
         self._sums = np.zeros((5, self.N))
+        # the plan the step writes (self.plan is it, a fallback's own array, or None), the input
+        # held since the last sample (core.HELD_*) and the QP's previous input [W]
+        self._plan = np.zeros(2 * self.N)
+        self._held = np.zeros(3)
+        self.u_prev = np.zeros(2)
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
                            'sum': ClampWarningThrottle(10.0, 0.05)}
         self._read_values()
@@ -176,6 +183,32 @@ class JointController:
         c[core.C_TH], c[core.LAM], c[core.TS], c[core.T_MAX] = m.C_th, m.lam, self.Ts, m.T_max
         c[core.MARGIN], c[core.P_HW] = self.margin, mdl.max_power(m)
         c[core.TOLERANCE], c[core.DT_CEILING] = self._reading_tolerance, self._dT_ceiling
+        c[core.V_SUPPLY], c[core.R_BUNDLE] = m.V_supply, m.R
+        c[core.SOLVER_TOLERANCE] = self.mpc.tolerance
+        self._bind_state()
+
+    def _step_arrays(self) -> tuple[np.ndarray, ...]:
+        """Return the arrays the step works on, as :data:`step_core.STATE_FIELDS` lists them."""
+        observer, tde, est, mpc = self.observer, self.tde, self.kappa_estimator, self.mpc
+        return (self._core, observer.state, observer.constants, self._held, tde.AB, tde.xu,
+                tde.has, tde.alpha, tde._bound, tde.one_step, tde.raw, tde.estimate, est._s,
+                est._k, est._sums, est._info0, est._info0_tiny, est._prior_term, est.params,
+                self._sums, mpc.bu, mpc.bl, self.u_prev, mpc._M, mpc._z, mpc._fh)
+
+    def _bind_state(self) -> None:
+        """
+        Build the compiled step's references to the arrays (:class:`step_core.StepState`).
+
+        After anything that may replace one of them: construction and every :meth:`update`
+        (both end in :meth:`_read_values`) and a new DAQP workspace (the step checks that).
+        """
+        direct = getattr(self.mpc.backend, 'direct', None)
+        self._state_direct = direct
+        if direct is None:
+            self._state = None
+            return
+        self._state = core.StepState(*self._step_arrays(), direct.handle, direct.result,
+                                     direct.x, self.mpc.G, self._plan)
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']
@@ -270,8 +303,8 @@ class JointController:
     def reset(self) -> None:
         self.tde.reset()
         self.observer.reset()
-        self._observer_input = None
-        self.u_prev = np.zeros(2)
+        self._held[:] = 0.0
+        self.u_prev[:] = 0.0
         self.plan: np.ndarray | None = None
         self._sum_clamped = False
         for throttle in self._throttles.values():
@@ -279,10 +312,10 @@ class JointController:
 
     def _zero(self, status: str, t: float, warnings: list[str]) -> StepResult:
         theta_ref = self.reference.setpoint_at(t) if math.isfinite(t) else float('nan')
-        self.u_prev = np.zeros(2)
+        self.u_prev[:] = 0.0
         self.plan = None
         self.tde.invalidate()
-        self._observer_input = None
+        self._held[core.HELD_GIVEN] = 0.0
         return StepResult(np.zeros(2), np.zeros(2), status, 0.0, float('nan'), float('nan'),
                           theta_ref, warnings)
 
@@ -323,45 +356,53 @@ class JointController:
                 if warning:
                     warnings.append(warning)
         theta_now, theta_ref = float(refs[0]), refs[1:]
-        observer, tde, est, mpc, target = (self.observer, self.tde, self.kappa_estimator,
-                                           self.mpc, self.target)
-        restart = self._observer_input is None
-        p1, p2 = (0.0, 0.0) if restart else self._observer_input
-        flags, dT1, dT2, kappa, lo0, hi0, wanted, held, over1, over2 = core.before_qp(
-            self._core, theta, thetadot, T1, T2,
-            observer.state, observer.constants, restart, p1, p2,
-            tde.AB, tde.xu, tde.has, tde.alpha, tde._bound, tde.one_step, tde.raw, tde.estimate,
-            est._s, est._k, est._sums, est._info0, est._info0_tiny, est._prior_term, est.params,
-            target.stiffness is not None, target.stiffness_term, target.T_s, theta_ref,
-            self._sums, mpc.bu, mpc.bl, self.u_prev, mpc._M, mpc._z, mpc._fh)
+        tde, est, mpc, target = self.tde, self.kappa_estimator, self.mpc, self.target
+        by_stiffness, stiffness_term, T_s = (target.stiffness is not None, target.stiffness_term,
+                                             target.T_s)
+        direct = getattr(mpc.backend, 'direct', None)
+        if direct is not None:      # one compiled call: the step, DAQP's solve and the first move
+            if direct is not self._state_direct:
+                self._bind_state()
+            (flags, dT1, dT2, kappa, lo0, hi0, wanted, held, over1, over2, flag, refused, viol,
+             duty1, duty2, power1, power2, solve_time) = core.step_direct(
+                self._state, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s,
+                theta_ref)
+            if refused == 0.0:
+                failure = None
+                self.plan = self._plan
+            elif refused < 0.0:
+                failure = f'daqp exit flag {int(flag)}'
+            else:
+                failure = mpc.refusal_message(int(refused), viol)
+        else:
+            arrays = self._step_arrays()   # before_qp's order (step_core.STATE_FIELDS)
+            flags, dT1, dT2, kappa, lo0, hi0, wanted, held, over1, over2 = core.before_qp(
+                arrays[0], theta, thetadot, T1, T2, *arrays[1:19], by_stiffness, stiffness_term,
+                T_s, theta_ref, *arrays[19:])
+            sol = mpc.solve_prepared()
+            solve_time, failure = sol.solve_time_s, None if sol.ok else sol.message
+            if sol.ok:
+                plan = self._plan
+                np.maximum(sol.u, mpc.lb, out=plan)
+                np.minimum(plan, mpc.ub, out=plan)
+                self.plan = plan
+                duty1, duty2, power1, power2 = core.take_plan(self._core, plan, self.u_prev,
+                                                              tde.xu, tde.has, self._held)
         if flags:
             self._estimator_warnings(int(flags), t, T1 - m.T_amb, T2 - m.T_amb, warnings)
         if lo0 > self._dT_max or self._sum_clamped or abs(held - wanted) > 1e-9:
             self._sum_warnings(t, theta_ref, kappa, lo0, hi0, wanted, held, warnings)
         if (over1 or over2) and self._throttles['hot'].due(t):
             self._warn_hot([over1 != 0.0, over2 != 0.0], (T1, T2), (dT1, dT2), warnings)
-
-        sol = mpc.solve_prepared()
-        if sol.ok:
-            plan = np.maximum(sol.u, mpc.lb)     # a new array: a backend may keep its solution
-            np.minimum(plan, mpc.ub, out=plan)
+        if failure is None:
             status = 'ok'
         else:
-            plan = self._fallback_plan(sol.message, warnings)
             status = 'fallback'
-        # power -> duty in [0, 1] -> the power that duty really gives; floats for the two
-        # bundles, max / min with the bound first (a tie gives the bound, as numpy's does)
-        p1, p2 = plan[:2].tolist()
-        duty1 = min(1.0, max(0.0, mdl.duty_from_power(m, p1)))
-        duty2 = min(1.0, max(0.0, mdl.duty_from_power(m, p2)))
-        power1, power2 = mdl.power_from_duty(m, duty1), mdl.power_from_duty(m, duty2)
-        power = np.array((power1, power2))
-        self.plan = plan
-        self.u_prev = power
-        tde.applied(power)
-        self._observer_input = (power1, power2)
-        return StepResult(np.array((duty1, duty2)), power, status, sol.solve_time_s,
-                          held, float(target.stiffness_command(theta_now)),
+            self.plan = self._fallback_plan(failure, warnings)
+            duty1, duty2, power1, power2 = core.take_plan(self._core, self.plan, self.u_prev,
+                                                          tde.xu, tde.has, self._held)
+        return StepResult(np.array((duty1, duty2)), np.array((power1, power2)), status,
+                          solve_time, held, float(target.stiffness_command(theta_now)),
                           theta_now, warnings, kappa, est.std)
 
     def _estimator_warnings(self, flags: int, t: float, rise1: float, rise2: float,

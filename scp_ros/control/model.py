@@ -153,18 +153,28 @@ def temperature_sum_for_stiffness(m: ModelParams, stiffness: float) -> float:
     return (stiffness / m.r**2 - 2.0 * m.k) / m.kappa
 
 
+def power_of_duty(duty, V_supply, R):
+    """Average heating power ``P = duty V_s^2 / R`` [W] (the controller's compiled step too)."""
+    return duty * V_supply**2 / R
+
+
+def duty_of_power(power, V_supply, R):
+    """Duty (not clamped) of the average power ``power`` [W]: :func:`power_of_duty` inverted."""
+    return power * R / V_supply**2
+
+
 def power_from_duty(m: ModelParams, duty):
-    """Average heating power ``P = duty V_s^2 / R`` [W] (a float for a float)."""
-    if type(duty) is float:
-        return duty * m.V_supply**2 / m.R
-    return np.asarray(duty, dtype=float) * m.V_supply**2 / m.R
+    """:func:`power_of_duty` with ``m``'s supply and resistance (a float for a float)."""
+    if type(duty) is not float:
+        duty = np.asarray(duty, dtype=float)
+    return power_of_duty(duty, m.V_supply, m.R)
 
 
 def duty_from_power(m: ModelParams, power):
     """Duty in [0, 1] (not clamped) that gives the average power ``power`` [W] (float: float)."""
-    if type(power) is float:
-        return power * m.R / m.V_supply**2
-    return np.asarray(power, dtype=float) * m.R / m.V_supply**2
+    if type(power) is not float:
+        power = np.asarray(power, dtype=float)
+    return duty_of_power(power, m.V_supply, m.R)
 
 
 def max_power(m: ModelParams) -> float:

@@ -23,6 +23,8 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from . import daqp_direct
+from .daqp_direct import DaqpDirect
 from .model import DiscreteModel
 from .mpc_settings import SOLVERS
 from ..compiled import compiled
@@ -56,6 +58,9 @@ class Backend:
     def set_hessian(self, H: np.ndarray) -> None:
         self.H = H
 
+    def bind(self, f: np.ndarray, bu: np.ndarray, bl: np.ndarray) -> None:
+        """Take the arrays every later solve gets (the MPC's own); a backend may keep them."""
+
     def solve(self, f, lb, ub, h) -> tuple[np.ndarray | None, str]:
         raise NotImplementedError
 
@@ -69,7 +74,14 @@ class Backend:
 
 
 class DaqpBackend(Backend):
-    """DAQP through its Python API: one persistent workspace, bounds as simple bounds."""
+    """
+    DAQP on one persistent workspace, bounds as simple bounds.
+
+    Bound to the MPC's arrays (:meth:`bind`), it solves through DAQP's C functions
+    (:mod:`~scp_ros.control.daqp_direct`, :attr:`direct`), which the controller's compiled step
+    also calls; otherwise, or where that route is not available (:attr:`route` says why),
+    through DAQP's Python ``Model``.
+    """
 
     name = 'daqp'
 
@@ -78,10 +90,24 @@ class DaqpBackend(Backend):
         import daqp
         self._daqp = daqp
         self.model = None
+        self.direct: DaqpDirect | None = None
+        self.route = 'Python API (not bound)'
+        self._bound: tuple[np.ndarray, ...] | None = None
 
     def set_hessian(self, H):
         super().set_hessian(H)
         self.model = None
+        if self._bound is not None:
+            self.bind(*self._bound)
+
+    def bind(self, f, bu, bl):
+        self._bound = (f, bu, bl)
+        reason = daqp_direct.unavailable()
+        if reason is None:
+            self.direct = DaqpDirect(self.H, self.G, f, bu, bl)
+            self.route = 'C API (compiled step)'
+        else:
+            self.route = f'Python API: {reason}'
 
     def solve(self, f, lb, ub, h):
         n = lb.shape[0]
@@ -91,9 +117,19 @@ class DaqpBackend(Backend):
         return self.solve_stacked(f, bu, bl, lb, ub, h)
 
     def solve_stacked(self, f, bu, bl, lb, ub, h):
+        direct = self.direct
+        if direct is not None and f is direct.f and bu is direct.bu and bl is direct.bl:
+            flag = direct.solve()
+            if flag != 1:
+                return None, f'daqp exit flag {flag}'
+            return direct.x.copy(), 'ok'
         if self.model is None:
-            self.model = self._daqp.Model()
-            self.model.setup(np.ascontiguousarray(self.H), f, np.ascontiguousarray(self.G), bu, bl)
+            model = self._daqp.Model()
+            flag, _ = model.setup(np.ascontiguousarray(self.H), f, np.ascontiguousarray(self.G),
+                                  bu, bl)
+            if flag < 0:            # set up again at the next solve, not never again
+                return None, f'daqp set-up exit flag {flag}'
+            self.model = model
         else:
             self.model.update(f=f, bupper=bu, blower=bl)
         x, _, flag, _ = self.model.solve()
@@ -233,10 +269,10 @@ class CondensedMPC:
         self.weights = weights
         self.H = self._hessian(weights)
         self._M = self._data_map(weights)
-        self._fh = np.empty(self._M.shape[0])     # M z, written in place per step
+        self._fh = np.zeros(self._M.shape[0])     # M z, written in place per step
         self.f = self._fh[:N * nu]                # the QP's linear term, a view of it
         self._set_rows()
-        self.backend = make_backend(solver, self.H, self.G)
+        self._make_backend()
 
     def _set_rows(self) -> None:
         """
@@ -248,10 +284,14 @@ class CondensedMPC:
         """
         n = self.N * self.nu
         self.G = np.ascontiguousarray(self._G())
-        bu, bl = np.empty(n + self.G.shape[0]), np.full(n + self.G.shape[0], -1e30)
+        bu, bl = np.full(n + self.G.shape[0], np.inf), np.full(n + self.G.shape[0], -1e30)
         bu[:n], bl[:n] = (self.ub, self.lb) if hasattr(self, 'ub') else (np.inf, -np.inf)
         self.bu, self.bl = bu, bl
         self.ub, self.lb, self.h = bu[:n], bl[:n], bu[n:]
+
+    def _make_backend(self) -> None:
+        self.backend = make_backend(self.solver_name, self.H, self.G)
+        self.backend.bind(self.f, self.bu, self.bl)
 
     def _G(self) -> np.ndarray:
         return self.GT if self.horizon_temperature_limit else np.zeros((0, self.N * self.nu))
@@ -302,7 +342,7 @@ class CondensedMPC:
         if on != self.horizon_temperature_limit:
             self.horizon_temperature_limit = on
             self._set_rows()
-            self.backend = make_backend(self.solver_name, self.H, self.G)
+            self._make_backend()
 
     def free_response(self, x0: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Predicted ``X`` with ``U = 0`` (stacked ``x_1..x_N``)."""
@@ -351,19 +391,16 @@ class CondensedMPC:
         # a non-finite entry makes the violation nan
         viol = (violation(np.ascontiguousarray(u, dtype=float), lb, ub, self.G, h)
                 if u.shape == lb.shape else math.nan)
-        if not math.isfinite(viol):
-            return QPSolution(
-                None, False, f'{self.backend.name} returned a non-finite solution', elapsed
-            )
-        tolerance = max(self.tolerance, 1e-9)   # per W of the largest bound, at least 1 W
-        if viol > tolerance and viol > tolerance * (1.0 + abs(ub.max())):
-            return QPSolution(
-                None,
-                False,
-                f'{self.backend.name} solution violates constraints by {viol:.3g}',
-                elapsed,
-            )
+        refused = refusal(viol, self.tolerance, ub)
+        if refused:
+            return QPSolution(None, False, self.refusal_message(refused, viol), elapsed)
         return QPSolution(u, True, 'ok', elapsed)
+
+    def refusal_message(self, refused: int, viol: float) -> str:
+        """Say why :func:`refusal` refused a solution (its code ``refused``)."""
+        if refused == NOT_FINITE:
+            return f'{self.backend.name} returned a non-finite solution'
+        return f'{self.backend.name} solution violates constraints by {viol:.3g}'
 
     def cost(self, U, x0, d, theta_ref, sum_ref, u_prev) -> float:
         """Value of the QP objective (without constants) at ``U``; for tests."""
@@ -412,3 +449,26 @@ def violation(u, lb, ub, G, h):
                 return math.nan
             worst = max(worst, rows[i] - h[i])
     return worst
+
+
+# the codes of refusal()
+NOT_FINITE, VIOLATES = 1, 2
+
+
+@compiled('int64(float64, float64, float64[::1])')
+def refusal(viol, tolerance, ub):
+    """
+    Refuse a solution whose largest violation (:func:`violation`) is ``viol``: 0 (accepted).
+
+    :data:`NOT_FINITE` (nan: a non-finite entry) or :data:`VIOLATES`: above ``tolerance``
+    (at least 1e-9) in W and per W of the largest upper bound ``ub``.
+    """
+    if not math.isfinite(viol):
+        return NOT_FINITE
+    tol = max(tolerance, 1e-9)
+    largest = -math.inf
+    for i in range(ub.shape[0]):
+        largest = max(largest, ub[i])
+    if viol > tol and viol > tol * (1.0 + abs(largest)):
+        return VIOLATES
+    return 0

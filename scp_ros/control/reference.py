@@ -15,6 +15,7 @@ import numpy as np
 
 from .reference_predictor import ReferencePredictor
 from .setpoints import Trajectory
+from ..compiled import compiled
 from ..layouts import Schedule
 
 
@@ -29,6 +30,8 @@ class Reference:
         self._theta = 0.0               # rad, the newest scalar setpoint
         self._predicting = False
         self._window = np.zeros(1)      # rad, the angles the reachable ranges are judged at
+        self._angles = np.zeros(offsets.shape)   # rad, the array window() writes
+        self._table = (np.zeros(1), np.zeros(1))   # the trajectory's times [s] and angles [rad]
 
     def set_angle(self, theta: float, t: float | None = None) -> None:
         """
@@ -49,6 +52,8 @@ class Reference:
         """Follow ``trajectory`` from the next window on (it replaces scalar setpoints)."""
         self.stop_predicting()
         self._trajectory = trajectory
+        self._table = (np.ascontiguousarray(trajectory.times, dtype=float),
+                       np.ascontiguousarray(trajectory.angles, dtype=float))
 
     def stop_predicting(self) -> None:
         """Forget the scalar history: the newest scalar is held flat."""
@@ -70,10 +75,19 @@ class Reference:
         return np.full(np.shape(times), self._theta)
 
     def window(self, t: float) -> np.ndarray:
-        """Return the angles [rad] at ``t`` [s] and over the horizon; a trajectory's are kept."""
-        refs = self.angles(t + self.offsets)
+        """
+        Return the angles [rad] at ``t`` [s] and over the horizon; a trajectory's are kept.
+
+        The array is the reference's own, rewritten by the next window (the preview's excepted).
+        """
+        if self._predicting:
+            return self.predictor.predict(t + self.offsets)
+        refs = self._angles
         if self._trajectory is not None:
+            interpolate_window(t, self.offsets, *self._table, refs)
             self._window = refs
+        else:
+            refs.fill(self._theta)
         return refs
 
     def setpoint_at(self, t: float) -> float:
@@ -86,3 +100,9 @@ class Reference:
     def largest_angle(self) -> float:
         """Largest ``|angle|`` [rad] of the newest window (or the scalar setpoint)."""
         return max(map(abs, self._window.tolist()))
+
+
+@compiled('void(float64, float64[::1], float64[::1], float64[::1], float64[::1])')
+def interpolate_window(t, offsets, times, angles, out):
+    """Write the angles [rad] at ``t + offsets`` [s] into ``out`` (numpy's interp: flat beyond)."""
+    out[:] = np.interp(t + offsets, times, angles)

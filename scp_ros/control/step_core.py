@@ -12,30 +12,46 @@ sum target clipped to what the bundles can hold
 (:func:`~scp_ros.control.feasibility.first_move_pair`) and the QP's data
 (:func:`~scp_ros.control.mpc.qp_data`): each of those is the one implementation of its equation,
 which the classes also call. What it found for the warnings comes back as floats; the warnings
-themselves, the QP solve and the fallback stay in Python.
+themselves and the fallback stay in Python. With DAQP's C route
+(:mod:`~scp_ros.control.daqp_direct`) :func:`step_direct` runs the rest too: the solve, its
+check (:func:`~scp_ros.control.mpc.violation`, :func:`~scp_ros.control.mpc.refusal`) and the
+first move (:func:`take_plan`), so a step is one compiled call; with any other backend the solve
+is the backend's Python and :func:`take_plan` follows it.
 """
 from __future__ import annotations
 
+import math
+
+from numba import types
+from numba.experimental import structref
 import numpy as np
 
+from . import model as mdl
+from .daqp_direct import solve_bound, SOLVE_TIME_WORD
 from .feasibility import first_move_pair, keep_headroom, sum_bounds
 from .kappa_estimator import _fit_sample
-from .mpc import qp_data
+from .mpc import qp_data, refusal, violation
 from .sum_target import sum_target_into
-from .tde import BEYOND_BOUND, tde_step
+from .tde import BEYOND_BOUND, record_input, tde_step
 from .temperature_observer import observe_pair
 from ..compiled import compiled
 
 # the step's settings, one float array (JointController._read_values fills it)
 (T_AMB, KAPPA_MODEL, USE_TDE, KAPPA_ON, LOAD_AWARE, K_PAPER, M0, M1, G_SS, DT_MAX, HEADROOM, C_TH,
- LAM, TS, T_MAX, MARGIN, P_HW, TOLERANCE, DT_CEILING) = range(19)
-N_SETTINGS = 19
+ LAM, TS, T_MAX, MARGIN, P_HW, TOLERANCE, DT_CEILING, V_SUPPLY, R_BUNDLE, SOLVER_TOLERANCE,
+ ) = range(22)
+N_SETTINGS = 22
+# the input held since the last sample: powers [W] and 1.0 when they were given (the observer's)
+HELD_P1, HELD_P2, HELD_GIVEN = range(3)
+
+_power_of_duty = compiled('float64(float64, float64, float64)')(mdl.power_of_duty)
+_duty_of_power = compiled('float64(float64, float64, float64)')(mdl.duty_of_power)
 # the flags of the answer's first entry
 OBSERVER_RESTARTED, TDE_RESET = 1, 2
 
 
 @compiled('UniTuple(float64, 10)(float64[::1], float64, float64, float64, float64, '
-          'float64[::1], float64[::1], boolean, float64, float64, '
+          'float64[::1], float64[::1], float64[::1], '
           'float64[:, ::1], float64[::1], boolean[::1], float64[::1], float64[::1], float64[::1], '
           'float64[::1], float64[::1], '
           'float64[::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], float64[::1], '
@@ -43,7 +59,7 @@ OBSERVER_RESTARTED, TDE_RESET = 1, 2
           'boolean, float64, float64, float64[::1], float64[:, ::1], float64[::1], float64[::1], '
           'float64[::1], float64[:, ::1], float64[::1], float64[::1])')
 def before_qp(c, theta, thetadot, T1, T2,
-              obs_s, obs_c, obs_restart, p1, p2,
+              obs_s, obs_c, held,
               AB, xu, has, alpha, bound, one_step, raw, d,
               ks, kk, k_sums, info0, info0_tiny, prior_term, params,
               by_stiffness, stiffness_term, T_s, theta_ref, targets, bu, bl, u_prev, M, z, fh):
@@ -54,8 +70,8 @@ def before_qp(c, theta, thetadot, T1, T2,
     at the kappa mapped with, at the model's, the least and largest the bundles hold, the clipped
     target [degC above ambient]), the first move's bounds into the stacked bounds ``bu``, ``bl``
     [W] (their first entries) and the QP's data (``fh``, the rows' right side after the moves in
-    ``bu``). ``c``: the settings (the constants above), ``p1``, ``p2`` the powers held
-    since the last sample (``obs_restart``: none), ``u_prev`` the input the QP's power-change
+    ``bu``). ``c``: the settings (the constants above), ``held`` the input held since the last
+    sample (:data:`HELD_P1` ...), ``u_prev`` the input the QP's power-change
     term starts from [W]. Returns ``(flags, dT1, dT2, kappa, lo0, hi0,
     wanted0, held0, over1, over2)``: the restarts (:data:`OBSERVER_RESTARTED`, :data:`TDE_RESET`),
     the observed rises [degC], the kappa mapped with, the next sample's sum bounds, wanted and held
@@ -66,7 +82,8 @@ def before_qp(c, theta, thetadot, T1, T2,
     flags = 0.0
     use_tde = c[USE_TDE] != 0.0
     d1, d2 = (d[2], d[3]) if use_tde else (0.0, 0.0)
-    if observe_pair(obs_s, obs_c, rise1, rise2, p1, p2, d1, d2, obs_restart):
+    if observe_pair(obs_s, obs_c, rise1, rise2, held[HELD_P1], held[HELD_P2], d1, d2,
+                    held[HELD_GIVEN] == 0.0):
         flags += OBSERVER_RESTARTED
     dT1, dT2 = obs_s[0], obs_s[1]
     x = np.empty(4)
@@ -95,3 +112,95 @@ def before_qp(c, theta, thetadot, T1, T2,
     qp_data(M, z, x, held_d, theta_ref, sum_ref, u_prev, c[DT_CEILING], fh,
             bu[2 * theta_ref.shape[0]:])     # the rows' right side: empty without the rows
     return flags, dT1, dT2, kappa, lo[0], hi[0], s[0], sum_ref[0], over1, over2
+
+
+@compiled('UniTuple(float64, 4)(float64[::1], float64[::1], float64[::1], float64[::1], '
+          'boolean[::1], float64[::1])')
+def take_plan(c, plan, u_prev, xu, has, held):
+    """
+    Apply the plan's first move: duties in [0, 1] and the powers they really give [W].
+
+    The powers become the QP's previous input ``u_prev``, the TDE's recorded input (``xu``,
+    ``has``) and the observer's held input ``held``. Returns ``(duty1, duty2, power1, power2)``.
+    """
+    V, R = c[V_SUPPLY], c[R_BUNDLE]
+    duty1 = min(1.0, max(0.0, _duty_of_power(plan[0], V, R)))
+    duty2 = min(1.0, max(0.0, _duty_of_power(plan[1], V, R)))
+    power1, power2 = _power_of_duty(duty1, V, R), _power_of_duty(duty2, V, R)
+    u_prev[0], u_prev[1] = power1, power2
+    record_input(xu, has, power1, power2)
+    held[HELD_P1], held[HELD_P2], held[HELD_GIVEN] = power1, power2, 1.0
+    return duty1, duty2, power1, power2
+
+
+# the arrays of one joint's step, in before_qp's order, then the C route's and the plan
+STATE_FIELDS = (
+    ('c', types.float64[::1]), ('obs_s', types.float64[::1]), ('obs_c', types.float64[::1]),
+    ('held', types.float64[::1]), ('AB', types.float64[:, ::1]), ('xu', types.float64[::1]),
+    ('has', types.boolean[::1]), ('alpha', types.float64[::1]), ('bound', types.float64[::1]),
+    ('one_step', types.float64[::1]), ('raw', types.float64[::1]), ('d', types.float64[::1]),
+    ('ks', types.float64[::1]), ('kk', types.float64[::1]), ('k_sums', types.float64[:, ::1]),
+    ('info0', types.float64[::1]), ('info0_tiny', types.float64[::1]),
+    ('prior_term', types.float64[::1]), ('params', types.float64[::1]),
+    ('targets', types.float64[:, ::1]), ('bu', types.float64[::1]), ('bl', types.float64[::1]),
+    ('u_prev', types.float64[::1]), ('M', types.float64[:, ::1]), ('z', types.float64[::1]),
+    ('fh', types.float64[::1]), ('handle', types.int64[::1]), ('result', types.float64[::1]),
+    ('x', types.float64[::1]), ('G', types.float64[:, ::1]), ('plan', types.float64[::1]),
+)
+
+
+@structref.register
+class StepStateType(types.StructRef):
+    """numba's type of :class:`StepState`."""
+
+
+class StepState(structref.StructRefProxy):
+    """
+    References to the arrays :func:`step_direct` works on (:data:`STATE_FIELDS`), one argument.
+
+    It holds the arrays themselves, not copies: the controller builds it again whenever one of
+    its objects may have replaced an array (``JointController._bind_state``).
+    """
+
+
+structref.define_proxy(StepState, StepStateType, [name for name, _ in STATE_FIELDS])
+STATE_TYPE = StepStateType(list(STATE_FIELDS))
+
+
+@compiled(types.UniTuple(types.float64, 18)(
+    STATE_TYPE, types.float64, types.float64, types.float64, types.float64, types.boolean,
+    types.float64, types.float64, types.float64[::1]))
+def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, theta_ref):
+    """
+    Run the whole step with DAQP's C route: :func:`before_qp`, the solve, the check, the plan.
+
+    ``st``: the step's arrays (:class:`StepState`); ``st.handle``, ``st.result``, ``st.x`` the
+    :class:`~scp_ros.control.daqp_direct.DaqpDirect` bound to ``st.fh``'s linear term, ``st.bu``
+    and ``st.bl``, ``st.G`` the horizon rows. An accepted solution, clipped to the bounds, goes
+    to ``st.plan`` and its first move is applied (:func:`take_plan`). Returns
+    :func:`before_qp`'s ten figures, then DAQP's exit flag, the :func:`refusal` code (exit flag
+    not 1: -1), the largest violation, the duties, the powers and DAQP's solve time [s]; with
+    no accepted solution the duties and powers are nan and nothing is applied.
+    """
+    c, bu, bl, x = st.c, st.bu, st.bl, st.x
+    (flags, dT1, dT2, kappa, lo0, hi0, wanted0, held0, over1, over2) = before_qp(
+        c, theta, thetadot, T1, T2, st.obs_s, st.obs_c, st.held, st.AB, st.xu, st.has, st.alpha,
+        st.bound, st.one_step, st.raw, st.d, st.ks, st.kk, st.k_sums, st.info0, st.info0_tiny,
+        st.prior_term, st.params, by_stiffness, stiffness_term, T_s, theta_ref, st.targets, bu,
+        bl, st.u_prev, st.M, st.z, st.fh)
+    result = st.result
+    flag = solve_bound(st.handle, result)
+    n = x.shape[0]
+    lb, ub, h = bl[:n], bu[:n], bu[n:]
+    refused, viol = -1, math.nan
+    duty1 = duty2 = power1 = power2 = math.nan
+    if flag == 1:
+        viol = violation(x, lb, ub, st.G, h)
+        refused = refusal(viol, c[SOLVER_TOLERANCE], ub)
+        if refused == 0:
+            plan = st.plan
+            for i in range(n):
+                plan[i] = min(max(x[i], lb[i]), ub[i])
+            duty1, duty2, power1, power2 = take_plan(c, plan, st.u_prev, st.xu, st.has, st.held)
+    return (flags, dT1, dT2, kappa, lo0, hi0, wanted0, held0, over1, over2, float(flag),
+            float(refused), viol, duty1, duty2, power1, power2, result[SOLVE_TIME_WORD])

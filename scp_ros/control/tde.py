@@ -137,9 +137,16 @@ class TimeDelayEstimator:
 
     def applied(self, u: np.ndarray) -> None:
         """Record the input ``u_k`` that is held until the next sample."""
-        self.xu[self.A.shape[0]:] = u
-        self.has[1] = True
+        u = np.asarray(u, dtype=float)
+        record_input(self.xu, self.has, float(u[0]), float(u[1]))
 
     def invalidate(self) -> None:
         """Forget the last (state, input) pair (a sample could not be used); keep the estimate."""
         self.has[:] = False
+
+
+@compiled('void(float64[::1], boolean[::1], float64, float64)')
+def record_input(xu, has, u1, u2):
+    """Record the two powers [W] held until the next sample into ``xu``'s input half."""
+    xu[xu.shape[0] - 2], xu[xu.shape[0] - 1] = u1, u2
+    has[1] = True
