@@ -349,7 +349,7 @@ class JointController:
         warnings: list[str] = []
         schedule = reference.schedule
         if schedule is not None:
-            scheduled = schedule.at(t)
+            scheduled = reference.scheduled(t)
             if self.target.taken != (schedule.kind, scheduled):
                 warning = self.target.take(schedule.kind, scheduled, self._limited_model,
                                            reference.largest_angle)

@@ -175,30 +175,47 @@ def _posterior(s, k, sums, info0, info0_tiny, prior_term, params):
     ``Ts / (2 filter_s)`` of an independent one. A singular system raises LinAlgError.
     """
     n, count = params.shape[0], s[_N]
-    if not np.isfinite(sums).all():
+    finite = True
+    for i in range(n + 1):
+        for j in range(n + 1):
+            finite = finite and math.isfinite(sums[i, j])
+    if not finite:
         # an overflowing reading (|T| ~ 1e154 and up) poisons the sums: no fit from then on,
         # the value frozen (LAPACK's answer was nan too), the step goes on
         params[:] = math.nan
         s[_FIT], s[_STD], s[_EXCITED] = math.nan, math.nan, 0.0
         return
-    H = np.ascontiguousarray(sums[:n, :n])
-    g = np.ascontiguousarray(sums[n, :n])
-    # residual variance of the data-only least-squares fit (the prior barely moves it)
-    H_reg = H.copy()
+    # residual variance of the data-only least-squares fit (the prior barely moves it):
+    # H p = g with H = sums[:n, :n], g = sums[n, :n]
+    H_reg, g = np.empty((n, n)), np.empty(n)
     for i in range(n):
+        g[i] = sums[n, i]
+        for j in range(n):
+            H_reg[i, j] = sums[i, j]
         H_reg[i, i] += info0_tiny[i] * max(count, 1.0)
     p_ls = np.linalg.solve(H_reg, g)
-    ss = max(sums[n, n] - 2.0 * p_ls.dot(g) + p_ls.dot(H).dot(p_ls), 0.0)
+    pg = pHp = 0.0
+    for i in range(n):
+        pg += p_ls[i] * g[i]
+        for j in range(n):
+            pHp += p_ls[i] * sums[i, j] * p_ls[j]
+    ss = max(sums[n, n] - 2.0 * pg + pHp, 0.0)
     n_eff = max(count * k[_TS] / (2.0 * k[_FILTER_S]), 1.0)
     var = max(ss / max(count - n, 1.0), k[_VAR_FLOOR])
     scale = n_eff / (count * var)              # weight of one (filtered) sample
-    info = H * scale
+    # the posterior information H scale + info0: its mean and, through e_0, the variance of
+    # kappa (the first entry of its inverse), one solve with both right-hand sides
+    info, rhs = np.empty((n, n)), np.zeros((n, 2))
     for i in range(n):
+        for j in range(n):
+            info[i, j] = sums[i, j] * scale
         info[i, i] += info0[i]
-    cov = np.linalg.solve(info, np.eye(n))
-    params[:] = cov.dot(scale * g + prior_term)
+        rhs[i, 0] = scale * g[i] + prior_term[i]
+    rhs[0, 1] = 1.0
+    solution = np.linalg.solve(info, rhs)
+    params[:] = solution[:, 0]
     s[_FIT] = params[0]
-    s[_STD] = math.sqrt(max(cov[0, 0], 0.0))
+    s[_STD] = math.sqrt(max(solution[0, 1], 0.0))
     s[_EXCITED] = 1.0 if s[_STD] <= k[_MAX_STD] else 0.0
 
 

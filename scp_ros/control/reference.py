@@ -29,7 +29,7 @@ class Reference:
         self._trajectory: Trajectory | None = None
         self._theta = 0.0               # rad, the newest scalar setpoint
         self._predicting = False
-        self._window = np.zeros(1)      # rad, the angles the reachable ranges are judged at
+        self._largest = 0.0             # rad, the largest |angle| the ranges are judged at
         self._angles = np.zeros(offsets.shape)   # rad, the array window() writes
         self._table = (np.zeros(1), np.zeros(1))   # the trajectory's times [s] and angles [rad]
 
@@ -41,7 +41,7 @@ class Reference:
         """
         self._trajectory = None
         self._theta = theta
-        self._window = np.array([theta])
+        self._largest = abs(theta)
         if t is None:
             self.stop_predicting()
         else:
@@ -84,11 +84,26 @@ class Reference:
             return self.predictor.predict(t + self.offsets)
         refs = self._angles
         if self._trajectory is not None:
-            interpolate_window(t, self.offsets, *self._table, refs)
-            self._window = refs
+            self._largest = interpolate_window(t, self.offsets, *self._table, refs)
         else:
             refs.fill(self._theta)
         return refs
+
+    @property
+    def schedule(self) -> Schedule | None:
+        """Return the temperature-offset / stiffness schedule in force (None: a scalar)."""
+        return self._schedule
+
+    @schedule.setter
+    def schedule(self, schedule: Schedule | None) -> None:
+        self._schedule = schedule
+        if schedule is not None:
+            self._schedule_table = (np.ascontiguousarray(schedule.times, dtype=float),
+                                    np.ascontiguousarray(schedule.values, dtype=float))
+
+    def scheduled(self, t: float) -> float:
+        """Return the schedule's value at ``t`` [s], as ``Schedule.at`` gives it."""
+        return interpolate_at(t, *self._schedule_table)
 
     def setpoint_at(self, t: float) -> float:
         """Return the angle setpoint [rad] at ``t`` [s]: the trajectory's, else the scalar."""
@@ -99,10 +114,24 @@ class Reference:
     @property
     def largest_angle(self) -> float:
         """Largest ``|angle|`` [rad] of the newest window (or the scalar setpoint)."""
-        return max(map(abs, self._window.tolist()))
+        return self._largest
 
 
-@compiled('void(float64, float64[::1], float64[::1], float64[::1], float64[::1])')
+@compiled('float64(float64, float64[::1], float64[::1], float64[::1], float64[::1])')
 def interpolate_window(t, offsets, times, angles, out):
-    """Write the angles [rad] at ``t + offsets`` [s] into ``out`` (numpy's interp: flat beyond)."""
+    """
+    Write the angles [rad] at ``t + offsets`` [s] into ``out`` (numpy's interp: flat beyond).
+
+    Return the largest ``|angle|`` among them.
+    """
     out[:] = np.interp(t + offsets, times, angles)
+    largest = 0.0
+    for i in range(out.shape[0]):
+        largest = max(largest, abs(out[i]))
+    return largest
+
+
+@compiled('float64(float64, float64[::1], float64[::1])')
+def interpolate_at(t, times, values):
+    """Return the value at ``t`` of ``values`` at ``times`` (numpy's interp: flat beyond)."""
+    return np.interp(t, times, values)
