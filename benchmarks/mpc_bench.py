@@ -7,9 +7,10 @@ in the same run, horizon scaling, and the offline closed loop's real-time factor
 Every solver replays the same recorded sequence of samples and setpoints (taken from a closed
 loop of the default controller on the truth plant), so the figures compare like with like; the
 first moves are compared against the default solver's to show equal accuracy. Next to the default
-(DAQP) step, :func:`bare_daqp` solves the very QPs that replay handed to DAQP again, with nothing
-but DAQP's own ``update`` + ``solve`` on one workspace (and cold, ``daqp.solve`` from scratch):
-the step's cost beyond the solve is the package's own; :func:`step_parts` says where it goes.
+(DAQP) step, :class:`BareDaqp` solves each QP the step solved again, right after it, with
+nothing but DAQP's own ``update`` + ``solve`` on one workspace (through its Python API, and
+through its C functions as the step calls them; and cold, ``daqp.solve`` from scratch): the
+step's cost beyond the solve is the package's own; :func:`step_parts` says where it goes.
 """
 from __future__ import annotations
 
@@ -78,18 +79,19 @@ class NaiveController(JointController):
 
 
 def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls=JointController,
-           keep_qps: bool = False, **overrides) -> dict:
+           bare: bool = False, **overrides) -> dict:
     """
     Time ``controller.step`` (vector update + TDE + solve) over the recorded samples.
 
-    ``keep_qps``: also return each QP the backend got (``qps``: copies of f and of the stacked
-    bounds bu, bl) and the backend (``backend``), for :func:`bare_daqp`.
+    ``bare``: then also solve each QP the steps solved with DAQP alone (:class:`BareDaqp`:
+    ``bare_daqp_ms``), all of them after the replay (each loop with its own data in the
+    caches, as the step's are between its samples here).
     """
     cfg = config.with_values(**overrides) if overrides else config
     ctrl = controller_cls(cfg.values)
     sp = ProfileSetpoints(profile, ctrl, cfg.sample_time, rec.samples[-1].t + cfg.sample_time)
-    qps: list[tuple[np.ndarray, ...]] = []
     mpc = ctrl.mpc
+    qps: list[tuple[np.ndarray, ...]] = []
     step_s, solve_s, duties = [], [], []
     for s in rec.samples:
         sp.apply(s.t)
@@ -98,50 +100,78 @@ def replay(config: JointConfig, profile: Profile, rec: Recording, controller_cls
         step_s.append((time.perf_counter_ns() - t0) * 1e-9)
         solve_s.append(res.solve_time_s)
         duties.append(res.duty)
-        if keep_qps:    # the QP the step solved: nothing changes its data after the solve
+        if bare:    # the QP the step solved: nothing changes its data after the solve
             qps.append((mpc.f.copy(), mpc.bu.copy(), mpc.bl.copy()))
     out = {'solver': ctrl.solver, 'step_ms': stats_ms(step_s), 'solve_ms': stats_ms(solve_s),
-           'fallbacks': ctrl.fallback_count, 'duties': np.array(duties)}
-    if keep_qps:
-        out.update(qps=qps, backend=ctrl.mpc.backend)
+           'fallbacks': ctrl.fallback_count, 'duties': np.array(duties), 'step_s': step_s}
+    if bare:
+        baseline = BareDaqp(mpc.H, mpc.G)
+        for f, bu, bl in qps:
+            baseline.time(f, bu, bl)
+        out['bare_s'] = baseline.times
+        out['route'] = getattr(mpc.backend, 'route', '')
     return out
 
 
-def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
+def replay_with_baseline(config: JointConfig, profile: Profile, rec: Recording,
+                         rounds: int = 3) -> dict:
     """
-    Solve ``qps`` (f, bu, bl as the controller gave them) with DAQP alone; time each solve.
+    :func:`replay` of the default controller and :class:`BareDaqp` in turn, ``rounds`` times.
 
-    Warm: one workspace set up with the controller's H and G, then per QP only DAQP's
-    ``update`` + ``solve`` are timed (the least a step can spend on its QP through DAQP's Python
-    API: the baseline). C: the same two calls through DAQP's C functions
-    (:class:`~scp_ros.control.daqp_direct.DaqpDirect`, as the compiled step calls them), timed
-    around one compiled call from Python. Cold: ``daqp.solve`` with every matrix, a workspace
-    built per call.
+    The step's and the baseline's times are pooled over the rounds (the machine's speed drifts
+    within a run; taking turns keeps both at the same moments of it).
     """
-    import daqp
-    from scp_ros.control.daqp_direct import DaqpDirect
-    H, G = np.ascontiguousarray(backend.H), np.ascontiguousarray(backend.G)
-    sense = np.zeros(H.shape[0] + G.shape[0], dtype=np.int32)
-    f, bu, bl = (np.array(a) for a in qps[0])
-    direct = DaqpDirect(H, G, f, bu, bl)
-    model = None
-    warm, c_api, cold = [], [], []
-    for fq, buq, blq in qps:
-        if model is None:
-            model = daqp.Model()
-            model.setup(H, fq, G, buq, blq)
+    step_s, bare_s = [], {}
+    for _ in range(rounds):
+        out = replay(config, profile, rec, bare=True)
+        step_s += out.pop('step_s')
+        for label, seconds in out.pop('bare_s').items():
+            bare_s.setdefault(label, []).extend(seconds)
+    out['step_ms'] = stats_ms(step_s)
+    out['bare_daqp_ms'] = {f'{label}_ms': stats_ms(seconds) for label, seconds in bare_s.items()}
+    out['rounds'] = rounds
+    return out
+
+
+class BareDaqp:
+    """
+    DAQP alone on the controller's QPs (its H and G; f, bu, bl as each step left them).
+
+    Warm: one workspace, per QP only DAQP's ``update`` + ``solve`` through its Python API are
+    timed (the least a step can spend on its QP through it: the baseline). C: the same two
+    calls through DAQP's C functions (:class:`~scp_ros.control.daqp_direct.DaqpDirect`, as the
+    compiled step calls them), timed around one compiled call from Python. Cold:
+    ``daqp.solve`` with every matrix, a workspace built per call.
+    """
+
+    def __init__(self, H: np.ndarray, G: np.ndarray):
+        import daqp
+        from scp_ros.control.daqp_direct import DaqpDirect
+        self._daqp = daqp
+        self.H, self.G = np.ascontiguousarray(H), np.ascontiguousarray(G)
+        n, m = H.shape[0], H.shape[0] + G.shape[0]
+        self.f, self.bu, self.bl = np.zeros(n), np.full(m, np.inf), np.full(m, -1e30)
+        self.direct = DaqpDirect(self.H, self.G, self.f, self.bu, self.bl)
+        self.sense = np.zeros(m, dtype=np.int32)
+        self.model = None
+        self.times: dict[str, list[float]] = {'warm': [], 'c_api': [], 'cold': []}   # s
+
+    def time(self, f: np.ndarray, bu: np.ndarray, bl: np.ndarray) -> None:
+        """Solve the QP ``f``, ``bu``, ``bl`` each way; keep the times [s]."""
+        if self.model is None:
+            self.model = self._daqp.Model()
+            self.model.setup(self.H, f, self.G, bu, bl)
         t0 = time.perf_counter_ns()
-        model.update(f=fq, bupper=buq, blower=blq)
-        model.solve()
-        warm.append((time.perf_counter_ns() - t0) * 1e-9)
-        f[:], bu[:], bl[:] = fq, buq, blq
+        self.model.update(f=f, bupper=bu, blower=bl)
+        self.model.solve()
+        self.times['warm'].append((time.perf_counter_ns() - t0) * 1e-9)
+        self.f[:], self.bu[:], self.bl[:] = f, bu, bl
         t0 = time.perf_counter_ns()
-        direct.solve()
-        c_api.append((time.perf_counter_ns() - t0) * 1e-9)
+        self.direct.solve()
+        self.times['c_api'].append((time.perf_counter_ns() - t0) * 1e-9)
         t0 = time.perf_counter_ns()
-        daqp.solve(H, fq, G, buq, blq, sense)
-        cold.append((time.perf_counter_ns() - t0) * 1e-9)
-    return {'warm_ms': stats_ms(warm), 'c_api_ms': stats_ms(c_api), 'cold_ms': stats_ms(cold)}
+        self._daqp.solve(self.H, f, self.G, bu, bl, self.sense)
+        self.times['cold'].append((time.perf_counter_ns() - t0) * 1e-9)
 
 
 # the parts of JointController.step timed by step_parts: label -> attribute path from the
@@ -149,7 +179,7 @@ def bare_daqp(backend, qps: list[tuple[np.ndarray, ...]]) -> dict:
 STEP_PARTS = {
     'reference window': 'reference.window',
     'the compiled call (before the QP, DAQP through its C functions, the check, the first move)':
-        'core.step_direct',
+        'core.step_direct_call',
 }
 
 
@@ -209,17 +239,21 @@ def solver_table(config: JointConfig, profile: Profile, rec: Recording) -> dict:
     """Each solver and the naive baseline on the same replay; accuracy against the default."""
     default = config.values['mpc.solver']
     out = {}
-    ref = replay(config, profile, rec, keep_qps=default == 'daqp')
+    ref = (replay_with_baseline(config, profile, rec) if default == 'daqp' else
+           replay(config, profile, rec))
+    ref.pop('step_s', None)
     ref_duties = ref['duties']
     if default == 'daqp':
-        bare = bare_daqp(ref.pop('backend'), ref.pop('qps'))
-        ref['bare_daqp_ms'] = bare
+        bare = ref['bare_daqp_ms']
         ref['step_over_bare_solve'] = ref['step_ms']['median'] / bare['warm_ms']['median']
+        ref['step_over_c_solve'] = ref['step_ms']['median'] / bare['c_api_ms']['median']
         ref['step_parts_us'] = step_parts(config, profile, rec)
     for solver in SOLVERS:
         r = ref if solver == default else replay(config, profile, rec, mpc__solver=solver)
+        r.pop('step_s', None)
         out[solver] = r
     out['naive_baseline'] = replay(config, profile, rec, NaiveController)
+    out['naive_baseline'].pop('step_s')
     out['naive_baseline']['solver'] = 'naive: rebuild QP + qpsolvers.solve_qp(osqp) every step'
     base_median = out['naive_baseline']['step_ms']['median']
     for r in out.values():

@@ -335,11 +335,15 @@ def table(r: dict) -> str:
                          '>= 10x' if name == default else ''))
             if 'bare_daqp_ms' in v:
                 bare = v['bare_daqp_ms']
-                rows.append(('  the same QPs in DAQP alone, warm workspace / cold: median [ms]; '
-                             'step median / warm solve',
+                rows.append(('  the same QPs in DAQP alone, each right after its step: Python '
+                             'API warm / C functions / cold: median [ms]',
                              f"{_f(bare['warm_ms']['median'], 4)} / "
-                             f"{_f(bare['cold_ms']['median'], 4)}; "
-                             f"{_f(v['step_over_bare_solve'], 1)}x", '<= 2x'))
+                             f"{_f(bare['c_api_ms']['median'], 4)} / "
+                             f"{_f(bare['cold_ms']['median'], 4)}", ''))
+                rows.append(('  step median / DAQP warm (Python API); / DAQP C functions',
+                             f"{_f(v['step_over_bare_solve'], 2)}x; "
+                             f"{_f(v['step_over_c_solve'], 2)}x", '<= 2x'))
+                rows.append(('  DAQP route of the step', v.get('route', ''), ''))
     if 'horizon' in r:
         for n, s in r['horizon'].items():
             rows.append((f'N_p = {n} median / p99 [ms]', f"{_f(s['median'])} / {_f(s['p99'])}",

@@ -7,7 +7,7 @@ or in numba's user cache when that is read-only, so later processes load it in m
 with nowhere to write, ``NUMBA_CACHE_DIR`` names a folder, else each process compiles anew and
 says so). Division by zero gives inf / nan as numpy does, never an exception; bounds are not
 checked (the callers own the arrays' shapes). ``f.py_func`` is the same function run by Python
-(for tests that compare both).
+(for tests that compare both); :func:`entry_point` calls it without numba's type dispatch.
 """
 from __future__ import annotations
 
@@ -34,3 +34,16 @@ def compiled(signature: str):
                       'writable folder', file=sys.stderr)
             return njit(signature, cache=False, **_OPTIONS)(func)
     return decorate
+
+
+def entry_point(func):
+    """
+    Return the compiled ``func`` as a plain call, numba's type dispatch skipped.
+
+    For a per-sample call whose arguments are always of its one declared signature (the
+    package's own contiguous float64 arrays, floats, its step state): the dispatch looks each
+    argument's type up in Python first (1.5 us for the controller's step state alone), the
+    call itself then converts them as usual (0.2-0.9 us).
+    """
+    (signature,) = func.signatures
+    return func.overloads[signature].entry_point

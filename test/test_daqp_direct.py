@@ -127,7 +127,7 @@ def state_fields(ctrl):
 def expected_fields(ctrl):
     direct = ctrl.mpc.backend.direct
     arrays = (*ctrl._step_arrays(), direct.handle, direct.result, direct.x, ctrl.mpc.G,
-              ctrl._plan)
+              ctrl._plan, ctrl._found)
     return dict(zip((name for name, _ in step_core.STATE_FIELDS), arrays))
 
 

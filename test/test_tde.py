@@ -34,7 +34,7 @@ def test_filter_converges_to_the_raw_estimate_and_tde_holds_without_pair():
         tde.applied(np.zeros(2))
         x = dm.A @ x + d
     np.testing.assert_allclose(first, [0.2e-4, 0.0, 0.05 * 0.01, 0.05 * 0.01], rtol=1e-9)
-    np.testing.assert_allclose(tde.estimate, d, rtol=1e-6)
+    np.testing.assert_allclose(tde.estimate, d, rtol=1e-6, atol=1e-15)   # 0 to rounding
     held = tde.estimate.copy()
     tde.invalidate()
     np.testing.assert_allclose(tde.update(x + 1.0), held)   # no previous pair: estimate kept

@@ -20,3 +20,14 @@ def test_a_lasting_clamp_warns_again_only_on_a_new_command_or_a_moved_kappa():
     assert w.due(50.0, False, 0.46, 3.2)                # the clamp ended and starts again
     w.reset()
     assert w.due(51.0, True, 0.46, 3.2)
+
+
+def test_quiet_says_no_warning_can_go_out_and_counts_nothing():
+    """The step skips a lasting clamp's warning work while the throttle is quiet."""
+    w = ClampWarningThrottle(10.0, 0.05)
+    assert not w.quiet(0.0)
+    assert w.due(0.0, False, 0.45, 3.0)
+    assert w.quiet(9.9) and w.quiet(9.9)                # asking changes nothing
+    for command, kappa in [(0.46, 3.0), (0.45, 9.0)]:   # whatever the subject, nothing goes out
+        assert not w.due(9.9, True, command, kappa)
+    assert not w.quiet(10.0) and w.due(10.0, True, 0.46, 3.0)

@@ -111,6 +111,7 @@ class JointController:
         # held since the last sample (core.HELD_*) and the QP's previous input [W]
         self._plan = np.zeros(2 * self.N)
         self._held = np.zeros(3)
+        self._found = np.zeros(core.N_FOUND)      # what the latest step found (core.FLAGS ...)
         self.u_prev = np.zeros(2)
         self._throttles = {'hot': WarningThrottle(5.0), 'angle': WarningThrottle(10.0),
                            'sum': ClampWarningThrottle(10.0, 0.05)}
@@ -208,7 +209,7 @@ class JointController:
             self._state = None
             return
         self._state = core.StepState(*self._step_arrays(), direct.handle, direct.result,
-                                     direct.x, self.mpc.G, self._plan)
+                                     direct.x, self.mpc.G, self._plan, self._found)
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']
@@ -343,44 +344,41 @@ class JointController:
                                               f'{exc}); zero heating'])
 
     def _step(self, t: float, theta: float, thetadot: float, T1: float, T2: float) -> StepResult:
-        m = self.model
         reference = self.reference
-        refs = reference.window(t)    # before the schedule: its clamp looks at this window
+        refs, scheduled = reference.sample(t)   # the schedule's clamp looks at this window
         warnings: list[str] = []
         schedule = reference.schedule
-        if schedule is not None:
-            scheduled = reference.scheduled(t)
-            if self.target.taken != (schedule.kind, scheduled):
-                warning = self.target.take(schedule.kind, scheduled, self._limited_model,
-                                           reference.largest_angle)
-                if warning:
-                    warnings.append(warning)
+        if schedule is not None and self.target.taken != (schedule.kind, scheduled):
+            warning = self.target.take(schedule.kind, scheduled, self._limited_model,
+                                       reference.largest_angle, self._dT_max)
+            if warning:
+                warnings.append(warning)
         theta_now, theta_ref = float(refs[0]), refs[1:]
         tde, est, mpc, target = self.tde, self.kappa_estimator, self.mpc, self.target
         by_stiffness, stiffness_term, T_s = (target.stiffness is not None, target.stiffness_term,
                                              target.T_s)
+        found, failure = self._found, None
         direct = getattr(mpc.backend, 'direct', None)
         if direct is not None:      # one compiled call: the step, DAQP's solve and the first move
             if direct is not self._state_direct:
                 self._bind_state()
-            (flags, dT1, dT2, kappa, lo0, hi0, wanted, held, over1, over2, flag, refused, viol,
-             duty1, duty2, power1, power2, solve_time) = core.step_direct(
-                self._state, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s,
-                theta_ref)
-            if refused == 0.0:
-                failure = None
-                self.plan = self._plan
-            elif refused < 0.0:
-                failure = f'daqp exit flag {int(flag)}'
+            attention, kappa, held, duty1, duty2, power1, power2, solve_time = (
+                core.step_direct_call(self._state, theta, thetadot, T1, T2, by_stiffness,
+                                      stiffness_term, T_s, theta_ref))
+            if attention and int(attention) & core.FAILED:
+                failure = (f'daqp exit flag {int(found[core.EXIT_FLAG])}'
+                           if found[core.REFUSED] < 0.0 else
+                           mpc.refusal_message(int(found[core.REFUSED]), found[core.VIOLATION]))
             else:
-                failure = mpc.refusal_message(int(refused), viol)
+                self.plan = self._plan
         else:
             arrays = self._step_arrays()   # before_qp's order (step_core.STATE_FIELDS)
-            flags, dT1, dT2, kappa, lo0, hi0, wanted, held, over1, over2 = core.before_qp(
+            found[:core.EXIT_FLAG] = core.before_qp(
                 arrays[0], theta, thetadot, T1, T2, *arrays[1:19], by_stiffness, stiffness_term,
                 T_s, theta_ref, *arrays[19:])
             sol = mpc.solve_prepared()
-            solve_time, failure = sol.solve_time_s, None if sol.ok else sol.message
+            solve_time, kappa, held = sol.solve_time_s, found[core.KAPPA], found[core.HELD0]
+            found[core.REFUSED] = 0.0 if sol.ok else -1.0
             if sol.ok:
                 plan = self._plan
                 np.maximum(sol.u, mpc.lb, out=plan)
@@ -388,12 +386,17 @@ class JointController:
                 self.plan = plan
                 duty1, duty2, power1, power2 = core.take_plan(self._core, plan, self.u_prev,
                                                               tde.xu, tde.has, self._held)
-        if flags:
-            self._estimator_warnings(int(flags), t, T1 - m.T_amb, T2 - m.T_amb, warnings)
-        if lo0 > self._dT_max or self._sum_clamped or abs(held - wanted) > 1e-9:
-            self._sum_warnings(t, theta_ref, kappa, lo0, hi0, wanted, held, warnings)
-        if (over1 or over2) and self._throttles['hot'].due(t):
-            self._warn_hot([over1 != 0.0, over2 != 0.0], (T1, T2), (dT1, dT2), warnings)
+            else:
+                failure = sol.message
+            attention = core.attention(found, self._dT_max)
+        if attention:
+            bits = int(attention)
+            # a clipped sum that was clipped before says nothing while its throttle is quiet
+            if not (bits == core.CLIPPED and self._sum_clamped
+                    and self._throttles['sum'].quiet(t)):
+                self._found_warnings(bits, t, T1, T2, theta_ref, warnings)
+        else:
+            self._sum_clamped = False
         if failure is None:
             status = 'ok'
         else:
@@ -404,6 +407,19 @@ class JointController:
         return StepResult(np.array((duty1, duty2)), np.array((power1, power2)), status,
                           solve_time, held, float(target.stiffness_command(theta_now)),
                           theta_now, warnings, kappa, est.std)
+
+    def _found_warnings(self, bits: int, t: float, T1: float, T2: float, theta_ref: np.ndarray,
+                        warnings: list[str]) -> None:
+        """Say what the step found (``self._found``, :func:`step_core.attention`'s ``bits``)."""
+        found, T_amb = self._found.tolist(), self.model.T_amb
+        if bits & core.ESTIMATORS:
+            self._estimator_warnings(int(found[core.FLAGS]), t, T1 - T_amb, T2 - T_amb, warnings)
+        if bits & (core.ANGLE | core.CLIPPED) or self._sum_clamped:
+            self._sum_warnings(t, theta_ref, found[core.KAPPA], found[core.LO0], found[core.HI0],
+                               found[core.WANTED0], found[core.HELD0], warnings)
+        if bits & core.HOT and self._throttles['hot'].due(t):
+            self._warn_hot([found[core.OVER1] != 0.0, found[core.OVER2] != 0.0], (T1, T2),
+                           (found[core.DT1], found[core.DT2]), warnings)
 
     def _estimator_warnings(self, flags: int, t: float, rise1: float, rise2: float,
                             warnings: list[str]) -> None:
@@ -453,7 +469,7 @@ class JointController:
                             'T_max - margin: not reachable, the joint is held as close as the '
                             'limits allow')
         is_clamped = abs(held - wanted) > 1e-9
-        if is_clamped:
+        if is_clamped and not self._throttles['sum'].quiet(t):
             k_cmd = self.target.stiffness_command(theta_ref[0])
             if self._throttles['sum'].due(t, self._sum_clamped, k_cmd, kappa):
                 warnings.append(sum_clamp_warning(self.model, kappa, wanted, (lo0, hi0), held,

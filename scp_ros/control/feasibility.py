@@ -73,10 +73,14 @@ def clamp_stiffness(limited: ModelParams, theta: float, k: float) -> tuple[float
                  f'degC; clamped to {k_c:.4g} N m/rad')
 
 
-def clamp_temperature_offset(limited: ModelParams, theta: float,
-                             T_s: float) -> tuple[float, str | None]:
-    """Return the offset ``T_s`` [degC] reachable at ``|theta|`` [rad] nearest ``T_s``, warning."""
-    s_min, s_max = mdl.sum_range(limited, theta)
+def clamp_temperature_offset(limited: ModelParams, theta: float, T_s: float,
+                             dT_max: float | None = None) -> tuple[float, str | None]:
+    """
+    Return the offset ``T_s`` [degC] reachable at ``|theta|`` [rad] nearest ``T_s``, warning.
+
+    ``dT_max``: ``limited``'s largest rise [degC] (:func:`~scp_ros.control.model.sum_range`).
+    """
+    s_min, s_max = mdl.sum_range(limited, theta, dT_max)
     hi = s_max - s_min if math.isfinite(s_max) else 0.0
     if 0.0 <= T_s <= hi:
         return T_s, None

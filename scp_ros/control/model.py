@@ -229,14 +229,15 @@ def feasible_range(m: ModelParams, theta: float = 0.0) -> FeasibleRange:
     return FeasibleRange(theta_max, s_min, s_max, min(k_a, k_b), max(k_a, k_b))
 
 
-def sum_range(m: ModelParams, theta: float) -> tuple[float, float]:
+def sum_range(m: ModelParams, theta: float, dT_max: float | None = None) -> tuple[float, float]:
     """
     Return the least and largest temperature sum [degC] that hold ``theta`` [rad].
 
     Both ``dT`` in ``[0, dT_max]``: ``|D| <= S <= 2 dT_max - |D|`` (nan, nan where ``|D|`` is
-    beyond ``dT_max``).
+    beyond ``dT_max``); ``dT_max``: :func:`max_temperature_rise` of ``m``, when the caller has it.
     """
-    dT_max = max_temperature_rise(m)
+    if dT_max is None:
+        dT_max = max_temperature_rise(m)
     D = abs(temperature_difference_for_angle(m, theta))
     if D > dT_max:
         return float('nan'), float('nan')

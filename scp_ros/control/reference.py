@@ -11,12 +11,18 @@ hand their setpoints to the same object, so both run the same reference sample f
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .reference_predictor import ReferencePredictor
 from .setpoints import Trajectory
-from ..compiled import compiled
+from ..compiled import compiled, entry_point
 from ..layouts import Schedule
+
+
+# the table of no trajectory / no schedule: times and values without rows
+NO_TABLE = (np.zeros(0), np.zeros(0))
 
 
 class Reference:
@@ -31,7 +37,7 @@ class Reference:
         self._predicting = False
         self._largest = 0.0             # rad, the largest |angle| the ranges are judged at
         self._angles = np.zeros(offsets.shape)   # rad, the array window() writes
-        self._table = (np.zeros(1), np.zeros(1))   # the trajectory's times [s] and angles [rad]
+        self._table = NO_TABLE          # the trajectory's times [s] and angles [rad]
 
     def set_angle(self, theta: float, t: float | None = None) -> None:
         """
@@ -75,19 +81,28 @@ class Reference:
         return np.full(np.shape(times), self._theta)
 
     def window(self, t: float) -> np.ndarray:
-        """
-        Return the angles [rad] at ``t`` [s] and over the horizon; a trajectory's are kept.
+        """Return the angles [rad] at ``t`` [s] and over the horizon (:meth:`sample`'s)."""
+        return self.sample(t)[0]
 
-        The array is the reference's own, rewritten by the next window (the preview's excepted).
+    def sample(self, t: float) -> tuple[np.ndarray, float]:
+        """
+        Return the angles [rad] at ``t`` [s] and over the horizon, and the schedule's value.
+
+        A trajectory's window is kept (:attr:`largest_angle`); the array is the reference's
+        own, rewritten by the next sample (the preview's excepted). The value is the
+        schedule's at ``t``, as ``Schedule.at`` gives it (nan without a schedule).
         """
         if self._predicting:
-            return self.predictor.predict(t + self.offsets)
-        refs = self._angles
-        if self._trajectory is not None:
-            self._largest = interpolate_window(t, self.offsets, *self._table, refs)
-        else:
-            refs.fill(self._theta)
-        return refs
+            refs = self.predictor.predict(t + self.offsets)
+            scheduled = interpolate_at(t, *self._schedule_table) if self._schedule else math.nan
+            return refs, scheduled
+        following = self._trajectory is not None
+        largest, scheduled = _interpolate_sample(t, self.offsets, following, self._theta,
+                                                 *self._table, self._angles,
+                                                 *self._schedule_table)
+        if following:
+            self._largest = largest
+        return self._angles, scheduled
 
     @property
     def schedule(self) -> Schedule | None:
@@ -97,13 +112,9 @@ class Reference:
     @schedule.setter
     def schedule(self, schedule: Schedule | None) -> None:
         self._schedule = schedule
-        if schedule is not None:
-            self._schedule_table = (np.ascontiguousarray(schedule.times, dtype=float),
-                                    np.ascontiguousarray(schedule.values, dtype=float))
-
-    def scheduled(self, t: float) -> float:
-        """Return the schedule's value at ``t`` [s], as ``Schedule.at`` gives it."""
-        return interpolate_at(t, *self._schedule_table)
+        self._schedule_table = (NO_TABLE if schedule is None else (
+            np.ascontiguousarray(schedule.times, dtype=float),
+            np.ascontiguousarray(schedule.values, dtype=float)))
 
     def setpoint_at(self, t: float) -> float:
         """Return the angle setpoint [rad] at ``t`` [s]: the trajectory's, else the scalar."""
@@ -117,21 +128,32 @@ class Reference:
         return self._largest
 
 
-@compiled('float64(float64, float64[::1], float64[::1], float64[::1], float64[::1])')
-def interpolate_window(t, offsets, times, angles, out):
+@compiled('UniTuple(float64, 2)(float64, float64[::1], boolean, float64, float64[::1], '
+          'float64[::1], float64[::1], float64[::1], float64[::1])')
+def interpolate_sample(t, offsets, following, theta, times, angles, out, s_times, s_values):
     """
-    Write the angles [rad] at ``t + offsets`` [s] into ``out`` (numpy's interp: flat beyond).
+    Write the angles [rad] at ``t + offsets`` [s] into ``out``: ``theta``, or ``following``.
 
-    Return the largest ``|angle|`` among them.
+    Following, the trajectory ``angles`` at ``times`` (numpy's interp: flat beyond). Return the
+    largest ``|angle|`` written and the schedule ``s_values`` at ``t`` (nan: no rows).
     """
-    out[:] = np.interp(t + offsets, times, angles)
-    largest = 0.0
-    for i in range(out.shape[0]):
-        largest = max(largest, abs(out[i]))
-    return largest
+    largest = abs(theta)
+    if following:
+        out[:] = np.interp(t + offsets, times, angles)
+        largest = 0.0
+        for i in range(out.shape[0]):
+            largest = max(largest, abs(out[i]))
+    else:
+        out[:] = theta
+    scheduled = np.interp(t, s_times, s_values) if s_times.shape[0] else math.nan
+    return largest, scheduled
 
 
 @compiled('float64(float64, float64[::1], float64[::1])')
 def interpolate_at(t, times, values):
     """Return the value at ``t`` of ``values`` at ``times`` (numpy's interp: flat beyond)."""
     return np.interp(t, times, values)
+
+
+# the per-sample call (every argument is the reference's own, of the signature above)
+_interpolate_sample = entry_point(interpolate_sample)

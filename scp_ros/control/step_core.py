@@ -34,7 +34,7 @@ from .mpc import qp_data, refusal, violation
 from .sum_target import sum_target_into
 from .tde import BEYOND_BOUND, record_input, tde_step
 from .temperature_observer import observe_pair
-from ..compiled import compiled
+from ..compiled import compiled, entry_point
 
 # the step's settings, one float array (JointController._read_values fills it)
 (T_AMB, KAPPA_MODEL, USE_TDE, KAPPA_ON, LOAD_AWARE, K_PAPER, M0, M1, G_SS, DT_MAX, HEADROOM, C_TH,
@@ -48,6 +48,13 @@ _power_of_duty = compiled('float64(float64, float64, float64)')(mdl.power_of_dut
 _duty_of_power = compiled('float64(float64, float64, float64)')(mdl.duty_of_power)
 # the flags of the answer's first entry
 OBSERVER_RESTARTED, TDE_RESET = 1, 2
+# what a step found, one float array: before_qp's answer, then the solve's (step_direct)
+(FLAGS, DT1, DT2, KAPPA, LO0, HI0, WANTED0, HELD0, OVER1, OVER2, EXIT_FLAG, REFUSED,
+ VIOLATION) = range(13)
+N_FOUND = 13
+# what needs the controller's Python after a step (attention()'s bits): restarts, an angle out
+# of reach, the sum target clipped, a bundle at T_max - margin, no accepted solution
+ESTIMATORS, ANGLE, CLIPPED, HOT, FAILED = 1, 2, 4, 8, 16
 
 
 @compiled('UniTuple(float64, 10)(float64[::1], float64, float64, float64, float64, '
@@ -146,6 +153,7 @@ STATE_FIELDS = (
     ('u_prev', types.float64[::1]), ('M', types.float64[:, ::1]), ('z', types.float64[::1]),
     ('fh', types.float64[::1]), ('handle', types.int64[::1]), ('result', types.float64[::1]),
     ('x', types.float64[::1]), ('G', types.float64[:, ::1]), ('plan', types.float64[::1]),
+    ('found', types.float64[::1]),
 )
 
 
@@ -167,7 +175,29 @@ structref.define_proxy(StepState, StepStateType, [name for name, _ in STATE_FIEL
 STATE_TYPE = StepStateType(list(STATE_FIELDS))
 
 
-@compiled(types.UniTuple(types.float64, 18)(
+@compiled('float64(float64[::1], float64)')
+def attention(found, dT_max):
+    """
+    Return what of the step ``found`` (:data:`FLAGS` ...) the controller must act on.
+
+    The bits :data:`ESTIMATORS`, :data:`ANGLE` (the next angle needs more than ``dT_max``
+    [degC]), :data:`CLIPPED` (the sum target), :data:`HOT`, :data:`FAILED`; 0: nothing.
+    """
+    bits = 0.0
+    if found[FLAGS] != 0.0:
+        bits += ESTIMATORS
+    if found[LO0] > dT_max:
+        bits += ANGLE
+    if abs(found[HELD0] - found[WANTED0]) > 1e-9:
+        bits += CLIPPED
+    if found[OVER1] != 0.0 or found[OVER2] != 0.0:
+        bits += HOT
+    if found[REFUSED] != 0.0:
+        bits += FAILED
+    return bits
+
+
+@compiled(types.UniTuple(types.float64, 8)(
     STATE_TYPE, types.float64, types.float64, types.float64, types.float64, types.boolean,
     types.float64, types.float64, types.float64[::1]))
 def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, theta_ref):
@@ -177,17 +207,21 @@ def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, 
     ``st``: the step's arrays (:class:`StepState`); ``st.handle``, ``st.result``, ``st.x`` the
     :class:`~scp_ros.control.daqp_direct.DaqpDirect` bound to ``st.fh``'s linear term, ``st.bu``
     and ``st.bl``, ``st.G`` the horizon rows. An accepted solution, clipped to the bounds, goes
-    to ``st.plan`` and its first move is applied (:func:`take_plan`). Returns
-    :func:`before_qp`'s ten figures, then DAQP's exit flag, the :func:`refusal` code (exit flag
-    not 1: -1), the largest violation, the duties, the powers and DAQP's solve time [s]; with
-    no accepted solution the duties and powers are nan and nothing is applied.
+    to ``st.plan`` and its first move is applied (:func:`take_plan`). What the step found goes
+    to ``st.found`` (:data:`FLAGS` ...: :func:`before_qp`'s ten figures, DAQP's exit flag, the
+    :func:`refusal` code (exit flag not 1: -1) and the largest violation). Returns
+    ``(attention, kappa, held sum, duty1, duty2, power1, power2, DAQP's solve time [s])``
+    (:func:`attention`); with no accepted solution the duties and powers are nan and nothing
+    is applied.
     """
-    c, bu, bl, x = st.c, st.bu, st.bl, st.x
-    (flags, dT1, dT2, kappa, lo0, hi0, wanted0, held0, over1, over2) = before_qp(
+    c, bu, bl, x, found = st.c, st.bu, st.bl, st.x, st.found
+    answer = before_qp(
         c, theta, thetadot, T1, T2, st.obs_s, st.obs_c, st.held, st.AB, st.xu, st.has, st.alpha,
         st.bound, st.one_step, st.raw, st.d, st.ks, st.kk, st.k_sums, st.info0, st.info0_tiny,
         st.prior_term, st.params, by_stiffness, stiffness_term, T_s, theta_ref, st.targets, bu,
         bl, st.u_prev, st.M, st.z, st.fh)
+    for i in range(10):
+        found[i] = answer[i]
     result = st.result
     flag = solve_bound(st.handle, result)
     n = x.shape[0]
@@ -202,5 +236,10 @@ def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, 
             for i in range(n):
                 plan[i] = min(max(x[i], lb[i]), ub[i])
             duty1, duty2, power1, power2 = take_plan(c, plan, st.u_prev, st.xu, st.has, st.held)
-    return (flags, dT1, dT2, kappa, lo0, hi0, wanted0, held0, over1, over2, float(flag),
-            float(refused), viol, duty1, duty2, power1, power2, result[SOLVE_TIME_WORD])
+    found[EXIT_FLAG], found[REFUSED], found[VIOLATION] = flag, refused, viol
+    return (attention(found, c[DT_MAX]), found[KAPPA], found[HELD0], duty1, duty2, power1,
+            power2, result[SOLVE_TIME_WORD])
+
+
+# the step's per-sample call (its arguments are the controller's own, of the signature above)
+step_direct_call = entry_point(step_direct)

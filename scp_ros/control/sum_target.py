@@ -28,6 +28,7 @@ class SumTarget:
         self.taken: tuple[str, float] | None = None   # the newest (kind, value) as given
         # stiffness / r^2 - 2 k [N/m]: the stiffness setpoint's sum is this over kappa (0: none)
         self.stiffness_term = 0.0
+        self._kappa_one = model.replace(kappa=1.0)   # the model whose sum is that numerator
 
     def check(self, kind: str) -> None:
         """Raise ValueError if setpoints of ``kind`` cannot set the sum (stiffness, kappa 0)."""
@@ -35,21 +36,23 @@ class SumTarget:
             raise ValueError('stiffness setpoint: model.kappa is 0, so the temperature sum does '
                              'not set the joint stiffness; use a temperature offset (T_s) instead')
 
-    def take(self, kind: str, value: float, limited: ModelParams, theta: float) -> str | None:
+    def take(self, kind: str, value: float, limited: ModelParams, theta: float,
+             dT_max: float | None = None) -> str | None:
         """
         Make ``value`` of ``kind`` the setpoint, clamped to what is reachable at ``theta``.
 
-        ``limited`` is the model with ``T_max - margin``, ``theta`` [rad] the largest angle of the
-        reference; return the clamp's warning, if any.
+        ``limited`` is the model with ``T_max - margin`` (``dT_max`` its largest rise [degC],
+        when the caller has it), ``theta`` [rad] the largest angle of the reference; return the
+        clamp's warning, if any.
         """
         self.taken = (kind, value)
         if kind == 'stiffness':
             self.stiffness, warning = clamp_stiffness(limited, theta, value)
             # temperature_sum_for_stiffness's numerator: the same floats, over kappa 1 exactly
-            self.stiffness_term = mdl.temperature_sum_for_stiffness(
-                self.model.replace(kappa=1.0), self.stiffness)
+            self.stiffness_term = mdl.temperature_sum_for_stiffness(self._kappa_one,
+                                                                    self.stiffness)
         else:
-            self.T_s, warning = clamp_temperature_offset(limited, theta, value)
+            self.T_s, warning = clamp_temperature_offset(limited, theta, value, dT_max)
             self.stiffness = None
             self.stiffness_term = 0.0
         return warning

@@ -36,7 +36,11 @@ def tde_step(AB, xu, has, x, alpha, bound, one_step, raw, estimate):
     nx = x.shape[0]
     code = NO_PAIR
     if has[0] and has[1]:
-        one_step[:] = x - np.dot(AB, xu)     # BLAS's product, as numpy's
+        for i in range(nx):                  # x - [A_d B_d] xu: 4 x 6, cheaper than a BLAS call
+            acc = 0.0
+            for j in range(xu.shape[0]):
+                acc += AB[i, j] * xu[j]
+            one_step[i] = x[i] - acc
         within = True
         for i in range(bound.shape[0]):
             if not abs(one_step[i]) <= bound[i]:

@@ -20,6 +20,10 @@ class WarningThrottle:
         """Let the next warning through whatever its time."""
         self._last = -math.inf
 
+    def quiet(self, t: float) -> bool:
+        """Tell whether a warning at ``t`` [s] would be held back (nothing is counted)."""
+        return t - self._last < self.period
+
     def due(self, t: float) -> bool:
         """Tell whether a warning at ``t`` [s] goes out now (and if so count it as sent)."""
         if t - self._last >= self.period:
@@ -45,6 +49,10 @@ class ClampWarningThrottle:
         """Let the next warning through whatever its time and subject."""
         self._throttle.reset()
         self._warned = (math.nan, math.nan)   # command, kappa the last warning had
+
+    def quiet(self, t: float) -> bool:
+        """Tell whether no warning can go out at ``t`` [s] whatever its subject (the period)."""
+        return self._throttle.quiet(t)
 
     def due(self, t: float, continuing: bool, command: float, kappa: float) -> bool:
         """
