@@ -177,7 +177,7 @@ class BareDaqp:
 # the parts of JointController.step timed by step_parts: label -> attribute path from the
 # controller ('core.' a function of step_core)
 STEP_PARTS = {
-    'reference window': 'reference.window',
+    'reference sample (window and schedule, one compiled call)': 'reference.sample',
     'the compiled call (before the QP, DAQP through its C functions, the check, the first move)':
         'core.step_direct_call',
 }

@@ -335,7 +335,7 @@ def table(r: dict) -> str:
                          '>= 10x' if name == default else ''))
             if 'bare_daqp_ms' in v:
                 bare = v['bare_daqp_ms']
-                rows.append(('  the same QPs in DAQP alone, each right after its step: Python '
+                rows.append(('  the same QPs in DAQP alone, in turns with the replay: Python '
                              'API warm / C functions / cold: median [ms]',
                              f"{_f(bare['warm_ms']['median'], 4)} / "
                              f"{_f(bare['c_api_ms']['median'], 4)} / "

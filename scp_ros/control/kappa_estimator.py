@@ -61,6 +61,7 @@ import math
 
 import numpy as np
 
+from .cholesky import solve_symmetric
 from .kappa_settings import KappaSettings
 from .model import ModelParams
 from ..compiled import compiled
@@ -172,7 +173,8 @@ def _posterior(s, k, sums, info0, info0_tiny, prior_term, params):
     Solve for the posterior of ``p`` from the sums and the prior, into ``params`` and ``s``.
 
     The residual variance per sample sets the data's weight; a filtered sample counts as
-    ``Ts / (2 filter_s)`` of an independent one. A singular system raises LinAlgError.
+    ``Ts / (2 filter_s)`` of an independent one. Both systems are symmetric
+    (:func:`~scp_ros.control.cholesky.solve_symmetric`); a singular one raises LinAlgError.
     """
     n, count = params.shape[0], s[_N]
     finite = True
@@ -187,35 +189,35 @@ def _posterior(s, k, sums, info0, info0_tiny, prior_term, params):
         return
     # residual variance of the data-only least-squares fit (the prior barely moves it):
     # H p = g with H = sums[:n, :n], g = sums[n, :n]
-    H_reg, g = np.empty((n, n)), np.empty(n)
+    H_reg, p_ls = np.empty((n, n)), np.empty((1, n))
     for i in range(n):
-        g[i] = sums[n, i]
         for j in range(n):
             H_reg[i, j] = sums[i, j]
         H_reg[i, i] += info0_tiny[i] * max(count, 1.0)
-    p_ls = np.linalg.solve(H_reg, g)
+        p_ls[0, i] = sums[n, i]
+    solve_symmetric(H_reg, p_ls)
     pg = pHp = 0.0
     for i in range(n):
-        pg += p_ls[i] * g[i]
+        pg += p_ls[0, i] * sums[n, i]
         for j in range(n):
-            pHp += p_ls[i] * sums[i, j] * p_ls[j]
+            pHp += p_ls[0, i] * sums[i, j] * p_ls[0, j]
     ss = max(sums[n, n] - 2.0 * pg + pHp, 0.0)
     n_eff = max(count * k[_TS] / (2.0 * k[_FILTER_S]), 1.0)
     var = max(ss / max(count - n, 1.0), k[_VAR_FLOOR])
     scale = n_eff / (count * var)              # weight of one (filtered) sample
     # the posterior information H scale + info0: its mean and, through e_0, the variance of
-    # kappa (the first entry of its inverse), one solve with both right-hand sides
-    info, rhs = np.empty((n, n)), np.zeros((n, 2))
+    # kappa (the first entry of its inverse), one solve with both right-hand sides (rows)
+    info, rhs = np.empty((n, n)), np.zeros((2, n))
     for i in range(n):
         for j in range(n):
             info[i, j] = sums[i, j] * scale
         info[i, i] += info0[i]
-        rhs[i, 0] = scale * g[i] + prior_term[i]
-    rhs[0, 1] = 1.0
-    solution = np.linalg.solve(info, rhs)
-    params[:] = solution[:, 0]
+        rhs[0, i] = scale * sums[n, i] + prior_term[i]
+    rhs[1, 0] = 1.0
+    solve_symmetric(info, rhs)
+    params[:] = rhs[0]
     s[_FIT] = params[0]
-    s[_STD] = math.sqrt(max(solution[0, 1], 0.0))
+    s[_STD] = math.sqrt(max(rhs[1, 0], 0.0))
     s[_EXCITED] = 1.0 if s[_STD] <= k[_MAX_STD] else 0.0
 
 

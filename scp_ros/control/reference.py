@@ -92,8 +92,8 @@ class Reference:
         own, rewritten by the next sample (the preview's excepted). The value is the
         schedule's at ``t``, as ``Schedule.at`` gives it (nan without a schedule).
         """
-        if self._predicting:
-            refs = self.predictor.predict(t + self.offsets)
+        if self._predicting:     # float64, contiguous: the compiled step reads it unchecked
+            refs = np.ascontiguousarray(self.predictor.predict(t + self.offsets), dtype=float)
             scheduled = interpolate_at(t, *self._schedule_table) if self._schedule else math.nan
             return refs, scheduled
         following = self._trajectory is not None
