@@ -132,3 +132,16 @@ def test_health_says_what_the_joint_needs():
     lp.mark_stale('another reason', again=False)          # already stale: counted, not re-said
     assert lp.health() == (ERROR, 'no joint_states for 0.5 s: zero heating')
     assert lp.counters['stale_zero_commands'] == 2
+
+
+def test_a_joint_says_when_daqp_is_not_called_through_its_c_functions(monkeypatch):
+    """The Python route works, costs a few us per step more, and the log says why it is used."""
+    from scp_ros.control import daqp_direct
+    quiet = JointLoop('wrist', '', Log())
+    quiet.configure({})
+    assert not [line for line in quiet.log.lines if line[0] == 'warning']
+    monkeypatch.setattr(daqp_direct, 'unavailable', lambda: 'daqp 9.9.9 is not a known release')
+    lp = JointLoop('wrist', '', Log())
+    lp.configure({})
+    assert ('warning', 'wrist: DAQP is called through its Python API: daqp 9.9.9 is not a '
+                       'known release') in lp.log.lines

@@ -63,6 +63,9 @@ class JointLoop:
     def configure(self, values: Mapping[str, Any]) -> None:
         """Build the controller from this joint's values (and a warm-up step)."""
         self.controller = JointController(values)
+        route = getattr(self.controller.mpc.backend, 'route', '')
+        if route.startswith('Python API'):      # the same solver, 4-8 us more per step
+            self.log.warning(f'{self.name}: DAQP is called through its {route}')
         warm_up(values)
         self.have_setpoint = False
 
