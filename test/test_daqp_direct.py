@@ -126,7 +126,7 @@ def state_fields(ctrl):
 
 def expected_fields(ctrl):
     direct = ctrl.mpc.backend.direct
-    arrays = (*ctrl._step_arrays(), direct.handle, direct.result, direct.x, ctrl.mpc.G,
+    arrays = (*ctrl._step_arrays(), direct.handle, direct.result, direct.x, ctrl.mpc.G_transposed,
               ctrl._plan, ctrl._found)
     return dict(zip((name for name, _ in step_core.STATE_FIELDS), arrays))
 
@@ -160,3 +160,19 @@ def test_the_compiled_step_always_works_on_the_controllers_own_arrays(change):
     assert res.status == 'ok'
     assert_state_is_current(ctrl)
     assert state_fields(ctrl)['c'][step_core.SOLVER_TOLERANCE] == ctrl.mpc.tolerance
+
+
+@pytest.mark.parametrize('setpoint', [('temperature_offset', 12.0), ('stiffness', 0.45)])
+def test_the_compiled_step_reports_what_the_python_objects_hold(setpoint):
+    """Stiffness command, kappa's deviation and the angle now, as the step's objects give them."""
+    ctrl = JointController(load_config().values)
+    ctrl.set_trajectory([0.0, 2.0], [0.0, 0.1])
+    kind, value = setpoint
+    (ctrl.set_stiffness if kind == 'stiffness' else ctrl.set_temperature_offset)(value)
+    for k in range(30):
+        res = ctrl.step(JointSample(0.04 * k, 0.002 * k, 0.05, 35.0 + 0.1 * k, 36.0))
+        assert res.status == 'ok'
+        assert res.theta_reference == ctrl.reference.setpoint_at(0.04 * k)
+        assert res.stiffness_command == ctrl.target.stiffness_command(res.theta_reference)
+        assert res.kappa_std == ctrl.kappa_estimator.std
+        assert res.kappa == ctrl.kappa

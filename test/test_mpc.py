@@ -416,12 +416,15 @@ def test_an_overflowing_reading_costs_its_own_sample_not_the_loop():
 def test_a_solution_against_a_bound_that_is_not_finite_is_refused():
     """The check refuses what it cannot check: a nan bound gives a nan violation."""
     from scp_ros.control.mpc import violation
-    u, G = np.ones(4), np.ones((1, 4))
+    u, Gt = np.ones(4), np.ones((4, 1))     # one row G = [1 1 1 1], transposed
     lb, ub, h = np.zeros(4), np.full(4, 2.0), np.array([5.0])
-    assert violation(u, lb, ub, G, h) == -1.0
+    assert violation(u, lb, ub, Gt, h) == -1.0
+    h[0] = 3.5
+    assert violation(u, lb, ub, Gt, h) == 0.5           # the row: 4 against 3.5
+    h[0] = 5.0
     for bad in (lb, ub, h):
         bad[0] = math.nan
-        assert math.isnan(violation(u, lb, ub, G, h))
+        assert math.isnan(violation(u, lb, ub, Gt, h))
         bad[0] = 0.0 if bad is lb else (2.0 if bad is ub else 5.0)
 
 

@@ -185,6 +185,7 @@ class JointController:
         c[core.MARGIN], c[core.P_HW] = self.margin, mdl.max_power(m)
         c[core.TOLERANCE], c[core.DT_CEILING] = self._reading_tolerance, self._dT_ceiling
         c[core.V_SUPPLY], c[core.R_BUNDLE] = m.V_supply, m.R
+        c[core.R_PULLEY], c[core.K_SPRING] = m.r, m.k
         c[core.SOLVER_TOLERANCE] = self.mpc.tolerance
         self._bind_state()
 
@@ -209,7 +210,7 @@ class JointController:
             self._state = None
             return
         self._state = core.StepState(*self._step_arrays(), direct.handle, direct.result,
-                                     direct.x, self.mpc.G, self._plan, self._found)
+                                     direct.x, self.mpc.G_transposed, self._plan, self._found)
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']
@@ -353,18 +354,17 @@ class JointController:
                                        reference.largest_angle, self._dT_max)
             if warning:
                 warnings.append(warning)
-        theta_now, theta_ref = float(refs[0]), refs[1:]
         tde, est, mpc, target = self.tde, self.kappa_estimator, self.mpc, self.target
-        by_stiffness, stiffness_term, T_s = (target.stiffness is not None, target.stiffness_term,
-                                             target.T_s)
         found, failure = self._found, None
         direct = getattr(mpc.backend, 'direct', None)
         if direct is not None:      # one compiled call: the step, DAQP's solve and the first move
             if direct is not self._state_direct:
                 self._bind_state()
-            attention, kappa, held, duty1, duty2, power1, power2, solve_time = (
-                core.step_direct_call(self._state, theta, thetadot, T1, T2, by_stiffness,
-                                      stiffness_term, T_s, theta_ref))
+            stiffness = math.nan if target.stiffness is None else target.stiffness
+            (attention, kappa, held, duty1, duty2, power1, power2, solve_time, command,
+             kappa_std, theta_now) = core.step_direct_call(
+                self._state, theta, thetadot, T1, T2, stiffness, target.stiffness_term,
+                target.T_s, refs)
             if attention and int(attention) & core.FAILED:
                 failure = (f'daqp exit flag {int(found[core.EXIT_FLAG])}'
                            if found[core.REFUSED] < 0.0 else
@@ -374,10 +374,12 @@ class JointController:
         else:
             arrays = self._step_arrays()   # before_qp's order (step_core.STATE_FIELDS)
             found[:core.EXIT_FLAG] = core.before_qp(
-                arrays[0], theta, thetadot, T1, T2, *arrays[1:19], by_stiffness, stiffness_term,
-                T_s, theta_ref, *arrays[19:])
+                arrays[0], theta, thetadot, T1, T2, *arrays[1:19], target.stiffness is not None,
+                target.stiffness_term, target.T_s, refs[1:], *arrays[19:])
             sol = mpc.solve_prepared()
             solve_time, kappa, held = sol.solve_time_s, found[core.KAPPA], found[core.HELD0]
+            theta_now, kappa_std = float(refs[0]), est.std
+            command = float(target.stiffness_command(theta_now))
             found[core.REFUSED] = 0.0 if sol.ok else -1.0
             if sol.ok:
                 plan = self._plan
@@ -394,7 +396,7 @@ class JointController:
             # a clipped sum that was clipped before says nothing while its throttle is quiet
             if not (bits == core.CLIPPED and self._sum_clamped
                     and self._throttles['sum'].quiet(t)):
-                self._found_warnings(bits, t, T1, T2, theta_ref, warnings)
+                self._found_warnings(bits, t, T1, T2, refs[1:], warnings)
         else:
             self._sum_clamped = False
         if failure is None:
@@ -405,8 +407,7 @@ class JointController:
             duty1, duty2, power1, power2 = core.take_plan(self._core, self.plan, self.u_prev,
                                                           tde.xu, tde.has, self._held)
         return StepResult(np.array((duty1, duty2)), np.array((power1, power2)), status,
-                          solve_time, held, float(target.stiffness_command(theta_now)),
-                          theta_now, warnings, kappa, est.std)
+                          solve_time, held, command, theta_now, warnings, kappa, kappa_std)
 
     def _found_warnings(self, bits: int, t: float, T1: float, T2: float, theta_ref: np.ndarray,
                         warnings: list[str]) -> None:

@@ -141,9 +141,14 @@ def paper_K(m: ModelParams) -> float:
     return 1.0 / angle_gain(m)
 
 
+def joint_stiffness_of(r, k, kappa, temperature_sum):
+    """Joint stiffness ``K_joint = r^2 (2 k + kappa (dT1 + dT2))`` [N m/rad] (compiled too)."""
+    return r**2 * (2.0 * k + kappa * temperature_sum)
+
+
 def joint_stiffness(m: ModelParams, temperature_sum: float) -> float:
-    """Joint stiffness ``K_joint = r^2 (2 k + kappa (dT1 + dT2))`` [N m/rad]."""
-    return m.r**2 * (2.0 * m.k + m.kappa * temperature_sum)
+    """:func:`joint_stiffness_of` with ``m``'s pulley, spring and stiffening."""
+    return joint_stiffness_of(m.r, m.k, m.kappa, temperature_sum)
 
 
 def temperature_sum_for_stiffness(m: ModelParams, stiffness: float) -> float:

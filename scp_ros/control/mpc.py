@@ -284,6 +284,7 @@ class CondensedMPC:
         """
         n = self.N * self.nu
         self.G = np.ascontiguousarray(self._G())
+        self.G_transposed = np.ascontiguousarray(self.G.T)     # the check's copy (violation)
         bu, bl = np.full(n + self.G.shape[0], np.inf), np.full(n + self.G.shape[0], -1e30)
         bu[:n], bl[:n] = (self.ub, self.lb) if hasattr(self, 'ub') else (np.inf, -np.inf)
         self.bu, self.bl = bu, bl
@@ -389,7 +390,7 @@ class CondensedMPC:
         if u is None:
             return QPSolution(None, False, message, elapsed)
         # a non-finite entry makes the violation nan
-        viol = (violation(np.ascontiguousarray(u, dtype=float), lb, ub, self.G, h)
+        viol = (violation(np.ascontiguousarray(u, dtype=float), lb, ub, self.G_transposed, h)
                 if u.shape == lb.shape else math.nan)
         refused = refusal(viol, self.tolerance, ub)
         if refused:
@@ -431,23 +432,26 @@ def qp_data(M, z, x0, d, theta_ref, sum_ref, u_prev, dT_ceiling, fh, h):
 
 
 @compiled('float64(float64[::1], float64[::1], float64[::1], float64[:, ::1], float64[::1])')
-def violation(u, lb, ub, G, h):
+def violation(u, lb, ub, Gt, h):
     """
     Return the largest constraint violation of ``u`` (nan if ``u`` or a bound is not finite).
 
-    The largest of ``lb - u``, ``u - ub`` and ``G u - h``.
+    The largest of ``lb - u``, ``u - ub`` and ``G u - h``; ``Gt`` is ``G`` transposed (the
+    product a sum of its rows, which the compiler vectorises).
     """
     worst = -math.inf
     for i in range(u.shape[0]):
         if not (math.isfinite(u[i]) and math.isfinite(lb[i]) and math.isfinite(ub[i])):
             return math.nan
         worst = max(worst, lb[i] - u[i], u[i] - ub[i])
-    if G.shape[0]:
-        rows = np.dot(G, u)
+    rows = np.zeros(Gt.shape[1])
+    for j in range(Gt.shape[0]):
         for i in range(rows.shape[0]):
-            if not math.isfinite(h[i]):
-                return math.nan
-            worst = max(worst, rows[i] - h[i])
+            rows[i] += Gt[j, i] * u[j]
+    for i in range(rows.shape[0]):
+        if not math.isfinite(h[i]):
+            return math.nan
+        worst = max(worst, rows[i] - h[i])
     return worst
 
 

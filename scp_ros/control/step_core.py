@@ -29,7 +29,7 @@ import numpy as np
 from . import model as mdl
 from .daqp_direct import solve_bound, SOLVE_TIME_WORD
 from .feasibility import first_move_pair, keep_headroom, sum_bounds
-from .kappa_estimator import _fit_sample
+from .kappa_estimator import _fit_sample, _STD
 from .mpc import qp_data, refusal, violation
 from .sum_target import sum_target_into
 from .tde import BEYOND_BOUND, record_input, tde_step
@@ -39,13 +39,15 @@ from ..compiled import compiled, entry_point
 # the step's settings, one float array (JointController._read_values fills it)
 (T_AMB, KAPPA_MODEL, USE_TDE, KAPPA_ON, LOAD_AWARE, K_PAPER, M0, M1, G_SS, DT_MAX, HEADROOM, C_TH,
  LAM, TS, T_MAX, MARGIN, P_HW, TOLERANCE, DT_CEILING, V_SUPPLY, R_BUNDLE, SOLVER_TOLERANCE,
- ) = range(22)
-N_SETTINGS = 22
+ R_PULLEY, K_SPRING) = range(24)
+N_SETTINGS = 24
 # the input held since the last sample: powers [W] and 1.0 when they were given (the observer's)
 HELD_P1, HELD_P2, HELD_GIVEN = range(3)
 
 _power_of_duty = compiled('float64(float64, float64, float64)')(mdl.power_of_duty)
 _duty_of_power = compiled('float64(float64, float64, float64)')(mdl.duty_of_power)
+_joint_stiffness_of = compiled('float64(float64, float64, float64, float64)')(
+    mdl.joint_stiffness_of)
 # the flags of the answer's first entry
 OBSERVER_RESTARTED, TDE_RESET = 1, 2
 # what a step found, one float array: before_qp's answer, then the solve's (step_direct)
@@ -152,7 +154,7 @@ STATE_FIELDS = (
     ('targets', types.float64[:, ::1]), ('bu', types.float64[::1]), ('bl', types.float64[::1]),
     ('u_prev', types.float64[::1]), ('M', types.float64[:, ::1]), ('z', types.float64[::1]),
     ('fh', types.float64[::1]), ('handle', types.int64[::1]), ('result', types.float64[::1]),
-    ('x', types.float64[::1]), ('G', types.float64[:, ::1]), ('plan', types.float64[::1]),
+    ('x', types.float64[::1]), ('Gt', types.float64[:, ::1]), ('plan', types.float64[::1]),
     ('found', types.float64[::1]),
 )
 
@@ -197,28 +199,32 @@ def attention(found, dT_max):
     return bits
 
 
-@compiled(types.UniTuple(types.float64, 8)(
-    STATE_TYPE, types.float64, types.float64, types.float64, types.float64, types.boolean,
+@compiled(types.UniTuple(types.float64, 11)(
+    STATE_TYPE, types.float64, types.float64, types.float64, types.float64, types.float64,
     types.float64, types.float64, types.float64[::1]))
-def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, theta_ref):
+def step_direct(st, theta, thetadot, T1, T2, stiffness, stiffness_term, T_s, refs):
     """
     Run the whole step with DAQP's C route: :func:`before_qp`, the solve, the check, the plan.
 
     ``st``: the step's arrays (:class:`StepState`); ``st.handle``, ``st.result``, ``st.x`` the
     :class:`~scp_ros.control.daqp_direct.DaqpDirect` bound to ``st.fh``'s linear term, ``st.bu``
-    and ``st.bl``, ``st.G`` the horizon rows. An accepted solution, clipped to the bounds, goes
-    to ``st.plan`` and its first move is applied (:func:`take_plan`). What the step found goes
-    to ``st.found`` (:data:`FLAGS` ...: :func:`before_qp`'s ten figures, DAQP's exit flag, the
-    :func:`refusal` code (exit flag not 1: -1) and the largest violation). Returns
-    ``(attention, kappa, held sum, duty1, duty2, power1, power2, DAQP's solve time [s])``
-    (:func:`attention`); with no accepted solution the duties and powers are nan and nothing
-    is applied.
+    and ``st.bl``, ``st.Gt`` the horizon rows transposed. ``stiffness`` [N m/rad]: the stiffness
+    setpoint in force (nan: the temperature offset ``T_s`` is), ``refs`` the angles now and over
+    the horizon [rad]. An accepted solution, clipped to the bounds, goes to ``st.plan`` and its
+    first move is applied (:func:`take_plan`). What the step found goes to ``st.found``
+    (:data:`FLAGS` ...: :func:`before_qp`'s ten figures, DAQP's exit flag, the :func:`refusal`
+    code (exit flag not 1: -1) and the largest violation). Returns ``(attention, kappa, held
+    sum, duty1, duty2, power1, power2, DAQP's solve time [s], the stiffness the setpoint stands
+    for now [N m/rad], kappa's standard deviation, the angle setpoint now [rad])``
+    (:func:`attention`); with no accepted solution the duties and powers are nan and nothing is
+    applied.
     """
     c, bu, bl, x, found = st.c, st.bu, st.bl, st.x, st.found
+    by_stiffness = not math.isnan(stiffness)
     answer = before_qp(
         c, theta, thetadot, T1, T2, st.obs_s, st.obs_c, st.held, st.AB, st.xu, st.has, st.alpha,
         st.bound, st.one_step, st.raw, st.d, st.ks, st.kk, st.k_sums, st.info0, st.info0_tiny,
-        st.prior_term, st.params, by_stiffness, stiffness_term, T_s, theta_ref, st.targets, bu,
+        st.prior_term, st.params, by_stiffness, stiffness_term, T_s, refs[1:], st.targets, bu,
         bl, st.u_prev, st.M, st.z, st.fh)
     for i in range(10):
         found[i] = answer[i]
@@ -229,7 +235,7 @@ def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, 
     refused, viol = -1, math.nan
     duty1 = duty2 = power1 = power2 = math.nan
     if flag == 1:
-        viol = violation(x, lb, ub, st.G, h)
+        viol = violation(x, lb, ub, st.Gt, h)
         refused = refusal(viol, c[SOLVER_TOLERANCE], ub)
         if refused == 0:
             plan = st.plan
@@ -237,8 +243,11 @@ def step_direct(st, theta, thetadot, T1, T2, by_stiffness, stiffness_term, T_s, 
                 plan[i] = min(max(x[i], lb[i]), ub[i])
             duty1, duty2, power1, power2 = take_plan(c, plan, st.u_prev, st.xu, st.has, st.held)
     found[EXIT_FLAG], found[REFUSED], found[VIOLATION] = flag, refused, viol
+    # SumTarget.stiffness_command, at the angle setpoint now
+    command = stiffness if by_stiffness else _joint_stiffness_of(
+        c[R_PULLEY], c[K_SPRING], c[KAPPA_MODEL], c[K_PAPER] * abs(refs[0]) + T_s)
     return (attention(found, c[DT_MAX]), found[KAPPA], found[HELD0], duty1, duty2, power1,
-            power2, result[SOLVE_TIME_WORD])
+            power2, result[SOLVE_TIME_WORD], command, st.ks[_STD], refs[0])
 
 
 # the step's per-sample call (its arguments are the controller's own, of the signature above)
