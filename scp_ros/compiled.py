@@ -14,6 +14,7 @@ from __future__ import annotations
 import sys
 
 from numba import njit
+import numpy as np
 
 _OPTIONS = {'error_model': 'numpy', 'nogil': True}
 _warned = []
@@ -47,3 +48,17 @@ def entry_point(func):
     """
     (signature,) = func.signatures
     return func.overloads[signature].entry_point
+
+
+def assign_in_place(owner, name: str, values) -> None:
+    """
+    Set ``owner.name`` to the array ``values``, in place when it already has their shape.
+
+    A compiled step that holds an object's arrays (not the object) keeps working on the live
+    ones when a setting is changed.
+    """
+    current = getattr(owner, name, None)
+    if isinstance(current, np.ndarray) and current.shape == np.shape(values):
+        current[...] = values
+    else:
+        setattr(owner, name, np.array(values, dtype=float))

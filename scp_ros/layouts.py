@@ -140,7 +140,8 @@ class ControllerState(ArrayLayout):
     stiffness_cmd: float = _field('N m/rad', 'stiffness command (nan: none)')
     power_1: float = _field('W', 'heating power of bundle 1')
     power_2: float = _field('W', 'heating power of bundle 2')
-    solve_time: float = _field('s', 'QP solve time (wall clock)')
+    solve_time: float = _field('s', "QP solve time (wall clock; with DAQP's C route, DAQP's own "
+                                    'timer of its solve)')
     status_code: float = _field('', '0 ok, 1 fallback, 2 zero heating (invalid input)')
     kappa: float = _field('N/(m degC)', 'stiffening the stiffness map uses')
     kappa_std: float = _field('N/(m degC)', 'standard deviation of its estimate (inf: no fit)')

@@ -176,3 +176,30 @@ def test_the_compiled_step_reports_what_the_python_objects_hold(setpoint):
         assert res.stiffness_command == ctrl.target.stiffness_command(res.theta_reference)
         assert res.kappa_std == ctrl.kappa_estimator.std
         assert res.kappa == ctrl.kappa
+
+
+def test_settings_changed_on_the_objects_themselves_reach_the_compiled_step():
+    """The estimators keep their arrays in place: the step never works on orphaned ones."""
+    ctrl = JointController(load_config().values)
+    ctrl.set_temperature_offset(10.0)
+    for k in range(5):
+        ctrl.step(JointSample(0.04 * k, 0.0, 0.0, 30.0, 31.0))
+    ctrl.kappa_estimator.reset()
+    ctrl.tde.set_alpha(0.5)
+    ctrl.tde.set_bound(7.0)
+    ctrl.step(JointSample(0.2, 0.0, 0.0, 30.0, 31.0))
+    assert_state_is_current(ctrl)
+    assert np.all(state_fields(ctrl)['alpha'] == 0.5)
+
+
+def test_a_backend_bound_to_another_mpcs_arrays_is_not_called_compiled():
+    """Another controller's DAQP workspace (another N, other arrays) takes the Python route."""
+    ctrl = JointController(load_config().values)
+    other = JointController(load_config(overrides={'mpc.N_p': 30}).values)
+    ctrl.set_temperature_offset(10.0)
+    ctrl.step(JointSample(0.0, 0.0, 0.0, 30.0, 31.0))
+    ctrl.mpc.backend = other.mpc.backend
+    res = ctrl.step(JointSample(0.04, 0.0, 0.0, 30.0, 31.0))
+    assert ctrl._state is None                   # not bound to this MPC: no compiled call
+    assert res.status == 'fallback'              # its Python route refuses the shapes
+    assert np.all(np.isfinite(res.duty)) and np.all((res.duty >= 0.0) & (res.duty <= 1.0))

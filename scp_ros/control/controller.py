@@ -202,15 +202,18 @@ class JointController:
         Build the compiled step's references to the arrays (:class:`step_core.StepState`).
 
         After anything that may replace one of them: construction and every :meth:`update`
-        (both end in :meth:`_read_values`) and a new DAQP workspace (the step checks that).
+        (both end in :meth:`_read_values`) and a new backend (the step checks that). None (the
+        step then takes the Python route) unless the backend has a DAQP workspace bound to
+        this MPC's own arrays. The objects keep their arrays in place otherwise.
         """
-        direct = getattr(self.mpc.backend, 'direct', None)
-        self._state_direct = direct
-        if direct is None:
-            self._state = None
-            return
-        self._state = core.StepState(*self._step_arrays(), direct.handle, direct.result,
-                                     direct.x, self.mpc.G_transposed, self._plan, self._found)
+        mpc = self.mpc
+        direct = getattr(mpc.backend, 'direct', None)
+        bound = (direct is not None and direct.f is mpc.f and direct.bu is mpc.bu
+                 and direct.bl is mpc.bl and direct.x.shape == mpc.lb.shape)
+        # the new state before the old workspace can go: the old one stays whole if this fails
+        state = (core.StepState(*self._step_arrays(), direct.handle, direct.result, direct.x,
+                                mpc.G_transposed, self._plan, self._found) if bound else None)
+        self._state, self._state_direct = state, direct
 
     def _set_estimator_bounds(self) -> None:
         tol = self.values['mpc.observer_reading_tolerance']
@@ -356,10 +359,9 @@ class JointController:
                 warnings.append(warning)
         tde, est, mpc, target = self.tde, self.kappa_estimator, self.mpc, self.target
         found, failure = self._found, None
-        direct = getattr(mpc.backend, 'direct', None)
-        if direct is not None:      # one compiled call: the step, DAQP's solve and the first move
-            if direct is not self._state_direct:
-                self._bind_state()
+        if getattr(mpc.backend, 'direct', None) is not self._state_direct:
+            self._bind_state()
+        if self._state is not None:     # one compiled call: the step, DAQP's solve, the move
             stiffness = math.nan if target.stiffness is None else target.stiffness
             (attention, kappa, held, duty1, duty2, power1, power2, solve_time, command,
              kappa_std, theta_now) = core.step_direct_call(

@@ -96,6 +96,7 @@ def solve_bound(handle, result):
     Return DAQP's exit flag (1: optimal; the update's own flag if it failed); the solution is in
     the bound ``x``, DAQP's solve time [s] in ``result[SOLVE_TIME_WORD]``.
     """
+    result[SOLVE_TIME_WORD] = 0.0          # no time but this solve's
     flag = _call_update(handle[UPDATE_FN], np.int32(UPDATE_F_AND_BOUNDS), handle[WORK],
                         handle[PROBLEM])
     if flag < 0:

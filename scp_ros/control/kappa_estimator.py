@@ -64,7 +64,7 @@ import numpy as np
 from .cholesky import solve_symmetric
 from .kappa_settings import KappaSettings
 from .model import ModelParams
-from ..compiled import compiled
+from ..compiled import assign_in_place, compiled
 
 # filtered angular velocity [rad/s] above which the joint moves (an encoder count, 0.003 rad,
 # through the 2 s filter gives 0.0015 rad/s at rest; the start-up ramp about 0.017 rad/s)
@@ -107,14 +107,15 @@ class KappaEstimator:
         m, s = self.model, self.settings
         # a first-order lag read every Ts: f_k = f_{k-1} + g (T_k - f_{k-1}), g = 1 - e^{-Ts/lag}
         lag = 1.0 / -math.expm1(-self.Ts / s.sensor_lag) - 1.0 if s.sensor_lag > 0.0 else 0.0
-        self._k = np.array([
+        assign_in_place(self, '_k', [
             lag, min(self.Ts / s.filter_s, 1.0), math.exp(-self.Ts / s.memory_s), s.filter_s,
             m.c, m.r, 2.0 * m.k, 2.0 * m.b, float(s.damping_std > 0.0), self.Ts,
             (_NOISE_FLOOR * m.c / m.r) ** 2, s.max_std, s.kappa_min, s.kappa_max,
             s.rate_limit * self.Ts])
-        mean0, self._info0 = self._prior()
-        self._info0_tiny = self._info0 * 1e-9
-        self._prior_term = self._info0 * mean0
+        mean0, info0 = self._prior()
+        assign_in_place(self, '_info0', info0)
+        assign_in_place(self, '_info0_tiny', info0 * 1e-9)
+        assign_in_place(self, '_prior_term', info0 * mean0)
 
     def _prior(self) -> tuple[np.ndarray, np.ndarray]:
         """Prior mean and information (inverse variance, diagonal) of ``p``."""
@@ -131,13 +132,15 @@ class KappaEstimator:
         """Back to the model's kappa with no data (also after a gap in the samples)."""
         m = self.model
         n = self._n_params
-        self._s = np.zeros(16)
-        self._s[_VALUE] = min(max(m.kappa, self.settings.kappa_min), self.settings.kappa_max)
-        self._s[_FIT] = math.nan          # latest posterior mean of kappa (unbounded)
-        self._s[_STD] = math.inf          # its posterior standard deviation
-        self.params = np.full(n, np.nan)  # [kappa, beta, gamma, tau_0, ...] of the latest fit
+        s = np.zeros(16)
+        s[_VALUE] = min(max(m.kappa, self.settings.kappa_min), self.settings.kappa_max)
+        s[_FIT] = math.nan                # latest posterior mean of kappa (unbounded)
+        s[_STD] = math.inf                # its posterior standard deviation
+        assign_in_place(self, '_s', s)
+        # [kappa, beta, gamma, tau_0, ...] of the latest fit
+        assign_in_place(self, 'params', np.full(n, np.nan))
         # forgetting sums of [phi; y] [phi; y]^T: of phi phi^T, phi y (its last row) and y^2
-        self._sums = np.zeros((n + 1, n + 1))
+        assign_in_place(self, '_sums', np.zeros((n + 1, n + 1)))
 
     value = property(lambda self: float(self._s[_VALUE]),
                      lambda self, v: self._s.__setitem__(_VALUE, v),

@@ -102,11 +102,15 @@ class DaqpBackend(Backend):
 
     def bind(self, f, bu, bl):
         self._bound = (f, bu, bl)
+        self.direct = None
         reason = daqp_direct.unavailable()
         if reason is None:
-            self.direct = DaqpDirect(self.H, self.G, f, bu, bl)
-            self.route = 'C API (compiled step)'
-        else:
+            try:
+                self.direct = DaqpDirect(self.H, self.G, f, bu, bl)
+                self.route = 'C API (compiled step)'
+            except ValueError as exc:        # DAQP refused to set the matrices up
+                reason = str(exc)
+        if self.direct is None:
             self.route = f'Python API: {reason}'
 
     def solve(self, f, lb, ub, h):

@@ -29,14 +29,14 @@ class Reference:
     """Angle setpoints and the temperature-offset / stiffness schedule (module docstring)."""
 
     def __init__(self, offsets: np.ndarray, predictor: ReferencePredictor):
-        self.offsets = offsets          # s: now, then each sample of the horizon
+        self.offsets = np.ascontiguousarray(offsets, dtype=float)   # s: now, then the horizon
         self.predictor = predictor
         self.schedule: Schedule | None = None
         self._trajectory: Trajectory | None = None
         self._theta = 0.0               # rad, the newest scalar setpoint
         self._predicting = False
         self._largest = 0.0             # rad, the largest |angle| the ranges are judged at
-        self._angles = np.zeros(offsets.shape)   # rad, the array window() writes
+        self._angles = np.zeros(self.offsets.shape)   # rad, the array sample() writes
         self._table = NO_TABLE          # the trajectory's times [s] and angles [rad]
 
     def set_angle(self, theta: float, t: float | None = None) -> None:

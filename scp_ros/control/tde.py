@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compiled import compiled
+from ..compiled import assign_in_place, compiled
 
 # tde_step's answers
 NO_PAIR, UPDATED, BEYOND_BOUND = 0, 1, 2
@@ -87,7 +87,7 @@ class TimeDelayEstimator:
         if not np.all(b > 0.0):
             raise ValueError(f'TDE bound must be positive, got {bound!r}')
         self.bound = b
-        self._bound = b
+        assign_in_place(self, '_bound', b)
 
     def set_alpha(self, alpha) -> None:
         """
@@ -98,7 +98,7 @@ class TimeDelayEstimator:
         a = np.broadcast_to(np.asarray(alpha, dtype=float), (self.A.shape[0],)).copy()
         if not np.all((a > 0.0) & (a <= 1.0)):
             raise ValueError(f'TDE filter alpha must be in (0, 1], got {alpha!r}')
-        self.alpha = a
+        assign_in_place(self, 'alpha', a)
 
     def reset(self) -> None:
         self.has[:] = False
