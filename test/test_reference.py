@@ -47,7 +47,7 @@ def test_window_is_the_trajectory_over_the_horizon_held_at_the_ends(t):
     r = _reference()
     times, angles = np.array([0.0, 2.0, 5.0]), np.array([0.0, 0.1, -0.05])
     r.set_trajectory(Trajectory(times, angles))
-    np.testing.assert_array_equal(r.window(t), np.interp(t + OFFSETS, times, angles))
+    np.testing.assert_array_equal(r.sample(t)[0], np.interp(t + OFFSETS, times, angles))
     assert r.largest_angle == pytest.approx(np.max(np.abs(np.interp(t + OFFSETS, times, angles))))
     assert r.setpoint_at(t) == pytest.approx(float(np.interp(t, times, angles)))
 
@@ -55,16 +55,16 @@ def test_window_is_the_trajectory_over_the_horizon_held_at_the_ends(t):
 def test_scalar_replaces_a_trajectory_and_a_trajectory_stops_prediction():
     r = _reference()
     r.set_trajectory(Trajectory([0.0, 1.0], [0.0, 0.1]))
-    r.window(0.5)
+    r.sample(0.5)
     r.set_angle(0.02)
-    np.testing.assert_array_equal(r.window(0.5), np.full(OFFSETS.shape, 0.02))
+    np.testing.assert_array_equal(r.sample(0.5)[0], np.full(OFFSETS.shape, 0.02))
     assert r.largest_angle == 0.02 and not r.predicting
     for k in range(10):
         r.set_angle(0.001 * k, k * TS)
     assert r.predicting
     r.set_trajectory(Trajectory([0.0, 1.0], [0.05, 0.05]))
     assert not r.predicting and len(r.predictor.values) == 0
-    np.testing.assert_array_equal(r.window(0.4), np.full(OFFSETS.shape, 0.05))
+    np.testing.assert_array_equal(r.sample(0.4)[0], np.full(OFFSETS.shape, 0.05))
 
 
 @pytest.mark.parametrize('make, named', [
@@ -124,7 +124,7 @@ def test_runner_hands_the_profile_over_as_the_setpoint_node_publishes_it():
     c = _controller()
     ProfileSetpoints(profile, c, TS, 30.0)
     times = 12.0 + OFFSETS
-    np.testing.assert_allclose(c.reference.window(12.0), profile.angle(times), atol=1e-12)
+    np.testing.assert_allclose(c.reference.sample(12.0)[0], profile.angle(times), atol=1e-12)
     assert c.reference.schedule.kind == 'stiffness'
     assert c.reference.schedule.at(12.0) == pytest.approx(float(profile.stiffness(12.0)))
     s = _controller()

@@ -4,10 +4,11 @@ The joint's reference as one control step sees it: the horizon's angles and the 
 The angle is a held scalar setpoint, a stream of scalar setpoints with their times (previewed
 by :class:`~scp_ros.control.reference_predictor.ReferencePredictor`), or a
 :class:`~scp_ros.control.setpoints.Trajectory` of absolute times; the newest of them counts.
-At each sample time ``t`` the step takes :meth:`Reference.window`: the angles at ``t`` and over
-the horizon (``t + offsets``). A :class:`~scp_ros.layouts.Schedule` of the temperature
-offset or stiffness is looked up at ``t``. The ``mpc_controller`` node and the offline runner
-hand their setpoints to the same object, so both run the same reference sample for sample.
+At each sample time ``t`` the step takes :meth:`Reference.sample`: the angles at ``t`` and over
+the horizon (``t + offsets``) and the value of a :class:`~scp_ros.layouts.Schedule` of the
+temperature offset or stiffness at ``t``, in one compiled call. The ``mpc_controller`` node
+and the offline runner hand their setpoints to the same object, so both run the same reference
+sample for sample.
 """
 from __future__ import annotations
 
@@ -79,10 +80,6 @@ class Reference:
         if self._trajectory is not None:
             return self._trajectory.at(times)
         return np.full(np.shape(times), self._theta)
-
-    def window(self, t: float) -> np.ndarray:
-        """Return the angles [rad] at ``t`` [s] and over the horizon (:meth:`sample`'s)."""
-        return self.sample(t)[0]
 
     def sample(self, t: float) -> tuple[np.ndarray, float]:
         """
