@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Callable
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -50,7 +51,12 @@ class StreamSubscription:
                          reliability=ReliabilityPolicy.RELIABLE if self.reliable
                          else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
-        return self.node.create_subscription(self.msg_type, self.topic, self._callback, qos)
+        # no middleware-event handlers: following the publishers is this class's QoS handling,
+        # and rclpy's EventsExecutor raised InvalidHandle out of spin_once (the node died) when
+        # an incompatible-QoS event was still queued for the subscription a switch destroyed
+        return self.node.create_subscription(
+            self.msg_type, self.topic, self._callback, qos,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def _follow(self) -> None:
         offered = [i.qos_profile.reliability
