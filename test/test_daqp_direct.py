@@ -47,7 +47,7 @@ def test_the_c_route_answers_as_daqps_model_bit_for_bit(rows):
         np.testing.assert_array_equal(direct.x, x)
         active += int(np.any(np.isclose(x, buq[:x.size])))
     assert active > 50      # the bounds were active in many of them: not only interior optima
-    assert direct.solve_time_s > 0.0
+    assert direct.result[daqp_direct.SOLVE_TIME_WORD] > 0.0     # DAQP's own timer
 
 
 def test_a_controller_steps_through_one_compiled_call_on_the_c_route():

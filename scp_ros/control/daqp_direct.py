@@ -165,11 +165,6 @@ class DaqpDirect:
         """Solve with the bound arrays as they are now; DAQP's exit flag (1: optimal)."""
         return int(solve_bound(self.handle, self.result))
 
-    @property
-    def solve_time_s(self) -> float:
-        """Return DAQP's own time of the latest solve [s] (the update before it not counted)."""
-        return float(self.result[SOLVE_TIME_WORD])
-
     def __del__(self):
         if getattr(self, '_set_up', False):
             self._set_up = False
