@@ -362,7 +362,7 @@ def test_the_compiled_step_is_its_python_source(monkeypatch, overrides):
     stiffness schedule, the TDE and the kappa fit on (and off) is run both ways.
     """
     from scp_ros.control import (daqp_direct, feasibility, kappa_estimator, mpc, step_core,
-                                 tde, thermal_limits)
+                                 sum_target, tde, thermal_limits)
     from scp_ros.experiments.profiles import stiffness_hold
     from scp_ros.experiments.runner import run_profile
     config = load_config(overrides=overrides)
@@ -374,7 +374,8 @@ def test_the_compiled_step_is_its_python_source(monkeypatch, overrides):
                          (step_core, 'keep_headroom'), (step_core, 'first_move_pair'),
                          (step_core, 'qp_data'), (step_core, 'take_plan'),
                          (step_core, 'record_input'), (step_core, '_power_of_duty'),
-                         (step_core, '_duty_of_power'), (kappa_estimator, '_posterior'),
+                         (step_core, '_duty_of_power'), (step_core, 'clip_into'),
+                         (sum_target, 'stiffness_command_at'), (kappa_estimator, '_posterior'),
                          (feasibility, 'bounds_pair'), (thermal_limits, 'eq10_limits'),
                          (mpc, 'violation'), (mpc, 'refusal'), (tde, 'record_input')]:
         monkeypatch.setattr(module, name, getattr(module, name).py_func)

@@ -385,8 +385,7 @@ class JointController:
             found[core.REFUSED] = 0.0 if sol.ok else -1.0
             if sol.ok:
                 plan = self._plan
-                np.maximum(sol.u, mpc.lb, out=plan)
-                np.minimum(plan, mpc.ub, out=plan)
+                core.clip_into(np.ascontiguousarray(sol.u, dtype=float), mpc.lb, mpc.ub, plan)
                 self.plan = plan
                 duty1, duty2, power1, power2 = core.take_plan(self._core, plan, self.u_prev,
                                                               tde.xu, tde.has, self._held)
@@ -451,7 +450,8 @@ class JointController:
             plan = np.concatenate([self.plan[2:], self.plan[-2:]])
         else:
             plan = np.zeros(2 * self.N)
-        return np.minimum(np.maximum(plan, self.mpc.lb), self.mpc.ub)
+        core.clip_into(plan, self.mpc.lb, self.mpc.ub, plan)
+        return plan
 
     def _sum_warnings(self, t: float, theta_ref: np.ndarray, kappa: float, lo0: float,
                       hi0: float, wanted: float, held: float, warnings: list[str]) -> None:

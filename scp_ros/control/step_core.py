@@ -31,7 +31,7 @@ from .daqp_direct import solve_bound, SOLVE_TIME_WORD
 from .feasibility import first_move_pair, keep_headroom, sum_bounds
 from .kappa_estimator import _fit_sample, _STD
 from .mpc import qp_data, refusal, violation
-from .sum_target import sum_target_into
+from .sum_target import stiffness_command_at, sum_target_into
 from .tde import BEYOND_BOUND, record_input, tde_step
 from .temperature_observer import observe_pair
 from ..compiled import compiled, entry_point
@@ -46,8 +46,6 @@ HELD_P1, HELD_P2, HELD_GIVEN = range(3)
 
 _power_of_duty = compiled('float64(float64, float64, float64)')(mdl.power_of_duty)
 _duty_of_power = compiled('float64(float64, float64, float64)')(mdl.duty_of_power)
-_joint_stiffness_of = compiled('float64(float64, float64, float64, float64)')(
-    mdl.joint_stiffness_of)
 # the flags of the answer's first entry
 OBSERVER_RESTARTED, TDE_RESET = 1, 2
 # what a step found, one float array: before_qp's answer, then the solve's (step_direct)
@@ -121,6 +119,13 @@ def before_qp(c, theta, thetadot, T1, T2,
     qp_data(M, z, x, held_d, theta_ref, sum_ref, u_prev, c[DT_CEILING], fh,
             bu[2 * theta_ref.shape[0]:])     # the rows' right side: empty without the rows
     return flags, dT1, dT2, kappa, lo[0], hi[0], s[0], sum_ref[0], over1, over2
+
+
+@compiled('void(float64[::1], float64[::1], float64[::1], float64[::1])')
+def clip_into(u, lb, ub, plan):
+    """Write ``u`` clipped to ``[lb, ub]`` (a bound where they tie) into ``plan``."""
+    for i in range(u.shape[0]):
+        plan[i] = min(max(u[i], lb[i]), ub[i])
 
 
 @compiled('UniTuple(float64, 4)(float64[::1], float64[::1], float64[::1], float64[::1], '
@@ -239,13 +244,11 @@ def step_direct(st, theta, thetadot, T1, T2, stiffness, stiffness_term, T_s, ref
         refused = refusal(viol, c[SOLVER_TOLERANCE], ub)
         if refused == 0:
             plan = st.plan
-            for i in range(n):
-                plan[i] = min(max(x[i], lb[i]), ub[i])
+            clip_into(x, lb, ub, plan)
             duty1, duty2, power1, power2 = take_plan(c, plan, st.u_prev, st.xu, st.has, st.held)
     found[EXIT_FLAG], found[REFUSED], found[VIOLATION] = flag, refused, viol
-    # SumTarget.stiffness_command, at the angle setpoint now
-    command = stiffness if by_stiffness else _joint_stiffness_of(
-        c[R_PULLEY], c[K_SPRING], c[KAPPA_MODEL], c[K_PAPER] * abs(refs[0]) + T_s)
+    command = stiffness_command_at(stiffness, c[K_PAPER], T_s, c[R_PULLEY], c[K_SPRING],
+                                   c[KAPPA_MODEL], refs[0])     # at the angle setpoint now
     return (attention(found, c[DT_MAX]), found[KAPPA], found[HELD0], duty1, duty2, power1,
             power2, result[SOLVE_TIME_WORD], command, st.ks[_STD], refs[0])
 

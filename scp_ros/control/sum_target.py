@@ -9,6 +9,8 @@ controller takes a schedule's value when it changes).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import model as mdl
@@ -76,9 +78,9 @@ class SumTarget:
 
     def stiffness_command(self, theta_ref: float) -> float:
         """Return the joint stiffness [N m/rad] the setpoint stands for at ``theta_ref`` [rad]."""
-        if self.stiffness is not None:
-            return self.stiffness
-        return mdl.joint_stiffness(self.model, self.K * abs(theta_ref) + self.T_s)
+        m = self.model
+        return stiffness_command_at(math.nan if self.stiffness is None else self.stiffness,
+                                    self.K, self.T_s, m.r, m.k, m.kappa, float(theta_ref))
 
 
 @compiled('void(float64[::1], boolean, float64, float64, float64, float64, float64, float64[::1], '
@@ -100,3 +102,20 @@ def sum_target_into(theta_ref, by_stiffness, stiffness_term, K, T_s, kappa, kapp
         else:
             s_model[i] = K * abs(theta_ref[i]) + T_s
             s[i] = s_model[i] * ratio
+
+
+_joint_stiffness_of = compiled('float64(float64, float64, float64, float64)')(
+    mdl.joint_stiffness_of)
+
+
+@compiled('float64(float64, float64, float64, float64, float64, float64, float64)')
+def stiffness_command_at(stiffness, K, T_s, r, k, kappa, theta):
+    """
+    Return the joint stiffness [N m/rad] a setpoint stands for at the angle ``theta`` [rad].
+
+    The stiffness setpoint itself (nan: there is none), else the stiffness of the paper's sum
+    ``K |theta| + T_s`` [degC] (:func:`~scp_ros.control.model.joint_stiffness_of`).
+    """
+    if not math.isnan(stiffness):
+        return stiffness
+    return _joint_stiffness_of(r, k, kappa, K * abs(theta) + T_s)
